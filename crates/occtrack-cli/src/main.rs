@@ -1,0 +1,58 @@
+//! `occtrack`: the command-line interface. A thin layer over the library crates: it parses
+//! arguments, reads and writes files, and reports errors a user can act on.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use occtrack_core::Scenario;
+use occtrack_core::scene::{Scene, visibility_report};
+
+/// Occlusion-aware cooperative target tracking by a team of quadrotors (Hausman et al., IROS 2016).
+#[derive(Debug, Parser)]
+#[command(name = "occtrack", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Which measurements a team configuration gets: signed distance and availability of every
+    /// ordered (observer, observed) pair, as JSON on stdout.
+    Visibility {
+        /// Scene JSON: {"quadrotors": [[x, y, z], ...], "target": [x, y]}.
+        #[arg(long)]
+        scene: PathBuf,
+        /// Scenario TOML (cameras, sensor, body); defaults from SPEC.md when omitted.
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// Print the complete default scenario as TOML (a starting point for --config files).
+    Defaults,
+}
+
+fn load_scenario(path: Option<&Path>) -> Result<Scenario> {
+    match path {
+        None => Ok(Scenario::default()),
+        Some(p) => Scenario::from_file(p)
+            .with_context(|| format!("scenario file {} is not usable", p.display())),
+    }
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Visibility { scene, config } => {
+            let scenario = load_scenario(config.as_deref())?;
+            let text = std::fs::read_to_string(&scene)
+                .with_context(|| format!("cannot read scene file {}", scene.display()))?;
+            let scene_value = Scene::from_json_str(&text)
+                .with_context(|| format!("scene file {} is not usable", scene.display()))?;
+            let report = visibility_report(&scenario, &scene_value);
+            println!("{}", serde_json::to_string_pretty(&report)?);
+        }
+        Command::Defaults => print!("{}", Scenario::default().to_toml_string()),
+    }
+    Ok(())
+}

@@ -1,0 +1,87 @@
+//! Typed errors of the core library.
+//!
+//! Every error names what it is about (a settings field, a robot, a step) so that a user can
+//! find the offending value without reading the code.
+
+use thiserror::Error;
+
+/// A scenario or scene that cannot be used as given.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum SettingsError {
+    /// The TOML text could not be parsed or has an unknown or mistyped field.
+    #[error("cannot parse scenario{}: {message}", source_name.as_ref().map(|s| format!(" '{s}'")).unwrap_or_default())]
+    Parse {
+        /// Name of the file the text came from, if any.
+        source_name: Option<String>,
+        /// The parser's message (it names the line and the field).
+        message: String,
+    },
+    /// A field has a value outside its valid range.
+    #[error("invalid setting `{field}` = {value}: {reason}")]
+    Invalid {
+        /// Dotted path of the field, e.g. `sensor.fov_x_deg`.
+        field: String,
+        /// The offending value, formatted.
+        value: String,
+        /// What the value must satisfy.
+        reason: String,
+    },
+}
+
+impl SettingsError {
+    /// Convenience constructor for [`SettingsError::Invalid`].
+    pub fn invalid(
+        field: impl Into<String>,
+        value: impl std::fmt::Display,
+        reason: impl Into<String>,
+    ) -> Self {
+        Self::Invalid {
+            field: field.into(),
+            value: value.to_string(),
+            reason: reason.into(),
+        }
+    }
+}
+
+/// A JSON scene (team configuration) that cannot be used.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum SceneError {
+    /// The JSON text could not be parsed or has an unknown or mistyped field.
+    #[error("cannot parse scene: {0}")]
+    Parse(String),
+    /// A coordinate is NaN or infinite.
+    #[error("scene field `{field}` is not a finite number ({value})")]
+    NotFinite {
+        /// Which field, e.g. `quadrotors[1][2]`.
+        field: String,
+        /// The value as read.
+        value: f64,
+    },
+}
+
+/// A failure of the joint EKF.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum EstimationError {
+    /// The covariance lost symmetric positive definiteness.
+    #[error("covariance is not symmetric positive definite after {stage}")]
+    NotPositiveDefinite {
+        /// What was being done, e.g. `update camera:0 -> quadrotor:1`.
+        stage: String,
+    },
+    /// A measurement, control or state value is NaN or infinite.
+    #[error("non-finite value in {what}")]
+    NotFinite {
+        /// What held the value.
+        what: String,
+    },
+    /// A control vector or measurement refers to a robot that is not in the state.
+    #[error("{what}: expected {expected} quadrotors, got {got}")]
+    Dimension {
+        /// What had the wrong size.
+        what: String,
+        /// Expected count.
+        expected: usize,
+        /// Actual count.
+        got: usize,
+    },
+}

@@ -1,0 +1,259 @@
+//! The joint EKF over quadrotors and target (SPEC 5, paper Eq. 5).
+//!
+//! Predict: Σ⁻ = A Σ Aᵀ + V Q Vᵀ, mean through f with the executed controls. Update: the
+//! measurements that arrived are fused one at a time (Markov assumption) in Joseph form,
+//! Σ = (I − KH) Σ⁻ (I − KH)ᵀ + K R Kᵀ, with R = R(d̂)/δ² evaluated at the estimated distance
+//! d̂ (δ = 1 for a received measurement; a fractional δ gives the planner's weighted update).
+//! Σ is symmetrised after every update and checked for positive definiteness (Cholesky) after
+//! every batch.
+
+use nalgebra::{DMatrix, DVector, Matrix2, Matrix3, Vector2, Vector3};
+
+use crate::error::EstimationError;
+use crate::model::{JointModel, Pair, StateLayout};
+use crate::settings::{Scenario, TargetBlock};
+
+/// A Gaussian belief over the joint state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Belief {
+    /// Mean.
+    pub mean: DVector<f64>,
+    /// Covariance (symmetric positive definite).
+    pub cov: DMatrix<f64>,
+}
+
+impl Belief {
+    /// The initial belief of SPEC 8–9: quadrotors at `quadrotors` with std
+    /// `team.position_std`, the target at `target_position` / `target_velocity` with std
+    /// `target.position_std` / `target.velocity_std`; all independent.
+    pub fn initial(
+        scenario: &Scenario,
+        quadrotors: &[Vector3<f64>],
+        target_position: Vector2<f64>,
+        target_velocity: Vector2<f64>,
+    ) -> Self {
+        let layout = StateLayout::new(quadrotors.len());
+        let mut mean = DVector::zeros(layout.dim());
+        let mut var = DVector::zeros(layout.dim());
+        for (i, p) in quadrotors.iter().enumerate() {
+            mean.fixed_rows_mut::<3>(layout.quadrotor(i)).copy_from(p);
+            var.fixed_rows_mut::<3>(layout.quadrotor(i))
+                .fill(scenario.team.position_std.powi(2));
+        }
+        let t = layout.target();
+        mean.fixed_rows_mut::<2>(t).copy_from(&target_position);
+        mean.fixed_rows_mut::<2>(t + 2).copy_from(&target_velocity);
+        var.fixed_rows_mut::<2>(t)
+            .fill(scenario.target.position_std.powi(2));
+        var.fixed_rows_mut::<2>(t + 2)
+            .fill(scenario.target.velocity_std.powi(2));
+        Self {
+            mean,
+            cov: DMatrix::from_diagonal(&var),
+        }
+    }
+
+    /// The 2×2 covariance of the target position.
+    pub fn target_position_cov(&self, layout: StateLayout) -> Matrix2<f64> {
+        self.cov
+            .fixed_view::<2, 2>(layout.target(), layout.target())
+            .into_owned()
+    }
+
+    /// Trace of the target covariance block (`Full`: 4×4, `Position`: 2×2).
+    pub fn target_trace(&self, layout: StateLayout, block: TargetBlock) -> f64 {
+        target_trace(&self.cov, layout, block)
+    }
+
+    /// Normalised estimation error squared of the target position, eᵀ Σ_pos⁻¹ e.
+    pub fn target_nees(&self, layout: StateLayout, true_position: Vector2<f64>) -> f64 {
+        let e = true_position - layout.target_position(&self.mean);
+        match self.target_position_cov(layout).cholesky() {
+            Some(c) => e.dot(&c.solve(&e)),
+            None => f64::INFINITY,
+        }
+    }
+
+    /// Fails unless Σ is symmetric (to 1e-9 relative) and positive definite.
+    pub fn check(&self, stage: &str) -> Result<(), EstimationError> {
+        if !self
+            .mean
+            .iter()
+            .chain(self.cov.iter())
+            .all(|v| v.is_finite())
+        {
+            return Err(EstimationError::NotFinite {
+                what: format!("belief after {stage}"),
+            });
+        }
+        let scale = self.cov.amax().max(f64::MIN_POSITIVE);
+        let asym = (&self.cov - self.cov.transpose()).amax();
+        if asym > 1e-9 * scale || self.cov.clone().cholesky().is_none() {
+            return Err(EstimationError::NotPositiveDefinite {
+                stage: stage.to_owned(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Trace of the target block of a joint covariance.
+pub fn target_trace(cov: &DMatrix<f64>, layout: StateLayout, block: TargetBlock) -> f64 {
+    let t = layout.target();
+    let k = match block {
+        TargetBlock::Full => 4,
+        TargetBlock::Position => 2,
+    };
+    (0..k).map(|a| cov[(t + a, t + a)]).sum()
+}
+
+/// One received measurement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measurement {
+    /// Who observed what.
+    pub pair: Pair,
+    /// The measured 3D position (absolute) or relative position.
+    pub z: Vector3<f64>,
+}
+
+/// The joint EKF. It holds the model and scratch space; the belief is passed in.
+#[derive(Debug, Clone)]
+pub struct JointEkf {
+    model: JointModel,
+    g: DMatrix<f64>,
+    k: DMatrix<f64>,
+    x: DMatrix<f64>,
+    xh: DMatrix<f64>,
+}
+
+impl JointEkf {
+    /// A filter for `model`.
+    pub fn new(model: JointModel) -> Self {
+        let dim = model.layout.dim();
+        Self {
+            model,
+            g: DMatrix::zeros(dim, 3),
+            k: DMatrix::zeros(dim, 3),
+            x: DMatrix::zeros(dim, dim),
+            xh: DMatrix::zeros(dim, 3),
+        }
+    }
+
+    /// The model.
+    pub fn model(&self) -> &JointModel {
+        &self.model
+    }
+
+    /// Prediction with the executed controls (one per quadrotor).
+    pub fn predict(
+        &self,
+        belief: &mut Belief,
+        controls: &[Vector3<f64>],
+    ) -> Result<(), EstimationError> {
+        let n = self.model.layout.quadrotors();
+        if controls.len() != n {
+            return Err(EstimationError::Dimension {
+                what: "controls".into(),
+                expected: n,
+                got: controls.len(),
+            });
+        }
+        if let Some(i) = controls
+            .iter()
+            .position(|u| !u.iter().all(|v| v.is_finite()))
+        {
+            return Err(EstimationError::NotFinite {
+                what: format!("control of quadrotor {i}"),
+            });
+        }
+        self.model
+            .dynamics
+            .predict_mean_in_place(&mut belief.mean, controls);
+        self.model
+            .dynamics
+            .predict_covariance_in_place(&mut belief.cov);
+        symmetrize(&mut belief.cov);
+        Ok(())
+    }
+
+    /// Fuses one measurement with availability `delta` ∈ [0, 1] (R/δ²; δ = 0 skips it), in
+    /// Joseph form. R is evaluated at the distance in the current estimate.
+    pub fn update(
+        &mut self,
+        belief: &mut Belief,
+        m: &Measurement,
+        delta: f64,
+    ) -> Result<(), EstimationError> {
+        if !m.z.iter().all(|v| v.is_finite()) {
+            return Err(EstimationError::NotFinite {
+                what: format!("measurement {}", m.pair),
+            });
+        }
+        if delta <= 0.0 {
+            return Ok(());
+        }
+        let mm = &self.model.measurement;
+        let h = mm.jacobian(m.pair);
+        let r = mm.noise.variance(mm.distance(&belief.mean, m.pair)) / (delta * delta);
+        let dim = belief.cov.nrows();
+        h.cov_times_transpose(&belief.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
+        // S = H Σ Hᵀ + R.
+        let mut s = Matrix3::identity() * r;
+        for a in 0..3 {
+            for (c, sg) in h.row_entries(a) {
+                for b in 0..3 {
+                    s[(a, b)] += sg * self.g[(c, b)];
+                }
+            }
+        }
+        let chol = s
+            .cholesky()
+            .ok_or_else(|| EstimationError::NotPositiveDefinite {
+                stage: format!("innovation of {}", m.pair),
+            })?;
+        let s_inv = chol.inverse();
+        self.k.gemm(1.0, &self.g, &s_inv, 0.0);
+        let innovation = m.z - mm.predict(&belief.mean, m.pair);
+        belief.mean.gemv(1.0, &self.k, &innovation, 1.0);
+        // Joseph form with the sparse H: X = (I − KH)Σ = Σ − K Gᵀ (HΣ = Gᵀ), then
+        // Σ' = X (I − KH)ᵀ + K R Kᵀ = X − (X Hᵀ) Kᵀ + r K Kᵀ.
+        self.x.copy_from(&belief.cov);
+        for a in 0..3 {
+            self.x.ger(-1.0, &self.k.column(a), &self.g.column(a), 1.0);
+        }
+        h.cov_times_transpose(&self.x, &mut self.xh.view_mut((0, 0), (dim, 3)));
+        belief.cov.copy_from(&self.x);
+        for a in 0..3 {
+            belief
+                .cov
+                .ger(-1.0, &self.xh.column(a), &self.k.column(a), 1.0);
+            belief.cov.ger(r, &self.k.column(a), &self.k.column(a), 1.0);
+        }
+        symmetrize(&mut belief.cov);
+        Ok(())
+    }
+
+    /// Fuses every received measurement (δ = 1), then checks Σ.
+    pub fn update_all(
+        &mut self,
+        belief: &mut Belief,
+        measurements: &[Measurement],
+    ) -> Result<(), EstimationError> {
+        for m in measurements {
+            self.update(belief, m, 1.0)?;
+        }
+        belief.check("update")
+    }
+}
+
+/// Σ ← (Σ + Σᵀ)/2.
+pub fn symmetrize(m: &mut DMatrix<f64>) {
+    let n = m.nrows();
+    for i in 0..n {
+        for j in 0..i {
+            let v = 0.5 * (m[(i, j)] + m[(j, i)]);
+            m[(i, j)] = v;
+            m[(j, i)] = v;
+        }
+    }
+}

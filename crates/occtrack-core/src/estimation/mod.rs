@@ -1,0 +1,8 @@
+//! State estimation (SPEC 5, paper Eq. 5): the joint EKF used in the loop, and the
+//! maximum-likelihood belief propagation (with its adjoint) used by the planner.
+
+pub mod ekf;
+pub mod propagation;
+
+pub use ekf::{Belief, JointEkf, Measurement, target_trace};
+pub use propagation::{BeliefPropagator, PropagationOptions, PropagationStats};

@@ -1,0 +1,15 @@
+//! Camera and occlusion geometry (SPEC 4, paper III-D): frusta, body polygons, shadows and the
+//! signed distance that decides measurement availability.
+
+pub mod camera;
+pub mod feature;
+pub mod polygon;
+pub mod visibility;
+
+pub use camera::Frustum;
+pub use feature::{Feature, FeatureKind, NO_OCCLUDER, SdGradient};
+pub use polygon::ConvexPolygon;
+pub use visibility::{
+    OcclusionMode, Query, SdPath, SignedDistance, Visibility, signed_distance_for_availability,
+    smooth_availability, smooth_availability_derivative,
+};

@@ -1,0 +1,170 @@
+//! Measurement models (SPEC 3): absolute (a fixed camera observes a quadrotor or the target)
+//! and relative (quadrotor i observes quadrotor j or the target), with the quartic distance
+//! noise R(d) = σ₀² (1 + k² d⁴) I₃.
+//!
+//! ```text
+//! absolute: z = p_j + r                    relative: z = p_j − p_i + r
+//! ```
+//!
+//! where the target's point is p_targ = (x, y, 0). Both models are linear in the state, so the
+//! Jacobian H is constant and sparse: +E on the observed block and −I₃ on the observing
+//! quadrotor's block (E = I₃ for a quadrotor, the 3×2 embedding of (x, y) for the target).
+
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+
+use super::state::{Entity, Observer, Pair, StateLayout};
+
+/// The distance-dependent noise model R(d) = σ₀² (1 + k² d⁴) I₃.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoiseModel {
+    /// Standard deviation at zero distance σ₀, metres.
+    pub sigma0: f64,
+    /// Quartic growth factor k, m⁻².
+    pub k: f64,
+}
+
+impl NoiseModel {
+    /// Per-axis variance r(d) = σ₀² (1 + k² d⁴).
+    pub fn variance(&self, d: f64) -> f64 {
+        self.sigma0 * self.sigma0 * (1.0 + self.k * self.k * d.powi(4))
+    }
+    /// dr/dd = 4 σ₀² k² d³.
+    pub fn variance_derivative(&self, d: f64) -> f64 {
+        4.0 * self.sigma0 * self.sigma0 * self.k * self.k * d.powi(3)
+    }
+    /// R(d) as a matrix.
+    pub fn covariance(&self, d: f64) -> Matrix3<f64> {
+        Matrix3::identity() * self.variance(d)
+    }
+}
+
+/// The sparse, constant Jacobian H = ∂h/∂x of one pair's measurement.
+///
+/// Row r of H has +1 at column `observed + r` when r < `observed_dim`, and −1 at column
+/// `observer + r` when the observer is a quadrotor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SparseJacobian {
+    /// Offset of the observed block (a quadrotor position or the target position).
+    pub observed: usize,
+    /// 3 for a quadrotor, 2 for the target (its z is the constant 0).
+    pub observed_dim: usize,
+    /// Offset of the observing quadrotor's position, if the observer is a quadrotor.
+    pub observer: Option<usize>,
+}
+
+impl SparseJacobian {
+    /// Column `c` of Hᵀ as (column index, sign) entries for row `r` of H.
+    #[inline]
+    pub fn row_entries(&self, r: usize) -> impl Iterator<Item = (usize, f64)> {
+        let obs = (r < self.observed_dim).then_some((self.observed + r, 1.0));
+        let me = self.observer.map(|o| (o + r, -1.0));
+        obs.into_iter().chain(me)
+    }
+
+    /// The dense 3 × dim matrix.
+    pub fn dense(&self, dim: usize) -> DMatrix<f64> {
+        let mut h = DMatrix::zeros(3, dim);
+        for r in 0..3 {
+            for (c, s) in self.row_entries(r) {
+                h[(r, c)] += s;
+            }
+        }
+        h
+    }
+
+    /// G = Σ Hᵀ (dim × 3) written into `out` without allocating.
+    pub fn cov_times_transpose(
+        &self,
+        cov: &DMatrix<f64>,
+        out: &mut nalgebra::DMatrixViewMut<'_, f64>,
+    ) {
+        let dim = cov.nrows();
+        for r in 0..3 {
+            for i in 0..dim {
+                let mut v = 0.0;
+                for (c, s) in self.row_entries(r) {
+                    v += s * cov[(i, c)];
+                }
+                out[(i, r)] = v;
+            }
+        }
+    }
+
+    /// H v for a dim-vector v.
+    pub fn apply(&self, v: &DVector<f64>) -> Vector3<f64> {
+        let mut out = Vector3::zeros();
+        for r in 0..3 {
+            for (c, s) in self.row_entries(r) {
+                out[r] += s * v[c];
+            }
+        }
+        out
+    }
+}
+
+/// Measurement function h and its Jacobian for every pair of a scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeasurementModel {
+    layout: StateLayout,
+    cameras: Vec<Vector3<f64>>,
+    /// The noise model shared by all cameras.
+    pub noise: NoiseModel,
+}
+
+impl MeasurementModel {
+    /// Model for `layout` with fixed cameras at `cameras`.
+    pub fn new(layout: StateLayout, cameras: Vec<Vector3<f64>>, noise: NoiseModel) -> Self {
+        Self {
+            layout,
+            cameras,
+            noise,
+        }
+    }
+
+    /// The state layout.
+    pub fn layout(&self) -> StateLayout {
+        self.layout
+    }
+
+    /// Positions of the fixed cameras.
+    pub fn cameras(&self) -> &[Vector3<f64>] {
+        &self.cameras
+    }
+
+    /// Position of the observing camera in the state `x`.
+    pub fn observer_position(&self, x: &DVector<f64>, observer: Observer) -> Vector3<f64> {
+        match observer {
+            Observer::Camera(c) => self.cameras[c],
+            Observer::Quadrotor(i) => self.layout.quad_position(x, i),
+        }
+    }
+
+    /// h(x, 0) for `pair`.
+    pub fn predict(&self, x: &DVector<f64>, pair: Pair) -> Vector3<f64> {
+        let o = self.layout.entity_point(x, pair.observed);
+        match pair.observer {
+            Observer::Camera(_) => o,
+            Observer::Quadrotor(i) => o - self.layout.quad_position(x, i),
+        }
+    }
+
+    /// The true distance observer → observed in state `x` (the argument of R(d)).
+    pub fn distance(&self, x: &DVector<f64>, pair: Pair) -> f64 {
+        (self.layout.entity_point(x, pair.observed) - self.observer_position(x, pair.observer))
+            .norm()
+    }
+
+    /// H = ∂h/∂x for `pair` (constant).
+    pub fn jacobian(&self, pair: Pair) -> SparseJacobian {
+        let (observed, observed_dim) = match pair.observed {
+            Entity::Quadrotor(j) => (self.layout.quadrotor(j), 3),
+            Entity::Target => (self.layout.target(), 2),
+        };
+        let observer = pair.observer_quadrotor().map(|i| self.layout.quadrotor(i));
+        SparseJacobian {
+            observed,
+            observed_dim,
+            observer,
+        }
+    }
+}

@@ -1,0 +1,54 @@
+//! The joint model: state layout, dynamics and measurements (SPEC 2–3, paper III-B).
+
+pub mod dynamics;
+pub mod measurement;
+pub mod state;
+
+pub use dynamics::Dynamics;
+pub use measurement::{MeasurementModel, NoiseModel, SparseJacobian};
+pub use state::{Entity, Observer, Pair, StateLayout, all_pairs};
+
+use nalgebra::Vector3;
+
+use crate::settings::Scenario;
+
+/// Dynamics and measurement models of one scenario, built from its settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointModel {
+    /// State layout.
+    pub layout: StateLayout,
+    /// Motion model.
+    pub dynamics: Dynamics,
+    /// Measurement model.
+    pub measurement: MeasurementModel,
+}
+
+impl JointModel {
+    /// The model of `scenario` with `n` quadrotors (the scenario's team size is not used, so
+    /// that a caller can override it).
+    pub fn new(scenario: &Scenario, n: usize) -> Self {
+        let layout = StateLayout::new(n);
+        let cameras = scenario
+            .cameras
+            .iter()
+            .map(|c| Vector3::from(c.position))
+            .collect();
+        Self {
+            layout,
+            dynamics: Dynamics::new(
+                layout,
+                scenario.world.dt,
+                scenario.quadrotor.sigma_v,
+                scenario.target.sigma_a,
+            ),
+            measurement: MeasurementModel::new(
+                layout,
+                cameras,
+                NoiseModel {
+                    sigma0: scenario.sensor.sigma0,
+                    k: scenario.sensor.noise_k,
+                },
+            ),
+        }
+    }
+}

@@ -1,0 +1,115 @@
+//! A team configuration given by a user, and which measurements it gets: the library side of
+//! `occtrack visibility`.
+//!
+//! Input (JSON): `{"quadrotors": [[x, y, z], ...], "target": [x, y]}`. Output: one
+//! [`PairReport`] for every ordered (observer, observed) pair, in the order of
+//! [`crate::model::all_pairs`].
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::error::SceneError;
+use crate::geometry::{NO_OCCLUDER, OcclusionMode, Query, Visibility, smooth_availability};
+use crate::model::{Entity, Observer, all_pairs};
+use crate::settings::Scenario;
+
+/// Positions of the team and the target.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// Quadrotor centres, metres.
+    pub quadrotors: Vec<[f64; 3]>,
+    /// Target position on the ground, metres.
+    pub target: [f64; 2],
+}
+
+impl Scene {
+    /// Parses and validates a JSON scene.
+    pub fn from_json_str(text: &str) -> Result<Self, SceneError> {
+        let scene: Scene =
+            serde_json::from_str(text).map_err(|e| SceneError::Parse(e.to_string()))?;
+        for (i, q) in scene.quadrotors.iter().enumerate() {
+            for (a, v) in q.iter().enumerate() {
+                if !v.is_finite() {
+                    return Err(SceneError::NotFinite {
+                        field: format!("quadrotors[{i}][{a}]"),
+                        value: *v,
+                    });
+                }
+            }
+        }
+        for (a, v) in scene.target.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(SceneError::NotFinite {
+                    field: format!("target[{a}]"),
+                    value: *v,
+                });
+            }
+        }
+        Ok(scene)
+    }
+}
+
+/// Visibility of one ordered pair.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PairReport {
+    /// `camera:<i>` or `quadrotor:<i>`.
+    pub observer: String,
+    /// `quadrotor:<j>` or `target`.
+    pub observed: String,
+    /// Exact availability: signed distance < 0.
+    pub visible: bool,
+    /// Occlusion-aware signed distance (SPEC 4), metres.
+    pub signed_distance: f64,
+    /// Smooth availability δ = 1/(1 + exp(s·sd)) with the scenario's slope.
+    pub availability: f64,
+    /// Signed distance to the frustum alone, metres.
+    pub signed_distance_ignoring_occlusion: f64,
+}
+
+/// The report of `occtrack visibility`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VisibilityReport {
+    /// Every ordered pair.
+    pub pairs: Vec<PairReport>,
+}
+
+/// Evaluates every pair of `scene` with the cameras and sensing settings of `scenario`.
+pub fn visibility_report(scenario: &Scenario, scene: &Scene) -> VisibilityReport {
+    let mut vis = Visibility::from_scenario(scenario);
+    let bodies: Vec<Vector3<f64>> = scene.quadrotors.iter().map(|p| Vector3::from(*p)).collect();
+    let target = Vector3::new(scene.target[0], scene.target[1], 0.0);
+    let pairs = all_pairs(scenario.cameras.len(), bodies.len())
+        .into_iter()
+        .map(|pair| {
+            let camera = match pair.observer {
+                Observer::Camera(c) => Vector3::from(scenario.cameras[c].position),
+                Observer::Quadrotor(i) => bodies[i],
+            };
+            let observed = match pair.observed {
+                Entity::Quadrotor(j) => bodies[j],
+                Entity::Target => target,
+            };
+            let q = Query {
+                camera,
+                observed,
+                bodies: &bodies,
+                skip: [
+                    pair.observer_quadrotor().unwrap_or(NO_OCCLUDER),
+                    pair.observed_quadrotor().unwrap_or(NO_OCCLUDER),
+                ],
+            };
+            let sd = vis.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY);
+            let free = vis.frustum_signed_distance(&q);
+            PairReport {
+                observer: pair.observer.to_string(),
+                observed: pair.observed.to_string(),
+                visible: sd.visible(),
+                signed_distance: sd.value,
+                availability: smooth_availability(sd.value, scenario.visibility.slope),
+                signed_distance_ignoring_occlusion: free.value,
+            }
+        })
+        .collect();
+    VisibilityReport { pairs }
+}

@@ -1,0 +1,796 @@
+//! Every setting of a scenario, with the defaults of `SPEC.md`, loadable from TOML.
+//!
+//! A scenario file is a TOML document whose sections mirror the structs below. Every field is
+//! optional (a missing field takes its default), unknown fields are rejected, and
+//! [`Scenario::validate`] checks every value, naming the field of the first bad one:
+//!
+//! ```toml
+//! [world]
+//! dt = 0.1
+//!
+//! [[cameras]]
+//! position = [0.0, 0.0, 4.0]
+//!
+//! [sensor]
+//! fov_x_deg = 50.0
+//! near = 0.3
+//!
+//! [team]
+//! count = 5
+//! ```
+//!
+//! `occtrack defaults` prints the complete file with every default.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::SettingsError;
+
+/// The complete description of a scenario: world, sensors, team, target, planner, simulation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Scenario {
+    /// Time discretisation.
+    pub world: WorldSettings,
+    /// Fixed (global) cameras; the paper has one, 4 m above the origin.
+    pub cameras: Vec<FixedCameraSettings>,
+    /// Properties shared by every camera (fixed and on board) and the measurement noise.
+    pub sensor: SensorSettings,
+    /// Quadrotor body, control bound and motion noise.
+    pub quadrotor: QuadrotorSettings,
+    /// Team size and initial configuration.
+    pub team: TeamSettings,
+    /// Target motion model used by the filter and the initial target uncertainty.
+    pub target: TargetSettings,
+    /// The smooth availability used by the planner.
+    pub visibility: VisibilitySettings,
+    /// The paper's planner (SPEC 6).
+    pub planner: PlannerSettings,
+    /// The sampling and level-based baselines (SPEC 7).
+    pub baselines: BaselineSettings,
+    /// The target's true trajectory (SPEC 8).
+    pub trajectory: TrajectorySettings,
+    /// Episode length and seed.
+    pub simulation: SimulationSettings,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Self {
+            world: WorldSettings::default(),
+            cameras: vec![FixedCameraSettings::default()],
+            sensor: SensorSettings::default(),
+            quadrotor: QuadrotorSettings::default(),
+            team: TeamSettings::default(),
+            target: TargetSettings::default(),
+            visibility: VisibilitySettings::default(),
+            planner: PlannerSettings::default(),
+            baselines: BaselineSettings::default(),
+            trajectory: TrajectorySettings::default(),
+            simulation: SimulationSettings::default(),
+        }
+    }
+}
+
+/// `[world]`: time discretisation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorldSettings {
+    /// Length of one time step Δt in seconds (paper IV: 0.1 s).
+    pub dt: f64,
+}
+
+impl Default for WorldSettings {
+    fn default() -> Self {
+        Self { dt: 0.1 }
+    }
+}
+
+/// `[[cameras]]`: one fixed, down-looking camera.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FixedCameraSettings {
+    /// Position of the camera centre in the world frame, metres (default: 4 m above the origin).
+    pub position: [f64; 3],
+}
+
+impl Default for FixedCameraSettings {
+    fn default() -> Self {
+        Self {
+            position: [0.0, 0.0, 4.0],
+        }
+    }
+}
+
+/// `[sensor]`: the truncated-pyramid field of view shared by every camera and the noise model
+/// R(d) = σ₀² (1 + k² d⁴) I₃.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorSettings {
+    /// Full field-of-view angle along world x, degrees.
+    pub fov_x_deg: f64,
+    /// Full field-of-view angle along world y, degrees.
+    pub fov_y_deg: f64,
+    /// Near plane: minimum depth (camera altitude minus point altitude) that is seen, metres.
+    pub near: f64,
+    /// Far plane: maximum depth that is seen, metres ("3-metre high truncated pyramid").
+    pub far: f64,
+    /// Measurement standard deviation at zero distance σ₀, metres.
+    pub sigma0: f64,
+    /// Quartic growth factor k of the noise, m⁻².
+    pub noise_k: f64,
+}
+
+impl Default for SensorSettings {
+    fn default() -> Self {
+        Self {
+            fov_x_deg: 50.0,
+            fov_y_deg: 40.0,
+            near: 0.3,
+            far: 3.0,
+            sigma0: 0.02,
+            noise_k: 5.0,
+        }
+    }
+}
+
+/// `[quadrotor]`: body, control bound and motion noise of every quadrotor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct QuadrotorSettings {
+    /// Vertices of the horizontal, convex body polygon relative to the quadrotor centre, metres.
+    /// Any orientation is accepted; it is stored counter-clockwise. Default: a 0.3 m square.
+    pub body: Vec<[f64; 2]>,
+    /// Thickness of the body, metres: two bodies collide when their polygons overlap and their
+    /// altitudes differ by less than this (used for the collision count only).
+    pub body_height: f64,
+    /// Velocity bound u_max: every control component lies in [-u_max, u_max], m/s.
+    pub u_max: f64,
+    /// Motion noise standard deviation σ_v, m/s (truth and filter: q ~ N(0, (σ_v Δt)² I₃)).
+    pub sigma_v: f64,
+}
+
+impl Default for QuadrotorSettings {
+    fn default() -> Self {
+        let h = 0.15;
+        Self {
+            body: vec![[-h, -h], [h, -h], [h, h], [-h, h]],
+            body_height: 0.05,
+            u_max: 1.0,
+            sigma_v: 0.1,
+        }
+    }
+}
+
+/// `[team]`: team size and initial configuration (SPEC 9).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TeamSettings {
+    /// Number of quadrotors n.
+    pub count: usize,
+    /// Altitude of quadrotor 0, metres.
+    pub altitude_low: f64,
+    /// Altitude of quadrotor n−1, metres (the others are spaced evenly in between).
+    pub altitude_high: f64,
+    /// Altitude of a single quadrotor (n = 1), metres.
+    pub altitude_single: f64,
+    /// Radius of the circle around the z axis on which the team starts, metres.
+    pub radius: f64,
+    /// Initial position uncertainty of every quadrotor, standard deviation per axis, metres.
+    pub position_std: f64,
+    /// Explicit initial positions (overrides the layout above; length must equal `count`).
+    pub positions: Option<Vec<[f64; 3]>>,
+}
+
+impl Default for TeamSettings {
+    fn default() -> Self {
+        Self {
+            count: 3,
+            altitude_low: 1.0,
+            altitude_high: 3.0,
+            altitude_single: 3.0,
+            radius: 0.3,
+            position_std: 0.01,
+            positions: None,
+        }
+    }
+}
+
+impl TeamSettings {
+    /// Initial positions of the team: the explicit list if given, else SPEC 9's layout
+    /// (altitude `low + (high − low)·i/(n−1)`, angle 2πi/n on a circle of `radius`).
+    pub fn initial_positions(&self) -> Vec<[f64; 3]> {
+        if let Some(p) = &self.positions {
+            return p.clone();
+        }
+        let n = self.count;
+        (0..n)
+            .map(|i| {
+                let z = if n == 1 {
+                    self.altitude_single
+                } else {
+                    self.altitude_low
+                        + (self.altitude_high - self.altitude_low) * i as f64 / (n - 1) as f64
+                };
+                let a = 2.0 * std::f64::consts::PI * i as f64 / n as f64;
+                [self.radius * a.cos(), self.radius * a.sin(), z]
+            })
+            .collect()
+    }
+}
+
+/// `[target]`: the filter's constant-velocity target model and the initial target belief.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TargetSettings {
+    /// White-noise acceleration standard deviation σ_a of the constant-velocity model, m/s².
+    pub sigma_a: f64,
+    /// Initial position standard deviation, metres.
+    pub position_std: f64,
+    /// Initial velocity standard deviation, m/s.
+    pub velocity_std: f64,
+}
+
+impl Default for TargetSettings {
+    fn default() -> Self {
+        Self {
+            sigma_a: 1.0,
+            position_std: 0.05,
+            velocity_std: 0.1,
+        }
+    }
+}
+
+/// `[visibility]`: the smooth availability δ = 1/(1 + exp(s·sd)) used by the planner.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VisibilitySettings {
+    /// Sigmoid slope s, m⁻¹.
+    pub slope: f64,
+}
+
+impl Default for VisibilitySettings {
+    fn default() -> Self {
+        Self { slope: 20.0 }
+    }
+}
+
+/// Which block of the target covariance the planner's cost takes the trace of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TargetBlock {
+    /// The full 4×4 block (position and velocity), as in the paper.
+    Full,
+    /// The 2×2 position block only.
+    Position,
+}
+
+/// `[planner]`: the paper's cost (Eq. 6) and the SQP solver (SPEC 6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlannerSettings {
+    /// Horizon h in time steps.
+    pub horizon: usize,
+    /// Weight α of the target covariance trace.
+    pub alpha: f64,
+    /// Weight β of the collision cost.
+    pub beta: f64,
+    /// Weight γ of the control effort.
+    pub gamma: f64,
+    /// Collision threshold d_max on the squared distance, m².
+    pub d_max: f64,
+    /// Block of the target covariance in the cost.
+    pub target_block: TargetBlock,
+    /// Measurements whose smooth availability is provably below this are skipped in the
+    /// planner's belief propagation (0 disables pruning).
+    pub prune_delta: f64,
+    /// Maximum number of SQP iterations per step.
+    pub max_iterations: usize,
+    /// Convergence tolerance on the infinity norm of the projected gradient (cost units per m/s).
+    pub gradient_tolerance: f64,
+    /// Convergence tolerance on the relative predicted decrease of the quadratic model.
+    pub decrease_tolerance: f64,
+    /// Initial trust-region radius (infinity norm, m/s).
+    pub trust_radius: f64,
+    /// Smallest trust-region radius before the solver stops.
+    pub min_trust_radius: f64,
+    /// A step is accepted when actual/predicted decrease exceeds this.
+    pub accept_ratio: f64,
+    /// Wall-time limit of one planner step in milliseconds (0: none).
+    pub time_limit_ms: f64,
+    /// Rounds of slope continuation (each multiplies the slope by `continuation_factor`) while
+    /// the plan's smooth availability disagrees with exact visibility (0: off).
+    pub continuation_rounds: usize,
+    /// Slope multiplier per continuation round.
+    pub continuation_factor: f64,
+}
+
+impl Default for PlannerSettings {
+    fn default() -> Self {
+        Self {
+            horizon: 2,
+            alpha: 1e6,
+            beta: 1e2,
+            gamma: 1.0,
+            d_max: 0.5,
+            target_block: TargetBlock::Full,
+            prune_delta: 1e-4,
+            max_iterations: 20,
+            gradient_tolerance: 1e-4,
+            decrease_tolerance: 1e-9,
+            trust_radius: 0.5,
+            min_trust_radius: 1e-6,
+            accept_ratio: 0.1,
+            time_limit_ms: 0.0,
+            continuation_rounds: 0,
+            continuation_factor: 3.0,
+        }
+    }
+}
+
+/// `[baselines]`: parameters of the baselines of SPEC 7.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BaselineSettings {
+    /// Number of control sequences drawn by random sampling per step (0: calibrate to the
+    /// optimizer's step time).
+    pub random_samples: usize,
+    /// Number of lattice samples per step (0: calibrate to the optimizer's step time).
+    pub lattice_samples: usize,
+    /// Number of directions of the lattice on the sphere of radius u_max.
+    pub lattice_directions: usize,
+    /// Altitude of the top level of the level-based method, metres.
+    pub level_top_altitude: f64,
+    /// Altitude difference between adjacent levels, metres.
+    pub level_spacing: f64,
+    /// Minimum number of time steps a topology switch takes.
+    pub level_switch_steps: usize,
+}
+
+impl Default for BaselineSettings {
+    fn default() -> Self {
+        Self {
+            random_samples: 0,
+            lattice_samples: 0,
+            lattice_directions: 26,
+            level_top_altitude: 3.0,
+            level_spacing: 1.0,
+            level_switch_steps: 3,
+        }
+    }
+}
+
+/// Which true target trajectory is followed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrajectoryKind {
+    /// Two circles joined by two crossing straights, looped.
+    FigureEight,
+    /// Archimedean spiral out and back in.
+    Spiral,
+    /// Fixed-length steps in uniformly random headings.
+    RandomWalk,
+    /// Read from `trajectory.csv` (columns t, x, y).
+    Csv,
+}
+
+/// `[trajectory]`: the target's true motion (SPEC 8).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrajectorySettings {
+    /// Which trajectory.
+    pub kind: TrajectoryKind,
+    /// Speed along the figure eight and the spiral, m/s.
+    pub speed: f64,
+    /// Radius of the figure eight's circles, metres.
+    pub figure_eight_radius: f64,
+    /// Number of turns of the spiral.
+    pub spiral_turns: f64,
+    /// Outer radius of the spiral, metres.
+    pub spiral_radius: f64,
+    /// Step length of the random walk, metres per time step.
+    pub random_walk_step: f64,
+    /// CSV file with columns `t,x,y` (for `kind = "csv"`).
+    pub csv: Option<std::path::PathBuf>,
+}
+
+impl Default for TrajectorySettings {
+    fn default() -> Self {
+        Self {
+            kind: TrajectoryKind::FigureEight,
+            speed: 0.3,
+            figure_eight_radius: 0.5,
+            spiral_turns: 3.0,
+            spiral_radius: 0.8,
+            random_walk_step: 0.03,
+            csv: None,
+        }
+    }
+}
+
+/// `[simulation]`: episode length and seed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimulationSettings {
+    /// Number of time steps of an episode.
+    pub steps: usize,
+    /// Seed of every random draw of the episode.
+    pub seed: u64,
+}
+
+impl Default for SimulationSettings {
+    fn default() -> Self {
+        Self {
+            steps: 400,
+            seed: 0,
+        }
+    }
+}
+
+impl Scenario {
+    /// Parses a TOML scenario and validates it. `source_name` (a file name) is used in errors.
+    pub fn from_toml_str(text: &str, source_name: Option<&str>) -> Result<Self, SettingsError> {
+        let scenario: Scenario = toml::from_str(text).map_err(|e| SettingsError::Parse {
+            source_name: source_name.map(str::to_owned),
+            message: e.to_string(),
+        })?;
+        scenario.validated()
+    }
+
+    /// Reads, parses and validates a TOML scenario file.
+    pub fn from_file(path: &std::path::Path) -> Result<Self, SettingsError> {
+        let text = std::fs::read_to_string(path).map_err(|e| SettingsError::Parse {
+            source_name: Some(path.display().to_string()),
+            message: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, Some(&path.display().to_string()))
+    }
+
+    /// The scenario as a TOML document (every value, defaults included).
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string_pretty(self).expect("a scenario always serialises to TOML")
+    }
+
+    /// Validates and normalises (body polygon stored counter-clockwise).
+    pub fn validated(mut self) -> Result<Self, SettingsError> {
+        self.validate()?;
+        self.quadrotor.body = crate::geometry::ConvexPolygon::new(
+            self.quadrotor
+                .body
+                .iter()
+                .map(|v| nalgebra::Vector2::new(v[0], v[1]))
+                .collect(),
+        )
+        .map_err(|reason| {
+            SettingsError::invalid(
+                "quadrotor.body",
+                format!("{:?}", self.quadrotor.body),
+                reason,
+            )
+        })?
+        .vertices()
+        .iter()
+        .map(|v| [v.x, v.y])
+        .collect();
+        Ok(self)
+    }
+
+    /// Checks every value; the error names the first offending field.
+    pub fn validate(&self) -> Result<(), SettingsError> {
+        let pos = |field: &str, v: f64| check(field, v, v > 0.0, "must be a finite number > 0");
+        let nonneg =
+            |field: &str, v: f64| check(field, v, v >= 0.0, "must be a finite number >= 0");
+
+        pos("world.dt", self.world.dt)?;
+        for (i, c) in self.cameras.iter().enumerate() {
+            for (a, v) in c.position.iter().enumerate() {
+                check(
+                    &format!("cameras[{i}].position[{a}]"),
+                    *v,
+                    true,
+                    "must be finite",
+                )?;
+            }
+        }
+        let s = &self.sensor;
+        check(
+            "sensor.fov_x_deg",
+            s.fov_x_deg,
+            s.fov_x_deg > 0.0 && s.fov_x_deg < 180.0,
+            "must lie in (0, 180)",
+        )?;
+        check(
+            "sensor.fov_y_deg",
+            s.fov_y_deg,
+            s.fov_y_deg > 0.0 && s.fov_y_deg < 180.0,
+            "must lie in (0, 180)",
+        )?;
+        nonneg("sensor.near", s.near)?;
+        check(
+            "sensor.far",
+            s.far,
+            s.far > s.near,
+            "must be finite and greater than sensor.near",
+        )?;
+        pos("sensor.sigma0", s.sigma0)?;
+        nonneg("sensor.noise_k", s.noise_k)?;
+
+        let q = &self.quadrotor;
+        for (i, v) in q.body.iter().enumerate() {
+            for (a, x) in v.iter().enumerate() {
+                check(
+                    &format!("quadrotor.body[{i}][{a}]"),
+                    *x,
+                    true,
+                    "must be finite",
+                )?;
+            }
+        }
+        crate::geometry::ConvexPolygon::new(
+            q.body
+                .iter()
+                .map(|v| nalgebra::Vector2::new(v[0], v[1]))
+                .collect(),
+        )
+        .map_err(|reason| {
+            SettingsError::invalid("quadrotor.body", format!("{:?}", q.body), reason)
+        })?;
+        nonneg("quadrotor.body_height", q.body_height)?;
+        pos("quadrotor.u_max", q.u_max)?;
+        nonneg("quadrotor.sigma_v", q.sigma_v)?;
+
+        let t = &self.team;
+        if t.count == 0 {
+            return Err(SettingsError::invalid(
+                "team.count",
+                0,
+                "must be at least 1",
+            ));
+        }
+        for (f, v) in [
+            ("team.altitude_low", t.altitude_low),
+            ("team.altitude_high", t.altitude_high),
+            ("team.altitude_single", t.altitude_single),
+        ] {
+            check(f, v, true, "must be finite")?;
+        }
+        nonneg("team.radius", t.radius)?;
+        pos("team.position_std", t.position_std)?;
+        if let Some(p) = &t.positions {
+            if p.len() != t.count {
+                return Err(SettingsError::invalid(
+                    "team.positions",
+                    format!("{} entries", p.len()),
+                    format!("must have team.count = {} entries", t.count),
+                ));
+            }
+            for (i, v) in p.iter().enumerate() {
+                for (a, x) in v.iter().enumerate() {
+                    check(
+                        &format!("team.positions[{i}][{a}]"),
+                        *x,
+                        true,
+                        "must be finite",
+                    )?;
+                }
+            }
+        }
+
+        nonneg("target.sigma_a", self.target.sigma_a)?;
+        pos("target.position_std", self.target.position_std)?;
+        pos("target.velocity_std", self.target.velocity_std)?;
+        pos("visibility.slope", self.visibility.slope)?;
+
+        let p = &self.planner;
+        if p.horizon == 0 {
+            return Err(SettingsError::invalid(
+                "planner.horizon",
+                0,
+                "must be at least 1",
+            ));
+        }
+        nonneg("planner.alpha", p.alpha)?;
+        nonneg("planner.beta", p.beta)?;
+        nonneg("planner.gamma", p.gamma)?;
+        nonneg("planner.d_max", p.d_max)?;
+        check(
+            "planner.prune_delta",
+            p.prune_delta,
+            (0.0..0.5).contains(&p.prune_delta),
+            "must lie in [0, 0.5)",
+        )?;
+        if p.max_iterations == 0 {
+            return Err(SettingsError::invalid(
+                "planner.max_iterations",
+                0,
+                "must be at least 1",
+            ));
+        }
+        nonneg("planner.gradient_tolerance", p.gradient_tolerance)?;
+        nonneg("planner.decrease_tolerance", p.decrease_tolerance)?;
+        pos("planner.trust_radius", p.trust_radius)?;
+        check(
+            "planner.min_trust_radius",
+            p.min_trust_radius,
+            p.min_trust_radius > 0.0 && p.min_trust_radius <= p.trust_radius,
+            "must be > 0 and <= planner.trust_radius",
+        )?;
+        check(
+            "planner.accept_ratio",
+            p.accept_ratio,
+            (0.0..1.0).contains(&p.accept_ratio),
+            "must lie in [0, 1)",
+        )?;
+        nonneg("planner.time_limit_ms", p.time_limit_ms)?;
+        check(
+            "planner.continuation_factor",
+            p.continuation_factor,
+            p.continuation_factor > 1.0,
+            "must be finite and > 1",
+        )?;
+
+        let b = &self.baselines;
+        if b.lattice_directions < 2 {
+            return Err(SettingsError::invalid(
+                "baselines.lattice_directions",
+                b.lattice_directions,
+                "must be at least 2",
+            ));
+        }
+        check(
+            "baselines.level_top_altitude",
+            b.level_top_altitude,
+            true,
+            "must be finite",
+        )?;
+        pos("baselines.level_spacing", b.level_spacing)?;
+        if b.level_switch_steps == 0 {
+            return Err(SettingsError::invalid(
+                "baselines.level_switch_steps",
+                0,
+                "must be at least 1",
+            ));
+        }
+
+        let tr = &self.trajectory;
+        pos("trajectory.speed", tr.speed)?;
+        pos("trajectory.figure_eight_radius", tr.figure_eight_radius)?;
+        pos("trajectory.spiral_turns", tr.spiral_turns)?;
+        pos("trajectory.spiral_radius", tr.spiral_radius)?;
+        pos("trajectory.random_walk_step", tr.random_walk_step)?;
+        if tr.kind == TrajectoryKind::Csv && tr.csv.is_none() {
+            return Err(SettingsError::invalid(
+                "trajectory.csv",
+                "none",
+                "must name a file when trajectory.kind = \"csv\"",
+            ));
+        }
+        if self.simulation.steps == 0 {
+            return Err(SettingsError::invalid(
+                "simulation.steps",
+                0,
+                "must be at least 1",
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn check(field: &str, v: f64, ok: bool, reason: &str) -> Result<(), SettingsError> {
+    if v.is_finite() && ok {
+        Ok(())
+    } else {
+        Err(SettingsError::invalid(field, v, reason))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_round_trip_through_toml() {
+        let s = Scenario::default();
+        s.validate().unwrap();
+        let text = s.to_toml_string();
+        let back = Scenario::from_toml_str(&text, None).unwrap();
+        assert_eq!(s, back);
+    }
+
+    #[test]
+    fn spec_defaults() {
+        let s = Scenario::default();
+        assert_eq!(s.world.dt, 0.1);
+        assert_eq!(s.cameras[0].position, [0.0, 0.0, 4.0]);
+        assert_eq!((s.sensor.near, s.sensor.far), (0.3, 3.0));
+        assert_eq!(
+            (s.planner.alpha, s.planner.beta, s.planner.gamma),
+            (1e6, 1e2, 1.0)
+        );
+        assert_eq!(s.visibility.slope, 20.0);
+    }
+
+    #[test]
+    fn partial_file_keeps_other_defaults() {
+        let s = Scenario::from_toml_str("[team]\ncount = 5\n[sensor]\nfar = 2.5\n", None).unwrap();
+        assert_eq!(s.team.count, 5);
+        assert_eq!(s.sensor.far, 2.5);
+        assert_eq!(s.sensor.near, 0.3);
+    }
+
+    #[test]
+    fn bad_values_name_the_field() {
+        let cases = [
+            ("[sensor]\nfov_x_deg = -3.0\n", "sensor.fov_x_deg"),
+            ("[sensor]\nfar = 0.1\n", "sensor.far"),
+            ("[world]\ndt = nan\n", "world.dt"),
+            ("[team]\ncount = 0\n", "team.count"),
+            (
+                "[quadrotor]\nbody = [[0.0, 0.0], [1.0, 0.0]]\n",
+                "quadrotor.body",
+            ),
+            (
+                "[quadrotor]\nbody = [[0,0],[2,0],[1,0.1],[2,2],[0,2]]\n",
+                "quadrotor.body",
+            ),
+            (
+                "[team]\ncount = 2\npositions = [[0.0, 0.0, 1.0]]\n",
+                "team.positions",
+            ),
+            ("[planner]\nhorizon = 0\n", "planner.horizon"),
+        ];
+        for (text, field) in cases {
+            let err = Scenario::from_toml_str(text, None).unwrap_err();
+            assert!(
+                matches!(&err, SettingsError::Invalid { field: f, .. } if f == field),
+                "{text}: {err}"
+            );
+        }
+    }
+
+    #[test]
+    fn unknown_and_mistyped_fields_are_parse_errors() {
+        for text in [
+            "[sensor]\nfov = 3.0\n",
+            "[bogus]\n",
+            "[team]\ncount = \"three\"\n",
+            "not toml [",
+        ] {
+            let err = Scenario::from_toml_str(text, Some("x.toml")).unwrap_err();
+            assert!(matches!(err, SettingsError::Parse { .. }), "{text}: {err}");
+            assert!(err.to_string().contains("x.toml"));
+        }
+    }
+
+    #[test]
+    fn clockwise_body_is_stored_counter_clockwise() {
+        let s = Scenario::from_toml_str("[quadrotor]\nbody = [[0,0],[0,1],[1,1],[1,0]]\n", None)
+            .unwrap();
+        let b = &s.quadrotor.body;
+        let area2: f64 = (0..b.len())
+            .map(|i| {
+                let (p, q) = (b[i], b[(i + 1) % b.len()]);
+                p[0] * q[1] - q[0] * p[1]
+            })
+            .sum();
+        assert!(area2 > 0.0);
+    }
+
+    #[test]
+    fn spec9_initial_layout() {
+        let t = TeamSettings::default();
+        let p = t.initial_positions();
+        assert_eq!(p.len(), 3);
+        assert!(
+            (p[0][2] - 1.0).abs() < 1e-12
+                && (p[1][2] - 2.0).abs() < 1e-12
+                && (p[2][2] - 3.0).abs() < 1e-12
+        );
+        assert!((p[0][0] - 0.3).abs() < 1e-12 && p[0][1].abs() < 1e-12);
+        let one = TeamSettings {
+            count: 1,
+            ..TeamSettings::default()
+        }
+        .initial_positions();
+        assert_eq!(one[0][2], 3.0);
+    }
+}
