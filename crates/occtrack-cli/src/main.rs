@@ -35,8 +35,7 @@ enum Command {
 fn load_scenario(path: Option<&Path>) -> Result<Scenario> {
     match path {
         None => Ok(Scenario::default()),
-        Some(p) => Scenario::from_file(p)
-            .with_context(|| format!("scenario file {} is not usable", p.display())),
+        Some(p) => Scenario::from_file(p).with_context(|| format!("scenario file {} is not usable", p.display())),
     }
 }
 
@@ -47,8 +46,8 @@ fn main() -> Result<()> {
             let scenario = load_scenario(config.as_deref())?;
             let text = std::fs::read_to_string(&scene)
                 .with_context(|| format!("cannot read scene file {}", scene.display()))?;
-            let scene_value = Scene::from_json_str(&text)
-                .with_context(|| format!("scene file {} is not usable", scene.display()))?;
+            let scene_value =
+                Scene::from_json_str(&text).with_context(|| format!("scene file {} is not usable", scene.display()))?;
             let report = visibility_report(&scenario, &scene_value);
             println!("{}", serde_json::to_string_pretty(&report)?);
         }

@@ -30,16 +30,8 @@ pub enum SettingsError {
 
 impl SettingsError {
     /// Convenience constructor for [`SettingsError::Invalid`].
-    pub fn invalid(
-        field: impl Into<String>,
-        value: impl std::fmt::Display,
-        reason: impl Into<String>,
-    ) -> Self {
-        Self::Invalid {
-            field: field.into(),
-            value: value.to_string(),
-            reason: reason.into(),
-        }
+    pub fn invalid(field: impl Into<String>, value: impl std::fmt::Display, reason: impl Into<String>) -> Self {
+        Self::Invalid { field: field.into(), value: value.to_string(), reason: reason.into() }
     }
 }
 

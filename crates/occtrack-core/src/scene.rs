@@ -26,24 +26,17 @@ pub struct Scene {
 impl Scene {
     /// Parses and validates a JSON scene.
     pub fn from_json_str(text: &str) -> Result<Self, SceneError> {
-        let scene: Scene =
-            serde_json::from_str(text).map_err(|e| SceneError::Parse(e.to_string()))?;
+        let scene: Scene = serde_json::from_str(text).map_err(|e| SceneError::Parse(e.to_string()))?;
         for (i, q) in scene.quadrotors.iter().enumerate() {
             for (a, v) in q.iter().enumerate() {
                 if !v.is_finite() {
-                    return Err(SceneError::NotFinite {
-                        field: format!("quadrotors[{i}][{a}]"),
-                        value: *v,
-                    });
+                    return Err(SceneError::NotFinite { field: format!("quadrotors[{i}][{a}]"), value: *v });
                 }
             }
         }
         for (a, v) in scene.target.iter().enumerate() {
             if !v.is_finite() {
-                return Err(SceneError::NotFinite {
-                    field: format!("target[{a}]"),
-                    value: *v,
-                });
+                return Err(SceneError::NotFinite { field: format!("target[{a}]"), value: *v });
             }
         }
         Ok(scene)

@@ -95,9 +95,7 @@ pub struct FixedCameraSettings {
 
 impl Default for FixedCameraSettings {
     fn default() -> Self {
-        Self {
-            position: [0.0, 0.0, 4.0],
-        }
+        Self { position: [0.0, 0.0, 4.0] }
     }
 }
 
@@ -122,14 +120,7 @@ pub struct SensorSettings {
 
 impl Default for SensorSettings {
     fn default() -> Self {
-        Self {
-            fov_x_deg: 50.0,
-            fov_y_deg: 40.0,
-            near: 0.3,
-            far: 3.0,
-            sigma0: 0.02,
-            noise_k: 5.0,
-        }
+        Self { fov_x_deg: 50.0, fov_y_deg: 40.0, near: 0.3, far: 3.0, sigma0: 0.02, noise_k: 5.0 }
     }
 }
 
@@ -152,12 +143,7 @@ pub struct QuadrotorSettings {
 impl Default for QuadrotorSettings {
     fn default() -> Self {
         let h = 0.15;
-        Self {
-            body: vec![[-h, -h], [h, -h], [h, h], [-h, h]],
-            body_height: 0.05,
-            u_max: 1.0,
-            sigma_v: 0.1,
-        }
+        Self { body: vec![[-h, -h], [h, -h], [h, h], [-h, h]], body_height: 0.05, u_max: 1.0, sigma_v: 0.1 }
     }
 }
 
@@ -208,8 +194,7 @@ impl TeamSettings {
                 let z = if n == 1 {
                     self.altitude_single
                 } else {
-                    self.altitude_low
-                        + (self.altitude_high - self.altitude_low) * i as f64 / (n - 1) as f64
+                    self.altitude_low + (self.altitude_high - self.altitude_low) * i as f64 / (n - 1) as f64
                 };
                 let a = 2.0 * std::f64::consts::PI * i as f64 / n as f64;
                 [self.radius * a.cos(), self.radius * a.sin(), z]
@@ -232,11 +217,7 @@ pub struct TargetSettings {
 
 impl Default for TargetSettings {
     fn default() -> Self {
-        Self {
-            sigma_a: 1.0,
-            position_std: 0.05,
-            velocity_std: 0.1,
-        }
+        Self { sigma_a: 1.0, position_std: 0.05, velocity_std: 0.1 }
     }
 }
 
@@ -419,10 +400,7 @@ pub struct SimulationSettings {
 
 impl Default for SimulationSettings {
     fn default() -> Self {
-        Self {
-            steps: 400,
-            seed: 0,
-        }
+        Self { steps: 400, seed: 0 }
     }
 }
 
@@ -454,19 +432,9 @@ impl Scenario {
     pub fn validated(mut self) -> Result<Self, SettingsError> {
         self.validate()?;
         self.quadrotor.body = crate::geometry::ConvexPolygon::new(
-            self.quadrotor
-                .body
-                .iter()
-                .map(|v| nalgebra::Vector2::new(v[0], v[1]))
-                .collect(),
+            self.quadrotor.body.iter().map(|v| nalgebra::Vector2::new(v[0], v[1])).collect(),
         )
-        .map_err(|reason| {
-            SettingsError::invalid(
-                "quadrotor.body",
-                format!("{:?}", self.quadrotor.body),
-                reason,
-            )
-        })?
+        .map_err(|reason| SettingsError::invalid("quadrotor.body", format!("{:?}", self.quadrotor.body), reason))?
         .vertices()
         .iter()
         .map(|v| [v.x, v.y])
@@ -477,74 +445,37 @@ impl Scenario {
     /// Checks every value; the error names the first offending field.
     pub fn validate(&self) -> Result<(), SettingsError> {
         let pos = |field: &str, v: f64| check(field, v, v > 0.0, "must be a finite number > 0");
-        let nonneg =
-            |field: &str, v: f64| check(field, v, v >= 0.0, "must be a finite number >= 0");
+        let nonneg = |field: &str, v: f64| check(field, v, v >= 0.0, "must be a finite number >= 0");
 
         pos("world.dt", self.world.dt)?;
         for (i, c) in self.cameras.iter().enumerate() {
             for (a, v) in c.position.iter().enumerate() {
-                check(
-                    &format!("cameras[{i}].position[{a}]"),
-                    *v,
-                    true,
-                    "must be finite",
-                )?;
+                check(&format!("cameras[{i}].position[{a}]"), *v, true, "must be finite")?;
             }
         }
         let s = &self.sensor;
-        check(
-            "sensor.fov_x_deg",
-            s.fov_x_deg,
-            s.fov_x_deg > 0.0 && s.fov_x_deg < 180.0,
-            "must lie in (0, 180)",
-        )?;
-        check(
-            "sensor.fov_y_deg",
-            s.fov_y_deg,
-            s.fov_y_deg > 0.0 && s.fov_y_deg < 180.0,
-            "must lie in (0, 180)",
-        )?;
+        check("sensor.fov_x_deg", s.fov_x_deg, s.fov_x_deg > 0.0 && s.fov_x_deg < 180.0, "must lie in (0, 180)")?;
+        check("sensor.fov_y_deg", s.fov_y_deg, s.fov_y_deg > 0.0 && s.fov_y_deg < 180.0, "must lie in (0, 180)")?;
         nonneg("sensor.near", s.near)?;
-        check(
-            "sensor.far",
-            s.far,
-            s.far > s.near,
-            "must be finite and greater than sensor.near",
-        )?;
+        check("sensor.far", s.far, s.far > s.near, "must be finite and greater than sensor.near")?;
         pos("sensor.sigma0", s.sigma0)?;
         nonneg("sensor.noise_k", s.noise_k)?;
 
         let q = &self.quadrotor;
         for (i, v) in q.body.iter().enumerate() {
             for (a, x) in v.iter().enumerate() {
-                check(
-                    &format!("quadrotor.body[{i}][{a}]"),
-                    *x,
-                    true,
-                    "must be finite",
-                )?;
+                check(&format!("quadrotor.body[{i}][{a}]"), *x, true, "must be finite")?;
             }
         }
-        crate::geometry::ConvexPolygon::new(
-            q.body
-                .iter()
-                .map(|v| nalgebra::Vector2::new(v[0], v[1]))
-                .collect(),
-        )
-        .map_err(|reason| {
-            SettingsError::invalid("quadrotor.body", format!("{:?}", q.body), reason)
-        })?;
+        crate::geometry::ConvexPolygon::new(q.body.iter().map(|v| nalgebra::Vector2::new(v[0], v[1])).collect())
+            .map_err(|reason| SettingsError::invalid("quadrotor.body", format!("{:?}", q.body), reason))?;
         nonneg("quadrotor.body_height", q.body_height)?;
         pos("quadrotor.u_max", q.u_max)?;
         nonneg("quadrotor.sigma_v", q.sigma_v)?;
 
         let t = &self.team;
         if t.count == 0 {
-            return Err(SettingsError::invalid(
-                "team.count",
-                0,
-                "must be at least 1",
-            ));
+            return Err(SettingsError::invalid("team.count", 0, "must be at least 1"));
         }
         for (f, v) in [
             ("team.altitude_low", t.altitude_low),
@@ -565,12 +496,7 @@ impl Scenario {
             }
             for (i, v) in p.iter().enumerate() {
                 for (a, x) in v.iter().enumerate() {
-                    check(
-                        &format!("team.positions[{i}][{a}]"),
-                        *x,
-                        true,
-                        "must be finite",
-                    )?;
+                    check(&format!("team.positions[{i}][{a}]"), *x, true, "must be finite")?;
                 }
             }
         }
@@ -582,28 +508,15 @@ impl Scenario {
 
         let p = &self.planner;
         if p.horizon == 0 {
-            return Err(SettingsError::invalid(
-                "planner.horizon",
-                0,
-                "must be at least 1",
-            ));
+            return Err(SettingsError::invalid("planner.horizon", 0, "must be at least 1"));
         }
         nonneg("planner.alpha", p.alpha)?;
         nonneg("planner.beta", p.beta)?;
         nonneg("planner.gamma", p.gamma)?;
         nonneg("planner.d_max", p.d_max)?;
-        check(
-            "planner.prune_delta",
-            p.prune_delta,
-            (0.0..0.5).contains(&p.prune_delta),
-            "must lie in [0, 0.5)",
-        )?;
+        check("planner.prune_delta", p.prune_delta, (0.0..0.5).contains(&p.prune_delta), "must lie in [0, 0.5)")?;
         if p.max_iterations == 0 {
-            return Err(SettingsError::invalid(
-                "planner.max_iterations",
-                0,
-                "must be at least 1",
-            ));
+            return Err(SettingsError::invalid("planner.max_iterations", 0, "must be at least 1"));
         }
         nonneg("planner.gradient_tolerance", p.gradient_tolerance)?;
         nonneg("planner.decrease_tolerance", p.decrease_tolerance)?;
@@ -614,12 +527,7 @@ impl Scenario {
             p.min_trust_radius > 0.0 && p.min_trust_radius <= p.trust_radius,
             "must be > 0 and <= planner.trust_radius",
         )?;
-        check(
-            "planner.accept_ratio",
-            p.accept_ratio,
-            (0.0..1.0).contains(&p.accept_ratio),
-            "must lie in [0, 1)",
-        )?;
+        check("planner.accept_ratio", p.accept_ratio, (0.0..1.0).contains(&p.accept_ratio), "must lie in [0, 1)")?;
         nonneg("planner.time_limit_ms", p.time_limit_ms)?;
         check(
             "planner.continuation_factor",
@@ -636,19 +544,10 @@ impl Scenario {
                 "must be at least 2",
             ));
         }
-        check(
-            "baselines.level_top_altitude",
-            b.level_top_altitude,
-            true,
-            "must be finite",
-        )?;
+        check("baselines.level_top_altitude", b.level_top_altitude, true, "must be finite")?;
         pos("baselines.level_spacing", b.level_spacing)?;
         if b.level_switch_steps == 0 {
-            return Err(SettingsError::invalid(
-                "baselines.level_switch_steps",
-                0,
-                "must be at least 1",
-            ));
+            return Err(SettingsError::invalid("baselines.level_switch_steps", 0, "must be at least 1"));
         }
 
         let tr = &self.trajectory;
@@ -665,22 +564,14 @@ impl Scenario {
             ));
         }
         if self.simulation.steps == 0 {
-            return Err(SettingsError::invalid(
-                "simulation.steps",
-                0,
-                "must be at least 1",
-            ));
+            return Err(SettingsError::invalid("simulation.steps", 0, "must be at least 1"));
         }
         Ok(())
     }
 }
 
 fn check(field: &str, v: f64, ok: bool, reason: &str) -> Result<(), SettingsError> {
-    if v.is_finite() && ok {
-        Ok(())
-    } else {
-        Err(SettingsError::invalid(field, v, reason))
-    }
+    if v.is_finite() && ok { Ok(()) } else { Err(SettingsError::invalid(field, v, reason)) }
 }
 
 #[cfg(test)]
@@ -702,10 +593,7 @@ mod tests {
         assert_eq!(s.world.dt, 0.1);
         assert_eq!(s.cameras[0].position, [0.0, 0.0, 4.0]);
         assert_eq!((s.sensor.near, s.sensor.far), (0.3, 3.0));
-        assert_eq!(
-            (s.planner.alpha, s.planner.beta, s.planner.gamma),
-            (1e6, 1e2, 1.0)
-        );
+        assert_eq!((s.planner.alpha, s.planner.beta, s.planner.gamma), (1e6, 1e2, 1.0));
         assert_eq!(s.visibility.slope, 20.0);
     }
 
@@ -724,37 +612,20 @@ mod tests {
             ("[sensor]\nfar = 0.1\n", "sensor.far"),
             ("[world]\ndt = nan\n", "world.dt"),
             ("[team]\ncount = 0\n", "team.count"),
-            (
-                "[quadrotor]\nbody = [[0.0, 0.0], [1.0, 0.0]]\n",
-                "quadrotor.body",
-            ),
-            (
-                "[quadrotor]\nbody = [[0,0],[2,0],[1,0.1],[2,2],[0,2]]\n",
-                "quadrotor.body",
-            ),
-            (
-                "[team]\ncount = 2\npositions = [[0.0, 0.0, 1.0]]\n",
-                "team.positions",
-            ),
+            ("[quadrotor]\nbody = [[0.0, 0.0], [1.0, 0.0]]\n", "quadrotor.body"),
+            ("[quadrotor]\nbody = [[0,0],[2,0],[1,0.1],[2,2],[0,2]]\n", "quadrotor.body"),
+            ("[team]\ncount = 2\npositions = [[0.0, 0.0, 1.0]]\n", "team.positions"),
             ("[planner]\nhorizon = 0\n", "planner.horizon"),
         ];
         for (text, field) in cases {
             let err = Scenario::from_toml_str(text, None).unwrap_err();
-            assert!(
-                matches!(&err, SettingsError::Invalid { field: f, .. } if f == field),
-                "{text}: {err}"
-            );
+            assert!(matches!(&err, SettingsError::Invalid { field: f, .. } if f == field), "{text}: {err}");
         }
     }
 
     #[test]
     fn unknown_and_mistyped_fields_are_parse_errors() {
-        for text in [
-            "[sensor]\nfov = 3.0\n",
-            "[bogus]\n",
-            "[team]\ncount = \"three\"\n",
-            "not toml [",
-        ] {
+        for text in ["[sensor]\nfov = 3.0\n", "[bogus]\n", "[team]\ncount = \"three\"\n", "not toml ["] {
             let err = Scenario::from_toml_str(text, Some("x.toml")).unwrap_err();
             assert!(matches!(err, SettingsError::Parse { .. }), "{text}: {err}");
             assert!(err.to_string().contains("x.toml"));
@@ -763,8 +634,7 @@ mod tests {
 
     #[test]
     fn clockwise_body_is_stored_counter_clockwise() {
-        let s = Scenario::from_toml_str("[quadrotor]\nbody = [[0,0],[0,1],[1,1],[1,0]]\n", None)
-            .unwrap();
+        let s = Scenario::from_toml_str("[quadrotor]\nbody = [[0,0],[0,1],[1,1],[1,0]]\n", None).unwrap();
         let b = &s.quadrotor.body;
         let area2: f64 = (0..b.len())
             .map(|i| {
@@ -780,17 +650,9 @@ mod tests {
         let t = TeamSettings::default();
         let p = t.initial_positions();
         assert_eq!(p.len(), 3);
-        assert!(
-            (p[0][2] - 1.0).abs() < 1e-12
-                && (p[1][2] - 2.0).abs() < 1e-12
-                && (p[2][2] - 3.0).abs() < 1e-12
-        );
+        assert!((p[0][2] - 1.0).abs() < 1e-12 && (p[1][2] - 2.0).abs() < 1e-12 && (p[2][2] - 3.0).abs() < 1e-12);
         assert!((p[0][0] - 0.3).abs() < 1e-12 && p[0][1].abs() < 1e-12);
-        let one = TeamSettings {
-            count: 1,
-            ..TeamSettings::default()
-        }
-        .initial_positions();
+        let one = TeamSettings { count: 1, ..TeamSettings::default() }.initial_positions();
         assert_eq!(one[0][2], 3.0);
     }
 }

@@ -5,34 +5,19 @@
 use nalgebra::{Vector2, Vector3};
 use occtrack_core::geometry::polygon::convex_signed_distance;
 use occtrack_core::geometry::{
-    ConvexPolygon, FeatureKind, Frustum, NO_OCCLUDER, OcclusionMode, Query, SdPath, SignedDistance,
-    Visibility,
+    ConvexPolygon, FeatureKind, Frustum, NO_OCCLUDER, OcclusionMode, Query, SdPath, SignedDistance, Visibility,
 };
 use occtrack_core::settings::SensorSettings;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn vis() -> Visibility {
-    Visibility::new(
-        Frustum::from_settings(&SensorSettings::default()),
-        ConvexPolygon::square(0.3),
-    )
+    Visibility::new(Frustum::from_settings(&SensorSettings::default()), ConvexPolygon::square(0.3))
 }
 
-fn sd(
-    v: &mut Visibility,
-    cam: [f64; 3],
-    obs: [f64; 3],
-    bodies: &[[f64; 3]],
-    skip: [usize; 2],
-) -> SignedDistance {
+fn sd(v: &mut Visibility, cam: [f64; 3], obs: [f64; 3], bodies: &[[f64; 3]], skip: [usize; 2]) -> SignedDistance {
     let bodies: Vec<Vector3<f64>> = bodies.iter().map(|b| Vector3::from(*b)).collect();
-    let q = Query {
-        camera: cam.into(),
-        observed: obs.into(),
-        bodies: &bodies,
-        skip,
-    };
+    let q = Query { camera: cam.into(), observed: obs.into(), bodies: &bodies, skip };
     v.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY)
 }
 
@@ -53,11 +38,7 @@ fn close(a: f64, b: f64, what: &str) {
 fn point_on_axis_without_bodies() {
     let mut v = vis();
     // d = 2: the nearest footprint edge is the y one at 2·tan 20°; depth term −1.
-    close(
-        sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 2.0], &[], NONE).value,
-        -2.0 * ty(),
-        "d = 2",
-    );
+    close(sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 2.0], &[], NONE).value, -2.0 * ty(), "d = 2");
     // d = 2.5: the far plane is nearer (−0.5) than the footprint edge (−0.91).
     let r = sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 1.5], &[], NONE);
     close(r.value, -0.5, "d = 2.5");
@@ -69,77 +50,16 @@ fn point_on_axis_behind_a_body() {
     let mut v = vis();
     // Body at z = 3 between camera (z = 4) and point (z = 1.5): shadow scale 2.5/1, half-width
     // 0.375 centred on the axis: the point must move 0.375 to be visible.
-    close(
-        sd(
-            &mut v,
-            [0.0, 0.0, 4.0],
-            [0.0, 0.0, 1.5],
-            &[[0.0, 0.0, 3.0]],
-            NONE,
-        )
-        .value,
-        0.375,
-        "centred",
-    );
+    close(sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 1.5], &[[0.0, 0.0, 3.0]], NONE).value, 0.375, "centred");
     // Body shifted by 0.1: shadow x-range [−0.125, 0.625], nearest visible x = −0.125.
-    close(
-        sd(
-            &mut v,
-            [0.0, 0.0, 4.0],
-            [0.0, 0.0, 1.5],
-            &[[0.1, 0.0, 3.0]],
-            NONE,
-        )
-        .value,
-        0.125,
-        "shifted",
-    );
+    close(sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 1.5], &[[0.1, 0.0, 3.0]], NONE).value, 0.125, "shifted");
     // The same body does not occlude when it is the observer's or the observed one's.
-    let r = sd(
-        &mut v,
-        [0.0, 0.0, 4.0],
-        [0.0, 0.0, 1.5],
-        &[[0.0, 0.0, 3.0]],
-        [0, NO_OCCLUDER],
-    );
+    let r = sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 1.5], &[[0.0, 0.0, 3.0]], [0, NO_OCCLUDER]);
     close(r.value, -0.5, "own body skipped");
     // Bodies level with the point or level with / above the camera do not occlude.
-    close(
-        sd(
-            &mut v,
-            [0.0, 0.0, 4.0],
-            [0.0, 0.0, 1.5],
-            &[[0.0, 0.0, 1.5]],
-            NONE,
-        )
-        .value,
-        -0.5,
-        "level with point",
-    );
-    close(
-        sd(
-            &mut v,
-            [0.0, 0.0, 4.0],
-            [0.0, 0.0, 1.5],
-            &[[0.0, 0.0, 4.0]],
-            NONE,
-        )
-        .value,
-        -0.5,
-        "level with camera",
-    );
-    close(
-        sd(
-            &mut v,
-            [0.0, 0.0, 4.0],
-            [0.0, 0.0, 1.5],
-            &[[0.0, 0.0, 1.0]],
-            NONE,
-        )
-        .value,
-        -0.5,
-        "below point",
-    );
+    close(sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 1.5], &[[0.0, 0.0, 1.5]], NONE).value, -0.5, "level with point");
+    close(sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 1.5], &[[0.0, 0.0, 4.0]], NONE).value, -0.5, "level with camera");
+    close(sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 1.5], &[[0.0, 0.0, 1.0]], NONE).value, -0.5, "below point");
 }
 
 #[test]
@@ -147,58 +67,27 @@ fn visible_point_next_to_a_shadow() {
     let mut v = vis();
     // Shadow x-range [0.125, 0.875] (body at x = 0.2): the visible point at the origin is 0.125
     // from the shadow, nearer than any footprint edge or the far plane.
-    close(
-        sd(
-            &mut v,
-            [0.0, 0.0, 4.0],
-            [0.0, 0.0, 1.5],
-            &[[0.2, 0.0, 3.0]],
-            NONE,
-        )
-        .value,
-        -0.125,
-        "fast path",
-    );
+    close(sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 1.5], &[[0.2, 0.0, 3.0]], NONE).value, -0.125, "fast path");
 }
 
 #[test]
 fn point_outside_the_footprint() {
     let mut v = vis();
     // d = 2, footprint half-widths (2 tan 25°, 2 tan 20°).
-    close(
-        sd(&mut v, [0.0, 0.0, 4.0], [2.0, 0.0, 2.0], &[], NONE).value,
-        2.0 - 2.0 * tx(),
-        "edge",
-    );
+    close(sd(&mut v, [0.0, 0.0, 4.0], [2.0, 0.0, 2.0], &[], NONE).value, 2.0 - 2.0 * tx(), "edge");
     let (ex, ey) = (2.0 - 2.0 * tx(), 2.0 - 2.0 * ty());
-    close(
-        sd(&mut v, [0.0, 0.0, 4.0], [2.0, 2.0, 2.0], &[], NONE).value,
-        ex.hypot(ey),
-        "corner",
-    );
+    close(sd(&mut v, [0.0, 0.0, 4.0], [2.0, 2.0, 2.0], &[], NONE).value, ex.hypot(ey), "corner");
 }
 
 #[test]
 fn beyond_max_range_inside_near_plane_and_above() {
     let mut v = vis();
     // Depth 3.5 > far = 3.
-    close(
-        sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 0.5], &[], NONE).value,
-        0.5,
-        "beyond far",
-    );
+    close(sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 0.5], &[], NONE).value, 0.5, "beyond far");
     // The paper: the global camera at 4 m cannot see the ground target (depth 4: sd = 1).
-    close(
-        sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 0.0], &[], NONE).value,
-        1.0,
-        "ground",
-    );
+    close(sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 0.0], &[], NONE).value, 1.0, "ground");
     // Depth 0.2 < near = 0.3.
-    close(
-        sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 3.8], &[], NONE).value,
-        0.1,
-        "inside near",
-    );
+    close(sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 3.8], &[], NONE).value, 0.1, "inside near");
     // Above the camera: sd = s_depth = near − d.
     let r = sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 4.5], &[], NONE);
     close(r.value, 0.8, "above");
@@ -216,20 +105,10 @@ fn overlapping_shadows_do_not_cancel() {
     close(r.value, 0.375, "overlap");
     assert_eq!(r.path, SdPath::Polygon);
     // Inside only the first shadow, at x = 0.5: the exit at x = 0.625 is 0.125 away.
-    close(
-        sd(&mut v, [0.0, 0.0, 4.0], [0.5, 0.0, 1.5], &bodies, NONE).value,
-        0.125,
-        "one shadow",
-    );
+    close(sd(&mut v, [0.0, 0.0, 4.0], [0.5, 0.0, 1.5], &bodies, NONE).value, 0.125, "one shadow");
     // Shadows at different scales: body at z = 2 (scale 2.5/2 = 1.25, half 0.1875) inside the
     // shadow of body at z = 3 (half 0.375): the union is the larger square.
-    let r = sd(
-        &mut v,
-        [0.0, 0.0, 4.0],
-        [0.0, 0.0, 1.5],
-        &[[0.0, 0.0, 3.0], [0.0, 0.0, 2.0]],
-        NONE,
-    );
+    let r = sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 1.5], &[[0.0, 0.0, 3.0], [0.0, 0.0, 2.0]], NONE);
     close(r.value, 0.375, "nested");
 }
 
@@ -240,20 +119,10 @@ fn nearest_visible_point_at_a_crossing() {
     // A body at (0.4, 0, 3) casts the shadow [0.5, 1.1] × [−0.3, 0.3] over the footprint's
     // right edge, so the nearest visible point is where that edge meets the shadow's edge
     // y = ±0.3.
-    let r = sd(
-        &mut v,
-        [0.0, 0.0, 4.0],
-        [1.5, 0.0, 2.0],
-        &[[0.4, 0.0, 3.0]],
-        NONE,
-    );
+    let r = sd(&mut v, [0.0, 0.0, 4.0], [1.5, 0.0, 2.0], &[[0.4, 0.0, 3.0]], NONE);
     let expected = (1.5 - 2.0 * tx()).hypot(0.3);
     close(r.value, expected, "crossing");
-    assert!(
-        matches!(r.feature.kind, FeatureKind::Crossing(_)),
-        "{:?}",
-        r.feature
-    );
+    assert!(matches!(r.feature.kind, FeatureKind::Crossing(_)), "{:?}", r.feature);
 }
 
 #[test]
@@ -261,32 +130,14 @@ fn shadows_covering_the_footprint() {
     let mut v = vis();
     // A body just below the camera: shadow half-width 0.15·2/0.1 = 3 covers the footprint
     // (half-widths < 1). Documented choice: max(dist(o, F), dist(o, ℝ² ∖ shadows)) = 3.
-    let r = sd(
-        &mut v,
-        [0.0, 0.0, 4.0],
-        [0.0, 0.0, 2.0],
-        &[[0.0, 0.0, 3.9]],
-        NONE,
-    );
+    let r = sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 2.0], &[[0.0, 0.0, 3.9]], NONE);
     assert_eq!(r.path, SdPath::FullyShadowed);
     close(r.value, 3.0, "covered, inside");
     // Outside the footprint (1.57 from it) and 0.5 inside the shadow's edge: the larger wins.
-    let r = sd(
-        &mut v,
-        [0.0, 0.0, 4.0],
-        [2.5, 0.0, 2.0],
-        &[[0.0, 0.0, 3.9]],
-        NONE,
-    );
+    let r = sd(&mut v, [0.0, 0.0, 4.0], [2.5, 0.0, 2.0], &[[0.0, 0.0, 3.9]], NONE);
     close(r.value, 2.5 - 2.0 * tx(), "covered, outside footprint");
     // Near the shadow's edge but inside the footprint's x-range: the shadow term.
-    let r = sd(
-        &mut v,
-        [0.0, 0.0, 4.0],
-        [0.0, 0.5, 2.0],
-        &[[0.0, 0.0, 3.9]],
-        NONE,
-    );
+    let r = sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.5, 2.0], &[[0.0, 0.0, 3.9]], NONE);
     close(r.value, 2.5, "covered, shadow term");
     assert!(r.value > 0.0 && r.value.is_finite());
 }
@@ -301,12 +152,7 @@ fn ignoring_occlusions_uses_the_frustum_only() {
         bodies: &bodies,
         skip: NONE,
     };
-    close(
-        v.signed_distance(&q, OcclusionMode::IgnoreOcclusions, f64::INFINITY)
-            .value,
-        -0.5,
-        "no occlusion",
-    );
+    close(v.signed_distance(&q, OcclusionMode::IgnoreOcclusions, f64::INFINITY).value, -0.5, "no occlusion");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -319,16 +165,8 @@ struct RandomScene {
 }
 
 fn random_scene(rng: &mut ChaCha8Rng) -> RandomScene {
-    let cam = Vector3::new(
-        rng.random_range(-0.5..0.5),
-        rng.random_range(-0.5..0.5),
-        rng.random_range(2.5..4.0),
-    );
-    let obs = Vector3::new(
-        rng.random_range(-1.2..1.2),
-        rng.random_range(-1.2..1.2),
-        rng.random_range(0.0..2.0),
-    );
+    let cam = Vector3::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5), rng.random_range(2.5..4.0));
+    let obs = Vector3::new(rng.random_range(-1.2..1.2), rng.random_range(-1.2..1.2), rng.random_range(0.0..2.0));
     let n = rng.random_range(0..5);
     let bodies = (0..n)
         .map(|_| {
@@ -346,11 +184,7 @@ fn random_scene(rng: &mut ChaCha8Rng) -> RandomScene {
 /// footprint's and the shadows' edges; split every edge at its crossings with all others, keep
 /// the pieces whose midpoint is in the closed footprint and outside every open shadow, and take
 /// the nearest piece. No `geo`, no fast path.
-fn brute_force_outside_distance(
-    frustum: &Frustum,
-    body: &ConvexPolygon,
-    s: &RandomScene,
-) -> Option<f64> {
+fn brute_force_outside_distance(frustum: &Frustum, body: &ConvexPolygon, s: &RandomScene) -> Option<f64> {
     let d = s.cam.z - s.obs.z;
     if d <= 0.0 {
         return None;
@@ -369,10 +203,7 @@ fn brute_force_outside_distance(
         .filter(|p| s.obs.z < p.z && p.z < s.cam.z)
         .map(|p| {
             let l = d / (s.cam.z - p.z);
-            body.vertices()
-                .iter()
-                .map(|b| c + (p.xy() + b - c) * l)
-                .collect()
+            body.vertices().iter().map(|b| c + (p.xy() + b - c) * l).collect()
         })
         .collect();
     let mut edges = Vec::new();
@@ -382,10 +213,7 @@ fn brute_force_outside_distance(
         }
     }
     let in_v = |p: Vector2<f64>| {
-        convex_signed_distance(&fp, p).0 <= 1e-12
-            && shadows
-                .iter()
-                .all(|sh| convex_signed_distance(sh, p).0 >= -1e-12)
+        convex_signed_distance(&fp, p).0 <= 1e-12 && shadows.iter().all(|sh| convex_signed_distance(sh, p).0 >= -1e-12)
     };
     let o = s.obs.xy();
     if in_v(o) {
@@ -437,12 +265,7 @@ fn boolean_path_matches_an_independent_brute_force() {
         let Some(expected) = brute_force_outside_distance(&frustum, &body, &s) else {
             continue;
         };
-        let q = Query {
-            camera: s.cam,
-            observed: s.obs,
-            bodies: &s.bodies,
-            skip: NONE,
-        };
+        let q = Query { camera: s.cam, observed: s.obs, bodies: &s.bodies, skip: NONE };
         let r = v.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY);
         let depth = frustum.depth_signed_distance(s.cam.z - s.obs.z);
         assert!(
@@ -457,10 +280,7 @@ fn boolean_path_matches_an_independent_brute_force() {
         );
         compared += 1;
     }
-    assert!(
-        compared > 1000,
-        "only {compared} scenes had the point outside V"
-    );
+    assert!(compared > 1000, "only {compared} scenes had the point outside V");
 }
 
 #[test]
@@ -472,21 +292,13 @@ fn fast_paths_agree_with_the_boolean_path() {
     let mut fast_used = 0;
     for _ in 0..3000 {
         let s = random_scene(&mut rng);
-        let q = Query {
-            camera: s.cam,
-            observed: s.obs,
-            bodies: &s.bodies,
-            skip: NONE,
-        };
+        let q = Query { camera: s.cam, observed: s.obs, bodies: &s.bodies, skip: NONE };
         let a = fast.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY);
         let b = slow.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY);
         if a.path == SdPath::FastPath {
             fast_used += 1;
         }
-        assert!(
-            (a.value - b.value).abs() < 1e-9,
-            "fast {a:?} vs boolean {b:?}"
-        );
+        assert!((a.value - b.value).abs() < 1e-9, "fast {a:?} vs boolean {b:?}");
     }
     assert!(fast_used > 300, "fast path used only {fast_used} times");
 }
@@ -502,26 +314,11 @@ fn signed_distance_is_one_lipschitz_in_the_plane() {
         let eps: f64 = rng.random_range(1e-6..0.05);
         let a: f64 = rng.random_range(0.0..std::f64::consts::TAU);
         let moved = s.obs + Vector3::new(eps * a.cos(), eps * a.sin(), 0.0);
-        let q0 = Query {
-            camera: s.cam,
-            observed: s.obs,
-            bodies: &s.bodies,
-            skip: NONE,
-        };
-        let q1 = Query {
-            observed: moved,
-            ..q0
-        };
-        let s0 = v
-            .signed_distance(&q0, OcclusionMode::Occluding, f64::INFINITY)
-            .value;
-        let s1 = v
-            .signed_distance(&q1, OcclusionMode::Occluding, f64::INFINITY)
-            .value;
-        assert!(
-            (s1 - s0).abs() <= eps * (1.0 + 1e-9) + 1e-12,
-            "moved {eps}: {s0} -> {s1}"
-        );
+        let q0 = Query { camera: s.cam, observed: s.obs, bodies: &s.bodies, skip: NONE };
+        let q1 = Query { observed: moved, ..q0 };
+        let s0 = v.signed_distance(&q0, OcclusionMode::Occluding, f64::INFINITY).value;
+        let s1 = v.signed_distance(&q1, OcclusionMode::Occluding, f64::INFINITY).value;
+        assert!((s1 - s0).abs() <= eps * (1.0 + 1e-9) + 1e-12, "moved {eps}: {s0} -> {s1}");
     }
 }
 
@@ -534,22 +331,10 @@ fn signed_distance_is_continuous_in_depth_without_bodies() {
     for _ in 0..2000 {
         let s = random_scene(&mut rng);
         let eps: f64 = rng.random_range(-0.05..0.05);
-        let q0 = Query {
-            camera: s.cam,
-            observed: s.obs,
-            bodies: &[],
-            skip: NONE,
-        };
-        let q1 = Query {
-            observed: s.obs + Vector3::new(0.0, 0.0, eps),
-            ..q0
-        };
-        let s0 = v
-            .signed_distance(&q0, OcclusionMode::Occluding, f64::INFINITY)
-            .value;
-        let s1 = v
-            .signed_distance(&q1, OcclusionMode::Occluding, f64::INFINITY)
-            .value;
+        let q0 = Query { camera: s.cam, observed: s.obs, bodies: &[], skip: NONE };
+        let q1 = Query { observed: s.obs + Vector3::new(0.0, 0.0, eps), ..q0 };
+        let s0 = v.signed_distance(&q0, OcclusionMode::Occluding, f64::INFINITY).value;
+        let s1 = v.signed_distance(&q1, OcclusionMode::Occluding, f64::INFINITY).value;
         assert!((s1 - s0).abs() <= eps.abs() * (1.0 + 1e-9) + 1e-12);
     }
 }
@@ -566,12 +351,7 @@ fn gradient_matches_finite_differences() {
     let mut kinds = std::collections::BTreeSet::new();
     for _ in 0..1500 {
         let s = random_scene(&mut rng);
-        let q = Query {
-            camera: s.cam,
-            observed: s.obs,
-            bodies: &s.bodies,
-            skip: NONE,
-        };
+        let q = Query { camera: s.cam, observed: s.obs, bodies: &s.bodies, skip: NONE };
         let r = v.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY);
         if matches!(r.feature.kind, FeatureKind::Fixed(_)) {
             panic!("feature not identified: {r:?}");
@@ -596,12 +376,7 @@ fn gradient_matches_finite_differences() {
                     b => bodies[b - 2][idx % 3] += delta,
                 }
                 let mut w = vis();
-                let q = Query {
-                    camera: cam,
-                    observed: obs,
-                    bodies: &bodies,
-                    skip: NONE,
-                };
+                let q = Query { camera: cam, observed: obs, bodies: &bodies, skip: NONE };
                 w.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY)
             };
             let (plus, minus) = (eval(h), eval(-h));
@@ -626,9 +401,6 @@ fn gradient_matches_finite_differences() {
         }
         kinds.insert(format!("{:?}", std::mem::discriminant(&r.feature.kind)));
     }
-    assert!(
-        compared > 10 * skipped,
-        "compared {compared}, skipped {skipped}"
-    );
+    assert!(compared > 10 * skipped, "compared {compared}, skipped {skipped}");
     assert!(kinds.len() >= 4, "feature kinds seen: {kinds:?}");
 }

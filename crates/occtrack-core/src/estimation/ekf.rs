@@ -37,27 +37,19 @@ impl Belief {
         let mut var = DVector::zeros(layout.dim());
         for (i, p) in quadrotors.iter().enumerate() {
             mean.fixed_rows_mut::<3>(layout.quadrotor(i)).copy_from(p);
-            var.fixed_rows_mut::<3>(layout.quadrotor(i))
-                .fill(scenario.team.position_std.powi(2));
+            var.fixed_rows_mut::<3>(layout.quadrotor(i)).fill(scenario.team.position_std.powi(2));
         }
         let t = layout.target();
         mean.fixed_rows_mut::<2>(t).copy_from(&target_position);
         mean.fixed_rows_mut::<2>(t + 2).copy_from(&target_velocity);
-        var.fixed_rows_mut::<2>(t)
-            .fill(scenario.target.position_std.powi(2));
-        var.fixed_rows_mut::<2>(t + 2)
-            .fill(scenario.target.velocity_std.powi(2));
-        Self {
-            mean,
-            cov: DMatrix::from_diagonal(&var),
-        }
+        var.fixed_rows_mut::<2>(t).fill(scenario.target.position_std.powi(2));
+        var.fixed_rows_mut::<2>(t + 2).fill(scenario.target.velocity_std.powi(2));
+        Self { mean, cov: DMatrix::from_diagonal(&var) }
     }
 
     /// The 2×2 covariance of the target position.
     pub fn target_position_cov(&self, layout: StateLayout) -> Matrix2<f64> {
-        self.cov
-            .fixed_view::<2, 2>(layout.target(), layout.target())
-            .into_owned()
+        self.cov.fixed_view::<2, 2>(layout.target(), layout.target()).into_owned()
     }
 
     /// Trace of the target covariance block (`Full`: 4×4, `Position`: 2×2).
@@ -76,22 +68,13 @@ impl Belief {
 
     /// Fails unless Σ is symmetric (to 1e-9 relative) and positive definite.
     pub fn check(&self, stage: &str) -> Result<(), EstimationError> {
-        if !self
-            .mean
-            .iter()
-            .chain(self.cov.iter())
-            .all(|v| v.is_finite())
-        {
-            return Err(EstimationError::NotFinite {
-                what: format!("belief after {stage}"),
-            });
+        if !self.mean.iter().chain(self.cov.iter()).all(|v| v.is_finite()) {
+            return Err(EstimationError::NotFinite { what: format!("belief after {stage}") });
         }
         let scale = self.cov.amax().max(f64::MIN_POSITIVE);
         let asym = (&self.cov - self.cov.transpose()).amax();
         if asym > 1e-9 * scale || self.cov.clone().cholesky().is_none() {
-            return Err(EstimationError::NotPositiveDefinite {
-                stage: stage.to_owned(),
-            });
+            return Err(EstimationError::NotPositiveDefinite { stage: stage.to_owned() });
         }
         Ok(())
     }
@@ -145,49 +128,25 @@ impl JointEkf {
     }
 
     /// Prediction with the executed controls (one per quadrotor).
-    pub fn predict(
-        &self,
-        belief: &mut Belief,
-        controls: &[Vector3<f64>],
-    ) -> Result<(), EstimationError> {
+    pub fn predict(&self, belief: &mut Belief, controls: &[Vector3<f64>]) -> Result<(), EstimationError> {
         let n = self.model.layout.quadrotors();
         if controls.len() != n {
-            return Err(EstimationError::Dimension {
-                what: "controls".into(),
-                expected: n,
-                got: controls.len(),
-            });
+            return Err(EstimationError::Dimension { what: "controls".into(), expected: n, got: controls.len() });
         }
-        if let Some(i) = controls
-            .iter()
-            .position(|u| !u.iter().all(|v| v.is_finite()))
-        {
-            return Err(EstimationError::NotFinite {
-                what: format!("control of quadrotor {i}"),
-            });
+        if let Some(i) = controls.iter().position(|u| !u.iter().all(|v| v.is_finite())) {
+            return Err(EstimationError::NotFinite { what: format!("control of quadrotor {i}") });
         }
-        self.model
-            .dynamics
-            .predict_mean_in_place(&mut belief.mean, controls);
-        self.model
-            .dynamics
-            .predict_covariance_in_place(&mut belief.cov);
+        self.model.dynamics.predict_mean_in_place(&mut belief.mean, controls);
+        self.model.dynamics.predict_covariance_in_place(&mut belief.cov);
         symmetrize(&mut belief.cov);
         Ok(())
     }
 
     /// Fuses one measurement with availability `delta` ∈ [0, 1] (R/δ²; δ = 0 skips it), in
     /// Joseph form. R is evaluated at the distance in the current estimate.
-    pub fn update(
-        &mut self,
-        belief: &mut Belief,
-        m: &Measurement,
-        delta: f64,
-    ) -> Result<(), EstimationError> {
+    pub fn update(&mut self, belief: &mut Belief, m: &Measurement, delta: f64) -> Result<(), EstimationError> {
         if !m.z.iter().all(|v| v.is_finite()) {
-            return Err(EstimationError::NotFinite {
-                what: format!("measurement {}", m.pair),
-            });
+            return Err(EstimationError::NotFinite { what: format!("measurement {}", m.pair) });
         }
         if delta <= 0.0 {
             return Ok(());
@@ -208,9 +167,7 @@ impl JointEkf {
         }
         let chol = s
             .cholesky()
-            .ok_or_else(|| EstimationError::NotPositiveDefinite {
-                stage: format!("innovation of {}", m.pair),
-            })?;
+            .ok_or_else(|| EstimationError::NotPositiveDefinite { stage: format!("innovation of {}", m.pair) })?;
         let s_inv = chol.inverse();
         self.k.gemm(1.0, &self.g, &s_inv, 0.0);
         let innovation = m.z - mm.predict(&belief.mean, m.pair);
@@ -224,9 +181,7 @@ impl JointEkf {
         h.cov_times_transpose(&self.x, &mut self.xh.view_mut((0, 0), (dim, 3)));
         belief.cov.copy_from(&self.x);
         for a in 0..3 {
-            belief
-                .cov
-                .ger(-1.0, &self.xh.column(a), &self.k.column(a), 1.0);
+            belief.cov.ger(-1.0, &self.xh.column(a), &self.k.column(a), 1.0);
             belief.cov.ger(r, &self.k.column(a), &self.k.column(a), 1.0);
         }
         symmetrize(&mut belief.cov);
@@ -234,11 +189,7 @@ impl JointEkf {
     }
 
     /// Fuses every received measurement (δ = 1), then checks Σ.
-    pub fn update_all(
-        &mut self,
-        belief: &mut Belief,
-        measurements: &[Measurement],
-    ) -> Result<(), EstimationError> {
+    pub fn update_all(&mut self, belief: &mut Belief, measurements: &[Measurement]) -> Result<(), EstimationError> {
         for m in measurements {
             self.update(belief, m, 1.0)?;
         }

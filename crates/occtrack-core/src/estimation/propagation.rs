@@ -25,8 +25,8 @@ use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
 use super::ekf::{symmetrize, target_trace};
 use crate::geometry::{
-    NO_OCCLUDER, OcclusionMode, Query, SdGradient, SdPath, Visibility,
-    signed_distance_for_availability, smooth_availability, smooth_availability_derivative,
+    NO_OCCLUDER, OcclusionMode, Query, SdGradient, SdPath, Visibility, signed_distance_for_availability,
+    smooth_availability, smooth_availability_derivative,
 };
 use crate::model::{Entity, JointModel, Observer, Pair, all_pairs};
 use crate::settings::{Scenario, TargetBlock};
@@ -150,27 +150,20 @@ impl BeliefPropagator {
         self.means[0].copy_from(mean0);
         self.cov.copy_from(cov0);
         self.traces.clear();
-        self.traces
-            .push(target_trace(&self.cov, layout, self.options.target_block));
+        self.traces.push(target_trace(&self.cov, layout, self.options.target_block));
         self.records.clear();
         self.stats = PropagationStats::default();
         self.max_gap = 0.0;
-        let prune_sd =
-            signed_distance_for_availability(self.options.prune_delta, self.options.slope);
+        let prune_sd = signed_distance_for_availability(self.options.prune_delta, self.options.slope);
         let noise = self.model.measurement.noise;
         for k in 0..h {
             let (before, after) = self.means.split_at_mut(k + 1);
             after[0].copy_from(&before[k]);
-            self.model
-                .dynamics
-                .predict_mean_in_place(&mut after[0], &controls[k * n..(k + 1) * n]);
-            self.model
-                .dynamics
-                .predict_covariance_in_place(&mut self.cov);
+            self.model.dynamics.predict_mean_in_place(&mut after[0], &controls[k * n..(k + 1) * n]);
+            self.model.dynamics.predict_covariance_in_place(&mut self.cov);
             let mean = &self.means[k + 1];
             self.bodies.clear();
-            self.bodies
-                .extend((0..n).map(|i| layout.quad_position(mean, i)));
+            self.bodies.extend((0..n).map(|i| layout.quad_position(mean, i)));
             for pi in 0..self.pairs.len() {
                 let pair = self.pairs[pi];
                 let cam = match pair.observer {
@@ -188,9 +181,7 @@ impl BeliefPropagator {
                     ],
                 };
                 self.stats.pairs += 1;
-                let sd = self
-                    .visibility
-                    .signed_distance(&q, self.options.occlusion, prune_sd);
+                let sd = self.visibility.signed_distance(&q, self.options.occlusion, prune_sd);
                 if sd.path == SdPath::Polygon || sd.path == SdPath::FullyShadowed {
                     self.stats.polygon_ops += 1;
                 }
@@ -224,15 +215,12 @@ impl BeliefPropagator {
                 // p ← K = w G S⁻¹; Σ ← Σ − K Gᵀ.
                 self.p.gemm(w, &self.g, &s_inv, 0.0);
                 for a in 0..3 {
-                    self.cov
-                        .ger(-1.0, &self.p.column(a), &self.g.column(a), 1.0);
+                    self.cov.ger(-1.0, &self.p.column(a), &self.g.column(a), 1.0);
                 }
                 symmetrize(&mut self.cov);
                 if record {
                     if self.tape.ncols() < col + 3 {
-                        let cols = (col + 3)
-                            .max(2 * self.tape.ncols())
-                            .max(3 * self.pairs.len() * h);
+                        let cols = (col + 3).max(2 * self.tape.ncols()).max(3 * self.pairs.len() * h);
                         self.tape.resize_mut(dim, cols, 0.0);
                     }
                     // M = Σ' Hᵀ = K / w.
@@ -251,8 +239,7 @@ impl BeliefPropagator {
                     });
                 }
             }
-            self.traces
-                .push(target_trace(&self.cov, layout, self.options.target_block));
+            self.traces.push(target_trace(&self.cov, layout, self.options.target_block));
         }
         &self.traces
     }
@@ -330,9 +317,7 @@ impl BeliefPropagator {
                 }
                 self.accumulate(k, &rec, dj_dw);
             }
-            self.model
-                .dynamics
-                .adjoint_covariance_in_place(&mut self.lambda);
+            self.model.dynamics.adjoint_covariance_in_place(&mut self.lambda);
         }
         &self.position_grad
     }

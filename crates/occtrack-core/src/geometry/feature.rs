@@ -79,11 +79,7 @@ impl Feature {
     /// The depth feature for depth `d`: whichever of near − d and d − far is larger.
     pub fn depth(frustum: &Frustum, d: f64) -> Self {
         let far = d - frustum.far > frustum.near - d;
-        Self {
-            kind: FeatureKind::Depth { far },
-            sign: 1.0,
-            occluders: [NO_OCCLUDER; 2],
-        }
+        Self { kind: FeatureKind::Depth { far }, sign: 1.0, occluders: [NO_OCCLUDER; 2] }
     }
 
     /// Evaluates the signed distance in any dual-number type.
@@ -95,11 +91,7 @@ impl Feature {
         let dist = match self.kind {
             FeatureKind::Depth { far } => {
                 let d = body.cam[2] - body.obs[2];
-                return if far {
-                    d - frustum.far
-                } else {
-                    D::from(frustum.near) - d
-                };
+                return if far { d - frustum.far } else { D::from(frustum.near) - d };
             }
             FeatureKind::Vertex(p) => norm2(sub(o, self.point(frustum, body, p))),
             FeatureKind::Edge(a, b) => {
@@ -127,29 +119,19 @@ impl Feature {
     {
         let depth = v.cam[2] - v.obs[2];
         match s {
-            PointSource::FootprintCorner { sx, sy } => [
-                v.cam[0] + depth * (sx * frustum.tan_half_x),
-                v.cam[1] + depth * (sy * frustum.tan_half_y),
-            ],
+            PointSource::FootprintCorner { sx, sy } => {
+                [v.cam[0] + depth * (sx * frustum.tan_half_x), v.cam[1] + depth * (sy * frustum.tan_half_y)]
+            }
             PointSource::ShadowVertex { slot, offset } => {
                 let p = &v.occ[slot as usize];
                 let lambda = depth / (v.cam[2] - p[2]);
-                [
-                    v.cam[0] + (p[0] + offset.x - v.cam[0]) * lambda,
-                    v.cam[1] + (p[1] + offset.y - v.cam[1]) * lambda,
-                ]
+                [v.cam[0] + (p[0] + offset.x - v.cam[0]) * lambda, v.cam[1] + (p[1] + offset.y - v.cam[1]) * lambda]
             }
         }
     }
 
     /// The signed distance in plain floating point.
-    pub fn value(
-        &self,
-        frustum: &Frustum,
-        cam: Vector3<f64>,
-        obs: Vector3<f64>,
-        occluders: &[Vector3<f64>],
-    ) -> f64 {
+    pub fn value(&self, frustum: &Frustum, cam: Vector3<f64>, obs: Vector3<f64>, occluders: &[Vector3<f64>]) -> f64 {
         let body = Body::<f64>::new(cam, obs, self.slots(occluders));
         self.eval(frustum, &body)
     }
@@ -166,29 +148,15 @@ impl Feature {
         let seed = |v: Vector3<f64>, base: usize| -> [DualSVec64<FEATURE_VARS>; 3] {
             [0, 1, 2].map(|a| DualSVec64::<FEATURE_VARS>::from_re(v[a]).derivative(base + a))
         };
-        let body = Body {
-            cam: seed(cam, 0),
-            obs: seed(obs, 3),
-            occ: [seed(slots[0], 6), seed(slots[1], 9)],
-        };
+        let body = Body { cam: seed(cam, 0), obs: seed(obs, 3), occ: [seed(slots[0], 6), seed(slots[1], 9)] };
         let r = self.eval(frustum, &body);
-        let g = r
-            .eps
-            .unwrap_generic(nalgebra::Const::<FEATURE_VARS>, nalgebra::U1);
+        let g = r.eps.unwrap_generic(nalgebra::Const::<FEATURE_VARS>, nalgebra::U1);
         // A zero distance to a vertex has no derivative (norm at 0): report zero, not NaN.
         let finite = g.iter().all(|x| x.is_finite());
         let get = |b: usize| {
-            if finite {
-                Vector3::new(g[b], g[b + 1], g[b + 2])
-            } else {
-                Vector3::zeros()
-            }
+            if finite { Vector3::new(g[b], g[b + 1], g[b + 2]) } else { Vector3::zeros() }
         };
-        let mut grad = SdGradient {
-            camera: get(0),
-            observed: get(3),
-            occluders: [(NO_OCCLUDER, Vector3::zeros()); 2],
-        };
+        let mut grad = SdGradient { camera: get(0), observed: get(3), occluders: [(NO_OCCLUDER, Vector3::zeros()); 2] };
         for s in 0..2 {
             if self.occluders[s] != NO_OCCLUDER {
                 grad.occluders[s] = (self.occluders[s], get(6 + 3 * s));
@@ -198,13 +166,7 @@ impl Feature {
     }
 
     fn slots(&self, occluders: &[Vector3<f64>]) -> [Vector3<f64>; 2] {
-        self.occluders.map(|k| {
-            if k == NO_OCCLUDER {
-                Vector3::new(0.0, 0.0, 1.0)
-            } else {
-                occluders[k]
-            }
-        })
+        self.occluders.map(|k| if k == NO_OCCLUDER { Vector3::new(0.0, 0.0, 1.0) } else { occluders[k] })
     }
 }
 
@@ -221,11 +183,7 @@ pub struct Body<D> {
 
 impl Body<f64> {
     fn new(cam: Vector3<f64>, obs: Vector3<f64>, occ: [Vector3<f64>; 2]) -> Self {
-        Self {
-            cam: cam.into(),
-            obs: obs.into(),
-            occ: occ.map(Into::into),
-        }
+        Self { cam: cam.into(), obs: obs.into(), occ: occ.map(Into::into) }
     }
 }
 

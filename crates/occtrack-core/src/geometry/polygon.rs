@@ -24,21 +24,13 @@ impl ConvexPolygon {
     /// and collinear vertices are rejected) and stores them counter-clockwise.
     pub fn new(mut vertices: Vec<Vector2<f64>>) -> Result<Self, String> {
         if vertices.len() < 3 {
-            return Err(format!(
-                "a polygon needs at least 3 vertices, got {}",
-                vertices.len()
-            ));
+            return Err(format!("a polygon needs at least 3 vertices, got {}", vertices.len()));
         }
-        if vertices
-            .iter()
-            .any(|v| !v.x.is_finite() || !v.y.is_finite())
-        {
+        if vertices.iter().any(|v| !v.x.is_finite() || !v.y.is_finite()) {
             return Err("vertices must be finite".into());
         }
         let m = vertices.len();
-        let area2: f64 = (0..m)
-            .map(|i| cross(vertices[i], vertices[(i + 1) % m]))
-            .sum();
+        let area2: f64 = (0..m).map(|i| cross(vertices[i], vertices[(i + 1) % m])).sum();
         if area2.abs() < 1e-12 {
             return Err("the polygon has zero area".into());
         }
@@ -48,10 +40,7 @@ impl ConvexPolygon {
         for i in 0..m {
             let (a, b, c) = (vertices[i], vertices[(i + 1) % m], vertices[(i + 2) % m]);
             if cross(b - a, c - b) <= 1e-12 {
-                return Err(format!(
-                    "the polygon is not strictly convex at vertex {}",
-                    (i + 1) % m
-                ));
+                return Err(format!("the polygon is not strictly convex at vertex {}", (i + 1) % m));
             }
         }
         // Strict convexity at every vertex plus a total turn of 2π (a simple polygon): check the
@@ -72,13 +61,8 @@ impl ConvexPolygon {
     /// An axis-aligned square of side `side` centred at the origin.
     pub fn square(side: f64) -> Self {
         let h = side / 2.0;
-        Self::new(vec![
-            Vector2::new(-h, -h),
-            Vector2::new(h, -h),
-            Vector2::new(h, h),
-            Vector2::new(-h, h),
-        ])
-        .expect("a square with side > 0 is convex")
+        Self::new(vec![Vector2::new(-h, -h), Vector2::new(h, -h), Vector2::new(h, h), Vector2::new(-h, h)])
+            .expect("a square with side > 0 is convex")
     }
 
     /// Counter-clockwise vertices.
@@ -127,19 +111,11 @@ pub fn convex_signed_distance(vertices: &[Vector2<f64>], p: Vector2<f64>) -> (f6
             best = (d, f);
         }
     }
-    if max_out <= 0.0 {
-        (max_out, PolyFeature::Edge(max_edge))
-    } else {
-        best
-    }
+    if max_out <= 0.0 { (max_out, PolyFeature::Edge(max_edge)) } else { best }
 }
 
 /// The point of the polygon's boundary at `feature` nearest to `p`.
-pub fn nearest_boundary_point(
-    vertices: &[Vector2<f64>],
-    p: Vector2<f64>,
-    feature: PolyFeature,
-) -> Vector2<f64> {
+pub fn nearest_boundary_point(vertices: &[Vector2<f64>], p: Vector2<f64>, feature: PolyFeature) -> Vector2<f64> {
     match feature {
         PolyFeature::Vertex(i) => vertices[i],
         PolyFeature::Edge(i) => {
@@ -180,12 +156,7 @@ mod tests {
     fn rejects_bad_polygons() {
         assert!(ConvexPolygon::new(vec![Vector2::new(0.0, 0.0), Vector2::new(1.0, 0.0)]).is_err());
         assert!(
-            ConvexPolygon::new(vec![
-                Vector2::new(0.0, 0.0),
-                Vector2::new(1.0, 0.0),
-                Vector2::new(2.0, 0.0)
-            ])
-            .is_err()
+            ConvexPolygon::new(vec![Vector2::new(0.0, 0.0), Vector2::new(1.0, 0.0), Vector2::new(2.0, 0.0)]).is_err()
         );
         let star: Vec<_> = (0..5)
             .map(|i| {

@@ -28,10 +28,7 @@
 //! realises it; the value is recomputed exactly from the feature, and its gradient with respect
 //! to the camera, the observed point and the occluders comes from the same formula.
 
-use geo::{
-    BooleanOps, Contains, Coord, LineString, MultiPolygon, Point, Polygon, bool_ops::FillRule,
-    unary_union,
-};
+use geo::{BooleanOps, Contains, Coord, LineString, MultiPolygon, Point, Polygon, bool_ops::FillRule, unary_union};
 use nalgebra::{Vector2, Vector3};
 
 use super::camera::Frustum;
@@ -117,11 +114,7 @@ pub fn smooth_availability_derivative(sd: f64, slope: f64) -> f64 {
 
 /// The signed distance at which δ equals `delta` (for pruning: δ < `delta` ⇔ sd > this).
 pub fn signed_distance_for_availability(delta: f64, slope: f64) -> f64 {
-    if delta <= 0.0 {
-        f64::INFINITY
-    } else {
-        ((1.0 - delta) / delta).ln() / slope
-    }
+    if delta <= 0.0 { f64::INFINITY } else { ((1.0 - delta) / delta).ln() / slope }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -147,25 +140,13 @@ const CORNERS: [(f64, f64); 4] = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 
 impl Visibility {
     /// Evaluator for cameras with `frustum` and bodies of shape `body`.
     pub fn new(frustum: Frustum, body: ConvexPolygon) -> Self {
-        Self {
-            frustum,
-            body,
-            shadow_vertices: Vec::new(),
-            shadows: Vec::new(),
-            force_polygon: false,
-        }
+        Self { frustum, body, shadow_vertices: Vec::new(), shadows: Vec::new(), force_polygon: false }
     }
 
     /// Evaluator for a (validated) scenario.
     pub fn from_scenario(s: &Scenario) -> Self {
-        let body = ConvexPolygon::new(
-            s.quadrotor
-                .body
-                .iter()
-                .map(|v| Vector2::new(v[0], v[1]))
-                .collect(),
-        )
-        .expect("scenario body polygons are validated");
+        let body = ConvexPolygon::new(s.quadrotor.body.iter().map(|v| Vector2::new(v[0], v[1])).collect())
+            .expect("scenario body polygons are validated");
         Self::new(Frustum::from_settings(&s.sensor), body)
     }
 
@@ -183,27 +164,16 @@ impl Visibility {
     ///
     /// `prune_above`: if a cheap lower bound of sd already exceeds it, stop and return the bound
     /// with [`SdPath::Pruned`] (pass `f64::INFINITY` for the exact value always).
-    pub fn signed_distance(
-        &mut self,
-        q: &Query<'_>,
-        mode: OcclusionMode,
-        prune_above: f64,
-    ) -> SignedDistance {
+    pub fn signed_distance(&mut self, q: &Query<'_>, mode: OcclusionMode, prune_above: f64) -> SignedDistance {
         let d = q.camera.z - q.observed.z;
         let s_depth = self.frustum.depth_signed_distance(d);
-        let depth = SignedDistance {
-            value: s_depth,
-            feature: Feature::depth(&self.frustum, d),
-            path: SdPath::AboveCamera,
-        };
+        let depth =
+            SignedDistance { value: s_depth, feature: Feature::depth(&self.frustum, d), path: SdPath::AboveCamera };
         if d <= 0.0 {
             return depth;
         }
         if s_depth > prune_above {
-            return SignedDistance {
-                path: SdPath::Pruned,
-                ..depth
-            };
+            return SignedDistance { path: SdPath::Pruned, ..depth };
         }
         let c = q.camera.xy();
         let o = q.observed.xy();
@@ -211,55 +181,30 @@ impl Visibility {
         let fp = CORNERS.map(|(sx, sy)| c + Vector2::new(sx * h.x, sy * h.y));
         let (s_f, f_feat) = convex_signed_distance(&fp, o);
         let sign = if s_f < 0.0 { -1.0 } else { 1.0 };
-        let footprint = Feature {
-            kind: footprint_feature(f_feat),
-            sign,
-            occluders: [NO_OCCLUDER; 2],
-        };
-        let mut plane = SignedDistance {
-            value: s_f,
-            feature: footprint,
-            path: SdPath::Footprint,
-        };
+        let footprint = Feature { kind: footprint_feature(f_feat), sign, occluders: [NO_OCCLUDER; 2] };
+        let mut plane = SignedDistance { value: s_f, feature: footprint, path: SdPath::Footprint };
         if mode == OcclusionMode::Occluding && s_f <= prune_above {
             self.collect_shadows(q, d, &fp);
             if !self.shadows.is_empty() {
-                let fast = if self.force_polygon {
-                    None
-                } else {
-                    self.fast_path(&fp, o, s_f, f_feat)
-                };
+                let fast = if self.force_polygon { None } else { self.fast_path(&fp, o, s_f, f_feat) };
                 plane = match fast {
                     Some(p) => p,
                     None => {
                         let lb = self.shadow_lower_bound(o).max(s_f).max(s_depth);
                         if lb > prune_above {
-                            return SignedDistance {
-                                value: lb,
-                                feature: depth.feature,
-                                path: SdPath::Pruned,
-                            };
+                            return SignedDistance { value: lb, feature: depth.feature, path: SdPath::Pruned };
                         }
                         self.polygon_path(q, &fp, o, s_f, footprint)
                     }
                 };
             }
         }
-        if s_depth > plane.value {
-            SignedDistance {
-                path: plane.path,
-                ..depth
-            }
-        } else {
-            plane
-        }
+        if s_depth > plane.value { SignedDistance { path: plane.path, ..depth } } else { plane }
     }
 
     /// Gradient of `sd` (a result of [`Self::signed_distance`] for the same query).
     pub fn gradient(&self, sd: &SignedDistance, q: &Query<'_>) -> SdGradient {
-        sd.feature
-            .gradient(&self.frustum, q.camera, q.observed, q.bodies)
-            .1
+        sd.feature.gradient(&self.frustum, q.camera, q.observed, q.bodies).1
     }
 
     /// Signed distance ignoring occlusions (the frustum only).
@@ -278,10 +223,7 @@ impl Visibility {
             }
             let lambda = d / (q.camera.z - p.z);
             let start = self.shadow_vertices.len();
-            let (mut lo, mut hi) = (
-                Vector2::repeat(f64::INFINITY),
-                Vector2::repeat(f64::NEG_INFINITY),
-            );
+            let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
             for b in self.body.vertices() {
                 let s = c + (p.xy() + b - c) * lambda;
                 lo = lo.inf(&s);
@@ -302,19 +244,12 @@ impl Visibility {
 
     fn shadow_feature(&self, s: &Shadow, f: PolyFeature, sign: f64) -> Feature {
         let m = self.body.vertices().len();
-        let src = |i: usize| PointSource::ShadowVertex {
-            slot: 0,
-            offset: self.body.vertices()[i % m],
-        };
+        let src = |i: usize| PointSource::ShadowVertex { slot: 0, offset: self.body.vertices()[i % m] };
         let kind = match f {
             PolyFeature::Vertex(i) => FeatureKind::Vertex(src(i)),
             PolyFeature::Edge(i) => FeatureKind::Edge(src(i), src(i + 1)),
         };
-        Feature {
-            kind,
-            sign,
-            occluders: [s.occluder, NO_OCCLUDER],
-        }
+        Feature { kind, sign, occluders: [s.occluder, NO_OCCLUDER] }
     }
 
     fn fast_path(
@@ -339,36 +274,20 @@ impl Visibility {
             if -s_f <= sk {
                 Some(SignedDistance {
                     value: s_f,
-                    feature: Feature {
-                        kind: footprint_feature(f_feat),
-                        sign: -1.0,
-                        occluders: [NO_OCCLUDER; 2],
-                    },
+                    feature: Feature { kind: footprint_feature(f_feat), sign: -1.0, occluders: [NO_OCCLUDER; 2] },
                     path: SdPath::FastPath,
                 })
             } else {
-                Some(SignedDistance {
-                    value: -sk,
-                    feature: self.shadow_feature(&s, fk, -1.0),
-                    path: SdPath::FastPath,
-                })
+                Some(SignedDistance { value: -sk, feature: self.shadow_feature(&s, fk, -1.0), path: SdPath::FastPath })
             }
         } else {
             let near = nearest_boundary_point(fp, o, f_feat);
-            if self
-                .shadows
-                .iter()
-                .any(|s| convex_signed_distance(self.shadow(s), near).0 <= 0.0)
-            {
+            if self.shadows.iter().any(|s| convex_signed_distance(self.shadow(s), near).0 <= 0.0) {
                 return None;
             }
             Some(SignedDistance {
                 value: s_f,
-                feature: Feature {
-                    kind: footprint_feature(f_feat),
-                    sign: 1.0,
-                    occluders: [NO_OCCLUDER; 2],
-                },
+                feature: Feature { kind: footprint_feature(f_feat), sign: 1.0, occluders: [NO_OCCLUDER; 2] },
                 path: SdPath::FastPath,
             })
         }
@@ -376,10 +295,7 @@ impl Visibility {
 
     /// dist(o, V) ≥ dist(o, ℝ² ∖ S_k) for every shadow containing o (V ∩ S_k = ∅).
     fn shadow_lower_bound(&self, o: Vector2<f64>) -> f64 {
-        self.shadows
-            .iter()
-            .map(|s| -convex_signed_distance(self.shadow(s), o).0)
-            .fold(f64::NEG_INFINITY, f64::max)
+        self.shadows.iter().map(|s| -convex_signed_distance(self.shadow(s), o).0).fold(f64::NEG_INFINITY, f64::max)
     }
 
     fn polygon_path(
@@ -391,20 +307,10 @@ impl Visibility {
         footprint: Feature,
     ) -> SignedDistance {
         let f_poly = ring_polygon(fp.iter().copied());
-        let shadows = MultiPolygon(
-            self.shadows
-                .iter()
-                .map(|s| ring_polygon(self.shadow(s).iter().copied()))
-                .collect(),
-        );
+        let shadows = MultiPolygon(self.shadows.iter().map(|s| ring_polygon(self.shadow(s).iter().copied())).collect());
         let visible = f_poly.difference_with_fill_rule(&shadows, FillRule::NonZero);
         let candidates = self.candidate_edges(fp, true);
-        let scale = fp[2]
-            .x
-            .abs()
-            .max(fp[2].y.abs())
-            .max(fp[0].x.abs())
-            .max(fp[0].y.abs());
+        let scale = fp[2].x.abs().max(fp[2].y.abs()).max(fp[0].x.abs()).max(fp[0].y.abs());
         let tol = 1e-7 * scale.max(1.0);
         if visible.0.is_empty() {
             return self.fully_shadowed(q, o, s_f, footprint, &shadows, tol);
@@ -431,10 +337,7 @@ impl Visibility {
         let union = unary_union(shadows.0.iter());
         let mut best = SignedDistance {
             value: s_f.max(0.0),
-            feature: Feature {
-                sign: 1.0,
-                ..footprint
-            },
+            feature: Feature { sign: 1.0, ..footprint },
             path: SdPath::FullyShadowed,
         };
         if union.contains(&Point::new(o.x, o.y)) {
@@ -442,11 +345,7 @@ impl Visibility {
             let (feature, dist) = self.nearest_feature(&union, o, 1.0, &candidates, tol);
             let value = feature_value_or(&feature, &self.frustum, q, dist);
             if value > best.value {
-                best = SignedDistance {
-                    value,
-                    feature,
-                    path: SdPath::FullyShadowed,
-                };
+                best = SignedDistance { value, feature, path: SdPath::FullyShadowed };
             }
         }
         best
@@ -460,12 +359,7 @@ impl Visibility {
             for i in 0..4 {
                 let j = (i + 1) % 4;
                 let corner = |k: usize| Source::Corner(CORNERS[k].0, CORNERS[k].1);
-                out.push(CandidateEdge {
-                    a: fp[i],
-                    b: fp[j],
-                    sa: corner(i),
-                    sb: corner(j),
-                });
+                out.push(CandidateEdge { a: fp[i], b: fp[j], sa: corner(i), sb: corner(j) });
             }
         }
         let body = self.body.vertices();
@@ -516,39 +410,21 @@ impl Visibility {
         }
         let (dist, a, b, t) = best;
         let qpt = a + (b - a) * t;
-        let fixed = Feature {
-            kind: FeatureKind::Fixed(qpt),
-            sign,
-            occluders: [NO_OCCLUDER; 2],
-        };
+        let fixed = Feature { kind: FeatureKind::Fixed(qpt), sign, occluders: [NO_OCCLUDER; 2] };
         if !dist.is_finite() {
             return (fixed, dist);
         }
-        let on_edge =
-            |c: &CandidateEdge, p: Vector2<f64>| point_segment_distance(p, c.a, c.b) <= tol;
+        let on_edge = |c: &CandidateEdge, p: Vector2<f64>| point_segment_distance(p, c.a, c.b) <= tol;
         let interior = (qpt - a).norm() > tol && (qpt - b).norm() > tol;
         if interior {
             // The segment lies on an original edge: distance to that edge's line.
-            if let Some(c) = cand
-                .iter()
-                .filter(|c| on_edge(c, a) && on_edge(c, b))
-                .min_by(|x, y| {
-                    let dx =
-                        point_segment_distance(a, x.a, x.b) + point_segment_distance(b, x.a, x.b);
-                    let dy =
-                        point_segment_distance(a, y.a, y.b) + point_segment_distance(b, y.a, y.b);
-                    dx.total_cmp(&dy)
-                })
-            {
+            if let Some(c) = cand.iter().filter(|c| on_edge(c, a) && on_edge(c, b)).min_by(|x, y| {
+                let dx = point_segment_distance(a, x.a, x.b) + point_segment_distance(b, x.a, x.b);
+                let dy = point_segment_distance(a, y.a, y.b) + point_segment_distance(b, y.a, y.b);
+                dx.total_cmp(&dy)
+            }) {
                 let (srcs, occ) = assign_slots(&[c.sa, c.sb]);
-                return (
-                    Feature {
-                        kind: FeatureKind::Edge(srcs[0], srcs[1]),
-                        sign,
-                        occluders: occ,
-                    },
-                    dist,
-                );
+                return (Feature { kind: FeatureKind::Edge(srcs[0], srcs[1]), sign, occluders: occ }, dist);
             }
             return (fixed, dist);
         }
@@ -565,14 +441,7 @@ impl Visibility {
         }
         if let Some((_, s)) = best_vertex {
             let (srcs, occ) = assign_slots(&[s]);
-            return (
-                Feature {
-                    kind: FeatureKind::Vertex(srcs[0]),
-                    sign,
-                    occluders: occ,
-                },
-                dist,
-            );
+            return (Feature { kind: FeatureKind::Vertex(srcs[0]), sign, occluders: occ }, dist);
         }
         let through: Vec<&CandidateEdge> = cand.iter().filter(|c| on_edge(c, v)).collect();
         let mut best_cross: Option<(f64, &CandidateEdge, &CandidateEdge)> = None;
@@ -593,11 +462,7 @@ impl Visibility {
         if let Some((_, e1, e2)) = best_cross {
             let (srcs, occ) = assign_slots(&[e1.sa, e1.sb, e2.sa, e2.sb]);
             return (
-                Feature {
-                    kind: FeatureKind::Crossing([srcs[0], srcs[1], srcs[2], srcs[3]]),
-                    sign,
-                    occluders: occ,
-                },
+                Feature { kind: FeatureKind::Crossing([srcs[0], srcs[1], srcs[2], srcs[3]]), sign, occluders: occ },
                 dist,
             );
         }
@@ -609,18 +474,11 @@ impl Visibility {
 /// mean the feature was misidentified.
 fn feature_value_or(feature: &Feature, frustum: &Frustum, q: &Query<'_>, raw: f64) -> f64 {
     let v = feature.value(frustum, q.camera, q.observed, q.bodies);
-    if v.is_finite() && (v - raw).abs() <= 1e-5 * raw.abs().max(1.0) {
-        v
-    } else {
-        raw
-    }
+    if v.is_finite() && (v - raw).abs() <= 1e-5 * raw.abs().max(1.0) { v } else { raw }
 }
 
 fn footprint_feature(f: PolyFeature) -> FeatureKind {
-    let corner = |i: usize| PointSource::FootprintCorner {
-        sx: CORNERS[i % 4].0,
-        sy: CORNERS[i % 4].1,
-    };
+    let corner = |i: usize| PointSource::FootprintCorner { sx: CORNERS[i % 4].0, sy: CORNERS[i % 4].1 };
     match f {
         PolyFeature::Vertex(i) => FeatureKind::Vertex(corner(i)),
         PolyFeature::Edge(i) => FeatureKind::Edge(corner(i), corner(i + 1)),
@@ -666,11 +524,7 @@ fn assign_slots(sources: &[Source]) -> (Vec<PointSource>, [usize; 2]) {
 fn point_segment_distance(p: Vector2<f64>, a: Vector2<f64>, b: Vector2<f64>) -> f64 {
     let e = b - a;
     let l2 = e.norm_squared();
-    let t = if l2 > 0.0 {
-        ((p - a).dot(&e) / l2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
+    let t = if l2 > 0.0 { ((p - a).dot(&e) / l2).clamp(0.0, 1.0) } else { 0.0 };
     (p - (a + e * t)).norm()
 }
 

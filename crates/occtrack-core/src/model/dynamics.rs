@@ -33,12 +33,7 @@ pub struct Dynamics {
 impl Dynamics {
     /// Model for `layout` with the given time step and noise levels.
     pub fn new(layout: StateLayout, dt: f64, sigma_v: f64, sigma_a: f64) -> Self {
-        Self {
-            layout,
-            dt,
-            sigma_v,
-            sigma_a,
-        }
+        Self { layout, dt, sigma_v, sigma_a }
     }
 
     /// The state layout.
@@ -52,12 +47,7 @@ impl Dynamics {
     }
 
     /// f(x, u, w): the next state. `noise` is w (length [`Self::noise_dim`]) or `None` for w = 0.
-    pub fn step(
-        &self,
-        x: &DVector<f64>,
-        controls: &[Vector3<f64>],
-        noise: Option<&DVector<f64>>,
-    ) -> DVector<f64> {
+    pub fn step(&self, x: &DVector<f64>, controls: &[Vector3<f64>], noise: Option<&DVector<f64>>) -> DVector<f64> {
         let mut next = x.clone();
         self.predict_mean_in_place(&mut next, controls);
         if let Some(w) = noise {
@@ -122,10 +112,7 @@ impl Dynamics {
         let n = self.layout.quadrotors();
         let qv = (self.sigma_v * self.dt).powi(2);
         let qa = self.sigma_a.powi(2);
-        let d = DVector::from_fn(
-            self.noise_dim(),
-            |r, _| if r < QUAD_DIM * n { qv } else { qa },
-        );
+        let d = DVector::from_fn(self.noise_dim(), |r, _| if r < QUAD_DIM * n { qv } else { qa });
         DMatrix::from_diagonal(&d)
     }
 

@@ -73,11 +73,7 @@ impl SparseJacobian {
     }
 
     /// G = Σ Hᵀ (dim × 3) written into `out` without allocating.
-    pub fn cov_times_transpose(
-        &self,
-        cov: &DMatrix<f64>,
-        out: &mut nalgebra::DMatrixViewMut<'_, f64>,
-    ) {
+    pub fn cov_times_transpose(&self, cov: &DMatrix<f64>, out: &mut nalgebra::DMatrixViewMut<'_, f64>) {
         let dim = cov.nrows();
         for r in 0..3 {
             for i in 0..dim {
@@ -114,11 +110,7 @@ pub struct MeasurementModel {
 impl MeasurementModel {
     /// Model for `layout` with fixed cameras at `cameras`.
     pub fn new(layout: StateLayout, cameras: Vec<Vector3<f64>>, noise: NoiseModel) -> Self {
-        Self {
-            layout,
-            cameras,
-            noise,
-        }
+        Self { layout, cameras, noise }
     }
 
     /// The state layout.
@@ -150,8 +142,7 @@ impl MeasurementModel {
 
     /// The true distance observer → observed in state `x` (the argument of R(d)).
     pub fn distance(&self, x: &DVector<f64>, pair: Pair) -> f64 {
-        (self.layout.entity_point(x, pair.observed) - self.observer_position(x, pair.observer))
-            .norm()
+        (self.layout.entity_point(x, pair.observed) - self.observer_position(x, pair.observer)).norm()
     }
 
     /// H = ∂h/∂x for `pair` (constant).
@@ -161,10 +152,6 @@ impl MeasurementModel {
             Entity::Target => (self.layout.target(), 2),
         };
         let observer = pair.observer_quadrotor().map(|i| self.layout.quadrotor(i));
-        SparseJacobian {
-            observed,
-            observed_dim,
-            observer,
-        }
+        SparseJacobian { observed, observed_dim, observer }
     }
 }

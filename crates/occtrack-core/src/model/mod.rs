@@ -28,26 +28,14 @@ impl JointModel {
     /// that a caller can override it).
     pub fn new(scenario: &Scenario, n: usize) -> Self {
         let layout = StateLayout::new(n);
-        let cameras = scenario
-            .cameras
-            .iter()
-            .map(|c| Vector3::from(c.position))
-            .collect();
+        let cameras = scenario.cameras.iter().map(|c| Vector3::from(c.position)).collect();
         Self {
             layout,
-            dynamics: Dynamics::new(
-                layout,
-                scenario.world.dt,
-                scenario.quadrotor.sigma_v,
-                scenario.target.sigma_a,
-            ),
+            dynamics: Dynamics::new(layout, scenario.world.dt, scenario.quadrotor.sigma_v, scenario.target.sigma_a),
             measurement: MeasurementModel::new(
                 layout,
                 cameras,
-                NoiseModel {
-                    sigma0: scenario.sensor.sigma0,
-                    k: scenario.sensor.noise_k,
-                },
+                NoiseModel { sigma0: scenario.sensor.sigma0, k: scenario.sensor.noise_k },
             ),
         }
     }

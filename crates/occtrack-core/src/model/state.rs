@@ -138,9 +138,7 @@ impl Pair {
 /// observers `camera:0…`, then `quadrotor:0…`; for each, observed `quadrotor:0…` (skipping
 /// itself), then `target`.
 pub fn all_pairs(cameras: usize, n: usize) -> Vec<Pair> {
-    let observers = (0..cameras)
-        .map(Observer::Camera)
-        .chain((0..n).map(Observer::Quadrotor));
+    let observers = (0..cameras).map(Observer::Camera).chain((0..n).map(Observer::Quadrotor));
     observers
         .flat_map(|observer| {
             (0..n)
@@ -173,10 +171,6 @@ mod tests {
         assert_eq!(p[0].to_string(), "camera:0 -> quadrotor:0");
         assert_eq!(p[3].to_string(), "camera:0 -> target");
         assert_eq!(p[4].to_string(), "quadrotor:0 -> quadrotor:1");
-        assert!(
-            p.iter()
-                .all(|q| q.observer_quadrotor() != q.observed_quadrotor()
-                    || q.observer_quadrotor().is_none())
-        );
+        assert!(p.iter().all(|q| q.observer_quadrotor() != q.observed_quadrotor() || q.observer_quadrotor().is_none()));
     }
 }
