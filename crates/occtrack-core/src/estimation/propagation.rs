@@ -65,6 +65,8 @@ pub struct PropagationStats {
     pub updates: usize,
     /// Signed distances that needed the polygon boolean operation.
     pub polygon_ops: usize,
+    /// Updates with a fractional availability, 0.01 < δ < 0.99 (where the slope matters).
+    pub fractional: usize,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -146,7 +148,9 @@ impl BeliefPropagator {
         let dim = layout.dim();
         assert_eq!(controls.len() % n.max(1), 0, "controls must be h·n vectors");
         let h = controls.len() / n.max(1);
-        self.means.resize(h + 1, DVector::zeros(dim));
+        if self.means.len() != h + 1 {
+            self.means.resize(h + 1, DVector::zeros(dim));
+        }
         self.means[0].copy_from(mean0);
         self.cov.copy_from(cov0);
         self.traces.clear();
@@ -199,6 +203,9 @@ impl BeliefPropagator {
                     continue;
                 }
                 self.stats.updates += 1;
+                if (0.01..0.99).contains(&delta) {
+                    self.stats.fractional += 1;
+                }
                 let col = 3 * self.records.len();
                 let hj = self.model.measurement.jacobian(pair);
                 hj.cov_times_transpose(&self.cov, &mut self.g.view_mut((0, 0), (dim, 3)));

@@ -1,0 +1,173 @@
+//! The joint EKF: Σ stays symmetric positive definite, the Joseph update equals the textbook
+//! update, and the filter is consistent (NEES inside the χ² band) on simulated data.
+
+use nalgebra::{DMatrix, DVector, Vector2, Vector3};
+use occtrack_core::Scenario;
+use occtrack_core::estimation::{Belief, JointEkf, Measurement};
+use occtrack_core::geometry::{NO_OCCLUDER, OcclusionMode, Query, Visibility};
+use occtrack_core::model::{JointModel, all_pairs};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use statrs::distribution::{ChiSquared, ContinuousCDF};
+
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    StandardNormal.sample(rng)
+}
+
+#[test]
+fn covariance_stays_spd_through_10000_random_steps() {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let scenario = Scenario::default();
+    let mut steps = 0;
+    while steps < 10_000 {
+        let n = rng.random_range(1..6);
+        let model = JointModel::new(&scenario, n);
+        let pairs = all_pairs(1, n);
+        let quads: Vec<Vector3<f64>> = (0..n)
+            .map(|_| Vector3::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(0.5..3.5)))
+            .collect();
+        let mut belief = Belief::initial(&scenario, &quads, Vector2::new(0.1, -0.2), Vector2::new(0.3, 0.0));
+        let mut ekf = JointEkf::new(model.clone());
+        for _ in 0..200 {
+            let u: Vec<Vector3<f64>> =
+                (0..n).map(|_| Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), 0.0)).collect();
+            ekf.predict(&mut belief, &u).unwrap();
+            for _ in 0..rng.random_range(0..2 * pairs.len()) {
+                let pair = pairs[rng.random_range(0..pairs.len())];
+                // Measurements far from the prediction, tiny and huge noise (distances up to
+                // ~6 m give r up to 1e5·σ₀²), fractional availabilities.
+                let z = model.measurement.predict(&belief.mean, pair)
+                    + Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * rng.random_range(0.0..0.5);
+                let delta = [1.0, rng.random_range(0.0..1.0), 1e-6][rng.random_range(0..3)];
+                ekf.update(&mut belief, &Measurement { pair, z }, delta).unwrap();
+            }
+            belief.check(&format!("random step {steps}")).unwrap();
+            steps += 1;
+        }
+    }
+}
+
+#[test]
+fn joseph_update_equals_the_textbook_update() {
+    let scenario = Scenario::default();
+    let model = JointModel::new(&scenario, 3);
+    let quads = [Vector3::new(0.3, 0.0, 1.0), Vector3::new(-0.1, 0.2, 2.0), Vector3::new(0.0, -0.2, 3.0)];
+    let mut belief = Belief::initial(&scenario, &quads, Vector2::new(0.05, 0.0), Vector2::zeros());
+    let dim = belief.cov.nrows();
+    let l = DMatrix::from_fn(dim, dim, |i, j| 0.002 * ((i * 7 + j * 3) % 11) as f64);
+    belief.cov += &l * l.transpose();
+    for pair in all_pairs(1, 3) {
+        let z = model.measurement.predict(&belief.mean, pair) + Vector3::new(0.01, -0.02, 0.005);
+        for delta in [1.0, 0.3] {
+            let mut ekf = JointEkf::new(model.clone());
+            let mut b = belief.clone();
+            ekf.update(&mut b, &Measurement { pair, z }, delta).unwrap();
+            // Textbook: K = ΣHᵀ(HΣHᵀ + R/δ²)⁻¹, x += K(z − h), Σ = (I − KH)Σ.
+            let h = model.measurement.jacobian(pair).dense(dim);
+            let r = model.measurement.noise.covariance(model.measurement.distance(&belief.mean, pair)) / (delta * delta);
+            let s = &h * &belief.cov * h.transpose() + DMatrix::from_column_slice(3, 3, r.as_slice());
+            let k = &belief.cov * h.transpose() * s.try_inverse().unwrap();
+            let innov = DVector::from_column_slice((z - model.measurement.predict(&belief.mean, pair)).as_slice());
+            let mean = &belief.mean + &k * innov;
+            let cov = (DMatrix::identity(dim, dim) - &k * &h) * &belief.cov;
+            assert!((b.mean - mean).amax() < 1e-12, "{pair}");
+            assert!((b.cov - cov).amax() < 1e-12, "{pair}");
+        }
+    }
+}
+
+#[test]
+fn zero_availability_leaves_the_belief_unchanged() {
+    let scenario = Scenario::default();
+    let model = JointModel::new(&scenario, 2);
+    let quads = [Vector3::new(0.3, 0.0, 1.0), Vector3::new(-0.1, 0.2, 2.0)];
+    let belief = Belief::initial(&scenario, &quads, Vector2::zeros(), Vector2::zeros());
+    let mut b = belief.clone();
+    let pair = all_pairs(1, 2)[0];
+    JointEkf::new(model).update(&mut b, &Measurement { pair, z: Vector3::new(5.0, 5.0, 5.0) }, 0.0).unwrap();
+    assert_eq!(b, belief);
+}
+
+#[test]
+fn bad_inputs_are_errors_not_panics() {
+    let scenario = Scenario::default();
+    let model = JointModel::new(&scenario, 2);
+    let quads = [Vector3::new(0.3, 0.0, 1.0), Vector3::new(-0.1, 0.2, 2.0)];
+    let mut b = Belief::initial(&scenario, &quads, Vector2::zeros(), Vector2::zeros());
+    let mut ekf = JointEkf::new(model);
+    assert!(ekf.predict(&mut b, &[Vector3::zeros()]).is_err());
+    assert!(ekf.predict(&mut b, &[Vector3::zeros(), Vector3::new(f64::NAN, 0.0, 0.0)]).is_err());
+    let pair = all_pairs(1, 2)[0];
+    assert!(ekf.update(&mut b, &Measurement { pair, z: Vector3::new(f64::INFINITY, 0.0, 0.0) }, 1.0).is_err());
+    b.cov[(0, 0)] = -1.0;
+    assert!(b.check("test").is_err());
+}
+
+/// Monte Carlo consistency on a simple scene. The target's truth follows the filter's own
+/// constant-velocity model (so the filter is the right model); two hovering quadrotors under
+/// the global camera see each other and the target when exact visibility on the true
+/// positions allows; measurements are drawn with R(d) at the true distance.
+#[test]
+fn target_nees_lies_in_the_chi_square_band() {
+    let mut scenario = Scenario::default();
+    scenario.target.sigma_a = 0.1;
+    let n = 2;
+    let model = JointModel::new(&scenario, n);
+    let dyn_ = &model.dynamics;
+    let mm = &model.measurement;
+    let layout = model.layout;
+    let pairs = all_pairs(1, n);
+    let mut vis = Visibility::from_scenario(&scenario);
+    let runs = 200;
+    let steps = 100;
+    let mut nees = vec![0.0; steps];
+    let mut received = 0usize;
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    let start = [Vector3::new(0.0, 0.0, 2.5), Vector3::new(0.3, 0.0, 1.2)];
+    for _ in 0..runs {
+        let target0 = Vector2::new(0.2, 0.0);
+        let mut belief = Belief::initial(&scenario, &start, target0, Vector2::zeros());
+        // Truth drawn from the prior.
+        let chol = belief.cov.clone().cholesky().unwrap();
+        let mut truth = &belief.mean + chol.l() * DVector::from_fn(layout.dim(), |_, _| normal(&mut rng));
+        let mut ekf = JointEkf::new(model.clone());
+        let u = vec![Vector3::zeros(); n];
+        for slot in nees.iter_mut() {
+            let w = DVector::from_fn(dyn_.noise_dim(), |r, _| {
+                let sd = if r < 3 * n { scenario.quadrotor.sigma_v * scenario.world.dt } else { scenario.target.sigma_a };
+                sd * normal(&mut rng)
+            });
+            truth = dyn_.step(&truth, &u, Some(&w));
+            ekf.predict(&mut belief, &u).unwrap();
+            let bodies: Vec<Vector3<f64>> = (0..n).map(|i| layout.quad_position(&truth, i)).collect();
+            let mut ms = Vec::new();
+            for &pair in &pairs {
+                let q = Query {
+                    camera: mm.observer_position(&truth, pair.observer),
+                    observed: layout.entity_point(&truth, pair.observed),
+                    bodies: &bodies,
+                    skip: [pair.observer_quadrotor().unwrap_or(NO_OCCLUDER), pair.observed_quadrotor().unwrap_or(NO_OCCLUDER)],
+                };
+                if vis.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY).visible() {
+                    let sd = mm.noise.variance(mm.distance(&truth, pair)).sqrt();
+                    let r = Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * sd;
+                    ms.push(Measurement { pair, z: mm.predict(&truth, pair) + r });
+                }
+            }
+            received += ms.len();
+            ekf.update_all(&mut belief, &ms).unwrap();
+            *slot += belief.target_nees(layout, layout.target_position(&truth)) / runs as f64;
+        }
+    }
+    // The target must actually be observed for the test to mean something.
+    assert!(received > runs * steps * 3, "only {received} measurements");
+    // Average NEES over `runs` runs of a 2-dof quantity: runs·ANEES ~ χ²(2·runs).
+    let chi = ChiSquared::new(2.0 * runs as f64).unwrap();
+    let (lo, hi) = (chi.inverse_cdf(0.025) / runs as f64, chi.inverse_cdf(0.975) / runs as f64);
+    let last = nees[steps - 1];
+    assert!(lo <= last && last <= hi, "final ANEES {last} outside [{lo}, {hi}]");
+    // Over the run, about 95% of the steps should be inside the band; require 85%.
+    let inside = nees.iter().filter(|&&v| lo <= v && v <= hi).count();
+    assert!(inside * 100 >= 85 * steps, "{inside} of {steps} steps inside [{lo}, {hi}]: {nees:?}");
+}

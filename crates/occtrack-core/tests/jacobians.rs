@@ -1,0 +1,199 @@
+//! Every analytic derivative of the model against central finite differences (proptest with a
+//! fixed seed): dynamics A, B, V; measurement H; dR/dd; dδ/dsd; and the adjoint of the
+//! planner's belief propagation.
+
+use nalgebra::{DMatrix, DVector, Vector2, Vector3};
+use occtrack_core::Scenario;
+use occtrack_core::estimation::{Belief, BeliefPropagator, PropagationOptions};
+use occtrack_core::geometry::{OcclusionMode, Visibility, smooth_availability, smooth_availability_derivative};
+use occtrack_core::model::{JointModel, NoiseModel, all_pairs};
+use proptest::prelude::*;
+use proptest::test_runner::{Config, RngSeed};
+
+fn config(cases: u32) -> Config {
+    Config { cases, rng_seed: RngSeed::Fixed(20161009), failure_persistence: None, ..Config::default() }
+}
+
+/// Central-difference Jacobian of `f` at `x`.
+fn fd_jacobian(f: impl Fn(&DVector<f64>) -> DVector<f64>, x: &DVector<f64>, h: f64) -> DMatrix<f64> {
+    let m = f(x).len();
+    let mut j = DMatrix::zeros(m, x.len());
+    for c in 0..x.len() {
+        let mut xp = x.clone();
+        let mut xm = x.clone();
+        xp[c] += h;
+        xm[c] -= h;
+        j.set_column(c, &((f(&xp) - f(&xm)) / (2.0 * h)));
+    }
+    j
+}
+
+fn vec_strategy(len: usize, range: f64) -> impl Strategy<Value = Vec<f64>> {
+    prop::collection::vec(-range..range, len)
+}
+
+fn controls_of(v: &[f64]) -> Vec<Vector3<f64>> {
+    v.chunks(3).map(|c| Vector3::new(c[0], c[1], c[2])).collect()
+}
+
+proptest! {
+    #![proptest_config(config(64))]
+
+    #[test]
+    fn dynamics_jacobians(n in 1usize..5, seed in vec_strategy(64, 2.0)) {
+        let model = JointModel::new(&Scenario::default(), n);
+        let dyn_ = &model.dynamics;
+        let dim = model.layout.dim();
+        let x = DVector::from_iterator(dim, seed.iter().copied().cycle().take(dim));
+        let u: Vec<f64> = seed.iter().rev().copied().cycle().take(3 * n).collect();
+        let w = DVector::from_iterator(dyn_.noise_dim(), seed.iter().skip(5).copied().cycle().take(dyn_.noise_dim()));
+        let a = fd_jacobian(|x| dyn_.step(x, &controls_of(&u), Some(&w)), &x, 1e-6);
+        prop_assert!((a - dyn_.state_jacobian()).amax() < 1e-8);
+        let b = fd_jacobian(
+            |uu| dyn_.step(&x, &controls_of(uu.as_slice()), Some(&w)),
+            &DVector::from_vec(u.clone()),
+            1e-6,
+        );
+        prop_assert!((b - dyn_.control_jacobian()).amax() < 1e-8);
+        let v = fd_jacobian(|ww| dyn_.step(&x, &controls_of(&u), Some(ww)), &w, 1e-6);
+        prop_assert!((v - dyn_.noise_jacobian()).amax() < 1e-8);
+    }
+
+    #[test]
+    fn structured_covariance_products_equal_dense_ones(n in 1usize..5, seed in vec_strategy(400, 1.0)) {
+        let model = JointModel::new(&Scenario::default(), n);
+        let dyn_ = &model.dynamics;
+        let dim = model.layout.dim();
+        let l = DMatrix::from_iterator(dim, dim, seed.iter().copied().cycle().take(dim * dim));
+        let s = &l * l.transpose();
+        let a = dyn_.state_jacobian();
+        let mut pred = s.clone();
+        dyn_.predict_covariance_in_place(&mut pred);
+        prop_assert!((pred - (&a * &s * a.transpose() + dyn_.process_noise())).amax() < 1e-12);
+        let mut adj = s.clone();
+        dyn_.adjoint_covariance_in_place(&mut adj);
+        prop_assert!((adj - a.transpose() * &s * &a).amax() < 1e-12);
+    }
+
+    #[test]
+    fn measurement_jacobians(n in 1usize..5, seed in vec_strategy(64, 3.0)) {
+        let model = JointModel::new(&Scenario::default(), n);
+        let dim = model.layout.dim();
+        let x = DVector::from_iterator(dim, seed.iter().copied().cycle().take(dim));
+        for pair in all_pairs(model.measurement.cameras().len(), n) {
+            let h = fd_jacobian(|x| DVector::from_column_slice(model.measurement.predict(x, pair).as_slice()), &x, 1e-6);
+            prop_assert!((h - model.measurement.jacobian(pair).dense(dim)).amax() < 1e-8, "pair {}", pair);
+        }
+    }
+
+    #[test]
+    fn noise_and_availability_derivatives(d in 0.0f64..4.0, sd in -1.0f64..1.0, slope in 1.0f64..100.0) {
+        let noise = NoiseModel { sigma0: 0.02, k: 5.0 };
+        let h = 1e-6;
+        let fd = (noise.variance(d + h) - noise.variance(d - h)) / (2.0 * h);
+        prop_assert!((fd - noise.variance_derivative(d)).abs() <= 1e-6 * fd.abs().max(1e-6));
+        let fd = (smooth_availability(sd + h, slope) - smooth_availability(sd - h, slope)) / (2.0 * h);
+        let an = smooth_availability_derivative(sd, slope);
+        // Round-off of the difference quotient: ε_machine·|δ|/h ≈ 2e-10.
+        prop_assert!((fd - an).abs() <= 1e-6 * an.abs() + 1e-9, "fd {} an {}", fd, an);
+    }
+}
+
+/// A random belief and control sequence around the paper's setup: the team near the axis
+/// under the global camera, the target near the origin.
+fn random_problem(seed: &[f64], n: usize, h: usize) -> (Scenario, Belief, Vec<Vector3<f64>>) {
+    let scenario = Scenario::default();
+    let mut it = seed.iter().copied().cycle();
+    let mut next = move || it.next().unwrap();
+    let quads: Vec<Vector3<f64>> = (0..n)
+        .map(|i| Vector3::new(0.4 * next(), 0.4 * next(), 1.0 + 2.0 * i as f64 / n as f64 + 0.3 * next()))
+        .collect();
+    let mut belief = Belief::initial(&scenario, &quads, Vector2::new(0.2 * next(), 0.2 * next()), Vector2::new(0.3, 0.0));
+    // Correlate the prior a little so every block of Λ matters.
+    let dim = belief.cov.nrows();
+    let l = DMatrix::from_fn(dim, dim, |_, _| 0.003 * next());
+    belief.cov += &l * l.transpose();
+    let controls = (0..n * h).map(|_| Vector3::new(next(), next(), next())).collect();
+    (scenario, belief, controls)
+}
+
+fn cost(prop: &mut BeliefPropagator, b: &Belief, u: &[Vector3<f64>], weights: &[f64]) -> f64 {
+    prop.forward(&b.mean, &b.cov, u, false).iter().zip(weights).map(|(t, w)| t * w).sum()
+}
+
+#[test]
+fn belief_propagation_adjoint() {
+    // 60 random problems (seeded), every control coordinate of each. Coordinates within a step
+    // of a kink of the signed distance (a change of realising feature) are skipped: there the
+    // central difference at ε and at ε/2 disagree. The test requires most to be compared.
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2016);
+    let (mut compared, mut skipped, mut fractional, mut polygon) = (0usize, 0usize, 0usize, 0usize);
+    for case in 0..60 {
+        let seed: Vec<f64> = (0..200).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let n = 1 + case % 4;
+        let h = 1 + case % 3;
+        let mode = if case % 5 == 4 { OcclusionMode::IgnoreOcclusions } else { OcclusionMode::Occluding };
+        let (scenario, belief, controls) = random_problem(&seed, n, h);
+        let model = JointModel::new(&scenario, n);
+        let options = PropagationOptions { prune_delta: 0.0, ..PropagationOptions::from_scenario(&scenario, mode) };
+        let mut prop = BeliefPropagator::new(model, Visibility::from_scenario(&scenario), options);
+        let weights: Vec<f64> = (0..=h).map(|k| 1e6 * (1.0 + k as f64)).collect();
+        prop.forward(&belief.mean, &belief.cov, &controls, true);
+        fractional += prop.stats().fractional;
+        polygon += prop.stats().polygon_ops;
+        let grad_p = prop.backward(&weights).to_vec();
+        let dt = scenario.world.dt;
+        let c0 = cost(&mut prop, &belief, &controls, &weights);
+        // ∂J/∂u_i(j) = Δt Σ_{k > j} ∂J/∂p_i(k). J is O(1e6): a step of 1e-4 keeps round-off
+        // (1e-16·J/ε ≈ 1e-6) and truncation (O(ε²)) well below the tolerance.
+        let eps = 1e-4;
+        let mut central = |idx: usize, a: usize, e: f64| {
+            let mut up = controls.clone();
+            let mut um = controls.clone();
+            up[idx][a] += e;
+            um[idx][a] -= e;
+            (cost(&mut prop, &belief, &up, &weights) - cost(&mut prop, &belief, &um, &weights)) / (2.0 * e)
+        };
+        for j in 0..h {
+            for i in 0..n {
+                for a in 0..3 {
+                    let an: f64 = grad_p.iter().skip((j + 1) * n + i).step_by(n).map(|g| g[a]).sum::<f64>() * dt;
+                    let fd = central(j * n + i, a, eps);
+                    let fd_half = central(j * n + i, a, eps / 2.0);
+                    // Round-off of the quotient: the propagation is accurate to ~1e-13
+                    // relative, i.e. 1e-13·|J|/ε absolute.
+                    let noise = 1e-13 * c0.abs() / eps;
+                    if (fd - fd_half).abs() > 1e-6 * fd.abs() + 4.0 * noise {
+                        skipped += 1;
+                        continue;
+                    }
+                    assert!(
+                        (fd - an).abs() <= 1e-5 * fd.abs().max(an.abs()) + noise,
+                        "case {case}: u_{i}({j})[{a}]: adjoint {an}, finite difference {fd}"
+                    );
+                    compared += 1;
+                }
+            }
+        }
+    }
+    eprintln!("compared {compared}, skipped {skipped}, fractional updates {fractional}, polygon ops {polygon}");
+    assert!(compared >= 9 * skipped, "compared {compared}, skipped {skipped}");
+    // The availability's slope and the shadows must have been exercised.
+    assert!(fractional >= 20 && polygon >= 5, "fractional {fractional}, polygon {polygon}");
+}
+
+#[test]
+fn adjoint_of_a_scene_with_shadows_is_exercised() {
+    // The proptest above must not pass vacuously: with the team stacked on the axis, shadows
+    // enter the horizon, the propagation applies updates, and the gradient is non-zero.
+    let seed: Vec<f64> = (0..200).map(|i| ((i * 37 % 101) as f64 / 50.0) - 1.0).collect();
+    let (scenario, belief, controls) = random_problem(&seed, 3, 2);
+    let model = JointModel::new(&scenario, 3);
+    let options = PropagationOptions { prune_delta: 0.0, ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding) };
+    let mut prop = BeliefPropagator::new(model, Visibility::from_scenario(&scenario), options);
+    prop.forward(&belief.mean, &belief.cov, &controls, true);
+    assert!(prop.stats().updates > 0);
+    let g = prop.backward(&[0.0, 1e6, 1e6]);
+    assert!(g.iter().any(|v| v.norm() > 0.0));
+}
