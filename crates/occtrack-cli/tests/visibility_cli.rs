@@ -30,8 +30,10 @@ fn reports_every_ordered_pair_with_spec_values() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let pairs = v["pairs"].as_array().unwrap();
     // camera:0 → {q0, q1, target}, q0 → {q1, target}, q1 → {q0, target}.
-    let names: Vec<String> =
-        pairs.iter().map(|p| format!("{}>{}", p["observer"].as_str().unwrap(), p["observed"].as_str().unwrap())).collect();
+    let names: Vec<String> = pairs
+        .iter()
+        .map(|p| format!("{}>{}", p["observer"].as_str().unwrap(), p["observed"].as_str().unwrap()))
+        .collect();
     assert_eq!(
         names,
         [
@@ -66,7 +68,8 @@ fn reports_every_ordered_pair_with_spec_values() {
 #[test]
 fn scenario_file_changes_the_cameras() {
     let scene = temp_file("two.json", r#"{"quadrotors": [[0.0, 0.0, 2.0]], "target": [0.0, 0.0]}"#);
-    let config = temp_file("two.toml", "[[cameras]]\nposition = [0.0, 0.0, 3.0]\n[[cameras]]\nposition = [5.0, 0.0, 3.0]\n");
+    let config =
+        temp_file("two.toml", "[[cameras]]\nposition = [0.0, 0.0, 3.0]\n[[cameras]]\nposition = [5.0, 0.0, 3.0]\n");
     let out = occtrack(&["visibility", "--scene", scene.to_str().unwrap(), "--config", config.to_str().unwrap()]);
     assert!(out.status.success());
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -86,17 +89,89 @@ fn bad_input_is_a_clear_error() {
     let g = good_scene.to_str().unwrap();
     let cases: Vec<(Vec<String>, &str)> = vec![
         (vec!["--scene".into(), temp_file("bad1.json", "{not json").display().to_string()], "scene file"),
-        (vec!["--scene".into(), temp_file("bad2.json", r#"{"quadrotors": [[0, 0]], "target": [0, 0]}"#).display().to_string()], "scene file"),
-        (vec!["--scene".into(), temp_file("bad3.json", r#"{"quadrotors": [], "target": [0, 0], "extra": 1}"#).display().to_string()], "unknown field"),
-        (vec!["--scene".into(), temp_file("bad4.json", r#"{"quadrotors": [[0, 0, 1e999]], "target": [0, 0]}"#).display().to_string()], "scene file"),
-        (vec!["--scene".into(), temp_file("bad5.json", r#"{"quadrotors": [[0, 0, NaN]], "target": [0, 0]}"#).display().to_string()], "scene file"),
+        (
+            vec![
+                "--scene".into(),
+                temp_file("bad2.json", r#"{"quadrotors": [[0, 0]], "target": [0, 0]}"#).display().to_string(),
+            ],
+            "scene file",
+        ),
+        (
+            vec![
+                "--scene".into(),
+                temp_file("bad3.json", r#"{"quadrotors": [], "target": [0, 0], "extra": 1}"#).display().to_string(),
+            ],
+            "unknown field",
+        ),
+        (
+            vec![
+                "--scene".into(),
+                temp_file("bad4.json", r#"{"quadrotors": [[0, 0, 1e999]], "target": [0, 0]}"#).display().to_string(),
+            ],
+            "scene file",
+        ),
+        (
+            vec![
+                "--scene".into(),
+                temp_file("bad5.json", r#"{"quadrotors": [[0, 0, NaN]], "target": [0, 0]}"#).display().to_string(),
+            ],
+            "scene file",
+        ),
         (vec!["--scene".into(), "/nonexistent/scene.json".into()], "cannot read scene file"),
-        (vec!["--scene".into(), g.into(), "--config".into(), temp_file("c1.toml", "[sensor]\nfar = -1.0\n").display().to_string()], "sensor.far"),
-        (vec!["--scene".into(), g.into(), "--config".into(), temp_file("c2.toml", "[quadrotor]\nbody_height = -0.1\n").display().to_string()], "quadrotor.body_height"),
-        (vec!["--scene".into(), g.into(), "--config".into(), temp_file("c3.toml", "[sensor]\nfov_x_deg = nan\n").display().to_string()], "sensor.fov_x_deg"),
-        (vec!["--scene".into(), g.into(), "--config".into(), temp_file("c4.toml", "[sensor]\nfoo = 1\n").display().to_string()], "unknown field"),
-        (vec!["--scene".into(), g.into(), "--config".into(), temp_file("c5.toml", "[sensor\n").display().to_string()], "c5.toml"),
-        (vec!["--scene".into(), g.into(), "--config".into(), temp_file("c6.toml", "[quadrotor]\nbody = [[0,0],[1,1]]\n").display().to_string()], "quadrotor.body"),
+        (
+            vec![
+                "--scene".into(),
+                g.into(),
+                "--config".into(),
+                temp_file("c1.toml", "[sensor]\nfar = -1.0\n").display().to_string(),
+            ],
+            "sensor.far",
+        ),
+        (
+            vec![
+                "--scene".into(),
+                g.into(),
+                "--config".into(),
+                temp_file("c2.toml", "[quadrotor]\nbody_height = -0.1\n").display().to_string(),
+            ],
+            "quadrotor.body_height",
+        ),
+        (
+            vec![
+                "--scene".into(),
+                g.into(),
+                "--config".into(),
+                temp_file("c3.toml", "[sensor]\nfov_x_deg = nan\n").display().to_string(),
+            ],
+            "sensor.fov_x_deg",
+        ),
+        (
+            vec![
+                "--scene".into(),
+                g.into(),
+                "--config".into(),
+                temp_file("c4.toml", "[sensor]\nfoo = 1\n").display().to_string(),
+            ],
+            "unknown field",
+        ),
+        (
+            vec![
+                "--scene".into(),
+                g.into(),
+                "--config".into(),
+                temp_file("c5.toml", "[sensor\n").display().to_string(),
+            ],
+            "c5.toml",
+        ),
+        (
+            vec![
+                "--scene".into(),
+                g.into(),
+                "--config".into(),
+                temp_file("c6.toml", "[quadrotor]\nbody = [[0,0],[1,1]]\n").display().to_string(),
+            ],
+            "quadrotor.body",
+        ),
     ];
     for (args, needle) in cases {
         let mut all = vec!["visibility".to_string()];

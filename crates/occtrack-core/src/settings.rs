@@ -266,10 +266,12 @@ pub struct PlannerSettings {
     pub prune_delta: f64,
     /// Maximum number of SQP iterations per step.
     pub max_iterations: usize,
-    /// Convergence tolerance on the infinity norm of the projected gradient (cost units per m/s).
+    /// Convergence when the projected gradient's ∞-norm is below this times max(1, |J|).
     pub gradient_tolerance: f64,
-    /// Convergence tolerance on the relative predicted decrease of the quadratic model.
+    /// Convergence when the quadratic model predicts a decrease below this times max(1, |J|).
     pub decrease_tolerance: f64,
+    /// Convergence when an accepted step's ∞-norm is below this, m/s.
+    pub step_tolerance: f64,
     /// Initial trust-region radius (infinity norm, m/s).
     pub trust_radius: f64,
     /// Smallest trust-region radius before the solver stops.
@@ -283,6 +285,8 @@ pub struct PlannerSettings {
     pub continuation_rounds: usize,
     /// Slope multiplier per continuation round.
     pub continuation_factor: f64,
+    /// Continuation stops once every |δ − exact availability| of the plan is below this.
+    pub continuation_tolerance: f64,
 }
 
 impl Default for PlannerSettings {
@@ -296,14 +300,16 @@ impl Default for PlannerSettings {
             target_block: TargetBlock::Full,
             prune_delta: 1e-4,
             max_iterations: 20,
-            gradient_tolerance: 1e-4,
+            gradient_tolerance: 1e-8,
             decrease_tolerance: 1e-9,
+            step_tolerance: 1e-6,
             trust_radius: 0.5,
             min_trust_radius: 1e-6,
             accept_ratio: 0.1,
             time_limit_ms: 0.0,
             continuation_rounds: 0,
             continuation_factor: 3.0,
+            continuation_tolerance: 0.1,
         }
     }
 }
@@ -520,6 +526,7 @@ impl Scenario {
         }
         nonneg("planner.gradient_tolerance", p.gradient_tolerance)?;
         nonneg("planner.decrease_tolerance", p.decrease_tolerance)?;
+        nonneg("planner.step_tolerance", p.step_tolerance)?;
         pos("planner.trust_radius", p.trust_radius)?;
         check(
             "planner.min_trust_radius",
@@ -534,6 +541,12 @@ impl Scenario {
             p.continuation_factor,
             p.continuation_factor > 1.0,
             "must be finite and > 1",
+        )?;
+        check(
+            "planner.continuation_tolerance",
+            p.continuation_tolerance,
+            p.continuation_tolerance > 0.0 && p.continuation_tolerance < 1.0,
+            "must lie in (0, 1)",
         )?;
 
         let b = &self.baselines;

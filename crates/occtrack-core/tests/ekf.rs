@@ -65,7 +65,8 @@ fn joseph_update_equals_the_textbook_update() {
             ekf.update(&mut b, &Measurement { pair, z }, delta).unwrap();
             // Textbook: K = ΣHᵀ(HΣHᵀ + R/δ²)⁻¹, x += K(z − h), Σ = (I − KH)Σ.
             let h = model.measurement.jacobian(pair).dense(dim);
-            let r = model.measurement.noise.covariance(model.measurement.distance(&belief.mean, pair)) / (delta * delta);
+            let r =
+                model.measurement.noise.covariance(model.measurement.distance(&belief.mean, pair)) / (delta * delta);
             let s = &h * &belief.cov * h.transpose() + DMatrix::from_column_slice(3, 3, r.as_slice());
             let k = &belief.cov * h.transpose() * s.try_inverse().unwrap();
             let innov = DVector::from_column_slice((z - model.measurement.predict(&belief.mean, pair)).as_slice());
@@ -135,7 +136,8 @@ fn target_nees_lies_in_the_chi_square_band() {
         let u = vec![Vector3::zeros(); n];
         for slot in nees.iter_mut() {
             let w = DVector::from_fn(dyn_.noise_dim(), |r, _| {
-                let sd = if r < 3 * n { scenario.quadrotor.sigma_v * scenario.world.dt } else { scenario.target.sigma_a };
+                let sd =
+                    if r < 3 * n { scenario.quadrotor.sigma_v * scenario.world.dt } else { scenario.target.sigma_a };
                 sd * normal(&mut rng)
             });
             truth = dyn_.step(&truth, &u, Some(&w));
@@ -147,7 +149,10 @@ fn target_nees_lies_in_the_chi_square_band() {
                     camera: mm.observer_position(&truth, pair.observer),
                     observed: layout.entity_point(&truth, pair.observed),
                     bodies: &bodies,
-                    skip: [pair.observer_quadrotor().unwrap_or(NO_OCCLUDER), pair.observed_quadrotor().unwrap_or(NO_OCCLUDER)],
+                    skip: [
+                        pair.observer_quadrotor().unwrap_or(NO_OCCLUDER),
+                        pair.observed_quadrotor().unwrap_or(NO_OCCLUDER),
+                    ],
                 };
                 if vis.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY).visible() {
                     let sd = mm.noise.variance(mm.distance(&truth, pair)).sqrt();

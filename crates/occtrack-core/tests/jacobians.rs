@@ -108,7 +108,8 @@ fn random_problem(seed: &[f64], n: usize, h: usize) -> (Scenario, Belief, Vec<Ve
     let quads: Vec<Vector3<f64>> = (0..n)
         .map(|i| Vector3::new(0.4 * next(), 0.4 * next(), 1.0 + 2.0 * i as f64 / n as f64 + 0.3 * next()))
         .collect();
-    let mut belief = Belief::initial(&scenario, &quads, Vector2::new(0.2 * next(), 0.2 * next()), Vector2::new(0.3, 0.0));
+    let mut belief =
+        Belief::initial(&scenario, &quads, Vector2::new(0.2 * next(), 0.2 * next()), Vector2::new(0.3, 0.0));
     // Correlate the prior a little so every block of Λ matters.
     let dim = belief.cov.nrows();
     let l = DMatrix::from_fn(dim, dim, |_, _| 0.003 * next());
@@ -190,7 +191,10 @@ fn adjoint_of_a_scene_with_shadows_is_exercised() {
     let seed: Vec<f64> = (0..200).map(|i| ((i * 37 % 101) as f64 / 50.0) - 1.0).collect();
     let (scenario, belief, controls) = random_problem(&seed, 3, 2);
     let model = JointModel::new(&scenario, 3);
-    let options = PropagationOptions { prune_delta: 0.0, ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding) };
+    let options = PropagationOptions {
+        prune_delta: 0.0,
+        ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding)
+    };
     let mut prop = BeliefPropagator::new(model, Visibility::from_scenario(&scenario), options);
     prop.forward(&belief.mean, &belief.cov, &controls, true);
     assert!(prop.stats().updates > 0);

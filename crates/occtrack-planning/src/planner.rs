@@ -1,0 +1,186 @@
+//! The interface every planner implements, and what a planning step reports.
+
+use std::fmt;
+use std::str::FromStr;
+use std::time::Duration;
+
+use nalgebra::Vector3;
+use occtrack_core::estimation::Belief;
+use serde::{Deserialize, Serialize};
+
+/// What the planner is given at one MPC step.
+#[derive(Debug, Clone, Copy)]
+pub struct PlanRequest<'a> {
+    /// The filter's current belief over quadrotors and target.
+    pub belief: &'a Belief,
+    /// Index of the time step (0-based).
+    pub step: usize,
+}
+
+/// How a planning step ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExitStatus {
+    /// The optimizer met its first-order or decrease tolerance.
+    Converged,
+    /// The optimizer reached its iteration limit.
+    IterationLimit,
+    /// The optimizer reached its wall-time limit.
+    TimeLimit,
+    /// The trust region shrank below its minimum without meeting the tolerances.
+    Stalled,
+    /// A non-iterative planner (sampling, hold) chose its controls.
+    Selected,
+    /// The planner produced non-finite controls; they were replaced by zero (hold).
+    Fallback,
+}
+
+impl fmt::Display for ExitStatus {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let s = match self {
+            ExitStatus::Converged => "converged",
+            ExitStatus::IterationLimit => "iteration-limit",
+            ExitStatus::TimeLimit => "time-limit",
+            ExitStatus::Stalled => "stalled",
+            ExitStatus::Selected => "selected",
+            ExitStatus::Fallback => "fallback",
+        };
+        f.write_str(s)
+    }
+}
+
+/// What one planning step did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanReport {
+    /// Exit status.
+    pub status: ExitStatus,
+    /// Optimizer iterations (0 for non-iterative planners).
+    pub iterations: usize,
+    /// Horizon-cost evaluations.
+    pub evaluations: usize,
+    /// Cost of the plan returned.
+    pub cost: f64,
+    /// Cost of the starting plan (the warm start), for the optimizer; NaN otherwise.
+    pub initial_cost: f64,
+    /// Wall time of the step.
+    pub wall_time: Duration,
+}
+
+/// The result of one planning step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// Controls over the horizon, step-major: control of quadrotor i at step k is
+    /// `sequence[k * n + i]`. Finite and inside the box.
+    pub sequence: Vec<Vector3<f64>>,
+    /// Number of quadrotors n.
+    pub quadrotors: usize,
+    /// What the step did.
+    pub report: PlanReport,
+}
+
+impl Plan {
+    /// The controls to execute now (the first step of the sequence), one per quadrotor.
+    pub fn first(&self) -> &[Vector3<f64>] {
+        &self.sequence[..self.quadrotors]
+    }
+}
+
+/// A planner: given the belief, choose velocity controls for every quadrotor.
+///
+/// Every implementation guarantees that the controls it returns are finite and inside
+/// [−u_max, u_max]³ (see [`sanitize`]).
+pub trait Planner: Send {
+    /// The planner's name as used on the command line and in outputs.
+    fn name(&self) -> &'static str;
+    /// One MPC step.
+    fn plan(&mut self, request: &PlanRequest<'_>) -> Plan;
+    /// Forget any state kept between steps (warm starts).
+    fn reset(&mut self) {}
+    /// Parameters worth recording in outputs (e.g. calibrated sample counts), as key–value pairs.
+    fn parameters(&self) -> Vec<(String, f64)> {
+        Vec::new()
+    }
+}
+
+/// Clamps every component into [−u_max, u_max]; if any is not finite, replaces the whole
+/// sequence by zeros and returns false.
+pub fn sanitize(sequence: &mut [Vector3<f64>], u_max: f64) -> bool {
+    if sequence.iter().any(|u| !u.iter().all(|v| v.is_finite())) {
+        sequence.iter_mut().for_each(|u| *u = Vector3::zeros());
+        return false;
+    }
+    for u in sequence.iter_mut() {
+        for v in u.iter_mut() {
+            *v = v.clamp(-u_max, u_max);
+        }
+    }
+    true
+}
+
+/// The planners occtrack provides, by command-line name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlannerKind {
+    /// The paper's method: SQP with occlusion-aware smooth availability.
+    Ours,
+    /// Hold still: u = 0.
+    Hold,
+    /// Random sampling of control sequences.
+    Random,
+    /// Lattice sampling of constant directions on the sphere of radius u_max.
+    Lattice,
+    /// The paper's optimizer without occlusion reasoning.
+    NoOcclusion,
+    /// Level-based 2D optimization with topology switching.
+    LevelBased,
+}
+
+impl PlannerKind {
+    /// Every planner.
+    pub const ALL: [PlannerKind; 6] = [
+        PlannerKind::Ours,
+        PlannerKind::Hold,
+        PlannerKind::Random,
+        PlannerKind::Lattice,
+        PlannerKind::NoOcclusion,
+        PlannerKind::LevelBased,
+    ];
+
+    /// Command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            PlannerKind::Ours => "ours",
+            PlannerKind::Hold => "hold",
+            PlannerKind::Random => "random",
+            PlannerKind::Lattice => "lattice",
+            PlannerKind::NoOcclusion => "no-occlusion",
+            PlannerKind::LevelBased => "level-based",
+        }
+    }
+}
+
+impl fmt::Display for PlannerKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// An unknown planner name.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown planner '{given}' (known: {known})")]
+pub struct UnknownPlanner {
+    /// The name given.
+    pub given: String,
+    /// The known names, comma-separated.
+    pub known: String,
+}
+
+impl FromStr for PlannerKind {
+    type Err = UnknownPlanner;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| UnknownPlanner { given: s.to_owned(), known: Self::ALL.map(|k| k.name()).join(", ") })
+    }
+}
