@@ -1,5 +1,7 @@
 //! `occtrack`: the command-line interface. A thin layer over the library crates: it parses
-//! arguments, reads and writes files, and reports errors a user can act on.
+//! arguments, reads and writes files, shows progress, and reports errors a user can act on.
+
+mod run;
 
 use std::path::{Path, PathBuf};
 
@@ -18,6 +20,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Run one closed-loop tracking episode and write steps.csv, summary.json and run.png.
+    Run(run::RunArgs),
     /// Which measurements a team configuration gets: signed distance and availability of every
     /// ordered (observer, observed) pair, as JSON on stdout.
     Visibility {
@@ -32,7 +36,8 @@ enum Command {
     Defaults,
 }
 
-fn load_scenario(path: Option<&Path>) -> Result<Scenario> {
+/// The scenario of `--config`, or the defaults.
+pub fn load_scenario(path: Option<&Path>) -> Result<Scenario> {
     match path {
         None => Ok(Scenario::default()),
         Some(p) => Scenario::from_file(p).with_context(|| format!("scenario file {} is not usable", p.display())),
@@ -42,6 +47,7 @@ fn load_scenario(path: Option<&Path>) -> Result<Scenario> {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Run(args) => run::run(args)?,
         Command::Visibility { scene, config } => {
             let scenario = load_scenario(config.as_deref())?;
             let text = std::fs::read_to_string(&scene)

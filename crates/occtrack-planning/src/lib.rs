@@ -19,10 +19,12 @@ pub use sqp::{SqpPlanner, SqpSolution};
 use occtrack_core::Scenario;
 use occtrack_core::geometry::OcclusionMode;
 
-/// A planner of `kind` for `n` quadrotors under `scenario`.
+/// A planner of `kind` for `n` quadrotors under `scenario`; `seed` seeds planners that draw
+/// random numbers.
 ///
 /// Returns `None` for a planner this build does not provide yet.
-pub fn build_planner(kind: PlannerKind, scenario: &Scenario, n: usize) -> Option<Box<dyn Planner>> {
+pub fn build_planner(kind: PlannerKind, scenario: &Scenario, n: usize, seed: u64) -> Option<Box<dyn Planner>> {
+    let _ = seed;
     match kind {
         PlannerKind::Ours => Some(Box::new(SqpPlanner::new(scenario, n, OcclusionMode::Occluding))),
         PlannerKind::NoOcclusion => Some(Box::new(SqpPlanner::new(scenario, n, OcclusionMode::IgnoreOcclusions))),

@@ -1,1 +1,43 @@
-//! stub
+//! # occtrack-report
+//!
+//! Files a person can open: per-step CSV, JSON summaries and figures (PNG and SVG) of runs
+//! and studies.
+
+pub mod plot;
+pub mod run;
+
+pub use run::{RunSummary, write_run, write_steps_csv};
+
+use std::path::PathBuf;
+
+/// A failure to write an output.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// A file could not be written.
+    #[error("cannot write {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// CSV encoding failed.
+    #[error("CSV output: {0}")]
+    Csv(#[from] csv::Error),
+    /// Drawing a figure failed.
+    #[error("figure: {0}")]
+    Plot(String),
+}
+
+impl ReportError {
+    /// An I/O error on `path`.
+    pub fn io(path: PathBuf, source: std::io::Error) -> Self {
+        Self::Io { path, source }
+    }
+}
+
+impl From<std::io::Error> for ReportError {
+    fn from(source: std::io::Error) -> Self {
+        Self::Io { path: PathBuf::new(), source }
+    }
+}

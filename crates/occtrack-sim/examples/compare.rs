@@ -33,7 +33,7 @@ fn main() {
             let quads: Vec<Vector3<f64>> =
                 scenario.team.initial_positions().iter().map(|p| Vector3::from(*p)).collect();
             let spec = EpisodeSpec { scenario: &scenario, initial_quadrotors: quads, path: &path, steps, seed };
-            let mut planner = build_planner(kind, &scenario, n).expect("planner available");
+            let mut planner = build_planner(kind, &scenario, n, seed).expect("planner available");
             let ep = run_episode(&spec, planner.as_mut(), |_| {}).expect("episode");
             let s = &ep.summary;
             mean_err.push(s.mean_error_m);

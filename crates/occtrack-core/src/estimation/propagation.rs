@@ -224,7 +224,6 @@ impl BeliefPropagator {
                 for a in 0..3 {
                     self.cov.ger(-1.0, &self.p.column(a), &self.g.column(a), 1.0);
                 }
-                symmetrize(&mut self.cov);
                 if record {
                     if self.tape.ncols() < col + 3 {
                         let cols = (col + 3).max(2 * self.tape.ncols()).max(3 * self.pairs.len() * h);
@@ -246,6 +245,9 @@ impl BeliefPropagator {
                     });
                 }
             }
+            // The rank-3 updates are symmetric up to round-off; restore exact symmetry once per
+            // step.
+            symmetrize(&mut self.cov);
             self.traces.push(target_trace(&self.cov, layout, self.options.target_block));
         }
         &self.traces
@@ -306,10 +308,11 @@ impl BeliefPropagator {
                 let w = rec.w;
                 for a in 0..3 {
                     for (c, s) in hj.row_entries(a) {
+                        let pa = self.p.column(a);
+                        let mut col = self.lambda.column_mut(c);
+                        col.axpy(-w * s, &pa, 1.0);
                         for i in 0..dim {
-                            let v = w * s * self.p[(i, a)];
-                            self.lambda[(c, i)] -= v;
-                            self.lambda[(i, c)] -= v;
+                            self.lambda[(c, i)] -= w * s * self.p[(i, a)];
                         }
                     }
                 }

@@ -72,16 +72,18 @@ impl SparseJacobian {
         h
     }
 
-    /// G = Σ Hᵀ (dim × 3) written into `out` without allocating.
+    /// G = Σ Hᵀ (dim × 3) written into `out` without allocating: column r of G is column
+    /// `observed + r` of Σ (if r < `observed_dim`) minus column `observer + r`.
     pub fn cov_times_transpose(&self, cov: &DMatrix<f64>, out: &mut nalgebra::DMatrixViewMut<'_, f64>) {
-        let dim = cov.nrows();
         for r in 0..3 {
-            for i in 0..dim {
-                let mut v = 0.0;
-                for (c, s) in self.row_entries(r) {
-                    v += s * cov[(i, c)];
-                }
-                out[(i, r)] = v;
+            let mut col = out.column_mut(r);
+            if r < self.observed_dim {
+                col.copy_from(&cov.column(self.observed + r));
+            } else {
+                col.fill(0.0);
+            }
+            if let Some(o) = self.observer {
+                col -= cov.column(o + r);
             }
         }
     }

@@ -1,0 +1,130 @@
+//! `occtrack run`: one closed-loop episode.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::Vector3;
+use occtrack_core::Scenario;
+use occtrack_core::settings::TrajectoryKind;
+use occtrack_planning::{PlannerKind, build_planner};
+use occtrack_report::{RunSummary, write_run};
+use occtrack_sim::{EpisodeSpec, TargetPath, TrajectoryName, rng_for, run_episode, streams};
+
+/// Arguments of `occtrack run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Scenario TOML; every setting not given keeps its SPEC.md default.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Planner: ours, hold, random, lattice, no-occlusion, level-based.
+    #[arg(long, default_value = "ours")]
+    planner: PlannerKind,
+    /// Built-in target trajectory: figure-eight, spiral, random-walk (default: the scenario's).
+    #[arg(long, conflicts_with = "trajectory_csv")]
+    trajectory: Option<TrajectoryName>,
+    /// Target trajectory from a CSV file with columns t,x,y (linearly interpolated).
+    #[arg(long)]
+    trajectory_csv: Option<PathBuf>,
+    /// Number of quadrotors (default: the scenario's team.count).
+    #[arg(long)]
+    quadrotors: Option<usize>,
+    /// Planning horizon in time steps (default: the scenario's planner.horizon).
+    #[arg(long)]
+    horizon: Option<usize>,
+    /// Number of time steps (default: the scenario's simulation.steps).
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Seed of every random draw (default: the scenario's simulation.seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Output folder (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+    /// Leave the plan_time_ms column of steps.csv empty, so that the file is byte-for-byte
+    /// reproducible from the seed (wall time is the only quantity that is not).
+    #[arg(long)]
+    no_timing: bool,
+}
+
+/// The scenario of the arguments: the file (or defaults) with the command-line overrides.
+pub fn scenario_of(args: &RunArgs) -> Result<Scenario> {
+    let mut s = crate::load_scenario(args.config.as_deref())?;
+    if let Some(n) = args.quadrotors {
+        if s.team.positions.as_ref().is_some_and(|p| p.len() != n) {
+            bail!(
+                "--quadrotors {n} conflicts with the {} explicit team.positions of the scenario",
+                s.team.positions.as_ref().map_or(0, Vec::len)
+            );
+        }
+        s.team.count = n;
+    }
+    if let Some(h) = args.horizon {
+        s.planner.horizon = h;
+    }
+    if let Some(k) = args.steps {
+        s.simulation.steps = k;
+    }
+    if let Some(seed) = args.seed {
+        s.simulation.seed = seed;
+    }
+    if let Some(t) = args.trajectory {
+        s.trajectory.kind = t.kind();
+    }
+    if let Some(p) = &args.trajectory_csv {
+        s.trajectory.kind = TrajectoryKind::Csv;
+        s.trajectory.csv = Some(p.clone());
+    }
+    s.validated().context("the command-line options give an invalid scenario")
+}
+
+fn prepare_out_dir(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create output folder {}", dir.display()))?;
+    let probe = dir.join(".occtrack-write-test");
+    std::fs::write(&probe, b"").with_context(|| format!("output folder {} is not writable", dir.display()))?;
+    let _ = std::fs::remove_file(probe);
+    Ok(())
+}
+
+/// Runs the episode and writes its outputs.
+pub fn run(args: RunArgs) -> Result<()> {
+    let scenario = scenario_of(&args)?;
+    prepare_out_dir(&args.out)?;
+    let n = scenario.team.count;
+    let steps = scenario.simulation.steps;
+    let seed = scenario.simulation.seed;
+    let path =
+        TargetPath::sample(&scenario.trajectory, steps, scenario.world.dt, &mut rng_for(seed, streams::TRAJECTORY))?;
+    let mut planner = build_planner(args.planner, &scenario, n, seed)
+        .with_context(|| format!("planner '{}' is not available in this build", args.planner))?;
+    let quads: Vec<Vector3<f64>> = scenario.team.initial_positions().iter().map(|p| Vector3::from(*p)).collect();
+    let spec = EpisodeSpec { scenario: &scenario, initial_quadrotors: quads, path: &path, steps, seed };
+
+    let bar = ProgressBar::new(steps as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} {msg} [{bar:40}] {pos}/{len} steps ({eta})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_message(format!("{} on {}", args.planner, path.name));
+    let episode = run_episode(&spec, planner.as_mut(), |_| bar.inc(1)).context("the episode failed")?;
+    bar.finish_and_clear();
+
+    let summary = RunSummary::new(args.planner.name(), &path.name, &scenario, &episode, planner.parameters());
+    write_run(&args.out, &summary, &episode, &scenario, !args.no_timing)
+        .with_context(|| format!("cannot write the outputs into {}", args.out.display()))?;
+    println!(
+        "{} on {} with {} quadrotors, {} steps: mean error {:.4} m, max {:.4} m, planner {:.3} ms/step (p95 {:.3}); outputs in {}",
+        summary.planner,
+        summary.trajectory,
+        n,
+        steps,
+        summary.mean_error_m,
+        summary.max_error_m,
+        summary.plan_time_ms.mean,
+        summary.plan_time_ms.p95,
+        args.out.display()
+    );
+    Ok(())
+}

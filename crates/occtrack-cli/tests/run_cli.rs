@@ -1,0 +1,177 @@
+//! `occtrack run`: the files it writes, reproducibility, and clear errors.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn occtrack(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_occtrack")).args(args).output().expect("run occtrack")
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("occtrack-run-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn ok(out: &Output) {
+    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+fn assert_clean_failure(out: &Output, needle: &str) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "expected failure");
+    assert!(!stderr.contains("panicked"), "panic: {stderr}");
+    assert!(stderr.contains(needle), "stderr does not mention '{needle}': {stderr}");
+}
+
+#[test]
+fn writes_steps_summary_and_figure() {
+    let dir = temp_dir("files");
+    let out = occtrack(&[
+        "run",
+        "--steps",
+        "30",
+        "--quadrotors",
+        "2",
+        "--horizon",
+        "3",
+        "--seed",
+        "4",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    ok(&out);
+    let csv = std::fs::read_to_string(dir.join("steps.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 31, "header + one row per step");
+    let header: Vec<&str> = lines[0].split(',').collect();
+    for col in [
+        "time_s",
+        "target_x_m",
+        "target_y_m",
+        "estimate_x_m",
+        "estimate_y_m",
+        "error_m",
+        "target_trace",
+        "target_nees",
+        "measurements",
+        "plan_time_ms",
+        "plan_status",
+    ] {
+        assert!(header.contains(&col), "missing column {col}");
+    }
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    for key in [
+        "planner",
+        "trajectory",
+        "quadrotors",
+        "horizon",
+        "steps",
+        "seed",
+        "mean_error_m",
+        "max_error_m",
+        "rmse_m",
+        "mean_target_trace",
+        "mean_target_nees",
+        "collisions",
+        "min_separation_m",
+        "plan_time_ms",
+        "settings",
+    ] {
+        assert!(v.get(key).is_some(), "summary.json lacks {key}");
+    }
+    for key in ["mean", "p50", "p95", "max"] {
+        assert!(v["plan_time_ms"][key].is_number());
+    }
+    assert_eq!(v["planner"], "ours");
+    assert_eq!(v["quadrotors"], 2);
+    assert_eq!(v["horizon"], 3);
+    assert_eq!(v["steps"], 30);
+    assert_eq!(v["seed"], 4);
+    // The settings are every value used, with the command-line overrides applied.
+    assert_eq!(v["settings"]["team"]["count"], 2);
+    assert_eq!(v["settings"]["planner"]["horizon"], 3);
+    assert_eq!(v["settings"]["sensor"]["far"], 3.0);
+    let png = std::fs::read(dir.join("run.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+}
+
+#[test]
+fn same_seed_gives_the_same_steps_csv_bytes() {
+    let (a, b, c) = (temp_dir("det-a"), temp_dir("det-b"), temp_dir("det-c"));
+    for (d, seed) in [(&a, "3"), (&b, "3"), (&c, "4")] {
+        ok(&occtrack(&[
+            "run",
+            "--steps",
+            "40",
+            "--trajectory",
+            "random-walk",
+            "--seed",
+            seed,
+            "--no-timing",
+            "--out",
+            d.to_str().unwrap(),
+        ]));
+    }
+    let read = |d: &PathBuf| std::fs::read(d.join("steps.csv")).unwrap();
+    assert_eq!(read(&a), read(&b));
+    assert_ne!(read(&a), read(&c));
+}
+
+#[test]
+fn csv_trajectory_and_hold_planner() {
+    let dir = temp_dir("csv");
+    std::fs::create_dir_all(&dir).unwrap();
+    let traj = dir.join("target.csv");
+    std::fs::write(&traj, "t,x,y\n0,0,0\n2,0.4,0.2\n4,0,0\n").unwrap();
+    let out_dir = dir.join("out");
+    ok(&occtrack(&[
+        "run",
+        "--planner",
+        "hold",
+        "--trajectory-csv",
+        traj.to_str().unwrap(),
+        "--steps",
+        "20",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(v["planner"], "hold");
+    assert!(v["trajectory"].as_str().unwrap().starts_with("csv:"));
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let dir = temp_dir("bad");
+    std::fs::create_dir_all(&dir).unwrap();
+    let d = dir.to_str().unwrap().to_owned();
+    let file = dir.join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let bad_csv = dir.join("bad.csv");
+    std::fs::write(&bad_csv, "t,x,y\n0,0,0\n0,1,1\n").unwrap();
+    let bad_toml = dir.join("bad.toml");
+    std::fs::write(&bad_toml, "[planner]\nalpha = -1.0\n").unwrap();
+    let unwritable = format!("{}/sub", file.display());
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["run", "--planner", "magic", "--out", &d], "unknown planner 'magic'"),
+        (vec!["run", "--trajectory", "circle", "--out", &d], "unknown trajectory 'circle'"),
+        (vec!["run", "--out", &unwritable, "--steps", "2"], "output folder"),
+        (vec!["run", "--horizon", "0", "--out", &d], "planner.horizon"),
+        (vec!["run", "--quadrotors", "0", "--out", &d], "team.count"),
+        (vec!["run", "--steps", "0", "--out", &d], "simulation.steps"),
+        (vec!["run", "--config", bad_toml.to_str().unwrap(), "--out", &d], "planner.alpha"),
+        (vec!["run", "--trajectory-csv", bad_csv.to_str().unwrap(), "--steps", "2", "--out", &d], "line 3"),
+        (
+            vec!["run", "--trajectory-csv", "/nonexistent.csv", "--steps", "2", "--out", &d],
+            "cannot read trajectory file",
+        ),
+        (vec!["run", "--seed=-1", "--out", &d], "--seed"),
+        (vec!["run", "--steps", "ten", "--out", &d], "--steps"),
+    ];
+    for (args, needle) in cases {
+        assert_clean_failure(&occtrack(&args), needle);
+    }
+}

@@ -1,0 +1,68 @@
+//! One joint EKF step (predict + every measurement of the scene) and one visibility
+//! evaluation (every ordered pair of a 3-quadrotor scene), on SPEC 9's initial team.
+
+use nalgebra::{Vector2, Vector3};
+use occtrack_core::Scenario;
+use occtrack_core::estimation::{Belief, JointEkf, Measurement};
+use occtrack_core::geometry::{NO_OCCLUDER, OcclusionMode, Query, Visibility};
+use occtrack_core::model::{JointModel, all_pairs};
+
+fn main() {
+    divan::main();
+}
+
+fn team(n: usize) -> (Scenario, Vec<Vector3<f64>>) {
+    let mut s = Scenario::default();
+    s.team.count = n;
+    let q = s.team.initial_positions().iter().map(|p| Vector3::from(*p)).collect();
+    (s, q)
+}
+
+#[divan::bench(args = [3, 10, 20])]
+fn ekf_step(bencher: divan::Bencher, n: usize) {
+    let (s, quads) = team(n);
+    let model = JointModel::new(&s, n);
+    let belief = Belief::initial(&s, &quads, Vector2::new(0.05, 0.0), Vector2::new(0.3, 0.0));
+    let pairs = all_pairs(1, n);
+    let ms: Vec<Measurement> = pairs
+        .iter()
+        .map(|&pair| Measurement {
+            pair,
+            z: model.measurement.predict(&belief.mean, pair) + Vector3::new(0.01, 0.0, -0.01),
+        })
+        .collect();
+    let u = vec![Vector3::new(0.1, 0.0, 0.0); n];
+    let mut ekf = JointEkf::new(model);
+    bencher.with_inputs(|| belief.clone()).bench_local_refs(|b| {
+        ekf.predict(b, &u).unwrap();
+        ekf.update_all(b, &ms).unwrap();
+    });
+}
+
+#[divan::bench]
+fn visibility_all_pairs_n3(bencher: divan::Bencher) {
+    let (s, quads) = team(3);
+    let model = JointModel::new(&s, 3);
+    let mut x = nalgebra::DVector::zeros(model.layout.dim());
+    for (i, q) in quads.iter().enumerate() {
+        x.fixed_rows_mut::<3>(3 * i).copy_from(q);
+    }
+    let pairs = all_pairs(1, 3);
+    let mut vis = Visibility::from_scenario(&s);
+    bencher.bench_local(|| {
+        let mut acc = 0.0;
+        for &pair in &pairs {
+            let q = Query {
+                camera: model.measurement.observer_position(&x, pair.observer),
+                observed: model.layout.entity_point(&x, pair.observed),
+                bodies: &quads,
+                skip: [
+                    pair.observer_quadrotor().unwrap_or(NO_OCCLUDER),
+                    pair.observed_quadrotor().unwrap_or(NO_OCCLUDER),
+                ],
+            };
+            acc += vis.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY).value;
+        }
+        divan::black_box(acc)
+    });
+}

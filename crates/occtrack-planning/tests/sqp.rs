@@ -1,0 +1,158 @@
+//! The horizon cost's gradient against finite differences, and the SQP planner's guarantees:
+//! never costlier than its warm start, controls always finite and in the box.
+
+use nalgebra::{Vector2, Vector3};
+use occtrack_core::Scenario;
+use occtrack_core::estimation::Belief;
+use occtrack_core::geometry::OcclusionMode;
+use occtrack_planning::{HorizonCost, PlanRequest, Planner, SqpPlanner};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// A random belief around the paper's setup (team within ±0.5 m of the axis, 0.3–3.5 m high;
+/// target near the origin), with random correlations.
+fn random_belief(rng: &mut ChaCha8Rng, scenario: &Scenario, n: usize) -> Belief {
+    let quads: Vec<Vector3<f64>> = (0..n)
+        .map(|_| Vector3::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5), rng.random_range(0.3..3.5)))
+        .collect();
+    let mut b = Belief::initial(
+        scenario,
+        &quads,
+        Vector2::new(rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3)),
+        Vector2::new(rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3)),
+    );
+    let dim = b.cov.nrows();
+    let l = nalgebra::DMatrix::from_fn(dim, dim, |_, _| rng.random_range(-0.02..0.02));
+    b.cov += &l * l.transpose();
+    b
+}
+
+#[test]
+fn horizon_cost_gradient_matches_finite_differences() {
+    // Relative 1e-5 on random beliefs and controls, for several team sizes and horizons, with
+    // and without occlusions. Coordinates at kinks of the signed distance (central differences
+    // at ε and ε/2 disagree) are skipped; most must be compared.
+    let scenario = Scenario::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let (mut compared, mut skipped) = (0, 0);
+    for case in 0..40 {
+        let n = 1 + case % 4;
+        let h = 1 + case % 3;
+        let mode = if case % 4 == 3 { OcclusionMode::IgnoreOcclusions } else { OcclusionMode::Occluding };
+        let belief = random_belief(&mut rng, &scenario, n);
+        let mut cost = HorizonCost::new(&scenario, n, h, mode);
+        cost.set_prune_delta(0.0);
+        let z: Vec<f64> = (0..cost.dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut grad = vec![0.0; cost.dim()];
+        let j0 = cost.evaluate_with_gradient(&belief, &z, &mut grad);
+        assert!((j0 - cost.evaluate(&belief, &z)).abs() <= 1e-12 * j0.abs(), "value with and without gradient");
+        let eps = 1e-4;
+        // The cost is O(1e5–1e6): the quotient's round-off is ~1e-13·|J|/ε.
+        let noise = 1e-13 * j0.abs() / eps;
+        for i in 0..cost.dim() {
+            let mut central = |e: f64| {
+                let mut zp = z.clone();
+                let mut zm = z.clone();
+                zp[i] += e;
+                zm[i] -= e;
+                (cost.evaluate(&belief, &zp) - cost.evaluate(&belief, &zm)) / (2.0 * e)
+            };
+            let (fd, fd_half) = (central(eps), central(eps / 2.0));
+            if (fd - fd_half).abs() > 1e-6 * fd.abs() + 4.0 * noise {
+                skipped += 1;
+                continue;
+            }
+            assert!(
+                (fd - grad[i]).abs() <= 1e-5 * fd.abs().max(grad[i].abs()) + noise,
+                "case {case} (n {n}, h {h}) coordinate {i}: analytic {}, finite difference {fd}",
+                grad[i]
+            );
+            compared += 1;
+        }
+    }
+    assert!(compared >= 9 * skipped, "compared {compared}, skipped {skipped}");
+}
+
+#[test]
+fn collision_and_effort_terms_have_exact_gradients() {
+    // Two quadrotors 0.2 m apart (inside d_max = 0.5 m²) far from any camera: only the
+    // collision and effort terms act. J = β Σ_k (d_max − ‖Δp_k‖²) + γ Σ ‖u‖² + const.
+    let scenario = Scenario::default();
+    let quads = [Vector3::new(10.0, 10.0, 10.0), Vector3::new(10.2, 10.0, 10.0)];
+    let belief = Belief::initial(&scenario, &quads, Vector2::zeros(), Vector2::zeros());
+    let mut cost = HorizonCost::new(&scenario, 2, 1, OcclusionMode::Occluding);
+    let z = [0.1, 0.0, 0.0, -0.1, 0.0, 0.0];
+    let mut grad = [0.0; 6];
+    cost.evaluate_with_gradient(&belief, &z, &mut grad);
+    // Step 1 separation: 0.2 − 2·0.1·Δt = 0.18 along x. ∂/∂u_0x = β·2·0.18·Δt + 2γ·0.1.
+    let (beta, gamma, dt) = (scenario.planner.beta, scenario.planner.gamma, scenario.world.dt);
+    let expected = beta * 2.0 * 0.18 * dt + 2.0 * gamma * 0.1;
+    assert!((grad[0] - expected).abs() < 1e-9, "{} vs {expected}", grad[0]);
+    assert!((grad[3] + expected).abs() < 1e-9);
+}
+
+#[test]
+fn planner_never_returns_a_plan_costlier_than_its_warm_start() {
+    let scenario = Scenario::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    for case in 0..60 {
+        let n = 1 + case % 5;
+        let belief = random_belief(&mut rng, &scenario, n);
+        let mut planner = SqpPlanner::new(&scenario, n, OcclusionMode::Occluding);
+        // Two consecutive steps so that the second is warm-started from the first's plan.
+        for step in 0..2 {
+            let warm = planner.warm_start();
+            let warm_cost = planner.cost_mut().evaluate(&belief, &warm);
+            let plan = planner.plan(&PlanRequest { belief: &belief, step });
+            assert!(plan.report.cost <= warm_cost, "case {case}: {} > warm start {warm_cost}", plan.report.cost);
+            assert_eq!(plan.report.initial_cost, warm_cost);
+            for u in &plan.sequence {
+                assert!(u.iter().all(|v| v.is_finite() && v.abs() <= scenario.quadrotor.u_max));
+            }
+            // The reported cost is the cost of the returned plan.
+            let z: Vec<f64> = plan.sequence.iter().flat_map(|u| u.iter().copied()).collect();
+            assert!(
+                (planner.cost_mut().evaluate(&belief, &z) - plan.report.cost).abs() <= 1e-9 * plan.report.cost.abs()
+            );
+        }
+    }
+}
+
+#[test]
+fn controls_stay_finite_and_bounded_on_degenerate_beliefs() {
+    let scenario = Scenario::default();
+    let n = 3;
+    let quads = [Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.0, 0.0, 1.0)];
+    let mut cases = vec![Belief::initial(&scenario, &quads, Vector2::zeros(), Vector2::zeros())];
+    // Far away from everything, huge covariance, non-finite mean.
+    let mut far = cases[0].clone();
+    far.mean.fill(1e6);
+    far.cov *= 1e12;
+    cases.push(far);
+    let mut nan = cases[0].clone();
+    nan.mean[0] = f64::NAN;
+    cases.push(nan);
+    for (k, b) in cases.iter().enumerate() {
+        let mut planner = SqpPlanner::new(&scenario, n, OcclusionMode::Occluding);
+        let plan = planner.plan(&PlanRequest { belief: b, step: 0 });
+        for u in &plan.sequence {
+            assert!(u.iter().all(|v| v.is_finite() && v.abs() <= scenario.quadrotor.u_max), "case {k}: {u:?}");
+        }
+    }
+}
+
+#[test]
+fn slope_continuation_keeps_the_guarantees() {
+    let mut scenario = Scenario::default();
+    scenario.planner.continuation_rounds = 3;
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    for _ in 0..20 {
+        let belief = random_belief(&mut rng, &scenario, 3);
+        let mut planner = SqpPlanner::new(&scenario, 3, OcclusionMode::Occluding);
+        let warm = planner.warm_start();
+        let warm_cost = planner.cost_mut().evaluate(&belief, &warm);
+        let plan = planner.plan(&PlanRequest { belief: &belief, step: 0 });
+        assert!(plan.report.cost <= warm_cost);
+        assert_eq!(planner.cost_mut().slope(), scenario.visibility.slope, "slope restored");
+    }
+}

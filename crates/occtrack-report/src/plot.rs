@@ -1,0 +1,249 @@
+//! Figures with plotters (PNG and SVG; the font is embedded, so no system font libraries).
+
+use std::path::Path;
+use std::sync::Once;
+
+use nalgebra::{Matrix2, SymmetricEigen, Vector2};
+use occtrack_core::Scenario;
+use occtrack_core::geometry::Frustum;
+use occtrack_sim::Episode;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::ReportError;
+
+/// The font family name used by every figure.
+pub const FONT: &str = "sans-serif";
+
+/// Registers the embedded Noto Sans font with plotters (once per process).
+pub fn ensure_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        // The embedded font is a valid TrueType file; failure would be a packaging bug.
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, ttf_noto_sans::REGULAR);
+    });
+}
+
+/// Colour of quadrotor `i` (the tab10 palette without the blue and red used for the target).
+pub fn quad_color(i: usize) -> RGBColor {
+    const C: [RGBColor; 8] = [
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+        RGBColor(188, 189, 34),
+        RGBColor(23, 190, 207),
+    ];
+    C[i % C.len()]
+}
+
+pub(crate) fn plot_err<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> ReportError {
+    ReportError::Plot(e.to_string())
+}
+
+/// Points of the 2σ ellipse of a 2×2 covariance around `c`.
+pub fn covariance_ellipse(c: Vector2<f64>, cov: &Matrix2<f64>, sigmas: f64) -> Vec<(f64, f64)> {
+    let eig = SymmetricEigen::new(*cov);
+    let (l, v) = (eig.eigenvalues.map(|x| x.max(0.0).sqrt() * sigmas), eig.eigenvectors);
+    (0..=48)
+        .map(|k| {
+            let t = k as f64 / 48.0 * std::f64::consts::TAU;
+            let p = c + v.column(0) * (l[0] * t.cos()) + v.column(1) * (l[1] * t.sin());
+            (p.x, p.y)
+        })
+        .collect()
+}
+
+/// Draws `run.png`: top view, side view, tracking error and target covariance over time.
+pub fn plot_run(path: &Path, episode: &Episode, scenario: &Scenario, title: &str) -> Result<(), ReportError> {
+    ensure_font();
+    let root = BitMapBackend::new(path, (1400, 1400)).into_drawing_area();
+    draw_run(&root, episode, scenario, title)?;
+    root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", path.display())))
+}
+
+fn draw_run<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    ep: &Episode,
+    sc: &Scenario,
+    title: &str,
+) -> Result<(), ReportError>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(plot_err)?;
+    let root = root.titled(title, (FONT, 28)).map_err(plot_err)?;
+    let panels = root.split_evenly((2, 2));
+    let n = ep.initial_quadrotors.len();
+    let frustum = Frustum::from_settings(&sc.sensor);
+    let cams: Vec<[f64; 3]> = sc.cameras.iter().map(|c| c.position).collect();
+
+    // ---- Top view (x–y), equal spans.
+    let mut xs: Vec<f64> = Vec::new();
+    let mut ys: Vec<f64> = Vec::new();
+    for r in &ep.records {
+        xs.extend([r.target.x, r.estimate.x]);
+        ys.extend([r.target.y, r.estimate.y]);
+        for q in &r.quadrotors {
+            xs.push(q.x);
+            ys.push(q.y);
+        }
+    }
+    let far_half = frustum.half_widths(sc.sensor.far);
+    for c in &cams {
+        xs.extend([c[0] - far_half.x, c[0] + far_half.x]);
+        ys.extend([c[1] - far_half.y, c[1] + far_half.y]);
+    }
+    let (xmin, xmax) = xs.iter().fold((f64::MAX, f64::MIN), |a, &v| (a.0.min(v), a.1.max(v)));
+    let (ymin, ymax) = ys.iter().fold((f64::MAX, f64::MIN), |a, &v| (a.0.min(v), a.1.max(v)));
+    let span = (xmax - xmin).max(ymax - ymin) * 1.1 + 0.1;
+    let (cx, cy) = ((xmin + xmax) / 2.0, (ymin + ymax) / 2.0);
+    let mut top = ChartBuilder::on(&panels[0])
+        .caption("top view", (FONT, 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(cx - span / 2.0..cx + span / 2.0, cy - span / 2.0..cy + span / 2.0)
+        .map_err(plot_err)?;
+    top.configure_mesh().x_desc("x [m]").y_desc("y [m]").label_style((FONT, 15)).draw().map_err(plot_err)?;
+    for (k, c) in cams.iter().enumerate() {
+        let (hx, hy) = (far_half.x, far_half.y);
+        let rect = vec![
+            (c[0] - hx, c[1] - hy),
+            (c[0] + hx, c[1] - hy),
+            (c[0] + hx, c[1] + hy),
+            (c[0] - hx, c[1] + hy),
+            (c[0] - hx, c[1] - hy),
+        ];
+        let s = top.draw_series(LineSeries::new(rect, BLACK.mix(0.5).stroke_width(2))).map_err(plot_err)?;
+        if k == 0 {
+            s.label(format!("camera footprint at depth {} m", sc.sensor.far))
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.5)));
+        }
+    }
+    for i in 0..n {
+        let col = quad_color(i);
+        top.draw_series(LineSeries::new(
+            ep.records.iter().map(|r| (r.quadrotors[i].x, r.quadrotors[i].y)),
+            col.mix(0.7),
+        ))
+        .map_err(plot_err)?
+        .label(format!("quadrotor {i}"))
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col));
+        let p0 = ep.initial_quadrotors[i];
+        top.draw_series(std::iter::once(Circle::new((p0.x, p0.y), 5, col.filled()))).map_err(plot_err)?;
+    }
+    top.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.target.x, r.target.y)), BLUE.stroke_width(2)))
+        .map_err(plot_err)?
+        .label("target (true)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+    top.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.estimate.x, r.estimate.y)), RED))
+        .map_err(plot_err)?
+        .label("target (estimate)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
+    let every = (ep.records.len() / 8).max(1);
+    for (k, r) in ep.records.iter().enumerate().filter(|(k, _)| k % every == every - 1) {
+        let s = top
+            .draw_series(LineSeries::new(covariance_ellipse(r.estimate, &r.target_cov, 2.0), MAGENTA.mix(0.8)))
+            .map_err(plot_err)?;
+        if k == every - 1 {
+            s.label("2σ target ellipse").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], MAGENTA));
+        }
+    }
+    top.configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font((FONT, 14))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(plot_err)?;
+
+    // ---- Side view (x–z) with the cameras' frusta.
+    let zmax = cams
+        .iter()
+        .map(|c| c[2])
+        .fold(ep.records.iter().flat_map(|r| r.quadrotors.iter().map(|q| q.z)).fold(1.0, f64::max), f64::max)
+        + 0.3;
+    let mut side = ChartBuilder::on(&panels[1])
+        .caption("side view", (FONT, 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(cx - span / 2.0..cx + span / 2.0, -0.1..zmax)
+        .map_err(plot_err)?;
+    side.configure_mesh().x_desc("x [m]").y_desc("z [m]").label_style((FONT, 15)).draw().map_err(plot_err)?;
+    for c in &cams {
+        let (near, far) = (sc.sensor.near, sc.sensor.far);
+        let t = frustum.tan_half_x;
+        let poly = vec![
+            (c[0] - near * t, c[2] - near),
+            (c[0] + near * t, c[2] - near),
+            (c[0] + far * t, c[2] - far),
+            (c[0] - far * t, c[2] - far),
+            (c[0] - near * t, c[2] - near),
+        ];
+        side.draw_series(LineSeries::new(poly, BLACK.mix(0.5).stroke_width(2))).map_err(plot_err)?;
+        side.draw_series(std::iter::once(Rectangle::new(
+            [(c[0] - 0.08, c[2] - 0.04), (c[0] + 0.08, c[2] + 0.04)],
+            BLACK.filled(),
+        )))
+        .map_err(plot_err)?;
+    }
+    for i in 0..n {
+        let col = quad_color(i);
+        side.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.quadrotors[i].x, r.quadrotors[i].z)), col))
+            .map_err(plot_err)?;
+    }
+    side.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.target.x, 0.0)), BLUE.stroke_width(3)))
+        .map_err(plot_err)?;
+
+    // ---- Error and covariance over time.
+    let tmax = ep.records.last().map_or(1.0, |r| r.time);
+    let emax = ep.records.iter().map(|r| r.error.max(2.0 * r.target_cov.trace().sqrt())).fold(1e-3, f64::max) * 1.1;
+    let mut err = ChartBuilder::on(&panels[2])
+        .caption("target position error", (FONT, 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(65)
+        .build_cartesian_2d(0.0..tmax, 0.0..emax)
+        .map_err(plot_err)?;
+    err.configure_mesh().x_desc("time [s]").y_desc("[m]").label_style((FONT, 15)).draw().map_err(plot_err)?;
+    err.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.time, r.error)), RED))
+        .map_err(plot_err)?
+        .label("error ‖p̂ − p‖")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
+    err.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.time, 2.0 * r.target_cov.trace().sqrt())), MAGENTA))
+        .map_err(plot_err)?
+        .label("2·sqrt(tr Σ_pos)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], MAGENTA));
+    err.configure_series_labels().border_style(BLACK).label_font((FONT, 14)).draw().map_err(plot_err)?;
+
+    let (tlo, thi) = ep
+        .records
+        .iter()
+        .map(|r| r.target_trace)
+        .filter(|v| *v > 0.0 && v.is_finite())
+        .fold((f64::MAX, f64::MIN), |a, v| (a.0.min(v), a.1.max(v)));
+    let (tlo, thi) = if tlo < thi { (tlo * 0.8, thi * 1.25) } else { (1e-6, 1.0) };
+    let mut tr = ChartBuilder::on(&panels[3])
+        .caption("target covariance trace", (FONT, 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(75)
+        .build_cartesian_2d(0.0..tmax, (tlo..thi).log_scale())
+        .map_err(plot_err)?;
+    tr.configure_mesh()
+        .x_desc("time [s]")
+        .y_desc("tr Σ_targ")
+        .y_labels(6)
+        .y_label_formatter(&|v| format!("{v:.1e}"))
+        .light_line_style(WHITE)
+        .label_style((FONT, 15))
+        .draw()
+        .map_err(plot_err)?;
+    tr.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.time, r.target_trace.max(tlo))), BLACK))
+        .map_err(plot_err)?;
+    Ok(())
+}

@@ -1,0 +1,67 @@
+//! Closed-loop behaviour: the paper's planner tracks better than holding still, and episodes
+//! are reproducible from their seed.
+
+use nalgebra::Vector3;
+use occtrack_core::Scenario;
+use occtrack_planning::{PlannerKind, build_planner};
+use occtrack_sim::{Episode, EpisodeSpec, TargetPath, rng_for, run_episode, streams};
+
+fn episode(scenario: &Scenario, kind: PlannerKind, steps: usize, seed: u64) -> Episode {
+    let path =
+        TargetPath::sample(&scenario.trajectory, steps, scenario.world.dt, &mut rng_for(seed, streams::TRAJECTORY))
+            .unwrap();
+    let quads: Vec<Vector3<f64>> = scenario.team.initial_positions().iter().map(|p| Vector3::from(*p)).collect();
+    let spec = EpisodeSpec { scenario, initial_quadrotors: quads, path: &path, steps, seed };
+    let mut planner = build_planner(kind, scenario, scenario.team.count, seed).unwrap();
+    run_episode(&spec, planner.as_mut(), |_| {}).unwrap()
+}
+
+#[test]
+fn paper_planner_tracks_better_than_holding_still() {
+    // SPEC 10's setting: 3 quadrotors, figure eight, 400 steps; several seeds.
+    let scenario = Scenario::default();
+    for seed in 0..3 {
+        let ours = episode(&scenario, PlannerKind::Ours, 400, seed);
+        let hold = episode(&scenario, PlannerKind::Hold, 400, seed);
+        assert!(
+            ours.summary.mean_error_m < hold.summary.mean_error_m,
+            "seed {seed}: ours {} m vs hold {} m",
+            ours.summary.mean_error_m,
+            hold.summary.mean_error_m
+        );
+        // Every executed control is in the box.
+        for r in &ours.records {
+            assert!(r.controls.iter().all(|u| u.iter().all(|v| v.abs() <= scenario.quadrotor.u_max)));
+        }
+    }
+}
+
+#[test]
+fn same_seed_same_episode_other_seed_other_episode() {
+    let mut scenario = Scenario::default();
+    scenario.trajectory.kind = occtrack_core::settings::TrajectoryKind::RandomWalk;
+    let strip = |e: &Episode| {
+        e.records
+            .iter()
+            .map(|r| (r.target, r.estimate, r.quadrotors.clone(), r.controls.clone(), r.plan_cost.to_bits()))
+            .collect::<Vec<_>>()
+    };
+    let a = episode(&scenario, PlannerKind::Ours, 60, 7);
+    let b = episode(&scenario, PlannerKind::Ours, 60, 7);
+    let c = episode(&scenario, PlannerKind::Ours, 60, 8);
+    assert_eq!(strip(&a), strip(&b));
+    assert_ne!(strip(&a), strip(&c));
+}
+
+#[test]
+fn summary_metrics_are_consistent_with_the_records() {
+    let scenario = Scenario::default();
+    let e = episode(&scenario, PlannerKind::Ours, 50, 1);
+    let errors: Vec<f64> = e.records.iter().map(|r| r.error).collect();
+    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+    assert!((e.summary.mean_error_m - mean).abs() < 1e-15);
+    assert_eq!(e.summary.max_error_m, errors.iter().cloned().fold(0.0, f64::max));
+    assert!(e.summary.rmse_m >= e.summary.mean_error_m);
+    let t = e.summary.plan_time_ms;
+    assert!(t.p50 <= t.p95 && t.p95 <= t.max && t.mean <= t.max);
+}
