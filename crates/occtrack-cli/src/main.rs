@@ -1,6 +1,7 @@
 //! `occtrack`: the command-line interface. A thin layer over the library crates: it parses
 //! arguments, reads and writes files, shows progress, and reports errors a user can act on.
 
+mod paper;
 mod run;
 
 use std::path::{Path, PathBuf};
@@ -22,6 +23,9 @@ struct Cli {
 enum Command {
     /// Run one closed-loop tracking episode and write steps.csv, summary.json and run.png.
     Run(run::RunArgs),
+    /// Reproduce the paper's study (Figs. 4–8, Table I): every configuration over R seeds, in
+    /// parallel; writes tables, per-study CSVs, figures and report.md.
+    Paper(paper::PaperArgs),
     /// Which measurements a team configuration gets: signed distance and availability of every
     /// ordered (observer, observed) pair, as JSON on stdout.
     Visibility {
@@ -48,6 +52,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Run(args) => run::run(args)?,
+        Command::Paper(args) => paper::paper(args)?,
         Command::Visibility { scene, config } => {
             let scenario = load_scenario(config.as_deref())?;
             let text = std::fs::read_to_string(&scene)

@@ -8,6 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Vector3;
 use occtrack_core::Scenario;
 use occtrack_core::settings::TrajectoryKind;
+use occtrack_experiments::{CalibrationMode, calibrate};
 use occtrack_planning::{PlannerKind, build_planner};
 use occtrack_report::{RunSummary, write_run};
 use occtrack_sim::{EpisodeSpec, TargetPath, TrajectoryName, rng_for, run_episode, streams};
@@ -49,7 +50,7 @@ pub struct RunArgs {
 }
 
 /// The scenario of the arguments: the file (or defaults) with the command-line overrides.
-pub fn scenario_of(args: &RunArgs) -> Result<Scenario> {
+fn scenario_of(args: &RunArgs) -> Result<Scenario> {
     let mut s = crate::load_scenario(args.config.as_deref())?;
     if let Some(n) = args.quadrotors {
         if s.team.positions.as_ref().is_some_and(|p| p.len() != n) {
@@ -79,7 +80,8 @@ pub fn scenario_of(args: &RunArgs) -> Result<Scenario> {
     s.validated().context("the command-line options give an invalid scenario")
 }
 
-fn prepare_out_dir(dir: &Path) -> Result<()> {
+/// Creates `dir` and checks that it is writable, before any long computation.
+pub fn prepare_out_dir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create output folder {}", dir.display()))?;
     let probe = dir.join(".occtrack-write-test");
     std::fs::write(&probe, b"").with_context(|| format!("output folder {} is not writable", dir.display()))?;
@@ -96,8 +98,21 @@ pub fn run(args: RunArgs) -> Result<()> {
     let seed = scenario.simulation.seed;
     let path =
         TargetPath::sample(&scenario.trajectory, steps, scenario.world.dt, &mut rng_for(seed, streams::TRAJECTORY))?;
-    let mut planner = build_planner(args.planner, &scenario, n, seed)
-        .with_context(|| format!("planner '{}' is not available in this build", args.planner))?;
+    let mut scenario = scenario;
+    let sampling = matches!(args.planner, PlannerKind::Random | PlannerKind::Lattice);
+    if sampling && (scenario.baselines.random_samples == 0 || scenario.baselines.lattice_samples == 0) {
+        let mode = if args.no_timing { CalibrationMode::Work } else { CalibrationMode::WallTime };
+        eprintln!("calibrating the sample count against the optimizer's step time ...");
+        let cal = calibrate(&scenario, n, mode).context("calibration of the sampling baseline failed")?;
+        if scenario.baselines.random_samples == 0 {
+            scenario.baselines.random_samples = cal.random_samples;
+        }
+        if scenario.baselines.lattice_samples == 0 {
+            scenario.baselines.lattice_samples = cal.lattice_samples;
+        }
+    }
+    let scenario = scenario;
+    let mut planner = build_planner(args.planner, &scenario, n, seed)?;
     let quads: Vec<Vector3<f64>> = scenario.team.initial_positions().iter().map(|p| Vector3::from(*p)).collect();
     let spec = EpisodeSpec { scenario: &scenario, initial_quadrotors: quads, path: &path, steps, seed };
 

@@ -127,6 +127,16 @@ impl HorizonCost {
         self.prop.options.prune_delta = prune_delta;
     }
 
+    /// Every (observer, observed) pair, in the order a pair mask refers to.
+    pub fn pairs(&self) -> &[occtrack_core::model::Pair] {
+        self.prop.pairs()
+    }
+
+    /// Restricts the cost to the pairs whose mask entry is true (`None`: all pairs).
+    pub fn set_pair_mask(&mut self, mask: Option<&[bool]>) {
+        self.prop.set_pair_mask(mask);
+    }
+
     /// Number of evaluations since construction.
     pub fn evaluations(&self) -> usize {
         self.evaluations

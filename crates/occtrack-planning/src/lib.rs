@@ -8,27 +8,64 @@
 pub mod boxqp;
 pub mod cost;
 pub mod hold;
+pub mod level_based;
 pub mod planner;
+pub mod sampling;
 pub mod sqp;
 
 pub use cost::{CostWeights, HorizonCost};
 pub use hold::HoldPlanner;
+pub use level_based::{LevelBasedPlanner, Topology};
 pub use planner::{ExitStatus, Plan, PlanReport, PlanRequest, Planner, PlannerKind, UnknownPlanner, sanitize};
-pub use sqp::{SqpPlanner, SqpSolution};
+pub use sampling::{SamplingKind, SamplingPlanner, fibonacci_sphere};
+pub use sqp::{IterationRecord, SqpPlanner, SqpSolution, TrustRegionSqp};
 
 use occtrack_core::Scenario;
 use occtrack_core::geometry::OcclusionMode;
 
+/// The random-number stream of planners that sample (stream 3 of the episode seed).
+pub const PLANNER_STREAM: u64 = 3;
+
+/// A planner could not be built.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum BuildError {
+    /// A sampling planner needs its number of samples (calibrate it, or set it in `[baselines]`).
+    #[error("planner '{0}' needs a sample count: set baselines.{0}_samples or let occtrack calibrate it")]
+    NoSampleCount(&'static str),
+}
+
 /// A planner of `kind` for `n` quadrotors under `scenario`; `seed` seeds planners that draw
-/// random numbers.
-///
-/// Returns `None` for a planner this build does not provide yet.
-pub fn build_planner(kind: PlannerKind, scenario: &Scenario, n: usize, seed: u64) -> Option<Box<dyn Planner>> {
-    let _ = seed;
-    match kind {
-        PlannerKind::Ours => Some(Box::new(SqpPlanner::new(scenario, n, OcclusionMode::Occluding))),
-        PlannerKind::NoOcclusion => Some(Box::new(SqpPlanner::new(scenario, n, OcclusionMode::IgnoreOcclusions))),
-        PlannerKind::Hold => Some(Box::new(HoldPlanner::new(n))),
-        PlannerKind::Random | PlannerKind::Lattice | PlannerKind::LevelBased => None,
-    }
+/// random numbers (stream [`PLANNER_STREAM`]). The sampling planners take their sample counts
+/// from `scenario.baselines` (which must then be non-zero).
+pub fn build_planner(
+    kind: PlannerKind,
+    scenario: &Scenario,
+    n: usize,
+    seed: u64,
+) -> Result<Box<dyn Planner>, BuildError> {
+    use rand::SeedableRng;
+    let rng = || {
+        let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        r.set_stream(PLANNER_STREAM);
+        r
+    };
+    let b = &scenario.baselines;
+    Ok(match kind {
+        PlannerKind::Ours => Box::new(SqpPlanner::new(scenario, n, OcclusionMode::Occluding)),
+        PlannerKind::NoOcclusion => Box::new(SqpPlanner::new(scenario, n, OcclusionMode::IgnoreOcclusions)),
+        PlannerKind::Hold => Box::new(HoldPlanner::new(n)),
+        PlannerKind::Random => {
+            if b.random_samples == 0 {
+                return Err(BuildError::NoSampleCount("random"));
+            }
+            Box::new(SamplingPlanner::new(scenario, n, SamplingKind::Random, b.random_samples, rng()))
+        }
+        PlannerKind::Lattice => {
+            if b.lattice_samples == 0 {
+                return Err(BuildError::NoSampleCount("lattice"));
+            }
+            Box::new(SamplingPlanner::new(scenario, n, SamplingKind::Lattice, b.lattice_samples, rng()))
+        }
+        PlannerKind::LevelBased => Box::new(LevelBasedPlanner::new(scenario, n)),
+    })
 }

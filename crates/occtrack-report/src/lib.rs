@@ -5,8 +5,10 @@
 
 pub mod plot;
 pub mod run;
+pub mod study;
 
 pub use run::{RunSummary, write_run, write_steps_csv};
+pub use study::write_study;
 
 use std::path::PathBuf;
 

@@ -23,7 +23,7 @@ fn main() {
     // Rebuild the belief by re-running is not possible from records; run a fresh planner on the
     // filter state by replaying the episode with recording on for the final step.
     let mut planner2 = SqpPlanner::new(&scenario, n, OcclusionMode::Occluding);
-    planner2.record_iterations = true;
+    planner2.solver.record_iterations = true;
     let spec2 = EpisodeSpec { steps: at + 3, ..spec.clone() };
     let mut count = 0;
     struct Wrap<'a>(&'a mut SqpPlanner, &'a mut usize, usize);
@@ -39,7 +39,7 @@ fn main() {
                     "step {}: status {:?} iterations {} cost {:.6} (start {:.6})",
                     r.step, p.report.status, p.report.iterations, p.report.cost, p.report.initial_cost
                 );
-                for it in &self.0.iterations_log {
+                for it in &self.0.solver.iterations_log {
                     println!(
                         "  f {:.6} pg {:.3e} pred {:.3e} act {:.3e} radius {:.3e} step {:.3e} {}",
                         it.cost,

@@ -67,7 +67,7 @@ pub mod streams {
     /// The target trajectory (random walk).
     pub const TRAJECTORY: u64 = 2;
     /// The planner (random sampling).
-    pub const PLANNER: u64 = 3;
+    pub const PLANNER: u64 = occtrack_planning::PLANNER_STREAM;
 }
 
 /// A generator for `stream` of `seed`.

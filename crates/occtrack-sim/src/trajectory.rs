@@ -41,7 +41,8 @@ pub enum TrajectoryError {
 }
 
 /// The built-in trajectories by command-line name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum TrajectoryName {
     /// `figure-eight`.
     FigureEight,

@@ -65,3 +65,39 @@ fn summary_metrics_are_consistent_with_the_records() {
     let t = e.summary.plan_time_ms;
     assert!(t.p50 <= t.p95 && t.p95 <= t.max && t.mean <= t.max);
 }
+
+#[test]
+fn level_based_keeps_valid_topologies_and_switches_slowly() {
+    use occtrack_planning::{LevelBasedPlanner, Plan, PlanRequest, Planner, Topology};
+    struct Watch {
+        inner: LevelBasedPlanner,
+        seen: Vec<Topology>,
+        vz: Vec<f64>,
+    }
+    impl Planner for Watch {
+        fn name(&self) -> &'static str {
+            "watch"
+        }
+        fn plan(&mut self, r: &PlanRequest<'_>) -> Plan {
+            let p = self.inner.plan(r);
+            self.seen.push(self.inner.topology().unwrap().clone());
+            self.vz.extend(p.first().iter().map(|u| u.z));
+            p
+        }
+    }
+    let mut scenario = Scenario::default();
+    scenario.team.count = 4;
+    let path = TargetPath::sample(&scenario.trajectory, 300, 0.1, &mut rng_for(2, streams::TRAJECTORY)).unwrap();
+    let quads: Vec<Vector3<f64>> = scenario.team.initial_positions().iter().map(|p| Vector3::from(*p)).collect();
+    let spec = EpisodeSpec { scenario: &scenario, initial_quadrotors: quads, path: &path, steps: 300, seed: 2 };
+    let mut w = Watch { inner: LevelBasedPlanner::new(&scenario, 4), seen: Vec::new(), vz: Vec::new() };
+    run_episode(&spec, &mut w, |_| {}).unwrap();
+    assert!(w.seen.iter().all(Topology::is_valid));
+    assert!(w.seen.iter().all(|t| t.num_levels() <= w.inner.max_levels()));
+    let switches = w.seen.windows(2).filter(|p| p[0] != p[1]).count();
+    assert!(switches >= 1, "the episode should exercise at least one switch");
+    // A level (1 m) cannot be crossed in fewer than `level_switch_steps` steps.
+    let b = &scenario.baselines;
+    let v_max = scenario.quadrotor.u_max.min(b.level_spacing / (b.level_switch_steps as f64 * scenario.world.dt));
+    assert!(w.vz.iter().all(|v| v.abs() <= v_max + 1e-12));
+}

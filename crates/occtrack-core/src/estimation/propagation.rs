@@ -101,6 +101,7 @@ pub struct BeliefPropagator {
     position_grad: Vec<Vector3<f64>>,
     max_gap: f64,
     stats: PropagationStats,
+    mask: Option<Vec<bool>>,
 }
 
 impl BeliefPropagator {
@@ -125,6 +126,23 @@ impl BeliefPropagator {
             position_grad: Vec::new(),
             max_gap: 0.0,
             stats: PropagationStats::default(),
+            mask: None,
+        }
+    }
+
+    /// Every (observer, observed) pair considered, in the order of [`all_pairs`].
+    pub fn pairs(&self) -> &[Pair] {
+        &self.pairs
+    }
+
+    /// Restricts the propagation to the pairs whose entry in `mask` (one per [`Self::pairs`])
+    /// is true, e.g. a level-based sensing topology; `None` considers every pair.
+    pub fn set_pair_mask(&mut self, mask: Option<&[bool]>) {
+        assert!(mask.is_none_or(|m| m.len() == self.pairs.len()), "one mask entry per pair");
+        match (mask, &mut self.mask) {
+            (Some(m), Some(own)) => own.copy_from_slice(m),
+            (Some(m), own) => *own = Some(m.to_vec()),
+            (None, own) => *own = None,
         }
     }
 
@@ -169,6 +187,9 @@ impl BeliefPropagator {
             self.bodies.clear();
             self.bodies.extend((0..n).map(|i| layout.quad_position(mean, i)));
             for pi in 0..self.pairs.len() {
+                if self.mask.as_ref().is_some_and(|m| !m[pi]) {
+                    continue;
+                }
                 let pair = self.pairs[pi];
                 let cam = match pair.observer {
                     Observer::Camera(c) => self.model.measurement.cameras()[c],

@@ -1,0 +1,110 @@
+//! `occtrack paper`: a small study completes, writes every file with the right columns, and is
+//! reproducible from its seeds.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn occtrack(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_occtrack")).args(args).output().expect("run occtrack")
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("occtrack-paper-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn header(path: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    text.lines().next().unwrap().split(',').map(str::to_owned).collect()
+}
+
+const STUDIES: [&str; 5] = ["fig4_horizon", "fig5_sampling", "fig6_team_size", "fig7_occlusion", "fig8_level_based"];
+
+#[test]
+fn small_study_writes_every_output() {
+    let dir = temp_dir("all");
+    let out = occtrack(&["paper", "--runs", "2", "--steps", "40", "--out", dir.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+
+    // Table I.
+    assert_eq!(
+        header(&dir.join("table1.csv")),
+        [
+            "method",
+            "trajectory",
+            "avg_max_error_m",
+            "avg_max_error_ci_m",
+            "avg_error_m",
+            "avg_error_ci_m",
+            "mean_plan_time_ms"
+        ]
+    );
+    let table = std::fs::read_to_string(dir.join("table1.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = table.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 15);
+    for m in ["level-based", "lattice", "random", "no-occlusion", "ours"] {
+        for t in ["figure-eight", "spiral", "random-walk"] {
+            let r = rows.iter().find(|r| r[0] == m && r[1] == t).unwrap_or_else(|| panic!("no row {m} {t}"));
+            for v in &r[2..] {
+                assert!(v.parse::<f64>().is_ok_and(f64::is_finite), "{m} {t}: '{v}'");
+            }
+        }
+    }
+    let md = std::fs::read_to_string(dir.join("table1.md")).unwrap();
+    assert!(md.contains("avg. max tracking error rel. (8)") && md.contains("avg. tracking error (rw) [m]"));
+
+    // One CSV and one figure (PNG and SVG) per study.
+    for s in STUDIES {
+        let h = header(&dir.join(format!("{s}.csv")));
+        for col in ["label", "method", "time_s", "mean_error_m", "error_ci_m", "mean_target_trace", "target_trace_ci"] {
+            assert!(h.iter().any(|c| c == col), "{s}.csv lacks {col}");
+        }
+        let png = std::fs::read(dir.join(format!("{s}.png"))).unwrap();
+        assert_eq!(&png[1..4], b"PNG", "{s}.png");
+        let svg = std::fs::read_to_string(dir.join(format!("{s}.svg"))).unwrap();
+        assert!(svg.contains("<svg"), "{s}.svg");
+    }
+    // Every study's groups are in its CSV with 40 steps each.
+    let fig7 = std::fs::read_to_string(dir.join("fig7_occlusion.csv")).unwrap();
+    assert_eq!(fig7.lines().count(), 1 + 6 * 40);
+
+    // The report: numbers, the step time beside the paper's, and the claims.
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    for needle in ["## Claims of the paper", "156", "Table I", "Fig. 4", "Fig. 8", "holds"] {
+        assert!(report.contains(needle), "report.md lacks '{needle}'");
+    }
+    // The calibrated sample counts are recorded.
+    let cal: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("calibration.json")).unwrap()).unwrap();
+    assert!(cal["random_samples"].as_u64().unwrap() >= 1 && cal["lattice_samples"].as_u64().unwrap() >= 1);
+    let runs = std::fs::read_to_string(dir.join("runs.csv")).unwrap();
+    assert_eq!(runs.lines().count(), 1 + 19 * 2, "19 configurations × 2 seeds");
+    assert!(runs.lines().any(|l| l.starts_with("random,") && l.ends_with(&format!(",{}", cal["random_samples"]))));
+}
+
+#[test]
+fn same_seeds_give_identical_tables() {
+    let (a, b) = (temp_dir("det-a"), temp_dir("det-b"));
+    for d in [&a, &b] {
+        let out = occtrack(&["paper", "--runs", "2", "--steps", "30", "--no-timing", "--out", d.to_str().unwrap()]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    for f in ["table1.csv", "table1.md", "runs.csv", "fig7_occlusion.csv", "calibration.json", "report.md"] {
+        assert_eq!(std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap(), "{f} differs");
+    }
+}
+
+#[test]
+fn bad_options_are_clear_errors() {
+    let d = temp_dir("bad");
+    for (args, needle) in [
+        (vec!["paper", "--runs", "0", "--out", d.to_str().unwrap()], "--runs"),
+        (vec!["paper", "--steps", "0", "--out", d.to_str().unwrap()], "--steps"),
+        (vec!["paper", "--config", "/nonexistent.toml", "--out", d.to_str().unwrap()], "scenario file"),
+    ] {
+        let out = occtrack(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && !stderr.contains("panicked") && stderr.contains(needle), "{stderr}");
+    }
+}

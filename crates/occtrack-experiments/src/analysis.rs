@@ -1,0 +1,250 @@
+//! What the study says: Table I and a verdict on each of the paper's claims.
+//!
+//! A claim about a difference "holds" when the measured means point the paper's way and the
+//! two 95% confidence intervals are disjoint; it "holds in the mean only" when the means point
+//! that way but the intervals overlap; otherwise it "does not hold". Nothing here is tuned
+//! toward the paper: the verdicts are computed from the runs.
+
+use occtrack_planning::PlannerKind;
+use occtrack_sim::TrajectoryName;
+use serde::{Deserialize, Serialize};
+
+use crate::stats::MeanCi;
+use crate::study::{Config, StudyResults, TABLE1_METHODS};
+
+/// The paper's mean step time of its optimizer with 3 quadrotors, seconds (IV-A.3).
+pub const PAPER_STEP_TIME_S: f64 = 0.156;
+
+/// One cell group of Table I.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Table1Row {
+    /// Method.
+    pub method: PlannerKind,
+    /// Trajectory.
+    pub trajectory: TrajectoryName,
+    /// Average (over seeds) of the per-run maximum error.
+    pub avg_max_error: MeanCi,
+    /// Average (over seeds and steps) error.
+    pub avg_error: MeanCi,
+    /// Ratio of the worst method's avg max error to this one's (the paper's "rel." row).
+    pub avg_max_error_rel: f64,
+    /// Ratio of the worst method's avg error to this one's.
+    pub avg_error_rel: f64,
+    /// Mean planner step time, ms.
+    pub mean_plan_time_ms: f64,
+}
+
+/// Table I: for every trajectory, the five methods in the paper's order.
+pub fn table1(results: &StudyResults) -> Vec<Table1Row> {
+    let mut rows = Vec::new();
+    for t in TrajectoryName::ALL {
+        let stats: Vec<_> = TABLE1_METHODS
+            .iter()
+            .map(|&m| (m, results.stats(&Config { method: m, trajectory: t, quadrotors: 3, horizon: 2 })))
+            .collect();
+        let worst_max = stats.iter().map(|(_, s)| s.max_error.mean).fold(f64::NAN, f64::max);
+        let worst_avg = stats.iter().map(|(_, s)| s.mean_error.mean).fold(f64::NAN, f64::max);
+        for (m, s) in stats {
+            rows.push(Table1Row {
+                method: m,
+                trajectory: t,
+                avg_max_error: s.max_error,
+                avg_error: s.mean_error,
+                avg_max_error_rel: worst_max / s.max_error.mean,
+                avg_error_rel: worst_avg / s.mean_error.mean,
+                mean_plan_time_ms: s.plan_time_ms.mean,
+            });
+        }
+    }
+    rows
+}
+
+/// A verdict on one claim.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Verdict {
+    /// Holds, with disjoint 95% intervals where a difference is claimed.
+    Holds,
+    /// The means agree with the claim but the intervals overlap.
+    HoldsInMeanOnly,
+    /// Does not hold.
+    DoesNotHold,
+}
+
+impl std::fmt::Display for Verdict {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Verdict::Holds => "holds",
+            Verdict::HoldsInMeanOnly => "holds in the mean only (95% intervals overlap)",
+            Verdict::DoesNotHold => "does not hold",
+        })
+    }
+}
+
+/// One of the paper's claims, checked against the runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Claim {
+    /// Where the paper makes it.
+    pub source: String,
+    /// The claim.
+    pub statement: String,
+    /// The verdict.
+    pub verdict: Verdict,
+    /// The numbers behind the verdict.
+    pub evidence: String,
+}
+
+fn better(a: &MeanCi, b: &MeanCi) -> Verdict {
+    if a.mean < b.mean {
+        if a.separated_from(b) { Verdict::Holds } else { Verdict::HoldsInMeanOnly }
+    } else {
+        Verdict::DoesNotHold
+    }
+}
+
+fn all(vs: &[Verdict]) -> Verdict {
+    if vs.contains(&Verdict::DoesNotHold) {
+        Verdict::DoesNotHold
+    } else if vs.contains(&Verdict::HoldsInMeanOnly) {
+        Verdict::HoldsInMeanOnly
+    } else {
+        Verdict::Holds
+    }
+}
+
+fn fmt(m: &MeanCi) -> String {
+    format!("{:.4} ± {:.4}", m.mean, m.ci)
+}
+
+/// Checks the paper's claims (Section IV and Table I).
+pub fn claims(results: &StudyResults) -> Vec<Claim> {
+    use PlannerKind::*;
+    use TrajectoryName::*;
+    let cfg = |m, t, n, h| Config { method: m, trajectory: t, quadrotors: n, horizon: h };
+    let err = |c: Config| results.stats(&c).mean_error;
+    let mut out = Vec::new();
+
+    // Fig. 4.
+    let hs: Vec<(usize, MeanCi)> = [2, 5, 10].iter().map(|&h| (h, err(cfg(Ours, FigureEight, 3, h)))).collect();
+    let separated = hs.iter().enumerate().any(|(i, a)| hs[i + 1..].iter().any(|b| a.1.separated_from(&b.1)));
+    out.push(Claim {
+        source: "Fig. 4".into(),
+        statement: "The horizon (2, 5, 10) has no significant effect on the tracking error.".into(),
+        verdict: if separated { Verdict::DoesNotHold } else { Verdict::Holds },
+        evidence: hs.iter().map(|(h, m)| format!("h = {h}: {} m", fmt(m))).collect::<Vec<_>>().join("; "),
+    });
+
+    // Fig. 5.
+    let (r, l, o) =
+        (err(cfg(Random, FigureEight, 3, 2)), err(cfg(Lattice, FigureEight, 3, 2)), err(cfg(Ours, FigureEight, 3, 2)));
+    out.push(Claim {
+        source: "Fig. 5".into(),
+        statement: "Optimization tracks better than random and lattice sampling.".into(),
+        verdict: all(&[better(&o, &r), better(&o, &l)]),
+        evidence: format!("mean error: ours {} m, random {} m, lattice {} m", fmt(&o), fmt(&r), fmt(&l)),
+    });
+    out.push(Claim {
+        source: "Fig. 5".into(),
+        statement: "Lattice sampling is worse than random sampling.".into(),
+        verdict: better(&r, &l),
+        evidence: format!("mean error: random {} m, lattice {} m", fmt(&r), fmt(&l)),
+    });
+
+    // Fig. 6.
+    let n: Vec<MeanCi> = [1, 3, 5].iter().map(|&k| err(cfg(Ours, FigureEight, k, 2))).collect();
+    let improves = all(&[better(&n[1], &n[0]), better(&n[2], &n[1])]);
+    let diminishing = n[0].mean - n[1].mean > n[1].mean - n[2].mean;
+    out.push(Claim {
+        source: "Fig. 6".into(),
+        statement: "More quadrotors track better (1 → 3 → 5), with diminishing returns.".into(),
+        verdict: if diminishing { improves } else { Verdict::DoesNotHold },
+        evidence: format!(
+            "mean error: 1: {} m, 3: {} m, 5: {} m; gain 1→3 {:.4} m, 3→5 {:.4} m",
+            fmt(&n[0]),
+            fmt(&n[1]),
+            fmt(&n[2]),
+            n[0].mean - n[1].mean,
+            n[1].mean - n[2].mean
+        ),
+    });
+
+    // Fig. 7.
+    let mut v = Vec::new();
+    let mut ev = Vec::new();
+    for t in TrajectoryName::ALL {
+        let (so, sn) = (results.stats(&cfg(Ours, t, 3, 2)), results.stats(&cfg(NoOcclusion, t, 3, 2)));
+        v.push(better(&so.mean_error, &sn.mean_error));
+        v.push(better(&so.mean_trace, &sn.mean_trace));
+        ev.push(format!(
+            "{t}: error {} vs {} m, trace {:.3e} vs {:.3e}",
+            fmt(&so.mean_error),
+            fmt(&sn.mean_error),
+            so.mean_trace.mean,
+            sn.mean_trace.mean
+        ));
+    }
+    out.push(Claim {
+        source: "Fig. 7".into(),
+        statement:
+            "Reasoning about occlusions lowers the tracking error and the target uncertainty on all three trajectories."
+                .into(),
+        verdict: all(&v),
+        evidence: format!("ours vs no-occlusion — {}", ev.join("; ")),
+    });
+
+    // Fig. 8.
+    let lb = err(cfg(LevelBased, FigureEight, 3, 2));
+    out.push(Claim {
+        source: "Fig. 8".into(),
+        statement: "The paper's method tracks better than the level-based method.".into(),
+        verdict: better(&o, &lb),
+        evidence: format!("mean error (figure eight): ours {} m, level-based {} m", fmt(&o), fmt(&lb)),
+    });
+
+    // Table I.
+    let rows = table1(results);
+    let mut v = Vec::new();
+    let mut ev = Vec::new();
+    let (mut best_max_ratio, mut best_avg_ratio) = (0.0f64, 0.0f64);
+    for t in TrajectoryName::ALL {
+        let of = |m: PlannerKind| rows.iter().find(|r| r.method == m && r.trajectory == t).expect("row");
+        let ours = of(Ours);
+        let others: Vec<&Table1Row> = TABLE1_METHODS.iter().filter(|&&m| m != Ours).map(|&m| of(m)).collect();
+        for r in &others {
+            v.push(better(&ours.avg_error, &r.avg_error));
+            v.push(better(&ours.avg_max_error, &r.avg_max_error));
+        }
+        let next_max = others.iter().map(|r| r.avg_max_error.mean).fold(f64::INFINITY, f64::min);
+        let next_avg = others.iter().map(|r| r.avg_error.mean).fold(f64::INFINITY, f64::min);
+        best_max_ratio = best_max_ratio.max(next_max / ours.avg_max_error.mean);
+        best_avg_ratio = best_avg_ratio.max(next_avg / ours.avg_error.mean);
+        ev.push(format!(
+            "{t}: next best / ours = {:.2}× (max), {:.2}× (avg)",
+            next_max / ours.avg_max_error.mean,
+            next_avg / ours.avg_error.mean
+        ));
+    }
+    out.push(Claim {
+        source: "Table I".into(),
+        statement: "The paper's method has the smallest average and average maximum error of all five methods on every trajectory."
+            .into(),
+        verdict: all(&v),
+        evidence: ev.join("; "),
+    });
+    out.push(Claim {
+        source: "Abstract, IV-A.6".into(),
+        statement: "Up to 8 times smaller maximum and up to 2 times smaller average error than the next best approach."
+            .into(),
+        verdict: if best_max_ratio >= 8.0 && best_avg_ratio >= 2.0 {
+            Verdict::Holds
+        } else if best_max_ratio > 1.0 && best_avg_ratio > 1.0 {
+            Verdict::HoldsInMeanOnly
+        } else {
+            Verdict::DoesNotHold
+        },
+        evidence: format!(
+            "largest ratios measured: {best_max_ratio:.2}× (max error), {best_avg_ratio:.2}× (average error)"
+        ),
+    });
+    out
+}

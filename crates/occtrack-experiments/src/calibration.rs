@@ -1,0 +1,174 @@
+//! Fair comparison (paper IV-A.2, SPEC 7): the sampling baselines get as many samples as fit
+//! in the optimizer's step time.
+//!
+//! The optimizer runs a short calibration episode (figure eight, seed 0). A first guess
+//! N₁ = (optimizer's mean step time) / (time of one horizon-cost evaluation on that episode's
+//! beliefs) is then corrected in closed loop: each sampling planner runs the same episode with
+//! N₁ samples, and N = N₁ · (optimizer step time) / (its own step time), because the cost of an
+//! evaluation depends on the configurations the planner itself flies into.
+//!
+//! Wall time is not reproducible, so [`CalibrationMode::Work`] replaces it with work:
+//! N = (optimizer's mean number of cost evaluations per step, each with a gradient) ×
+//! [`GRADIENT_EVALUATION_COST`], which depends only on the seed.
+
+use std::time::Instant;
+
+use nalgebra::Vector3;
+use occtrack_core::Scenario;
+use occtrack_core::estimation::Belief;
+use occtrack_core::geometry::OcclusionMode;
+use occtrack_core::settings::TrajectoryKind;
+use occtrack_planning::{HorizonCost, Plan, PlanRequest, Planner, SamplingKind, SamplingPlanner, SqpPlanner};
+use occtrack_sim::{EpisodeSpec, SimError, TargetPath, rng_for, run_episode, streams};
+use rand::{RngExt, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+/// Cost of a horizon-cost evaluation with gradient relative to one without, used by
+/// [`CalibrationMode::Work`]. Measured with [`CalibrationMode::WallTime`] on the development
+/// machine (3 quadrotors, h = 2: 2.6; the calibration output reports the ratio it measures).
+pub const GRADIENT_EVALUATION_COST: f64 = 2.6;
+
+/// Steps of the calibration episode.
+pub const CALIBRATION_STEPS: usize = 60;
+
+/// How the sample count is derived.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CalibrationMode {
+    /// From measured wall time (the paper's criterion).
+    WallTime,
+    /// From counted work (reproducible).
+    Work,
+}
+
+/// The outcome of a calibration, written into the study's outputs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    /// How N was derived.
+    pub mode: CalibrationMode,
+    /// Team size calibrated for.
+    pub quadrotors: usize,
+    /// Horizon calibrated for.
+    pub horizon: usize,
+    /// Optimizer's mean step time in the calibration episode, ms (wall-time mode).
+    pub optimizer_step_ms: Option<f64>,
+    /// Optimizer's mean cost evaluations (with gradient) per step.
+    pub optimizer_evaluations_per_step: f64,
+    /// Mean time of one cost evaluation without gradient, ms (wall-time mode).
+    pub value_evaluation_ms: Option<f64>,
+    /// Mean time of one cost evaluation with gradient, ms (wall-time mode).
+    pub gradient_evaluation_ms: Option<f64>,
+    /// Samples per step given to random sampling.
+    pub random_samples: usize,
+    /// Samples per step given to lattice sampling.
+    pub lattice_samples: usize,
+}
+
+struct Capture {
+    inner: SqpPlanner,
+    beliefs: Vec<Belief>,
+    times_ms: Vec<f64>,
+    evaluations: Vec<usize>,
+}
+
+impl Planner for Capture {
+    fn name(&self) -> &'static str {
+        "calibration"
+    }
+    fn plan(&mut self, r: &PlanRequest<'_>) -> Plan {
+        self.beliefs.push(r.belief.clone());
+        let p = self.inner.plan(r);
+        self.times_ms.push(p.report.wall_time.as_secs_f64() * 1e3);
+        self.evaluations.push(p.report.evaluations);
+        p
+    }
+}
+
+struct Timed<'a>(&'a mut dyn Planner, &'a mut Vec<f64>);
+
+impl Planner for Timed<'_> {
+    fn name(&self) -> &'static str {
+        "timed"
+    }
+    fn plan(&mut self, r: &PlanRequest<'_>) -> Plan {
+        let p = self.0.plan(r);
+        self.1.push(p.report.wall_time.as_secs_f64() * 1e3);
+        p
+    }
+}
+
+/// Calibrates the sampling baselines for `n` quadrotors and the scenario's horizon.
+pub fn calibrate(scenario: &Scenario, n: usize, mode: CalibrationMode) -> Result<Calibration, SimError> {
+    let mut sc = scenario.clone();
+    sc.team.count = n;
+    sc.team.positions = None;
+    sc.trajectory.kind = TrajectoryKind::FigureEight;
+    let path = TargetPath::sample(&sc.trajectory, CALIBRATION_STEPS, sc.world.dt, &mut rng_for(0, streams::TRAJECTORY))
+        .map_err(|e| SimError::Setup(e.to_string()))?;
+    let quads: Vec<Vector3<f64>> = sc.team.initial_positions().iter().map(|p| Vector3::from(*p)).collect();
+    let spec = EpisodeSpec { scenario: &sc, initial_quadrotors: quads, path: &path, steps: CALIBRATION_STEPS, seed: 0 };
+    let mut cap = Capture {
+        inner: SqpPlanner::new(&sc, n, OcclusionMode::Occluding),
+        beliefs: Vec::new(),
+        times_ms: Vec::new(),
+        evaluations: Vec::new(),
+    };
+    run_episode(&spec, &mut cap, |_| {})?;
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let evals = mean(&cap.evaluations.iter().map(|&e| e as f64).collect::<Vec<_>>());
+    let horizon = sc.planner.horizon;
+    let (step_ms, value_ms, grad_ms, samples) = match mode {
+        CalibrationMode::Work => (None, None, None, (evals * GRADIENT_EVALUATION_COST).round().max(1.0) as usize),
+        CalibrationMode::WallTime => {
+            // Skip the first steps (warm-up of caches and of the warm start).
+            let step_ms = mean(&cap.times_ms[5..]);
+            let mut cost = HorizonCost::new(&sc, n, horizon, OcclusionMode::Occluding);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+            let u = sc.quadrotor.u_max;
+            let zs: Vec<Vec<f64>> =
+                (0..8).map(|_| (0..cost.dim()).map(|_| rng.random_range(-u..=u)).collect()).collect();
+            let mut grad = vec![0.0; cost.dim()];
+            let mut sink = 0.0;
+            let t0 = Instant::now();
+            for b in &cap.beliefs {
+                for z in &zs {
+                    sink += cost.evaluate(b, z);
+                }
+            }
+            let value_ms = t0.elapsed().as_secs_f64() * 1e3 / (cap.beliefs.len() * zs.len()) as f64;
+            let t1 = Instant::now();
+            for b in &cap.beliefs {
+                for z in &zs {
+                    sink += cost.evaluate_with_gradient(b, z, &mut grad);
+                }
+            }
+            let grad_ms = t1.elapsed().as_secs_f64() * 1e3 / (cap.beliefs.len() * zs.len()) as f64;
+            std::hint::black_box(sink);
+            (Some(step_ms), Some(value_ms), Some(grad_ms), (step_ms / value_ms).round().max(1.0) as usize)
+        }
+    };
+    let (random, lattice) = match (mode, step_ms) {
+        (CalibrationMode::WallTime, Some(t_opt)) => {
+            let refine = |kind: SamplingKind| -> Result<usize, SimError> {
+                let mut p = SamplingPlanner::new(&sc, n, kind, samples, rand_chacha::ChaCha8Rng::seed_from_u64(2));
+                let mut times = Vec::new();
+                run_episode(&spec, &mut Timed(&mut p, &mut times), |_| {})?;
+                let t = mean(&times[5..]);
+                Ok(((samples as f64) * t_opt / t).round().max(1.0) as usize)
+            };
+            (refine(SamplingKind::Random)?, refine(SamplingKind::Lattice)?)
+        }
+        _ => (samples, samples),
+    };
+    Ok(Calibration {
+        mode,
+        quadrotors: n,
+        horizon,
+        optimizer_step_ms: step_ms,
+        optimizer_evaluations_per_step: evals,
+        value_evaluation_ms: value_ms,
+        gradient_evaluation_ms: grad_ms,
+        random_samples: random,
+        lattice_samples: lattice,
+    })
+}

@@ -1,0 +1,64 @@
+//! Across-seed statistics (SPEC 10): mean and 95% confidence interval with Student's t
+//! (n − 1 degrees of freedom).
+
+use serde::{Deserialize, Serialize};
+use statrs::distribution::{ContinuousCDF, StudentsT};
+
+/// Mean and 95% confidence half-width of a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MeanCi {
+    /// Sample mean.
+    pub mean: f64,
+    /// Half-width of the 95% confidence interval of the mean (NaN for fewer than 2 values).
+    pub ci: f64,
+    /// Number of values.
+    pub n: usize,
+}
+
+impl MeanCi {
+    /// Statistics of `values`.
+    pub fn of(values: &[f64]) -> Self {
+        let n = values.len();
+        if n == 0 {
+            return Self { mean: f64::NAN, ci: f64::NAN, n };
+        }
+        let mean = values.iter().sum::<f64>() / n as f64;
+        if n < 2 {
+            return Self { mean, ci: f64::NAN, n };
+        }
+        let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+        let t =
+            StudentsT::new(0.0, 1.0, (n - 1) as f64).expect("n ≥ 2 gives a valid t distribution").inverse_cdf(0.975);
+        Self { mean, ci: t * (var / n as f64).sqrt(), n }
+    }
+
+    /// Lower end of the interval.
+    pub fn lo(&self) -> f64 {
+        self.mean - self.ci
+    }
+
+    /// Upper end of the interval.
+    pub fn hi(&self) -> f64 {
+        self.mean + self.ci
+    }
+
+    /// Whether the two 95% intervals are disjoint (a conservative "significant difference").
+    pub fn separated_from(&self, other: &MeanCi) -> bool {
+        self.hi() < other.lo() || other.hi() < self.lo()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn known_values() {
+        // Sample 1..=10: mean 5.5, s = 3.0277, t_{0.975, 9} = 2.2622 (tables).
+        let v: Vec<f64> = (1..=10).map(f64::from).collect();
+        let m = MeanCi::of(&v);
+        assert!((m.mean - 5.5).abs() < 1e-12);
+        assert!((m.ci - 2.262157 * 3.0276504 / 10f64.sqrt()).abs() < 1e-5);
+        assert!(MeanCi::of(&[1.0]).ci.is_nan());
+    }
+}

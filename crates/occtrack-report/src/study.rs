@@ -1,0 +1,418 @@
+//! Outputs of the paper's study (`occtrack paper`): Table I (Markdown and CSV), one CSV and one
+//! figure (PNG and SVG) per study, every run in `runs.csv`, the calibration, and `report.md`.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use occtrack_experiments::{
+    Claim, Config, MeanCi, PAPER_STEP_TIME_S, StudyDef, StudyResults, Table1Row, claims, table1,
+};
+use occtrack_planning::PlannerKind;
+use occtrack_sim::TrajectoryName;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::ReportError;
+use crate::plot::{FONT, ensure_font, plot_err};
+
+fn write(dir: &Path, name: &str, text: &str) -> Result<(), ReportError> {
+    std::fs::write(dir.join(name), text).map_err(|e| ReportError::io(dir.join(name), e))
+}
+
+fn csv_writer(dir: &Path, name: &str) -> Result<csv::Writer<std::fs::File>, ReportError> {
+    let f = std::fs::File::create(dir.join(name)).map_err(|e| ReportError::io(dir.join(name), e))?;
+    Ok(csv::Writer::from_writer(f))
+}
+
+fn num(v: f64) -> String {
+    if v.is_finite() { format!("{v:.6e}") } else { String::new() }
+}
+
+/// Writes every output of the study into `dir` (which must exist). With `timing = false` the
+/// planner-time columns are left empty so that the files depend only on the seeds.
+pub fn write_study(dir: &Path, results: &StudyResults, timing: bool) -> Result<(), ReportError> {
+    ensure_font();
+    let rows = table1(results);
+    write_table1_csv(dir, &rows, timing)?;
+    write(dir, "table1.md", &table1_markdown(&rows, timing))?;
+    write_runs_csv(dir, results, timing)?;
+    let cal = serde_json::to_string_pretty(&results.calibration).expect("calibration serialises");
+    write(dir, "calibration.json", &(cal + "\n"))?;
+    for study in results.studies.iter().filter(|s| s.id != "table1") {
+        write_study_csv(dir, study, results)?;
+        plot_study(dir, study, results)?;
+    }
+    write(dir, "report.md", &report_markdown(results, &rows, &claims(results), timing))
+}
+
+/// `table1.csv`: one row per (method, trajectory).
+pub fn write_table1_csv(dir: &Path, rows: &[Table1Row], timing: bool) -> Result<(), ReportError> {
+    let mut w = csv_writer(dir, "table1.csv")?;
+    w.write_record([
+        "method",
+        "trajectory",
+        "avg_max_error_m",
+        "avg_max_error_ci_m",
+        "avg_error_m",
+        "avg_error_ci_m",
+        "mean_plan_time_ms",
+    ])?;
+    for r in rows {
+        w.write_record([
+            r.method.name().to_owned(),
+            r.trajectory.name().to_owned(),
+            num(r.avg_max_error.mean),
+            num(r.avg_max_error.ci),
+            num(r.avg_error.mean),
+            num(r.avg_error.ci),
+            if timing { num(r.mean_plan_time_ms) } else { String::new() },
+        ])?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+fn short(t: TrajectoryName) -> &'static str {
+    match t {
+        TrajectoryName::FigureEight => "8",
+        TrajectoryName::Spiral => "spiral",
+        TrajectoryName::RandomWalk => "rw",
+    }
+}
+
+/// A ratio as the paper prints it: two significant digits.
+fn sig(v: f64) -> String {
+    if !v.is_finite() {
+        "–".into()
+    } else if v >= 10.0 {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.2}")
+    }
+}
+
+fn pm(m: &MeanCi) -> String {
+    format!("{:.4} ± {:.4}", m.mean, m.ci)
+}
+
+/// The paper's Table I layout in Markdown.
+pub fn table1_markdown(rows: &[Table1Row], timing: bool) -> String {
+    let methods = occtrack_experiments::study::TABLE1_METHODS;
+    let mut s = String::new();
+    s.push_str("| | ");
+    s.push_str(&methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(" | "));
+    s.push_str(" |\n|---|");
+    s.push_str(&"---|".repeat(methods.len()));
+    s.push('\n');
+    for t in TrajectoryName::ALL {
+        let of = |m: PlannerKind| rows.iter().find(|r| r.method == m && r.trajectory == t).expect("row");
+        let line = |label: String, f: &dyn Fn(&Table1Row) -> String| {
+            format!("| {label} | {} |\n", methods.iter().map(|&m| f(of(m))).collect::<Vec<_>>().join(" | "))
+        };
+        s += &line(format!("avg. max tracking error ({}) [m]", short(t)), &|r| pm(&r.avg_max_error));
+        s += &line(format!("avg. max tracking error rel. ({})", short(t)), &|r| {
+            format!("{}x", sig(r.avg_max_error_rel))
+        });
+        s += &line(format!("avg. tracking error ({}) [m]", short(t)), &|r| pm(&r.avg_error));
+        s += &line(format!("avg. tracking error rel. ({})", short(t)), &|r| format!("{}x", sig(r.avg_error_rel)));
+        if timing {
+            s += &line(format!("mean planner step ({}) [ms]", short(t)), &|r| format!("{:.3}", r.mean_plan_time_ms));
+        }
+    }
+    s.push_str(
+        "\nMean ± 95% confidence half-width (Student t) over seeds. \"rel.\": the worst method's value divided by \
+         this method's (1x = worst), as in the paper.\n",
+    );
+    s
+}
+
+fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -> Result<(), ReportError> {
+    let mut w = csv_writer(dir, "runs.csv")?;
+    w.write_record([
+        "method",
+        "trajectory",
+        "quadrotors",
+        "horizon",
+        "seed",
+        "mean_error_m",
+        "max_error_m",
+        "rmse_m",
+        "mean_target_trace",
+        "mean_target_nees",
+        "collisions",
+        "min_separation_m",
+        "mean_measurements",
+        "plan_time_mean_ms",
+        "plan_time_p95_ms",
+        "samples",
+    ])?;
+    for runs in results.runs.values() {
+        for r in runs {
+            let s = &r.summary;
+            let samples =
+                r.parameters.iter().find(|(k, _)| k == "samples").map_or(String::new(), |(_, v)| v.to_string());
+            w.write_record([
+                r.config.method.name().to_owned(),
+                r.config.trajectory.name().to_owned(),
+                r.config.quadrotors.to_string(),
+                r.config.horizon.to_string(),
+                r.seed.to_string(),
+                num(s.mean_error_m),
+                num(s.max_error_m),
+                num(s.rmse_m),
+                num(s.mean_target_trace),
+                num(s.mean_target_nees),
+                s.collisions.to_string(),
+                s.min_separation_m.map_or(String::new(), num),
+                num(s.mean_measurements),
+                if timing { num(s.plan_time_ms.mean) } else { String::new() },
+                if timing { num(s.plan_time_ms.p95) } else { String::new() },
+                samples,
+            ])?;
+        }
+    }
+    w.flush()?;
+    Ok(())
+}
+
+/// `<study>.csv`: per-step mean and 95% CI over seeds of error and trace, per group.
+fn write_study_csv(dir: &Path, study: &StudyDef, results: &StudyResults) -> Result<(), ReportError> {
+    let mut w = csv_writer(dir, &format!("{}.csv", study.id))?;
+    w.write_record([
+        "label",
+        "method",
+        "trajectory",
+        "quadrotors",
+        "horizon",
+        "step",
+        "time_s",
+        "mean_error_m",
+        "error_ci_m",
+        "mean_target_trace",
+        "target_trace_ci",
+        "runs",
+    ])?;
+    let dt = results.options.base.world.dt;
+    for (label, c) in &study.groups {
+        for (k, (e, t)) in results.per_step(c).iter().enumerate() {
+            w.write_record([
+                label.clone(),
+                c.method.name().to_owned(),
+                c.trajectory.name().to_owned(),
+                c.quadrotors.to_string(),
+                c.horizon.to_string(),
+                k.to_string(),
+                format!("{:.1}", (k + 1) as f64 * dt),
+                num(e.mean),
+                num(e.ci),
+                num(t.mean),
+                num(t.ci),
+                e.n.to_string(),
+            ])?;
+        }
+    }
+    w.flush()?;
+    Ok(())
+}
+
+const COLORS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
+/// Draws a study: for each trajectory in it, tracking error (top) and covariance trace
+/// (bottom) over time, one line per group with its 95% band.
+fn draw_study<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    study: &StudyDef,
+    results: &StudyResults,
+) -> Result<(), ReportError>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(plot_err)?;
+    let root = root.titled(&study.title, (FONT, 24)).map_err(plot_err)?;
+    let mut trajectories: Vec<TrajectoryName> = study.groups.iter().map(|g| g.1.trajectory).collect();
+    trajectories.dedup();
+    let cols = trajectories.len();
+    let cells = root.split_evenly((2, cols));
+    let dt = results.options.base.world.dt;
+    for (ci, t) in trajectories.iter().enumerate() {
+        let groups: Vec<&(String, Config)> = study.groups.iter().filter(|g| g.1.trajectory == *t).collect();
+        let series: Vec<Vec<(MeanCi, MeanCi)>> = groups.iter().map(|g| results.per_step(&g.1)).collect();
+        let tmax = series.iter().map(|s| s.len()).max().unwrap_or(1) as f64 * dt;
+        for (row, what) in ["tracking error [m]", "target covariance trace"].iter().enumerate() {
+            let pick = |p: &(MeanCi, MeanCi)| if row == 0 { p.0 } else { p.1 };
+            let ymax = series
+                .iter()
+                .flat_map(|s| s.iter().map(|p| pick(p).mean + if pick(p).ci.is_finite() { pick(p).ci } else { 0.0 }))
+                .fold(1e-9, f64::max)
+                * 1.05;
+            let mut chart = ChartBuilder::on(&cells[row * cols + ci])
+                .caption(format!("{t}: {what}"), (FONT, 18))
+                .margin(10)
+                .x_label_area_size(35)
+                .y_label_area_size(70)
+                .build_cartesian_2d(0.0..tmax, 0.0..ymax)
+                .map_err(plot_err)?;
+            chart
+                .configure_mesh()
+                .x_desc("time [s]")
+                .y_label_formatter(&|v| if row == 0 { format!("{v:.3}") } else { format!("{v:.1e}") })
+                .label_style((FONT, 13))
+                .light_line_style(WHITE)
+                .draw()
+                .map_err(plot_err)?;
+            for (gi, (g, s)) in groups.iter().zip(&series).enumerate() {
+                let col = COLORS[gi % COLORS.len()];
+                let time = |k: usize| (k + 1) as f64 * dt;
+                if s.iter().all(|p| pick(p).ci.is_finite()) {
+                    let mut band: Vec<(f64, f64)> =
+                        s.iter().enumerate().map(|(k, p)| (time(k), pick(p).hi())).collect();
+                    band.extend(s.iter().enumerate().rev().map(|(k, p)| (time(k), pick(p).lo().max(0.0))));
+                    chart.draw_series(std::iter::once(Polygon::new(band, col.mix(0.18).filled()))).map_err(plot_err)?;
+                }
+                let label = g.0.split(", ").next().unwrap_or(&g.0).to_owned();
+                chart
+                    .draw_series(LineSeries::new(
+                        s.iter().enumerate().map(|(k, p)| (time(k), pick(p).mean)),
+                        col.stroke_width(2),
+                    ))
+                    .map_err(plot_err)?
+                    .label(label)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font((FONT, 13))
+                .position(SeriesLabelPosition::UpperRight)
+                .draw()
+                .map_err(plot_err)?;
+        }
+    }
+    Ok(())
+}
+
+fn plot_study(dir: &Path, study: &StudyDef, results: &StudyResults) -> Result<(), ReportError> {
+    let mut cols = study.groups.iter().map(|g| g.1.trajectory).collect::<Vec<_>>();
+    cols.dedup();
+    let size = (560 * cols.len() as u32 + 80, 900);
+    let png = dir.join(format!("{}.png", study.id));
+    {
+        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        draw_study(&root, study, results)?;
+        root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", png.display())))?;
+    }
+    let svg = dir.join(format!("{}.svg", study.id));
+    let root = SVGBackend::new(&svg, size).into_drawing_area();
+    draw_study(&root, study, results)?;
+    root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", svg.display())))
+}
+
+/// `report.md`: the setup, the numbers of every study, the step time beside the paper's, and
+/// which claims hold.
+pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Claim], timing: bool) -> String {
+    let o = &results.options;
+    let cal = &results.calibration;
+    let mut s = String::new();
+    let _ = writeln!(s, "# Reproduction of Hausman et al., IROS 2016 — study report\n");
+    let _ = writeln!(
+        s,
+        "{} seeds per configuration, {} steps (Δt = {} s) per episode; every other setting is the scenario's \
+         (`SPEC.md` defaults unless a `--config` file changed them; see `calibration.json` and `runs.csv`). \
+         Mean ± 95% confidence half-width (Student t, n − 1 dof) over seeds.\n",
+        o.runs, o.steps, o.base.world.dt
+    );
+    if timing {
+        let _ = writeln!(s, "Wall time of the whole study: {:.1} s.\n", results.wall_time.as_secs_f64());
+    }
+    let _ = writeln!(s, "## Claims of the paper\n");
+    let _ = writeln!(s, "| source | claim | verdict | evidence |\n|---|---|---|---|");
+    for c in claims {
+        let _ = writeln!(s, "| {} | {} | **{}** | {} |", c.source, c.statement, c.verdict, c.evidence);
+    }
+    let ours3 = results.stats(&Config {
+        method: PlannerKind::Ours,
+        trajectory: TrajectoryName::FigureEight,
+        quadrotors: 3,
+        horizon: 2,
+    });
+    let _ = writeln!(s, "\n## Optimizer step time (3 quadrotors, h = 2)\n");
+    if timing {
+        let ms = ours3.plan_time_ms.mean;
+        let _ = writeln!(
+            s,
+            "Mean planner step: {:.3} ± {:.3} ms (figure eight, mean over seeds of each run's mean); the paper reports \
+             {:.0} ± 2 ms (FORCES QP solver, 2016 hardware): {:.0}× faster here. The study ran its episodes in \
+             parallel on {} threads, so these times include contention for the cores.\n",
+            ms,
+            ours3.plan_time_ms.ci,
+            PAPER_STEP_TIME_S * 1e3,
+            PAPER_STEP_TIME_S * 1e3 / ms,
+            if o.jobs == 0 { rayon_threads() } else { o.jobs }
+        );
+    } else {
+        let _ = writeln!(s, "Not measured (`--no-timing`).\n");
+    }
+    let _ = writeln!(s, "## Table I\n\n{}", table1_markdown(rows, timing));
+    let _ = writeln!(
+        s,
+        "Sampling baselines: {} samples (random), {} samples (lattice) per step, calibrated by {} for 3 quadrotors, h = 2{}.\n",
+        cal.random_samples,
+        cal.lattice_samples,
+        match cal.mode {
+            occtrack_experiments::CalibrationMode::WallTime => "wall time",
+            occtrack_experiments::CalibrationMode::Work => "counted work (reproducible mode)",
+        },
+        match (cal.optimizer_step_ms, cal.value_evaluation_ms) {
+            (Some(a), Some(b)) => format!(" (optimizer step {a:.3} ms, one cost evaluation {b:.4} ms)"),
+            _ => format!(" ({:.1} cost evaluations per optimizer step)", cal.optimizer_evaluations_per_step),
+        }
+    );
+    for study in results.studies.iter().filter(|s| s.id != "table1") {
+        let _ = writeln!(s, "## {}\n", study.title);
+        let _ = writeln!(
+            s,
+            "Figure: `{id}.png` / `{id}.svg`; per-step data: `{id}.csv`.\n\n| group | mean error [m] | max error [m] | mean trace | collisions{th} |\n|---|---|---|---|---|{ts}",
+            id = study.id,
+            th = if timing { " | step [ms]" } else { "" },
+            ts = if timing { "---|" } else { "" }
+        );
+        for (label, c) in &study.groups {
+            let st = results.stats(c);
+            let _ = write!(
+                s,
+                "| {label} | {} | {} | {:.3e} ± {:.1e} | {:.1} |",
+                pm(&st.mean_error),
+                pm(&st.max_error),
+                st.mean_trace.mean,
+                st.mean_trace.ci,
+                st.collisions.mean
+            );
+            if timing {
+                let _ = write!(s, " {:.3} |", st.plan_time_ms.mean);
+            }
+            s.push('\n');
+        }
+        s.push('\n');
+    }
+    let _ = writeln!(
+        s,
+        "## Notes\n\n\
+         * The measurement noise R(d) = σ₀²(1 + k²d⁴) with k = 5 m⁻² (SPEC 3) gives σ ≈ 0.1 m at 1 m and ≈ 0.9 m at \
+         3 m, so errors of centimetres, not the paper's millimetres, are what this model allows.\n\
+         * Collisions count pair-steps with overlapping bodies (polygons intersecting, altitude difference below \
+         `quadrotor.body_height`); the paper's collision weight β = 100 is small next to α·trace at these noise levels.\n"
+    );
+    s
+}
+
+fn rayon_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
