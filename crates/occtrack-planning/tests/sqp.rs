@@ -156,3 +156,26 @@ fn slope_continuation_keeps_the_guarantees() {
         assert_eq!(planner.cost_mut().slope(), scenario.visibility.slope, "slope restored");
     }
 }
+
+#[test]
+fn optimizer_beats_random_sampling_on_its_own_objective() {
+    // On the same beliefs, the SQP plan (from a zero warm start) costs no more than the best of
+    // 200 uniformly random plans in most cases: the optimizer does its job.
+    use occtrack_planning::{SamplingKind, SamplingPlanner};
+    let scenario = Scenario::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let (mut wins, mut total) = (0, 0);
+    for _ in 0..40 {
+        let belief = random_belief(&mut rng, &scenario, 3);
+        let mut sqp = SqpPlanner::new(&scenario, 3, OcclusionMode::Occluding);
+        let ours = sqp.plan(&PlanRequest { belief: &belief, step: 0 }).report.cost;
+        let mut sampler = SamplingPlanner::new(&scenario, 3, SamplingKind::Random, 200, ChaCha8Rng::seed_from_u64(1));
+        let sampled = sampler.plan(&PlanRequest { belief: &belief, step: 0 }).report.cost;
+        total += 1;
+        if ours <= sampled {
+            wins += 1;
+        }
+    }
+    eprintln!("SQP no worse than 200 random samples in {wins} of {total} beliefs");
+    assert!(wins * 10 >= total * 9, "SQP no worse than random sampling in only {wins} of {total} beliefs");
+}

@@ -379,21 +379,24 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
         let _ = writeln!(s, "## {}\n", study.title);
         let _ = writeln!(
             s,
-            "Figure: `{id}.png` / `{id}.svg`; per-step data: `{id}.csv`.\n\n| group | mean error [m] | max error [m] | mean trace | collisions{th} |\n|---|---|---|---|---|{ts}",
+            "Figure: `{id}.png` / `{id}.svg`; per-step data: `{id}.csv`.\n\n| group | mean error [m] | max error [m] | mean trace | collisions | runs with max error > {LOST_M} m{th} |\n|---|---|---|---|---|---|{ts}",
             id = study.id,
             th = if timing { " | step [ms]" } else { "" },
             ts = if timing { "---|" } else { "" }
         );
         for (label, c) in &study.groups {
             let st = results.stats(c);
+            let runs = results.runs_of(c);
+            let lost = runs.iter().filter(|r| r.summary.max_error_m > LOST_M).count();
             let _ = write!(
                 s,
-                "| {label} | {} | {} | {:.3e} ± {:.1e} | {:.1} |",
+                "| {label} | {} | {} | {:.3e} ± {:.1e} | {:.1} | {lost} of {} |",
                 pm(&st.mean_error),
                 pm(&st.max_error),
                 st.mean_trace.mean,
                 st.mean_trace.ci,
-                st.collisions.mean
+                st.collisions.mean,
+                runs.len()
             );
             if timing {
                 let _ = write!(s, " {:.3} |", st.plan_time_ms.mean);
@@ -407,11 +410,17 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
         "## Notes\n\n\
          * The measurement noise R(d) = σ₀²(1 + k²d⁴) with k = 5 m⁻² (SPEC 3) gives σ ≈ 0.1 m at 1 m and ≈ 0.9 m at \
          3 m, so errors of centimetres, not the paper's millimetres, are what this model allows.\n\
+         * \"runs with max error > {LOST_M} m\" counts episodes in which the target was lost for a while: the \
+         planner's horizon (0.2 s at h = 2) cannot see the risk of flying low, where the noise is small but the \
+         footprint too.\n\
          * Collisions count pair-steps with overlapping bodies (polygons intersecting, altitude difference below \
          `quadrotor.body_height`); the paper's collision weight β = 100 is small next to α·trace at these noise levels.\n"
     );
     s
 }
+
+/// A run whose maximum error exceeds this has, for a while, lost the target (metres).
+const LOST_M: f64 = 0.5;
 
 fn rayon_threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
