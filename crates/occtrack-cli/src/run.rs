@@ -135,10 +135,10 @@ pub fn run(args: RunArgs) -> Result<()> {
         summary.trajectory,
         n,
         steps,
-        summary.mean_error_m,
-        summary.max_error_m,
-        summary.plan_time_ms.mean,
-        summary.plan_time_ms.p95,
+        summary.metrics.mean_error_m,
+        summary.metrics.max_error_m,
+        summary.metrics.plan_time_ms.mean,
+        summary.metrics.plan_time_ms.p95,
         args.out.display()
     );
     Ok(())

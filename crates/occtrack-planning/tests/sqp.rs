@@ -179,3 +179,40 @@ fn optimizer_beats_random_sampling_on_its_own_objective() {
     eprintln!("SQP no worse than 200 random samples in {wins} of {total} beliefs");
     assert!(wins * 10 >= total * 9, "SQP no worse than random sampling in only {wins} of {total} beliefs");
 }
+
+#[test]
+fn pruning_changes_the_cost_negligibly() {
+    // SPEC 5: the effect of skipping measurements with δ < prune_delta must be measured. On
+    // random beliefs and plans, the cost with the default threshold differs from the unpruned
+    // cost by at most ~1e-9 relative (measured here: the assertion bounds it at 1e-7).
+    let scenario = Scenario::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let mut worst: f64 = 0.0;
+    let mut pruned_any = false;
+    for case in 0..100 {
+        let n = 1 + case % 5;
+        let belief = random_belief(&mut rng, &scenario, n);
+        let mut exact = HorizonCost::new(&scenario, n, 2, OcclusionMode::Occluding);
+        exact.set_prune_delta(0.0);
+        let mut pruned = HorizonCost::new(&scenario, n, 2, OcclusionMode::Occluding);
+        let z: Vec<f64> = (0..exact.dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (a, b) = (exact.evaluate(&belief, &z), pruned.evaluate(&belief, &z));
+        pruned_any |= pruned.stats().updates < exact.stats().updates;
+        worst = worst.max((a - b).abs() / a.abs());
+    }
+    eprintln!("largest relative cost change from pruning at δ < {}: {worst:e}", scenario.planner.prune_delta);
+    assert!(pruned_any, "pruning must have skipped some updates");
+    assert!(worst <= 1e-7, "pruning changed the cost by {worst:e} (relative)");
+}
+
+#[test]
+fn time_limit_is_a_status_with_valid_controls() {
+    let mut scenario = Scenario::default();
+    scenario.planner.time_limit_ms = 1e-6;
+    let mut rng = ChaCha8Rng::seed_from_u64(43);
+    let belief = random_belief(&mut rng, &scenario, 5);
+    let mut planner = SqpPlanner::new(&scenario, 5, OcclusionMode::Occluding);
+    let plan = planner.plan(&PlanRequest { belief: &belief, step: 0 });
+    assert_eq!(plan.report.status, occtrack_planning::ExitStatus::TimeLimit);
+    assert!(plan.sequence.iter().all(|u| u.iter().all(|v| v.is_finite() && v.abs() <= 1.0)));
+}

@@ -5,7 +5,7 @@ use std::io::Write;
 use std::path::Path;
 
 use occtrack_core::Scenario;
-use occtrack_sim::{Episode, TimeStats};
+use occtrack_sim::{Episode, EpisodeSummary};
 use serde::{Deserialize, Serialize};
 
 use crate::ReportError;
@@ -25,26 +25,9 @@ pub struct RunSummary {
     pub steps: usize,
     /// Seed.
     pub seed: u64,
-    /// Mean target position error, metres.
-    pub mean_error_m: f64,
-    /// Maximum target position error, metres.
-    pub max_error_m: f64,
-    /// RMS target position error, metres.
-    pub rmse_m: f64,
-    /// Mean trace of the target covariance block.
-    pub mean_target_trace: f64,
-    /// Mean NEES of the target position (2 for a consistent filter).
-    pub mean_target_nees: f64,
-    /// Body overlaps summed over steps (pair-steps).
-    pub collisions: usize,
-    /// Smallest distance between quadrotor centres over the run, metres (null for one).
-    pub min_separation_m: Option<f64>,
-    /// Mean measurements received per step.
-    pub mean_measurements: f64,
-    /// Planner wall time per step, milliseconds.
-    pub plan_time_ms: TimeStats,
-    /// Number of steps per planner exit status.
-    pub plan_status_counts: BTreeMap<String, usize>,
+    /// The episode's metrics (SPEC 10), flattened into the top level of the JSON.
+    #[serde(flatten)]
+    pub metrics: EpisodeSummary,
     /// Planner parameters worth recording (e.g. calibrated sample counts).
     pub planner_parameters: BTreeMap<String, f64>,
     /// Every setting used (team size, horizon, steps and seed as run).
@@ -61,7 +44,6 @@ impl RunSummary {
         episode: &Episode,
         planner_parameters: Vec<(String, f64)>,
     ) -> Self {
-        let s = &episode.summary;
         Self {
             planner: planner.to_owned(),
             trajectory: trajectory.to_owned(),
@@ -69,16 +51,7 @@ impl RunSummary {
             horizon: settings.planner.horizon,
             steps: episode.records.len(),
             seed: settings.simulation.seed,
-            mean_error_m: s.mean_error_m,
-            max_error_m: s.max_error_m,
-            rmse_m: s.rmse_m,
-            mean_target_trace: s.mean_target_trace,
-            mean_target_nees: s.mean_target_nees,
-            collisions: s.collisions,
-            min_separation_m: s.min_separation_m,
-            mean_measurements: s.mean_measurements,
-            plan_time_ms: s.plan_time_ms,
-            plan_status_counts: s.plan_status_counts.iter().cloned().collect(),
+            metrics: episode.summary.clone(),
             planner_parameters: planner_parameters.into_iter().collect(),
             settings: settings.clone(),
         }

@@ -166,7 +166,7 @@ pub struct EpisodeSummary {
     /// Planner wall time statistics, milliseconds.
     pub plan_time_ms: TimeStats,
     /// Steps per planner exit status.
-    pub plan_status_counts: Vec<(String, usize)>,
+    pub plan_status_counts: std::collections::BTreeMap<String, usize>,
 }
 
 impl EpisodeSummary {
@@ -176,13 +176,9 @@ impl EpisodeSummary {
         let errors: Vec<f64> = records.iter().map(|r| r.error).collect();
         let times: Vec<f64> = records.iter().map(|r| r.plan_time.as_secs_f64() * 1e3).collect();
         let min_sep = records.iter().map(|r| r.min_separation).fold(f64::INFINITY, f64::min);
-        let mut counts: Vec<(String, usize)> = Vec::new();
+        let mut counts = std::collections::BTreeMap::new();
         for r in records {
-            let name = r.plan_status.to_string();
-            match counts.iter_mut().find(|(n, _)| *n == name) {
-                Some(c) => c.1 += 1,
-                None => counts.push((name, 1)),
-            }
+            *counts.entry(r.plan_status.to_string()).or_insert(0) += 1;
         }
         Self {
             mean_error_m: errors.iter().sum::<f64>() / k,
