@@ -404,3 +404,37 @@ fn gradient_matches_finite_differences() {
     assert!(compared > 10 * skipped, "compared {compared}, skipped {skipped}");
     assert!(kinds.len() >= 4, "feature kinds seen: {kinds:?}");
 }
+
+#[test]
+fn extreme_and_degenerate_inputs_never_panic_or_give_nan() {
+    // Users' scenes can hold anything finite (and the planner may see any finite belief):
+    // coincident points, bodies exactly at the camera or point altitude, huge and tiny
+    // coordinates. The result is a number (possibly +∞), never NaN, never a panic.
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    let mut v = vis();
+    let scales = [1e-300, 1e-12, 1e-3, 1.0, 1e3, 1e12, 1e150, 1e300];
+    for case in 0..4000 {
+        let n_bodies = rng.random_range(0..4);
+        let mut coord = || {
+            let s = scales[rng.random_range(0..scales.len())];
+            let x: f64 = rng.random_range(-1.0..1.0);
+            if rng.random_range(0..6) == 0 { 0.0 } else { x * s }
+        };
+        let cam = Vector3::new(coord(), coord(), coord());
+        let obs = if case % 7 == 0 { cam } else { Vector3::new(coord(), coord(), coord()) };
+        let bodies: Vec<Vector3<f64>> = (0..n_bodies)
+            .map(|k| match k {
+                0 if case % 3 == 0 => Vector3::new(obs.x, obs.y, cam.z),
+                1 if case % 5 == 0 => Vector3::new(cam.x, cam.y, obs.z),
+                _ => Vector3::new(coord(), coord(), coord()),
+            })
+            .collect();
+        let q = Query { camera: cam, observed: obs, bodies: &bodies, skip: NONE };
+        for mode in [OcclusionMode::Occluding, OcclusionMode::IgnoreOcclusions] {
+            let r = v.signed_distance(&q, mode, f64::INFINITY);
+            assert!(!r.value.is_nan(), "NaN for cam {cam:?} obs {obs:?} bodies {bodies:?}");
+            let g = v.gradient(&r, &q);
+            assert!(g.camera.iter().chain(g.observed.iter()).all(|x| !x.is_nan()));
+        }
+    }
+}

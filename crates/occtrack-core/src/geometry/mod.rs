@@ -10,6 +10,6 @@ pub use camera::Frustum;
 pub use feature::{Feature, FeatureKind, NO_OCCLUDER, SdGradient};
 pub use polygon::ConvexPolygon;
 pub use visibility::{
-    OcclusionMode, Query, SdPath, SignedDistance, Visibility, signed_distance_for_availability, smooth_availability,
-    smooth_availability_derivative,
+    MAX_COORDINATE, OcclusionMode, Query, SdPath, SignedDistance, Visibility, signed_distance_for_availability,
+    smooth_availability, smooth_availability_derivative,
 };

@@ -27,6 +27,11 @@
 //! Every result carries the [`Feature`] (vertex, edge, crossing of two edges, depth plane) that
 //! realises it; the value is recomputed exactly from the feature, and its gradient with respect
 //! to the camera, the observed point and the occluders comes from the same formula.
+//!
+//! **Range.** Coordinates must be finite and within ±[`MAX_COORDINATE`] m (the polygon library's
+//! fixed-point range is ±2⁵⁰⁰); a camera or point outside gets sd = +∞ ([`SdPath::OutOfRange`]),
+//! a body outside is ignored, and a shadow reaching beyond that range (a body a hair below the
+//! camera) is shrunk about the camera to it — far beyond any footprint of a sane scene.
 
 use geo::{BooleanOps, Contains, Coord, LineString, MultiPolygon, Point, Polygon, bool_ops::FillRule, unary_union};
 use nalgebra::{Vector2, Vector3};
@@ -60,6 +65,15 @@ pub enum SdPath {
     FullyShadowed,
     /// A lower bound exceeded the caller's pruning threshold; `value` is that lower bound.
     Pruned,
+    /// The camera or the point is not finite or beyond ±[`MAX_COORDINATE`]: sd = +∞.
+    OutOfRange,
+}
+
+/// Largest coordinate magnitude handled, metres (see the module docs).
+pub const MAX_COORDINATE: f64 = 1e100;
+
+fn in_range(v: &Vector3<f64>) -> bool {
+    v.iter().all(|x| x.is_finite() && x.abs() <= MAX_COORDINATE)
 }
 
 /// The signed distance of one (camera, point) query.
@@ -165,6 +179,10 @@ impl Visibility {
     /// `prune_above`: if a cheap lower bound of sd already exceeds it, stop and return the bound
     /// with [`SdPath::Pruned`] (pass `f64::INFINITY` for the exact value always).
     pub fn signed_distance(&mut self, q: &Query<'_>, mode: OcclusionMode, prune_above: f64) -> SignedDistance {
+        if !in_range(&q.camera) || !in_range(&q.observed) {
+            let feature = Feature::depth(&self.frustum, 0.0);
+            return SignedDistance { value: f64::INFINITY, feature, path: SdPath::OutOfRange };
+        }
         let d = q.camera.z - q.observed.z;
         let s_depth = self.frustum.depth_signed_distance(d);
         let depth =
@@ -218,10 +236,11 @@ impl Visibility {
         let (fmin, fmax) = (fp[0], fp[2]);
         let c = q.camera.xy();
         for (k, p) in q.bodies.iter().enumerate() {
-            if q.skip.contains(&k) || !(q.observed.z < p.z && p.z < q.camera.z) {
+            if q.skip.contains(&k) || !in_range(p) || !(q.observed.z < p.z && p.z < q.camera.z) {
                 continue;
             }
-            let lambda = d / (q.camera.z - p.z);
+            let reach = self.body.vertices().iter().map(|b| (p.xy() + b - c).norm()).fold(0.0, f64::max);
+            let lambda = (d / (q.camera.z - p.z)).min(MAX_COORDINATE / reach.max(f64::MIN_POSITIVE));
             let start = self.shadow_vertices.len();
             let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
             for b in self.body.vertices() {
