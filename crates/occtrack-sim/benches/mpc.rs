@@ -78,3 +78,19 @@ fn mpc_step_h2(bencher: divan::Bencher, n: usize) {
         divan::black_box(plan.report.cost)
     });
 }
+
+/// The same step with pruning off (`planner.prune_delta = 0`): what pruning saves.
+#[divan::bench(args = [3, 10], sample_count = 40)]
+fn mpc_step_h2_no_pruning(bencher: divan::Bencher, n: usize) {
+    let (belief, planner) = state(n);
+    bencher
+        .with_inputs(|| {
+            let mut p = planner.clone();
+            p.cost_mut().set_prune_delta(0.0);
+            p
+        })
+        .bench_local_values(|mut p| {
+            let plan = p.plan(&PlanRequest { belief, step: 0 });
+            divan::black_box(plan.report.cost)
+        });
+}

@@ -236,11 +236,15 @@ impl Visibility {
         let (fmin, fmax) = (fp[0], fp[2]);
         let c = q.camera.xy();
         for (k, p) in q.bodies.iter().enumerate() {
-            if q.skip.contains(&k) || !in_range(p) || !(q.observed.z < p.z && p.z < q.camera.z) {
+            if q.skip.contains(&k) || !(q.observed.z < p.z && p.z < q.camera.z) || !in_range(p) {
                 continue;
             }
-            let reach = self.body.vertices().iter().map(|b| (p.xy() + b - c).norm()).fold(0.0, f64::max);
-            let lambda = (d / (q.camera.z - p.z)).min(MAX_COORDINATE / reach.max(f64::MIN_POSITIVE));
+            let mut lambda = d / (q.camera.z - p.z);
+            if lambda > 1e6 {
+                // Keep the shadow inside the polygon library's range (see the module docs).
+                let reach = self.body.vertices().iter().map(|b| (p.xy() + b - c).norm()).fold(0.0, f64::max);
+                lambda = lambda.min(MAX_COORDINATE / reach.max(f64::MIN_POSITIVE));
+            }
             let start = self.shadow_vertices.len();
             let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
             for b in self.body.vertices() {
