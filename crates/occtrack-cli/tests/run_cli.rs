@@ -1,6 +1,6 @@
 //! `occtrack run`: the files it writes, reproducibility, and clear errors.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn occtrack(args: &[&str]) -> Output {
@@ -174,4 +174,35 @@ fn bad_input_is_a_clear_error() {
     for (args, needle) in cases {
         assert_clean_failure(&occtrack(&args), needle);
     }
+}
+
+#[test]
+fn the_shipped_examples_run() {
+    let ex = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples");
+    let dir = temp_dir("examples");
+    ok(&occtrack(&[
+        "run",
+        "--config",
+        ex.join("five_quadrotors.toml").to_str().unwrap(),
+        "--steps",
+        "10",
+        "--out",
+        dir.join("a").to_str().unwrap(),
+    ]));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("a/summary.json")).unwrap()).unwrap();
+    assert_eq!(
+        (v["quadrotors"].as_u64(), v["horizon"].as_u64(), v["trajectory"].as_str()),
+        (Some(5), Some(3), Some("spiral"))
+    );
+    ok(&occtrack(&[
+        "run",
+        "--trajectory-csv",
+        ex.join("target.csv").to_str().unwrap(),
+        "--steps",
+        "10",
+        "--out",
+        dir.join("b").to_str().unwrap(),
+    ]));
+    ok(&occtrack(&["visibility", "--scene", ex.join("scene.json").to_str().unwrap()]));
 }

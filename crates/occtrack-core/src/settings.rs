@@ -376,7 +376,7 @@ pub struct TrajectorySettings {
     pub spiral_radius: f64,
     /// Step length of the random walk, metres per time step.
     pub random_walk_step: f64,
-    /// CSV file with columns `t,x,y` (for `kind = "csv"`).
+    /// CSV file with columns `t,x,y` (for `kind = "csv"`); relative to the scenario file.
     pub csv: Option<std::path::PathBuf>,
 }
 
@@ -420,13 +420,20 @@ impl Scenario {
         scenario.validated()
     }
 
-    /// Reads, parses and validates a TOML scenario file.
+    /// Reads, parses and validates a TOML scenario file. A relative `trajectory.csv` path is
+    /// taken relative to the scenario file's folder.
     pub fn from_file(path: &std::path::Path) -> Result<Self, SettingsError> {
         let text = std::fs::read_to_string(path).map_err(|e| SettingsError::Parse {
             source_name: Some(path.display().to_string()),
             message: e.to_string(),
         })?;
-        Self::from_toml_str(&text, Some(&path.display().to_string()))
+        let mut s = Self::from_toml_str(&text, Some(&path.display().to_string()))?;
+        if let (Some(csv), Some(dir)) = (&s.trajectory.csv, path.parent())
+            && csv.is_relative()
+        {
+            s.trajectory.csv = Some(dir.join(csv));
+        }
+        Ok(s)
     }
 
     /// The scenario as a TOML document (every value, defaults included).
@@ -656,6 +663,18 @@ mod tests {
             })
             .sum();
         assert!(area2 > 0.0);
+    }
+
+    #[test]
+    fn relative_trajectory_csv_is_resolved_against_the_scenario_file() {
+        let dir = std::env::temp_dir().join(format!("occtrack-settings-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("s.toml");
+        std::fs::write(&f, "[trajectory]\nkind = \"csv\"\ncsv = \"path.csv\"\n").unwrap();
+        let s = Scenario::from_file(&f).unwrap();
+        assert_eq!(s.trajectory.csv.unwrap(), dir.join("path.csv"));
+        let e = Scenario::from_file(&dir.join("missing.toml")).unwrap_err();
+        assert!(e.to_string().contains("missing.toml"));
     }
 
     #[test]
