@@ -438,3 +438,28 @@ fn extreme_and_degenerate_inputs_never_panic_or_give_nan() {
         }
     }
 }
+
+#[test]
+fn covered_footprint_uses_the_union_of_all_shadows() {
+    // Regression (found by an independent shapely implementation): quadrotor 1's shadow
+    // [−1.5, 1.5]² covers quadrotor 0's footprint; quadrotor 2's shadow [−0.225, 0.225] ×
+    // [1.125, 1.575] lies outside the footprint but extends the union above the target at
+    // (0, 1). The nearest way out of the union is the corner (0.225, 1.5).
+    let mut v = vis();
+    let r = sd(&mut v, [0.0, 0.0, 3.0], [0.0, 1.0, 0.0], &[[0.0, 0.0, 2.7], [0.0, 0.9, 1.0]], NONE);
+    assert_eq!(r.path, SdPath::FullyShadowed);
+    close(r.value, 0.225f64.hypot(0.5), "union corner");
+}
+
+#[test]
+fn huge_shadows_keep_full_precision() {
+    // A body 0.1 mm below the camera: its shadow on the ground has half-width
+    // 0.15·d/(z_c − z_k) ≈ 3000 m and covers the footprint; the point at its centre is that far
+    // from leaving it. The boolean library snaps to a grid ~1e-5 m at that size; the value
+    // comes from the identified edge, exactly.
+    let mut v = vis();
+    let (zc, zk) = (2.0001, 2.0);
+    let r = sd(&mut v, [0.0, 0.0, zc], [0.0, 0.0, 0.0], &[[0.0, 0.0, zk]], NONE);
+    let expected = 0.15 * (zc / (zc - zk));
+    assert!((r.value - expected).abs() < 1e-9 * expected, "{} vs {expected}", r.value);
+}

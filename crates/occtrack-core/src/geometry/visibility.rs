@@ -144,7 +144,10 @@ pub struct Visibility {
     frustum: Frustum,
     body: ConvexPolygon,
     shadow_vertices: Vec<Vector2<f64>>,
+    /// Shadows whose bounding box meets the footprint's (the only ones that shape V).
     shadows: Vec<Shadow>,
+    /// The other shadows (they matter only when V is empty, see the module docs).
+    far_shadows: Vec<Shadow>,
     /// Skip the closed forms and always use the boolean operation (for tests).
     pub force_polygon: bool,
 }
@@ -154,7 +157,14 @@ const CORNERS: [(f64, f64); 4] = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 
 impl Visibility {
     /// Evaluator for cameras with `frustum` and bodies of shape `body`.
     pub fn new(frustum: Frustum, body: ConvexPolygon) -> Self {
-        Self { frustum, body, shadow_vertices: Vec::new(), shadows: Vec::new(), force_polygon: false }
+        Self {
+            frustum,
+            body,
+            shadow_vertices: Vec::new(),
+            shadows: Vec::new(),
+            far_shadows: Vec::new(),
+            force_polygon: false,
+        }
     }
 
     /// Evaluator for a (validated) scenario.
@@ -232,6 +242,7 @@ impl Visibility {
 
     fn collect_shadows(&mut self, q: &Query<'_>, d: f64, fp: &[Vector2<f64>; 4]) {
         self.shadows.clear();
+        self.far_shadows.clear();
         self.shadow_vertices.clear();
         let (fmin, fmax) = (fp[0], fp[2]);
         let c = q.camera.xy();
@@ -254,7 +265,7 @@ impl Visibility {
                 self.shadow_vertices.push(s);
             }
             if hi.x < fmin.x || lo.x > fmax.x || hi.y < fmin.y || lo.y > fmax.y {
-                self.shadow_vertices.truncate(start);
+                self.far_shadows.push(Shadow { occluder: k, start });
             } else {
                 self.shadows.push(Shadow { occluder: k, start });
             }
@@ -332,12 +343,11 @@ impl Visibility {
         let f_poly = ring_polygon(fp.iter().copied());
         let shadows = MultiPolygon(self.shadows.iter().map(|s| ring_polygon(self.shadow(s).iter().copied())).collect());
         let visible = f_poly.difference_with_fill_rule(&shadows, FillRule::NonZero);
-        let candidates = self.candidate_edges(fp, true);
-        let scale = fp[2].x.abs().max(fp[2].y.abs()).max(fp[0].x.abs()).max(fp[0].y.abs());
-        let tol = 1e-7 * scale.max(1.0);
         if visible.0.is_empty() {
-            return self.fully_shadowed(q, o, s_f, footprint, &shadows, tol);
+            return self.fully_shadowed(q, o, s_f, footprint);
         }
+        let candidates = self.candidate_edges(Some(fp), &self.shadows);
+        let tol = snapping_tolerance(fp.iter().chain(self.shadows.iter().flat_map(|s| self.shadow(s))));
         let inside = visible.contains(&Point::new(o.x, o.y));
         let sign = if inside { -1.0 } else { 1.0 };
         let (feature, dist) = self.nearest_feature(&visible, o, sign, &candidates, tol);
@@ -348,23 +358,20 @@ impl Visibility {
         }
     }
 
-    fn fully_shadowed(
-        &self,
-        q: &Query<'_>,
-        o: Vector2<f64>,
-        s_f: f64,
-        footprint: Feature,
-        shadows: &MultiPolygon<f64>,
-        tol: f64,
-    ) -> SignedDistance {
-        let union = unary_union(shadows.0.iter());
+    /// V is empty: s_plane = max(dist(o, F), dist(o, ℝ² ∖ ⋃ S_k)) over *all* shadows (those
+    /// outside the footprint can extend the union around o).
+    fn fully_shadowed(&self, q: &Query<'_>, o: Vector2<f64>, s_f: f64, footprint: Feature) -> SignedDistance {
+        let all: Vec<Shadow> = self.shadows.iter().chain(&self.far_shadows).copied().collect();
+        let polygons: Vec<Polygon<f64>> = all.iter().map(|s| ring_polygon(self.shadow(s).iter().copied())).collect();
+        let union = unary_union(polygons.iter());
         let mut best = SignedDistance {
             value: s_f.max(0.0),
             feature: Feature { sign: 1.0, ..footprint },
             path: SdPath::FullyShadowed,
         };
         if union.contains(&Point::new(o.x, o.y)) {
-            let candidates = self.candidate_edges(&[Vector2::zeros(); 4], false);
+            let candidates = self.candidate_edges(None, &all);
+            let tol = snapping_tolerance(all.iter().flat_map(|s| self.shadow(s)));
             let (feature, dist) = self.nearest_feature(&union, o, 1.0, &candidates, tol);
             let value = feature_value_or(&feature, &self.frustum, q, dist);
             if value > best.value {
@@ -374,11 +381,11 @@ impl Visibility {
         best
     }
 
-    /// Every edge the boundary of V can lie on: the footprint's (if `with_footprint`) and the
-    /// shadows', with how their end points are built.
-    fn candidate_edges(&self, fp: &[Vector2<f64>; 4], with_footprint: bool) -> Vec<CandidateEdge> {
+    /// Every edge the boundary of a region can lie on: the footprint's (if given) and those of
+    /// `shadows`, with how their end points are built.
+    fn candidate_edges(&self, fp: Option<&[Vector2<f64>; 4]>, shadows: &[Shadow]) -> Vec<CandidateEdge> {
         let mut out = Vec::new();
-        if with_footprint {
+        if let Some(fp) = fp {
             for i in 0..4 {
                 let j = (i + 1) % 4;
                 let corner = |k: usize| Source::Corner(CORNERS[k].0, CORNERS[k].1);
@@ -387,7 +394,7 @@ impl Visibility {
         }
         let body = self.body.vertices();
         let m = body.len();
-        for s in &self.shadows {
+        for s in shadows {
             let v = self.shadow(s);
             for i in 0..m {
                 let j = (i + 1) % m;
@@ -542,6 +549,13 @@ fn assign_slots(sources: &[Source]) -> (Vec<PointSource>, [usize; 2]) {
         })
         .collect();
     (pts, occ)
+}
+
+/// Identification tolerance for the boolean library's output: its fixed-point grid is
+/// ~2⁻²⁸ of the largest coordinate (i32 with safety bits); allow ~30 grid steps.
+fn snapping_tolerance<'a>(points: impl Iterator<Item = &'a Vector2<f64>>) -> f64 {
+    let scale = points.fold(1.0f64, |m, p| m.max(p.x.abs()).max(p.y.abs()));
+    1e-7 * scale
 }
 
 fn point_segment_distance(p: Vector2<f64>, a: Vector2<f64>, b: Vector2<f64>) -> f64 {
