@@ -564,8 +564,14 @@ impl Scenario {
                 "must be at least 2",
             ));
         }
-        check("baselines.level_top_altitude", b.level_top_altitude, true, "must be finite")?;
         pos("baselines.level_spacing", b.level_spacing)?;
+        check(
+            "baselines.level_top_altitude",
+            b.level_top_altitude,
+            b.level_top_altitude > self.sensor.near
+                && (b.level_top_altitude - self.sensor.near) / b.level_spacing <= 1000.0,
+            "must be above sensor.near, with at most 1000 levels of baselines.level_spacing down to it",
+        )?;
         if b.level_switch_steps == 0 {
             return Err(SettingsError::invalid("baselines.level_switch_steps", 0, "must be at least 1"));
         }

@@ -18,15 +18,19 @@
 //! **Choices SPEC leaves open, made here:**
 //! * Within a topology the allowed pairs keep the frustum-only smooth availability (no
 //!   occlusions), so the planar controls still keep the quadrotors in each other's view.
-//! * Neighbours move one quadrotor one level up or down. Moving beyond the top or bottom
-//!   creates a new level only if the mover's level keeps at least one member and the number of
-//!   levels stays within `floor((level_top_altitude − sensor.near) / level_spacing) + 1` (so
-//!   that the bottom level can still see the ground); a level that empties vanishes.
-//! * The initial topology puts each quadrotor on the level nearest its altitude.
+//! * Levels have fixed altitudes: there are `floor((level_top_altitude − sensor.near) /
+//!   level_spacing) + 1` altitude slots (so that the lowest can still see the ground), and a
+//!   topology's levels are its occupied slots. A neighbour moves one quadrotor one slot up or
+//!   down: onto an occupied slot, into a gap left by a level that emptied, or — only if the
+//!   mover's level keeps at least one member — onto a new slot above the top or below the
+//!   bottom level. A slot that empties stops being a level; no other quadrotor moves.
+//! * The initial topology puts each quadrotor on the slot nearest its altitude.
 //! * A switch is not instantaneous: vertical velocity is
-//!   clamp((z_level − z)/Δt, ±v_s) with v_s = min(u_max, level_spacing / (level_switch_steps·Δt)),
+//!   clamp((z_slot − z)/Δt, ±v_s) with v_s = min(u_max, level_spacing / (level_switch_steps·Δt)),
 //!   so a switch takes at least `level_switch_steps` steps; while any quadrotor is more than
-//!   10% of the level spacing from its level's altitude, no further switch is considered.
+//!   10% of the level spacing from its slot's altitude, no further switch is considered.
+//! * The cost is the paper's horizon cost (trace, collision and effort terms), as for every
+//!   other method, so that the comparison differs only in the planner.
 //!   The planner's cost assumes the new topology's sensing from the moment of the switch (as
 //!   the original method, which switched instantly); the simulator senses what is really
 //!   visible.
@@ -43,84 +47,88 @@ use crate::cost::HorizonCost;
 use crate::planner::{ExitStatus, Plan, PlanReport, PlanRequest, Planner, sanitize};
 use crate::sqp::TrustRegionSqp;
 
-/// An assignment of quadrotors to sensing levels (0 = top).
+/// An assignment of quadrotors to sensing levels.
+///
+/// Levels have fixed altitudes: slot σ ∈ {0, …, S−1} flies at `level_top_altitude −
+/// σ·level_spacing` (σ = 0 highest). The *levels* of a topology are its occupied slots in
+/// order from the top; a quadrotor's level is the rank of its slot among them, so levels are
+/// always numbered 0…L−1 without gaps, and a slot that empties simply stops being a level
+/// (the others keep their altitudes).
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct Topology {
-    levels: Vec<usize>,
+    slots: Vec<usize>,
+    max_levels: usize,
 }
 
 impl Topology {
-    /// A topology from per-quadrotor levels; `None` unless the levels are contiguous from 0.
-    pub fn new(levels: Vec<usize>) -> Option<Self> {
-        let t = Self { levels };
+    /// A topology from per-quadrotor slots; `None` if a slot is not below `max_levels`.
+    pub fn new(slots: Vec<usize>, max_levels: usize) -> Option<Self> {
+        let t = Self { slots, max_levels };
         t.is_valid().then_some(t)
     }
 
-    /// Level of every quadrotor.
-    pub fn levels(&self) -> &[usize] {
-        &self.levels
+    /// Altitude slot of every quadrotor.
+    pub fn slots(&self) -> &[usize] {
+        &self.slots
+    }
+
+    /// Occupied slots, top first.
+    fn occupied(&self) -> Vec<usize> {
+        let mut o = self.slots.clone();
+        o.sort_unstable();
+        o.dedup();
+        o
+    }
+
+    /// Level (0 = top) of every quadrotor: the rank of its slot among the occupied ones.
+    pub fn levels(&self) -> Vec<usize> {
+        let o = self.occupied();
+        self.slots.iter().map(|s| o.binary_search(s).expect("occupied")).collect()
     }
 
     /// Number of levels L.
     pub fn num_levels(&self) -> usize {
-        self.levels.iter().max().map_or(0, |m| m + 1)
+        self.occupied().len()
     }
 
-    /// Every quadrotor is on one level and the levels 0…L−1 are all occupied.
+    /// Every quadrotor is on one slot inside the range (so its level is one of 0…L−1).
     pub fn is_valid(&self) -> bool {
-        !self.levels.is_empty() && (0..self.num_levels()).all(|l| self.levels.contains(&l))
+        !self.slots.is_empty() && self.slots.iter().all(|&s| s < self.max_levels)
     }
 
-    /// Levels renumbered to be contiguous, preserving order.
-    fn compacted(mut levels: Vec<usize>) -> Self {
-        let mut used: Vec<usize> = levels.clone();
-        used.sort_unstable();
-        used.dedup();
-        for l in levels.iter_mut() {
-            *l = used.iter().position(|u| u == l).expect("level present");
-        }
-        Self { levels }
-    }
-
-    /// Each quadrotor on the level nearest its altitude (at most `max_levels` levels).
+    /// Each quadrotor on the slot nearest its altitude.
     pub fn from_altitudes(altitudes: &[f64], top: f64, spacing: f64, max_levels: usize) -> Self {
-        let levels = altitudes
+        let slots = altitudes
             .iter()
             .map(|z| (((top - z) / spacing).round().max(0.0) as usize).min(max_levels.saturating_sub(1)))
             .collect();
-        Self::compacted(levels)
+        Self { slots, max_levels }
     }
 
-    /// The neighbouring topologies: one quadrotor moved one level up or down (see the module
-    /// docs for new and vanishing levels).
-    pub fn neighbours(&self, max_levels: usize) -> Vec<Topology> {
-        let l = self.num_levels();
+    /// The neighbouring topologies: one quadrotor moved one slot up or down. Joining an
+    /// occupied slot is always allowed; opening a new level above the top or below the bottom
+    /// level only if the mover's level keeps at least one member; moving into a gap between
+    /// levels (left by a level that emptied) is allowed.
+    pub fn neighbours(&self) -> Vec<Topology> {
+        let occupied = self.occupied();
+        let (top, bottom) = (occupied[0], occupied[occupied.len() - 1]);
         let mut out: Vec<Topology> = Vec::new();
-        for i in 0..self.levels.len() {
-            let li = self.levels[i];
-            let shared = self.levels.iter().filter(|&&x| x == li).count() > 1;
-            for up in [true, false] {
-                let mut levels = self.levels.clone();
-                let candidate = if up && li == 0 {
-                    if !shared || l >= max_levels {
-                        continue;
-                    }
-                    // New top level: everyone else moves one level down in numbering.
-                    levels.iter_mut().for_each(|x| *x += 1);
-                    levels[i] = 0;
-                    Self::compacted(levels)
-                } else if !up && li + 1 == l {
-                    if !shared || l >= max_levels {
-                        continue;
-                    }
-                    levels[i] = l;
-                    Self::compacted(levels)
-                } else {
-                    levels[i] = if up { li - 1 } else { li + 1 };
-                    Self::compacted(levels)
-                };
-                if candidate != *self && !out.contains(&candidate) {
-                    out.push(candidate);
+        for i in 0..self.slots.len() {
+            let si = self.slots[i];
+            let shared = self.slots.iter().filter(|&&x| x == si).count() > 1;
+            for target in [si.checked_sub(1), Some(si + 1)].into_iter().flatten() {
+                if target >= self.max_levels {
+                    continue;
+                }
+                let opens_extreme = !occupied.contains(&target) && (target < top || target > bottom);
+                if opens_extreme && !shared {
+                    continue;
+                }
+                let mut slots = self.slots.clone();
+                slots[i] = target;
+                let t = Topology { slots, max_levels: self.max_levels };
+                if !out.contains(&t) {
+                    out.push(t);
                 }
             }
         }
@@ -129,12 +137,13 @@ impl Topology {
 
     /// Whether `pair` is a measurement of this topology.
     pub fn allows(&self, pair: Pair) -> bool {
+        let levels = self.levels();
         let bottom = self.num_levels() - 1;
         match (pair.observer, pair.observed) {
-            (Observer::Camera(_), Entity::Quadrotor(j)) => self.levels[j] == 0,
+            (Observer::Camera(_), Entity::Quadrotor(j)) => levels[j] == 0,
             (Observer::Camera(_), Entity::Target) => false,
-            (Observer::Quadrotor(i), Entity::Quadrotor(j)) => self.levels[j] == self.levels[i] + 1,
-            (Observer::Quadrotor(i), Entity::Target) => self.levels[i] == bottom,
+            (Observer::Quadrotor(i), Entity::Quadrotor(j)) => levels[j] == levels[i] + 1,
+            (Observer::Quadrotor(i), Entity::Target) => levels[i] == bottom,
         }
     }
 }
@@ -153,6 +162,7 @@ pub struct LevelBasedPlanner {
     dt: f64,
     planar: Vec<f64>,
     switches: usize,
+    time_limit_ms: f64,
     full: Vec<f64>,
     grad_full: Vec<f64>,
     mask: Vec<bool>,
@@ -183,7 +193,12 @@ impl LevelBasedPlanner {
             dt,
             planar: vec![0.0; 2 * n],
             switches: 0,
+            time_limit_ms: scenario.planner.time_limit_ms,
         }
+    }
+
+    fn deadline(&self, start: Instant) -> Option<Instant> {
+        (self.time_limit_ms > 0.0).then(|| start + std::time::Duration::from_secs_f64(self.time_limit_ms / 1000.0))
     }
 
     /// The current topology (after the first step).
@@ -201,15 +216,15 @@ impl LevelBasedPlanner {
         self.max_levels
     }
 
-    fn altitude(&self, level: usize) -> f64 {
-        self.top - level as f64 * self.spacing
+    fn altitude(&self, slot: usize) -> f64 {
+        self.top - slot as f64 * self.spacing
     }
 
     fn vertical_speeds(&self, topology: &Topology, altitudes: &[f64]) -> Vec<f64> {
         altitudes
             .iter()
-            .zip(topology.levels())
-            .map(|(z, &l)| ((self.altitude(l) - z) / self.dt).clamp(-self.switch_speed, self.switch_speed))
+            .zip(topology.slots())
+            .map(|(z, &slot)| ((self.altitude(slot) - z) / self.dt).clamp(-self.switch_speed, self.switch_speed))
             .collect()
     }
 
@@ -220,6 +235,7 @@ impl LevelBasedPlanner {
         belief: &Belief,
         topology: &Topology,
         altitudes: &[f64],
+        deadline: Option<Instant>,
     ) -> (f64, Vec<f64>, ExitStatus, usize) {
         let n = altitudes.len();
         let h = self.cost.horizon();
@@ -253,7 +269,7 @@ impl LevelBasedPlanner {
             v
         };
         self.solver.reset();
-        let (status, it, value, _) = self.solver.minimize(&mut f, &mut z, &lo, &hi, None);
+        let (status, it, value, _) = self.solver.minimize(&mut f, &mut z, &lo, &hi, deadline);
         (value, z, status, it)
     }
 }
@@ -272,17 +288,19 @@ impl Planner for LevelBasedPlanner {
             Some(t) => t,
             None => Topology::from_altitudes(&altitudes, self.top, self.spacing, self.max_levels),
         };
-        let switching =
-            altitudes.iter().zip(current.levels()).any(|(z, &l)| (z - self.altitude(l)).abs() > 0.1 * self.spacing);
+        let switching = altitudes
+            .iter()
+            .zip(current.slots())
+            .any(|(z, &slot)| (z - self.altitude(slot)).abs() > 0.1 * self.spacing);
         let mut candidates = vec![current.clone()];
         if !switching {
-            candidates.extend(current.neighbours(self.max_levels));
+            candidates.extend(current.neighbours());
         }
         let evals0 = self.cost.evaluations();
         let mut best: Option<(f64, Vec<f64>, ExitStatus, Topology)> = None;
         let mut iterations = 0;
         for t in candidates {
-            let (c, planar, status, it) = self.optimise(request.belief, &t, &altitudes);
+            let (c, planar, status, it) = self.optimise(request.belief, &t, &altitudes, self.deadline(start));
             iterations += it;
             if best.as_ref().is_none_or(|b| c < b.0) {
                 best = Some((c, planar, status, t));
@@ -336,32 +354,38 @@ mod tests {
     use super::*;
 
     #[test]
-    fn neighbours_of_a_chain() {
-        let chain = Topology::new(vec![2, 1, 0]).unwrap();
-        // With 3 levels at most, nobody can leave the chain's ends (their levels would empty
-        // and no fourth level may be created); moves inside it merge levels.
-        let nb = chain.neighbours(3);
-        assert!(nb.iter().all(Topology::is_valid));
-        assert!(nb.contains(&Topology::new(vec![1, 1, 0]).unwrap()));
-        assert!(nb.contains(&Topology::new(vec![1, 0, 0]).unwrap()));
-        // Quadrotor 0 alone on the bottom level moving down would empty its level: no.
-        assert!(nb.iter().all(|t| t.num_levels() <= 3));
+    fn only_the_mover_changes_slot() {
+        // Chain on slots 2, 1, 0 (1 m, 2 m, 3 m). Quadrotor 1 moving up joins slot 0: the
+        // middle slot empties and stops being a level, quadrotor 0 stays at slot 2 (1 m).
+        let chain = Topology::new(vec![2, 1, 0], 3).unwrap();
+        let nb = chain.neighbours();
+        let up = Topology::new(vec![2, 0, 0], 3).unwrap();
+        assert!(nb.contains(&up));
+        assert_eq!(up.levels(), vec![1, 0, 0]);
+        for t in &nb {
+            assert_eq!((0..3).filter(|&i| t.slots()[i] != chain.slots()[i]).count(), 1);
+        }
+        // Nobody alone on the bottom or top slot can open a new level, and slots stay in range.
+        assert!(nb.iter().all(|t| t.num_levels() <= 3 && t.is_valid()));
     }
 
     #[test]
-    fn a_shared_level_can_spawn_a_new_level() {
-        let t = Topology::new(vec![0, 0, 1]).unwrap();
-        let nb = t.neighbours(3);
-        assert!(nb.contains(&Topology::new(vec![0, 1, 2]).unwrap()), "{nb:?}");
-        assert!(nb.contains(&Topology::new(vec![1, 0, 2]).unwrap()));
-        assert!(nb.iter().all(Topology::is_valid));
-        // With at most 2 levels no new level appears.
-        assert!(t.neighbours(2).iter().all(|x| x.num_levels() <= 2));
+    fn a_shared_level_can_open_a_new_level_and_gaps_can_be_refilled() {
+        let t = Topology::new(vec![1, 1, 2], 3).unwrap();
+        let nb = t.neighbours();
+        assert!(nb.contains(&Topology::new(vec![0, 1, 2], 3).unwrap()), "{nb:?}");
+        // Quadrotor 2 alone at the bottom cannot go lower (no slot 3) but can join slot 1.
+        assert!(nb.contains(&Topology::new(vec![1, 1, 1], 3).unwrap()));
+        // A gap (slot 1 empty) can be refilled by a lone mover.
+        let gap = Topology::new(vec![0, 2], 3).unwrap();
+        assert!(gap.neighbours().contains(&Topology::new(vec![1, 2], 3).unwrap()));
+        assert!(Topology::new(vec![3], 3).is_none());
     }
 
     #[test]
     fn sensing_follows_adjacent_levels() {
-        let t = Topology::new(vec![1, 0, 1]).unwrap();
+        // Slots 1, 0, 1 (the levels are slot 0 then slot 1).
+        let t = Topology::new(vec![1, 0, 1], 3).unwrap();
         let p = |o, e| Pair { observer: o, observed: e };
         assert!(t.allows(p(Observer::Camera(0), Entity::Quadrotor(1))));
         assert!(!t.allows(p(Observer::Camera(0), Entity::Quadrotor(0))));
@@ -369,5 +393,9 @@ mod tests {
         assert!(!t.allows(p(Observer::Quadrotor(0), Entity::Quadrotor(2))));
         assert!(t.allows(p(Observer::Quadrotor(0), Entity::Target)));
         assert!(!t.allows(p(Observer::Quadrotor(1), Entity::Target)));
+        // With a gap (slots 0 and 2), the level below slot 0 is slot 2.
+        let g = Topology::new(vec![0, 2], 3).unwrap();
+        assert!(g.allows(p(Observer::Quadrotor(0), Entity::Quadrotor(1))));
+        assert!(g.allows(p(Observer::Quadrotor(1), Entity::Target)));
     }
 }

@@ -317,6 +317,8 @@ impl SqpPlanner {
             if status == ExitStatus::TimeLimit {
                 break;
             }
+            // Agreement of δ with exact visibility is judged at the slope just used.
+            self.cost.set_slope(slope);
             self.cost.evaluate(belief, &z);
             if self.cost.max_availability_gap() <= tol {
                 break;

@@ -99,24 +99,35 @@ proptest! {
     #![proptest_config(Config { cases: 200, rng_seed: RngSeed::Fixed(14), failure_persistence: None, ..Config::default() })]
 
     #[test]
-    fn topologies_stay_valid_across_switches(n in 1usize..7, max_levels in 1usize..5, moves in prop::collection::vec(any::<prop::sample::Index>(), 1..40)) {
-        let mut t = Topology::from_altitudes(&vec![3.0; n], 3.0, 1.0, max_levels);
+    fn topologies_stay_valid_across_switches(
+        n in 1usize..7,
+        max_levels in 1usize..5,
+        start in prop::collection::vec(0.0f64..3.5, 7),
+        moves in prop::collection::vec(any::<prop::sample::Index>(), 1..40),
+    ) {
+        let mut t = Topology::from_altitudes(&start[..n], 3.0, 1.0, max_levels);
         prop_assert!(t.is_valid());
         for m in moves {
-            let nb = t.neighbours(max_levels);
+            let nb = t.neighbours();
             for x in &nb {
                 prop_assert!(x.is_valid(), "{:?} -> {:?}", t, x);
-                prop_assert!(x.num_levels() <= max_levels);
-                prop_assert_eq!(x.levels().len(), n);
-                // One quadrotor moved: the order (above / level with / below) of every other pair
-                // is unchanged.
-                let (a, b) = (t.levels(), x.levels());
-                let one_mover = (0..n).any(|i| {
-                    (0..n).all(|j| (0..n).all(|k| j == i || k == i || a[j].cmp(&a[k]) == b[j].cmp(&b[k])))
-                });
-                prop_assert!(one_mover, "{:?} -> {:?}", a, b);
-                // And it moved by one level relative to the others.
-                prop_assert!(a != b);
+                // Every quadrotor is on exactly one level and the levels are contiguous 0…L−1.
+                let levels = x.levels();
+                prop_assert_eq!(levels.len(), n);
+                let l = x.num_levels();
+                prop_assert!(l >= 1 && l <= max_levels);
+                prop_assert!((0..l).all(|k| levels.contains(&k)));
+                prop_assert!(levels.iter().all(|&k| k < l));
+                // Exactly one quadrotor moved, by one slot (one fixed altitude step).
+                let moved: Vec<usize> = (0..n).filter(|&i| x.slots()[i] != t.slots()[i]).collect();
+                prop_assert_eq!(moved.len(), 1);
+                prop_assert_eq!(x.slots()[moved[0]].abs_diff(t.slots()[moved[0]]), 1);
+                // A new top or bottom level only if the mover's level kept a member.
+                let opened = l > t.num_levels();
+                if opened {
+                    let from = t.slots()[moved[0]];
+                    prop_assert!(t.slots().iter().filter(|&&s| s == from).count() > 1);
+                }
             }
             if nb.is_empty() {
                 break;

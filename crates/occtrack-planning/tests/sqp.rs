@@ -216,3 +216,30 @@ fn time_limit_is_a_status_with_valid_controls() {
     assert_eq!(plan.report.status, occtrack_planning::ExitStatus::TimeLimit);
     assert!(plan.sequence.iter().all(|u| u.iter().all(|v| v.is_finite() && v.abs() <= 1.0)));
 }
+
+#[test]
+fn slope_continuation_stops_once_availability_agrees() {
+    // With a huge slope factor, one round makes δ practically binary, so δ agrees with exact
+    // visibility at the raised slope and continuation must stop after that round: allowing 4
+    // rounds costs the same as allowing 1 (plus the one agreement check). Judging agreement at
+    // the base slope instead would run all 4.
+    let mut rng = ChaCha8Rng::seed_from_u64(47);
+    let base = Scenario::default();
+    let evaluations = |belief: &Belief, rounds: usize| {
+        let mut s = base.clone();
+        s.planner.continuation_rounds = rounds;
+        s.planner.continuation_factor = 1e6;
+        s.planner.continuation_tolerance = 0.05;
+        SqpPlanner::new(&s, 3, OcclusionMode::Occluding).plan(&PlanRequest { belief, step: 0 }).report.evaluations
+    };
+    let mut continued = 0;
+    for _ in 0..30 {
+        let belief = random_belief(&mut rng, &base, 3);
+        let (e0, e1, e4) = (evaluations(&belief, 0), evaluations(&belief, 1), evaluations(&belief, 4));
+        if e1 > e0 + 1 {
+            continued += 1;
+        }
+        assert!(e4 <= e1 + 1, "4 rounds allowed: {e4} evaluations, 1 round: {e1}");
+    }
+    assert!(continued >= 3, "continuation ran in only {continued} of 30 beliefs");
+}
