@@ -361,6 +361,24 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
         let _ = writeln!(s, "Not measured (`--no-timing`).\n");
     }
     let _ = writeln!(s, "## Table I\n\n{}", table1_markdown(rows, timing));
+    let methods = occtrack_experiments::study::TABLE1_METHODS;
+    let _ = writeln!(
+        s,
+        "Runs with max error > {LOST_M} m (the target was lost for a while):\n\n| | {} |\n|---|{}",
+        methods.map(|m| m.name()).join(" | "),
+        "---|".repeat(methods.len())
+    );
+    for t in TrajectoryName::ALL {
+        let cells: Vec<String> = methods
+            .iter()
+            .map(|&m| {
+                let runs = results.runs_of(&Config { method: m, trajectory: t, quadrotors: 3, horizon: 2 });
+                format!("{} of {}", runs.iter().filter(|r| r.summary.max_error_m > LOST_M).count(), runs.len())
+            })
+            .collect();
+        let _ = writeln!(s, "| {t} | {} |", cells.join(" | "));
+    }
+    s.push('\n');
     let _ = writeln!(
         s,
         "Sampling baselines: {} samples (random), {} samples (lattice) per step, calibrated by {} for 3 quadrotors, h = 2{}.\n",
