@@ -235,13 +235,8 @@ pub fn claims(results: &StudyResults) -> Vec<Claim> {
         source: "Abstract, IV-A.6".into(),
         statement: "Up to 8 times smaller maximum and up to 2 times smaller average error than the next best approach."
             .into(),
-        verdict: if best_max_ratio >= 8.0 && best_avg_ratio >= 2.0 {
-            Verdict::Holds
-        } else if best_max_ratio > 1.0 && best_avg_ratio > 1.0 {
-            Verdict::HoldsInMeanOnly
-        } else {
-            Verdict::DoesNotHold
-        },
+        // A claim about magnitudes: it holds only if the measured ratios reach them.
+        verdict: if best_max_ratio >= 8.0 && best_avg_ratio >= 2.0 { Verdict::Holds } else { Verdict::DoesNotHold },
         evidence: format!(
             "largest ratios measured: {best_max_ratio:.2}× (max error), {best_avg_ratio:.2}× (average error)"
         ),
