@@ -94,3 +94,14 @@ fn mpc_step_h2_no_pruning(bencher: divan::Bencher, n: usize) {
             divan::black_box(plan.report.cost)
         });
 }
+
+/// One evaluation of the horizon cost and its gradient (the hot path: belief propagation
+/// forward and adjoint) at the warm start of the benchmark state.
+#[divan::bench(args = [3, 10, 20], sample_count = 100)]
+fn cost_and_gradient_h2(bencher: divan::Bencher, n: usize) {
+    let (belief, planner) = state(n);
+    let mut p = planner.clone();
+    let z = p.warm_start();
+    let mut g = vec![0.0; z.len()];
+    bencher.bench_local(|| divan::black_box(p.cost_mut().evaluate_with_gradient(belief, &z, &mut g)));
+}

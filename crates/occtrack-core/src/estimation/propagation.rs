@@ -242,6 +242,7 @@ impl BeliefPropagator {
                 let s_inv = s.try_inverse().unwrap_or_else(Matrix3::identity);
                 // p ← K = w G S⁻¹; Σ ← Σ − K Gᵀ.
                 self.p.gemm(w, &self.g, &s_inv, 0.0);
+                // Three rank-1 updates (measured as fast as one matrixmultiply rank-3 product).
                 for a in 0..3 {
                     self.cov.ger(-1.0, &self.p.column(a), &self.g.column(a), 1.0);
                 }
