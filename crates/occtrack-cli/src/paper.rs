@@ -36,13 +36,13 @@ pub struct PaperArgs {
 
 /// Runs the study and writes its outputs.
 pub fn paper(args: PaperArgs) -> Result<()> {
-    if args.runs == 0 {
-        bail!("--runs must be at least 1");
+    if args.runs == 0 || args.runs > 1000 {
+        bail!("--runs must lie in 1..=1000, got {}", args.runs);
     }
     let base = crate::load_scenario(args.config.as_deref())?;
     let steps = args.steps.unwrap_or(base.simulation.steps);
-    if steps == 0 {
-        bail!("--steps must be at least 1");
+    if steps == 0 || steps > occtrack_core::settings::MAX_STEPS {
+        bail!("--steps must lie in 1..={}, got {steps}", occtrack_core::settings::MAX_STEPS);
     }
     crate::run::prepare_out_dir(&args.out)?;
     let options = StudyOptions {

@@ -27,6 +27,13 @@ impl Scene {
     /// Parses and validates a JSON scene.
     pub fn from_json_str(text: &str) -> Result<Self, SceneError> {
         let scene: Scene = serde_json::from_str(text).map_err(|e| SceneError::Parse(e.to_string()))?;
+        if scene.quadrotors.len() > crate::settings::MAX_QUADROTORS {
+            return Err(SceneError::Parse(format!(
+                "{} quadrotors; at most {} are supported",
+                scene.quadrotors.len(),
+                crate::settings::MAX_QUADROTORS
+            )));
+        }
         for (i, q) in scene.quadrotors.iter().enumerate() {
             for (a, v) in q.iter().enumerate() {
                 if !v.is_finite() {

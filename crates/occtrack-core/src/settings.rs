@@ -490,6 +490,9 @@ impl Scenario {
         if t.count == 0 {
             return Err(SettingsError::invalid("team.count", 0, "must be at least 1"));
         }
+        if t.count > MAX_QUADROTORS {
+            return Err(SettingsError::invalid("team.count", t.count, format!("must be at most {MAX_QUADROTORS}")));
+        }
         for (f, v) in [
             ("team.altitude_low", t.altitude_low),
             ("team.altitude_high", t.altitude_high),
@@ -522,6 +525,15 @@ impl Scenario {
         let p = &self.planner;
         if p.horizon == 0 {
             return Err(SettingsError::invalid("planner.horizon", 0, "must be at least 1"));
+        }
+        if p.horizon * t.count > MAX_PLAN_STEPS {
+            return Err(SettingsError::invalid(
+                "planner.horizon",
+                p.horizon,
+                format!(
+                    "horizon × team.count must be at most {MAX_PLAN_STEPS} (the SQP's dense Hessian has (3·h·n)² entries)"
+                ),
+            ));
         }
         nonneg("planner.alpha", p.alpha)?;
         nonneg("planner.beta", p.beta)?;
@@ -589,12 +601,23 @@ impl Scenario {
                 "must name a file when trajectory.kind = \"csv\"",
             ));
         }
-        if self.simulation.steps == 0 {
-            return Err(SettingsError::invalid("simulation.steps", 0, "must be at least 1"));
+        if self.simulation.steps == 0 || self.simulation.steps > MAX_STEPS {
+            return Err(SettingsError::invalid(
+                "simulation.steps",
+                self.simulation.steps,
+                format!("must lie in 1..={MAX_STEPS}"),
+            ));
         }
         Ok(())
     }
 }
+
+/// Largest team a scenario may ask for (memory grows with n², time with n³).
+pub const MAX_QUADROTORS: usize = 200;
+/// Largest horizon × team size (the planner's dense Hessian has (3·h·n)² entries).
+pub const MAX_PLAN_STEPS: usize = 600;
+/// Largest episode length (every step is recorded).
+pub const MAX_STEPS: usize = 1_000_000;
 
 fn check(field: &str, v: f64, ok: bool, reason: &str) -> Result<(), SettingsError> {
     if v.is_finite() && ok { Ok(()) } else { Err(SettingsError::invalid(field, v, reason)) }
@@ -642,6 +665,9 @@ mod tests {
             ("[quadrotor]\nbody = [[0,0],[2,0],[1,0.1],[2,2],[0,2]]\n", "quadrotor.body"),
             ("[team]\ncount = 2\npositions = [[0.0, 0.0, 1.0]]\n", "team.positions"),
             ("[planner]\nhorizon = 0\n", "planner.horizon"),
+            ("[planner]\nhorizon = 300\n", "planner.horizon"),
+            ("[team]\ncount = 100000\n", "team.count"),
+            ("[simulation]\nsteps = 100000000\n", "simulation.steps"),
         ];
         for (text, field) in cases {
             let err = Scenario::from_toml_str(text, None).unwrap_err();

@@ -248,7 +248,9 @@ impl BeliefPropagator {
                 }
                 if record {
                     if self.tape.ncols() < col + 3 {
-                        let cols = (col + 3).max(2 * self.tape.ncols()).max(3 * self.pairs.len() * h);
+                        // Grow geometrically from room for ~8 updates per quadrotor and step
+                        // (most pairs are pruned; reserving every pair would be n² columns).
+                        let cols = (col + 3).max(2 * self.tape.ncols()).max(3 * 8 * n.max(1) * h);
                         self.tape.resize_mut(dim, cols, 0.0);
                     }
                     // M = Σ' Hᵀ = K / w.
