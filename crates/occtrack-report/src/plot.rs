@@ -24,19 +24,25 @@ pub fn ensure_font() {
     });
 }
 
-/// Colour of quadrotor `i` (the tab10 palette without the blue and red used for the target).
+/// The tab10 palette (matplotlib's default cycle).
+pub const PALETTE: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
+/// Colour of quadrotor `i`: the palette without its blue and red, which mark the target.
 pub fn quad_color(i: usize) -> RGBColor {
-    const C: [RGBColor; 8] = [
-        RGBColor(255, 127, 14),
-        RGBColor(44, 160, 44),
-        RGBColor(148, 103, 189),
-        RGBColor(140, 86, 75),
-        RGBColor(227, 119, 194),
-        RGBColor(127, 127, 127),
-        RGBColor(188, 189, 34),
-        RGBColor(23, 190, 207),
-    ];
-    C[i % C.len()]
+    const SKIP: [usize; 2] = [0, 3];
+    let usable: Vec<RGBColor> = (0..PALETTE.len()).filter(|k| !SKIP.contains(k)).map(|k| PALETTE[k]).collect();
+    usable[i % usable.len()]
 }
 
 pub(crate) fn plot_err<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> ReportError {
@@ -220,30 +226,22 @@ where
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], MAGENTA));
     err.configure_series_labels().border_style(BLACK).label_font((FONT, 14)).draw().map_err(plot_err)?;
 
-    let (tlo, thi) = ep
-        .records
-        .iter()
-        .map(|r| r.target_trace)
-        .filter(|v| *v > 0.0 && v.is_finite())
-        .fold((f64::MAX, f64::MIN), |a, v| (a.0.min(v), a.1.max(v)));
-    let (tlo, thi) = if tlo < thi { (tlo * 0.8, thi * 1.25) } else { (1e-6, 1.0) };
+    let thi = ep.records.iter().map(|r| r.target_trace).filter(|v| v.is_finite()).fold(1e-12, f64::max) * 1.05;
     let mut tr = ChartBuilder::on(&panels[3])
         .caption("target covariance trace", (FONT, 22))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(75)
-        .build_cartesian_2d(0.0..tmax, (tlo..thi).log_scale())
+        .build_cartesian_2d(0.0..tmax, 0.0..thi)
         .map_err(plot_err)?;
     tr.configure_mesh()
         .x_desc("time [s]")
         .y_desc("tr Σ_targ")
-        .y_labels(6)
-        .y_label_formatter(&|v| format!("{v:.1e}"))
-        .light_line_style(WHITE)
+        .y_label_formatter(&|v| format!("{v:.2e}"))
         .label_style((FONT, 15))
         .draw()
         .map_err(plot_err)?;
-    tr.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.time, r.target_trace.max(tlo))), BLACK))
+    tr.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.time, r.target_trace.min(thi))), BLACK))
         .map_err(plot_err)?;
     Ok(())
 }

@@ -13,7 +13,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::ReportError;
-use crate::plot::{FONT, ensure_font, plot_err};
+use crate::plot::{FONT, PALETTE, ensure_font, plot_err};
 
 fn write(dir: &Path, name: &str, text: &str) -> Result<(), ReportError> {
     std::fs::write(dir.join(name), text).map_err(|e| ReportError::io(dir.join(name), e))
@@ -215,15 +215,6 @@ fn write_study_csv(dir: &Path, study: &StudyDef, results: &StudyResults) -> Resu
     Ok(())
 }
 
-const COLORS: [RGBColor; 6] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-];
-
 /// Draws a study: for each trajectory in it, tracking error (top) and covariance trace
 /// (bottom) over time, one line per group with its 95% band.
 fn draw_study<DB: DrawingBackend>(
@@ -268,7 +259,7 @@ where
                 .draw()
                 .map_err(plot_err)?;
             for (gi, (g, s)) in groups.iter().zip(&series).enumerate() {
-                let col = COLORS[gi % COLORS.len()];
+                let col = PALETTE[gi % PALETTE.len()];
                 let time = |k: usize| (k + 1) as f64 * dt;
                 if s.iter().all(|p| pick(p).ci.is_finite()) {
                     let mut band: Vec<(f64, f64)> =
