@@ -5,13 +5,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use nalgebra::Vector3;
 use occtrack_core::Scenario;
 use occtrack_core::settings::TrajectoryKind;
 use occtrack_experiments::{CalibrationMode, calibrate};
 use occtrack_planning::{PlannerKind, build_planner};
 use occtrack_report::{RunSummary, write_run};
-use occtrack_sim::{EpisodeSpec, TargetPath, TrajectoryName, rng_for, run_episode, streams};
+use occtrack_sim::{EpisodeSpec, TargetPath, TrajectoryName, run_episode};
 
 /// Arguments of `occtrack run`.
 #[derive(Debug, Args)]
@@ -96,8 +95,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let n = scenario.team.count;
     let steps = scenario.simulation.steps;
     let seed = scenario.simulation.seed;
-    let path =
-        TargetPath::sample(&scenario.trajectory, steps, scenario.world.dt, &mut rng_for(seed, streams::TRAJECTORY))?;
+    let path = TargetPath::for_scenario(&scenario)?;
     let mut scenario = scenario;
     let sampling = matches!(args.planner, PlannerKind::Random | PlannerKind::Lattice);
     if sampling && (scenario.baselines.random_samples == 0 || scenario.baselines.lattice_samples == 0) {
@@ -113,8 +111,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     }
     let scenario = scenario;
     let mut planner = build_planner(args.planner, &scenario, n, seed)?;
-    let quads: Vec<Vector3<f64>> = scenario.team.initial_positions().iter().map(|p| Vector3::from(*p)).collect();
-    let spec = EpisodeSpec { scenario: &scenario, initial_quadrotors: quads, path: &path, steps, seed };
+    let spec = EpisodeSpec::from_scenario(&scenario, &path);
 
     let bar = ProgressBar::new(steps as u64);
     bar.set_style(

@@ -14,7 +14,7 @@ fn main() {
 fn team(n: usize) -> (Scenario, Vec<Vector3<f64>>) {
     let mut s = Scenario::default();
     s.team.count = n;
-    let q = s.team.initial_positions().iter().map(|p| Vector3::from(*p)).collect();
+    let q = s.team.initial_positions();
     (s, q)
 }
 

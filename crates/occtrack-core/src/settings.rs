@@ -184,9 +184,9 @@ impl Default for TeamSettings {
 impl TeamSettings {
     /// Initial positions of the team: the explicit list if given, else SPEC 9's layout
     /// (altitude `low + (high − low)·i/(n−1)`, angle 2πi/n on a circle of `radius`).
-    pub fn initial_positions(&self) -> Vec<[f64; 3]> {
+    pub fn initial_positions(&self) -> Vec<nalgebra::Vector3<f64>> {
         if let Some(p) = &self.positions {
-            return p.clone();
+            return p.iter().map(|v| nalgebra::Vector3::from(*v)).collect();
         }
         let n = self.count;
         (0..n)
@@ -197,7 +197,7 @@ impl TeamSettings {
                     self.altitude_low + (self.altitude_high - self.altitude_low) * i as f64 / (n - 1) as f64
                 };
                 let a = 2.0 * std::f64::consts::PI * i as f64 / n as f64;
-                [self.radius * a.cos(), self.radius * a.sin(), z]
+                nalgebra::Vector3::new(self.radius * a.cos(), self.radius * a.sin(), z)
             })
             .collect()
     }

@@ -41,7 +41,7 @@ fn propagation_does_not_allocate_after_warm_up() {
     let model = JointModel::new(&scenario, n);
     // SPEC 9's initial team: some bodies are between cameras and points (shadows exist), but
     // no point is inside a shadow, so every query takes a closed form.
-    let quads: Vec<Vector3<f64>> = scenario.team.initial_positions().iter().map(|p| Vector3::from(*p)).collect();
+    let quads = scenario.team.initial_positions();
     let belief = Belief::initial(&scenario, &quads, Vector2::new(0.05, 0.0), Vector2::new(0.3, 0.0));
     let options = PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding);
     let mut prop = BeliefPropagator::new(model, Visibility::from_scenario(&scenario), options);

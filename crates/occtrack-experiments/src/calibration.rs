@@ -13,13 +13,12 @@
 
 use std::time::Instant;
 
-use nalgebra::Vector3;
 use occtrack_core::Scenario;
 use occtrack_core::estimation::Belief;
 use occtrack_core::geometry::OcclusionMode;
 use occtrack_core::settings::TrajectoryKind;
 use occtrack_planning::{HorizonCost, Plan, PlanRequest, Planner, SamplingKind, SamplingPlanner, SqpPlanner};
-use occtrack_sim::{EpisodeSpec, SimError, TargetPath, rng_for, run_episode, streams};
+use occtrack_sim::{EpisodeSpec, SimError, TargetPath, run_episode};
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 
@@ -103,10 +102,10 @@ pub fn calibrate(scenario: &Scenario, n: usize, mode: CalibrationMode) -> Result
     sc.team.count = n;
     sc.team.positions = None;
     sc.trajectory.kind = TrajectoryKind::FigureEight;
-    let path = TargetPath::sample(&sc.trajectory, CALIBRATION_STEPS, sc.world.dt, &mut rng_for(0, streams::TRAJECTORY))
-        .map_err(|e| SimError::Setup(e.to_string()))?;
-    let quads: Vec<Vector3<f64>> = sc.team.initial_positions().iter().map(|p| Vector3::from(*p)).collect();
-    let spec = EpisodeSpec { scenario: &sc, initial_quadrotors: quads, path: &path, steps: CALIBRATION_STEPS, seed: 0 };
+    sc.simulation.steps = CALIBRATION_STEPS;
+    sc.simulation.seed = 0;
+    let path = TargetPath::for_scenario(&sc).map_err(|e| SimError::Setup(e.to_string()))?;
+    let spec = EpisodeSpec::from_scenario(&sc, &path);
     let mut cap = Capture {
         inner: SqpPlanner::new(&sc, n, OcclusionMode::Occluding),
         beliefs: Vec::new(),

@@ -10,10 +10,9 @@ use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
-use nalgebra::Vector3;
 use occtrack_core::Scenario;
 use occtrack_planning::{PlannerKind, build_planner};
-use occtrack_sim::{EpisodeSpec, EpisodeSummary, SimError, TargetPath, TrajectoryName, rng_for, run_episode, streams};
+use occtrack_sim::{EpisodeSpec, EpisodeSummary, SimError, TargetPath, TrajectoryName, run_episode};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -192,12 +191,8 @@ pub fn scenario_for(base: &Scenario, config: &Config, steps: usize, seed: u64, c
 /// Runs one episode of `config` with `seed`.
 pub fn run_one(scenario: &Scenario, config: Config, on_step: &(dyn Fn() + Sync)) -> Result<RunResult, SimError> {
     let seed = scenario.simulation.seed;
-    let steps = scenario.simulation.steps;
-    let path =
-        TargetPath::sample(&scenario.trajectory, steps, scenario.world.dt, &mut rng_for(seed, streams::TRAJECTORY))
-            .map_err(|e| SimError::Setup(e.to_string()))?;
-    let quads: Vec<Vector3<f64>> = scenario.team.initial_positions().iter().map(|p| Vector3::from(*p)).collect();
-    let spec = EpisodeSpec { scenario, initial_quadrotors: quads, path: &path, steps, seed };
+    let path = TargetPath::for_scenario(scenario).map_err(|e| SimError::Setup(e.to_string()))?;
+    let spec = EpisodeSpec::from_scenario(scenario, &path);
     let mut planner =
         build_planner(config.method, scenario, config.quadrotors, seed).map_err(|e| SimError::Setup(e.to_string()))?;
     let ep = run_episode(&spec, planner.as_mut(), |_| on_step())?;

@@ -6,12 +6,11 @@
 
 use std::sync::OnceLock;
 
-use nalgebra::Vector3;
 use occtrack_core::Scenario;
 use occtrack_core::estimation::Belief;
 use occtrack_core::geometry::OcclusionMode;
 use occtrack_planning::{Plan, PlanRequest, Planner, SqpPlanner};
-use occtrack_sim::{EpisodeSpec, TargetPath, rng_for, run_episode, streams};
+use occtrack_sim::{EpisodeSpec, TargetPath, run_episode};
 
 fn main() {
     divan::main();
@@ -45,18 +44,10 @@ fn state(n: usize) -> &'static (Belief, SqpPlanner) {
                 let mut scenario = Scenario::default();
                 scenario.team.count = n;
                 let warmup = 40;
-                let path =
-                    TargetPath::sample(&scenario.trajectory, warmup + 1, 0.1, &mut rng_for(0, streams::TRAJECTORY))
-                        .unwrap();
-                let quads: Vec<Vector3<f64>> =
-                    scenario.team.initial_positions().iter().map(|p| Vector3::from(*p)).collect();
-                let spec = EpisodeSpec {
-                    scenario: &scenario,
-                    initial_quadrotors: quads,
-                    path: &path,
-                    steps: warmup + 1,
-                    seed: 0,
-                };
+                scenario.simulation.steps = warmup + 1;
+                scenario.simulation.seed = 0;
+                let path = TargetPath::for_scenario(&scenario).unwrap();
+                let spec = EpisodeSpec::from_scenario(&scenario, &path);
                 let mut cap = Capture {
                     inner: SqpPlanner::new(&scenario, n, OcclusionMode::Occluding),
                     at: warmup,

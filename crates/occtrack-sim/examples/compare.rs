@@ -1,10 +1,9 @@
 //! Runs one episode per planner and seed and prints the summaries: a quick look at the
 //! closed loop. `cargo run --release -p occtrack-sim --example compare -- [steps] [seeds]`.
 
-use nalgebra::Vector3;
 use occtrack_core::Scenario;
 use occtrack_planning::{PlannerKind, build_planner};
-use occtrack_sim::{EpisodeSpec, TargetPath, rng_for, run_episode, streams};
+use occtrack_sim::{EpisodeSpec, TargetPath, run_episode};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -23,16 +22,11 @@ fn main() {
         let mut mean_err = Vec::new();
         let mut time = Vec::new();
         for seed in 0..seeds {
-            let path = TargetPath::sample(
-                &scenario.trajectory,
-                steps,
-                scenario.world.dt,
-                &mut rng_for(seed, streams::TRAJECTORY),
-            )
-            .expect("built-in trajectory");
-            let quads: Vec<Vector3<f64>> =
-                scenario.team.initial_positions().iter().map(|p| Vector3::from(*p)).collect();
-            let spec = EpisodeSpec { scenario: &scenario, initial_quadrotors: quads, path: &path, steps, seed };
+            let mut scenario = scenario.clone();
+            scenario.simulation.steps = steps;
+            scenario.simulation.seed = seed;
+            let path = TargetPath::for_scenario(&scenario).expect("built-in trajectory");
+            let spec = EpisodeSpec::from_scenario(&scenario, &path);
             let mut planner = build_planner(kind, &scenario, n, seed).expect("planner available");
             let ep = run_episode(&spec, planner.as_mut(), |_| {}).expect("episode");
             let s = &ep.summary;

@@ -221,6 +221,20 @@ pub struct EpisodeSpec<'a> {
     pub seed: u64,
 }
 
+impl<'a> EpisodeSpec<'a> {
+    /// The episode a scenario describes: its team layout (SPEC 9 or `team.positions`), its
+    /// `simulation.steps` and `simulation.seed`, on `path`.
+    pub fn from_scenario(scenario: &'a Scenario, path: &'a TargetPath) -> Self {
+        Self {
+            scenario,
+            initial_quadrotors: scenario.team.initial_positions(),
+            path,
+            steps: scenario.simulation.steps,
+            seed: scenario.simulation.seed,
+        }
+    }
+}
+
 fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
     Vector3::new(StandardNormal.sample(rng), StandardNormal.sample(rng), StandardNormal.sample(rng))
 }

@@ -143,6 +143,13 @@ impl TargetPath {
         Ok(Self { name, positions, dt })
     }
 
+    /// The trajectory of `scenario` over its `simulation.steps`, the random walk drawn from
+    /// the trajectory stream of its `simulation.seed`.
+    pub fn for_scenario(scenario: &occtrack_core::Scenario) -> Result<Self, TrajectoryError> {
+        let mut rng = crate::episode::rng_for(scenario.simulation.seed, crate::episode::streams::TRAJECTORY);
+        Self::sample(&scenario.trajectory, scenario.simulation.steps, scenario.world.dt, &mut rng)
+    }
+
     /// The velocity at the start, (p_1 − p_0)/Δt (the filter's initial velocity estimate).
     pub fn initial_velocity(&self) -> Vector2<f64> {
         if self.positions.len() < 2 { Vector2::zeros() } else { (self.positions[1] - self.positions[0]) / self.dt }

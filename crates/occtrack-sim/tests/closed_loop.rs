@@ -1,18 +1,17 @@
 //! Closed-loop behaviour: the paper's planner tracks better than holding still, and episodes
 //! are reproducible from their seed.
 
-use nalgebra::Vector3;
 use occtrack_core::Scenario;
 use occtrack_planning::{PlannerKind, build_planner};
-use occtrack_sim::{Episode, EpisodeSpec, TargetPath, rng_for, run_episode, streams};
+use occtrack_sim::{Episode, EpisodeSpec, TargetPath, run_episode};
 
 fn episode(scenario: &Scenario, kind: PlannerKind, steps: usize, seed: u64) -> Episode {
-    let path =
-        TargetPath::sample(&scenario.trajectory, steps, scenario.world.dt, &mut rng_for(seed, streams::TRAJECTORY))
-            .unwrap();
-    let quads: Vec<Vector3<f64>> = scenario.team.initial_positions().iter().map(|p| Vector3::from(*p)).collect();
-    let spec = EpisodeSpec { scenario, initial_quadrotors: quads, path: &path, steps, seed };
-    let mut planner = build_planner(kind, scenario, scenario.team.count, seed).unwrap();
+    let mut scenario = scenario.clone();
+    scenario.simulation.steps = steps;
+    scenario.simulation.seed = seed;
+    let path = TargetPath::for_scenario(&scenario).unwrap();
+    let spec = EpisodeSpec::from_scenario(&scenario, &path);
+    let mut planner = build_planner(kind, &scenario, scenario.team.count, seed).unwrap();
     run_episode(&spec, planner.as_mut(), |_| {}).unwrap()
 }
 
@@ -87,9 +86,10 @@ fn level_based_keeps_valid_topologies_and_switches_slowly() {
     }
     let mut scenario = Scenario::default();
     scenario.team.count = 4;
-    let path = TargetPath::sample(&scenario.trajectory, 300, 0.1, &mut rng_for(2, streams::TRAJECTORY)).unwrap();
-    let quads: Vec<Vector3<f64>> = scenario.team.initial_positions().iter().map(|p| Vector3::from(*p)).collect();
-    let spec = EpisodeSpec { scenario: &scenario, initial_quadrotors: quads, path: &path, steps: 300, seed: 2 };
+    scenario.simulation.steps = 300;
+    scenario.simulation.seed = 2;
+    let path = TargetPath::for_scenario(&scenario).unwrap();
+    let spec = EpisodeSpec::from_scenario(&scenario, &path);
     let mut w = Watch { inner: LevelBasedPlanner::new(&scenario, 4), seen: Vec::new(), vz: Vec::new() };
     run_episode(&spec, &mut w, |_| {}).unwrap();
     assert!(w.seen.iter().all(Topology::is_valid));
