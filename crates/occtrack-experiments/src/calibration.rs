@@ -63,37 +63,46 @@ pub struct Calibration {
     pub lattice_samples: usize,
 }
 
-struct Capture {
-    inner: SqpPlanner,
-    beliefs: Vec<Belief>,
+/// Runs a planner and records, per step, its wall time and cost evaluations (and, when
+/// asked, the belief it was given).
+struct Recorder<'a> {
+    inner: &'a mut dyn Planner,
+    beliefs: Option<Vec<Belief>>,
     times_ms: Vec<f64>,
-    evaluations: Vec<usize>,
+    evaluations: Vec<f64>,
 }
 
-impl Planner for Capture {
+impl<'a> Recorder<'a> {
+    fn new(inner: &'a mut dyn Planner, keep_beliefs: bool) -> Self {
+        Self { inner, beliefs: keep_beliefs.then(Vec::new), times_ms: Vec::new(), evaluations: Vec::new() }
+    }
+
+    /// Mean step time, without the first [`WARM_UP_STEPS`] (caches, warm start).
+    fn mean_step_ms(&self) -> f64 {
+        mean(&self.times_ms[WARM_UP_STEPS.min(self.times_ms.len())..])
+    }
+}
+
+impl Planner for Recorder<'_> {
     fn name(&self) -> &'static str {
-        "calibration"
+        "recorder"
     }
     fn plan(&mut self, r: &PlanRequest<'_>) -> Plan {
-        self.beliefs.push(r.belief.clone());
+        if let Some(b) = &mut self.beliefs {
+            b.push(r.belief.clone());
+        }
         let p = self.inner.plan(r);
         self.times_ms.push(p.report.wall_time.as_secs_f64() * 1e3);
-        self.evaluations.push(p.report.evaluations);
+        self.evaluations.push(p.report.evaluations as f64);
         p
     }
 }
 
-struct Timed<'a>(&'a mut dyn Planner, &'a mut Vec<f64>);
+/// Steps at the start of the calibration episode left out of the timing.
+const WARM_UP_STEPS: usize = 5;
 
-impl Planner for Timed<'_> {
-    fn name(&self) -> &'static str {
-        "timed"
-    }
-    fn plan(&mut self, r: &PlanRequest<'_>) -> Plan {
-        let p = self.0.plan(r);
-        self.1.push(p.report.wall_time.as_secs_f64() * 1e3);
-        p
-    }
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
 /// Calibrates the sampling baselines for `n` quadrotors and the scenario's horizon.
@@ -106,43 +115,36 @@ pub fn calibrate(scenario: &Scenario, n: usize, mode: CalibrationMode) -> Result
     sc.simulation.seed = 0;
     let path = TargetPath::for_scenario(&sc).map_err(|e| SimError::Setup(e.to_string()))?;
     let spec = EpisodeSpec::from_scenario(&sc, &path);
-    let mut cap = Capture {
-        inner: SqpPlanner::new(&sc, n, OcclusionMode::Occluding),
-        beliefs: Vec::new(),
-        times_ms: Vec::new(),
-        evaluations: Vec::new(),
-    };
+    let mut optimizer = SqpPlanner::new(&sc, n, OcclusionMode::Occluding);
+    let mut cap = Recorder::new(&mut optimizer, mode == CalibrationMode::WallTime);
     run_episode(&spec, &mut cap, |_| {})?;
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-    let evals = mean(&cap.evaluations.iter().map(|&e| e as f64).collect::<Vec<_>>());
+    let evals = mean(&cap.evaluations);
     let horizon = sc.planner.horizon;
     let (step_ms, value_ms, grad_ms, samples) = match mode {
         CalibrationMode::Work => (None, None, None, (evals * GRADIENT_EVALUATION_COST).round().max(1.0) as usize),
         CalibrationMode::WallTime => {
-            // Skip the first steps (warm-up of caches and of the warm start).
-            let step_ms = mean(&cap.times_ms[5..]);
+            let step_ms = cap.mean_step_ms();
+            let beliefs = cap.beliefs.take().unwrap_or_default();
             let mut cost = HorizonCost::new(&sc, n, horizon, OcclusionMode::Occluding);
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
             let u = sc.quadrotor.u_max;
             let zs: Vec<Vec<f64>> =
                 (0..8).map(|_| (0..cost.dim()).map(|_| rng.random_range(-u..=u)).collect()).collect();
             let mut grad = vec![0.0; cost.dim()];
-            let mut sink = 0.0;
-            let t0 = Instant::now();
-            for b in &cap.beliefs {
-                for z in &zs {
-                    sink += cost.evaluate(b, z);
+            // Mean time of `eval` over every recorded belief and every sampled plan, ms.
+            let mut time_ms = |eval: &mut dyn FnMut(&mut HorizonCost, &Belief, &[f64]) -> f64| {
+                let start = Instant::now();
+                let mut sink = 0.0;
+                for b in &beliefs {
+                    for z in &zs {
+                        sink += eval(&mut cost, b, z);
+                    }
                 }
-            }
-            let value_ms = t0.elapsed().as_secs_f64() * 1e3 / (cap.beliefs.len() * zs.len()) as f64;
-            let t1 = Instant::now();
-            for b in &cap.beliefs {
-                for z in &zs {
-                    sink += cost.evaluate_with_gradient(b, z, &mut grad);
-                }
-            }
-            let grad_ms = t1.elapsed().as_secs_f64() * 1e3 / (cap.beliefs.len() * zs.len()) as f64;
-            std::hint::black_box(sink);
+                std::hint::black_box(sink);
+                start.elapsed().as_secs_f64() * 1e3 / (beliefs.len() * zs.len()).max(1) as f64
+            };
+            let value_ms = time_ms(&mut |c, b, z| c.evaluate(b, z));
+            let grad_ms = time_ms(&mut |c, b, z| c.evaluate_with_gradient(b, z, &mut grad));
             (Some(step_ms), Some(value_ms), Some(grad_ms), (step_ms / value_ms).round().max(1.0) as usize)
         }
     };
@@ -150,10 +152,9 @@ pub fn calibrate(scenario: &Scenario, n: usize, mode: CalibrationMode) -> Result
         (CalibrationMode::WallTime, Some(t_opt)) => {
             let refine = |kind: SamplingKind| -> Result<usize, SimError> {
                 let mut p = SamplingPlanner::new(&sc, n, kind, samples, rand_chacha::ChaCha8Rng::seed_from_u64(2));
-                let mut times = Vec::new();
-                run_episode(&spec, &mut Timed(&mut p, &mut times), |_| {})?;
-                let t = mean(&times[5..]);
-                Ok(((samples as f64) * t_opt / t).round().max(1.0) as usize)
+                let mut rec = Recorder::new(&mut p, false);
+                run_episode(&spec, &mut rec, |_| {})?;
+                Ok(((samples as f64) * t_opt / rec.mean_step_ms()).round().max(1.0) as usize)
             };
             (refine(SamplingKind::Random)?, refine(SamplingKind::Lattice)?)
         }
