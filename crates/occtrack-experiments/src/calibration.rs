@@ -23,9 +23,10 @@ use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 /// Cost of a horizon-cost evaluation with gradient relative to one without, used by
-/// [`CalibrationMode::Work`]. Measured with [`CalibrationMode::WallTime`] on the development
-/// machine (3 quadrotors, h = 2: 2.6; the calibration output reports the ratio it measures).
-pub const GRADIENT_EVALUATION_COST: f64 = 2.6;
+/// [`CalibrationMode::Work`]: `gradient_evaluation_ms / value_evaluation_ms` of seven
+/// wall-time calibrations on the development machine (3 quadrotors, h = 2) ranged 1.59–1.85,
+/// median 1.8. `calibration.json` of a wall-time run reports the ratio it measures.
+pub const GRADIENT_EVALUATION_COST: f64 = 1.8;
 
 /// Steps of the calibration episode.
 pub const CALIBRATION_STEPS: usize = 60;
