@@ -137,8 +137,20 @@ impl Topology {
 
     /// Whether `pair` is a measurement of this topology.
     pub fn allows(&self, pair: Pair) -> bool {
+        Self::allowed(&self.levels(), pair)
+    }
+
+    /// Writes into `mask` whether each of `pairs` is a measurement of this topology (the levels
+    /// are computed once).
+    pub fn pair_mask(&self, pairs: &[Pair], mask: &mut [bool]) {
         let levels = self.levels();
-        let bottom = self.num_levels() - 1;
+        for (m, &p) in mask.iter_mut().zip(pairs) {
+            *m = Self::allowed(&levels, p);
+        }
+    }
+
+    fn allowed(levels: &[usize], pair: Pair) -> bool {
+        let bottom = levels.iter().max().copied().unwrap_or(0);
         match (pair.observer, pair.observed) {
             (Observer::Camera(_), Entity::Quadrotor(j)) => levels[j] == 0,
             (Observer::Camera(_), Entity::Target) => false,
@@ -239,9 +251,7 @@ impl LevelBasedPlanner {
     ) -> (f64, Vec<f64>, ExitStatus, usize) {
         let n = altitudes.len();
         let h = self.cost.horizon();
-        for (m, &p) in self.mask.iter_mut().zip(self.cost.pairs()) {
-            *m = topology.allows(p);
-        }
+        topology.pair_mask(self.cost.pairs(), &mut self.mask);
         self.cost.set_pair_mask(Some(&self.mask));
         let vz = self.vertical_speeds(topology, altitudes);
         let mut z = self.planar.clone();
