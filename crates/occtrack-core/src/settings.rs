@@ -477,7 +477,12 @@ impl Scenario {
         let q = &self.quadrotor;
         for (i, v) in q.body.iter().enumerate() {
             for (a, x) in v.iter().enumerate() {
-                check(&format!("quadrotor.body[{i}][{a}]"), *x, true, "must be finite")?;
+                check(
+                    &format!("quadrotor.body[{i}][{a}]"),
+                    *x,
+                    x.abs() <= MAX_BODY_EXTENT,
+                    &format!("must be finite and within ±{MAX_BODY_EXTENT} m of the centre"),
+                )?;
             }
         }
         crate::geometry::ConvexPolygon::new(q.body.iter().map(|v| nalgebra::Vector2::new(v[0], v[1])).collect())
@@ -612,6 +617,8 @@ impl Scenario {
     }
 }
 
+/// Largest body-vertex offset from the quadrotor centre, metres.
+pub const MAX_BODY_EXTENT: f64 = 100.0;
 /// Largest team a scenario may ask for (memory grows with n², time with n³).
 pub const MAX_QUADROTORS: usize = 200;
 /// Largest horizon × team size (the planner's dense Hessian has (3·h·n)² entries).
@@ -620,7 +627,8 @@ pub const MAX_PLAN_STEPS: usize = 600;
 pub const MAX_STEPS: usize = 1_000_000;
 
 fn check(field: &str, v: f64, ok: bool, reason: &str) -> Result<(), SettingsError> {
-    if v.is_finite() && ok { Ok(()) } else { Err(SettingsError::invalid(field, v, reason)) }
+    // `{:?}` prints 1e200 as "1e200", not as 201 digits.
+    if v.is_finite() && ok { Ok(()) } else { Err(SettingsError::invalid(field, format!("{v:?}"), reason)) }
 }
 
 #[cfg(test)]
@@ -663,6 +671,10 @@ mod tests {
             ("[team]\ncount = 0\n", "team.count"),
             ("[quadrotor]\nbody = [[0.0, 0.0], [1.0, 0.0]]\n", "quadrotor.body"),
             ("[quadrotor]\nbody = [[0,0],[2,0],[1,0.1],[2,2],[0,2]]\n", "quadrotor.body"),
+            (
+                "[quadrotor]\nbody = [[-1e200,-1e200],[1e200,-1e200],[1e200,1e200],[-1e200,1e200]]\n",
+                "quadrotor.body[0][0]",
+            ),
             ("[team]\ncount = 2\npositions = [[0.0, 0.0, 1.0]]\n", "team.positions"),
             ("[planner]\nhorizon = 0\n", "planner.horizon"),
             ("[planner]\nhorizon = 300\n", "planner.horizon"),

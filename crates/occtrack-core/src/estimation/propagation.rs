@@ -282,11 +282,6 @@ impl BeliefPropagator {
         &self.means
     }
 
-    /// Joint covariance at the end of the last forward pass (Σ_h).
-    pub fn final_covariance(&self) -> &DMatrix<f64> {
-        &self.cov
-    }
-
     /// Counters of the last forward pass.
     pub fn stats(&self) -> PropagationStats {
         self.stats

@@ -52,7 +52,7 @@ impl ConvexPolygon {
                 cross(u, v).atan2(u.dot(&v))
             })
             .sum();
-        if (turn - std::f64::consts::TAU).abs() > 1e-6 {
+        if !((turn - std::f64::consts::TAU).abs() <= 1e-6) {
             return Err("the polygon is self-intersecting".into());
         }
         Ok(Self { vertices })

@@ -87,17 +87,6 @@ impl SparseJacobian {
             }
         }
     }
-
-    /// H v for a dim-vector v.
-    pub fn apply(&self, v: &DVector<f64>) -> Vector3<f64> {
-        let mut out = Vector3::zeros();
-        for r in 0..3 {
-            for (c, s) in self.row_entries(r) {
-                out[r] += s * v[c];
-            }
-        }
-        out
-    }
 }
 
 /// Measurement function h and its Jacobian for every pair of a scenario.
