@@ -61,7 +61,7 @@ fn reports_every_ordered_pair_with_spec_values() {
     // Quadrotor 0 looks at the target straight below it at depth 2.
     assert!((sd(4) + 2.0 * ty).abs() < 1e-12);
     assert_eq!(pairs[4]["visible"], true);
-    // Quadrotor 1 is above nothing it could see of quadrotor 0 (above it): sd = near − d.
+    // Quadrotor 1 (z = 1) looks down, and quadrotor 0 (z = 2) is above it: d = −1, sd = near − d.
     assert!((sd(5) - (0.3 + 1.0)).abs() < 1e-12);
 }
 
