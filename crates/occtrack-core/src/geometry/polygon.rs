@@ -52,7 +52,8 @@ impl ConvexPolygon {
                 cross(u, v).atan2(u.dot(&v))
             })
             .sum();
-        if !((turn - std::f64::consts::TAU).abs() <= 1e-6) {
+        // A NaN turn (overflowing coordinates) is rejected as well.
+        if turn.is_nan() || (turn - std::f64::consts::TAU).abs() > 1e-6 {
             return Err("the polygon is self-intersecting".into());
         }
         Ok(Self { vertices })
