@@ -18,9 +18,14 @@ pub struct RunArgs {
     /// Scenario TOML; every setting not given keeps its SPEC.md default.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Planner: ours, hold, random, lattice, no-occlusion, level-based.
-    #[arg(long, default_value = "ours")]
+    /// Planner: robust (the one to fly), ours (the paper's), hold, random, lattice,
+    /// no-occlusion, level-based.
+    #[arg(long, default_value = "robust")]
     planner: PlannerKind,
+    /// Reproduce the paper as published: no safety layer and the raw trace in the cost
+    /// (every other setting as given).
+    #[arg(long)]
+    as_published: bool,
     /// Built-in target trajectory: figure-eight, spiral, random-walk (default: the scenario's).
     #[arg(long, conflicts_with = "trajectory_csv")]
     trajectory: Option<TrajectoryName>,
@@ -76,6 +81,9 @@ fn scenario_of(args: &RunArgs) -> Result<Scenario> {
         s.trajectory.kind = TrajectoryKind::Csv;
         s.trajectory.csv = Some(p.clone());
     }
+    if args.as_published {
+        s = s.as_published();
+    }
     s.validated().context("the command-line options give an invalid scenario")
 }
 
@@ -111,7 +119,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     }
     let scenario = scenario;
     let mut planner = build_planner(args.planner, &scenario, n, seed)?;
-    let spec = EpisodeSpec::from_scenario(&scenario, &path);
+    let spec = EpisodeSpec { timing: !args.no_timing, ..EpisodeSpec::from_scenario(&scenario, &path) };
 
     let bar = ProgressBar::new(steps as u64);
     bar.set_style(
@@ -126,16 +134,22 @@ pub fn run(args: RunArgs) -> Result<()> {
     let summary = RunSummary::new(args.planner.name(), &path.name, &scenario, &episode, planner.parameters());
     write_run(&args.out, &summary, &episode, &scenario, !args.no_timing)
         .with_context(|| format!("cannot write the outputs into {}", args.out.display()))?;
+    let m = &summary.metrics;
+    let timing =
+        m.plan_time_ms.map_or(String::new(), |t| format!(", planner {:.3} ms/step (p95 {:.3})", t.mean, t.p95));
     println!(
-        "{} on {} with {} quadrotors, {} steps: mean error {:.4} m, max {:.4} m, planner {:.3} ms/step (p95 {:.3}); outputs in {}",
+        "{} on {} with {} quadrotors, {} steps: mean error {:.4} m, max {:.4} m, target lost {:.1} s, {} collisions, \
+         min clearance {}, {} safety interventions{timing}; outputs in {}",
         summary.planner,
         summary.trajectory,
         n,
         steps,
-        summary.metrics.mean_error_m,
-        summary.metrics.max_error_m,
-        summary.metrics.plan_time_ms.mean,
-        summary.metrics.plan_time_ms.p95,
+        m.mean_error_m,
+        m.max_error_m,
+        m.lost_time_s,
+        m.collisions,
+        m.min_clearance_m.map_or("-".to_owned(), |c| format!("{c:.3} m")),
+        m.safety_interventions,
         args.out.display()
     );
     Ok(())

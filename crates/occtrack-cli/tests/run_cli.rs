@@ -84,7 +84,7 @@ fn writes_steps_summary_and_figure() {
     for key in ["mean", "p50", "p95", "max"] {
         assert!(v["plan_time_ms"][key].is_number());
     }
-    assert_eq!(v["planner"], "ours");
+    assert_eq!(v["planner"], "robust");
     assert_eq!(v["quadrotors"], 2);
     assert_eq!(v["horizon"], 3);
     assert_eq!(v["steps"], 30);

@@ -47,6 +47,12 @@ pub struct Scenario {
     pub planner: PlannerSettings,
     /// The sampling and level-based baselines (SPEC 7).
     pub baselines: BaselineSettings,
+    /// The planner that goes beyond the paper (`robust`).
+    pub robust: RobustSettings,
+    /// The safety layer applied to every planner's control.
+    pub safety: SafetySettings,
+    /// Where the quadrotors may fly.
+    pub workspace: WorkspaceSettings,
     /// The target's true trajectory (SPEC 8).
     pub trajectory: TrajectorySettings,
     /// Episode length and seed.
@@ -65,6 +71,9 @@ impl Default for Scenario {
             visibility: VisibilitySettings::default(),
             planner: PlannerSettings::default(),
             baselines: BaselineSettings::default(),
+            robust: RobustSettings::default(),
+            safety: SafetySettings::default(),
+            workspace: WorkspaceSettings::default(),
             trajectory: TrajectorySettings::default(),
             simulation: SimulationSettings::default(),
         }
@@ -245,6 +254,20 @@ pub enum TargetBlock {
     Position,
 }
 
+/// How the target covariance trace enters the cost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TraceScaling {
+    /// α · tr(C Σ), the paper's Eq. 6 as published. The weights then only keep their balance
+    /// at the paper's noise level (traces ≈ 10⁻⁵).
+    Raw,
+    /// α · tr(C Σ) · τ / tr_ref: the trace relative to the scenario's reference trace tr_ref
+    /// (the steady-state target trace of one ideal observer at `reference_distance`), expressed
+    /// at the paper's scale τ = `reference_trace`, so that α : β : γ mean the same at any noise
+    /// level (docs/MODEL.md, "Scale-free cost").
+    Reference,
+}
+
 /// `[planner]`: the paper's cost (Eq. 6) and the SQP solver (SPEC 6).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -253,6 +276,13 @@ pub struct PlannerSettings {
     pub horizon: usize,
     /// Weight α of the target covariance trace.
     pub alpha: f64,
+    /// How the trace is scaled before α multiplies it (`raw` reproduces the paper).
+    pub trace_scaling: TraceScaling,
+    /// τ: the trace scale the paper's weights were chosen for (its errors were millimetres,
+    /// Table I, so its traces were ≈ 10⁻⁵).
+    pub reference_trace: f64,
+    /// Distance of the ideal observer that defines tr_ref, metres.
+    pub reference_distance: f64,
     /// Weight β of the collision cost.
     pub beta: f64,
     /// Weight γ of the control effort.
@@ -270,7 +300,8 @@ pub struct PlannerSettings {
     pub gradient_tolerance: f64,
     /// Convergence when the quadratic model predicts a decrease below this times max(1, |J|).
     pub decrease_tolerance: f64,
-    /// Convergence when an accepted step's ∞-norm is below this, m/s.
+    /// Convergence when the model's minimiser, an accepted step, or the trust radius after a
+    /// rejection is within this of the plan (∞-norm, m/s; default 1% of σ_v).
     pub step_tolerance: f64,
     /// Initial trust-region radius (infinity norm, m/s).
     pub trust_radius: f64,
@@ -294,6 +325,9 @@ impl Default for PlannerSettings {
         Self {
             horizon: 2,
             alpha: 1e6,
+            trace_scaling: TraceScaling::Reference,
+            reference_trace: 1e-5,
+            reference_distance: 1.0,
             beta: 1e2,
             gamma: 1.0,
             d_max: 0.5,
@@ -301,8 +335,8 @@ impl Default for PlannerSettings {
             prune_delta: 1e-4,
             max_iterations: 20,
             gradient_tolerance: 1e-8,
-            decrease_tolerance: 1e-9,
-            step_tolerance: 1e-6,
+            decrease_tolerance: 1e-6,
+            step_tolerance: 1e-3,
             trust_radius: 0.5,
             min_trust_radius: 1e-6,
             accept_ratio: 0.1,
@@ -346,6 +380,92 @@ impl Default for BaselineSettings {
     }
 }
 
+/// `[robust]`: the ingredients of the `robust` planner, each of which can be switched off (the
+/// ablation study of `occtrack paper` does so one at a time). `robust` is the SQP planner of
+/// `[planner]` with these additions (docs/MODEL.md, "The robust planner").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobustSettings {
+    /// Availability that accounts for uncertainty: δ is the expected sigmoid over the
+    /// relative position's distribution (probit approximation), not the sigmoid at the mean.
+    pub uncertain_availability: bool,
+    /// Weight of the team's own localization (sum of the quadrotors' position variances,
+    /// relative to the reference trace) against the target term (0: off).
+    pub localization_weight: f64,
+    /// Each planned control is held for this many time steps, so the plan looks
+    /// `planner.horizon × block_steps` steps ahead with the same number of decision variables
+    /// (1: off).
+    pub block_steps: usize,
+    /// Price of losing sight of the target: the probability that no observer sees it,
+    /// Π(1 − δ), costs this many reference traces per step (0: off).
+    pub coverage_weight: f64,
+    /// The uncertainty-aware availability assumes the target may accelerate at least this much
+    /// (m/s², a standard deviation), whatever `target.sigma_a` the filter uses: the planner
+    /// stays robust to a filter that underrates the target's manoeuvres.
+    pub maneuver_accel: f64,
+}
+
+impl Default for RobustSettings {
+    fn default() -> Self {
+        Self {
+            uncertain_availability: true,
+            localization_weight: 0.0,
+            block_steps: 1,
+            coverage_weight: 10.0,
+            maneuver_accel: 1.0,
+        }
+    }
+}
+
+/// `[safety]`: the safety layer between every planner and the quadrotors. Each step it changes
+/// the control as little as possible (least squares) so that, on the filter's estimate, no two
+/// bodies come closer than `clearance` plus `confidence` standard deviations of their relative
+/// position and of one step of motion noise, and every quadrotor stays inside `[workspace]`
+/// by the same margin (docs/MODEL.md, "Safety layer").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SafetySettings {
+    /// On by default; off reproduces the paper as published.
+    pub enabled: bool,
+    /// κ: margin in standard deviations of the estimated relative position plus one step of
+    /// motion noise (3: each constraint holds on the truth with probability ≥ 99.87% under the
+    /// filter's Gaussian model).
+    pub confidence: f64,
+    /// Distance kept between the bodies (and to the workspace bounds) beyond touching, metres.
+    pub clearance: f64,
+    /// Discrete control-barrier rate λ ∈ (0, 1]: a constraint's slack h may shrink to
+    /// (1 − λ)·h in one step (1: the next step must only be safe).
+    pub rate: f64,
+}
+
+impl Default for SafetySettings {
+    fn default() -> Self {
+        Self { enabled: true, confidence: 3.0, clearance: 0.05, rate: 0.5 }
+    }
+}
+
+/// `[workspace]`: the box the quadrotor centres must stay in (enforced by the safety layer,
+/// counted on the truth by the simulator).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorkspaceSettings {
+    /// Lowest allowed altitude, metres (default: the near plane, 0.3 m; lower, a quadrotor
+    /// cannot see the ground target).
+    pub floor: f64,
+    /// Highest allowed altitude, metres (default, when absent: the highest fixed camera's).
+    pub ceiling: Option<f64>,
+    /// Allowed x range, metres.
+    pub x: [f64; 2],
+    /// Allowed y range, metres.
+    pub y: [f64; 2],
+}
+
+impl Default for WorkspaceSettings {
+    fn default() -> Self {
+        Self { floor: 0.3, ceiling: None, x: [-3.0, 3.0], y: [-3.0, 3.0] }
+    }
+}
+
 /// Which true target trajectory is followed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -376,6 +496,10 @@ pub struct TrajectorySettings {
     pub spiral_radius: f64,
     /// Step length of the random walk, metres per time step.
     pub random_walk_step: f64,
+    /// Half-width of the square arena (centred at the origin) in which the random walk is
+    /// reflected, metres; absent: unbounded. A walk with no bound leaves any camera's reach
+    /// in long episodes (its displacement grows as √steps).
+    pub random_walk_bound: Option<f64>,
     /// CSV file with columns `t,x,y` (for `kind = "csv"`); relative to the scenario file.
     pub csv: Option<std::path::PathBuf>,
 }
@@ -389,6 +513,7 @@ impl Default for TrajectorySettings {
             spiral_turns: 3.0,
             spiral_radius: 0.8,
             random_walk_step: 0.03,
+            random_walk_bound: Some(1.5),
             csv: None,
         }
     }
@@ -402,15 +527,40 @@ pub struct SimulationSettings {
     pub steps: usize,
     /// Seed of every random draw of the episode.
     pub seed: u64,
+    /// The target counts as lost at a step whose position error exceeds this, metres.
+    pub lost_error: f64,
+    /// The target also counts as lost once no quadrotor has measured it for this long, seconds.
+    pub lost_unseen_s: f64,
 }
 
 impl Default for SimulationSettings {
     fn default() -> Self {
-        Self { steps: 400, seed: 0 }
+        Self { steps: 400, seed: 0, lost_error: 0.5, lost_unseen_s: 1.0 }
     }
 }
 
 impl Scenario {
+    /// The paper's setup exactly as published: the defaults with every addition beyond the
+    /// paper switched off (no safety layer, the raw trace in the cost).
+    pub fn paper() -> Self {
+        Self::default().as_published()
+    }
+
+    /// This scenario with the additions beyond the paper switched off: the safety layer and
+    /// the scale-free trace (the cost becomes the paper's α·tr). Everything else is kept.
+    pub fn as_published(mut self) -> Self {
+        self.safety.enabled = false;
+        self.planner.trace_scaling = TraceScaling::Raw;
+        self
+    }
+
+    /// The ceiling of the workspace: `workspace.ceiling`, or the highest fixed camera.
+    pub fn ceiling(&self) -> f64 {
+        self.workspace
+            .ceiling
+            .unwrap_or_else(|| self.cameras.iter().map(|c| c.position[2]).fold(f64::NEG_INFINITY, f64::max))
+    }
+
     /// Parses a TOML scenario and validates it. `source_name` (a file name) is used in errors.
     pub fn from_toml_str(text: &str, source_name: Option<&str>) -> Result<Self, SettingsError> {
         let scenario: Scenario = toml::from_str(text).map_err(|e| SettingsError::Parse {
@@ -593,12 +743,85 @@ impl Scenario {
             return Err(SettingsError::invalid("baselines.level_switch_steps", 0, "must be at least 1"));
         }
 
+        pos("planner.reference_trace", p.reference_trace)?;
+        nonneg("planner.reference_distance", p.reference_distance)?;
+
+        let r = &self.robust;
+        nonneg("robust.localization_weight", r.localization_weight)?;
+        nonneg("robust.coverage_weight", r.coverage_weight)?;
+        nonneg("robust.maneuver_accel", r.maneuver_accel)?;
+        if r.block_steps == 0 || r.block_steps > MAX_BLOCK_STEPS {
+            return Err(SettingsError::invalid(
+                "robust.block_steps",
+                r.block_steps,
+                format!("must lie in 1..={MAX_BLOCK_STEPS}"),
+            ));
+        }
+
+        let sf = &self.safety;
+        nonneg("safety.confidence", sf.confidence)?;
+        nonneg("safety.clearance", sf.clearance)?;
+        check("safety.rate", sf.rate, sf.rate > 0.0 && sf.rate <= 1.0, "must lie in (0, 1]")?;
+        let w = &self.workspace;
+        check("workspace.floor", w.floor, true, "must be finite")?;
+        if let Some(c) = w.ceiling {
+            check("workspace.ceiling", c, true, "must be finite")?;
+        }
+        let ceiling = self.ceiling();
+        if !ceiling.is_finite() {
+            return Err(SettingsError::invalid(
+                "workspace.ceiling",
+                "absent",
+                "must be given when there is no fixed camera (it defaults to the highest camera)",
+            ));
+        }
+        let room = 2.0 * sf.clearance;
+        if ceiling - w.floor <= room {
+            return Err(SettingsError::invalid(
+                "workspace.ceiling",
+                format!("{ceiling:?}"),
+                format!("must exceed workspace.floor = {:?} by more than 2 × safety.clearance", w.floor),
+            ));
+        }
+        for (field, range) in [("workspace.x", w.x), ("workspace.y", w.y)] {
+            if !(range[0].is_finite() && range[1].is_finite() && range[1] - range[0] > room) {
+                return Err(SettingsError::invalid(
+                    field,
+                    format!("{range:?}"),
+                    "must be [min, max], finite, with max − min > 2 × safety.clearance",
+                ));
+            }
+        }
+        for (i, q) in self.team.initial_positions().iter().enumerate() {
+            let inside = q.z >= w.floor
+                && q.z <= ceiling
+                && (w.x[0]..=w.x[1]).contains(&q.x)
+                && (w.y[0]..=w.y[1]).contains(&q.y);
+            if !inside {
+                return Err(SettingsError::invalid(
+                    "team",
+                    format!("quadrotor {i} at [{:?}, {:?}, {:?}]", q.x, q.y, q.z),
+                    format!(
+                        "every quadrotor must start inside the workspace (x {:?}, y {:?}, z [{:?}, {ceiling:?}])",
+                        w.x, w.y, w.floor
+                    ),
+                ));
+            }
+        }
+
+        let sim = &self.simulation;
+        pos("simulation.lost_error", sim.lost_error)?;
+        pos("simulation.lost_unseen_s", sim.lost_unseen_s)?;
+
         let tr = &self.trajectory;
         pos("trajectory.speed", tr.speed)?;
         pos("trajectory.figure_eight_radius", tr.figure_eight_radius)?;
         pos("trajectory.spiral_turns", tr.spiral_turns)?;
         pos("trajectory.spiral_radius", tr.spiral_radius)?;
         pos("trajectory.random_walk_step", tr.random_walk_step)?;
+        if let Some(b) = tr.random_walk_bound {
+            pos("trajectory.random_walk_bound", b)?;
+        }
         if tr.kind == TrajectoryKind::Csv && tr.csv.is_none() {
             return Err(SettingsError::invalid(
                 "trajectory.csv",
@@ -625,6 +848,8 @@ pub const MAX_QUADROTORS: usize = 200;
 pub const MAX_PLAN_STEPS: usize = 600;
 /// Largest episode length (every step is recorded).
 pub const MAX_STEPS: usize = 1_000_000;
+/// Largest `robust.block_steps` (the look-ahead is horizon × block_steps steps).
+pub const MAX_BLOCK_STEPS: usize = 50;
 
 fn check(field: &str, v: f64, ok: bool, reason: &str) -> Result<(), SettingsError> {
     // `{:?}` prints 1e200 as "1e200", not as 201 digits.

@@ -48,12 +48,12 @@ fn propagation_does_not_allocate_after_warm_up() {
     let h = 5;
     let controls: Vec<Vector3<f64>> = (0..n * h).map(|k| Vector3::new(0.1 * (k % 3) as f64, -0.2, 0.05)).collect();
     let weights = vec![1e6; h + 1];
-    prop.forward(&belief.mean, &belief.cov, &controls, true);
-    prop.backward(&weights);
+    prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap();
+    prop.backward(&weights, &[], &[]);
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     for _ in 0..100 {
-        prop.forward(&belief.mean, &belief.cov, &controls, true);
-        prop.backward(&weights);
+        prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap();
+        prop.backward(&weights, &[], &[]);
     }
     let after = ALLOCATIONS.load(Ordering::Relaxed);
     let stats = prop.stats();

@@ -118,8 +118,10 @@ fn random_problem(seed: &[f64], n: usize, h: usize) -> (Scenario, Belief, Vec<Ve
     (scenario, belief, controls)
 }
 
-fn cost(prop: &mut BeliefPropagator, b: &Belief, u: &[Vector3<f64>], weights: &[f64]) -> f64 {
-    prop.forward(&b.mean, &b.cov, u, false).iter().zip(weights).map(|(t, w)| t * w).sum()
+/// Σ_k weights[k]·tr(C Σ_k) + quad_weights[k]·Σ_i tr(Σ_{p_i}(k)).
+fn cost(prop: &mut BeliefPropagator, b: &Belief, u: &[Vector3<f64>], weights: &[f64], quad_weights: &[f64]) -> f64 {
+    let target: f64 = prop.forward(&b.mean, &b.cov, u, false).unwrap().iter().zip(weights).map(|(t, w)| t * w).sum();
+    target + prop.quad_traces().iter().zip(quad_weights).map(|(t, w)| t * w).sum::<f64>()
 }
 
 #[test]
@@ -127,6 +129,9 @@ fn belief_propagation_adjoint() {
     // 60 random problems (seeded), every control coordinate of each. Coordinates within a step
     // of a kink of the signed distance (a change of realising feature) are skipped: there the
     // central difference at ε and at ε/2 disagree. The test requires most to be compared.
+    // Every other case also weighs the team's position variances (the `robust` planner's
+    // localization term) and gives each pair its own sigmoid slope (its uncertainty-aware
+    // availability).
     use rand::{RngExt, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2016);
     let (mut compared, mut skipped, mut fractional, mut polygon) = (0usize, 0usize, 0usize, 0usize);
@@ -140,12 +145,18 @@ fn belief_propagation_adjoint() {
         let options = PropagationOptions { prune_delta: 0.0, ..PropagationOptions::from_scenario(&scenario, mode) };
         let mut prop = BeliefPropagator::new(model, Visibility::from_scenario(&scenario), options);
         let weights: Vec<f64> = (0..=h).map(|k| 1e6 * (1.0 + k as f64)).collect();
-        prop.forward(&belief.mean, &belief.cov, &controls, true);
+        let quad_weights: Vec<f64> =
+            if case % 2 == 1 { (0..=h).map(|k| 3e5 * (2.0 + k as f64)).collect() } else { Vec::new() };
+        if case % 2 == 1 {
+            let slopes: Vec<f64> = (0..prop.pairs().len()).map(|_| rng.random_range(3.0..20.0)).collect();
+            prop.set_pair_slopes(Some(&slopes));
+        }
+        prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap();
         fractional += prop.stats().fractional;
         polygon += prop.stats().polygon_ops;
-        let grad_p = prop.backward(&weights).to_vec();
+        let grad_p = prop.backward(&weights, &quad_weights, &[]).to_vec();
         let dt = scenario.world.dt;
-        let c0 = cost(&mut prop, &belief, &controls, &weights);
+        let c0 = cost(&mut prop, &belief, &controls, &weights, &quad_weights);
         // ∂J/∂u_i(j) = Δt Σ_{k > j} ∂J/∂p_i(k). J is O(1e6): a step of 1e-4 keeps round-off
         // (1e-16·J/ε ≈ 1e-6) and truncation (O(ε²)) well below the tolerance.
         let eps = 1e-4;
@@ -154,7 +165,9 @@ fn belief_propagation_adjoint() {
             let mut um = controls.clone();
             up[idx][a] += e;
             um[idx][a] -= e;
-            (cost(&mut prop, &belief, &up, &weights) - cost(&mut prop, &belief, &um, &weights)) / (2.0 * e)
+            (cost(&mut prop, &belief, &up, &weights, &quad_weights)
+                - cost(&mut prop, &belief, &um, &weights, &quad_weights))
+                / (2.0 * e)
         };
         for j in 0..h {
             for i in 0..n {
@@ -196,8 +209,8 @@ fn adjoint_of_a_scene_with_shadows_is_exercised() {
         ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding)
     };
     let mut prop = BeliefPropagator::new(model, Visibility::from_scenario(&scenario), options);
-    prop.forward(&belief.mean, &belief.cov, &controls, true);
+    prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap();
     assert!(prop.stats().updates > 0);
-    let g = prop.backward(&[0.0, 1e6, 1e6]);
+    let g = prop.backward(&[0.0, 1e6, 1e6], &[], &[]);
     assert!(g.iter().any(|v| v.norm() > 0.0));
 }

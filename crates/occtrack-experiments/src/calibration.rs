@@ -144,8 +144,8 @@ pub fn calibrate(scenario: &Scenario, n: usize, mode: CalibrationMode) -> Result
                 std::hint::black_box(sink);
                 start.elapsed().as_secs_f64() * 1e3 / (beliefs.len() * zs.len()).max(1) as f64
             };
-            let value_ms = time_ms(&mut |c, b, z| c.evaluate(b, z));
-            let grad_ms = time_ms(&mut |c, b, z| c.evaluate_with_gradient(b, z, &mut grad));
+            let value_ms = time_ms(&mut |c, b, z| c.evaluate(b, z).unwrap_or(0.0));
+            let grad_ms = time_ms(&mut |c, b, z| c.evaluate_with_gradient(b, z, &mut grad).unwrap_or(0.0));
             (Some(step_ms), Some(value_ms), Some(grad_ms), (step_ms / value_ms).round().max(1.0) as usize)
         }
     };

@@ -290,7 +290,7 @@ impl StudyResults {
             max_error: of(&|x| x.summary.max_error_m),
             mean_error: of(&|x| x.summary.mean_error_m),
             mean_trace: of(&|x| x.summary.mean_target_trace),
-            plan_time_ms: of(&|x| x.summary.plan_time_ms.mean),
+            plan_time_ms: of(&|x| x.summary.plan_time_ms.map_or(f64::NAN, |t| t.mean)),
             collisions: of(&|x| x.summary.collisions as f64),
         }
     }

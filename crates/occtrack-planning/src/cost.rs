@@ -1,22 +1,51 @@
-//! The paper's horizon cost (Eq. 6, SPEC 6) and its analytic gradient.
+//! The paper's horizon cost (Eq. 6, SPEC 6), its analytic gradient, and the additions of the
+//! `robust` planner.
 //!
-//! With the decision vector z = [u_0, …, u_{h−1}] (each u_k = [u_1(k), …, u_n(k)]):
+//! The decision vector z = [v_0, …, v_{m−1}] holds m control blocks (each v_j = [u_1, …, u_n]
+//! for all quadrotors). Block j is applied for b consecutive time steps (`block_steps`; b = 1
+//! for the paper's planner), so the plan looks H = m·b steps ahead and u_k = v_⌊k/b⌋:
 //!
 //! ```text
-//! J(z) = Σ_{k=0}^{h−1} [ α tr(C Σ_k) + β c_coll(x_k) + γ ‖u_k‖² ] + α tr(C Σ_h) + β c_coll(x_h)
+//! J(z) = Σ_{k=0}^{H−1} [ α τ_k + β c_coll(x_k) + γ ‖u_k‖² ] + α τ_H + β c_coll(x_H)
+//! τ_k  = s_tr · tr(C Σ_k) + w_loc · s_tr · (1/n) Σ_i tr(Σ_{p_i}(k)) + w_cov · s_tr · tr_ref · P_miss(k)
 //! c_coll(x) = Σ_{i<j} max(d_max − ‖p_j − p_i‖², 0)
 //! ```
 //!
 //! where x_k, Σ_k come from [`BeliefPropagator`] (maximum-likelihood means, smooth-availability
-//! updates) and C selects the target block. The means are p_i(k) = p_i(0) + Δt Σ_{j<k} u_i(j),
-//! so ∂J/∂u_i(j) = 2γ u_i(j) + Δt Σ_{k>j} ∂J/∂p_i(k); the trace part of ∂J/∂p comes from the
-//! propagator's adjoint, the collision part in closed form.
+//! updates) and C selects the target block. s_tr = 1 reproduces the paper (`trace_scaling =
+//! "raw"`); the scale-free cost uses s_tr = τ_ref / tr_ref (see
+//! [`occtrack_core::estimation::reference`]). The last two terms are the `robust` planner's
+//! (w_loc = w_cov = 0 otherwise): the team's mean position variance, and the probability that no
+//! observer sees the target, P_miss(k) = Π_o (1 − δ_o(k)) for k ≥ 1, priced at w_cov reference
+//! traces.
+//!
+//! The means are p_i(k) = p_i(0) + Δt Σ_{l<k} u_i(l), so
+//! ∂J/∂u_i(l) = 2γ u_i(l) + Δt Σ_{k>l} ∂J/∂p_i(k) and ∂J/∂v_i(j) is the sum of ∂J/∂u_i(l) over
+//! the steps l of block j; the trace part of ∂J/∂p comes from the propagator's adjoint, the
+//! collision part in closed form.
+//!
+//! **Uncertainty-aware availability** (`robust`): with the relative position of a pair
+//! uncertain, the expected availability E[σ(−s·sd)] over sd ~ N(sd̄, σ²) is close to the
+//! sigmoid at a flatter slope (the probit approximation, MacKay, "The evidence framework
+//! applied to classification networks", Neural Computation 4(5), 1992, DOI
+//! 10.1162/neco.1992.4.5.720): s_eff = s / √(1 + π s² σ²/8). σ²(k) is the largest eigenvalue of
+//! the horizontal block of the pair's relative-position covariance predicted k steps ahead
+//! without measurements (where the pair will be relative to each other, given what is known
+//! now): the planning-time covariance plus the open-loop growth of the target block under its
+//! constant-velocity model and k steps of motion noise per quadrotor of the pair (cross
+//! covariances are kept at their planning-time value). sd is a distance, of unit gradient, and
+//! depends on the horizontal offset from the footprint's edges. s_eff is a constant of one
+//! planning step, so the gradient stays exact for the cost it defines.
 
-use nalgebra::Vector3;
+use nalgebra::{DMatrix, Matrix2, Vector3};
 use occtrack_core::Scenario;
-use occtrack_core::estimation::{Belief, BeliefPropagator, PropagationOptions, PropagationStats};
+use occtrack_core::error::EstimationError;
+use occtrack_core::estimation::{
+    Belief, BeliefPropagator, PropagationOptions, PropagationStats, reference_target_trace,
+};
 use occtrack_core::geometry::{OcclusionMode, Visibility};
-use occtrack_core::model::JointModel;
+use occtrack_core::model::{Entity, JointModel, Observer, Pair, StateLayout};
+use occtrack_core::settings::TraceScaling;
 
 /// Weights of the cost terms.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -29,29 +58,85 @@ pub struct CostWeights {
     pub gamma: f64,
     /// d_max, the squared distance below which the collision cost acts, m².
     pub d_max: f64,
+    /// s_tr, the factor the traces are multiplied by before α (1: the paper's raw trace).
+    pub trace_scale: f64,
+    /// w_loc, the weight of the team's mean position variance relative to the target trace.
+    pub localization: f64,
+    /// w_cov, the price of P_miss = 1 (nobody sees the target) in reference traces.
+    pub coverage: f64,
+    /// tr_ref, the scenario's reference trace.
+    pub reference: f64,
 }
 
 impl CostWeights {
-    /// The weights of a scenario's `[planner]` section.
+    /// The weights of a scenario's `[planner]` section (no localization term).
     pub fn from_scenario(s: &Scenario) -> Self {
-        Self { alpha: s.planner.alpha, beta: s.planner.beta, gamma: s.planner.gamma, d_max: s.planner.d_max }
+        let reference = reference_target_trace(s);
+        let trace_scale = match s.planner.trace_scaling {
+            TraceScaling::Raw => 1.0,
+            TraceScaling::Reference => s.planner.reference_trace / reference,
+        };
+        Self {
+            alpha: s.planner.alpha,
+            beta: s.planner.beta,
+            gamma: s.planner.gamma,
+            d_max: s.planner.d_max,
+            trace_scale,
+            localization: 0.0,
+            coverage: 0.0,
+            reference,
+        }
     }
 }
+
+/// How the plan is parameterised beyond the paper's one control per step, and how
+/// availability treats uncertainty.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CostOptions {
+    /// Occlusion reasoning on or off.
+    pub occlusion: OcclusionMode,
+    /// b: each decision block is held for this many steps (1: the paper).
+    pub block_steps: usize,
+    /// Uncertainty-aware availability (per-pair probit slopes) on or off.
+    pub uncertain_availability: bool,
+    /// Least target acceleration standard deviation the uncertainty-aware availability
+    /// assumes, m/s² (the filter's σ_a when larger).
+    pub maneuver_accel: f64,
+}
+
+impl CostOptions {
+    /// The paper's cost: one control per step, δ at the mean.
+    pub fn paper(occlusion: OcclusionMode) -> Self {
+        Self { occlusion, block_steps: 1, uncertain_availability: false, maneuver_accel: 0.0 }
+    }
+}
+
+/// A cost evaluation failed (non-finite belief or controls, see
+/// [`BeliefPropagator::forward`]).
+pub type CostError = EstimationError;
 
 /// Evaluates J and ∇J for one team size and horizon; holds the propagation workspace.
 #[derive(Debug, Clone)]
 pub struct HorizonCost {
     prop: BeliefPropagator,
     weights: CostWeights,
+    options: CostOptions,
     n: usize,
-    h: usize,
+    blocks: usize,
     dt: f64,
     controls: Vec<Vector3<f64>>,
     trace_weights: Vec<f64>,
+    quad_weights: Vec<f64>,
+    miss_weights: Vec<f64>,
     traces: Vec<f64>,
+    quad_traces: Vec<f64>,
+    miss: Vec<f64>,
+    sigma_q2: f64,
+    target_q: nalgebra::Matrix4<f64>,
     positions: Vec<Vector3<f64>>,
     position_grad: Vec<Vector3<f64>>,
     suffix: Vec<Vector3<f64>>,
+    slopes: Vec<f64>,
     evaluations: usize,
 }
 
@@ -75,41 +160,133 @@ pub fn collision_cost(positions: &[Vector3<f64>], d_max: f64, mut grad: Option<(
     c
 }
 
+/// The flatter slope s/√(1 + π s² σ²/8) whose sigmoid approximates the expected sigmoid of slope
+/// `slope` when the signed distance has standard deviation √`variance`.
+pub fn probit_slope(slope: f64, variance: f64) -> f64 {
+    slope / (1.0 + std::f64::consts::PI * slope * slope * variance.max(0.0) / 8.0).sqrt()
+}
+
+/// Covariance of the horizontal relative position (observed − observer) of `pair` under
+/// `cov`. A fixed camera is known exactly; the target's point is (x, y, 0).
+pub fn relative_horizontal_covariance(cov: &DMatrix<f64>, layout: StateLayout, pair: Pair) -> Matrix2<f64> {
+    let observed = match pair.observed {
+        Entity::Quadrotor(j) => layout.quadrotor(j),
+        Entity::Target => layout.target(),
+    };
+    let block = |a: usize, b: usize| cov.fixed_view::<2, 2>(a, b).into_owned();
+    match pair.observer {
+        Observer::Camera(_) => block(observed, observed),
+        Observer::Quadrotor(i) => {
+            let o = layout.quadrotor(i);
+            block(observed, observed) + block(o, o) - block(observed, o) - block(o, observed)
+        }
+    }
+}
+
+/// Largest eigenvalue of a symmetric 2×2 matrix.
+fn max_eigenvalue(m: &Matrix2<f64>) -> f64 {
+    let (a, b, d) = (m[(0, 0)], 0.5 * (m[(0, 1)] + m[(1, 0)]), m[(1, 1)]);
+    0.5 * (a + d) + (0.25 * (a - d) * (a - d) + b * b).sqrt()
+}
+
 impl HorizonCost {
-    /// The cost for `n` quadrotors over `horizon` steps, with or without occlusion reasoning.
+    /// The paper's cost for `n` quadrotors over `horizon` steps, with or without occlusion
+    /// reasoning, with the weights of `scenario.planner`.
     pub fn new(scenario: &Scenario, n: usize, horizon: usize, occlusion: OcclusionMode) -> Self {
+        Self::with_options(scenario, n, horizon, CostWeights::from_scenario(scenario), CostOptions::paper(occlusion))
+    }
+
+    /// A cost with explicit weights and options; `blocks` decision blocks of
+    /// `options.block_steps` steps each.
+    pub fn with_options(
+        scenario: &Scenario,
+        n: usize,
+        blocks: usize,
+        weights: CostWeights,
+        options: CostOptions,
+    ) -> Self {
         let model = JointModel::new(scenario, n);
-        let options = PropagationOptions::from_scenario(scenario, occlusion);
-        let weights = CostWeights::from_scenario(scenario);
+        let prop_options = PropagationOptions::from_scenario(scenario, options.occlusion);
+        let steps = blocks * options.block_steps.max(1);
+        let trace = weights.alpha * weights.trace_scale;
+        let quad = if weights.localization > 0.0 { trace * weights.localization / n.max(1) as f64 } else { 0.0 };
+        let miss = trace * weights.reference * weights.coverage;
+        // The target's process noise for the predicted availability, with σ_a raised to the
+        // assumed manoeuvre level.
+        let sigma_a = model.dynamics.sigma_a;
+        let inflate = if sigma_a > 0.0 { (options.maneuver_accel / sigma_a).max(1.0).powi(2) } else { 1.0 };
+        let mut target_q = model.dynamics.process_noise().fixed_view::<4, 4>(3 * n, 3 * n).into_owned() * inflate;
+        if sigma_a == 0.0 && options.maneuver_accel > 0.0 {
+            let dt = scenario.world.dt;
+            let a2 = options.maneuver_accel * options.maneuver_accel;
+            let (q11, q12, q22) = (a2 * dt.powi(4) / 4.0, a2 * dt.powi(3) / 2.0, a2 * dt * dt);
+            target_q = nalgebra::Matrix4::new(
+                q11, 0.0, q12, 0.0, //
+                0.0, q11, 0.0, q12, //
+                q12, 0.0, q22, 0.0, //
+                0.0, q12, 0.0, q22,
+            );
+        }
+        let sq = scenario.quadrotor.sigma_v * scenario.world.dt;
+        let prop = BeliefPropagator::new(model, Visibility::from_scenario(scenario), prop_options);
+        let pairs = prop.pairs().len();
         Self {
-            prop: BeliefPropagator::new(model, Visibility::from_scenario(scenario), options),
+            prop,
             weights,
+            options: CostOptions { block_steps: options.block_steps.max(1), ..options },
             n,
-            h: horizon,
+            blocks,
             dt: scenario.world.dt,
-            controls: vec![Vector3::zeros(); n * horizon],
-            trace_weights: vec![weights.alpha; horizon + 1],
-            traces: Vec::with_capacity(horizon + 1),
-            positions: Vec::with_capacity(n * (horizon + 1)),
-            position_grad: Vec::with_capacity(n * (horizon + 1)),
+            controls: vec![Vector3::zeros(); n * steps],
+            trace_weights: vec![trace; steps + 1],
+            quad_weights: if quad > 0.0 { vec![quad; steps + 1] } else { Vec::new() },
+            // Step 0 is not planned.
+            miss_weights: if miss > 0.0 {
+                (0..=steps).map(|k| if k == 0 { 0.0 } else { miss }).collect()
+            } else {
+                Vec::new()
+            },
+            traces: Vec::with_capacity(steps + 1),
+            quad_traces: Vec::with_capacity(steps + 1),
+            miss: Vec::with_capacity(steps + 1),
+            sigma_q2: sq * sq,
+            target_q,
+            positions: Vec::with_capacity(n * (steps + 1)),
+            position_grad: Vec::with_capacity(n * (steps + 1)),
             suffix: Vec::with_capacity(n),
+            slopes: vec![scenario.visibility.slope; pairs * steps],
             evaluations: 0,
         }
     }
 
-    /// Number of decision variables 3·n·h.
+    /// Number of decision variables 3·n·m (m blocks).
     pub fn dim(&self) -> usize {
-        3 * self.n * self.h
+        3 * self.n * self.blocks
     }
 
-    /// Horizon h.
+    /// Number of decision blocks m (the paper's horizon h when `block_steps` = 1).
     pub fn horizon(&self) -> usize {
-        self.h
+        self.blocks
+    }
+
+    /// Steps each block is held (b).
+    pub fn block_steps(&self) -> usize {
+        self.options.block_steps
+    }
+
+    /// Steps looked ahead, H = m·b.
+    pub fn lookahead(&self) -> usize {
+        self.blocks * self.options.block_steps
     }
 
     /// Number of quadrotors n.
     pub fn quadrotors(&self) -> usize {
         self.n
+    }
+
+    /// The weights in use.
+    pub fn weights(&self) -> CostWeights {
+        self.weights
     }
 
     /// The sigmoid slope in use.
@@ -128,13 +305,61 @@ impl HorizonCost {
     }
 
     /// Every (observer, observed) pair, in the order a pair mask refers to.
-    pub fn pairs(&self) -> &[occtrack_core::model::Pair] {
+    pub fn pairs(&self) -> &[Pair] {
         self.prop.pairs()
     }
 
     /// Restricts the cost to the pairs whose mask entry is true (`None`: all pairs).
     pub fn set_pair_mask(&mut self, mask: Option<&[bool]>) {
         self.prop.set_pair_mask(mask);
+    }
+
+    /// Prepares the cost for planning from `belief`: with uncertainty-aware availability, the
+    /// slope of every pair at every step becomes the probit slope of its predicted
+    /// relative-position uncertainty.
+    pub fn prepare(&mut self, belief: &Belief) {
+        if !self.options.uncertain_availability {
+            return;
+        }
+        let layout = self.prop.model().layout;
+        let base = self.prop.options.slope;
+        let t = layout.target();
+        let npairs = self.prop.pairs().len();
+        let dt = self.dt;
+        let f = nalgebra::Matrix4::new(
+            1.0, 0.0, dt, 0.0, //
+            0.0, 1.0, 0.0, dt, //
+            0.0, 0.0, 1.0, 0.0, //
+            0.0, 0.0, 0.0, 1.0,
+        );
+        let p0 = belief.cov.fixed_view::<4, 4>(t, t).into_owned();
+        let mut p = p0;
+        for k in 1..=self.lookahead() {
+            p = f * p * f.transpose() + self.target_q;
+            let growth = p.fixed_view::<2, 2>(0, 0) - p0.fixed_view::<2, 2>(0, 0);
+            let target_growth = max_eigenvalue(&growth.into_owned()).max(0.0);
+            for (pi, &pair) in self.prop.pairs().iter().enumerate() {
+                let quads = usize::from(matches!(pair.observer, Observer::Quadrotor(_)))
+                    + usize::from(matches!(pair.observed, Entity::Quadrotor(_)));
+                let grown = if pair.observed == Entity::Target { target_growth } else { 0.0 };
+                let var = max_eigenvalue(&relative_horizontal_covariance(&belief.cov, layout, pair))
+                    + grown
+                    + quads as f64 * k as f64 * self.sigma_q2;
+                self.slopes[(k - 1) * npairs + pi] = if var.is_finite() { probit_slope(base, var) } else { base };
+            }
+        }
+        self.prop.set_pair_slopes(Some(&self.slopes));
+    }
+
+    /// The slopes of the last [`Self::prepare`]: entry `(k − 1)·pairs + p` for pair p at step
+    /// k (the base slope when availability ignores uncertainty).
+    pub fn pair_slopes(&self) -> &[f64] {
+        &self.slopes
+    }
+
+    /// P_miss(k), k = 0…H, of the last evaluation.
+    pub fn miss_probabilities(&self) -> &[f64] {
+        &self.miss
     }
 
     /// Number of evaluations since construction.
@@ -152,64 +377,103 @@ impl HorizonCost {
         self.prop.max_availability_gap()
     }
 
+    /// Target traces tr(C Σ_k), k = 0…H, of the last evaluation.
+    pub fn traces(&self) -> &[f64] {
+        &self.traces
+    }
+
     /// Copies the means of the last propagation into `positions` and returns the cost value.
     fn value_from_propagation(&mut self) -> f64 {
         let w = self.weights;
-        let (n, h) = (self.n, self.h);
+        let n = self.n;
+        let steps = self.lookahead();
         let layout = self.prop.model().layout;
         self.positions.clear();
         for m in self.prop.means() {
             self.positions.extend((0..n).map(|i| layout.quad_position(m, i)));
         }
         let mut j = 0.0;
-        for k in 0..=h {
-            j += w.alpha * self.traces[k] + w.beta * collision_cost(&self.positions[k * n..(k + 1) * n], w.d_max, None);
-            if k < h {
+        for k in 0..=steps {
+            j += self.trace_weights[k] * self.traces[k]
+                + w.beta * collision_cost(&self.positions[k * n..(k + 1) * n], w.d_max, None);
+            if let Some(q) = self.quad_weights.get(k) {
+                j += q * self.quad_traces[k];
+            }
+            if let Some(c) = self.miss_weights.get(k) {
+                j += c * self.miss[k];
+            }
+            if k < steps {
                 j += w.gamma * self.controls[k * n..(k + 1) * n].iter().map(|u| u.norm_squared()).sum::<f64>();
             }
         }
         j
     }
 
-    fn propagate(&mut self, start: &Belief, z: &[f64], record: bool) -> f64 {
+    fn propagate(&mut self, start: &Belief, z: &[f64], record: bool) -> Result<f64, CostError> {
         assert_eq!(z.len(), self.dim(), "decision vector has the wrong length");
-        for (u, c) in self.controls.iter_mut().zip(z.chunks_exact(3)) {
-            *u = Vector3::new(c[0], c[1], c[2]);
+        let (n, b) = (self.n, self.options.block_steps);
+        for k in 0..self.lookahead() {
+            let block = &z[3 * n * (k / b)..3 * n * (k / b + 1)];
+            for (u, c) in self.controls[k * n..(k + 1) * n].iter_mut().zip(block.chunks_exact(3)) {
+                *u = Vector3::new(c[0], c[1], c[2]);
+            }
         }
         self.evaluations += 1;
-        let traces = self.prop.forward(&start.mean, &start.cov, &self.controls, record);
+        let traces = self.prop.forward(&start.mean, &start.cov, &self.controls, record)?;
         self.traces.clear();
         self.traces.extend_from_slice(traces);
-        self.value_from_propagation()
+        self.quad_traces.clear();
+        self.quad_traces.extend_from_slice(self.prop.quad_traces());
+        self.miss.clear();
+        self.miss.extend_from_slice(self.prop.miss_probabilities());
+        let value = self.value_from_propagation();
+        if value.is_finite() { Ok(value) } else { Err(EstimationError::NotFinite { what: "the horizon cost".into() }) }
     }
 
     /// J(z) for the belief `start`.
-    pub fn evaluate(&mut self, start: &Belief, z: &[f64]) -> f64 {
+    ///
+    /// # Errors
+    /// A non-finite belief, plan or cost (see [`BeliefPropagator::forward`]).
+    pub fn evaluate(&mut self, start: &Belief, z: &[f64]) -> Result<f64, CostError> {
         self.propagate(start, z, false)
     }
 
     /// J(z) and ∇J(z) (written into `grad`, length [`Self::dim`]).
-    pub fn evaluate_with_gradient(&mut self, start: &Belief, z: &[f64], grad: &mut [f64]) -> f64 {
-        let value = self.propagate(start, z, true);
-        let (n, h) = (self.n, self.h);
+    ///
+    /// # Errors
+    /// As [`Self::evaluate`]; `grad` is then unspecified.
+    pub fn evaluate_with_gradient(&mut self, start: &Belief, z: &[f64], grad: &mut [f64]) -> Result<f64, CostError> {
+        let value = self.propagate(start, z, true)?;
+        let n = self.n;
+        let (steps, b) = (self.lookahead(), self.options.block_steps);
         let w = self.weights;
-        let gp = self.prop.backward(&self.trace_weights);
+        let gp = self.prop.backward(&self.trace_weights, &self.quad_weights, &self.miss_weights);
         self.position_grad.clear();
         self.position_grad.extend_from_slice(gp);
-        for k in 0..=h {
+        for k in 0..=steps {
             let range = k * n..(k + 1) * n;
             collision_cost(&self.positions[range.clone()], w.d_max, Some((&mut self.position_grad[range], w.beta)));
         }
-        // ∂J/∂u_i(j) = 2γ u_i(j) + Δt Σ_{k>j} ∂J/∂p_i(k): accumulate the suffix sums backwards.
+        // ∂J/∂u_i(l) = 2γ u_i(l) + Δt Σ_{k>l} ∂J/∂p_i(k): accumulate the suffix sums backwards,
+        // and sum the steps of each block.
+        grad.fill(0.0);
         self.suffix.clear();
         self.suffix.resize(n, Vector3::zeros());
-        for j in (0..h).rev() {
+        for l in (0..steps).rev() {
+            let block = l / b;
             for i in 0..n {
-                self.suffix[i] += self.position_grad[(j + 1) * n + i];
-                let g = self.suffix[i] * self.dt + self.controls[j * n + i] * (2.0 * w.gamma);
-                grad[(j * n + i) * 3..(j * n + i) * 3 + 3].copy_from_slice(g.as_slice());
+                self.suffix[i] += self.position_grad[(l + 1) * n + i];
+                let g = self.suffix[i] * self.dt + self.controls[l * n + i] * (2.0 * w.gamma);
+                let o = (block * n + i) * 3;
+                for a in 0..3 {
+                    grad[o + a] += g[a];
+                }
             }
         }
-        value
+        if grad.iter().all(|g| g.is_finite()) {
+            Ok(value)
+        } else {
+            Err(EstimationError::NotFinite { what: "the horizon cost's gradient".into() })
+        }
     }
 }

@@ -45,7 +45,7 @@ use occtrack_core::model::{Entity, Observer, Pair};
 
 use crate::cost::HorizonCost;
 use crate::planner::{ExitStatus, Plan, PlanReport, PlanRequest, Planner, sanitize};
-use crate::sqp::TrustRegionSqp;
+use crate::sqp::{SqpSettings, TrustRegionSqp, deadline_after};
 
 /// An assignment of quadrotors to sensing levels.
 ///
@@ -195,7 +195,11 @@ impl LevelBasedPlanner {
             full: vec![0.0; cost.dim()],
             grad_full: vec![0.0; cost.dim()],
             cost,
-            solver: TrustRegionSqp::new(&scenario.planner, 2 * n),
+            // The effort term's curvature on a planar control held over h steps: 2γh.
+            solver: TrustRegionSqp::new(
+                SqpSettings::from_planner(&scenario.planner, (2.0 * scenario.planner.gamma * h as f64).max(1e-6)),
+                2 * n,
+            ),
             topology: None,
             top: b.level_top_altitude,
             spacing: b.level_spacing,
@@ -210,7 +214,7 @@ impl LevelBasedPlanner {
     }
 
     fn deadline(&self, start: Instant) -> Option<Instant> {
-        (self.time_limit_ms > 0.0).then(|| start + std::time::Duration::from_secs_f64(self.time_limit_ms / 1000.0))
+        deadline_after(start, self.time_limit_ms)
     }
 
     /// The current topology (after the first step).
@@ -267,7 +271,7 @@ impl LevelBasedPlanner {
                     full[o + 2] = vz[i];
                 }
             }
-            let v = cost.evaluate_with_gradient(belief, full, grad_full);
+            let v = cost.evaluate_with_gradient(belief, full, grad_full)?;
             g.fill(0.0);
             for k in 0..h {
                 for i in 0..n {
@@ -276,11 +280,13 @@ impl LevelBasedPlanner {
                     g[2 * i + 1] += grad_full[o + 1];
                 }
             }
-            v
+            Ok(v)
         };
         self.solver.reset();
-        let (status, it, value, _) = self.solver.minimize(&mut f, &mut z, &lo, &hi, deadline);
-        (value, z, status, it)
+        let st = self.solver.minimize(&mut f, &mut z, &lo, &hi, deadline);
+        // A topology whose cost cannot be evaluated is never chosen.
+        let value = if st.exit == ExitStatus::EvaluationFailed { f64::INFINITY } else { st.cost };
+        (value, z, st.exit, st.iterations)
     }
 }
 

@@ -10,15 +10,17 @@ pub mod cost;
 pub mod hold;
 pub mod level_based;
 pub mod planner;
+pub mod safety;
 pub mod sampling;
 pub mod sqp;
 
-pub use cost::{CostWeights, HorizonCost};
+pub use cost::{CostError, CostOptions, CostWeights, HorizonCost};
 pub use hold::HoldPlanner;
 pub use level_based::{LevelBasedPlanner, Topology};
 pub use planner::{ExitStatus, Plan, PlanReport, PlanRequest, Planner, PlannerKind, UnknownPlanner, sanitize};
+pub use safety::{SafetyFilter, SafetyReport};
 pub use sampling::{SamplingKind, SamplingPlanner, fibonacci_sphere};
-pub use sqp::{IterationRecord, SqpPlanner, SqpSolution, TrustRegionSqp};
+pub use sqp::{IterationRecord, SolverStatus, SqpPlanner, SqpSettings, SqpSolution, TrustRegionSqp};
 
 use occtrack_core::Scenario;
 use occtrack_core::geometry::OcclusionMode;
@@ -52,6 +54,7 @@ pub fn build_planner(
     let b = &scenario.baselines;
     Ok(match kind {
         PlannerKind::Ours => Box::new(SqpPlanner::new(scenario, n, OcclusionMode::Occluding)),
+        PlannerKind::Robust => Box::new(SqpPlanner::robust(scenario, n)),
         PlannerKind::NoOcclusion => Box::new(SqpPlanner::new(scenario, n, OcclusionMode::IgnoreOcclusions)),
         PlannerKind::Hold => Box::new(HoldPlanner::new(n)),
         PlannerKind::Random => {

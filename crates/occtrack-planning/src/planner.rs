@@ -33,6 +33,9 @@ pub enum ExitStatus {
     Selected,
     /// The planner produced non-finite controls; they were replaced by zero (hold).
     Fallback,
+    /// The cost could not be evaluated at the start (a non-finite belief); the controls are
+    /// zero (hold).
+    EvaluationFailed,
 }
 
 impl fmt::Display for ExitStatus {
@@ -44,6 +47,7 @@ impl fmt::Display for ExitStatus {
             ExitStatus::Stalled => "stalled",
             ExitStatus::Selected => "selected",
             ExitStatus::Fallback => "fallback",
+            ExitStatus::EvaluationFailed => "evaluation-failed",
         };
         f.write_str(s)
     }
@@ -133,11 +137,14 @@ pub enum PlannerKind {
     NoOcclusion,
     /// Level-based 2D optimization with topology switching.
     LevelBased,
+    /// The paper's optimizer with the additions of `[robust]`: the planner to fly.
+    Robust,
 }
 
 impl PlannerKind {
     /// Every planner.
-    pub const ALL: [PlannerKind; 6] = [
+    pub const ALL: [PlannerKind; 7] = [
+        PlannerKind::Robust,
         PlannerKind::Ours,
         PlannerKind::Hold,
         PlannerKind::Random,
@@ -155,6 +162,7 @@ impl PlannerKind {
             PlannerKind::Lattice => "lattice",
             PlannerKind::NoOcclusion => "no-occlusion",
             PlannerKind::LevelBased => "level-based",
+            PlannerKind::Robust => "robust",
         }
     }
 }

@@ -114,9 +114,11 @@ impl Planner for SamplingPlanner {
     fn plan(&mut self, request: &PlanRequest<'_>) -> Plan {
         let start = Instant::now();
         let mut best_cost = f64::INFINITY;
+        self.cost.prepare(request.belief);
         for _ in 0..self.samples {
             self.draw();
-            let c = self.cost.evaluate(request.belief, &self.z);
+            // A sample whose cost cannot be evaluated (non-finite belief) is never chosen.
+            let c = self.cost.evaluate(request.belief, &self.z).unwrap_or(f64::INFINITY);
             if c < best_cost {
                 best_cost = c;
                 self.best.copy_from_slice(&self.z);

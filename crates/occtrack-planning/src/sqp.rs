@@ -1,20 +1,48 @@
-//! The paper's planner (III-C, SPEC 6): trust-region SQP on the box-constrained horizon cost.
+//! Trust-region SQP for box-constrained problems ([`TrustRegionSqp`]), and the paper's planner
+//! on the horizon cost ([`SqpPlanner`], III-C, SPEC 6), which with the `[robust]` additions is
+//! also the `robust` planner.
 //!
-//! Each iteration builds the quadratic model m(s) = J + ∇Jᵀs + ½ sᵀBs, with B a damped BFGS
-//! approximation of the Hessian (Powell's damping keeps it positive definite; Nocedal & Wright,
-//! *Numerical Optimization*, 2nd ed., §18.3, DOI 10.1007/978-0-387-40065-5), minimises it over
-//! the box intersected with the ∞-norm trust region (itself a box, so the subproblem is the box
-//! QP of [`crate::boxqp`]), and accepts the step when the actual decrease is at least
-//! `accept_ratio` times the predicted one. The trust radius grows after very good steps that
-//! reach it and shrinks after poor ones; the final radius of one MPC step is the first radius
-//! of the next. It stops when the projected gradient or the predicted decrease is negligible
-//! relative to |J|, after a negligible accepted step, or at the iteration or time limit.
+//! **Solver.** Each iteration builds the quadratic model m(s) = f + ∇fᵀs + ½ sᵀBs, with B a
+//! damped BFGS approximation of the Hessian (Powell's damping keeps it positive definite;
+//! Nocedal & Wright, *Numerical Optimization*, 2nd ed., §18.3, DOI 10.1007/978-0-387-40065-5),
+//! minimises it over the box intersected with the ∞-norm trust region (itself a box, so the
+//! subproblem is the box QP of [`crate::boxqp`]), and accepts the step when the actual decrease
+//! is at least `accept_ratio` times the predicted one. The trust radius grows after very good
+//! steps that reach it and shrinks after poor ones; the final radius of one call is the first
+//! radius of the next.
 //!
-//! MPC: the plan is warm-started from the previous solution shifted by one step (its last step
-//! repeated), and the first control is executed. Only steps that lower the cost are accepted,
-//! so the returned plan never costs more than its warm start. Optional slope continuation
-//! (SPEC 4) re-solves with a steeper sigmoid while the plan's smooth availabilities disagree
-//! with exact visibility, and keeps whichever plan is cheapest under the original slope.
+//! **Stopping** ([`SqpSettings`]), in the units of the problem. Converged when
+//! * the model's minimiser over the box lies within `step_tolerance` of z (in the units of
+//!   z, m/s for controls) while the trust region does not bind — z is stationary to the accuracy
+//!   that matters (default 10⁻³ m/s, 1% of the motion noise σ_v);
+//! * or the trust radius has shrunk below `step_tolerance` after rejected steps: no step that
+//!   matters lowers f (at a kink of the piecewise-smooth cost the gradient need not vanish);
+//! * or the projected gradient, or the model's predicted decrease, is below its tolerance
+//!   relative to max(1, |f|).
+//!
+//! Otherwise it stops at the iteration or time limit, or as stalled when the radius falls below
+//! `min_trust_radius` (only reachable with `step_tolerance` below it). Each call starts at the
+//! full trust radius.
+//!
+//! Why the paper's planner used to stop at its iteration limit on every step (measured with the
+//! `sqp_trace` example): the cost is only piecewise smooth (the signed distance changes its
+//! realising feature, a pair crosses the pruning threshold), so near a solution the model's
+//! predictions fail, steps are rejected and the radius shrinks towards 10⁻⁶; the only tests were
+//! relative tolerances of 10⁻⁸ on |J| (whose largest part is the trace at the current step, which
+//! no control changes); and the collapsed radius was carried into the next MPC step, which spent
+//! its first ~15 iterations doubling it back.
+//!
+//! **Failures are statuses.** A cost evaluation that fails at the start ends the solve with
+//! [`ExitStatus::EvaluationFailed`]; one that fails at a trial point rejects the step (the
+//! radius shrinks) and is counted; a box QP whose Hessian model is not positive definite resets
+//! the model to a scaled identity and is counted.
+//!
+//! **MPC.** The plan is warm-started from the previous solution shifted by one step (its last
+//! step repeated; unshifted when a block spans several steps), and the first control is
+//! executed. Only steps that lower the cost are accepted, so the returned plan never costs more
+//! than its warm start. Optional slope continuation (SPEC 4) re-solves with a steeper sigmoid
+//! while the plan's smooth availabilities disagree with exact visibility, and keeps whichever
+//! plan is cheapest under the original slope.
 
 use std::time::{Duration, Instant};
 
@@ -24,8 +52,8 @@ use occtrack_core::estimation::Belief;
 use occtrack_core::geometry::OcclusionMode;
 use occtrack_core::settings::PlannerSettings;
 
-use crate::boxqp::BoxQp;
-use crate::cost::HorizonCost;
+use crate::boxqp::{BoxQp, BoxQpStatus};
+use crate::cost::{CostError, CostOptions, CostWeights, HorizonCost};
 use crate::planner::{ExitStatus, Plan, PlanReport, PlanRequest, Planner, sanitize};
 
 /// One SQP iteration, recorded when [`TrustRegionSqp::record_iterations`] is on.
@@ -47,28 +75,94 @@ pub struct IterationRecord {
     pub accepted: bool,
 }
 
-/// Result of one SQP solve from a given start.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SqpSolution {
-    /// The decision vector (controls over the horizon, step-major, 3 components each).
-    pub z: Vec<f64>,
-    /// Its cost.
-    pub cost: f64,
-    /// Cost of the start.
-    pub initial_cost: f64,
-    /// Exit status.
-    pub status: ExitStatus,
-    /// Iterations over all continuation rounds.
-    pub iterations: usize,
+/// Settings of the trust-region SQP solver, independent of what it minimises. Every field has
+/// a documented default ([`SqpSettings::default`] equals the `[planner]` defaults).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SqpSettings {
+    /// Most iterations per call.
+    pub max_iterations: usize,
+    /// Stationarity: projected gradient ∞-norm ≤ this × max(1, |f|).
+    pub gradient_tolerance: f64,
+    /// The model predicts a decrease ≤ this × max(1, |f|).
+    pub decrease_tolerance: f64,
+    /// The model's minimiser is within this of z (∞-norm, units of z), or an accepted step is
+    /// shorter than this.
+    pub step_tolerance: f64,
+    /// Largest (and initial) trust radius, ∞-norm.
+    pub trust_radius: f64,
+    /// The solve stops as stalled when the radius falls below this.
+    pub min_trust_radius: f64,
+    /// A step is accepted when actual / predicted decrease exceeds this.
+    pub accept_ratio: f64,
+    /// Diagonal of the first Hessian model (before the first curvature pair rescales it).
+    pub initial_hessian: f64,
 }
 
-/// The trust-region SQP solver for min f(z) over a box, independent of what f is.
-///
-/// `f` is given as a closure returning the value and writing the gradient. The solver keeps
-/// its workspace (sized for one dimension) and the trust radius between calls.
+impl SqpSettings {
+    /// The solver settings of a scenario's `[planner]` section; `initial_hessian` is the
+    /// caller's (the planner passes the effort term's exact curvature).
+    pub fn from_planner(p: &PlannerSettings, initial_hessian: f64) -> Self {
+        Self {
+            max_iterations: p.max_iterations,
+            gradient_tolerance: p.gradient_tolerance,
+            decrease_tolerance: p.decrease_tolerance,
+            step_tolerance: p.step_tolerance,
+            trust_radius: p.trust_radius,
+            min_trust_radius: p.min_trust_radius,
+            accept_ratio: p.accept_ratio,
+            initial_hessian,
+        }
+    }
+}
+
+impl Default for SqpSettings {
+    fn default() -> Self {
+        Self::from_planner(&PlannerSettings::default(), 2.0)
+    }
+}
+
+/// How one solve went.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolverStatus {
+    /// Why it stopped.
+    pub exit: ExitStatus,
+    /// Iterations taken.
+    pub iterations: usize,
+    /// Objective evaluations (each with a gradient).
+    pub evaluations: usize,
+    /// f at the returned point.
+    pub cost: f64,
+    /// f at the start.
+    pub initial_cost: f64,
+    /// ∞-norm of the projected gradient at the returned point (as last computed).
+    pub projected_gradient: f64,
+    /// Trial evaluations that failed (treated as rejected steps).
+    pub failed_evaluations: usize,
+    /// Box-QP solves whose Hessian model was not positive definite (the model was reset).
+    pub qp_failures: usize,
+}
+
+impl SolverStatus {
+    fn new(initial_cost: f64) -> Self {
+        Self {
+            exit: ExitStatus::IterationLimit,
+            iterations: 0,
+            evaluations: 1,
+            cost: initial_cost,
+            initial_cost,
+            projected_gradient: f64::NAN,
+            failed_evaluations: 0,
+            qp_failures: 0,
+        }
+    }
+}
+
+/// An objective: writes ∇f(z) into the second argument and returns f(z), or fails.
+pub type Objective<'a> = dyn FnMut(&[f64], &mut [f64]) -> Result<f64, CostError> + 'a;
+
+/// Preallocated vectors and matrices of one problem dimension, reused by every call.
 #[derive(Debug, Clone)]
-pub struct TrustRegionSqp {
-    settings: PlannerSettings,
+struct Workspace {
     qp: BoxQp,
     hess: DMatrix<f64>,
     g: Vec<f64>,
@@ -81,19 +175,11 @@ pub struct TrustRegionSqp {
     q: DVector<f64>,
     lo: DVector<f64>,
     hi: DVector<f64>,
-    /// Trust radius carried from one call to the next.
-    radius: f64,
-    /// Record every iteration into [`Self::iterations_log`] (for diagnostics).
-    pub record_iterations: bool,
-    /// Iterations of the last call, when recording.
-    pub iterations_log: Vec<IterationRecord>,
 }
 
-impl TrustRegionSqp {
-    /// A solver for problems of dimension `dim` with the tolerances and limits of `settings`.
-    pub fn new(settings: &PlannerSettings, dim: usize) -> Self {
+impl Workspace {
+    fn new(dim: usize) -> Self {
         Self {
-            settings: settings.clone(),
             qp: BoxQp::new(dim),
             hess: DMatrix::identity(dim, dim),
             g: vec![0.0; dim],
@@ -106,107 +192,185 @@ impl TrustRegionSqp {
             q: DVector::zeros(dim),
             lo: DVector::zeros(dim),
             hi: DVector::zeros(dim),
+        }
+    }
+}
+
+/// The trust-region SQP solver for min f(z) over a box, independent of what f is.
+///
+/// It keeps its workspace (sized for one dimension) between calls.
+#[derive(Debug, Clone)]
+pub struct TrustRegionSqp {
+    settings: SqpSettings,
+    ws: Workspace,
+    /// Trust radius at the end of the last call (for diagnostics).
+    radius: f64,
+    /// Record every iteration into [`Self::iterations_log`] (for diagnostics).
+    pub record_iterations: bool,
+    /// Iterations of the last call, when recording.
+    pub iterations_log: Vec<IterationRecord>,
+}
+
+impl TrustRegionSqp {
+    /// A solver for problems of dimension `dim`.
+    pub fn new(settings: SqpSettings, dim: usize) -> Self {
+        Self {
+            settings,
+            ws: Workspace::new(dim),
             radius: settings.trust_radius,
             record_iterations: false,
             iterations_log: Vec::new(),
         }
     }
 
-    /// Forgets the trust radius carried between calls.
+    /// The settings in use.
+    pub fn settings(&self) -> &SqpSettings {
+        &self.settings
+    }
+
+    /// Changes the iteration limit (e.g. for a study of what the limit costs).
+    pub fn set_max_iterations(&mut self, max_iterations: usize) {
+        self.settings.max_iterations = max_iterations.max(1);
+    }
+
+    /// Trust radius at the end of the last call.
+    pub fn last_radius(&self) -> f64 {
+        self.radius
+    }
+
+    /// Forgets the state of the last call.
     pub fn reset(&mut self) {
         self.radius = self.settings.trust_radius;
     }
 
-    /// Minimises `f` over [lo, hi] from `z` (which must be inside), updating `z`. `f` returns
-    /// f(z) and writes ∇f(z). Returns (status, iterations, f at the final z, f at the start).
-    /// Only decreasing steps are accepted, so the final value never exceeds the start.
+    fn reset_hessian(&mut self) {
+        self.ws.hess.fill_with_identity();
+        self.ws.hess *= self.settings.initial_hessian.max(1e-12);
+    }
+
+    /// Minimises `f` over [lo, hi] from `z` (projected onto the box first), updating `z`. Only
+    /// decreasing steps are accepted, so the final value never exceeds the start.
     pub fn minimize(
         &mut self,
-        f: &mut dyn FnMut(&[f64], &mut [f64]) -> f64,
+        f: &mut Objective<'_>,
         z: &mut [f64],
         lo: &[f64],
         hi: &[f64],
         deadline: Option<Instant>,
-    ) -> (ExitStatus, usize, f64, f64) {
+    ) -> SolverStatus {
+        let dim = z.len();
+        assert!(lo.len() == dim && hi.len() == dim && self.ws.g.len() == dim, "problem dimension");
         self.iterations_log.clear();
-        let f0 = f(z, &mut self.g);
-        let (status, it, fz) = self.run(f, z, f0, lo, hi, deadline);
-        (status, it, fz, f0)
+        for i in 0..dim {
+            z[i] = if z[i].is_finite() { z[i].clamp(lo[i], hi[i]) } else { 0.0f64.clamp(lo[i], hi[i]) };
+        }
+        let f0 = match f(z, &mut self.ws.g) {
+            Ok(v) => v,
+            Err(_) => {
+                let mut st = SolverStatus::new(f64::NAN);
+                st.exit = ExitStatus::EvaluationFailed;
+                return st;
+            }
+        };
+        let mut status = SolverStatus::new(f0);
+        self.run(f, z, lo, hi, deadline, &mut status);
+        status
     }
 
     fn run(
         &mut self,
-        f: &mut dyn FnMut(&[f64], &mut [f64]) -> f64,
+        f: &mut Objective<'_>,
         z: &mut [f64],
-        mut fz: f64,
         lo_box: &[f64],
         hi_box: &[f64],
         deadline: Option<Instant>,
-    ) -> (ExitStatus, usize, f64) {
+        status: &mut SolverStatus,
+    ) {
         let dim = z.len();
-        let st = self.settings.clone();
-        // A fresh Hessian approximation every call: one carried over from the previous MPC
-        // step can be badly scaled for the new problem, and then its tiny steps look like
-        // convergence (measured: it lost the target in 3 of 8 figure-eight episodes).
-        self.hess.fill_with_identity();
-        self.hess *= 2.0 * st.gamma.max(1e-6);
+        let st = self.settings;
+        // A fresh Hessian model every call: one carried over from the previous MPC step can be
+        // badly scaled for the new problem, and then its tiny steps look like convergence
+        // (measured: it lost the target in 3 of 8 figure-eight episodes).
+        self.reset_hessian();
         let mut scaled = false;
         let max_width = (0..dim).map(|i| hi_box[i] - lo_box[i]).fold(0.0, f64::max);
-        let mut radius = self.radius.clamp(st.min_trust_radius, st.trust_radius);
+        let mut radius = st.trust_radius;
+        let mut fz = status.cost;
+        let finish = |this: &mut Self, status: &mut SolverStatus, exit, it, fz, radius| {
+            this.radius = radius;
+            status.exit = exit;
+            status.iterations = it;
+            status.cost = fz;
+        };
         for it in 0..st.max_iterations {
+            let ws = &mut self.ws;
             // First-order stationarity on the box: the gradient without the components that
             // push against an active bound.
             let pg = (0..dim)
                 .map(|i| {
-                    let gi = self.g[i];
+                    let gi = ws.g[i];
                     if (z[i] <= lo_box[i] && gi > 0.0) || (z[i] >= hi_box[i] && gi < 0.0) { 0.0 } else { gi.abs() }
                 })
                 .fold(0.0, f64::max);
+            status.projected_gradient = pg;
             let scale = fz.abs().max(1.0);
             if pg <= st.gradient_tolerance * scale {
-                self.radius = radius;
-                return (ExitStatus::Converged, it, fz);
+                return finish(self, status, ExitStatus::Converged, it, fz, radius);
             }
             if deadline.is_some_and(|d| Instant::now() >= d) {
-                self.radius = radius;
-                return (ExitStatus::TimeLimit, it, fz);
+                return finish(self, status, ExitStatus::TimeLimit, it, fz, radius);
             }
             for i in 0..dim {
-                self.q[i] = self.g[i];
-                self.lo[i] = (lo_box[i] - z[i]).max(-radius);
-                self.hi[i] = (hi_box[i] - z[i]).min(radius);
+                ws.q[i] = ws.g[i];
+                ws.lo[i] = (lo_box[i] - z[i]).max(-radius);
+                ws.hi[i] = (hi_box[i] - z[i]).min(radius);
             }
-            self.s.fill(0.0);
-            self.qp.solve(&self.hess, &self.q, &self.lo, &self.hi, &mut self.s);
-            self.bs.gemv(1.0, &self.hess, &self.s, 0.0);
-            let predicted = -(self.q.dot(&self.s) + 0.5 * self.s.dot(&self.bs));
-            if predicted <= st.decrease_tolerance * scale {
-                self.radius = radius;
-                return (ExitStatus::Converged, it, fz);
+            ws.s.fill(0.0);
+            let (qp_status, _) = ws.qp.solve(&ws.hess, &ws.q, &ws.lo, &ws.hi, &mut ws.s);
+            if qp_status == BoxQpStatus::NotPositiveDefinite {
+                // Damped BFGS keeps B positive definite in exact arithmetic; if round-off broke
+                // that, restart the model.
+                status.qp_failures += 1;
+                self.reset_hessian();
+                scaled = false;
+                continue;
+            }
+            let ws = &mut self.ws;
+            ws.bs.gemv(1.0, &ws.hess, &ws.s, 0.0);
+            let predicted = -(ws.q.dot(&ws.s) + 0.5 * ws.s.dot(&ws.bs));
+            let step_norm = ws.s.amax();
+            if predicted <= st.decrease_tolerance * scale
+                || (step_norm <= st.step_tolerance && step_norm < 0.99 * radius)
+            {
+                return finish(self, status, ExitStatus::Converged, it, fz, radius);
             }
             for i in 0..dim {
-                self.z_trial[i] = (z[i] + self.s[i]).clamp(lo_box[i], hi_box[i]);
+                ws.z_trial[i] = (z[i] + ws.s[i]).clamp(lo_box[i], hi_box[i]);
             }
-            let f_trial = f(&self.z_trial, &mut self.g_trial);
+            status.evaluations += 1;
+            let trial = f(&ws.z_trial, &mut ws.g_trial);
+            if trial.is_err() {
+                status.failed_evaluations += 1;
+            }
+            let f_trial = trial.unwrap_or(f64::NAN);
             let rho = if f_trial.is_finite() { (fz - f_trial) / predicted } else { f64::NEG_INFINITY };
             // Curvature pair from the trial point (also after a rejection: it is still
             // information about the Hessian along s).
             if f_trial.is_finite() {
                 for i in 0..dim {
-                    self.y[i] = self.g_trial[i] - self.g[i];
+                    ws.y[i] = ws.g_trial[i] - ws.g[i];
                 }
                 if !scaled {
-                    let sy = self.s.dot(&self.y);
+                    let sy = ws.s.dot(&ws.y);
                     if sy > 0.0 {
-                        self.hess.fill_with_identity();
-                        self.hess *= self.y.norm_squared() / sy;
-                        self.bs.gemv(1.0, &self.hess, &self.s, 0.0);
+                        ws.hess.fill_with_identity();
+                        ws.hess *= ws.y.norm_squared() / sy;
+                        ws.bs.gemv(1.0, &ws.hess, &ws.s, 0.0);
                         scaled = true;
                     }
                 }
-                damped_bfgs_update(&mut self.hess, &self.s, &self.y, &self.bs, &mut self.r);
+                damped_bfgs_update(&mut ws.hess, &ws.s, &ws.y, &ws.bs, &mut ws.r);
             }
-            let step_norm = self.s.amax();
             let accepted = rho > st.accept_ratio && f_trial < fz;
             if self.record_iterations {
                 self.iterations_log.push(IterationRecord {
@@ -219,32 +383,48 @@ impl TrustRegionSqp {
                     accepted,
                 });
             }
+            let ws = &mut self.ws;
             if accepted {
-                z.copy_from_slice(&self.z_trial);
+                z.copy_from_slice(&ws.z_trial);
                 fz = f_trial;
-                std::mem::swap(&mut self.g, &mut self.g_trial);
+                std::mem::swap(&mut ws.g, &mut ws.g_trial);
                 if step_norm <= st.step_tolerance {
-                    self.radius = radius;
-                    return (ExitStatus::Converged, it + 1, fz);
+                    return finish(self, status, ExitStatus::Converged, it + 1, fz, radius);
                 }
                 if rho > 0.75 && step_norm >= 0.99 * radius {
                     radius = (2.0 * radius).min(max_width);
                 }
             } else {
                 radius = 0.25 * step_norm.min(radius);
+                if radius < st.step_tolerance {
+                    return finish(self, status, ExitStatus::Converged, it + 1, fz, radius);
+                }
                 if radius < st.min_trust_radius {
-                    self.radius = st.trust_radius;
-                    return (ExitStatus::Stalled, it + 1, fz);
+                    return finish(self, status, ExitStatus::Stalled, it + 1, fz, radius);
                 }
             }
         }
-        self.radius = radius;
-        (ExitStatus::IterationLimit, st.max_iterations, fz)
+        finish(self, status, ExitStatus::IterationLimit, st.max_iterations, fz, radius);
     }
 }
 
-/// Trust-region SQP planner with occlusion-aware (or, for the baseline, occlusion-blind)
-/// smooth availability.
+/// Result of one planner solve from a given start.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SqpSolution {
+    /// The decision vector (control blocks, step-major, 3 components each).
+    pub z: Vec<f64>,
+    /// Its cost.
+    pub cost: f64,
+    /// Cost of the start.
+    pub initial_cost: f64,
+    /// Exit status of the last solve.
+    pub status: ExitStatus,
+    /// Iterations over all continuation rounds.
+    pub iterations: usize,
+}
+
+/// Trust-region SQP planner: the paper's (`ours`), the same without occlusion reasoning
+/// (`no-occlusion`), or with the `[robust]` additions (`robust`).
 #[derive(Debug, Clone)]
 pub struct SqpPlanner {
     name: &'static str,
@@ -252,7 +432,7 @@ pub struct SqpPlanner {
     settings: PlannerSettings,
     u_max: f64,
     previous: Option<Vec<f64>>,
-    /// The solver (public for diagnostics: iteration records).
+    /// The solver (public for diagnostics: iteration records, iteration limit).
     pub solver: TrustRegionSqp,
     lo: Vec<f64>,
     hi: Vec<f64>,
@@ -261,22 +441,52 @@ pub struct SqpPlanner {
 impl SqpPlanner {
     /// The paper's planner (`occlusion = Occluding`, name `ours`) or the baseline without
     /// occlusion reasoning (`IgnoreOcclusions`, name `no-occlusion`), for `n` quadrotors with
-    /// the horizon and solver settings of `scenario.planner`.
+    /// the horizon, weights and solver settings of `scenario.planner`.
     pub fn new(scenario: &Scenario, n: usize, occlusion: OcclusionMode) -> Self {
-        let h = scenario.planner.horizon;
-        let cost = HorizonCost::new(scenario, n, h, occlusion);
+        let name = match occlusion {
+            OcclusionMode::Occluding => "ours",
+            OcclusionMode::IgnoreOcclusions => "no-occlusion",
+        };
+        let cost = HorizonCost::with_options(
+            scenario,
+            n,
+            scenario.planner.horizon,
+            CostWeights::from_scenario(scenario),
+            CostOptions::paper(occlusion),
+        );
+        Self::with_cost(scenario, name, cost)
+    }
+
+    /// The `robust` planner: the paper's SQP with the ingredients of `scenario.robust`.
+    pub fn robust(scenario: &Scenario, n: usize) -> Self {
+        let r = &scenario.robust;
+        let weights = CostWeights {
+            localization: r.localization_weight,
+            coverage: r.coverage_weight,
+            ..CostWeights::from_scenario(scenario)
+        };
+        let options = CostOptions {
+            occlusion: OcclusionMode::Occluding,
+            block_steps: r.block_steps,
+            uncertain_availability: r.uncertain_availability,
+            maneuver_accel: r.maneuver_accel,
+        };
+        let cost = HorizonCost::with_options(scenario, n, scenario.planner.horizon, weights, options);
+        Self::with_cost(scenario, "robust", cost)
+    }
+
+    fn with_cost(scenario: &Scenario, name: &'static str, cost: HorizonCost) -> Self {
         let dim = cost.dim();
         let u = scenario.quadrotor.u_max;
+        // The effort term's exact curvature: 2γ per step the block is held.
+        let h0 = 2.0 * scenario.planner.gamma * cost.block_steps() as f64;
         Self {
-            name: match occlusion {
-                OcclusionMode::Occluding => "ours",
-                OcclusionMode::IgnoreOcclusions => "no-occlusion",
-            },
+            name,
+            solver: TrustRegionSqp::new(SqpSettings::from_planner(&scenario.planner, h0.max(1e-6)), dim),
             cost,
             settings: scenario.planner.clone(),
             u_max: u,
             previous: None,
-            solver: TrustRegionSqp::new(&scenario.planner, dim),
             lo: vec![-u; dim],
             hi: vec![u; dim],
         }
@@ -288,61 +498,63 @@ impl SqpPlanner {
     }
 
     /// The warm start for the next step: the previous solution shifted by one step with its
-    /// last step repeated, or zeros.
+    /// last step repeated (unshifted when a block spans several steps), or zeros.
     pub fn warm_start(&self) -> Vec<f64> {
         match &self.previous {
-            Some(p) => shift_one_step(p, 3 * self.cost.quadrotors()),
+            Some(p) if self.cost.block_steps() == 1 => shift_one_step(p, 3 * self.cost.quadrotors()),
+            Some(p) => p.clone(),
             None => vec![0.0; self.cost.dim()],
         }
     }
 
-    /// Minimises the horizon cost for `belief` from `z0` (projected onto the box).
+    /// Minimises the horizon cost for `belief` from `z0` (projected onto the box). Call
+    /// [`HorizonCost::prepare`] with the same belief first (the planner's `plan` does).
     pub fn solve(&mut self, belief: &Belief, z0: &[f64], deadline: Option<Instant>) -> SqpSolution {
-        let u = self.u_max;
-        let mut z: Vec<f64> = z0.iter().map(|v| if v.is_finite() { v.clamp(-u, u) } else { 0.0 }).collect();
+        let mut z = z0.to_vec();
         let base_slope = self.cost.slope();
         let cost = &mut self.cost;
-        let (mut status, mut iterations, f, f0) = self.solver.minimize(
+        let first = self.solver.minimize(
             &mut |z, g| cost.evaluate_with_gradient(belief, z, g),
             &mut z,
             &self.lo,
             &self.hi,
             deadline,
         );
-        let mut best = (z.clone(), f);
+        let (mut status, mut iterations) = (first.exit, first.iterations);
+        let mut best = (z.clone(), first.cost);
         let s = &self.settings;
         let (rounds, factor, tol) = (s.continuation_rounds, s.continuation_factor, s.continuation_tolerance);
         let mut slope = base_slope;
         for _ in 0..rounds {
-            if status == ExitStatus::TimeLimit {
+            if matches!(status, ExitStatus::TimeLimit | ExitStatus::EvaluationFailed) {
                 break;
             }
             // Agreement of δ with exact visibility is judged at the slope just used.
             self.cost.set_slope(slope);
-            self.cost.evaluate(belief, &z);
-            if self.cost.max_availability_gap() <= tol {
+            if self.cost.evaluate(belief, &z).is_err() || self.cost.max_availability_gap() <= tol {
                 break;
             }
             slope *= factor;
             self.cost.set_slope(slope);
             let cost = &mut self.cost;
-            let (st, it, _, _) = self.solver.minimize(
+            let st = self.solver.minimize(
                 &mut |z, g| cost.evaluate_with_gradient(belief, z, g),
                 &mut z,
                 &self.lo,
                 &self.hi,
                 deadline,
             );
-            status = st;
-            iterations += it;
+            status = st.exit;
+            iterations += st.iterations;
             self.cost.set_slope(base_slope);
-            let f = self.cost.evaluate(belief, &z);
-            if f < best.1 {
+            if let Ok(f) = self.cost.evaluate(belief, &z)
+                && f < best.1
+            {
                 best = (z.clone(), f);
             }
         }
         self.cost.set_slope(base_slope);
-        SqpSolution { z: best.0, cost: best.1, initial_cost: f0, status, iterations }
+        SqpSolution { z: best.0, cost: best.1, initial_cost: first.initial_cost, status, iterations }
     }
 }
 
@@ -391,19 +603,35 @@ impl Planner for SqpPlanner {
     fn plan(&mut self, request: &PlanRequest<'_>) -> Plan {
         let start = Instant::now();
         let evals0 = self.cost.evaluations();
-        let deadline = (self.settings.time_limit_ms > 0.0)
-            .then(|| start + Duration::from_secs_f64(self.settings.time_limit_ms / 1000.0));
+        let deadline = deadline_after(start, self.settings.time_limit_ms);
+        self.cost.prepare(request.belief);
         let z0 = self.warm_start();
         let sol = self.solve(request.belief, &z0, deadline);
         let n = self.cost.quadrotors();
-        let mut sequence: Vec<Vector3<f64>> = sol.z.chunks_exact(3).map(|c| Vector3::new(c[0], c[1], c[2])).collect();
-        let finite = sanitize(&mut sequence, self.u_max);
+        let b = self.cost.block_steps();
+        let mut sequence: Vec<Vector3<f64>> = (0..self.cost.lookahead())
+            .flat_map(|k| {
+                let block = &sol.z[3 * n * (k / b)..3 * n * (k / b + 1)];
+                block.chunks_exact(3).map(|c| Vector3::new(c[0], c[1], c[2]))
+            })
+            .collect();
+        let failed = sol.status == ExitStatus::EvaluationFailed;
+        let finite = !failed && sanitize(&mut sequence, self.u_max);
+        if !finite {
+            sequence.iter_mut().for_each(|u| *u = Vector3::zeros());
+        }
         self.previous = finite.then(|| sol.z.clone());
         Plan {
             sequence,
             quadrotors: n,
             report: PlanReport {
-                status: if finite { sol.status } else { ExitStatus::Fallback },
+                status: if failed {
+                    ExitStatus::EvaluationFailed
+                } else if finite {
+                    sol.status
+                } else {
+                    ExitStatus::Fallback
+                },
                 iterations: sol.iterations,
                 evaluations: self.cost.evaluations() - evals0,
                 cost: sol.cost,
@@ -417,4 +645,24 @@ impl Planner for SqpPlanner {
         self.previous = None;
         self.solver.reset();
     }
+
+    fn parameters(&self) -> Vec<(String, f64)> {
+        let w = self.cost.weights();
+        let mut p = vec![("trace_scale".to_owned(), w.trace_scale)];
+        if self.name == "robust" {
+            p.push(("block_steps".to_owned(), self.cost.block_steps() as f64));
+            p.push(("localization_weight".to_owned(), w.localization));
+            p.push(("coverage_weight".to_owned(), w.coverage));
+        }
+        p
+    }
+}
+
+/// The instant `limit_ms` after `start`, or `None` when there is no limit (0) or it does not
+/// fit a [`Duration`] (any limit beyond ~10¹¹ years means none).
+pub fn deadline_after(start: Instant, limit_ms: f64) -> Option<Instant> {
+    if limit_ms <= 0.0 {
+        return None;
+    }
+    Duration::try_from_secs_f64(limit_ms / 1000.0).ok().and_then(|d| start.checked_add(d))
 }

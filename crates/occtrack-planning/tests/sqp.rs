@@ -44,8 +44,11 @@ fn horizon_cost_gradient_matches_finite_differences() {
         cost.set_prune_delta(0.0);
         let z: Vec<f64> = (0..cost.dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
         let mut grad = vec![0.0; cost.dim()];
-        let j0 = cost.evaluate_with_gradient(&belief, &z, &mut grad);
-        assert!((j0 - cost.evaluate(&belief, &z)).abs() <= 1e-12 * j0.abs(), "value with and without gradient");
+        let j0 = cost.evaluate_with_gradient(&belief, &z, &mut grad).unwrap();
+        assert!(
+            (j0 - cost.evaluate(&belief, &z).unwrap()).abs() <= 1e-12 * j0.abs(),
+            "value with and without gradient"
+        );
         let eps = 1e-4;
         // The cost is O(1e5–1e6): the quotient's round-off is ~1e-13·|J|/ε.
         let noise = 1e-13 * j0.abs() / eps;
@@ -55,7 +58,7 @@ fn horizon_cost_gradient_matches_finite_differences() {
                 let mut zm = z.clone();
                 zp[i] += e;
                 zm[i] -= e;
-                (cost.evaluate(&belief, &zp) - cost.evaluate(&belief, &zm)) / (2.0 * e)
+                (cost.evaluate(&belief, &zp).unwrap() - cost.evaluate(&belief, &zm).unwrap()) / (2.0 * e)
             };
             let (fd, fd_half) = (central(eps), central(eps / 2.0));
             if (fd - fd_half).abs() > 1e-6 * fd.abs() + 4.0 * noise {
@@ -83,7 +86,7 @@ fn collision_and_effort_terms_have_exact_gradients() {
     let mut cost = HorizonCost::new(&scenario, 2, 1, OcclusionMode::Occluding);
     let z = [0.1, 0.0, 0.0, -0.1, 0.0, 0.0];
     let mut grad = [0.0; 6];
-    cost.evaluate_with_gradient(&belief, &z, &mut grad);
+    cost.evaluate_with_gradient(&belief, &z, &mut grad).unwrap();
     // Step 1 separation: 0.2 − 2·0.1·Δt = 0.18 along x. ∂/∂u_0x = β·2·0.18·Δt + 2γ·0.1.
     let (beta, gamma, dt) = (scenario.planner.beta, scenario.planner.gamma, scenario.world.dt);
     let expected = beta * 2.0 * 0.18 * dt + 2.0 * gamma * 0.1;
@@ -102,7 +105,7 @@ fn planner_never_returns_a_plan_costlier_than_its_warm_start() {
         // Two consecutive steps so that the second is warm-started from the first's plan.
         for step in 0..2 {
             let warm = planner.warm_start();
-            let warm_cost = planner.cost_mut().evaluate(&belief, &warm);
+            let warm_cost = planner.cost_mut().evaluate(&belief, &warm).unwrap();
             let plan = planner.plan(&PlanRequest { belief: &belief, step });
             assert!(plan.report.cost <= warm_cost, "case {case}: {} > warm start {warm_cost}", plan.report.cost);
             assert_eq!(plan.report.initial_cost, warm_cost);
@@ -112,7 +115,8 @@ fn planner_never_returns_a_plan_costlier_than_its_warm_start() {
             // The reported cost is the cost of the returned plan.
             let z: Vec<f64> = plan.sequence.iter().flat_map(|u| u.iter().copied()).collect();
             assert!(
-                (planner.cost_mut().evaluate(&belief, &z) - plan.report.cost).abs() <= 1e-9 * plan.report.cost.abs()
+                (planner.cost_mut().evaluate(&belief, &z).unwrap() - plan.report.cost).abs()
+                    <= 1e-9 * plan.report.cost.abs()
             );
         }
     }
@@ -150,7 +154,7 @@ fn slope_continuation_keeps_the_guarantees() {
         let belief = random_belief(&mut rng, &scenario, 3);
         let mut planner = SqpPlanner::new(&scenario, 3, OcclusionMode::Occluding);
         let warm = planner.warm_start();
-        let warm_cost = planner.cost_mut().evaluate(&belief, &warm);
+        let warm_cost = planner.cost_mut().evaluate(&belief, &warm).unwrap();
         let plan = planner.plan(&PlanRequest { belief: &belief, step: 0 });
         assert!(plan.report.cost <= warm_cost);
         assert_eq!(planner.cost_mut().slope(), scenario.visibility.slope, "slope restored");
@@ -196,7 +200,7 @@ fn pruning_changes_the_cost_negligibly() {
         exact.set_prune_delta(0.0);
         let mut pruned = HorizonCost::new(&scenario, n, 2, OcclusionMode::Occluding);
         let z: Vec<f64> = (0..exact.dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let (a, b) = (exact.evaluate(&belief, &z), pruned.evaluate(&belief, &z));
+        let (a, b) = (exact.evaluate(&belief, &z).unwrap(), pruned.evaluate(&belief, &z).unwrap());
         pruned_any |= pruned.stats().updates < exact.stats().updates;
         worst = worst.max((a - b).abs() / a.abs());
     }

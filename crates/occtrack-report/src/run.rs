@@ -75,12 +75,18 @@ pub fn write_steps_csv(out: impl Write, episode: &Episode, timing: bool) -> Resu
         "target_trace",
         "target_nees",
         "measurements",
+        "target_measurements",
+        "target_lost",
         "plan_status",
         "plan_iterations",
         "plan_cost",
         "plan_time_ms",
         "min_separation_m",
+        "min_clearance_m",
         "collisions",
+        "outside_workspace",
+        "safety",
+        "safety_correction_mps",
     ]
     .iter()
     .map(|s| s.to_string())
@@ -99,7 +105,7 @@ pub fn write_steps_csv(out: impl Write, episode: &Episode, timing: bool) -> Resu
     for r in &episode.records {
         let mut row: Vec<String> = vec![
             r.step.to_string(),
-            format!("{:.1}", r.time),
+            r.time.to_string(),
             r.target.x.to_string(),
             r.target.y.to_string(),
             r.estimate.x.to_string(),
@@ -108,12 +114,18 @@ pub fn write_steps_csv(out: impl Write, episode: &Episode, timing: bool) -> Resu
             r.target_trace.to_string(),
             r.nees.to_string(),
             r.measurements.to_string(),
+            r.target_measurements.to_string(),
+            u8::from(r.lost).to_string(),
             r.plan_status.to_string(),
             r.plan_iterations.to_string(),
             if r.plan_cost.is_finite() { r.plan_cost.to_string() } else { String::new() },
             if timing { format!("{:.4}", r.plan_time.as_secs_f64() * 1e3) } else { String::new() },
             if r.min_separation.is_finite() { r.min_separation.to_string() } else { String::new() },
+            if r.min_clearance.is_finite() { r.min_clearance.to_string() } else { String::new() },
             r.collisions.to_string(),
+            r.outside_workspace.to_string(),
+            r.safety.to_string(),
+            r.safety_correction.to_string(),
         ];
         for i in 0..n {
             for p in [&r.quadrotors[i], &r.quadrotor_estimates[i], &r.controls[i]] {

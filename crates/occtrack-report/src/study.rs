@@ -165,8 +165,8 @@ fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -> Result<()
                 s.collisions.to_string(),
                 s.min_separation_m.map_or(String::new(), num),
                 num(s.mean_measurements),
-                if timing { num(s.plan_time_ms.mean) } else { String::new() },
-                if timing { num(s.plan_time_ms.p95) } else { String::new() },
+                s.plan_time_ms.filter(|_| timing).map_or(String::new(), |t| num(t.mean)),
+                s.plan_time_ms.filter(|_| timing).map_or(String::new(), |t| num(t.p95)),
                 samples,
             ])?;
         }

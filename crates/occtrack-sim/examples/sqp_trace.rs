@@ -1,6 +1,6 @@
 //! Prints the SQP iterations of the MPC steps `at`, `at + 1`, `at + 2` of a figure-eight
-//! episode with the paper's planner (diagnostics).
-//! `cargo run --release -p occtrack-sim --example sqp_trace -- [at]`.
+//! episode (diagnostics).
+//! `cargo run --release -p occtrack-sim --example sqp_trace -- [at] [ours|robust] [scenario.toml]`.
 
 use occtrack_core::Scenario;
 use occtrack_core::geometry::OcclusionMode;
@@ -46,12 +46,20 @@ impl Planner for Trace {
 }
 
 fn main() {
-    let at: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(100);
-    let mut scenario = Scenario::default();
+    let args: Vec<String> = std::env::args().collect();
+    let at: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(100);
+    let mut scenario = match args.get(3) {
+        Some(p) => Scenario::from_file(std::path::Path::new(p)).expect("scenario"),
+        None => Scenario::default(),
+    };
     scenario.simulation.steps = at + 3;
     let path = TargetPath::for_scenario(&scenario).expect("built-in trajectory");
     let spec = EpisodeSpec::from_scenario(&scenario, &path);
-    let mut inner = SqpPlanner::new(&scenario, scenario.team.count, OcclusionMode::Occluding);
+    let n = scenario.team.count;
+    let mut inner = match args.get(2).map(String::as_str) {
+        Some("robust") => SqpPlanner::robust(&scenario, n),
+        _ => SqpPlanner::new(&scenario, n, OcclusionMode::Occluding),
+    };
     inner.solver.record_iterations = true;
     run_episode(&spec, &mut Trace { inner, from: at }, |_| {}).expect("episode");
 }

@@ -1,13 +1,20 @@
 //! One closed-loop episode: truth, sensing, the joint EKF and one planner call per step.
 //!
 //! Step k (t_k → t_{k+1} = t_k + Δt):
-//! 1. the planner gets the filter's belief and returns controls (finite, in the box);
+//! 1. the planner gets the filter's belief and returns controls (finite, in the box); the
+//!    safety layer ([`SafetyFilter`], on unless `safety.enabled = false`) changes the first
+//!    control as little as possible so that the next step keeps the bodies apart and inside
+//!    the workspace on the estimate, with a margin for its uncertainty;
 //! 2. the true quadrotors move: p ← p + u Δt + q, q ~ N(0, (σ_v Δt)² I₃); the target moves to
 //!    its path's position at t_{k+1};
 //! 3. the filter predicts with the executed controls;
 //! 4. exact visibility on the **true** positions decides which pairs produce a measurement;
 //!    each is drawn as h(x) + r, r ~ N(0, R(d)) at the true distance; the filter fuses them;
-//! 5. the step's metrics are recorded.
+//! 5. the step's metrics are recorded: among them whether the target counts as lost (error
+//!    above `simulation.lost_error`, or no quadrotor has measured it for
+//!    `simulation.lost_unseen_s`), the true clearance between bodies (distance of the true
+//!    relative position to the overlap set, negative when overlapping) and the quadrotors
+//!    outside the workspace.
 //!
 //! Initial state (SPEC 8–9): the true team starts at the scenario's layout and the filter
 //! starts at the true positions with the configured standard deviations; the target's initial
@@ -19,14 +26,16 @@
 
 use std::time::Duration;
 
-use geo::{Intersects, LineString, Polygon};
+use std::collections::BTreeMap;
+
 use nalgebra::{Matrix2, Vector2, Vector3};
 use occtrack_core::Scenario;
 use occtrack_core::error::EstimationError;
 use occtrack_core::estimation::{Belief, JointEkf, Measurement};
-use occtrack_core::geometry::{NO_OCCLUDER, OcclusionMode, Query, Visibility};
-use occtrack_core::model::{JointModel, all_pairs};
-use occtrack_planning::{ExitStatus, PlanRequest, Planner};
+use occtrack_core::geometry::{NO_OCCLUDER, OcclusionMode, Query, SeparationShape, Visibility};
+use occtrack_core::model::{Entity, JointModel, all_pairs};
+use occtrack_planning::safety::SafetyStatus;
+use occtrack_planning::{ExitStatus, PlanRequest, Planner, SafetyFilter};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -98,12 +107,20 @@ pub struct StepRecord {
     pub nees: f64,
     /// Measurements received.
     pub measurements: usize,
+    /// Measurements of the target received.
+    pub target_measurements: usize,
+    /// Whether the target counts as lost at this step.
+    pub lost: bool,
     /// True quadrotor positions.
     pub quadrotors: Vec<Vector3<f64>>,
     /// Estimated quadrotor positions.
     pub quadrotor_estimates: Vec<Vector3<f64>>,
-    /// Executed controls.
+    /// Executed controls (after the safety layer).
     pub controls: Vec<Vector3<f64>>,
+    /// What the safety layer did.
+    pub safety: SafetyStatus,
+    /// Largest change the safety layer made to a control component, m/s.
+    pub safety_correction: f64,
     /// Planner exit status.
     pub plan_status: ExitStatus,
     /// Planner iterations.
@@ -114,8 +131,44 @@ pub struct StepRecord {
     pub plan_time: Duration,
     /// Smallest distance between two quadrotor centres, metres (∞ for one quadrotor).
     pub min_separation: f64,
+    /// Smallest true clearance between two bodies (distance of the relative position to the
+    /// overlap set; negative when they overlap), metres (∞ for one quadrotor).
+    pub min_clearance: f64,
     /// Pairs of bodies overlapping (polygons intersect, altitude difference < body height).
     pub collisions: usize,
+    /// Quadrotors whose true centre is outside the workspace.
+    pub outside_workspace: usize,
+}
+
+/// Decides, step by step, whether the target counts as lost (SPEC 11): its position error is
+/// above `lost_error`, or no quadrotor has measured it for `lost_unseen_s`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LostTarget {
+    lost_error: f64,
+    unseen_limit: usize,
+    unseen: usize,
+}
+
+impl LostTarget {
+    /// The rule for steps of `dt` seconds: lost above `lost_error` metres, or after `unseen_s`
+    /// seconds (rounded up to whole steps, at least one) without a target measurement.
+    pub fn new(lost_error: f64, unseen_s: f64, dt: f64) -> Self {
+        let unseen_limit = (unseen_s / dt - 1e-9).ceil().max(1.0) as usize;
+        Self { lost_error, unseen_limit, unseen: 0 }
+    }
+
+    /// The rule of a scenario's `[simulation]` section.
+    pub fn from_scenario(s: &Scenario) -> Self {
+        Self::new(s.simulation.lost_error, s.simulation.lost_unseen_s, s.world.dt)
+    }
+
+    /// Records one step with position error `error` and `target_measurements` measurements of
+    /// the target; returns whether the target counts as lost at this step.
+    pub fn step(&mut self, error: f64, target_measurements: usize) -> bool {
+        self.unseen = if target_measurements > 0 { 0 } else { self.unseen + 1 };
+        // A NaN error counts as lost.
+        error.is_nan() || error > self.lost_error || self.unseen >= self.unseen_limit
+    }
 }
 
 /// Percentiles of the planner's wall time, milliseconds.
@@ -157,42 +210,113 @@ pub struct EpisodeSummary {
     pub mean_target_trace: f64,
     /// Mean NEES of the target position.
     pub mean_target_nees: f64,
+    /// 99th percentile of the target position error, metres.
+    pub error_p99_m: f64,
+    /// Mean error over the last 10 s divided by the mean error over seconds 5–15 (above 1:
+    /// the error grows); absent for episodes shorter than 25 s.
+    pub drift_ratio: Option<f64>,
+    /// Whether the target was lost at any step.
+    pub lost_target: bool,
+    /// Steps at which the target counted as lost.
+    pub lost_steps: usize,
+    /// Time the target counted as lost, seconds.
+    pub lost_time_s: f64,
+    /// Longest stretch of consecutive lost steps, seconds.
+    pub longest_lost_s: f64,
     /// Body-overlap count summed over steps (pair-steps).
     pub collisions: usize,
-    /// Smallest quadrotor separation over the episode, metres (∞ → null for one quadrotor).
+    /// Smallest quadrotor centre distance over the episode, metres (null for one quadrotor).
     pub min_separation_m: Option<f64>,
+    /// Smallest true clearance between two bodies over the episode, metres (negative when
+    /// they overlapped; null for one quadrotor).
+    pub min_clearance_m: Option<f64>,
+    /// Quadrotor-steps with a true centre outside the workspace.
+    pub workspace_violations: usize,
+    /// Lowest and highest true altitude of any quadrotor, metres.
+    pub altitude_range_m: [f64; 2],
+    /// Steps at which the safety layer changed the planner's control.
+    pub safety_interventions: usize,
+    /// Largest change the safety layer made to a control component, m/s.
+    pub safety_max_correction_mps: f64,
+    /// Steps per safety-layer outcome.
+    pub safety_status_counts: BTreeMap<String, usize>,
     /// Mean number of measurements per step.
     pub mean_measurements: f64,
-    /// Planner wall time statistics, milliseconds.
-    pub plan_time_ms: TimeStats,
+    /// Planner wall time statistics, milliseconds (absent when timing is not recorded).
+    pub plan_time_ms: Option<TimeStats>,
     /// Steps per planner exit status.
-    pub plan_status_counts: std::collections::BTreeMap<String, usize>,
+    pub plan_status_counts: BTreeMap<String, usize>,
 }
 
 impl EpisodeSummary {
-    /// Summarises step records.
-    pub fn from_records(records: &[StepRecord]) -> Self {
+    /// Summarises step records of steps `dt` long. With `timing = false` the planner times are
+    /// left out (they are the only quantity that is not reproducible from the seed).
+    pub fn from_records(records: &[StepRecord], dt: f64, timing: bool) -> Self {
         let k = records.len().max(1) as f64;
         let errors: Vec<f64> = records.iter().map(|r| r.error).collect();
         let times: Vec<f64> = records.iter().map(|r| r.plan_time.as_secs_f64() * 1e3).collect();
         let min_sep = records.iter().map(|r| r.min_separation).fold(f64::INFINITY, f64::min);
-        let mut counts = std::collections::BTreeMap::new();
+        let min_clear = records.iter().map(|r| r.min_clearance).fold(f64::INFINITY, f64::min);
+        let mut plan_counts = BTreeMap::new();
+        let mut safety_counts = BTreeMap::new();
         for r in records {
-            *counts.entry(r.plan_status.to_string()).or_insert(0) += 1;
+            *plan_counts.entry(r.plan_status.to_string()).or_insert(0) += 1;
+            *safety_counts.entry(r.safety.to_string()).or_insert(0) += 1;
         }
+        let (mut longest, mut run) = (0usize, 0usize);
+        for r in records {
+            run = if r.lost { run + 1 } else { 0 };
+            longest = longest.max(run);
+        }
+        let lost_steps = records.iter().filter(|r| r.lost).count();
+        let mean_between = |from: f64, to: f64| {
+            let e: Vec<f64> = records.iter().filter(|r| r.time > from && r.time <= to).map(|r| r.error).collect();
+            e.iter().sum::<f64>() / e.len().max(1) as f64
+        };
+        let duration = records.last().map_or(0.0, |r| r.time);
+        let drift_ratio = (duration >= 25.0).then(|| mean_between(duration - 10.0, duration) / mean_between(5.0, 15.0));
+        let mut sorted = errors.clone();
+        sorted.sort_by(f64::total_cmp);
+        let altitudes = records.iter().flat_map(|r| r.quadrotors.iter().map(|q| q.z));
+        let (zmin, zmax) = altitudes.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), z| (a.min(z), b.max(z)));
         Self {
             mean_error_m: errors.iter().sum::<f64>() / k,
             max_error_m: errors.iter().cloned().fold(0.0, f64::max),
             rmse_m: (errors.iter().map(|e| e * e).sum::<f64>() / k).sqrt(),
             mean_target_trace: records.iter().map(|r| r.target_trace).sum::<f64>() / k,
             mean_target_nees: records.iter().map(|r| r.nees).sum::<f64>() / k,
+            error_p99_m: percentile(&sorted, 0.99),
+            drift_ratio: drift_ratio.filter(|d| d.is_finite()),
+            lost_target: lost_steps > 0,
+            lost_steps,
+            lost_time_s: lost_steps as f64 * dt,
+            longest_lost_s: longest as f64 * dt,
             collisions: records.iter().map(|r| r.collisions).sum(),
             min_separation_m: min_sep.is_finite().then_some(min_sep),
+            min_clearance_m: min_clear.is_finite().then_some(min_clear),
+            workspace_violations: records.iter().map(|r| r.outside_workspace).sum(),
+            altitude_range_m: if zmin.is_finite() { [zmin, zmax] } else { [f64::NAN; 2] },
+            safety_interventions: records
+                .iter()
+                .filter(|r| {
+                    matches!(r.safety, SafetyStatus::Filtered | SafetyStatus::Relaxed | SafetyStatus::SolverFailed)
+                })
+                .count(),
+            safety_max_correction_mps: records.iter().map(|r| r.safety_correction).fold(0.0, f64::max),
+            safety_status_counts: safety_counts,
             mean_measurements: records.iter().map(|r| r.measurements as f64).sum::<f64>() / k,
-            plan_time_ms: TimeStats::of(&times),
-            plan_status_counts: counts,
+            plan_time_ms: timing.then(|| TimeStats::of(&times)),
+            plan_status_counts: plan_counts,
         }
     }
+}
+
+/// Nearest-rank percentile of sorted values (0 for none).
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    sorted[((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1]
 }
 
 /// A finished episode.
@@ -219,6 +343,8 @@ pub struct EpisodeSpec<'a> {
     pub steps: usize,
     /// Seed of the motion and measurement noise.
     pub seed: u64,
+    /// Record planner wall times in the summary (off: the summary depends only on the seed).
+    pub timing: bool,
 }
 
 impl<'a> EpisodeSpec<'a> {
@@ -231,16 +357,13 @@ impl<'a> EpisodeSpec<'a> {
             path,
             steps: scenario.simulation.steps,
             seed: scenario.simulation.seed,
+            timing: true,
         }
     }
 }
 
 fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
     Vector3::new(StandardNormal.sample(rng), StandardNormal.sample(rng), StandardNormal.sample(rng))
-}
-
-fn body_polygon(body: &[[f64; 2]], c: &Vector3<f64>) -> Polygon<f64> {
-    Polygon::new(LineString::from(body.iter().map(|v| (v[0] + c.x, v[1] + c.y)).collect::<Vec<_>>()), vec![])
 }
 
 /// Runs one episode with `planner`, calling `on_step` after every step (for progress bars).
@@ -269,12 +392,18 @@ pub fn run_episode(
 
     let mut quads = spec.initial_quadrotors.clone();
     let mut belief = Belief::initial(sc, &quads, spec.path.positions[0], spec.path.initial_velocity());
+    let mut safety = SafetyFilter::new(sc, n);
+    let shape = SeparationShape::from_scenario(sc);
+    let ws = &sc.workspace;
+    let ceiling = sc.ceiling();
+    let mut lost = LostTarget::from_scenario(sc);
     planner.reset();
     let mut records = Vec::with_capacity(spec.steps);
     let mut ms = Vec::with_capacity(pairs.len());
     for step in 0..spec.steps {
         let plan = planner.plan(&PlanRequest { belief: &belief, step });
-        let u = plan.first().to_vec();
+        let mut u = plan.first().to_vec();
+        let guard = safety.filter(&belief, &mut u);
         for (p, ui) in quads.iter_mut().zip(&u) {
             *p += ui * dt + normal3(&mut motion_rng) * sigma_q;
         }
@@ -307,41 +436,88 @@ pub fn run_episode(
 
         let estimate = layout.target_position(&belief.mean);
         let mut min_sep = f64::INFINITY;
+        let mut min_clear = f64::INFINITY;
         let mut collisions = 0;
         for i in 0..n {
             for j in i + 1..n {
-                min_sep = min_sep.min((quads[j] - quads[i]).norm());
-                if (quads[j].z - quads[i].z).abs() < sc.quadrotor.body_height
-                    && body_polygon(&sc.quadrotor.body, &quads[i])
-                        .intersects(&body_polygon(&sc.quadrotor.body, &quads[j]))
-                {
+                let delta = quads[j] - quads[i];
+                min_sep = min_sep.min(delta.norm());
+                min_clear = min_clear.min(shape.query(&delta).distance);
+                if shape.overlaps(&delta) {
                     collisions += 1;
                 }
             }
         }
+        let outside = quads
+            .iter()
+            .filter(|q| {
+                !(q.z >= ws.floor
+                    && q.z <= ceiling
+                    && (ws.x[0]..=ws.x[1]).contains(&q.x)
+                    && (ws.y[0]..=ws.y[1]).contains(&q.y))
+            })
+            .count();
+        let target_ms = ms.iter().filter(|m| m.pair.observed == Entity::Target).count();
+        let error = (estimate - target).norm();
         let rec = StepRecord {
             step,
             time: (step + 1) as f64 * dt,
             target,
             estimate,
-            error: (estimate - target).norm(),
+            error,
             target_trace: belief.target_trace(layout, sc.planner.target_block),
             target_cov: belief.target_position_cov(layout),
             nees: belief.target_nees(layout, target),
             measurements: ms.len(),
+            target_measurements: target_ms,
+            lost: lost.step(error, target_ms),
             quadrotors: quads.clone(),
             quadrotor_estimates: (0..n).map(|i| layout.quad_position(&belief.mean, i)).collect(),
             controls: u,
+            safety: guard.status,
+            safety_correction: guard.correction,
             plan_status: plan.report.status,
             plan_iterations: plan.report.iterations,
             plan_cost: plan.report.cost,
             plan_time: plan.report.wall_time,
             min_separation: min_sep,
+            min_clearance: min_clear,
             collisions,
+            outside_workspace: outside,
         };
         on_step(&rec);
         records.push(rec);
     }
-    let summary = EpisodeSummary::from_records(&records);
+    let summary = EpisodeSummary::from_records(&records, dt, spec.timing);
     Ok(Episode { initial_quadrotors: spec.initial_quadrotors.clone(), records, summary })
+}
+
+#[cfg(test)]
+mod lost_tests {
+    use super::LostTarget;
+
+    #[test]
+    fn lost_by_error_or_by_a_second_without_a_target_measurement() {
+        // Δt = 0.1 s: ten steps without a target measurement make one second.
+        let mut rule = LostTarget::new(0.5, 1.0, 0.1);
+        // Seen, small error: not lost.
+        assert!(!rule.step(0.1, 1));
+        // A large error is lost at once, even when measured.
+        assert!(rule.step(0.6, 2));
+        assert!(!rule.step(0.5, 1), "exactly at the threshold is not lost");
+        // Nine unseen steps with a small error are not lost; the tenth is.
+        for k in 1..10 {
+            assert!(!rule.step(0.1, 0), "unseen step {k}");
+        }
+        assert!(rule.step(0.1, 0));
+        assert!(rule.step(0.1, 0));
+        // One measurement resets the count.
+        assert!(!rule.step(0.1, 1));
+        assert!(!rule.step(0.1, 0));
+        // A NaN error counts as lost.
+        assert!(rule.step(f64::NAN, 1));
+        // 0.25 s at Δt = 0.1 rounds up to 3 steps.
+        let mut short = LostTarget::new(0.5, 0.25, 0.1);
+        assert!(!short.step(0.0, 0) && !short.step(0.0, 0) && short.step(0.0, 0));
+    }
 }

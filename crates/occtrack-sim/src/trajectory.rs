@@ -126,6 +126,9 @@ impl TargetPath {
                 for _ in 0..steps {
                     let a: f64 = rng.random_range(0.0..2.0 * PI);
                     p += Vector2::new(a.cos(), a.sin()) * settings.random_walk_step;
+                    if let Some(b) = settings.random_walk_bound {
+                        p = p.map(|x| reflect_into(x, b));
+                    }
                     out.push(p);
                 }
                 ("random-walk".to_owned(), out)
@@ -154,6 +157,15 @@ impl TargetPath {
     pub fn initial_velocity(&self) -> Vector2<f64> {
         if self.positions.len() < 2 { Vector2::zeros() } else { (self.positions[1] - self.positions[0]) / self.dt }
     }
+}
+
+/// `x` folded into [−b, b] by reflection at ±b (as a walker bouncing off the arena's walls).
+pub fn reflect_into(x: f64, b: f64) -> f64 {
+    if x.abs() <= b {
+        return x;
+    }
+    let y = (x + b).rem_euclid(4.0 * b);
+    if y > 2.0 * b { 3.0 * b - y } else { y - b }
 }
 
 /// The figure eight at arc length `s` (looped): SPEC 8's five pieces — a straight of length r
@@ -346,6 +358,29 @@ mod tests {
         for w in a.positions.windows(2) {
             assert!(((w[1] - w[0]).norm() - 0.03).abs() < 1e-12);
         }
+    }
+
+    #[test]
+    fn bounded_random_walk_reflects_at_the_walls() {
+        // A 0.1 m arena and 0.03 m steps: the walk hits the walls constantly, stays inside,
+        // and a step is shorter than 0.03 m only when it was reflected.
+        let st =
+            TrajectorySettings { kind: TrajectoryKind::RandomWalk, random_walk_bound: Some(0.1), ..Default::default() };
+        let a = TargetPath::sample(&st, 2000, 0.1, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3)).unwrap();
+        let mut shortened = 0;
+        for w in a.positions.windows(2) {
+            assert!(w[1].x.abs() <= 0.1 && w[1].y.abs() <= 0.1, "{:?}", w[1]);
+            let d = (w[1] - w[0]).norm();
+            assert!(d <= 0.03 + 1e-12);
+            if d < 0.03 - 1e-12 {
+                shortened += 1;
+            }
+        }
+        assert!(shortened > 100, "the walls must have been hit ({shortened})");
+        // Reflection: 0.12 in a 0.1 arena is 0.08; −0.25 is 0.05; inside is unchanged.
+        assert!((reflect_into(0.12, 0.1) - 0.08).abs() < 1e-15);
+        assert!((reflect_into(-0.25, 0.1) - 0.05).abs() < 1e-15);
+        assert_eq!(reflect_into(0.05, 0.1), 0.05);
     }
 
     #[test]

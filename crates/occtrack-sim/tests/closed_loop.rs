@@ -61,7 +61,7 @@ fn summary_metrics_are_consistent_with_the_records() {
     assert!((e.summary.mean_error_m - mean).abs() < 1e-15);
     assert_eq!(e.summary.max_error_m, errors.iter().cloned().fold(0.0, f64::max));
     assert!(e.summary.rmse_m >= e.summary.mean_error_m);
-    let t = e.summary.plan_time_ms;
+    let t = e.summary.plan_time_ms.expect("timing is on by default");
     assert!(t.p50 <= t.p95 && t.p95 <= t.max && t.mean <= t.max);
 }
 
@@ -84,7 +84,8 @@ fn level_based_keeps_valid_topologies_and_switches_slowly() {
             p
         }
     }
-    let mut scenario = Scenario::default();
+    // The paper's setting (the raw trace makes switches pay within 300 steps).
+    let mut scenario = Scenario::paper();
     scenario.team.count = 4;
     scenario.simulation.steps = 300;
     scenario.simulation.seed = 2;
@@ -100,4 +101,73 @@ fn level_based_keeps_valid_topologies_and_switches_slowly() {
     let b = &scenario.baselines;
     let v_max = scenario.quadrotor.u_max.min(b.level_spacing / (b.level_switch_steps as f64 * scenario.world.dt));
     assert!(w.vz.iter().all(|v| v.abs() <= v_max + 1e-12));
+}
+
+/// Drives every quadrotor at full speed towards the estimated centre of the team (so they all
+/// meet), ignoring any cost.
+struct Converge {
+    n: usize,
+}
+
+impl occtrack_planning::Planner for Converge {
+    fn name(&self) -> &'static str {
+        "converge"
+    }
+    fn plan(&mut self, r: &occtrack_planning::PlanRequest<'_>) -> occtrack_planning::Plan {
+        use nalgebra::Vector3;
+        let p: Vec<Vector3<f64>> = (0..self.n).map(|i| r.belief.mean.fixed_rows::<3>(3 * i).into_owned()).collect();
+        let centre = p.iter().sum::<Vector3<f64>>() / self.n as f64;
+        let sequence = p
+            .iter()
+            .map(|q| {
+                let d = centre - q;
+                if d.norm() > 1e-9 { d / d.amax() } else { Vector3::zeros() }
+            })
+            .collect();
+        occtrack_planning::Plan {
+            sequence,
+            quadrotors: self.n,
+            report: occtrack_planning::PlanReport {
+                status: occtrack_planning::ExitStatus::Selected,
+                iterations: 0,
+                evaluations: 0,
+                cost: f64::NAN,
+                initial_cost: f64::NAN,
+                wall_time: std::time::Duration::ZERO,
+            },
+        }
+    }
+}
+
+#[test]
+fn quadrotors_driven_at_each_other_never_overlap_with_the_safety_layer() {
+    // Two and four quadrotors at one altitude, 1 m apart, all commanded at full speed to the
+    // same point for 150 steps, over several seeds. With the safety layer no two true bodies
+    // ever overlap; without it they do (so the test is not vacuous).
+    for (n, seeds) in [(2usize, 0..6u64), (4, 0..4)] {
+        let mut scenario = Scenario::default();
+        scenario.team.count = n;
+        scenario.team.positions = Some(
+            (0..n)
+                .map(|i| {
+                    let a = std::f64::consts::TAU * i as f64 / n as f64;
+                    [0.5 * a.cos(), 0.5 * a.sin(), 2.0]
+                })
+                .collect(),
+        );
+        scenario.simulation.steps = 150;
+        let path = TargetPath::for_scenario(&scenario).unwrap();
+        for seed in seeds {
+            let spec = EpisodeSpec { seed, ..EpisodeSpec::from_scenario(&scenario, &path) };
+            let safe = run_episode(&spec, &mut Converge { n }, |_| {}).unwrap();
+            assert_eq!(safe.summary.collisions, 0, "n {n} seed {seed}: {:?}", safe.summary.min_clearance_m);
+            assert!(safe.summary.min_clearance_m.unwrap() > 0.0);
+            assert!(safe.summary.safety_interventions > 50, "the filter must have acted");
+            let mut off = scenario.clone();
+            off.safety.enabled = false;
+            let spec = EpisodeSpec { seed, ..EpisodeSpec::from_scenario(&off, &path) };
+            let unsafe_run = run_episode(&spec, &mut Converge { n }, |_| {}).unwrap();
+            assert!(unsafe_run.summary.collisions > 0, "n {n} seed {seed}: without the layer they must collide");
+        }
+    }
 }

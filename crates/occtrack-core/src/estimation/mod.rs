@@ -3,6 +3,8 @@
 
 pub mod ekf;
 pub mod propagation;
+pub mod reference;
 
 pub use ekf::{Belief, JointEkf, Measurement, target_trace};
 pub use propagation::{BeliefPropagator, PropagationOptions, PropagationStats};
+pub use reference::reference_target_trace;

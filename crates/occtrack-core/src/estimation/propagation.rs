@@ -20,10 +20,29 @@
 //! Positions enter through d_m and sd_m (see [`crate::geometry::Feature`]). The cost of one
 //! forward + backward pass is O(h · pairs · dim²), with no heap allocation once the
 //! workspace has grown to the problem's size.
+//!
+//! **Team localization.** The pass also reports Σ_i tr(Σ_{p_i}) per step (the quadrotors' own
+//! position variances); [`BeliefPropagator::backward`] takes a weight per step for it too, which
+//! seeds Λ on those diagonal entries exactly as the target weights seed the target block.
+//!
+//! **Per-pair slopes.** [`BeliefPropagator::set_pair_slopes`] gives every pair (and, if asked,
+//! every pair at every step) its own sigmoid slope (the `robust` planner's uncertainty-aware
+//! availability); the slope is a constant of the pass, so the derivative of δ is the sigmoid's
+//! at that slope.
+//!
+//! **Target coverage.** The pass also reports, per step, the probability that no observer sees
+//! the target, P_miss(k) = Π_o (1 − δ_{o→target}(k)) over the target pairs not pruned (a pruned
+//! pair has 1 − δ > 1 − `prune_delta`). `backward` takes a weight per step for it: with
+//! J_miss = Σ_k c_k P_miss(k), ∂J/∂sd_o = −c_k Π_{o'≠o}(1 − δ_o') · dδ_o/dsd_o, carried to the
+//! positions through sd's gradient like the information terms.
+//!
+//! **Failures.** A non-finite start, or an innovation matrix I + wHG that cannot be inverted
+//! (only possible with non-finite values), is an [`EstimationError`], never a silent fallback.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
 use super::ekf::{symmetrize, target_trace};
+use crate::error::EstimationError;
 use crate::geometry::{
     NO_OCCLUDER, OcclusionMode, Query, SdGradient, SdPath, Visibility, signed_distance_for_availability,
     smooth_availability, smooth_availability_derivative,
@@ -79,6 +98,9 @@ struct Record {
     /// ∂d/∂(observed point); ∂d/∂(camera) is its negative.
     dd_dobs: Vector3<f64>,
     sd_grad: SdGradient,
+    /// δ and dδ/dsd (for the coverage term of target pairs).
+    delta: f64,
+    ddelta: f64,
 }
 
 /// Reusable workspace for propagating a belief over a horizon of controls.
@@ -102,6 +124,9 @@ pub struct BeliefPropagator {
     max_gap: f64,
     stats: PropagationStats,
     mask: Option<Vec<bool>>,
+    pair_slopes: Option<Vec<f64>>,
+    quad_traces: Vec<f64>,
+    miss: Vec<f64>,
 }
 
 impl BeliefPropagator {
@@ -127,7 +152,36 @@ impl BeliefPropagator {
             max_gap: 0.0,
             stats: PropagationStats::default(),
             mask: None,
+            pair_slopes: None,
+            quad_traces: Vec::new(),
+            miss: Vec::new(),
         }
+    }
+
+    /// Gives every pair its own sigmoid slope (each > 0): one entry per [`Self::pairs`] for all
+    /// steps, or `pairs × H` entries, entry `(k − 1)·pairs + p` for pair p at step k = 1…H of a
+    /// horizon of H steps; `None` uses `options.slope` for all.
+    pub fn set_pair_slopes(&mut self, slopes: Option<&[f64]>) {
+        assert!(
+            slopes.is_none_or(|m| !m.is_empty() && m.len() % self.pairs.len().max(1) == 0),
+            "slopes for every pair (at every step)"
+        );
+        match (slopes, &mut self.pair_slopes) {
+            (Some(m), Some(own)) => own.copy_from_slice(m),
+            (Some(m), own) => *own = Some(m.to_vec()),
+            (None, own) => *own = None,
+        }
+    }
+
+    /// Σ_i tr(Σ_{p_i}) (the quadrotors' position variances) of the last forward pass, k = 0…h.
+    pub fn quad_traces(&self) -> &[f64] {
+        &self.quad_traces
+    }
+
+    /// P_miss(k), the probability that no observer sees the target, of the last forward pass,
+    /// k = 0…h (1 at k = 0: the current step is not planned).
+    pub fn miss_probabilities(&self) -> &[f64] {
+        &self.miss
     }
 
     /// Every (observer, observed) pair considered, in the order of [`all_pairs`].
@@ -154,13 +208,23 @@ impl BeliefPropagator {
     /// Propagates (`mean0`, `cov0`) through `controls` (h·n vectors, step-major: control of
     /// quadrotor i at step k is `controls[k * n + i]`). Returns tr(C Σ_k) for k = 0…h. With
     /// `record`, keeps what [`Self::backward`] needs.
+    ///
+    /// # Errors
+    /// [`EstimationError::NotFinite`] if the start or the controls hold a non-finite value, or
+    /// an update cannot be computed.
     pub fn forward(
         &mut self,
         mean0: &DVector<f64>,
         cov0: &DMatrix<f64>,
         controls: &[Vector3<f64>],
         record: bool,
-    ) -> &[f64] {
+    ) -> Result<&[f64], EstimationError> {
+        if !mean0.iter().chain(cov0.iter()).all(|v| v.is_finite()) {
+            return Err(EstimationError::NotFinite { what: "the belief the planner propagates".into() });
+        }
+        if !controls.iter().all(|u| u.iter().all(|v| v.is_finite())) {
+            return Err(EstimationError::NotFinite { what: "the controls the planner propagates".into() });
+        }
         let layout = self.model.layout;
         let n = layout.quadrotors();
         let dim = layout.dim();
@@ -173,10 +237,15 @@ impl BeliefPropagator {
         self.cov.copy_from(cov0);
         self.traces.clear();
         self.traces.push(target_trace(&self.cov, layout, self.options.target_block));
+        self.quad_traces.clear();
+        self.quad_traces.push(quad_trace(&self.cov, n));
+        self.miss.clear();
+        self.miss.push(1.0);
         self.records.clear();
         self.stats = PropagationStats::default();
         self.max_gap = 0.0;
-        let prune_sd = signed_distance_for_availability(self.options.prune_delta, self.options.slope);
+        // sd at which δ = prune_delta is logit/slope.
+        let prune_logit = signed_distance_for_availability(self.options.prune_delta, 1.0);
         let noise = self.model.measurement.noise;
         for k in 0..h {
             let (before, after) = self.means.split_at_mut(k + 1);
@@ -186,7 +255,9 @@ impl BeliefPropagator {
             let mean = &self.means[k + 1];
             self.bodies.clear();
             self.bodies.extend((0..n).map(|i| layout.quad_position(mean, i)));
-            for pi in 0..self.pairs.len() {
+            let mut miss = 1.0;
+            let npairs = self.pairs.len();
+            for pi in 0..npairs {
                 if self.mask.as_ref().is_some_and(|m| !m[pi]) {
                     continue;
                 }
@@ -206,6 +277,12 @@ impl BeliefPropagator {
                     ],
                 };
                 self.stats.pairs += 1;
+                let slope = match &self.pair_slopes {
+                    None => self.options.slope,
+                    Some(s) if s.len() == npairs => s[pi],
+                    Some(s) => s[(k % (s.len() / npairs)) * npairs + pi],
+                };
+                let prune_sd = prune_logit / slope;
                 let sd = self.visibility.signed_distance(&q, self.options.occlusion, prune_sd);
                 if sd.path == SdPath::Polygon || sd.path == SdPath::FullyShadowed {
                     self.stats.polygon_ops += 1;
@@ -213,7 +290,10 @@ impl BeliefPropagator {
                 if sd.path == SdPath::Pruned || sd.value > prune_sd {
                     continue;
                 }
-                let delta = smooth_availability(sd.value, self.options.slope);
+                let delta = smooth_availability(sd.value, slope);
+                if pair.observed == Entity::Target {
+                    miss *= 1.0 - delta;
+                }
                 let exact = if sd.visible() { 1.0 } else { 0.0 };
                 self.max_gap = self.max_gap.max((delta - exact).abs());
                 let rel = obs - cam;
@@ -239,7 +319,11 @@ impl BeliefPropagator {
                         }
                     }
                 }
-                let s_inv = s.try_inverse().unwrap_or_else(Matrix3::identity);
+                let Some(s_inv) = s.try_inverse() else {
+                    return Err(EstimationError::NotFinite {
+                        what: format!("the planner's update {} at horizon step {}", pair, k + 1),
+                    });
+                };
                 // p ← K = w G S⁻¹; Σ ← Σ − K Gᵀ.
                 self.p.gemm(w, &self.g, &s_inv, 0.0);
                 // Three rank-1 updates (measured as fast as one matrixmultiply rank-3 product).
@@ -256,7 +340,7 @@ impl BeliefPropagator {
                     // M = Σ' Hᵀ = K / w.
                     self.tape.view_mut((0, col), (dim, 3)).copy_from(&self.p);
                     self.tape.view_mut((0, col), (dim, 3)).scale_mut(1.0 / w);
-                    let ddelta = smooth_availability_derivative(sd.value, self.options.slope);
+                    let ddelta = smooth_availability_derivative(sd.value, slope);
                     let sd_grad = self.visibility.gradient(&sd, &q);
                     self.records.push(Record {
                         step: k + 1,
@@ -266,6 +350,8 @@ impl BeliefPropagator {
                         dw_dsd: 2.0 * delta * ddelta / r,
                         dd_dobs: if d > 0.0 { rel / d } else { Vector3::zeros() },
                         sd_grad,
+                        delta,
+                        ddelta,
                     });
                 }
             }
@@ -273,8 +359,13 @@ impl BeliefPropagator {
             // step.
             symmetrize(&mut self.cov);
             self.traces.push(target_trace(&self.cov, layout, self.options.target_block));
+            self.quad_traces.push(quad_trace(&self.cov, n));
+            self.miss.push(miss);
         }
-        &self.traces
+        if !self.cov.iter().all(|v| v.is_finite()) {
+            return Err(EstimationError::NotFinite { what: "the planner's predicted covariance".into() });
+        }
+        Ok(&self.traces)
     }
 
     /// Means of the last forward pass, k = 0…h.
@@ -293,13 +384,17 @@ impl BeliefPropagator {
         self.max_gap
     }
 
-    /// Gradient of J = Σ_k `weights[k]` · tr(C Σ_k) with respect to every quadrotor position
-    /// of the last recorded forward pass: entry `k * n + i` is ∂J/∂p_i(k), k = 0…h.
-    pub fn backward(&mut self, weights: &[f64]) -> &[Vector3<f64>] {
+    /// Gradient of J = Σ_k `weights[k]` · tr(C Σ_k) + `quad_weights[k]` · Σ_i tr(Σ_{p_i}(k)) +
+    /// `miss_weights[k]` · P_miss(k) with respect to every quadrotor position of the last
+    /// recorded forward pass: entry `k * n + i` is ∂J/∂p_i(k), k = 0…h. `quad_weights` and
+    /// `miss_weights` may be empty (no such term).
+    pub fn backward(&mut self, weights: &[f64], quad_weights: &[f64], miss_weights: &[f64]) -> &[Vector3<f64>] {
         let layout = self.model.layout;
         let n = layout.quadrotors();
         let h = self.means.len() - 1;
         assert_eq!(weights.len(), h + 1, "one weight per step 0…h");
+        assert!(quad_weights.is_empty() || quad_weights.len() == h + 1, "one quadrotor weight per step 0…h");
+        assert!(miss_weights.is_empty() || miss_weights.len() == h + 1, "one coverage weight per step 0…h");
         let t = layout.target();
         let block = match self.options.target_block {
             TargetBlock::Full => 4,
@@ -313,6 +408,11 @@ impl BeliefPropagator {
         for k in (1..=h).rev() {
             for a in 0..block {
                 self.lambda[(t + a, t + a)] += weights[k];
+            }
+            if let Some(&wq) = quad_weights.get(k) {
+                for a in 0..3 * n {
+                    self.lambda[(a, a)] += wq;
+                }
             }
             while r > 0 && self.records[r - 1].step == k {
                 r -= 1;
@@ -348,7 +448,51 @@ impl BeliefPropagator {
             }
             self.model.dynamics.adjoint_covariance_in_place(&mut self.lambda);
         }
+        if !miss_weights.is_empty() {
+            self.coverage_gradient(miss_weights);
+        }
         &self.position_grad
+    }
+
+    /// Adds ∂(Σ_k c_k P_miss(k))/∂positions into the position gradient.
+    fn coverage_gradient(&mut self, miss_weights: &[f64]) {
+        let mut start = 0;
+        while start < self.records.len() {
+            let k = self.records[start].step;
+            let end = start + self.records[start..].iter().take_while(|r| r.step == k).count();
+            let c = miss_weights[k];
+            for r in start..end {
+                let rec = self.records[r];
+                if rec.pair.observed != Entity::Target || c == 0.0 {
+                    continue;
+                }
+                let others: f64 = self.records[start..end]
+                    .iter()
+                    .enumerate()
+                    .filter(|(o, x)| start + o != r && x.pair.observed == Entity::Target)
+                    .map(|(_, x)| 1.0 - x.delta)
+                    .product();
+                self.accumulate_sd(k, &rec, -c * others * rec.ddelta);
+            }
+            start = end;
+        }
+    }
+
+    /// Adds `dj_dsd` · ∂sd/∂positions of record `rec` at step `k`.
+    fn accumulate_sd(&mut self, k: usize, rec: &Record, dj_dsd: f64) {
+        let n = self.model.layout.quadrotors();
+        let g = &mut self.position_grad[k * n..(k + 1) * n];
+        if let Observer::Quadrotor(i) = rec.pair.observer {
+            g[i] += rec.sd_grad.camera * dj_dsd;
+        }
+        if let Entity::Quadrotor(j) = rec.pair.observed {
+            g[j] += rec.sd_grad.observed * dj_dsd;
+        }
+        for (o, grad) in rec.sd_grad.occluders {
+            if o != NO_OCCLUDER {
+                g[o] += grad * dj_dsd;
+            }
+        }
     }
 
     fn accumulate(&mut self, k: usize, rec: &Record, dj_dw: f64) {
@@ -368,4 +512,9 @@ impl BeliefPropagator {
             }
         }
     }
+}
+
+/// Σ_i tr(Σ_{p_i}): the sum of the first 3n diagonal entries.
+fn quad_trace(cov: &DMatrix<f64>, n: usize) -> f64 {
+    (0..3 * n).map(|a| cov[(a, a)]).sum()
 }

@@ -4,11 +4,13 @@
 pub mod camera;
 pub mod feature;
 pub mod polygon;
+pub mod separation;
 pub mod visibility;
 
 pub use camera::Frustum;
 pub use feature::{Feature, FeatureKind, NO_OCCLUDER, SdGradient};
 pub use polygon::ConvexPolygon;
+pub use separation::{SeparationQuery, SeparationShape};
 pub use visibility::{
     MAX_COORDINATE, OcclusionMode, Query, SdPath, SignedDistance, Visibility, signed_distance_for_availability,
     smooth_availability, smooth_availability_derivative,

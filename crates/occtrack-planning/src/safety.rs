@@ -1,0 +1,307 @@
+//! The safety layer: a minimal-change filter between every planner and the quadrotors
+//! (docs/MODEL.md, "Safety layer").
+//!
+//! Each step the executed controls u (all quadrotors, 3n values) solve
+//!
+//! ```text
+//! minimise  ‖u − u_nom‖²  over  −u_max ≤ u ≤ u_max
+//! subject to, for every constraint c with slack h_c(x̂) on the estimate,
+//!           h_c(x̂ + Δt·u) ≥ (1 − λ) h_c(x̂)         (a discrete control-barrier condition)
+//! ```
+//!
+//! with u_nom the planner's first control and x̂ the filter's estimate. Every h_c is affine in
+//! the next positions, so the problem is a small QP, solved with clarabel (an interior-point
+//! solver for general linear constraints). When u_nom already satisfies every constraint it is
+//! returned unchanged, bit for bit, and no QP is solved.
+//!
+//! **Separation.** For a pair (i, j) with estimated relative position Δ̂ = p̂_j − p̂_i, let c
+//! and n be the nearest point of the overlap set O and its outward normal (see
+//! [`SeparationShape`]; O is convex, so the half-space {Δ : nᵀ(Δ − c) ≥ 0} contains no
+//! overlapping configuration). Then
+//!
+//! ```text
+//! h = nᵀ(Δ − c) − m,   m = clearance + κ √(nᵀ(Σ_rel + 2σ_q² I)n),
+//! Σ_rel = Σ_ii + Σ_jj − Σ_ij − Σ_ji,   σ_q = σ_v Δt.
+//! ```
+//!
+//! h ≥ 0 on the estimate means the true bodies are at least `clearance` apart along n unless
+//! the estimate's error plus one step of motion noise exceeds κ standard deviations (for
+//! κ = 3, probability ≤ 0.13% per active constraint and step under the filter's model). A
+//! quadrotor may pass above another: O is only 2h thick.
+//!
+//! **Workspace.** For each quadrotor and each bound of `[workspace]` (floor, ceiling, x and y
+//! ranges), h = distance of the estimated centre to the bound − clearance − κ σ_axis, with
+//! σ_axis² the estimate's variance on that axis plus σ_q².
+//!
+//! **Feasibility.** Every constraint has a slack variable with a large penalty, so the QP is
+//! always feasible; if a slack is needed (the constraints cannot all hold within the control
+//! box, e.g. a workspace smaller than the margins), the step is reported as relaxed, never a
+//! panic. If the solver fails, the quadrotors hover (u = 0) and the step is reported.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
+use nalgebra::{Matrix3, Vector3};
+use occtrack_core::Scenario;
+use occtrack_core::estimation::Belief;
+use occtrack_core::geometry::SeparationShape;
+use occtrack_core::model::StateLayout;
+use serde::{Deserialize, Serialize};
+
+/// What the filter did at one step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SafetyStatus {
+    /// The layer is switched off (`safety.enabled = false`).
+    Off,
+    /// The planner's control already satisfied every constraint.
+    Unchanged,
+    /// The control was changed minimally to satisfy every constraint.
+    Filtered,
+    /// Not every constraint could hold within the control box: the closest control was taken.
+    Relaxed,
+    /// The QP solver failed; the quadrotors hover (u = 0).
+    SolverFailed,
+}
+
+impl std::fmt::Display for SafetyStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            SafetyStatus::Off => "off",
+            SafetyStatus::Unchanged => "unchanged",
+            SafetyStatus::Filtered => "filtered",
+            SafetyStatus::Relaxed => "relaxed",
+            SafetyStatus::SolverFailed => "solver-failed",
+        })
+    }
+}
+
+/// The outcome of one filter call.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafetyReport {
+    /// What happened.
+    pub status: SafetyStatus,
+    /// Largest change of a control component, m/s (0 when unchanged).
+    pub correction: f64,
+    /// Constraints considered (those the next step could violate).
+    pub constraints: usize,
+    /// Largest constraint violation left after filtering (slack), metres (≈ 0 unless relaxed).
+    pub violation: f64,
+}
+
+impl SafetyReport {
+    /// Whether the executed control differs from the planner's.
+    pub fn changed(&self) -> bool {
+        matches!(self.status, SafetyStatus::Filtered | SafetyStatus::Relaxed | SafetyStatus::SolverFailed)
+    }
+}
+
+/// One affine constraint a·u ≥ rhs on at most two quadrotors' controls.
+#[derive(Debug, Clone, Copy)]
+struct Constraint {
+    terms: [(usize, Vector3<f64>); 2],
+    count: usize,
+    rhs: f64,
+}
+
+impl Constraint {
+    fn value(&self, u: &[Vector3<f64>]) -> f64 {
+        self.terms[..self.count].iter().map(|(i, a)| a.dot(&u[*i])).sum()
+    }
+}
+
+/// Penalty on a constraint's slack (per metre-equivalent), large against ‖u − u_nom‖² ≤ 12n.
+const SLACK_PENALTY: f64 = 1e6;
+/// The QP asks for this much more than each constraint (metres), so that the interior-point
+/// solution, accurate to ~10⁻⁸, satisfies the constraint itself.
+const TIGHTENING: f64 = 1e-7;
+/// A step counts as relaxed when a constraint is left violated by more than this, metres.
+const RELAXED_ABOVE: f64 = 1e-6;
+
+/// The safety filter for one team size; holds its constraint scratch space.
+#[derive(Debug, Clone)]
+pub struct SafetyFilter {
+    enabled: bool,
+    shape: SeparationShape,
+    layout: StateLayout,
+    kappa: f64,
+    clearance: f64,
+    rate: f64,
+    u_max: f64,
+    dt: f64,
+    sigma_q2: f64,
+    bounds: [(usize, f64, f64); 6],
+    constraints: Vec<Constraint>,
+}
+
+impl SafetyFilter {
+    /// The filter of `scenario`'s `[safety]` and `[workspace]` for `n` quadrotors.
+    pub fn new(scenario: &Scenario, n: usize) -> Self {
+        let s = &scenario.safety;
+        let w = &scenario.workspace;
+        let sq = scenario.quadrotor.sigma_v * scenario.world.dt;
+        Self {
+            enabled: s.enabled,
+            shape: SeparationShape::from_scenario(scenario),
+            layout: StateLayout::new(n),
+            kappa: s.confidence,
+            clearance: s.clearance,
+            rate: s.rate,
+            u_max: scenario.quadrotor.u_max,
+            dt: scenario.world.dt,
+            sigma_q2: sq * sq,
+            // (axis, sign, bound): sign·(x_axis − bound) ≥ 0 inside.
+            bounds: [
+                (2, 1.0, w.floor),
+                (2, -1.0, scenario.ceiling()),
+                (0, 1.0, w.x[0]),
+                (0, -1.0, w.x[1]),
+                (1, 1.0, w.y[0]),
+                (1, -1.0, w.y[1]),
+            ],
+            constraints: Vec::new(),
+        }
+    }
+
+    /// Whether the layer is on.
+    pub fn enabled(&self) -> bool {
+        self.enabled
+    }
+
+    /// Builds the constraints the next step could violate, for the estimate of `belief`.
+    fn build(&mut self, belief: &Belief) {
+        self.constraints.clear();
+        let n = self.layout.quadrotors();
+        let reach = 2.0 * 3f64.sqrt() * self.u_max * self.dt;
+        let p: Vec<Vector3<f64>> = (0..n).map(|i| self.layout.quad_position(&belief.mean, i)).collect();
+        let block = |a: usize, b: usize| -> Matrix3<f64> {
+            belief.cov.fixed_view::<3, 3>(self.layout.quadrotor(a), self.layout.quadrotor(b)).into_owned()
+        };
+        for i in 0..n {
+            let cov = block(i, i);
+            for &(axis, sign, bound) in &self.bounds {
+                let margin = self.clearance + self.kappa * (cov[(axis, axis)] + self.sigma_q2).sqrt();
+                let h = sign * (p[i][axis] - bound) - margin;
+                if self.rate * h >= reach {
+                    continue;
+                }
+                let mut a = Vector3::zeros();
+                a[axis] = sign * self.dt;
+                self.constraints.push(Constraint {
+                    terms: [(i, a), (i, Vector3::zeros())],
+                    count: 1,
+                    rhs: -self.rate * h,
+                });
+            }
+        }
+        for i in 0..n {
+            for j in i + 1..n {
+                let q = self.shape.query(&(p[j] - p[i]));
+                let rel = block(i, i) + block(j, j) - block(i, j) - block(j, i);
+                let var = q.normal.dot(&(rel * q.normal)) + 2.0 * self.sigma_q2;
+                let margin = self.clearance + self.kappa * var.max(0.0).sqrt();
+                let h = q.distance - margin;
+                if self.rate * h >= reach {
+                    continue;
+                }
+                let a = q.normal * self.dt;
+                self.constraints.push(Constraint { terms: [(j, a), (i, -a)], count: 2, rhs: -self.rate * h });
+            }
+        }
+    }
+
+    /// Filters `controls` (one per quadrotor, already finite and in the box) for the estimate
+    /// of `belief`, in place.
+    pub fn filter(&mut self, belief: &Belief, controls: &mut [Vector3<f64>]) -> SafetyReport {
+        let none = |status| SafetyReport { status, correction: 0.0, constraints: 0, violation: 0.0 };
+        if !self.enabled {
+            return none(SafetyStatus::Off);
+        }
+        let n = self.layout.quadrotors();
+        assert_eq!(controls.len(), n, "one control per quadrotor");
+        if !belief.mean.iter().chain(belief.cov.iter()).all(|v| v.is_finite()) {
+            controls.iter_mut().for_each(|u| *u = Vector3::zeros());
+            return none(SafetyStatus::SolverFailed);
+        }
+        self.build(belief);
+        let m = self.constraints.len();
+        if self.constraints.iter().all(|c| c.value(controls) >= c.rhs) {
+            return SafetyReport { constraints: m, ..none(SafetyStatus::Unchanged) };
+        }
+        let nominal = controls.to_vec();
+        match self.solve(&nominal) {
+            Some((u, violation)) => {
+                controls.copy_from_slice(&u);
+                let correction = u.iter().zip(&nominal).map(|(a, b)| (a - b).amax()).fold(0.0, f64::max);
+                let status = if violation > RELAXED_ABOVE { SafetyStatus::Relaxed } else { SafetyStatus::Filtered };
+                SafetyReport { status, correction, constraints: m, violation: violation.max(0.0) }
+            }
+            None => {
+                controls.iter_mut().for_each(|u| *u = Vector3::zeros());
+                let correction = nominal.iter().map(|u| u.amax()).fold(0.0, f64::max);
+                SafetyReport { status: SafetyStatus::SolverFailed, correction, constraints: m, violation: f64::NAN }
+            }
+        }
+    }
+
+    /// Solves the QP; returns the controls (clamped into the box) and the largest violation of
+    /// a constraint a·u ≥ rhs (in the units of a·u, m).
+    #[allow(non_snake_case)]
+    fn solve(&self, nominal: &[Vector3<f64>]) -> Option<(Vec<Vector3<f64>>, f64)> {
+        let n = nominal.len();
+        let nu = 3 * n;
+        let m = self.constraints.len();
+        let nx = nu + m;
+        // Objective ½xᵀPx + qᵀx: ‖u − u_nom‖² + Σ (ρ s + ρ s²).
+        let p_diag: Vec<f64> = (0..nx).map(|k| if k < nu { 2.0 } else { 2.0 * SLACK_PENALTY }).collect();
+        let P = CscMatrix::new(nx, nx, (0..=nx).collect(), (0..nx).collect(), p_diag);
+        let mut q: Vec<f64> = nominal.iter().flat_map(|u| u.iter().map(|v| -2.0 * v)).collect();
+        q.extend(std::iter::repeat_n(SLACK_PENALTY, m));
+        // Rows (all "≤ b" in the nonnegative cone): −a·u − s_c ≤ −rhs; −s_c ≤ 0; u ≤ u_max;
+        // −u ≤ u_max. Built column by column.
+        let rows = 2 * m + 2 * nu;
+        let mut cols: Vec<Vec<(usize, f64)>> = vec![Vec::new(); nx];
+        for (c, con) in self.constraints.iter().enumerate() {
+            for (i, a) in &con.terms[..con.count] {
+                for axis in 0..3 {
+                    if a[axis] != 0.0 {
+                        cols[3 * i + axis].push((c, -a[axis]));
+                    }
+                }
+            }
+            cols[nu + c].push((c, -1.0));
+            cols[nu + c].push((m + c, -1.0));
+        }
+        for k in 0..nu {
+            cols[k].push((2 * m + k, 1.0));
+            cols[k].push((2 * m + nu + k, -1.0));
+        }
+        let (mut colptr, mut rowval, mut nzval) = (vec![0], Vec::new(), Vec::new());
+        for col in &mut cols {
+            // Several entries of one constraint on one column (a pair with i = j cannot occur).
+            col.sort_by_key(|e| e.0);
+            for &(r, v) in col.iter() {
+                rowval.push(r);
+                nzval.push(v);
+            }
+            colptr.push(rowval.len());
+        }
+        let A = CscMatrix::new(rows, nx, colptr, rowval, nzval);
+        let mut b: Vec<f64> = self.constraints.iter().map(|c| -c.rhs - TIGHTENING).collect();
+        b.extend(std::iter::repeat_n(0.0, m));
+        b.extend(std::iter::repeat_n(self.u_max, 2 * nu));
+        let settings = DefaultSettings { verbose: false, ..DefaultSettings::default() };
+        let mut solver = DefaultSolver::new(&P, &q, &A, &b, &[NonnegativeConeT(rows)], settings).ok()?;
+        solver.solve();
+        if !matches!(solver.solution.status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
+            return None;
+        }
+        let x = &solver.solution.x;
+        if !x.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let u: Vec<Vector3<f64>> =
+            (0..n).map(|i| Vector3::from_fn(|a, _| x[3 * i + a].clamp(-self.u_max, self.u_max))).collect();
+        let violation = self.constraints.iter().map(|c| c.rhs - c.value(&u)).fold(0.0, f64::max);
+        Some((u, violation))
+    }
+}

@@ -1,0 +1,205 @@
+//! The safety layer's guarantees on random configurations: filtered controls are finite and in
+//! the box, keep the estimated bodies apart and inside the workspace by the margin, and equal the
+//! input when it was already safe.
+
+use nalgebra::{DMatrix, Vector2, Vector3};
+use occtrack_core::Scenario;
+use occtrack_core::estimation::Belief;
+use occtrack_core::geometry::SeparationShape;
+use occtrack_planning::SafetyFilter;
+use occtrack_planning::safety::SafetyStatus;
+use proptest::prelude::*;
+
+/// A belief with quadrotors at `quads` (each with position std `std`, plus random
+/// correlations scaled by `corr`).
+fn belief(s: &Scenario, quads: &[Vector3<f64>], std: f64, corr: &[f64]) -> Belief {
+    let mut b = Belief::initial(s, quads, Vector2::zeros(), Vector2::zeros());
+    let dim = b.cov.nrows();
+    for i in 0..3 * quads.len() {
+        b.cov[(i, i)] = std * std;
+    }
+    let l = DMatrix::from_fn(dim, dim, |r, c| corr[(r * dim + c) % corr.len()] * std);
+    b.cov += &l * l.transpose();
+    b
+}
+
+/// The next estimated positions under `u`.
+fn next(quads: &[Vector3<f64>], u: &[Vector3<f64>], dt: f64) -> Vec<Vector3<f64>> {
+    quads.iter().zip(u).map(|(p, u)| p + u * dt).collect()
+}
+
+/// Smallest distance between two bodies' overlap set over all pairs (∞ for one quadrotor).
+fn min_distance(shape: &SeparationShape, p: &[Vector3<f64>]) -> f64 {
+    let mut d = f64::INFINITY;
+    for i in 0..p.len() {
+        for j in i + 1..p.len() {
+            d = d.min(shape.query(&(p[j] - p[i])).distance);
+        }
+    }
+    d
+}
+
+fn quads_strategy() -> impl Strategy<Value = Vec<Vector3<f64>>> {
+    prop::collection::vec((-1.0f64..1.0, -1.0f64..1.0, 0.5f64..3.5), 2..6)
+        .prop_map(|v| v.into_iter().map(|(x, y, z)| Vector3::new(x, y, z)).collect())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
+
+    #[test]
+    fn filtered_controls_are_bounded_and_keep_the_separation(
+        quads in quads_strategy(),
+        controls in prop::collection::vec((-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0), 5),
+        std in 0.001f64..0.05,
+        corr in prop::collection::vec(-0.3f64..0.3, 7),
+    ) {
+        let s = Scenario::default();
+        let n = quads.len();
+        let b = belief(&s, &quads, std, &corr);
+        let mut u: Vec<Vector3<f64>> = controls.iter().take(n).map(|&(x, y, z)| Vector3::new(x, y, z)).collect();
+        let nominal = u.clone();
+        let mut filter = SafetyFilter::new(&s, n);
+        let report = filter.filter(&b, &mut u);
+        prop_assert!(u.iter().all(|v| v.iter().all(|c| c.is_finite() && c.abs() <= s.quadrotor.u_max)));
+        prop_assert!(report.status != SafetyStatus::SolverFailed);
+        if report.status == SafetyStatus::Unchanged {
+            prop_assert_eq!(&u, &nominal);
+        }
+        // Where every constraint can hold (not relaxed), the next estimated configuration is at
+        // least as separated as the constraint demands: the clearance to the overlap set never
+        // falls below (1 − λ) of its margin-reduced value, so a configuration that starts
+        // outside the margin stays outside the clearance.
+        // The margin is at most clearance + κ √(2 λ_max(Σ) + 2 σ_q²): the variance of a
+        // relative position along a unit direction is at most 2 λ_max(Σ).
+        let shape = SeparationShape::from_scenario(&s);
+        let before = min_distance(&shape, &quads);
+        let lambda_max = b.cov.clone().symmetric_eigen().eigenvalues.max();
+        let sq = s.quadrotor.sigma_v * s.world.dt;
+        let margin = s.safety.clearance + s.safety.confidence * (2.0 * lambda_max + 2.0 * sq * sq).sqrt();
+        if report.status != SafetyStatus::Relaxed && before >= margin {
+            let after = min_distance(&shape, &next(&quads, &u, s.world.dt));
+            prop_assert!(after >= s.safety.clearance - 1e-9, "clearance {after} after filtering (before {before})");
+        }
+    }
+
+    #[test]
+    fn a_control_that_is_already_safe_is_returned_unchanged(
+        quads in quads_strategy(),
+        controls in prop::collection::vec((-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0), 5),
+        spread in 3.0f64..6.0,
+    ) {
+        // Spread the team so far apart horizontally that no pair can meet within a step, inside
+        // a large workspace: every control in the box is safe.
+        let mut s = Scenario::default();
+        s.workspace.x = [-100.0, 100.0];
+        s.workspace.y = [-100.0, 100.0];
+        let quads: Vec<Vector3<f64>> =
+            quads.iter().enumerate().map(|(i, q)| Vector3::new(q.x + spread * i as f64, q.y, q.z.clamp(1.0, 3.0))).collect();
+        let n = quads.len();
+        let b = belief(&s, &quads, 0.01, &[0.0]);
+        let mut u: Vec<Vector3<f64>> = controls.iter().take(n).map(|&(x, y, z)| Vector3::new(x, y, z)).collect();
+        let nominal = u.clone();
+        let report = SafetyFilter::new(&s, n).filter(&b, &mut u);
+        prop_assert_eq!(report.status, SafetyStatus::Unchanged);
+        prop_assert_eq!(u, nominal);
+    }
+}
+
+#[test]
+fn head_on_controls_are_changed_minimally() {
+    // Two quadrotors 0.7 m apart at the same altitude, commanded straight at each other at full
+    // speed: the filter slows the approach (it must change the control), keeps the orthogonal
+    // components, and the next estimated positions keep the clearance.
+    let s = Scenario::default();
+    let quads = [Vector3::new(-0.35, 0.0, 2.0), Vector3::new(0.35, 0.0, 2.0)];
+    let b = belief(&s, &quads, 0.01, &[0.0]);
+    let mut u = vec![Vector3::new(1.0, 0.3, 0.0), Vector3::new(-1.0, 0.3, 0.0)];
+    let report = SafetyFilter::new(&s, 2).filter(&b, &mut u);
+    assert_eq!(report.status, SafetyStatus::Filtered);
+    assert!(report.correction > 0.1, "{report:?}");
+    assert!(u[0].x < 1.0 && u[1].x > -1.0, "{u:?}");
+    // The y components do not change the separation along x, so least squares keeps them.
+    assert!((u[0].y - 0.3).abs() < 1e-6 && (u[1].y - 0.3).abs() < 1e-6, "{u:?}");
+    let shape = SeparationShape::from_scenario(&s);
+    let after = shape.query(&((quads[1] + u[1] * 0.1) - (quads[0] + u[0] * 0.1))).distance;
+    assert!(after >= s.safety.clearance, "{after}");
+}
+
+#[test]
+fn the_floor_and_ceiling_hold_on_the_estimate() {
+    let s = Scenario::default();
+    let quads = [Vector3::new(0.0, 0.0, s.workspace.floor + 0.12), Vector3::new(1.0, 0.0, s.ceiling() - 0.12)];
+    let b = belief(&s, &quads, 0.01, &[0.0]);
+    let mut u = vec![Vector3::new(0.0, 0.0, -1.0), Vector3::new(0.0, 0.0, 1.0)];
+    let report = SafetyFilter::new(&s, 2).filter(&b, &mut u);
+    assert_eq!(report.status, SafetyStatus::Filtered);
+    let z0 = quads[0].z + u[0].z * s.world.dt;
+    let z1 = quads[1].z + u[1].z * s.world.dt;
+    assert!(z0 > s.workspace.floor + s.safety.clearance && z1 < s.ceiling() - s.safety.clearance, "{z0} {z1}");
+    assert!(u[0].z > -1.0 && u[1].z < 1.0);
+}
+
+#[test]
+fn an_impossible_workspace_is_a_reported_status_not_a_panic() {
+    // Five quadrotors in a workspace 0.2 m wide: they cannot all keep 0.6 m apart horizontally
+    // at one altitude band; the filter must relax and say so.
+    let mut s = Scenario::default();
+    s.workspace.x = [-0.1, 0.1];
+    s.workspace.y = [-0.1, 0.1];
+    s.workspace.floor = 1.0;
+    s.workspace.ceiling = Some(1.2);
+    let quads: Vec<Vector3<f64>> = (0..5).map(|i| Vector3::new(0.01 * i as f64, 0.0, 1.1)).collect();
+    let b = belief(&s, &quads, 0.01, &[0.0]);
+    let mut u = vec![Vector3::zeros(); 5];
+    let report = SafetyFilter::new(&s, 5).filter(&b, &mut u);
+    assert_eq!(report.status, SafetyStatus::Relaxed, "{report:?}");
+    assert!(report.violation > 0.0);
+    assert!(u.iter().all(|v| v.iter().all(|c| c.is_finite() && c.abs() <= 1.0)));
+}
+
+#[test]
+fn bad_safety_settings_are_errors_that_name_the_field() {
+    let cases = [
+        ("[safety]\nconfidence = -1.0\n", "safety.confidence"),
+        ("[safety]\nclearance = -0.1\n", "safety.clearance"),
+        ("[safety]\nrate = 0.0\n", "safety.rate"),
+        ("[workspace]\nfloor = 3.0\nceiling = 3.05\n", "workspace.ceiling"),
+        ("[workspace]\nx = [1.0, -1.0]\n", "workspace.x"),
+        ("[workspace]\nfloor = 2.5\n", "team"),
+    ];
+    for (text, field) in cases {
+        let err = Scenario::from_toml_str(text, None).unwrap_err();
+        assert!(matches!(&err, occtrack_core::SettingsError::Invalid { field: f, .. } if f == field), "{text}: {err}");
+    }
+}
+
+#[test]
+fn guard_the_separation_property_is_exercised() {
+    // The property above is only checked when the start keeps the margin and the filter does
+    // not relax: on the same distributions, that branch must be common and the filter must
+    // change the control in a good share of those cases (else the property would be vacuous).
+    use rand::{RngExt, SeedableRng};
+    let s = Scenario::default();
+    let shape = SeparationShape::from_scenario(&s);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let (mut checked, mut filtered) = (0, 0);
+    for _ in 0..300 {
+        let n = rng.random_range(2..6);
+        let quads: Vec<Vector3<f64>> = (0..n)
+            .map(|_| Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(0.5..3.5)))
+            .collect();
+        let b = belief(&s, &quads, 0.01, &[0.1, -0.2, 0.05]);
+        let mut u: Vec<Vector3<f64>> = (0..n)
+            .map(|_| {
+                Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
+            })
+            .collect();
+        let report = SafetyFilter::new(&s, n).filter(&b, &mut u);
+        if report.status != SafetyStatus::Relaxed && min_distance(&shape, &quads) >= 0.2 {
+            checked += 1;
+            filtered += usize::from(report.status == SafetyStatus::Filtered);
+        }
+    }
+    assert!(checked >= 100 && filtered >= 10, "checked {checked}, filtered {filtered}");
+}
