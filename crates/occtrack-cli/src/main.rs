@@ -1,8 +1,8 @@
 //! `occtrack`: the command-line interface. A thin layer over the library crates: it parses
 //! arguments, reads and writes files, shows progress, and reports errors a user can act on.
 
-mod paper;
 mod run;
+mod study;
 
 use std::path::{Path, PathBuf};
 
@@ -21,11 +21,17 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Run one closed-loop tracking episode and write steps.csv, summary.json and run.png.
+    /// Run one closed-loop tracking episode (by default with the robust planner and the safety
+    /// layer) and write steps.csv, summary.json and run.png.
     Run(run::RunArgs),
-    /// Reproduce the paper's study (Figs. 4–8, Table I): every configuration over R seeds, in
-    /// parallel; writes tables, per-study CSVs, figures and report.md.
-    Paper(paper::PaperArgs),
+    /// Reproduce the paper's study (Figs. 4–8, Table I, as published) and go beyond it (every
+    /// planner with the safety layer, the robust planner and its ablation): every configuration
+    /// over R seeds, in parallel; writes tables, per-study CSVs, figures and report.md.
+    Paper(study::StudyArgs),
+    /// The stress set: every planner with the safety layer under model mismatch, horizon 10,
+    /// five quadrotors, a fast target, long episodes, two cameras and narrow cameras; writes
+    /// stress.md, stress.csv, runs.csv and calibration.json.
+    Stress(study::StudyArgs),
     /// Which measurements a team configuration gets: signed distance and availability of every
     /// ordered (observer, observed) pair, as JSON on stdout.
     Visibility {
@@ -52,7 +58,8 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Run(args) => run::run(args)?,
-        Command::Paper(args) => paper::paper(args)?,
+        Command::Paper(args) => study::paper(args)?,
+        Command::Stress(args) => study::stress(args)?,
         Command::Visibility { scene, config } => {
             let scenario = load_scenario(config.as_deref())?;
             let text = std::fs::read_to_string(&scene)

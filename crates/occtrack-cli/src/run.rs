@@ -109,7 +109,10 @@ pub fn run(args: RunArgs) -> Result<()> {
     if sampling && (scenario.baselines.random_samples == 0 || scenario.baselines.lattice_samples == 0) {
         let mode = if args.no_timing { CalibrationMode::Work } else { CalibrationMode::WallTime };
         eprintln!("calibrating the sample count against the optimizer's step time ...");
-        let cal = calibrate(&scenario, n, mode).context("calibration of the sampling baseline failed")?;
+        // The samplers get the step time of the optimizer they stand beside: the paper's when
+        // reproducing the paper, robust otherwise.
+        let reference = if args.as_published { PlannerKind::Ours } else { PlannerKind::Robust };
+        let cal = calibrate(&scenario, n, reference, mode).context("calibration of the sampling baseline failed")?;
         if scenario.baselines.random_samples == 0 {
             scenario.baselines.random_samples = cal.random_samples;
         }

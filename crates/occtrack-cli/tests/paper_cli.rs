@@ -74,13 +74,69 @@ fn small_study_writes_every_output() {
     for needle in ["## Claims of the paper", "156", "Table I", "Fig. 4", "Fig. 8", "holds"] {
         assert!(report.contains(needle), "report.md lacks '{needle}'");
     }
-    // The calibrated sample counts are recorded.
+    // The calibrated sample counts are recorded, for the paper's setting (against ours) and
+    // beyond it (against robust).
     let cal: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("calibration.json")).unwrap()).unwrap();
-    assert!(cal["random_samples"].as_u64().unwrap() >= 1 && cal["lattice_samples"].as_u64().unwrap() >= 1);
+    let published = cal.as_array().unwrap().iter().find(|c| c["variant"] == "published").expect("published");
+    let default = cal.as_array().unwrap().iter().find(|c| c["variant"] == "default").expect("default");
+    assert_eq!((published["reference"].as_str(), default["reference"].as_str()), (Some("ours"), Some("robust")));
+    assert!(published["random_samples"].as_u64().unwrap() >= 1 && published["lattice_samples"].as_u64().unwrap() >= 1);
     let runs = std::fs::read_to_string(dir.join("runs.csv")).unwrap();
-    assert_eq!(runs.lines().count(), 1 + 19 * 2, "19 configurations × 2 seeds");
-    assert!(runs.lines().any(|l| l.starts_with("random,") && l.ends_with(&format!(",{}", cal["random_samples"]))));
+    // 19 configurations of the paper, 18 beyond it (6 planners × 3 trajectories), and the
+    // ablation: 6 changes × 6 settings plus robust with narrow cameras on 3 trajectories.
+    assert_eq!(runs.lines().count(), 1 + (19 + 18 + 36 + 3) * 2);
+    assert!(runs.lines().any(|l| l.starts_with("random,published,")
+        && l.ends_with(&format!(",{}", published["random_samples"]))));
+
+    // Beyond the paper: the tables with the safety columns, and the report's second part.
+    for f in ["beyond.csv", "ablation.csv"] {
+        let h = header(&dir.join(f));
+        for col in SAFETY_COLUMNS {
+            assert!(h.iter().any(|c| c == col), "{f} lacks {col}");
+        }
+    }
+    for needle in ["# Part 2: beyond the paper", "## Targets", "## Ablation of `robust`", "safety layer"] {
+        assert!(report.contains(needle), "report.md lacks '{needle}'");
+    }
+}
+
+/// The columns the safety tables must have (the list and more).
+const SAFETY_COLUMNS: [&str; 10] = [
+    "method",
+    "case",
+    "runs",
+    "lost_runs",
+    "collisions",
+    "min_separation_m",
+    "min_clearance_m",
+    "safety_share",
+    "avg_error_m",
+    "avg_error_ci_m",
+];
+
+#[test]
+fn small_stress_set_writes_its_tables() {
+    let dir = temp_dir("stress");
+    let out = occtrack(&["stress", "--runs", "1", "--steps", "20", "--no-timing", "--out", dir.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let h = header(&dir.join("stress.csv"));
+    for col in SAFETY_COLUMNS {
+        assert!(h.iter().any(|c| c == col), "stress.csv lacks {col}");
+    }
+    let table = std::fs::read_to_string(dir.join("stress.csv")).unwrap();
+    // 9 (case, trajectory) settings × 6 planners.
+    assert_eq!(table.lines().count(), 1 + 9 * 6);
+    let md = std::fs::read_to_string(dir.join("stress.md")).unwrap();
+    for case in ["model-mismatch", "horizon-10", "five-quadrotors", "fast-target", "long-episode", "two-cameras", "narrow-fov"] {
+        assert!(md.contains(&format!("## {case}")), "stress.md lacks {case}");
+    }
+    // The long case runs 7.5 × the steps.
+    let runs = std::fs::read_to_string(dir.join("runs.csv")).unwrap();
+    let hr: Vec<&str> = runs.lines().next().unwrap().split(',').collect();
+    let steps = hr.iter().position(|c| *c == "steps").unwrap();
+    let long = runs.lines().find(|l| l.contains("stress:long-episode")).unwrap();
+    assert_eq!(long.split(',').nth(steps), Some("150"));
 }
 
 #[test]

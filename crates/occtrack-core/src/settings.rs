@@ -399,10 +399,9 @@ pub struct RobustSettings {
     /// Price of losing sight of the target: the probability that no observer sees it,
     /// Π(1 − δ), costs this many reference traces per step (0: off).
     pub coverage_weight: f64,
-    /// The uncertainty-aware availability assumes the target may accelerate at least this much
-    /// (m/s², a standard deviation), whatever `target.sigma_a` the filter uses: the planner
-    /// stays robust to a filter that underrates the target's manoeuvres.
-    pub maneuver_accel: f64,
+    /// `robust`'s effort weight is `planner.gamma` times this. With the paper's γ the team lags
+    /// the target's turns (measured: lost at 0.6 m/s and under model mismatch); 1 keeps γ.
+    pub effort_scale: f64,
 }
 
 impl Default for RobustSettings {
@@ -412,7 +411,7 @@ impl Default for RobustSettings {
             localization_weight: 0.0,
             block_steps: 1,
             coverage_weight: 10.0,
-            maneuver_accel: 1.0,
+            effort_scale: 0.1,
         }
     }
 }
@@ -749,7 +748,7 @@ impl Scenario {
         let r = &self.robust;
         nonneg("robust.localization_weight", r.localization_weight)?;
         nonneg("robust.coverage_weight", r.coverage_weight)?;
-        nonneg("robust.maneuver_accel", r.maneuver_accel)?;
+        nonneg("robust.effort_scale", r.effort_scale)?;
         if r.block_steps == 0 || r.block_steps > MAX_BLOCK_STEPS {
             return Err(SettingsError::invalid(
                 "robust.block_steps",

@@ -10,7 +10,7 @@ use occtrack_sim::TrajectoryName;
 use serde::{Deserialize, Serialize};
 
 use crate::stats::MeanCi;
-use crate::study::{Config, StudyResults, TABLE1_METHODS};
+use crate::study::{Ablation, BEYOND_METHODS, Config, ConfigStats, StressCase, StudyResults, TABLE1_METHODS, Variant};
 
 /// The paper's mean step time of its optimizer with 3 quadrotors, seconds (IV-A.3).
 pub const PAPER_STEP_TIME_S: f64 = 0.156;
@@ -38,10 +38,7 @@ pub struct Table1Row {
 pub fn table1(results: &StudyResults) -> Vec<Table1Row> {
     let mut rows = Vec::new();
     for t in TrajectoryName::ALL {
-        let stats: Vec<_> = TABLE1_METHODS
-            .iter()
-            .map(|&m| (m, results.stats(&Config { method: m, trajectory: t, quadrotors: 3, horizon: 2 })))
-            .collect();
+        let stats: Vec<_> = TABLE1_METHODS.iter().map(|&m| (m, results.stats(&Config::paper(m, t)))).collect();
         let worst_max = stats.iter().map(|(_, s)| s.max_error.mean).fold(f64::NAN, f64::max);
         let worst_avg = stats.iter().map(|(_, s)| s.mean_error.mean).fold(f64::NAN, f64::max);
         for (m, s) in stats {
@@ -120,7 +117,7 @@ fn fmt(m: &MeanCi) -> String {
 pub fn claims(results: &StudyResults) -> Vec<Claim> {
     use PlannerKind::*;
     use TrajectoryName::*;
-    let cfg = |m, t, n, h| Config { method: m, trajectory: t, quadrotors: n, horizon: h };
+    let cfg = |m, t, n, h| Config::new(m, t, n, h, crate::study::Variant::Published);
     let err = |c: Config| results.stats(&c).mean_error;
     let mut out = Vec::new();
 
@@ -241,5 +238,146 @@ pub fn claims(results: &StudyResults) -> Vec<Claim> {
             "largest ratios measured: {best_max_ratio:.2}× (max error), {best_avg_ratio:.2}× (average error)"
         ),
     });
+    out
+}
+
+/// One row of the tables beyond the paper (the `beyond`, `ablation` and `stress` studies).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SafetyRow {
+    /// Group label of the study.
+    pub label: String,
+    /// The configuration.
+    pub config: Config,
+    /// Its statistics.
+    pub stats: ConfigStats,
+}
+
+/// The rows of study `id` of `results`, in the study's order.
+pub fn safety_rows(results: &StudyResults, id: &str) -> Vec<SafetyRow> {
+    results
+        .studies
+        .iter()
+        .filter(|s| s.id == id)
+        .flat_map(|s| s.groups.iter())
+        .map(|(label, c)| SafetyRow { label: label.clone(), config: *c, stats: results.stats(c) })
+        .collect()
+}
+
+/// The targets of the trustworthy-planning issue that the `beyond` and `ablation` studies
+/// measure, each with a verdict computed from the runs ("holds" or "does not hold").
+pub fn beyond_targets(results: &StudyResults) -> Vec<Claim> {
+    use PlannerKind::*;
+    let mut out = Vec::new();
+    let stat = |m, t| results.stats(&Config::new(m, t, 3, 2, Variant::Default));
+    let verdict = |ok: bool| if ok { Verdict::Holds } else { Verdict::DoesNotHold };
+    // Collisions of every planner with the safety layer.
+    let rows = safety_rows(results, "beyond");
+    if rows.is_empty() {
+        return out;
+    }
+    let collisions: usize = rows.iter().map(|r| r.stats.total_collisions).sum();
+    let min_clear = rows.iter().map(|r| r.stats.min_clearance_m).fold(f64::NAN, f64::min);
+    out.push(Claim {
+        source: "safety layer".into(),
+        statement: "0 collisions in every run of every planner with the safety layer.".into(),
+        verdict: verdict(collisions == 0),
+        evidence: format!(
+            "{collisions} collisions over {} runs; smallest true clearance {min_clear:.3} m",
+            rows.iter().map(|r| r.stats.runs).sum::<usize>()
+        ),
+    });
+    let mut lost = Vec::new();
+    let mut drift = Vec::new();
+    let mut margins = Vec::new();
+    let (mut lost_ok, mut drift_ok, mut margin_ok) = (true, true, true);
+    for t in TrajectoryName::ALL {
+        let r = stat(Robust, t);
+        lost_ok &= r.lost_runs == 0;
+        lost.push(format!("{t}: {} of {}", r.lost_runs, r.runs));
+        drift_ok &= r.drift_ratio.mean <= 1.1;
+        drift.push(format!("{t}: {:.2} ± {:.2}", r.drift_ratio.mean, r.drift_ratio.ci));
+        let best = BEYOND_METHODS
+            .iter()
+            .filter(|&&m| m != Robust)
+            .map(|&m| (m, stat(m, t)))
+            .min_by(|a, b| a.1.mean_error.mean.total_cmp(&b.1.mean_error.mean))
+            .expect("baselines");
+        let ratio = r.mean_error.mean / best.1.mean_error.mean;
+        let separated = r.mean_error.separated_from(&best.1.mean_error) && ratio < 1.0;
+        margin_ok &= ratio <= 0.7 && separated;
+        margins.push(format!(
+            "{t}: robust {} m vs {} {} m = {ratio:.2}×{}",
+            fmt(&r.mean_error),
+            best.0,
+            fmt(&best.1.mean_error),
+            if separated { " (intervals disjoint)" } else { " (intervals overlap)" }
+        ));
+    }
+    out.push(Claim {
+        source: "robust".into(),
+        statement: "robust never loses the target (error > lost_error or no target measurement for lost_unseen_s)."
+            .into(),
+        verdict: verdict(lost_ok),
+        evidence: format!("runs with a lost target: {}", lost.join("; ")),
+    });
+    out.push(Claim {
+        source: "robust".into(),
+        statement: "robust does not drift: mean error over the last 10 s ≤ 1.1 × over seconds 5–15.".into(),
+        verdict: verdict(drift_ok),
+        evidence: format!("drift ratio: {}", drift.join("; ")),
+    });
+    out.push(Claim {
+        source: "robust".into(),
+        statement: "robust's average error ≤ 0.7 × the best safety-filtered baseline's, with disjoint 95% intervals."
+            .into(),
+        verdict: verdict(margin_ok),
+        evidence: margins.join("; "),
+    });
+    // Each ingredient must pay: robust against robust with the ingredient changed, on six
+    // settings (three trajectories, default and narrow cameras); robust is better on a setting
+    // when it lost the target in fewer runs, or in as many with a lower mean error.
+    for change in Ablation::ALL {
+        let mut ev = Vec::new();
+        let (mut lost_r, mut lost_w, mut better) = (0, 0, 0);
+        for narrow_fov in [false, true] {
+            for t in TrajectoryName::ALL {
+                let plain = if narrow_fov { Variant::Stress(StressCase::NarrowFov) } else { Variant::Default };
+                let r = results.stats(&Config::new(Robust, t, 3, 2, plain));
+                let w = results.stats(&Config::new(Robust, t, 3, 2, Variant::Ablation { change, narrow_fov }));
+                if w.runs == 0 {
+                    continue;
+                }
+                lost_r += r.lost_runs;
+                lost_w += w.lost_runs;
+                if r.lost_runs < w.lost_runs || (r.lost_runs == w.lost_runs && r.mean_error.mean < w.mean_error.mean) {
+                    better += 1;
+                }
+                ev.push(format!(
+                    "{t}{}: {:.4} m ({} lost) vs {:.4} m ({} lost)",
+                    if narrow_fov { " narrow" } else { "" },
+                    r.mean_error.mean,
+                    r.lost_runs,
+                    w.mean_error.mean,
+                    w.lost_runs
+                ));
+            }
+        }
+        if ev.is_empty() {
+            continue;
+        }
+        out.push(Claim {
+            source: "ablation".into(),
+            statement: format!(
+                "robust is better than {} (fewer lost runs, else lower error) on most of the six settings.",
+                change.label()
+            ),
+            verdict: verdict(better * 2 > ev.len()),
+            evidence: format!(
+                "better on {better} of {}; lost runs {lost_r} vs {lost_w}; robust vs changed: {}",
+                ev.len(),
+                ev.join("; ")
+            ),
+        });
+    }
     out
 }

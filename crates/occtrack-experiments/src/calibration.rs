@@ -1,7 +1,8 @@
 //! Fair comparison (paper IV-A.2, SPEC 7): the sampling baselines get as many samples as fit
 //! in the optimizer's step time.
 //!
-//! The optimizer runs a short calibration episode (figure eight, seed 0). A first guess
+//! The reference optimizer (the paper's planner for the paper's setting, `robust` beyond it)
+//! runs a short calibration episode (figure eight, seed 0). A first guess
 //! N₁ = (optimizer's mean step time) / (time of one horizon-cost evaluation on that episode's
 //! beliefs) is then corrected in closed loop: each sampling planner runs the same episode with
 //! N₁ samples, and N = N₁ · (optimizer step time) / (its own step time), because the cost of an
@@ -17,7 +18,9 @@ use occtrack_core::Scenario;
 use occtrack_core::estimation::Belief;
 use occtrack_core::geometry::OcclusionMode;
 use occtrack_core::settings::TrajectoryKind;
-use occtrack_planning::{HorizonCost, Plan, PlanRequest, Planner, SamplingKind, SamplingPlanner, SqpPlanner};
+use occtrack_planning::{
+    HorizonCost, Plan, PlanRequest, Planner, PlannerKind, SamplingKind, SamplingPlanner, build_planner,
+};
 use occtrack_sim::{EpisodeSpec, SimError, TargetPath, run_episode};
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -46,6 +49,8 @@ pub enum CalibrationMode {
 pub struct Calibration {
     /// How N was derived.
     pub mode: CalibrationMode,
+    /// The optimizer whose step the samplers were given.
+    pub reference: PlannerKind,
     /// Team size calibrated for.
     pub quadrotors: usize,
     /// Horizon calibrated for.
@@ -106,8 +111,14 @@ fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
-/// Calibrates the sampling baselines for `n` quadrotors and the scenario's horizon.
-pub fn calibrate(scenario: &Scenario, n: usize, mode: CalibrationMode) -> Result<Calibration, SimError> {
+/// Calibrates the sampling baselines for `n` quadrotors and the scenario's horizon against the
+/// step of the `reference` optimizer.
+pub fn calibrate(
+    scenario: &Scenario,
+    n: usize,
+    reference: PlannerKind,
+    mode: CalibrationMode,
+) -> Result<Calibration, SimError> {
     let mut sc = scenario.clone();
     sc.team.count = n;
     sc.team.positions = None;
@@ -116,8 +127,8 @@ pub fn calibrate(scenario: &Scenario, n: usize, mode: CalibrationMode) -> Result
     sc.simulation.seed = 0;
     let path = TargetPath::for_scenario(&sc).map_err(|e| SimError::Setup(e.to_string()))?;
     let spec = EpisodeSpec::from_scenario(&sc, &path);
-    let mut optimizer = SqpPlanner::new(&sc, n, OcclusionMode::Occluding);
-    let mut cap = Recorder::new(&mut optimizer, mode == CalibrationMode::WallTime);
+    let mut optimizer = build_planner(reference, &sc, n, 0).map_err(|e| SimError::Setup(e.to_string()))?;
+    let mut cap = Recorder::new(optimizer.as_mut(), mode == CalibrationMode::WallTime);
     run_episode(&spec, &mut cap, |_| {})?;
     let evals = mean(&cap.evaluations);
     let horizon = sc.planner.horizon;
@@ -163,6 +174,7 @@ pub fn calibrate(scenario: &Scenario, n: usize, mode: CalibrationMode) -> Result
     };
     Ok(Calibration {
         mode,
+        reference,
         quadrotors: n,
         horizon,
         optimizer_step_ms: step_ms,

@@ -1,17 +1,21 @@
 //! # occtrack-experiments
 //!
-//! The paper's study (SPEC 10): the configurations of Figs. 4–8 and Table I, the fair
-//! calibration of the sampling baselines, parallel execution over seeds, across-seed
-//! statistics, and the verdict on each of the paper's claims.
+//! The studies: the paper's (SPEC 10: the configurations of Figs. 4–8 and Table I, as
+//! published), beyond the paper (every planner with the safety layer, and the ablation of
+//! `robust`), and the stress set; the fair calibration of the sampling baselines, parallel
+//! execution over seeds, across-seed statistics, and the verdict on each claim.
 
 pub mod analysis;
 pub mod calibration;
 pub mod stats;
 pub mod study;
 
-pub use analysis::{Claim, PAPER_STEP_TIME_S, Table1Row, Verdict, claims, table1};
+pub use analysis::{
+    Claim, PAPER_STEP_TIME_S, SafetyRow, Table1Row, Verdict, beyond_targets, claims, safety_rows, table1,
+};
 pub use calibration::{Calibration, CalibrationMode, calibrate};
 pub use stats::MeanCi;
 pub use study::{
-    Config, RunResult, StudyDef, StudyError, StudyOptions, StudyResults, paper_studies, run_study, total_steps,
+    Ablation, BEYOND_METHODS, Config, ConfigStats, RunResult, StressCase, StudyDef, StudyError, StudyOptions,
+    StudyResults, TABLE1_METHODS, Variant, beyond_studies, paper_studies, run_study, stress_studies, total_steps,
 };

@@ -1,16 +1,22 @@
-//! The paper's study (SPEC 10, paper IV-A and Table I): which configurations are run, running
-//! them in parallel, and the per-study aggregates.
+//! The studies (SPEC 10, paper IV-A and Table I, and beyond the paper): which configurations are
+//! run, running them in parallel, and the per-configuration aggregates.
 //!
-//! Every configuration (method, trajectory, team size, horizon) needed by any study is run once
-//! for seeds 0…R−1; studies share runs (e.g. "ours, figure eight, 3 quadrotors, h = 2" appears
-//! in Figs. 4–8 and Table I). All methods see the same seeds, hence the same random-walk path
-//! and the same noise streams.
+//! Every configuration (method, trajectory, team size, horizon, scenario variant) needed by any
+//! study is run once for seeds 0…R−1; studies share runs (e.g. "ours, figure eight, 3
+//! quadrotors, h = 2, as published" appears in Figs. 4–8 and Table I). All methods see the same
+//! seeds, hence the same random-walk path and the same noise streams.
+//!
+//! The [`Variant`] of a configuration says which version of the scenario it runs: the paper as
+//! published (no safety layer, the raw trace), the scenario as given (by default: the safety
+//! layer and the scale-free trace), `robust` with one ingredient changed (the ablation), or one
+//! case of the stress set.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use occtrack_core::Scenario;
+use occtrack_core::settings::{FixedCameraSettings, TraceScaling};
 use occtrack_planning::{PlannerKind, build_planner};
 use occtrack_sim::{EpisodeSpec, EpisodeSummary, SimError, TargetPath, TrajectoryName, run_episode};
 use rayon::prelude::*;
@@ -18,6 +24,224 @@ use serde::{Deserialize, Serialize};
 
 use crate::calibration::{Calibration, CalibrationMode, calibrate};
 use crate::stats::MeanCi;
+
+/// A change to `robust` for the ablation study.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Ablation {
+    /// Availability at the mean, as the paper (`robust.uncertain_availability = false`).
+    NoUncertainAvailability,
+    /// No coverage term (`robust.coverage_weight = 0`).
+    NoCoverage,
+    /// The raw trace instead of the scale-free one (`planner.trace_scaling = "raw"`).
+    RawTrace,
+    /// With a team-localization term (`robust.localization_weight = 0.5`), tried and not kept.
+    WithLocalization,
+    /// With controls held for 3 steps (`robust.block_steps = 3`), tried and not kept.
+    WithBlocking,
+    /// With the paper's effort weight (`robust.effort_scale = 1`).
+    PaperEffort,
+}
+
+impl Ablation {
+    /// Every ablation, in display order.
+    pub const ALL: [Ablation; 6] = [
+        Ablation::NoUncertainAvailability,
+        Ablation::NoCoverage,
+        Ablation::PaperEffort,
+        Ablation::RawTrace,
+        Ablation::WithLocalization,
+        Ablation::WithBlocking,
+    ];
+
+    /// Name in outputs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Ablation::NoUncertainAvailability => "no-uncertain-availability",
+            Ablation::NoCoverage => "no-coverage",
+            Ablation::RawTrace => "raw-trace",
+            Ablation::WithLocalization => "with-localization",
+            Ablation::WithBlocking => "with-blocking",
+            Ablation::PaperEffort => "paper-effort",
+        }
+    }
+
+    /// Label for tables.
+    pub fn label(self) -> &'static str {
+        match self {
+            Ablation::NoUncertainAvailability => "robust without uncertainty-aware availability",
+            Ablation::NoCoverage => "robust without the coverage term",
+            Ablation::RawTrace => "robust with the raw trace",
+            Ablation::WithLocalization => "robust with a localization term",
+            Ablation::WithBlocking => "robust with 3-step blocks",
+            Ablation::PaperEffort => "robust with the paper's effort weight",
+        }
+    }
+
+    fn apply(self, s: &mut Scenario) {
+        match self {
+            Ablation::NoUncertainAvailability => s.robust.uncertain_availability = false,
+            Ablation::NoCoverage => s.robust.coverage_weight = 0.0,
+            Ablation::RawTrace => s.planner.trace_scaling = TraceScaling::Raw,
+            Ablation::WithLocalization => s.robust.localization_weight = 0.5,
+            Ablation::WithBlocking => s.robust.block_steps = 3,
+            Ablation::PaperEffort => s.robust.effort_scale = 1.0,
+        }
+    }
+}
+
+/// One case of the stress set (`occtrack stress`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StressCase {
+    /// The filter's target model is ten times too confident: `target.sigma_a = 0.1`.
+    Mismatch,
+    /// Horizon 10.
+    LongHorizon,
+    /// Five quadrotors on the spiral.
+    FiveQuadrotors,
+    /// The target twice as fast: `trajectory.speed = 0.6`.
+    FastTarget,
+    /// Episodes of 3,000 steps (7.5 × the study's length).
+    LongEpisode,
+    /// Two fixed cameras, at (±1, 0, 4).
+    TwoCameras,
+    /// Narrow cameras: 30° × 24°.
+    NarrowFov,
+}
+
+impl StressCase {
+    /// Every case, in display order.
+    pub const ALL: [StressCase; 7] = [
+        StressCase::Mismatch,
+        StressCase::LongHorizon,
+        StressCase::FiveQuadrotors,
+        StressCase::FastTarget,
+        StressCase::LongEpisode,
+        StressCase::TwoCameras,
+        StressCase::NarrowFov,
+    ];
+
+    /// Name in outputs.
+    pub fn name(self) -> &'static str {
+        match self {
+            StressCase::Mismatch => "model-mismatch",
+            StressCase::LongHorizon => "horizon-10",
+            StressCase::FiveQuadrotors => "five-quadrotors",
+            StressCase::FastTarget => "fast-target",
+            StressCase::LongEpisode => "long-episode",
+            StressCase::TwoCameras => "two-cameras",
+            StressCase::NarrowFov => "narrow-fov",
+        }
+    }
+
+    /// What the case changes, for reports.
+    pub fn description(self) -> &'static str {
+        match self {
+            StressCase::Mismatch => "target.sigma_a = 0.1 (the filter's target model is too confident)",
+            StressCase::LongHorizon => "planner.horizon = 10",
+            StressCase::FiveQuadrotors => "5 quadrotors on the spiral",
+            StressCase::FastTarget => "trajectory.speed = 0.6 m/s",
+            StressCase::LongEpisode => "episodes 7.5 × as long (3,000 steps at the default 400)",
+            StressCase::TwoCameras => "two fixed cameras at (±1, 0, 4)",
+            StressCase::NarrowFov => "sensor.fov 30° × 24°",
+        }
+    }
+
+    /// (trajectory, team size, horizon) of the case's configurations.
+    pub fn settings(self) -> Vec<(TrajectoryName, usize, usize)> {
+        use TrajectoryName::*;
+        match self {
+            StressCase::LongHorizon => vec![(FigureEight, 3, 10)],
+            StressCase::FiveQuadrotors => vec![(Spiral, 5, 2)],
+            StressCase::NarrowFov => TrajectoryName::ALL.iter().map(|&t| (t, 3, 2)).collect(),
+            _ => vec![(FigureEight, 3, 2)],
+        }
+    }
+
+    fn apply(self, s: &mut Scenario) {
+        match self {
+            StressCase::Mismatch => s.target.sigma_a = 0.1,
+            StressCase::FastTarget => s.trajectory.speed = 0.6,
+            StressCase::TwoCameras => {
+                s.cameras = vec![
+                    FixedCameraSettings { position: [-1.0, 0.0, 4.0] },
+                    FixedCameraSettings { position: [1.0, 0.0, 4.0] },
+                ];
+            }
+            StressCase::NarrowFov => {
+                s.sensor.fov_x_deg = 30.0;
+                s.sensor.fov_y_deg = 24.0;
+            }
+            StressCase::LongHorizon | StressCase::FiveQuadrotors | StressCase::LongEpisode => {}
+        }
+    }
+}
+
+/// Which version of the scenario a configuration runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Variant {
+    /// The paper as published ([`Scenario::as_published`]): no safety layer, the raw trace.
+    Published,
+    /// The scenario as given (with the defaults: safety layer, scale-free trace).
+    Default,
+    /// The scenario as given (with the narrow cameras of [`StressCase::NarrowFov`] when
+    /// `narrow_fov`), with one change to `robust`.
+    Ablation {
+        /// The change.
+        change: Ablation,
+        /// Whether the cameras are narrow.
+        narrow_fov: bool,
+    },
+    /// The scenario as given, changed as one stress case says.
+    Stress(StressCase),
+}
+
+impl std::fmt::Display for Variant {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Variant::Published => f.write_str("published"),
+            Variant::Default => f.write_str("default"),
+            Variant::Ablation { change, narrow_fov } => {
+                write!(f, "ablation:{}{}", change.name(), if *narrow_fov { ",narrow-fov" } else { "" })
+            }
+            Variant::Stress(c) => write!(f, "stress:{}", c.name()),
+        }
+    }
+}
+
+impl Variant {
+    /// The variant's scenario built from `base`.
+    pub fn scenario(self, base: &Scenario) -> Scenario {
+        match self {
+            Variant::Published => base.clone().as_published(),
+            Variant::Default => base.clone(),
+            Variant::Ablation { change, narrow_fov } => {
+                let mut s = base.clone();
+                if narrow_fov {
+                    StressCase::NarrowFov.apply(&mut s);
+                }
+                change.apply(&mut s);
+                s
+            }
+            Variant::Stress(c) => {
+                let mut s = base.clone();
+                c.apply(&mut s);
+                s
+            }
+        }
+    }
+
+    /// The optimizer whose step time the sampling baselines get: the paper's for the paper's
+    /// setting, `robust` otherwise (it is the planner they are compared with).
+    pub fn reference_planner(self) -> PlannerKind {
+        match self {
+            Variant::Published => PlannerKind::Ours,
+            _ => PlannerKind::Robust,
+        }
+    }
+}
 
 /// One configuration of the study.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -30,11 +254,33 @@ pub struct Config {
     pub quadrotors: usize,
     /// Planner horizon.
     pub horizon: usize,
+    /// Scenario variant.
+    pub variant: Variant,
 }
 
 impl Config {
-    fn new(method: PlannerKind, trajectory: TrajectoryName, quadrotors: usize, horizon: usize) -> Self {
-        Self { method, trajectory, quadrotors, horizon }
+    /// A configuration.
+    pub fn new(
+        method: PlannerKind,
+        trajectory: TrajectoryName,
+        quadrotors: usize,
+        horizon: usize,
+        variant: Variant,
+    ) -> Self {
+        Self { method, trajectory, quadrotors, horizon, variant }
+    }
+
+    /// The paper's setting (3 quadrotors, h = 2, as published) for `method` on `trajectory`.
+    pub fn paper(method: PlannerKind, trajectory: TrajectoryName) -> Self {
+        Self::new(method, trajectory, 3, 2, Variant::Published)
+    }
+
+    /// Steps of this configuration's episodes when the study's episodes have `steps`.
+    pub fn steps(&self, steps: usize) -> usize {
+        match self.variant {
+            Variant::Stress(StressCase::LongEpisode) => steps * 15 / 2,
+            _ => steps,
+        }
     }
 }
 
@@ -49,11 +295,12 @@ pub struct StudyDef {
     pub groups: Vec<(String, Config)>,
 }
 
-/// The studies of the paper's Section IV, with team size 3 and horizon 2 unless varied.
+/// The studies of the paper's Section IV, with team size 3 and horizon 2 unless varied, in
+/// the setting as published.
 pub fn paper_studies() -> Vec<StudyDef> {
     use PlannerKind::*;
     use TrajectoryName::*;
-    let c = Config::new;
+    let c = |m, t, n, h| Config::new(m, t, n, h, Variant::Published);
     let study =
         |id: &str, title: &str, groups: Vec<(String, Config)>| StudyDef { id: id.into(), title: title.into(), groups };
     let mut fig7 = Vec::new();
@@ -99,6 +346,72 @@ pub fn paper_studies() -> Vec<StudyDef> {
 pub const TABLE1_METHODS: [PlannerKind; 5] =
     [PlannerKind::LevelBased, PlannerKind::Lattice, PlannerKind::Random, PlannerKind::NoOcclusion, PlannerKind::Ours];
 
+/// The methods beyond the paper: `robust` and every other planner, all with the safety layer.
+pub const BEYOND_METHODS: [PlannerKind; 6] = [
+    PlannerKind::Robust,
+    PlannerKind::Ours,
+    PlannerKind::NoOcclusion,
+    PlannerKind::Random,
+    PlannerKind::Lattice,
+    PlannerKind::LevelBased,
+];
+
+/// Beyond the paper: every planner with the defaults (safety layer, scale-free trace) on the
+/// three trajectories (`beyond`), and the ablation of `robust`'s ingredients (`ablation`) on the
+/// three trajectories with the default and with narrow cameras.
+pub fn beyond_studies() -> Vec<StudyDef> {
+    let mut table = Vec::new();
+    let mut ablation = Vec::new();
+    for t in TrajectoryName::ALL {
+        for m in BEYOND_METHODS {
+            table.push((format!("{m}, {t}"), Config::new(m, t, 3, 2, Variant::Default)));
+        }
+    }
+    for narrow_fov in [false, true] {
+        let cameras = if narrow_fov { "narrow cameras" } else { "default cameras" };
+        for t in TrajectoryName::ALL {
+            let plain = if narrow_fov { Variant::Stress(StressCase::NarrowFov) } else { Variant::Default };
+            ablation.push((format!("robust, {t}, {cameras}"), Config::new(PlannerKind::Robust, t, 3, 2, plain)));
+            for change in Ablation::ALL {
+                let v = Variant::Ablation { change, narrow_fov };
+                ablation.push((
+                    format!("{}, {t}, {cameras}", change.label()),
+                    Config::new(PlannerKind::Robust, t, 3, 2, v),
+                ));
+            }
+        }
+    }
+    vec![
+        StudyDef {
+            id: "beyond".into(),
+            title:
+                "Beyond the paper: every planner with the safety layer and the scale-free cost (3 quadrotors, h = 2)"
+                    .into(),
+            groups: table,
+        },
+        StudyDef {
+            id: "ablation".into(),
+            title: "Ablation of the robust planner (3 quadrotors, h = 2)".into(),
+            groups: ablation,
+        },
+    ]
+}
+
+/// The stress set: every case of [`StressCase`] for every planner of [`BEYOND_METHODS`] with
+/// the safety layer.
+pub fn stress_studies() -> Vec<StudyDef> {
+    let groups = StressCase::ALL
+        .iter()
+        .flat_map(|&case| {
+            case.settings().into_iter().flat_map(move |(t, n, h)| {
+                BEYOND_METHODS
+                    .map(|m| (format!("{m}, {}, {t}", case.name()), Config::new(m, t, n, h, Variant::Stress(case))))
+            })
+        })
+        .collect();
+    vec![StudyDef { id: "stress".into(), title: "Stress set: every planner with the safety layer".into(), groups }]
+}
+
 /// Options of a study run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StudyOptions {
@@ -138,8 +451,9 @@ pub struct StudyResults {
     pub options: StudyOptions,
     /// The studies.
     pub studies: Vec<StudyDef>,
-    /// The sampling baselines' calibration.
-    pub calibration: Calibration,
+    /// The sampling baselines' calibrations, per variant (each records its team size and
+    /// horizon).
+    pub calibrations: Vec<(Variant, Calibration)>,
     /// Runs per configuration, in seed order.
     pub runs: BTreeMap<Config, Vec<RunResult>>,
     /// Wall time of the whole study.
@@ -170,29 +484,39 @@ pub enum StudyError {
     Options(String),
 }
 
-/// The scenario of one configuration and seed.
-pub fn scenario_for(base: &Scenario, config: &Config, steps: usize, seed: u64, cal: &Calibration) -> Scenario {
-    let mut s = base.clone();
+/// The scenario of one configuration and seed: the variant's scenario with the
+/// configuration's team, horizon, trajectory, steps and seed, and the sampling baselines'
+/// calibrated counts (unless the scenario sets them).
+pub fn scenario_for(base: &Scenario, config: &Config, steps: usize, seed: u64, cal: Option<&Calibration>) -> Scenario {
+    let mut s = config.variant.scenario(base);
     s.team.count = config.quadrotors;
     s.team.positions = None;
     s.planner.horizon = config.horizon;
     s.trajectory.kind = config.trajectory.kind();
-    s.simulation.steps = steps;
+    s.simulation.steps = config.steps(steps);
     s.simulation.seed = seed;
-    if s.baselines.random_samples == 0 {
-        s.baselines.random_samples = cal.random_samples;
-    }
-    if s.baselines.lattice_samples == 0 {
-        s.baselines.lattice_samples = cal.lattice_samples;
+    if let Some(cal) = cal {
+        if s.baselines.random_samples == 0 {
+            s.baselines.random_samples = cal.random_samples;
+        }
+        if s.baselines.lattice_samples == 0 {
+            s.baselines.lattice_samples = cal.lattice_samples;
+        }
     }
     s
 }
 
-/// Runs one episode of `config` with `seed`.
-pub fn run_one(scenario: &Scenario, config: Config, on_step: &(dyn Fn() + Sync)) -> Result<RunResult, SimError> {
+/// Runs one episode of `config` with `seed`; with `timing = false` the summary holds no wall
+/// times.
+pub fn run_one(
+    scenario: &Scenario,
+    config: Config,
+    timing: bool,
+    on_step: &(dyn Fn() + Sync),
+) -> Result<RunResult, SimError> {
     let seed = scenario.simulation.seed;
     let path = TargetPath::for_scenario(scenario).map_err(|e| SimError::Setup(e.to_string()))?;
-    let spec = EpisodeSpec::from_scenario(scenario, &path);
+    let spec = EpisodeSpec { timing, ..EpisodeSpec::from_scenario(scenario, &path) };
     let mut planner =
         build_planner(config.method, scenario, config.quadrotors, seed).map_err(|e| SimError::Setup(e.to_string()))?;
     let ep = run_episode(&spec, planner.as_mut(), |_| on_step())?;
@@ -216,12 +540,17 @@ pub fn configurations(studies: &[StudyDef]) -> Vec<Config> {
 
 /// Total number of simulated steps of a study (for progress bars).
 pub fn total_steps(studies: &[StudyDef], options: &StudyOptions) -> usize {
-    configurations(studies).len() * options.runs * options.steps
+    configurations(studies).iter().map(|c| c.steps(options.steps)).sum::<usize>() * options.runs
 }
 
-/// Calibrates the sampling baselines (3 quadrotors, h = 2, as in Fig. 5 and Table I), then
-/// runs every configuration of `studies` for seeds 0…runs−1 on `options.jobs` threads.
-/// `on_step` is called after every simulated step of every episode.
+fn needs_samples(m: PlannerKind) -> bool {
+    matches!(m, PlannerKind::Random | PlannerKind::Lattice)
+}
+
+/// Calibrates the sampling baselines for every (variant, team size, horizon) that has one,
+/// against the variant's reference optimizer, then runs every configuration of `studies` for
+/// seeds 0…runs−1 on `options.jobs` threads. `on_step` is called after every simulated step of
+/// every episode.
 pub fn run_study(
     studies: Vec<StudyDef>,
     options: StudyOptions,
@@ -231,21 +560,37 @@ pub fn run_study(
         return Err(StudyError::Options("runs and steps must be at least 1".into()));
     }
     let start = Instant::now();
-    let mut cal_scenario = options.base.clone();
-    cal_scenario.planner.horizon = 2;
-    let calibration = calibrate(&cal_scenario, 3, options.calibration).map_err(StudyError::Calibration)?;
-    let jobs: Vec<(Config, u64)> =
-        configurations(&studies).into_iter().flat_map(|c| (0..options.runs as u64).map(move |s| (c, s))).collect();
+    let configs = configurations(&studies);
+    let mut keys: Vec<(Variant, usize, usize)> =
+        configs.iter().filter(|c| needs_samples(c.method)).map(|c| (c.variant, c.quadrotors, c.horizon)).collect();
+    keys.sort();
+    keys.dedup();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(options.jobs)
         .build()
         .map_err(|e| StudyError::Threads(e.to_string()))?;
+    let base = &options.base;
+    // Calibrations one after the other (each measures wall time, which parallel runs would
+    // disturb).
+    let mut calibrations = Vec::with_capacity(keys.len());
+    for &(variant, n, h) in &keys {
+        let mut sc = variant.scenario(base);
+        sc.planner.horizon = h;
+        let cal =
+            calibrate(&sc, n, variant.reference_planner(), options.calibration).map_err(StudyError::Calibration)?;
+        calibrations.push(((variant, n, h), cal));
+    }
+    let cal_of =
+        |c: &Config| calibrations.iter().find(|(k, _)| *k == (c.variant, c.quadrotors, c.horizon)).map(|(_, cal)| cal);
+    let jobs: Vec<(Config, u64)> =
+        configs.iter().flat_map(|&c| (0..options.runs as u64).map(move |s| (c, s))).collect();
     let done = AtomicUsize::new(0);
+    let timing = options.calibration == CalibrationMode::WallTime;
     let results: Vec<Result<RunResult, StudyError>> = pool.install(|| {
         jobs.par_iter()
             .map(|&(config, seed)| {
-                let sc = scenario_for(&options.base, &config, options.steps, seed, &calibration);
-                run_one(&sc, config, &|| {
+                let sc = scenario_for(base, &config, options.steps, seed, cal_of(&config));
+                run_one(&sc, config, timing, &|| {
                     done.fetch_add(1, Ordering::Relaxed);
                     on_step()
                 })
@@ -258,7 +603,8 @@ pub fn run_study(
         let r = r?;
         runs.entry(r.config).or_default().push(r);
     }
-    Ok(StudyResults { options, studies, calibration, runs, wall_time: start.elapsed() })
+    let calibrations = calibrations.into_iter().map(|((v, _, _), c)| (v, c)).collect();
+    Ok(StudyResults { options, studies, calibrations, runs, wall_time: start.elapsed() })
 }
 
 /// Across-seed statistics of one configuration.
@@ -274,6 +620,27 @@ pub struct ConfigStats {
     pub plan_time_ms: MeanCi,
     /// Mean over seeds of the collision count.
     pub collisions: MeanCi,
+    /// Total collisions over all seeds.
+    pub total_collisions: usize,
+    /// Runs in which the target counted as lost at some step.
+    pub lost_runs: usize,
+    /// Mean over seeds of the time the target counted as lost, seconds.
+    pub lost_time_s: MeanCi,
+    /// Smallest true centre distance over all runs, metres (NaN for one quadrotor).
+    pub min_separation_m: f64,
+    /// Smallest true body clearance over all runs, metres (NaN for one quadrotor).
+    pub min_clearance_m: f64,
+    /// Share of steps at which the safety layer changed the control, over all runs.
+    pub safety_share: f64,
+    /// Quadrotor-steps outside the workspace, over all runs.
+    pub workspace_violations: usize,
+    /// Share of planner steps that ended on a convergence test, over all runs (NaN for
+    /// non-iterative planners).
+    pub converged_share: f64,
+    /// Mean over seeds of the drift ratio (mean error of the last 10 s over seconds 5–15).
+    pub drift_ratio: MeanCi,
+    /// Number of runs.
+    pub runs: usize,
 }
 
 impl StudyResults {
@@ -292,6 +659,26 @@ impl StudyResults {
             mean_trace: of(&|x| x.summary.mean_target_trace),
             plan_time_ms: of(&|x| x.summary.plan_time_ms.map_or(f64::NAN, |t| t.mean)),
             collisions: of(&|x| x.summary.collisions as f64),
+            total_collisions: r.iter().map(|x| x.summary.collisions).sum(),
+            lost_runs: r.iter().filter(|x| x.summary.lost_target).count(),
+            lost_time_s: of(&|x| x.summary.lost_time_s),
+            min_separation_m: r.iter().filter_map(|x| x.summary.min_separation_m).fold(f64::NAN, f64::min),
+            min_clearance_m: r.iter().filter_map(|x| x.summary.min_clearance_m).fold(f64::NAN, f64::min),
+            safety_share: share(r, |s| s.safety_interventions),
+            workspace_violations: r.iter().map(|x| x.summary.workspace_violations).sum(),
+            converged_share: {
+                let total: usize = r.iter().flat_map(|x| x.summary.plan_status_counts.values()).sum();
+                let iterative: usize = r
+                    .iter()
+                    .flat_map(|x| x.summary.plan_status_counts.iter())
+                    .filter(|(k, _)| k.as_str() != "selected")
+                    .map(|(_, v)| v)
+                    .sum();
+                let converged: usize = r.iter().filter_map(|x| x.summary.plan_status_counts.get("converged")).sum();
+                if total > 0 && iterative == total { converged as f64 / total as f64 } else { f64::NAN }
+            },
+            drift_ratio: MeanCi::of(&r.iter().filter_map(|x| x.summary.drift_ratio).collect::<Vec<_>>()),
+            runs: r.len(),
         }
     }
 
@@ -307,4 +694,10 @@ impl StudyResults {
             })
             .collect()
     }
+}
+
+/// Σ f(summary) over runs divided by the steps of all runs.
+fn share(runs: &[RunResult], f: impl Fn(&EpisodeSummary) -> usize) -> f64 {
+    let steps: usize = runs.iter().map(|x| x.errors.len()).sum();
+    if steps == 0 { f64::NAN } else { runs.iter().map(|x| f(&x.summary)).sum::<usize>() as f64 / steps as f64 }
 }

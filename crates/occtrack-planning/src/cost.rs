@@ -99,15 +99,12 @@ pub struct CostOptions {
     pub block_steps: usize,
     /// Uncertainty-aware availability (per-pair probit slopes) on or off.
     pub uncertain_availability: bool,
-    /// Least target acceleration standard deviation the uncertainty-aware availability
-    /// assumes, m/s² (the filter's σ_a when larger).
-    pub maneuver_accel: f64,
 }
 
 impl CostOptions {
     /// The paper's cost: one control per step, δ at the mean.
     pub fn paper(occlusion: OcclusionMode) -> Self {
-        Self { occlusion, block_steps: 1, uncertain_availability: false, maneuver_accel: 0.0 }
+        Self { occlusion, block_steps: 1, uncertain_availability: false }
     }
 }
 
@@ -211,22 +208,7 @@ impl HorizonCost {
         let trace = weights.alpha * weights.trace_scale;
         let quad = if weights.localization > 0.0 { trace * weights.localization / n.max(1) as f64 } else { 0.0 };
         let miss = trace * weights.reference * weights.coverage;
-        // The target's process noise for the predicted availability, with σ_a raised to the
-        // assumed manoeuvre level.
-        let sigma_a = model.dynamics.sigma_a;
-        let inflate = if sigma_a > 0.0 { (options.maneuver_accel / sigma_a).max(1.0).powi(2) } else { 1.0 };
-        let mut target_q = model.dynamics.process_noise().fixed_view::<4, 4>(3 * n, 3 * n).into_owned() * inflate;
-        if sigma_a == 0.0 && options.maneuver_accel > 0.0 {
-            let dt = scenario.world.dt;
-            let a2 = options.maneuver_accel * options.maneuver_accel;
-            let (q11, q12, q22) = (a2 * dt.powi(4) / 4.0, a2 * dt.powi(3) / 2.0, a2 * dt * dt);
-            target_q = nalgebra::Matrix4::new(
-                q11, 0.0, q12, 0.0, //
-                0.0, q11, 0.0, q12, //
-                q12, 0.0, q22, 0.0, //
-                0.0, q12, 0.0, q22,
-            );
-        }
+        let target_q = model.dynamics.process_noise().fixed_view::<4, 4>(3 * n, 3 * n).into_owned();
         let sq = scenario.quadrotor.sigma_v * scenario.world.dt;
         let prop = BeliefPropagator::new(model, Visibility::from_scenario(scenario), prop_options);
         let pairs = prop.pairs().len();

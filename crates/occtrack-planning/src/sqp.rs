@@ -460,16 +460,17 @@ impl SqpPlanner {
     /// The `robust` planner: the paper's SQP with the ingredients of `scenario.robust`.
     pub fn robust(scenario: &Scenario, n: usize) -> Self {
         let r = &scenario.robust;
+        let paper = CostWeights::from_scenario(scenario);
         let weights = CostWeights {
+            gamma: paper.gamma * r.effort_scale,
             localization: r.localization_weight,
             coverage: r.coverage_weight,
-            ..CostWeights::from_scenario(scenario)
+            ..paper
         };
         let options = CostOptions {
             occlusion: OcclusionMode::Occluding,
             block_steps: r.block_steps,
             uncertain_availability: r.uncertain_availability,
-            maneuver_accel: r.maneuver_accel,
         };
         let cost = HorizonCost::with_options(scenario, n, scenario.planner.horizon, weights, options);
         Self::with_cost(scenario, "robust", cost)
@@ -479,7 +480,7 @@ impl SqpPlanner {
         let dim = cost.dim();
         let u = scenario.quadrotor.u_max;
         // The effort term's exact curvature: 2γ per step the block is held.
-        let h0 = 2.0 * scenario.planner.gamma * cost.block_steps() as f64;
+        let h0 = 2.0 * cost.weights().gamma * cost.block_steps() as f64;
         Self {
             name,
             solver: TrustRegionSqp::new(SqpSettings::from_planner(&scenario.planner, h0.max(1e-6)), dim),
@@ -653,6 +654,7 @@ impl Planner for SqpPlanner {
             p.push(("block_steps".to_owned(), self.cost.block_steps() as f64));
             p.push(("localization_weight".to_owned(), w.localization));
             p.push(("coverage_weight".to_owned(), w.coverage));
+            p.push(("gamma".to_owned(), w.gamma));
         }
         p
     }

@@ -8,7 +8,7 @@ pub mod run;
 pub mod study;
 
 pub use run::{RunSummary, write_run, write_steps_csv};
-pub use study::write_study;
+pub use study::{write_stress, write_study};
 
 use std::path::PathBuf;
 

@@ -1,11 +1,14 @@
-//! Outputs of the paper's study (`occtrack paper`): Table I (Markdown and CSV), one CSV and one
-//! figure (PNG and SVG) per study, every run in `runs.csv`, the calibration, and `report.md`.
+//! Outputs of the studies: `occtrack paper` (Table I in Markdown and CSV, one CSV and one figure
+//! (PNG and SVG) per figure of the paper, the tables beyond the paper, every run in `runs.csv`,
+//! the calibrations, and `report.md`) and `occtrack stress` (`stress.md`, `stress.csv`, `runs.csv`,
+//! the calibrations).
 
 use std::fmt::Write as _;
 use std::path::Path;
 
 use occtrack_experiments::{
-    Claim, Config, MeanCi, PAPER_STEP_TIME_S, StudyDef, StudyResults, Table1Row, claims, table1,
+    Claim, Config, MeanCi, PAPER_STEP_TIME_S, SafetyRow, StressCase, StudyDef, StudyResults, Table1Row, Variant,
+    beyond_targets, claims, safety_rows, table1,
 };
 use occtrack_planning::PlannerKind;
 use occtrack_sim::TrajectoryName;
@@ -36,13 +39,181 @@ pub fn write_study(dir: &Path, results: &StudyResults, timing: bool) -> Result<(
     write_table1_csv(dir, &rows, timing)?;
     write(dir, "table1.md", &table1_markdown(&rows, timing))?;
     write_runs_csv(dir, results, timing)?;
-    let cal = serde_json::to_string_pretty(&results.calibration).expect("calibration serialises");
-    write(dir, "calibration.json", &(cal + "\n"))?;
-    for study in results.studies.iter().filter(|s| s.id != "table1") {
+    write_calibrations(dir, results)?;
+    for study in results.studies.iter().filter(|s| s.id.starts_with("fig")) {
         write_study_csv(dir, study, results)?;
         plot_study(dir, study, results)?;
     }
+    for id in ["beyond", "ablation"] {
+        let rows = safety_rows(results, id);
+        if !rows.is_empty() {
+            write_safety_csv(dir, &format!("{id}.csv"), &rows, timing)?;
+        }
+    }
     write(dir, "report.md", &report_markdown(results, &rows, &claims(results), timing))
+}
+
+/// Writes the stress set's outputs into `dir` (which must exist): `stress.md`, `stress.csv`,
+/// `runs.csv` and `calibration.json`.
+pub fn write_stress(dir: &Path, results: &StudyResults, timing: bool) -> Result<(), ReportError> {
+    let rows = safety_rows(results, "stress");
+    write_safety_csv(dir, "stress.csv", &rows, timing)?;
+    write_runs_csv(dir, results, timing)?;
+    write_calibrations(dir, results)?;
+    write(dir, "stress.md", &stress_markdown(results, &rows, timing))
+}
+
+fn write_calibrations(dir: &Path, results: &StudyResults) -> Result<(), ReportError> {
+    #[derive(serde::Serialize)]
+    struct Entry<'a> {
+        variant: String,
+        #[serde(flatten)]
+        calibration: &'a occtrack_experiments::Calibration,
+    }
+    let entries: Vec<Entry> =
+        results.calibrations.iter().map(|(v, c)| Entry { variant: v.to_string(), calibration: c }).collect();
+    let text = serde_json::to_string_pretty(&entries).expect("calibrations serialise");
+    write(dir, "calibration.json", &(text + "\n"))
+}
+
+/// The case (or variant) of a row, for tables.
+fn case_of(v: Variant) -> String {
+    match v {
+        Variant::Stress(c) => c.name().to_owned(),
+        other => other.to_string(),
+    }
+}
+
+/// A CSV of safety rows: one per configuration, with the safety, loss and error statistics.
+pub fn write_safety_csv(dir: &Path, name: &str, rows: &[SafetyRow], timing: bool) -> Result<(), ReportError> {
+    let mut w = csv_writer(dir, name)?;
+    w.write_record([
+        "method",
+        "case",
+        "trajectory",
+        "quadrotors",
+        "horizon",
+        "runs",
+        "lost_runs",
+        "lost_time_s",
+        "collisions",
+        "min_separation_m",
+        "min_clearance_m",
+        "safety_share",
+        "workspace_violations",
+        "avg_error_m",
+        "avg_error_ci_m",
+        "avg_max_error_m",
+        "avg_max_error_ci_m",
+        "drift_ratio",
+        "converged_share",
+        "mean_plan_time_ms",
+    ])?;
+    for r in rows {
+        let (c, s) = (&r.config, &r.stats);
+        w.write_record([
+            c.method.name().to_owned(),
+            case_of(c.variant),
+            c.trajectory.name().to_owned(),
+            c.quadrotors.to_string(),
+            c.horizon.to_string(),
+            s.runs.to_string(),
+            s.lost_runs.to_string(),
+            num(s.lost_time_s.mean),
+            s.total_collisions.to_string(),
+            num(s.min_separation_m),
+            num(s.min_clearance_m),
+            num(s.safety_share),
+            s.workspace_violations.to_string(),
+            num(s.mean_error.mean),
+            num(s.mean_error.ci),
+            num(s.max_error.mean),
+            num(s.max_error.ci),
+            num(s.drift_ratio.mean),
+            num(s.converged_share),
+            if timing { num(s.plan_time_ms.mean) } else { String::new() },
+        ])?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+/// A Markdown table of safety rows.
+pub fn safety_markdown(rows: &[SafetyRow], timing: bool) -> String {
+    let mut s = String::from(
+        "| configuration | runs | lost runs | lost [s] | collisions | min separation [m] | min clearance [m] | safety changed | avg error [m] | avg max error [m] | drift | converged |",
+    );
+    s += if timing { " step [ms] |\n" } else { "\n" };
+    s += "|---|---|---|---|---|---|---|---|---|---|---|---|";
+    s += if timing { "---|\n" } else { "\n" };
+    let pct = |v: f64| if v.is_finite() { format!("{:.0}%", 100.0 * v) } else { "–".into() };
+    let opt = |v: f64| if v.is_finite() { format!("{v:.3}") } else { "–".into() };
+    for r in rows {
+        let st = &r.stats;
+        let _ = write!(
+            s,
+            "| {} | {} | {} | {:.1} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            r.label,
+            st.runs,
+            st.lost_runs,
+            st.lost_time_s.mean,
+            st.total_collisions,
+            opt(st.min_separation_m),
+            opt(st.min_clearance_m),
+            pct(st.safety_share),
+            pm(&st.mean_error),
+            pm(&st.max_error),
+            opt(st.drift_ratio.mean),
+            pct(st.converged_share),
+        );
+        if timing {
+            let _ = write!(s, " {:.3} |", st.plan_time_ms.mean);
+        }
+        s.push('\n');
+    }
+    s
+}
+
+const SAFETY_NOTES: &str = "\"lost runs\": runs in which the target counted as lost at some step (error above \
+`simulation.lost_error` = 0.5 m, or no target measurement for `simulation.lost_unseen_s` = 1 s); \"lost\": mean \
+time lost per run. \"collisions\": pair-steps with overlapping true bodies over all runs; \"min separation\": \
+smallest true centre distance; \"min clearance\": smallest true distance between two bodies' overlap set \
+(negative: overlap). \"safety changed\": share of steps at which the safety layer changed the planner's control. \
+\"drift\": mean error over the last 10 s divided by over seconds 5–15 (mean over runs). \"converged\": share of \
+optimizer steps that ended on a convergence test.\n";
+
+/// `stress.md`: one table per stress case.
+fn stress_markdown(results: &StudyResults, rows: &[SafetyRow], timing: bool) -> String {
+    let o = &results.options;
+    let mut s = String::new();
+    let _ = writeln!(s, "# Stress set\n");
+    let _ = writeln!(
+        s,
+        "{} seeds per configuration, {} steps per episode unless the case says otherwise; every planner with the \
+         safety layer and the scenario's defaults otherwise. Mean ± 95% confidence half-width (Student t) over seeds.\n",
+        o.runs, o.steps
+    );
+    if timing {
+        let _ = writeln!(s, "Wall time: {:.1} s.\n", results.wall_time.as_secs_f64());
+    }
+    let lost: usize = rows.iter().filter(|r| r.config.method.name() == "robust").map(|r| r.stats.lost_runs).sum();
+    let collisions: usize = rows.iter().map(|r| r.stats.total_collisions).sum();
+    let _ = writeln!(
+        s,
+        "Over the whole set: {collisions} collisions in {} runs; `robust` lost the target in {lost} of {} runs.\n",
+        rows.iter().map(|r| r.stats.runs).sum::<usize>(),
+        rows.iter().filter(|r| r.config.method.name() == "robust").map(|r| r.stats.runs).sum::<usize>()
+    );
+    for case in StressCase::ALL {
+        let these: Vec<SafetyRow> =
+            rows.iter().filter(|r| r.config.variant == Variant::Stress(case)).cloned().collect();
+        if these.is_empty() {
+            continue;
+        }
+        let _ = writeln!(s, "## {} — {}\n\n{}", case.name(), case.description(), safety_markdown(&these, timing));
+    }
+    s.push_str(SAFETY_NOTES);
+    s
 }
 
 /// `table1.csv`: one row per (method, trajectory).
@@ -130,6 +301,7 @@ fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -> Result<()
     let mut w = csv_writer(dir, "runs.csv")?;
     w.write_record([
         "method",
+        "variant",
         "trajectory",
         "quadrotors",
         "horizon",
@@ -141,6 +313,15 @@ fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -> Result<()
         "mean_target_nees",
         "collisions",
         "min_separation_m",
+        "min_clearance_m",
+        "lost_target",
+        "lost_time_s",
+        "longest_lost_s",
+        "drift_ratio",
+        "workspace_violations",
+        "safety_interventions",
+        "converged_steps",
+        "steps",
         "mean_measurements",
         "plan_time_mean_ms",
         "plan_time_p95_ms",
@@ -153,6 +334,7 @@ fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -> Result<()
                 r.parameters.iter().find(|(k, _)| k == "samples").map_or(String::new(), |(_, v)| v.to_string());
             w.write_record([
                 r.config.method.name().to_owned(),
+                r.config.variant.to_string(),
                 r.config.trajectory.name().to_owned(),
                 r.config.quadrotors.to_string(),
                 r.config.horizon.to_string(),
@@ -164,6 +346,15 @@ fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -> Result<()
                 num(s.mean_target_nees),
                 s.collisions.to_string(),
                 s.min_separation_m.map_or(String::new(), num),
+                s.min_clearance_m.map_or(String::new(), num),
+                u8::from(s.lost_target).to_string(),
+                num(s.lost_time_s),
+                num(s.longest_lost_s),
+                s.drift_ratio.map_or(String::new(), num),
+                s.workspace_violations.to_string(),
+                s.safety_interventions.to_string(),
+                s.plan_status_counts.get("converged").copied().unwrap_or(0).to_string(),
+                r.errors.len().to_string(),
                 num(s.mean_measurements),
                 s.plan_time_ms.filter(|_| timing).map_or(String::new(), |t| num(t.mean)),
                 s.plan_time_ms.filter(|_| timing).map_or(String::new(), |t| num(t.p95)),
@@ -310,16 +501,19 @@ fn plot_study(dir: &Path, study: &StudyDef, results: &StudyResults) -> Result<()
 /// which claims hold.
 pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Claim], timing: bool) -> String {
     let o = &results.options;
-    let cal = &results.calibration;
     let mut s = String::new();
     let _ = writeln!(s, "# Reproduction of Hausman et al., IROS 2016 — study report\n");
     let _ = writeln!(
         s,
         "{} seeds per configuration, {} steps (Δt = {} s) per episode; every other setting is the scenario's \
-         (`SPEC.md` defaults unless a `--config` file changed them; see `calibration.json` and `runs.csv`). \
-         Mean ± 95% confidence half-width (Student t, n − 1 dof) over seeds.\n",
+         (the defaults of docs/MODEL.md unless a `--config` file changed them; see `calibration.json` and `runs.csv`). \
+         Mean ± 95% confidence half-width (Student t, n − 1 dof) over seeds.\n\n\
+         Part 1 reproduces the paper as published: no safety layer and the raw trace α·tr in the cost \
+         (`Scenario::as_published`). Part 2 goes beyond it: every planner with the safety layer and the scale-free \
+         cost, the `robust` planner, and its ablation.\n",
         o.runs, o.steps, o.base.world.dt
     );
+    let _ = writeln!(s, "# Part 1: the paper as published\n");
     if timing {
         let _ = writeln!(s, "Wall time of the whole study: {:.1} s.\n", results.wall_time.as_secs_f64());
     }
@@ -328,12 +522,7 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
     for c in claims {
         let _ = writeln!(s, "| {} | {} | **{}** | {} |", c.source, c.statement, c.verdict, c.evidence);
     }
-    let ours3 = results.stats(&Config {
-        method: PlannerKind::Ours,
-        trajectory: TrajectoryName::FigureEight,
-        quadrotors: 3,
-        horizon: 2,
-    });
+    let ours3 = results.stats(&Config::paper(PlannerKind::Ours, TrajectoryName::FigureEight));
     let _ = writeln!(s, "\n## Optimizer step time (3 quadrotors, h = 2)\n");
     if timing {
         let ms = ours3.plan_time_ms.mean;
@@ -363,28 +552,37 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
         let cells: Vec<String> = methods
             .iter()
             .map(|&m| {
-                let runs = results.runs_of(&Config { method: m, trajectory: t, quadrotors: 3, horizon: 2 });
+                let runs = results.runs_of(&Config::paper(m, t));
                 format!("{} of {}", runs.iter().filter(|r| r.summary.max_error_m > LOST_M).count(), runs.len())
             })
             .collect();
         let _ = writeln!(s, "| {t} | {} |", cells.join(" | "));
     }
     s.push('\n');
-    let _ = writeln!(
-        s,
-        "Sampling baselines: {} samples (random), {} samples (lattice) per step, calibrated by {} for 3 quadrotors, h = 2{}.\n",
-        cal.random_samples,
-        cal.lattice_samples,
-        match cal.mode {
-            occtrack_experiments::CalibrationMode::WallTime => "wall time",
-            occtrack_experiments::CalibrationMode::Work => "counted work (reproducible mode)",
-        },
-        match (cal.optimizer_step_ms, cal.value_evaluation_ms) {
-            (Some(a), Some(b)) => format!(" (optimizer step {a:.3} ms, one cost evaluation {b:.4} ms)"),
-            _ => format!(" ({:.1} cost evaluations per optimizer step)", cal.optimizer_evaluations_per_step),
+    for (variant, cal) in &results.calibrations {
+        if !matches!(variant, Variant::Published | Variant::Default) {
+            continue;
         }
-    );
-    for study in results.studies.iter().filter(|s| s.id != "table1") {
+        let _ = writeln!(
+            s,
+            "Sampling baselines ({variant}): {} samples (random), {} samples (lattice) per step, calibrated by {} against \
+             `{}` for {} quadrotors, h = {}{}.\n",
+            cal.random_samples,
+            cal.lattice_samples,
+            match cal.mode {
+                occtrack_experiments::CalibrationMode::WallTime => "wall time",
+                occtrack_experiments::CalibrationMode::Work => "counted work (reproducible mode)",
+            },
+            cal.reference,
+            cal.quadrotors,
+            cal.horizon,
+            match (cal.optimizer_step_ms, cal.value_evaluation_ms) {
+                (Some(a), Some(b)) => format!(" (optimizer step {a:.3} ms, one cost evaluation {b:.4} ms)"),
+                _ => format!(" ({:.1} cost evaluations per optimizer step)", cal.optimizer_evaluations_per_step),
+            }
+        );
+    }
+    for study in results.studies.iter().filter(|s| s.id.starts_with("fig")) {
         let _ = writeln!(s, "## {}\n", study.title);
         let _ = writeln!(
             s,
@@ -425,6 +623,29 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
          * Collisions count pair-steps with overlapping bodies (polygons intersecting, altitude difference below \
          `quadrotor.body_height`); the paper's collision weight β = 100 is small next to α·trace at these noise levels.\n"
     );
+    let beyond = safety_rows(results, "beyond");
+    if !beyond.is_empty() {
+        let _ = writeln!(s, "# Part 2: beyond the paper\n");
+        let _ = writeln!(s, "## Targets\n\n| source | target | verdict | evidence |\n|---|---|---|---|");
+        for c in beyond_targets(results) {
+            let _ = writeln!(s, "| {} | {} | **{}** | {} |", c.source, c.statement, c.verdict, c.evidence);
+        }
+        let _ = writeln!(
+            s,
+            "\n## Every planner with the safety layer (`beyond.csv`)\n\n{}",
+            safety_markdown(&beyond, timing)
+        );
+        let ablation = safety_rows(results, "ablation");
+        if !ablation.is_empty() {
+            let _ = writeln!(
+                s,
+                "## Ablation of `robust` (`ablation.csv`)\n\nEach row changes one ingredient of `robust`; the rows \
+                 \"robust, …\" are the planner itself.\n\n{}",
+                safety_markdown(&ablation, timing)
+            );
+        }
+        s.push_str(SAFETY_NOTES);
+    }
     s
 }
 

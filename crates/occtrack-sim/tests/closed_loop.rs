@@ -171,3 +171,72 @@ fn quadrotors_driven_at_each_other_never_overlap_with_the_safety_layer() {
         }
     }
 }
+
+/// The beliefs a planner is given over an episode.
+fn beliefs_of(scenario: &Scenario, kind: PlannerKind, steps: usize) -> Vec<occtrack_core::estimation::Belief> {
+    struct Keep<'a> {
+        inner: &'a mut dyn occtrack_planning::Planner,
+        beliefs: Vec<occtrack_core::estimation::Belief>,
+    }
+    impl occtrack_planning::Planner for Keep<'_> {
+        fn name(&self) -> &'static str {
+            "keep"
+        }
+        fn plan(&mut self, r: &occtrack_planning::PlanRequest<'_>) -> occtrack_planning::Plan {
+            self.beliefs.push(r.belief.clone());
+            self.inner.plan(r)
+        }
+    }
+    let mut s = scenario.clone();
+    s.simulation.steps = steps;
+    let path = TargetPath::for_scenario(&s).unwrap();
+    let spec = EpisodeSpec::from_scenario(&s, &path);
+    let mut planner = build_planner(kind, &s, s.team.count, 0).unwrap();
+    let mut keep = Keep { inner: planner.as_mut(), beliefs: Vec::new() };
+    run_episode(&spec, &mut keep, |_| {}).unwrap();
+    keep.beliefs
+}
+
+#[test]
+fn the_iteration_cap_costs_almost_nothing() {
+    // On the beliefs of a closed-loop episode, solve each MPC step from the same warm start
+    // (zero) with the default cap of 20 iterations and with 200. The paper's planner ends on a
+    // convergence test in ≥ 90% of the steps; for both planners the cost reached within 20
+    // iterations is, in the median step, within 10⁻³ of one reference trace's price of the cost
+    // reached with 200 (one reference trace costs α·τ = 10 with the defaults).
+    use occtrack_core::geometry::OcclusionMode;
+    use occtrack_planning::{PlanRequest, Planner, SqpPlanner};
+    let scenario = Scenario::default();
+    let price = scenario.planner.alpha * scenario.planner.reference_trace;
+    for kind in [PlannerKind::Ours, PlannerKind::Robust] {
+        let beliefs = beliefs_of(&scenario, kind, 120);
+        let make = |cap: usize| {
+            let mut p = match kind {
+                PlannerKind::Ours => SqpPlanner::new(&scenario, 3, OcclusionMode::Occluding),
+                _ => SqpPlanner::robust(&scenario, 3),
+            };
+            p.solver.set_max_iterations(cap);
+            p
+        };
+        let (mut gaps, mut converged) = (Vec::new(), 0);
+        for (step, b) in beliefs.iter().enumerate().skip(10).step_by(3) {
+            let capped = make(20).plan(&PlanRequest { belief: b, step });
+            let long = make(200).plan(&PlanRequest { belief: b, step });
+            gaps.push((capped.report.cost - long.report.cost) / price);
+            converged += usize::from(capped.report.status == occtrack_planning::ExitStatus::Converged);
+        }
+        gaps.sort_by(f64::total_cmp);
+        let median = gaps[gaps.len() / 2];
+        let share = converged as f64 / gaps.len() as f64;
+        eprintln!(
+            "{kind}: converged within 20 iterations in {:.0}% of {} steps; cost gap to 200 iterations in reference traces: median {median:.2e}, max {:.2e}",
+            100.0 * share,
+            gaps.len(),
+            gaps[gaps.len() - 1]
+        );
+        assert!(median <= 1e-3, "{kind}: median gap {median:e}");
+        if kind == PlannerKind::Ours {
+            assert!(share >= 0.9, "{kind}: converged in {share}");
+        }
+    }
+}

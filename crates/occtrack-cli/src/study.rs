@@ -1,0 +1,97 @@
+//! `occtrack paper` (the paper's whole study with one command, and the study beyond it) and
+//! `occtrack stress` (the stress set): many episodes over seeds, in parallel.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use occtrack_experiments::{
+    CalibrationMode, StudyDef, StudyOptions, StudyResults, beyond_studies, paper_studies, run_study, stress_studies,
+    study::total_steps,
+};
+use occtrack_report::{ReportError, write_stress, write_study};
+
+/// Arguments of `occtrack paper` and `occtrack stress`.
+#[derive(Debug, Args)]
+pub struct StudyArgs {
+    /// Seeds per configuration.
+    #[arg(long, default_value_t = 10)]
+    runs: usize,
+    /// Steps per episode (default: the scenario's simulation.steps, 400; the stress set's long
+    /// case runs 7.5 times as many).
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Worker threads (default: one per core).
+    #[arg(long, default_value_t = 0)]
+    jobs: usize,
+    /// Scenario TOML every configuration starts from (team size, horizon, trajectory and
+    /// planner are set per configuration).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Output folder (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+    /// Reproducible mode: calibrate the sampling baselines by counted work instead of wall
+    /// time and leave the planner-time columns empty, so that every output depends only on
+    /// the seeds.
+    #[arg(long)]
+    no_timing: bool,
+}
+
+/// `occtrack paper`: Figs. 4–8 and Table I as published, then every planner with the safety
+/// layer and the ablation of `robust`.
+pub fn paper(args: StudyArgs) -> Result<()> {
+    let mut studies = paper_studies();
+    studies.extend(beyond_studies());
+    run(args, studies, "paper study", "report.md", write_study)
+}
+
+/// `occtrack stress`: every planner with the safety layer on the stress cases.
+pub fn stress(args: StudyArgs) -> Result<()> {
+    run(args, stress_studies(), "stress set", "stress.md", write_stress)
+}
+
+fn run(
+    args: StudyArgs,
+    studies: Vec<StudyDef>,
+    what: &str,
+    report: &str,
+    write: fn(&std::path::Path, &StudyResults, bool) -> Result<(), ReportError>,
+) -> Result<()> {
+    if args.runs == 0 || args.runs > 1000 {
+        bail!("--runs must lie in 1..=1000, got {}", args.runs);
+    }
+    let base = crate::load_scenario(args.config.as_deref())?;
+    let steps = args.steps.unwrap_or(base.simulation.steps);
+    if steps == 0 || steps > occtrack_core::settings::MAX_STEPS / 8 {
+        bail!("--steps must lie in 1..={}, got {steps}", occtrack_core::settings::MAX_STEPS / 8);
+    }
+    crate::run::prepare_out_dir(&args.out)?;
+    let options = StudyOptions {
+        runs: args.runs,
+        steps,
+        jobs: args.jobs,
+        calibration: if args.no_timing { CalibrationMode::Work } else { CalibrationMode::WallTime },
+        base,
+    };
+    let bar = ProgressBar::new(total_steps(&studies, &options) as u64);
+    bar.set_style(
+        ProgressStyle::with_template(&format!(
+            "{{spinner}} {what} [{{bar:40}}] {{percent}}% {{pos}}/{{len}} steps ({{elapsed}} elapsed, {{eta}} left)"
+        ))
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    let results = run_study(studies, options, &|| bar.inc(1)).with_context(|| format!("the {what} failed"))?;
+    bar.finish_and_clear();
+    write(&args.out, &results, !args.no_timing)
+        .with_context(|| format!("cannot write the outputs into {}", args.out.display()))?;
+    println!(
+        "{} episodes in {:.1} s; report: {}",
+        results.runs.values().map(Vec::len).sum::<usize>(),
+        results.wall_time.as_secs_f64(),
+        args.out.join(report).display()
+    );
+    Ok(())
+}
