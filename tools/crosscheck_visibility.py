@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Independent re-implementation of `occtrack visibility` (SPEC 4, default settings) with
+"""Independent re-implementation of `occtrack visibility` (MODEL.md §4, default settings) with
 shapely, and a cross-check of the binary against it on hand-made and random scenes.
 
 Not part of CI (it needs Python packages): `pip install shapely numpy`, build the binary

@@ -38,7 +38,7 @@ enum Command {
         /// Scene JSON: {"quadrotors": [[x, y, z], ...], "target": [x, y]}.
         #[arg(long)]
         scene: PathBuf,
-        /// Scenario TOML (cameras, sensor, body); defaults from SPEC.md when omitted.
+        /// Scenario TOML (cameras, sensor, body); defaults from docs/MODEL.md when omitted.
         #[arg(long)]
         config: Option<PathBuf>,
     },

@@ -15,7 +15,7 @@ use occtrack_sim::{EpisodeSpec, TargetPath, TrajectoryName, run_episode};
 /// Arguments of `occtrack run`.
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// Scenario TOML; every setting not given keeps its SPEC.md default.
+    /// Scenario TOML; every setting not given keeps its docs/MODEL.md default.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Planner: robust (the one to fly), ours (the paper's), hold, random, lattice,

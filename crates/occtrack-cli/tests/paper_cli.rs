@@ -86,8 +86,10 @@ fn small_study_writes_every_output() {
     // 19 configurations of the paper, 18 beyond it (6 planners × 3 trajectories), and the
     // ablation: 6 changes × 6 settings plus robust with narrow cameras on 3 trajectories.
     assert_eq!(runs.lines().count(), 1 + (19 + 18 + 36 + 3) * 2);
-    assert!(runs.lines().any(|l| l.starts_with("random,published,")
-        && l.ends_with(&format!(",{}", published["random_samples"]))));
+    assert!(
+        runs.lines()
+            .any(|l| l.starts_with("random,published,") && l.ends_with(&format!(",{}", published["random_samples"])))
+    );
 
     // Beyond the paper: the tables with the safety columns, and the report's second part.
     for f in ["beyond.csv", "ablation.csv"] {
@@ -128,7 +130,9 @@ fn small_stress_set_writes_its_tables() {
     // 9 (case, trajectory) settings × 6 planners.
     assert_eq!(table.lines().count(), 1 + 9 * 6);
     let md = std::fs::read_to_string(dir.join("stress.md")).unwrap();
-    for case in ["model-mismatch", "horizon-10", "five-quadrotors", "fast-target", "long-episode", "two-cameras", "narrow-fov"] {
+    for case in
+        ["model-mismatch", "horizon-10", "five-quadrotors", "fast-target", "long-episode", "two-cameras", "narrow-fov"]
+    {
         assert!(md.contains(&format!("## {case}")), "stress.md lacks {case}");
     }
     // The long case runs 7.5 × the steps.

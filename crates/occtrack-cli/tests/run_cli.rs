@@ -55,8 +55,16 @@ fn writes_steps_summary_and_figure() {
         "target_trace",
         "target_nees",
         "measurements",
+        "target_measurements",
+        "target_lost",
         "plan_time_ms",
         "plan_status",
+        "min_separation_m",
+        "min_clearance_m",
+        "collisions",
+        "outside_workspace",
+        "safety",
+        "safety_correction_mps",
     ] {
         assert!(header.contains(&col), "missing column {col}");
     }
@@ -76,6 +84,16 @@ fn writes_steps_summary_and_figure() {
         "mean_target_nees",
         "collisions",
         "min_separation_m",
+        "min_clearance_m",
+        "lost_target",
+        "lost_time_s",
+        "longest_lost_s",
+        "error_p99_m",
+        "workspace_violations",
+        "altitude_range_m",
+        "safety_interventions",
+        "safety_status_counts",
+        "plan_status_counts",
         "plan_time_ms",
         "settings",
     ] {
@@ -114,9 +132,24 @@ fn same_seed_gives_the_same_steps_csv_bytes() {
             d.to_str().unwrap(),
         ]));
     }
-    let read = |d: &PathBuf| std::fs::read(d.join("steps.csv")).unwrap();
-    assert_eq!(read(&a), read(&b));
-    assert_ne!(read(&a), read(&c));
+    let read = |d: &PathBuf, f: &str| std::fs::read(d.join(f)).unwrap();
+    assert_eq!(read(&a, "steps.csv"), read(&b, "steps.csv"));
+    assert_ne!(read(&a, "steps.csv"), read(&c, "steps.csv"));
+    // summary.json too: with --no-timing it holds no wall time.
+    assert_eq!(read(&a, "summary.json"), read(&b, "summary.json"));
+    let v: serde_json::Value = serde_json::from_slice(&read(&a, "summary.json")).unwrap();
+    assert!(v["plan_time_ms"].is_null(), "{}", v["plan_time_ms"]);
+}
+
+#[test]
+fn as_published_turns_the_additions_off() {
+    let dir = temp_dir("published");
+    ok(&occtrack(&["run", "--planner", "ours", "--as-published", "--steps", "20", "--out", dir.to_str().unwrap()]));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(v["settings"]["safety"]["enabled"], false);
+    assert_eq!(v["settings"]["planner"]["trace_scaling"], "raw");
+    assert_eq!(v["safety_status_counts"]["off"], 20);
 }
 
 #[test]
@@ -170,6 +203,7 @@ fn bad_input_is_a_clear_error() {
         ),
         (vec!["run", "--seed=-1", "--out", &d], "--seed"),
         (vec!["run", "--steps", "ten", "--out", &d], "--steps"),
+        (vec!["stress", "--runs", "0", "--out", &d], "--runs"),
     ];
     for (args, needle) in cases {
         assert_clean_failure(&occtrack(&args), needle);
@@ -205,4 +239,16 @@ fn the_shipped_examples_run() {
         dir.join("b").to_str().unwrap(),
     ]));
     ok(&occtrack(&["visibility", "--scene", ex.join("scene.json").to_str().unwrap()]));
+}
+
+#[test]
+fn a_huge_time_limit_means_none() {
+    // A limit beyond what a Duration holds used to panic ("cannot convert float seconds").
+    let dir = temp_dir("limit");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("s.toml");
+    std::fs::write(&cfg, "[planner]\ntime_limit_ms = 1e23\n").unwrap();
+    let out =
+        occtrack(&["run", "--config", cfg.to_str().unwrap(), "--steps", "3", "--out", dir.join("o").to_str().unwrap()]);
+    ok(&out);
 }

@@ -1,5 +1,5 @@
 //! One joint EKF step (predict + every measurement of the scene) and one visibility
-//! evaluation (every ordered pair of a 3-quadrotor scene), on SPEC 9's initial team.
+//! evaluation (every ordered pair of a 3-quadrotor scene), on MODEL.md §9's initial team.
 
 use nalgebra::{Vector2, Vector3};
 use occtrack_core::Scenario;

@@ -9,7 +9,7 @@
 //! measurement is available only if the observed point is inside the observer's truncated
 //! view pyramid and not in the shadow of another quadrotor's body:
 //!
-//! * [`settings`]: every parameter, with the defaults of `SPEC.md`, from TOML;
+//! * [`settings`]: every parameter, with the defaults of `docs/MODEL.md`, from TOML;
 //! * [`model`]: state layout, dynamics, measurements and their Jacobians;
 //! * [`geometry`]: frusta, shadows, the signed distance sd and its gradient;
 //! * [`estimation`]: the joint EKF and the planner's belief propagation;

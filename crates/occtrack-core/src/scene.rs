@@ -59,7 +59,7 @@ pub struct PairReport {
     pub observed: String,
     /// Exact availability: signed distance < 0.
     pub visible: bool,
-    /// Occlusion-aware signed distance (SPEC 4), metres.
+    /// Occlusion-aware signed distance (MODEL.md §4), metres.
     pub signed_distance: f64,
     /// Smooth availability δ = 1/(1 + exp(s·sd)) with the scenario's slope.
     pub availability: f64,

@@ -1,4 +1,4 @@
-//! Every setting of a scenario, with the defaults of `SPEC.md`, loadable from TOML.
+//! Every setting of a scenario, with the defaults of `docs/MODEL.md`, loadable from TOML.
 //!
 //! A scenario file is a TOML document whose sections mirror the structs below. Every field is
 //! optional (a missing field takes its default), unknown fields are rejected, and
@@ -43,9 +43,9 @@ pub struct Scenario {
     pub target: TargetSettings,
     /// The smooth availability used by the planner.
     pub visibility: VisibilitySettings,
-    /// The paper's planner (SPEC 6).
+    /// The paper's planner (MODEL.md §6).
     pub planner: PlannerSettings,
-    /// The sampling and level-based baselines (SPEC 7).
+    /// The sampling and level-based baselines (MODEL.md §7).
     pub baselines: BaselineSettings,
     /// The planner that goes beyond the paper (`robust`).
     pub robust: RobustSettings,
@@ -53,7 +53,7 @@ pub struct Scenario {
     pub safety: SafetySettings,
     /// Where the quadrotors may fly.
     pub workspace: WorkspaceSettings,
-    /// The target's true trajectory (SPEC 8).
+    /// The target's true trajectory (MODEL.md §8).
     pub trajectory: TrajectorySettings,
     /// Episode length and seed.
     pub simulation: SimulationSettings,
@@ -156,7 +156,7 @@ impl Default for QuadrotorSettings {
     }
 }
 
-/// `[team]`: team size and initial configuration (SPEC 9).
+/// `[team]`: team size and initial configuration (MODEL.md §9).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TeamSettings {
@@ -191,7 +191,7 @@ impl Default for TeamSettings {
 }
 
 impl TeamSettings {
-    /// Initial positions of the team: the explicit list if given, else SPEC 9's layout
+    /// Initial positions of the team: the explicit list if given, else MODEL.md §9's layout
     /// (altitude `low + (high − low)·i/(n−1)`, angle 2πi/n on a circle of `radius`).
     pub fn initial_positions(&self) -> Vec<nalgebra::Vector3<f64>> {
         if let Some(p) = &self.positions {
@@ -268,7 +268,7 @@ pub enum TraceScaling {
     Reference,
 }
 
-/// `[planner]`: the paper's cost (Eq. 6) and the SQP solver (SPEC 6).
+/// `[planner]`: the paper's cost (Eq. 6) and the SQP solver (MODEL.md §6).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlannerSettings {
@@ -348,7 +348,7 @@ impl Default for PlannerSettings {
     }
 }
 
-/// `[baselines]`: parameters of the baselines of SPEC 7.
+/// `[baselines]`: parameters of the baselines of MODEL.md §7.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct BaselineSettings {
@@ -427,8 +427,10 @@ pub struct SafetySettings {
     /// On by default; off reproduces the paper as published.
     pub enabled: bool,
     /// κ: margin in standard deviations of the estimated relative position plus one step of
-    /// motion noise (3: each constraint holds on the truth with probability ≥ 99.87% under the
-    /// filter's Gaussian model).
+    /// motion noise. 4, not 3: the filter's quadrotor estimates are somewhat overconfident
+    /// (measured position NEES up to 1.6× its expected value, i.e. standard deviations up to
+    /// 1.3× too small), and with κ = 3 a planner that keeps pushing against the constraints
+    /// (the raw trace) collided in 2 of 10 episodes; with 4, none did.
     pub confidence: f64,
     /// Distance kept between the bodies (and to the workspace bounds) beyond touching, metres.
     pub clearance: f64,
@@ -439,7 +441,7 @@ pub struct SafetySettings {
 
 impl Default for SafetySettings {
     fn default() -> Self {
-        Self { enabled: true, confidence: 3.0, clearance: 0.05, rate: 0.5 }
+        Self { enabled: true, confidence: 4.0, clearance: 0.05, rate: 0.5 }
     }
 }
 
@@ -479,7 +481,7 @@ pub enum TrajectoryKind {
     Csv,
 }
 
-/// `[trajectory]`: the target's true motion (SPEC 8).
+/// `[trajectory]`: the target's true motion (MODEL.md §8).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrajectorySettings {

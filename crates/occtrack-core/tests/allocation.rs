@@ -39,7 +39,7 @@ fn propagation_does_not_allocate_after_warm_up() {
     let scenario = Scenario::default();
     let n = 3;
     let model = JointModel::new(&scenario, n);
-    // SPEC 9's initial team: some bodies are between cameras and points (shadows exist), but
+    // MODEL.md §9's initial team: some bodies are between cameras and points (shadows exist), but
     // no point is inside a shadow, so every query takes a closed form.
     let quads = scenario.team.initial_positions();
     let belief = Belief::initial(&scenario, &quads, Vector2::new(0.05, 0.0), Vector2::new(0.3, 0.0));

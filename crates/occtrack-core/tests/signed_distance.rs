@@ -1,4 +1,4 @@
-//! Signed distance (SPEC 4): analytic cases, an independent brute-force reference for the
+//! Signed distance (MODEL.md §4): analytic cases, an independent brute-force reference for the
 //! boolean-operation path, agreement of the fast paths with the boolean path, continuity, and
 //! the gradient against finite differences.
 

@@ -1,4 +1,4 @@
-//! Fair comparison (paper IV-A.2, SPEC 7): the sampling baselines get as many samples as fit
+//! Fair comparison (paper IV-A.2, MODEL.md §7): the sampling baselines get as many samples as fit
 //! in the optimizer's step time.
 //!
 //! The reference optimizer (the paper's planner for the paper's setting, `robust` beyond it)

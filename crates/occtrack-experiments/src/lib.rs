@@ -1,6 +1,6 @@
 //! # occtrack-experiments
 //!
-//! The studies: the paper's (SPEC 10: the configurations of Figs. 4–8 and Table I, as
+//! The studies: the paper's (MODEL.md §10: the configurations of Figs. 4–8 and Table I, as
 //! published), beyond the paper (every planner with the safety layer, and the ablation of
 //! `robust`), and the stress set; the fair calibration of the sampling baselines, parallel
 //! execution over seeds, across-seed statistics, and the verdict on each claim.

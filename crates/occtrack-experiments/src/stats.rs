@@ -1,4 +1,4 @@
-//! Across-seed statistics (SPEC 10): mean and 95% confidence interval with Student's t
+//! Across-seed statistics (MODEL.md §10): mean and 95% confidence interval with Student's t
 //! (n − 1 degrees of freedom).
 
 use serde::{Deserialize, Serialize};

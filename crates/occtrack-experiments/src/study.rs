@@ -1,4 +1,4 @@
-//! The studies (SPEC 10, paper IV-A and Table I, and beyond the paper): which configurations are
+//! The studies (MODEL.md §10, paper IV-A and Table I, and beyond the paper): which configurations are
 //! run, running them in parallel, and the per-configuration aggregates.
 //!
 //! Every configuration (method, trajectory, team size, horizon, scenario variant) needed by any

@@ -1,4 +1,4 @@
-//! The paper's horizon cost (Eq. 6, SPEC 6), its analytic gradient, and the additions of the
+//! The paper's horizon cost (Eq. 6, MODEL.md §6), its analytic gradient, and the additions of the
 //! `robust` planner.
 //!
 //! The decision vector z = [v_0, …, v_{m−1}] holds m control blocks (each v_j = [u_1, …, u_n]

@@ -1,7 +1,7 @@
 //! The level-based 2D baseline with topology switching (Hausman et al., "Cooperative control
 //! for target tracking with onboard sensing", ISER 2014, DOI 10.1007/978-3-319-23778-7_58, and
 //! "Cooperative multi-robot control for target localization and tracking with onboard
-//! sensing", IJRR 34(13), 2015, DOI 10.1177/0278364915602321; SPEC 7).
+//! sensing", IJRR 34(13), 2015, DOI 10.1177/0278364915602321; MODEL.md §7).
 //!
 //! **Sensing topology.** Quadrotors are assigned to levels 0 (top) … L−1 (bottom); every level
 //! is non-empty. The fixed cameras observe the quadrotors on the top level, every quadrotor on
@@ -15,7 +15,7 @@
 //! cheapest topology is adopted. The optimisation is the same trust-region SQP as the paper's
 //! planner on 2n variables.
 //!
-//! **Choices SPEC leaves open, made here:**
+//! **Choices the paper leaves open, made here:**
 //! * Within a topology the allowed pairs keep the frustum-only smooth availability (no
 //!   occlusions), so the planar controls still keep the quadrotors in each other's view.
 //! * Levels have fixed altitudes: there are `floor((level_top_altitude − sensor.near) /

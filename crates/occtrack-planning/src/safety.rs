@@ -25,9 +25,9 @@
 //! ```
 //!
 //! h ≥ 0 on the estimate means the true bodies are at least `clearance` apart along n unless
-//! the estimate's error plus one step of motion noise exceeds κ standard deviations (for
-//! κ = 3, probability ≤ 0.13% per active constraint and step under the filter's model). A
-//! quadrotor may pass above another: O is only 2h thick.
+//! the estimate's error plus one step of motion noise exceeds κ standard deviations (the
+//! default κ = 4 leaves room for the filter's measured overconfidence, see
+//! `SafetySettings::confidence`). A quadrotor may pass above another: O is only 2h thick.
 //!
 //! **Workspace.** For each quadrotor and each bound of `[workspace]` (floor, ceiling, x and y
 //! ranges), h = distance of the estimated centre to the bound − clearance − κ σ_axis, with

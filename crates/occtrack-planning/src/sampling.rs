@@ -1,4 +1,4 @@
-//! Sampling baselines (paper IV-A.2, SPEC 7): random sampling and lattice sampling.
+//! Sampling baselines (paper IV-A.2, MODEL.md §7): random sampling and lattice sampling.
 //!
 //! Both score every sampled control sequence with the same horizon cost as the optimizer
 //! (occlusion-aware smooth availability, collision and effort terms) and execute the first
@@ -13,7 +13,7 @@
 //!   plans overshoot.
 //!
 //! N is a parameter; `occtrack` calibrates it so that a step takes about as long as the
-//! optimizer's step (SPEC 7) and records the value.
+//! optimizer's step (MODEL.md §7) and records the value.
 
 use std::time::Instant;
 

@@ -1,5 +1,5 @@
 //! Trust-region SQP for box-constrained problems ([`TrustRegionSqp`]), and the paper's planner
-//! on the horizon cost ([`SqpPlanner`], III-C, SPEC 6), which with the `[robust]` additions is
+//! on the horizon cost ([`SqpPlanner`], III-C, MODEL.md §6), which with the `[robust]` additions is
 //! also the `robust` planner.
 //!
 //! **Solver.** Each iteration builds the quadratic model m(s) = f + ∇fᵀs + ½ sᵀBs, with B a
@@ -40,7 +40,7 @@
 //! **MPC.** The plan is warm-started from the previous solution shifted by one step (its last
 //! step repeated; unshifted when a block spans several steps), and the first control is
 //! executed. Only steps that lower the cost are accepted, so the returned plan never costs more
-//! than its warm start. Optional slope continuation (SPEC 4) re-solves with a steeper sigmoid
+//! than its warm start. Optional slope continuation (MODEL.md §4) re-solves with a steeper sigmoid
 //! while the plan's smooth availabilities disagree with exact visibility, and keeps whichever
 //! plan is cheapest under the original slope.
 

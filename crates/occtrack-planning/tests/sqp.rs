@@ -186,7 +186,7 @@ fn optimizer_beats_random_sampling_on_its_own_objective() {
 
 #[test]
 fn pruning_changes_the_cost_negligibly() {
-    // SPEC 5: the effect of skipping measurements with δ < prune_delta must be measured. On
+    // MODEL.md §5: the effect of skipping measurements with δ < prune_delta must be measured. On
     // random beliefs and plans, the cost with the default threshold differs from the unpruned
     // cost by at most ~1e-9 relative (measured here: the assertion bounds it at 1e-7).
     let scenario = Scenario::default();
@@ -246,4 +246,128 @@ fn slope_continuation_stops_once_availability_agrees() {
         assert!(e4 <= e1 + 1, "4 rounds allowed: {e4} evaluations, 1 round: {e1}");
     }
     assert!(continued >= 3, "continuation ran in only {continued} of 30 beliefs");
+}
+
+#[test]
+fn robust_cost_gradient_matches_finite_differences() {
+    // The robust cost adds the coverage term Π(1 − δ), per-pair-and-step probit slopes from
+    // the belief, the smaller effort weight and (here also) blocks of 2 steps and the
+    // localization term; its analytic gradient against central differences, as above.
+    let mut scenario = Scenario::default();
+    scenario.robust.block_steps = 2;
+    scenario.robust.localization_weight = 0.5;
+    let mut rng = ChaCha8Rng::seed_from_u64(19);
+    let (mut compared, mut skipped, mut covered) = (0, 0, 0);
+    for case in 0..30 {
+        let n = 1 + case % 3;
+        let mut s = scenario.clone();
+        s.planner.horizon = 1 + case % 2;
+        let belief = random_belief(&mut rng, &s, n);
+        let mut planner = SqpPlanner::robust(&s, n);
+        let cost = planner.cost_mut();
+        cost.set_prune_delta(0.0);
+        cost.prepare(&belief);
+        let z: Vec<f64> = (0..cost.dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut grad = vec![0.0; cost.dim()];
+        let j0 = cost.evaluate_with_gradient(&belief, &z, &mut grad).unwrap();
+        covered += usize::from(cost.miss_probabilities()[1..].iter().any(|&p| p < 0.999));
+        let eps = 1e-5;
+        let noise = 1e-13 * j0.abs() / eps;
+        for i in 0..cost.dim() {
+            let mut central = |e: f64| {
+                let (mut zp, mut zm) = (z.clone(), z.clone());
+                zp[i] += e;
+                zm[i] -= e;
+                (cost.evaluate(&belief, &zp).unwrap() - cost.evaluate(&belief, &zm).unwrap()) / (2.0 * e)
+            };
+            let (fd, fd_half) = (central(eps), central(eps / 2.0));
+            if (fd - fd_half).abs() > 1e-6 * fd.abs() + 4.0 * noise {
+                skipped += 1;
+                continue;
+            }
+            assert!(
+                (fd - grad[i]).abs() <= 1e-5 * fd.abs().max(grad[i].abs()) + noise,
+                "case {case} (n {n}) coordinate {i}: analytic {}, finite difference {fd}",
+                grad[i]
+            );
+            compared += 1;
+        }
+    }
+    assert!(compared >= 9 * skipped, "compared {compared}, skipped {skipped}");
+    // The coverage term must have been active (some observer sees the target) in many cases.
+    assert!(covered >= 10, "coverage active in only {covered} cases");
+}
+
+#[test]
+fn probit_slope_approximates_the_expected_sigmoid() {
+    // E[σ(s·x)] for x ~ N(m, v) by Simpson's rule on ±8 standard deviations, against the
+    // sigmoid at the probit slope: MacKay's approximation is accurate to ≈ 0.02.
+    use occtrack_core::geometry::smooth_availability;
+    use occtrack_planning::cost::probit_slope;
+    let s = 20.0;
+    let mut worst: f64 = 0.0;
+    for &sd in &[0.005, 0.02, 0.05, 0.1, 0.3] {
+        for k in -20..=20 {
+            let m = k as f64 * 0.02;
+            let steps = 4000;
+            let h = 16.0 * sd / steps as f64;
+            let mut acc = 0.0;
+            for i in 0..=steps {
+                let x = -8.0 * sd + i as f64 * h;
+                let w = if i == 0 || i == steps {
+                    1.0
+                } else if i % 2 == 1 {
+                    4.0
+                } else {
+                    2.0
+                };
+                let pdf = (-0.5 * (x / sd).powi(2)).exp() / (sd * (2.0 * std::f64::consts::PI).sqrt());
+                acc += w * pdf * smooth_availability(m + x, s);
+            }
+            let exact = acc * h / 3.0;
+            let approx = smooth_availability(m, probit_slope(s, sd * sd));
+            worst = worst.max((exact - approx).abs());
+        }
+    }
+    assert!(worst < 0.02, "largest error {worst}");
+    // No uncertainty: the slope is unchanged.
+    assert_eq!(probit_slope(s, 0.0), s);
+}
+
+#[test]
+fn the_scale_free_cost_makes_the_plan_independent_of_the_noise_scale() {
+    // Scaling every noise and initial standard deviation by c scales every covariance and the
+    // reference trace by c²: the scale-free cost, hence the plan, is unchanged; with the raw
+    // trace it is not (the guard).
+    let base = Scenario::default();
+    let c = 7.0;
+    let scaled = |mut s: Scenario| {
+        s.sensor.sigma0 *= c;
+        s.quadrotor.sigma_v *= c;
+        s.target.sigma_a *= c;
+        s.target.position_std *= c;
+        s.target.velocity_std *= c;
+        s.team.position_std *= c;
+        s
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut raw_differs = false;
+    for _ in 0..10 {
+        let belief = random_belief(&mut rng, &base, 3);
+        let mut big = belief.clone();
+        big.cov *= c * c;
+        for (s, raw) in [(base.clone(), false), (base.clone().as_published(), true)] {
+            let a = SqpPlanner::new(&s, 3, OcclusionMode::Occluding).plan(&PlanRequest { belief: &belief, step: 0 });
+            let b =
+                SqpPlanner::new(&scaled(s), 3, OcclusionMode::Occluding).plan(&PlanRequest { belief: &big, step: 0 });
+            let diff = a.sequence.iter().zip(&b.sequence).map(|(x, y)| (x - y).amax()).fold(0.0, f64::max);
+            if raw {
+                raw_differs |= diff > 1e-3;
+            } else {
+                assert!(diff < 1e-6, "scale-free plans differ by {diff}");
+                assert!((a.report.cost - b.report.cost).abs() < 1e-9 * a.report.cost.abs());
+            }
+        }
+    }
+    assert!(raw_differs, "with the raw trace the noise scale must change the plan");
 }

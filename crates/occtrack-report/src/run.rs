@@ -25,7 +25,7 @@ pub struct RunSummary {
     pub steps: usize,
     /// Seed.
     pub seed: u64,
-    /// The episode's metrics (SPEC 10), flattened into the top level of the JSON.
+    /// The episode's metrics (MODEL.md §10), flattened into the top level of the JSON.
     #[serde(flatten)]
     pub metrics: EpisodeSummary,
     /// Planner parameters worth recording (e.g. calibrated sample counts).

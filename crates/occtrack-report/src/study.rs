@@ -615,7 +615,7 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
     let _ = writeln!(
         s,
         "## Notes\n\n\
-         * The measurement noise R(d) = σ₀²(1 + k²d⁴) with k = 5 m⁻² (SPEC 3) gives σ ≈ 0.1 m at 1 m and ≈ 0.9 m at \
+         * The measurement noise R(d) = σ₀²(1 + k²d⁴) with k = 5 m⁻² (MODEL.md §3) gives σ ≈ 0.1 m at 1 m and ≈ 0.9 m at \
          3 m, so errors of centimetres, not the paper's millimetres, are what this model allows.\n\
          * \"runs with max error > {LOST_M} m\" counts episodes in which the target was lost for a while: the \
          planner's horizon (0.2 s at h = 2) cannot see the risk of flying low, where the noise is small but the \

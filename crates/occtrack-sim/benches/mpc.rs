@@ -1,4 +1,5 @@
-//! One MPC step of the paper's planner (h = 2) for teams of 1, 3, 5, 10 and 20 quadrotors.
+//! One MPC step of the paper's planner (h = 2, with the default scale-free cost) for teams of
+//! 1, 3, 5, 10 and 20 quadrotors, of the robust planner, and one call of the safety layer.
 //!
 //! The belief is realistic: the state of a figure-eight episode after 40 closed-loop steps
 //! with the same planner (seed 0). Each sample plans from a clone of the planner as it was
@@ -6,10 +7,11 @@
 
 use std::sync::OnceLock;
 
+use nalgebra::Vector3;
 use occtrack_core::Scenario;
 use occtrack_core::estimation::Belief;
 use occtrack_core::geometry::OcclusionMode;
-use occtrack_planning::{Plan, PlanRequest, Planner, SqpPlanner};
+use occtrack_planning::{Plan, PlanRequest, Planner, SafetyFilter, SqpPlanner};
 use occtrack_sim::{EpisodeSpec, TargetPath, run_episode};
 
 fn main() {
@@ -35,12 +37,16 @@ impl Planner for Capture {
     }
 }
 
-fn state(n: usize) -> &'static (Belief, SqpPlanner) {
-    static CACHE: OnceLock<Vec<(usize, (Belief, SqpPlanner))>> = OnceLock::new();
+/// The belief and planner after the warm-up, for the paper's planner (`robust = false`) or
+/// robust.
+fn state(n: usize, robust: bool) -> &'static (Belief, SqpPlanner) {
+    type Cache = Vec<((usize, bool), (Belief, SqpPlanner))>;
+    static CACHE: OnceLock<Cache> = OnceLock::new();
     let all = CACHE.get_or_init(|| {
         [1, 3, 5, 10, 20]
             .into_iter()
-            .map(|n| {
+            .flat_map(|n| [(n, false), (n, true)])
+            .map(|(n, robust)| {
                 let mut scenario = Scenario::default();
                 scenario.team.count = n;
                 let warmup = 40;
@@ -48,22 +54,23 @@ fn state(n: usize) -> &'static (Belief, SqpPlanner) {
                 scenario.simulation.seed = 0;
                 let path = TargetPath::for_scenario(&scenario).unwrap();
                 let spec = EpisodeSpec::from_scenario(&scenario, &path);
-                let mut cap = Capture {
-                    inner: SqpPlanner::new(&scenario, n, OcclusionMode::Occluding),
-                    at: warmup,
-                    captured: None,
+                let inner = if robust {
+                    SqpPlanner::robust(&scenario, n)
+                } else {
+                    SqpPlanner::new(&scenario, n, OcclusionMode::Occluding)
                 };
+                let mut cap = Capture { inner, at: warmup, captured: None };
                 run_episode(&spec, &mut cap, |_| {}).unwrap();
-                (n, cap.captured.unwrap())
+                ((n, robust), cap.captured.unwrap())
             })
             .collect()
     });
-    &all.iter().find(|(k, _)| *k == n).unwrap().1
+    &all.iter().find(|(k, _)| *k == (n, robust)).unwrap().1
 }
 
 #[divan::bench(args = [1, 3, 5, 10, 20], sample_count = 60)]
 fn mpc_step_h2(bencher: divan::Bencher, n: usize) {
-    let (belief, planner) = state(n);
+    let (belief, planner) = state(n, false);
     bencher.with_inputs(|| planner.clone()).bench_local_values(|mut p| {
         let plan = p.plan(&PlanRequest { belief, step: 0 });
         divan::black_box(plan.report.cost)
@@ -73,7 +80,7 @@ fn mpc_step_h2(bencher: divan::Bencher, n: usize) {
 /// The same step with pruning off (`planner.prune_delta = 0`): what pruning saves.
 #[divan::bench(args = [3, 10], sample_count = 40)]
 fn mpc_step_h2_no_pruning(bencher: divan::Bencher, n: usize) {
-    let (belief, planner) = state(n);
+    let (belief, planner) = state(n, false);
     bencher
         .with_inputs(|| {
             let mut p = planner.clone();
@@ -90,9 +97,47 @@ fn mpc_step_h2_no_pruning(bencher: divan::Bencher, n: usize) {
 /// forward and adjoint) at the warm start of the benchmark state.
 #[divan::bench(args = [3, 10, 20], sample_count = 100)]
 fn cost_and_gradient_h2(bencher: divan::Bencher, n: usize) {
-    let (belief, planner) = state(n);
+    let (belief, planner) = state(n, false);
     let mut p = planner.clone();
     let z = p.warm_start();
     let mut g = vec![0.0; z.len()];
     bencher.bench_local(|| divan::black_box(p.cost_mut().evaluate_with_gradient(belief, &z, &mut g)));
+}
+
+/// One MPC step of the robust planner (h = 2).
+#[divan::bench(args = [3, 5, 10], sample_count = 60)]
+fn robust_step_h2(bencher: divan::Bencher, n: usize) {
+    let (belief, planner) = state(n, true);
+    bencher.with_inputs(|| planner.clone()).bench_local_values(|mut p| {
+        let plan = p.plan(&PlanRequest { belief, step: 0 });
+        divan::black_box(plan.report.cost)
+    });
+}
+
+/// The safety layer's inputs for the benchmark belief: the planner's own (safe) control, and
+/// every quadrotor sent at full speed towards the team's centre (which makes it solve its QP).
+fn safety_inputs(n: usize) -> (&'static Belief, Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+    let (belief, planner) = state(n, true);
+    let safe = planner.clone().plan(&PlanRequest { belief, step: 0 }).first().to_vec();
+    let p: Vec<Vector3<f64>> = (0..n).map(|i| belief.mean.fixed_rows::<3>(3 * i).into_owned()).collect();
+    let centre = p.iter().sum::<Vector3<f64>>() / n as f64;
+    (belief, safe, p.iter().map(|q| (centre - q).normalize()).collect())
+}
+
+/// One call of the safety layer with a control that is already safe (the usual case).
+#[divan::bench(args = [3, 10], sample_count = 200)]
+fn safety_filter_safe_control(bencher: divan::Bencher, n: usize) {
+    let (belief, safe, _) = safety_inputs(n);
+    let mut filter = SafetyFilter::new(&Scenario::default(), n);
+    bencher.with_inputs(|| safe.clone()).bench_local_values(|mut u| divan::black_box(filter.filter(belief, &mut u)));
+}
+
+/// One call of the safety layer that has to change the control (solves its QP).
+#[divan::bench(args = [3, 10], sample_count = 200)]
+fn safety_filter_converging_control(bencher: divan::Bencher, n: usize) {
+    let (belief, _, converge) = safety_inputs(n);
+    let mut filter = SafetyFilter::new(&Scenario::default(), n);
+    bencher
+        .with_inputs(|| converge.clone())
+        .bench_local_values(|mut u| divan::black_box(filter.filter(belief, &mut u)));
 }

@@ -16,7 +16,7 @@
 //!    relative position to the overlap set, negative when overlapping) and the quadrotors
 //!    outside the workspace.
 //!
-//! Initial state (SPEC 8–9): the true team starts at the scenario's layout and the filter
+//! Initial state (MODEL.md §8–9): the true team starts at the scenario's layout and the filter
 //! starts at the true positions with the configured standard deviations; the target's initial
 //! velocity estimate is its true initial velocity.
 //!
@@ -140,7 +140,7 @@ pub struct StepRecord {
     pub outside_workspace: usize,
 }
 
-/// Decides, step by step, whether the target counts as lost (SPEC 11): its position error is
+/// Decides, step by step, whether the target counts as lost (MODEL.md §11): its position error is
 /// above `lost_error`, or no quadrotor has measured it for `lost_unseen_s`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LostTarget {
@@ -197,7 +197,7 @@ impl TimeStats {
     }
 }
 
-/// Per-episode metrics (SPEC 10).
+/// Per-episode metrics (MODEL.md §10).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeSummary {
     /// Mean target position error, metres.
@@ -348,7 +348,7 @@ pub struct EpisodeSpec<'a> {
 }
 
 impl<'a> EpisodeSpec<'a> {
-    /// The episode a scenario describes: its team layout (SPEC 9 or `team.positions`), its
+    /// The episode a scenario describes: its team layout (MODEL.md §9 or `team.positions`), its
     /// `simulation.steps` and `simulation.seed`, on `path`.
     pub fn from_scenario(scenario: &'a Scenario, path: &'a TargetPath) -> Self {
         Self {

@@ -1,4 +1,4 @@
-//! True target trajectories (SPEC 8): figure eight, spiral, seeded random walk, and a
+//! True target trajectories (MODEL.md §8): figure eight, spiral, seeded random walk, and a
 //! trajectory read from a CSV file.
 //!
 //! A trajectory is sampled once per episode into a [`TargetPath`]: the target's planar
@@ -168,7 +168,7 @@ pub fn reflect_into(x: f64, b: f64) -> f64 {
     if y > 2.0 * b { 3.0 * b - y } else { y - b }
 }
 
-/// The figure eight at arc length `s` (looped): SPEC 8's five pieces — a straight of length r
+/// The figure eight at arc length `s` (looped): MODEL.md §8's five pieces — a straight of length r
 /// from the origin, an arc of 1.5πr, a crossing straight of 2r, an arc of 1.5πr, a straight of r
 /// back to the origin (total (4 + 3π) r).
 pub fn figure_eight(r: f64, s: f64) -> Vector2<f64> {

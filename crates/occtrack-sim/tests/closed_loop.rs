@@ -17,7 +17,7 @@ fn episode(scenario: &Scenario, kind: PlannerKind, steps: usize, seed: u64) -> E
 
 #[test]
 fn paper_planner_tracks_better_than_holding_still() {
-    // SPEC 10's setting: 3 quadrotors, figure eight, 400 steps; several seeds.
+    // MODEL.md §10's setting: 3 quadrotors, figure eight, 400 steps; several seeds.
     let scenario = Scenario::default();
     for seed in 0..3 {
         let ours = episode(&scenario, PlannerKind::Ours, 400, seed);

@@ -1,4 +1,4 @@
-//! The joint EKF over quadrotors and target (SPEC 5, paper Eq. 5).
+//! The joint EKF over quadrotors and target (MODEL.md §5, paper Eq. 5).
 //!
 //! Predict: Σ⁻ = A Σ Aᵀ + V Q Vᵀ, mean through f with the executed controls. Update: the
 //! measurements that arrived are fused one at a time (Markov assumption) in Joseph form,
@@ -23,7 +23,7 @@ pub struct Belief {
 }
 
 impl Belief {
-    /// The initial belief of SPEC 8–9: quadrotors at `quadrotors` with std
+    /// The initial belief of MODEL.md §8–9: quadrotors at `quadrotors` with std
     /// `team.position_std`, the target at `target_position` / `target_velocity` with std
     /// `target.position_std` / `target.velocity_std`; all independent.
     pub fn initial(

@@ -1,4 +1,4 @@
-//! State estimation (SPEC 5, paper Eq. 5): the joint EKF used in the loop, and the
+//! State estimation (MODEL.md §5, paper Eq. 5): the joint EKF used in the loop, and the
 //! maximum-likelihood belief propagation (with its adjoint) used by the planner.
 
 pub mod ekf;

@@ -1,4 +1,4 @@
-//! The truncated-pyramid field of view of a down-looking camera (SPEC 3–4).
+//! The truncated-pyramid field of view of a down-looking camera (MODEL.md §3–4).
 
 use nalgebra::Vector2;
 

@@ -1,4 +1,4 @@
-//! Camera and occlusion geometry (SPEC 4, paper III-D): frusta, body polygons, shadows and the
+//! Camera and occlusion geometry (MODEL.md §4, paper III-D): frusta, body polygons, shadows and the
 //! signed distance that decides measurement availability.
 
 pub mod camera;

@@ -1,5 +1,5 @@
 //! Measurement availability: occlusion-aware signed distance of a point to a camera's visible
-//! region (SPEC 4, paper III-D).
+//! region (MODEL.md §4, paper III-D).
 //!
 //! For a camera at c and an observed point o at depth d = c_z − o_z:
 //!
@@ -44,7 +44,7 @@ use crate::settings::Scenario;
 /// Whether bodies occlude (the planner's "no occlusion reasoning" baseline skips them).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum OcclusionMode {
-    /// Bodies between the camera and the point cast shadows (SPEC 4).
+    /// Bodies between the camera and the point cast shadows (MODEL.md §4).
     Occluding,
     /// Step 2 is skipped: only the frustum matters.
     IgnoreOcclusions,
@@ -109,7 +109,7 @@ pub struct Query<'a> {
     pub skip: [usize; 2],
 }
 
-/// Smooth availability δ = 1 / (1 + exp(s·sd)) (SPEC 4; → 1 when visible).
+/// Smooth availability δ = 1 / (1 + exp(s·sd)) (MODEL.md §4; → 1 when visible).
 pub fn smooth_availability(sd: f64, slope: f64) -> f64 {
     let x = slope * sd;
     if x > 0.0 {

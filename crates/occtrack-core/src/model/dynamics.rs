@@ -1,4 +1,4 @@
-//! Motion models (SPEC 2): quadrotors integrate their velocity command, the target follows a
+//! Motion models (MODEL.md §2): quadrotors integrate their velocity command, the target follows a
 //! constant-velocity model driven by white-noise acceleration.
 //!
 //! With x = [p_1, …, p_n, x, y, vx, vy], control u = [u_1, …, u_n] and noise

@@ -1,4 +1,4 @@
-//! Measurement models (SPEC 3): absolute (a fixed camera observes a quadrotor or the target)
+//! Measurement models (MODEL.md §3): absolute (a fixed camera observes a quadrotor or the target)
 //! and relative (quadrotor i observes quadrotor j or the target), with the quartic distance
 //! noise R(d) = σ₀² (1 + k² d⁴) I₃.
 //!

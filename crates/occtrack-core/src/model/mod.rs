@@ -1,4 +1,4 @@
-//! The joint model: state layout, dynamics and measurements (SPEC 2–3, paper III-B).
+//! The joint model: state layout, dynamics and measurements (MODEL.md §2–3, paper III-B).
 
 pub mod dynamics;
 pub mod measurement;

@@ -1,4 +1,4 @@
-//! Layout of the joint state x = [p_1, …, p_n, x_targ] (SPEC 2) and the names of the things
+//! Layout of the joint state x = [p_1, …, p_n, x_targ] (MODEL.md §2) and the names of the things
 //! in it.
 
 use std::fmt;
