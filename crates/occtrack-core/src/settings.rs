@@ -264,7 +264,7 @@ pub enum TraceScaling {
     /// α · tr(C Σ) · τ / tr_ref: the trace relative to the scenario's reference trace tr_ref
     /// (the steady-state target trace of one ideal observer at `reference_distance`), expressed
     /// at the paper's scale τ = `reference_trace`, so that α : β : γ mean the same at any noise
-    /// level (docs/MODEL.md, "Scale-free cost").
+    /// level (docs/MODEL.md §11.2).
     Reference,
 }
 
@@ -382,7 +382,7 @@ impl Default for BaselineSettings {
 
 /// `[robust]`: the ingredients of the `robust` planner, each of which can be switched off (the
 /// ablation study of `occtrack paper` does so one at a time). `robust` is the SQP planner of
-/// `[planner]` with these additions (docs/MODEL.md, "The robust planner").
+/// `[planner]` with these additions (docs/MODEL.md §11.6).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RobustSettings {
@@ -420,7 +420,8 @@ impl Default for RobustSettings {
 /// the control as little as possible (least squares) so that, on the filter's estimate, no two
 /// bodies come closer than `clearance` plus `confidence` standard deviations of their relative
 /// position and of one step of motion noise, and every quadrotor stays inside `[workspace]`
-/// by the same margin (docs/MODEL.md, "Safety layer").
+/// by the same margin; a quadrotor that has lost its localization is flown back into a fixed
+/// camera's view (docs/MODEL.md §11.3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SafetySettings {
@@ -437,11 +438,15 @@ pub struct SafetySettings {
     /// Discrete control-barrier rate λ ∈ (0, 1]: a constraint's slack h may shrink to
     /// (1 − λ)·h in one step (1: the next step must only be safe).
     pub rate: f64,
+    /// Loss-of-localization failsafe: a quadrotor whose position standard deviation (largest
+    /// axis of its covariance) exceeds this is flown back into the nearest fixed camera's view,
+    /// whatever the planner says, until it is below half of it, metres.
+    pub max_position_std: f64,
 }
 
 impl Default for SafetySettings {
     fn default() -> Self {
-        Self { enabled: true, confidence: 4.0, clearance: 0.05, rate: 0.5 }
+        Self { enabled: true, confidence: 4.0, clearance: 0.05, rate: 0.5, max_position_std: 0.2 }
     }
 }
 
@@ -763,6 +768,7 @@ impl Scenario {
         nonneg("safety.confidence", sf.confidence)?;
         nonneg("safety.clearance", sf.clearance)?;
         check("safety.rate", sf.rate, sf.rate > 0.0 && sf.rate <= 1.0, "must lie in (0, 1]")?;
+        pos("safety.max_position_std", sf.max_position_std)?;
         let w = &self.workspace;
         check("workspace.floor", w.floor, true, "must be finite")?;
         if let Some(c) = w.ceiling {

@@ -1,5 +1,5 @@
 //! The safety layer: a minimal-change filter between every planner and the quadrotors
-//! (docs/MODEL.md, "Safety layer").
+//! (docs/MODEL.md §11.3).
 //!
 //! Each step the executed controls u (all quadrotors, 3n values) solve
 //!
@@ -37,6 +37,15 @@
 //! always feasible; if a slack is needed (the constraints cannot all hold within the control
 //! box, e.g. a workspace smaller than the margins), the step is reported as relaxed, never a
 //! panic. If the solver fails, the quadrotors hover (u = 0) and the step is reported.
+//!
+//! **Loss of localization.** All of this acts on the estimate, so it protects a quadrotor only
+//! while the estimate says where it is. A quadrotor whose position standard deviation (largest
+//! eigenvalue of its covariance block) exceeds `safety.max_position_std` is flown back, whatever
+//! its planner says, towards the point under the nearest fixed camera at the middle of its depth
+//! range (where the camera sees it with a wide footprint), until its deviation falls below half
+//! the bound; the separation and workspace constraints still apply. Measured before this
+//! failsafe: in a 10⁵-step random-walk episode the team left the global camera's view, its
+//! estimates drifted metres from the truth, and quadrotors flew below the ground.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
@@ -61,6 +70,9 @@ pub enum SafetyStatus {
     Relaxed,
     /// The QP solver failed; the quadrotors hover (u = 0).
     SolverFailed,
+    /// At least one quadrotor had lost its localization and was flown back to a fixed
+    /// camera's view (then filtered as usual).
+    Returning,
 }
 
 impl std::fmt::Display for SafetyStatus {
@@ -71,6 +83,7 @@ impl std::fmt::Display for SafetyStatus {
             SafetyStatus::Filtered => "filtered",
             SafetyStatus::Relaxed => "relaxed",
             SafetyStatus::SolverFailed => "solver-failed",
+            SafetyStatus::Returning => "returning",
         })
     }
 }
@@ -91,7 +104,7 @@ pub struct SafetyReport {
 impl SafetyReport {
     /// Whether the executed control differs from the planner's.
     pub fn changed(&self) -> bool {
-        matches!(self.status, SafetyStatus::Filtered | SafetyStatus::Relaxed | SafetyStatus::SolverFailed)
+        !matches!(self.status, SafetyStatus::Off | SafetyStatus::Unchanged)
     }
 }
 
@@ -131,6 +144,10 @@ pub struct SafetyFilter {
     sigma_q2: f64,
     bounds: [(usize, f64, f64); 6],
     constraints: Vec<Constraint>,
+    max_std: f64,
+    /// Where a lost quadrotor is sent: under each fixed camera, mid-depth.
+    havens: Vec<Vector3<f64>>,
+    returning: Vec<bool>,
 }
 
 impl SafetyFilter {
@@ -159,7 +176,49 @@ impl SafetyFilter {
                 (1, -1.0, w.y[1]),
             ],
             constraints: Vec::new(),
+            max_std: s.max_position_std,
+            havens: scenario
+                .cameras
+                .iter()
+                .map(|c| {
+                    let depth = 0.5 * (scenario.sensor.near + scenario.sensor.far);
+                    let z = (c.position[2] - depth).clamp(w.floor, scenario.ceiling());
+                    Vector3::new(c.position[0], c.position[1], z)
+                })
+                .collect(),
+            returning: vec![false; n],
         }
+    }
+
+    /// Forgets which quadrotors were returning (a new episode).
+    pub fn reset(&mut self) {
+        self.returning.fill(false);
+    }
+
+    /// Replaces the control of every quadrotor that has lost its localization by a full-speed
+    /// return towards the nearest haven; returns whether any did.
+    fn failsafe(&mut self, belief: &Belief, controls: &mut [Vector3<f64>]) -> bool {
+        if self.havens.is_empty() {
+            return false;
+        }
+        let mut any = false;
+        for (i, u) in controls.iter_mut().enumerate() {
+            let o = self.layout.quadrotor(i);
+            let cov = belief.cov.fixed_view::<3, 3>(o, o).into_owned();
+            let std = cov.symmetric_eigenvalues().max().max(0.0).sqrt();
+            self.returning[i] = if self.returning[i] { std > 0.5 * self.max_std } else { std > self.max_std };
+            if self.returning[i] {
+                let p = self.layout.quad_position(&belief.mean, i);
+                let goal = self
+                    .havens
+                    .iter()
+                    .min_by(|a, b| (*a - p).norm_squared().total_cmp(&(*b - p).norm_squared()))
+                    .expect("havens");
+                *u = ((goal - p) / self.dt).map(|v| v.clamp(-self.u_max, self.u_max));
+                any = true;
+            }
+        }
+        any
     }
 
     /// Whether the layer is on.
@@ -222,22 +281,37 @@ impl SafetyFilter {
             controls.iter_mut().for_each(|u| *u = Vector3::zeros());
             return none(SafetyStatus::SolverFailed);
         }
+        let planned = controls.to_vec();
+        let returning = self.failsafe(belief, controls);
         self.build(belief);
         let m = self.constraints.len();
+        let correction_from =
+            |u: &[Vector3<f64>]| u.iter().zip(&planned).map(|(a, b)| (a - b).amax()).fold(0.0, f64::max);
         if self.constraints.iter().all(|c| c.value(controls) >= c.rhs) {
-            return SafetyReport { constraints: m, ..none(SafetyStatus::Unchanged) };
+            return if returning {
+                let correction = correction_from(controls);
+                SafetyReport { status: SafetyStatus::Returning, correction, constraints: m, violation: 0.0 }
+            } else {
+                SafetyReport { constraints: m, ..none(SafetyStatus::Unchanged) }
+            };
         }
         let nominal = controls.to_vec();
         match self.solve(&nominal) {
             Some((u, violation)) => {
                 controls.copy_from_slice(&u);
-                let correction = u.iter().zip(&nominal).map(|(a, b)| (a - b).amax()).fold(0.0, f64::max);
-                let status = if violation > RELAXED_ABOVE { SafetyStatus::Relaxed } else { SafetyStatus::Filtered };
+                let correction = correction_from(&u);
+                let status = if returning {
+                    SafetyStatus::Returning
+                } else if violation > RELAXED_ABOVE {
+                    SafetyStatus::Relaxed
+                } else {
+                    SafetyStatus::Filtered
+                };
                 SafetyReport { status, correction, constraints: m, violation: violation.max(0.0) }
             }
             None => {
                 controls.iter_mut().for_each(|u| *u = Vector3::zeros());
-                let correction = nominal.iter().map(|u| u.amax()).fold(0.0, f64::max);
+                let correction = planned.iter().map(|u| u.amax()).fold(0.0, f64::max);
                 SafetyReport { status: SafetyStatus::SolverFailed, correction, constraints: m, violation: f64::NAN }
             }
         }

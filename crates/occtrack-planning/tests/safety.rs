@@ -203,3 +203,42 @@ fn guard_the_separation_property_is_exercised() {
     }
     assert!(checked >= 100 && filtered >= 10, "checked {checked}, filtered {filtered}");
 }
+
+#[test]
+fn a_quadrotor_that_lost_its_localization_is_flown_back_to_the_camera() {
+    // Quadrotor 1 is far from the camera's view and its position std (0.3 m) exceeds
+    // max_position_std (0.2 m): whatever the planner says, it flies towards the point under the
+    // camera at mid-depth (0, 0, 4 − 1.65), and keeps doing so until its std is below 0.1 m.
+    let s = Scenario::default();
+    let quads = [Vector3::new(0.0, 0.0, 2.0), Vector3::new(2.0, -1.5, 1.0)];
+    let mut b = belief(&s, &quads, 0.01, &[0.0]);
+    for a in 3..6 {
+        b.cov[(a, a)] = 0.3 * 0.3;
+    }
+    let mut filter = SafetyFilter::new(&s, 2);
+    let mut u = vec![Vector3::new(0.5, 0.0, 0.0), Vector3::new(1.0, -1.0, -0.5)];
+    let report = filter.filter(&b, &mut u);
+    assert_eq!(report.status, SafetyStatus::Returning);
+    assert!(report.changed());
+    // Quadrotor 0 keeps its control (up to the QP's interior-point accuracy, the QP having run
+    // for quadrotor 1); quadrotor 1 heads for (0, 0, 2.35) at full speed.
+    assert!((u[0] - Vector3::new(0.5, 0.0, 0.0)).amax() < 1e-3, "{:?}", u[0]);
+    assert!(u[1].x < -0.9 && u[1].y > 0.9 && u[1].z > 0.9, "{:?}", u[1]);
+    // Hysteresis: at 0.15 m (between half the bound and the bound) it keeps returning; at
+    // 0.05 m it is released.
+    for (std, returning) in [(0.15, true), (0.05, false)] {
+        for a in 3..6 {
+            b.cov[(a, a)] = std * std;
+        }
+        let mut u = vec![Vector3::zeros(); 2];
+        let report = filter.filter(&b, &mut u);
+        assert_eq!(report.status == SafetyStatus::Returning, returning, "std {std}: {report:?}");
+    }
+    // A quadrotor whose std is 0.15 m without having exceeded the bound is not sent back.
+    let mut fresh = SafetyFilter::new(&s, 2);
+    for a in 3..6 {
+        b.cov[(a, a)] = 0.15 * 0.15;
+    }
+    let mut u = vec![Vector3::zeros(); 2];
+    assert_ne!(fresh.filter(&b, &mut u).status, SafetyStatus::Returning);
+}

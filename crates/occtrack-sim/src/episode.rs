@@ -298,9 +298,7 @@ impl EpisodeSummary {
             altitude_range_m: if zmin.is_finite() { [zmin, zmax] } else { [f64::NAN; 2] },
             safety_interventions: records
                 .iter()
-                .filter(|r| {
-                    matches!(r.safety, SafetyStatus::Filtered | SafetyStatus::Relaxed | SafetyStatus::SolverFailed)
-                })
+                .filter(|r| !matches!(r.safety, SafetyStatus::Off | SafetyStatus::Unchanged))
                 .count(),
             safety_max_correction_mps: records.iter().map(|r| r.safety_correction).fold(0.0, f64::max),
             safety_status_counts: safety_counts,
@@ -398,6 +396,7 @@ pub fn run_episode(
     let ceiling = sc.ceiling();
     let mut lost = LostTarget::from_scenario(sc);
     planner.reset();
+    safety.reset();
     let mut records = Vec::with_capacity(spec.steps);
     let mut ms = Vec::with_capacity(pairs.len());
     for step in 0..spec.steps {

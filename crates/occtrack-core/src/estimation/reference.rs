@@ -1,4 +1,4 @@
-//! The reference trace tr_ref of the scale-free cost (docs/MODEL.md, "Scale-free cost").
+//! The reference trace tr_ref of the scale-free cost (docs/MODEL.md §11.2).
 //!
 //! tr_ref is the steady-state trace of the target block that the filter's own target model
 //! would settle at if one perfectly localized observer measured the target's position every
