@@ -27,11 +27,45 @@ fn random_belief(rng: &mut ChaCha8Rng, scenario: &Scenario, n: usize) -> Belief 
     b
 }
 
+/// Compares the analytic gradient of `cost` at `z` with central differences at step `eps`,
+/// coordinate by coordinate (relative 1e-5 plus the quotient's round-off ~1e-13·|J|/ε).
+/// Coordinates at kinks of the signed distance (the differences at ε and ε/2 disagree) are
+/// skipped. Returns (compared, skipped).
+fn check_gradient(cost: &mut HorizonCost, belief: &Belief, z: &[f64], eps: f64, what: &str) -> (usize, usize) {
+    let mut grad = vec![0.0; cost.dim()];
+    let j0 = cost.evaluate_with_gradient(belief, z, &mut grad).unwrap();
+    assert!(
+        (j0 - cost.evaluate(belief, z).unwrap()).abs() <= 1e-12 * j0.abs(),
+        "{what}: value with and without gradient"
+    );
+    let noise = 1e-13 * j0.abs() / eps;
+    let (mut compared, mut skipped) = (0, 0);
+    for i in 0..cost.dim() {
+        let mut central = |e: f64| {
+            let (mut zp, mut zm) = (z.to_vec(), z.to_vec());
+            zp[i] += e;
+            zm[i] -= e;
+            (cost.evaluate(belief, &zp).unwrap() - cost.evaluate(belief, &zm).unwrap()) / (2.0 * e)
+        };
+        let (fd, fd_half) = (central(eps), central(eps / 2.0));
+        if (fd - fd_half).abs() > 1e-6 * fd.abs() + 4.0 * noise {
+            skipped += 1;
+            continue;
+        }
+        assert!(
+            (fd - grad[i]).abs() <= 1e-5 * fd.abs().max(grad[i].abs()) + noise,
+            "{what} coordinate {i}: analytic {}, finite difference {fd}",
+            grad[i]
+        );
+        compared += 1;
+    }
+    (compared, skipped)
+}
+
 #[test]
 fn horizon_cost_gradient_matches_finite_differences() {
-    // Relative 1e-5 on random beliefs and controls, for several team sizes and horizons, with
-    // and without occlusions. Coordinates at kinks of the signed distance (central differences
-    // at ε and ε/2 disagree) are skipped; most must be compared.
+    // Random beliefs and controls, for several team sizes and horizons, with and without
+    // occlusions; most coordinates must be compared.
     let scenario = Scenario::default();
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     let (mut compared, mut skipped) = (0, 0);
@@ -43,35 +77,9 @@ fn horizon_cost_gradient_matches_finite_differences() {
         let mut cost = HorizonCost::new(&scenario, n, h, mode);
         cost.set_prune_delta(0.0);
         let z: Vec<f64> = (0..cost.dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let mut grad = vec![0.0; cost.dim()];
-        let j0 = cost.evaluate_with_gradient(&belief, &z, &mut grad).unwrap();
-        assert!(
-            (j0 - cost.evaluate(&belief, &z).unwrap()).abs() <= 1e-12 * j0.abs(),
-            "value with and without gradient"
-        );
-        let eps = 1e-4;
-        // The cost is O(1e5–1e6): the quotient's round-off is ~1e-13·|J|/ε.
-        let noise = 1e-13 * j0.abs() / eps;
-        for i in 0..cost.dim() {
-            let mut central = |e: f64| {
-                let mut zp = z.clone();
-                let mut zm = z.clone();
-                zp[i] += e;
-                zm[i] -= e;
-                (cost.evaluate(&belief, &zp).unwrap() - cost.evaluate(&belief, &zm).unwrap()) / (2.0 * e)
-            };
-            let (fd, fd_half) = (central(eps), central(eps / 2.0));
-            if (fd - fd_half).abs() > 1e-6 * fd.abs() + 4.0 * noise {
-                skipped += 1;
-                continue;
-            }
-            assert!(
-                (fd - grad[i]).abs() <= 1e-5 * fd.abs().max(grad[i].abs()) + noise,
-                "case {case} (n {n}, h {h}) coordinate {i}: analytic {}, finite difference {fd}",
-                grad[i]
-            );
-            compared += 1;
-        }
+        let (c, k) = check_gradient(&mut cost, &belief, &z, 1e-4, &format!("case {case} (n {n}, h {h})"));
+        compared += c;
+        skipped += k;
     }
     assert!(compared >= 9 * skipped, "compared {compared}, skipped {skipped}");
 }
@@ -268,30 +276,10 @@ fn robust_cost_gradient_matches_finite_differences() {
         cost.set_prune_delta(0.0);
         cost.prepare(&belief);
         let z: Vec<f64> = (0..cost.dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let mut grad = vec![0.0; cost.dim()];
-        let j0 = cost.evaluate_with_gradient(&belief, &z, &mut grad).unwrap();
+        let (c, k) = check_gradient(cost, &belief, &z, 1e-5, &format!("case {case} (n {n})"));
+        compared += c;
+        skipped += k;
         covered += usize::from(cost.miss_probabilities()[1..].iter().any(|&p| p < 0.999));
-        let eps = 1e-5;
-        let noise = 1e-13 * j0.abs() / eps;
-        for i in 0..cost.dim() {
-            let mut central = |e: f64| {
-                let (mut zp, mut zm) = (z.clone(), z.clone());
-                zp[i] += e;
-                zm[i] -= e;
-                (cost.evaluate(&belief, &zp).unwrap() - cost.evaluate(&belief, &zm).unwrap()) / (2.0 * e)
-            };
-            let (fd, fd_half) = (central(eps), central(eps / 2.0));
-            if (fd - fd_half).abs() > 1e-6 * fd.abs() + 4.0 * noise {
-                skipped += 1;
-                continue;
-            }
-            assert!(
-                (fd - grad[i]).abs() <= 1e-5 * fd.abs().max(grad[i].abs()) + noise,
-                "case {case} (n {n}) coordinate {i}: analytic {}, finite difference {fd}",
-                grad[i]
-            );
-            compared += 1;
-        }
     }
     assert!(compared >= 9 * skipped, "compared {compared}, skipped {skipped}");
     // The coverage term must have been active (some observer sees the target) in many cases.
