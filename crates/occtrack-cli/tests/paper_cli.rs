@@ -37,7 +37,11 @@ fn small_study_writes_every_output() {
             "avg_max_error_ci_m",
             "avg_error_m",
             "avg_error_ci_m",
-            "mean_plan_time_ms"
+            "mean_plan_time_ms",
+            "collisions",
+            "min_separation_m",
+            "lost_runs",
+            "safety_share"
         ]
     );
     let table = std::fs::read_to_string(dir.join("table1.csv")).unwrap();

@@ -32,6 +32,14 @@ pub struct Table1Row {
     pub avg_error_rel: f64,
     /// Mean planner step time, ms.
     pub mean_plan_time_ms: f64,
+    /// Collisions (pair-steps with overlapping bodies) over all runs.
+    pub collisions: usize,
+    /// Smallest true centre distance over all runs, metres.
+    pub min_separation_m: f64,
+    /// Runs that lost the target.
+    pub lost_runs: usize,
+    /// Share of steps at which the safety layer changed the control (0 as published: it is off).
+    pub safety_share: f64,
 }
 
 /// Table I: for every trajectory, the five methods in the paper's order.
@@ -50,6 +58,10 @@ pub fn table1(results: &StudyResults) -> Vec<Table1Row> {
                 avg_max_error_rel: worst_max / s.max_error.mean,
                 avg_error_rel: worst_avg / s.mean_error.mean,
                 mean_plan_time_ms: s.plan_time_ms.mean,
+                collisions: s.total_collisions,
+                min_separation_m: s.min_separation_m,
+                lost_runs: s.lost_runs,
+                safety_share: s.safety_share,
             });
         }
     }
@@ -334,11 +346,13 @@ pub fn beyond_targets(results: &StudyResults) -> Vec<Claim> {
         evidence: margins.join("; "),
     });
     // Each ingredient must pay: robust against robust with the ingredient changed, on six
-    // settings (three trajectories, default and narrow cameras); robust is better on a setting
-    // when it lost the target in fewer runs, or in as many with a lower mean error.
+    // settings (three trajectories, default and narrow cameras). Losing the target matters
+    // before accuracy: robust is better when it lost the target in fewer runs over the six
+    // settings, or in as many with a lower mean error on most settings.
     for change in Ablation::ALL {
         let mut ev = Vec::new();
         let (mut lost_r, mut lost_w, mut better) = (0, 0, 0);
+        let (mut share_r, mut share_w) = (0.0, 0.0);
         for narrow_fov in [false, true] {
             for t in TrajectoryName::ALL {
                 let plain = if narrow_fov { Variant::Stress(StressCase::NarrowFov) } else { Variant::Default };
@@ -349,7 +363,9 @@ pub fn beyond_targets(results: &StudyResults) -> Vec<Claim> {
                 }
                 lost_r += r.lost_runs;
                 lost_w += w.lost_runs;
-                if r.lost_runs < w.lost_runs || (r.lost_runs == w.lost_runs && r.mean_error.mean < w.mean_error.mean) {
+                share_r += r.safety_share / 6.0;
+                share_w += w.safety_share / 6.0;
+                if r.mean_error.mean < w.mean_error.mean {
                     better += 1;
                 }
                 ev.push(format!(
@@ -368,13 +384,16 @@ pub fn beyond_targets(results: &StudyResults) -> Vec<Claim> {
         out.push(Claim {
             source: "ablation".into(),
             statement: format!(
-                "robust is better than {} (fewer lost runs, else lower error) on most of the six settings.",
+                "robust is better than {} over six settings (fewer lost runs; if as many, lower error on most).",
                 change.label()
             ),
-            verdict: verdict(better * 2 > ev.len()),
+            verdict: verdict(lost_r < lost_w || (lost_r == lost_w && better * 2 > ev.len())),
             evidence: format!(
-                "better on {better} of {}; lost runs {lost_r} vs {lost_w}; robust vs changed: {}",
+                "lost runs {lost_r} vs {lost_w}; lower error on {better} of {}; safety layer changed {:.0}% vs {:.0}% of \
+                 the steps; robust vs changed: {}",
                 ev.len(),
+                100.0 * share_r,
+                100.0 * share_w,
                 ev.join("; ")
             ),
         });

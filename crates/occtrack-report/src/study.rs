@@ -227,6 +227,10 @@ pub fn write_table1_csv(dir: &Path, rows: &[Table1Row], timing: bool) -> Result<
         "avg_error_m",
         "avg_error_ci_m",
         "mean_plan_time_ms",
+        "collisions",
+        "min_separation_m",
+        "lost_runs",
+        "safety_share",
     ])?;
     for r in rows {
         w.write_record([
@@ -237,6 +241,10 @@ pub fn write_table1_csv(dir: &Path, rows: &[Table1Row], timing: bool) -> Result<
             num(r.avg_error.mean),
             num(r.avg_error.ci),
             if timing { num(r.mean_plan_time_ms) } else { String::new() },
+            r.collisions.to_string(),
+            num(r.min_separation_m),
+            r.lost_runs.to_string(),
+            num(r.safety_share),
         ])?;
     }
     w.flush()?;
@@ -289,10 +297,15 @@ pub fn table1_markdown(rows: &[Table1Row], timing: bool) -> String {
         if timing {
             s += &line(format!("mean planner step ({}) [ms]", short(t)), &|r| format!("{:.3}", r.mean_plan_time_ms));
         }
+        s += &line(format!("collisions / min separation [m] / lost runs ({})", short(t)), &|r| {
+            format!("{} / {:.3} / {}", r.collisions, r.min_separation_m, r.lost_runs)
+        });
     }
     s.push_str(
         "\nMean ± 95% confidence half-width (Student t) over seeds. \"rel.\": the worst method's value divided by \
-         this method's (1x = worst), as in the paper.\n",
+         this method's (1x = worst), as in the paper. Collisions: pair-steps with overlapping true bodies over all \
+         runs (as published, without the safety layer); min separation: the smallest true centre distance; lost \
+         runs: runs in which the target counted as lost.\n",
     );
     s
 }

@@ -114,30 +114,35 @@ fn robust_step_h2(bencher: divan::Bencher, n: usize) {
     });
 }
 
-/// The safety layer's inputs for the benchmark belief: the planner's own (safe) control, and
-/// every quadrotor sent at full speed towards the team's centre (which makes it solve its QP).
-fn safety_inputs(n: usize) -> (&'static Belief, Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
-    let (belief, planner) = state(n, true);
-    let safe = planner.clone().plan(&PlanRequest { belief, step: 0 }).first().to_vec();
-    let p: Vec<Vector3<f64>> = (0..n).map(|i| belief.mean.fixed_rows::<3>(3 * i).into_owned()).collect();
-    let centre = p.iter().sum::<Vector3<f64>>() / n as f64;
-    (belief, safe, p.iter().map(|q| (centre - q).normalize()).collect())
-}
-
-/// One call of the safety layer with a control that is already safe (the usual case).
+/// One call of the safety layer with the robust planner's own control on the benchmark belief
+/// (the usual case: already safe, no QP).
 #[divan::bench(args = [3, 10], sample_count = 200)]
 fn safety_filter_safe_control(bencher: divan::Bencher, n: usize) {
-    let (belief, safe, _) = safety_inputs(n);
+    let (belief, planner) = state(n, true);
+    let safe = planner.clone().plan(&PlanRequest { belief, step: 0 }).first().to_vec();
     let mut filter = SafetyFilter::new(&Scenario::default(), n);
     bencher.with_inputs(|| safe.clone()).bench_local_values(|mut u| divan::black_box(filter.filter(belief, &mut u)));
 }
 
-/// One call of the safety layer that has to change the control (solves its QP).
+/// One call of the safety layer that has to change the control (solves its QP): the team on a
+/// circle of radius 0.4 m at one altitude, every quadrotor sent at full speed to the centre.
 #[divan::bench(args = [3, 10], sample_count = 200)]
 fn safety_filter_converging_control(bencher: divan::Bencher, n: usize) {
-    let (belief, _, converge) = safety_inputs(n);
-    let mut filter = SafetyFilter::new(&Scenario::default(), n);
+    let scenario = Scenario::default();
+    let quads: Vec<Vector3<f64>> = (0..n)
+        .map(|i| {
+            let a = std::f64::consts::TAU * i as f64 / n as f64;
+            Vector3::new(0.4 * a.cos(), 0.4 * a.sin(), 2.0)
+        })
+        .collect();
+    let belief = Belief::initial(&scenario, &quads, nalgebra::Vector2::zeros(), nalgebra::Vector2::zeros());
+    let converge: Vec<Vector3<f64>> = quads.iter().map(|q| -q.xy().push(0.0) / q.xy().amax()).collect();
+    let mut filter = SafetyFilter::new(&scenario, n);
+    assert_ne!(
+        filter.filter(&belief, &mut converge.clone()).status,
+        occtrack_planning::safety::SafetyStatus::Unchanged
+    );
     bencher
         .with_inputs(|| converge.clone())
-        .bench_local_values(|mut u| divan::black_box(filter.filter(belief, &mut u)));
+        .bench_local_values(|mut u| divan::black_box(filter.filter(&belief, &mut u)));
 }
