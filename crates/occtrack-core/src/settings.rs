@@ -440,7 +440,12 @@ pub struct SafetySettings {
     pub rate: f64,
     /// Loss-of-localization failsafe: a quadrotor whose position standard deviation (largest
     /// axis of its covariance) exceeds this is flown back into the nearest fixed camera's view,
-    /// whatever the planner says, until it is below half of it, metres.
+    /// whatever the planner says, until it is below half of it, metres. 0.2 m: above the
+    /// largest deviation `robust` reaches in the 400-step studies (measured over 10 seeds:
+    /// 0.12–0.17 m with the default cameras, up to 0.196 m with narrow ones, so it never
+    /// triggers there), and small against that camera's footprint at mid-depth (±0.77 m ×
+    /// ±0.60 m at 1.65 m), so a returning quadrotor is seen. It triggered on 0.17–0.18% of the
+    /// steps of two 10⁵-step random walks.
     pub max_position_std: f64,
 }
 

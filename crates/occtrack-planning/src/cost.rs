@@ -134,6 +134,7 @@ pub struct HorizonCost {
     position_grad: Vec<Vector3<f64>>,
     suffix: Vec<Vector3<f64>>,
     slopes: Vec<f64>,
+    base_variances: Vec<f64>,
     evaluations: usize,
 }
 
@@ -237,6 +238,7 @@ impl HorizonCost {
             position_grad: Vec::with_capacity(n * (steps + 1)),
             suffix: Vec::with_capacity(n),
             slopes: vec![scenario.visibility.slope; pairs * steps],
+            base_variances: Vec::with_capacity(pairs),
             evaluations: 0,
         }
     }
@@ -315,6 +317,14 @@ impl HorizonCost {
             0.0, 0.0, 0.0, 1.0,
         );
         let p0 = belief.cov.fixed_view::<4, 4>(t, t).into_owned();
+        // Each pair's planning-time variance once; the steps below add the growth.
+        self.base_variances.clear();
+        self.base_variances.extend(
+            self.prop
+                .pairs()
+                .iter()
+                .map(|&pair| max_eigenvalue(&relative_horizontal_covariance(&belief.cov, layout, pair))),
+        );
         let mut p = p0;
         for k in 1..=self.lookahead() {
             p = f * p * f.transpose() + self.target_q;
@@ -324,9 +334,7 @@ impl HorizonCost {
                 let quads = usize::from(matches!(pair.observer, Observer::Quadrotor(_)))
                     + usize::from(matches!(pair.observed, Entity::Quadrotor(_)));
                 let grown = if pair.observed == Entity::Target { target_growth } else { 0.0 };
-                let var = max_eigenvalue(&relative_horizontal_covariance(&belief.cov, layout, pair))
-                    + grown
-                    + quads as f64 * k as f64 * self.sigma_q2;
+                let var = self.base_variances[pi] + grown + quads as f64 * k as f64 * self.sigma_q2;
                 self.slopes[(k - 1) * npairs + pi] = if var.is_finite() { probit_slope(base, var) } else { base };
             }
         }
