@@ -1,6 +1,7 @@
 //! `occtrack`: the command-line interface. A thin layer over the library crates: it parses
 //! arguments, reads and writes files, shows progress, and reports errors a user can act on.
 
+mod output;
 mod run;
 mod study;
 
@@ -54,8 +55,21 @@ pub fn load_scenario(path: Option<&Path>) -> Result<Scenario> {
     }
 }
 
-fn main() -> Result<()> {
+fn main() {
     let cli = Cli::parse();
+    if let Err(e) = execute(cli) {
+        // Printed by hand rather than by returning the error from main: one line per cause,
+        // never a backtrace, and a closed stderr does not panic.
+        let mut text = format!("error: {e}");
+        for cause in e.chain().skip(1) {
+            text.push_str(&format!("\n  caused by: {cause}"));
+        }
+        output::note(&text);
+        std::process::exit(1);
+    }
+}
+
+fn execute(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Run(args) => run::run(args)?,
         Command::Paper(args) => study::paper(args)?,
@@ -67,9 +81,9 @@ fn main() -> Result<()> {
             let scene_value =
                 Scene::from_json_str(&text).with_context(|| format!("scene file {} is not usable", scene.display()))?;
             let report = visibility_report(&scenario, &scene_value);
-            println!("{}", serde_json::to_string_pretty(&report)?);
+            output::print_stdout(&(serde_json::to_string_pretty(&report)? + "\n"))?;
         }
-        Command::Defaults => print!("{}", Scenario::default().to_toml_string()),
+        Command::Defaults => output::print_stdout(&Scenario::default().to_toml_string())?,
     }
     Ok(())
 }

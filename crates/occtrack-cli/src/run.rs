@@ -1,6 +1,6 @@
 //! `occtrack run`: one closed-loop episode.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -11,6 +11,8 @@ use occtrack_experiments::{CalibrationMode, calibrate};
 use occtrack_planning::{PlannerKind, build_planner};
 use occtrack_report::{RunSummary, write_run};
 use occtrack_sim::{EpisodeSpec, TargetPath, TrajectoryName, run_episode};
+
+use crate::output::{StagedDir, note, print_stdout};
 
 /// Arguments of `occtrack run`.
 #[derive(Debug, Args)]
@@ -44,9 +46,13 @@ pub struct RunArgs {
     /// Seed of every random draw (default: the scenario's simulation.seed).
     #[arg(long)]
     seed: Option<u64>,
-    /// Output folder (created if missing).
+    /// Output folder: created if missing; it may be empty or hold an earlier occtrack output
+    /// (replaced only with --force). Written in full or not at all.
     #[arg(long)]
     out: PathBuf,
+    /// Replace the earlier occtrack output in --out.
+    #[arg(long)]
+    force: bool,
     /// Leave the plan_time_ms column of steps.csv empty, so that the file is byte-for-byte
     /// reproducible from the seed (wall time is the only quantity that is not).
     #[arg(long)]
@@ -87,28 +93,19 @@ fn scenario_of(args: &RunArgs) -> Result<Scenario> {
     s.validated().context("the command-line options give an invalid scenario")
 }
 
-/// Creates `dir` and checks that it is writable, before any long computation.
-pub fn prepare_out_dir(dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create output folder {}", dir.display()))?;
-    let probe = dir.join(".occtrack-write-test");
-    std::fs::write(&probe, b"").with_context(|| format!("output folder {} is not writable", dir.display()))?;
-    let _ = std::fs::remove_file(probe);
-    Ok(())
-}
-
 /// Runs the episode and writes its outputs.
 pub fn run(args: RunArgs) -> Result<()> {
     let scenario = scenario_of(&args)?;
-    prepare_out_dir(&args.out)?;
     let n = scenario.team.count;
     let steps = scenario.simulation.steps;
     let seed = scenario.simulation.seed;
     let path = TargetPath::for_scenario(&scenario)?;
+    let out = StagedDir::begin(&args.out, args.force)?;
     let mut scenario = scenario;
     let sampling = matches!(args.planner, PlannerKind::Random | PlannerKind::Lattice);
     if sampling && (scenario.baselines.random_samples == 0 || scenario.baselines.lattice_samples == 0) {
         let mode = if args.no_timing { CalibrationMode::Work } else { CalibrationMode::WallTime };
-        eprintln!("calibrating the sample count against the optimizer's step time ...");
+        note("calibrating the sample count against the optimizer's step time ...");
         // The samplers get the step time of the optimizer they stand beside: the paper's when
         // reproducing the paper, robust otherwise.
         let reference = if args.as_published { PlannerKind::Ours } else { PlannerKind::Robust };
@@ -135,14 +132,18 @@ pub fn run(args: RunArgs) -> Result<()> {
     bar.finish_and_clear();
 
     let summary = RunSummary::new(args.planner.name(), &path.name, &scenario, &episode, planner.parameters());
-    write_run(&args.out, &summary, &episode, &scenario, !args.no_timing)
+    let warnings = write_run(out.path(), &summary, &episode, &scenario, !args.no_timing)
         .with_context(|| format!("cannot write the outputs into {}", args.out.display()))?;
+    for w in warnings {
+        note(&format!("warning: {w}"));
+    }
+    let dir = out.commit()?;
     let m = &summary.metrics;
     let timing =
         m.plan_time_ms.map_or(String::new(), |t| format!(", planner {:.3} ms/step (p95 {:.3})", t.mean, t.p95));
-    println!(
+    print_stdout(&format!(
         "{} on {} with {} quadrotors, {} steps: mean error {:.4} m, max {:.4} m, target lost {:.1} s, {} collisions, \
-         min clearance {}, {} safety interventions{timing}; outputs in {}",
+         min clearance {}, {} safety interventions{timing}; outputs in {}\n",
         summary.planner,
         summary.trajectory,
         n,
@@ -153,7 +154,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         m.collisions,
         m.min_clearance_m.map_or("-".to_owned(), |c| format!("{c:.3} m")),
         m.safety_interventions,
-        args.out.display()
-    );
+        dir.display()
+    ))?;
     Ok(())
 }

@@ -29,9 +29,13 @@ pub struct StudyArgs {
     /// planner are set per configuration).
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Output folder (created if missing).
+    /// Output folder: created if missing; it may be empty or hold an earlier occtrack output
+    /// (replaced only with --force). Written in full or not at all.
     #[arg(long)]
     out: PathBuf,
+    /// Replace the earlier occtrack output in --out.
+    #[arg(long)]
+    force: bool,
     /// Reproducible mode: calibrate the sampling baselines by counted work instead of wall
     /// time and leave the planner-time columns empty, so that every output depends only on
     /// the seeds.
@@ -57,7 +61,7 @@ fn run(
     studies: Vec<StudyDef>,
     what: &str,
     report: &str,
-    write: fn(&std::path::Path, &StudyResults, bool) -> Result<(), ReportError>,
+    write: fn(&std::path::Path, &StudyResults, bool) -> Result<Vec<String>, ReportError>,
 ) -> Result<()> {
     if args.runs == 0 || args.runs > 1000 {
         bail!("--runs must lie in 1..=1000, got {}", args.runs);
@@ -67,7 +71,7 @@ fn run(
     if steps == 0 || steps > occtrack_core::settings::MAX_STEPS / 8 {
         bail!("--steps must lie in 1..={}, got {steps}", occtrack_core::settings::MAX_STEPS / 8);
     }
-    crate::run::prepare_out_dir(&args.out)?;
+    let out = crate::output::StagedDir::begin(&args.out, args.force)?;
     let options = StudyOptions {
         runs: args.runs,
         steps,
@@ -85,13 +89,17 @@ fn run(
     );
     let results = run_study(studies, options, &|| bar.inc(1)).with_context(|| format!("the {what} failed"))?;
     bar.finish_and_clear();
-    write(&args.out, &results, !args.no_timing)
+    let warnings = write(out.path(), &results, !args.no_timing)
         .with_context(|| format!("cannot write the outputs into {}", args.out.display()))?;
-    println!(
-        "{} episodes in {:.1} s; report: {}",
+    for w in warnings {
+        crate::output::note(&format!("warning: {w}"));
+    }
+    let dir = out.commit()?;
+    crate::output::print_stdout(&format!(
+        "{} episodes in {:.1} s; report: {}\n",
         results.runs.values().map(Vec::len).sum::<usize>(),
         results.wall_time.as_secs_f64(),
-        args.out.join(report).display()
-    );
+        dir.join(report).display()
+    ))?;
     Ok(())
 }

@@ -180,7 +180,7 @@ fn csv_trajectory_and_hold_planner() {
 fn bad_input_is_a_clear_error() {
     let dir = temp_dir("bad");
     std::fs::create_dir_all(&dir).unwrap();
-    let d = dir.to_str().unwrap().to_owned();
+    let d = dir.join("out").to_str().unwrap().to_owned();
     let file = dir.join("a-file");
     std::fs::write(&file, "x").unwrap();
     let bad_csv = dir.join("bad.csv");
@@ -242,7 +242,7 @@ fn the_shipped_examples_run() {
 }
 
 #[test]
-fn a_huge_time_limit_means_none() {
+fn a_huge_time_limit_is_rejected_naming_the_field() {
     // A limit beyond what a Duration holds used to panic ("cannot convert float seconds").
     let dir = temp_dir("limit");
     std::fs::create_dir_all(&dir).unwrap();
@@ -250,5 +250,6 @@ fn a_huge_time_limit_means_none() {
     std::fs::write(&cfg, "[planner]\ntime_limit_ms = 1e23\n").unwrap();
     let out =
         occtrack(&["run", "--config", cfg.to_str().unwrap(), "--steps", "3", "--out", dir.join("o").to_str().unwrap()]);
-    ok(&out);
+    assert_clean_failure(&out, "planner.time_limit_ms");
+    assert!(!dir.join("o").exists(), "a failed run leaves no output folder");
 }

@@ -29,17 +29,46 @@ pub enum SettingsError {
 }
 
 impl SettingsError {
-    /// Convenience constructor for [`SettingsError::Invalid`].
+    /// Convenience constructor for [`SettingsError::Invalid`]; the echoed value is shortened
+    /// (see [`shorten`]).
     pub fn invalid(field: impl Into<String>, value: impl std::fmt::Display, reason: impl Into<String>) -> Self {
-        Self::Invalid { field: field.into(), value: value.to_string(), reason: reason.into() }
+        Self::Invalid { field: field.into(), value: shorten(&value.to_string(), MAX_ECHO), reason: reason.into() }
     }
+
+    /// A parse error; every line of the parser's message is shortened, since it echoes the
+    /// offending line of the file, which may be megabytes long.
+    pub fn parse(source_name: Option<&str>, message: &str) -> Self {
+        Self::Parse { source_name: source_name.map(str::to_owned), message: shorten_lines(message) }
+    }
+}
+
+/// Longest echo of a user's value in an error message, characters.
+pub const MAX_ECHO: usize = 120;
+
+/// `text` cut to at most `max` characters, saying how long it was.
+pub fn shorten(text: &str, max: usize) -> String {
+    let len = text.chars().count();
+    if len <= max {
+        text.to_owned()
+    } else {
+        format!("{}… ({len} characters)", text.chars().take(max).collect::<String>())
+    }
+}
+
+/// Every line of `text` shortened to [`MAX_ECHO`] × 2 characters, and at most 40 lines.
+pub fn shorten_lines(text: &str) -> String {
+    let mut lines: Vec<String> = text.lines().take(40).map(|l| shorten(l, 2 * MAX_ECHO)).collect();
+    if text.lines().count() > 40 {
+        lines.push("…".to_owned());
+    }
+    lines.join("\n")
 }
 
 /// A JSON scene (team configuration) that cannot be used.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum SceneError {
     /// The JSON text could not be parsed or has an unknown or mistyped field.
-    #[error("cannot parse scene: {0}")]
+    #[error("cannot parse scene: {}", crate::error::shorten_lines(.0))]
     Parse(String),
     /// A coordinate is NaN or infinite.
     #[error("scene field `{field}` is not a finite number ({value})")]
@@ -48,6 +77,16 @@ pub enum SceneError {
         field: String,
         /// The value as read.
         value: f64,
+    },
+    /// A coordinate is beyond [`crate::settings::MAX_COORDINATE`] in magnitude.
+    #[error("scene field `{field}` = {value:e} m is beyond ±{max:e} m")]
+    OutOfRange {
+        /// Which field, e.g. `quadrotors[1][2]`.
+        field: String,
+        /// The value as read.
+        value: f64,
+        /// The bound.
+        max: f64,
     },
 }
 

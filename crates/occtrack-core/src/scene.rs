@@ -18,14 +18,17 @@ use crate::settings::Scenario;
 #[serde(deny_unknown_fields)]
 pub struct Scene {
     /// Quadrotor centres, metres.
+    #[serde(deserialize_with = "crate::settings::exact::arrays")]
     pub quadrotors: Vec<[f64; 3]>,
     /// Target position on the ground, metres.
+    #[serde(deserialize_with = "crate::settings::exact::array")]
     pub target: [f64; 2],
 }
 
 impl Scene {
     /// Parses and validates a JSON scene.
     pub fn from_json_str(text: &str) -> Result<Self, SceneError> {
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let scene: Scene = serde_json::from_str(text).map_err(|e| SceneError::Parse(e.to_string()))?;
         if scene.quadrotors.len() > crate::settings::MAX_QUADROTORS {
             return Err(SceneError::Parse(format!(
@@ -34,16 +37,19 @@ impl Scene {
                 crate::settings::MAX_QUADROTORS
             )));
         }
-        for (i, q) in scene.quadrotors.iter().enumerate() {
-            for (a, v) in q.iter().enumerate() {
-                if !v.is_finite() {
-                    return Err(SceneError::NotFinite { field: format!("quadrotors[{i}][{a}]"), value: *v });
-                }
+        let fields = scene
+            .quadrotors
+            .iter()
+            .enumerate()
+            .flat_map(|(i, q)| q.iter().enumerate().map(move |(a, v)| (format!("quadrotors[{i}][{a}]"), *v)));
+        let target = scene.target.iter().enumerate().map(|(a, v)| (format!("target[{a}]"), *v));
+        for (field, value) in fields.chain(target) {
+            let max = crate::settings::MAX_COORDINATE;
+            if !value.is_finite() {
+                return Err(SceneError::NotFinite { field, value });
             }
-        }
-        for (a, v) in scene.target.iter().enumerate() {
-            if !v.is_finite() {
-                return Err(SceneError::NotFinite { field: format!("target[{a}]"), value: *v });
+            if value.abs() > max {
+                return Err(SceneError::OutOfRange { field, value, max });
             }
         }
         Ok(scene)

@@ -99,6 +99,7 @@ impl Default for WorldSettings {
 #[serde(default, deny_unknown_fields)]
 pub struct FixedCameraSettings {
     /// Position of the camera centre in the world frame, metres (default: 4 m above the origin).
+    #[serde(deserialize_with = "exact::array")]
     pub position: [f64; 3],
 }
 
@@ -139,6 +140,7 @@ impl Default for SensorSettings {
 pub struct QuadrotorSettings {
     /// Vertices of the horizontal, convex body polygon relative to the quadrotor centre, metres.
     /// Any orientation is accepted; it is stored counter-clockwise. Default: a 0.3 m square.
+    #[serde(deserialize_with = "exact::arrays")]
     pub body: Vec<[f64; 2]>,
     /// Thickness of the body, metres: two bodies collide when their polygons overlap and their
     /// altitudes differ by less than this (used for the collision count only).
@@ -173,6 +175,7 @@ pub struct TeamSettings {
     /// Initial position uncertainty of every quadrotor, standard deviation per axis, metres.
     pub position_std: f64,
     /// Explicit initial positions (overrides the layout above; length must equal `count`).
+    #[serde(deserialize_with = "exact::optional_arrays")]
     pub positions: Option<Vec<[f64; 3]>>,
 }
 
@@ -466,8 +469,10 @@ pub struct WorkspaceSettings {
     /// Highest allowed altitude, metres (default, when absent: the highest fixed camera's).
     pub ceiling: Option<f64>,
     /// Allowed x range, metres.
+    #[serde(deserialize_with = "exact::array")]
     pub x: [f64; 2],
     /// Allowed y range, metres.
+    #[serde(deserialize_with = "exact::array")]
     pub y: [f64; 2],
 }
 
@@ -574,20 +579,17 @@ impl Scenario {
 
     /// Parses a TOML scenario and validates it. `source_name` (a file name) is used in errors.
     pub fn from_toml_str(text: &str, source_name: Option<&str>) -> Result<Self, SettingsError> {
-        let scenario: Scenario = toml::from_str(text).map_err(|e| SettingsError::Parse {
-            source_name: source_name.map(str::to_owned),
-            message: e.to_string(),
-        })?;
+        // A byte-order mark (some Windows editors write one) is not part of the TOML.
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+        let scenario: Scenario = toml::from_str(text).map_err(|e| SettingsError::parse(source_name, &e.to_string()))?;
         scenario.validated()
     }
 
     /// Reads, parses and validates a TOML scenario file. A relative `trajectory.csv` path is
     /// taken relative to the scenario file's folder.
     pub fn from_file(path: &std::path::Path) -> Result<Self, SettingsError> {
-        let text = std::fs::read_to_string(path).map_err(|e| SettingsError::Parse {
-            source_name: Some(path.display().to_string()),
-            message: e.to_string(),
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| SettingsError::parse(Some(&path.display().to_string()), &e.to_string()))?;
         let mut s = Self::from_toml_str(&text, Some(&path.display().to_string()))?;
         if let (Some(csv), Some(dir)) = (&s.trajectory.csv, path.parent())
             && csv.is_relative()
@@ -599,7 +601,7 @@ impl Scenario {
 
     /// The scenario as a TOML document (every value, defaults included).
     pub fn to_toml_string(&self) -> String {
-        toml::to_string_pretty(self).expect("a scenario always serialises to TOML")
+        toml::to_string(self).expect("a scenario always serialises to TOML")
     }
 
     /// Validates and normalises (body polygon stored counter-clockwise).
@@ -630,12 +632,29 @@ impl Scenario {
         let s = &self.sensor;
         check("sensor.fov_x_deg", s.fov_x_deg, s.fov_x_deg > 0.0 && s.fov_x_deg < 180.0, "must lie in (0, 180)")?;
         check("sensor.fov_y_deg", s.fov_y_deg, s.fov_y_deg > 0.0 && s.fov_y_deg < 180.0, "must lie in (0, 180)")?;
-        nonneg("sensor.near", s.near)?;
-        check("sensor.far", s.far, s.far > s.near, "must be finite and greater than sensor.near")?;
+        check(
+            "sensor.near",
+            s.near,
+            (0.0..=MAX_COORDINATE).contains(&s.near),
+            &format!("must be a finite number in [0, {MAX_COORDINATE:e}] m"),
+        )?;
+        check(
+            "sensor.far",
+            s.far,
+            s.far > s.near,
+            &format!("must be finite and greater than sensor.near = {:?}", s.near),
+        )?;
         pos("sensor.sigma0", s.sigma0)?;
         nonneg("sensor.noise_k", s.noise_k)?;
 
         let q = &self.quadrotor;
+        if q.body.len() > MAX_BODY_VERTICES {
+            return Err(SettingsError::invalid(
+                "quadrotor.body",
+                format!("{} vertices", q.body.len()),
+                format!("must have at most {MAX_BODY_VERTICES} vertices"),
+            ));
+        }
         for (i, v) in q.body.iter().enumerate() {
             for (a, x) in v.iter().enumerate() {
                 check(
@@ -692,7 +711,7 @@ impl Scenario {
         if p.horizon == 0 {
             return Err(SettingsError::invalid("planner.horizon", 0, "must be at least 1"));
         }
-        if p.horizon * t.count > MAX_PLAN_STEPS {
+        if p.horizon.saturating_mul(t.count) > MAX_PLAN_STEPS {
             return Err(SettingsError::invalid(
                 "planner.horizon",
                 p.horizon,
@@ -848,12 +867,231 @@ impl Scenario {
                 format!("must lie in 1..={MAX_STEPS}"),
             ));
         }
+        self.validate_bounds()?;
+        self.validate_derived()
+    }
+
+    /// Upper bounds of every count and magnitude, so that no value runs for ever, exhausts
+    /// memory or overflows; each bound is far beyond any physically meaningful scenario.
+    fn validate_bounds(&self) -> Result<(), SettingsError> {
+        let counts = [
+            ("baselines.random_samples", self.baselines.random_samples, MAX_SAMPLES),
+            ("baselines.lattice_samples", self.baselines.lattice_samples, MAX_SAMPLES),
+            ("baselines.lattice_directions", self.baselines.lattice_directions, MAX_LATTICE_DIRECTIONS),
+            ("baselines.level_switch_steps", self.baselines.level_switch_steps, MAX_STEPS),
+            ("planner.max_iterations", self.planner.max_iterations, MAX_ITERATIONS),
+            ("planner.continuation_rounds", self.planner.continuation_rounds, MAX_CONTINUATION_ROUNDS),
+        ];
+        for (field, v, max) in counts {
+            if v > max {
+                return Err(SettingsError::invalid(field, v, format!("must be at most {max}")));
+            }
+        }
+        let at_most = |field: &str, v: f64, max: f64, what: &str| {
+            check(field, v, v.abs() <= max, &format!("must be finite and at most {max:e} {what}"))
+        };
+        for (i, c) in self.cameras.iter().enumerate() {
+            for (a, v) in c.position.iter().enumerate() {
+                at_most(&format!("cameras[{i}].position[{a}]"), *v, MAX_COORDINATE, "m in magnitude")?;
+            }
+        }
+        let t = &self.team;
+        for (f, v) in [
+            ("team.altitude_low", t.altitude_low),
+            ("team.altitude_high", t.altitude_high),
+            ("team.altitude_single", t.altitude_single),
+            ("team.radius", t.radius),
+            ("workspace.floor", self.workspace.floor),
+            ("workspace.ceiling", self.workspace.ceiling.unwrap_or(0.0)),
+            ("workspace.x[0]", self.workspace.x[0]),
+            ("workspace.x[1]", self.workspace.x[1]),
+            ("workspace.y[0]", self.workspace.y[0]),
+            ("workspace.y[1]", self.workspace.y[1]),
+            ("sensor.near", self.sensor.near),
+            ("sensor.far", self.sensor.far),
+            ("quadrotor.body_height", self.quadrotor.body_height),
+            ("planner.reference_distance", self.planner.reference_distance),
+            ("safety.clearance", self.safety.clearance),
+            ("simulation.lost_error", self.simulation.lost_error),
+            ("trajectory.figure_eight_radius", self.trajectory.figure_eight_radius),
+            ("trajectory.spiral_radius", self.trajectory.spiral_radius),
+            ("trajectory.random_walk_step", self.trajectory.random_walk_step),
+            ("trajectory.random_walk_bound", self.trajectory.random_walk_bound.unwrap_or(0.0)),
+        ] {
+            at_most(f, v, MAX_COORDINATE, "m in magnitude")?;
+        }
+        if let Some(p) = &t.positions {
+            for (i, v) in p.iter().enumerate() {
+                for (a, x) in v.iter().enumerate() {
+                    at_most(&format!("team.positions[{i}][{a}]"), *x, MAX_COORDINATE, "m in magnitude")?;
+                }
+            }
+        }
+        for (f, v) in [
+            ("quadrotor.u_max", self.quadrotor.u_max),
+            ("trajectory.speed", self.trajectory.speed),
+            ("quadrotor.sigma_v", self.quadrotor.sigma_v),
+            ("target.velocity_std", self.target.velocity_std),
+        ] {
+            at_most(f, v, MAX_SPEED, "m/s")?;
+        }
+        at_most("world.dt", self.world.dt, MAX_DT, "s")?;
+        at_most("simulation.lost_unseen_s", self.simulation.lost_unseen_s, MAX_DT * MAX_STEPS as f64, "s")?;
+        at_most("trajectory.spiral_turns", self.trajectory.spiral_turns, 1e6, "turns")?;
+        at_most("visibility.slope", self.visibility.slope, MAX_SLOPE, "per metre")?;
+        let top_slope = self.visibility.slope
+            * self.planner.continuation_factor.powi(self.planner.continuation_rounds.min(i32::MAX as usize) as i32);
+        if !(0.0..=MAX_SLOPE).contains(&top_slope) {
+            return Err(SettingsError::invalid(
+                "planner.continuation_factor",
+                format!("{:?}", self.planner.continuation_factor),
+                format!(
+                    "visibility.slope × continuation_factor^continuation_rounds = {top_slope:e} must be at most \
+                     {MAX_SLOPE:e} per metre"
+                ),
+            ));
+        }
+        at_most("planner.time_limit_ms", self.planner.time_limit_ms, MAX_TIME_LIMIT_MS, "ms (a day)")?;
+        at_most("safety.confidence", self.safety.confidence, 100.0, "standard deviations")?;
+        Ok(())
+    }
+
+    /// Checks of what the values imply together, before any step is run: the filter's first
+    /// update and the planner's cost must be computable in double precision (docs/MODEL.md
+    /// §12). Each error names the settings of the offending quantity.
+    fn validate_derived(&self) -> Result<(), SettingsError> {
+        let s = &self.sensor;
+        let dt = self.world.dt;
+        // One step of motion must fit inside the workspace, or the discrete-time model cannot
+        // keep a quadrotor in it whatever the control.
+        let w = &self.workspace;
+        let extent = (w.x[1] - w.x[0]).min(w.y[1] - w.y[0]).min(self.ceiling() - w.floor);
+        let step = self.quadrotor.u_max * dt;
+        if step > extent {
+            return Err(SettingsError::invalid(
+                "world.dt",
+                format!("{dt:?}"),
+                format!(
+                    "one step at quadrotor.u_max moves {step:.3e} m, more than the workspace's smallest extent \
+                     {extent:.3e} m; lower world.dt or quadrotor.u_max"
+                ),
+            ));
+        }
+        // Measurement variances: σ₀² at distance 0, σ₀²(1 + k² r⁴) at the longest range r of
+        // the field of view (the far plane's corner).
+        let half = |deg: f64| (deg.to_radians() / 2.0).tan();
+        let range = s.far * (1.0 + half(s.fov_x_deg).powi(2) + half(s.fov_y_deg).powi(2)).sqrt();
+        let r_min = s.sigma0 * s.sigma0;
+        let r_max = r_min * (1.0 + s.noise_k * s.noise_k * range.powi(4));
+        if !r_min.is_finite() {
+            return Err(SettingsError::invalid(
+                "sensor.sigma0",
+                format!("{:?}", s.sigma0),
+                "its square, the measurement variance, overflows double precision",
+            ));
+        }
+        if r_min < f64::MIN_POSITIVE {
+            return Err(SettingsError::invalid(
+                "sensor.sigma0",
+                format!("{:?}", s.sigma0),
+                "its square, the smallest measurement variance, underflows to 0 in double precision",
+            ));
+        }
+        if !r_max.is_finite() {
+            return Err(SettingsError::invalid(
+                "sensor.noise_k",
+                format!("{:?}", s.noise_k),
+                format!(
+                    "the measurement variance σ₀²(1 + k² r⁴) at the far corner of the view (r = {range:.3e} m) \
+                     overflows; lower sensor.noise_k or sensor.sigma0"
+                ),
+            ));
+        }
+        // The filter's update subtracts quantities of the size of the prior variance to get
+        // ones of the size of the measurement variance; beyond a ratio of 1e16 double precision
+        // keeps no correct digit and the covariance loses positive definiteness at step 0.
+        let t = &self.target;
+        let priors = [
+            ("team.position_std", self.team.position_std, "team.position_std²", self.team.position_std.powi(2)),
+            ("target.position_std", t.position_std, "target.position_std²", t.position_std.powi(2)),
+            ("target.velocity_std", t.velocity_std, "target.velocity_std²", t.velocity_std.powi(2)),
+            (
+                "quadrotor.sigma_v",
+                self.quadrotor.sigma_v,
+                "(quadrotor.sigma_v · world.dt)²",
+                (self.quadrotor.sigma_v * dt).powi(2),
+            ),
+            ("target.sigma_a", t.sigma_a, "(target.sigma_a · world.dt)²", (t.sigma_a * dt).powi(2)),
+            ("target.sigma_a", t.sigma_a, "(target.sigma_a · world.dt² / 2)²", (t.sigma_a * dt * dt / 2.0).powi(2)),
+        ];
+        for (field, value, what, v) in priors {
+            let ratio = v / r_min;
+            if !(0.0..=MAX_VARIANCE_RATIO).contains(&ratio) {
+                return Err(SettingsError::invalid(
+                    field,
+                    format!("{value:?}"),
+                    format!(
+                        "{what} = {v:.3e} is {ratio:.1e} times the smallest measurement variance sensor.sigma0² = \
+                         {r_min:.3e}; above {MAX_VARIANCE_RATIO:e} the filter's update keeps no correct digit in \
+                         double precision"
+                    ),
+                ));
+            }
+        }
+        // The cost's terms must stay far from overflow: the optimizer's quadratic model
+        // squares gradients of their size.
+        let reference = crate::estimation::reference::reference_target_trace(self);
+        let p = &self.planner;
+        let trace_unit = match p.trace_scaling {
+            TraceScaling::Reference => p.reference_trace,
+            TraceScaling::Raw => reference.max(2.0 * (t.position_std.powi(2) + t.velocity_std.powi(2))),
+        };
+        let r = &self.robust;
+        let u2 = self.quadrotor.u_max.powi(2);
+        for (field, value, v, what) in [
+            ("planner.alpha", p.alpha, p.alpha * trace_unit, "α × the trace's unit"),
+            ("planner.beta", p.beta, p.beta * p.d_max.max(1.0).powi(2), "β × max(1, d_max)²"),
+            ("planner.gamma", p.gamma, p.gamma * u2, "γ × u_max²"),
+            (
+                "robust.coverage_weight",
+                r.coverage_weight,
+                r.coverage_weight * p.alpha * p.reference_trace,
+                "w_cov × α × τ_ref",
+            ),
+            (
+                "robust.localization_weight",
+                r.localization_weight,
+                r.localization_weight * p.alpha * trace_unit,
+                "w_loc × α × the trace's unit",
+            ),
+            ("robust.effort_scale", r.effort_scale, r.effort_scale * p.gamma * u2, "effort_scale × γ × u_max²"),
+        ] {
+            if !(0.0..=MAX_COST_TERM).contains(&v) {
+                return Err(SettingsError::invalid(
+                    field,
+                    format!("{value:?}"),
+                    format!(
+                        "the cost term's scale {what} = {v:.3e} exceeds {MAX_COST_TERM:e}; the optimizer's \
+                         quadratic model squares gradients of that size and overflows"
+                    ),
+                ));
+            }
+        }
+        if !(reference.is_finite() && reference > 0.0) {
+            return Err(SettingsError::invalid(
+                "planner.reference_distance",
+                format!("{:?}", p.reference_distance),
+                format!("the reference trace tr_ref it implies is {reference:e}, not a positive finite number"),
+            ));
+        }
         Ok(())
     }
 }
 
 /// Largest body-vertex offset from the quadrotor centre, metres.
 pub const MAX_BODY_EXTENT: f64 = 100.0;
+/// Largest number of vertices of the body polygon.
+pub const MAX_BODY_VERTICES: usize = 1000;
 /// Largest team a scenario may ask for (memory grows with n², time with n³).
 pub const MAX_QUADROTORS: usize = 200;
 /// Largest horizon × team size (the planner's dense Hessian has (3·h·n)² entries).
@@ -862,10 +1100,62 @@ pub const MAX_PLAN_STEPS: usize = 600;
 pub const MAX_STEPS: usize = 1_000_000;
 /// Largest `robust.block_steps` (the look-ahead is horizon × block_steps steps).
 pub const MAX_BLOCK_STEPS: usize = 50;
+/// Largest sample count of the sampling baselines per step (each sample is one cost
+/// evaluation, tens of microseconds for three quadrotors).
+pub const MAX_SAMPLES: usize = 100_000;
+/// Largest number of lattice directions (the lattice is held in memory).
+pub const MAX_LATTICE_DIRECTIONS: usize = 10_000;
+/// Largest SQP iteration count per step.
+pub const MAX_ITERATIONS: usize = 10_000;
+/// Largest number of slope-continuation rounds.
+pub const MAX_CONTINUATION_ROUNDS: usize = 20;
+/// Largest magnitude of any position or length, metres (10 km: far beyond a camera's range,
+/// small enough that the geometry keeps sub-micrometre precision).
+pub const MAX_COORDINATE: f64 = 1e4;
+/// Largest speed or speed standard deviation, m/s.
+pub const MAX_SPEED: f64 = 1e3;
+/// Largest time step, seconds.
+pub const MAX_DT: f64 = 1e3;
+/// Largest sigmoid slope of the availability (after continuation), per metre.
+pub const MAX_SLOPE: f64 = 1e6;
+/// Largest planner time limit, milliseconds (one day).
+pub const MAX_TIME_LIMIT_MS: f64 = 86_400_000.0;
+/// Largest ratio of a prior or one-step process variance to the smallest measurement
+/// variance (double precision has 16 significant digits).
+pub const MAX_VARIANCE_RATIO: f64 = 1e16;
+/// Largest scale of one weighted cost term.
+pub const MAX_COST_TERM: f64 = 1e100;
 
 fn check(field: &str, v: f64, ok: bool, reason: &str) -> Result<(), SettingsError> {
     // `{:?}` prints 1e200 as "1e200", not as 201 digits.
     if v.is_finite() && ok { Ok(()) } else { Err(SettingsError::invalid(field, format!("{v:?}"), reason)) }
+}
+
+/// Fixed-length arrays that reject a wrong length. serde's own `[f64; N]` stops reading after
+/// N elements, so the TOML deserializer silently dropped the rest (`position = [0, 0, 4, 1]`
+/// was taken as `[0, 0, 4]`, 3-D body vertices as 2-D).
+pub(crate) mod exact {
+    use serde::de::{Deserialize, Deserializer, Error};
+
+    fn fixed<E: Error, const N: usize>(v: Vec<f64>) -> Result<[f64; N], E> {
+        let len = v.len();
+        v.try_into().map_err(|_| E::invalid_length(len, &format!("an array of exactly {N} numbers").as_str()))
+    }
+
+    /// `[f64; N]` from an array of exactly N numbers.
+    pub fn array<'de, D: Deserializer<'de>, const N: usize>(d: D) -> Result<[f64; N], D::Error> {
+        fixed(Vec::<f64>::deserialize(d)?)
+    }
+
+    /// A list of `[f64; N]`, each of exactly N numbers.
+    pub fn arrays<'de, D: Deserializer<'de>, const N: usize>(d: D) -> Result<Vec<[f64; N]>, D::Error> {
+        Vec::<Vec<f64>>::deserialize(d)?.into_iter().map(fixed).collect()
+    }
+
+    /// An optional list of `[f64; N]`.
+    pub fn optional_arrays<'de, D: Deserializer<'de>, const N: usize>(d: D) -> Result<Option<Vec<[f64; N]>>, D::Error> {
+        arrays(d).map(Some)
+    }
 }
 
 #[cfg(test)]

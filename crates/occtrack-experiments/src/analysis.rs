@@ -78,6 +78,8 @@ pub enum Verdict {
     HoldsInMeanOnly,
     /// Does not hold.
     DoesNotHold,
+    /// No verdict: a figure it depends on is not available (fewer than 2 runs, or not finite).
+    NotAvailable,
 }
 
 impl std::fmt::Display for Verdict {
@@ -86,6 +88,7 @@ impl std::fmt::Display for Verdict {
             Verdict::Holds => "holds",
             Verdict::HoldsInMeanOnly => "holds in the mean only (95% intervals overlap)",
             Verdict::DoesNotHold => "does not hold",
+            Verdict::NotAvailable => "not available (fewer than 2 runs or a non-finite figure)",
         })
     }
 }
@@ -104,7 +107,9 @@ pub struct Claim {
 }
 
 fn better(a: &MeanCi, b: &MeanCi) -> Verdict {
-    if a.mean < b.mean {
+    if !(a.available() && b.available()) {
+        Verdict::NotAvailable
+    } else if a.mean < b.mean {
         if a.separated_from(b) { Verdict::Holds } else { Verdict::HoldsInMeanOnly }
     } else {
         Verdict::DoesNotHold
@@ -112,7 +117,9 @@ fn better(a: &MeanCi, b: &MeanCi) -> Verdict {
 }
 
 fn all(vs: &[Verdict]) -> Verdict {
-    if vs.contains(&Verdict::DoesNotHold) {
+    if vs.contains(&Verdict::NotAvailable) {
+        Verdict::NotAvailable
+    } else if vs.contains(&Verdict::DoesNotHold) {
         Verdict::DoesNotHold
     } else if vs.contains(&Verdict::HoldsInMeanOnly) {
         Verdict::HoldsInMeanOnly
@@ -122,7 +129,12 @@ fn all(vs: &[Verdict]) -> Verdict {
 }
 
 fn fmt(m: &MeanCi) -> String {
-    format!("{:.4} ± {:.4}", m.mean, m.ci)
+    m.pm(4)
+}
+
+/// `v`, or no verdict when a figure it was computed from is not available.
+fn gate(v: Verdict, inputs: &[&MeanCi]) -> Verdict {
+    if inputs.iter().all(|m| m.available()) { v } else { Verdict::NotAvailable }
 }
 
 /// Checks the paper's claims (Section IV and Table I).
@@ -139,7 +151,10 @@ pub fn claims(results: &StudyResults) -> Vec<Claim> {
     out.push(Claim {
         source: "Fig. 4".into(),
         statement: "The horizon (2, 5, 10) has no significant effect on the tracking error.".into(),
-        verdict: if separated { Verdict::DoesNotHold } else { Verdict::Holds },
+        verdict: gate(
+            if separated { Verdict::DoesNotHold } else { Verdict::Holds },
+            &hs.iter().map(|(_, m)| m).collect::<Vec<_>>(),
+        ),
         evidence: hs.iter().map(|(h, m)| format!("h = {h}: {} m", fmt(m))).collect::<Vec<_>>().join("; "),
     });
 
@@ -166,7 +181,7 @@ pub fn claims(results: &StudyResults) -> Vec<Claim> {
     out.push(Claim {
         source: "Fig. 6".into(),
         statement: "More quadrotors track better (1 → 3 → 5), with diminishing returns.".into(),
-        verdict: if diminishing { improves } else { Verdict::DoesNotHold },
+        verdict: gate(if diminishing { improves } else { Verdict::DoesNotHold }, &[&n[0], &n[1], &n[2]]),
         evidence: format!(
             "mean error: 1: {} m, 3: {} m, 5: {} m; gain 1→3 {:.4} m, 3→5 {:.4} m",
             fmt(&n[0]),
@@ -245,7 +260,10 @@ pub fn claims(results: &StudyResults) -> Vec<Claim> {
         statement: "Up to 8 times smaller maximum and up to 2 times smaller average error than the next best approach."
             .into(),
         // A claim about magnitudes: it holds only if the measured ratios reach them.
-        verdict: if best_max_ratio >= 8.0 && best_avg_ratio >= 2.0 { Verdict::Holds } else { Verdict::DoesNotHold },
+        verdict: gate(
+            if best_max_ratio >= 8.0 && best_avg_ratio >= 2.0 { Verdict::Holds } else { Verdict::DoesNotHold },
+            &rows.iter().flat_map(|r| [&r.avg_error, &r.avg_max_error]).collect::<Vec<_>>(),
+        ),
         evidence: format!(
             "largest ratios measured: {best_max_ratio:.2}× (max error), {best_avg_ratio:.2}× (average error)"
         ),
@@ -302,18 +320,20 @@ pub fn beyond_targets(results: &StudyResults) -> Vec<Claim> {
     let mut drift = Vec::new();
     let mut margins = Vec::new();
     let (mut lost_ok, mut drift_ok, mut margin_ok) = (true, true, true);
+    let mut inputs: Vec<MeanCi> = Vec::new();
     for t in TrajectoryName::ALL {
         let r = stat(Robust, t);
         lost_ok &= r.lost_runs == 0;
         lost.push(format!("{t}: {} of {}", r.lost_runs, r.runs));
         drift_ok &= r.drift_ratio.mean <= 1.1;
-        drift.push(format!("{t}: {:.2} ± {:.2}", r.drift_ratio.mean, r.drift_ratio.ci));
+        drift.push(format!("{t}: {}", r.drift_ratio.pm(2)));
         let best = BEYOND_METHODS
             .iter()
             .filter(|&&m| m != Robust)
             .map(|&m| (m, stat(m, t)))
             .min_by(|a, b| a.1.mean_error.mean.total_cmp(&b.1.mean_error.mean))
             .expect("baselines");
+        inputs.extend([r.drift_ratio, r.mean_error, best.1.mean_error]);
         let ratio = r.mean_error.mean / best.1.mean_error.mean;
         let separated = r.mean_error.separated_from(&best.1.mean_error) && ratio < 1.0;
         margin_ok &= ratio <= 0.7 && separated;
@@ -335,14 +355,14 @@ pub fn beyond_targets(results: &StudyResults) -> Vec<Claim> {
     out.push(Claim {
         source: "robust".into(),
         statement: "robust does not drift: mean error over the last 10 s ≤ 1.1 × over seconds 5–15.".into(),
-        verdict: verdict(drift_ok),
+        verdict: gate(verdict(drift_ok), &inputs.iter().step_by(3).collect::<Vec<_>>()),
         evidence: format!("drift ratio: {}", drift.join("; ")),
     });
     out.push(Claim {
         source: "robust".into(),
         statement: "robust's average error ≤ 0.7 × the best safety-filtered baseline's, with disjoint 95% intervals."
             .into(),
-        verdict: verdict(margin_ok),
+        verdict: gate(verdict(margin_ok), &inputs.iter().collect::<Vec<_>>()),
         evidence: margins.join("; "),
     });
     // Each ingredient must pay: robust against robust with the ingredient changed, on six
@@ -353,6 +373,7 @@ pub fn beyond_targets(results: &StudyResults) -> Vec<Claim> {
         let mut ev = Vec::new();
         let (mut lost_r, mut lost_w, mut better) = (0, 0, 0);
         let (mut share_r, mut share_w) = (0.0, 0.0);
+        let mut used: Vec<MeanCi> = Vec::new();
         for narrow_fov in [false, true] {
             for t in TrajectoryName::ALL {
                 let plain = if narrow_fov { Variant::Stress(StressCase::NarrowFov) } else { Variant::Default };
@@ -365,6 +386,7 @@ pub fn beyond_targets(results: &StudyResults) -> Vec<Claim> {
                 lost_w += w.lost_runs;
                 share_r += r.safety_share / 6.0;
                 share_w += w.safety_share / 6.0;
+                used.extend([r.mean_error, w.mean_error]);
                 if r.mean_error.mean < w.mean_error.mean {
                     better += 1;
                 }
@@ -387,7 +409,10 @@ pub fn beyond_targets(results: &StudyResults) -> Vec<Claim> {
                 "robust is better than {} over six settings (fewer lost runs; if as many, lower error on most).",
                 change.label()
             ),
-            verdict: verdict(lost_r < lost_w || (lost_r == lost_w && better * 2 > ev.len())),
+            verdict: gate(
+                verdict(lost_r < lost_w || (lost_r == lost_w && better * 2 > ev.len())),
+                &used.iter().collect::<Vec<_>>(),
+            ),
             evidence: format!(
                 "lost runs {lost_r} vs {lost_w}; lower error on {better} of {}; safety layer changed {:.0}% vs {:.0}% of \
                  the steps; robust vs changed: {}",

@@ -32,6 +32,27 @@ impl MeanCi {
         Self { mean, ci: t * (var / n as f64).sqrt(), n }
     }
 
+    /// Whether the statistic exists: at least 2 values and a finite mean and interval. A
+    /// figure that is not available is written as such and decides no verdict.
+    pub fn available(&self) -> bool {
+        self.n >= 2 && self.mean.is_finite() && self.ci.is_finite()
+    }
+
+    /// `mean ± ci` with `digits` decimals; "n/a" for what is not available (no values, a
+    /// non-finite mean, or an interval over fewer than 2 values).
+    pub fn pm(&self, digits: usize) -> String {
+        self.pm_with(|v| format!("{v:.digits$}"))
+    }
+
+    /// `mean ± ci`, each formatted by `f`, with "n/a" as in [`MeanCi::pm`].
+    pub fn pm_with(&self, f: impl Fn(f64) -> String) -> String {
+        match (self.mean.is_finite(), self.available()) {
+            (false, _) => "n/a".to_owned(),
+            (true, true) => format!("{} ± {}", f(self.mean), f(self.ci)),
+            (true, false) => format!("{} ± n/a", f(self.mean)),
+        }
+    }
+
     /// Lower end of the interval.
     pub fn lo(&self) -> f64 {
         self.mean - self.ci
@@ -60,5 +81,9 @@ mod tests {
         assert!((m.mean - 5.5).abs() < 1e-12);
         assert!((m.ci - 2.262157 * 3.0276504 / 10f64.sqrt()).abs() < 1e-5);
         assert!(MeanCi::of(&[1.0]).ci.is_nan());
+        assert!(m.available() && !MeanCi::of(&[1.0]).available() && !MeanCi::of(&[]).available());
+        assert!(!MeanCi::of(&[1.0, f64::INFINITY]).available());
+        assert_eq!(MeanCi::of(&[1.0]).pm(2), "1.00 ± n/a");
+        assert_eq!(MeanCi::of(&[]).pm(2), "n/a");
     }
 }

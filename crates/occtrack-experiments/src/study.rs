@@ -464,7 +464,7 @@ pub struct StudyResults {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum StudyError {
     /// An episode failed.
-    #[error("{config:?}, seed {seed}: {source}")]
+    #[error("episode {config:?}, seed {seed}")]
     Episode {
         /// Which configuration.
         config: Config,

@@ -16,7 +16,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
     /// A file could not be written.
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -24,11 +24,15 @@ pub enum ReportError {
         source: std::io::Error,
     },
     /// CSV encoding failed.
-    #[error("CSV output: {0}")]
+    #[error("CSV output failed")]
     Csv(#[from] csv::Error),
     /// Drawing a figure failed.
     #[error("figure: {0}")]
     Plot(String),
+    /// A figure cannot be drawn because an axis range is not finite or astronomically large;
+    /// the other outputs are still written and the figure is skipped with this as a warning.
+    #[error("figure skipped: {0}")]
+    Unplottable(String),
 }
 
 impl ReportError {

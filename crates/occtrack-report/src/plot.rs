@@ -49,6 +49,21 @@ pub(crate) fn plot_err<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKi
     ReportError::Plot(e.to_string())
 }
 
+/// Largest magnitude of an axis end a figure is drawn with; beyond it (or for a non-finite
+/// or empty range) the figure is skipped with a warning. plotters' tick search does not end
+/// on ranges near the limits of double precision.
+pub const MAX_AXIS: f64 = 1e12;
+
+/// `lo..hi` if a figure can be drawn over it, else [`ReportError::Unplottable`].
+pub(crate) fn axis(what: &str, lo: f64, hi: f64) -> Result<std::ops::Range<f64>, ReportError> {
+    let size = lo.abs().max(hi.abs());
+    if lo.is_finite() && hi.is_finite() && hi > lo && size <= MAX_AXIS && hi - lo >= 1e-9 * size {
+        Ok(lo..hi)
+    } else {
+        Err(ReportError::Unplottable(format!("the {what} axis would span [{lo:e}, {hi:e}]")))
+    }
+}
+
 /// Points of the 2σ ellipse of a 2×2 covariance around `c`.
 pub fn covariance_ellipse(c: Vector2<f64>, cov: &Matrix2<f64>, sigmas: f64) -> Vec<(f64, f64)> {
     let eig = SymmetricEigen::new(*cov);
@@ -63,11 +78,19 @@ pub fn covariance_ellipse(c: Vector2<f64>, cov: &Matrix2<f64>, sigmas: f64) -> V
 }
 
 /// Draws `run.png`: top view, side view, tracking error and target covariance over time.
+/// Fails with [`ReportError::Unplottable`] (and writes no file) when an axis range cannot be
+/// drawn.
 pub fn plot_run(path: &Path, episode: &Episode, scenario: &Scenario, title: &str) -> Result<(), ReportError> {
     ensure_font();
-    let root = BitMapBackend::new(path, (1400, 1400)).into_drawing_area();
-    draw_run(&root, episode, scenario, title)?;
-    root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", path.display())))
+    let drawn = {
+        let root = BitMapBackend::new(path, (1400, 1400)).into_drawing_area();
+        draw_run(&root, episode, scenario, title)
+            .and_then(|()| root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", path.display()))))
+    };
+    if drawn.is_err() {
+        let _ = std::fs::remove_file(path);
+    }
+    drawn
 }
 
 fn draw_run<DB: DrawingBackend>(
@@ -111,7 +134,10 @@ where
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(55)
-        .build_cartesian_2d(cx - span / 2.0..cx + span / 2.0, cy - span / 2.0..cy + span / 2.0)
+        .build_cartesian_2d(
+            axis("top view's x", cx - span / 2.0, cx + span / 2.0)?,
+            axis("top view's y", cy - span / 2.0, cy + span / 2.0)?,
+        )
         .map_err(plot_err)?;
     top.configure_mesh().x_desc("x [m]").y_desc("y [m]").label_style((FONT, 15)).draw().map_err(plot_err)?;
     for (k, c) in cams.iter().enumerate() {
@@ -177,7 +203,10 @@ where
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(55)
-        .build_cartesian_2d(cx - span / 2.0..cx + span / 2.0, -0.1..zmax)
+        .build_cartesian_2d(
+            axis("side view's x", cx - span / 2.0, cx + span / 2.0)?,
+            axis("side view's z", -0.1, zmax)?,
+        )
         .map_err(plot_err)?;
     side.configure_mesh().x_desc("x [m]").y_desc("z [m]").label_style((FONT, 15)).draw().map_err(plot_err)?;
     for c in &cams {
@@ -213,7 +242,7 @@ where
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(65)
-        .build_cartesian_2d(0.0..tmax, 0.0..emax)
+        .build_cartesian_2d(axis("time", 0.0, tmax)?, axis("error", 0.0, emax)?)
         .map_err(plot_err)?;
     err.configure_mesh().x_desc("time [s]").y_desc("[m]").label_style((FONT, 15)).draw().map_err(plot_err)?;
     err.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.time, r.error)), RED))
@@ -232,7 +261,7 @@ where
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(75)
-        .build_cartesian_2d(0.0..tmax, 0.0..thi)
+        .build_cartesian_2d(axis("time", 0.0, tmax)?, axis("trace", 0.0, thi)?)
         .map_err(plot_err)?;
     tr.configure_mesh()
         .x_desc("time [s]")

@@ -105,31 +105,31 @@ pub fn write_steps_csv(out: impl Write, episode: &Episode, timing: bool) -> Resu
     for r in &episode.records {
         let mut row: Vec<String> = vec![
             r.step.to_string(),
-            r.time.to_string(),
-            r.target.x.to_string(),
-            r.target.y.to_string(),
-            r.estimate.x.to_string(),
-            r.estimate.y.to_string(),
-            r.error.to_string(),
-            r.target_trace.to_string(),
-            r.nees.to_string(),
+            num(r.time),
+            num(r.target.x),
+            num(r.target.y),
+            num(r.estimate.x),
+            num(r.estimate.y),
+            num(r.error),
+            num(r.target_trace),
+            num(r.nees),
             r.measurements.to_string(),
             r.target_measurements.to_string(),
             u8::from(r.lost).to_string(),
             r.plan_status.to_string(),
             r.plan_iterations.to_string(),
-            if r.plan_cost.is_finite() { r.plan_cost.to_string() } else { String::new() },
+            if r.plan_cost.is_finite() { num(r.plan_cost) } else { String::new() },
             if timing { format!("{:.4}", r.plan_time.as_secs_f64() * 1e3) } else { String::new() },
-            if r.min_separation.is_finite() { r.min_separation.to_string() } else { String::new() },
-            if r.min_clearance.is_finite() { r.min_clearance.to_string() } else { String::new() },
+            if r.min_separation.is_finite() { num(r.min_separation) } else { String::new() },
+            if r.min_clearance.is_finite() { num(r.min_clearance) } else { String::new() },
             r.collisions.to_string(),
             r.outside_workspace.to_string(),
             r.safety.to_string(),
-            r.safety_correction.to_string(),
+            num(r.safety_correction),
         ];
         for i in 0..n {
             for p in [&r.quadrotors[i], &r.quadrotor_estimates[i], &r.controls[i]] {
-                row.extend(p.iter().map(|v| v.to_string()));
+                row.extend(p.iter().map(|v| num(*v)));
             }
         }
         w.write_record(&row)?;
@@ -138,22 +138,33 @@ pub fn write_steps_csv(out: impl Write, episode: &Episode, timing: bool) -> Resu
     Ok(())
 }
 
-/// Writes `steps.csv`, `summary.json` and `run.png` into `dir` (which must exist).
+/// A number as written in every CSV: the shortest text that reads back as the same double,
+/// with an exponent for very large or small magnitudes (`1e200`, not 201 digits).
+pub fn num(v: f64) -> String {
+    format!("{v:?}")
+}
+
+/// Writes `steps.csv`, `summary.json` and `run.png` into `dir` (which must exist). Returns
+/// the warnings: a figure that cannot be drawn is skipped (see [`ReportError::Unplottable`]).
 pub fn write_run(
     dir: &Path,
     summary: &RunSummary,
     episode: &Episode,
     scenario: &Scenario,
     timing: bool,
-) -> Result<(), ReportError> {
+) -> Result<Vec<String>, ReportError> {
     let file = std::fs::File::create(dir.join("steps.csv")).map_err(|e| ReportError::io(dir.join("steps.csv"), e))?;
     write_steps_csv(std::io::BufWriter::new(file), episode, timing)?;
     let json = serde_json::to_string_pretty(summary).expect("a summary always serialises");
     std::fs::write(dir.join("summary.json"), json + "\n").map_err(|e| ReportError::io(dir.join("summary.json"), e))?;
-    crate::plot::plot_run(
+    match crate::plot::plot_run(
         &dir.join("run.png"),
         episode,
         scenario,
         &format!("{} on {}", summary.planner, summary.trajectory),
-    )
+    ) {
+        Ok(()) => Ok(Vec::new()),
+        Err(e @ ReportError::Unplottable(_)) => Ok(vec![format!("run.png not written: {e}")]),
+        Err(e) => Err(e),
+    }
 }

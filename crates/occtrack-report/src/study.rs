@@ -33,7 +33,9 @@ fn num(v: f64) -> String {
 
 /// Writes every output of the study into `dir` (which must exist). With `timing = false` the
 /// planner-time columns are left empty so that the files depend only on the seeds.
-pub fn write_study(dir: &Path, results: &StudyResults, timing: bool) -> Result<(), ReportError> {
+/// Returns the warnings (figures skipped because an axis range cannot be drawn).
+pub fn write_study(dir: &Path, results: &StudyResults, timing: bool) -> Result<Vec<String>, ReportError> {
+    let mut warnings = Vec::new();
     ensure_font();
     let rows = table1(results);
     write_table1_csv(dir, &rows, timing)?;
@@ -42,7 +44,16 @@ pub fn write_study(dir: &Path, results: &StudyResults, timing: bool) -> Result<(
     write_calibrations(dir, results)?;
     for study in results.studies.iter().filter(|s| s.id.starts_with("fig")) {
         write_study_csv(dir, study, results)?;
-        plot_study(dir, study, results)?;
+        match plot_study(dir, study, results) {
+            Ok(()) => {}
+            Err(e @ ReportError::Unplottable(_)) => {
+                for ext in ["png", "svg"] {
+                    let _ = std::fs::remove_file(dir.join(format!("{}.{ext}", study.id)));
+                }
+                warnings.push(format!("{} not drawn: {e}", study.id));
+            }
+            Err(e) => return Err(e),
+        }
     }
     for id in ["beyond", "ablation"] {
         let rows = safety_rows(results, id);
@@ -50,17 +61,20 @@ pub fn write_study(dir: &Path, results: &StudyResults, timing: bool) -> Result<(
             write_safety_csv(dir, &format!("{id}.csv"), &rows, timing)?;
         }
     }
-    write(dir, "report.md", &report_markdown(results, &rows, &claims(results), timing))
+    write(dir, "report.md", &report_markdown(results, &rows, &claims(results), timing))?;
+    Ok(warnings)
 }
 
 /// Writes the stress set's outputs into `dir` (which must exist): `stress.md`, `stress.csv`,
 /// `runs.csv` and `calibration.json`.
-pub fn write_stress(dir: &Path, results: &StudyResults, timing: bool) -> Result<(), ReportError> {
+/// Returns the warnings (none: the stress set draws no figure).
+pub fn write_stress(dir: &Path, results: &StudyResults, timing: bool) -> Result<Vec<String>, ReportError> {
     let rows = safety_rows(results, "stress");
     write_safety_csv(dir, "stress.csv", &rows, timing)?;
     write_runs_csv(dir, results, timing)?;
     write_calibrations(dir, results)?;
-    write(dir, "stress.md", &stress_markdown(results, &rows, timing))
+    write(dir, "stress.md", &stress_markdown(results, &rows, timing))?;
+    Ok(Vec::new())
 }
 
 fn write_calibrations(dir: &Path, results: &StudyResults) -> Result<(), ReportError> {
@@ -271,7 +285,7 @@ fn sig(v: f64) -> String {
 }
 
 fn pm(m: &MeanCi) -> String {
-    format!("{:.4} ± {:.4}", m.mean, m.ci)
+    m.pm(4)
 }
 
 /// The paper's Table I layout in Markdown.
@@ -452,7 +466,7 @@ where
                 .margin(10)
                 .x_label_area_size(35)
                 .y_label_area_size(70)
-                .build_cartesian_2d(0.0..tmax, 0.0..ymax)
+                .build_cartesian_2d(crate::plot::axis("time", 0.0, tmax)?, crate::plot::axis(what, 0.0, ymax)?)
                 .map_err(plot_err)?;
             chart
                 .configure_mesh()
@@ -541,11 +555,10 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
         let ms = ours3.plan_time_ms.mean;
         let _ = writeln!(
             s,
-            "Mean planner step: {:.3} ± {:.3} ms (figure eight, mean over seeds of each run's mean); the paper reports \
+            "Mean planner step: {} ms (figure eight, mean over seeds of each run's mean); the paper reports \
              {:.0} ± 2 ms (FORCES QP solver, 2016 hardware): {:.0}× faster here. The study ran its episodes in \
              parallel on {} threads, so these times include contention for the cores.\n",
-            ms,
-            ours3.plan_time_ms.ci,
+            ours3.plan_time_ms.pm(3),
             PAPER_STEP_TIME_S * 1e3,
             PAPER_STEP_TIME_S * 1e3 / ms,
             if o.jobs == 0 { rayon_threads() } else { o.jobs }
@@ -610,11 +623,10 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
             let lost = runs.iter().filter(|r| r.summary.max_error_m > LOST_M).count();
             let _ = write!(
                 s,
-                "| {label} | {} | {} | {:.3e} ± {:.1e} | {:.1} | {lost} of {} |",
+                "| {label} | {} | {} | {} | {:.1} | {lost} of {} |",
                 pm(&st.mean_error),
                 pm(&st.max_error),
-                st.mean_trace.mean,
-                st.mean_trace.ci,
+                st.mean_trace.pm_with(|v| format!("{v:.3e}")),
                 st.collisions.mean,
                 runs.len()
             );

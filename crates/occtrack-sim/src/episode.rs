@@ -47,7 +47,7 @@ use crate::trajectory::TargetPath;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SimError {
     /// The filter failed at a step.
-    #[error("step {step}: {source}")]
+    #[error("the filter failed at step {step}")]
     Filter {
         /// Step index.
         step: usize,
@@ -65,6 +65,14 @@ pub enum SimError {
     /// The number of quadrotors does not match the initial positions.
     #[error("{0}")]
     Setup(String),
+    /// A recorded quantity is NaN or infinite: the episode stops rather than write it.
+    #[error("step {step}: {what} is not a finite number")]
+    NonFinite {
+        /// Step index.
+        step: usize,
+        /// Which quantity, e.g. `quadrotor 1 true position`.
+        what: String,
+    },
 }
 
 /// Stream numbers of the episode's random generators.
@@ -138,6 +146,34 @@ pub struct StepRecord {
     pub collisions: usize,
     /// Quadrotors whose true centre is outside the workspace.
     pub outside_workspace: usize,
+}
+
+impl StepRecord {
+    /// The first quantity of the record that must be finite and is not. `min_separation`,
+    /// `min_clearance` (∞ for one quadrotor) and `plan_cost` (not a number for planners
+    /// without a cost) are exempt: they are written as empty cells.
+    pub fn first_non_finite(&self) -> Option<String> {
+        let scalars = [
+            ("time", self.time),
+            ("target position", self.target.x + self.target.y),
+            ("target estimate", self.estimate.x + self.estimate.y),
+            ("target error", self.error),
+            ("target trace", self.target_trace),
+            ("target NEES", self.nees),
+            ("safety correction", self.safety_correction),
+        ];
+        if let Some((what, _)) = scalars.iter().find(|(_, v)| !v.is_finite()) {
+            return Some((*what).to_owned());
+        }
+        for (i, ((q, e), u)) in self.quadrotors.iter().zip(&self.quadrotor_estimates).zip(&self.controls).enumerate() {
+            for (what, v) in [("true position", q), ("estimated position", e), ("control", u)] {
+                if !v.iter().all(|x| x.is_finite()) {
+                    return Some(format!("quadrotor {i} {what}"));
+                }
+            }
+        }
+        None
+    }
 }
 
 /// Decides, step by step, whether the target counts as lost (MODEL.md §11): its position error is
@@ -484,6 +520,9 @@ pub fn run_episode(
             collisions,
             outside_workspace: outside,
         };
+        if let Some(what) = rec.first_non_finite() {
+            return Err(SimError::NonFinite { step, what });
+        }
         on_step(&rec);
         records.push(rec);
     }

@@ -263,7 +263,10 @@ impl CsvTrajectory {
     /// Parses CSV text; `path` is used in errors.
     pub fn from_csv_str(text: &str, path: &Path) -> Result<Self, TrajectoryError> {
         let err = |line: u64, message: String| TrajectoryError::Csv { path: path.to_owned(), line, message };
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let mut reader = csv::ReaderBuilder::new().has_headers(false).trim(csv::Trim::All).from_reader(text.as_bytes());
+        let short = |f: &str| occtrack_core::error::shorten(f, occtrack_core::error::MAX_ECHO);
+        let max = occtrack_core::settings::MAX_COORDINATE;
         let mut samples: Vec<(f64, Vector2<f64>)> = Vec::new();
         for (idx, record) in reader.records().enumerate() {
             let record = record.map_err(|e| err(idx as u64 + 1, e.to_string()))?;
@@ -276,9 +279,15 @@ impl CsvTrajectory {
             }
             let mut v = [0.0; 3];
             for (k, field) in record.iter().enumerate() {
-                v[k] = field.parse::<f64>().map_err(|_| err(line, format!("'{field}' is not a number")))?;
+                v[k] = field.parse::<f64>().map_err(|_| err(line, format!("'{}' is not a number", short(field))))?;
                 if !v[k].is_finite() {
-                    return Err(err(line, format!("'{field}' is not finite")));
+                    return Err(err(line, format!("'{}' is not finite", short(field))));
+                }
+                // Times are bounded like the episode (at most MAX_STEPS of MAX_DT).
+                let bound = if k == 0 { occtrack_core::settings::MAX_DT * 1e6 } else { max };
+                if v[k].abs() > bound {
+                    let name = ["t", "x", "y"][k];
+                    return Err(err(line, format!("{name} = {:e} is beyond ±{bound:e}", v[k])));
                 }
             }
             if let Some(&(t_prev, _)) = samples.last()

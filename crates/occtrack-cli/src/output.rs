@@ -1,0 +1,153 @@
+//! Where the commands write: output folders that appear only when complete, and stdout that
+//! survives a closed pipe or a full disk.
+//!
+//! **Output folders.** Every command with `--out DIR` writes into a hidden staging folder
+//! beside `DIR` (`.DIR.partial-PID`) and renames it to `DIR` once every file is written, so a
+//! failed or interrupted run never leaves a half-written or empty `DIR`, and files of an older
+//! run never sit beside the new ones. `DIR` may be missing or empty. A `DIR` that holds an
+//! earlier occtrack output (recognised by its [`MARKER`] file) is replaced only with
+//! `--force`; a `DIR` holding anything else is never touched, whatever the flags.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+
+/// The file every occtrack output folder carries, so that `--force` only ever replaces a
+/// folder occtrack wrote.
+pub const MARKER: &str = ".occtrack-output";
+
+/// An output folder being written: files go into [`StagedDir::path`]; [`StagedDir::commit`]
+/// moves them into place. Dropped without commit, the staging folder is removed.
+#[derive(Debug)]
+pub struct StagedDir {
+    target: PathBuf,
+    staging: PathBuf,
+    committed: bool,
+}
+
+/// What is at the output path now.
+enum Existing {
+    Nothing,
+    Empty,
+    OccTrackOutput,
+}
+
+fn inspect(dir: &Path) -> Result<Existing> {
+    let meta = match std::fs::symlink_metadata(dir) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Existing::Nothing),
+        Err(e) => return Err(e).with_context(|| format!("cannot inspect output folder {}", dir.display())),
+        Ok(m) => m,
+    };
+    if !meta.is_dir() {
+        bail!("--out {} exists and is not a folder; choose a new or empty folder", dir.display());
+    }
+    let mut entries = std::fs::read_dir(dir).with_context(|| format!("cannot read output folder {}", dir.display()))?;
+    if entries.next().is_none() {
+        return Ok(Existing::Empty);
+    }
+    if dir.join(MARKER).is_file() {
+        Ok(Existing::OccTrackOutput)
+    } else {
+        bail!(
+            "--out {} is not empty and does not hold an occtrack output; choose a new or empty folder (occtrack never \
+             overwrites files it did not write)",
+            dir.display()
+        )
+    }
+}
+
+impl StagedDir {
+    /// Checks `dir` (see the module documentation) and creates the staging folder beside it,
+    /// before any long computation, so that an unusable `--out` fails at once.
+    pub fn begin(dir: &Path, force: bool) -> Result<Self> {
+        if let Existing::OccTrackOutput = inspect(dir)?
+            && !force
+        {
+            bail!(
+                "--out {} holds the outputs of an earlier run; pass --force to replace them, or choose another folder",
+                dir.display()
+            );
+        }
+        let name = dir
+            .file_name()
+            .with_context(|| format!("--out {} does not name a folder", dir.display()))?
+            .to_string_lossy()
+            .into_owned();
+        let parent = match dir.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        std::fs::create_dir_all(&parent)
+            .with_context(|| format!("cannot create the folder {} for --out", parent.display()))?;
+        let staging = parent.join(format!(".{name}.partial-{}", std::process::id()));
+        if staging.exists() {
+            std::fs::remove_dir_all(&staging)
+                .with_context(|| format!("cannot remove the stale staging folder {}", staging.display()))?;
+        }
+        std::fs::create_dir(&staging)
+            .with_context(|| format!("cannot create output folder {} (in {})", dir.display(), parent.display()))?;
+        let out = Self { target: dir.to_path_buf(), staging, committed: false };
+        std::fs::write(out.staging.join(MARKER), format!("occtrack {}\n", env!("CARGO_PKG_VERSION")))
+            .with_context(|| format!("output folder {} is not writable", parent.display()))?;
+        Ok(out)
+    }
+
+    /// The folder to write into now.
+    pub fn path(&self) -> &Path {
+        &self.staging
+    }
+
+    /// Moves the finished outputs into place, replacing an empty folder or (checked by
+    /// [`StagedDir::begin`]) an earlier occtrack output.
+    pub fn commit(mut self) -> Result<PathBuf> {
+        // Checked again: the folder may have changed while the run was going.
+        let existing = inspect(&self.target)?;
+        if let Existing::Empty | Existing::OccTrackOutput = existing {
+            let old = self.staging.with_file_name(format!(
+                ".{}.old-{}",
+                self.target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+                std::process::id()
+            ));
+            std::fs::rename(&self.target, &old)
+                .with_context(|| format!("cannot move the earlier {} aside", self.target.display()))?;
+            if let Err(e) = std::fs::rename(&self.staging, &self.target) {
+                let _ = std::fs::rename(&old, &self.target);
+                return Err(e).with_context(|| format!("cannot move the outputs into {}", self.target.display()));
+            }
+            std::fs::remove_dir_all(&old)
+                .with_context(|| format!("cannot remove the earlier outputs moved to {}", old.display()))?;
+        } else {
+            std::fs::rename(&self.staging, &self.target)
+                .with_context(|| format!("cannot move the outputs into {}", self.target.display()))?;
+        }
+        self.committed = true;
+        Ok(self.target.clone())
+    }
+}
+
+impl Drop for StagedDir {
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = std::fs::remove_dir_all(&self.staging);
+        }
+    }
+}
+
+/// Writes `text` to stdout. A closed pipe (`occtrack visibility … | head -1`) ends the
+/// program quietly with status 0, as Unix tools do; any other failure (a full disk) is an
+/// error naming stdout.
+pub fn print_stdout(text: &str) -> Result<()> {
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => std::process::exit(0),
+        Err(e) => Err(e).context("cannot write to standard output"),
+    }
+}
+
+/// A message to the user on stderr; a closed or full stderr is ignored (there is nowhere
+/// left to report it).
+pub fn note(text: &str) {
+    let _ = writeln!(std::io::stderr(), "{text}");
+}
