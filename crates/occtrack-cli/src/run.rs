@@ -8,7 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use occtrack_core::Scenario;
 use occtrack_core::settings::TrajectoryKind;
 use occtrack_experiments::{CalibrationMode, calibrate};
-use occtrack_planning::{PlannerKind, build_planner};
+use occtrack_planning::{ExitStatus, PlannerKind, build_planner};
 use occtrack_report::{RunSummary, write_run};
 use occtrack_sim::{EpisodeSpec, TargetPath, TrajectoryName, run_episode};
 
@@ -35,16 +35,16 @@ pub struct RunArgs {
     #[arg(long)]
     trajectory_csv: Option<PathBuf>,
     /// Number of quadrotors (default: the scenario's team.count).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     quadrotors: Option<usize>,
     /// Planning horizon in time steps (default: the scenario's planner.horizon).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     horizon: Option<usize>,
     /// Number of time steps (default: the scenario's simulation.steps).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     steps: Option<usize>,
     /// Seed of every random draw (default: the scenario's simulation.seed).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     seed: Option<u64>,
     /// Output folder: created if missing; it may be empty or hold an earlier occtrack output
     /// (replaced only with --force). Written in full or not at all.
@@ -90,7 +90,22 @@ fn scenario_of(args: &RunArgs) -> Result<Scenario> {
     if args.as_published {
         s = s.as_published();
     }
-    s.validated().context("the command-line options give an invalid scenario")
+    s.validated().map_err(|e| {
+        // Name the flag that set the field, if one did.
+        let flag = match &e {
+            occtrack_core::error::SettingsError::Invalid { field, .. } => match field.as_str() {
+                "team.count" if args.quadrotors.is_some() => Some("--quadrotors"),
+                "planner.horizon" if args.horizon.is_some() => Some("--horizon"),
+                "simulation.steps" if args.steps.is_some() => Some("--steps"),
+                _ => None,
+            },
+            _ => None,
+        };
+        anyhow::Error::new(e).context(match flag {
+            Some(f) => format!("{f} gives an invalid scenario"),
+            None => "the command-line options give an invalid scenario".to_owned(),
+        })
+    })
 }
 
 /// Runs the episode and writes its outputs.
@@ -138,15 +153,23 @@ pub fn run(args: RunArgs) -> Result<()> {
         note(&format!("warning: {w}"));
     }
     let dir = out.commit()?;
+    let failed = episode.records.iter().filter(|r| r.plan_status == ExitStatus::EvaluationFailed).count();
+    if failed > 0 {
+        note(&format!(
+            "warning: the planner could not evaluate its cost at {failed} of {steps} steps and held still there \
+             (plan_status = evaluation-failed in steps.csv); check the [planner] weights and scales"
+        ));
+    }
     let m = &summary.metrics;
     let timing =
         m.plan_time_ms.map_or(String::new(), |t| format!(", planner {:.3} ms/step (p95 {:.3})", t.mean, t.p95));
     print_stdout(&format!(
-        "{} on {} with {} quadrotors, {} steps: mean error {:.4} m, max {:.4} m, target lost {:.1} s, {} collisions, \
+        "{} on {} with {} quadrotor{}, {} steps: mean error {:.4} m, max {:.4} m, target lost {:.1} s, {} collisions, \
          min clearance {}, {} safety interventions{timing}; outputs in {}\n",
         summary.planner,
         summary.trajectory,
         n,
+        if n == 1 { "" } else { "s" },
         steps,
         m.mean_error_m,
         m.max_error_m,

@@ -16,14 +16,14 @@ use occtrack_report::{ReportError, write_stress, write_study};
 #[derive(Debug, Args)]
 pub struct StudyArgs {
     /// Seeds per configuration.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, allow_negative_numbers = true)]
     runs: usize,
     /// Steps per episode (default: the scenario's simulation.steps, 400; the stress set's long
     /// case runs 7.5 times as many).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     steps: Option<usize>,
     /// Worker threads (default: one per core).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     jobs: usize,
     /// Scenario TOML every configuration starts from (team size, horizon, trajectory and
     /// planner are set per configuration).

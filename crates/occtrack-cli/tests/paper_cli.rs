@@ -172,3 +172,30 @@ fn bad_options_are_clear_errors() {
         assert!(!out.status.success() && !stderr.contains("panicked") && stderr.contains(needle), "{stderr}");
     }
 }
+
+#[test]
+fn one_run_gives_no_interval_and_no_verdict_from_statistics() {
+    // With one seed there is no confidence interval: it is written as n/a (CSV: empty), and
+    // no verdict is drawn from it (the bad-input issue found "holds" from "NaN ± NaN m").
+    let dir = temp_dir("one-run");
+    let out = occtrack(&["paper", "--runs", "1", "--steps", "10", "--no-timing", "--out", dir.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let p = entry.unwrap().path();
+        if matches!(p.extension().and_then(|e| e.to_str()), Some("md" | "csv" | "json")) {
+            let text = std::fs::read_to_string(&p).unwrap();
+            for bad in ["NaN", "nan", "inf"] {
+                assert!(!text.contains(bad), "{} contains {bad}", p.display());
+            }
+        }
+    }
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    let verdicts: Vec<&str> = report.lines().filter(|l| l.starts_with("| ") && l.contains("**")).collect();
+    assert!(verdicts.len() > 10, "{report}");
+    for line in &verdicts {
+        // Only counts (collisions, lost runs) can decide with one run.
+        let from_counts = line.contains("collisions") || line.contains("never loses");
+        assert!(from_counts || line.contains("**not available"), "a verdict from one run: {line}");
+    }
+    assert!(report.contains("± n/a"));
+}

@@ -624,6 +624,7 @@ impl Scenario {
         let nonneg = |field: &str, v: f64| check(field, v, v >= 0.0, "must be a finite number >= 0");
 
         pos("world.dt", self.world.dt)?;
+        self.validate_bounds()?;
         for (i, c) in self.cameras.iter().enumerate() {
             for (a, v) in c.position.iter().enumerate() {
                 check(&format!("cameras[{i}].position[{a}]"), *v, true, "must be finite")?;
@@ -799,6 +800,18 @@ impl Scenario {
             check("workspace.ceiling", c, true, "must be finite")?;
         }
         let ceiling = self.ceiling();
+        if w.ceiling.is_none() && ceiling.is_finite() && ceiling - w.floor <= 2.0 * sf.clearance {
+            let top = self.cameras.iter().position(|c| c.position[2] == ceiling).unwrap_or(0);
+            return Err(SettingsError::invalid(
+                format!("cameras[{top}].position[2]"),
+                format!("{ceiling:?}"),
+                format!(
+                    "the workspace ceiling defaults to the highest camera, which must exceed workspace.floor = {:?} by \
+                     more than 2 × safety.clearance (or set workspace.ceiling)",
+                    w.floor
+                ),
+            ));
+        }
         if !ceiling.is_finite() {
             return Err(SettingsError::invalid(
                 "workspace.ceiling",
@@ -829,11 +842,18 @@ impl Scenario {
                 && (w.x[0]..=w.x[1]).contains(&q.x)
                 && (w.y[0]..=w.y[1]).contains(&q.y);
             if !inside {
+                let field = if self.team.positions.is_some() {
+                    format!("team.positions[{i}]")
+                } else {
+                    "team (altitude_low, altitude_high, altitude_single, radius)".to_owned()
+                };
                 return Err(SettingsError::invalid(
-                    "team",
+                    field,
                     format!("quadrotor {i} at [{:?}, {:?}, {:?}]", q.x, q.y, q.z),
                     format!(
-                        "every quadrotor must start inside the workspace (x {:?}, y {:?}, z [{:?}, {ceiling:?}])",
+                        "every quadrotor must start inside the workspace: workspace.x {:?}, workspace.y {:?}, z from \
+                         workspace.floor = {:?} to the ceiling {ceiling:?} (workspace.ceiling, by default the highest \
+                         camera)",
                         w.x, w.y, w.floor
                     ),
                 ));
@@ -867,7 +887,6 @@ impl Scenario {
                 format!("must lie in 1..={MAX_STEPS}"),
             ));
         }
-        self.validate_bounds()?;
         self.validate_derived()
     }
 
@@ -1042,29 +1061,37 @@ impl Scenario {
         // squares gradients of their size.
         let reference = crate::estimation::reference::reference_target_trace(self);
         let p = &self.planner;
-        let trace_unit = match p.trace_scaling {
-            TraceScaling::Reference => p.reference_trace,
-            TraceScaling::Raw => reference.max(2.0 * (t.position_std.powi(2) + t.velocity_std.powi(2))),
+        let (trace_unit, unit_name) = match p.trace_scaling {
+            TraceScaling::Reference => (p.reference_trace, "planner.reference_trace"),
+            TraceScaling::Raw => (
+                reference.max(2.0 * (t.position_std.powi(2) + t.velocity_std.powi(2))),
+                "the raw target trace (from target.position_std, target.velocity_std)",
+            ),
         };
         let r = &self.robust;
         let u2 = self.quadrotor.u_max.powi(2);
         for (field, value, v, what) in [
-            ("planner.alpha", p.alpha, p.alpha * trace_unit, "α × the trace's unit"),
-            ("planner.beta", p.beta, p.beta * p.d_max.max(1.0).powi(2), "β × max(1, d_max)²"),
-            ("planner.gamma", p.gamma, p.gamma * u2, "γ × u_max²"),
+            ("planner.alpha", p.alpha, p.alpha * trace_unit, format!("planner.alpha × {unit_name}")),
+            ("planner.beta", p.beta, p.beta * p.d_max.max(1.0).powi(2), "planner.beta × max(1, planner.d_max)²".into()),
+            ("planner.gamma", p.gamma, p.gamma * u2, "planner.gamma × quadrotor.u_max²".into()),
             (
                 "robust.coverage_weight",
                 r.coverage_weight,
                 r.coverage_weight * p.alpha * p.reference_trace,
-                "w_cov × α × τ_ref",
+                "robust.coverage_weight × planner.alpha × planner.reference_trace".into(),
             ),
             (
                 "robust.localization_weight",
                 r.localization_weight,
                 r.localization_weight * p.alpha * trace_unit,
-                "w_loc × α × the trace's unit",
+                format!("robust.localization_weight × planner.alpha × {unit_name}"),
             ),
-            ("robust.effort_scale", r.effort_scale, r.effort_scale * p.gamma * u2, "effort_scale × γ × u_max²"),
+            (
+                "robust.effort_scale",
+                r.effort_scale,
+                r.effort_scale * p.gamma * u2,
+                "robust.effort_scale × planner.gamma × quadrotor.u_max²".into(),
+            ),
         ] {
             if !(0.0..=MAX_COST_TERM).contains(&v) {
                 return Err(SettingsError::invalid(
@@ -1212,6 +1239,84 @@ mod tests {
             let err = Scenario::from_toml_str(text, None).unwrap_err();
             assert!(matches!(&err, SettingsError::Invalid { field: f, .. } if f == field), "{text}: {err}");
         }
+    }
+
+    /// The cases of the bad-input issue (found by trying ~950 inputs through the CLI), each
+    /// rejected up front naming the setting that causes it.
+    #[test]
+    fn extreme_values_are_rejected_naming_the_setting() {
+        let cases = [
+            ("[planner]\ntime_limit_ms = 1e23\n", "planner.time_limit_ms"),
+            ("[baselines]\nlattice_directions = 18446744073709551615\n", "baselines.lattice_directions"),
+            ("[baselines]\nlattice_directions = 1000000000\n", "baselines.lattice_directions"),
+            ("[baselines]\nrandom_samples = 1000000000\n", "baselines.random_samples"),
+            ("[baselines]\nlattice_samples = 1000000000\n", "baselines.lattice_samples"),
+            ("[planner]\nmax_iterations = 1000000000\n", "planner.max_iterations"),
+            ("[planner]\nhorizon = 18446744073709551615\n", "planner.horizon"),
+            ("[planner]\ncontinuation_rounds = 20\ncontinuation_factor = 1e300\n", "planner.continuation_factor"),
+            ("[world]\ndt = 1e12\n", "world.dt"),
+            // One step at u_max crosses the 6 m workspace.
+            ("[world]\ndt = 100.0\n", "world.dt"),
+            ("[sensor]\nsigma0 = 1e308\n", "sensor.sigma0"),
+            ("[sensor]\nsigma0 = 1e-300\n", "sensor.sigma0"),
+            ("[sensor]\nnoise_k = 1e200\n", "sensor.noise_k"),
+            ("[target]\nsigma_a = 1e12\n", "target.sigma_a"),
+            ("[target]\nvelocity_std = 1e8\n", "target.velocity_std"),
+            ("[team]\nposition_std = 1e7\n", "team.position_std"),
+            ("[sensor]\nnear = 1e308\n", "sensor.near"),
+            ("[planner]\nalpha = 1e308\n", "planner.alpha"),
+            ("[robust]\ncoverage_weight = 1e308\n", "robust.coverage_weight"),
+            ("[team]\nradius = 1e308\n", "team.radius"),
+            (
+                "[[cameras]]\nposition = [1e308, 0, 4]\n[[cameras]]\nposition = [-1e308, 0, 4]\n",
+                "cameras[0].position[0]",
+            ),
+            ("[trajectory]\nrandom_walk_step = 1e300\n", "trajectory.random_walk_step"),
+            ("[trajectory]\nspeed = 1e308\n", "trajectory.speed"),
+            ("[visibility]\nslope = 1e300\n", "visibility.slope"),
+        ];
+        for (text, field) in cases {
+            let err = Scenario::from_toml_str(text, None).unwrap_err();
+            assert!(matches!(&err, SettingsError::Invalid { field: f, .. } if f == field), "{text}: {err}");
+        }
+        // Each bound leaves room: values far beyond the defaults, yet below the bounds, pass.
+        for text in [
+            "[target]\nvelocity_std = 1e3\nposition_std = 1e5\n",
+            "[sensor]\nsigma0 = 1e-6\n",
+            "[planner]\nalpha = 1e50\n",
+            "[baselines]\nrandom_samples = 100000\n",
+            "[world]\ndt = 1.0\n",
+        ] {
+            Scenario::from_toml_str(text, None).unwrap_or_else(|e| panic!("{text}: {e}"));
+        }
+    }
+
+    #[test]
+    fn arrays_of_the_wrong_length_are_errors() {
+        for text in [
+            "[[cameras]]\nposition = [0, 0, 4, 1]\n",
+            "[[cameras]]\nposition = [0, 4]\n",
+            "[quadrotor]\nbody = [[0,0,0],[1,0,0],[0,1,0]]\n",
+            "[workspace]\nx = [-3, 0, 3]\n",
+            "[team]\ncount = 1\npositions = [[0, 0]]\n",
+        ] {
+            let err = Scenario::from_toml_str(text, None).unwrap_err();
+            assert!(err.to_string().contains("expected an array of exactly"), "{text}: {err}");
+        }
+    }
+
+    #[test]
+    fn echoed_values_are_short() {
+        let body: Vec<String> = (0..5000).map(|k| format!("[{}, 0.0]", k as f64 * 1e-3)).collect();
+        let text = format!("[quadrotor]\nbody = [{}]\n", body.join(", "));
+        let err = Scenario::from_toml_str(&text, None).unwrap_err().to_string();
+        assert!(err.contains("quadrotor.body") && err.len() < 400, "{} characters: {err:.300}", err.len());
+        // A parse error echoes the offending line: shortened too.
+        let line = format!("[sensor]\nfov_x_deg = [{}]\n", vec!["1.0"; 100_000].join(","));
+        let err = Scenario::from_toml_str(&line, None).unwrap_err().to_string();
+        assert!(err.contains("fov_x_deg") && err.len() < 2000, "{} characters", err.len());
+        // A byte-order mark is skipped.
+        Scenario::from_toml_str("\u{feff}[team]\ncount = 2\n", None).unwrap();
     }
 
     #[test]

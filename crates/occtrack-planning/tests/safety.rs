@@ -166,7 +166,7 @@ fn bad_safety_settings_are_errors_that_name_the_field() {
         ("[safety]\nrate = 0.0\n", "safety.rate"),
         ("[workspace]\nfloor = 3.0\nceiling = 3.05\n", "workspace.ceiling"),
         ("[workspace]\nx = [1.0, -1.0]\n", "workspace.x"),
-        ("[workspace]\nfloor = 2.5\n", "team"),
+        ("[workspace]\nfloor = 2.5\n", "team (altitude_low, altitude_high, altitude_single, radius)"),
     ];
     for (text, field) in cases {
         let err = Scenario::from_toml_str(text, None).unwrap_err();

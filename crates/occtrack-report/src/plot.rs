@@ -274,3 +274,41 @@ where
         .map_err(plot_err)?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use occtrack_planning::{PlannerKind, build_planner};
+    use occtrack_sim::{EpisodeSpec, TargetPath, run_episode};
+
+    #[test]
+    fn axis_ranges_that_cannot_be_drawn_are_refused() {
+        assert!(axis("x", -1.0, 1.0).is_ok());
+        assert!(axis("x", 0.0, 1e9).is_ok());
+        for (lo, hi) in
+            [(0.0, f64::NAN), (f64::NEG_INFINITY, 0.0), (1.0, 1.0), (2.0, 1.0), (-1e300, 1e300), (1e15, 1e15 + 1.0)]
+        {
+            assert!(matches!(axis("x", lo, hi), Err(ReportError::Unplottable(_))), "[{lo}, {hi}]");
+        }
+    }
+
+    /// The bad-input issue: drawing `run.png` looped for ever when a range overflowed. An
+    /// episode moved to 1e300 m is now refused before plotters sees it, and no file is left.
+    #[test]
+    fn run_figure_with_astronomical_coordinates_is_skipped() {
+        let mut s = Scenario::default();
+        s.simulation.steps = 2;
+        let path = TargetPath::for_scenario(&s).unwrap();
+        let mut planner = build_planner(PlannerKind::Hold, &s, s.team.count, 0).unwrap();
+        let mut ep = run_episode(&EpisodeSpec::from_scenario(&s, &path), planner.as_mut(), |_| {}).unwrap();
+        let dir = std::env::temp_dir().join(format!("occtrack-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let png = dir.join("run.png");
+        plot_run(&png, &ep, &s, "normal").unwrap();
+        assert!(png.is_file());
+        std::fs::remove_file(&png).unwrap();
+        ep.records[1].quadrotors[0].x = 1e300;
+        assert!(matches!(plot_run(&png, &ep, &s, "huge"), Err(ReportError::Unplottable(_))));
+        assert!(!png.exists());
+    }
+}

@@ -18,7 +18,7 @@ use rand::{Rng, RngExt};
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TrajectoryError {
     /// The CSV file could not be read.
-    #[error("cannot read trajectory file {path}: {message}")]
+    #[error("cannot read trajectory file '{}' (trajectory.csv or --trajectory-csv): {message}", path.display())]
     Io {
         /// The file.
         path: PathBuf,

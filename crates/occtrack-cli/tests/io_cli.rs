@@ -1,0 +1,139 @@
+//! Where the binary writes: output folders written in full or not at all, no overwriting
+//! of a folder without `--force` (and never of one occtrack did not write), and stdout that
+//! survives a closed pipe or a full disk. Regression tests of the bad-input issue.
+
+use std::path::PathBuf;
+use std::process::{Command, Output, Stdio};
+
+fn occtrack(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_occtrack")).args(args).env("RUST_BACKTRACE", "0").output().expect("run occtrack")
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("occtrack-io-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn files(dir: &std::path::Path) -> Vec<String> {
+    let mut v: Vec<String> =
+        std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn output_folder_is_replaced_only_with_force_and_only_if_occtrack_wrote_it() {
+    let root = temp_dir("out");
+    let out = root.join("run");
+    let o = out.to_str().unwrap();
+    let run = |extra: &[&str]| occtrack(&[&["run", "--steps", "3", "--no-timing", "--out", o], extra].concat());
+    assert!(run(&[]).status.success());
+    assert_eq!(files(&out), [".occtrack-output", "run.png", "steps.csv", "summary.json"]);
+    let first = std::fs::read(out.join("summary.json")).unwrap();
+    // A second run into it is refused, naming the flag that allows it.
+    let again = run(&["--seed", "5"]);
+    assert!(!again.status.success() && stderr(&again).contains("--force"), "{}", stderr(&again));
+    assert_eq!(std::fs::read(out.join("summary.json")).unwrap(), first, "the refused run changed the folder");
+    // With --force the folder is replaced as a whole: a stray file of the old run is gone.
+    std::fs::write(out.join("old-file.txt"), "from before").unwrap();
+    let forced = run(&["--seed", "5", "--force"]);
+    assert!(forced.status.success(), "{}", stderr(&forced));
+    assert_eq!(files(&out), [".occtrack-output", "run.png", "steps.csv", "summary.json"]);
+    assert_ne!(std::fs::read(out.join("summary.json")).unwrap(), first);
+    // A folder occtrack did not write is never touched, even with --force.
+    let foreign = root.join("mine");
+    std::fs::create_dir_all(&foreign).unwrap();
+    std::fs::write(foreign.join("thesis.tex"), "precious").unwrap();
+    let refused = occtrack(&["run", "--steps", "3", "--force", "--out", foreign.to_str().unwrap()]);
+    assert!(!refused.status.success() && stderr(&refused).contains("does not hold an occtrack output"));
+    assert_eq!(files(&foreign), ["thesis.tex"]);
+    // An empty folder is used as is.
+    let empty = root.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    assert!(occtrack(&["run", "--steps", "3", "--out", empty.to_str().unwrap()]).status.success());
+    assert!(empty.join("steps.csv").is_file());
+    // Nothing is left beside the outputs (no staging folders).
+    assert_eq!(files(&root), ["empty", "mine", "run"]);
+}
+
+#[test]
+fn a_failed_run_leaves_no_output_folder() {
+    let root = temp_dir("failed");
+    let cfg = root.join("s.toml");
+    std::fs::write(&cfg, "[world]\ndt = 1e12\n").unwrap();
+    let out = root.join("o");
+    let o = occtrack(&["run", "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(!o.status.success() && stderr(&o).contains("world.dt"), "{}", stderr(&o));
+    assert!(!out.exists());
+    // A trajectory file that fails to parse is found before the output folder is made.
+    let csv = root.join("t.csv");
+    std::fs::write(&csv, "t,x,y\n0,0,0\n0,1,1\n").unwrap();
+    let o = occtrack(&["run", "--trajectory-csv", csv.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(!o.status.success() && stderr(&o).contains("line 3"), "{}", stderr(&o));
+    assert_eq!(files(&root), ["s.toml", "t.csv"]);
+}
+
+#[test]
+fn a_full_disk_is_a_clear_error_and_a_closed_pipe_a_quiet_exit() {
+    if !std::path::Path::new("/dev/full").exists() {
+        return;
+    }
+    let scene = temp_dir("stdout").join("s.json");
+    std::fs::write(&scene, r#"{"quadrotors": [[0, 0, 2], [1, 0, 1]], "target": [0, 0]}"#).unwrap();
+    let scene = scene.to_str().unwrap();
+    for args in [vec!["defaults"], vec!["visibility", "--scene", scene]] {
+        let o = Command::new(env!("CARGO_BIN_EXE_occtrack"))
+            .args(&args)
+            .stdout(std::fs::File::create("/dev/full").unwrap())
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains("cannot write to standard output") && !stderr(&o).contains("panicked"));
+        // A reader that stops after the first byte: the program ends quietly, status 0.
+        let mut child = Command::new(env!("CARGO_BIN_EXE_occtrack"))
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take());
+        let o = child.wait_with_output().unwrap();
+        assert_eq!(o.status.code(), Some(0), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).is_empty(), "{args:?}: {}", stderr(&o));
+    }
+}
+
+#[test]
+fn negative_numbers_are_errors_of_their_flag() {
+    let d = temp_dir("neg");
+    for flag in ["--seed", "--quadrotors", "--horizon", "--steps"] {
+        let o = occtrack(&["run", flag, "-1", "--out", d.join("o").to_str().unwrap()]);
+        assert!(!o.status.success() && stderr(&o).contains(flag), "{flag}: {}", stderr(&o));
+    }
+    let o = occtrack(&["run", "--quadrotors", "500", "--out", d.join("o").to_str().unwrap()]);
+    assert!(stderr(&o).contains("--quadrotors") && stderr(&o).contains("team.count"), "{}", stderr(&o));
+}
+
+#[test]
+fn scenes_with_a_byte_order_mark_or_wrong_arrays() {
+    let d = temp_dir("scene");
+    let bom = d.join("bom.json");
+    std::fs::write(&bom, "\u{feff}{\"quadrotors\": [[0, 0, 2]], \"target\": [0, 0]}").unwrap();
+    assert!(occtrack(&["visibility", "--scene", bom.to_str().unwrap()]).status.success());
+    for (text, needle) in [
+        (r#"{"quadrotors": [[0, 0, 2, 1]], "target": [0, 0]}"#, "exactly 3"),
+        (r#"{"quadrotors": [[0, 0, 2]], "target": [0]}"#, "exactly 2"),
+        (r#"{"quadrotors": [[1e300, 0, 2]], "target": [0, 0]}"#, "quadrotors[0][0]"),
+    ] {
+        let p = d.join("s.json");
+        std::fs::write(&p, text).unwrap();
+        let o = occtrack(&["visibility", "--scene", p.to_str().unwrap()]);
+        assert!(!o.status.success() && stderr(&o).contains(needle), "{text}: {}", stderr(&o));
+    }
+}
