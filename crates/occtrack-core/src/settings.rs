@@ -887,6 +887,16 @@ impl Scenario {
                 format!("must lie in 1..={MAX_STEPS}"),
             ));
         }
+        if self.simulation.steps.saturating_mul(self.team.count) > MAX_QUADROTOR_STEPS {
+            return Err(SettingsError::invalid(
+                "simulation.steps",
+                self.simulation.steps,
+                format!(
+                    "simulation.steps × team.count must be at most {MAX_QUADROTOR_STEPS:e} (every step of every \
+                     quadrotor is recorded and written to steps.csv)"
+                ),
+            ));
+        }
         self.validate_derived()
     }
 
@@ -1125,6 +1135,9 @@ pub const MAX_QUADROTORS: usize = 200;
 pub const MAX_PLAN_STEPS: usize = 600;
 /// Largest episode length (every step is recorded).
 pub const MAX_STEPS: usize = 1_000_000;
+/// Largest episode length × team size (a record of 1e7 quadrotor-steps takes about 1 GB of
+/// memory and 2 GB of `steps.csv`).
+pub const MAX_QUADROTOR_STEPS: usize = 10_000_000;
 /// Largest `robust.block_steps` (the look-ahead is horizon × block_steps steps).
 pub const MAX_BLOCK_STEPS: usize = 50;
 /// Largest sample count of the sampling baselines per step (each sample is one cost
