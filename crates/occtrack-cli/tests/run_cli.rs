@@ -253,3 +253,18 @@ fn a_huge_time_limit_is_rejected_naming_the_field() {
     assert_clean_failure(&out, "planner.time_limit_ms");
     assert!(!dir.join("o").exists(), "a failed run leaves no output folder");
 }
+
+#[test]
+fn time_column_keeps_full_precision() {
+    // time_s was printed with one decimal: dt = 0.01 gave duplicate times, dt = 1e-6 zeros.
+    let dir = temp_dir("time");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("s.toml");
+    std::fs::write(&cfg, "[world]\ndt = 1e-6\n").unwrap();
+    let out = dir.join("o");
+    ok(&occtrack(&["run", "--config", cfg.to_str().unwrap(), "--steps", "5", "--out", out.to_str().unwrap()]));
+    let text = std::fs::read_to_string(out.join("steps.csv")).unwrap();
+    let times: Vec<f64> = text.lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect();
+    let expected: Vec<f64> = (1..=5).map(|k| k as f64 * 1e-6).collect();
+    assert_eq!(times, expected);
+}

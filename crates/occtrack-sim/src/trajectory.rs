@@ -399,9 +399,23 @@ mod tests {
         assert_eq!(t.position(0.5), Vector2::new(0.5, 1.0));
         assert_eq!(t.position(-1.0), Vector2::new(0.0, 0.0));
         assert_eq!(t.position(5.0), Vector2::new(1.0, 2.0));
-        for bad in ["", "t,x,y\n", "0,0\n", "0,0,a\n", "0,0,0\n0,1,1\n", "0,0,nan\n", "0,0,0,0\n"] {
+        // 1e300 m made the run figure's tick search loop for ever (the bad-input issue).
+        for bad in [
+            "",
+            "t,x,y\n",
+            "0,0\n",
+            "0,0,a\n",
+            "0,0,0\n0,1,1\n",
+            "0,0,nan\n",
+            "0,0,0,0\n",
+            "0,0,0\n1,1e300,0\n",
+            "1e308,0,0\n",
+        ] {
             let e = CsvTrajectory::from_csv_str(bad, p).unwrap_err();
             assert!(matches!(e, TrajectoryError::Csv { .. }), "{bad:?}: {e}");
         }
+        // A byte-order mark and CRLF line ends are accepted.
+        let t = CsvTrajectory::from_csv_str("\u{feff}t,x,y\r\n0,0,0\r\n1,1,2\r\n", p).unwrap();
+        assert_eq!(t.position(1.0), Vector2::new(1.0, 2.0));
     }
 }
