@@ -321,6 +321,10 @@ pub struct PlannerSettings {
     pub continuation_factor: f64,
     /// Continuation stops once every |δ − exact availability| of the plan is below this.
     pub continuation_tolerance: f64,
+    /// Screen the pairs once per plan (docs/MODEL.md §13.1): pairs that cannot come within
+    /// the pruning distance for any controls in the box are not evaluated. Exact: the plan
+    /// is the same with it off, only slower for large teams.
+    pub screening: bool,
 }
 
 impl Default for PlannerSettings {
@@ -347,6 +351,7 @@ impl Default for PlannerSettings {
             continuation_rounds: 0,
             continuation_factor: 3.0,
             continuation_tolerance: 0.1,
+            screening: true,
         }
     }
 }

@@ -4,7 +4,7 @@
 
 use nalgebra::{DMatrix, DVector, Vector2, Vector3};
 use occtrack_core::Scenario;
-use occtrack_core::estimation::{Belief, BeliefPropagator, PropagationOptions};
+use occtrack_core::estimation::{Belief, BeliefPropagator, PropagationOptions, UpdateForm};
 use occtrack_core::geometry::{OcclusionMode, Visibility, smooth_availability, smooth_availability_derivative};
 use occtrack_core::model::{JointModel, NoiseModel, all_pairs};
 use proptest::prelude::*;
@@ -142,7 +142,10 @@ fn belief_propagation_adjoint() {
         let mode = if case % 5 == 4 { OcclusionMode::IgnoreOcclusions } else { OcclusionMode::Occluding };
         let (scenario, belief, controls) = random_problem(&seed, n, h);
         let model = JointModel::new(&scenario, n);
-        let options = PropagationOptions { prune_delta: 0.0, ..PropagationOptions::from_scenario(&scenario, mode) };
+        // Every third case applies each step's measurements in information form.
+        let update_form = if case % 3 == 2 { UpdateForm::Information } else { UpdateForm::Sequential };
+        let options =
+            PropagationOptions { prune_delta: 0.0, update_form, ..PropagationOptions::from_scenario(&scenario, mode) };
         let mut prop = BeliefPropagator::new(model, Visibility::from_scenario(&scenario), options);
         let weights: Vec<f64> = (0..=h).map(|k| 1e6 * (1.0 + k as f64)).collect();
         let quad_weights: Vec<f64> =
@@ -195,6 +198,47 @@ fn belief_propagation_adjoint() {
     assert!(compared >= 9 * skipped, "compared {compared}, skipped {skipped}");
     // The availability's slope and the shadows must have been exercised.
     assert!(fractional >= 20 && polygon >= 5, "fractional {fractional}, polygon {polygon}");
+}
+
+#[test]
+fn information_form_equals_sequential_updates() {
+    // The two update forms compute the same Σ' (MODEL.md §13): traces, miss probabilities and
+    // every position gradient agree to round-off on random problems of 1 to 8 quadrotors.
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let mut updates = 0;
+    for case in 0..40 {
+        let seed: Vec<f64> = (0..200).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (n, h) = (1 + case % 8, 1 + case % 3);
+        let (scenario, belief, controls) = random_problem(&seed, n, h);
+        let run = |form: UpdateForm| {
+            let options = PropagationOptions {
+                update_form: form,
+                ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding)
+            };
+            let mut prop =
+                BeliefPropagator::new(JointModel::new(&scenario, n), Visibility::from_scenario(&scenario), options);
+            let traces = prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap().to_vec();
+            let weights: Vec<f64> = (0..=h).map(|k| 1e6 * (1.0 + k as f64)).collect();
+            let quad: Vec<f64> = (0..=h).map(|_| 3e5).collect();
+            let miss: Vec<f64> = (0..=h).map(|k| if k == 0 { 0.0 } else { 50.0 }).collect();
+            let grad = prop.backward(&weights, &quad, &miss).to_vec();
+            (traces, prop.quad_traces().to_vec(), grad, prop.stats().updates)
+        };
+        let (ts, qs, gs, u) = run(UpdateForm::Sequential);
+        let (ti, qi, gi, _) = run(UpdateForm::Information);
+        updates += u;
+        let close = |a: f64, b: f64, scale: f64| (a - b).abs() <= 1e-9 * scale;
+        let tscale = ts.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for (a, b) in ts.iter().zip(&ti).chain(qs.iter().zip(&qi)) {
+            assert!(close(*a, *b, tscale.max(1e-12)), "case {case}: trace {a} vs {b}");
+        }
+        let gscale = gs.iter().fold(0.0f64, |m, v| m.max(v.amax()));
+        for (k, (a, b)) in gs.iter().zip(&gi).enumerate() {
+            assert!((a - b).amax() <= 1e-7 * gscale.max(1e-9), "case {case}, entry {k}: gradient {a} vs {b}");
+        }
+    }
+    assert!(updates > 200, "the problems must apply updates ({updates})");
 }
 
 #[test]

@@ -136,6 +136,9 @@ pub struct HorizonCost {
     slopes: Vec<f64>,
     base_variances: Vec<f64>,
     evaluations: usize,
+    u_max: f64,
+    screening: bool,
+    screened: usize,
 }
 
 /// The collision cost of one configuration and, if `grad` is given, its gradient added into
@@ -240,6 +243,9 @@ impl HorizonCost {
             slopes: vec![scenario.visibility.slope; pairs * steps],
             base_variances: Vec::with_capacity(pairs),
             evaluations: 0,
+            u_max: scenario.quadrotor.u_max,
+            screening: scenario.planner.screening,
+            screened: pairs,
         }
     }
 
@@ -302,6 +308,36 @@ impl HorizonCost {
     /// slope of every pair at every step becomes the probit slope of its predicted
     /// relative-position uncertainty.
     pub fn prepare(&mut self, belief: &Belief) {
+        self.prepare_slopes(belief);
+        // Screening needs the plan's slopes; with `planner.screening = false` every pair is
+        // evaluated (the same cost, MODEL.md §13.1).
+        self.screened = if self.screening {
+            self.prop.screen(&belief.mean, self.lookahead(), self.u_max)
+        } else {
+            self.prop.pairs().len()
+        };
+    }
+
+    /// Pairs kept by the last [`Self::prepare`]'s screening (all pairs without screening).
+    pub fn screened_pairs(&self) -> usize {
+        self.screened
+    }
+
+    /// The propagator (for diagnostics and tests).
+    pub fn propagator(&self) -> &BeliefPropagator {
+        &self.prop
+    }
+
+    /// Switches screening on or off for the next [`Self::prepare`] (off also clears it now).
+    pub fn set_screening(&mut self, on: bool) {
+        self.screening = on;
+        if !on {
+            self.prop.clear_screening();
+            self.screened = self.prop.pairs().len();
+        }
+    }
+
+    fn prepare_slopes(&mut self, belief: &Belief) {
         if !self.options.uncertain_availability {
             return;
         }

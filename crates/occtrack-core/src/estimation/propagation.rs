@@ -61,7 +61,39 @@ pub struct PropagationOptions {
     pub occlusion: OcclusionMode,
     /// The covariance block whose trace is reported.
     pub target_block: TargetBlock,
+    /// How the measurements of one step are applied (the same Σ' either way, to round-off).
+    pub update_form: UpdateForm,
 }
+
+/// How the measurements of one horizon step update Σ. Both give the same Σ' (the updates of
+/// one step share the predicted means, and sequential rank-3 updates of a linear Gaussian
+/// model are exact); they differ in cost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum UpdateForm {
+    /// Per step, whichever is cheaper: information form when the state has at least
+    /// [`INFORMATION_FORM_MIN_DIM`] entries and the step at least
+    /// [`INFORMATION_FORM_UPDATES_PER_DIM`] × dim measurements (a large team), else
+    /// sequential.
+    #[default]
+    Auto,
+    /// One rank-3 update per measurement: O(dim²) each.
+    Sequential,
+    /// All measurements of the step at once: Σ' = (Σ⁻¹ + Σ_m w_m H_mᵀ H_m)⁻¹, two Cholesky
+    /// factorisations (faer) of dim × dim, O(dim³) whatever the number of measurements.
+    Information,
+}
+
+/// [`BeliefPropagator::screen`] screens only problems with at least this many pairs (8
+/// quadrotors and one camera have 81); below, it costs more than it saves.
+pub const SCREENING_MIN_PAIRS: usize = 64;
+
+/// [`UpdateForm::Auto`] uses the information form from this many measurements per state
+/// dimension on (measured with `examples/team_scaling.rs`: see docs/MODEL.md §13).
+pub const INFORMATION_FORM_UPDATES_PER_DIM: f64 = 0.5;
+
+/// … and only from this state dimension on (7 quadrotors): below, the sequential form is as
+/// fast and allocates nothing once warm.
+pub const INFORMATION_FORM_MIN_DIM: usize = 25;
 
 impl PropagationOptions {
     /// The options of a scenario's `[visibility]` and `[planner]` sections.
@@ -71,6 +103,7 @@ impl PropagationOptions {
             prune_delta: s.planner.prune_delta,
             occlusion,
             target_block: s.planner.target_block,
+            update_form: UpdateForm::Auto,
         }
     }
 }
@@ -103,6 +136,15 @@ struct Record {
     ddelta: f64,
 }
 
+/// One measurement of the current step, waiting for the step's update.
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    pair: Pair,
+    w: f64,
+    /// Index of its [`Record`] (when recording).
+    record: usize,
+}
+
 /// Reusable workspace for propagating a belief over a horizon of controls.
 #[derive(Debug, Clone)]
 pub struct BeliefPropagator {
@@ -127,6 +169,33 @@ pub struct BeliefPropagator {
     pair_slopes: Option<Vec<f64>>,
     quad_traces: Vec<f64>,
     miss: Vec<f64>,
+    pending: Vec<Pending>,
+    /// Per step k = 1…h: `None` (sequential, the records' M = Σ'Hᵀ are on `tape`) or the
+    /// index into `info` of (Σ_pred⁻¹, Σ') of an information-form step.
+    step_info: Vec<Option<usize>>,
+    info: Vec<(DMatrix<f64>, DMatrix<f64>)>,
+    info_used: usize,
+    /// Column of each record's M on `tape` (sequential steps only).
+    tape_cols: Vec<usize>,
+    tape_used: usize,
+    scratch: DMatrix<f64>,
+    /// The pairs kept by the last [`BeliefPropagator::screen`] (ascending), `None`: all.
+    active: Option<Vec<usize>>,
+    candidates: Vec<usize>,
+}
+
+/// The inverse of the symmetric positive definite `a` into `out`, by faer's blocked Cholesky
+/// (3–5× faster than nalgebra's from dimension ≈ 30 on; ../shared/DEPENDENCIES.md measured
+/// 276 µs against 1,282 µs at 154). `None` if `a` is not positive definite.
+fn spd_inverse(a: &DMatrix<f64>, out: &mut DMatrix<f64>) -> Option<()> {
+    use faer::linalg::solvers::DenseSolveCore;
+    let d = a.nrows();
+    let llt = faer::MatRef::from_column_major_slice(a.as_slice(), d, d).llt(faer::Side::Lower).ok()?;
+    let inv = llt.inverse();
+    for j in 0..d {
+        out.column_mut(j).copy_from_slice(inv.col_as_slice(j));
+    }
+    Some(())
 }
 
 impl BeliefPropagator {
@@ -155,7 +224,121 @@ impl BeliefPropagator {
             pair_slopes: None,
             quad_traces: Vec::new(),
             miss: Vec::new(),
+            pending: Vec::new(),
+            step_info: Vec::new(),
+            info: Vec::new(),
+            info_used: 0,
+            tape_cols: Vec::new(),
+            tape_used: 0,
+            scratch: DMatrix::zeros(dim, dim),
+            active: None,
+            candidates: Vec::new(),
         }
+    }
+
+    /// Screens the pairs once for the plans from `mean0` over `steps` steps with every control
+    /// component in [−`u_max`, `u_max`] (MODEL.md §13.1): keeps a pair only if the lower bound
+    /// of its signed distance over everything those controls can reach comes below its pruning
+    /// distance at some step. Until the next call (or [`Self::clear_screening`]) the forward
+    /// pass considers only the kept pairs; for controls in the box its results are exactly
+    /// those of the full pass. Needs the slopes of the plan ([`Self::set_pair_slopes`]) to be
+    /// set first. Returns the number of pairs kept. Cost O(n log n + candidates · steps).
+    pub fn screen(&mut self, mean0: &DVector<f64>, steps: usize, u_max: f64) -> usize {
+        use crate::geometry::screening::{QuadrotorIndex, candidate_radius, signed_distance_lower_bound};
+        let layout = self.model.layout;
+        let n = layout.quadrotors();
+        let cams = self.model.measurement.cameras().to_vec();
+        let npairs = self.pairs.len();
+        let frustum = *self.visibility.frustum();
+        let prune_logit = signed_distance_for_availability(self.options.prune_delta, 1.0);
+        if !(prune_logit.is_finite() && steps > 0) || npairs < SCREENING_MIN_PAIRS {
+            // No pruning (prune_delta = 0): every pair can matter. A small team: screening
+            // would cost more than the pairs it saves (it changes no result either way).
+            self.active = None;
+            return npairs;
+        }
+        let slope = |pi: usize, k: usize| match &self.pair_slopes {
+            None => self.options.slope,
+            Some(s) if s.len() == npairs => s[pi],
+            Some(s) => s[((k - 1) % (s.len() / npairs)) * npairs + pi],
+        };
+        let min_slope = match &self.pair_slopes {
+            None => self.options.slope,
+            Some(s) => s.iter().copied().fold(f64::INFINITY, f64::min),
+        };
+        // The target's predicted points (they do not depend on the controls); the quadrotors
+        // stay where they are under zero controls.
+        let quads: Vec<Vector3<f64>> = (0..n).map(|i| layout.quad_position(mean0, i)).collect();
+        let mut m = mean0.clone();
+        let zero = vec![Vector3::zeros(); n];
+        let mut target = Vec::with_capacity(steps + 1);
+        target.push(layout.entity_point(&m, Entity::Target));
+        for _ in 0..steps {
+            self.model.dynamics.predict_mean_in_place(&mut m, &zero);
+            target.push(layout.entity_point(&m, Entity::Target));
+        }
+        let rho = |k: usize| k as f64 * self.model.dynamics.dt * u_max * 3f64.sqrt();
+        let keeps = |pi: usize, rel: &dyn Fn(usize) -> Vector3<f64>, movers: f64| {
+            (1..=steps)
+                .any(|k| signed_distance_lower_bound(&frustum, rel(k), movers * rho(k)) <= prune_logit / slope(pi, k))
+        };
+        let mut active = Vec::new();
+        for (c, cam) in cams.iter().enumerate() {
+            let base = c * (n + 1);
+            for (j, q) in quads.iter().enumerate() {
+                if keeps(base + j, &|_| q - cam, 1.0) {
+                    active.push(base + j);
+                }
+            }
+            if keeps(base + n, &|k| target[k] - cam, 0.0) {
+                active.push(base + n);
+            }
+        }
+        let index = QuadrotorIndex::new(&quads);
+        let (prune_max, reach) = (prune_logit / min_slope, 2.0 * rho(steps));
+        let radius = candidate_radius(&frustum, prune_max, reach);
+        // A point that may be at or above the observer's altitude has only the depth term,
+        // whatever its horizontal distance: the altitude band of that case, by binary search.
+        let mut by_altitude: Vec<(f64, usize)> = quads.iter().enumerate().map(|(j, q)| (q.z, j)).collect();
+        by_altitude.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut candidates = std::mem::take(&mut self.candidates);
+        for (i, qi) in quads.iter().enumerate() {
+            let base = cams.len() * (n + 1) + i * n;
+            index.within(*qi, radius, &mut candidates);
+            let (lo, hi) = (qi.z - reach, qi.z + prune_max + reach - frustum.near);
+            if lo <= hi {
+                let start = by_altitude.partition_point(|a| a.0 < lo);
+                let end = by_altitude.partition_point(|a| a.0 <= hi);
+                candidates.extend(by_altitude[start..end].iter().map(|a| a.1));
+                candidates.sort_unstable();
+                candidates.dedup();
+            }
+            for &j in candidates.iter().filter(|&&j| j != i) {
+                let pi = base + if j < i { j } else { j - 1 };
+                if keeps(pi, &|_| quads[j] - qi, 2.0) {
+                    active.push(pi);
+                }
+            }
+            if keeps(base + n - 1, &|k| target[k] - qi, 1.0) {
+                active.push(base + n - 1);
+            }
+        }
+        self.candidates = candidates;
+        let kept = active.len();
+        debug_assert!(active.windows(2).all(|w| w[0] < w[1]), "ascending pair order");
+        self.active = Some(active);
+        kept
+    }
+
+    /// The pairs the last [`Self::screen`] kept (indices into [`Self::pairs`], ascending), or
+    /// `None` without screening.
+    pub fn screened(&self) -> Option<&[usize]> {
+        self.active.as_deref()
+    }
+
+    /// Considers every pair again (undoes [`Self::screen`]).
+    pub fn clear_screening(&mut self) {
+        self.active = None;
     }
 
     /// Gives every pair its own sigmoid slope (each > 0): one entry per [`Self::pairs`] for all
@@ -242,6 +425,11 @@ impl BeliefPropagator {
         self.miss.clear();
         self.miss.push(1.0);
         self.records.clear();
+        self.tape_cols.clear();
+        self.tape_used = 0;
+        self.step_info.clear();
+        self.info_used = 0;
+        self.pending.clear();
         self.stats = PropagationStats::default();
         self.max_gap = 0.0;
         // sd at which δ = prune_delta is logit/slope.
@@ -257,7 +445,9 @@ impl BeliefPropagator {
             self.bodies.extend((0..n).map(|i| layout.quad_position(mean, i)));
             let mut miss = 1.0;
             let npairs = self.pairs.len();
-            for pi in 0..npairs {
+            let considered = self.active.as_ref().map_or(npairs, Vec::len);
+            for ai in 0..considered {
+                let pi = self.active.as_ref().map_or(ai, |a| a[ai]);
                 if self.mask.as_ref().is_some_and(|m| !m[pi]) {
                     continue;
                 }
@@ -307,39 +497,8 @@ impl BeliefPropagator {
                 if (0.01..0.99).contains(&delta) {
                     self.stats.fractional += 1;
                 }
-                let col = 3 * self.records.len();
-                let hj = self.model.measurement.jacobian(pair);
-                hj.cov_times_transpose(&self.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
-                // I + w H G and K = w G (I + w H G)⁻¹.
-                let mut s = Matrix3::identity();
-                for a in 0..3 {
-                    for (c, sg) in hj.row_entries(a) {
-                        for b in 0..3 {
-                            s[(a, b)] += w * sg * self.g[(c, b)];
-                        }
-                    }
-                }
-                let Some(s_inv) = s.try_inverse() else {
-                    return Err(EstimationError::NotFinite {
-                        what: format!("the planner's update {} at horizon step {}", pair, k + 1),
-                    });
-                };
-                // p ← K = w G S⁻¹; Σ ← Σ − K Gᵀ.
-                self.p.gemm(w, &self.g, &s_inv, 0.0);
-                // Three rank-1 updates (measured as fast as one matrixmultiply rank-3 product).
-                for a in 0..3 {
-                    self.cov.ger(-1.0, &self.p.column(a), &self.g.column(a), 1.0);
-                }
+                let index = self.records.len();
                 if record {
-                    if self.tape.ncols() < col + 3 {
-                        // Grow geometrically from room for ~8 updates per quadrotor and step
-                        // (most pairs are pruned; reserving every pair would be n² columns).
-                        let cols = (col + 3).max(2 * self.tape.ncols()).max(3 * 8 * n.max(1) * h);
-                        self.tape.resize_mut(dim, cols, 0.0);
-                    }
-                    // M = Σ' Hᵀ = K / w.
-                    self.tape.view_mut((0, col), (dim, 3)).copy_from(&self.p);
-                    self.tape.view_mut((0, col), (dim, 3)).scale_mut(1.0 / w);
                     let ddelta = smooth_availability_derivative(sd.value, slope);
                     let sd_grad = self.visibility.gradient(&sd, &q);
                     self.records.push(Record {
@@ -353,8 +512,24 @@ impl BeliefPropagator {
                         delta,
                         ddelta,
                     });
+                    self.tape_cols.push(usize::MAX);
                 }
+                self.pending.push(Pending { pair, w, record: index });
             }
+            let information = match self.options.update_form {
+                UpdateForm::Sequential => false,
+                UpdateForm::Information => !self.pending.is_empty(),
+                UpdateForm::Auto => {
+                    dim >= INFORMATION_FORM_MIN_DIM
+                        && self.pending.len() as f64 >= INFORMATION_FORM_UPDATES_PER_DIM * dim as f64
+                }
+            };
+            if information {
+                self.information_update(k)?;
+            } else {
+                self.sequential_updates(k, record)?;
+            }
+            self.pending.clear();
             // The rank-3 updates are symmetric up to round-off; restore exact symmetry once per
             // step.
             symmetrize(&mut self.cov);
@@ -366,6 +541,93 @@ impl BeliefPropagator {
             return Err(EstimationError::NotFinite { what: "the planner's predicted covariance".into() });
         }
         Ok(&self.traces)
+    }
+
+    /// Applies the pending measurements of horizon step `k + 1` one rank-3 update at a time;
+    /// with `record`, puts each M = Σ'Hᵀ on the tape.
+    fn sequential_updates(&mut self, k: usize, record: bool) -> Result<(), EstimationError> {
+        let dim = self.model.layout.dim();
+        let n = self.model.layout.quadrotors();
+        for idx in 0..self.pending.len() {
+            let Pending { pair, w, record: ri } = self.pending[idx];
+            let hj = self.model.measurement.jacobian(pair);
+            hj.cov_times_transpose(&self.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
+            // I + w H G and K = w G (I + w H G)⁻¹.
+            let mut s = Matrix3::identity();
+            for a in 0..3 {
+                for (c, sg) in hj.row_entries(a) {
+                    for b in 0..3 {
+                        s[(a, b)] += w * sg * self.g[(c, b)];
+                    }
+                }
+            }
+            let Some(s_inv) = s.try_inverse() else {
+                return Err(EstimationError::NotFinite {
+                    what: format!("the planner's update {} at horizon step {}", pair, k + 1),
+                });
+            };
+            // p ← K = w G S⁻¹; Σ ← Σ − K Gᵀ.
+            self.p.gemm(w, &self.g, &s_inv, 0.0);
+            // Three rank-1 updates (measured as fast as one matrixmultiply rank-3 product).
+            for a in 0..3 {
+                self.cov.ger(-1.0, &self.p.column(a), &self.g.column(a), 1.0);
+            }
+            if record {
+                let col = self.tape_used;
+                if self.tape.ncols() < col + 3 {
+                    // Grow geometrically from room for ~8 updates per quadrotor and step
+                    // (most pairs are pruned; reserving every pair would be n² columns).
+                    let h = self.means.len().saturating_sub(1).max(1);
+                    let cols = (col + 3).max(2 * self.tape.ncols()).max(3 * 8 * n.max(1) * h);
+                    self.tape.resize_mut(dim, cols, 0.0);
+                }
+                // M = Σ' Hᵀ = K / w.
+                self.tape.view_mut((0, col), (dim, 3)).copy_from(&self.p);
+                self.tape.view_mut((0, col), (dim, 3)).scale_mut(1.0 / w);
+                self.tape_cols[ri] = col;
+                self.tape_used += 3;
+            }
+        }
+        self.step_info.push(None);
+        Ok(())
+    }
+
+    /// Applies every pending measurement of horizon step `k + 1` at once in information form,
+    /// Σ' = (Σ⁻¹ + Σ_m w_m H_mᵀ H_m)⁻¹, keeping Σ⁻¹ and Σ' for the adjoint.
+    fn information_update(&mut self, k: usize) -> Result<(), EstimationError> {
+        let dim = self.model.layout.dim();
+        if self.info.len() <= self.info_used {
+            self.info.push((DMatrix::zeros(dim, dim), DMatrix::zeros(dim, dim)));
+        }
+        let slot = self.info_used;
+        let (mut prior_inv, mut post) = std::mem::take(&mut self.info[slot]);
+        if prior_inv.nrows() != dim {
+            prior_inv = DMatrix::zeros(dim, dim);
+            post = DMatrix::zeros(dim, dim);
+        }
+        let not_pd = |what: &str| EstimationError::NotPositiveDefinite {
+            stage: format!("the planner's {what} at horizon step {} (information form)", k + 1),
+        };
+        spd_inverse(&self.cov, &mut prior_inv).ok_or_else(|| not_pd("prediction"))?;
+        // The information matrix Σ⁻¹ + Σ_m w_m H_mᵀ H_m, built in `post`.
+        post.copy_from(&prior_inv);
+        for m in &self.pending {
+            let hj = self.model.measurement.jacobian(m.pair);
+            for a in 0..3 {
+                for (c1, s1) in hj.row_entries(a) {
+                    for (c2, s2) in hj.row_entries(a) {
+                        post[(c1, c2)] += m.w * s1 * s2;
+                    }
+                }
+            }
+        }
+        spd_inverse(&post, &mut self.cov).ok_or_else(|| not_pd("update"))?;
+        symmetrize(&mut self.cov);
+        post.copy_from(&self.cov);
+        self.info[slot] = (prior_inv, post);
+        self.step_info.push(Some(slot));
+        self.info_used += 1;
+        Ok(())
     }
 
     /// Means of the last forward pass, k = 0…h.
@@ -414,10 +676,33 @@ impl BeliefPropagator {
                     self.lambda[(a, a)] += wq;
                 }
             }
+            if let Some(slot) = self.step_info[k - 1] {
+                // Information-form step: with B = Σ' Λ Σ', ∂J/∂w_m = −tr(H_m B H_mᵀ) and
+                // Λ ← Σ⁻¹ B Σ⁻¹ (from dΣ' = Σ'Σ⁻¹ dΣ Σ⁻¹Σ' − Σ' dY Σ', Y = Σ_m w_m H_mᵀH_m).
+                self.scratch.gemm(1.0, &self.lambda, &self.info[slot].1, 0.0);
+                self.lambda.gemm(1.0, &self.info[slot].1, &self.scratch, 0.0);
+                while r > 0 && self.records[r - 1].step == k {
+                    r -= 1;
+                    let rec = self.records[r];
+                    let hj = self.model.measurement.jacobian(rec.pair);
+                    let mut hbh = 0.0;
+                    for a in 0..3 {
+                        for (c1, s1) in hj.row_entries(a) {
+                            for (c2, s2) in hj.row_entries(a) {
+                                hbh += s1 * s2 * self.lambda[(c1, c2)];
+                            }
+                        }
+                    }
+                    self.accumulate(k, &rec, -hbh);
+                }
+                self.scratch.gemm(1.0, &self.lambda, &self.info[slot].0, 0.0);
+                self.lambda.gemm(1.0, &self.info[slot].0, &self.scratch, 0.0);
+                symmetrize(&mut self.lambda);
+            }
             while r > 0 && self.records[r - 1].step == k {
                 r -= 1;
                 let rec = self.records[r];
-                let m = self.tape.view((0, 3 * r), (dim, 3));
+                let m = self.tape.view((0, self.tape_cols[r]), (dim, 3));
                 // P = Λ M, ∂J/∂w = −tr(Mᵀ Λ M).
                 self.p.gemm(1.0, &self.lambda, &m, 0.0);
                 let tm = Matrix3::from_fn(|a, b| m.column(a).dot(&self.p.column(b)));

@@ -4,6 +4,7 @@
 pub mod camera;
 pub mod feature;
 pub mod polygon;
+pub mod screening;
 pub mod separation;
 pub mod visibility;
 
