@@ -1,11 +1,11 @@
 //! One MPC step of the paper's planner (h = 2, with the default scale-free cost) for teams of
-//! 1, 3, 5, 10 and 20 quadrotors, of the robust planner, and one call of the safety layer.
+//! 1 to 100 quadrotors, of the robust planner, and one call of the safety layer.
 //!
 //! The belief is realistic: the state of a figure-eight episode after 40 closed-loop steps
 //! with the same planner (seed 0). Each sample plans from a clone of the planner as it was
 //! then (same warm start), so every sample does the same work.
 
-use std::sync::OnceLock;
+use std::sync::Mutex;
 
 use nalgebra::Vector3;
 use occtrack_core::Scenario;
@@ -38,38 +38,43 @@ impl Planner for Capture {
 }
 
 /// The belief and planner after the warm-up, for the paper's planner (`robust = false`) or
-/// robust.
+/// robust, built on first use. The warm-up is 40 steps, 10 for teams of 50 and more (their
+/// steps take 0.2–1.5 s).
 fn state(n: usize, robust: bool) -> &'static (Belief, SqpPlanner) {
-    type Cache = Vec<((usize, bool), (Belief, SqpPlanner))>;
-    static CACHE: OnceLock<Cache> = OnceLock::new();
-    let all = CACHE.get_or_init(|| {
-        [1, 3, 5, 10, 20]
-            .into_iter()
-            .flat_map(|n| [(n, false), (n, true)])
-            .map(|(n, robust)| {
-                let mut scenario = Scenario::default();
-                scenario.team.count = n;
-                let warmup = 40;
-                scenario.simulation.steps = warmup + 1;
-                scenario.simulation.seed = 0;
-                let path = TargetPath::for_scenario(&scenario).unwrap();
-                let spec = EpisodeSpec::from_scenario(&scenario, &path);
-                let inner = if robust {
-                    SqpPlanner::robust(&scenario, n)
-                } else {
-                    SqpPlanner::new(&scenario, n, OcclusionMode::Occluding)
-                };
-                let mut cap = Capture { inner, at: warmup, captured: None };
-                run_episode(&spec, &mut cap, |_| {}).unwrap();
-                ((n, robust), cap.captured.unwrap())
-            })
-            .collect()
-    });
-    &all.iter().find(|(k, _)| *k == (n, robust)).unwrap().1
+    type Cache = Vec<((usize, bool), &'static (Belief, SqpPlanner))>;
+    static CACHE: Mutex<Cache> = Mutex::new(Vec::new());
+    let mut cache = CACHE.lock().unwrap();
+    if let Some((_, s)) = cache.iter().find(|(k, _)| *k == (n, robust)) {
+        return s;
+    }
+    let mut scenario = Scenario::default();
+    scenario.team.count = n;
+    let warmup = if n >= 50 { 10 } else { 40 };
+    scenario.simulation.steps = warmup + 1;
+    scenario.simulation.seed = 0;
+    let path = TargetPath::for_scenario(&scenario).unwrap();
+    let spec = EpisodeSpec::from_scenario(&scenario, &path);
+    let inner =
+        if robust { SqpPlanner::robust(&scenario, n) } else { SqpPlanner::new(&scenario, n, OcclusionMode::Occluding) };
+    let mut cap = Capture { inner, at: warmup, captured: None };
+    run_episode(&spec, &mut cap, |_| {}).unwrap();
+    let built: &'static (Belief, SqpPlanner) = Box::leak(Box::new(cap.captured.unwrap()));
+    cache.push(((n, robust), built));
+    built
 }
 
 #[divan::bench(args = [1, 3, 5, 10, 20], sample_count = 60)]
 fn mpc_step_h2(bencher: divan::Bencher, n: usize) {
+    let (belief, planner) = state(n, false);
+    bencher.with_inputs(|| planner.clone()).bench_local_values(|mut p| {
+        let plan = p.plan(&PlanRequest { belief, step: 0 });
+        divan::black_box(plan.report.cost)
+    });
+}
+
+/// The same step for large teams (few samples: a step takes 0.2–1.5 s).
+#[divan::bench(args = [50, 100], sample_count = 5, sample_size = 1)]
+fn mpc_step_h2_large(bencher: divan::Bencher, n: usize) {
     let (belief, planner) = state(n, false);
     bencher.with_inputs(|| planner.clone()).bench_local_values(|mut p| {
         let plan = p.plan(&PlanRequest { belief, step: 0 });
@@ -95,7 +100,7 @@ fn mpc_step_h2_no_pruning(bencher: divan::Bencher, n: usize) {
 
 /// One evaluation of the horizon cost and its gradient (the hot path: belief propagation
 /// forward and adjoint) at the warm start of the benchmark state.
-#[divan::bench(args = [3, 10, 20], sample_count = 100)]
+#[divan::bench(args = [3, 10, 20, 50], sample_count = 100)]
 fn cost_and_gradient_h2(bencher: divan::Bencher, n: usize) {
     let (belief, planner) = state(n, false);
     let mut p = planner.clone();
@@ -105,8 +110,18 @@ fn cost_and_gradient_h2(bencher: divan::Bencher, n: usize) {
 }
 
 /// One MPC step of the robust planner (h = 2).
-#[divan::bench(args = [3, 5, 10], sample_count = 60)]
+#[divan::bench(args = [3, 5, 10, 20], sample_count = 60)]
 fn robust_step_h2(bencher: divan::Bencher, n: usize) {
+    let (belief, planner) = state(n, true);
+    bencher.with_inputs(|| planner.clone()).bench_local_values(|mut p| {
+        let plan = p.plan(&PlanRequest { belief, step: 0 });
+        divan::black_box(plan.report.cost)
+    });
+}
+
+/// The robust step for large teams.
+#[divan::bench(args = [50, 100], sample_count = 5, sample_size = 1)]
+fn robust_step_h2_large(bencher: divan::Bencher, n: usize) {
     let (belief, planner) = state(n, true);
     bencher.with_inputs(|| planner.clone()).bench_local_values(|mut p| {
         let plan = p.plan(&PlanRequest { belief, step: 0 });
