@@ -240,3 +240,21 @@ fn the_iteration_cap_costs_almost_nothing() {
         }
     }
 }
+
+#[test]
+fn screening_leaves_a_large_team_episode_unchanged() {
+    // MODEL.md §13.1: screening skips only pairs the propagation would skip, so ten
+    // quadrotors (screened: 111 pairs) fly exactly the same episode with it off.
+    let mut s = Scenario::default();
+    s.team.count = 10;
+    let strip = |e: &Episode| {
+        e.records
+            .iter()
+            .map(|r| (r.estimate, r.quadrotors.clone(), r.controls.clone(), r.plan_cost.to_bits()))
+            .collect::<Vec<_>>()
+    };
+    let on = episode(&s, PlannerKind::Robust, 25, 4);
+    s.planner.screening = false;
+    let off = episode(&s, PlannerKind::Robust, 25, 4);
+    assert_eq!(strip(&on), strip(&off));
+}
