@@ -33,6 +33,10 @@ enum Command {
     /// five quadrotors, a fast target, long episodes, two cameras and narrow cameras; writes
     /// stress.md, stress.csv, runs.csv and calibration.json.
     Stress(study::StudyArgs),
+    /// The team-size study: `ours` and `robust` on the figure eight for teams of 1 to 50 (or
+    /// --sizes), over R seeds in parallel; writes scaling.md, scaling.csv, scaling.png/.svg
+    /// (step time against team size, log-log, with the fitted exponent) and runs.csv.
+    Scaling(study::ScalingArgs),
     /// Which measurements a team configuration gets: signed distance and availability of every
     /// ordered (observer, observed) pair, as JSON on stdout.
     Visibility {
@@ -74,6 +78,7 @@ fn execute(cli: Cli) -> Result<()> {
         Command::Run(args) => run::run(args)?,
         Command::Paper(args) => study::paper(args)?,
         Command::Stress(args) => study::stress(args)?,
+        Command::Scaling(args) => study::scaling(args)?,
         Command::Visibility { scene, config } => {
             let scenario = load_scenario(config.as_deref())?;
             let text = std::fs::read_to_string(&scene)

@@ -7,10 +7,10 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use occtrack_experiments::{
-    CalibrationMode, StudyDef, StudyOptions, StudyResults, beyond_studies, paper_studies, run_study, stress_studies,
-    study::total_steps,
+    CalibrationMode, SCALING_SIZES, StudyDef, StudyOptions, StudyResults, beyond_studies, paper_studies, run_study,
+    scaling_studies, stress_studies, study::total_steps,
 };
-use occtrack_report::{ReportError, write_stress, write_study};
+use occtrack_report::{ReportError, write_scaling, write_stress, write_study};
 
 /// Arguments of `occtrack paper` and `occtrack stress`.
 #[derive(Debug, Args)]
@@ -49,6 +49,26 @@ pub fn paper(args: StudyArgs) -> Result<()> {
     let mut studies = paper_studies();
     studies.extend(beyond_studies());
     run(args, studies, "paper study", "report.md", write_study)
+}
+
+/// Arguments of `occtrack scaling`.
+#[derive(Debug, Args)]
+pub struct ScalingArgs {
+    #[command(flatten)]
+    study: StudyArgs,
+    /// Team sizes, comma-separated (default 1,2,3,5,10,20,30,50).
+    #[arg(long, value_delimiter = ',')]
+    sizes: Option<Vec<usize>>,
+}
+
+/// `occtrack scaling`: the team-size study.
+pub fn scaling(args: ScalingArgs) -> Result<()> {
+    let sizes = args.sizes.unwrap_or_else(|| SCALING_SIZES.to_vec());
+    let max = occtrack_core::settings::MAX_QUADROTORS;
+    if sizes.is_empty() || sizes.iter().any(|&n| n == 0 || n > max) {
+        bail!("--sizes must be team sizes in 1..={max}, got {sizes:?}");
+    }
+    run(args.study, scaling_studies(&sizes), "team-size study", "scaling.md", write_scaling)
 }
 
 /// `occtrack stress`: every planner with the safety layer on the stress cases.

@@ -199,3 +199,29 @@ fn one_run_gives_no_interval_and_no_verdict_from_statistics() {
     }
     assert!(report.contains("± n/a"));
 }
+
+#[test]
+fn small_team_size_study_writes_its_outputs() {
+    let dir = temp_dir("scaling");
+    let out =
+        occtrack(&["scaling", "--runs", "2", "--steps", "6", "--sizes", "1,3,10", "--out", dir.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in ["scaling.md", "scaling.csv", "scaling.png", "scaling.svg", "runs.csv"] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    let csv = std::fs::read_to_string(dir.join("scaling.csv")).unwrap();
+    // Two planners × three sizes, each with its step times and pair counts.
+    assert_eq!(csv.lines().count(), 1 + 6);
+    let h: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| h.iter().position(|c| *c == name).unwrap();
+    for line in csv.lines().skip(1) {
+        let c: Vec<&str> = line.split(',').collect();
+        assert!(c[col("step_p50_ms")].parse::<f64>().unwrap() > 0.0, "{line}");
+        let (kept, all): (f64, f64) =
+            (c[col("pairs_considered")].parse().unwrap(), c[col("all_pairs")].parse().unwrap());
+        assert!(kept > 0.0 && kept <= all, "{line}");
+    }
+    assert!(std::fs::read_to_string(dir.join("scaling.md")).unwrap().contains("p = "));
+    let bad = occtrack(&["scaling", "--sizes", "0,3", "--out", dir.join("x").to_str().unwrap()]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--sizes"));
+}

@@ -174,6 +174,12 @@ pub struct TeamSettings {
     pub radius: f64,
     /// Initial position uncertainty of every quadrotor, standard deviation per axis, metres.
     pub position_std: f64,
+    /// Teams of this many quadrotors or more start in layers instead (MODEL.md §9): the
+    /// spiral's vertical spacing 2 m/(n − 1) falls below the body height from n ≈ 40 and its
+    /// 0.3 m circle overlaps the bodies horizontally from n = 7.
+    pub layered_from: usize,
+    /// Horizontal distance between neighbours on a layer's ring, metres.
+    pub layer_spacing: f64,
     /// Explicit initial positions (overrides the layout above; length must equal `count`).
     #[serde(deserialize_with = "exact::optional_arrays")]
     pub positions: Option<Vec<[f64; 3]>>,
@@ -188,6 +194,8 @@ impl Default for TeamSettings {
             altitude_single: 3.0,
             radius: 0.3,
             position_std: 0.01,
+            layered_from: 10,
+            layer_spacing: 0.7,
             positions: None,
         }
     }
@@ -201,6 +209,9 @@ impl TeamSettings {
             return p.iter().map(|v| nalgebra::Vector3::from(*v)).collect();
         }
         let n = self.count;
+        if n >= self.layered_from.max(2) {
+            return self.layered_positions();
+        }
         (0..n)
             .map(|i| {
                 let z = if n == 1 {
@@ -210,6 +221,32 @@ impl TeamSettings {
                 };
                 let a = 2.0 * std::f64::consts::PI * i as f64 / n as f64;
                 nalgebra::Vector3::new(self.radius * a.cos(), self.radius * a.sin(), z)
+            })
+            .collect()
+    }
+
+    /// MODEL.md §9's layers: L = ⌈n/10⌉ altitudes evenly from `altitude_low` to
+    /// `altitude_high` (the middle for L = 1), ⌈n/L⌉ quadrotors per layer on a ring around
+    /// the z axis whose neighbours are `layer_spacing` apart (radius at least `radius`), every
+    /// other layer turned by half a spacing.
+    pub fn layered_positions(&self) -> Vec<nalgebra::Vector3<f64>> {
+        use std::f64::consts::PI;
+        let n = self.count;
+        let layers = n.div_ceil(10).max(1);
+        let per = n.div_ceil(layers);
+        (0..n)
+            .map(|i| {
+                let (layer, k) = (i / per, i % per);
+                let on_layer = if layer + 1 == layers { n - layer * per } else { per };
+                let z = if layers == 1 {
+                    0.5 * (self.altitude_low + self.altitude_high)
+                } else {
+                    self.altitude_low + (self.altitude_high - self.altitude_low) * layer as f64 / (layers - 1) as f64
+                };
+                let ring = if on_layer < 2 { 0.0 } else { self.layer_spacing / (2.0 * (PI / on_layer as f64).sin()) };
+                let r = ring.max(self.radius);
+                let a = 2.0 * PI * (k as f64 + 0.5 * (layer % 2) as f64) / on_layer as f64;
+                nalgebra::Vector3::new(r * a.cos(), r * a.sin(), z)
             })
             .collect()
     }
@@ -692,6 +729,12 @@ impl Scenario {
             check(f, v, true, "must be finite")?;
         }
         nonneg("team.radius", t.radius)?;
+        check(
+            "team.layer_spacing",
+            t.layer_spacing,
+            t.layer_spacing > 0.0 && t.layer_spacing <= MAX_COORDINATE,
+            "must be a finite number > 0",
+        )?;
         pos("team.position_std", t.position_std)?;
         if let Some(p) = &t.positions {
             if p.len() != t.count {
@@ -1369,6 +1412,30 @@ mod tests {
         assert_eq!(s.trajectory.csv.unwrap(), dir.join("path.csv"));
         let e = Scenario::from_file(&dir.join("missing.toml")).unwrap_err();
         assert!(e.to_string().contains("missing.toml"));
+    }
+
+    #[test]
+    fn large_teams_start_in_layers_apart_and_inside() {
+        // Up to the largest team: every pair is at least the layer spacing apart horizontally
+        // or a layer apart vertically, and every quadrotor is inside the workspace.
+        for n in [10, 11, 20, 37, 50, 100, 200] {
+            let mut s = Scenario::default();
+            s.team.count = n;
+            let s = s.validated().unwrap_or_else(|e| panic!("n = {n}: {e}"));
+            let p = s.team.initial_positions();
+            assert_eq!(p.len(), n);
+            let layers = n.div_ceil(10);
+            let dz = if layers > 1 { 2.0 / (layers - 1) as f64 } else { f64::INFINITY };
+            for i in 0..n {
+                for j in i + 1..n {
+                    let (h, v) = ((p[i].xy() - p[j].xy()).norm(), (p[i].z - p[j].z).abs());
+                    assert!(h >= 0.7 - 1e-9 || v >= dz - 1e-9, "n = {n}: {i} and {j} at {h} m, {v} m");
+                    assert!(v >= s.quadrotor.body_height || h >= 0.7 - 1e-9);
+                }
+            }
+        }
+        // Below `layered_from`, the paper's spiral.
+        assert_eq!(Scenario::default().team.initial_positions()[0], nalgebra::Vector3::new(0.3, 0.0, 1.0));
     }
 
     #[test]

@@ -16,6 +16,7 @@ pub use analysis::{
 pub use calibration::{Calibration, CalibrationMode, calibrate};
 pub use stats::MeanCi;
 pub use study::{
-    Ablation, BEYOND_METHODS, Config, ConfigStats, RunResult, StressCase, StudyDef, StudyError, StudyOptions,
-    StudyResults, TABLE1_METHODS, Variant, beyond_studies, paper_studies, run_study, stress_studies, total_steps,
+    Ablation, BEYOND_METHODS, Config, ConfigStats, RunResult, SCALING_SIZES, StressCase, StudyDef, StudyError,
+    StudyOptions, StudyResults, TABLE1_METHODS, Variant, beyond_studies, fit_power_law, paper_studies, run_study,
+    scaling_studies, stress_studies, total_steps,
 };

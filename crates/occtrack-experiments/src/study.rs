@@ -412,6 +412,45 @@ pub fn stress_studies() -> Vec<StudyDef> {
     vec![StudyDef { id: "stress".into(), title: "Stress set: every planner with the safety layer".into(), groups }]
 }
 
+/// Team sizes of the team-size study (`occtrack scaling`).
+pub const SCALING_SIZES: [usize; 8] = [1, 2, 3, 5, 10, 20, 30, 50];
+
+/// The team-size study: `ours` and `robust` with the safety layer on the figure eight,
+/// horizon 2, for each team size in `sizes` (MODEL.md §13.3).
+pub fn scaling_studies(sizes: &[usize]) -> Vec<StudyDef> {
+    let groups = [PlannerKind::Ours, PlannerKind::Robust]
+        .iter()
+        .flat_map(|&m| {
+            sizes.iter().map(move |&n| {
+                (format!("{m}, {n} quadrotors"), Config::new(m, TrajectoryName::FigureEight, n, 2, Variant::Default))
+            })
+        })
+        .collect();
+    vec![StudyDef { id: "scaling".into(), title: "Team size: step time, error and screened pairs".into(), groups }]
+}
+
+/// Least-squares fit of y = c·x^p on log–log axes: (p, c). `None` for fewer than two points
+/// with distinct positive x (non-positive or non-finite values are left out).
+pub fn fit_power_law(points: &[(f64, f64)]) -> Option<(f64, f64)> {
+    let logs: Vec<(f64, f64)> = points
+        .iter()
+        .filter(|(x, y)| *x > 0.0 && *y > 0.0 && x.is_finite() && y.is_finite())
+        .map(|(x, y)| (x.ln(), y.ln()))
+        .collect();
+    let k = logs.len() as f64;
+    if logs.len() < 2 {
+        return None;
+    }
+    let (mx, my) = (logs.iter().map(|p| p.0).sum::<f64>() / k, logs.iter().map(|p| p.1).sum::<f64>() / k);
+    let sxx: f64 = logs.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    if sxx <= 0.0 {
+        return None;
+    }
+    let sxy: f64 = logs.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let slope = sxy / sxx;
+    Some((slope, (my - slope * mx).exp()))
+}
+
 /// Options of a study run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StudyOptions {
@@ -700,4 +739,19 @@ impl StudyResults {
 fn share(runs: &[RunResult], f: impl Fn(&EpisodeSummary) -> usize) -> f64 {
     let steps: usize = runs.iter().map(|x| x.errors.len()).sum();
     if steps == 0 { f64::NAN } else { runs.iter().map(|x| f(&x.summary)).sum::<usize>() as f64 / steps as f64 }
+}
+
+#[cfg(test)]
+mod scaling_tests {
+    use super::*;
+
+    #[test]
+    fn power_law_fit_recovers_an_exact_law() {
+        // y = 0.02·x^2.6 exactly: the fit returns the exponent and prefactor (analytic).
+        let pts: Vec<(f64, f64)> = [1.0, 3.0, 10.0, 50.0].iter().map(|&x| (x, 0.02 * f64::powf(x, 2.6))).collect();
+        let (p, c) = fit_power_law(&pts).unwrap();
+        assert!((p - 2.6).abs() < 1e-12 && (c - 0.02).abs() < 1e-14, "{p} {c}");
+        assert!(fit_power_law(&[(2.0, 1.0)]).is_none());
+        assert!(fit_power_law(&[(2.0, 1.0), (2.0, 3.0)]).is_none());
+    }
 }

@@ -36,6 +36,7 @@ impl Planner for HoldPlanner {
                 cost: f64::NAN,
                 initial_cost: f64::NAN,
                 wall_time: start.elapsed(),
+                pairs: 0,
             },
         }
     }

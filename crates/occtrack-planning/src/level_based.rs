@@ -345,6 +345,7 @@ impl Planner for LevelBasedPlanner {
                 cost,
                 initial_cost: f64::NAN,
                 wall_time: start.elapsed(),
+                pairs: self.cost.stats().pairs / self.cost.lookahead().max(1),
             },
         }
     }

@@ -68,6 +68,9 @@ pub struct PlanReport {
     pub initial_cost: f64,
     /// Wall time of the step.
     pub wall_time: Duration,
+    /// Pairs the plan's evaluations considered after screening (MODEL.md §13.1); 0 for
+    /// planners without a horizon cost.
+    pub pairs: usize,
 }
 
 /// The result of one planning step.

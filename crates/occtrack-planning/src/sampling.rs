@@ -140,6 +140,7 @@ impl Planner for SamplingPlanner {
                 cost: best_cost,
                 initial_cost: f64::NAN,
                 wall_time: start.elapsed(),
+                pairs: self.cost.screened_pairs(),
             },
         }
     }

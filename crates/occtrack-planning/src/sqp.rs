@@ -638,6 +638,7 @@ impl Planner for SqpPlanner {
                 cost: sol.cost,
                 initial_cost: sol.initial_cost,
                 wall_time: start.elapsed(),
+                pairs: self.cost.screened_pairs(),
             },
         }
     }

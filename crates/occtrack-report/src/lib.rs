@@ -5,9 +5,11 @@
 
 pub mod plot;
 pub mod run;
+pub mod scaling;
 pub mod study;
 
 pub use run::{RunSummary, write_run, write_steps_csv};
+pub use scaling::write_scaling;
 pub use study::{write_stress, write_study};
 
 use std::path::PathBuf;

@@ -324,7 +324,7 @@ pub fn table1_markdown(rows: &[Table1Row], timing: bool) -> String {
     s
 }
 
-fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -> Result<(), ReportError> {
+pub(crate) fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -> Result<(), ReportError> {
     let mut w = csv_writer(dir, "runs.csv")?;
     w.write_record([
         "method",

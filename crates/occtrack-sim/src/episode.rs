@@ -137,6 +137,8 @@ pub struct StepRecord {
     pub plan_cost: f64,
     /// Planner wall time.
     pub plan_time: Duration,
+    /// Pairs the plan considered after screening ([`occtrack_planning::PlanReport::pairs`]).
+    pub plan_pairs: usize,
     /// Smallest distance between two quadrotor centres, metres (∞ for one quadrotor).
     pub min_separation: f64,
     /// Smallest true clearance between two bodies (distance of the relative position to the
@@ -282,6 +284,9 @@ pub struct EpisodeSummary {
     pub plan_time_ms: Option<TimeStats>,
     /// Steps per planner exit status.
     pub plan_status_counts: BTreeMap<String, usize>,
+    /// Mean number of pairs the planner considered per step after screening (MODEL.md
+    /// §13.1; 0 for planners without a horizon cost).
+    pub mean_plan_pairs: f64,
 }
 
 impl EpisodeSummary {
@@ -341,6 +346,7 @@ impl EpisodeSummary {
             mean_measurements: records.iter().map(|r| r.measurements as f64).sum::<f64>() / k,
             plan_time_ms: timing.then(|| TimeStats::of(&times)),
             plan_status_counts: plan_counts,
+            mean_plan_pairs: records.iter().map(|r| r.plan_pairs as f64).sum::<f64>() / k,
         }
     }
 }
@@ -515,6 +521,7 @@ pub fn run_episode(
             plan_iterations: plan.report.iterations,
             plan_cost: plan.report.cost,
             plan_time: plan.report.wall_time,
+            plan_pairs: plan.report.pairs,
             min_separation: min_sep,
             min_clearance: min_clear,
             collisions,

@@ -134,6 +134,7 @@ impl occtrack_planning::Planner for Converge {
                 cost: f64::NAN,
                 initial_cost: f64::NAN,
                 wall_time: std::time::Duration::ZERO,
+                pairs: 0,
             },
         }
     }
