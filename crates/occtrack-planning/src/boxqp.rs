@@ -100,10 +100,10 @@ impl BoxQp {
             // Newton step on the free variables: B_ff d_f = −g_f.
             let m = self.free.len();
             let sub = DMatrix::from_fn(m, m, |r, c| b[(self.free[r], self.free[c])]);
-            let Some(chol) = sub.cholesky() else {
+            let rhs = DVector::from_fn(m, |r, _| -self.grad[self.free[r]]);
+            let Some(d) = solve_spd(sub, rhs) else {
                 return (BoxQpStatus::NotPositiveDefinite, it);
             };
-            let d = chol.solve(&DVector::from_fn(m, |r, _| -self.grad[self.free[r]]));
             self.step.fill(0.0);
             for (r, &i) in self.free.iter().enumerate() {
                 self.step[i] = d[r];
@@ -134,5 +134,43 @@ impl BoxQp {
             }
         }
         (BoxQpStatus::IterationLimit, self.max_iterations)
+    }
+}
+
+/// Below this size nalgebra's Cholesky is as fast as faer's and allocates less.
+const FAER_FROM: usize = 32;
+
+/// x with A x = b for a symmetric positive definite A, or `None`. Large systems (the team's
+/// 3·n·h free controls, 300 at n = 50) go to faer's blocked Cholesky, 3–5× faster than
+/// nalgebra's there (../shared/DEPENDENCIES.md); it was 31 % of a closed-loop step at n = 50.
+fn solve_spd(a: DMatrix<f64>, b: DVector<f64>) -> Option<DVector<f64>> {
+    let m = a.nrows();
+    if m < FAER_FROM {
+        return a.cholesky().map(|c| c.solve(&b));
+    }
+    use faer::linalg::solvers::Solve;
+    let llt = faer::MatRef::from_column_major_slice(a.as_slice(), m, m).llt(faer::Side::Lower).ok()?;
+    let x = llt.solve(faer::MatRef::from_column_major_slice(b.as_slice(), m, 1));
+    let x = DVector::from_column_slice(x.col_as_slice(0));
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn large_systems_solved_by_faer_agree_with_nalgebra() {
+        // A random SPD system of 90 unknowns (faer's path) against nalgebra's Cholesky.
+        let m = 90;
+        let l = DMatrix::from_fn(m, m, |r, c| ((r * 31 + c * 17) % 13) as f64 / 13.0 - 0.5);
+        let a = &l * l.transpose() + DMatrix::identity(m, m);
+        let b = DVector::from_fn(m, |r, _| (r as f64).sin());
+        let x = solve_spd(a.clone(), b.clone()).unwrap();
+        let reference = a.clone().cholesky().unwrap().solve(&b);
+        assert!((&x - &reference).amax() <= 1e-10 * reference.amax(), "{}", (&x - &reference).amax());
+        assert!(m >= FAER_FROM);
+        // Not positive definite: None.
+        assert!(solve_spd(-a, b).is_none());
     }
 }
