@@ -61,6 +61,7 @@ pub fn load_scenario(path: Option<&Path>) -> Result<Scenario> {
 
 fn main() {
     let cli = Cli::parse();
+    output::install_interrupt_handler();
     if let Err(e) = execute(cli) {
         // Printed by hand rather than by returning the error from main: one line per cause,
         // never a backtrace, and a closed stderr does not panic.

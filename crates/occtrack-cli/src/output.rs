@@ -6,12 +6,31 @@
 //! failed or interrupted run never leaves a half-written or empty `DIR`, and files of an older
 //! run never sit beside the new ones. `DIR` may be missing or empty. A `DIR` that holds an
 //! earlier occtrack output (recognised by its [`MARKER`] file) is replaced only with
-//! `--force`; a `DIR` holding anything else is never touched, whatever the flags.
+//! `--force`; a `DIR` holding anything else is never touched, whatever the flags. Ctrl-C
+//! removes the staging folder too.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 use anyhow::{Context, Result, bail};
+
+/// Staging folders in use, removed by the Ctrl-C handler before the program exits.
+static STAGING: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
+/// Installs the Ctrl-C (SIGINT/SIGTERM) handler: it removes the staging folders of the
+/// outputs being written, so an interrupted run leaves nothing behind, and exits with 130.
+pub fn install_interrupt_handler() {
+    let _ = ctrlc::set_handler(|| {
+        if let Ok(dirs) = STAGING.lock() {
+            for d in dirs.iter() {
+                let _ = std::fs::remove_dir_all(d);
+            }
+        }
+        note("interrupted: no outputs written");
+        std::process::exit(130);
+    });
+}
 
 /// The file every occtrack output folder carries, so that `--force` only ever replaces a
 /// folder occtrack wrote.
@@ -87,6 +106,9 @@ impl StagedDir {
         }
         std::fs::create_dir(&staging)
             .with_context(|| format!("cannot create output folder {} (in {})", dir.display(), parent.display()))?;
+        if let Ok(mut dirs) = STAGING.lock() {
+            dirs.push(staging.clone());
+        }
         let out = Self { target: dir.to_path_buf(), staging, committed: false };
         std::fs::write(out.staging.join(MARKER), format!("occtrack {}\n", env!("CARGO_PKG_VERSION")))
             .with_context(|| format!("output folder {} is not writable", parent.display()))?;
@@ -128,6 +150,9 @@ impl StagedDir {
 
 impl Drop for StagedDir {
     fn drop(&mut self) {
+        if let Ok(mut dirs) = STAGING.lock() {
+            dirs.retain(|d| d != &self.staging);
+        }
         if !self.committed {
             let _ = std::fs::remove_dir_all(&self.staging);
         }

@@ -137,3 +137,26 @@ fn scenes_with_a_byte_order_mark_or_wrong_arrays() {
         assert!(!o.status.success() && stderr(&o).contains(needle), "{text}: {}", stderr(&o));
     }
 }
+
+#[test]
+fn an_interrupted_run_leaves_nothing_behind() {
+    let root = temp_dir("interrupt");
+    let out = root.join("o");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_occtrack"))
+        .args(["run", "--steps", "200000", "--out", out.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until the staging folder exists (the run is under way), then press Ctrl-C.
+    let start = std::time::Instant::now();
+    while files(&root).is_empty() && start.elapsed() < std::time::Duration::from_secs(20) {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    assert!(!files(&root).is_empty(), "the run never started writing");
+    let signal = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(signal.success());
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+    assert!(files(&root).is_empty(), "left behind: {:?}", files(&root));
+}
