@@ -142,7 +142,7 @@ fn scenes_with_a_byte_order_mark_or_wrong_arrays() {
 fn an_interrupted_run_leaves_nothing_behind() {
     let root = temp_dir("interrupt");
     let out = root.join("o");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_occtrack"))
+    let child = Command::new(env!("CARGO_BIN_EXE_occtrack"))
         .args(["run", "--steps", "200000", "--out", out.to_str().unwrap()])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
