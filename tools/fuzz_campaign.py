@@ -685,7 +685,11 @@ class Result:
 
 
 def run_case(case: Case, binary: str, keep: bool) -> Result:
-    work = tempfile.mkdtemp(prefix=f"occfz{case.idx:04d}_")
+    # A random suffix can spell "nan" or "inf", which the non-finite check would find in the
+    # paths the binary prints: use a fixed, digit-only name.
+    work = os.path.join(tempfile.gettempdir(), f"occfz{case.idx:04d}_{os.getpid()}")
+    shutil.rmtree(work, ignore_errors=True)
+    os.makedirs(work)
     out_dir = os.path.join(work, "out")
     try:
         for name, data in case.files.items():

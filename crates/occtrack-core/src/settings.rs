@@ -900,8 +900,8 @@ impl Scenario {
                     format!("quadrotor {i} at [{:?}, {:?}, {:?}]", q.x, q.y, q.z),
                     format!(
                         "every quadrotor must start inside the workspace: workspace.x {:?}, workspace.y {:?}, z from \
-                         workspace.floor = {:?} to the ceiling {ceiling:?} (workspace.ceiling, by default the highest \
-                         camera)",
+                         workspace.floor = {:?} to the ceiling {ceiling:?} (workspace.ceiling, by default the highest of \
+                         the cameras)",
                         w.x, w.y, w.floor
                     ),
                 ));
