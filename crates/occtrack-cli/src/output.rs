@@ -32,6 +32,18 @@ pub fn install_interrupt_handler() {
     });
 }
 
+/// `--out` and `--force`, shared by every command that writes a folder.
+#[derive(Debug, clap::Args)]
+pub struct OutArgs {
+    /// Output folder: created if missing; it may be empty or hold an earlier occtrack output
+    /// (replaced only with --force). Written in full or not at all.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Replace the earlier occtrack output in --out.
+    #[arg(long)]
+    pub force: bool,
+}
+
 /// The file every occtrack output folder carries, so that `--force` only ever replaces a
 /// folder occtrack wrote.
 pub const MARKER: &str = ".occtrack-output";

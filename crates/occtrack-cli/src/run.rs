@@ -46,13 +46,8 @@ pub struct RunArgs {
     /// Seed of every random draw (default: the scenario's simulation.seed).
     #[arg(long, allow_negative_numbers = true)]
     seed: Option<u64>,
-    /// Output folder: created if missing; it may be empty or hold an earlier occtrack output
-    /// (replaced only with --force). Written in full or not at all.
-    #[arg(long)]
-    out: PathBuf,
-    /// Replace the earlier occtrack output in --out.
-    #[arg(long)]
-    force: bool,
+    #[command(flatten)]
+    out: crate::output::OutArgs,
     /// Leave the plan_time_ms column of steps.csv empty, so that the file is byte-for-byte
     /// reproducible from the seed (wall time is the only quantity that is not).
     #[arg(long)]
@@ -115,7 +110,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let steps = scenario.simulation.steps;
     let seed = scenario.simulation.seed;
     let path = TargetPath::for_scenario(&scenario)?;
-    let out = StagedDir::begin(&args.out, args.force)?;
+    let out = StagedDir::begin(&args.out.out, args.out.force)?;
     let mut scenario = scenario;
     let sampling = matches!(args.planner, PlannerKind::Random | PlannerKind::Lattice);
     if sampling && (scenario.baselines.random_samples == 0 || scenario.baselines.lattice_samples == 0) {
@@ -148,7 +143,7 @@ pub fn run(args: RunArgs) -> Result<()> {
 
     let summary = RunSummary::new(args.planner.name(), &path.name, &scenario, &episode, planner.parameters());
     let warnings = write_run(out.path(), &summary, &episode, &scenario, !args.no_timing)
-        .with_context(|| format!("cannot write the outputs into {}", args.out.display()))?;
+        .with_context(|| format!("cannot write the outputs into {}", args.out.out.display()))?;
     for w in warnings {
         note(&format!("warning: {w}"));
     }

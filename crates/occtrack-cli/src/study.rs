@@ -29,13 +29,8 @@ pub struct StudyArgs {
     /// planner are set per configuration).
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Output folder: created if missing; it may be empty or hold an earlier occtrack output
-    /// (replaced only with --force). Written in full or not at all.
-    #[arg(long)]
-    out: PathBuf,
-    /// Replace the earlier occtrack output in --out.
-    #[arg(long)]
-    force: bool,
+    #[command(flatten)]
+    out: crate::output::OutArgs,
     /// Reproducible mode: calibrate the sampling baselines by counted work instead of wall
     /// time and leave the planner-time columns empty, so that every output depends only on
     /// the seeds.
@@ -91,7 +86,7 @@ fn run(
     if steps == 0 || steps > occtrack_core::settings::MAX_STEPS / 8 {
         bail!("--steps must lie in 1..={}, got {steps}", occtrack_core::settings::MAX_STEPS / 8);
     }
-    let out = crate::output::StagedDir::begin(&args.out, args.force)?;
+    let out = crate::output::StagedDir::begin(&args.out.out, args.out.force)?;
     let options = StudyOptions {
         runs: args.runs,
         steps,
@@ -110,7 +105,7 @@ fn run(
     let results = run_study(studies, options, &|| bar.inc(1)).with_context(|| format!("the {what} failed"))?;
     bar.finish_and_clear();
     let warnings = write(out.path(), &results, !args.no_timing)
-        .with_context(|| format!("cannot write the outputs into {}", args.out.display()))?;
+        .with_context(|| format!("cannot write the outputs into {}", args.out.out.display()))?;
     for w in warnings {
         crate::output::note(&format!("warning: {w}"));
     }
