@@ -323,11 +323,6 @@ impl HorizonCost {
         self.screened
     }
 
-    /// The propagator (for diagnostics and tests).
-    pub fn propagator(&self) -> &BeliefPropagator {
-        &self.prop
-    }
-
     /// Switches screening on or off for the next [`Self::prepare`] (off also clears it now).
     pub fn set_screening(&mut self, on: bool) {
         self.screening = on;

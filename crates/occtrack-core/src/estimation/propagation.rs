@@ -88,7 +88,9 @@ pub enum UpdateForm {
 pub const SCREENING_MIN_PAIRS: usize = 64;
 
 /// [`UpdateForm::Auto`] uses the information form from this many measurements per state
-/// dimension on (measured with `examples/team_scaling.rs`: see docs/MODEL.md §13).
+/// dimension on. Chosen from the operation counts (sequential ≈ 10·M·dim², information
+/// ≈ 11·dim³ at the higher rate of blocked kernels), not tuned; `examples/team_scaling.rs`
+/// measured the gain at n = 10 (9.2 → 6.8 ms a step) and n = 50 (1,069 → 226 ms).
 pub const INFORMATION_FORM_UPDATES_PER_DIM: f64 = 0.5;
 
 /// … and only from this state dimension on (7 quadrotors): below, the sequential form is as
@@ -328,12 +330,6 @@ impl BeliefPropagator {
         debug_assert!(active.windows(2).all(|w| w[0] < w[1]), "ascending pair order");
         self.active = Some(active);
         kept
-    }
-
-    /// The pairs the last [`Self::screen`] kept (indices into [`Self::pairs`], ascending), or
-    /// `None` without screening.
-    pub fn screened(&self) -> Option<&[usize]> {
-        self.active.as_deref()
     }
 
     /// Considers every pair again (undoes [`Self::screen`]).
