@@ -276,12 +276,32 @@ impl Default for TargetSettings {
 pub struct VisibilitySettings {
     /// Sigmoid slope s, m⁻¹.
     pub slope: f64,
+    /// The signed distance of a point level with or above the camera (depth d ≤ 0), where the
+    /// footprint is not defined (MODEL.md §4).
+    pub above_camera: AboveCamera,
 }
 
 impl Default for VisibilitySettings {
     fn default() -> Self {
-        Self { slope: 20.0 }
+        Self { slope: 20.0, above_camera: AboveCamera::Apex }
     }
+}
+
+/// The signed distance of a point level with or above a down-looking camera (depth d ≤ 0),
+/// MODEL.md §4. Either way the point is never visible (sd ≥ near > 0); the choice only changes
+/// the planner's smooth availability of such points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AboveCamera {
+    /// sd = max(s_depth, ρ), ρ the horizontal distance from the camera: the limit of the
+    /// footprint term as the footprint shrinks to the camera's apex at d → 0⁺, so sd is
+    /// continuous across d = 0, and a quadrotor above another one far away is as unavailable as
+    /// its distance says. The default.
+    Apex,
+    /// sd = s_depth = near − d, whatever the horizontal distance (the model as first specified,
+    /// kept by [`Scenario::as_published`]): a point just above the camera 10 m away has
+    /// δ ≈ σ(−s·near) ≈ 2.5·10⁻³, above the pruning threshold, and sd jumps at d = 0.
+    Depth,
 }
 
 /// Which block of the target covariance the planner's cost takes the trace of.
@@ -362,6 +382,9 @@ pub struct PlannerSettings {
     /// the pruning distance for any controls in the box are not evaluated. Exact: the plan
     /// is the same with it off, only slower for large teams.
     pub screening: bool,
+    /// Threads computing the planner's signed distances (docs/MODEL.md §13.5; 0: one per
+    /// core). The plan is the same for any value; only large teams use more than one.
+    pub threads: usize,
 }
 
 impl Default for PlannerSettings {
@@ -389,6 +412,7 @@ impl Default for PlannerSettings {
             continuation_factor: 3.0,
             continuation_tolerance: 0.1,
             screening: true,
+            threads: 0,
         }
     }
 }
@@ -604,11 +628,13 @@ impl Scenario {
         Self::default().as_published()
     }
 
-    /// This scenario with the additions beyond the paper switched off: the safety layer and
-    /// the scale-free trace (the cost becomes the paper's α·tr). Everything else is kept.
+    /// This scenario with the additions beyond the paper switched off: the safety layer, the
+    /// scale-free trace (the cost becomes the paper's α·tr) and the apex rule above the camera
+    /// ([`AboveCamera::Depth`], as first specified). Everything else is kept.
     pub fn as_published(mut self) -> Self {
         self.safety.enabled = false;
         self.planner.trace_scaling = TraceScaling::Raw;
+        self.visibility.above_camera = AboveCamera::Depth;
         self
     }
 
@@ -958,6 +984,7 @@ impl Scenario {
             ("baselines.level_switch_steps", self.baselines.level_switch_steps, MAX_STEPS),
             ("planner.max_iterations", self.planner.max_iterations, MAX_ITERATIONS),
             ("planner.continuation_rounds", self.planner.continuation_rounds, MAX_CONTINUATION_ROUNDS),
+            ("planner.threads", self.planner.threads, MAX_THREADS),
         ];
         for (field, v, max) in counts {
             if v > max {
@@ -1195,6 +1222,8 @@ pub const MAX_SAMPLES: usize = 100_000;
 pub const MAX_LATTICE_DIRECTIONS: usize = 10_000;
 /// Largest SQP iteration count per step.
 pub const MAX_ITERATIONS: usize = 10_000;
+/// Most planner threads (each holds its own scratch space).
+pub const MAX_THREADS: usize = 256;
 /// Largest number of slope-continuation rounds.
 pub const MAX_CONTINUATION_ROUNDS: usize = 20;
 /// Largest magnitude of any position or length, metres (10 km: far beyond a camera's range,

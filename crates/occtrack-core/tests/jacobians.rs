@@ -258,3 +258,40 @@ fn adjoint_of_a_scene_with_shadows_is_exercised() {
     let g = prop.backward(&[0.0, 1e6, 1e6], &[], &[]);
     assert!(g.iter().any(|v| v.norm() > 0.0));
 }
+
+#[test]
+fn threads_do_not_change_the_propagation() {
+    // The signed distances of a large team computed on 1, 2 and 3 threads (MODEL.md §13.5):
+    // traces, statistics and gradients are identical bit for bit, with the parallel path
+    // really taken (more queries than PARALLEL_MIN_QUERIES).
+    use occtrack_core::estimation::propagation::PARALLEL_MIN_QUERIES;
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
+    for (n, h) in [(16, 2), (24, 3)] {
+        let seed: Vec<f64> = (0..400).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (scenario, belief, controls) = random_problem(&seed, n, h);
+        let run = |threads: usize| {
+            let options = PropagationOptions {
+                threads,
+                ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding)
+            };
+            let mut prop =
+                BeliefPropagator::new(JointModel::new(&scenario, n), Visibility::from_scenario(&scenario), options);
+            let traces = prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap().to_vec();
+            let weights: Vec<f64> = (0..=h).map(|k| 1e6 * (1.0 + k as f64)).collect();
+            let quad: Vec<f64> = (0..=h).map(|_| 3e5).collect();
+            let miss: Vec<f64> = (0..=h).map(|k| if k == 0 { 0.0 } else { 50.0 }).collect();
+            let grad = prop.backward(&weights, &quad, &miss).to_vec();
+            (traces, prop.quad_traces().to_vec(), grad, prop.stats())
+        };
+        let one = run(1);
+        assert!(one.3.pairs >= PARALLEL_MIN_QUERIES && one.3.updates > 50, "{:?}", one.3);
+        for threads in [2, 3] {
+            let other = run(threads);
+            assert_eq!(one.0, other.0, "n {n}, {threads} threads: traces");
+            assert_eq!(one.1, other.1, "n {n}, {threads} threads: team traces");
+            assert_eq!(one.2, other.2, "n {n}, {threads} threads: gradient");
+            assert_eq!(one.3, other.3, "n {n}, {threads} threads: statistics");
+        }
+    }
+}

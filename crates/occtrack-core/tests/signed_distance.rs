@@ -7,7 +7,7 @@ use occtrack_core::geometry::polygon::convex_signed_distance;
 use occtrack_core::geometry::{
     ConvexPolygon, FeatureKind, Frustum, NO_OCCLUDER, OcclusionMode, Query, SdPath, SignedDistance, Visibility,
 };
-use occtrack_core::settings::SensorSettings;
+use occtrack_core::settings::{AboveCamera, SensorSettings};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -92,6 +92,86 @@ fn beyond_max_range_inside_near_plane_and_above() {
     let r = sd(&mut v, [0.0, 0.0, 4.0], [0.0, 0.0, 4.5], &[], NONE);
     close(r.value, 0.8, "above");
     assert_eq!(r.path, SdPath::AboveCamera);
+}
+
+#[test]
+fn above_the_camera_the_apex_rule_adds_the_horizontal_distance() {
+    // Analytic: camera at (0, 0, 4), point 2 m to the side. Apex rule: max(near − d, ρ); the
+    // depth rule keeps near − d whatever ρ.
+    let cam = [0.0, 0.0, 4.0];
+    let mut apex = vis();
+    let mut depth = vis().with_above_camera(AboveCamera::Depth);
+    let r = sd(&mut apex, cam, [2.0, 0.0, 4.5], &[], NONE);
+    close(r.value, 2.0, "apex, 0.5 m above");
+    assert_eq!(r.path, SdPath::AboveCamera);
+    close(sd(&mut depth, cam, [2.0, 0.0, 4.5], &[], NONE).value, 0.8, "depth rule");
+    // Close to the axis the depth term still decides under both rules.
+    close(sd(&mut apex, cam, [0.3, 0.4, 4.5], &[], NONE).value, 0.8, "apex, near the axis");
+    // Level with the camera: ρ = 2 under the apex rule, near = 0.3 under the depth rule.
+    close(sd(&mut apex, cam, [1.2, 1.6, 4.0], &[], NONE).value, 2.0, "apex, level");
+    close(sd(&mut depth, cam, [1.2, 1.6, 4.0], &[], NONE).value, 0.3, "depth, level");
+}
+
+#[test]
+fn the_apex_rule_is_continuous_across_the_camera_plane_and_the_depth_rule_is_not() {
+    // Just below the camera plane the footprint has half-widths d·tan → 0, so sd → ρ; the
+    // apex rule continues that, the depth rule jumps to near.
+    let cam = Vector3::new(0.2, -0.1, 3.0);
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let (mut apex, mut depth) = (vis(), vis().with_above_camera(AboveCamera::Depth));
+    let mut jumps = 0;
+    for _ in 0..500 {
+        let a: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+        let rho: f64 = rng.random_range(0.0..4.0);
+        let o = Vector3::new(cam.x + rho * a.cos(), cam.y + rho * a.sin(), cam.z);
+        let eps = 1e-7;
+        let at = |v: &mut Visibility, dz: f64| {
+            let q = Query { camera: cam, observed: o + Vector3::new(0.0, 0.0, dz), bodies: &[], skip: NONE };
+            v.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY).value
+        };
+        let (below, above) = (at(&mut apex, -eps), at(&mut apex, eps));
+        assert!((below - above).abs() < 1e-6, "ρ {rho}: {below} below, {above} above");
+        if (at(&mut depth, -eps) - at(&mut depth, eps)).abs() > 0.1 {
+            jumps += 1;
+        }
+    }
+    // Not vacuous: the depth rule jumps wherever ρ is not close to near.
+    assert!(jumps > 350, "{jumps}");
+}
+
+#[test]
+fn apex_gradient_matches_finite_differences() {
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let mut v = vis();
+    let h = 1e-6;
+    let mut compared = 0;
+    for _ in 0..300 {
+        let cam = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), 2.0);
+        let obs =
+            cam + Vector3::new(rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0), rng.random_range(0.01..1.0));
+        let q = Query { camera: cam, observed: obs, bodies: &[], skip: NONE };
+        let r = v.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY);
+        if !matches!(r.feature.kind, FeatureKind::Vertex(_)) {
+            continue;
+        }
+        let g = v.gradient(&r, &q);
+        for idx in 0..6 {
+            let eval = |delta: f64| {
+                let (mut c, mut o) = (cam, obs);
+                if idx < 3 {
+                    c[idx] += delta
+                } else {
+                    o[idx - 3] += delta
+                }
+                vis().signed_distance(&Query { camera: c, observed: o, ..q }, OcclusionMode::Occluding, f64::INFINITY)
+            };
+            let fd = (eval(h).value - eval(-h).value) / (2.0 * h);
+            let an = if idx < 3 { g.camera[idx] } else { g.observed[idx - 3] };
+            assert!((fd - an).abs() < 1e-6, "coordinate {idx}: analytic {an}, finite difference {fd}");
+            compared += 1;
+        }
+    }
+    assert!(compared > 600, "{compared}");
 }
 
 #[test]

@@ -10,9 +10,13 @@
 //! Written here rather than taken from a crate because the SQP solves one of these tiny
 //! (≤ 150 variables) problems per iteration, many per MPC step: an interior-point solver
 //! (clarabel, ~0.7 ms for n = 30) costs more than the whole step budget, and the projection
-//! onto a box is trivial. The factorisation is nalgebra's. It is tested against clarabel.
+//! onto a box is trivial. B is any [`QpHessian`]: a dense matrix (Cholesky of the free block,
+//! nalgebra's or faer's by size) or the SQP's compact BFGS model (a Woodbury solve). It is
+//! tested against clarabel.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DVector;
+
+pub use crate::hessian::QpHessian;
 
 /// Outcome of a box-QP solve.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -54,30 +58,30 @@ impl BoxQp {
         }
     }
 
-    fn value(b: &DMatrix<f64>, q: &DVector<f64>, x: &DVector<f64>, bx: &mut DVector<f64>) -> f64 {
-        bx.gemv(1.0, b, x, 0.0);
+    fn value<M: QpHessian + ?Sized>(b: &M, q: &DVector<f64>, x: &DVector<f64>, bx: &mut DVector<f64>) -> f64 {
+        b.mul(x, bx);
         0.5 * x.dot(bx) + q.dot(x)
     }
 
     /// Solves the QP from the start point `x` (projected onto the box first); the solution is
     /// written into `x`. Returns the status and the number of iterations.
-    pub fn solve(
+    pub fn solve<M: QpHessian + ?Sized>(
         &mut self,
-        b: &DMatrix<f64>,
+        b: &M,
         q: &DVector<f64>,
         lo: &DVector<f64>,
         hi: &DVector<f64>,
         x: &mut DVector<f64>,
     ) -> (BoxQpStatus, usize) {
         let n = q.len();
-        debug_assert!(b.nrows() == n && lo.len() == n && hi.len() == n && x.len() == n);
+        debug_assert!(lo.len() == n && hi.len() == n && x.len() == n);
         if self.grad.len() != n {
             *self = Self { max_iterations: self.max_iterations, tolerance: self.tolerance, ..Self::new(n) };
         }
         for i in 0..n {
             x[i] = x[i].clamp(lo[i], hi[i]);
         }
-        let scale = q.amax().max(b.amax()).max(1.0);
+        let scale = q.amax().max(b.magnitude()).max(1.0);
         let mut f = Self::value(b, q, x, &mut self.bx);
         for it in 0..self.max_iterations {
             // Gradient B x + q (bx holds B x from the last evaluation).
@@ -99,9 +103,8 @@ impl BoxQp {
             }
             // Newton step on the free variables: B_ff d_f = −g_f.
             let m = self.free.len();
-            let sub = DMatrix::from_fn(m, m, |r, c| b[(self.free[r], self.free[c])]);
             let rhs = DVector::from_fn(m, |r, _| -self.grad[self.free[r]]);
-            let Some(d) = solve_spd(sub, rhs) else {
+            let Some(d) = b.solve_free(&self.free, &rhs) else {
                 return (BoxQpStatus::NotPositiveDefinite, it);
             };
             self.step.fill(0.0);
@@ -134,43 +137,5 @@ impl BoxQp {
             }
         }
         (BoxQpStatus::IterationLimit, self.max_iterations)
-    }
-}
-
-/// Below this size nalgebra's Cholesky is as fast as faer's and allocates less.
-const FAER_FROM: usize = 32;
-
-/// x with A x = b for a symmetric positive definite A, or `None`. Large systems (the team's
-/// 3·n·h free controls, 300 at n = 50) go to faer's blocked Cholesky, 3–5× faster than
-/// nalgebra's there (../shared/DEPENDENCIES.md); it was 31 % of a closed-loop step at n = 50.
-fn solve_spd(a: DMatrix<f64>, b: DVector<f64>) -> Option<DVector<f64>> {
-    let m = a.nrows();
-    if m < FAER_FROM {
-        return a.cholesky().map(|c| c.solve(&b));
-    }
-    use faer::linalg::solvers::Solve;
-    let llt = faer::MatRef::from_column_major_slice(a.as_slice(), m, m).llt(faer::Side::Lower).ok()?;
-    let x = llt.solve(faer::MatRef::from_column_major_slice(b.as_slice(), m, 1));
-    let x = DVector::from_column_slice(x.col_as_slice(0));
-    x.iter().all(|v| v.is_finite()).then_some(x)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn large_systems_solved_by_faer_agree_with_nalgebra() {
-        // A random SPD system of 90 unknowns (faer's path) against nalgebra's Cholesky.
-        let m = 90;
-        let l = DMatrix::from_fn(m, m, |r, c| ((r * 31 + c * 17) % 13) as f64 / 13.0 - 0.5);
-        let a = &l * l.transpose() + DMatrix::identity(m, m);
-        let b = DVector::from_fn(m, |r, _| (r as f64).sin());
-        let x = solve_spd(a.clone(), b.clone()).unwrap();
-        let reference = a.clone().cholesky().unwrap().solve(&b);
-        assert!((&x - &reference).amax() <= 1e-10 * reference.amax(), "{}", (&x - &reference).amax());
-        assert!(m >= FAER_FROM);
-        // Not positive definite: None.
-        assert!(solve_spd(-a, b).is_none());
     }
 }

@@ -7,6 +7,7 @@
 
 pub mod boxqp;
 pub mod cost;
+pub mod hessian;
 pub mod hold;
 pub mod level_based;
 pub mod planner;

@@ -46,7 +46,7 @@
 
 use std::time::{Duration, Instant};
 
-use nalgebra::{DMatrix, DVector, Vector3};
+use nalgebra::{DVector, Vector3};
 use occtrack_core::Scenario;
 use occtrack_core::estimation::Belief;
 use occtrack_core::geometry::OcclusionMode;
@@ -54,6 +54,7 @@ use occtrack_core::settings::PlannerSettings;
 
 use crate::boxqp::{BoxQp, BoxQpStatus};
 use crate::cost::{CostError, CostOptions, CostWeights, HorizonCost};
+use crate::hessian::{HessianForm, QpHessian, QuasiNewton};
 use crate::planner::{ExitStatus, Plan, PlanReport, PlanRequest, Planner, sanitize};
 
 /// One SQP iteration, recorded when [`TrustRegionSqp::record_iterations`] is on.
@@ -96,6 +97,8 @@ pub struct SqpSettings {
     pub accept_ratio: f64,
     /// Diagonal of the first Hessian model (before the first curvature pair rescales it).
     pub initial_hessian: f64,
+    /// Dense or compact quasi-Newton model ([`HessianForm::Auto`]: by problem size).
+    pub hessian: HessianForm,
 }
 
 impl SqpSettings {
@@ -111,6 +114,7 @@ impl SqpSettings {
             min_trust_radius: p.min_trust_radius,
             accept_ratio: p.accept_ratio,
             initial_hessian,
+            hessian: HessianForm::Auto,
         }
     }
 }
@@ -164,7 +168,7 @@ pub type Objective<'a> = dyn FnMut(&[f64], &mut [f64]) -> Result<f64, CostError>
 #[derive(Debug, Clone)]
 struct Workspace {
     qp: BoxQp,
-    hess: DMatrix<f64>,
+    hess: QuasiNewton,
     g: Vec<f64>,
     g_trial: Vec<f64>,
     z_trial: Vec<f64>,
@@ -178,10 +182,10 @@ struct Workspace {
 }
 
 impl Workspace {
-    fn new(dim: usize) -> Self {
+    fn new(dim: usize, form: HessianForm) -> Self {
         Self {
             qp: BoxQp::new(dim),
-            hess: DMatrix::identity(dim, dim),
+            hess: QuasiNewton::new(dim, form, 1.0),
             g: vec![0.0; dim],
             g_trial: vec![0.0; dim],
             z_trial: vec![0.0; dim],
@@ -216,7 +220,7 @@ impl TrustRegionSqp {
     pub fn new(settings: SqpSettings, dim: usize) -> Self {
         Self {
             settings,
-            ws: Workspace::new(dim),
+            ws: Workspace::new(dim, settings.hessian),
             radius: settings.trust_radius,
             record_iterations: false,
             iterations_log: Vec::new(),
@@ -244,8 +248,12 @@ impl TrustRegionSqp {
     }
 
     fn reset_hessian(&mut self) {
-        self.ws.hess.fill_with_identity();
-        self.ws.hess *= self.settings.initial_hessian.max(1e-12);
+        self.ws.hess.reset(self.settings.initial_hessian.max(1e-12));
+    }
+
+    /// Whether the quasi-Newton model is in compact form (see [`crate::hessian`]).
+    pub fn compact_hessian(&self) -> bool {
+        self.ws.hess.is_compact()
     }
 
     /// Minimises `f` over [lo, hi] from `z` (projected onto the box first), updating `z`. Only
@@ -336,7 +344,7 @@ impl TrustRegionSqp {
                 continue;
             }
             let ws = &mut self.ws;
-            ws.bs.gemv(1.0, &ws.hess, &ws.s, 0.0);
+            ws.hess.mul(&ws.s, &mut ws.bs);
             let predicted = -(ws.q.dot(&ws.s) + 0.5 * ws.s.dot(&ws.bs));
             let step_norm = ws.s.amax();
             if predicted <= st.decrease_tolerance * scale
@@ -363,13 +371,12 @@ impl TrustRegionSqp {
                 if !scaled {
                     let sy = ws.s.dot(&ws.y);
                     if sy > 0.0 {
-                        ws.hess.fill_with_identity();
-                        ws.hess *= ws.y.norm_squared() / sy;
-                        ws.bs.gemv(1.0, &ws.hess, &ws.s, 0.0);
+                        ws.hess.reset(ws.y.norm_squared() / sy);
+                        ws.hess.mul(&ws.s, &mut ws.bs);
                         scaled = true;
                     }
                 }
-                damped_bfgs_update(&mut ws.hess, &ws.s, &ws.y, &ws.bs, &mut ws.r);
+                ws.hess.damped_update(&ws.s, &ws.y, &ws.bs, &mut ws.r);
             }
             let accepted = rho > st.accept_ratio && f_trial < fz;
             if self.record_iterations {
@@ -568,32 +575,6 @@ pub fn shift_one_step(p: &[f64], block: usize) -> Vec<f64> {
     z.extend_from_slice(&p[block..]);
     z.extend_from_slice(&p[dim - block..]);
     z
-}
-
-/// Damped BFGS update of B with step s, gradient change y and bs = B s (Powell's damping:
-/// y is blended towards B s so that sᵀr ≥ 0.2 sᵀBs, which keeps B positive definite).
-fn damped_bfgs_update(
-    b: &mut DMatrix<f64>,
-    s: &DVector<f64>,
-    y: &DVector<f64>,
-    bs: &DVector<f64>,
-    r: &mut DVector<f64>,
-) {
-    let sbs = s.dot(bs);
-    if sbs <= 0.0 || !sbs.is_finite() {
-        return;
-    }
-    let sy = s.dot(y);
-    let theta = if sy >= 0.2 * sbs { 1.0 } else { 0.8 * sbs / (sbs - sy) };
-    // r = θ y + (1 − θ) B s.
-    r.copy_from(y);
-    r.axpy(1.0 - theta, bs, theta);
-    let sr = s.dot(r);
-    if sr <= 0.0 || !sr.is_finite() {
-        return;
-    }
-    b.ger(-1.0 / sbs, bs, bs, 1.0);
-    b.ger(1.0 / sr, r, r, 1.0);
 }
 
 impl Planner for SqpPlanner {

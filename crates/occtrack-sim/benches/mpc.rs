@@ -100,7 +100,7 @@ fn mpc_step_h2_no_pruning(bencher: divan::Bencher, n: usize) {
 
 /// One evaluation of the horizon cost and its gradient (the hot path: belief propagation
 /// forward and adjoint) at the warm start of the benchmark state.
-#[divan::bench(args = [3, 10, 20, 50], sample_count = 100)]
+#[divan::bench(args = [3, 10, 20, 50, 100], sample_count = 40)]
 fn cost_and_gradient_h2(bencher: divan::Bencher, n: usize) {
     let (belief, planner) = state(n, false);
     let mut p = planner.clone();

@@ -48,7 +48,7 @@ use crate::geometry::{
     smooth_availability, smooth_availability_derivative,
 };
 use crate::model::{Entity, JointModel, Observer, Pair, all_pairs};
-use crate::settings::{Scenario, TargetBlock};
+use crate::settings::{AboveCamera, Scenario, TargetBlock};
 
 /// Options of the planner's belief propagation.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -63,6 +63,10 @@ pub struct PropagationOptions {
     pub target_block: TargetBlock,
     /// How the measurements of one step are applied (the same Σ' either way, to round-off).
     pub update_form: UpdateForm,
+    /// Threads for the signed distances of one forward pass (0: rayon's pool size). The
+    /// result does not depend on it: each query is computed alone and they are applied in
+    /// pair order.
+    pub threads: usize,
 }
 
 /// How the measurements of one horizon step update Σ. Both give the same Σ' (the updates of
@@ -93,6 +97,10 @@ pub const SCREENING_MIN_PAIRS: usize = 64;
 /// measured the gain at n = 10 (9.2 → 6.8 ms a step) and n = 50 (1,069 → 226 ms).
 pub const INFORMATION_FORM_UPDATES_PER_DIM: f64 = 0.5;
 
+/// A forward pass with fewer signed-distance queries than this (pairs × steps) computes them
+/// on the calling thread: below, handing them to other threads costs more than it saves.
+pub const PARALLEL_MIN_QUERIES: usize = 256;
+
 /// … and only from this state dimension on (7 quadrotors): below, the sequential form is as
 /// fast and allocates nothing once warm.
 pub const INFORMATION_FORM_MIN_DIM: usize = 25;
@@ -106,6 +114,7 @@ impl PropagationOptions {
             occlusion,
             target_block: s.planner.target_block,
             update_form: UpdateForm::Auto,
+            threads: s.planner.threads,
         }
     }
 }
@@ -147,6 +156,103 @@ struct Pending {
     record: usize,
 }
 
+/// What the signed-distance query of one (step, pair) found.
+// Kept inline in one reused buffer (boxing the large variant would allocate per query).
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, Copy)]
+enum Outcome {
+    /// The pair is masked out (not counted).
+    Masked,
+    /// Pruned: its δ is below the pruning threshold.
+    Pruned { polygon: bool },
+    /// A measurement with availability `rec.delta` and weight `rec.w` (applied if w > 0).
+    Measured { polygon: bool, visible: bool, rec: Record },
+}
+
+/// Everything one signed-distance query of a forward pass reads, shared by the threads.
+struct QueryContext<'a> {
+    layout: crate::model::StateLayout,
+    cameras: &'a [Vector3<f64>],
+    pairs: &'a [Pair],
+    active: Option<&'a [usize]>,
+    mask: Option<&'a [bool]>,
+    pair_slopes: Option<&'a [f64]>,
+    options: &'a PropagationOptions,
+    noise: crate::model::NoiseModel,
+    means: &'a [DVector<f64>],
+    /// Quadrotor positions of steps 1…h, n per step.
+    bodies: &'a [Vector3<f64>],
+    considered: usize,
+    prune_logit: f64,
+    record: bool,
+}
+
+impl QueryContext<'_> {
+    /// Query `item` = (k, i) ↦ k · considered + i: pair i of the considered ones at step k + 1.
+    fn run(&self, vis: &mut Visibility, item: usize) -> Outcome {
+        let (k, ai) = (item / self.considered, item % self.considered);
+        let pi = self.active.map_or(ai, |a| a[ai]);
+        if self.mask.is_some_and(|m| !m[pi]) {
+            return Outcome::Masked;
+        }
+        let n = self.layout.quadrotors();
+        let bodies = &self.bodies[k * n..(k + 1) * n];
+        let pair = self.pairs[pi];
+        let cam = match pair.observer {
+            Observer::Camera(c) => self.cameras[c],
+            Observer::Quadrotor(i) => bodies[i],
+        };
+        let obs = self.layout.entity_point(&self.means[k + 1], pair.observed);
+        let q = Query {
+            camera: cam,
+            observed: obs,
+            bodies,
+            skip: [pair.observer_quadrotor().unwrap_or(NO_OCCLUDER), pair.observed_quadrotor().unwrap_or(NO_OCCLUDER)],
+        };
+        let npairs = self.pairs.len();
+        let slope = match self.pair_slopes {
+            None => self.options.slope,
+            Some(s) if s.len() == npairs => s[pi],
+            Some(s) => s[(k % (s.len() / npairs)) * npairs + pi],
+        };
+        let prune_sd = self.prune_logit / slope;
+        let sd = vis.signed_distance(&q, self.options.occlusion, prune_sd);
+        let polygon = sd.path == SdPath::Polygon || sd.path == SdPath::FullyShadowed;
+        if sd.path == SdPath::Pruned || sd.value > prune_sd {
+            return Outcome::Pruned { polygon };
+        }
+        let delta = smooth_availability(sd.value, slope);
+        let rel = obs - cam;
+        let d = rel.norm();
+        let r = self.noise.variance(d);
+        let w = delta * delta / r;
+        let mut rec = Record {
+            step: k + 1,
+            pair,
+            w,
+            dw_dd: 0.0,
+            dw_dsd: 0.0,
+            dd_dobs: Vector3::zeros(),
+            sd_grad: SdGradient {
+                camera: Vector3::zeros(),
+                observed: Vector3::zeros(),
+                occluders: [(NO_OCCLUDER, Vector3::zeros()); 2],
+            },
+            delta,
+            ddelta: 0.0,
+        };
+        if self.record && w > 0.0 {
+            let ddelta = smooth_availability_derivative(sd.value, slope);
+            rec.sd_grad = vis.gradient(&sd, &q);
+            rec.dw_dd = -delta * delta * self.noise.variance_derivative(d) / (r * r);
+            rec.dw_dsd = 2.0 * delta * ddelta / r;
+            rec.dd_dobs = if d > 0.0 { rel / d } else { Vector3::zeros() };
+            rec.ddelta = ddelta;
+        }
+        Outcome::Measured { polygon, visible: sd.visible(), rec }
+    }
+}
+
 /// Reusable workspace for propagating a belief over a horizon of controls.
 #[derive(Debug, Clone)]
 pub struct BeliefPropagator {
@@ -184,6 +290,13 @@ pub struct BeliefPropagator {
     /// The pairs kept by the last [`BeliefPropagator::screen`] (ascending), `None`: all.
     active: Option<Vec<usize>>,
     candidates: Vec<usize>,
+    /// The queries of the current forward pass, step-major.
+    outcomes: Vec<Outcome>,
+    /// Scratch evaluators of the other threads.
+    workers: Vec<Visibility>,
+    /// The first step's predicted covariance and its inverse, from the last information-form
+    /// update of that step.
+    first_prior: Option<(DMatrix<f64>, DMatrix<f64>)>,
 }
 
 /// The inverse of the symmetric positive definite `a` into `out`, by faer's blocked Cholesky
@@ -198,6 +311,17 @@ fn spd_inverse(a: &DMatrix<f64>, out: &mut DMatrix<f64>) -> Option<()> {
         out.column_mut(j).copy_from_slice(inv.col_as_slice(j));
     }
     Some(())
+}
+
+/// `out ← a·b` for square matrices with faer's matrix product (about twice nalgebra's at the
+/// dimensions of large teams; single-threaded, as every planner call is).
+fn matmul(out: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
+    fn view(m: &DMatrix<f64>) -> faer::MatRef<'_, f64> {
+        faer::MatRef::from_column_major_slice(m.as_slice(), m.nrows(), m.ncols())
+    }
+    let (r, c) = (out.nrows(), out.ncols());
+    let dst = faer::MatMut::from_column_major_slice_mut(out.as_mut_slice(), r, c);
+    faer::linalg::matmul::matmul(dst, faer::Accum::Replace, view(a), view(b), 1.0, faer::Par::Seq);
 }
 
 impl BeliefPropagator {
@@ -235,6 +359,9 @@ impl BeliefPropagator {
             scratch: DMatrix::zeros(dim, dim),
             active: None,
             candidates: Vec::new(),
+            outcomes: Vec::new(),
+            workers: Vec::new(),
+            first_prior: None,
         }
     }
 
@@ -252,6 +379,7 @@ impl BeliefPropagator {
         let cams = self.model.measurement.cameras().to_vec();
         let npairs = self.pairs.len();
         let frustum = *self.visibility.frustum();
+        let above = self.visibility.above_camera();
         let prune_logit = signed_distance_for_availability(self.options.prune_delta, 1.0);
         if !(prune_logit.is_finite() && steps > 0) || npairs < SCREENING_MIN_PAIRS {
             // No pruning (prune_delta = 0): every pair can matter. A small team: screening
@@ -281,8 +409,9 @@ impl BeliefPropagator {
         }
         let rho = |k: usize| k as f64 * self.model.dynamics.dt * u_max * 3f64.sqrt();
         let keeps = |pi: usize, rel: &dyn Fn(usize) -> Vector3<f64>, movers: f64| {
-            (1..=steps)
-                .any(|k| signed_distance_lower_bound(&frustum, rel(k), movers * rho(k)) <= prune_logit / slope(pi, k))
+            (1..=steps).any(|k| {
+                signed_distance_lower_bound(&frustum, above, rel(k), movers * rho(k)) <= prune_logit / slope(pi, k)
+            })
         };
         let mut active = Vec::new();
         for (c, cam) in cams.iter().enumerate() {
@@ -299,8 +428,10 @@ impl BeliefPropagator {
         let index = QuadrotorIndex::new(&quads);
         let (prune_max, reach) = (prune_logit / min_slope, 2.0 * rho(steps));
         let radius = candidate_radius(&frustum, prune_max, reach);
-        // A point that may be at or above the observer's altitude has only the depth term,
-        // whatever its horizontal distance: the altitude band of that case, by binary search.
+        // Under the depth rule a point that may be at or above the observer's altitude has only
+        // the depth term, whatever its horizontal distance: the altitude band of that case, by
+        // binary search. Under the apex rule the radius covers it.
+        let band = above == AboveCamera::Depth;
         let mut by_altitude: Vec<(f64, usize)> = quads.iter().enumerate().map(|(j, q)| (q.z, j)).collect();
         by_altitude.sort_by(|a, b| a.0.total_cmp(&b.0));
         let mut candidates = std::mem::take(&mut self.candidates);
@@ -308,7 +439,7 @@ impl BeliefPropagator {
             let base = cams.len() * (n + 1) + i * n;
             index.within(*qi, radius, &mut candidates);
             let (lo, hi) = (qi.z - reach, qi.z + prune_max + reach - frustum.near);
-            if lo <= hi {
+            if band && lo <= hi {
                 let start = by_altitude.partition_point(|a| a.0 < lo);
                 let end = by_altitude.partition_point(|a| a.0 <= hi);
                 candidates.extend(by_altitude[start..end].iter().map(|a| a.1));
@@ -430,63 +561,39 @@ impl BeliefPropagator {
         self.max_gap = 0.0;
         // sd at which δ = prune_delta is logit/slope.
         let prune_logit = signed_distance_for_availability(self.options.prune_delta, 1.0);
-        let noise = self.model.measurement.noise;
+        // The means follow f without noise (MODEL.md §5): every step's points are known before
+        // any covariance, so all signed distances are computed first (on several threads for
+        // large teams) and applied in pair order afterwards.
+        self.bodies.clear();
         for k in 0..h {
             let (before, after) = self.means.split_at_mut(k + 1);
             after[0].copy_from(&before[k]);
             self.model.dynamics.predict_mean_in_place(&mut after[0], &controls[k * n..(k + 1) * n]);
+            self.bodies.extend((0..n).map(|i| layout.quad_position(&self.means[k + 1], i)));
+        }
+        let considered = self.active.as_ref().map_or(self.pairs.len(), Vec::len);
+        self.run_queries(h, considered, prune_logit, record);
+        for k in 0..h {
             self.model.dynamics.predict_covariance_in_place(&mut self.cov);
-            let mean = &self.means[k + 1];
-            self.bodies.clear();
-            self.bodies.extend((0..n).map(|i| layout.quad_position(mean, i)));
             let mut miss = 1.0;
-            let npairs = self.pairs.len();
-            let considered = self.active.as_ref().map_or(npairs, Vec::len);
-            for ai in 0..considered {
-                let pi = self.active.as_ref().map_or(ai, |a| a[ai]);
-                if self.mask.as_ref().is_some_and(|m| !m[pi]) {
-                    continue;
-                }
-                let pair = self.pairs[pi];
-                let cam = match pair.observer {
-                    Observer::Camera(c) => self.model.measurement.cameras()[c],
-                    Observer::Quadrotor(i) => self.bodies[i],
-                };
-                let obs = layout.entity_point(&self.means[k + 1], pair.observed);
-                let q = Query {
-                    camera: cam,
-                    observed: obs,
-                    bodies: &self.bodies,
-                    skip: [
-                        pair.observer_quadrotor().unwrap_or(NO_OCCLUDER),
-                        pair.observed_quadrotor().unwrap_or(NO_OCCLUDER),
-                    ],
+            for item in k * considered..(k + 1) * considered {
+                let (polygon, visible, rec) = match self.outcomes[item] {
+                    Outcome::Masked => continue,
+                    Outcome::Pruned { polygon } => (polygon, false, None),
+                    Outcome::Measured { polygon, visible, rec } => (polygon, visible, Some(rec)),
                 };
                 self.stats.pairs += 1;
-                let slope = match &self.pair_slopes {
-                    None => self.options.slope,
-                    Some(s) if s.len() == npairs => s[pi],
-                    Some(s) => s[(k % (s.len() / npairs)) * npairs + pi],
-                };
-                let prune_sd = prune_logit / slope;
-                let sd = self.visibility.signed_distance(&q, self.options.occlusion, prune_sd);
-                if sd.path == SdPath::Polygon || sd.path == SdPath::FullyShadowed {
+                if polygon {
                     self.stats.polygon_ops += 1;
                 }
-                if sd.path == SdPath::Pruned || sd.value > prune_sd {
-                    continue;
-                }
-                let delta = smooth_availability(sd.value, slope);
-                if pair.observed == Entity::Target {
+                let Some(rec) = rec else { continue };
+                let delta = rec.delta;
+                if rec.pair.observed == Entity::Target {
                     miss *= 1.0 - delta;
                 }
-                let exact = if sd.visible() { 1.0 } else { 0.0 };
+                let exact = if visible { 1.0 } else { 0.0 };
                 self.max_gap = self.max_gap.max((delta - exact).abs());
-                let rel = obs - cam;
-                let d = rel.norm();
-                let r = noise.variance(d);
-                let w = delta * delta / r;
-                if w <= 0.0 {
+                if rec.w <= 0.0 {
                     continue;
                 }
                 self.stats.updates += 1;
@@ -495,22 +602,10 @@ impl BeliefPropagator {
                 }
                 let index = self.records.len();
                 if record {
-                    let ddelta = smooth_availability_derivative(sd.value, slope);
-                    let sd_grad = self.visibility.gradient(&sd, &q);
-                    self.records.push(Record {
-                        step: k + 1,
-                        pair,
-                        w,
-                        dw_dd: -delta * delta * noise.variance_derivative(d) / (r * r),
-                        dw_dsd: 2.0 * delta * ddelta / r,
-                        dd_dobs: if d > 0.0 { rel / d } else { Vector3::zeros() },
-                        sd_grad,
-                        delta,
-                        ddelta,
-                    });
+                    self.records.push(rec);
                     self.tape_cols.push(usize::MAX);
                 }
-                self.pending.push(Pending { pair, w, record: index });
+                self.pending.push(Pending { pair: rec.pair, w: rec.w, record: index });
             }
             let information = match self.options.update_form {
                 UpdateForm::Sequential => false,
@@ -537,6 +632,51 @@ impl BeliefPropagator {
             return Err(EstimationError::NotFinite { what: "the planner's predicted covariance".into() });
         }
         Ok(&self.traces)
+    }
+
+    /// Fills `outcomes` with the signed-distance queries of steps 1…h (step-major), on
+    /// `options.threads` threads when there are at least [`PARALLEL_MIN_QUERIES`].
+    fn run_queries(&mut self, h: usize, considered: usize, prune_logit: f64, record: bool) {
+        let items = h * considered;
+        self.outcomes.clear();
+        self.outcomes.resize(items, Outcome::Masked);
+        let ctx = QueryContext {
+            layout: self.model.layout,
+            cameras: self.model.measurement.cameras(),
+            pairs: &self.pairs,
+            active: self.active.as_deref(),
+            mask: self.mask.as_deref(),
+            pair_slopes: self.pair_slopes.as_deref(),
+            options: &self.options,
+            noise: self.model.measurement.noise,
+            means: &self.means,
+            bodies: &self.bodies,
+            considered,
+            prune_logit,
+            record,
+        };
+        // (Asking rayon for its pool size starts the pool: only for large problems.)
+        let threads = match self.options.threads {
+            _ if items < PARALLEL_MIN_QUERIES => 1,
+            0 => rayon::current_num_threads(),
+            t => t,
+        };
+        if threads <= 1 {
+            for (item, o) in self.outcomes.iter_mut().enumerate() {
+                *o = ctx.run(&mut self.visibility, item);
+            }
+            return;
+        }
+        use rayon::prelude::*;
+        while self.workers.len() < threads {
+            self.workers.push(self.visibility.clone());
+        }
+        let chunk = items.div_ceil(threads);
+        self.outcomes.par_chunks_mut(chunk).zip(self.workers.par_iter_mut()).enumerate().for_each(|(c, (out, vis))| {
+            for (j, o) in out.iter_mut().enumerate() {
+                *o = ctx.run(vis, c * chunk + j);
+            }
+        });
     }
 
     /// Applies the pending measurements of horizon step `k + 1` one rank-3 update at a time;
@@ -604,7 +744,17 @@ impl BeliefPropagator {
         let not_pd = |what: &str| EstimationError::NotPositiveDefinite {
             stage: format!("the planner's {what} at horizon step {} (information form)", k + 1),
         };
-        spd_inverse(&self.cov, &mut prior_inv).ok_or_else(|| not_pd("prediction"))?;
+        // The first step's prediction does not depend on the controls (only the means do): every
+        // evaluation of one plan inverts the same matrix, so its inverse is kept.
+        match &mut self.first_prior {
+            Some((cov, inv)) if k == 0 && *cov == self.cov => prior_inv.copy_from(inv),
+            cache => {
+                spd_inverse(&self.cov, &mut prior_inv).ok_or_else(|| not_pd("prediction"))?;
+                if k == 0 {
+                    *cache = Some((self.cov.clone(), prior_inv.clone()));
+                }
+            }
+        }
         // The information matrix Σ⁻¹ + Σ_m w_m H_mᵀ H_m, built in `post`.
         post.copy_from(&prior_inv);
         for m in &self.pending {
@@ -675,8 +825,8 @@ impl BeliefPropagator {
             if let Some(slot) = self.step_info[k - 1] {
                 // Information-form step: with B = Σ' Λ Σ', ∂J/∂w_m = −tr(H_m B H_mᵀ) and
                 // Λ ← Σ⁻¹ B Σ⁻¹ (from dΣ' = Σ'Σ⁻¹ dΣ Σ⁻¹Σ' − Σ' dY Σ', Y = Σ_m w_m H_mᵀH_m).
-                self.scratch.gemm(1.0, &self.lambda, &self.info[slot].1, 0.0);
-                self.lambda.gemm(1.0, &self.info[slot].1, &self.scratch, 0.0);
+                matmul(&mut self.scratch, &self.lambda, &self.info[slot].1);
+                matmul(&mut self.lambda, &self.info[slot].1, &self.scratch);
                 while r > 0 && self.records[r - 1].step == k {
                     r -= 1;
                     let rec = self.records[r];
@@ -691,8 +841,8 @@ impl BeliefPropagator {
                     }
                     self.accumulate(k, &rec, -hbh);
                 }
-                self.scratch.gemm(1.0, &self.lambda, &self.info[slot].0, 0.0);
-                self.lambda.gemm(1.0, &self.info[slot].0, &self.scratch, 0.0);
+                matmul(&mut self.scratch, &self.lambda, &self.info[slot].0);
+                matmul(&mut self.lambda, &self.info[slot].0, &self.scratch);
                 symmetrize(&mut self.lambda);
             }
             while r > 0 && self.records[r - 1].step == k {

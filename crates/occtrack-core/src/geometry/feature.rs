@@ -5,6 +5,7 @@
 //! observed point o and at most two occluding bodies p_A, p_B:
 //!
 //! * a footprint corner: c_xy + (±tan(fov_x/2), ±tan(fov_y/2))·(c_z − o_z);
+//! * the apex c_xy (the footprint of a point level with or above the camera, MODEL.md §4);
 //! * a shadow vertex: c_xy + (p_xy + b − c_xy)·(c_z − o_z)/(c_z − p_z) for a body vertex b.
 //!
 //! The signed distance is locally the distance from o to a vertex, to the line of an edge, or
@@ -33,6 +34,9 @@ pub enum PointSource {
         /// Sign along y.
         sy: f64,
     },
+    /// The camera's horizontal position: the footprint's limit at depth 0, used for points
+    /// level with or above the camera.
+    Apex,
     /// Central projection of body vertex `offset` (relative to the body centre) of the
     /// occluder in `slot` (0 = A, 1 = B).
     ShadowVertex {
@@ -122,6 +126,7 @@ impl Feature {
             PointSource::FootprintCorner { sx, sy } => {
                 [v.cam[0] + depth * (sx * frustum.tan_half_x), v.cam[1] + depth * (sy * frustum.tan_half_y)]
             }
+            PointSource::Apex => [v.cam[0], v.cam[1]],
             PointSource::ShadowVertex { slot, offset } => {
                 let p = &v.occ[slot as usize];
                 let lambda = depth / (v.cam[2] - p[2]);

@@ -10,8 +10,11 @@
 //! 3. the visible region is V = F ∖ ⋃ S_k (computed with `geo`'s boolean operations, non-zero
 //!    fill rule so that overlapping shadows do not cancel);
 //! 4. s_plane = −dist(o, ∂V) if o ∈ V, else dist(o, V); s_depth = max(near − d, d − far);
-//!    **sd = max(s_plane, s_depth)**, negative exactly when o is visible. If d ≤ 0 the point
-//!    is level with or above the camera: sd = s_depth.
+//!    **sd = max(s_plane, s_depth)**, negative exactly when o is visible.
+//! 5. If d ≤ 0 the point is level with or above the camera and there is no footprint. By
+//!    default ([`AboveCamera::Apex`]) sd = max(s_depth, ρ) with ρ = ‖o_xy − c_xy‖: as d → 0⁺
+//!    the footprint shrinks to the camera's apex and s_plane → ρ, so sd is continuous across
+//!    d = 0. [`AboveCamera::Depth`] (the model as first specified) takes sd = s_depth alone.
 //!
 //! **Shadows covering the whole footprint.** Then V = ∅ and dist(o, V) is undefined. We use
 //! s_plane = max(dist(o, F), dist(o, ℝ² ∖ ⋃ S_k)): how far o is from the footprint, or how far
@@ -39,7 +42,7 @@ use nalgebra::{Vector2, Vector3};
 use super::camera::Frustum;
 use super::feature::{Feature, FeatureKind, NO_OCCLUDER, PointSource, SdGradient};
 use super::polygon::{ConvexPolygon, PolyFeature, convex_signed_distance, nearest_boundary_point};
-use crate::settings::Scenario;
+use crate::settings::{AboveCamera, Scenario};
 
 /// Whether bodies occlude (the planner's "no occlusion reasoning" baseline skips them).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -53,7 +56,7 @@ pub enum OcclusionMode {
 /// How a signed distance was obtained (for statistics and tests).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SdPath {
-    /// The point is level with or above the camera: sd = s_depth.
+    /// The point is level with or above the camera (step 5 of the module docs).
     AboveCamera,
     /// No shadow reaches the footprint: the footprint alone decides.
     Footprint,
@@ -131,6 +134,14 @@ pub fn signed_distance_for_availability(delta: f64, slope: f64) -> f64 {
     if delta <= 0.0 { f64::INFINITY } else { ((1.0 - delta) / delta).ln() / slope }
 }
 
+/// A body whose shadow misses the footprint's bounding box: its vertices are only computed
+/// if the footprint turns out to be fully shadowed.
+#[derive(Debug, Clone, Copy)]
+struct FarBody {
+    occluder: usize,
+    lambda: f64,
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Shadow {
     occluder: usize,
@@ -146,32 +157,57 @@ pub struct Visibility {
     shadow_vertices: Vec<Vector2<f64>>,
     /// Shadows whose bounding box meets the footprint's (the only ones that shape V).
     shadows: Vec<Shadow>,
-    /// The other shadows (they matter only when V is empty, see the module docs).
+    /// The other shadows (they matter only when V is empty, see the module docs), computed
+    /// from `far_bodies` only then.
     far_shadows: Vec<Shadow>,
+    far_bodies: Vec<FarBody>,
+    /// Component-wise extremes of the body's vertex offsets (the shadow's bounding box).
+    body_lo: Vector2<f64>,
+    body_hi: Vector2<f64>,
     /// Skip the closed forms and always use the boolean operation (for tests).
     pub force_polygon: bool,
+    /// The rule for points level with or above the camera.
+    above_camera: AboveCamera,
 }
 
 const CORNERS: [(f64, f64); 4] = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)];
 
 impl Visibility {
-    /// Evaluator for cameras with `frustum` and bodies of shape `body`.
+    /// Evaluator for cameras with `frustum` and bodies of shape `body`, with the default rule
+    /// above the camera ([`AboveCamera::Apex`]).
     pub fn new(frustum: Frustum, body: ConvexPolygon) -> Self {
+        let body_lo = body.vertices().iter().fold(Vector2::repeat(f64::INFINITY), |a, b| a.inf(b));
+        let body_hi = body.vertices().iter().fold(Vector2::repeat(f64::NEG_INFINITY), |a, b| a.sup(b));
         Self {
             frustum,
             body,
             shadow_vertices: Vec::new(),
             shadows: Vec::new(),
             far_shadows: Vec::new(),
+            far_bodies: Vec::new(),
+            body_lo,
+            body_hi,
             force_polygon: false,
+            above_camera: AboveCamera::Apex,
         }
+    }
+
+    /// This evaluator with the rule `rule` for points level with or above the camera.
+    pub fn with_above_camera(mut self, rule: AboveCamera) -> Self {
+        self.above_camera = rule;
+        self
     }
 
     /// Evaluator for a (validated) scenario.
     pub fn from_scenario(s: &Scenario) -> Self {
         let body = ConvexPolygon::new(s.quadrotor.body.iter().map(|v| Vector2::new(v[0], v[1])).collect())
             .expect("scenario body polygons are validated");
-        Self::new(Frustum::from_settings(&s.sensor), body)
+        Self::new(Frustum::from_settings(&s.sensor), body).with_above_camera(s.visibility.above_camera)
+    }
+
+    /// The rule for points level with or above the camera.
+    pub fn above_camera(&self) -> AboveCamera {
+        self.above_camera
     }
 
     /// The camera frustum.
@@ -198,7 +234,15 @@ impl Visibility {
         let depth =
             SignedDistance { value: s_depth, feature: Feature::depth(&self.frustum, d), path: SdPath::AboveCamera };
         if d <= 0.0 {
-            return depth;
+            let rho = (q.observed.xy() - q.camera.xy()).norm();
+            return match self.above_camera {
+                AboveCamera::Apex if rho > s_depth => {
+                    let kind = FeatureKind::Vertex(PointSource::Apex);
+                    let feature = Feature { kind, sign: 1.0, occluders: [NO_OCCLUDER; 2] };
+                    SignedDistance { value: rho, feature, path: SdPath::AboveCamera }
+                }
+                _ => depth,
+            };
         }
         if s_depth > prune_above {
             return SignedDistance { path: SdPath::Pruned, ..depth };
@@ -243,6 +287,7 @@ impl Visibility {
     fn collect_shadows(&mut self, q: &Query<'_>, d: f64, fp: &[Vector2<f64>; 4]) {
         self.shadows.clear();
         self.far_shadows.clear();
+        self.far_bodies.clear();
         self.shadow_vertices.clear();
         let (fmin, fmax) = (fp[0], fp[2]);
         let c = q.camera.xy();
@@ -256,19 +301,37 @@ impl Visibility {
                 let reach = self.body.vertices().iter().map(|b| (p.xy() + b - c).norm()).fold(0.0, f64::max);
                 lambda = lambda.min(MAX_COORDINATE / reach.max(f64::MIN_POSITIVE));
             }
-            let start = self.shadow_vertices.len();
-            let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
-            for b in self.body.vertices() {
-                let s = c + (p.xy() + b - c) * lambda;
-                lo = lo.inf(&s);
-                hi = hi.sup(&s);
-                self.shadow_vertices.push(s);
-            }
+            // The shadow's bounding box, from the vertices that realise it: the same
+            // arithmetic as the vertices' own, so the test below is exactly the one on them.
+            let lo = c + (p.xy() + self.body_lo - c) * lambda;
+            let hi = c + (p.xy() + self.body_hi - c) * lambda;
             if hi.x < fmin.x || lo.x > fmax.x || hi.y < fmin.y || lo.y > fmax.y {
-                self.far_shadows.push(Shadow { occluder: k, start });
+                self.far_bodies.push(FarBody { occluder: k, lambda });
             } else {
+                let start = self.push_shadow_vertices(c, p, lambda);
                 self.shadows.push(Shadow { occluder: k, start });
             }
+        }
+    }
+
+    fn push_shadow_vertices(&mut self, c: Vector2<f64>, p: &Vector3<f64>, lambda: f64) -> usize {
+        let start = self.shadow_vertices.len();
+        for b in self.body.vertices() {
+            self.shadow_vertices.push(c + (p.xy() + b - c) * lambda);
+        }
+        start
+    }
+
+    /// Computes the shadows of the bodies that missed the footprint's bounding box.
+    fn materialize_far_shadows(&mut self, q: &Query<'_>) {
+        if !self.far_shadows.is_empty() {
+            return;
+        }
+        let c = q.camera.xy();
+        for i in 0..self.far_bodies.len() {
+            let FarBody { occluder, lambda } = self.far_bodies[i];
+            let start = self.push_shadow_vertices(c, &q.bodies[occluder], lambda);
+            self.far_shadows.push(Shadow { occluder, start });
         }
     }
 
@@ -333,7 +396,7 @@ impl Visibility {
     }
 
     fn polygon_path(
-        &self,
+        &mut self,
         q: &Query<'_>,
         fp: &[Vector2<f64>; 4],
         o: Vector2<f64>,
@@ -360,7 +423,8 @@ impl Visibility {
 
     /// V is empty: s_plane = max(dist(o, F), dist(o, ℝ² ∖ ⋃ S_k)) over *all* shadows (those
     /// outside the footprint can extend the union around o).
-    fn fully_shadowed(&self, q: &Query<'_>, o: Vector2<f64>, s_f: f64, footprint: Feature) -> SignedDistance {
+    fn fully_shadowed(&mut self, q: &Query<'_>, o: Vector2<f64>, s_f: f64, footprint: Feature) -> SignedDistance {
+        self.materialize_far_shadows(q);
         let all: Vec<Shadow> = self.shadows.iter().chain(&self.far_shadows).copied().collect();
         let polygons: Vec<Polygon<f64>> = all.iter().map(|s| ring_polygon(self.shadow(s).iter().copied())).collect();
         let union = unary_union(polygons.iter());
