@@ -2,6 +2,7 @@
 //! arguments, reads and writes files, shows progress, and reports errors a user can act on.
 
 mod output;
+mod plan;
 mod run;
 mod study;
 
@@ -47,6 +48,9 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
     },
+    /// One plan from a belief (JSON in, JSON out on stdout), for robot stacks and scripts;
+    /// with --evaluate, the horizon cost and its gradient at given controls.
+    Plan(plan::PlanArgs),
     /// Print the complete default scenario as TOML (a starting point for --config files).
     Defaults,
 }
@@ -89,6 +93,7 @@ fn execute(cli: Cli) -> Result<()> {
             let report = visibility_report(&scenario, &scene_value);
             output::print_stdout(&(serde_json::to_string_pretty(&report)? + "\n"))?;
         }
+        Command::Plan(args) => plan::plan(args)?,
         Command::Defaults => output::print_stdout(&Scenario::default().to_toml_string())?,
     }
     Ok(())

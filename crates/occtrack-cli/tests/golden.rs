@@ -30,11 +30,7 @@ fn close(a: f64, b: f64) -> bool {
 fn steps_csv_matches_the_golden_file() {
     let dir = std::env::temp_dir().join(format!("occtrack-golden-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let out = Command::new(env!("CARGO_BIN_EXE_occtrack"))
-        .args(ARGS)
-        .arg(&dir)
-        .output()
-        .expect("run occtrack");
+    let out = Command::new(env!("CARGO_BIN_EXE_occtrack")).args(ARGS).arg(&dir).output().expect("run occtrack");
     assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
     let produced = std::fs::read_to_string(dir.join("steps.csv")).unwrap();
     let _ = std::fs::remove_dir_all(&dir);

@@ -34,7 +34,7 @@ fn output_folder_is_replaced_only_with_force_and_only_if_occtrack_wrote_it() {
     let o = out.to_str().unwrap();
     let run = |extra: &[&str]| occtrack(&[&["run", "--steps", "3", "--no-timing", "--out", o], extra].concat());
     assert!(run(&[]).status.success());
-    assert_eq!(files(&out), [".occtrack-output", "run.png", "steps.csv", "summary.json"]);
+    assert_eq!(files(&out), [".occtrack-output", "measurements.csv", "run.png", "steps.csv", "summary.json"]);
     let first = std::fs::read(out.join("summary.json")).unwrap();
     // A second run into it is refused, naming the flag that allows it.
     let again = run(&["--seed", "5"]);
@@ -44,7 +44,7 @@ fn output_folder_is_replaced_only_with_force_and_only_if_occtrack_wrote_it() {
     std::fs::write(out.join("old-file.txt"), "from before").unwrap();
     let forced = run(&["--seed", "5", "--force"]);
     assert!(forced.status.success(), "{}", stderr(&forced));
-    assert_eq!(files(&out), [".occtrack-output", "run.png", "steps.csv", "summary.json"]);
+    assert_eq!(files(&out), [".occtrack-output", "measurements.csv", "run.png", "steps.csv", "summary.json"]);
     assert_ne!(std::fs::read(out.join("summary.json")).unwrap(), first);
     // A folder occtrack did not write is never touched, even with --force.
     let foreign = root.join("mine");

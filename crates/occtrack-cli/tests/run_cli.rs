@@ -104,6 +104,31 @@ fn writes_steps_summary_and_figure() {
     }
     assert_eq!(v["planner"], "robust");
     assert_eq!(v["quadrotors"], 2);
+    // The initial belief of the 2-quadrotor state (dimension 10), and the measurement log: one
+    // row per measurement the filter fused, as many as steps.csv counts.
+    assert_eq!(v["initial_belief"]["mean"].as_array().unwrap().len(), 10);
+    let cov = v["initial_belief"]["covariance"].as_array().unwrap();
+    assert!(cov.len() == 10 && cov.iter().all(|r| r.as_array().unwrap().len() == 10));
+    let log = std::fs::read_to_string(dir.join("measurements.csv")).unwrap();
+    let mut log_lines = log.lines();
+    assert_eq!(
+        log_lines.next().unwrap(),
+        "step,observer,observed,z_x_m,z_y_m,z_z_m,noise_variance_m2,filter_variance_m2,predicted_availability"
+    );
+    let counted: usize = {
+        let col = header.iter().position(|c| *c == "measurements").unwrap();
+        lines[1..].iter().map(|l| l.split(',').nth(col).unwrap().parse::<usize>().unwrap()).sum()
+    };
+    let rows: Vec<Vec<&str>> = log_lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), counted);
+    assert!(counted > 30, "{counted}");
+    for r in &rows {
+        let num = |i: usize| r[i].parse::<f64>().unwrap();
+        assert!(r[1].starts_with("camera:") || r[1].starts_with("quadrotor:"), "{r:?}");
+        assert!(r[2] == "target" || r[2].starts_with("quadrotor:"), "{r:?}");
+        assert!(num(6) > 0.0 && num(7) > 0.0, "variances: {r:?}");
+        assert!((0.0..=1.0).contains(&num(8)), "availability: {r:?}");
+    }
     assert_eq!(v["horizon"], 3);
     assert_eq!(v["steps"], 30);
     assert_eq!(v["seed"], 4);

@@ -10,6 +10,7 @@ pub mod cost;
 pub mod hessian;
 pub mod hold;
 pub mod level_based;
+pub mod oneshot;
 pub mod planner;
 pub mod safety;
 pub mod sampling;

@@ -103,6 +103,12 @@ pub trait Planner: Send {
     fn plan(&mut self, request: &PlanRequest<'_>) -> Plan;
     /// Forget any state kept between steps (warm starts).
     fn reset(&mut self) {}
+    /// Start the next plan (only) from the decision vector `z` (control blocks, step-major, 3
+    /// components per quadrotor) instead of the planner's own warm start. Returns false, and
+    /// changes nothing, for planners that do not optimize from a start point.
+    fn set_warm_start(&mut self, _z: &[f64]) -> bool {
+        false
+    }
     /// Parameters worth recording in outputs (e.g. calibrated sample counts), as key–value pairs.
     fn parameters(&self) -> Vec<(String, f64)> {
         Vec::new()

@@ -439,6 +439,8 @@ pub struct SqpPlanner {
     settings: PlannerSettings,
     u_max: f64,
     previous: Option<Vec<f64>>,
+    /// A start given by [`Planner::set_warm_start`] for the next plan.
+    start: Option<Vec<f64>>,
     /// The solver (public for diagnostics: iteration records, iteration limit).
     pub solver: TrustRegionSqp,
     lo: Vec<f64>,
@@ -495,6 +497,7 @@ impl SqpPlanner {
             settings: scenario.planner.clone(),
             u_max: u,
             previous: None,
+            start: None,
             lo: vec![-u; dim],
             hi: vec![u; dim],
         }
@@ -587,7 +590,7 @@ impl Planner for SqpPlanner {
         let evals0 = self.cost.evaluations();
         let deadline = deadline_after(start, self.settings.time_limit_ms);
         self.cost.prepare(request.belief);
-        let z0 = self.warm_start();
+        let z0 = self.start.take().unwrap_or_else(|| self.warm_start());
         let sol = self.solve(request.belief, &z0, deadline);
         let n = self.cost.quadrotors();
         let b = self.cost.block_steps();
@@ -626,7 +629,16 @@ impl Planner for SqpPlanner {
 
     fn reset(&mut self) {
         self.previous = None;
+        self.start = None;
         self.solver.reset();
+    }
+
+    fn set_warm_start(&mut self, z: &[f64]) -> bool {
+        if z.len() != self.cost.dim() {
+            return false;
+        }
+        self.start = Some(z.to_vec());
+        true
     }
 
     fn parameters(&self) -> Vec<(String, f64)> {

@@ -32,6 +32,18 @@ pub struct RunSummary {
     pub planner_parameters: BTreeMap<String, f64>,
     /// Every setting used (team size, horizon, steps and seed as run).
     pub settings: Scenario,
+    /// The filter's initial belief: the joint state's mean (docs/MODEL.md §2 layout) and
+    /// covariance, row by row.
+    pub initial_belief: InitialBelief,
+}
+
+/// A belief as written to `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InitialBelief {
+    /// Mean, 3n + 4 numbers.
+    pub mean: Vec<f64>,
+    /// Covariance, 3n + 4 rows.
+    pub covariance: Vec<Vec<f64>>,
 }
 
 impl RunSummary {
@@ -54,8 +66,52 @@ impl RunSummary {
             metrics: episode.summary.clone(),
             planner_parameters: planner_parameters.into_iter().collect(),
             settings: settings.clone(),
+            initial_belief: {
+                let b = &episode.initial_belief;
+                let d = b.cov.nrows();
+                InitialBelief {
+                    mean: b.mean.iter().copied().collect(),
+                    covariance: (0..d).map(|r| (0..d).map(|c| b.cov[(r, c)]).collect()).collect(),
+                }
+            },
         }
     }
+}
+
+/// Writes `measurements.csv`: one row per measurement the filter fused, in the order it fused
+/// them (docs/MODEL.md §10): step, observer and observed (`camera:0`, `quadrotor:2`,
+/// `target`), the measured vector, the noise variance the simulator drew it with, the variance
+/// the filter used, and the availability the planner's model predicted for it.
+pub fn write_measurements_csv(out: impl Write, episode: &Episode) -> Result<(), ReportError> {
+    let mut w = csv::Writer::from_writer(out);
+    w.write_record([
+        "step",
+        "observer",
+        "observed",
+        "z_x_m",
+        "z_y_m",
+        "z_z_m",
+        "noise_variance_m2",
+        "filter_variance_m2",
+        "predicted_availability",
+    ])?;
+    for r in &episode.records {
+        for m in &r.measurement_log {
+            w.write_record([
+                r.step.to_string(),
+                m.pair.observer.to_string(),
+                m.pair.observed.to_string(),
+                num(m.z.x),
+                num(m.z.y),
+                num(m.z.z),
+                num(m.noise_variance),
+                num(m.filter_variance),
+                num(m.predicted_availability),
+            ])?;
+        }
+    }
+    w.flush()?;
+    Ok(())
 }
 
 /// Writes one row per step. With `timing = false` the `plan_time_ms` column is left empty,
@@ -157,6 +213,11 @@ pub fn write_run(
 ) -> Result<Vec<String>, ReportError> {
     let file = std::fs::File::create(dir.join("steps.csv")).map_err(|e| ReportError::io(dir.join("steps.csv"), e))?;
     write_steps_csv(std::io::BufWriter::new(file), episode, timing)?;
+    if episode.records.iter().any(|r| !r.measurement_log.is_empty()) {
+        let path = dir.join("measurements.csv");
+        let file = std::fs::File::create(&path).map_err(|e| ReportError::io(path.clone(), e))?;
+        write_measurements_csv(std::io::BufWriter::new(file), episode)?;
+    }
     let json = serde_json::to_string_pretty(summary).expect("a summary always serialises");
     std::fs::write(dir.join("summary.json"), json + "\n").map_err(|e| ReportError::io(dir.join("summary.json"), e))?;
     match crate::plot::plot_run(

@@ -32,7 +32,7 @@ use nalgebra::{Matrix2, Vector2, Vector3};
 use occtrack_core::Scenario;
 use occtrack_core::error::EstimationError;
 use occtrack_core::estimation::{Belief, JointEkf, Measurement};
-use occtrack_core::geometry::{NO_OCCLUDER, OcclusionMode, Query, SeparationShape, Visibility};
+use occtrack_core::geometry::{NO_OCCLUDER, OcclusionMode, Query, SeparationShape, Visibility, smooth_availability};
 use occtrack_core::model::{Entity, JointModel, all_pairs};
 use occtrack_planning::safety::SafetyStatus;
 use occtrack_planning::{ExitStatus, PlanRequest, Planner, SafetyFilter};
@@ -94,6 +94,26 @@ pub fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
     r
 }
 
+/// One measurement as the simulator drew it and the filter fused it (`measurements.csv`,
+/// docs/MODEL.md §10): with the episode's initial belief and the executed controls, everything
+/// an independent filter needs to re-run the estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeasurementLog {
+    /// Who observed what.
+    pub pair: occtrack_core::model::Pair,
+    /// The measured vector (absolute position or relative position), metres.
+    pub z: Vector3<f64>,
+    /// Per-axis variance the simulator drew the noise with: R(d) at the true distance, m².
+    pub noise_variance: f64,
+    /// Per-axis variance the filter used: R(d̂) at the distance in its estimate when it fused
+    /// this measurement (after the ones before it in this step), m².
+    pub filter_variance: f64,
+    /// The planner's model of this measurement's availability: the smooth δ of MODEL.md §4
+    /// (slope `visibility.slope`, occlusions on) at the filter's predicted means of this step,
+    /// before the update.
+    pub predicted_availability: f64,
+}
+
 /// What happened at one step (at time t_{k+1}, after the update).
 #[derive(Debug, Clone, PartialEq)]
 pub struct StepRecord {
@@ -148,6 +168,9 @@ pub struct StepRecord {
     pub collisions: usize,
     /// Quadrotors whose true centre is outside the workspace.
     pub outside_workspace: usize,
+    /// The measurements of this step in the order the filter fused them (empty unless
+    /// [`EpisodeSpec::log_measurements`]).
+    pub measurement_log: Vec<MeasurementLog>,
 }
 
 impl StepRecord {
@@ -364,6 +387,8 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 pub struct Episode {
     /// Initial true quadrotor positions.
     pub initial_quadrotors: Vec<Vector3<f64>>,
+    /// The filter's initial belief (MODEL.md §8–9).
+    pub initial_belief: Belief,
     /// One record per step.
     pub records: Vec<StepRecord>,
     /// Metrics over the episode.
@@ -385,6 +410,9 @@ pub struct EpisodeSpec<'a> {
     pub seed: u64,
     /// Record planner wall times in the summary (off: the summary depends only on the seed).
     pub timing: bool,
+    /// Keep every measurement in [`StepRecord::measurement_log`] (off by default: studies do
+    /// not need it and it grows with the team).
+    pub log_measurements: bool,
 }
 
 impl<'a> EpisodeSpec<'a> {
@@ -398,6 +426,7 @@ impl<'a> EpisodeSpec<'a> {
             steps: scenario.simulation.steps,
             seed: scenario.simulation.seed,
             timing: true,
+            log_measurements: false,
         }
     }
 }
@@ -432,6 +461,8 @@ pub fn run_episode(
 
     let mut quads = spec.initial_quadrotors.clone();
     let mut belief = Belief::initial(sc, &quads, spec.path.positions[0], spec.path.initial_velocity());
+    let initial_belief = belief.clone();
+    let mut variances = Vec::new();
     let mut safety = SafetyFilter::new(sc, n);
     let shape = SeparationShape::from_scenario(sc);
     let ws = &sc.workspace;
@@ -473,7 +504,37 @@ pub fn run_episode(
                 ms.push(Measurement { pair, z: model.measurement.predict(&truth, pair) + normal3(&mut meas_rng) * sd });
             }
         }
-        ekf.update_all(&mut belief, &ms).map_err(|source| SimError::Filter { step, source })?;
+        let mut measurement_log = Vec::new();
+        if spec.log_measurements {
+            // The planner's availability model at the predicted means (before the update).
+            let predicted: Vec<Vector3<f64>> = (0..n).map(|i| layout.quad_position(&belief.mean, i)).collect();
+            for m in &ms {
+                let q = Query {
+                    camera: model.measurement.observer_position(&belief.mean, m.pair.observer),
+                    observed: layout.entity_point(&belief.mean, m.pair.observed),
+                    bodies: &predicted,
+                    skip: [
+                        m.pair.observer_quadrotor().unwrap_or(NO_OCCLUDER),
+                        m.pair.observed_quadrotor().unwrap_or(NO_OCCLUDER),
+                    ],
+                };
+                let sd = vis.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY).value;
+                measurement_log.push(MeasurementLog {
+                    pair: m.pair,
+                    z: m.z,
+                    noise_variance: model.measurement.noise.variance(model.measurement.distance(&truth, m.pair)),
+                    filter_variance: 0.0,
+                    predicted_availability: smooth_availability(sd, sc.visibility.slope),
+                });
+            }
+            ekf.update_all_logged(&mut belief, &ms, &mut variances)
+                .map_err(|source| SimError::Filter { step, source })?;
+            for (l, r) in measurement_log.iter_mut().zip(&variances) {
+                l.filter_variance = *r;
+            }
+        } else {
+            ekf.update_all(&mut belief, &ms).map_err(|source| SimError::Filter { step, source })?;
+        }
 
         let estimate = layout.target_position(&belief.mean);
         let mut min_sep = f64::INFINITY;
@@ -526,6 +587,7 @@ pub fn run_episode(
             min_clearance: min_clear,
             collisions,
             outside_workspace: outside,
+            measurement_log,
         };
         if let Some(what) = rec.first_non_finite() {
             return Err(SimError::NonFinite { step, what });
@@ -534,7 +596,7 @@ pub fn run_episode(
         records.push(rec);
     }
     let summary = EpisodeSummary::from_records(&records, dt, spec.timing);
-    Ok(Episode { initial_quadrotors: spec.initial_quadrotors.clone(), records, summary })
+    Ok(Episode { initial_quadrotors: spec.initial_quadrotors.clone(), initial_belief, records, summary })
 }
 
 #[cfg(test)]

@@ -8,6 +8,7 @@ pub mod episode;
 pub mod trajectory;
 
 pub use episode::{
-    Episode, EpisodeSpec, EpisodeSummary, LostTarget, SimError, StepRecord, TimeStats, rng_for, run_episode, streams,
+    Episode, EpisodeSpec, EpisodeSummary, LostTarget, MeasurementLog, SimError, StepRecord, TimeStats, rng_for,
+    run_episode, streams,
 };
 pub use trajectory::{CsvTrajectory, Spiral, TargetPath, TrajectoryError, TrajectoryName, figure_eight};

@@ -143,13 +143,14 @@ impl JointEkf {
     }
 
     /// Fuses one measurement with availability `delta` ∈ [0, 1] (R/δ²; δ = 0 skips it), in
-    /// Joseph form. R is evaluated at the distance in the current estimate.
-    pub fn update(&mut self, belief: &mut Belief, m: &Measurement, delta: f64) -> Result<(), EstimationError> {
+    /// Joseph form. R is evaluated at the distance in the current estimate. Returns the
+    /// per-axis variance r of the R = r·I₃ it used (0 when skipped).
+    pub fn update(&mut self, belief: &mut Belief, m: &Measurement, delta: f64) -> Result<f64, EstimationError> {
         if !m.z.iter().all(|v| v.is_finite()) {
             return Err(EstimationError::NotFinite { what: format!("measurement {}", m.pair) });
         }
         if delta <= 0.0 {
-            return Ok(());
+            return Ok(0.0);
         }
         let mm = &self.model.measurement;
         let h = mm.jacobian(m.pair);
@@ -185,13 +186,28 @@ impl JointEkf {
             belief.cov.ger(r, &self.k.column(a), &self.k.column(a), 1.0);
         }
         symmetrize(&mut belief.cov);
-        Ok(())
+        Ok(r)
     }
 
-    /// Fuses every received measurement (δ = 1), then checks Σ.
+    /// Fuses every received measurement (δ = 1) in order, then checks Σ.
     pub fn update_all(&mut self, belief: &mut Belief, measurements: &[Measurement]) -> Result<(), EstimationError> {
         for m in measurements {
             self.update(belief, m, 1.0)?;
+        }
+        belief.check("update")
+    }
+
+    /// [`Self::update_all`], also writing into `variances` the variance r each update used
+    /// (one per measurement, in order): what an independent filter needs to check its own.
+    pub fn update_all_logged(
+        &mut self,
+        belief: &mut Belief,
+        measurements: &[Measurement],
+        variances: &mut Vec<f64>,
+    ) -> Result<(), EstimationError> {
+        variances.clear();
+        for m in measurements {
+            variances.push(self.update(belief, m, 1.0)?);
         }
         belief.check("update")
     }

@@ -1,0 +1,109 @@
+//! `occtrack plan`: one plan (or one cost evaluation) from a belief given as JSON.
+
+use std::io::Read;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use occtrack_core::geometry::OcclusionMode;
+use occtrack_planning::oneshot::{EvaluateResponse, PlanRequestInput, PlanResponse, control_blocks};
+use occtrack_planning::{PlanRequest, PlannerKind, SqpPlanner, build_planner};
+
+use crate::output::print_stdout;
+
+/// Arguments of `occtrack plan`.
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    /// Request JSON (`-` for standard input): {"belief": {"mean": [...], "covariance": [[...]]},
+    /// "warm_start": [[[ux, uy, uz], ...], ...], "controls": ..., "step": 0}; see README "One plan".
+    #[arg(long)]
+    request: PathBuf,
+    /// Scenario TOML (cameras, sensor, planner settings); team.count is taken from the belief.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Planner: robust, ours, hold, random, lattice, no-occlusion, level-based.
+    #[arg(long, default_value = "robust")]
+    planner: PlannerKind,
+    /// Return the horizon cost J and its gradient at the request's "controls" instead of
+    /// optimizing (ours, robust, no-occlusion).
+    #[arg(long)]
+    evaluate: bool,
+    /// Seed of the sampling planners' random draws.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+/// Plans (or evaluates) and prints the JSON response.
+pub fn plan(args: PlanArgs) -> Result<()> {
+    let text = if args.request.as_os_str() == "-" {
+        let mut t = String::new();
+        std::io::stdin().read_to_string(&mut t).context("cannot read the request from standard input")?;
+        t
+    } else {
+        std::fs::read_to_string(&args.request)
+            .with_context(|| format!("cannot read request file {}", args.request.display()))?
+    };
+    let source =
+        if args.request.as_os_str() == "-" { "standard input".to_owned() } else { args.request.display().to_string() };
+    let request = PlanRequestInput::from_json_str(&text).with_context(|| format!("request {source} is not usable"))?;
+    let n = request.quadrotors().with_context(|| format!("request {source} is not usable"))?;
+    let belief = request.belief().with_context(|| format!("request {source} is not usable"))?;
+    let mut scenario = crate::load_scenario(args.config.as_deref())?;
+    if scenario.team.positions.as_ref().is_some_and(|p| p.len() != n) {
+        bail!(
+            "the belief has {n} quadrotors but the scenario lists {} team.positions",
+            scenario.team.positions.as_ref().map_or(0, Vec::len)
+        );
+    }
+    scenario.team.count = n;
+    let scenario = scenario.validated().context("the scenario is not valid for the belief's team size")?;
+    let u_max = scenario.quadrotor.u_max;
+    let sqp = |kind: PlannerKind| match kind {
+        PlannerKind::Ours => Some(SqpPlanner::new(&scenario, n, OcclusionMode::Occluding)),
+        PlannerKind::NoOcclusion => Some(SqpPlanner::new(&scenario, n, OcclusionMode::IgnoreOcclusions)),
+        PlannerKind::Robust => Some(SqpPlanner::robust(&scenario, n)),
+        _ => None,
+    };
+    if args.evaluate {
+        let Some(mut planner) = sqp(args.planner) else {
+            bail!(
+                "--evaluate needs a planner with a horizon cost: ours, robust or no-occlusion (got {})",
+                args.planner
+            );
+        };
+        let cost = planner.cost_mut();
+        let blocks = cost.dim() / (3 * n);
+        let Some(controls) = &request.controls else {
+            bail!("--evaluate needs \"controls\" in the request: {blocks} decision blocks of {n} [ux, uy, uz]");
+        };
+        let z = PlanRequestInput::decision_vector("controls", controls, n, blocks, u_max)
+            .with_context(|| format!("request {source} is not usable"))?;
+        cost.prepare(&belief);
+        let mut grad = vec![0.0; z.len()];
+        let j = cost
+            .evaluate_with_gradient(&belief, &z, &mut grad)
+            .context("the cost could not be evaluated at these controls")?;
+        let response =
+            EvaluateResponse { planner: args.planner.name().to_owned(), cost: j, gradient: control_blocks(&grad, n) };
+        return print_stdout(&(serde_json::to_string_pretty(&response)? + "\n"));
+    }
+    if request.controls.is_some() {
+        bail!("\"controls\" is only read with --evaluate (the optimizer's start is \"warm_start\")");
+    }
+    let mut planner = build_planner(args.planner, &scenario, n, args.seed)
+        .with_context(|| format!("cannot build planner {}", args.planner))?;
+    if let Some(w) = &request.warm_start {
+        let dim = sqp(args.planner).map(|mut p| p.cost_mut().dim());
+        let Some(dim) = dim else {
+            bail!(
+                "\"warm_start\" is only used by ours, robust and no-occlusion (planner {} does not start from one)",
+                args.planner
+            );
+        };
+        let z = PlanRequestInput::decision_vector("warm_start", w, n, dim / (3 * n), u_max)
+            .with_context(|| format!("request {source} is not usable"))?;
+        assert!(planner.set_warm_start(&z), "an SQP planner takes a start of its own dimension");
+    }
+    let plan = planner.plan(&PlanRequest { belief: &belief, step: request.step });
+    print_stdout(&(serde_json::to_string_pretty(&PlanResponse::new(args.planner.name(), &plan))? + "\n"))
+}

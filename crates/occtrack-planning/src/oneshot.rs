@@ -1,0 +1,300 @@
+//! One plan from a belief, outside a closed loop: the request and response of `occtrack plan`
+//! (docs/MODEL.md §14), for robot stacks and scripts.
+//!
+//! **Request** (JSON):
+//!
+//! ```json
+//! {
+//!   "belief": { "mean": [x1, y1, z1, …, xn, yn, zn, tx, ty, tvx, tvy],
+//!               "covariance": [[…], …] },
+//!   "warm_start": [[[ux, uy, uz], … one per quadrotor], … one per decision block],
+//!   "controls": same shape (only for --evaluate),
+//!   "step": 0
+//! }
+//! ```
+//!
+//! The mean is the joint state in the layout of [`occtrack_core::model::StateLayout`]
+//! (quadrotor i at 3i…3i+2, then the target's position and velocity); the team size is
+//! (len − 4)/3. The covariance is that state's, symmetric positive definite. A decision block is
+//! one horizon step (or `robust.block_steps` of them). `warm_start` (optional) is where the
+//! optimizer starts (default: zeros, as at the first step of an episode); `step` (optional) is
+//! the time-step index a planner may use (none of the built-in ones does). Unknown fields are
+//! errors. Every error names the field it is about.
+
+use nalgebra::{DMatrix, DVector, Vector3};
+use occtrack_core::estimation::Belief;
+use occtrack_core::model::StateLayout;
+use serde::{Deserialize, Serialize};
+
+use crate::planner::{ExitStatus, Plan};
+
+/// A request could not be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RequestError {
+    /// Not JSON, or not the request's shape.
+    #[error("the request is not valid: {0}")]
+    Parse(String),
+    /// A field has an unusable value.
+    #[error("{field}: {reason}")]
+    Invalid {
+        /// The field, e.g. `belief.covariance`.
+        field: String,
+        /// What is wrong, and what is expected.
+        reason: String,
+    },
+}
+
+fn invalid(field: &str, reason: impl Into<String>) -> RequestError {
+    RequestError::Invalid { field: field.to_owned(), reason: reason.into() }
+}
+
+/// The belief of a request.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BeliefInput {
+    /// Joint state mean, 3n + 4 numbers.
+    pub mean: Vec<f64>,
+    /// Joint state covariance, (3n + 4) rows of 3n + 4 numbers.
+    pub covariance: Vec<Vec<f64>>,
+}
+
+/// Controls per decision block and quadrotor, m/s.
+pub type ControlBlocks = Vec<Vec<[f64; 3]>>;
+
+/// A request of `occtrack plan`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanRequestInput {
+    /// The belief to plan from.
+    pub belief: BeliefInput,
+    /// Where the optimizer starts (default zeros).
+    #[serde(default)]
+    pub warm_start: Option<ControlBlocks>,
+    /// The controls at which `--evaluate` evaluates the cost and its gradient.
+    #[serde(default)]
+    pub controls: Option<ControlBlocks>,
+    /// Time-step index.
+    #[serde(default)]
+    pub step: usize,
+}
+
+impl PlanRequestInput {
+    /// Parses a request (a byte-order mark is skipped).
+    pub fn from_json_str(text: &str) -> Result<Self, RequestError> {
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+        serde_json::from_str(text).map_err(|e| RequestError::Parse(e.to_string()))
+    }
+
+    /// The team size of the belief: (len(mean) − 4)/3.
+    pub fn quadrotors(&self) -> Result<usize, RequestError> {
+        let len = self.belief.mean.len();
+        if len < 7 || !(len - 4).is_multiple_of(3) {
+            return Err(invalid(
+                "belief.mean",
+                format!(
+                    "has {len} numbers; a team of n quadrotors and the target has 3n + 4 (7, 10, 13, …): each \
+                     quadrotor's x, y, z, then the target's x, y, vx, vy"
+                ),
+            ));
+        }
+        Ok((len - 4) / 3)
+    }
+
+    /// The belief, checked: finite, the covariance square of the mean's dimension, symmetric
+    /// (to 10⁻⁹ of its largest entry; then made exactly symmetric) and positive definite.
+    pub fn belief(&self) -> Result<Belief, RequestError> {
+        let n = self.quadrotors()?;
+        let dim = StateLayout::new(n).dim();
+        let b = &self.belief;
+        if let Some(i) = b.mean.iter().position(|v| !v.is_finite()) {
+            return Err(invalid("belief.mean", format!("entry {i} is not a finite number")));
+        }
+        if b.covariance.len() != dim || b.covariance.iter().any(|r| r.len() != dim) {
+            let rows = b.covariance.len();
+            let bad = b.covariance.iter().position(|r| r.len() != dim);
+            let detail = match bad {
+                Some(r) if rows == dim => format!("row {r} has {} numbers", b.covariance[r].len()),
+                _ => format!("it has {rows} rows"),
+            };
+            return Err(invalid(
+                "belief.covariance",
+                format!("must be {dim} rows of {dim} numbers (the mean has {dim}); {detail}"),
+            ));
+        }
+        let cov = DMatrix::from_fn(dim, dim, |r, c| b.covariance[r][c]);
+        if let Some(k) = cov.iter().position(|v| !v.is_finite()) {
+            return Err(invalid(
+                "belief.covariance",
+                format!("entry ({}, {}) is not a finite number", k % dim, k / dim),
+            ));
+        }
+        let scale = cov.amax();
+        for r in 0..dim {
+            for c in 0..r {
+                if (cov[(r, c)] - cov[(c, r)]).abs() > 1e-9 * scale {
+                    return Err(invalid(
+                        "belief.covariance",
+                        format!(
+                            "is not symmetric: entry ({r}, {c}) = {:e} but ({c}, {r}) = {:e}",
+                            cov[(r, c)],
+                            cov[(c, r)]
+                        ),
+                    ));
+                }
+            }
+        }
+        let cov = (&cov + cov.transpose()) * 0.5;
+        let belief = Belief { mean: DVector::from_column_slice(&b.mean), cov };
+        belief
+            .check("the request")
+            .map_err(|_| invalid("belief.covariance", "is not positive definite (its Cholesky factorisation fails)"))?;
+        Ok(belief)
+    }
+
+    /// A control field (`warm_start` or `controls`) as the optimizer's decision vector: `blocks`
+    /// blocks of n controls, each component finite and within ±`u_max`.
+    pub fn decision_vector(
+        field: &str,
+        value: &ControlBlocks,
+        n: usize,
+        blocks: usize,
+        u_max: f64,
+    ) -> Result<Vec<f64>, RequestError> {
+        if value.len() != blocks || value.iter().any(|b| b.len() != n) {
+            return Err(invalid(
+                field,
+                format!(
+                    "must be {blocks} decision blocks (the horizon, or horizon / robust.block_steps) of {n} controls \
+                     [ux, uy, uz], one per quadrotor; got {} blocks of {:?}",
+                    value.len(),
+                    value.iter().map(Vec::len).collect::<Vec<_>>()
+                ),
+            ));
+        }
+        let mut z = Vec::with_capacity(3 * n * blocks);
+        for (k, block) in value.iter().enumerate() {
+            for (i, u) in block.iter().enumerate() {
+                for (a, &v) in u.iter().enumerate() {
+                    if !v.is_finite() || v.abs() > u_max {
+                        return Err(invalid(
+                            &format!("{field}[{k}][{i}][{a}]"),
+                            format!("{v} must be finite and within ±{u_max} m/s (quadrotor.u_max)"),
+                        ));
+                    }
+                    z.push(v);
+                }
+            }
+        }
+        Ok(z)
+    }
+}
+
+/// The decision vector as blocks of n controls.
+pub fn control_blocks(z: &[f64], n: usize) -> ControlBlocks {
+    z.chunks(3 * n.max(1)).map(|b| b.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()).collect()
+}
+
+/// The response of `occtrack plan`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanResponse {
+    /// The planner's name.
+    pub planner: String,
+    /// Why it stopped.
+    pub status: ExitStatus,
+    /// Optimizer iterations (0 for planners that do not iterate).
+    pub iterations: usize,
+    /// Cost evaluations.
+    pub evaluations: usize,
+    /// Cost of the plan (the planner's own objective).
+    pub cost: f64,
+    /// Cost of the warm start.
+    pub initial_cost: f64,
+    /// Wall time of the plan, ms.
+    pub time_ms: f64,
+    /// The controls: one entry per horizon step, each one [ux, uy, uz] per quadrotor, m/s. The
+    /// first is the one to execute.
+    pub controls: Vec<Vec<[f64; 3]>>,
+}
+
+impl PlanResponse {
+    /// The response for `plan` made by `planner`.
+    pub fn new(planner: &str, plan: &Plan) -> Self {
+        let n = plan.quadrotors.max(1);
+        let controls =
+            plan.sequence.chunks(n).map(|step| step.iter().map(|u: &Vector3<f64>| [u.x, u.y, u.z]).collect());
+        Self {
+            planner: planner.to_owned(),
+            status: plan.report.status,
+            iterations: plan.report.iterations,
+            evaluations: plan.report.evaluations,
+            cost: plan.report.cost,
+            initial_cost: plan.report.initial_cost,
+            time_ms: plan.report.wall_time.as_secs_f64() * 1e3,
+            controls: controls.collect(),
+        }
+    }
+}
+
+/// The response of `occtrack plan --evaluate`: the horizon cost J at the given controls and its
+/// gradient, in the shape of the controls.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvaluateResponse {
+    /// The planner whose cost this is.
+    pub planner: String,
+    /// J.
+    pub cost: f64,
+    /// ∂J/∂controls, per decision block and quadrotor.
+    pub gradient: ControlBlocks,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn request(mean: Vec<f64>, cov: Vec<Vec<f64>>) -> PlanRequestInput {
+        PlanRequestInput { belief: BeliefInput { mean, covariance: cov }, warm_start: None, controls: None, step: 0 }
+    }
+
+    fn identity(d: usize, s: f64) -> Vec<Vec<f64>> {
+        (0..d).map(|r| (0..d).map(|c| if r == c { s } else { 0.0 }).collect()).collect()
+    }
+
+    #[test]
+    fn beliefs_are_checked_field_by_field() {
+        let ok = request(vec![0.0; 10], identity(10, 0.01));
+        assert_eq!(ok.quadrotors().unwrap(), 2);
+        assert!(ok.belief().is_ok());
+        let field = |r: &PlanRequestInput| match r.belief() {
+            Err(RequestError::Invalid { field, reason }) => format!("{field}: {reason}"),
+            other => panic!("{other:?}"),
+        };
+        assert!(field(&request(vec![0.0; 9], identity(9, 0.01))).starts_with("belief.mean: has 9"));
+        assert!(field(&request(vec![0.0; 10], identity(7, 0.01))).contains("10 rows of 10"));
+        let mut asym = identity(10, 0.01);
+        asym[3][1] = 0.001;
+        assert!(field(&request(vec![0.0; 10], asym)).contains("not symmetric: entry (3, 1)"));
+        let mut indefinite = identity(10, 0.01);
+        indefinite[4][4] = -1.0;
+        assert!(field(&request(vec![0.0; 10], indefinite)).contains("not positive definite"));
+        let mut nan = vec![0.0; 10];
+        nan[5] = f64::NAN;
+        assert!(field(&request(nan, identity(10, 0.01))).contains("entry 5"));
+    }
+
+    #[test]
+    fn control_blocks_round_trip_and_are_bounded() {
+        let blocks = vec![vec![[0.1, 0.2, 0.3], [0.4, 0.5, 0.6]], vec![[0.0, -0.1, 1.0], [1.0, 1.0, -1.0]]];
+        let z = PlanRequestInput::decision_vector("warm_start", &blocks, 2, 2, 1.0).unwrap();
+        assert_eq!(control_blocks(&z, 2), blocks);
+        let err = PlanRequestInput::decision_vector("warm_start", &blocks, 2, 3, 1.0).unwrap_err();
+        assert!(err.to_string().starts_with("warm_start: must be 3 decision blocks"), "{err}");
+        let err = PlanRequestInput::decision_vector("controls", &blocks, 2, 2, 0.5).unwrap_err();
+        assert!(err.to_string().starts_with("controls[0][1][2]: 0.6"), "{err}");
+    }
+
+    #[test]
+    fn unknown_fields_are_errors() {
+        let e = PlanRequestInput::from_json_str(r#"{"belief": {"mean": [], "covariance": []}, "warmstart": []}"#);
+        assert!(matches!(e, Err(RequestError::Parse(m)) if m.contains("warmstart")));
+    }
+}
