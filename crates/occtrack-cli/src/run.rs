@@ -52,6 +52,10 @@ pub struct RunArgs {
     /// reproducible from the seed (wall time is the only quantity that is not).
     #[arg(long)]
     no_timing: bool,
+    /// Also write run.gif: an animation of the top and side views (bodies, camera frusta,
+    /// target and estimate), at most 100 frames.
+    #[arg(long)]
+    animate: bool,
 }
 
 /// The scenario of the arguments: the file (or defaults) with the command-line overrides.
@@ -147,6 +151,13 @@ pub fn run(args: RunArgs) -> Result<()> {
         .with_context(|| format!("cannot write the outputs into {}", args.out.out.display()))?;
     for w in warnings {
         note(&format!("warning: {w}"));
+    }
+    if args.animate {
+        let warnings = occtrack_report::write_animation(out.path(), &summary, &episode, &scenario)
+            .with_context(|| format!("cannot write run.gif into {}", args.out.out.display()))?;
+        for w in warnings {
+            note(&format!("warning: {w}"));
+        }
     }
     let dir = out.commit()?;
     let failed = episode.records.iter().filter(|r| r.plan_status == ExitStatus::EvaluationFailed).count();

@@ -293,3 +293,48 @@ fn time_column_keeps_full_precision() {
     let expected: Vec<f64> = (1..=5).map(|k| k as f64 * 1e-6).collect();
     assert_eq!(times, expected);
 }
+
+#[test]
+fn animate_writes_a_small_gif() {
+    let dir = temp_dir("animate");
+    ok(&occtrack(&["run", "--steps", "40", "--animate", "--no-timing", "--out", dir.to_str().unwrap()]));
+    let gif = std::fs::read(dir.join("run.gif")).unwrap();
+    assert!(gif.starts_with(b"GIF89a") || gif.starts_with(b"GIF87a"), "not a GIF");
+    // 40 steps give 40 frames (one per step below 100 steps) of 720 × 360.
+    assert_eq!(u16::from_le_bytes([gif[6], gif[7]]), 720);
+    assert_eq!(u16::from_le_bytes([gif[8], gif[9]]), 360);
+    assert_eq!(gif_frames(&gif), 40);
+    assert!(gif.len() < 2_000_000, "{} bytes", gif.len());
+    // Without --animate there is none.
+    let plain = temp_dir("no-animate");
+    ok(&occtrack(&["run", "--steps", "5", "--no-timing", "--out", plain.to_str().unwrap()]));
+    assert!(!plain.join("run.gif").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&plain);
+}
+
+/// Number of images in a GIF (walks the block structure: extensions, image descriptors and
+/// their data sub-blocks, up to the trailer).
+fn gif_frames(g: &[u8]) -> usize {
+    let table = |flags: u8| if flags & 0x80 != 0 { 3 << ((flags & 7) + 1) } else { 0 };
+    let mut i = 13 + table(g[10]);
+    let skip_sub_blocks = |mut i: usize| {
+        while g[i] != 0 {
+            i += g[i] as usize + 1;
+        }
+        i + 1
+    };
+    let mut frames = 0;
+    loop {
+        match g[i] {
+            0x21 => i = skip_sub_blocks(i + 2),
+            0x2C => {
+                frames += 1;
+                i += 10 + table(g[i + 9]);
+                i = skip_sub_blocks(i + 1);
+            }
+            0x3B => return frames,
+            b => panic!("unexpected GIF block {b:#x} at {i}"),
+        }
+    }
+}

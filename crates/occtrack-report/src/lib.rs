@@ -8,7 +8,7 @@ pub mod run;
 pub mod scaling;
 pub mod study;
 
-pub use run::{RunSummary, write_run, write_steps_csv};
+pub use run::{InitialBelief, RunSummary, write_animation, write_measurements_csv, write_run, write_steps_csv};
 pub use scaling::write_scaling;
 pub use study::{write_stress, write_study};
 

@@ -275,6 +275,147 @@ where
     Ok(())
 }
 
+/// Frames of `run.gif` at most (a 400-step run gets one about every 4 steps).
+pub const ANIMATION_FRAMES: usize = 100;
+
+/// Draws `run.gif` (`occtrack run --animate`): per frame, the top view (each quadrotor's body
+/// and its camera footprint on the ground, the fixed cameras' footprints, the target and its
+/// estimate with the last second of their paths) and the side view (bodies, the frusta of the
+/// quadrotor cameras and the fixed cameras, the target), titled with the step, time and
+/// error. At most [`ANIMATION_FRAMES`] frames, 0.1 s each, 720 × 360 pixels. Fails with
+/// [`ReportError::Unplottable`] (and writes no file) when an axis range cannot be drawn.
+pub fn plot_animation(path: &Path, episode: &Episode, scenario: &Scenario, title: &str) -> Result<(), ReportError> {
+    ensure_font();
+    let drawn = draw_animation(path, episode, scenario, title);
+    if drawn.is_err() {
+        let _ = std::fs::remove_file(path);
+    }
+    drawn
+}
+
+fn draw_animation(path: &Path, ep: &Episode, sc: &Scenario, title: &str) -> Result<(), ReportError> {
+    let n = ep.initial_quadrotors.len();
+    let frustum = Frustum::from_settings(&sc.sensor);
+    let cams: Vec<[f64; 3]> = sc.cameras.iter().map(|c| c.position).collect();
+    let (xs, ys): (Vec<f64>, Vec<f64>) = ep
+        .records
+        .iter()
+        .flat_map(|r| {
+            r.quadrotors.iter().map(|q| (q.x, q.y)).chain([(r.target.x, r.target.y), (r.estimate.x, r.estimate.y)])
+        })
+        .unzip();
+    let lo = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = |v: &[f64]| v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    // Equal spans in x and y (the top view is square), 1 m beyond everything drawn.
+    let span = (hi(&xs) - lo(&xs)).max(hi(&ys) - lo(&ys)) + 2.0;
+    let (cx, cy) = ((lo(&xs) + hi(&xs)) / 2.0, (lo(&ys) + hi(&ys)) / 2.0);
+    let (x0, x1, y0, y1) = (cx - span / 2.0, cx + span / 2.0, cy - span / 2.0, cy + span / 2.0);
+    let zmax = cams
+        .iter()
+        .map(|c| c[2])
+        .fold(ep.records.iter().flat_map(|r| r.quadrotors.iter().map(|q| q.z)).fold(1.0, f64::max), f64::max)
+        + 0.3;
+    let (xr, yr, zr) =
+        (axis("animation's x", x0, x1)?, axis("animation's y", y0, y1)?, axis("animation's z", -0.1, zmax)?);
+    // Evenly spaced frames from the first step to the last.
+    let len = ep.records.len();
+    let count = len.min(ANIMATION_FRAMES);
+    let frames = (0..count).map(|j| if count == 1 { 0 } else { j * (len - 1) / (count - 1) });
+    let trail = (1.0 / sc.world.dt).round().max(1.0) as usize;
+    let half = |p: &[f64; 2]| (p[0].abs(), p[1].abs());
+    let body_half = sc.quadrotor.body.iter().map(half).fold((0.0f64, 0.0f64), |a, b| (a.0.max(b.0), a.1.max(b.1)));
+    let root = BitMapBackend::gif(path, (720, 360), 10)
+        .map_err(|e| ReportError::Plot(format!("{}: {e}", path.display())))?
+        .into_drawing_area();
+    for k in frames {
+        let r = &ep.records[k];
+        root.fill(&WHITE).map_err(plot_err)?;
+        let caption = format!("{title} · step {} · t = {:.1} s · error {:.3} m", r.step, r.time, r.error);
+        let area = root.titled(&caption, (FONT, 16)).map_err(plot_err)?;
+        let (left, right) = area.split_horizontally(360);
+        let mut top = ChartBuilder::on(&left)
+            .caption("top view (x, y)", (FONT, 12))
+            .margin(6)
+            .x_label_area_size(22)
+            .y_label_area_size(30)
+            .build_cartesian_2d(xr.clone(), yr.clone())
+            .map_err(plot_err)?;
+        top.configure_mesh().disable_mesh().label_style((FONT, 11)).draw().map_err(plot_err)?;
+        let rect = |c: (f64, f64), h: (f64, f64)| {
+            vec![
+                (c.0 - h.0, c.1 - h.1),
+                (c.0 + h.0, c.1 - h.1),
+                (c.0 + h.0, c.1 + h.1),
+                (c.0 - h.0, c.1 + h.1),
+                (c.0 - h.0, c.1 - h.1),
+            ]
+        };
+        for c in &cams {
+            let f = frustum.half_widths(c[2].min(sc.sensor.far));
+            top.draw_series(LineSeries::new(rect((c[0], c[1]), (f.x, f.y)), BLACK.mix(0.4))).map_err(plot_err)?;
+        }
+        let from = k.saturating_sub(trail);
+        top.draw_series(LineSeries::new(ep.records[from..=k].iter().map(|q| (q.target.x, q.target.y)), BLUE))
+            .map_err(plot_err)?;
+        top.draw_series(LineSeries::new(ep.records[from..=k].iter().map(|q| (q.estimate.x, q.estimate.y)), RED))
+            .map_err(plot_err)?;
+        for (i, q) in r.quadrotors.iter().enumerate().take(n) {
+            let col = quad_color(i);
+            // The quadrotor camera's footprint on the ground (depth z), where the target is.
+            let f = frustum.half_widths(q.z.clamp(0.0, sc.sensor.far));
+            top.draw_series(LineSeries::new(rect((q.x, q.y), (f.x, f.y)), col.mix(0.5))).map_err(plot_err)?;
+            top.draw_series(std::iter::once(Rectangle::new(
+                [(q.x - body_half.0, q.y - body_half.1), (q.x + body_half.0, q.y + body_half.1)],
+                col.filled(),
+            )))
+            .map_err(plot_err)?;
+        }
+        top.draw_series(std::iter::once(Circle::new((r.target.x, r.target.y), 4, BLUE.filled()))).map_err(plot_err)?;
+        top.draw_series(std::iter::once(Cross::new((r.estimate.x, r.estimate.y), 5, RED.stroke_width(2))))
+            .map_err(plot_err)?;
+
+        let mut side = ChartBuilder::on(&right)
+            .caption("side view (x, z)", (FONT, 12))
+            .margin(6)
+            .x_label_area_size(22)
+            .y_label_area_size(30)
+            .build_cartesian_2d(xr.clone(), zr.clone())
+            .map_err(plot_err)?;
+        side.configure_mesh().disable_mesh().label_style((FONT, 11)).draw().map_err(plot_err)?;
+        let t = frustum.tan_half_x;
+        let frustum_side = |c: [f64; 3]| {
+            let (near, far) = (sc.sensor.near, sc.sensor.far.min(c[2].max(sc.sensor.near)));
+            vec![
+                (c[0] - near * t, c[2] - near),
+                (c[0] + near * t, c[2] - near),
+                (c[0] + far * t, c[2] - far),
+                (c[0] - far * t, c[2] - far),
+                (c[0] - near * t, c[2] - near),
+            ]
+        };
+        for c in &cams {
+            side.draw_series(LineSeries::new(frustum_side(*c), BLACK.mix(0.4))).map_err(plot_err)?;
+            side.draw_series(std::iter::once(Rectangle::new(
+                [(c[0] - 0.08, c[2] - 0.04), (c[0] + 0.08, c[2] + 0.04)],
+                BLACK.filled(),
+            )))
+            .map_err(plot_err)?;
+        }
+        for (i, q) in r.quadrotors.iter().enumerate().take(n) {
+            let col = quad_color(i);
+            side.draw_series(LineSeries::new(frustum_side([q.x, q.y, q.z]), col.mix(0.4))).map_err(plot_err)?;
+            side.draw_series(std::iter::once(Rectangle::new(
+                [(q.x - body_half.0, q.z - 0.03), (q.x + body_half.0, q.z + 0.03)],
+                col.filled(),
+            )))
+            .map_err(plot_err)?;
+        }
+        side.draw_series(std::iter::once(Circle::new((r.target.x, 0.0), 4, BLUE.filled()))).map_err(plot_err)?;
+        root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", path.display())))?;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -78,6 +78,26 @@ impl RunSummary {
     }
 }
 
+/// Writes `run.gif` (the animation of `occtrack run --animate`, [`crate::plot::plot_animation`])
+/// into `dir`. Returns a warning instead of an error when the figure cannot be drawn.
+pub fn write_animation(
+    dir: &Path,
+    summary: &RunSummary,
+    episode: &Episode,
+    scenario: &Scenario,
+) -> Result<Vec<String>, ReportError> {
+    match crate::plot::plot_animation(
+        &dir.join("run.gif"),
+        episode,
+        scenario,
+        &format!("{} on {}", summary.planner, summary.trajectory),
+    ) {
+        Ok(()) => Ok(Vec::new()),
+        Err(e @ ReportError::Unplottable(_)) => Ok(vec![format!("run.gif not written: {e}")]),
+        Err(e) => Err(e),
+    }
+}
+
 /// Writes `measurements.csv`: one row per measurement the filter fused, in the order it fused
 /// them (docs/MODEL.md §10): step, observer and observed (`camera:0`, `quadrotor:2`,
 /// `target`), the measured vector, the noise variance the simulator drew it with, the variance
