@@ -56,6 +56,10 @@ pub struct RunArgs {
     /// target and estimate), at most 100 frames.
     #[arg(long)]
     animate: bool,
+    /// Also write the episode as a rerun recording (view with `rerun FILE`; needs a build with
+    /// `--features rerun`).
+    #[arg(long)]
+    rerun: Option<PathBuf>,
 }
 
 /// The scenario of the arguments: the file (or defaults) with the command-line overrides.
@@ -109,6 +113,11 @@ fn scenario_of(args: &RunArgs) -> Result<Scenario> {
 
 /// Runs the episode and writes its outputs.
 pub fn run(args: RunArgs) -> Result<()> {
+    if args.rerun.is_some() && !cfg!(feature = "rerun") {
+        bail!(
+            "--rerun needs occtrack built with the rerun feature: cargo build --release -p occtrack-cli --features rerun"
+        );
+    }
     let scenario = scenario_of(&args)?;
     let n = scenario.team.count;
     let steps = scenario.simulation.steps;
@@ -160,6 +169,16 @@ pub fn run(args: RunArgs) -> Result<()> {
         }
     }
     let dir = out.commit()?;
+    #[cfg(feature = "rerun")]
+    if let Some(rrd) = &args.rerun {
+        occtrack_report::replay::write_rerun(
+            rrd,
+            &episode,
+            &scenario,
+            &format!("{} on {}", summary.planner, summary.trajectory),
+        )
+        .with_context(|| format!("cannot write the rerun recording {}", rrd.display()))?;
+    }
     let failed = episode.records.iter().filter(|r| r.plan_status == ExitStatus::EvaluationFailed).count();
     if failed > 0 {
         note(&format!(

@@ -338,3 +338,27 @@ fn gif_frames(g: &[u8]) -> usize {
         }
     }
 }
+
+#[cfg(not(feature = "rerun"))]
+#[test]
+fn rerun_without_the_feature_is_a_clear_error() {
+    let dir = temp_dir("rerun-off");
+    let out = occtrack(&["run", "--steps", "3", "--rerun", "/tmp/x.rrd", "--out", dir.to_str().unwrap()]);
+    assert_clean_failure(&out, "--features rerun");
+    assert!(!dir.exists(), "nothing is written");
+}
+
+/// With the feature: a recording rerun can read (the entity paths and step counts are checked
+/// with rerun's own tooling by `tools/check_rrd.py` in CI).
+#[cfg(feature = "rerun")]
+#[test]
+fn rerun_writes_a_recording() {
+    let dir = temp_dir("rerun-on");
+    let rrd = std::env::temp_dir().join(format!("occtrack-{}.rrd", std::process::id()));
+    ok(&occtrack(&["run", "--steps", "20", "--rerun", rrd.to_str().unwrap(), "--out", dir.to_str().unwrap()]));
+    let bytes = std::fs::read(&rrd).unwrap();
+    assert!(bytes.starts_with(b"RRF"), "not an rrd file");
+    assert!(bytes.len() > 10_000, "{} bytes", bytes.len());
+    let _ = std::fs::remove_file(&rrd);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -4,6 +4,8 @@
 //! and studies.
 
 pub mod plot;
+#[cfg(feature = "rerun")]
+pub mod replay;
 pub mod run;
 pub mod scaling;
 pub mod study;
@@ -31,6 +33,9 @@ pub enum ReportError {
     /// Drawing a figure failed.
     #[error("figure: {0}")]
     Plot(String),
+    /// Writing the rerun recording failed.
+    #[error("rerun recording: {0}")]
+    Rerun(String),
     /// A figure cannot be drawn because an axis range is not finite or astronomically large;
     /// the other outputs are still written and the figure is skipped with this as a warning.
     #[error("figure skipped: {0}")]

@@ -171,6 +171,12 @@ pub struct StepRecord {
     /// The measurements of this step in the order the filter fused them (empty unless
     /// [`EpisodeSpec::log_measurements`]).
     pub measurement_log: Vec<MeasurementLog>,
+    /// Covariance of each quadrotor's estimated position (empty unless
+    /// [`EpisodeSpec::log_measurements`]).
+    pub quadrotor_covariances: Vec<nalgebra::Matrix3<f64>>,
+    /// The planner's whole plan of this step, step-major (h·n controls, before the safety
+    /// layer; empty unless [`EpisodeSpec::log_measurements`]).
+    pub plan_sequence: Vec<Vector3<f64>>,
 }
 
 impl StepRecord {
@@ -410,8 +416,9 @@ pub struct EpisodeSpec<'a> {
     pub seed: u64,
     /// Record planner wall times in the summary (off: the summary depends only on the seed).
     pub timing: bool,
-    /// Keep every measurement in [`StepRecord::measurement_log`] (off by default: studies do
-    /// not need it and it grows with the team).
+    /// Keep every measurement in [`StepRecord::measurement_log`] and every plan in
+    /// [`StepRecord::plan_sequence`] (off by default: studies do not need them and they grow
+    /// with the team).
     pub log_measurements: bool,
 }
 
@@ -588,6 +595,17 @@ pub fn run_episode(
             collisions,
             outside_workspace: outside,
             measurement_log,
+            plan_sequence: if spec.log_measurements { plan.sequence.clone() } else { Vec::new() },
+            quadrotor_covariances: if spec.log_measurements {
+                (0..n)
+                    .map(|i| {
+                        let o = layout.quadrotor(i);
+                        belief.cov.fixed_view::<3, 3>(o, o).into_owned()
+                    })
+                    .collect()
+            } else {
+                Vec::new()
+            },
         };
         if let Some(what) = rec.first_non_finite() {
             return Err(SimError::NonFinite { step, what });
