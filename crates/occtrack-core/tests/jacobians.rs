@@ -200,6 +200,25 @@ fn belief_propagation_adjoint() {
     assert!(fractional >= 20 && polygon >= 5, "fractional {fractional}, polygon {polygon}");
 }
 
+/// Forward and backward with every weight of the robust planner's cost (trace, team
+/// localization, coverage): traces, team traces, the position gradient and the statistics.
+fn propagate_with_every_weight(
+    scenario: &Scenario,
+    belief: &Belief,
+    controls: &[Vector3<f64>],
+    options: PropagationOptions,
+) -> (Vec<f64>, Vec<f64>, Vec<Vector3<f64>>, occtrack_core::estimation::PropagationStats) {
+    let n = (belief.mean.len() - 4) / 3;
+    let h = controls.len() / n;
+    let mut prop = BeliefPropagator::new(JointModel::new(scenario, n), Visibility::from_scenario(scenario), options);
+    let traces = prop.forward(&belief.mean, &belief.cov, controls, true).unwrap().to_vec();
+    let weights: Vec<f64> = (0..=h).map(|k| 1e6 * (1.0 + k as f64)).collect();
+    let quad: Vec<f64> = (0..=h).map(|_| 3e5).collect();
+    let miss: Vec<f64> = (0..=h).map(|k| if k == 0 { 0.0 } else { 50.0 }).collect();
+    let grad = prop.backward(&weights, &quad, &miss).to_vec();
+    (traces, prop.quad_traces().to_vec(), grad, prop.stats())
+}
+
 #[test]
 fn information_form_equals_sequential_updates() {
     // The two update forms compute the same Σ' (MODEL.md §13): traces, miss probabilities and
@@ -216,18 +235,11 @@ fn information_form_equals_sequential_updates() {
                 update_form: form,
                 ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding)
             };
-            let mut prop =
-                BeliefPropagator::new(JointModel::new(&scenario, n), Visibility::from_scenario(&scenario), options);
-            let traces = prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap().to_vec();
-            let weights: Vec<f64> = (0..=h).map(|k| 1e6 * (1.0 + k as f64)).collect();
-            let quad: Vec<f64> = (0..=h).map(|_| 3e5).collect();
-            let miss: Vec<f64> = (0..=h).map(|k| if k == 0 { 0.0 } else { 50.0 }).collect();
-            let grad = prop.backward(&weights, &quad, &miss).to_vec();
-            (traces, prop.quad_traces().to_vec(), grad, prop.stats().updates)
+            propagate_with_every_weight(&scenario, &belief, &controls, options)
         };
-        let (ts, qs, gs, u) = run(UpdateForm::Sequential);
+        let (ts, qs, gs, st) = run(UpdateForm::Sequential);
         let (ti, qi, gi, _) = run(UpdateForm::Information);
-        updates += u;
+        updates += st.updates;
         let close = |a: f64, b: f64, scale: f64| (a - b).abs() <= 1e-9 * scale;
         let tscale = ts.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         for (a, b) in ts.iter().zip(&ti).chain(qs.iter().zip(&qi)) {
@@ -275,14 +287,7 @@ fn threads_do_not_change_the_propagation() {
                 threads,
                 ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding)
             };
-            let mut prop =
-                BeliefPropagator::new(JointModel::new(&scenario, n), Visibility::from_scenario(&scenario), options);
-            let traces = prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap().to_vec();
-            let weights: Vec<f64> = (0..=h).map(|k| 1e6 * (1.0 + k as f64)).collect();
-            let quad: Vec<f64> = (0..=h).map(|_| 3e5).collect();
-            let miss: Vec<f64> = (0..=h).map(|k| if k == 0 { 0.0 } else { 50.0 }).collect();
-            let grad = prop.backward(&weights, &quad, &miss).to_vec();
-            (traces, prop.quad_traces().to_vec(), grad, prop.stats())
+            propagate_with_every_weight(&scenario, &belief, &controls, options)
         };
         let one = run(1);
         assert!(one.3.pairs >= PARALLEL_MIN_QUERIES && one.3.updates > 50, "{:?}", one.3);

@@ -86,16 +86,8 @@ pub fn write_animation(
     episode: &Episode,
     scenario: &Scenario,
 ) -> Result<Vec<String>, ReportError> {
-    match crate::plot::plot_animation(
-        &dir.join("run.gif"),
-        episode,
-        scenario,
-        &format!("{} on {}", summary.planner, summary.trajectory),
-    ) {
-        Ok(()) => Ok(Vec::new()),
-        Err(e @ ReportError::Unplottable(_)) => Ok(vec![format!("run.gif not written: {e}")]),
-        Err(e) => Err(e),
-    }
+    let title = format!("{} on {}", summary.planner, summary.trajectory);
+    skippable("run.gif", crate::plot::plot_animation(&dir.join("run.gif"), episode, scenario, &title))
 }
 
 /// Writes `measurements.csv`: one row per measurement the filter fused, in the order it fused
@@ -240,14 +232,16 @@ pub fn write_run(
     }
     let json = serde_json::to_string_pretty(summary).expect("a summary always serialises");
     std::fs::write(dir.join("summary.json"), json + "\n").map_err(|e| ReportError::io(dir.join("summary.json"), e))?;
-    match crate::plot::plot_run(
-        &dir.join("run.png"),
-        episode,
-        scenario,
-        &format!("{} on {}", summary.planner, summary.trajectory),
-    ) {
+    let title = format!("{} on {}", summary.planner, summary.trajectory);
+    skippable("run.png", crate::plot::plot_run(&dir.join("run.png"), episode, scenario, &title))
+}
+
+/// A figure's outcome as the warnings of a run: one that cannot be drawn
+/// ([`ReportError::Unplottable`]) is skipped with a warning, any other failure is an error.
+fn skippable(file: &str, drawn: Result<(), ReportError>) -> Result<Vec<String>, ReportError> {
+    match drawn {
         Ok(()) => Ok(Vec::new()),
-        Err(e @ ReportError::Unplottable(_)) => Ok(vec![format!("run.png not written: {e}")]),
+        Err(e @ ReportError::Unplottable(_)) => Ok(vec![format!("{file} not written: {e}")]),
         Err(e) => Err(e),
     }
 }
