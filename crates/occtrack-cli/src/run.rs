@@ -142,8 +142,12 @@ pub fn run(args: RunArgs) -> Result<()> {
     }
     let scenario = scenario;
     let mut planner = build_planner(args.planner, &scenario, n, seed)?;
-    let spec =
-        EpisodeSpec { timing: !args.no_timing, log_measurements: true, ..EpisodeSpec::from_scenario(&scenario, &path) };
+    let spec = EpisodeSpec {
+        timing: !args.no_timing,
+        log_measurements: true,
+        keep_replay: args.rerun.is_some(),
+        ..EpisodeSpec::from_scenario(&scenario, &path)
+    };
 
     let bar = ProgressBar::new(steps as u64);
     bar.set_style(

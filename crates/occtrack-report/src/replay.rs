@@ -17,8 +17,8 @@
 //! | `world/shadows` | for each occluded pair, the shadows of the bodies between camera and point, on the point's plane |
 //! | `plots/error_m`, `plots/target_trace`, `plots/target_nees`, `plots/plan_time_ms` | scalar time series |
 //!
-//! The episode must have been run with `EpisodeSpec::log_measurements` (for the plans and the
-//! quadrotors' covariances); the rays and shadows are recomputed from the true positions with
+//! The episode must have been run with `EpisodeSpec::keep_replay` (for the plans and the
+//! quadrotors' covariances; without it those entities are left out); the rays and shadows are recomputed from the true positions with
 //! the simulator's own visibility.
 
 use std::path::Path;

@@ -172,10 +172,10 @@ pub struct StepRecord {
     /// [`EpisodeSpec::log_measurements`]).
     pub measurement_log: Vec<MeasurementLog>,
     /// Covariance of each quadrotor's estimated position (empty unless
-    /// [`EpisodeSpec::log_measurements`]).
+    /// [`EpisodeSpec::keep_replay`]).
     pub quadrotor_covariances: Vec<nalgebra::Matrix3<f64>>,
     /// The planner's whole plan of this step, step-major (h·n controls, before the safety
-    /// layer; empty unless [`EpisodeSpec::log_measurements`]).
+    /// layer; empty unless [`EpisodeSpec::keep_replay`]).
     pub plan_sequence: Vec<Vector3<f64>>,
 }
 
@@ -416,10 +416,13 @@ pub struct EpisodeSpec<'a> {
     pub seed: u64,
     /// Record planner wall times in the summary (off: the summary depends only on the seed).
     pub timing: bool,
-    /// Keep every measurement in [`StepRecord::measurement_log`] and every plan in
-    /// [`StepRecord::plan_sequence`] (off by default: studies do not need them and they grow
-    /// with the team).
+    /// Keep every measurement in [`StepRecord::measurement_log`] (off by default: studies do
+    /// not need it and it grows with the team).
     pub log_measurements: bool,
+    /// Keep every plan ([`StepRecord::plan_sequence`]) and the quadrotors' position covariances
+    /// ([`StepRecord::quadrotor_covariances`]) for a 3D replay (off by default; memory grows as
+    /// steps × n·(h + 3)).
+    pub keep_replay: bool,
 }
 
 impl<'a> EpisodeSpec<'a> {
@@ -434,6 +437,7 @@ impl<'a> EpisodeSpec<'a> {
             seed: scenario.simulation.seed,
             timing: true,
             log_measurements: false,
+            keep_replay: false,
         }
     }
 }
@@ -595,8 +599,8 @@ pub fn run_episode(
             collisions,
             outside_workspace: outside,
             measurement_log,
-            plan_sequence: if spec.log_measurements { plan.sequence.clone() } else { Vec::new() },
-            quadrotor_covariances: if spec.log_measurements {
+            plan_sequence: if spec.keep_replay { plan.sequence.clone() } else { Vec::new() },
+            quadrotor_covariances: if spec.keep_replay {
                 (0..n)
                     .map(|i| {
                         let o = layout.quadrotor(i);
