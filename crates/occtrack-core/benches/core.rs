@@ -1,9 +1,10 @@
-//! One joint EKF step (predict + every measurement of the scene) and one visibility
-//! evaluation (every ordered pair of a 3-quadrotor scene), on MODEL.md §9's initial team.
+//! One joint EKF step (predict + every measurement of the scene), one visibility evaluation
+//! (every ordered pair of a 3-quadrotor scene), and the planner's adjoint pass in its two
+//! forms (MODEL.md §13.6), on MODEL.md §9's initial team.
 
 use nalgebra::{Vector2, Vector3};
 use occtrack_core::Scenario;
-use occtrack_core::estimation::{Belief, JointEkf, Measurement};
+use occtrack_core::estimation::{AdjointForm, Belief, BeliefPropagator, JointEkf, Measurement, PropagationOptions};
 use occtrack_core::geometry::{NO_OCCLUDER, OcclusionMode, Query, Visibility};
 use occtrack_core::model::{JointModel, all_pairs};
 
@@ -65,4 +66,28 @@ fn visibility_all_pairs_n3(bencher: divan::Bencher) {
         }
         divan::black_box(acc)
     });
+}
+
+/// One backward (adjoint) pass of the planner's propagation over h = 2, after one recorded
+/// forward pass of the initial team with small controls, with the paper's weights (target
+/// trace only).
+fn backward(bencher: divan::Bencher, n: usize, adjoint: AdjointForm) {
+    let (s, quads) = team(n);
+    let belief = Belief::initial(&s, &quads, Vector2::new(0.05, 0.0), Vector2::new(0.3, 0.0));
+    let options = PropagationOptions { adjoint, ..PropagationOptions::from_scenario(&s, OcclusionMode::Occluding) };
+    let mut prop = BeliefPropagator::new(JointModel::new(&s, n), Visibility::from_scenario(&s), options);
+    let u: Vec<Vector3<f64>> = (0..2 * n).map(|i| Vector3::new(0.1, 0.05 * (i % 3) as f64, 0.0)).collect();
+    prop.forward(&belief.mean, &belief.cov, &u, true).unwrap();
+    assert!(prop.stats().updates > 0);
+    bencher.bench_local(|| divan::black_box(prop.backward(&[0.0, 1.0, 1.0], &[], &[])[0]));
+}
+
+#[divan::bench(args = [20, 50, 100], sample_count = 40)]
+fn backward_dense(bencher: divan::Bencher, n: usize) {
+    backward(bencher, n, AdjointForm::Dense);
+}
+
+#[divan::bench(args = [20, 50, 100], sample_count = 40)]
+fn backward_low_rank(bencher: divan::Bencher, n: usize) {
+    backward(bencher, n, AdjointForm::LowRank);
 }

@@ -4,7 +4,7 @@
 
 use nalgebra::{DMatrix, DVector, Vector2, Vector3};
 use occtrack_core::Scenario;
-use occtrack_core::estimation::{Belief, BeliefPropagator, PropagationOptions, UpdateForm};
+use occtrack_core::estimation::{AdjointForm, Belief, BeliefPropagator, PropagationOptions, UpdateForm};
 use occtrack_core::geometry::{OcclusionMode, Visibility, smooth_availability, smooth_availability_derivative};
 use occtrack_core::model::{JointModel, NoiseModel, all_pairs};
 use proptest::prelude::*;
@@ -142,10 +142,16 @@ fn belief_propagation_adjoint() {
         let mode = if case % 5 == 4 { OcclusionMode::IgnoreOcclusions } else { OcclusionMode::Occluding };
         let (scenario, belief, controls) = random_problem(&seed, n, h);
         let model = JointModel::new(&scenario, n);
-        // Every third case applies each step's measurements in information form.
+        // Every third case applies each step's measurements in information form; every other
+        // case carries the adjoint in low-rank form.
         let update_form = if case % 3 == 2 { UpdateForm::Information } else { UpdateForm::Sequential };
-        let options =
-            PropagationOptions { prune_delta: 0.0, update_form, ..PropagationOptions::from_scenario(&scenario, mode) };
+        let adjoint = if case % 2 == 0 { AdjointForm::LowRank } else { AdjointForm::Dense };
+        let options = PropagationOptions {
+            prune_delta: 0.0,
+            update_form,
+            adjoint,
+            ..PropagationOptions::from_scenario(&scenario, mode)
+        };
         let mut prop = BeliefPropagator::new(model, Visibility::from_scenario(&scenario), options);
         let weights: Vec<f64> = (0..=h).map(|k| 1e6 * (1.0 + k as f64)).collect();
         let quad_weights: Vec<f64> =
@@ -251,6 +257,53 @@ fn information_form_equals_sequential_updates() {
         }
     }
     assert!(updates > 200, "the problems must apply updates ({updates})");
+}
+
+#[test]
+fn low_rank_adjoint_equals_the_dense_one() {
+    // Λ = L diag(s) Lᵀ (MODEL.md §13.6) gives the gradient of the dense adjoint to round-off,
+    // for both update forms, with and without the team-localization weight, on random problems
+    // of 1 to 12 quadrotors (so both the sequential and the information steps of Auto occur).
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+    let (mut updates, mut info_steps) = (0, 0);
+    for case in 0..36 {
+        let seed: Vec<f64> = (0..400).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (n, h) = (1 + case % 12, 1 + case % 3);
+        let (scenario, belief, controls) = random_problem(&seed, n, h);
+        let update_form = [UpdateForm::Sequential, UpdateForm::Information, UpdateForm::Auto][case % 3];
+        let every_weight = case % 2 == 0;
+        let run = |adjoint: AdjointForm| {
+            let options = PropagationOptions {
+                update_form,
+                adjoint,
+                ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding)
+            };
+            if every_weight {
+                propagate_with_every_weight(&scenario, &belief, &controls, options)
+            } else {
+                let mut prop =
+                    BeliefPropagator::new(JointModel::new(&scenario, n), Visibility::from_scenario(&scenario), options);
+                let traces = prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap().to_vec();
+                let weights: Vec<f64> = (0..=h).map(|k| 1e6 * (1.0 + k as f64)).collect();
+                let miss: Vec<f64> = (0..=h).map(|k| if k == 0 { 0.0 } else { 50.0 }).collect();
+                let grad = prop.backward(&weights, &[], &miss).to_vec();
+                (traces, prop.quad_traces().to_vec(), grad, prop.stats())
+            }
+        };
+        let (_, _, dense, st) = run(AdjointForm::Dense);
+        let (_, _, low, _) = run(AdjointForm::LowRank);
+        updates += st.updates;
+        if update_form != UpdateForm::Sequential && st.updates > 0 {
+            info_steps += 1;
+        }
+        let scale = dense.iter().fold(0.0f64, |m, v| m.max(v.amax()));
+        assert!(scale > 0.0 || st.updates == 0, "case {case}: a zero gradient with updates");
+        for (k, (a, b)) in dense.iter().zip(&low).enumerate() {
+            assert!((a - b).amax() <= 1e-9 * scale.max(1e-12), "case {case}, entry {k}: dense {a} vs low rank {b}");
+        }
+    }
+    assert!(updates > 300 && info_steps >= 10, "the problems must apply updates ({updates}, {info_steps})");
 }
 
 #[test]

@@ -7,6 +7,6 @@ pub mod reference;
 
 pub use ekf::{Belief, JointEkf, Measurement, target_trace};
 pub use propagation::{
-    BeliefPropagator, INFORMATION_FORM_UPDATES_PER_DIM, PropagationOptions, PropagationStats, UpdateForm,
+    AdjointForm, BeliefPropagator, INFORMATION_FORM_UPDATES_PER_DIM, PropagationOptions, PropagationStats, UpdateForm,
 };
 pub use reference::reference_target_trace;

@@ -63,6 +63,8 @@ pub struct PropagationOptions {
     pub target_block: TargetBlock,
     /// How the measurements of one step are applied (the same Σ' either way, to round-off).
     pub update_form: UpdateForm,
+    /// How the adjoint Λ is carried back (the same gradient either way, to round-off).
+    pub adjoint: AdjointForm,
     /// Threads for the signed distances of one forward pass (0: rayon's pool size). The
     /// result does not depend on it: each query is computed alone and they are applied in
     /// pair order.
@@ -86,6 +88,32 @@ pub enum UpdateForm {
     /// factorisations (faer) of dim × dim, O(dim³) whatever the number of measurements.
     Information,
 }
+
+/// How [`BeliefPropagator::backward`] represents the adjoint Λ = ∂J/∂Σ. Both give the same
+/// gradient (to round-off); they differ in cost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum AdjointForm {
+    /// Low rank when the state has at least [`LOW_RANK_MIN_DIM`] entries and the rank bound
+    /// is at most dim / [`LOW_RANK_DIM_PER_COLUMN`], else dense.
+    #[default]
+    Auto,
+    /// Λ as a dense dim × dim matrix: an information-form step costs four dim³ products.
+    Dense,
+    /// Λ = L diag(s) Lᵀ with one column of L per weighted diagonal entry of the cost (the
+    /// target block per step, plus 3n per step with a team-localization weight): an
+    /// information-form step costs two dim² × r products, a rank-3 update O(dim · r).
+    LowRank,
+}
+
+/// [`AdjointForm::Auto`] keeps Λ in low-rank form only from this state dimension on (7
+/// quadrotors, as the information form): below, the dense form is as fast, and small teams
+/// keep exactly the numbers of the dense form.
+pub const LOW_RANK_MIN_DIM: usize = 25;
+
+/// … and only while the rank bound r satisfies r · this ≤ dim. Each step of the low-rank
+/// form costs about 4·dim²·r flops against 8·dim³ for the dense products, so the bound is far
+/// on the safe side; it excludes the team-localization weight (3n columns per step).
+pub const LOW_RANK_DIM_PER_COLUMN: usize = 4;
 
 /// [`BeliefPropagator::screen`] screens only problems with at least this many pairs (8
 /// quadrotors and one camera have 81); below, it costs more than it saves.
@@ -114,6 +142,7 @@ impl PropagationOptions {
             occlusion,
             target_block: s.planner.target_block,
             update_form: UpdateForm::Auto,
+            adjoint: AdjointForm::Auto,
             threads: s.planner.threads,
         }
     }
@@ -270,6 +299,13 @@ pub struct BeliefPropagator {
     g: DMatrix<f64>,
     p: DMatrix<f64>,
     lambda: DMatrix<f64>,
+    /// The low-rank adjoint Λ = L diag(s) Lᵀ: L (dim × r), its image Σ'L in an information
+    /// step, and s.
+    low_l: DMatrix<f64>,
+    low_q: DMatrix<f64>,
+    low_s: Vec<f64>,
+    /// Mᵀ L of one rank-3 update (3 × r).
+    low_t: DMatrix<f64>,
     position_grad: Vec<Vector3<f64>>,
     max_gap: f64,
     stats: PropagationStats,
@@ -313,7 +349,7 @@ fn spd_inverse(a: &DMatrix<f64>, out: &mut DMatrix<f64>) -> Option<()> {
     Some(())
 }
 
-/// `out ← a·b` for square matrices with faer's matrix product (about twice nalgebra's at the
+/// `out ← a·b` with faer's matrix product (about twice nalgebra's at the
 /// dimensions of large teams; single-threaded, as every planner call is).
 fn matmul(out: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
     fn view(m: &DMatrix<f64>) -> faer::MatRef<'_, f64> {
@@ -343,6 +379,10 @@ impl BeliefPropagator {
             g: DMatrix::zeros(dim, 3),
             p: DMatrix::zeros(dim, 3),
             lambda: DMatrix::zeros(dim, dim),
+            low_l: DMatrix::zeros(dim, 0),
+            low_q: DMatrix::zeros(dim, 0),
+            low_s: Vec::new(),
+            low_t: DMatrix::zeros(3, 0),
             position_grad: Vec::new(),
             max_gap: 0.0,
             stats: PropagationStats::default(),
@@ -803,13 +843,37 @@ impl BeliefPropagator {
         assert_eq!(weights.len(), h + 1, "one weight per step 0…h");
         assert!(quad_weights.is_empty() || quad_weights.len() == h + 1, "one quadrotor weight per step 0…h");
         assert!(miss_weights.is_empty() || miss_weights.len() == h + 1, "one coverage weight per step 0…h");
-        let t = layout.target();
         let block = match self.options.target_block {
             TargetBlock::Full => 4,
             TargetBlock::Position => 2,
         };
         self.position_grad.clear();
         self.position_grad.resize((h + 1) * n, Vector3::zeros());
+        let weighted = |w: &[f64], k: usize| w.get(k).is_some_and(|&v| v != 0.0);
+        let rank: usize = (1..=h)
+            .map(|k| if weighted(weights, k) { block } else { 0 } + if weighted(quad_weights, k) { 3 * n } else { 0 })
+            .sum();
+        let dim = layout.dim();
+        let low_rank = match self.options.adjoint {
+            AdjointForm::Dense => false,
+            AdjointForm::LowRank => true,
+            AdjointForm::Auto => dim >= LOW_RANK_MIN_DIM && rank * LOW_RANK_DIM_PER_COLUMN <= dim,
+        };
+        if low_rank {
+            self.backward_low_rank(weights, quad_weights, block, rank);
+        } else {
+            self.backward_dense(weights, quad_weights, block);
+        }
+        if !miss_weights.is_empty() {
+            self.coverage_gradient(miss_weights);
+        }
+        &self.position_grad
+    }
+
+    /// The adjoint pass with Λ dense ([`AdjointForm::Dense`]).
+    fn backward_dense(&mut self, weights: &[f64], quad_weights: &[f64], block: usize) {
+        let layout = self.model.layout;
+        let (n, t, h) = (layout.quadrotors(), layout.target(), self.means.len() - 1);
         self.lambda.fill(0.0);
         let dim = layout.dim();
         let mut r = self.records.len();
@@ -879,10 +943,83 @@ impl BeliefPropagator {
             }
             self.model.dynamics.adjoint_covariance_in_place(&mut self.lambda);
         }
-        if !miss_weights.is_empty() {
-            self.coverage_gradient(miss_weights);
+    }
+
+    /// The adjoint pass with Λ = L diag(s) Lᵀ ([`AdjointForm::LowRank`], MODEL.md §13.6).
+    ///
+    /// Every operation of the pass maps Λ to Mᵀ Λ M for some M (an update, a prediction) or
+    /// adds weighted diagonal entries (the cost's weights at a step). So L ← Mᵀ L and s never
+    /// changes; a weight at step k fills one more column of L with a unit vector. Columns not
+    /// yet filled are zero and stay zero. `rank` is the number of columns all steps need.
+    fn backward_low_rank(&mut self, weights: &[f64], quad_weights: &[f64], block: usize, rank: usize) {
+        let layout = self.model.layout;
+        let (n, t, h, dim) = (layout.quadrotors(), layout.target(), self.means.len() - 1, layout.dim());
+        if self.low_l.ncols() != rank || self.low_l.nrows() != dim {
+            self.low_l = DMatrix::zeros(dim, rank);
+            self.low_q = DMatrix::zeros(dim, rank);
+        } else {
+            self.low_l.fill(0.0);
         }
-        &self.position_grad
+        if self.low_t.ncols() != rank {
+            self.low_t = DMatrix::zeros(3, rank);
+        }
+        let mut s = std::mem::take(&mut self.low_s);
+        s.clear();
+        let mut r = self.records.len();
+        for k in (1..=h).rev() {
+            let mut add = |entry: usize, weight: f64, l: &mut DMatrix<f64>| {
+                l[(entry, s.len())] = 1.0;
+                s.push(weight);
+            };
+            if weights[k] != 0.0 {
+                for a in 0..block {
+                    add(t + a, weights[k], &mut self.low_l);
+                }
+            }
+            if let Some(&wq) = quad_weights.get(k).filter(|w| **w != 0.0) {
+                for a in 0..3 * n {
+                    add(a, wq, &mut self.low_l);
+                }
+            }
+            if let Some(slot) = self.step_info[k - 1] {
+                // Q = Σ' L: B = Σ'ΛΣ' = Q diag(s) Qᵀ, ∂J/∂w_m = −Σ_j s_j ‖H_m q_j‖², L ← Σ⁻¹ Q.
+                matmul(&mut self.low_q, &self.info[slot].1, &self.low_l);
+                while r > 0 && self.records[r - 1].step == k {
+                    r -= 1;
+                    let rec = self.records[r];
+                    let hj = self.model.measurement.jacobian(rec.pair);
+                    let mut hbh = 0.0;
+                    for a in 0..3 {
+                        for (j, &sj) in s.iter().enumerate() {
+                            let hq: f64 = hj.row_entries(a).map(|(c, sc)| sc * self.low_q[(c, j)]).sum();
+                            hbh += sj * hq * hq;
+                        }
+                    }
+                    self.accumulate(k, &rec, -hbh);
+                }
+                matmul(&mut self.low_l, &self.info[slot].0, &self.low_q);
+            }
+            while r > 0 && self.records[r - 1].step == k {
+                r -= 1;
+                let rec = self.records[r];
+                let m = self.tape.view((0, self.tape_cols[r]), (dim, 3));
+                // T = Mᵀ L (3 × r): ∂J/∂w = −tr(Mᵀ Λ M) = −Σ_j s_j ‖T_j‖², L ← L − w Hᵀ T.
+                self.low_t.gemm_tr(1.0, &m, &self.low_l, 0.0);
+                let dj_dw = -s.iter().enumerate().map(|(j, sj)| sj * self.low_t.column(j).norm_squared()).sum::<f64>();
+                let hj = self.model.measurement.jacobian(rec.pair);
+                let w = rec.w;
+                for a in 0..3 {
+                    for (c, sc) in hj.row_entries(a) {
+                        for j in 0..rank {
+                            self.low_l[(c, j)] -= w * sc * self.low_t[(a, j)];
+                        }
+                    }
+                }
+                self.accumulate(k, &rec, dj_dw);
+            }
+            self.model.dynamics.adjoint_columns_in_place(&mut self.low_l);
+        }
+        self.low_s = s;
     }
 
     /// Adds ∂(Σ_k c_k P_miss(k))/∂positions into the position gradient.

@@ -155,6 +155,19 @@ impl Dynamics {
         }
     }
 
+    /// L ← Aᵀ L for the columns of `l` (the low-rank adjoint: Λ = L S Lᵀ ↦ Aᵀ Λ A).
+    pub fn adjoint_columns_in_place(&self, l: &mut DMatrix<f64>) {
+        let t = self.layout.target();
+        let dt = self.dt;
+        // Row vx += dt·row x, row vy += dt·row y (Aᵀ has dt at (vx, x) and (vy, y)).
+        for (rv, r) in [(t + 2, t), (t + 3, t + 1)] {
+            for c in 0..l.ncols() {
+                let v = l[(r, c)];
+                l[(rv, c)] += dt * v;
+            }
+        }
+    }
+
     /// Λ ← Aᵀ Λ A in place: the adjoint of the covariance prediction (the additive noise term
     /// does not depend on Σ).
     pub fn adjoint_covariance_in_place(&self, lambda: &mut DMatrix<f64>) {
