@@ -27,8 +27,8 @@ pub use sqp::{IterationRecord, SolverStatus, SqpPlanner, SqpSettings, SqpSolutio
 use occtrack_core::Scenario;
 use occtrack_core::geometry::OcclusionMode;
 
-/// The random-number stream of planners that sample (stream 3 of the episode seed).
-pub const PLANNER_STREAM: u64 = 3;
+/// The random-number stream of planners that sample ([`occtrack_core::rng::streams::PLANNER`]).
+pub const PLANNER_STREAM: u64 = occtrack_core::rng::streams::PLANNER;
 
 /// A planner could not be built.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -47,12 +47,7 @@ pub fn build_planner(
     n: usize,
     seed: u64,
 ) -> Result<Box<dyn Planner>, BuildError> {
-    use rand::SeedableRng;
-    let rng = || {
-        let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        r.set_stream(PLANNER_STREAM);
-        r
-    };
+    let rng = || occtrack_core::rng::rng_for(seed, PLANNER_STREAM);
     let b = &scenario.baselines;
     Ok(match kind {
         PlannerKind::Ours => Box::new(SqpPlanner::new(scenario, n, OcclusionMode::Occluding)),

@@ -1,14 +1,17 @@
 //! # occtrack-sim
 //!
-//! The closed-loop simulator: true target trajectories ([`trajectory`]) and episodes in which
-//! a planner, the true quadrotor motion, exact occlusion-aware sensing and the joint EKF run
-//! together ([`episode`]).
+//! The closed-loop simulator: true target trajectories ([`trajectory`]), the world's truth
+//! ([`truth`]) and sensing ([`sensing`]), what an episode records ([`metrics`]), and episodes
+//! in which a planner, the truth, the sensing and the joint EKF run together ([`episode`]).
 
 pub mod episode;
+pub mod metrics;
+pub mod sensing;
 pub mod trajectory;
+pub mod truth;
 
-pub use episode::{
-    Episode, EpisodeSpec, EpisodeSummary, LostTarget, MeasurementLog, SimError, StepRecord, TimeStats, rng_for,
-    run_episode, streams,
-};
+pub use episode::{Episode, EpisodeSpec, SimError, rng_for, run_episode, streams};
+pub use metrics::{BodyMetrics, EpisodeSummary, LostTarget, MeasurementLog, StepRecord, TimeStats};
+pub use sensing::Sensing;
 pub use trajectory::{CsvTrajectory, Spiral, TargetPath, TrajectoryError, TrajectoryName, figure_eight};
+pub use truth::Truth;

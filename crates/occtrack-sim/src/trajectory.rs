@@ -149,7 +149,7 @@ impl TargetPath {
     /// The trajectory of `scenario` over its `simulation.steps`, the random walk drawn from
     /// the trajectory stream of its `simulation.seed`.
     pub fn for_scenario(scenario: &occtrack_core::Scenario) -> Result<Self, TrajectoryError> {
-        let mut rng = crate::episode::rng_for(scenario.simulation.seed, crate::episode::streams::TRAJECTORY);
+        let mut rng = occtrack_core::rng::rng_for(scenario.simulation.seed, occtrack_core::rng::streams::TRAJECTORY);
         Self::sample(&scenario.trajectory, scenario.simulation.steps, scenario.world.dt, &mut rng)
     }
 

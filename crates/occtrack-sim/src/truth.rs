@@ -1,0 +1,70 @@
+//! The world's truth: the quadrotors' true motion with process noise and the target's true
+//! path (MODEL.md §2). The world agent of a decentralized team owns it, as the episode loop
+//! does for a centralized one.
+
+use nalgebra::{DVector, Vector2, Vector3};
+use occtrack_core::Scenario;
+use occtrack_core::model::StateLayout;
+use occtrack_core::rng::{rng_for, streams};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+use crate::trajectory::TargetPath;
+
+/// Three independent standard normal draws.
+pub fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+    Vector3::new(StandardNormal.sample(rng), StandardNormal.sample(rng), StandardNormal.sample(rng))
+}
+
+/// The true quadrotors and target of one episode.
+#[derive(Debug, Clone)]
+pub struct Truth<'a> {
+    /// True quadrotor positions.
+    pub quadrotors: Vec<Vector3<f64>>,
+    path: &'a TargetPath,
+    step: usize,
+    dt: f64,
+    sigma_q: f64,
+    rng: ChaCha8Rng,
+}
+
+impl<'a> Truth<'a> {
+    /// The truth at step 0: the quadrotors at `initial`, the target at the start of `path`;
+    /// motion noise from stream [`streams::MOTION`] of `seed`.
+    pub fn new(scenario: &Scenario, initial: &[Vector3<f64>], path: &'a TargetPath, seed: u64) -> Self {
+        let dt = scenario.world.dt;
+        Self {
+            quadrotors: initial.to_vec(),
+            path,
+            step: 0,
+            dt,
+            sigma_q: scenario.quadrotor.sigma_v * dt,
+            rng: rng_for(seed, streams::MOTION),
+        }
+    }
+
+    /// Moves every quadrotor by its control over one step plus motion noise
+    /// (p ← p + u Δt + q, q ~ N(0, (σ_v Δt)² I₃)) and the target to its next path position.
+    pub fn step(&mut self, controls: &[Vector3<f64>]) {
+        for (p, u) in self.quadrotors.iter_mut().zip(controls) {
+            *p += u * self.dt + normal3(&mut self.rng) * self.sigma_q;
+        }
+        self.step += 1;
+    }
+
+    /// The true target position now.
+    pub fn target(&self) -> Vector2<f64> {
+        self.path.positions[self.step]
+    }
+
+    /// The true joint state in `layout`, with the target velocity entries taken from
+    /// `template` (the measurements do not depend on them).
+    pub fn state(&self, layout: StateLayout, template: &DVector<f64>) -> DVector<f64> {
+        let mut truth = template.clone();
+        for (i, p) in self.quadrotors.iter().enumerate() {
+            truth.fixed_rows_mut::<3>(layout.quadrotor(i)).copy_from(p);
+        }
+        truth.fixed_rows_mut::<2>(layout.target()).copy_from(&self.target());
+        truth
+    }
+}
