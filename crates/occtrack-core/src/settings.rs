@@ -57,6 +57,9 @@ pub struct Scenario {
     pub trajectory: TrajectorySettings,
     /// Episode length and seed.
     pub simulation: SimulationSettings,
+    /// The team's radio for decentralized tracking (`occtrack run --decentralized`): faults
+    /// injected and the replay window.
+    pub communication: CommunicationSettings,
 }
 
 impl Default for Scenario {
@@ -76,6 +79,7 @@ impl Default for Scenario {
             workspace: WorkspaceSettings::default(),
             trajectory: TrajectorySettings::default(),
             simulation: SimulationSettings::default(),
+            communication: CommunicationSettings::default(),
         }
     }
 }
@@ -621,6 +625,43 @@ impl Default for SimulationSettings {
     }
 }
 
+/// `[communication]`: the radio between the agents of a decentralized team (docs/MODEL.md §15).
+/// Faults act on the `share` messages only (the team's radio), never on a quadrotor's own
+/// camera and motors.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CommunicationSettings {
+    /// Probability that a receiver loses a shared message, in [0, 1).
+    pub drop: f64,
+    /// Steps by which every shared message is delayed at its receiver.
+    pub delay_steps: usize,
+    /// Steps each agent keeps for replay (and each share repeats): data for a step older than
+    /// this is too late. At least `delay_steps + 1`.
+    pub window: usize,
+    /// Quadrotor agents killed during the run: from that step on the agent is gone; its body
+    /// stays in the world, hovering (its control is zero, its motion noise goes on).
+    pub kill: Vec<KillSettings>,
+}
+
+impl Default for CommunicationSettings {
+    fn default() -> Self {
+        Self { drop: 0.0, delay_steps: 0, window: 8, kill: Vec::new() }
+    }
+}
+
+/// One killed quadrotor agent (`[[communication.kill]]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KillSettings {
+    /// The quadrotor (0-based).
+    pub quadrotor: usize,
+    /// The first step at which its agent is gone.
+    pub step: usize,
+}
+
+/// Largest `communication.window` (each agent keeps this many beliefs).
+pub const MAX_WINDOW: usize = 1000;
+
 impl Scenario {
     /// The paper's setup exactly as published: the defaults with every addition beyond the
     /// paper switched off (no safety layer, the raw trace in the cost).
@@ -937,6 +978,24 @@ impl Scenario {
         let sim = &self.simulation;
         pos("simulation.lost_error", sim.lost_error)?;
         pos("simulation.lost_unseen_s", sim.lost_unseen_s)?;
+        let c = &self.communication;
+        check("communication.drop", c.drop, (0.0..1.0).contains(&c.drop), "must lie in [0, 1)")?;
+        if c.window <= c.delay_steps || c.window > MAX_WINDOW {
+            return Err(SettingsError::invalid(
+                "communication.window",
+                c.window,
+                format!("must be greater than communication.delay_steps = {} and at most {MAX_WINDOW}", c.delay_steps),
+            ));
+        }
+        for (i, k) in c.kill.iter().enumerate() {
+            if k.quadrotor >= self.team.count {
+                return Err(SettingsError::invalid(
+                    &format!("communication.kill[{i}].quadrotor"),
+                    k.quadrotor,
+                    format!("must be below team.count = {}", self.team.count),
+                ));
+            }
+        }
 
         let tr = &self.trajectory;
         pos("trajectory.speed", tr.speed)?;

@@ -503,6 +503,32 @@ impl SqpPlanner {
         }
     }
 
+    /// Fixes every decision variable whose entry of `fixed` is `Some` (clamped into the control
+    /// box; a non-finite value becomes 0) and frees the others; `None` frees them all. A best
+    /// response of one robot of a team fixes the other robots' controls at their plans
+    /// (docs/MODEL.md §15.3); the solver then moves only the free ones.
+    pub fn set_fixed(&mut self, fixed: Option<&[Option<f64>]>) {
+        let u = self.u_max;
+        for i in 0..self.lo.len() {
+            match fixed.and_then(|f| f.get(i).copied().flatten()) {
+                Some(v) => {
+                    let v = if v.is_finite() { v.clamp(-u, u) } else { 0.0 };
+                    self.lo[i] = v;
+                    self.hi[i] = v;
+                }
+                None => {
+                    self.lo[i] = -u;
+                    self.hi[i] = u;
+                }
+            }
+        }
+    }
+
+    /// Steps each control block of the plan is held for, and the number of blocks.
+    pub fn blocks(&self) -> (usize, usize) {
+        (self.cost.block_steps(), self.cost.horizon())
+    }
+
     /// The horizon cost (for inspection and tests).
     pub fn cost_mut(&mut self) -> &mut HorizonCost {
         &mut self.cost

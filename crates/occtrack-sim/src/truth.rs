@@ -18,24 +18,24 @@ pub fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
 
 /// The true quadrotors and target of one episode.
 #[derive(Debug, Clone)]
-pub struct Truth<'a> {
+pub struct Truth {
     /// True quadrotor positions.
     pub quadrotors: Vec<Vector3<f64>>,
-    path: &'a TargetPath,
+    path: TargetPath,
     step: usize,
     dt: f64,
     sigma_q: f64,
     rng: ChaCha8Rng,
 }
 
-impl<'a> Truth<'a> {
+impl Truth {
     /// The truth at step 0: the quadrotors at `initial`, the target at the start of `path`;
     /// motion noise from stream [`streams::MOTION`] of `seed`.
-    pub fn new(scenario: &Scenario, initial: &[Vector3<f64>], path: &'a TargetPath, seed: u64) -> Self {
+    pub fn new(scenario: &Scenario, initial: &[Vector3<f64>], path: &TargetPath, seed: u64) -> Self {
         let dt = scenario.world.dt;
         Self {
             quadrotors: initial.to_vec(),
-            path,
+            path: path.clone(),
             step: 0,
             dt,
             sigma_q: scenario.quadrotor.sigma_v * dt,
@@ -50,6 +50,11 @@ impl<'a> Truth<'a> {
             *p += u * self.dt + normal3(&mut self.rng) * self.sigma_q;
         }
         self.step += 1;
+    }
+
+    /// The step reached (the number of [`Self::step`] calls).
+    pub fn steps(&self) -> usize {
+        self.step
     }
 
     /// The true target position now.

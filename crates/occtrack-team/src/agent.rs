@@ -1,0 +1,607 @@
+//! The agents of a decentralized team, as message handlers without I/O (docs/MODEL.md §15).
+//!
+//! An agent reacts to one decoded message at a time and returns the messages it sends; the
+//! transport (in-process bus, Zenoh) only moves bytes. Every decision waits for a condition
+//! on what has arrived, never on arrival order, so the same seed gives the same run on every
+//! transport.
+//!
+//! **One step k, lock-step** (the world is the clock):
+//! 1. World → `Tick(k)`. A quadrotor waits for the shares of step k − 1 of every sender the
+//!    tick lists, fuses step k − 1 (replaying late data, [`crate::estimator`]), sends a
+//!    `Report` of its belief, then plans its own controls given the others' last plans (a
+//!    Jacobi best response: the others' controls are fixed at their plans), applies the safety
+//!    layer on its own side, and sends `Actuation(k)`.
+//! 2. When every live quadrotor has actuated, the world moves the truth, senses, sends each
+//!    quadrotor its own camera's measurements (`Sense`), and shares the fixed cameras'.
+//! 3. A quadrotor shares its control and measurements of the last `window` steps and its plan
+//!    (`Share`, on the radio: faults act here), then sends `Done(k)`.
+//! 4. When every live quadrotor is done, the world sends `Tick(k + 1)`.
+
+use std::collections::{HashSet, VecDeque};
+use std::time::Instant;
+
+use nalgebra::Vector3;
+use occtrack_core::Scenario;
+use occtrack_core::estimation::{Belief, Measurement};
+use occtrack_core::geometry::SeparationShape;
+use occtrack_core::model::{JointModel, Observer, StateLayout};
+use occtrack_planning::{PlanRequest, Planner, SafetyFilter, SqpPlanner};
+use occtrack_sim::{BodyMetrics, Sensing, TargetPath, Truth};
+
+use crate::estimator::{EstimatorStats, ReplayEstimator};
+use crate::message::{Body, Sender, StepShare, WireMeasurement};
+
+/// Where a message goes (its key expression is [`Key::expr`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Key {
+    /// `{team}/tick`: the world's clock (and `Stop`).
+    Tick,
+    /// `{team}/actuation/{i}`: a quadrotor's control and report to the world.
+    Actuation(u32),
+    /// `{team}/sense/{i}`: a quadrotor's own measurements.
+    Sense(u32),
+    /// `{team}/done/{i}`.
+    Done(u32),
+    /// `{team}/share/{sender}`: the radio.
+    Share(Sender),
+}
+
+impl Key {
+    /// The key expression under the team prefix `team`.
+    pub fn expr(&self, team: &str) -> String {
+        match self {
+            Key::Tick => format!("{team}/tick"),
+            Key::Actuation(i) => format!("{team}/actuation/{i}"),
+            Key::Sense(i) => format!("{team}/sense/{i}"),
+            Key::Done(i) => format!("{team}/done/{i}"),
+            Key::Share(s) => format!("{team}/share/{}", s.key_segment()),
+        }
+    }
+}
+
+/// Messages an agent sends in reaction to one message.
+pub type Outbox = Vec<(Key, Body)>;
+
+/// A uniform number in [0, 1) for one (receiver, sender, step) of `seed`: the fault decisions
+/// do not depend on the order in which messages arrive (splitmix64 of the four numbers; the
+/// communication stream of [`occtrack_core::rng`] seeds it).
+pub fn fault_uniform(seed: u64, receiver: u32, sender: Sender, step: u64) -> f64 {
+    fn mix(mut z: u64) -> u64 {
+        z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    let s = match sender {
+        Sender::Quadrotor(i) => u64::from(i) << 1,
+        Sender::Camera(c) => (u64::from(c) << 1) | 1,
+    };
+    let h = mix(mix(mix(mix(seed ^ occtrack_core::rng::streams::COMMUNICATION) ^ u64::from(receiver)) ^ s) ^ step);
+    (h >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// A quadrotor's report of its belief after fusing a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AgentReport {
+    /// Estimated target position.
+    pub estimate: [f64; 2],
+    /// Target position covariance (xx, xy, yy).
+    pub cov: [f64; 3],
+    /// Trace of the target block (the planner's block setting).
+    pub trace: f64,
+}
+
+/// What a quadrotor agent counts.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct AgentStats {
+    /// Shares dropped by the fault injection.
+    pub dropped: usize,
+    /// Shares delayed by the fault injection.
+    pub delayed: usize,
+    /// Shares whose newest step was older than the replay window when they arrived.
+    pub too_late: usize,
+    /// Planner wall times, summed, seconds.
+    pub plan_seconds: f64,
+    /// Plans made.
+    pub plans: usize,
+    /// The estimator's counters.
+    pub estimator: EstimatorStats,
+}
+
+/// One quadrotor: its own joint EKF over a replay window, its own planner and safety layer.
+#[derive(Debug)]
+pub struct QuadrotorAgent {
+    id: u32,
+    n: usize,
+    steps: usize,
+    layout: StateLayout,
+    block: occtrack_core::settings::TargetBlock,
+    estimator: ReplayEstimator,
+    planner: SqpPlanner,
+    safety: SafetyFilter,
+    window: usize,
+    drop: f64,
+    delay: usize,
+    seed: u64,
+    kill_at: Option<usize>,
+    /// The last plan heard from each quadrotor: (first step, controls from that step).
+    plans: Vec<Option<(usize, Vec<Vector3<f64>>)>>,
+    /// Own control of the step being sensed.
+    control: Option<(usize, Vector3<f64>)>,
+    own_plan: Vec<[f64; 3]>,
+    history: VecDeque<StepShare>,
+    pending: Option<(usize, Vec<Sender>)>,
+    arrived: HashSet<(usize, Sender)>,
+    delayed: Vec<(usize, Body)>,
+    /// Beliefs after fusing each step (kept with `keep_beliefs`; the last one is refreshed by
+    /// later replays only inside the window).
+    pub beliefs: Vec<Belief>,
+    keep_beliefs: bool,
+    stats: AgentStats,
+    dead: bool,
+    /// Wall time of each plan (with the safety layer), milliseconds.
+    pub plan_times_ms: Vec<f64>,
+}
+
+impl QuadrotorAgent {
+    /// Quadrotor `id` of a team of `n` with `planner` (an SQP planner for n quadrotors) and
+    /// the common initial belief; `seed` is the episode's (for the fault decisions).
+    pub fn new(scenario: &Scenario, n: usize, id: usize, planner: SqpPlanner, initial: Belief, seed: u64) -> Self {
+        let c = &scenario.communication;
+        let mut planner = planner;
+        planner.reset();
+        let mut safety = SafetyFilter::new(scenario, n);
+        safety.reset();
+        Self {
+            id: id as u32,
+            n,
+            steps: scenario.simulation.steps,
+            layout: JointModel::new(scenario, n).layout,
+            block: scenario.planner.target_block,
+            estimator: ReplayEstimator::new(scenario, n, initial, c.window),
+            planner,
+            safety,
+            window: c.window,
+            drop: c.drop,
+            delay: c.delay_steps,
+            seed,
+            kill_at: c.kill.iter().filter(|k| k.quadrotor == id).map(|k| k.step).min(),
+            plans: vec![None; n],
+            control: None,
+            own_plan: Vec::new(),
+            history: VecDeque::new(),
+            pending: None,
+            arrived: HashSet::new(),
+            delayed: Vec::new(),
+            beliefs: Vec::new(),
+            keep_beliefs: false,
+            stats: AgentStats::default(),
+            dead: false,
+            plan_times_ms: Vec::new(),
+        }
+    }
+
+    /// Keep the belief after every fused step in [`Self::beliefs`] (tests, replays).
+    pub fn keep_beliefs(mut self, on: bool) -> Self {
+        self.keep_beliefs = on;
+        self
+    }
+
+    /// Its quadrotor index.
+    pub fn id(&self) -> usize {
+        self.id as usize
+    }
+
+    /// Whether its process is gone (killed by `communication.kill`).
+    pub fn is_dead(&self) -> bool {
+        self.dead
+    }
+
+    /// Its counters.
+    pub fn stats(&self) -> AgentStats {
+        AgentStats { estimator: self.estimator.stats(), ..self.stats }
+    }
+
+    /// Its current belief.
+    pub fn belief(&self) -> &Belief {
+        self.estimator.belief()
+    }
+
+    /// Whether it receives messages on `key`.
+    pub fn wants(&self, key: &Key) -> bool {
+        !self.dead
+            && match key {
+                Key::Tick => true,
+                Key::Sense(i) => *i == self.id,
+                Key::Share(s) => *s != Sender::Quadrotor(self.id),
+                Key::Actuation(_) | Key::Done(_) => false,
+            }
+    }
+
+    /// Reacts to one message.
+    ///
+    /// # Errors
+    /// The estimator's error (a non-finite or non-SPD covariance), with the step.
+    pub fn handle(&mut self, body: Body, out: &mut Outbox) -> Result<(), crate::TeamError> {
+        if self.dead {
+            return Ok(());
+        }
+        match body {
+            Body::Tick { step, shared } => {
+                let step = step as usize;
+                if self.kill_at.is_some_and(|k| step >= k) {
+                    self.dead = true;
+                    return Ok(());
+                }
+                self.pending = Some((step, shared));
+                self.try_advance(out)?;
+            }
+            Body::Sense { step, robot, measurements } if robot == self.id => self.on_sense(step as usize, measurements, out),
+            body @ Body::Share { .. } => {
+                let Body::Share { step, sender, .. } = &body else { unreachable!() };
+                let (step, sender) = (*step as usize, *sender);
+                self.arrived.insert((step, sender));
+                if fault_uniform(self.seed, self.id, sender, step as u64) < self.drop {
+                    self.stats.dropped += 1;
+                } else if self.delay > 0 {
+                    self.stats.delayed += 1;
+                    self.delayed.push((step + 1 + self.delay, body));
+                } else {
+                    self.apply_share(&body);
+                }
+                self.try_advance(out)?;
+            }
+            Body::Stop => self.dead = true,
+            _ => {}
+        }
+        Ok(())
+    }
+
+    fn apply_share(&mut self, body: &Body) {
+        let Body::Share { step, sender, history, plan } = body else { return };
+        let first = self.estimator.first_step();
+        if (*step as usize) < first {
+            // Even its newest entry is older than the window.
+            self.stats.too_late += 1;
+            return;
+        }
+        // Entries older than the window were in earlier shares too: skip them.
+        for entry in history.iter().filter(|e| e.step as usize >= first) {
+            let s = entry.step as usize;
+            if let (Sender::Quadrotor(j), Some(u)) = (sender, entry.control)
+                && (*j as usize) < self.n
+            {
+                self.estimator.add_control(s, *j as usize, Vector3::from(u));
+            }
+            for m in &entry.measurements {
+                self.estimator.add_measurement(s, &Measurement::from(m));
+            }
+        }
+        if let Sender::Quadrotor(j) = sender {
+            let j = *j as usize;
+            let s = *step as usize;
+            if j < self.n && self.plans[j].as_ref().is_none_or(|(from, _)| *from < s) {
+                self.plans[j] = Some((s, plan.iter().map(|u| Vector3::from(*u)).collect()));
+            }
+        }
+    }
+
+    /// The control quadrotor `j` is predicted to apply at `step`: its last plan's, held for one
+    /// plan length past its end, then zero (hovering).
+    fn predicted(&self, j: usize, step: usize) -> Vector3<f64> {
+        match &self.plans[j] {
+            Some((from, plan)) if step >= *from && !plan.is_empty() => {
+                let i = step - from;
+                if i < plan.len() {
+                    plan[i]
+                } else if i < 2 * plan.len() {
+                    plan[plan.len() - 1]
+                } else {
+                    Vector3::zeros()
+                }
+            }
+            _ => Vector3::zeros(),
+        }
+    }
+
+    fn try_advance(&mut self, out: &mut Outbox) -> Result<(), crate::TeamError> {
+        let Some((step, shared)) = &self.pending else { return Ok(()) };
+        let step = *step;
+        if step > 0 && !shared.iter().all(|s| *s == Sender::Quadrotor(self.id) || self.arrived.contains(&(step - 1, *s))) {
+            return Ok(());
+        }
+        self.pending = None;
+        let due: Vec<Body> = {
+            let (due, keep): (Vec<_>, Vec<_>) = std::mem::take(&mut self.delayed).into_iter().partition(|(r, _)| *r <= step);
+            self.delayed = keep;
+            due.into_iter().map(|(_, b)| b).collect()
+        };
+        for b in &due {
+            self.apply_share(b);
+        }
+        self.arrived.retain(|(s, _)| *s + 1 >= step);
+        self.estimator.refresh().map_err(|source| crate::TeamError::Estimation { robot: self.id(), step, source })?;
+        if step > 0 {
+            let b = self.estimator.belief();
+            if self.keep_beliefs {
+                self.beliefs.push(b.clone());
+            }
+            let p = self.layout.target_position(&b.mean);
+            let c = b.target_position_cov(self.layout);
+            out.push((
+                Key::Actuation(self.id),
+                Body::Report {
+                    step: (step - 1) as u64,
+                    robot: self.id,
+                    estimate: [p.x, p.y],
+                    cov: [c[(0, 0)], c[(0, 1)], c[(1, 1)]],
+                    trace: b.target_trace(self.layout, self.block),
+                },
+            ));
+        }
+        if step >= self.steps {
+            return Ok(());
+        }
+        self.plan_step(step, out);
+        Ok(())
+    }
+
+    fn plan_step(&mut self, step: usize, out: &mut Outbox) {
+        let start = Instant::now();
+        let n = self.n;
+        let me = self.id();
+        let (b, m) = self.planner.blocks();
+        let mut fixed = vec![None; 3 * n * m];
+        for block in 0..m {
+            for j in (0..n).filter(|&j| j != me) {
+                let u = self.predicted(j, step + block * b);
+                for a in 0..3 {
+                    fixed[(block * n + j) * 3 + a] = Some(u[a]);
+                }
+            }
+        }
+        self.planner.set_fixed(Some(&fixed));
+        let belief = self.estimator.belief().clone();
+        let plan = self.planner.plan(&PlanRequest { belief: &belief, step });
+        let mut u: Vec<Vector3<f64>> = plan.first().to_vec();
+        self.safety.filter(&belief, &mut u);
+        let own = u[me];
+        let seconds = start.elapsed().as_secs_f64();
+        self.stats.plan_seconds += seconds;
+        self.stats.plans += 1;
+        self.plan_times_ms.push(seconds * 1e3);
+        let predicted: Vec<Vector3<f64>> = (0..n).map(|j| if j == me { own } else { self.predicted(j, step) }).collect();
+        self.estimator.open_step(step, predicted);
+        self.estimator.add_control(step, me, own);
+        self.control = Some((step, own));
+        self.own_plan = std::iter::once([own.x, own.y, own.z])
+            .chain(plan.sequence.iter().skip(n + me).step_by(n).map(|v| [v.x, v.y, v.z]))
+            .collect();
+        out.push((Key::Actuation(self.id), Body::Actuation { step: step as u64, robot: self.id, control: [own.x, own.y, own.z] }));
+    }
+
+    fn on_sense(&mut self, step: usize, measurements: Vec<WireMeasurement>, out: &mut Outbox) {
+        for m in &measurements {
+            self.estimator.add_measurement(step, &Measurement::from(m));
+        }
+        let control = self.control.filter(|(s, _)| *s == step).map(|(_, u)| [u.x, u.y, u.z]);
+        self.history.push_back(StepShare { step: step as u64, control, measurements });
+        while self.history.len() > self.window {
+            self.history.pop_front();
+        }
+        let sender = Sender::Quadrotor(self.id);
+        out.push((
+            Key::Share(sender),
+            Body::Share {
+                step: step as u64,
+                sender,
+                history: self.history.iter().cloned().collect(),
+                plan: self.own_plan.clone(),
+            },
+        ));
+        out.push((Key::Done(self.id), Body::Done { step: step as u64, robot: self.id }));
+    }
+}
+
+/// What the world recorded at one step (at t_{k+1}).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TeamStepRecord {
+    /// Step k.
+    pub step: usize,
+    /// True target position.
+    pub target: [f64; 2],
+    /// Each quadrotor agent's report after fusing this step (`None`: dead or not reported).
+    pub reports: Vec<Option<AgentReport>>,
+    /// Metrics of the true bodies.
+    pub bodies: BodyMetrics,
+    /// Measurements taken.
+    pub measurements: usize,
+    /// Measurements of the target taken.
+    pub target_measurements: usize,
+    /// Quadrotor agents alive during the step.
+    pub alive: usize,
+    /// Executed controls (zero for a dead agent).
+    pub controls: Vec<Vector3<f64>>,
+    /// Every measurement taken, in the canonical pair order (kept with `keep_log`).
+    pub log: Vec<Measurement>,
+    /// True quadrotor positions.
+    pub quadrotors: Vec<Vector3<f64>>,
+}
+
+/// The world: truth, sensing, the fixed cameras and the clock.
+#[derive(Debug)]
+pub struct WorldAgent {
+    scenario: Scenario,
+    n: usize,
+    steps: usize,
+    truth: Truth,
+    sensing: Sensing,
+    shape: SeparationShape,
+    layout: StateLayout,
+    cameras: usize,
+    window: usize,
+    step: usize,
+    alive: Vec<bool>,
+    actuations: Vec<Option<Vector3<f64>>>,
+    done: Vec<bool>,
+    camera_history: Vec<VecDeque<StepShare>>,
+    /// One record per step.
+    pub records: Vec<TeamStepRecord>,
+    keep_log: bool,
+    finished: bool,
+    ms: Vec<Measurement>,
+}
+
+impl WorldAgent {
+    /// The world of `scenario` with the team starting at `initial`, the target on `path`.
+    pub fn new(scenario: &Scenario, initial: &[Vector3<f64>], path: &TargetPath, seed: u64, keep_log: bool) -> Self {
+        let n = initial.len();
+        Self {
+            scenario: scenario.clone(),
+            n,
+            steps: scenario.simulation.steps,
+            truth: Truth::new(scenario, initial, path, seed),
+            sensing: Sensing::new(scenario, n, seed),
+            shape: SeparationShape::from_scenario(scenario),
+            layout: JointModel::new(scenario, n).layout,
+            cameras: scenario.cameras.len(),
+            window: scenario.communication.window,
+            step: 0,
+            alive: vec![true; n],
+            actuations: vec![None; n],
+            done: vec![false; n],
+            camera_history: vec![VecDeque::new(); scenario.cameras.len()],
+            records: Vec::new(),
+            keep_log,
+            finished: false,
+            ms: Vec::new(),
+        }
+    }
+
+    /// The step the world is at.
+    pub fn step(&self) -> usize {
+        self.step
+    }
+
+    /// Whether the episode is over.
+    pub fn finished(&self) -> bool {
+        self.finished
+    }
+
+    /// Whether it receives messages on `key`.
+    pub fn wants(&self, key: &Key) -> bool {
+        matches!(key, Key::Actuation(_) | Key::Done(_))
+    }
+
+    fn apply_kills(&mut self, step: usize) {
+        for k in &self.scenario.communication.kill {
+            if step >= k.step && k.quadrotor < self.n {
+                self.alive[k.quadrotor] = false;
+            }
+        }
+    }
+
+    /// The first message of the episode.
+    pub fn start(&mut self, out: &mut Outbox) {
+        self.apply_kills(0);
+        out.push((Key::Tick, Body::Tick { step: 0, shared: Vec::new() }));
+    }
+
+    /// Reacts to one message.
+    pub fn handle(&mut self, body: Body, out: &mut Outbox) {
+        match body {
+            Body::Actuation { step, robot, control } if step as usize == self.step && (robot as usize) < self.n => {
+                self.actuations[robot as usize] = Some(Vector3::from(control));
+                if (0..self.n).all(|i| !self.alive[i] || self.actuations[i].is_some()) {
+                    self.advance(out);
+                }
+            }
+            Body::Report { step, robot, estimate, cov, trace } => {
+                if let Some(r) = self.records.get_mut(step as usize)
+                    && let Some(slot) = r.reports.get_mut(robot as usize)
+                {
+                    *slot = Some(AgentReport { estimate, cov, trace });
+                }
+                self.maybe_stop(out);
+            }
+            Body::Done { step, robot } if step as usize == self.step && (robot as usize) < self.n => {
+                self.done[robot as usize] = true;
+                if (0..self.n).all(|i| !self.alive[i] || self.done[i]) {
+                    let shared: Vec<Sender> = (0..self.n)
+                        .filter(|&i| self.alive[i])
+                        .map(|i| Sender::Quadrotor(i as u32))
+                        .chain((0..self.cameras).map(|c| Sender::Camera(c as u32)))
+                        .collect();
+                    self.step += 1;
+                    self.apply_kills(self.step);
+                    self.actuations.iter_mut().for_each(|a| *a = None);
+                    self.done.iter_mut().for_each(|d| *d = false);
+                    out.push((Key::Tick, Body::Tick { step: self.step as u64, shared }));
+                    self.maybe_stop(out);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// After the last tick, stops once every live quadrotor has reported the last step.
+    fn maybe_stop(&mut self, out: &mut Outbox) {
+        if self.finished || self.step < self.steps {
+            return;
+        }
+        let last = self.steps - 1;
+        if (0..self.n).all(|i| !self.alive[i] || self.records[last].reports[i].is_some()) {
+            self.finished = true;
+            out.push((Key::Tick, Body::Stop));
+        }
+    }
+
+    fn advance(&mut self, out: &mut Outbox) {
+        let u: Vec<Vector3<f64>> = self.actuations.iter().map(|a| a.unwrap_or_else(Vector3::zeros)).collect();
+        self.truth.step(&u);
+        let zeros = nalgebra::DVector::zeros(self.layout.dim());
+        let state = self.truth.state(self.layout, &zeros);
+        self.sensing.measure(&state, &self.truth.quadrotors, &mut self.ms);
+        let k = self.step as u64;
+        for i in 0..self.n {
+            if self.alive[i] {
+                let own: Vec<WireMeasurement> = self
+                    .ms
+                    .iter()
+                    .filter(|m| m.pair.observer == Observer::Quadrotor(i))
+                    .map(WireMeasurement::from)
+                    .collect();
+                out.push((Key::Sense(i as u32), Body::Sense { step: k, robot: i as u32, measurements: own }));
+            }
+        }
+        for c in 0..self.cameras {
+            let measurements: Vec<WireMeasurement> =
+                self.ms.iter().filter(|m| m.pair.observer == Observer::Camera(c)).map(WireMeasurement::from).collect();
+            let h = &mut self.camera_history[c];
+            h.push_back(StepShare { step: k, control: None, measurements });
+            while h.len() > self.window {
+                h.pop_front();
+            }
+            let sender = Sender::Camera(c as u32);
+            out.push((
+                Key::Share(sender),
+                Body::Share { step: k, sender, history: h.iter().cloned().collect(), plan: Vec::new() },
+            ));
+        }
+        let target = self.truth.target();
+        let target_measurements =
+            self.ms.iter().filter(|m| m.pair.observed == occtrack_core::model::Entity::Target).count();
+        self.records.push(TeamStepRecord {
+            step: self.step,
+            target: [target.x, target.y],
+            reports: vec![None; self.n],
+            bodies: BodyMetrics::of(&self.truth.quadrotors, &self.shape, &self.scenario),
+            measurements: self.ms.len(),
+            target_measurements,
+            alive: self.alive.iter().filter(|a| **a).count(),
+            controls: u,
+            log: if self.keep_log { self.ms.clone() } else { Vec::new() },
+            quadrotors: self.truth.quadrotors.clone(),
+        });
+    }
+}

@@ -1,0 +1,207 @@
+//! Each agent's joint EKF over a replay window (docs/MODEL.md §15.2).
+//!
+//! Every agent estimates the whole joint state, as the centralized filter does. Step k's data
+//! are every quadrotor's executed control u_j(k) and every measurement taken at t_{k+1}; an
+//! agent gets its own at once and the others' through the radio, possibly late or never.
+//!
+//! **Replay.** The estimator keeps the belief before the oldest of its last `window` steps
+//! (`base`), each of those steps' data, and the belief after each. Data arriving for a step in
+//! the window re-run the filter from that step (out-of-sequence handling by replay: exact,
+//! unlike covariance intersection, and cheap at the window lengths a lock-step team needs);
+//! data older than the window are too late and counted. With every message delivered the agent
+//! applies exactly the centralized filter's operations in the same order (predict with the
+//! executed controls, then the measurements in the canonical pair order of [`all_pairs`]), so
+//! its belief equals the centralized one.
+//!
+//! **Unknown controls.** Until u_j(k) arrives the agent predicts quadrotor j with its predicted
+//! control (from j's last plan, zero beyond it) and adds (u_max Δt)²/3 per axis to j's position
+//! variance: the variance of a control spread uniformly over its bound, so the belief stays
+//! consistent whatever j really did. When the control arrives in the window the replay removes
+//! the inflation.
+
+use std::collections::{BTreeMap, HashMap, VecDeque};
+
+use nalgebra::Vector3;
+use occtrack_core::Scenario;
+use occtrack_core::error::EstimationError;
+use occtrack_core::estimation::{Belief, JointEkf, Measurement};
+use occtrack_core::model::{JointModel, Pair, all_pairs};
+
+/// One step's data as known so far.
+#[derive(Debug, Clone)]
+struct StepData {
+    controls: Vec<Option<Vector3<f64>>>,
+    predicted: Vec<Vector3<f64>>,
+    /// Measurements by canonical pair index.
+    measurements: BTreeMap<usize, Vector3<f64>>,
+    /// Fused at least once.
+    fused: bool,
+}
+
+/// Counters of one agent's estimator.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct EstimatorStats {
+    /// Steps re-run because data arrived after they were fused.
+    pub replayed_steps: usize,
+    /// Data that arrived for a step older than the window (not used).
+    pub too_late: usize,
+    /// Quadrotor-steps fused with a predicted control (after the last replay of that step).
+    pub unknown_controls: usize,
+}
+
+/// A joint EKF over a replay window.
+#[derive(Debug, Clone)]
+pub struct ReplayEstimator {
+    ekf: JointEkf,
+    pairs: Vec<Pair>,
+    pair_index: HashMap<Pair, usize>,
+    window: usize,
+    inflation: f64,
+    base: Belief,
+    base_step: usize,
+    data: VecDeque<StepData>,
+    after: VecDeque<Belief>,
+    /// The first step (absolute) whose belief must be recomputed.
+    dirty: Option<usize>,
+    stats: EstimatorStats,
+    ms: Vec<Measurement>,
+}
+
+impl ReplayEstimator {
+    /// An estimator for `n` quadrotors of `scenario` starting from `initial` (the belief at
+    /// t_0), keeping `window` steps (`communication.window`).
+    pub fn new(scenario: &Scenario, n: usize, initial: Belief, window: usize) -> Self {
+        let pairs = all_pairs(scenario.cameras.len(), n);
+        let dt = scenario.world.dt;
+        Self {
+            ekf: JointEkf::new(JointModel::new(scenario, n)),
+            pair_index: pairs.iter().enumerate().map(|(i, p)| (*p, i)).collect(),
+            pairs,
+            window: window.max(1),
+            inflation: (scenario.quadrotor.u_max * dt).powi(2) / 3.0,
+            base: initial,
+            base_step: 0,
+            data: VecDeque::new(),
+            after: VecDeque::new(),
+            dirty: None,
+            stats: EstimatorStats::default(),
+            ms: Vec::new(),
+        }
+    }
+
+    /// The oldest step still in the window (data for older steps are too late).
+    pub fn first_step(&self) -> usize {
+        self.base_step
+    }
+
+    /// The steps opened so far (the next one to open).
+    pub fn steps(&self) -> usize {
+        self.base_step + self.data.len()
+    }
+
+    /// Opens the next step (must be [`Self::steps`]) with `predicted` controls for the
+    /// quadrotors whose executed control is not known yet.
+    pub fn open_step(&mut self, step: usize, predicted: Vec<Vector3<f64>>) {
+        assert_eq!(step, self.steps(), "steps are opened in order");
+        let n = predicted.len();
+        self.data.push_back(StepData { controls: vec![None; n], predicted, measurements: BTreeMap::new(), fused: false });
+        self.after.push_back(self.base.clone());
+        self.mark(step);
+    }
+
+    fn slot(&mut self, step: usize) -> Option<usize> {
+        if step < self.base_step {
+            self.stats.too_late += 1;
+            return None;
+        }
+        let i = step - self.base_step;
+        (i < self.data.len()).then_some(i)
+    }
+
+    fn mark(&mut self, step: usize) {
+        self.dirty = Some(self.dirty.map_or(step, |d| d.min(step)));
+    }
+
+    /// Records quadrotor `robot`'s executed control of `step`. Returns false if the step is not
+    /// open yet or is older than the window.
+    pub fn add_control(&mut self, step: usize, robot: usize, u: Vector3<f64>) -> bool {
+        let Some(i) = self.slot(step) else { return false };
+        let slot = &mut self.data[i].controls[robot];
+        if *slot != Some(u) {
+            *slot = Some(u);
+            self.mark(step);
+        }
+        true
+    }
+
+    /// Records a measurement of `step`. Returns false as [`Self::add_control`].
+    pub fn add_measurement(&mut self, step: usize, m: &Measurement) -> bool {
+        let Some(&pi) = self.pair_index.get(&m.pair) else { return false };
+        let Some(i) = self.slot(step) else { return false };
+        if self.data[i].measurements.insert(pi, m.z) != Some(m.z) {
+            self.mark(step);
+        }
+        true
+    }
+
+    /// Re-runs the filter from the first step with new data, then moves steps older than the
+    /// window into the base belief.
+    ///
+    /// # Errors
+    /// The filter's error (a non-finite or non-SPD covariance).
+    pub fn refresh(&mut self) -> Result<(), EstimationError> {
+        if let Some(d) = self.dirty.take() {
+            let start = d - self.base_step;
+            let last = self.data.len();
+            let mut belief = if start == 0 { self.base.clone() } else { self.after[start - 1].clone() };
+            for i in start..last {
+                self.stats.replayed_steps += usize::from(self.data[i].fused);
+                self.fuse(i, &mut belief)?;
+                self.data[i].fused = true;
+                self.after[i] = belief.clone();
+            }
+        }
+        while self.data.len() > self.window {
+            let unknown = self.data[0].controls.iter().filter(|c| c.is_none()).count();
+            self.stats.unknown_controls += unknown;
+            self.data.pop_front();
+            self.base = self.after.pop_front().expect("one belief per step");
+            self.base_step += 1;
+        }
+        Ok(())
+    }
+
+    fn fuse(&mut self, i: usize, belief: &mut Belief) -> Result<(), EstimationError> {
+        let d = &self.data[i];
+        let u: Vec<Vector3<f64>> = d.controls.iter().zip(&d.predicted).map(|(c, p)| c.unwrap_or(*p)).collect();
+        self.ekf.predict(belief, &u)?;
+        let layout = self.ekf.model().layout;
+        for (j, c) in d.controls.iter().enumerate() {
+            if c.is_none() {
+                let o = layout.quadrotor(j);
+                for a in 0..3 {
+                    belief.cov[(o + a, o + a)] += self.inflation;
+                }
+            }
+        }
+        self.ms.clear();
+        self.ms.extend(d.measurements.iter().map(|(k, z)| Measurement { pair: self.pairs[*k], z: *z }));
+        self.ekf.update_all(belief, &self.ms)
+    }
+
+    /// The belief after every opened step (call [`Self::refresh`] first).
+    pub fn belief(&self) -> &Belief {
+        self.after.back().unwrap_or(&self.base)
+    }
+
+    /// The counters so far.
+    pub fn stats(&self) -> EstimatorStats {
+        self.stats
+    }
+
+    /// Whether the executed control of `robot` at `step` is known (false outside the window).
+    pub fn knows_control(&self, step: usize, robot: usize) -> bool {
+        step >= self.base_step
+            && self.data.get(step - self.base_step).is_some_and(|d| d.controls.get(robot).is_some_and(Option::is_some))
+    }
+}

@@ -1,0 +1,46 @@
+//! # occtrack-team
+//!
+//! Decentralized tracking (docs/MODEL.md §15): every quadrotor is an agent with its own joint
+//! EKF and its own planner, the world (truth, sensing, the fixed cameras, the clock) is another,
+//! and they share nothing but messages.
+//!
+//! * [`message`]: the messages, their versioned wire format and the key expressions;
+//! * [`estimator`]: each agent's joint EKF over a replay window (late data re-run the filter);
+//! * [`agent`]: the quadrotor and world agents as message handlers without I/O;
+//! * [`team`]: running a team in one process over an in-process bus, and its metrics.
+
+pub mod agent;
+pub mod estimator;
+pub mod message;
+pub mod team;
+
+pub use agent::{AgentReport, AgentStats, Key, QuadrotorAgent, TeamStepRecord, WorldAgent};
+pub use estimator::{EstimatorStats, ReplayEstimator};
+pub use message::{Body, DecodeError, Sender, WIRE_VERSION, decode, encode};
+pub use team::{TeamEpisode, TeamPlanner, TeamSpec, TeamSummary, run_in_process};
+
+use occtrack_core::error::EstimationError;
+
+/// A failure of a decentralized run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TeamError {
+    /// A quadrotor agent's filter failed.
+    #[error("quadrotor agent {robot}: the filter failed at step {step}")]
+    Estimation {
+        /// The agent.
+        robot: usize,
+        /// The step it was fusing or planning.
+        step: usize,
+        /// The filter's error.
+        source: EstimationError,
+    },
+    /// The setup is not usable.
+    #[error("{0}")]
+    Setup(String),
+    /// The run stopped before the episode ended (no message left to deliver).
+    #[error("the team stalled at step {step}: no message left to deliver")]
+    Stalled {
+        /// The world's step.
+        step: usize,
+    },
+}

@@ -1,0 +1,284 @@
+//! A decentralized team in one process, over an in-process bus, and its metrics.
+//!
+//! The bus delivers every message, encoded and decoded with the wire format, to every agent
+//! that subscribes to its key, in the order sent (one queue). Agents decide only on what has
+//! arrived, so this run is the same as one over Zenoh with the same seed.
+
+use std::collections::VecDeque;
+
+use nalgebra::Vector3;
+use occtrack_core::Scenario;
+use occtrack_core::estimation::Belief;
+use occtrack_core::geometry::OcclusionMode;
+use occtrack_planning::SqpPlanner;
+use occtrack_sim::{LostTarget, TargetPath, TimeStats};
+use serde::{Deserialize, Serialize};
+
+use crate::TeamError;
+use crate::agent::{AgentStats, Key, Outbox, QuadrotorAgent, TeamStepRecord, WorldAgent};
+use crate::message::{decode, encode};
+
+/// The planner every quadrotor agent runs (a best response of the SQP planner).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum TeamPlanner {
+    /// The paper's planner.
+    Ours,
+    /// The robust planner.
+    Robust,
+}
+
+impl TeamPlanner {
+    /// The planner for a team of `n` under `scenario`.
+    pub fn build(self, scenario: &Scenario, n: usize) -> SqpPlanner {
+        match self {
+            TeamPlanner::Ours => SqpPlanner::new(scenario, n, OcclusionMode::Occluding),
+            TeamPlanner::Robust => SqpPlanner::robust(scenario, n),
+        }
+    }
+}
+
+/// Everything a decentralized episode needs.
+#[derive(Debug, Clone)]
+pub struct TeamSpec<'a> {
+    /// The scenario (`communication` holds the faults; `simulation.steps` the length).
+    pub scenario: &'a Scenario,
+    /// True initial quadrotor positions.
+    pub initial_quadrotors: Vec<Vector3<f64>>,
+    /// The target's true path.
+    pub path: &'a TargetPath,
+    /// The episode seed (truth, sensing and fault decisions).
+    pub seed: u64,
+    /// The planner of every quadrotor agent.
+    pub planner: TeamPlanner,
+    /// Keep every agent's belief after each step, and the world's measurement log (tests).
+    pub keep_beliefs: bool,
+}
+
+impl<'a> TeamSpec<'a> {
+    /// The decentralized episode a scenario describes, with the robust planner.
+    pub fn from_scenario(scenario: &'a Scenario, path: &'a TargetPath) -> Self {
+        Self {
+            scenario,
+            initial_quadrotors: scenario.team.initial_positions(),
+            path,
+            seed: scenario.simulation.seed,
+            planner: TeamPlanner::Robust,
+            keep_beliefs: false,
+        }
+    }
+}
+
+/// Metrics of a decentralized episode, over every live agent's report at every step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TeamSummary {
+    /// Mean target position error over agents and steps, metres.
+    pub mean_error_m: f64,
+    /// Largest error of any agent, metres.
+    pub max_error_m: f64,
+    /// Mean target position NEES over agents and steps (2 for a consistent filter).
+    pub mean_target_nees: f64,
+    /// Mean trace of the target block.
+    pub mean_target_trace: f64,
+    /// Whether any live agent lost the target at some step (the rule of MODEL.md §11.4 on its
+    /// own estimate).
+    pub lost_target: bool,
+    /// Agent-steps with the target lost.
+    pub lost_agent_steps: usize,
+    /// Body-overlap count summed over steps.
+    pub collisions: usize,
+    /// Smallest true clearance between two bodies, metres (null for one quadrotor).
+    pub min_clearance_m: Option<f64>,
+    /// Quadrotor-steps outside the workspace.
+    pub workspace_violations: usize,
+    /// Per-agent planner step (best response and safety layer), milliseconds.
+    pub plan_time_ms: Option<TimeStats>,
+    /// Messages delivered, and their bytes.
+    pub messages: usize,
+    /// Bytes of all messages.
+    pub message_bytes: usize,
+    /// Messages that did not decode (logged and dropped).
+    pub decode_errors: usize,
+    /// Shares dropped by the fault injection (over all receivers).
+    pub dropped: usize,
+    /// Shares delayed by the fault injection.
+    pub delayed: usize,
+    /// Steps re-run by the agents' replays.
+    pub replayed_steps: usize,
+    /// Shares that arrived after the replay window (their newest step was older).
+    pub too_late: usize,
+}
+
+/// A finished decentralized episode.
+#[derive(Debug, Clone)]
+pub struct TeamEpisode {
+    /// The world's record of every step.
+    pub records: Vec<TeamStepRecord>,
+    /// Its metrics.
+    pub summary: TeamSummary,
+    /// Each agent's counters.
+    pub agents: Vec<AgentStats>,
+    /// Each agent's belief after every step it fused (with `keep_beliefs`).
+    pub beliefs: Vec<Vec<Belief>>,
+    /// The common initial belief.
+    pub initial_belief: Belief,
+}
+
+/// Bus counters.
+#[derive(Debug, Clone, Copy, Default)]
+struct BusStats {
+    messages: usize,
+    bytes: usize,
+    decode_errors: usize,
+}
+
+/// The agents of one process and the queue between them.
+struct Bus {
+    world: WorldAgent,
+    quads: Vec<QuadrotorAgent>,
+    queue: VecDeque<(Key, Vec<u8>)>,
+    stats: BusStats,
+}
+
+impl Bus {
+    fn send(&mut self, out: &mut Outbox) {
+        for (key, body) in out.drain(..) {
+            self.queue.push_back((key, encode(&body)));
+        }
+    }
+
+    /// Delivers one message to every subscriber; a message that does not decode is counted
+    /// and dropped.
+    fn deliver(&mut self, key: Key, bytes: &[u8], out: &mut Outbox) -> Result<(), TeamError> {
+        self.stats.messages += 1;
+        self.stats.bytes += bytes.len();
+        let body = match decode(bytes) {
+            Ok(b) => b,
+            Err(_) => {
+                self.stats.decode_errors += 1;
+                return Ok(());
+            }
+        };
+        if self.world.wants(&key) {
+            self.world.handle(body.clone(), out);
+        }
+        for q in &mut self.quads {
+            if q.wants(&key) {
+                q.handle(body.clone(), out)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Runs a decentralized episode with every agent in this process.
+///
+/// # Errors
+/// [`TeamError`]: an agent's filter failed, or the setup is unusable.
+pub fn run_in_process(spec: &TeamSpec<'_>) -> Result<TeamEpisode, TeamError> {
+    run_with_injection(spec, &mut |_, _| None)
+}
+
+/// [`run_in_process`], with `inject(step, key)` called before each message is delivered: bytes
+/// it returns are delivered on the same key first (tests inject malformed messages).
+#[doc(hidden)]
+pub fn run_with_injection(
+    spec: &TeamSpec<'_>,
+    inject: &mut dyn FnMut(usize, Key) -> Option<Vec<u8>>,
+) -> Result<TeamEpisode, TeamError> {
+    let sc = spec.scenario;
+    let n = spec.initial_quadrotors.len();
+    let steps = sc.simulation.steps;
+    if n == 0 {
+        return Err(TeamError::Setup("a team needs at least one quadrotor".into()));
+    }
+    if spec.path.positions.len() < steps + 1 {
+        return Err(TeamError::Setup(format!(
+            "the target path has {} positions, the episode needs {}",
+            spec.path.positions.len(),
+            steps + 1
+        )));
+    }
+    let initial = Belief::initial(sc, &spec.initial_quadrotors, spec.path.positions[0], spec.path.initial_velocity());
+    let quads = (0..n)
+        .map(|i| {
+            QuadrotorAgent::new(sc, n, i, spec.planner.build(sc, n), initial.clone(), spec.seed)
+                .keep_beliefs(spec.keep_beliefs)
+        })
+        .collect();
+    let world = WorldAgent::new(sc, &spec.initial_quadrotors, spec.path, spec.seed, spec.keep_beliefs);
+    let mut bus = Bus { world, quads, queue: VecDeque::new(), stats: BusStats::default() };
+    let mut out = Vec::new();
+    bus.world.start(&mut out);
+    bus.send(&mut out);
+    while let Some((key, bytes)) = bus.queue.pop_front() {
+        if let Some(extra) = inject(bus.world.step(), key) {
+            bus.deliver(key, &extra, &mut out)?;
+            bus.send(&mut out);
+        }
+        bus.deliver(key, &bytes, &mut out)?;
+        bus.send(&mut out);
+    }
+    if !bus.world.finished() {
+        return Err(TeamError::Stalled { step: bus.world.step() });
+    }
+    let agents: Vec<AgentStats> = bus.quads.iter().map(QuadrotorAgent::stats).collect();
+    let times: Vec<f64> = bus.quads.iter().flat_map(|q| q.plan_times_ms.iter().copied()).collect();
+    let summary = summarize(sc, &bus.world.records, &agents, &times, bus.stats);
+    Ok(TeamEpisode {
+        records: std::mem::take(&mut bus.world.records),
+        summary,
+        agents,
+        beliefs: bus.quads.iter_mut().map(|q| std::mem::take(&mut q.beliefs)).collect(),
+        initial_belief: initial,
+    })
+}
+
+fn summarize(
+    sc: &Scenario,
+    records: &[TeamStepRecord],
+    agents: &[AgentStats],
+    times: &[f64],
+    bus: BusStats,
+) -> TeamSummary {
+    let n = records.first().map_or(0, |r| r.reports.len());
+    let mut lost = vec![LostTarget::from_scenario(sc); n];
+    let (mut sum_e, mut max_e, mut sum_nees, mut sum_tr, mut count, mut lost_steps) = (0.0, 0.0f64, 0.0, 0.0, 0, 0);
+    for r in records {
+        for (i, rep) in r.reports.iter().enumerate() {
+            let Some(rep) = rep else { continue };
+            let d = nalgebra::Vector2::new(rep.estimate[0] - r.target[0], rep.estimate[1] - r.target[1]);
+            let e = d.norm();
+            let cov = nalgebra::Matrix2::new(rep.cov[0], rep.cov[1], rep.cov[1], rep.cov[2]);
+            let nees = cov.try_inverse().map_or(f64::NAN, |ci| (d.transpose() * ci * d)[(0, 0)]);
+            sum_e += e;
+            max_e = max_e.max(e);
+            sum_nees += nees;
+            sum_tr += rep.trace;
+            count += 1;
+            if lost[i].step(e, r.target_measurements) {
+                lost_steps += 1;
+            }
+        }
+    }
+    let k = count.max(1) as f64;
+    let min_clear = records.iter().map(|r| r.bodies.min_clearance).fold(f64::INFINITY, f64::min);
+    TeamSummary {
+        mean_error_m: sum_e / k,
+        max_error_m: max_e,
+        mean_target_nees: sum_nees / k,
+        mean_target_trace: sum_tr / k,
+        lost_target: lost_steps > 0,
+        lost_agent_steps: lost_steps,
+        collisions: records.iter().map(|r| r.bodies.collisions).sum(),
+        min_clearance_m: min_clear.is_finite().then_some(min_clear),
+        workspace_violations: records.iter().map(|r| r.bodies.outside_workspace).sum(),
+        plan_time_ms: (!times.is_empty()).then(|| TimeStats::of(times)),
+        messages: bus.messages,
+        message_bytes: bus.bytes,
+        decode_errors: bus.decode_errors,
+        dropped: agents.iter().map(|a| a.dropped).sum(),
+        delayed: agents.iter().map(|a| a.delayed).sum(),
+        replayed_steps: agents.iter().map(|a| a.estimator.replayed_steps).sum(),
+        too_late: agents.iter().map(|a| a.too_late).sum(),
+    }
+}

@@ -1,0 +1,187 @@
+//! Decentralized tracking in one process (docs/MODEL.md §15): equivalence with the centralized
+//! filter, faults, and bad messages.
+
+use nalgebra::Vector3;
+use occtrack_core::Scenario;
+use occtrack_core::estimation::{Belief, JointEkf};
+use occtrack_core::model::JointModel;
+use occtrack_core::settings::KillSettings;
+use occtrack_sim::TargetPath;
+use occtrack_team::message::Sender;
+use occtrack_team::{Key, ReplayEstimator, TeamEpisode, TeamPlanner, TeamSpec, run_in_process};
+
+fn scenario(n: usize, steps: usize, seed: u64) -> Scenario {
+    let mut s = Scenario::default();
+    s.team.count = n;
+    s.simulation.steps = steps;
+    s.simulation.seed = seed;
+    s
+}
+
+fn run(s: &Scenario, keep: bool) -> TeamEpisode {
+    let path = TargetPath::for_scenario(s).unwrap();
+    let spec = TeamSpec { keep_beliefs: keep, ..TeamSpec::from_scenario(s, &path) };
+    run_in_process(&spec).unwrap()
+}
+
+#[test]
+fn with_every_message_delivered_each_agent_equals_the_centralized_filter() {
+    // The centralized joint EKF re-run on the world's log (every executed control, every
+    // measurement in the canonical pair order): every agent's belief after every step equals it
+    // to 1e-9 (mean and covariance, largest absolute difference).
+    for (n, planner) in [(3, TeamPlanner::Robust), (4, TeamPlanner::Ours)] {
+        let s = scenario(n, 40, 5);
+        let ep = run(&s, true);
+        let mut ekf = JointEkf::new(JointModel::new(&s, n));
+        let mut central: Belief = ep.initial_belief.clone();
+        let mut measured = 0;
+        for (k, r) in ep.records.iter().enumerate() {
+            ekf.predict(&mut central, &r.controls).unwrap();
+            ekf.update_all(&mut central, &r.log).unwrap();
+            measured += r.log.len();
+            for (i, beliefs) in ep.beliefs.iter().enumerate() {
+                let b = &beliefs[k];
+                let dm = (&b.mean - &central.mean).amax();
+                let dc = (&b.cov - &central.cov).amax();
+                assert!(dm <= 1e-9 && dc <= 1e-9, "{planner:?}, agent {i}, step {k}: mean {dm:e}, covariance {dc:e}");
+            }
+        }
+        assert!(measured > 40, "the run must measure ({measured})");
+        assert!(ep.summary.dropped == 0 && ep.summary.replayed_steps == 0 && ep.summary.decode_errors == 0);
+        assert!(!ep.summary.lost_target && ep.summary.collisions == 0, "{:?}", ep.summary);
+        let _ = planner;
+    }
+}
+
+#[test]
+fn the_same_seed_gives_the_same_run() {
+    let mut s = scenario(3, 30, 2);
+    s.communication.drop = 0.3;
+    let (a, mut b) = (run(&s, false), run(&s, false));
+    assert_eq!(a.records, b.records);
+    // Everything but the wall times.
+    assert!(a.summary.plan_time_ms.is_some());
+    b.summary.plan_time_ms = a.summary.plan_time_ms;
+    assert_eq!(a.summary, b.summary);
+}
+
+#[test]
+fn late_data_replayed_in_the_window_give_the_in_order_belief() {
+    // Out-of-sequence handling: the same data given step by step in order, and given with every
+    // other step's controls and measurements three steps late, end in the same belief once all
+    // have arrived (bit for bit: the replay applies the same operations in the same order).
+    let s = scenario(3, 20, 9);
+    let ep = run(&s, true);
+    let n = 3;
+    let mut in_order = ReplayEstimator::new(&s, n, ep.initial_belief.clone(), 8);
+    let mut late = ReplayEstimator::new(&s, n, ep.initial_belief.clone(), 8);
+    let zero = vec![Vector3::zeros(); n];
+    for (k, r) in ep.records.iter().enumerate() {
+        for est in [&mut in_order, &mut late] {
+            est.open_step(k, zero.clone());
+        }
+        for (j, u) in r.controls.iter().enumerate() {
+            in_order.add_control(k, j, *u);
+        }
+        for m in &r.log {
+            in_order.add_measurement(k, m);
+        }
+        in_order.refresh().unwrap();
+        let give = |est: &mut ReplayEstimator, k: usize| {
+            for (j, u) in ep.records[k].controls.iter().enumerate() {
+                assert!(est.add_control(k, j, *u));
+            }
+            for m in &ep.records[k].log {
+                assert!(est.add_measurement(k, m));
+            }
+        };
+        if k % 2 == 0 {
+            give(&mut late, k);
+        }
+        if k >= 3 && (k - 3) % 2 == 1 {
+            give(&mut late, k - 3);
+        }
+        late.refresh().unwrap();
+    }
+    // The last odd step's data (17 or 19) arrive now.
+    let last = ep.records.len() - 1;
+    for k in [last - 2, last].into_iter().filter(|k| k % 2 == 1) {
+        for (j, u) in ep.records[k].controls.iter().enumerate() {
+            late.add_control(k, j, *u);
+        }
+        for m in &ep.records[k].log {
+            late.add_measurement(k, m);
+        }
+    }
+    late.refresh().unwrap();
+    assert!(late.stats().replayed_steps > 10, "{:?}", late.stats());
+    assert_eq!(late.belief().mean, in_order.belief().mean);
+    assert_eq!(late.belief().cov, in_order.belief().cov);
+    // Data older than the window are refused and counted.
+    assert!(!late.add_control(0, 0, Vector3::zeros()));
+    assert_eq!(late.stats().too_late, 1);
+}
+
+#[test]
+fn thirty_percent_drops_keep_the_team_consistent_and_tracking() {
+    // 30 % of the shares lost at every receiver: the replay window recovers most (each share
+    // repeats the last steps), unknown controls inflate the belief, and the team keeps the
+    // target with a consistent filter and no collision.
+    let mut s = scenario(3, 150, 4);
+    s.communication.drop = 0.3;
+    let lossy = run(&s, false);
+    let clean = run(&scenario(3, 150, 4), false);
+    let sum = &lossy.summary;
+    assert!(sum.dropped > 100, "{sum:?}");
+    assert!(!sum.lost_target && sum.collisions == 0, "{sum:?}");
+    assert!((0.3..6.0).contains(&sum.mean_target_nees), "NEES {}", sum.mean_target_nees);
+    assert!(sum.mean_error_m <= 1.5 * clean.summary.mean_error_m, "{} vs {}", sum.mean_error_m, clean.summary.mean_error_m);
+}
+
+#[test]
+fn delayed_shares_are_replayed() {
+    let mut s = scenario(3, 60, 6);
+    s.communication.delay_steps = 2;
+    let ep = run(&s, false);
+    let sum = &ep.summary;
+    assert!(sum.delayed > 100 && sum.replayed_steps > 100 && sum.too_late == 0, "{sum:?}");
+    assert!(!sum.lost_target && sum.collisions == 0, "{sum:?}");
+}
+
+#[test]
+fn a_killed_agent_leaves_its_body_and_the_others_keep_tracking() {
+    let mut s = scenario(3, 120, 8);
+    s.communication.kill = vec![KillSettings { quadrotor: 1, step: 30 }];
+    let ep = run(&s, false);
+    assert!(ep.records[29].alive == 3 && ep.records[30].alive == 2);
+    // The body stays: hovering, it moves only by motion noise.
+    let (a, b) = (ep.records[40].quadrotors[1], ep.records[119].quadrotors[1]);
+    assert!((a - b).norm() < 0.5, "drifted {:.3} m", (a - b).norm());
+    assert!(ep.records[119].reports[1].is_none() && ep.records[119].reports[0].is_some());
+    assert!(!ep.summary.lost_target && ep.summary.collisions == 0, "{:?}", ep.summary);
+}
+
+#[test]
+fn malformed_and_wrong_version_messages_are_dropped_without_harm() {
+    let s = scenario(3, 25, 3);
+    let path = TargetPath::for_scenario(&s).unwrap();
+    let spec = TeamSpec::from_scenario(&s, &path);
+    let clean = run_in_process(&spec).unwrap();
+    let mut count = 0;
+    let mut inject = |_step: usize, key: Key| {
+        count += 1;
+        match (key, count % 3) {
+            (Key::Share(Sender::Quadrotor(_)), 0) => Some(b"not a message".to_vec()),
+            (Key::Share(_), 1) => {
+                let mut m = occtrack_team::encode(&occtrack_team::Body::Stop);
+                m[2] = 99;
+                Some(m)
+            }
+            (Key::Tick, _) => Some(vec![b'O', b'T', 1, 250, 3]),
+            _ => None,
+        }
+    };
+    let noisy = occtrack_team::team::run_with_injection(&spec, &mut inject).unwrap();
+    assert!(noisy.summary.decode_errors > 20, "{}", noisy.summary.decode_errors);
+    assert_eq!(noisy.records, clean.records);
+}
