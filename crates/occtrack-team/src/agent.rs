@@ -44,6 +44,8 @@ pub enum Key {
     Done(u32),
     /// `{team}/share/{sender}`: the radio.
     Share(Sender),
+    /// `{team}/hello/{i}`: a quadrotor is connected and waits for the start (Zenoh only).
+    Hello(u32),
 }
 
 impl Key {
@@ -55,6 +57,7 @@ impl Key {
             Key::Sense(i) => format!("{team}/sense/{i}"),
             Key::Done(i) => format!("{team}/done/{i}"),
             Key::Share(s) => format!("{team}/share/{}", s.key_segment()),
+            Key::Hello(i) => format!("{team}/hello/{i}"),
         }
     }
 }
@@ -214,7 +217,7 @@ impl QuadrotorAgent {
                 Key::Tick => true,
                 Key::Sense(i) => *i == self.id,
                 Key::Share(s) => *s != Sender::Quadrotor(self.id),
-                Key::Actuation(_) | Key::Done(_) => false,
+                Key::Actuation(_) | Key::Done(_) | Key::Hello(_) => false,
             }
     }
 
@@ -449,6 +452,8 @@ pub struct WorldAgent {
     pub records: Vec<TeamStepRecord>,
     keep_log: bool,
     finished: bool,
+    /// The truth has moved for the current step (waiting for `done`).
+    advanced: bool,
     ms: Vec<Measurement>,
 }
 
@@ -474,6 +479,7 @@ impl WorldAgent {
             records: Vec::new(),
             keep_log,
             finished: false,
+            advanced: false,
             ms: Vec::new(),
         }
     }
@@ -512,9 +518,6 @@ impl WorldAgent {
         match body {
             Body::Actuation { step, robot, control } if step as usize == self.step && (robot as usize) < self.n => {
                 self.actuations[robot as usize] = Some(Vector3::from(control));
-                if (0..self.n).all(|i| !self.alive[i] || self.actuations[i].is_some()) {
-                    self.advance(out);
-                }
             }
             Body::Report { step, robot, estimate, cov, trace } => {
                 if let Some(r) = self.records.get_mut(step as usize)
@@ -522,25 +525,51 @@ impl WorldAgent {
                 {
                     *slot = Some(AgentReport { estimate, cov, trace });
                 }
-                self.maybe_stop(out);
             }
             Body::Done { step, robot } if step as usize == self.step && (robot as usize) < self.n => {
                 self.done[robot as usize] = true;
-                if (0..self.n).all(|i| !self.alive[i] || self.done[i]) {
-                    let shared: Vec<Sender> = (0..self.n)
-                        .filter(|&i| self.alive[i])
-                        .map(|i| Sender::Quadrotor(i as u32))
-                        .chain((0..self.cameras).map(|c| Sender::Camera(c as u32)))
-                        .collect();
-                    self.step += 1;
-                    self.apply_kills(self.step);
-                    self.actuations.iter_mut().for_each(|a| *a = None);
-                    self.done.iter_mut().for_each(|d| *d = false);
-                    out.push((Key::Tick, Body::Tick { step: self.step as u64, shared }));
-                    self.maybe_stop(out);
-                }
             }
-            _ => {}
+            _ => return,
+        }
+        self.check(out);
+    }
+
+    /// Quadrotor agent `robot` is gone (its process died): its body stays, hovering, and the
+    /// world no longer waits for it.
+    pub fn on_gone(&mut self, robot: usize, out: &mut Outbox) {
+        if robot < self.n && self.alive[robot] {
+            self.alive[robot] = false;
+            self.check(out);
+        }
+    }
+
+    /// Moves on for as long as every live quadrotor has done its part.
+    fn check(&mut self, out: &mut Outbox) {
+        loop {
+            if self.step >= self.steps {
+                self.maybe_stop(out);
+                return;
+            }
+            let all = |v: &[bool]| (0..self.n).all(|i| !self.alive[i] || v[i]);
+            let actuated: Vec<bool> = self.actuations.iter().map(Option::is_some).collect();
+            if !self.advanced && all(&actuated) {
+                self.advance(out);
+                self.advanced = true;
+            } else if self.advanced && all(&self.done) {
+                let shared: Vec<Sender> = (0..self.n)
+                    .filter(|&i| self.alive[i])
+                    .map(|i| Sender::Quadrotor(i as u32))
+                    .chain((0..self.cameras).map(|c| Sender::Camera(c as u32)))
+                    .collect();
+                self.step += 1;
+                self.advanced = false;
+                self.apply_kills(self.step);
+                self.actuations.iter_mut().for_each(|a| *a = None);
+                self.done.iter_mut().for_each(|d| *d = false);
+                out.push((Key::Tick, Body::Tick { step: self.step as u64, shared }));
+            } else {
+                return;
+            }
         }
     }
 

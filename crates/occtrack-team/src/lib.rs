@@ -7,12 +7,16 @@
 //! * [`message`]: the messages, their versioned wire format and the key expressions;
 //! * [`estimator`]: each agent's joint EKF over a replay window (late data re-run the filter);
 //! * [`agent`]: the quadrotor and world agents as message handlers without I/O;
-//! * [`team`]: running a team in one process over an in-process bus, and its metrics.
+//! * [`team`]: running a team in one process over an in-process bus, and its metrics;
+//! * `zenoh_link` (cargo feature `zenoh`): one Zenoh session per agent, the agents' loops, and a
+//!   team of threads in one process, each with its own session.
 
 pub mod agent;
 pub mod estimator;
 pub mod message;
 pub mod team;
+#[cfg(feature = "zenoh")]
+pub mod zenoh_link;
 
 pub use agent::{AgentReport, AgentStats, Key, QuadrotorAgent, TeamStepRecord, WorldAgent};
 pub use estimator::{EstimatorStats, ReplayEstimator};
@@ -37,6 +41,17 @@ pub enum TeamError {
     /// The setup is not usable.
     #[error("{0}")]
     Setup(String),
+    /// A bad endpoint (Zenoh transport).
+    #[error("bad endpoint {endpoint:?} ({reason})")]
+    Endpoint {
+        /// The endpoint given.
+        endpoint: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The transport failed or an agent did not answer in time.
+    #[error("{0}")]
+    Transport(String),
     /// The run stopped before the episode ended (no message left to deliver).
     #[error("the team stalled at step {step}: no message left to deliver")]
     Stalled {

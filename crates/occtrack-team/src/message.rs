@@ -15,6 +15,8 @@
 //! | `{team}/sense/{i}` | world → quadrotor i | [`Body::Sense`] | never |
 //! | `{team}/done/{i}` | quadrotor i → world | [`Body::Done`] | never |
 //! | `{team}/share/{sender}` | any → every quadrotor | [`Body::Share`] | drop, delay |
+//! | `{team}/hello/{i}` | quadrotor i → world | [`Body::Hello`] (Zenoh start) | never |
+//! | `{team}/alive/{i}` | quadrotor i (liveliness token) | none | never |
 //!
 //! `tick`, `actuation`, `sense` and `done` stand for physics and the simulation clock (a
 //! quadrotor's own camera and motors, and lock-step time), so faults are never injected on them;
@@ -150,6 +152,11 @@ pub enum Body {
     },
     /// World → all: the episode is over.
     Stop,
+    /// Quadrotor → world: connected, waiting for the start (Zenoh only).
+    Hello {
+        /// Quadrotor.
+        robot: u32,
+    },
 }
 
 /// A versioned message.

@@ -185,6 +185,28 @@ pub fn run_with_injection(
     spec: &TeamSpec<'_>,
     inject: &mut dyn FnMut(usize, Key) -> Option<Vec<u8>>,
 ) -> Result<TeamEpisode, TeamError> {
+    let (world, quads, initial) = build_agents(spec)?;
+    let mut bus = Bus { world, quads, queue: VecDeque::new(), stats: BusStats::default() };
+    let mut out = Vec::new();
+    bus.world.start(&mut out);
+    bus.send(&mut out);
+    while let Some((key, bytes)) = bus.queue.pop_front() {
+        if let Some(extra) = inject(bus.world.step(), key) {
+            bus.deliver(key, &extra, &mut out)?;
+            bus.send(&mut out);
+        }
+        bus.deliver(key, &bytes, &mut out)?;
+        bus.send(&mut out);
+    }
+    if !bus.world.finished() {
+        return Err(TeamError::Stalled { step: bus.world.step() });
+    }
+    let stats = (bus.stats.messages, bus.stats.bytes, bus.stats.decode_errors);
+    Ok(finish(spec.scenario, bus.world, bus.quads, initial, stats))
+}
+
+/// The world and the quadrotor agents of `spec`, and their common initial belief.
+pub(crate) fn build_agents(spec: &TeamSpec<'_>) -> Result<(WorldAgent, Vec<QuadrotorAgent>, Belief), TeamError> {
     let sc = spec.scenario;
     let n = spec.initial_quadrotors.len();
     let steps = sc.simulation.steps;
@@ -206,31 +228,28 @@ pub fn run_with_injection(
         })
         .collect();
     let world = WorldAgent::new(sc, &spec.initial_quadrotors, spec.path, spec.seed, spec.keep_beliefs);
-    let mut bus = Bus { world, quads, queue: VecDeque::new(), stats: BusStats::default() };
-    let mut out = Vec::new();
-    bus.world.start(&mut out);
-    bus.send(&mut out);
-    while let Some((key, bytes)) = bus.queue.pop_front() {
-        if let Some(extra) = inject(bus.world.step(), key) {
-            bus.deliver(key, &extra, &mut out)?;
-            bus.send(&mut out);
-        }
-        bus.deliver(key, &bytes, &mut out)?;
-        bus.send(&mut out);
-    }
-    if !bus.world.finished() {
-        return Err(TeamError::Stalled { step: bus.world.step() });
-    }
-    let agents: Vec<AgentStats> = bus.quads.iter().map(QuadrotorAgent::stats).collect();
-    let times: Vec<f64> = bus.quads.iter().flat_map(|q| q.plan_times_ms.iter().copied()).collect();
-    let summary = summarize(sc, &bus.world.records, &agents, &times, bus.stats);
-    Ok(TeamEpisode {
-        records: std::mem::take(&mut bus.world.records),
+    Ok((world, quads, initial))
+}
+
+/// The episode of a finished world and its agents; `messages` = (count, bytes, decode errors).
+pub(crate) fn finish(
+    sc: &Scenario,
+    mut world: WorldAgent,
+    mut quads: Vec<QuadrotorAgent>,
+    initial: Belief,
+    messages: (usize, usize, usize),
+) -> TeamEpisode {
+    let agents: Vec<AgentStats> = quads.iter().map(QuadrotorAgent::stats).collect();
+    let times: Vec<f64> = quads.iter().flat_map(|q| q.plan_times_ms.iter().copied()).collect();
+    let bus = BusStats { messages: messages.0, bytes: messages.1, decode_errors: messages.2 };
+    let summary = summarize(sc, &world.records, &agents, &times, bus);
+    TeamEpisode {
+        records: std::mem::take(&mut world.records),
         summary,
         agents,
-        beliefs: bus.quads.iter_mut().map(|q| std::mem::take(&mut q.beliefs)).collect(),
+        beliefs: quads.iter_mut().map(|q| std::mem::take(&mut q.beliefs)).collect(),
         initial_belief: initial,
-    })
+    }
 }
 
 fn summarize(

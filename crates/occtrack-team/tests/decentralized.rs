@@ -185,3 +185,48 @@ fn malformed_and_wrong_version_messages_are_dropped_without_harm() {
     assert!(noisy.summary.decode_errors > 20, "{}", noisy.summary.decode_errors);
     assert_eq!(noisy.records, clean.records);
 }
+
+#[cfg(feature = "zenoh")]
+mod over_zenoh {
+    use super::*;
+    use occtrack_team::zenoh_link::{Endpoints, LoopOptions, ZenohLink, run_threads};
+
+    /// A free base port for `count` consecutive loopback ports (probed; the OS may reuse them,
+    /// so each test takes its own range).
+    fn ports(count: u16, offset: u16) -> u16 {
+        let base = 20_000 + (std::process::id() % 20_000) as u16 + offset;
+        for p in base..base + count {
+            assert!(std::net::TcpListener::bind(("127.0.0.1", p)).is_ok(), "port {p} is taken");
+        }
+        base
+    }
+
+    #[test]
+    fn a_team_over_zenoh_equals_the_in_process_run() {
+        // World + 3 quadrotors, each with its own Zenoh session on loopback, 30 % drops: the
+        // same records as over the in-process bus (the agents decide on what has arrived).
+        let mut s = scenario(3, 30, 11);
+        s.communication.drop = 0.3;
+        let path = TargetPath::for_scenario(&s).unwrap();
+        let spec = TeamSpec::from_scenario(&s, &path);
+        let bus = run_in_process(&spec).unwrap();
+        let (z, stats) = run_threads(&spec, ports(4, 0), LoopOptions::default()).unwrap();
+        assert_eq!(z.records, bus.records);
+        assert!(stats.latencies_ms.len() > 100 && stats.decode_errors == 0);
+    }
+
+    #[test]
+    fn bad_endpoints_fail_with_a_clear_message() {
+        for (ep, needle) in [
+            ("udp/127.0.0.1:7447", "only tcp"),
+            ("tcp/127.0.0.1", "no port"),
+            ("tcp/0.0.0.0:7447", "all interfaces"),
+            ("tcp/127.0.0.1:99999", "port"),
+        ] {
+            let e = ZenohLink::open("occtrack", Some(0), &Endpoints { listen: vec![ep.into()], connect: vec![] })
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(ep) && e.contains(needle), "{ep}: {e}");
+        }
+    }
+}
