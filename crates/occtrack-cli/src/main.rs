@@ -5,6 +5,7 @@ mod output;
 mod plan;
 mod run;
 mod study;
+mod team;
 
 use std::path::{Path, PathBuf};
 
@@ -51,6 +52,13 @@ enum Command {
     /// One plan from a belief (JSON in, JSON out on stdout), for robot stacks and scripts;
     /// with --evaluate, the horizon cost and its gradient at given controls.
     Plan(plan::PlanArgs),
+    /// One agent of a decentralized team over Zenoh (docs/MODEL.md §15): the world (truth,
+    /// sensing, fixed cameras, clock; it writes the outputs) or quadrotor I. n + 1 processes
+    /// with the same scenario form one team. Needs the zenoh feature.
+    Agent(team::AgentArgs),
+    /// The communication study: decentralized against centralized tracking over message drop
+    /// × delay × team size (figure eight, R seeds); writes communication.md, .csv and .png.
+    Comm(team::CommStudyArgs),
     /// Print the complete default scenario as TOML (a starting point for --config files).
     Defaults,
 }
@@ -94,6 +102,8 @@ fn execute(cli: Cli) -> Result<()> {
             output::print_stdout(&(serde_json::to_string_pretty(&report)? + "\n"))?;
         }
         Command::Plan(args) => plan::plan(args)?,
+        Command::Agent(args) => team::agent(args)?,
+        Command::Comm(args) => team::comm(args)?,
         Command::Defaults => output::print_stdout(&Scenario::default().to_toml_string())?,
     }
     Ok(())

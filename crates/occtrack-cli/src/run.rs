@@ -60,6 +60,23 @@ pub struct RunArgs {
     /// `--features rerun`).
     #[arg(long)]
     rerun: Option<PathBuf>,
+    /// Decentralized: every quadrotor its own agent (own filter, planner and safety layer),
+    /// sharing only messages (docs/MODEL.md §15); writes team_steps.csv, summary.json and
+    /// team.png.
+    #[arg(long, conflicts_with_all = ["animate", "rerun", "as_published"])]
+    decentralized: bool,
+    /// Transport of --decentralized: zenoh (one Zenoh session per agent over loopback TCP; the
+    /// default when built with the zenoh feature) or memory (an in-process bus; same results).
+    #[arg(long, requires = "decentralized")]
+    transport: Option<crate::team::Transport>,
+    /// First loopback port of the agents' Zenoh mesh (ports P … P + n).
+    #[arg(long, default_value_t = 7447, requires = "decentralized")]
+    base_port: u16,
+    /// Real-time mode of --decentralized: the world paces the steps at Δt.
+    #[arg(long, requires = "decentralized")]
+    real_time: bool,
+    #[command(flatten)]
+    comm: crate::team::CommArgs,
 }
 
 /// The scenario of the arguments: the file (or defaults) with the command-line overrides.
@@ -93,6 +110,7 @@ fn scenario_of(args: &RunArgs) -> Result<Scenario> {
     if args.as_published {
         s = s.as_published();
     }
+    args.comm.apply(&mut s)?;
     s.validated().map_err(|e| {
         // Name the flag that set the field, if one did.
         let flag = match &e {
@@ -100,6 +118,9 @@ fn scenario_of(args: &RunArgs) -> Result<Scenario> {
                 "team.count" if args.quadrotors.is_some() => Some("--quadrotors"),
                 "planner.horizon" if args.horizon.is_some() => Some("--horizon"),
                 "simulation.steps" if args.steps.is_some() => Some("--steps"),
+                "communication.drop" if args.comm.drop.is_some() => Some("--drop"),
+                "communication.window" if args.comm.delay.is_some() => Some("--delay"),
+                f if f.starts_with("communication.kill") && !args.comm.kill.is_empty() => Some("--kill"),
                 _ => None,
             },
             _ => None,
@@ -119,6 +140,22 @@ pub fn run(args: RunArgs) -> Result<()> {
         );
     }
     let scenario = scenario_of(&args)?;
+    if !args.decentralized && (args.comm.drop.is_some() || args.comm.delay.is_some() || !args.comm.kill.is_empty()) {
+        bail!("--drop, --delay and --kill act on the messages of a decentralized team: add --decentralized");
+    }
+    if args.decentralized {
+        let path = TargetPath::for_scenario(&scenario)?;
+        let out = StagedDir::begin(&args.out.out, args.out.force)?;
+        let run = crate::team::DecentralizedRun {
+            scenario: &scenario,
+            path: &path,
+            planner: crate::team::team_planner(args.planner)?,
+            transport: args.transport,
+            base_port: args.base_port,
+            real_time: args.real_time,
+        };
+        return crate::team::run_decentralized(run, out, &args.out.out);
+    }
     let n = scenario.team.count;
     let steps = scenario.simulation.steps;
     let seed = scenario.simulation.seed;

@@ -2,11 +2,12 @@
 //!
 //! The studies: the paper's (MODEL.md §10: the configurations of Figs. 4–8 and Table I, as
 //! published), beyond the paper (every planner with the safety layer, and the ablation of
-//! `robust`), and the stress set; the fair calibration of the sampling baselines, parallel
+//! `robust`), the stress set, and the communication study of decentralized teams; the fair calibration of the sampling baselines, parallel
 //! execution over seeds, across-seed statistics, and the verdict on each claim.
 
 pub mod analysis;
 pub mod calibration;
+pub mod communication;
 pub mod stats;
 pub mod study;
 
@@ -14,6 +15,10 @@ pub use analysis::{
     Claim, PAPER_STEP_TIME_S, SafetyRow, Table1Row, Verdict, beyond_targets, claims, safety_rows, table1,
 };
 pub use calibration::{Calibration, CalibrationMode, calibrate};
+pub use communication::{
+    COMM_DELAYS, COMM_DROPS, COMM_SIZES, CommCell, CommError, CommRow, CommRun, comm_cells, comm_rows, comm_scenario,
+    run_comm_study,
+};
 pub use stats::MeanCi;
 pub use study::{
     Ablation, BEYOND_METHODS, Config, ConfigStats, RunResult, SCALING_SIZES, StressCase, StudyDef, StudyError,

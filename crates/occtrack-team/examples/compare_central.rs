@@ -8,7 +8,9 @@ use occtrack_team::{TeamSpec, run_in_process};
 fn main() {
     let a: Vec<f64> = std::env::args().skip(1).map(|s| s.parse().unwrap()).collect();
     let (n, steps, seeds, drop, delay) = (a[0] as usize, a[1] as usize, a[2] as u64, a[3], a[4] as usize);
-    println!("seed, central_error, team_error, central_nees, team_nees, team_lost, team_collisions, plan_p50_ms, min_clearance");
+    println!(
+        "seed, central_error, team_error, central_nees, team_nees, team_lost, team_collisions, plan_p50_ms, min_clearance"
+    );
     for seed in 0..seeds {
         let mut s = Scenario::default();
         s.team.count = n;

@@ -239,7 +239,9 @@ impl QuadrotorAgent {
                 self.pending = Some((step, shared));
                 self.try_advance(out)?;
             }
-            Body::Sense { step, robot, measurements } if robot == self.id => self.on_sense(step as usize, measurements, out),
+            Body::Sense { step, robot, measurements } if robot == self.id => {
+                self.on_sense(step as usize, measurements, out)
+            }
             body @ Body::Share { .. } => {
                 let Body::Share { step, sender, .. } = &body else { unreachable!() };
                 let (step, sender) = (*step as usize, *sender);
@@ -310,12 +312,15 @@ impl QuadrotorAgent {
     fn try_advance(&mut self, out: &mut Outbox) -> Result<(), crate::TeamError> {
         let Some((step, shared)) = &self.pending else { return Ok(()) };
         let step = *step;
-        if step > 0 && !shared.iter().all(|s| *s == Sender::Quadrotor(self.id) || self.arrived.contains(&(step - 1, *s))) {
+        if step > 0
+            && !shared.iter().all(|s| *s == Sender::Quadrotor(self.id) || self.arrived.contains(&(step - 1, *s)))
+        {
             return Ok(());
         }
         self.pending = None;
         let due: Vec<Body> = {
-            let (due, keep): (Vec<_>, Vec<_>) = std::mem::take(&mut self.delayed).into_iter().partition(|(r, _)| *r <= step);
+            let (due, keep): (Vec<_>, Vec<_>) =
+                std::mem::take(&mut self.delayed).into_iter().partition(|(r, _)| *r <= step);
             self.delayed = keep;
             due.into_iter().map(|(_, b)| b).collect()
         };
@@ -339,6 +344,7 @@ impl QuadrotorAgent {
                     estimate: [p.x, p.y],
                     cov: [c[(0, 0)], c[(0, 1)], c[(1, 1)]],
                     trace: b.target_trace(self.layout, self.block),
+                    plan_ms: self.plan_times_ms.last().copied().unwrap_or(0.0),
                 },
             ));
         }
@@ -373,14 +379,18 @@ impl QuadrotorAgent {
         self.stats.plan_seconds += seconds;
         self.stats.plans += 1;
         self.plan_times_ms.push(seconds * 1e3);
-        let predicted: Vec<Vector3<f64>> = (0..n).map(|j| if j == me { own } else { self.predicted(j, step) }).collect();
+        let predicted: Vec<Vector3<f64>> =
+            (0..n).map(|j| if j == me { own } else { self.predicted(j, step) }).collect();
         self.estimator.open_step(step, predicted);
         self.estimator.add_control(step, me, own);
         self.control = Some((step, own));
         self.own_plan = std::iter::once([own.x, own.y, own.z])
             .chain(plan.sequence.iter().skip(n + me).step_by(n).map(|v| [v.x, v.y, v.z]))
             .collect();
-        out.push((Key::Actuation(self.id), Body::Actuation { step: step as u64, robot: self.id, control: [own.x, own.y, own.z] }));
+        out.push((
+            Key::Actuation(self.id),
+            Body::Actuation { step: step as u64, robot: self.id, control: [own.x, own.y, own.z] },
+        ));
     }
 
     fn on_sense(&mut self, step: usize, measurements: Vec<WireMeasurement>, out: &mut Outbox) {
@@ -450,6 +460,8 @@ pub struct WorldAgent {
     camera_history: Vec<VecDeque<StepShare>>,
     /// One record per step.
     pub records: Vec<TeamStepRecord>,
+    /// The quadrotors' reported plan times, milliseconds.
+    pub plan_times_ms: Vec<f64>,
     keep_log: bool,
     finished: bool,
     /// The truth has moved for the current step (waiting for `done`).
@@ -477,6 +489,7 @@ impl WorldAgent {
             done: vec![false; n],
             camera_history: vec![VecDeque::new(); scenario.cameras.len()],
             records: Vec::new(),
+            plan_times_ms: Vec::new(),
             keep_log,
             finished: false,
             advanced: false,
@@ -519,7 +532,10 @@ impl WorldAgent {
             Body::Actuation { step, robot, control } if step as usize == self.step && (robot as usize) < self.n => {
                 self.actuations[robot as usize] = Some(Vector3::from(control));
             }
-            Body::Report { step, robot, estimate, cov, trace } => {
+            Body::Report { step, robot, estimate, cov, trace, plan_ms } => {
+                if (step as usize) < self.steps {
+                    self.plan_times_ms.push(plan_ms);
+                }
                 if let Some(r) = self.records.get_mut(step as usize)
                     && let Some(slot) = r.reports.get_mut(robot as usize)
                 {

@@ -104,7 +104,12 @@ impl ReplayEstimator {
     pub fn open_step(&mut self, step: usize, predicted: Vec<Vector3<f64>>) {
         assert_eq!(step, self.steps(), "steps are opened in order");
         let n = predicted.len();
-        self.data.push_back(StepData { controls: vec![None; n], predicted, measurements: BTreeMap::new(), fused: false });
+        self.data.push_back(StepData {
+            controls: vec![None; n],
+            predicted,
+            measurements: BTreeMap::new(),
+            fused: false,
+        });
         self.after.push_back(self.base.clone());
         self.mark(step);
     }

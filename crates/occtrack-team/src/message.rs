@@ -121,6 +121,9 @@ pub enum Body {
         cov: [f64; 3],
         /// Trace of the target block.
         trace: f64,
+        /// Wall time of its plan of that step (best response and safety layer), milliseconds
+        /// (kept apart from the records: the only quantity that is not reproducible).
+        plan_ms: f64,
     },
     /// World → quadrotor i: what its own camera measured at the end of `step`.
     Sense {

@@ -55,6 +55,11 @@ pub struct TeamSpec<'a> {
 }
 
 impl<'a> TeamSpec<'a> {
+    /// The common initial belief of every agent (MODEL.md §8–9, as the centralized filter's).
+    pub fn initial_belief(&self) -> Belief {
+        Belief::initial(self.scenario, &self.initial_quadrotors, self.path.positions[0], self.path.initial_velocity())
+    }
+
     /// The decentralized episode a scenario describes, with the robust planner.
     pub fn from_scenario(scenario: &'a Scenario, path: &'a TargetPath) -> Self {
         Self {
@@ -220,7 +225,7 @@ pub(crate) fn build_agents(spec: &TeamSpec<'_>) -> Result<(WorldAgent, Vec<Quadr
             steps + 1
         )));
     }
-    let initial = Belief::initial(sc, &spec.initial_quadrotors, spec.path.positions[0], spec.path.initial_velocity());
+    let initial = spec.initial_belief();
     let quads = (0..n)
         .map(|i| {
             QuadrotorAgent::new(sc, n, i, spec.planner.build(sc, n), initial.clone(), spec.seed)
@@ -229,6 +234,25 @@ pub(crate) fn build_agents(spec: &TeamSpec<'_>) -> Result<(WorldAgent, Vec<Quadr
         .collect();
     let world = WorldAgent::new(sc, &spec.initial_quadrotors, spec.path, spec.seed, spec.keep_beliefs);
     Ok((world, quads, initial))
+}
+
+/// The episode the world agent of a multi-process team saw (no agent counters: those stay in
+/// the agents' processes); `messages` = (count, bytes, decode errors).
+pub fn finish_world(
+    sc: &Scenario,
+    mut world: WorldAgent,
+    initial: Belief,
+    messages: (usize, usize, usize),
+) -> TeamEpisode {
+    let bus = BusStats { messages: messages.0, bytes: messages.1, decode_errors: messages.2 };
+    let summary = summarize(sc, &world.records, &[], &world.plan_times_ms, bus);
+    TeamEpisode {
+        records: std::mem::take(&mut world.records),
+        summary,
+        agents: Vec::new(),
+        beliefs: Vec::new(),
+        initial_belief: initial,
+    }
 }
 
 /// The episode of a finished world and its agents; `messages` = (count, bytes, decode errors).

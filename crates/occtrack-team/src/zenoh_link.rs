@@ -52,7 +52,8 @@ impl Endpoints {
     pub fn check(&self) -> Result<(), TeamError> {
         for (what, list) in [("listen", &self.listen), ("connect", &self.connect)] {
             for e in list {
-                let bad = |reason: &str| TeamError::Endpoint { endpoint: e.clone(), reason: format!("{what}: {reason}") };
+                let bad =
+                    |reason: &str| TeamError::Endpoint { endpoint: e.clone(), reason: format!("{what}: {reason}") };
                 let Some(addr) = e.strip_prefix("tcp/") else {
                     return Err(bad("only tcp/HOST:PORT endpoints are supported"));
                 };
@@ -149,7 +150,13 @@ impl ZenohLink {
             config.insert_json5(k, &v).map_err(|e| transport(&format!("configuration {k} = {v}"), &e))?;
         }
         let session = zenoh::open(config).wait().map_err(|e| {
-            transport(&format!("cannot open the Zenoh session (listen {:?}, connect {:?})", endpoints.listen, endpoints.connect), &e)
+            transport(
+                &format!(
+                    "cannot open the Zenoh session (listen {:?}, connect {:?})",
+                    endpoints.listen, endpoints.connect
+                ),
+                &e,
+            )
         })?;
         let (tx, rx) = mpsc::channel();
         let latencies = Arc::new(Mutex::new(Vec::new()));
@@ -284,7 +291,12 @@ pub struct LinkStats {
 /// # Errors
 /// [`TeamError::Transport`] when the quadrotors do not connect in time or no message arrives
 /// for `options.idle`.
-pub fn run_world(world: &mut WorldAgent, link: &ZenohLink, n: usize, options: LoopOptions) -> Result<LinkStats, TeamError> {
+pub fn run_world(
+    world: &mut WorldAgent,
+    link: &ZenohLink,
+    n: usize,
+    options: LoopOptions,
+) -> Result<LinkStats, TeamError> {
     link.wait_for_peers(n, options.startup, "the world agent")?;
     let mut stats = LinkStats::default();
     let mut hello = vec![false; n];
@@ -296,7 +308,9 @@ pub fn run_world(world: &mut WorldAgent, link: &ZenohLink, n: usize, options: Lo
             Ok(_) => {}
             Err(_) => {
                 let missing: Vec<usize> = (0..n).filter(|&i| !hello[i]).collect();
-                return Err(TeamError::Transport(format!("the world agent: no hello from quadrotor agents {missing:?}")));
+                return Err(TeamError::Transport(format!(
+                    "the world agent: no hello from quadrotor agents {missing:?}"
+                )));
             }
         }
     }
@@ -306,7 +320,11 @@ pub fn run_world(world: &mut WorldAgent, link: &ZenohLink, n: usize, options: Lo
     let t0 = Instant::now();
     while !world.finished() {
         let ev = link.rx.recv_timeout(options.idle).map_err(|_| {
-            TeamError::Transport(format!("the world agent: no message for {:.0} s at step {}", options.idle.as_secs_f64(), world.step()))
+            TeamError::Transport(format!(
+                "the world agent: no message for {:.0} s at step {}",
+                options.idle.as_secs_f64(),
+                world.step()
+            ))
         })?;
         match ev {
             Event::Message(key, bytes) => match decode(&bytes) {
@@ -340,7 +358,12 @@ pub fn run_world(world: &mut WorldAgent, link: &ZenohLink, n: usize, options: Lo
 /// # Errors
 /// [`TeamError::Transport`] when the other agents do not connect in time or nothing arrives for
 /// `options.idle`; the agent's own errors.
-pub fn run_quadrotor(agent: &mut QuadrotorAgent, link: &ZenohLink, n: usize, options: LoopOptions) -> Result<LinkStats, TeamError> {
+pub fn run_quadrotor(
+    agent: &mut QuadrotorAgent,
+    link: &ZenohLink,
+    n: usize,
+    options: LoopOptions,
+) -> Result<LinkStats, TeamError> {
     let who = format!("quadrotor agent {}", agent.id());
     link.wait_for_peers(n, options.startup, &who)?;
     let mut stats = LinkStats::default();
@@ -352,7 +375,10 @@ pub fn run_quadrotor(agent: &mut QuadrotorAgent, link: &ZenohLink, n: usize, opt
     while !agent.is_dead() {
         if !started && last_hello.is_none_or(|t| t.elapsed() > Duration::from_millis(50)) {
             if start.elapsed() > options.startup {
-                return Err(TeamError::Transport(format!("{who}: the world did not start within {:.0} s", options.startup.as_secs_f64())));
+                return Err(TeamError::Transport(format!(
+                    "{who}: the world did not start within {:.0} s",
+                    options.startup.as_secs_f64()
+                )));
             }
             out.push((Key::Hello(agent.id() as u32), Body::Hello { robot: agent.id() as u32 }));
             link.publish(&mut out)?;
@@ -377,7 +403,10 @@ pub fn run_quadrotor(agent: &mut QuadrotorAgent, link: &ZenohLink, n: usize, opt
             Ok(Event::Gone(_)) => {}
             Err(_) => {
                 if started && last_message.elapsed() > options.idle {
-                    return Err(TeamError::Transport(format!("{who}: no message for {:.0} s", options.idle.as_secs_f64())));
+                    return Err(TeamError::Transport(format!(
+                        "{who}: no message for {:.0} s",
+                        options.idle.as_secs_f64()
+                    )));
                 }
             }
         }

@@ -135,7 +135,12 @@ fn thirty_percent_drops_keep_the_team_consistent_and_tracking() {
     assert!(sum.dropped > 100, "{sum:?}");
     assert!(!sum.lost_target && sum.collisions == 0, "{sum:?}");
     assert!((0.3..6.0).contains(&sum.mean_target_nees), "NEES {}", sum.mean_target_nees);
-    assert!(sum.mean_error_m <= 1.5 * clean.summary.mean_error_m, "{} vs {}", sum.mean_error_m, clean.summary.mean_error_m);
+    assert!(
+        sum.mean_error_m <= 1.5 * clean.summary.mean_error_m,
+        "{} vs {}",
+        sum.mean_error_m,
+        clean.summary.mean_error_m
+    );
 }
 
 #[test]

@@ -1,0 +1,448 @@
+//! `occtrack run --decentralized`, `occtrack agent` and `occtrack comm`: decentralized teams
+//! (docs/MODEL.md §15).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use occtrack_core::Scenario;
+use occtrack_core::settings::KillSettings;
+use occtrack_experiments::{COMM_DELAYS, COMM_DROPS, COMM_SIZES, comm_cells, run_comm_study};
+use occtrack_sim::TargetPath;
+use occtrack_team::{TeamEpisode, TeamPlanner, TeamSpec};
+
+use crate::output::{StagedDir, note, print_stdout};
+
+/// How the agents of `run --decentralized` talk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Transport {
+    /// One Zenoh session per agent, meshed over loopback TCP (needs the `zenoh` feature).
+    Zenoh,
+    /// An in-process bus (the same messages and the same results, no sockets).
+    Memory,
+}
+
+impl Transport {
+    fn name(self) -> &'static str {
+        match self {
+            Transport::Zenoh => "zenoh",
+            Transport::Memory => "memory",
+        }
+    }
+}
+
+/// The communication flags shared by `run --decentralized` and `agent`.
+#[derive(Debug, Args, Clone)]
+pub struct CommArgs {
+    /// Probability that a receiver loses a shared message (communication.drop).
+    #[arg(long)]
+    pub drop: Option<f64>,
+    /// Steps by which shared messages are delayed (communication.delay_steps).
+    #[arg(long)]
+    pub delay: Option<usize>,
+    /// Kill quadrotor agent I from step K on, as I@K (repeatable; communication.kill).
+    #[arg(long, value_name = "I@K")]
+    pub kill: Vec<String>,
+}
+
+impl CommArgs {
+    /// Applies the flags to `s` (validated later).
+    pub fn apply(&self, s: &mut Scenario) -> Result<()> {
+        if let Some(d) = self.drop {
+            s.communication.drop = d;
+        }
+        if let Some(d) = self.delay {
+            s.communication.delay_steps = d;
+            s.communication.window = s.communication.window.max(d + 1);
+        }
+        for k in &self.kill {
+            let parsed =
+                k.split_once('@').and_then(|(i, step)| Some((i.trim().parse().ok()?, step.trim().parse().ok()?)));
+            let Some((quadrotor, step)) = parsed else {
+                bail!("--kill {k:?}: expected I@K, the quadrotor index and the step, e.g. --kill 1@100");
+            };
+            s.communication.kill.push(KillSettings { quadrotor, step });
+        }
+        Ok(())
+    }
+}
+
+/// The planner of a decentralized team.
+pub fn team_planner(kind: occtrack_planning::PlannerKind) -> Result<TeamPlanner> {
+    Ok(match kind {
+        occtrack_planning::PlannerKind::Robust => TeamPlanner::Robust,
+        occtrack_planning::PlannerKind::Ours => TeamPlanner::Ours,
+        other => bail!("--decentralized runs the SQP planners (robust or ours) as best responses, not {other}"),
+    })
+}
+
+/// Options of `run --decentralized`.
+#[derive(Debug)]
+pub struct DecentralizedRun<'a> {
+    /// The validated scenario.
+    pub scenario: &'a Scenario,
+    /// Its target path.
+    pub path: &'a TargetPath,
+    /// The planner.
+    pub planner: TeamPlanner,
+    /// The transport.
+    pub transport: Option<Transport>,
+    /// First loopback port.
+    pub base_port: u16,
+    /// Pace at Δt.
+    pub real_time: bool,
+}
+
+/// Runs a decentralized episode and writes its outputs into `out`.
+pub fn run_decentralized(run: DecentralizedRun<'_>, out: StagedDir, out_name: &std::path::Path) -> Result<()> {
+    let transport = run.transport.unwrap_or(if cfg!(feature = "zenoh") { Transport::Zenoh } else { Transport::Memory });
+    let spec = TeamSpec { planner: run.planner, ..TeamSpec::from_scenario(run.scenario, run.path) };
+    let n = spec.initial_quadrotors.len();
+    let steps = run.scenario.simulation.steps;
+    note(&format!("{n} quadrotor agents and the world, over {} ...", transport.name()));
+    let (episode, latency): (TeamEpisode, Option<[f64; 2]>) = match transport {
+        Transport::Memory => {
+            if run.real_time {
+                bail!("--real-time paces the Zenoh agents; the in-process bus runs as fast as it can");
+            }
+            (occtrack_team::run_in_process(&spec).context("the decentralized episode failed")?, None)
+        }
+        Transport::Zenoh => zenoh_run(&spec, run.base_port, run.real_time, run.scenario.world.dt)?,
+    };
+    let planner = match run.planner {
+        TeamPlanner::Robust => "robust",
+        TeamPlanner::Ours => "ours",
+    };
+    let summary = occtrack_team_summary(run, transport, planner, &episode, latency);
+    let warnings = occtrack_report::write_team_run(out.path(), &summary, &episode)
+        .with_context(|| format!("cannot write the outputs into {}", out_name.display()))?;
+    for w in warnings {
+        note(&format!("warning: {w}"));
+    }
+    let dir = out.commit()?;
+    let m = &episode.summary;
+    let lat = latency.map_or(String::new(), |[p50, p99]| format!(", message latency p50 {p50:.3} ms, p99 {p99:.3} ms"));
+    let plan =
+        m.plan_time_ms.map_or(String::new(), |t| format!(", per-agent planner p50 {:.3} ms (p95 {:.3})", t.p50, t.p95));
+    print_stdout(&format!(
+        "decentralized {planner} with {n} quadrotor agents over {}, {steps} steps: mean error {:.4} m, max {:.4} m, \
+         NEES {:.2}, target lost: {}, {} collisions, min clearance {}, {} shares dropped, {} replayed steps{plan}{lat}; \
+         outputs in {}\n",
+        transport.name(),
+        m.mean_error_m,
+        m.max_error_m,
+        m.mean_target_nees,
+        if m.lost_target { "yes" } else { "no" },
+        m.collisions,
+        m.min_clearance_m.map_or("-".to_owned(), |c| format!("{c:.3} m")),
+        m.dropped,
+        m.replayed_steps,
+        dir.display()
+    ))?;
+    Ok(())
+}
+
+fn occtrack_team_summary<'a>(
+    run: DecentralizedRun<'a>,
+    transport: Transport,
+    planner: &'a str,
+    episode: &'a TeamEpisode,
+    latency: Option<[f64; 2]>,
+) -> occtrack_report::TeamRunSummary<'a> {
+    occtrack_report::TeamRunSummary {
+        mode: "decentralized",
+        transport: transport.name(),
+        planner,
+        trajectory: &run.path.name,
+        quadrotors: episode.records.first().map_or(0, |r| r.reports.len()),
+        steps: run.scenario.simulation.steps,
+        seed: run.scenario.simulation.seed,
+        communication: &run.scenario.communication,
+        metrics: &episode.summary,
+        latency_ms: latency,
+    }
+}
+
+/// p50 and p99 of latencies (ms).
+#[allow(dead_code)]
+fn percentiles(mut v: Vec<f64>) -> Option<[f64; 2]> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |p: f64| v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+    Some([at(0.5), at(0.99)])
+}
+
+#[cfg(feature = "zenoh")]
+fn zenoh_run(spec: &TeamSpec<'_>, base_port: u16, real_time: bool, dt: f64) -> Result<(TeamEpisode, Option<[f64; 2]>)> {
+    use occtrack_team::zenoh_link::{LoopOptions, run_threads};
+    let options =
+        LoopOptions { pace: real_time.then(|| std::time::Duration::from_secs_f64(dt)), ..LoopOptions::default() };
+    let (ep, stats) = run_threads(spec, base_port, options).context("the decentralized episode over Zenoh failed")?;
+    Ok((ep, percentiles(stats.latencies_ms)))
+}
+
+#[cfg(not(feature = "zenoh"))]
+fn zenoh_run(_: &TeamSpec<'_>, _: u16, _: bool, _: f64) -> Result<(TeamEpisode, Option<[f64; 2]>)> {
+    bail!(
+        "--transport zenoh needs occtrack built with the zenoh feature: cargo build --release -p occtrack-cli --features \
+         zenoh (or use --transport memory)"
+    )
+}
+
+/// The role of `occtrack agent`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Role {
+    /// Truth, sensing, the fixed cameras and the clock; writes the outputs.
+    World,
+    /// One quadrotor: its own filter, planner and safety layer.
+    Quadrotor,
+}
+
+/// Arguments of `occtrack agent`.
+#[derive(Debug, Args)]
+pub struct AgentArgs {
+    /// world or quadrotor.
+    #[arg(long)]
+    role: Role,
+    /// The quadrotor's index (0-based; quadrotor role only).
+    #[arg(long)]
+    id: Option<usize>,
+    /// Scenario TOML (every agent of a team must get the same one).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Number of quadrotors (default: the scenario's team.count).
+    #[arg(long)]
+    quadrotors: Option<usize>,
+    /// Number of time steps (default: the scenario's simulation.steps).
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Seed (default: the scenario's simulation.seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Planner: robust or ours.
+    #[arg(long, default_value = "robust")]
+    planner: occtrack_planning::PlannerKind,
+    #[command(flatten)]
+    comm: CommArgs,
+    /// First port of the loopback mesh: the world listens on P, quadrotor i on P + 1 + i, and
+    /// each agent connects to the ones before it. Ignored with --listen.
+    #[arg(long, default_value_t = 7447)]
+    base_port: u16,
+    /// Endpoint to listen on, e.g. tcp/192.168.1.5:7447 (several machines; with --connect).
+    #[arg(long)]
+    listen: Option<String>,
+    /// Endpoints to connect to, comma-separated (with --listen).
+    #[arg(long, value_delimiter = ',', requires = "listen")]
+    connect: Vec<String>,
+    /// Key-expression prefix of the team.
+    #[arg(long, default_value = "occtrack")]
+    team: String,
+    /// Output folder of the world agent (team_steps.csv, summary.json, team.png).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Replace the earlier occtrack output in --out.
+    #[arg(long)]
+    force: bool,
+    /// Real-time mode (world): start step k no earlier than k·Δt after step 0.
+    #[arg(long)]
+    real_time: bool,
+    /// Seconds to wait for the other agents at the start.
+    #[arg(long, default_value_t = 30.0)]
+    startup_timeout: f64,
+}
+
+/// `occtrack agent`: one agent of a team in this process.
+pub fn agent(args: AgentArgs) -> Result<()> {
+    let mut s = crate::load_scenario(args.config.as_deref())?;
+    if let Some(n) = args.quadrotors {
+        s.team.count = n;
+    }
+    if let Some(k) = args.steps {
+        s.simulation.steps = k;
+    }
+    if let Some(seed) = args.seed {
+        s.simulation.seed = seed;
+    }
+    args.comm.apply(&mut s)?;
+    let s = s.validated().context("the options give an invalid scenario")?;
+    let planner = team_planner(args.planner)?;
+    let n = s.team.count;
+    let index = match (args.role, args.id) {
+        (Role::World, None) => 0,
+        (Role::World, Some(_)) => bail!("--id is for the quadrotor role"),
+        (Role::Quadrotor, Some(i)) if i < n => i + 1,
+        (Role::Quadrotor, Some(i)) => bail!("--id {i}: the team has quadrotors 0..{n}"),
+        (Role::Quadrotor, None) => bail!("the quadrotor role needs --id I"),
+    };
+    if args.role == Role::Quadrotor && args.out.is_some() {
+        bail!("--out is for the world agent (it writes the team's outputs)");
+    }
+    if !(args.startup_timeout > 0.0 && args.startup_timeout < 1e6) {
+        bail!("--startup-timeout must be a number of seconds in (0, 1e6)");
+    }
+    agent_run(&args, &s, planner, index)
+}
+
+#[cfg(feature = "zenoh")]
+fn agent_run(args: &AgentArgs, s: &Scenario, planner: TeamPlanner, index: usize) -> Result<()> {
+    use occtrack_team::zenoh_link::{Endpoints, LoopOptions, ZenohLink, run_quadrotor, run_world};
+    use occtrack_team::{QuadrotorAgent, WorldAgent};
+    let n = s.team.count;
+    let endpoints = match &args.listen {
+        Some(l) => Endpoints { listen: vec![l.clone()], connect: args.connect.clone() },
+        None => Endpoints::loopback_mesh(args.base_port, n + 1, index),
+    };
+    let options = LoopOptions {
+        startup: std::time::Duration::from_secs_f64(args.startup_timeout),
+        pace: args.real_time.then(|| std::time::Duration::from_secs_f64(s.world.dt)),
+        ..LoopOptions::default()
+    };
+    let path = TargetPath::for_scenario(s)?;
+    let spec = TeamSpec { planner, ..TeamSpec::from_scenario(s, &path) };
+    let seed = s.simulation.seed;
+    match args.role {
+        Role::World => {
+            let staged = match &args.out {
+                Some(o) => Some(StagedDir::begin(o, args.force)?),
+                None => None,
+            };
+            let link = ZenohLink::open(&args.team, None, &endpoints)?;
+            let mut world = WorldAgent::new(s, &spec.initial_quadrotors, &path, seed, false);
+            let stats = run_world(&mut world, &link, n, options)?;
+            let messages = (stats.latencies_ms.len(), 0, stats.decode_errors);
+            let episode = occtrack_team::finish_world(s, world, spec.initial_belief(), messages);
+            let latency = percentiles(stats.latencies_ms);
+            let m = &episode.summary;
+            print_stdout(&format!(
+                "world: {n} quadrotor agents, {} steps: mean error {:.4} m, lost: {}, {} collisions, per-agent planner p50 {} ms, \
+                 message latency p50/p99 {} ms\n",
+                s.simulation.steps,
+                m.mean_error_m,
+                if m.lost_target { "yes" } else { "no" },
+                m.collisions,
+                m.plan_time_ms.map_or("-".into(), |t| format!("{:.3}", t.p50)),
+                latency.map_or("-".into(), |[a, b]| format!("{a:.3}/{b:.3}")),
+            ))?;
+            if let (Some(staged), Some(o)) = (staged, &args.out) {
+                let summary = occtrack_report::TeamRunSummary {
+                    mode: "decentralized",
+                    transport: "zenoh",
+                    planner: if planner == TeamPlanner::Robust { "robust" } else { "ours" },
+                    trajectory: &path.name,
+                    quadrotors: n,
+                    steps: s.simulation.steps,
+                    seed,
+                    communication: &s.communication,
+                    metrics: &episode.summary,
+                    latency_ms: latency,
+                };
+                occtrack_report::write_team_run(staged.path(), &summary, &episode)
+                    .with_context(|| format!("cannot write the outputs into {}", o.display()))?;
+                staged.commit()?;
+            }
+        }
+        Role::Quadrotor => {
+            let i = index - 1;
+            let link = ZenohLink::open(&args.team, Some(i as u32), &endpoints)?;
+            let mut agent = QuadrotorAgent::new(s, n, i, planner.build(s, n), spec.initial_belief(), seed);
+            let stats = run_quadrotor(&mut agent, &link, n, options)?;
+            let a = agent.stats();
+            print_stdout(&format!(
+                "quadrotor {i}: {} plans, {} shares dropped, {} delayed, {} replayed steps, {} decode errors\n",
+                a.plans, a.dropped, a.delayed, a.estimator.replayed_steps, stats.decode_errors
+            ))?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(not(feature = "zenoh"))]
+fn agent_run(_: &AgentArgs, _: &Scenario, _: TeamPlanner, _: usize) -> Result<()> {
+    bail!(
+        "occtrack agent needs occtrack built with the zenoh feature: cargo build --release -p occtrack-cli --features zenoh"
+    )
+}
+
+/// Arguments of `occtrack comm`.
+#[derive(Debug, Args)]
+pub struct CommStudyArgs {
+    /// Seeds per cell.
+    #[arg(long, default_value_t = 10)]
+    runs: usize,
+    /// Steps per episode (default: the scenario's simulation.steps, 400).
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Team sizes, comma-separated (default 3,10).
+    #[arg(long, value_delimiter = ',')]
+    sizes: Option<Vec<usize>>,
+    /// Drop probabilities, comma-separated (default 0,0.1,0.3,0.5).
+    #[arg(long, value_delimiter = ',')]
+    drops: Option<Vec<f64>>,
+    /// Delays in steps, comma-separated (default 0,1,3).
+    #[arg(long, value_delimiter = ',')]
+    delays: Option<Vec<usize>>,
+    /// Scenario TOML every cell starts from.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[command(flatten)]
+    out: crate::output::OutArgs,
+    /// Leave the planner-time column empty (every output then depends only on the seeds).
+    #[arg(long)]
+    no_timing: bool,
+}
+
+/// `occtrack comm`: the communication study.
+pub fn comm(args: CommStudyArgs) -> Result<()> {
+    if args.runs == 0 || args.runs > 1000 {
+        bail!("--runs must lie in 1..=1000, got {}", args.runs);
+    }
+    let base = crate::load_scenario(args.config.as_deref())?;
+    let steps = args.steps.unwrap_or(base.simulation.steps);
+    if steps == 0 || steps > occtrack_core::settings::MAX_STEPS / 8 {
+        bail!("--steps must lie in 1..={}, got {steps}", occtrack_core::settings::MAX_STEPS / 8);
+    }
+    let sizes = args.sizes.unwrap_or_else(|| COMM_SIZES.to_vec());
+    let drops = args.drops.unwrap_or_else(|| COMM_DROPS.to_vec());
+    let delays = args.delays.unwrap_or_else(|| COMM_DELAYS.to_vec());
+    let max = occtrack_core::settings::MAX_QUADROTORS;
+    if sizes.is_empty() || sizes.iter().any(|&n| n == 0 || n > max) {
+        bail!("--sizes must be team sizes in 1..={max}, got {sizes:?}");
+    }
+    if drops.is_empty() || drops.iter().any(|d| !(0.0..1.0).contains(d)) {
+        bail!("--drops must be probabilities in [0, 1), got {drops:?}");
+    }
+    if delays.is_empty() || delays.iter().any(|&d| d > 100) {
+        bail!("--delays must be steps in 0..=100, got {delays:?}");
+    }
+    let out = StagedDir::begin(&args.out.out, args.out.force)?;
+    let cells = comm_cells(&sizes, &drops, &delays);
+    let bar = ProgressBar::new((cells.len() * args.runs) as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} communication study [{bar:40}] {pos}/{len} seeds × cells ({elapsed} elapsed, {eta} left)",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    let start = std::time::Instant::now();
+    let runs =
+        run_comm_study(&base, &cells, args.runs, steps, &|| bar.inc(1)).context("the communication study failed")?;
+    bar.finish_and_clear();
+    let warnings = occtrack_report::write_communication(out.path(), &cells, &runs, !args.no_timing)
+        .with_context(|| format!("cannot write the outputs into {}", args.out.out.display()))?;
+    for w in warnings {
+        note(&format!("warning: {w}"));
+    }
+    let dir = out.commit()?;
+    print_stdout(&format!(
+        "{} cells × {} seeds (each centralized and decentralized) in {:.1} s; report: {}\n",
+        cells.len(),
+        args.runs,
+        start.elapsed().as_secs_f64(),
+        dir.join("communication.md").display()
+    ))?;
+    Ok(())
+}

@@ -1,0 +1,224 @@
+//! The communication study (docs/MODEL.md §15.5): decentralized tracking against the
+//! centralized planner on the same seeds, over message drop probability × delay × team size.
+//!
+//! Every cell runs the figure eight over R seeds twice: the centralized `robust` planner
+//! (`run_episode`), and the decentralized team with the same planner as a best response
+//! (`occtrack_team::run_in_process`, whose records equal a run over Zenoh for the same seed).
+//! Runs go in parallel on rayon's pool; the results depend only on the seeds (wall times
+//! aside).
+
+use occtrack_core::Scenario;
+use occtrack_core::settings::TrajectoryKind;
+use occtrack_planning::SqpPlanner;
+use occtrack_sim::{EpisodeSpec, TargetPath, run_episode};
+use occtrack_team::{TeamSpec, run_in_process};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::stats::MeanCi;
+
+/// Drop probabilities of the study.
+pub const COMM_DROPS: [f64; 4] = [0.0, 0.1, 0.3, 0.5];
+/// Delays of the study, steps.
+pub const COMM_DELAYS: [usize; 3] = [0, 1, 3];
+/// Team sizes of the study.
+pub const COMM_SIZES: [usize; 2] = [3, 10];
+
+/// One cell of the grid.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CommCell {
+    /// Quadrotors.
+    pub quadrotors: usize,
+    /// Drop probability.
+    pub drop: f64,
+    /// Delay, steps.
+    pub delay: usize,
+}
+
+/// One seed of one cell: both runs' metrics.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CommRun {
+    /// The cell.
+    pub cell: CommCell,
+    /// Seed.
+    pub seed: u64,
+    /// Centralized mean error, metres.
+    pub central_error_m: f64,
+    /// Centralized mean target trace.
+    pub central_trace: f64,
+    /// Centralized mean target NEES.
+    pub central_nees: f64,
+    /// Centralized: target lost at some step.
+    pub central_lost: bool,
+    /// Centralized collisions.
+    pub central_collisions: usize,
+    /// Decentralized mean error over agents, metres.
+    pub team_error_m: f64,
+    /// Decentralized mean target trace.
+    pub team_trace: f64,
+    /// Decentralized mean target NEES.
+    pub team_nees: f64,
+    /// Decentralized: some agent lost the target at some step.
+    pub team_lost: bool,
+    /// Decentralized collisions.
+    pub team_collisions: usize,
+    /// Decentralized smallest true clearance, metres.
+    pub team_min_clearance_m: Option<f64>,
+    /// Shares dropped, delayed, and arriving after the window.
+    pub dropped: usize,
+    /// Shares delayed.
+    pub delayed: usize,
+    /// Shares too late for the window.
+    pub too_late: usize,
+    /// Per-agent planner step p50, milliseconds.
+    pub team_plan_p50_ms: Option<f64>,
+}
+
+/// Across-seed statistics of one cell.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CommRow {
+    /// The cell.
+    pub cell: CommCell,
+    /// Decentralized / centralized mean error, per seed.
+    pub error_ratio: MeanCi,
+    /// Decentralized mean error, metres.
+    pub team_error: MeanCi,
+    /// Centralized mean error, metres.
+    pub central_error: MeanCi,
+    /// Decentralized mean NEES.
+    pub team_nees: MeanCi,
+    /// Decentralized mean trace.
+    pub team_trace: MeanCi,
+    /// Runs with a lost target (decentralized, centralized).
+    pub lost: (usize, usize),
+    /// Collisions summed (decentralized, centralized).
+    pub collisions: (usize, usize),
+}
+
+/// The grid of the study.
+pub fn comm_cells(sizes: &[usize], drops: &[f64], delays: &[usize]) -> Vec<CommCell> {
+    let mut v = Vec::new();
+    for &quadrotors in sizes {
+        for &delay in delays {
+            for &drop in drops {
+                v.push(CommCell { quadrotors, drop, delay });
+            }
+        }
+    }
+    v
+}
+
+/// The scenario of one run: `base` with the cell's team and faults, the figure eight, `steps`
+/// steps and `seed`; the replay window covers the delay with room for five more steps.
+pub fn comm_scenario(base: &Scenario, cell: CommCell, steps: usize, seed: u64) -> Scenario {
+    let mut s = base.clone();
+    s.team.count = cell.quadrotors;
+    s.team.positions = None;
+    s.trajectory.kind = TrajectoryKind::FigureEight;
+    s.simulation.steps = steps;
+    s.simulation.seed = seed;
+    s.communication.drop = cell.drop;
+    s.communication.delay_steps = cell.delay;
+    s.communication.window = s.communication.window.max(cell.delay + 5);
+    s
+}
+
+/// A run of the study failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("communication study, {quadrotors} quadrotors, drop {drop}, delay {delay}, seed {seed}: {reason}")]
+pub struct CommError {
+    /// Team size.
+    pub quadrotors: usize,
+    /// Drop probability.
+    pub drop: f64,
+    /// Delay.
+    pub delay: usize,
+    /// Seed.
+    pub seed: u64,
+    /// What failed.
+    pub reason: String,
+}
+
+/// Runs every cell over seeds 0…runs−1, `steps` steps each, calling `progress` after each run.
+///
+/// # Errors
+/// The first failed run.
+pub fn run_comm_study(
+    base: &Scenario,
+    cells: &[CommCell],
+    runs: usize,
+    steps: usize,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<CommRun>, CommError> {
+    let jobs: Vec<(CommCell, u64)> = cells.iter().flat_map(|c| (0..runs as u64).map(move |s| (*c, s))).collect();
+    let mut out: Vec<CommRun> = jobs
+        .par_iter()
+        .map(|&(cell, seed)| {
+            let fail = |reason: String| CommError {
+                quadrotors: cell.quadrotors,
+                drop: cell.drop,
+                delay: cell.delay,
+                seed,
+                reason,
+            };
+            let s = comm_scenario(base, cell, steps, seed).validated().map_err(|e| fail(e.to_string()))?;
+            let path = TargetPath::for_scenario(&s).map_err(|e| fail(e.to_string()))?;
+            let mut planner = SqpPlanner::robust(&s, cell.quadrotors);
+            let c = run_episode(&EpisodeSpec::from_scenario(&s, &path), &mut planner, |_| {})
+                .map_err(|e| fail(format!("centralized: {e}")))?;
+            let t =
+                run_in_process(&TeamSpec::from_scenario(&s, &path)).map_err(|e| fail(format!("decentralized: {e}")))?;
+            progress();
+            let (cs, ts) = (&c.summary, &t.summary);
+            Ok(CommRun {
+                cell,
+                seed,
+                central_error_m: cs.mean_error_m,
+                central_trace: cs.mean_target_trace,
+                central_nees: cs.mean_target_nees,
+                central_lost: cs.lost_target,
+                central_collisions: cs.collisions,
+                team_error_m: ts.mean_error_m,
+                team_trace: ts.mean_target_trace,
+                team_nees: ts.mean_target_nees,
+                team_lost: ts.lost_target,
+                team_collisions: ts.collisions,
+                team_min_clearance_m: ts.min_clearance_m,
+                dropped: ts.dropped,
+                delayed: ts.delayed,
+                too_late: ts.too_late,
+                team_plan_p50_ms: ts.plan_time_ms.map(|t| t.p50),
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    out.sort_by(|a, b| {
+        (a.cell.quadrotors, a.cell.delay, a.cell.drop.to_bits(), a.seed).cmp(&(
+            b.cell.quadrotors,
+            b.cell.delay,
+            b.cell.drop.to_bits(),
+            b.seed,
+        ))
+    });
+    Ok(out)
+}
+
+/// Across-seed statistics per cell, in the order of `cells`.
+pub fn comm_rows(cells: &[CommCell], runs: &[CommRun]) -> Vec<CommRow> {
+    cells
+        .iter()
+        .map(|cell| {
+            let r: Vec<&CommRun> = runs.iter().filter(|r| r.cell == *cell).collect();
+            let of = |f: &dyn Fn(&CommRun) -> f64| MeanCi::of(&r.iter().map(|x| f(x)).collect::<Vec<_>>());
+            CommRow {
+                cell: *cell,
+                error_ratio: of(&|x| x.team_error_m / x.central_error_m),
+                team_error: of(&|x| x.team_error_m),
+                central_error: of(&|x| x.central_error_m),
+                team_nees: of(&|x| x.team_nees),
+                team_trace: of(&|x| x.team_trace),
+                lost: (r.iter().filter(|x| x.team_lost).count(), r.iter().filter(|x| x.central_lost).count()),
+                collisions: (r.iter().map(|x| x.team_collisions).sum(), r.iter().map(|x| x.central_collisions).sum()),
+            }
+        })
+        .collect()
+}

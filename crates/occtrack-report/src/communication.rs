@@ -1,0 +1,209 @@
+//! Outputs of the communication study (`occtrack comm`, docs/MODEL.md §15.5):
+//! `communication.csv` (one row per run), `communication.md` (one row per cell) and
+//! `communication.png` / `.svg` (the decentralized / centralized error ratio against the drop
+//! probability, one line per delay, one panel per team size).
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use occtrack_experiments::{CommCell, CommRow, CommRun, comm_rows};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::ReportError;
+use crate::plot::{FONT, PALETTE, ensure_font, plot_err};
+
+fn num(v: f64) -> String {
+    if v.is_finite() { format!("{v}") } else { String::new() }
+}
+
+/// Writes the study's outputs into `dir`; returns warnings (a figure that could not be drawn).
+///
+/// # Errors
+/// A file that cannot be written.
+pub fn write_communication(
+    dir: &Path,
+    cells: &[CommCell],
+    runs: &[CommRun],
+    timing: bool,
+) -> Result<Vec<String>, ReportError> {
+    ensure_font();
+    let path = dir.join("communication.csv");
+    let f = std::fs::File::create(&path).map_err(|e| ReportError::io(path.clone(), e))?;
+    let mut w = csv::Writer::from_writer(f);
+    w.write_record([
+        "quadrotors",
+        "drop",
+        "delay_steps",
+        "seed",
+        "central_error_m",
+        "team_error_m",
+        "central_trace",
+        "team_trace",
+        "central_nees",
+        "team_nees",
+        "central_lost",
+        "team_lost",
+        "central_collisions",
+        "team_collisions",
+        "team_min_clearance_m",
+        "dropped",
+        "delayed",
+        "too_late",
+        "team_plan_p50_ms",
+    ])?;
+    for r in runs {
+        w.write_record([
+            r.cell.quadrotors.to_string(),
+            num(r.cell.drop),
+            r.cell.delay.to_string(),
+            r.seed.to_string(),
+            num(r.central_error_m),
+            num(r.team_error_m),
+            num(r.central_trace),
+            num(r.team_trace),
+            num(r.central_nees),
+            num(r.team_nees),
+            r.central_lost.to_string(),
+            r.team_lost.to_string(),
+            r.central_collisions.to_string(),
+            r.team_collisions.to_string(),
+            r.team_min_clearance_m.map_or(String::new(), num),
+            r.dropped.to_string(),
+            r.delayed.to_string(),
+            r.too_late.to_string(),
+            if timing { r.team_plan_p50_ms.map_or(String::new(), num) } else { String::new() },
+        ])?;
+    }
+    w.flush()?;
+    let rows = comm_rows(cells, runs);
+    let md = markdown(&rows, runs);
+    std::fs::write(dir.join("communication.md"), md).map_err(|e| ReportError::io(dir.join("communication.md"), e))?;
+    let mut warnings = Vec::new();
+    match plot(dir, &rows) {
+        Ok(()) => {}
+        Err(e @ ReportError::Unplottable(_)) => {
+            for ext in ["png", "svg"] {
+                let _ = std::fs::remove_file(dir.join(format!("communication.{ext}")));
+            }
+            warnings.push(format!("communication figure not drawn: {e}"));
+        }
+        Err(e) => return Err(e),
+    }
+    Ok(warnings)
+}
+
+fn markdown(rows: &[CommRow], runs: &[CommRun]) -> String {
+    let seeds = runs.iter().map(|r| r.seed).max().map_or(0, |s| s + 1);
+    let mut s = String::from("# Communication study\n\n");
+    let _ = writeln!(
+        s,
+        "Decentralized tracking (every quadrotor its own agent: replay-window EKF, best-response `robust` \
+         planner, its own safety layer) against the centralized `robust` planner on the same seeds: figure eight, \
+         {seeds} seeds per cell, {} runs of each. Mean ± 95 % interval over seeds; the ratio is per seed. Lost: runs \
+         in which the target was lost (decentralized: by any agent) / centralized. docs/MODEL.md §15.\n",
+        runs.len()
+    );
+    s.push_str("| n | delay | drop | error ratio | decentralized error (m) | centralized error (m) | NEES | lost (dec. / cen.) | collisions (dec. / cen.) |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|\n");
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} / {} | {} / {} |",
+            r.cell.quadrotors,
+            r.cell.delay,
+            r.cell.drop,
+            r.error_ratio.pm(2),
+            r.team_error.pm(4),
+            r.central_error.pm(4),
+            r.team_nees.pm(2),
+            r.lost.0,
+            r.lost.1,
+            r.collisions.0,
+            r.collisions.1
+        );
+    }
+    s
+}
+
+fn plot(dir: &Path, rows: &[CommRow]) -> Result<(), ReportError> {
+    let png = dir.join("communication.png");
+    {
+        let root = BitMapBackend::new(&png, (1200, 520)).into_drawing_area();
+        draw(&root, rows)?;
+        root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", png.display())))?;
+    }
+    let svg = dir.join("communication.svg");
+    let root = SVGBackend::new(&svg, (1200, 520)).into_drawing_area();
+    draw(&root, rows)?;
+    root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", svg.display())))
+}
+
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, rows: &[CommRow]) -> Result<(), ReportError>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(plot_err)?;
+    let mut sizes: Vec<usize> = rows.iter().map(|r| r.cell.quadrotors).collect();
+    sizes.dedup();
+    let panels = root.split_evenly((1, sizes.len().max(1)));
+    let ymax = rows.iter().map(|r| r.error_ratio.hi()).filter(|v| v.is_finite()).fold(1.6f64, f64::max);
+    let ymin = rows.iter().map(|r| r.error_ratio.lo()).filter(|v| v.is_finite()).fold(0.6f64, f64::min);
+    let xmax = rows.iter().map(|r| r.cell.drop).fold(0.0f64, f64::max).max(0.1);
+    for (panel, &n) in panels.iter().zip(&sizes) {
+        let x = crate::plot::axis("drop probability", -0.02, xmax + 0.05)?;
+        let y = crate::plot::axis("error ratio", ymin * 0.95, ymax * 1.05)?;
+        let mut chart = ChartBuilder::on(panel)
+            .caption(format!("{n} quadrotors: decentralized / centralized error"), (FONT, 20))
+            .margin(12)
+            .x_label_area_size(45)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x, y)
+            .map_err(plot_err)?;
+        chart
+            .configure_mesh()
+            .x_desc("message drop probability")
+            .y_desc("mean error ratio")
+            .label_style((FONT, 14))
+            .draw()
+            .map_err(plot_err)?;
+        for (limit, label) in [(1.1, "1.1 (no-loss target)"), (1.5, "1.5 (30 % drop target)")] {
+            chart
+                .draw_series(LineSeries::new([(-0.02, limit), (xmax + 0.05, limit)], BLACK.mix(0.3).stroke_width(1)))
+                .map_err(plot_err)?
+                .label(label)
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.3)));
+        }
+        let mut delays: Vec<usize> = rows.iter().filter(|r| r.cell.quadrotors == n).map(|r| r.cell.delay).collect();
+        delays.sort_unstable();
+        delays.dedup();
+        for (k, d) in delays.iter().enumerate() {
+            let col = PALETTE[k % PALETTE.len()];
+            let pts: Vec<&CommRow> = rows.iter().filter(|r| r.cell.quadrotors == n && r.cell.delay == *d).collect();
+            let line: Vec<(f64, f64)> = pts.iter().map(|r| (r.cell.drop, r.error_ratio.mean)).collect();
+            chart
+                .draw_series(LineSeries::new(line.clone(), col.stroke_width(2)))
+                .map_err(plot_err)?
+                .label(format!("delay {d} steps"))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+            for r in &pts {
+                let (lo, hi) = (r.error_ratio.lo(), r.error_ratio.hi());
+                if lo.is_finite() && hi.is_finite() {
+                    chart
+                        .draw_series(std::iter::once(PathElement::new(vec![(r.cell.drop, lo), (r.cell.drop, hi)], col)))
+                        .map_err(plot_err)?;
+                }
+            }
+            chart.draw_series(line.iter().map(|&p| Circle::new(p, 4, col.filled()))).map_err(plot_err)?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font((FONT, 13))
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()
+            .map_err(plot_err)?;
+    }
+    Ok(())
+}
