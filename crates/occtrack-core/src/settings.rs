@@ -990,7 +990,7 @@ impl Scenario {
         for (i, k) in c.kill.iter().enumerate() {
             if k.quadrotor >= self.team.count {
                 return Err(SettingsError::invalid(
-                    &format!("communication.kill[{i}].quadrotor"),
+                    format!("communication.kill[{i}].quadrotor"),
                     k.quadrotor,
                     format!("must be below team.count = {}", self.team.count),
                 ));
