@@ -317,6 +317,89 @@ impl SafetyFilter {
         }
     }
 
+    /// The safety layer of one quadrotor of a decentralized team (docs/MODEL.md §15.3): only
+    /// `own`'s control may change, and only `own`'s constraints are enforced. A pair's barrier
+    /// condition a_own·u_own + a_j·u_j ≥ rhs is split between the two quadrotors when j is
+    /// heard from (`stale[j]` false): each takes a_own·u_own ≥ rhs/2, and j's layer takes the
+    /// other half (the split of Wang, Ames and Egerstedt, "Safety barrier certificates for
+    /// collisions-free multirobot systems", IEEE T-RO 33(3), 2017). When nothing recent was
+    /// heard from j (it may be gone, hovering), this quadrotor takes the whole condition with j
+    /// at its entry of `controls` (its predicted control). The others' entries of `controls`
+    /// are left as given.
+    pub fn filter_for(
+        &mut self,
+        belief: &Belief,
+        controls: &mut [Vector3<f64>],
+        own: usize,
+        stale: &[bool],
+    ) -> SafetyReport {
+        let none = |status| SafetyReport { status, correction: 0.0, constraints: 0, violation: 0.0 };
+        if !self.enabled {
+            return none(SafetyStatus::Off);
+        }
+        let n = self.layout.quadrotors();
+        assert!(controls.len() == n && own < n, "one control per quadrotor, own in range");
+        if !belief.mean.iter().chain(belief.cov.iter()).all(|v| v.is_finite()) {
+            controls[own] = Vector3::zeros();
+            return none(SafetyStatus::SolverFailed);
+        }
+        let planned = controls[own];
+        let others: Vec<Vector3<f64>> = controls.to_vec();
+        let returning = self.failsafe(belief, controls);
+        // The failsafe acts for this quadrotor only.
+        for (i, u) in controls.iter_mut().enumerate() {
+            if i != own {
+                *u = others[i];
+            }
+        }
+        let returning = returning && self.returning[own];
+        self.build(belief);
+        self.constraints.retain_mut(|c| {
+            let Some(k) = c.terms[..c.count].iter().position(|(i, _)| *i == own) else { return false };
+            if c.count == 2 {
+                let (j, other) = c.terms[1 - k];
+                if stale.get(j).copied().unwrap_or(true) {
+                    c.rhs -= other.dot(&others[j]);
+                } else {
+                    c.rhs *= 0.5;
+                }
+                c.terms = [c.terms[k], (own, Vector3::zeros())];
+                c.count = 1;
+            }
+            true
+        });
+        let m = self.constraints.len();
+        if self.constraints.iter().all(|c| c.value(controls) >= c.rhs) {
+            let correction = (controls[own] - planned).amax();
+            let status = if returning { SafetyStatus::Returning } else { SafetyStatus::Unchanged };
+            return SafetyReport { status, correction, constraints: m, violation: 0.0 };
+        }
+        let nominal = controls.to_vec();
+        match self.solve(&nominal) {
+            Some((u, violation)) => {
+                controls[own] = u[own];
+                let correction = (u[own] - planned).amax();
+                let status = if returning {
+                    SafetyStatus::Returning
+                } else if violation > RELAXED_ABOVE {
+                    SafetyStatus::Relaxed
+                } else {
+                    SafetyStatus::Filtered
+                };
+                SafetyReport { status, correction, constraints: m, violation: violation.max(0.0) }
+            }
+            None => {
+                controls[own] = Vector3::zeros();
+                SafetyReport {
+                    status: SafetyStatus::SolverFailed,
+                    correction: planned.amax(),
+                    constraints: m,
+                    violation: f64::NAN,
+                }
+            }
+        }
+    }
+
     /// Solves the QP; returns the controls (clamped into the box) and the largest violation of
     /// a constraint a·u ≥ rhs (in the units of a·u, m).
     #[allow(non_snake_case)]

@@ -242,3 +242,47 @@ fn a_quadrotor_that_lost_its_localization_is_flown_back_to_the_camera() {
     let mut u = vec![Vector3::zeros(); 2];
     assert_ne!(fresh.filter(&b, &mut u).status, SafetyStatus::Returning);
 }
+
+#[test]
+fn each_side_filtering_its_own_control_keeps_a_head_on_pair_apart() {
+    // Decentralized safety (docs/MODEL.md §15.3): two quadrotors fly head-on at full speed;
+    // each filters only its own control with `filter_for`, either splitting the pair's
+    // condition (both heard from) or taking it whole against a silent one that really hovers.
+    // On the means, no step brings the bodies closer than the clearance; without the layer they
+    // overlap (the guard against a vacuous pass).
+    let s = Scenario::default();
+    let shape = SeparationShape::from_scenario(&s);
+    let (dt, u_max) = (s.world.dt, s.quadrotor.u_max);
+    let start = vec![Vector3::new(-0.8, 0.0, 1.5), Vector3::new(0.8, 0.0, 1.5)];
+    let nominal = [Vector3::new(u_max, 0.0, 0.0), Vector3::new(-u_max, 0.0, 0.0)];
+    let unfiltered = (0..30).fold(start.clone(), |p, _| next(&p, &nominal, dt));
+    assert!(shape.overlaps(&(unfiltered[1] - unfiltered[0])) || (unfiltered[1] - unfiltered[0]).x < 0.0);
+    for silent_one in [false, true] {
+        let mut filters = [SafetyFilter::new(&s, 2), SafetyFilter::new(&s, 2)];
+        let mut p = start.clone();
+        let mut closest = f64::INFINITY;
+        for _ in 0..30 {
+            let b = belief(&s, &p, 0.01, &[0.0]);
+            let mut executed = nominal;
+            for own in 0..2 {
+                if silent_one && own == 1 {
+                    // Quadrotor 1 is gone: it hovers, and 0 hears nothing from it.
+                    executed[1] = Vector3::zeros();
+                    continue;
+                }
+                let mut u = nominal.to_vec();
+                if silent_one {
+                    u[1] = Vector3::zeros();
+                }
+                let stale = [false, silent_one];
+                let report = filters[own].filter_for(&b, &mut u, own, &stale);
+                assert!(u[own].iter().all(|v| v.is_finite() && v.abs() <= u_max + 1e-12), "{report:?}");
+                executed[own] = u[own];
+            }
+            p = next(&p, &executed, dt);
+            closest = closest.min(shape.query(&(p[1] - p[0])).distance);
+        }
+        assert!(closest >= s.safety.clearance, "silent {silent_one}: closest {closest}");
+        assert!(closest < 0.5, "the pair must have come close ({closest})");
+    }
+}

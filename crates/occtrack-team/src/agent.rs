@@ -373,7 +373,17 @@ impl QuadrotorAgent {
         let belief = self.estimator.belief().clone();
         let plan = self.planner.plan(&PlanRequest { belief: &belief, step });
         let mut u: Vec<Vector3<f64>> = plan.first().to_vec();
-        self.safety.filter(&belief, &mut u);
+        // The safety layer splits each pair's condition with a quadrotor heard from last step,
+        // and takes it whole against one whose executed control of the last step has not
+        // arrived (at its predicted control).
+        let stale: Vec<bool> =
+            (0..n).map(|j| j != me && step > 0 && !self.estimator.knows_control(step - 1, j)).collect();
+        for (j, uj) in u.iter_mut().enumerate() {
+            if j != me {
+                *uj = self.predicted(j, step);
+            }
+        }
+        self.safety.filter_for(&belief, &mut u, me, &stale);
         let own = u[me];
         let seconds = start.elapsed().as_secs_f64();
         self.stats.plan_seconds += seconds;
