@@ -71,6 +71,24 @@ pub fn stress(args: StudyArgs) -> Result<()> {
     run(args, stress_studies(), "stress set", "stress.md", write_stress)
 }
 
+/// The base scenario of a study (`--config`) and its episode length, after checking `--runs`
+/// and `--steps`.
+pub fn study_base(
+    runs: usize,
+    steps: Option<usize>,
+    config: Option<&std::path::Path>,
+) -> Result<(occtrack_core::Scenario, usize)> {
+    if runs == 0 || runs > 1000 {
+        bail!("--runs must lie in 1..=1000, got {runs}");
+    }
+    let base = crate::load_scenario(config)?;
+    let steps = steps.unwrap_or(base.simulation.steps);
+    if steps == 0 || steps > occtrack_core::settings::MAX_STEPS / 8 {
+        bail!("--steps must lie in 1..={}, got {steps}", occtrack_core::settings::MAX_STEPS / 8);
+    }
+    Ok((base, steps))
+}
+
 fn run(
     args: StudyArgs,
     studies: Vec<StudyDef>,
@@ -78,14 +96,7 @@ fn run(
     report: &str,
     write: fn(&std::path::Path, &StudyResults, bool) -> Result<Vec<String>, ReportError>,
 ) -> Result<()> {
-    if args.runs == 0 || args.runs > 1000 {
-        bail!("--runs must lie in 1..=1000, got {}", args.runs);
-    }
-    let base = crate::load_scenario(args.config.as_deref())?;
-    let steps = args.steps.unwrap_or(base.simulation.steps);
-    if steps == 0 || steps > occtrack_core::settings::MAX_STEPS / 8 {
-        bail!("--steps must lie in 1..={}, got {steps}", occtrack_core::settings::MAX_STEPS / 8);
-    }
+    let (base, steps) = study_base(args.runs, args.steps, args.config.as_deref())?;
     let out = crate::output::StagedDir::begin(&args.out.out, args.out.force)?;
     let options = StudyOptions {
         runs: args.runs,

@@ -396,14 +396,7 @@ pub struct CommStudyArgs {
 
 /// `occtrack comm`: the communication study.
 pub fn comm(args: CommStudyArgs) -> Result<()> {
-    if args.runs == 0 || args.runs > 1000 {
-        bail!("--runs must lie in 1..=1000, got {}", args.runs);
-    }
-    let base = crate::load_scenario(args.config.as_deref())?;
-    let steps = args.steps.unwrap_or(base.simulation.steps);
-    if steps == 0 || steps > occtrack_core::settings::MAX_STEPS / 8 {
-        bail!("--steps must lie in 1..={}, got {steps}", occtrack_core::settings::MAX_STEPS / 8);
-    }
+    let (base, steps) = crate::study::study_base(args.runs, args.steps, args.config.as_deref())?;
     let sizes = args.sizes.unwrap_or_else(|| COMM_SIZES.to_vec());
     let drops = args.drops.unwrap_or_else(|| COMM_DROPS.to_vec());
     let delays = args.delays.unwrap_or_else(|| COMM_DELAYS.to_vec());

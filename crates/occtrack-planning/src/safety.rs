@@ -102,6 +102,18 @@ pub struct SafetyReport {
 }
 
 impl SafetyReport {
+    /// The report of a solved QP: returning, relaxed (a constraint left violated) or filtered.
+    fn solved(returning: bool, correction: f64, constraints: usize, violation: f64) -> Self {
+        let status = if returning {
+            SafetyStatus::Returning
+        } else if violation > RELAXED_ABOVE {
+            SafetyStatus::Relaxed
+        } else {
+            SafetyStatus::Filtered
+        };
+        Self { status, correction, constraints, violation: violation.max(0.0) }
+    }
+
     /// Whether the executed control differs from the planner's.
     pub fn changed(&self) -> bool {
         !matches!(self.status, SafetyStatus::Off | SafetyStatus::Unchanged)
@@ -300,14 +312,7 @@ impl SafetyFilter {
             Some((u, violation)) => {
                 controls.copy_from_slice(&u);
                 let correction = correction_from(&u);
-                let status = if returning {
-                    SafetyStatus::Returning
-                } else if violation > RELAXED_ABOVE {
-                    SafetyStatus::Relaxed
-                } else {
-                    SafetyStatus::Filtered
-                };
-                SafetyReport { status, correction, constraints: m, violation: violation.max(0.0) }
+                SafetyReport::solved(returning, correction, m, violation)
             }
             None => {
                 controls.iter_mut().for_each(|u| *u = Vector3::zeros());
@@ -379,14 +384,7 @@ impl SafetyFilter {
             Some((u, violation)) => {
                 controls[own] = u[own];
                 let correction = (u[own] - planned).amax();
-                let status = if returning {
-                    SafetyStatus::Returning
-                } else if violation > RELAXED_ABOVE {
-                    SafetyStatus::Relaxed
-                } else {
-                    SafetyStatus::Filtered
-                };
-                SafetyReport { status, correction, constraints: m, violation: violation.max(0.0) }
+                SafetyReport::solved(returning, correction, m, violation)
             }
             None => {
                 controls[own] = Vector3::zeros();
