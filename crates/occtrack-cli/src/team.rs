@@ -165,7 +165,7 @@ fn occtrack_team_summary<'a>(
 }
 
 /// p50 and p99 of latencies (ms).
-#[allow(dead_code)]
+#[cfg_attr(not(feature = "zenoh"), allow(dead_code))]
 fn percentiles(mut v: Vec<f64>) -> Option<[f64; 2]> {
     if v.is_empty() {
         return None;
@@ -173,6 +173,18 @@ fn percentiles(mut v: Vec<f64>) -> Option<[f64; 2]> {
     v.sort_by(f64::total_cmp);
     let at = |p: f64| v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
     Some([at(0.5), at(0.99)])
+}
+
+/// The pacing of `--real-time`: one step every Δt.
+#[cfg_attr(not(feature = "zenoh"), allow(dead_code))]
+fn pace(real_time: bool, dt: f64) -> Result<Option<std::time::Duration>> {
+    if !real_time {
+        return Ok(None);
+    }
+    match std::time::Duration::try_from_secs_f64(dt) {
+        Ok(d) => Ok(Some(d)),
+        Err(_) => bail!("--real-time cannot pace steps of world.dt = {dt} s"),
+    }
 }
 
 #[cfg(feature = "zenoh")]
@@ -293,11 +305,11 @@ fn agent_run(args: &AgentArgs, s: &Scenario, planner: TeamPlanner, index: usize)
     let n = s.team.count;
     let endpoints = match &args.listen {
         Some(l) => Endpoints { listen: vec![l.clone()], connect: args.connect.clone() },
-        None => Endpoints::loopback_mesh(args.base_port, n + 1, index),
+        None => Endpoints::loopback_mesh(args.base_port, index),
     };
     let options = LoopOptions {
         startup: std::time::Duration::from_secs_f64(args.startup_timeout),
-        pace: args.real_time.then(|| std::time::Duration::from_secs_f64(s.world.dt)),
+        pace: pace(args.real_time, s.world.dt)?,
         ..LoopOptions::default()
     };
     let path = TargetPath::for_scenario(s)?;

@@ -36,12 +36,10 @@ pub struct Endpoints {
 }
 
 impl Endpoints {
-    /// Agent `index` (0: the world, i + 1: quadrotor i) of a full mesh of `agents` agents on
-    /// `127.0.0.1`, ports `base`, `base + 1`, …: it listens on `base + index` and connects to
-    /// every lower one.
-    pub fn loopback_mesh(base: u16, agents: usize, index: usize) -> Self {
+    /// Agent `index` (0: the world, i + 1: quadrotor i) of a full mesh on `127.0.0.1`, ports
+    /// `base`, `base + 1`, …: it listens on `base + index` and connects to every lower one.
+    pub fn loopback_mesh(base: u16, index: usize) -> Self {
         let ep = |i: usize| format!("tcp/127.0.0.1:{}", base as usize + i);
-        let _ = agents;
         Self { listen: vec![ep(index)], connect: (0..index).map(ep).collect() }
     }
 
@@ -433,7 +431,7 @@ pub fn run_threads(
     let handles: Vec<_> = quads
         .into_iter()
         .map(|mut q| {
-            let ep = Endpoints::loopback_mesh(base_port, n + 1, q.id() + 1);
+            let ep = Endpoints::loopback_mesh(base_port, q.id() + 1);
             std::thread::spawn(move || -> Result<(QuadrotorAgent, LinkStats), TeamError> {
                 let link = ZenohLink::open(team, Some(q.id() as u32), &ep)?;
                 let stats = run_quadrotor(&mut q, &link, n, options)?;
@@ -441,7 +439,7 @@ pub fn run_threads(
             })
         })
         .collect();
-    let world_result = ZenohLink::open(team, None, &Endpoints::loopback_mesh(base_port, n + 1, 0))
+    let world_result = ZenohLink::open(team, None, &Endpoints::loopback_mesh(base_port, 0))
         .and_then(|link| run_world(&mut world, &link, n, options));
     let mut quads = Vec::with_capacity(n);
     let mut stats = LinkStats::default();

@@ -180,12 +180,7 @@ impl Dynamics {
                 lambda[(r, cv)] += dt * v;
             }
         }
-        // Λ ← Aᵀ Λ: row vx += dt·row x, row vy += dt·row y.
-        for (rv, r) in [(t + 2, t), (t + 3, t + 1)] {
-            for c in 0..lambda.ncols() {
-                let v = lambda[(r, c)];
-                lambda[(rv, c)] += dt * v;
-            }
-        }
+        // Λ ← Aᵀ Λ.
+        self.adjoint_columns_in_place(lambda);
     }
 }
