@@ -41,8 +41,9 @@ pub struct CommArgs {
     /// Steps by which shared messages are delayed (communication.delay_steps).
     #[arg(long)]
     pub delay: Option<usize>,
-    /// Kill quadrotor agent I from step K on, as I@K (repeatable; communication.kill).
-    #[arg(long, value_name = "I@K")]
+    /// Kill quadrotor agent I at step K, as I@K, or kill it and restart it at step R, as
+    /// I@K:R (repeatable; communication.kill).
+    #[arg(long, value_name = "I@K[:R]")]
     pub kill: Vec<String>,
 }
 
@@ -57,12 +58,19 @@ impl CommArgs {
             s.communication.window = s.communication.window.max(d + 1);
         }
         for k in &self.kill {
-            let parsed =
-                k.split_once('@').and_then(|(i, step)| Some((i.trim().parse().ok()?, step.trim().parse().ok()?)));
-            let Some((quadrotor, step)) = parsed else {
-                bail!("--kill {k:?}: expected I@K, the quadrotor index and the step, e.g. --kill 1@100");
+            let parsed = k.split_once('@').and_then(|(i, rest)| {
+                let (step, restart) = match rest.split_once(':') {
+                    Some((s, r)) => (s, Some(r.trim().parse().ok()?)),
+                    None => (rest, None),
+                };
+                Some((i.trim().parse().ok()?, step.trim().parse().ok()?, restart))
+            });
+            let Some((quadrotor, step, restart)) = parsed else {
+                bail!(
+                    "--kill {k:?}: expected I@K (quadrotor I killed at step K) or I@K:R (restarted at step R), e.g. --kill 1@100 or --kill 1@100:200"
+                );
             };
-            s.communication.kill.push(KillSettings { quadrotor, step });
+            s.communication.kill.push(KillSettings { quadrotor, step, restart });
         }
         Ok(())
     }
@@ -264,6 +272,10 @@ pub struct AgentArgs {
     /// Seconds to wait for the other agents at the start.
     #[arg(long, default_value_t = 30.0)]
     startup_timeout: f64,
+    /// A restarted quadrotor agent: it joins a running team at the next step, from a live
+    /// agent's snapshot (quadrotor role; it connects to every other agent of the mesh).
+    #[arg(long)]
+    rejoin: bool,
 }
 
 /// `occtrack agent`: one agent of a team in this process.
@@ -289,6 +301,9 @@ pub fn agent(args: AgentArgs) -> Result<()> {
         (Role::Quadrotor, Some(i)) => bail!("--id {i}: the team has quadrotors 0..{n}"),
         (Role::Quadrotor, None) => bail!("the quadrotor role needs --id I"),
     };
+    if args.role == Role::World && args.rejoin {
+        bail!("--rejoin is for a restarted quadrotor agent, not the world");
+    }
     if args.role == Role::Quadrotor && args.out.is_some() {
         bail!("--out is for the world agent (it writes the team's outputs)");
     }
@@ -305,6 +320,7 @@ fn agent_run(args: &AgentArgs, s: &Scenario, planner: TeamPlanner, index: usize)
     let n = s.team.count;
     let endpoints = match &args.listen {
         Some(l) => Endpoints { listen: vec![l.clone()], connect: args.connect.clone() },
+        None if args.rejoin => Endpoints::loopback_mesh_all(args.base_port, index, n + 1),
         None => Endpoints::loopback_mesh(args.base_port, index),
     };
     let options = LoopOptions {
@@ -360,11 +376,21 @@ fn agent_run(args: &AgentArgs, s: &Scenario, planner: TeamPlanner, index: usize)
             let i = index - 1;
             let link = ZenohLink::open(&args.team, Some(i as u32), &endpoints)?;
             let mut agent = QuadrotorAgent::new(s, n, i, planner.build(s, n), spec.initial_belief(), seed);
+            if args.rejoin {
+                agent = agent.restarted();
+            }
             let stats = run_quadrotor(&mut agent, &link, n, options)?;
             let a = agent.stats();
             print_stdout(&format!(
-                "quadrotor {i}: {} plans, {} shares dropped, {} delayed, {} replayed steps, {} decode errors\n",
-                a.plans, a.dropped, a.delayed, a.estimator.replayed_steps, stats.decode_errors
+                "quadrotor {i}: {} plans, {} shares dropped, {} delayed, {} replayed steps, {} rejoins ({} from the prior), \
+                 {} decode errors\n",
+                a.plans,
+                a.dropped,
+                a.delayed,
+                a.estimator.replayed_steps,
+                a.rejoins,
+                a.rejoins_from_prior,
+                stats.decode_errors
             ))?;
         }
     }

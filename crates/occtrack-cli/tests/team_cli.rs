@@ -35,7 +35,7 @@ fn decentralized_run_over_the_in_process_bus_writes_its_outputs() {
         "--drop",
         "0.3",
         "--kill",
-        "2@30",
+        "2@30:45",
         "--out",
         d,
     ]);
@@ -48,19 +48,26 @@ fn decentralized_run_over_the_in_process_bus_writes_its_outputs() {
     assert!(s["metrics"]["dropped"].as_u64().unwrap() > 20);
     assert_eq!(s["metrics"]["collisions"], 0);
     // One row per step and agent. Agent 2 is gone from the tick of step 30 on: its last report
-    // is of step 28 (a step is reported at the next tick, when it is fused).
+    // is of step 28 (a step is reported at the next tick, when it is fused). Restarted at step
+    // 45, it rejoins from its sponsor's snapshot and reports from step 45 on.
     let csv = std::fs::read_to_string(dir.join("team_steps.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + 60 * 3);
-    assert!(csv.lines().any(|l| l.starts_with("28,2,true")) && csv.lines().any(|l| l.starts_with("29,2,false")));
+    let row = |p: &str| csv.lines().any(|l| l.starts_with(p));
+    assert!(row("28,2,true") && row("29,2,false") && row("44,2,false"), "{csv}");
+    assert!(row("45,2,true") && row("59,2,true"), "{csv}");
 }
 
 #[test]
 fn bad_communication_flags_fail_with_the_flag_named() {
     let dir = temp_dir("bad");
     let d = dir.to_str().unwrap();
-    for (args, needle) in
-        [(vec!["--drop", "1.5"], "--drop"), (vec!["--kill", "7@10"], "--kill"), (vec!["--kill", "one"], "expected I@K")]
-    {
+    for (args, needle) in [
+        (vec!["--drop", "1.5"], "--drop"),
+        (vec!["--kill", "7@10"], "--kill"),
+        (vec!["--kill", "one"], "expected I@K"),
+        (vec!["--kill", "1@10:x"], "expected I@K"),
+        (vec!["--kill", "1@10:5"], "restart"),
+    ] {
         let mut a = vec!["run", "--decentralized", "--transport", "memory", "--steps", "5", "--out", d];
         a.extend(args);
         let out = occtrack(&a);
@@ -163,21 +170,44 @@ mod processes {
     }
 
     #[test]
-    fn a_killed_quadrotor_process_leaves_the_others_tracking() {
-        // Real time (10 Hz), 60 steps: quadrotor 1's process is killed after about 2 s; its
-        // liveliness token goes, the world stops waiting for it and the others go on.
+    fn a_killed_quadrotor_process_leaves_the_others_tracking_and_a_restarted_one_rejoins() {
+        // Real time (10 Hz), 100 steps: quadrotor 1's process is killed (SIGKILL) after about
+        // 2.5 s; its liveliness token goes, the world stops waiting for it and the others go on.
+        // About 3 s later a new process with --rejoin says hello, the world lets it in at the
+        // next step and the sponsor sends it its window: it reports again to the end.
         let dir = temp_dir("kill");
-        let (world, mut quads) =
-            team(base_port(10), 3, &["--steps", "60", "--real-time", "--seed", "2"], dir.to_str().unwrap());
+        let port = base_port(10);
+        let args = ["--steps", "100", "--real-time", "--seed", "2"];
+        let (world, mut quads) = team(port, 3, &args, dir.to_str().unwrap());
         std::thread::sleep(Duration::from_millis(2500));
         quads[1].kill().unwrap();
+        let _ = quads[1].wait();
+        std::thread::sleep(Duration::from_millis(3000));
+        let mut again: Vec<String> = ["agent", "--role", "quadrotor", "--id", "1", "--rejoin", "--quadrotors", "3"]
+            .iter()
+            .chain(&["--base-port", &port.to_string()])
+            .chain(&args)
+            .map(|s| s.to_string())
+            .collect();
+        again.retain(|a| a != "--real-time");
+        let rejoined = spawn(&again);
         let w = wait(world, Duration::from_secs(120));
         assert!(w.status.success(), "world: {}", String::from_utf8_lossy(&w.stderr));
+        let r = wait(rejoined, Duration::from_secs(30));
+        let r_out = String::from_utf8_lossy(&r.stdout);
+        assert!(
+            r.status.success() && r_out.contains("1 rejoins (0 from the prior)"),
+            "{r_out} {}",
+            String::from_utf8_lossy(&r.stderr)
+        );
         let s = summary(&dir);
         assert_eq!(s["metrics"]["lost_target"], false);
         let csv = std::fs::read_to_string(dir.join("team_steps.csv")).unwrap();
-        assert!(csv.lines().any(|l| l.starts_with("59,1,false")), "agent 1 still reported at the end");
-        assert!(csv.lines().any(|l| l.starts_with("59,0,true")));
+        let absent: Vec<usize> =
+            (0..100).filter(|k| csv.lines().any(|l| l.starts_with(&format!("{k},1,false")))).collect();
+        assert!(absent.len() >= 10, "agent 1 was never gone: {absent:?}");
+        assert!(csv.lines().any(|l| l.starts_with("99,1,true")), "agent 1 did not rejoin: absent {absent:?}");
+        assert!(csv.lines().any(|l| l.starts_with("99,0,true")));
         for (i, q) in quads.into_iter().enumerate() {
             if i != 1 {
                 assert!(wait(q, Duration::from_secs(30)).status.success());

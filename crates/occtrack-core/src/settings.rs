@@ -657,6 +657,10 @@ pub struct KillSettings {
     pub quadrotor: usize,
     /// The first step at which its agent is gone.
     pub step: usize,
+    /// The step at which a restarted agent, with no memory, rejoins from the others' messages
+    /// (after `step`; none: gone for good).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub restart: Option<usize>,
 }
 
 /// Largest `communication.window` (each agent keeps this many beliefs).
@@ -993,6 +997,22 @@ impl Scenario {
                     format!("communication.kill[{i}].quadrotor"),
                     k.quadrotor,
                     format!("must be below team.count = {}", self.team.count),
+                ));
+            }
+            if c.kill[..i].iter().any(|o| o.quadrotor == k.quadrotor) {
+                return Err(SettingsError::invalid(
+                    format!("communication.kill[{i}].quadrotor"),
+                    k.quadrotor,
+                    "is killed by an earlier entry already (one kill, with an optional restart, per quadrotor)",
+                ));
+            }
+            if let Some(r) = k.restart
+                && r <= k.step
+            {
+                return Err(SettingsError::invalid(
+                    format!("communication.kill[{i}].restart"),
+                    r,
+                    format!("must come after the kill, communication.kill[{i}].step = {}", k.step),
                 ));
             }
         }

@@ -16,8 +16,15 @@
 //! 3. A quadrotor shares its control and measurements of the last `window` steps and its plan
 //!    (`Share`, on the radio: faults act here), then sends `Done(k)`.
 //! 4. When every live quadrotor is done, the world sends `Tick(k + 1)`.
+//!
+//! **Kill and restart** (MODEL.md §15.6). A killed agent is gone: the world stops waiting for
+//! it and its body hovers. A restarted agent has lost its memory; it says `Hello`, the world
+//! lists it in the next tick's `joining` (a scheduled restart at step R: in tick R, and the
+//! world waits for the hello), and the lowest quadrotor that shared the last step (the sponsor)
+//! sends it a `Snapshot` of its replay window and the plans it holds before planning. The
+//! rejoining agent replays the window, so its belief equals the sponsor's, and plans step R.
 
-use std::collections::{HashSet, VecDeque};
+use std::collections::{BTreeSet, HashSet, VecDeque};
 use std::time::Instant;
 
 use nalgebra::Vector3;
@@ -29,7 +36,7 @@ use occtrack_planning::{PlanRequest, Planner, SafetyFilter, SqpPlanner};
 use occtrack_sim::{BodyMetrics, Sensing, TargetPath, Truth};
 
 use crate::estimator::{EstimatorStats, ReplayEstimator};
-use crate::message::{Body, Sender, StepShare, WireMeasurement};
+use crate::message::{Body, HeldPlan, Sender, StepShare, WindowSnapshot, WireMeasurement};
 
 /// Where a message goes (its key expression is [`Key::expr`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -44,8 +51,10 @@ pub enum Key {
     Done(u32),
     /// `{team}/share/{sender}`: the radio.
     Share(Sender),
-    /// `{team}/hello/{i}`: a quadrotor is connected and waits for the start (Zenoh only).
+    /// `{team}/hello/{i}`: a quadrotor is connected and waits for the start, or to rejoin.
     Hello(u32),
+    /// `{team}/snapshot/{i}`: the sponsor's window for rejoining quadrotor i.
+    Snapshot(u32),
 }
 
 impl Key {
@@ -58,6 +67,7 @@ impl Key {
             Key::Done(i) => format!("{team}/done/{i}"),
             Key::Share(s) => format!("{team}/share/{}", s.key_segment()),
             Key::Hello(i) => format!("{team}/hello/{i}"),
+            Key::Snapshot(i) => format!("{team}/snapshot/{i}"),
         }
     }
 }
@@ -107,14 +117,35 @@ pub struct AgentStats {
     pub plan_seconds: f64,
     /// Plans made.
     pub plans: usize,
+    /// Times it rejoined the team after a restart.
+    pub rejoins: usize,
+    /// Rejoins without a usable snapshot (no sponsor, or a snapshot that did not fit): it
+    /// restarted from the common prior.
+    pub rejoins_from_prior: usize,
     /// The estimator's counters.
     pub estimator: EstimatorStats,
+}
+
+/// Where a quadrotor agent is in its life.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Life {
+    /// Part of the team.
+    Active,
+    /// Gone for good (killed without a restart, or the episode stopped).
+    Dead,
+    /// Gone and coming back: restarted at step `restart` (it says hello at the tick before),
+    /// or a restarted process (`None`: its loop says hello) waiting for a tick that lists it.
+    Down { restart: Option<usize> },
+    /// Listed in the pending tick's `joining`: waiting for the sponsor's snapshot.
+    Joining,
 }
 
 /// One quadrotor: its own joint EKF over a replay window, its own planner and safety layer.
 #[derive(Debug)]
 pub struct QuadrotorAgent {
     id: u32,
+    scenario: Scenario,
+    initial: Belief,
     n: usize,
     steps: usize,
     layout: StateLayout,
@@ -127,21 +158,27 @@ pub struct QuadrotorAgent {
     delay: usize,
     seed: u64,
     kill_at: Option<usize>,
+    restart_at: Option<usize>,
     /// The last plan heard from each quadrotor: (first step, controls from that step).
     plans: Vec<Option<(usize, Vec<Vector3<f64>>)>>,
     /// Own control of the step being sensed.
     control: Option<(usize, Vector3<f64>)>,
     own_plan: Vec<[f64; 3]>,
     history: VecDeque<StepShare>,
-    pending: Option<(usize, Vec<Sender>)>,
+    /// The tick being worked on: its step, `shared` and `joining`.
+    pending: Option<(usize, Vec<Sender>, Vec<u32>)>,
+    /// The step at which it last rejoined (it has no share of the step before to wait for).
+    joined_at: Option<usize>,
     arrived: HashSet<(usize, Sender)>,
     delayed: Vec<(usize, Body)>,
     /// Beliefs after fusing each step (kept with `keep_beliefs`; the last one is refreshed by
     /// later replays only inside the window).
     pub beliefs: Vec<Belief>,
+    /// The step of each belief in [`Self::beliefs`].
+    pub belief_steps: Vec<usize>,
     keep_beliefs: bool,
     stats: AgentStats,
-    dead: bool,
+    life: Life,
     /// Wall time of each plan (with the safety layer), milliseconds.
     pub plan_times_ms: Vec<f64>,
 }
@@ -155,8 +192,11 @@ impl QuadrotorAgent {
         planner.reset();
         let mut safety = SafetyFilter::new(scenario, n);
         safety.reset();
+        let kill = c.kill.iter().filter(|k| k.quadrotor == id).min_by_key(|k| k.step);
         Self {
             id: id as u32,
+            scenario: scenario.clone(),
+            initial: initial.clone(),
             n,
             steps: scenario.simulation.steps,
             layout: JointModel::new(scenario, n).layout,
@@ -168,20 +208,32 @@ impl QuadrotorAgent {
             drop: c.drop,
             delay: c.delay_steps,
             seed,
-            kill_at: c.kill.iter().filter(|k| k.quadrotor == id).map(|k| k.step).min(),
+            kill_at: kill.map(|k| k.step),
+            restart_at: kill.and_then(|k| k.restart),
             plans: vec![None; n],
             control: None,
             own_plan: Vec::new(),
             history: VecDeque::new(),
             pending: None,
+            joined_at: None,
             arrived: HashSet::new(),
             delayed: Vec::new(),
             beliefs: Vec::new(),
+            belief_steps: Vec::new(),
             keep_beliefs: false,
             stats: AgentStats::default(),
-            dead: false,
+            life: Life::Active,
             plan_times_ms: Vec::new(),
         }
+    }
+
+    /// The agent of a restarted process: it has lost its memory and waits for a tick that
+    /// lists it as joining (its loop says hello until then).
+    pub fn restarted(mut self) -> Self {
+        self.life = Life::Down { restart: None };
+        self.kill_at = None;
+        self.restart_at = None;
+        self
     }
 
     /// Keep the belief after every fused step in [`Self::beliefs`] (tests, replays).
@@ -195,9 +247,24 @@ impl QuadrotorAgent {
         self.id as usize
     }
 
-    /// Whether its process is gone (killed by `communication.kill`).
+    /// Whether it is out of the team now (killed and not, or not yet, back).
     pub fn is_dead(&self) -> bool {
-        self.dead
+        matches!(self.life, Life::Dead | Life::Down { .. })
+    }
+
+    /// Whether it will never act again (killed without a restart, or the episode stopped).
+    pub fn is_finished(&self) -> bool {
+        self.life == Life::Dead
+    }
+
+    /// Whether it is a restarted process still waiting for the world to let it in.
+    pub fn waits_to_rejoin(&self) -> bool {
+        self.life == Life::Down { restart: None }
+    }
+
+    /// Whether it is in the team or being let in (it stops saying hello).
+    pub fn is_joined(&self) -> bool {
+        matches!(self.life, Life::Active | Life::Joining)
     }
 
     /// Its counters.
@@ -212,13 +279,17 @@ impl QuadrotorAgent {
 
     /// Whether it receives messages on `key`.
     pub fn wants(&self, key: &Key) -> bool {
-        !self.dead
-            && match key {
+        match self.life {
+            Life::Dead => false,
+            Life::Down { .. } => *key == Key::Tick,
+            Life::Joining => *key == Key::Tick || *key == Key::Snapshot(self.id),
+            Life::Active => match key {
                 Key::Tick => true,
                 Key::Sense(i) => *i == self.id,
                 Key::Share(s) => *s != Sender::Quadrotor(self.id),
-                Key::Actuation(_) | Key::Done(_) | Key::Hello(_) => false,
-            }
+                Key::Actuation(_) | Key::Done(_) | Key::Hello(_) | Key::Snapshot(_) => false,
+            },
+        }
     }
 
     /// Reacts to one message.
@@ -226,23 +297,53 @@ impl QuadrotorAgent {
     /// # Errors
     /// The estimator's error (a non-finite or non-SPD covariance), with the step.
     pub fn handle(&mut self, body: Body, out: &mut Outbox) -> Result<(), crate::TeamError> {
-        if self.dead {
-            return Ok(());
-        }
-        match body {
-            Body::Tick { step, shared } => {
+        match (self.life, body) {
+            (Life::Dead, _) => {}
+            (_, Body::Stop) => self.life = Life::Dead,
+            (Life::Down { restart }, Body::Tick { step, shared, joining }) => {
                 let step = step as usize;
-                if self.kill_at.is_some_and(|k| step >= k) {
-                    self.dead = true;
-                    return Ok(());
+                if joining.contains(&self.id) {
+                    self.forget();
+                    self.life = Life::Joining;
+                    self.joined_at = Some(step);
+                    let sponsor = Self::sponsor(&shared);
+                    self.pending = Some((step, shared, joining));
+                    if sponsor.is_none() {
+                        // Nobody to rejoin from: the common prior.
+                        self.install(None);
+                        self.try_advance(out)?;
+                    }
+                } else if restart.is_some_and(|r| step + 1 >= r) {
+                    out.push((Key::Hello(self.id), Body::Hello { robot: self.id }));
                 }
-                self.pending = Some((step, shared));
+            }
+            (Life::Joining, Body::Snapshot { robot, window, plans, .. }) if robot == self.id => {
+                self.install(Some((&window, &plans)));
                 self.try_advance(out)?;
             }
-            Body::Sense { step, robot, measurements } if robot == self.id => {
+            (Life::Active, Body::Tick { step, shared, joining }) => {
+                let step = step as usize;
+                if self.kill_at.is_some_and(|k| step >= k) {
+                    self.kill_at = None;
+                    self.life = match self.restart_at.take() {
+                        Some(r) => Life::Down { restart: Some(r) },
+                        None => Life::Dead,
+                    };
+                    if let Life::Down { restart: Some(r) } = self.life
+                        && step + 1 >= r
+                    {
+                        out.push((Key::Hello(self.id), Body::Hello { robot: self.id }));
+                    }
+                    return Ok(());
+                }
+                self.pending = Some((step, shared, joining));
+                self.try_advance(out)?;
+            }
+            (Life::Down { .. } | Life::Joining, _) => {}
+            (Life::Active, Body::Sense { step, robot, measurements }) if robot == self.id => {
                 self.on_sense(step as usize, measurements, out)
             }
-            body @ Body::Share { .. } => {
+            (Life::Active, body @ Body::Share { .. }) => {
                 let Body::Share { step, sender, .. } = &body else { unreachable!() };
                 let (step, sender) = (*step as usize, *sender);
                 self.arrived.insert((step, sender));
@@ -256,10 +357,68 @@ impl QuadrotorAgent {
                 }
                 self.try_advance(out)?;
             }
-            Body::Stop => self.dead = true,
-            _ => {}
+            (Life::Active, _) => {}
         }
         Ok(())
+    }
+
+    /// The sponsor of a tick's joining agents: the lowest quadrotor that shared the last step.
+    fn sponsor(shared: &[Sender]) -> Option<u32> {
+        shared
+            .iter()
+            .filter_map(|s| match s {
+                Sender::Quadrotor(i) => Some(*i),
+                Sender::Camera(_) => None,
+            })
+            .min()
+    }
+
+    /// A restarted process remembers nothing.
+    fn forget(&mut self) {
+        self.plans = vec![None; self.n];
+        self.control = None;
+        self.own_plan.clear();
+        self.history.clear();
+        self.pending = None;
+        self.arrived.clear();
+        self.delayed.clear();
+        self.planner.reset();
+        self.safety.reset();
+    }
+
+    /// Takes the sponsor's window and plans, or, without a usable one, the common prior at the
+    /// joining step; then it is active.
+    fn install(&mut self, snapshot: Option<(&WindowSnapshot, &[HeldPlan])>) {
+        let step = self.joined_at.unwrap_or(0);
+        let rebuilt = snapshot.and_then(|(w, plans)| {
+            let est = ReplayEstimator::from_snapshot(&self.scenario, self.n, w, self.window).ok()?;
+            (est.steps() == step && plans.len() == self.n).then_some((est, plans))
+        });
+        match rebuilt {
+            Some((est, plans)) => {
+                self.estimator = est;
+                for (j, p) in plans.iter().enumerate() {
+                    if let Some((from, p)) = p
+                        && p.iter().flatten().all(|x| x.is_finite())
+                    {
+                        self.plans[j] = Some((*from as usize, p.iter().map(|u| Vector3::from(*u)).collect()));
+                    }
+                }
+            }
+            None => {
+                let prior = WindowSnapshot {
+                    base_step: step as u64,
+                    mean: self.initial.mean.iter().copied().collect(),
+                    cov: self.initial.cov.iter().copied().collect(),
+                    steps: Vec::new(),
+                };
+                self.estimator = ReplayEstimator::from_snapshot(&self.scenario, self.n, &prior, self.window)
+                    .expect("the common prior fits the team");
+                self.stats.rejoins_from_prior += 1;
+            }
+        }
+        self.stats.rejoins += 1;
+        self.life = Life::Active;
     }
 
     fn apply_share(&mut self, body: &Body) {
@@ -310,14 +469,19 @@ impl QuadrotorAgent {
     }
 
     fn try_advance(&mut self, out: &mut Outbox) -> Result<(), crate::TeamError> {
-        let Some((step, shared)) = &self.pending else { return Ok(()) };
+        if self.life != Life::Active {
+            return Ok(());
+        }
+        let Some((step, shared, _)) = &self.pending else { return Ok(()) };
         let step = *step;
+        let rejoining = self.joined_at == Some(step);
         if step > 0
+            && !rejoining
             && !shared.iter().all(|s| *s == Sender::Quadrotor(self.id) || self.arrived.contains(&(step - 1, *s)))
         {
             return Ok(());
         }
-        self.pending = None;
+        let (_, shared, joining) = self.pending.take().expect("checked above");
         let due: Vec<Body> = {
             let (due, keep): (Vec<_>, Vec<_>) =
                 std::mem::take(&mut self.delayed).into_iter().partition(|(r, _)| *r <= step);
@@ -329,10 +493,28 @@ impl QuadrotorAgent {
         }
         self.arrived.retain(|(s, _)| *s + 1 >= step);
         self.estimator.refresh().map_err(|source| crate::TeamError::Estimation { robot: self.id(), step, source })?;
-        if step > 0 {
+        if !joining.is_empty() && Self::sponsor(&shared) == Some(self.id) {
+            let window = self.estimator.snapshot();
+            let mut plans: Vec<HeldPlan> = self
+                .plans
+                .iter()
+                .map(|p| p.as_ref().map(|(from, p)| (*from as u64, p.iter().map(|u| [u.x, u.y, u.z]).collect())))
+                .collect();
+            if step > 0 {
+                plans[self.id()] = Some(((step - 1) as u64, self.own_plan.clone()));
+            }
+            for &j in &joining {
+                out.push((
+                    Key::Snapshot(j),
+                    Body::Snapshot { robot: j, from: self.id, window: window.clone(), plans: plans.clone() },
+                ));
+            }
+        }
+        if step > 0 && !rejoining {
             let b = self.estimator.belief();
             if self.keep_beliefs {
                 self.beliefs.push(b.clone());
+                self.belief_steps.push(step - 1);
             }
             let p = self.layout.target_position(&b.mean);
             let c = b.target_position_cov(self.layout);
@@ -465,6 +647,11 @@ pub struct WorldAgent {
     window: usize,
     step: usize,
     alive: Vec<bool>,
+    /// Gone quadrotors that said hello: they join at the next tick (at their scheduled restart,
+    /// if they have one).
+    requests: BTreeSet<usize>,
+    /// Each quadrotor's scheduled restart step (`communication.kill[].restart`).
+    restarts: Vec<Option<usize>>,
     actuations: Vec<Option<Vector3<f64>>>,
     done: Vec<bool>,
     camera_history: Vec<VecDeque<StepShare>>,
@@ -495,6 +682,13 @@ impl WorldAgent {
             window: scenario.communication.window,
             step: 0,
             alive: vec![true; n],
+            requests: BTreeSet::new(),
+            restarts: (0..n)
+                .map(|i| {
+                    let c = &scenario.communication;
+                    c.kill.iter().filter(|k| k.quadrotor == i).min_by_key(|k| k.step).and_then(|k| k.restart)
+                })
+                .collect(),
             actuations: vec![None; n],
             done: vec![false; n],
             camera_history: vec![VecDeque::new(); scenario.cameras.len()],
@@ -519,12 +713,12 @@ impl WorldAgent {
 
     /// Whether it receives messages on `key`.
     pub fn wants(&self, key: &Key) -> bool {
-        matches!(key, Key::Actuation(_) | Key::Done(_))
+        matches!(key, Key::Actuation(_) | Key::Done(_) | Key::Hello(_))
     }
 
     fn apply_kills(&mut self, step: usize) {
         for k in &self.scenario.communication.kill {
-            if step >= k.step && k.quadrotor < self.n {
+            if step == k.step && k.quadrotor < self.n {
                 self.alive[k.quadrotor] = false;
             }
         }
@@ -533,7 +727,7 @@ impl WorldAgent {
     /// The first message of the episode.
     pub fn start(&mut self, out: &mut Outbox) {
         self.apply_kills(0);
-        out.push((Key::Tick, Body::Tick { step: 0, shared: Vec::new() }));
+        out.push((Key::Tick, Body::Tick { step: 0, shared: Vec::new(), joining: Vec::new() }));
     }
 
     /// Reacts to one message.
@@ -554,6 +748,9 @@ impl WorldAgent {
             }
             Body::Done { step, robot } if step as usize == self.step && (robot as usize) < self.n => {
                 self.done[robot as usize] = true;
+            }
+            Body::Hello { robot } if (robot as usize) < self.n && !self.alive[robot as usize] && !self.finished => {
+                self.requests.insert(robot as usize);
             }
             _ => return,
         }
@@ -582,17 +779,40 @@ impl WorldAgent {
                 self.advance(out);
                 self.advanced = true;
             } else if self.advanced && all(&self.done) {
+                let next = self.step + 1;
+                // A scheduled restart joins at its step: wait for its hello.
+                if next < self.steps
+                    && (0..self.n)
+                        .any(|i| !self.alive[i] && self.restarts[i] == Some(next) && !self.requests.contains(&i))
+                {
+                    return;
+                }
                 let shared: Vec<Sender> = (0..self.n)
                     .filter(|&i| self.alive[i])
                     .map(|i| Sender::Quadrotor(i as u32))
                     .chain((0..self.cameras).map(|c| Sender::Camera(c as u32)))
                     .collect();
-                self.step += 1;
+                self.step = next;
                 self.advanced = false;
                 self.apply_kills(self.step);
+                let joining: Vec<u32> = if next < self.steps {
+                    let ready: Vec<usize> = self
+                        .requests
+                        .iter()
+                        .copied()
+                        .filter(|&i| !self.alive[i] && self.restarts[i].is_none_or(|r| r <= next))
+                        .collect();
+                    for &i in &ready {
+                        self.requests.remove(&i);
+                        self.alive[i] = true;
+                    }
+                    ready.into_iter().map(|i| i as u32).collect()
+                } else {
+                    Vec::new()
+                };
                 self.actuations.iter_mut().for_each(|a| *a = None);
                 self.done.iter_mut().for_each(|d| *d = false);
-                out.push((Key::Tick, Body::Tick { step: self.step as u64, shared }));
+                out.push((Key::Tick, Body::Tick { step: self.step as u64, shared, joining }));
             } else {
                 return;
             }

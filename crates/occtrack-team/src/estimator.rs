@@ -18,6 +18,11 @@
 //! variance: the variance of a control spread uniformly over its bound, so the belief stays
 //! consistent whatever j really did. When the control arrives in the window the replay removes
 //! the inflation.
+//!
+//! **Snapshots.** [`ReplayEstimator::snapshot`] writes the window (base belief and every step's
+//! data) for the wire, and [`ReplayEstimator::from_snapshot`] rebuilds an estimator from one by
+//! replaying it: the same operations in the same order, so a restarted agent's belief equals its
+//! sponsor's bit for bit (docs/MODEL.md §15.6).
 
 use std::collections::{BTreeMap, HashMap, VecDeque};
 
@@ -26,6 +31,8 @@ use occtrack_core::Scenario;
 use occtrack_core::error::EstimationError;
 use occtrack_core::estimation::{Belief, JointEkf, Measurement};
 use occtrack_core::model::{JointModel, Pair, all_pairs};
+
+use crate::message::{SnapshotStep, WindowSnapshot, WireMeasurement};
 
 /// One step's data as known so far.
 #[derive(Debug, Clone)]
@@ -47,6 +54,17 @@ pub struct EstimatorStats {
     pub too_late: usize,
     /// Quadrotor-steps fused with a predicted control (after the last replay of that step).
     pub unknown_controls: usize,
+}
+
+/// A snapshot that cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SnapshotError {
+    /// It does not fit this team.
+    #[error("snapshot: {0}")]
+    Shape(String),
+    /// Replaying it failed.
+    #[error("snapshot: the replay failed")]
+    Filter(#[source] EstimationError),
 }
 
 /// A joint EKF over a replay window.
@@ -202,6 +220,90 @@ impl ReplayEstimator {
     /// The counters so far.
     pub fn stats(&self) -> EstimatorStats {
         self.stats
+    }
+
+    /// The window for the wire (call [`Self::refresh`] first, so that every step is fused).
+    pub fn snapshot(&self) -> WindowSnapshot {
+        let v3 = |u: &Vector3<f64>| [u.x, u.y, u.z];
+        WindowSnapshot {
+            base_step: self.base_step as u64,
+            mean: self.base.mean.iter().copied().collect(),
+            cov: self.base.cov.iter().copied().collect(),
+            steps: self
+                .data
+                .iter()
+                .map(|d| SnapshotStep {
+                    controls: d.controls.iter().map(|c| c.as_ref().map(v3)).collect(),
+                    predicted: d.predicted.iter().map(v3).collect(),
+                    measurements: d
+                        .measurements
+                        .iter()
+                        .map(|(k, z)| WireMeasurement { pair: self.pairs[*k], z: v3(z) })
+                        .collect(),
+                })
+                .collect(),
+        }
+    }
+
+    /// An estimator for `n` quadrotors of `scenario` rebuilt from `snapshot` (another agent's
+    /// window) by replaying it, keeping `window` steps.
+    ///
+    /// # Errors
+    /// [`SnapshotError::Shape`] when the snapshot does not fit a team of `n` (dimensions,
+    /// non-finite numbers, an unknown pair); [`SnapshotError::Filter`] when the replay fails.
+    pub fn from_snapshot(
+        scenario: &Scenario,
+        n: usize,
+        snapshot: &WindowSnapshot,
+        window: usize,
+    ) -> Result<Self, SnapshotError> {
+        let dim = JointModel::new(scenario, n).layout.dim();
+        let bad = SnapshotError::Shape;
+        if snapshot.mean.len() != dim || snapshot.cov.len() != dim * dim {
+            return Err(bad(format!(
+                "a belief of {} entries and a {}-entry covariance, a team of {n} needs {dim} and {}",
+                snapshot.mean.len(),
+                snapshot.cov.len(),
+                dim * dim
+            )));
+        }
+        if snapshot.mean.iter().chain(&snapshot.cov).any(|x| !x.is_finite()) {
+            return Err(bad("a non-finite number in the base belief".into()));
+        }
+        let base = Belief {
+            mean: nalgebra::DVector::from_column_slice(&snapshot.mean),
+            cov: nalgebra::DMatrix::from_column_slice(dim, dim, &snapshot.cov),
+        };
+        if (&base.cov - base.cov.transpose()).amax() > 1e-9 * base.cov.amax() || base.cov.clone().cholesky().is_none() {
+            return Err(bad("the base covariance is not symmetric positive definite".into()));
+        }
+        let mut est = Self::new(scenario, n, base, window);
+        est.base_step = snapshot.base_step as usize;
+        for (i, st) in snapshot.steps.iter().enumerate() {
+            let step = est.base_step + i;
+            if st.controls.len() != n || st.predicted.len() != n {
+                return Err(bad(format!("step {step} has controls for {} quadrotors, not {n}", st.controls.len())));
+            }
+            let finite = |u: &[f64; 3]| u.iter().all(|x| x.is_finite());
+            if !st.predicted.iter().chain(st.controls.iter().flatten()).all(finite)
+                || !st.measurements.iter().all(|m| finite(&m.z))
+            {
+                return Err(bad(format!("a non-finite number at step {step}")));
+            }
+            est.open_step(step, st.predicted.iter().map(|u| Vector3::from(*u)).collect());
+            for (j, c) in st.controls.iter().enumerate() {
+                if let Some(u) = c {
+                    est.add_control(step, j, Vector3::from(*u));
+                }
+            }
+            for m in &st.measurements {
+                if !est.add_measurement(step, &Measurement::from(m)) {
+                    return Err(bad(format!("step {step} has a measurement of an unknown pair {:?}", m.pair)));
+                }
+            }
+        }
+        est.refresh().map_err(SnapshotError::Filter)?;
+        Ok(est)
     }
 
     /// Whether the executed control of `robot` at `step` is known (false outside the window).

@@ -15,13 +15,19 @@
 //! | `{team}/sense/{i}` | world → quadrotor i | [`Body::Sense`] | never |
 //! | `{team}/done/{i}` | quadrotor i → world | [`Body::Done`] | never |
 //! | `{team}/share/{sender}` | any → every quadrotor | [`Body::Share`] | drop, delay |
-//! | `{team}/hello/{i}` | quadrotor i → world | [`Body::Hello`] (Zenoh start) | never |
+//! | `{team}/hello/{i}` | quadrotor i → world | [`Body::Hello`] (start, rejoin) | never |
+//! | `{team}/snapshot/{i}` | sponsor → rejoining quadrotor i | [`Body::Snapshot`] | never |
 //! | `{team}/alive/{i}` | quadrotor i (liveliness token) | none | never |
 //!
 //! `tick`, `actuation`, `sense` and `done` stand for physics and the simulation clock (a
 //! quadrotor's own camera and motors, and lock-step time), so faults are never injected on them;
 //! `share` is the team's radio, where the fault settings act. `{sender}` is `quad{i}` or
-//! `camera{c}` (the world publishes for the fixed cameras).
+//! `camera{c}` (the world publishes for the fixed cameras). A `snapshot` answers a rejoining agent's
+//! request once, so it is a reliable request-response (as a Zenoh query would be), not the lossy
+//! broadcast the fault settings model.
+//!
+//! Version history: 1, the first; 2 added [`Body::Tick`]'s `joining` and [`Body::Snapshot`]
+//! (restarting a killed agent).
 
 use nalgebra::Vector3;
 use occtrack_core::estimation::Measurement;
@@ -29,7 +35,7 @@ use occtrack_core::model::Pair;
 use serde::{Deserialize, Serialize};
 
 /// The wire format's version; a message of another version is dropped.
-pub const WIRE_VERSION: u8 = 1;
+pub const WIRE_VERSION: u8 = 2;
 
 /// The first two bytes of every message.
 pub const MAGIC: [u8; 2] = *b"OT";
@@ -98,6 +104,9 @@ pub enum Body {
         step: u64,
         /// Senders whose share of the previous step was published.
         shared: Vec<Sender>,
+        /// Quadrotor agents (re)joining at this step: the lowest quadrotor in `shared` (the
+        /// sponsor) sends each a [`Body::Snapshot`] of its estimator before it plans.
+        joining: Vec<u32>,
     },
     /// Quadrotor → world: the control it executes at `step` (after its safety layer).
     Actuation {
@@ -155,11 +164,52 @@ pub enum Body {
     },
     /// World → all: the episode is over.
     Stop,
-    /// Quadrotor → world: connected, waiting for the start (Zenoh only).
+    /// Quadrotor → world: connected, waiting for the start or to rejoin after a restart.
     Hello {
         /// Quadrotor.
         robot: u32,
     },
+    /// Sponsor → a rejoining quadrotor: the sponsor's replay window after fusing step
+    /// `window.base_step + window.steps.len() − 1`, and the last plan it holds of every quadrotor.
+    Snapshot {
+        /// The quadrotor it is for.
+        robot: u32,
+        /// The sponsor.
+        from: u32,
+        /// The estimator's window.
+        window: WindowSnapshot,
+        /// The last plan of each quadrotor.
+        plans: Vec<HeldPlan>,
+    },
+}
+
+/// The last plan an agent holds of a quadrotor: (its first step, its controls from that step),
+/// m/s; `None` when none has arrived.
+pub type HeldPlan = Option<(u64, Vec<[f64; 3]>)>;
+
+/// One step of a replay window on the wire.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SnapshotStep {
+    /// Each quadrotor's executed control, if known.
+    pub controls: Vec<Option<[f64; 3]>>,
+    /// The controls the step was opened with (used where the executed one is unknown).
+    pub predicted: Vec<[f64; 3]>,
+    /// Its measurements, in the canonical pair order.
+    pub measurements: Vec<WireMeasurement>,
+}
+
+/// A replay window on the wire: the belief before its oldest step and every step's data
+/// (docs/MODEL.md §15.6). Replaying it gives the sender's beliefs bit for bit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WindowSnapshot {
+    /// The oldest step in the window.
+    pub base_step: u64,
+    /// The belief's mean before `base_step`.
+    pub mean: Vec<f64>,
+    /// Its covariance, column-major.
+    pub cov: Vec<f64>,
+    /// The data of steps `base_step …`.
+    pub steps: Vec<SnapshotStep>,
 }
 
 /// A versioned message.
@@ -233,7 +283,22 @@ mod tests {
     fn messages_round_trip_exactly() {
         for body in [
             share(),
-            Body::Tick { step: 3, shared: vec![Sender::Quadrotor(0), Sender::Camera(0)] },
+            Body::Tick { step: 3, shared: vec![Sender::Quadrotor(0), Sender::Camera(0)], joining: vec![2] },
+            Body::Snapshot {
+                robot: 1,
+                from: 0,
+                window: WindowSnapshot {
+                    base_step: 4,
+                    mean: vec![1.0, -2.5],
+                    cov: vec![1.0, 0.5, 0.5, 2.0],
+                    steps: vec![SnapshotStep {
+                        controls: vec![None, Some([0.1, 0.2, 0.3])],
+                        predicted: vec![[0.0; 3], [0.1, 0.2, 0.3]],
+                        measurements: Vec::new(),
+                    }],
+                },
+                plans: vec![None, Some((4, vec![[1.0, 0.0, -1.0]]))],
+            },
             Body::Actuation { step: 1, robot: 0, control: [f64::MIN_POSITIVE, -0.0, 1.0] },
             Body::Stop,
         ] {

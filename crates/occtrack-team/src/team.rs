@@ -124,6 +124,8 @@ pub struct TeamEpisode {
     pub agents: Vec<AgentStats>,
     /// Each agent's belief after every step it fused (with `keep_beliefs`).
     pub beliefs: Vec<Vec<Belief>>,
+    /// The step of each of those beliefs (an agent that was down skips steps).
+    pub belief_steps: Vec<Vec<usize>>,
     /// The common initial belief.
     pub initial_belief: Belief,
 }
@@ -251,6 +253,7 @@ pub fn finish_world(
         summary,
         agents: Vec::new(),
         beliefs: Vec::new(),
+        belief_steps: Vec::new(),
         initial_belief: initial,
     }
 }
@@ -272,6 +275,7 @@ pub(crate) fn finish(
         summary,
         agents,
         beliefs: quads.iter_mut().map(|q| std::mem::take(&mut q.beliefs)).collect(),
+        belief_steps: quads.iter_mut().map(|q| std::mem::take(&mut q.belief_steps)).collect(),
         initial_belief: initial,
     }
 }

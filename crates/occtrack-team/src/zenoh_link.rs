@@ -43,6 +43,13 @@ impl Endpoints {
         Self { listen: vec![ep(index)], connect: (0..index).map(ep).collect() }
     }
 
+    /// Agent `index` of a full mesh of `agents` on `127.0.0.1` that connects to every other
+    /// one: a restarted agent, whose peers connected to its earlier process.
+    pub fn loopback_mesh_all(base: u16, index: usize, agents: usize) -> Self {
+        let ep = |i: usize| format!("tcp/127.0.0.1:{}", base as usize + i);
+        Self { listen: vec![ep(index)], connect: (0..agents).filter(|&i| i != index).map(ep).collect() }
+    }
+
     /// Checks every endpoint: `tcp/HOST:PORT` with a port, and no listening on all interfaces.
     ///
     /// # Errors
@@ -106,6 +113,7 @@ pub fn parse_key(team: &str, expr: &str) -> Option<Key> {
         "sense" => Key::Sense(num(arg)?),
         "done" => Key::Done(num(arg)?),
         "hello" => Key::Hello(num(arg)?),
+        "snapshot" => Key::Snapshot(num(arg)?),
         "share" => {
             let a = arg?;
             if let Some(i) = a.strip_prefix("quad") {
@@ -122,7 +130,12 @@ pub fn parse_key(team: &str, expr: &str) -> Option<Key> {
 fn subscriptions(team: &str, quadrotor: Option<u32>) -> Vec<String> {
     match quadrotor {
         None => vec![format!("{team}/actuation/*"), format!("{team}/done/*"), format!("{team}/hello/*")],
-        Some(i) => vec![format!("{team}/tick"), format!("{team}/sense/{i}"), format!("{team}/share/*")],
+        Some(i) => vec![
+            format!("{team}/tick"),
+            format!("{team}/sense/{i}"),
+            format!("{team}/share/*"),
+            format!("{team}/snapshot/{i}"),
+        ],
     }
 }
 
@@ -363,18 +376,22 @@ pub fn run_quadrotor(
     options: LoopOptions,
 ) -> Result<LinkStats, TeamError> {
     let who = format!("quadrotor agent {}", agent.id());
-    link.wait_for_peers(n, options.startup, &who)?;
+    // A restarted agent's team may have lost other agents too: it needs the world.
+    link.wait_for_peers(if agent.waits_to_rejoin() { 1 } else { n }, options.startup, &who)?;
     let mut stats = LinkStats::default();
     let mut out = Vec::new();
     let mut started = false;
     let start = Instant::now();
     let mut last_hello = None::<Instant>;
     let mut last_message = Instant::now();
-    while !agent.is_dead() {
-        if !started && last_hello.is_none_or(|t| t.elapsed() > Duration::from_millis(50)) {
+    while !agent.is_finished() {
+        // Before the first tick, and for a restarted process until the world lets it in.
+        let greet = if agent.waits_to_rejoin() { !agent.is_joined() } else { !started };
+        if greet && last_hello.is_none_or(|t| t.elapsed() > Duration::from_millis(50)) {
             if start.elapsed() > options.startup {
+                let what = if agent.waits_to_rejoin() { "let it rejoin" } else { "start" };
                 return Err(TeamError::Transport(format!(
-                    "{who}: the world did not start within {:.0} s",
+                    "{who}: the world did not {what} within {:.0} s",
                     options.startup.as_secs_f64()
                 )));
             }
@@ -387,7 +404,7 @@ pub fn run_quadrotor(
                 last_message = Instant::now();
                 match decode(&bytes) {
                     Ok(body) if agent.wants(&key) => {
-                        started |= matches!(body, Body::Tick { .. });
+                        started |= matches!(body, Body::Tick { .. }) && agent.is_joined();
                         agent.handle(body, &mut out)?;
                     }
                     Ok(_) => {}

@@ -156,7 +156,7 @@ fn delayed_shares_are_replayed() {
 #[test]
 fn a_killed_agent_leaves_its_body_and_the_others_keep_tracking() {
     let mut s = scenario(3, 120, 8);
-    s.communication.kill = vec![KillSettings { quadrotor: 1, step: 30 }];
+    s.communication.kill = vec![KillSettings { quadrotor: 1, step: 30, restart: None }];
     let ep = run(&s, false);
     assert!(ep.records[29].alive == 3 && ep.records[30].alive == 2);
     // The body stays: hovering, it moves only by motion noise.
@@ -164,6 +164,87 @@ fn a_killed_agent_leaves_its_body_and_the_others_keep_tracking() {
     assert!((a - b).norm() < 0.5, "drifted {:.3} m", (a - b).norm());
     assert!(ep.records[119].reports[1].is_none() && ep.records[119].reports[0].is_some());
     assert!(!ep.summary.lost_target && ep.summary.collisions == 0, "{:?}", ep.summary);
+}
+
+/// Largest absolute difference of two beliefs (mean and covariance).
+fn belief_gap(a: &Belief, b: &Belief) -> f64 {
+    (&a.mean - &b.mean).amax().max((&a.cov - &b.cov).amax())
+}
+
+/// Agent `i`'s belief after `step`, if it fused that step.
+fn belief_at(ep: &TeamEpisode, i: usize, step: usize) -> Option<&Belief> {
+    let steps = &ep.belief_steps[i];
+    steps.iter().position(|&s| s == step).map(|k| &ep.beliefs[i][k])
+}
+
+#[test]
+fn a_restarted_agent_rejoins_from_its_sponsor_and_equals_it_bit_for_bit() {
+    // Quadrotor 1 is killed at step 20 and restarted, with no memory, at step 40. Its sponsor
+    // (quadrotor 0, the lowest that shared step 39) sends it its replay window; replaying it,
+    // and with every message delivered from then on, agent 1's belief equals agent 0's after
+    // every step from 40 on, bit for bit. Before the kill they were equal too (both equal the
+    // centralized filter); while it was down, agent 1 fused nothing.
+    let mut s = scenario(3, 80, 4);
+    s.communication.kill = vec![KillSettings { quadrotor: 1, step: 20, restart: Some(40) }];
+    let ep = run(&s, true);
+    let a = &ep.agents[1];
+    assert!(a.rejoins == 1 && a.rejoins_from_prior == 0, "{a:?}");
+    assert!(ep.records[19].alive == 3 && ep.records[20].alive == 2 && ep.records[39].alive == 2);
+    assert!(ep.records[40].alive == 3 && ep.records[79].alive == 3);
+    assert!(ep.records[30].reports[1].is_none() && ep.records[40].reports[1].is_some());
+    // Killed at tick 20, it never fused step 19 (fused at the start of step 20).
+    for k in 19..40 {
+        assert!(belief_at(&ep, 1, k).is_none(), "agent 1 fused step {k} while down");
+    }
+    for k in (0..19).chain(40..80) {
+        let (b0, b1) = (belief_at(&ep, 0, k).unwrap(), belief_at(&ep, 1, k).unwrap());
+        assert_eq!(belief_gap(b0, b1), 0.0, "step {k}");
+        assert!(belief_gap(b1, belief_at(&ep, 2, k).unwrap()) == 0.0, "step {k}: agents 1 and 2");
+    }
+    // Not vacuous: the belief moved far from the common prior, and it knew nothing of the
+    // window it rejoined into (its own controls of steps 32..39 are unknown to everyone).
+    assert!(belief_gap(belief_at(&ep, 1, 40).unwrap(), &ep.initial_belief) > 0.1);
+    assert!(ep.agents[0].estimator.unknown_controls >= 20, "{:?}", ep.agents[0]);
+    assert!(!ep.summary.lost_target && ep.summary.collisions == 0, "{:?}", ep.summary);
+}
+
+#[test]
+fn a_restart_under_drops_keeps_tracking_and_one_with_no_one_to_ask_starts_from_the_prior() {
+    // 30 % drops: the rejoined agent keeps the target and stays consistent.
+    let mut s = scenario(4, 160, 6);
+    s.communication.drop = 0.3;
+    s.communication.kill = vec![KillSettings { quadrotor: 2, step: 30, restart: Some(60) }];
+    let ep = run(&s, false);
+    assert_eq!(ep.agents[2].rejoins, 1);
+    assert!(ep.records[100].reports[2].is_some());
+    let sum = &ep.summary;
+    assert!(!sum.lost_target && sum.collisions == 0, "{sum:?}");
+    assert!(sum.mean_target_nees > 0.5 && sum.mean_target_nees < 6.0, "{sum:?}");
+    // Quadrotor 0 is gone for good at step 10, quadrotor 1 restarts at 30: no quadrotor shared
+    // step 29, so there is no sponsor and it starts again from the common prior, and the run
+    // goes on to the end instead of stalling.
+    let mut s = scenario(2, 60, 6);
+    s.communication.kill = vec![
+        KillSettings { quadrotor: 0, step: 10, restart: None },
+        KillSettings { quadrotor: 1, step: 20, restart: Some(30) },
+    ];
+    let ep = run(&s, false);
+    assert!(ep.agents[1].rejoins == 1 && ep.agents[1].rejoins_from_prior == 1, "{:?}", ep.agents[1]);
+    assert!(ep.records[25].alive == 0 && ep.records[59].alive == 1 && ep.records[59].reports[1].is_some());
+}
+
+#[test]
+fn kill_settings_are_checked() {
+    let mut s = scenario(3, 50, 1);
+    s.communication.kill = vec![KillSettings { quadrotor: 1, step: 20, restart: Some(20) }];
+    let e = s.clone().validated().unwrap_err().to_string();
+    assert!(e.contains("communication.kill[0].restart"), "{e}");
+    s.communication.kill = vec![
+        KillSettings { quadrotor: 1, step: 20, restart: None },
+        KillSettings { quadrotor: 1, step: 30, restart: None },
+    ];
+    let e = s.validated().unwrap_err().to_string();
+    assert!(e.contains("communication.kill[1].quadrotor"), "{e}");
 }
 
 #[test]
@@ -218,6 +299,21 @@ mod over_zenoh {
         let (z, stats) = run_threads(&spec, ports(4, 0), LoopOptions::default()).unwrap();
         assert_eq!(z.records, bus.records);
         assert!(stats.latencies_ms.len() > 100 && stats.decode_errors == 0);
+    }
+
+    #[test]
+    fn a_restart_over_zenoh_equals_the_in_process_run() {
+        // The restarted agent says hello over Zenoh, the world waits for it, and the sponsor's
+        // snapshot travels on the snapshot key: the same records as over the bus.
+        let mut s = scenario(3, 40, 12);
+        s.communication.drop = 0.1;
+        s.communication.kill = vec![KillSettings { quadrotor: 2, step: 10, restart: Some(20) }];
+        let path = TargetPath::for_scenario(&s).unwrap();
+        let spec = TeamSpec::from_scenario(&s, &path);
+        let bus = run_in_process(&spec).unwrap();
+        assert!(bus.records[25].reports[2].is_some());
+        let (z, _) = run_threads(&spec, ports(4, 10), LoopOptions::default()).unwrap();
+        assert_eq!(z.records, bus.records);
     }
 
     #[test]
