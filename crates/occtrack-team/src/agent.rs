@@ -126,6 +126,15 @@ pub struct AgentStats {
     pub estimator: EstimatorStats,
 }
 
+/// A tick a quadrotor agent works on (the fields of [`Body::Tick`]).
+#[derive(Debug, Clone)]
+struct PendingTick {
+    step: usize,
+    shared: Vec<Sender>,
+    joining: Vec<u32>,
+    hovered: Vec<u32>,
+}
+
 /// Where a quadrotor agent is in its life.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Life {
@@ -165,8 +174,8 @@ pub struct QuadrotorAgent {
     control: Option<(usize, Vector3<f64>)>,
     own_plan: Vec<[f64; 3]>,
     history: VecDeque<StepShare>,
-    /// The tick being worked on: its step, `shared` and `joining`.
-    pending: Option<(usize, Vec<Sender>, Vec<u32>)>,
+    /// The tick being worked on.
+    pending: Option<PendingTick>,
     /// The step at which it last rejoined (it has no share of the step before to wait for).
     joined_at: Option<usize>,
     arrived: HashSet<(usize, Sender)>,
@@ -300,14 +309,14 @@ impl QuadrotorAgent {
         match (self.life, body) {
             (Life::Dead, _) => {}
             (_, Body::Stop) => self.life = Life::Dead,
-            (Life::Down { restart }, Body::Tick { step, shared, joining }) => {
+            (Life::Down { restart }, Body::Tick { step, shared, joining, hovered }) => {
                 let step = step as usize;
                 if joining.contains(&self.id) {
                     self.forget();
                     self.life = Life::Joining;
                     self.joined_at = Some(step);
                     let sponsor = Self::sponsor(&shared);
-                    self.pending = Some((step, shared, joining));
+                    self.pending = Some(PendingTick { step, shared, joining, hovered });
                     if sponsor.is_none() {
                         // Nobody to rejoin from: the common prior.
                         self.install(None);
@@ -321,7 +330,7 @@ impl QuadrotorAgent {
                 self.install(Some((&window, &plans)));
                 self.try_advance(out)?;
             }
-            (Life::Active, Body::Tick { step, shared, joining }) => {
+            (Life::Active, Body::Tick { step, shared, joining, hovered }) => {
                 let step = step as usize;
                 if self.kill_at.is_some_and(|k| step >= k) {
                     self.kill_at = None;
@@ -336,7 +345,7 @@ impl QuadrotorAgent {
                     }
                     return Ok(());
                 }
-                self.pending = Some((step, shared, joining));
+                self.pending = Some(PendingTick { step, shared, joining, hovered });
                 self.try_advance(out)?;
             }
             (Life::Down { .. } | Life::Joining, _) => {}
@@ -472,16 +481,25 @@ impl QuadrotorAgent {
         if self.life != Life::Active {
             return Ok(());
         }
-        let Some((step, shared, _)) = &self.pending else { return Ok(()) };
-        let step = *step;
+        let Some(tick) = &self.pending else { return Ok(()) };
+        let step = tick.step;
         let rejoining = self.joined_at == Some(step);
         if step > 0
             && !rejoining
-            && !shared.iter().all(|s| *s == Sender::Quadrotor(self.id) || self.arrived.contains(&(step - 1, *s)))
+            && !tick.shared.iter().all(|s| *s == Sender::Quadrotor(self.id) || self.arrived.contains(&(step - 1, *s)))
         {
             return Ok(());
         }
-        let (_, shared, joining) = self.pending.take().expect("checked above");
+        let PendingTick { shared, joining, hovered, .. } = self.pending.take().expect("checked above");
+        // A gone agent's body hovered: its control of the last step is known (zero), and it is
+        // predicted to go on hovering until it shares again.
+        if step > 0 {
+            let (n, me) = (self.n, self.id());
+            for j in hovered.iter().map(|&j| j as usize).filter(|&j| j < n && j != me) {
+                self.estimator.add_control(step - 1, j, Vector3::zeros());
+                self.plans[j] = Some((step - 1, Vec::new()));
+            }
+        }
         let due: Vec<Body> = {
             let (due, keep): (Vec<_>, Vec<_>) =
                 std::mem::take(&mut self.delayed).into_iter().partition(|(r, _)| *r <= step);
@@ -533,11 +551,13 @@ impl QuadrotorAgent {
         if step >= self.steps {
             return Ok(());
         }
-        self.plan_step(step, out);
+        let heard: Vec<bool> = (0..self.n).map(|j| shared.contains(&Sender::Quadrotor(j as u32))).collect();
+        self.plan_step(step, &heard, out);
         Ok(())
     }
 
-    fn plan_step(&mut self, step: usize, out: &mut Outbox) {
+    /// Plans step `step`; `shared[j]`: quadrotor j shared the last step (its agent is alive).
+    fn plan_step(&mut self, step: usize, shared: &[bool], out: &mut Outbox) {
         let start = Instant::now();
         let n = self.n;
         let me = self.id();
@@ -557,9 +577,9 @@ impl QuadrotorAgent {
         let mut u: Vec<Vector3<f64>> = plan.first().to_vec();
         // The safety layer splits each pair's condition with a quadrotor heard from last step,
         // and takes it whole against one whose executed control of the last step has not
-        // arrived (at its predicted control).
+        // arrived, or whose agent is gone (at its predicted control).
         let stale: Vec<bool> =
-            (0..n).map(|j| j != me && step > 0 && !self.estimator.knows_control(step - 1, j)).collect();
+            (0..n).map(|j| j != me && step > 0 && !(shared[j] && self.estimator.knows_control(step - 1, j))).collect();
         for (j, uj) in u.iter_mut().enumerate() {
             if j != me {
                 *uj = self.predicted(j, step);
@@ -653,6 +673,8 @@ pub struct WorldAgent {
     /// Each quadrotor's scheduled restart step (`communication.kill[].restart`).
     restarts: Vec<Option<usize>>,
     actuations: Vec<Option<Vector3<f64>>>,
+    /// Quadrotors with no actuation at the step just moved (their bodies hovered).
+    hovered: Vec<u32>,
     done: Vec<bool>,
     camera_history: Vec<VecDeque<StepShare>>,
     /// One record per step.
@@ -690,6 +712,7 @@ impl WorldAgent {
                 })
                 .collect(),
             actuations: vec![None; n],
+            hovered: Vec::new(),
             done: vec![false; n],
             camera_history: vec![VecDeque::new(); scenario.cameras.len()],
             records: Vec::new(),
@@ -727,7 +750,7 @@ impl WorldAgent {
     /// The first message of the episode.
     pub fn start(&mut self, out: &mut Outbox) {
         self.apply_kills(0);
-        out.push((Key::Tick, Body::Tick { step: 0, shared: Vec::new(), joining: Vec::new() }));
+        out.push((Key::Tick, Body::Tick { step: 0, shared: Vec::new(), joining: Vec::new(), hovered: Vec::new() }));
     }
 
     /// Reacts to one message.
@@ -812,7 +835,8 @@ impl WorldAgent {
                 };
                 self.actuations.iter_mut().for_each(|a| *a = None);
                 self.done.iter_mut().for_each(|d| *d = false);
-                out.push((Key::Tick, Body::Tick { step: self.step as u64, shared, joining }));
+                let hovered = std::mem::take(&mut self.hovered);
+                out.push((Key::Tick, Body::Tick { step: self.step as u64, shared, joining, hovered }));
             } else {
                 return;
             }
@@ -833,6 +857,7 @@ impl WorldAgent {
 
     fn advance(&mut self, out: &mut Outbox) {
         let u: Vec<Vector3<f64>> = self.actuations.iter().map(|a| a.unwrap_or_else(Vector3::zeros)).collect();
+        self.hovered = (0..self.n).filter(|&i| self.actuations[i].is_none()).map(|i| i as u32).collect();
         self.truth.step(&u);
         let zeros = nalgebra::DVector::zeros(self.layout.dim());
         let state = self.truth.state(self.layout, &zeros);

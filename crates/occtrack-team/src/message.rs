@@ -26,8 +26,8 @@
 //! request once, so it is a reliable request-response (as a Zenoh query would be), not the lossy
 //! broadcast the fault settings model.
 //!
-//! Version history: 1, the first; 2 added [`Body::Tick`]'s `joining` and [`Body::Snapshot`]
-//! (restarting a killed agent).
+//! Version history: 1, the first; 2 added [`Body::Tick`]'s `joining` and `hovered` and
+//! [`Body::Snapshot`] (restarting a killed agent, and a gone agent's body known to hover).
 
 use nalgebra::Vector3;
 use occtrack_core::estimation::Measurement;
@@ -107,6 +107,9 @@ pub enum Body {
         /// Quadrotor agents (re)joining at this step: the lowest quadrotor in `shared` (the
         /// sponsor) sends each a [`Body::Snapshot`] of its estimator before it plans.
         joining: Vec<u32>,
+        /// Quadrotors whose agent did not actuate step `step − 1` (gone): their bodies hovered
+        /// (zero control; the autopilot's failsafe, which the world stands for).
+        hovered: Vec<u32>,
     },
     /// Quadrotor → world: the control it executes at `step` (after its safety layer).
     Actuation {
@@ -283,7 +286,12 @@ mod tests {
     fn messages_round_trip_exactly() {
         for body in [
             share(),
-            Body::Tick { step: 3, shared: vec![Sender::Quadrotor(0), Sender::Camera(0)], joining: vec![2] },
+            Body::Tick {
+                step: 3,
+                shared: vec![Sender::Quadrotor(0), Sender::Camera(0)],
+                joining: vec![2],
+                hovered: vec![1],
+            },
             Body::Snapshot {
                 robot: 1,
                 from: 0,

@@ -201,10 +201,9 @@ fn a_restarted_agent_rejoins_from_its_sponsor_and_equals_it_bit_for_bit() {
         assert_eq!(belief_gap(b0, b1), 0.0, "step {k}");
         assert!(belief_gap(b1, belief_at(&ep, 2, k).unwrap()) == 0.0, "step {k}: agents 1 and 2");
     }
-    // Not vacuous: the belief moved far from the common prior, and it knew nothing of the
-    // window it rejoined into (its own controls of steps 32..39 are unknown to everyone).
+    // Not vacuous: the belief it rejoined with is far from the common prior it would have
+    // without the snapshot.
     assert!(belief_gap(belief_at(&ep, 1, 40).unwrap(), &ep.initial_belief) > 0.1);
-    assert!(ep.agents[0].estimator.unknown_controls >= 20, "{:?}", ep.agents[0]);
     assert!(!ep.summary.lost_target && ep.summary.collisions == 0, "{:?}", ep.summary);
 }
 
@@ -245,6 +244,37 @@ fn kill_settings_are_checked() {
     ];
     let e = s.validated().unwrap_err().to_string();
     assert!(e.contains("communication.kill[1].quadrotor"), "{e}");
+}
+
+#[test]
+fn a_gone_agents_body_is_known_to_hover_and_ten_quadrotors_keep_the_target() {
+    // Quadrotor 1 of 10 is killed at step 50. The ticks list it as hovered, so every agent
+    // knows its control (zero) and its position uncertainty grows by motion noise only: while
+    // it is unobserved, the trace of its position block grows by 3 (σ_v Δt)² per step at most
+    // (the process noise; measurements only shrink it). Treated as an unknown control, it would
+    // grow by 3 (u_max Δt)²/3 = 0.01 m² per step (100 times more), and before this was known the
+    // team lost the target in this run: the safety layer kept κ = 4 standard deviations from a
+    // neighbour metres uncertain, and the team was pushed off the target.
+    let mut s = scenario(10, 300, 1);
+    s.communication.kill = vec![KillSettings { quadrotor: 1, step: 50, restart: None }];
+    let ep = run(&s, true);
+    let layout = JointModel::new(&s, 10).layout;
+    let o = layout.quadrotor(1);
+    let tr = |k: usize| {
+        let b = belief_at(&ep, 0, k).unwrap();
+        (0..3).map(|a| b.cov[(o + a, o + a)]).sum::<f64>()
+    };
+    let q = 3.0 * (s.quadrotor.sigma_v * s.world.dt).powi(2);
+    let (a, b) = (tr(60), tr(290));
+    assert!(
+        b - a <= 230.0 * q * (1.0 + 1e-9),
+        "grew by {:.4} m² in 230 steps, motion noise allows {:.4}",
+        b - a,
+        230.0 * q
+    );
+    assert!(b > a, "not vacuous: it is unobserved and its uncertainty grows ({a} → {b})");
+    let sum = &ep.summary;
+    assert!(!sum.lost_target && sum.collisions == 0, "{sum:?}");
 }
 
 #[test]
