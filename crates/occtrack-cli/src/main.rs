@@ -5,6 +5,7 @@ mod output;
 mod plan;
 mod run;
 mod study;
+mod sweep;
 mod team;
 
 use std::path::{Path, PathBuf};
@@ -59,6 +60,10 @@ enum Command {
     /// The communication study: decentralized against centralized tracking over message drop
     /// × delay × team size (figure eight, R seeds); writes communication.md, .csv and .png.
     Comm(team::CommStudyArgs),
+    /// A parameter sweep: any grid over scenario settings (--set KEY=V1,V2,…) and planners,
+    /// every cell over R seeds, in parallel; resumable, in shards (--shard K/N, --merge);
+    /// writes sweep.csv (one row per run) and cells.csv (means and 95 % intervals).
+    Sweep(sweep::SweepArgs),
     /// Print the complete default scenario as TOML (a starting point for --config files).
     Defaults,
 }
@@ -104,6 +109,7 @@ fn execute(cli: Cli) -> Result<()> {
         Command::Plan(args) => plan::plan(args)?,
         Command::Agent(args) => team::agent(args)?,
         Command::Comm(args) => team::comm(args)?,
+        Command::Sweep(args) => sweep::sweep(args)?,
         Command::Defaults => output::print_stdout(&Scenario::default().to_toml_string())?,
     }
     Ok(())

@@ -18,6 +18,16 @@ use anyhow::{Context, Result, bail};
 /// Staging folders in use, removed by the Ctrl-C handler before the program exits.
 static STAGING: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 
+/// What the Ctrl-C handler says (a resumable sweep keeps what it finished).
+static INTERRUPT_NOTE: Mutex<Option<String>> = Mutex::new(None);
+
+/// Replaces the Ctrl-C handler's message.
+pub fn set_interrupt_note(text: String) {
+    if let Ok(mut n) = INTERRUPT_NOTE.lock() {
+        *n = Some(text);
+    }
+}
+
 /// Installs the Ctrl-C (SIGINT/SIGTERM) handler: it removes the staging folders of the
 /// outputs being written, so an interrupted run leaves nothing behind, and exits with 130.
 pub fn install_interrupt_handler() {
@@ -27,7 +37,8 @@ pub fn install_interrupt_handler() {
                 let _ = std::fs::remove_dir_all(d);
             }
         }
-        note("interrupted: no outputs written");
+        let text = INTERRUPT_NOTE.lock().ok().and_then(|n| n.clone());
+        note(text.as_deref().unwrap_or("interrupted: no outputs written"));
         std::process::exit(130);
     });
 }

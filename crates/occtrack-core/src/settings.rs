@@ -717,6 +717,64 @@ impl Scenario {
         toml::to_string(self).expect("a scenario always serialises to TOML")
     }
 
+    /// This scenario with one scalar setting changed, by its dotted key (e.g.
+    /// `sensor.fov_x_deg`), then validated: the value is read as the setting's type (an
+    /// integer, a number, a boolean or a string; a setting that is unset, such as
+    /// `workspace.ceiling`, takes a number, a boolean or else a string).
+    ///
+    /// # Errors
+    /// [`SettingsError`] naming the key: no such setting, not a scalar, a value of the wrong
+    /// type, or a value the validation refuses.
+    pub fn with_setting(&self, key: &str, value: &str) -> Result<Self, SettingsError> {
+        let bad = |reason: &str| SettingsError::invalid(key, value, reason);
+        let mut doc: toml::Table = toml::from_str(&self.to_toml_string()).expect("a scenario's TOML parses back");
+        let parts: Vec<&str> = key.split('.').collect();
+        if parts.iter().any(|p| p.is_empty()) {
+            return Err(bad("expected a dotted key such as sensor.fov_x_deg"));
+        }
+        let (last, path) = parts.split_last().expect("split gives at least one part");
+        let mut table = &mut doc;
+        for p in path {
+            table = match table.get_mut(*p) {
+                Some(toml::Value::Table(t)) => t,
+                Some(_) => return Err(bad(&format!("{p} is not a section"))),
+                None => return Err(bad("no such setting")),
+            };
+        }
+        let v = value.trim();
+        let new = match table.get(*last) {
+            Some(toml::Value::Integer(_)) => {
+                toml::Value::Integer(v.parse().map_err(|_| bad("this setting takes an integer"))?)
+            }
+            Some(toml::Value::Float(_)) => {
+                toml::Value::Float(v.parse().map_err(|_| bad("this setting takes a number"))?)
+            }
+            Some(toml::Value::Boolean(_)) => {
+                toml::Value::Boolean(v.parse().map_err(|_| bad("this setting takes true or false"))?)
+            }
+            Some(toml::Value::String(_)) => toml::Value::String(v.to_owned()),
+            Some(_) => return Err(bad("only scalar settings can be set this way")),
+            None => {
+                // An unset optional setting: its section's other keys are known, this one is not
+                // serialised; serde refuses it below if it does not exist.
+                if let Ok(x) = v.parse::<f64>() {
+                    toml::Value::Float(x)
+                } else if let Ok(b) = v.parse::<bool>() {
+                    toml::Value::Boolean(b)
+                } else {
+                    toml::Value::String(v.to_owned())
+                }
+            }
+        };
+        table.insert((*last).to_owned(), new);
+        let text = toml::to_string(&doc).expect("a TOML table serialises");
+        let s: Scenario = toml::from_str(&text).map_err(|e| {
+            let msg = e.to_string();
+            if msg.contains("unknown field") { bad("no such setting") } else { bad(msg.trim()) }
+        })?;
+        s.validated()
+    }
+
     /// Validates and normalises (body polygon stored counter-clockwise).
     pub fn validated(mut self) -> Result<Self, SettingsError> {
         self.validate()?;
@@ -1357,6 +1415,31 @@ pub(crate) mod exact {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn one_setting_is_changed_by_its_dotted_key() {
+        let s = Scenario::default();
+        let t = s.with_setting("sensor.fov_x_deg", "30").unwrap();
+        assert_eq!(t.sensor.fov_x_deg, 30.0);
+        // Everything else is unchanged.
+        assert_eq!(Scenario { sensor: s.sensor.clone(), ..t.clone() }, s);
+        assert_eq!(s.with_setting("team.count", "5").unwrap().team.count, 5);
+        assert!(!s.with_setting("safety.enabled", "false").unwrap().safety.enabled);
+        // An unset optional setting takes a value.
+        assert_eq!(s.with_setting("workspace.ceiling", "3.5").unwrap().workspace.ceiling, Some(3.5));
+        for (key, value, needle) in [
+            ("sensor.nope", "1", "no such setting"),
+            ("nope.fov", "1", "no such setting"),
+            ("team.count", "2.5", "integer"),
+            ("sensor.fov_x_deg", "wide", "number"),
+            ("team.count", "0", "team.count"),
+            ("quadrotor.body", "1", "scalar"),
+            ("sensor..x", "1", "dotted"),
+        ] {
+            let e = s.with_setting(key, value).unwrap_err().to_string();
+            assert!(e.contains(needle), "{key}={value}: {e}");
+        }
+    }
 
     #[test]
     fn defaults_are_valid_and_round_trip_through_toml() {

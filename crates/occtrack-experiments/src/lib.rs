@@ -10,6 +10,7 @@ pub mod calibration;
 pub mod communication;
 pub mod stats;
 pub mod study;
+pub mod sweep;
 
 pub use analysis::{
     Claim, PAPER_STEP_TIME_S, SafetyRow, Table1Row, Verdict, beyond_targets, claims, safety_rows, table1,
@@ -25,3 +26,4 @@ pub use study::{
     StudyOptions, StudyResults, TABLE1_METHODS, Variant, beyond_studies, fit_power_law, paper_studies, run_study,
     scaling_studies, stress_studies, total_steps,
 };
+pub use sweep::{Axis, CellStats, METRICS, Shard, SweepError, SweepOutcome, SweepSpec, merge, run_sweep};

@@ -10,12 +10,14 @@ pub mod replay;
 pub mod run;
 pub mod scaling;
 pub mod study;
+pub mod sweep;
 pub mod team;
 
 pub use communication::write_communication;
 pub use run::{InitialBelief, RunSummary, write_animation, write_measurements_csv, write_run, write_steps_csv};
 pub use scaling::write_scaling;
 pub use study::{write_stress, write_study};
+pub use sweep::write_sweep;
 pub use team::{TeamRunSummary, write_team_run};
 
 use std::path::PathBuf;

@@ -1,0 +1,613 @@
+//! Parameter sweeps (`occtrack sweep`, docs/MODEL.md §16): any grid over scalar scenario
+//! settings and planners, every cell over seeds 0 … runs − 1, in parallel, resumable, in
+//! shards.
+//!
+//! **Cells and runs.** A sweep is a list of axes (`key = v1, v2, …`, a dotted scenario key
+//! and its values, set with [`Scenario::with_setting`], so a bad key or value is refused with
+//! the setting's name before anything runs) and planners. Its cells are the cartesian product
+//! in order: the first axis varies slowest, the planner fastest. Run r of the sweep is cell
+//! r / runs with seed r mod runs.
+//!
+//! **The journal.** Every finished run is appended to `runs.csv` in the output folder, one
+//! line, flushed, as soon as it ends (in the order runs end). A sweep started again on the same
+//! folder reads the journal and runs only what is missing; a line cut short by an interruption
+//! is dropped (its run is done again), so no finished run is lost and none is duplicated.
+//! `sweep.json` records the sweep; another sweep in the same folder is refused.
+//!
+//! **Shards.** `--shard K/N` runs the runs r with r mod N = K − 1 into its own folder;
+//! [`merge`] joins the journals of shards of one sweep. The tables are written from the
+//! journal sorted by run, so they do not depend on the order in which runs ended, the number
+//! of threads or the sharding: with `timing = false` (no wall times) the same sweep gives the
+//! same bytes.
+//!
+//! **Tables.** `sweep.csv`: one row per run, with every swept value, the planner, the seed and
+//! the metrics of [`METRICS`]. `cells.csv`: per cell, the runs and, per metric, the mean and the
+//! half-width of its 95 % interval (Student's t, [`MeanCi`]).
+
+use std::collections::BTreeMap;
+use std::fs::{File, OpenOptions};
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use occtrack_core::Scenario;
+use occtrack_core::error::SettingsError;
+use occtrack_planning::{PlannerKind, build_planner};
+use occtrack_sim::{EpisodeSpec, EpisodeSummary, SimError, TargetPath, run_episode};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::calibration::{Calibration, CalibrationMode, calibrate};
+use crate::stats::MeanCi;
+
+/// The metrics of every run, in column order (from the episode's summary; `lost_target` is 0
+/// or 1, `plan_time_p50_ms` is empty without timing, `min_clearance_m` for one quadrotor).
+pub const METRICS: [&str; 12] = [
+    "mean_error_m",
+    "max_error_m",
+    "rmse_m",
+    "mean_target_trace",
+    "mean_target_nees",
+    "lost_target",
+    "lost_time_s",
+    "collisions",
+    "min_clearance_m",
+    "workspace_violations",
+    "safety_interventions",
+    "plan_time_p50_ms",
+];
+
+/// One axis of a sweep: a dotted scenario key and its values.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Axis {
+    /// The dotted key, e.g. `sensor.fov_x_deg`.
+    pub key: String,
+    /// Its values, as given.
+    pub values: Vec<String>,
+}
+
+impl Axis {
+    /// Parses `key=v1,v2,…`.
+    ///
+    /// # Errors
+    /// [`SweepError::Axis`] for a missing `=`, an empty key or no value.
+    pub fn parse(arg: &str) -> Result<Self, SweepError> {
+        let bad = |reason: &str| SweepError::Axis { arg: arg.to_owned(), reason: reason.to_owned() };
+        let (key, values) = arg.split_once('=').ok_or_else(|| bad("expected KEY=V1,V2,…"))?;
+        let key = key.trim();
+        let values: Vec<String> = values.split(',').map(|v| v.trim().to_owned()).collect();
+        if key.is_empty() || values.iter().any(String::is_empty) {
+            return Err(bad("expected KEY=V1,V2,… with a key and no empty value"));
+        }
+        Ok(Self { key: key.to_owned(), values })
+    }
+}
+
+/// A sweep: a base scenario, axes, planners and seeds per cell.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SweepSpec {
+    /// The scenario every cell starts from (as TOML in `sweep.json`).
+    #[serde(with = "scenario_toml")]
+    pub base: Scenario,
+    /// The axes, slowest first.
+    pub axes: Vec<Axis>,
+    /// The planners (the fastest axis).
+    pub planners: Vec<PlannerKind>,
+    /// Seeds per cell (0 … runs − 1).
+    pub runs: usize,
+    /// Record planner wall times (`plan_time_p50_ms`); off, a sweep's outputs are reproducible
+    /// byte for byte.
+    pub timing: bool,
+}
+
+mod scenario_toml {
+    use occtrack_core::Scenario;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(s: &Scenario, ser: S) -> Result<S::Ok, S::Error> {
+        ser.serialize_str(&s.to_toml_string())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(de: D) -> Result<Scenario, D::Error> {
+        let text = String::deserialize(de)?;
+        Scenario::from_toml_str(&text, Some("sweep.json")).map_err(serde::de::Error::custom)
+    }
+}
+
+/// One cell of a sweep.
+#[derive(Debug, Clone)]
+pub struct Cell {
+    /// Its index (the first axis slowest, the planner fastest).
+    pub index: usize,
+    /// The value of each axis.
+    pub values: Vec<String>,
+    /// The planner.
+    pub planner: PlannerKind,
+    /// Its scenario (seed and steps not yet set per run).
+    pub scenario: Scenario,
+}
+
+/// A slice of a sweep's runs: those r with r mod `count` = `index`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    /// 0-based.
+    pub index: usize,
+    /// Number of shards.
+    pub count: usize,
+}
+
+impl Shard {
+    /// Parses `K/N` (1 ≤ K ≤ N).
+    ///
+    /// # Errors
+    /// [`SweepError::Shard`].
+    pub fn parse(arg: &str) -> Result<Self, SweepError> {
+        let parsed =
+            arg.split_once('/').and_then(|(k, n)| Some((k.trim().parse::<usize>().ok()?, n.trim().parse().ok()?)));
+        match parsed {
+            Some((k, n)) if k >= 1 && k <= n => Ok(Self { index: k - 1, count: n }),
+            _ => Err(SweepError::Shard(arg.to_owned())),
+        }
+    }
+
+    fn holds(&self, run: usize) -> bool {
+        run % self.count == self.index
+    }
+}
+
+/// One finished run: its number and the metrics of [`METRICS`] (`None`: not available).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunRow {
+    /// The run number r (cell r / runs, seed r mod runs).
+    pub run: usize,
+    /// The metrics.
+    pub metrics: Vec<Option<f64>>,
+}
+
+/// One cell's statistics over its runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CellStats {
+    /// The cell's index.
+    pub index: usize,
+    /// The value of each axis.
+    pub values: Vec<String>,
+    /// The planner.
+    pub planner: PlannerKind,
+    /// Runs in the table.
+    pub runs: usize,
+    /// Per metric of [`METRICS`]: mean and 95 % interval over the runs that have it.
+    pub metrics: Vec<MeanCi>,
+}
+
+/// What a sweep did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepOutcome {
+    /// Runs of this shard (all runs without a shard).
+    pub planned: usize,
+    /// Runs found done in the journal.
+    pub resumed: usize,
+    /// Runs done now.
+    pub ran: usize,
+    /// Every cell's statistics (over the runs in the journal).
+    pub cells: Vec<CellStats>,
+}
+
+/// A failure of a sweep.
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    /// A bad `--set` argument.
+    #[error("--set {arg:?}: {reason}")]
+    Axis {
+        /// The argument.
+        arg: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A value the scenario refuses.
+    #[error("--set {key}={value}")]
+    Setting {
+        /// The key.
+        key: String,
+        /// The value.
+        value: String,
+        /// The scenario's error (names the setting).
+        #[source]
+        source: SettingsError,
+    },
+    /// A bad `--shard`.
+    #[error("--shard {0:?}: expected K/N with 1 ≤ K ≤ N, e.g. 2/4")]
+    Shard(String),
+    /// The options are unusable.
+    #[error("{0}")]
+    Options(String),
+    /// The output folder holds another sweep.
+    #[error("{dir} holds a different sweep (its sweep.json differs); give another --out")]
+    Different {
+        /// The folder.
+        dir: PathBuf,
+    },
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A run failed.
+    #[error("cell {cell} ({values}), seed {seed}")]
+    Run {
+        /// The cell.
+        cell: usize,
+        /// Its values, `key=value` joined.
+        values: String,
+        /// The seed.
+        seed: u64,
+        /// The cause.
+        #[source]
+        source: SimError,
+    },
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> SweepError + '_ {
+    move |source| SweepError::Io { path: path.to_owned(), source }
+}
+
+impl SweepSpec {
+    /// The cells, each scenario set and validated.
+    ///
+    /// # Errors
+    /// [`SweepError::Setting`] for a key or value the scenario refuses; [`SweepError::Options`]
+    /// for no planner, no seed or a repeated key.
+    pub fn cells(&self) -> Result<Vec<Cell>, SweepError> {
+        if self.planners.is_empty() || self.runs == 0 {
+            return Err(SweepError::Options("a sweep needs at least one planner and one run".into()));
+        }
+        for (i, a) in self.axes.iter().enumerate() {
+            if self.axes[..i].iter().any(|b| b.key == a.key) {
+                return Err(SweepError::Options(format!("--set {} is given twice", a.key)));
+            }
+        }
+        let mut combos: Vec<(Vec<String>, Scenario)> = vec![(Vec::new(), self.base.clone())];
+        for a in &self.axes {
+            let mut next = Vec::with_capacity(combos.len() * a.values.len());
+            for (vals, s) in &combos {
+                for v in &a.values {
+                    let s = s.with_setting(&a.key, v).map_err(|source| SweepError::Setting {
+                        key: a.key.clone(),
+                        value: v.clone(),
+                        source,
+                    })?;
+                    let mut vals = vals.clone();
+                    vals.push(v.clone());
+                    next.push((vals, s));
+                }
+            }
+            combos = next;
+        }
+        let mut cells = Vec::with_capacity(combos.len() * self.planners.len());
+        for (values, scenario) in combos {
+            for &planner in &self.planners {
+                cells.push(Cell { index: cells.len(), values: values.clone(), planner, scenario: scenario.clone() });
+            }
+        }
+        Ok(cells)
+    }
+
+    /// The number of runs.
+    pub fn total_runs(&self, cells: usize) -> usize {
+        cells * self.runs
+    }
+}
+
+/// The metrics of one episode, in [`METRICS`] order.
+pub fn metrics_of(s: &EpisodeSummary, timing: bool) -> Vec<Option<f64>> {
+    vec![
+        Some(s.mean_error_m),
+        Some(s.max_error_m),
+        Some(s.rmse_m),
+        Some(s.mean_target_trace),
+        Some(s.mean_target_nees),
+        Some(f64::from(u8::from(s.lost_target))),
+        Some(s.lost_time_s),
+        Some(s.collisions as f64),
+        s.min_clearance_m,
+        Some(s.workspace_violations as f64),
+        Some(s.safety_interventions as f64),
+        if timing { s.plan_time_ms.map(|t| t.p50) } else { None },
+    ]
+}
+
+fn fmt(v: Option<f64>) -> String {
+    // Rust's shortest round-trip formatting: the journal parses back to the same bits.
+    v.filter(|x| x.is_finite()).map_or(String::new(), |x| format!("{x}"))
+}
+
+const JOURNAL: &str = "runs.csv";
+const SPEC: &str = "sweep.json";
+
+fn journal_header() -> String {
+    format!("run,{}", METRICS.join(","))
+}
+
+/// Reads a journal: its complete rows, and the byte length they take (a last line cut short by
+/// an interruption is not complete).
+fn read_journal(path: &Path) -> Result<(Vec<RunRow>, u64), SweepError> {
+    let f = match File::open(path) {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((Vec::new(), 0)),
+        Err(e) => return Err(io(path)(e)),
+    };
+    let mut rows = Vec::new();
+    let mut good = 0u64;
+    let mut reader = BufReader::new(f);
+    let mut line = String::new();
+    let mut first = true;
+    loop {
+        line.clear();
+        let read = reader.read_line(&mut line).map_err(io(path))?;
+        if read == 0 || !line.ends_with('\n') {
+            break;
+        }
+        let text = line.trim_end();
+        if first {
+            if text != journal_header() {
+                return Err(SweepError::Options(format!(
+                    "{}: not a sweep journal of this version (header {text:?})",
+                    path.display()
+                )));
+            }
+            first = false;
+            good += read as u64;
+            continue;
+        }
+        let fields: Vec<&str> = text.split(',').collect();
+        let parsed = (fields.len() == METRICS.len() + 1)
+            .then(|| {
+                let run = fields[0].parse().ok()?;
+                let metrics: Option<Vec<Option<f64>>> = fields[1..]
+                    .iter()
+                    .map(|f| if f.is_empty() { Some(None) } else { f.parse().ok().map(Some) })
+                    .collect();
+                Some(RunRow { run, metrics: metrics? })
+            })
+            .flatten();
+        match parsed {
+            Some(r) => rows.push(r),
+            None => break,
+        }
+        good += read as u64;
+    }
+    Ok((rows, good))
+}
+
+/// Runs the sweep (or its `shard`) into `out`, resuming from the journal there, on `jobs`
+/// threads (0: one per core). `on_run` is called after each run with the number done so far
+/// (resumed ones included) and the number planned. Writes `sweep.csv` and `cells.csv` from
+/// the journal at the end.
+///
+/// # Errors
+/// [`SweepError`]: a bad spec, another sweep in `out`, a file error or a failed run (the runs
+/// finished before it stay in the journal).
+pub fn run_sweep(
+    spec: &SweepSpec,
+    out: &Path,
+    shard: Option<Shard>,
+    jobs: usize,
+    on_run: &(dyn Fn(usize, usize) + Sync),
+) -> Result<SweepOutcome, SweepError> {
+    let cells = spec.cells()?;
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    check_spec(spec, out)?;
+    let journal = out.join(JOURNAL);
+    let (done, good) = read_journal(&journal)?;
+    let total = spec.total_runs(cells.len());
+    let planned: Vec<usize> = (0..total).filter(|r| shard.is_none_or(|s| s.holds(*r))).collect();
+    let have: std::collections::HashSet<usize> = done.iter().map(|r| r.run).collect();
+    let todo: Vec<usize> = planned.iter().copied().filter(|r| !have.contains(r)).collect();
+    let resumed = planned.len() - todo.len();
+    // Drop a cut line, then append.
+    let mut file = OpenOptions::new().create(true).append(true).open(&journal).map_err(io(&journal))?;
+    file.set_len(good).map_err(io(&journal))?;
+    if good == 0 {
+        writeln!(file, "{}", journal_header()).map_err(io(&journal))?;
+    }
+    let file = Mutex::new(file);
+    let calibrations = calibrations(&cells)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs)
+        .build()
+        .map_err(|e| SweepError::Options(format!("cannot start {jobs} threads: {e}")))?;
+    let count = std::sync::atomic::AtomicUsize::new(resumed);
+    pool.install(|| {
+        todo.par_iter().try_for_each(|&run| -> Result<(), SweepError> {
+            let cell = &cells[run / spec.runs];
+            let seed = (run % spec.runs) as u64;
+            let row = run_cell(spec, cell, seed, calibrations[cell.index].as_ref())?;
+            let line = format!("{run},{}\n", row.iter().map(|v| fmt(*v)).collect::<Vec<_>>().join(","));
+            {
+                let mut f = file.lock().expect("journal lock");
+                f.write_all(line.as_bytes()).and_then(|()| f.flush()).map_err(io(&journal))?;
+            }
+            let k = count.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            on_run(k, planned.len());
+            Ok(())
+        })
+    })?;
+    let (rows, _) = read_journal(&journal)?;
+    let stats = write_tables(spec, &cells, &rows, out)?;
+    Ok(SweepOutcome { planned: planned.len(), resumed, ran: todo.len(), cells: stats })
+}
+
+fn check_spec(spec: &SweepSpec, out: &Path) -> Result<(), SweepError> {
+    let path = out.join(SPEC);
+    let text = serde_json::to_string_pretty(spec).expect("a sweep serialises") + "\n";
+    match std::fs::read_to_string(&path) {
+        Ok(old) if old == text => Ok(()),
+        Ok(_) => Err(SweepError::Different { dir: out.to_owned() }),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => std::fs::write(&path, text).map_err(io(&path)),
+        Err(e) => Err(io(&path)(e)),
+    }
+}
+
+/// The sampling baselines' counts, per cell, when the cell's scenario leaves them unset:
+/// calibrated by counted work (reproducible) against `ours` (MODEL.md §10).
+fn calibrations(cells: &[Cell]) -> Result<Vec<Option<Calibration>>, SweepError> {
+    cells
+        .iter()
+        .map(|c| {
+            let b = &c.scenario.baselines;
+            let needs = matches!(c.planner, PlannerKind::Random | PlannerKind::Lattice)
+                && (b.random_samples == 0 || b.lattice_samples == 0);
+            if !needs {
+                return Ok(None);
+            }
+            calibrate(&c.scenario, c.scenario.team.count, PlannerKind::Ours, CalibrationMode::Work)
+                .map(Some)
+                .map_err(|source| SweepError::Run { cell: c.index, values: c.values.join(","), seed: 0, source })
+        })
+        .collect()
+}
+
+fn run_cell(
+    spec: &SweepSpec,
+    cell: &Cell,
+    seed: u64,
+    cal: Option<&Calibration>,
+) -> Result<Vec<Option<f64>>, SweepError> {
+    let mut s = cell.scenario.clone();
+    s.simulation.seed = seed;
+    if let Some(cal) = cal {
+        if s.baselines.random_samples == 0 {
+            s.baselines.random_samples = cal.random_samples;
+        }
+        if s.baselines.lattice_samples == 0 {
+            s.baselines.lattice_samples = cal.lattice_samples;
+        }
+    }
+    let fail = |source| SweepError::Run { cell: cell.index, values: describe(spec, cell), seed, source };
+    let path = TargetPath::for_scenario(&s).map_err(|e| fail(SimError::Setup(e.to_string())))?;
+    let episode = EpisodeSpec { timing: spec.timing, ..EpisodeSpec::from_scenario(&s, &path) };
+    let mut planner =
+        build_planner(cell.planner, &s, s.team.count, seed).map_err(|e| fail(SimError::Setup(e.to_string())))?;
+    let ep = run_episode(&episode, planner.as_mut(), |_| {}).map_err(fail)?;
+    Ok(metrics_of(&ep.summary, spec.timing))
+}
+
+fn describe(spec: &SweepSpec, cell: &Cell) -> String {
+    spec.axes
+        .iter()
+        .zip(&cell.values)
+        .map(|(a, v)| format!("{}={v}", a.key))
+        .chain(std::iter::once(format!("planner={}", cell.planner)))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Writes `sweep.csv` and `cells.csv` from the journal rows (sorted by run; a run in the
+/// journal twice, as after merging overlapping shards, counts once).
+///
+/// # Errors
+/// [`SweepError::Io`].
+pub fn write_tables(
+    spec: &SweepSpec,
+    cells: &[Cell],
+    rows: &[RunRow],
+    out: &Path,
+) -> Result<Vec<CellStats>, SweepError> {
+    let mut by_run: BTreeMap<usize, &RunRow> = BTreeMap::new();
+    for r in rows {
+        by_run.entry(r.run).or_insert(r);
+    }
+    let axis_cols: Vec<&str> = spec.axes.iter().map(|a| a.key.as_str()).collect();
+    let mut sweep = format!("cell,{}planner,seed,{}\n", prefix(&axis_cols), METRICS.join(","));
+    let mut per_cell: Vec<Vec<&RunRow>> = vec![Vec::new(); cells.len()];
+    for (&run, r) in &by_run {
+        let Some(cell) = cells.get(run / spec.runs) else { continue };
+        per_cell[cell.index].push(r);
+        sweep.push_str(&format!(
+            "{},{}{},{},{}\n",
+            cell.index,
+            prefix(&cell.values.iter().map(String::as_str).collect::<Vec<_>>()),
+            cell.planner,
+            run % spec.runs,
+            r.metrics.iter().map(|v| fmt(*v)).collect::<Vec<_>>().join(",")
+        ));
+    }
+    let path = out.join("sweep.csv");
+    std::fs::write(&path, sweep).map_err(io(&path))?;
+    let metric_cols: Vec<String> = METRICS.iter().flat_map(|m| [format!("{m}_mean"), format!("{m}_ci95")]).collect();
+    let mut table = format!("cell,{}planner,runs,{}\n", prefix(&axis_cols), metric_cols.join(","));
+    let mut all = Vec::with_capacity(cells.len());
+    for cell in cells {
+        let rs = &per_cell[cell.index];
+        let metrics: Vec<MeanCi> = (0..METRICS.len())
+            .map(|m| MeanCi::of(&rs.iter().filter_map(|r| r.metrics[m]).collect::<Vec<f64>>()))
+            .collect();
+        let stats: Vec<String> = metrics.iter().flat_map(|s| [fmt(Some(s.mean)), fmt(Some(s.ci))]).collect();
+        table.push_str(&format!(
+            "{},{}{},{},{}\n",
+            cell.index,
+            prefix(&cell.values.iter().map(String::as_str).collect::<Vec<_>>()),
+            cell.planner,
+            rs.len(),
+            stats.join(",")
+        ));
+        all.push(CellStats {
+            index: cell.index,
+            values: cell.values.clone(),
+            planner: cell.planner,
+            runs: rs.len(),
+            metrics,
+        });
+    }
+    let path = out.join("cells.csv");
+    std::fs::write(&path, table).map_err(io(&path))?;
+    Ok(all)
+}
+
+/// `a,b,` for the axis columns (empty without axes). Values with a comma or quote are quoted.
+fn prefix(items: &[&str]) -> String {
+    items
+        .iter()
+        .map(|s| if s.contains([',', '"']) { format!("\"{}\",", s.replace('"', "\"\"")) } else { format!("{s},") })
+        .collect()
+}
+
+/// Joins the journals of `dirs` (shards of one sweep) into `out` and writes its tables.
+/// Returns the sweep and the number of distinct runs.
+///
+/// # Errors
+/// [`SweepError::Different`] when the folders hold different sweeps, [`SweepError::Options`]
+/// for no folder, file errors.
+pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<(SweepSpec, usize, Vec<CellStats>), SweepError> {
+    let Some(first) = dirs.first() else {
+        return Err(SweepError::Options("merge needs at least one sweep folder".into()));
+    };
+    let read_spec = |d: &Path| -> Result<SweepSpec, SweepError> {
+        let p = d.join(SPEC);
+        let text = std::fs::read_to_string(&p).map_err(io(&p))?;
+        serde_json::from_str(&text).map_err(|e| SweepError::Options(format!("{}: {e}", p.display())))
+    };
+    let spec = read_spec(first)?;
+    let mut rows = Vec::new();
+    for d in dirs {
+        if read_spec(d)? != spec {
+            return Err(SweepError::Different { dir: d.clone() });
+        }
+        rows.extend(read_journal(&d.join(JOURNAL))?.0);
+    }
+    rows.sort_by_key(|r| r.run);
+    rows.dedup_by_key(|r| r.run);
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    check_spec(&spec, out)?;
+    let journal = out.join(JOURNAL);
+    let mut text = journal_header() + "\n";
+    for r in &rows {
+        text.push_str(&format!("{},{}\n", r.run, r.metrics.iter().map(|v| fmt(*v)).collect::<Vec<_>>().join(",")));
+    }
+    std::fs::write(&journal, text).map_err(io(&journal))?;
+    let cells = spec.cells()?;
+    let stats = write_tables(&spec, &cells, &rows, out)?;
+    Ok((spec, rows.len(), stats))
+}
