@@ -62,6 +62,12 @@ pub enum SimError {
     /// The number of quadrotors does not match the initial positions.
     #[error("{0}")]
     Setup(String),
+    /// [`EpisodeSpec::cancel`] was set (Ctrl-C in a caller): the episode stopped before `step`.
+    #[error("interrupted at step {step}")]
+    Interrupted {
+        /// The first step not run.
+        step: usize,
+    },
     /// A recorded quantity is NaN or infinite: the episode stops rather than write it.
     #[error("step {step}: {what} is not a finite number")]
     NonFinite {
@@ -107,6 +113,9 @@ pub struct EpisodeSpec<'a> {
     /// ([`StepRecord::quadrotor_covariances`]) for a 3D replay (off by default; memory grows as
     /// steps × n·(h + 3)).
     pub keep_replay: bool,
+    /// Checked before every step: when set, the episode stops with [`SimError::Interrupted`]
+    /// (the Python bindings set it on Ctrl-C).
+    pub cancel: Option<&'a std::sync::atomic::AtomicBool>,
 }
 
 impl<'a> EpisodeSpec<'a> {
@@ -122,6 +131,7 @@ impl<'a> EpisodeSpec<'a> {
             timing: true,
             log_measurements: false,
             keep_replay: false,
+            cancel: None,
         }
     }
 }
@@ -158,6 +168,9 @@ pub fn run_episode(
     let mut records = Vec::with_capacity(spec.steps);
     let mut ms = Vec::new();
     for step in 0..spec.steps {
+        if spec.cancel.is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed)) {
+            return Err(SimError::Interrupted { step });
+        }
         let plan = planner.plan(&PlanRequest { belief: &belief, step });
         let mut u = plan.first().to_vec();
         let guard = safety.filter(&belief, &mut u);
