@@ -37,6 +37,9 @@ def run_episode(
     """One closed-loop episode. Keys: time, error, target_trace, nees, measurements, lost (K,);
     target, estimate (K, 2); quadrotors, quadrotor_estimates, controls (K, n, 3); summary."""
 
+def plan(scenario: Scenario, request: Dict[str, Any], planner: str = "robust", seed: int = 0) -> Dict[str, Any]:
+    """One plan from a belief: the request and the response of ``occtrack plan`` (README "One plan")."""
+
 def visibility(scenario: Scenario, quadrotors: Sequence[Sequence[float]], target: Sequence[float]) -> Dict[str, Any]: ...
 
 def sweep(

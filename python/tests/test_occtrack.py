@@ -57,6 +57,29 @@ def test_visibility_matches_the_command_line(tmp_path):
     assert len(expected["pairs"]) > 5
 
 
+def test_plan_gives_the_response_of_occtrack_plan(tmp_path):
+    # A belief from a short episode's end: the true state, with the initial covariance.
+    r = occtrack.run_episode(occtrack.Scenario(), seed=1, steps=20, timing=False)
+    q = r["quadrotor_estimates"][-1]
+    t = r["estimate"][-1]
+    mean = [float(v) for v in q.reshape(-1)] + [float(t[0]), float(t[1]), 0.1, 0.0]
+    dim = len(mean)
+    cov = [[(0.01 if i == j else 0.0) for j in range(dim)] for i in range(dim)]
+    request = {"belief": {"mean": mean, "covariance": cov}, "step": 20}
+    path = tmp_path / "request.json"
+    path.write_text(json.dumps(request))
+    for planner in ["robust", "ours", "hold"]:
+        expected = json.loads(cli("plan", "--request", str(path), "--planner", planner))
+        got = occtrack.plan(occtrack.Scenario(), request, planner=planner)
+        # Planner wall times differ; everything else is the same.
+        for d in (expected, got):
+            d.pop("time_ms", None)
+        assert got == expected, planner
+    assert len(expected["controls"]) >= 1
+    with pytest.raises(ValueError, match="covariance"):
+        occtrack.plan(occtrack.Scenario(), {"belief": {"mean": mean, "covariance": cov[:-1]}})
+
+
 def test_scenarios_from_dict_and_toml_and_one_setting():
     s = occtrack.Scenario.from_dict({"team": {"count": 5}, "sensor": {"fov_x_deg": 30.0}})
     d = s.to_dict()

@@ -192,6 +192,63 @@ fn run_episode_py(
     Ok(d.unbind())
 }
 
+/// One plan from a belief, as `occtrack plan`: `request` is the request of README "One plan"
+/// ({"belief": {"mean": [...], "covariance": [[...]]}, "warm_start": ..., "step": k}); the
+/// scenario gives the cameras, sensor and planner settings (its team.count is taken from the
+/// belief). Returns the response of `occtrack plan`.
+#[pyfunction]
+#[pyo3(signature = (scenario, request, planner = "robust", seed = 0))]
+fn plan(
+    py: Python<'_>,
+    scenario: &PyScenario,
+    request: &Bound<'_, PyDict>,
+    planner: &str,
+    seed: u64,
+) -> PyResult<Py<PyAny>> {
+    use occtrack_planning::oneshot::{PlanRequestInput, PlanResponse};
+    let text: String = py.import("json")?.call_method1("dumps", (request,))?.extract()?;
+    let bad = |e: &dyn std::fmt::Display| PyValueError::new_err(format!("request: {e}"));
+    let req = PlanRequestInput::from_json_str(&text).map_err(|e| bad(&e))?;
+    let n = req.quadrotors().map_err(|e| bad(&e))?;
+    let belief = req.belief().map_err(|e| bad(&e))?;
+    if req.controls.is_some() {
+        return Err(bad(&"\"controls\" is for evaluating the cost, not planning (the start is \"warm_start\")"));
+    }
+    let mut s = scenario.inner.clone();
+    if s.team.positions.as_ref().is_some_and(|p| p.len() != n) {
+        return Err(bad(&format!("the belief has {n} quadrotors, the scenario lists other team.positions")));
+    }
+    s.team.count = n;
+    let s = s.validated().map_err(|e| settings_err(py, &e))?;
+    let kind = planner_kind(planner)?;
+    let mut p = build_planner(kind, &s, n, seed).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    if let Some(w) = &req.warm_start {
+        let dim = match kind {
+            PlannerKind::Ours => {
+                occtrack_planning::SqpPlanner::new(&s, n, occtrack_core::geometry::OcclusionMode::Occluding)
+                    .cost_mut()
+                    .dim()
+            }
+            PlannerKind::NoOcclusion => {
+                occtrack_planning::SqpPlanner::new(&s, n, occtrack_core::geometry::OcclusionMode::IgnoreOcclusions)
+                    .cost_mut()
+                    .dim()
+            }
+            PlannerKind::Robust => occtrack_planning::SqpPlanner::robust(&s, n).cost_mut().dim(),
+            _ => {
+                return Err(bad(&format!(
+                    "\"warm_start\" is only used by ours, robust and no-occlusion, not {planner}"
+                )));
+            }
+        };
+        let z = PlanRequestInput::decision_vector("warm_start", w, n, dim / (3 * n), s.quadrotor.u_max)
+            .map_err(|e| bad(&e))?;
+        p.set_warm_start(&z);
+    }
+    let out = py.detach(|| p.plan(&occtrack_planning::PlanRequest { belief: &belief, step: req.step }));
+    json_to_py(py, &PlanResponse::new(kind.name(), &out))
+}
+
 /// Signed distance and availability of every (observer, observed) pair of a team
 /// configuration: `quadrotors` a list of [x, y, z], `target` [x, y].
 #[pyfunction]
@@ -285,6 +342,7 @@ fn _occtrack(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScenario>()?;
     m.add_function(wrap_pyfunction!(run_episode_py, m)?)?;
     m.add_function(wrap_pyfunction!(visibility, m)?)?;
+    m.add_function(wrap_pyfunction!(plan, m)?)?;
     m.add_function(wrap_pyfunction!(sweep, m)?)?;
     m.add_function(wrap_pyfunction!(merge, m)?)?;
     m.add("SettingsError", m.py().get_type::<SettingsError>())?;
