@@ -16,6 +16,8 @@ attribute name the setting. Long calls release the GIL and stop on Ctrl-C with
 ``KeyboardInterrupt``.
 """
 
+import numpy as _numpy  # noqa: F401  (imported here, not at the first call that returns arrays)
+
 from ._occtrack import Scenario, SettingsError, __version__, merge, plan, run_episode, sweep, visibility
 from ._occtrack import merge as _merge
 from .distributed import dask_sweep

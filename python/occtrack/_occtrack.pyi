@@ -35,7 +35,8 @@ def run_episode(
     timing: bool = True,
 ) -> Dict[str, Any]:
     """One closed-loop episode. Keys: time, error, target_trace, nees, measurements, lost (K,);
-    target, estimate (K, 2); quadrotors, quadrotor_estimates, controls (K, n, 3); summary."""
+    target, estimate (K, 2); quadrotors, quadrotor_estimates, controls (K, n, 3); summary;
+    episode_seconds (the Rust episode's wall time, without the conversion to Python)."""
 
 def plan(scenario: Scenario, request: Dict[str, Any], planner: str = "robust", seed: int = 0) -> Dict[str, Any]:
     """One plan from a belief: the request and the response of ``occtrack plan`` (README "One plan")."""

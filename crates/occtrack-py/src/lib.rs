@@ -154,6 +154,7 @@ fn run_episode_py(
         build_planner(kind, &s, s.team.count, s.simulation.seed).map_err(|e| PyValueError::new_err(e.to_string()))?;
     let interrupt = Interrupt { flag: AtomicBool::new(false) };
     let spec = EpisodeSpec { timing, cancel: Some(&interrupt.flag), ..EpisodeSpec::from_scenario(&s, &path) };
+    let start = std::time::Instant::now();
     let result = py.detach(|| {
         run_episode(&spec, p.as_mut(), |r| {
             if r.step % 16 == 15 {
@@ -161,6 +162,7 @@ fn run_episode_py(
             }
         })
     });
+    let episode_seconds = start.elapsed().as_secs_f64();
     let ep = match result {
         Ok(ep) => ep,
         Err(SimError::Interrupted { step }) => {
@@ -189,6 +191,8 @@ fn run_episode_py(
     d.set_item("quadrotor_estimates", PyArray1::from_vec(py, flat3(&|r| &r.quadrotor_estimates)).reshape([k, n, 3])?)?;
     d.set_item("controls", PyArray1::from_vec(py, flat3(&|r| &r.controls)).reshape([k, n, 3])?)?;
     d.set_item("summary", json_to_py(py, &ep.summary)?)?;
+    // The Rust episode's own wall time: the bindings' overhead is the rest of the call.
+    d.set_item("episode_seconds", episode_seconds)?;
     Ok(d.unbind())
 }
 
