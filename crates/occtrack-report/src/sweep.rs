@@ -29,7 +29,10 @@ pub fn write_sweep(dir: &Path, spec: &SweepSpec, cells: &[CellStats]) -> Result<
     let mut drawn = Vec::new();
     for (m, name) in METRICS.iter().enumerate() {
         if !cells.iter().any(|c| c.metrics[m].mean.is_finite()) {
-            warnings.push(format!("figure {name} skipped: no run has it"));
+            // Planner times are absent by request without timing; anything else is news.
+            if spec.timing || *name != "plan_time_p50_ms" {
+                warnings.push(format!("figure {name} skipped: no run has it"));
+            }
             continue;
         }
         for ext in ["png", "svg"] {
