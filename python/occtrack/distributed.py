@@ -1,7 +1,7 @@
 """A sweep's shards on a ``dask.distributed`` cluster.
 
 Each task runs one shard of the sweep (``occtrack.sweep(..., shard=(k, n))``) into its own
-folder on a file system the workers share; the shards are then merged with
+folder, ``OUT-shards/K-of-N``, on a file system the workers share; the shards are then merged with
 ``occtrack sweep --merge`` semantics (:func:`merge`), so the tables equal the single-machine
 sweep's byte for byte when ``timing`` is off. A shard re-run after a lost worker resumes from
 its journal, so no finished run is lost or counted twice.
@@ -42,7 +42,7 @@ def dask_sweep(client: Any, scenario, out: str, settings: Optional[Sequence[Tupl
     if shards is None:
         shards = max(1, sum(client.nthreads().values()))
     out = os.path.abspath(out)
-    parts = [os.path.join(out, "shards", f"{k}-of-{shards}") for k in range(1, shards + 1)]
+    parts = [os.path.join(out + "-shards", f"{k}-of-{shards}") for k in range(1, shards + 1)]
     text = scenario.to_toml()
     futures = [
         client.submit(_shard, text, part, list(settings or []), list(planners or ["robust"]), runs, (k, shards),

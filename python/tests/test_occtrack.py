@@ -141,7 +141,7 @@ def test_a_sweep_on_a_two_worker_loopback_dask_cluster_equals_the_local_one(tmp_
         merged = occtrack.dask_sweep(client, s, str(tmp_path / "dask"), settings=SETTINGS,
                                      planners=["ours", "robust"], runs=2)
     assert merged["runs"] == 16
-    shards = sorted(p.name for p in (tmp_path / "dask" / "shards").iterdir())
+    shards = sorted(p.name for p in (tmp_path / "dask-shards").iterdir())
     assert shards == ["1-of-2", "2-of-2"]
     for f in ["sweep.csv", "cells.csv"]:
         assert (tmp_path / "dask" / f).read_bytes() == (local / f).read_bytes(), f

@@ -155,6 +155,13 @@ fn bad_sweeps_fail_with_the_setting_named() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success() && err.contains(needle) && !err.contains("panicked"), "{needle}: {err}");
     }
+    // A folder holding anything but a sweep is not written into.
+    let other = temp_dir("other");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("notes.txt"), "mine").unwrap();
+    let out = occtrack(&["sweep", "--runs", "1", "--steps", "5", "--out", other.to_str().unwrap()]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("no sweep"));
+    assert_eq!(std::fs::read_dir(&other).unwrap().count(), 1);
     // Another sweep into the folder of a first one is refused.
     ok(&occtrack(&["sweep", "--runs", "1", "--steps", "5", "--out", d]));
     let out = occtrack(&["sweep", "--runs", "2", "--steps", "5", "--out", d]);

@@ -441,6 +441,13 @@ pub fn run_sweep(
 
 fn check_spec(spec: &SweepSpec, out: &Path) -> Result<(), SweepError> {
     let path = out.join(SPEC);
+    // A folder with other files and no sweep of its own is not written into.
+    if !path.exists() && std::fs::read_dir(out).map_err(io(out))?.next().is_some() {
+        return Err(SweepError::Options(format!(
+            "{} holds files but no sweep (no {SPEC}); give an empty or new folder",
+            out.display()
+        )));
+    }
     let text = serde_json::to_string_pretty(spec).expect("a sweep serialises") + "\n";
     match std::fs::read_to_string(&path) {
         Ok(old) if old == text => Ok(()),
