@@ -148,7 +148,12 @@ def test_a_sweep_on_a_two_worker_loopback_dask_cluster_equals_the_local_one(tmp_
 
 
 def test_ctrl_c_interrupts_a_long_episode():
-    code = "import occtrack; print('ready', flush=True); occtrack.run_episode(occtrack.Scenario(), steps=200000)"
+    # Python's own Ctrl-C handler, as in an interactive session: a child of a background shell
+    # (CI started with `&`) inherits SIGINT ignored, and Python then installs no handler.
+    code = (
+        "import signal; signal.signal(signal.SIGINT, signal.default_int_handler); import occtrack; "
+        "print('ready', flush=True); occtrack.run_episode(occtrack.Scenario(), steps=200000)"
+    )
     p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert p.stdout.readline().strip() == "ready"
     time.sleep(1.0)
