@@ -133,11 +133,22 @@ fn plot(path: &Path, ep: &TeamEpisode) -> Result<(), ReportError> {
     chart.configure_mesh().y_desc("error [m]").label_style((FONT, 14)).draw().map_err(plot_err)?;
     for (i, e) in errors.into_iter().enumerate() {
         let col = quad_color(i);
-        chart
-            .draw_series(LineSeries::new(e, col.stroke_width(1)))
-            .map_err(plot_err)?
-            .label(format!("agent {i}"))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+        // One line per stretch of consecutive reports: an agent that was down leaves a gap.
+        let mut pieces: Vec<Vec<(f64, f64)>> = Vec::new();
+        for p in e {
+            match pieces.last_mut() {
+                Some(last) if last.last().is_some_and(|q| p.0 - q.0 <= 1.0) => last.push(p),
+                _ => pieces.push(vec![p]),
+            }
+        }
+        for (k, piece) in pieces.into_iter().enumerate() {
+            let series = chart.draw_series(LineSeries::new(piece, col.stroke_width(1))).map_err(plot_err)?;
+            if k == 0 {
+                series
+                    .label(format!("agent {i}"))
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+            }
+        }
     }
     if n <= 12 {
         chart
