@@ -69,6 +69,20 @@ pub struct Calibration {
     pub lattice_samples: usize,
 }
 
+impl Calibration {
+    /// Gives `scenario` the calibrated sample counts where it leaves them at 0 (a count the
+    /// scenario sets is kept).
+    pub fn apply(&self, scenario: &mut occtrack_core::Scenario) {
+        let b = &mut scenario.baselines;
+        if b.random_samples == 0 {
+            b.random_samples = self.random_samples;
+        }
+        if b.lattice_samples == 0 {
+            b.lattice_samples = self.lattice_samples;
+        }
+    }
+}
+
 /// Runs a planner and records, per step, its wall time and cost evaluations (and, when
 /// asked, the belief it was given).
 struct Recorder<'a> {

@@ -535,12 +535,7 @@ pub fn scenario_for(base: &Scenario, config: &Config, steps: usize, seed: u64, c
     s.simulation.steps = config.steps(steps);
     s.simulation.seed = seed;
     if let Some(cal) = cal {
-        if s.baselines.random_samples == 0 {
-            s.baselines.random_samples = cal.random_samples;
-        }
-        if s.baselines.lattice_samples == 0 {
-            s.baselines.lattice_samples = cal.lattice_samples;
-        }
+        cal.apply(&mut s);
     }
     s
 }

@@ -485,12 +485,7 @@ fn run_cell(
     let mut s = cell.scenario.clone();
     s.simulation.seed = seed;
     if let Some(cal) = cal {
-        if s.baselines.random_samples == 0 {
-            s.baselines.random_samples = cal.random_samples;
-        }
-        if s.baselines.lattice_samples == 0 {
-            s.baselines.lattice_samples = cal.lattice_samples;
-        }
+        cal.apply(&mut s);
     }
     let fail = |source| SweepError::Run { cell: cell.index, values: describe(spec, cell), seed, source };
     let path = TargetPath::for_scenario(&s).map_err(|e| fail(SimError::Setup(e.to_string())))?;
