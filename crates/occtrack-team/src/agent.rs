@@ -20,7 +20,8 @@
 //! **Kill and restart** (MODEL.md §15.6). A killed agent is gone: the world stops waiting for
 //! it and its body hovers. A restarted agent has lost its memory; it says `Hello`, the world
 //! lists it in the next tick's `joining` (a scheduled restart at step R: in tick R, and the
-//! world waits for the hello), and the lowest quadrotor that shared the last step (the sponsor)
+//! world waits for the hello), and the tick's sponsor (the lowest quadrotor that shared the last
+//! step and is still alive)
 //! sends it a `Snapshot` of its replay window and the plans it holds before planning. The
 //! rejoining agent replays the window, so its belief equals the sponsor's, and plans step R.
 
@@ -132,6 +133,7 @@ struct PendingTick {
     step: usize,
     shared: Vec<Sender>,
     joining: Vec<u32>,
+    sponsor: Option<u32>,
     hovered: Vec<u32>,
 }
 
@@ -309,14 +311,13 @@ impl QuadrotorAgent {
         match (self.life, body) {
             (Life::Dead, _) => {}
             (_, Body::Stop) => self.life = Life::Dead,
-            (Life::Down { restart }, Body::Tick { step, shared, joining, hovered }) => {
+            (Life::Down { restart }, Body::Tick { step, shared, joining, sponsor, hovered }) => {
                 let step = step as usize;
                 if joining.contains(&self.id) {
                     self.forget();
                     self.life = Life::Joining;
                     self.joined_at = Some(step);
-                    let sponsor = Self::sponsor(&shared);
-                    self.pending = Some(PendingTick { step, shared, joining, hovered });
+                    self.pending = Some(PendingTick { step, shared, joining, sponsor, hovered });
                     if sponsor.is_none() {
                         // Nobody to rejoin from: the common prior.
                         self.install(None);
@@ -330,7 +331,7 @@ impl QuadrotorAgent {
                 self.install(Some((&window, &plans)));
                 self.try_advance(out)?;
             }
-            (Life::Active, Body::Tick { step, shared, joining, hovered }) => {
+            (Life::Active, Body::Tick { step, shared, joining, sponsor, hovered }) => {
                 let step = step as usize;
                 if self.kill_at.is_some_and(|k| step >= k) {
                     self.kill_at = None;
@@ -345,7 +346,7 @@ impl QuadrotorAgent {
                     }
                     return Ok(());
                 }
-                self.pending = Some(PendingTick { step, shared, joining, hovered });
+                self.pending = Some(PendingTick { step, shared, joining, sponsor, hovered });
                 self.try_advance(out)?;
             }
             (Life::Down { .. } | Life::Joining, _) => {}
@@ -369,17 +370,6 @@ impl QuadrotorAgent {
             (Life::Active, _) => {}
         }
         Ok(())
-    }
-
-    /// The sponsor of a tick's joining agents: the lowest quadrotor that shared the last step.
-    fn sponsor(shared: &[Sender]) -> Option<u32> {
-        shared
-            .iter()
-            .filter_map(|s| match s {
-                Sender::Quadrotor(i) => Some(*i),
-                Sender::Camera(_) => None,
-            })
-            .min()
     }
 
     /// A restarted process remembers nothing.
@@ -490,7 +480,7 @@ impl QuadrotorAgent {
         {
             return Ok(());
         }
-        let PendingTick { shared, joining, hovered, .. } = self.pending.take().expect("checked above");
+        let PendingTick { shared, joining, sponsor, hovered, .. } = self.pending.take().expect("checked above");
         // A gone agent's body hovered: its control of the last step is known (zero), and it is
         // predicted to go on hovering until it shares again.
         if step > 0 {
@@ -511,7 +501,7 @@ impl QuadrotorAgent {
         }
         self.arrived.retain(|(s, _)| *s + 1 >= step);
         self.estimator.refresh().map_err(|source| crate::TeamError::Estimation { robot: self.id(), step, source })?;
-        if !joining.is_empty() && Self::sponsor(&shared) == Some(self.id) {
+        if !joining.is_empty() && sponsor == Some(self.id) {
             let window = self.estimator.snapshot();
             let mut plans: Vec<HeldPlan> = self
                 .plans
@@ -750,7 +740,10 @@ impl WorldAgent {
     /// The first message of the episode.
     pub fn start(&mut self, out: &mut Outbox) {
         self.apply_kills(0);
-        out.push((Key::Tick, Body::Tick { step: 0, shared: Vec::new(), joining: Vec::new(), hovered: Vec::new() }));
+        out.push((
+            Key::Tick,
+            Body::Tick { step: 0, shared: Vec::new(), joining: Vec::new(), sponsor: None, hovered: Vec::new() },
+        ));
     }
 
     /// Reacts to one message.
@@ -836,7 +829,12 @@ impl WorldAgent {
                 self.actuations.iter_mut().for_each(|a| *a = None);
                 self.done.iter_mut().for_each(|d| *d = false);
                 let hovered = std::mem::take(&mut self.hovered);
-                out.push((Key::Tick, Body::Tick { step: self.step as u64, shared, joining, hovered }));
+                // Killed at this very step, a quadrotor that shared the last one cannot answer.
+                let sponsor = shared.iter().find_map(|s| match s {
+                    Sender::Quadrotor(i) if self.alive[*i as usize] && !joining.contains(i) => Some(*i),
+                    _ => None,
+                });
+                out.push((Key::Tick, Body::Tick { step: self.step as u64, shared, joining, sponsor, hovered }));
             } else {
                 return;
             }

@@ -104,9 +104,12 @@ pub enum Body {
         step: u64,
         /// Senders whose share of the previous step was published.
         shared: Vec<Sender>,
-        /// Quadrotor agents (re)joining at this step: the lowest quadrotor in `shared` (the
-        /// sponsor) sends each a [`Body::Snapshot`] of its estimator before it plans.
+        /// Quadrotor agents (re)joining at this step: `sponsor` sends each a
+        /// [`Body::Snapshot`] of its estimator before it plans.
         joining: Vec<u32>,
+        /// The lowest quadrotor that shared step `step − 1` and is still alive at `step`
+        /// (`None`: nobody to rejoin from).
+        sponsor: Option<u32>,
         /// Quadrotors whose agent did not actuate step `step − 1` (gone): their bodies hovered
         /// (zero control; the autopilot's failsafe, which the world stands for).
         hovered: Vec<u32>,
@@ -290,6 +293,7 @@ mod tests {
                 step: 3,
                 shared: vec![Sender::Quadrotor(0), Sender::Camera(0)],
                 joining: vec![2],
+                sponsor: Some(0),
                 hovered: vec![1],
             },
             Body::Snapshot {

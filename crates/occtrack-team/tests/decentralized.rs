@@ -233,6 +233,24 @@ fn a_restart_under_drops_keeps_tracking_and_one_with_no_one_to_ask_starts_from_t
 }
 
 #[test]
+fn a_sponsor_killed_at_the_restart_step_is_passed_over() {
+    // Quadrotor 0, the lowest that shared step 39, is killed at tick 40, when quadrotor 1
+    // rejoins: the tick names quadrotor 2 the sponsor instead (with 0 as sponsor the joiner
+    // would wait for a snapshot that never comes, and the run would stall).
+    let mut s = scenario(3, 70, 5);
+    s.communication.kill = vec![
+        KillSettings { quadrotor: 0, step: 40, restart: None },
+        KillSettings { quadrotor: 1, step: 20, restart: Some(40) },
+    ];
+    let ep = run(&s, true);
+    assert!(ep.agents[1].rejoins == 1 && ep.agents[1].rejoins_from_prior == 0, "{:?}", ep.agents[1]);
+    for k in 40..70 {
+        assert_eq!(belief_gap(belief_at(&ep, 1, k).unwrap(), belief_at(&ep, 2, k).unwrap()), 0.0, "step {k}");
+    }
+    assert!(ep.records[69].alive == 2 && !ep.summary.lost_target, "{:?}", ep.summary);
+}
+
+#[test]
 fn kill_settings_are_checked() {
     let mut s = scenario(3, 50, 1);
     s.communication.kill = vec![KillSettings { quadrotor: 1, step: 20, restart: Some(20) }];
