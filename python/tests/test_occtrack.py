@@ -147,6 +147,32 @@ def test_a_sweep_on_a_two_worker_loopback_dask_cluster_equals_the_local_one(tmp_
         assert (tmp_path / "dask" / f).read_bytes() == (local / f).read_bytes(), f
 
 
+def test_ctrl_c_interrupts_a_sweep_and_keeps_its_finished_runs(tmp_path):
+    out = tmp_path / "sweep"
+    code = (
+        "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); import occtrack; "
+        "print('ready', flush=True); "
+        "occtrack.sweep(occtrack.Scenario().with_setting('simulation.steps', 1500), sys.argv[1], "
+        "settings=[('team.count', [2])], runs=6, jobs=1)"
+    )
+    p = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    assert p.stdout.readline().strip() == "ready"
+    journal = out / "runs.csv"
+    start = time.time()
+    while (not journal.exists() or len(journal.read_text().splitlines()) < 2) and time.time() - start < 60:
+        time.sleep(0.02)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode != 0 and "KeyboardInterrupt" in err and "runs.csv" in err, err
+    done = len(journal.read_text().splitlines()) - 1
+    assert 1 <= done < 6, f"{done} runs: the sweep was not interrupted"
+    # Resumed, it runs only the rest.
+    s = occtrack.Scenario().with_setting("simulation.steps", 1500)
+    again = occtrack.sweep(s, str(out), settings=[("team.count", [2])], runs=6, jobs=1)
+    assert again["resumed"] == done and again["ran"] == 6 - done
+
+
 def test_ctrl_c_interrupts_a_long_episode():
     # Python's own Ctrl-C handler, as in an interactive session: a child of a background shell
     # (CI started with `&`) inherits SIGINT ignored, and Python then installs no handler.

@@ -83,7 +83,7 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
             .progress_chars("=> "),
     );
     let start = std::time::Instant::now();
-    let outcome = run_sweep(&spec, &args.out, shard, args.jobs, &|k, _| bar.set_position(k as u64))
+    let outcome = run_sweep(&spec, &args.out, shard, args.jobs, &|k, _| bar.set_position(k as u64), None)
         .with_context(|| format!("the sweep into {} stopped (finished runs are kept)", args.out.display()))?;
     bar.finish_and_clear();
     report(&args.out, &spec, &outcome.cells)?;

@@ -214,6 +214,9 @@ pub enum SweepError {
         #[source]
         source: SettingsError,
     },
+    /// The sweep was cancelled (Ctrl-C in the Python bindings); finished runs are kept.
+    #[error("interrupted (the finished runs are kept in the journal)")]
+    Interrupted,
     /// A bad `--shard`.
     #[error("--shard {0:?}: expected K/N with 1 ≤ K ≤ N, e.g. 2/4")]
     Shard(String),
@@ -383,8 +386,9 @@ fn read_journal(path: &Path) -> Result<(Vec<RunRow>, u64), SweepError> {
 
 /// Runs the sweep (or its `shard`) into `out`, resuming from the journal there, on `jobs`
 /// threads (0: one per core). `on_run` is called after each run with the number done so far
-/// (resumed ones included) and the number planned. Writes `sweep.csv` and `cells.csv` from
-/// the journal at the end.
+/// (resumed ones included) and the number planned. When `cancel` is set, no further run
+/// starts and the sweep stops with [`SweepError::Interrupted`] (the finished runs stay in the
+/// journal). Writes `sweep.csv` and `cells.csv` from the journal at the end.
 ///
 /// # Errors
 /// [`SweepError`]: a bad spec, another sweep in `out`, a file error or a failed run (the runs
@@ -395,6 +399,7 @@ pub fn run_sweep(
     shard: Option<Shard>,
     jobs: usize,
     on_run: &(dyn Fn(usize, usize) + Sync),
+    cancel: Option<&std::sync::atomic::AtomicBool>,
 ) -> Result<SweepOutcome, SweepError> {
     let cells = spec.cells()?;
     std::fs::create_dir_all(out).map_err(io(out))?;
@@ -421,6 +426,9 @@ pub fn run_sweep(
     let count = std::sync::atomic::AtomicUsize::new(resumed);
     pool.install(|| {
         todo.par_iter().try_for_each(|&run| -> Result<(), SweepError> {
+            if cancel.is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed)) {
+                return Err(SweepError::Interrupted);
+            }
             let cell = &cells[run / spec.runs];
             let seed = (run % spec.runs) as u64;
             let row = run_cell(spec, cell, seed, calibrations[cell.index].as_ref())?;

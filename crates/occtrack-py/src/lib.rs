@@ -302,8 +302,34 @@ fn sweep(
     };
     let spec = SweepSpec { base: scenario.inner.clone(), axes, planners, runs, timing };
     spec.cells().map_err(|e| sweep_err(py, e))?;
-    let result = py.detach(|| occtrack_experiments::run_sweep(&spec, &out, shard, jobs, &|_, _| {}));
-    let outcome = result.map_err(|e| sweep_err(py, e))?;
+    // The sweep runs on its own thread; this (main) thread watches for Ctrl-C, which Python
+    // delivers only to the main thread, and cancels it: the runs under way finish, no new one
+    // starts.
+    let cancel = AtomicBool::new(false);
+    let result = py.detach(|| {
+        std::thread::scope(|scope| {
+            let worker =
+                scope.spawn(|| occtrack_experiments::run_sweep(&spec, &out, shard, jobs, &|_, _| {}, Some(&cancel)));
+            while !worker.is_finished() {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+                if Python::attach(|py| py.check_signals()).is_err() {
+                    cancel.store(true, Ordering::Relaxed);
+                }
+            }
+            worker.join()
+        })
+    });
+    let outcome = match result {
+        Ok(Ok(o)) => o,
+        Ok(Err(occtrack_experiments::SweepError::Interrupted)) => {
+            return Err(PyKeyboardInterrupt::new_err(format!(
+                "sweep interrupted; the finished runs are kept in {}",
+                out.join("runs.csv").display()
+            )));
+        }
+        Ok(Err(e)) => return Err(sweep_err(py, e)),
+        Err(_) => return Err(PyRuntimeError::new_err("the sweep's thread panicked")),
+    };
     let d = PyDict::new(py);
     d.set_item("ran", outcome.ran)?;
     d.set_item("resumed", outcome.resumed)?;
