@@ -167,3 +167,40 @@ fn bad_sweeps_fail_with_the_setting_named() {
     let out = occtrack(&["sweep", "--runs", "2", "--steps", "5", "--out", d]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("different sweep"));
 }
+
+#[test]
+fn a_sweep_records_the_sample_counts_of_its_sampling_cells() {
+    let dir = temp_dir("calibration");
+    let args = [
+        "sweep",
+        "--set",
+        "team.count=1,2",
+        "--planners",
+        "ours,random",
+        "--runs",
+        "1",
+        "--steps",
+        "15",
+        "--no-timing",
+        "--out",
+        dir.to_str().unwrap(),
+    ];
+    ok(&occtrack(&args));
+    let cal: serde_json::Value = serde_json::from_str(&read(&dir, "calibration.json")).unwrap();
+    let entries = cal.as_array().unwrap();
+    // One entry per random cell (cells 1 and 3), none for ours.
+    assert_eq!(entries.iter().map(|e| e["cell"].as_u64().unwrap()).collect::<Vec<_>>(), [1, 3]);
+    for e in entries {
+        let c = &e["calibration"];
+        assert_eq!(
+            (e["planner"].as_str(), c["mode"].as_str(), c["reference"].as_str()),
+            (Some("random"), Some("work"), Some("ours"))
+        );
+        // Counted work: N = round(evaluations per step × 1.8), recomputed from the record
+        // (calibration.rs, GRADIENT_EVALUATION_COST).
+        let evals = c["optimizer_evaluations_per_step"].as_f64().unwrap();
+        assert_eq!(c["random_samples"].as_f64().unwrap(), (evals * 1.8).round().max(1.0), "{e}");
+    }
+    assert_eq!(entries[0]["calibration"]["quadrotors"], 1);
+    assert_eq!(entries[1]["calibration"]["quadrotors"], 2);
+}

@@ -20,6 +20,9 @@
 //! of threads or the sharding: with `timing = false` (no wall times) the same sweep gives the
 //! same bytes.
 //!
+//! **Calibration.** `calibration.json` records, per sampling cell whose scenario leaves the
+//! sample counts at 0, the counts it was given and the calibration they came from.
+//!
 //! **Tables.** `sweep.csv`: one row per run, with every swept value, the planner, the seed and
 //! the metrics of [`METRICS`]. `cells.csv`: per cell, the runs and, per metric, the mean and the
 //! half-width of its 95 % interval (Student's t, [`MeanCi`]).
@@ -419,6 +422,7 @@ pub fn run_sweep(
     }
     let file = Mutex::new(file);
     let calibrations = calibrations(&cells)?;
+    write_calibrations(&cells, &calibrations, out)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs)
         .build()
@@ -482,6 +486,29 @@ fn calibrations(cells: &[Cell]) -> Result<Vec<Option<Calibration>>, SweepError> 
                 .map_err(|source| SweepError::Run { cell: c.index, values: c.values.join(","), seed: 0, source })
         })
         .collect()
+}
+
+const CALIBRATIONS: &str = "calibration.json";
+
+/// `calibration.json`: the sample counts each sampling cell was given, and how they were found.
+fn write_calibrations(cells: &[Cell], cals: &[Option<Calibration>], out: &Path) -> Result<(), SweepError> {
+    #[derive(Serialize)]
+    struct Entry<'a> {
+        cell: usize,
+        values: &'a [String],
+        planner: PlannerKind,
+        calibration: &'a Calibration,
+    }
+    let entries: Vec<Entry<'_>> = cells
+        .iter()
+        .zip(cals)
+        .filter_map(|(c, cal)| {
+            cal.as_ref().map(|calibration| Entry { cell: c.index, values: &c.values, planner: c.planner, calibration })
+        })
+        .collect();
+    let path = out.join(CALIBRATIONS);
+    let text = serde_json::to_string_pretty(&entries).expect("calibrations serialise") + "\n";
+    std::fs::write(&path, text).map_err(io(&path))
 }
 
 fn run_cell(
@@ -617,6 +644,11 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<(SweepSpec, usize, Vec<Cell
         text.push_str(&format!("{},{}\n", r.run, r.metrics.iter().map(|v| fmt(*v)).collect::<Vec<_>>().join(",")));
     }
     std::fs::write(&journal, text).map_err(io(&journal))?;
+    // The shards calibrated the same cells the same way (counted work); keep the first's record.
+    let cal = first.join(CALIBRATIONS);
+    if cal.exists() {
+        std::fs::copy(&cal, out.join(CALIBRATIONS)).map_err(io(&cal))?;
+    }
     let cells = spec.cells()?;
     let stats = write_tables(&spec, &cells, &rows, out)?;
     Ok((spec, rows.len(), stats))
