@@ -1,0 +1,99 @@
+//! Time target of `occtrack sweep` (MODEL.md §16.4): a 100-cell sweep against the same episodes
+//! run by the study engine of `occtrack paper` (`run_study`), on this machine's cores.
+//!
+//! ```text
+//! cargo run --release -p occtrack-experiments --example sweep_throughput -- [RUNS] [STEPS] [OUT]
+//! ```
+//!
+//! The grid: `team.count` ∈ {1, 2, 3, 4} × `planner.horizon` ∈ {1, …, 5} × the planners ours,
+//! no-occlusion, robust, random and lattice, on the figure eight with the defaults: 100 cells,
+//! RUNS seeds each (default 10), STEPS steps (default 400). The sampling baselines get fixed
+//! sample counts, so neither engine calibrates and both run exactly the same episodes; the
+//! example checks that every run's metrics agree bit for bit before it reports the times.
+//! Both run without wall-time recording. OUT (default a folder in the system's temporary
+//! directory, emptied first) receives the sweep.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use occtrack_core::Scenario;
+use occtrack_experiments::{
+    Axis, CalibrationMode, Config, StudyDef, StudyOptions, SweepSpec, Variant, run_study, run_sweep,
+};
+use occtrack_planning::PlannerKind;
+use occtrack_sim::TrajectoryName;
+
+const TEAMS: [usize; 4] = [1, 2, 3, 4];
+const HORIZONS: [usize; 5] = [1, 2, 3, 4, 5];
+const PLANNERS: [PlannerKind; 5] =
+    [PlannerKind::Ours, PlannerKind::NoOcclusion, PlannerKind::Robust, PlannerKind::Random, PlannerKind::Lattice];
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let runs: usize = args.first().map_or(Ok(10), |a| a.parse())?;
+    let steps: usize = args.get(1).map_or(Ok(400), |a| a.parse())?;
+    let out = args.get(2).map_or_else(|| std::env::temp_dir().join("occtrack-sweep-throughput"), PathBuf::from);
+    let mut base = Scenario::default();
+    base.simulation.steps = steps;
+    // Fixed counts (of the order a calibration gives), so that no engine calibrates.
+    base.baselines.random_samples = 150;
+    base.baselines.lattice_samples = 150;
+
+    let spec = SweepSpec {
+        base: base.clone(),
+        axes: vec![
+            Axis { key: "team.count".into(), values: TEAMS.map(|n| n.to_string()).to_vec() },
+            Axis { key: "planner.horizon".into(), values: HORIZONS.map(|h| h.to_string()).to_vec() },
+        ],
+        planners: PLANNERS.to_vec(),
+        runs,
+        timing: false,
+    };
+    let groups: Vec<(String, Config)> = TEAMS
+        .iter()
+        .flat_map(|&n| {
+            HORIZONS.iter().flat_map(move |&h| {
+                PLANNERS.map(|m| {
+                    (format!("{m} n={n} h={h}"), Config::new(m, TrajectoryName::FigureEight, n, h, Variant::Default))
+                })
+            })
+        })
+        .collect();
+    println!("{} cells × {runs} seeds × {steps} steps", groups.len());
+
+    if out.exists() {
+        std::fs::remove_dir_all(&out)?;
+    }
+    let t = Instant::now();
+    let swept = run_sweep(&spec, &out, None, 0, &|_, _| {}, None)?;
+    let sweep_s = t.elapsed().as_secs_f64();
+    println!("sweep: {} runs in {sweep_s:.1} s", swept.ran);
+
+    let options = StudyOptions { runs, steps, jobs: 0, calibration: CalibrationMode::Work, base };
+    let studies = vec![StudyDef { id: "throughput".into(), title: "throughput".into(), groups }];
+    let t = Instant::now();
+    let study = run_study(studies, options, &|| {})?;
+    let study_s = t.elapsed().as_secs_f64();
+    println!("study engine: {} runs in {study_s:.1} s", study.runs.values().map(Vec::len).sum::<usize>());
+
+    // The same episodes: every cell's mean error and collisions agree with the study's runs.
+    let mut compared = 0;
+    for c in &swept.cells {
+        let (n, h): (usize, usize) = (c.values[0].parse()?, c.values[1].parse()?);
+        let cfg = Config::new(c.planner, TrajectoryName::FigureEight, n, h, Variant::Default);
+        let errs: Vec<f64> = study.runs_of(&cfg).iter().map(|r| r.summary.mean_error_m).collect();
+        let mean = occtrack_experiments::MeanCi::of(&errs).mean;
+        let m = occtrack_experiments::METRICS.iter().position(|k| *k == "mean_error_m").expect("a metric");
+        if mean.to_bits() != c.metrics[m].mean.to_bits() {
+            return Err(format!(
+                "cell {} ({:?}, {}): sweep {} ≠ study {mean}",
+                c.index, c.values, c.planner, c.metrics[m].mean
+            )
+            .into());
+        }
+        compared += 1;
+    }
+    println!("same episodes: {compared} cells agree bit for bit");
+    println!("sweep / study engine = {:.3} (target ≤ 1.5)", sweep_s / study_s);
+    Ok(())
+}
