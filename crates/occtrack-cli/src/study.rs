@@ -7,8 +7,8 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use occtrack_experiments::{
-    CalibrationMode, SCALING_SIZES, StudyDef, StudyOptions, StudyResults, beyond_studies, paper_studies, run_study,
-    scaling_studies, stress_studies, study::total_steps,
+    CalibrationMode, SCALING_SIZES, StudyDef, StudyOptions, StudyResults, beyond_studies, paper_studies,
+    regime_studies, run_study, scaling_studies, stress_studies, study::total_steps,
 };
 use occtrack_report::{ReportError, write_scaling, write_stress, write_study};
 
@@ -38,10 +38,11 @@ pub struct StudyArgs {
     no_timing: bool,
 }
 
-/// `occtrack paper`: Figs. 4–8 and Table I as published, then every planner with the safety
+/// `occtrack paper`: Figs. 4–8 and Table I as published, the regime study, then every planner with the safety
 /// layer and the ablation of `robust`.
 pub fn paper(args: StudyArgs) -> Result<()> {
     let mut studies = paper_studies();
+    studies.extend(regime_studies());
     studies.extend(beyond_studies());
     run(args, studies, "paper study", "report.md", write_study)
 }

@@ -87,9 +87,12 @@ fn small_study_writes_every_output() {
     assert_eq!((published["reference"].as_str(), default["reference"].as_str()), (Some("ours"), Some("robust")));
     assert!(published["random_samples"].as_u64().unwrap() >= 1 && published["lattice_samples"].as_u64().unwrap() >= 1);
     let runs = std::fs::read_to_string(dir.join("runs.csv")).unwrap();
-    // 19 configurations of the paper, 18 beyond it (6 planners × 3 trajectories), and the
-    // ablation: 6 changes × 6 settings plus robust with narrow cameras on 3 trajectories.
-    assert_eq!(runs.lines().count(), 1 + (19 + 18 + 36 + 3) * 2);
+    // 19 configurations of the paper, 58 of the regime study (10 moved settings × 5 planners,
+    // and the 4 baselines at team sizes 1 and 5; its other points are the paper's), 18 beyond it
+    // (6 planners × 3 trajectories), and the ablation: 6 changes × 6 settings plus robust with
+    // narrow cameras on 3 trajectories.
+    assert_eq!(runs.lines().count(), 1 + (19 + 58 + 18 + 36 + 3) * 2);
+    check_regime(&dir, &runs, &report);
     assert!(
         runs.lines()
             .any(|l| l.starts_with("random,published,") && l.ends_with(&format!(",{}", published["random_samples"])))
@@ -105,6 +108,64 @@ fn small_study_writes_every_output() {
     for needle in ["# Part 2: beyond the paper", "## Targets", "## Ablation of `robust`", "safety layer"] {
         assert!(report.contains(needle), "report.md lacks '{needle}'");
     }
+}
+
+/// The regime study's table against an independent computation from `runs.csv`: at each
+/// point, the mean error of ours and of each baseline, the best baseline, the margin and the
+/// lost-target counts; and the figure and the report's section exist.
+fn check_regime(dir: &Path, runs: &str, report: &str) {
+    let mut lines = runs.lines();
+    let h: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| h.iter().position(|c| *c == name).unwrap_or_else(|| panic!("runs.csv lacks {name}"));
+    let (m, v, t, n, hz, e, lost) = (
+        col("method"),
+        col("variant"),
+        col("trajectory"),
+        col("quadrotors"),
+        col("horizon"),
+        col("mean_error_m"),
+        col("lost_target"),
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let mut reader = csv::Reader::from_path(dir.join("regime.csv")).unwrap();
+    let rh = reader.headers().unwrap().clone();
+    let rc = |name: &str| rh.iter().position(|c| c == name).unwrap_or_else(|| panic!("regime.csv lacks {name}"));
+    let records: Vec<csv::StringRecord> = reader.records().map(Result::unwrap).collect();
+    // 4 + 3 + 3 + 3 + 3 + 2 + 3 points on the seven axes.
+    assert_eq!(records.len(), 21);
+    assert_eq!(records.iter().filter(|r| &r[rc("base")] == "true").count(), 7);
+    for r in &records {
+        let at = |method: &str| -> Vec<&Vec<&str>> {
+            rows.iter()
+                .filter(|x| {
+                    x[m] == method
+                        && x[v] == &r[rc("variant")]
+                        && x[t] == &r[rc("trajectory")]
+                        && x[n] == &r[rc("quadrotors")]
+                        && x[hz] == "2"
+                })
+                .collect()
+        };
+        let mean = |xs: &[&Vec<&str>]| xs.iter().map(|x| x[e].parse::<f64>().unwrap()).sum::<f64>() / xs.len() as f64;
+        let ours = at("ours");
+        assert_eq!(ours.len(), 2, "{:?}", r);
+        let bases: Vec<(&str, f64)> =
+            ["level-based", "lattice", "random", "no-occlusion"].map(|b| (b, mean(&at(b)))).to_vec();
+        let best = bases.iter().min_by(|a, b| a.1.total_cmp(&b.1)).unwrap();
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * b.abs();
+        let got = |name: &str| r[rc(name)].parse::<f64>().unwrap();
+        assert!(close(got("ours_error_m"), mean(&ours)), "{r:?}");
+        assert_eq!(&r[rc("best")], best.0, "{r:?}");
+        assert!(close(got("margin"), best.1 / mean(&ours)), "{r:?}");
+        let lost_of = |xs: &[&Vec<&str>]| xs.iter().filter(|x| x[lost] == "1").count().to_string();
+        assert_eq!(&r[rc("ours_lost")], lost_of(&ours), "{r:?}");
+        // Two seeds are too few for a verdict.
+        assert_eq!(&r[rc("verdict")], "not-resolved", "{r:?}");
+    }
+    let png = std::fs::read(dir.join("regime.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    assert!(std::fs::read_to_string(dir.join("regime.svg")).unwrap().contains("<svg"));
+    assert!(report.contains("## Where the paper's margin holds (regime study)") && report.contains("regime.png"));
 }
 
 /// The columns the safety tables must have (the list and more).

@@ -19,6 +19,8 @@ pub mod streams {
     pub const PLANNER: u64 = 3;
     /// Fault injection of the communication layer (message drops).
     pub const COMMUNICATION: u64 = 4;
+    /// Resampling in the analysis of a study (the regime study's bootstrap), not in an episode.
+    pub const ANALYSIS: u64 = 5;
 }
 
 /// The generator of `stream` for `seed`.

@@ -2,12 +2,13 @@
 //!
 //! The studies: the paper's (MODEL.md §10: the configurations of Figs. 4–8 and Table I, as
 //! published), beyond the paper (every planner with the safety layer, and the ablation of
-//! `robust`), the stress set, and the communication study of decentralized teams; the fair calibration of the sampling baselines, parallel
+//! `robust`), the regime study (where the paper's margin holds), the stress set, and the communication study of decentralized teams; the fair calibration of the sampling baselines, parallel
 //! execution over seeds, across-seed statistics, and the verdict on each claim.
 
 pub mod analysis;
 pub mod calibration;
 pub mod communication;
+pub mod regime;
 pub mod stats;
 pub mod study;
 pub mod sweep;
@@ -19,6 +20,10 @@ pub use calibration::{Calibration, CalibrationMode, calibrate};
 pub use communication::{
     COMM_DELAYS, COMM_DROPS, COMM_SIZES, CommCell, CommError, CommRow, CommRun, comm_cells, comm_rows, comm_scenario,
     run_comm_study,
+};
+pub use regime::{
+    REGIME_BASELINES, RegimeAxis, RegimePoint, RegimeRow, RegimeSetting, RegimeVerdict, regime_axes, regime_rows,
+    regime_studies,
 };
 pub use stats::MeanCi;
 pub use study::{

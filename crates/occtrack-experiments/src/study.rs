@@ -23,6 +23,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::calibration::{Calibration, CalibrationMode, calibrate};
+use crate::regime::RegimeSetting;
 use crate::stats::MeanCi;
 
 /// A change to `robust` for the ablation study.
@@ -196,6 +197,8 @@ pub enum Variant {
     },
     /// The scenario as given, changed as one stress case says.
     Stress(StressCase),
+    /// The paper as published with one setting moved (the regime study, MODEL.md §17).
+    Regime(RegimeSetting),
 }
 
 impl std::fmt::Display for Variant {
@@ -207,6 +210,7 @@ impl std::fmt::Display for Variant {
                 write!(f, "ablation:{}{}", change.name(), if *narrow_fov { ",narrow-fov" } else { "" })
             }
             Variant::Stress(c) => write!(f, "stress:{}", c.name()),
+            Variant::Regime(r) => write!(f, "regime:{r}"),
         }
     }
 }
@@ -230,6 +234,11 @@ impl Variant {
                 c.apply(&mut s);
                 s
             }
+            Variant::Regime(r) => {
+                let mut s = base.clone().as_published();
+                r.apply(&mut s);
+                s
+            }
         }
     }
 
@@ -237,7 +246,7 @@ impl Variant {
     /// setting, `robust` otherwise (it is the planner they are compared with).
     pub fn reference_planner(self) -> PlannerKind {
         match self {
-            Variant::Published => PlannerKind::Ours,
+            Variant::Published | Variant::Regime(_) => PlannerKind::Ours,
             _ => PlannerKind::Robust,
         }
     }
@@ -595,8 +604,15 @@ pub fn run_study(
     }
     let start = Instant::now();
     let configs = configurations(&studies);
-    let mut keys: Vec<(Variant, usize, usize)> =
-        configs.iter().filter(|c| needs_samples(c.method)).map(|c| (c.variant, c.quadrotors, c.horizon)).collect();
+    // A scenario that sets both sample counts needs no calibration (`Calibration::apply` keeps
+    // counts that are set).
+    let b = &options.base.baselines;
+    let counts_set = b.random_samples > 0 && b.lattice_samples > 0;
+    let mut keys: Vec<(Variant, usize, usize)> = configs
+        .iter()
+        .filter(|c| needs_samples(c.method) && !counts_set)
+        .map(|c| (c.variant, c.quadrotors, c.horizon))
+        .collect();
     keys.sort();
     keys.dedup();
     let pool = rayon::ThreadPoolBuilder::new()

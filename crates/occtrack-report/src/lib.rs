@@ -5,6 +5,7 @@
 
 pub mod communication;
 pub mod plot;
+pub mod regime;
 #[cfg(feature = "rerun")]
 pub mod replay;
 pub mod run;
@@ -14,6 +15,7 @@ pub mod sweep;
 pub mod team;
 
 pub use communication::write_communication;
+pub use regime::{regime_markdown, write_regime};
 pub use run::{InitialBelief, RunSummary, write_animation, write_measurements_csv, write_run, write_steps_csv};
 pub use scaling::write_scaling;
 pub use study::{write_stress, write_study};

@@ -61,6 +61,7 @@ pub fn write_study(dir: &Path, results: &StudyResults, timing: bool) -> Result<V
             write_safety_csv(dir, &format!("{id}.csv"), &rows, timing)?;
         }
     }
+    warnings.extend(crate::regime::write_regime(dir, &occtrack_experiments::regime_rows(results))?);
     write(dir, "report.md", &report_markdown(results, &rows, &claims(results), timing))?;
     Ok(warnings)
 }
@@ -536,7 +537,7 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
          (the defaults of docs/MODEL.md unless a `--config` file changed them; see `calibration.json` and `runs.csv`). \
          Mean ± 95% confidence half-width (Student t, n − 1 dof) over seeds.\n\n\
          Part 1 reproduces the paper as published: no safety layer and the raw trace α·tr in the cost \
-         (`Scenario::as_published`). Part 2 goes beyond it: every planner with the safety layer and the scale-free \
+         (`Scenario::as_published`), and asks where its margin over the baselines holds (the regime study). Part 2 goes beyond it: every planner with the safety layer and the scale-free \
          cost, the `robust` planner, and its ablation.\n",
         o.runs, o.steps, o.base.world.dt
     );
@@ -648,6 +649,7 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
          * Collisions count pair-steps with overlapping bodies (polygons intersecting, altitude difference below \
          `quadrotor.body_height`); the paper's collision weight β = 100 is small next to α·trace at these noise levels.\n"
     );
+    s.push_str(&crate::regime::regime_markdown(&occtrack_experiments::regime_rows(results)));
     let beyond = safety_rows(results, "beyond");
     if !beyond.is_empty() {
         let _ = writeln!(s, "# Part 2: beyond the paper\n");
