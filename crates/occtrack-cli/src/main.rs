@@ -28,7 +28,8 @@ enum Command {
     /// Run one closed-loop tracking episode (by default with the robust planner and the safety
     /// layer) and write steps.csv, summary.json and run.png.
     Run(run::RunArgs),
-    /// Reproduce the paper's study (Figs. 4–8, Table I, as published) and go beyond it (every
+    /// Reproduce the paper's study (Figs. 4–8, Table I, as published), find where its margin
+    /// holds (the regime study: one setting moved at a time) and go beyond it (every
     /// planner with the safety layer, the robust planner and its ablation): every configuration
     /// over R seeds, in parallel; writes tables, per-study CSVs, figures and report.md.
     Paper(study::StudyArgs),

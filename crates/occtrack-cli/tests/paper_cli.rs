@@ -82,7 +82,13 @@ fn small_study_writes_every_output() {
     // beyond it (against robust).
     let cal: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("calibration.json")).unwrap()).unwrap();
-    let published = cal.as_array().unwrap().iter().find(|c| c["variant"] == "published").expect("published");
+    // The paper's 3-quadrotor calibration (the regime study adds 1 and 5 quadrotors).
+    let published = cal
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["variant"] == "published" && c["quadrotors"] == 3)
+        .expect("published, 3 quadrotors");
     let default = cal.as_array().unwrap().iter().find(|c| c["variant"] == "default").expect("default");
     assert_eq!((published["reference"].as_str(), default["reference"].as_str()), (Some("ours"), Some("robust")));
     assert!(published["random_samples"].as_u64().unwrap() >= 1 && published["lattice_samples"].as_u64().unwrap() >= 1);

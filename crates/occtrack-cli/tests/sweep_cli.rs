@@ -200,7 +200,25 @@ fn a_sweep_records_the_sample_counts_of_its_sampling_cells() {
         // (calibration.rs, GRADIENT_EVALUATION_COST).
         let evals = c["optimizer_evaluations_per_step"].as_f64().unwrap();
         assert_eq!(c["random_samples"].as_f64().unwrap(), (evals * 1.8).round().max(1.0), "{e}");
+        assert_eq!(e["samples"], c["random_samples"], "{e}");
     }
+    // A count the scenario sets is the one the cell ran with, and the one recorded.
+    let fixed = temp_dir("calibration-fixed");
+    let cfg = fixed.with_extension("toml");
+    std::fs::write(&cfg, "[baselines]\nrandom_samples = 7\n").unwrap();
+    let mut a: Vec<&str> = args[..args.len() - 1].to_vec();
+    a.extend([fixed.to_str().unwrap(), "--config", cfg.to_str().unwrap()]);
+    ok(&occtrack(&a));
+    let cal: serde_json::Value = serde_json::from_str(&read(&fixed, "calibration.json")).unwrap();
+    for e in cal.as_array().unwrap() {
+        assert_eq!(e["samples"], 7, "{e}");
+    }
+    // Merged onto one of its own shards, the record survives.
+    ok(&occtrack(&["sweep", "--merge", dir.to_str().unwrap(), "--out", dir.to_str().unwrap()]));
+    assert_eq!(
+        serde_json::from_str::<serde_json::Value>(&read(&dir, "calibration.json")).unwrap(),
+        serde_json::Value::Array(entries.clone())
+    );
     assert_eq!(entries[0]["calibration"]["quadrotors"], 1);
     assert_eq!(entries[1]["calibration"]["quadrotors"], 2);
 }

@@ -1,4 +1,4 @@
-//! Time target of `occtrack sweep` (MODEL.md §16.4): a 100-cell sweep against the same episodes
+//! Time target of `occtrack sweep` (MODEL.md §16, "Time targets"): a 100-cell sweep against the same episodes
 //! run by the study engine of `occtrack paper` (`run_study`), on this machine's cores.
 //!
 //! ```text
@@ -9,7 +9,8 @@
 //! no-occlusion, robust, random and lattice, on the figure eight with the defaults: 100 cells,
 //! RUNS seeds each (default 10), STEPS steps (default 400). The sampling baselines get fixed
 //! sample counts, so neither engine calibrates and both run exactly the same episodes; the
-//! example checks that every run's metrics agree bit for bit before it reports the times.
+//! example checks that every run's mean error, maximum error and collision count agree bit for
+//! bit before it reports the ratio.
 //! Both run without wall-time recording. OUT (default a folder in the system's temporary
 //! directory, emptied first) receives the sweep.
 
@@ -76,24 +77,35 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let study_s = t.elapsed().as_secs_f64();
     println!("study engine: {} runs in {study_s:.1} s", study.runs.values().map(Vec::len).sum::<usize>());
 
-    // The same episodes: every cell's mean error and collisions agree with the study's runs.
+    // The same episodes: every run's mean error, maximum error and collision count in
+    // `sweep.csv` (shortest round-trip numbers, so they parse back to the same bits) equal the
+    // study engine's run of the same configuration and seed.
+    let table = std::fs::read_to_string(out.join("sweep.csv"))?;
+    let mut lines = table.lines();
+    let head: Vec<&str> = lines.next().ok_or("empty sweep.csv")?.split(',').collect();
+    let col = |name: &str| head.iter().position(|c| *c == name).ok_or(format!("sweep.csv lacks {name}"));
+    let (cn, ch, cp, cs) = (col("team.count")?, col("planner.horizon")?, col("planner")?, col("seed")?);
+    let (ce, cm, cc) = (col("mean_error_m")?, col("max_error_m")?, col("collisions")?);
     let mut compared = 0;
-    for c in &swept.cells {
-        let (n, h): (usize, usize) = (c.values[0].parse()?, c.values[1].parse()?);
-        let cfg = Config::new(c.planner, TrajectoryName::FigureEight, n, h, Variant::Default);
-        let errs: Vec<f64> = study.runs_of(&cfg).iter().map(|r| r.summary.mean_error_m).collect();
-        let mean = occtrack_experiments::MeanCi::of(&errs).mean;
-        let m = occtrack_experiments::METRICS.iter().position(|k| *k == "mean_error_m").expect("a metric");
-        if mean.to_bits() != c.metrics[m].mean.to_bits() {
-            return Err(format!(
-                "cell {} ({:?}, {}): sweep {} ≠ study {mean}",
-                c.index, c.values, c.planner, c.metrics[m].mean
-            )
-            .into());
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        let method: PlannerKind = f[cp].parse().map_err(|e| format!("{e:?}"))?;
+        let cfg = Config::new(method, TrajectoryName::FigureEight, f[cn].parse()?, f[ch].parse()?, Variant::Default);
+        let seed: u64 = f[cs].parse()?;
+        let run = study.runs_of(&cfg).iter().find(|r| r.seed == seed).ok_or(format!("no study run for {line}"))?;
+        let s = &run.summary;
+        let same = f[ce].parse::<f64>()?.to_bits() == s.mean_error_m.to_bits()
+            && f[cm].parse::<f64>()?.to_bits() == s.max_error_m.to_bits()
+            && f[cc].parse::<f64>()? == s.collisions as f64;
+        if !same {
+            return Err(format!("not the same episode: sweep {line} ≠ study {s:?}").into());
         }
         compared += 1;
     }
-    println!("same episodes: {compared} cells agree bit for bit");
+    if compared != 100 * runs {
+        return Err(format!("compared {compared} runs, expected {}", 100 * runs).into());
+    }
+    println!("same episodes: {compared} runs agree bit for bit (mean error, max error, collisions)");
     println!("sweep / study engine = {:.3} (target ≤ 1.5)", sweep_s / study_s);
     Ok(())
 }

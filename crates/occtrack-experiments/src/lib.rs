@@ -22,8 +22,8 @@ pub use communication::{
     run_comm_study,
 };
 pub use regime::{
-    REGIME_BASELINES, RegimeAxis, RegimePoint, RegimeRow, RegimeSetting, RegimeVerdict, regime_axes, regime_rows,
-    regime_studies,
+    MIN_VERDICT_RUNS, REGIME_BASELINES, RegimeAxis, RegimePoint, RegimeRow, RegimeSetting, RegimeVerdict, regime_axes,
+    regime_axes_for, regime_rows, regime_studies, verdict,
 };
 pub use stats::MeanCi;
 pub use study::{

@@ -270,6 +270,7 @@ pub fn margin_with_interval(
     rng: &mut impl rand::Rng,
 ) -> (f64, usize, f64, f64) {
     let n = ours.len();
+    assert!(baselines.iter().all(|b| b.len() == n), "every baseline needs one value per seed of ours");
     let best_of = |means: &[f64]| {
         means.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).map_or((0, f64::NAN), |(i, &v)| (i, v))
     };
@@ -296,42 +297,74 @@ pub fn margin_with_interval(
     (margin, best, q(0.025), q(0.975))
 }
 
+/// The verdict of a margin's interval over `runs` paired seeds: "holds" when it lies above 1,
+/// "fails" when it lies below 1, "not resolved" otherwise, without an interval or with fewer
+/// than [`MIN_VERDICT_RUNS`] seeds.
+pub fn verdict(runs: usize, lo: Option<f64>, hi: Option<f64>) -> RegimeVerdict {
+    match (lo, hi) {
+        _ if runs < MIN_VERDICT_RUNS => RegimeVerdict::NotResolved,
+        (Some(l), Some(_)) if l > 1.0 => RegimeVerdict::Holds,
+        (Some(_), Some(h)) if h < 1.0 => RegimeVerdict::Fails,
+        _ => RegimeVerdict::NotResolved,
+    }
+}
+
+/// [`regime_axes`] with the base points of the cameras, speed and noise axes labelled with the
+/// values of `base` (the study's scenario, which a `--config` may change; team size, horizon,
+/// trajectory and trace scaling of the base point are the configuration's, whatever the file).
+pub fn regime_axes_for(base: &occtrack_core::Scenario) -> Vec<RegimeAxis> {
+    let mut axes = regime_axes();
+    let labels = [
+        format!("{}°×{}°", base.sensor.fov_x_deg, base.sensor.fov_y_deg),
+        format!("{}", base.trajectory.speed),
+        format!("{}", base.sensor.sigma0),
+        format!("{}", base.sensor.noise_k),
+    ];
+    // The axes' order of `regime_axes`: cameras, team, speed, σ₀, k, scaling, trajectory.
+    for (i, label) in [(0usize, &labels[0]), (2, &labels[1]), (3, &labels[2]), (4, &labels[3])] {
+        for p in axes[i].points.iter_mut().filter(|p| p.base) {
+            p.label.clone_from(label);
+        }
+    }
+    axes
+}
+
 /// The regime study's rows, axis by axis, from the study's runs (empty without the study).
 pub fn regime_rows(results: &StudyResults) -> Vec<RegimeRow> {
     if !results.studies.iter().any(|s| s.id == "regime") {
         return Vec::new();
     }
     let mut rows = Vec::new();
-    for axis in regime_axes() {
+    for axis in regime_axes_for(&results.options.base) {
         for p in &axis.points {
-            let errors = |m: PlannerKind| -> Vec<f64> {
-                results.runs_of(&p.config(m)).iter().map(|r| r.summary.mean_error_m).collect()
-            };
-            let lost = |m: PlannerKind| results.runs_of(&p.config(m)).iter().filter(|r| r.summary.lost_target).count();
-            let ours = errors(PlannerKind::Ours);
-            let bases: Vec<Vec<f64>> = REGIME_BASELINES.iter().map(|&m| errors(m)).collect();
-            let runs = bases.iter().map(Vec::len).chain(std::iter::once(ours.len())).min().unwrap_or(0);
-            if runs == 0 {
+            // Paired by seed: only the seeds every planner ran.
+            let methods: Vec<PlannerKind> = std::iter::once(PlannerKind::Ours).chain(REGIME_BASELINES).collect();
+            let runs_of: Vec<&[crate::study::RunResult]> =
+                methods.iter().map(|&m| results.runs_of(&p.config(m))).collect();
+            let seeds: Vec<u64> = runs_of[0]
+                .iter()
+                .map(|r| r.seed)
+                .filter(|s| runs_of[1..].iter().all(|rs| rs.iter().any(|r| r.seed == *s)))
+                .collect();
+            if seeds.is_empty() {
                 continue;
             }
-            let ours = &ours[..runs];
-            let bases: Vec<Vec<f64>> = bases.into_iter().map(|b| b[..runs].to_vec()).collect();
+            let paired = |k: usize| -> Vec<&crate::study::RunResult> {
+                seeds.iter().filter_map(|s| runs_of[k].iter().find(|r| r.seed == *s)).collect()
+            };
+            let errors = |k: usize| -> Vec<f64> { paired(k).iter().map(|r| r.summary.mean_error_m).collect() };
+            let lost = |k: usize| paired(k).iter().filter(|r| r.summary.lost_target).count();
+            let runs = seeds.len();
+            let ours = errors(0);
+            let bases: Vec<Vec<f64>> = (1..methods.len()).map(errors).collect();
             // The same draws at every point, so that a point on several axes (the paper's) gets
             // the same interval on each.
             let mut rng = rng_for(0, streams::ANALYSIS);
-            let (margin, bi, lo, hi) = margin_with_interval(ours, &bases, BOOTSTRAP_RESAMPLES, &mut rng);
+            let (margin, bi, lo, hi) = margin_with_interval(&ours, &bases, BOOTSTRAP_RESAMPLES, &mut rng);
             let median_best = bases.iter().map(|b| median(b)).fold(f64::INFINITY, f64::min);
             let best = REGIME_BASELINES[bi];
             let (lo, hi) = (lo.is_finite().then_some(lo), hi.is_finite().then_some(hi));
-            let verdict = if runs < MIN_VERDICT_RUNS || lo.is_none() || hi.is_none() {
-                RegimeVerdict::NotResolved
-            } else if lo.is_some_and(|l| l > 1.0) {
-                RegimeVerdict::Holds
-            } else if hi.is_some_and(|h| h < 1.0) {
-                RegimeVerdict::Fails
-            } else {
-                RegimeVerdict::NotResolved
-            };
+            let verdict = verdict(runs, lo, hi);
             rows.push(RegimeRow {
                 axis: axis.name.to_owned(),
                 label: p.label.clone(),
@@ -340,16 +373,16 @@ pub fn regime_rows(results: &StudyResults) -> Vec<RegimeRow> {
                 trajectory: p.trajectory,
                 quadrotors: p.quadrotors,
                 runs,
-                ours_error_m: mean(ours),
+                ours_error_m: mean(&ours),
                 best,
                 best_error_m: mean(&bases[bi]),
                 margin,
                 margin_lo: lo,
                 margin_hi: hi,
-                median_margin: median_best / median(ours),
-                ours_lost: lost(PlannerKind::Ours),
-                best_lost: lost(best),
-                baselines_lost: REGIME_BASELINES.iter().map(|&m| lost(m)).sum(),
+                median_margin: median_best / median(&ours),
+                ours_lost: lost(0),
+                best_lost: lost(bi + 1),
+                baselines_lost: (1..methods.len()).map(lost).sum(),
                 verdict,
             });
         }
@@ -377,6 +410,35 @@ mod tests {
         assert!(lo < m && m < hi && hi - lo > 0.05, "{lo} {m} {hi}");
         let again = margin_with_interval(&ours, &b, 2000, &mut rng_for(1, streams::ANALYSIS));
         assert_eq!((again.2, again.3), (lo, hi));
+    }
+
+    #[test]
+    fn verdicts_follow_the_interval() {
+        assert_eq!(verdict(10, Some(1.01), Some(2.0)), RegimeVerdict::Holds);
+        assert_eq!(verdict(10, Some(0.2), Some(0.99)), RegimeVerdict::Fails);
+        assert_eq!(verdict(10, Some(0.9), Some(1.1)), RegimeVerdict::NotResolved);
+        // Touching 1 is not enough either way.
+        assert_eq!(verdict(10, Some(1.0), Some(1.5)), RegimeVerdict::NotResolved);
+        assert_eq!(verdict(10, Some(0.5), Some(1.0)), RegimeVerdict::NotResolved);
+        // Too few seeds, or no interval.
+        assert_eq!(verdict(MIN_VERDICT_RUNS - 1, Some(2.0), Some(3.0)), RegimeVerdict::NotResolved);
+        assert_eq!(verdict(MIN_VERDICT_RUNS, Some(2.0), Some(3.0)), RegimeVerdict::Holds);
+        assert_eq!(verdict(10, None, None), RegimeVerdict::NotResolved);
+    }
+
+    #[test]
+    fn base_labels_follow_the_scenario() {
+        let mut s = occtrack_core::Scenario::default();
+        s.sensor.fov_x_deg = 44.0;
+        s.trajectory.speed = 0.25;
+        let axes = regime_axes_for(&s);
+        let base = |i: usize| axes[i].points.iter().find(|p| p.base).unwrap().label.clone();
+        assert_eq!(
+            (base(0), base(1), base(2), base(3), base(4)),
+            ("44°×40°".to_owned(), "3".to_owned(), "0.25".to_owned(), "0.02".to_owned(), "5".to_owned())
+        );
+        // The defaults give the labels of `regime_axes`.
+        assert_eq!(regime_axes_for(&occtrack_core::Scenario::default()), regime_axes());
     }
 
     #[test]

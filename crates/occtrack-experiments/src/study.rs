@@ -591,7 +591,8 @@ fn needs_samples(m: PlannerKind) -> bool {
 }
 
 /// Calibrates the sampling baselines for every (variant, team size, horizon) that has one,
-/// against the variant's reference optimizer, then runs every configuration of `studies` for
+/// against the variant's reference optimizer (not when the base scenario sets both sample
+/// counts: they are used as given), then runs every configuration of `studies` for
 /// seeds 0…runs−1 on `options.jobs` threads. `on_step` is called after every simulated step of
 /// every episode.
 pub fn run_study(

@@ -20,8 +20,8 @@
 //! of threads or the sharding: with `timing = false` (no wall times) the same sweep gives the
 //! same bytes.
 //!
-//! **Calibration.** `calibration.json` records, per sampling cell whose scenario leaves the
-//! sample counts at 0, the counts it was given and the calibration they came from.
+//! **Calibration.** `calibration.json` records, per sampling cell whose scenario leaves a
+//! sample count at 0, the samples its planner ran with and the calibration they came from.
 //!
 //! **Tables.** `sweep.csv`: one row per run, with every swept value, the planner, the seed and
 //! the metrics of [`METRICS`]. `cells.csv`: per cell, the runs and, per metric, the mean and the
@@ -490,20 +490,31 @@ fn calibrations(cells: &[Cell]) -> Result<Vec<Option<Calibration>>, SweepError> 
 
 const CALIBRATIONS: &str = "calibration.json";
 
-/// `calibration.json`: the sample counts each sampling cell was given, and how they were found.
+/// `calibration.json`: per calibrated sampling cell, the samples its planner ran with (a count
+/// the scenario sets is kept, `Calibration::apply`) and the calibration.
 fn write_calibrations(cells: &[Cell], cals: &[Option<Calibration>], out: &Path) -> Result<(), SweepError> {
     #[derive(Serialize)]
     struct Entry<'a> {
         cell: usize,
         values: &'a [String],
         planner: PlannerKind,
+        samples: usize,
         calibration: &'a Calibration,
     }
     let entries: Vec<Entry<'_>> = cells
         .iter()
         .zip(cals)
         .filter_map(|(c, cal)| {
-            cal.as_ref().map(|calibration| Entry { cell: c.index, values: &c.values, planner: c.planner, calibration })
+            cal.as_ref().map(|calibration| {
+                let mut s = c.scenario.clone();
+                calibration.apply(&mut s);
+                let samples = if c.planner == PlannerKind::Random {
+                    s.baselines.random_samples
+                } else {
+                    s.baselines.lattice_samples
+                };
+                Entry { cell: c.index, values: &c.values, planner: c.planner, samples, calibration }
+            })
         })
         .collect();
     let path = out.join(CALIBRATIONS);
@@ -645,9 +656,12 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<(SweepSpec, usize, Vec<Cell
     }
     std::fs::write(&journal, text).map_err(io(&journal))?;
     // The shards calibrated the same cells the same way (counted work); keep the first's record.
+    // (Read, then written: `out` may be one of the shards.)
     let cal = first.join(CALIBRATIONS);
     if cal.exists() {
-        std::fs::copy(&cal, out.join(CALIBRATIONS)).map_err(io(&cal))?;
+        let text = std::fs::read(&cal).map_err(io(&cal))?;
+        let dst = out.join(CALIBRATIONS);
+        std::fs::write(&dst, text).map_err(io(&dst))?;
     }
     let cells = spec.cells()?;
     let stats = write_tables(&spec, &cells, &rows, out)?;

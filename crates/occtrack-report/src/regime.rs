@@ -19,6 +19,7 @@ pub fn write_regime(dir: &Path, rows: &[RegimeRow]) -> Result<Vec<String>, Repor
     if rows.is_empty() {
         return Ok(Vec::new());
     }
+    crate::plot::ensure_font();
     let path = dir.join("regime.csv");
     let f = std::fs::File::create(&path).map_err(|e| ReportError::io(path.clone(), e))?;
     let mut w = csv::Writer::from_writer(f);
@@ -158,7 +159,7 @@ where
             for (k, (text, c)) in notes.into_iter().enumerate() {
                 chart
                     .draw_series([EmptyElement::at((x, r.margin))
-                        + Text::new(text, (8, -6 + 15 * k as i32), (FONT, 13).into_font().color(&c))])
+                        + Text::new(text, (14, -6 + 15 * k as i32), (FONT, 13).into_font().color(&c))])
                     .map_err(plot_err)?;
             }
         }
@@ -182,34 +183,65 @@ where
     Ok(())
 }
 
-fn verdict_counts(rows: &[RegimeRow]) -> (usize, usize, usize) {
-    let c = |v| rows.iter().filter(|r| r.verdict == v).count();
-    (c(RegimeVerdict::Holds), c(RegimeVerdict::Fails), c(RegimeVerdict::NotResolved))
+/// The distinct points (the paper's point lies on every axis): the first row of each.
+fn distinct(rows: &[RegimeRow]) -> Vec<&RegimeRow> {
+    let mut seen: Vec<(&str, occtrack_sim::TrajectoryName, usize)> = Vec::new();
+    let mut out = Vec::new();
+    for r in rows {
+        let key = (r.variant.as_str(), r.trajectory, r.quadrotors);
+        if !seen.contains(&key) {
+            seen.push(key);
+            out.push(r);
+        }
+    }
+    out
 }
 
 /// The section of `report.md`: what was run, the verdict counts, and one row per point.
-pub fn regime_markdown(rows: &[RegimeRow]) -> String {
+/// `base` is the study's scenario (its cameras are the base point's).
+pub fn regime_markdown(rows: &[RegimeRow], base: &occtrack_core::Scenario) -> String {
     let mut s = String::new();
     if rows.is_empty() {
         return s;
     }
     let runs = rows.iter().map(|r| r.runs).min().unwrap_or(0);
-    let (holds, fails, open) = verdict_counts(rows);
+    let points = distinct(rows);
+    let count = |v| points.iter().filter(|r| r.verdict == v).count();
+    let (holds, fails, open) =
+        (count(RegimeVerdict::Holds), count(RegimeVerdict::Fails), count(RegimeVerdict::NotResolved));
     let _ = writeln!(s, "## Where the paper's margin holds (regime study)\n");
     let _ = writeln!(
         s,
-        "The paper's setting as published (3 quadrotors, h = 2, figure eight, 50° × 40° cameras), with one \
+        "The paper's setting as published (3 quadrotors, h = 2, figure eight, {}° × {}° cameras), with one \
          setting moved at a time along {} axes (docs/MODEL.md §17). At each point, `ours` and the baselines \
          ({}) fly the same {runs} seeds; the margin is the best baseline's mean error over that of `ours` \
          (> 1: `ours` tracks better), with a paired bootstrap 95 % interval that re-chooses the best baseline in \
          every resample. The claim **holds** where the interval lies above 1 and **fails** where it lies below.\n\n\
-         Over {} points: holds at {holds}, fails at {fails}, not resolved at {open}. Figure: `regime.png` / \
-         `regime.svg`; table: `regime.csv`.\n",
+         Over {} distinct points (the paper's own lies on every axis): holds at {holds}, fails at {fails}, not \
+         resolved at {open}.{} This is an exploratory study: at 95 % per point, about {:.1} of the {} points \
+         are expected to give a verdict by chance, and the sampling baselines' counts (calibrated by wall time \
+         unless `--no-timing`) move the baselines' rows between runs. Figure: `regime.png` / `regime.svg`; \
+         table: `regime.csv`.\n",
+        base.sensor.fov_x_deg,
+        base.sensor.fov_y_deg,
         axes(rows).len(),
         REGIME_BASELINES.map(|m| m.name()).join(", "),
-        rows.len(),
+        points.len(),
+        if runs < occtrack_experiments::MIN_VERDICT_RUNS {
+            format!(" With fewer than {} seeds no point is resolved.", occtrack_experiments::MIN_VERDICT_RUNS)
+        } else {
+            String::new()
+        },
+        0.05 * points.len() as f64,
+        points.len(),
     );
-    let lost: Vec<String> = rows
+    let _ = writeln!(
+        s,
+        "With one quadrotor nothing can occlude a measurement (the fixed camera's view ends above the ground, so \
+         it never measures the target), so `no-occlusion` flies exactly as `ours` there and the margin is at most \
+         1.\n"
+    );
+    let lost: Vec<String> = points
         .iter()
         .filter(|r| r.ours_lost > 0)
         .map(|r| format!("{} = {} ({} of {})", r.axis, r.label, r.ours_lost, r.runs))

@@ -593,7 +593,7 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
         let _ = writeln!(
             s,
             "Sampling baselines ({variant}): {} samples (random), {} samples (lattice) per step, calibrated by {} against \
-             `{}` for {} quadrotors, h = {}{}.\n",
+             `{}` for {} quadrotor{}, h = {}{}.\n",
             cal.random_samples,
             cal.lattice_samples,
             match cal.mode {
@@ -602,6 +602,7 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
             },
             cal.reference,
             cal.quadrotors,
+            if cal.quadrotors == 1 { "" } else { "s" },
             cal.horizon,
             match (cal.optimizer_step_ms, cal.value_evaluation_ms) {
                 (Some(a), Some(b)) => format!(" (optimizer step {a:.3} ms, one cost evaluation {b:.4} ms)"),
@@ -649,7 +650,7 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
          * Collisions count pair-steps with overlapping bodies (polygons intersecting, altitude difference below \
          `quadrotor.body_height`); the paper's collision weight β = 100 is small next to α·trace at these noise levels.\n"
     );
-    s.push_str(&crate::regime::regime_markdown(&occtrack_experiments::regime_rows(results)));
+    s.push_str(&crate::regime::regime_markdown(&occtrack_experiments::regime_rows(results), &o.base));
     let beyond = safety_rows(results, "beyond");
     if !beyond.is_empty() {
         let _ = writeln!(s, "# Part 2: beyond the paper\n");
