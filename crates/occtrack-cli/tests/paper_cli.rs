@@ -292,3 +292,45 @@ fn small_team_size_study_writes_its_outputs() {
     let bad = occtrack(&["scaling", "--sizes", "0,3", "--out", dir.join("x").to_str().unwrap()]);
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--sizes"));
 }
+
+#[test]
+fn sample_counts_set_by_the_scenario_are_used_without_calibration() {
+    let dir = temp_dir("fixed-samples");
+    let cfg = dir.with_extension("toml");
+    std::fs::write(&cfg, "[baselines]\nrandom_samples = 11\nlattice_samples = 13\n").unwrap();
+    let out = occtrack(&[
+        "paper",
+        "--runs",
+        "1",
+        "--steps",
+        "10",
+        "--no-timing",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let cal: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("calibration.json")).unwrap()).unwrap();
+    assert_eq!(cal, serde_json::json!([]));
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(report.contains("11 samples (random), 13 samples (lattice) per step, as the scenario sets them"));
+    // Every sampling run used the scenario's count.
+    let runs = std::fs::read_to_string(dir.join("runs.csv")).unwrap();
+    let mut lines = runs.lines();
+    let h: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let (m, samples) =
+        (h.iter().position(|c| *c == "method").unwrap(), h.iter().position(|c| *c == "samples").unwrap());
+    let mut seen = 0;
+    for l in lines {
+        let f: Vec<&str> = l.split(',').collect();
+        match f[m] {
+            "random" => assert_eq!(f[samples], "11", "{l}"),
+            "lattice" => assert_eq!(f[samples], "13", "{l}"),
+            _ => continue,
+        }
+        seen += 1;
+    }
+    assert!(seen > 20, "{seen} sampling runs");
+}

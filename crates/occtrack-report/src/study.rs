@@ -586,6 +586,15 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
         let _ = writeln!(s, "| {t} | {} |", cells.join(" | "));
     }
     s.push('\n');
+    let b = &o.base.baselines;
+    if results.calibrations.is_empty() && b.random_samples > 0 && b.lattice_samples > 0 {
+        let _ = writeln!(
+            s,
+            "Sampling baselines: {} samples (random), {} samples (lattice) per step, as the scenario sets them \
+             (not calibrated).\n",
+            b.random_samples, b.lattice_samples
+        );
+    }
     for (variant, cal) in &results.calibrations {
         if !matches!(variant, Variant::Published | Variant::Default) {
             continue;
