@@ -64,6 +64,13 @@ pub(crate) fn axis(what: &str, lo: f64, hi: f64) -> Result<std::ops::Range<f64>,
     }
 }
 
+/// The tick label of a categorical axis drawn at x = 0, 1, …: `labels[x]` at an integer x,
+/// nothing between them.
+pub(crate) fn category_label(labels: &[String], v: f64) -> String {
+    let i = v.round();
+    if (v - i).abs() < 1e-6 && i >= 0.0 { labels.get(i as usize).cloned().unwrap_or_default() } else { String::new() }
+}
+
 /// Points of the 2σ ellipse of a 2×2 covariance around `c`.
 pub fn covariance_ellipse(c: Vector2<f64>, cov: &Matrix2<f64>, sigmas: f64) -> Vec<(f64, f64)> {
     let eig = SymmetricEigen::new(*cov);

@@ -107,14 +107,7 @@ where
         chart
             .configure_mesh()
             .x_labels(n.max(2))
-            .x_label_formatter(&|v| {
-                let i = v.round();
-                if (v - i).abs() < 1e-6 && i >= 0.0 {
-                    labels.get(i as usize).cloned().unwrap_or_default()
-                } else {
-                    String::new()
-                }
-            })
+            .x_label_formatter(&|v| crate::plot::category_label(&labels, *v))
             .y_label_formatter(&|v| format!("{v:.2}"))
             .label_style((FONT, 13))
             .light_line_style(WHITE)

@@ -111,14 +111,7 @@ where
         .x_desc(xlabel)
         .y_desc(METRICS[m])
         .x_labels(xs.len().max(2))
-        .x_label_formatter(&|v| {
-            let i = v.round();
-            if (v - i).abs() < 1e-6 && i >= 0.0 {
-                labels.get(i as usize).cloned().unwrap_or_default()
-            } else {
-                String::new()
-            }
-        })
+        .x_label_formatter(&|v| crate::plot::category_label(&labels, *v))
         .label_style((FONT, 14))
         .draw()
         .map_err(plot_err)?;
