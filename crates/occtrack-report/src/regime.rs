@@ -9,6 +9,7 @@ use std::path::Path;
 use occtrack_experiments::{REGIME_BASELINES, RegimeRow, RegimeVerdict};
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::ReportError;
 use crate::plot::{FONT, PALETTE, plot_err};
@@ -149,10 +150,17 @@ where
                 let all = r.runs * REGIME_BASELINES.len();
                 notes.push((format!("baselines {}/{all}", r.baselines_lost), RGBColor(90, 90, 90)));
             }
+            // Right of the point, or left of the last one, so that the text stays in its panel.
+            let last = i + 1 == n;
             for (k, (text, c)) in notes.into_iter().enumerate() {
+                let style = (FONT, 13).into_font().color(&c);
+                let (dx, style) = if last {
+                    (-14, style.pos(Pos::new(HPos::Right, VPos::Top)))
+                } else {
+                    (14, style.pos(Pos::new(HPos::Left, VPos::Top)))
+                };
                 chart
-                    .draw_series([EmptyElement::at((x, r.margin))
-                        + Text::new(text, (14, -6 + 15 * k as i32), (FONT, 13).into_font().color(&c))])
+                    .draw_series([EmptyElement::at((x, r.margin)) + Text::new(text, (dx, -6 + 15 * k as i32), style)])
                     .map_err(plot_err)?;
             }
         }
