@@ -253,11 +253,9 @@ fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len() as f64
 }
 
+/// The median of a non-empty sample (every point has at least one paired seed).
 fn median(v: &[f64]) -> f64 {
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    let n = s.len();
-    if n % 2 == 1 { s[n / 2] } else { 0.5 * (s[n / 2 - 1] + s[n / 2]) }
+    crate::stats::median(v).unwrap_or(f64::NAN)
 }
 
 /// The margin at one point from paired per-seed mean errors: `ours[i]` and `baselines[b][i]` of

@@ -4,6 +4,18 @@
 use serde::{Deserialize, Serialize};
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
+/// The median of `values` (the mean of the two middle ones for an even count); `None` when
+/// empty.
+pub fn median(values: &[f64]) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let m = v.len() / 2;
+    Some(if v.len() % 2 == 1 { v[m] } else { 0.5 * (v[m - 1] + v[m]) })
+}
+
 /// Mean and 95% confidence half-width of a sample.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MeanCi {
@@ -85,5 +97,13 @@ mod tests {
         assert!(!MeanCi::of(&[1.0, f64::INFINITY]).available());
         assert_eq!(MeanCi::of(&[1.0]).pm(2), "1.00 ± n/a");
         assert_eq!(MeanCi::of(&[]).pm(2), "n/a");
+    }
+
+    #[test]
+    fn median_of_odd_even_and_empty_samples() {
+        // By hand: the middle value, the mean of the two middle ones, none.
+        assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), Some(2.5));
+        assert_eq!(median(&[]), None);
     }
 }

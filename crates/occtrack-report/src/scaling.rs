@@ -38,15 +38,6 @@ pub struct ScalingRow {
     pub collisions: usize,
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let m = v.len() / 2;
-    Some(if v.len() % 2 == 1 { v[m] } else { 0.5 * (v[m - 1] + v[m]) })
-}
-
 /// The rows of the `scaling` study of `results`, in its order.
 pub fn scaling_rows(results: &StudyResults) -> Vec<ScalingRow> {
     let cams = results.options.base.cameras.len();
@@ -59,7 +50,9 @@ pub fn scaling_rows(results: &StudyResults) -> Vec<ScalingRow> {
             let runs = results.runs_of(c);
             let st = results.stats(c);
             let times = |f: fn(&occtrack_sim::TimeStats) -> f64| {
-                median(runs.iter().filter_map(|r| r.summary.plan_time_ms.as_ref().map(f)).collect())
+                occtrack_experiments::stats::median(
+                    &runs.iter().filter_map(|r| r.summary.plan_time_ms.as_ref().map(f)).collect::<Vec<f64>>(),
+                )
             };
             let n = c.quadrotors;
             ScalingRow {
