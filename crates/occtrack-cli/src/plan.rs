@@ -61,13 +61,14 @@ pub fn plan(args: PlanArgs) -> Result<()> {
     let sqp = |kind: PlannerKind| match kind {
         PlannerKind::Ours => Some(SqpPlanner::new(&scenario, n, OcclusionMode::Occluding)),
         PlannerKind::NoOcclusion => Some(SqpPlanner::new(&scenario, n, OcclusionMode::IgnoreOcclusions)),
-        PlannerKind::Robust => Some(SqpPlanner::robust(&scenario, n)),
+        // The clairvoyant reference plans robust's cost (from the belief: a request has no truth).
+        PlannerKind::Robust | PlannerKind::Clairvoyant => Some(SqpPlanner::robust(&scenario, n)),
         _ => None,
     };
     if args.evaluate {
         let Some(mut planner) = sqp(args.planner) else {
             bail!(
-                "--evaluate needs a planner with a horizon cost: ours, robust or no-occlusion (got {})",
+                "--evaluate needs a planner with a horizon cost: ours, robust, clairvoyant or no-occlusion (got {})",
                 args.planner
             );
         };
@@ -96,7 +97,7 @@ pub fn plan(args: PlanArgs) -> Result<()> {
         let dim = sqp(args.planner).map(|mut p| p.cost_mut().dim());
         let Some(dim) = dim else {
             bail!(
-                "\"warm_start\" is only used by ours, robust and no-occlusion (planner {} does not start from one)",
+                "\"warm_start\" is only used by ours, robust, clairvoyant and no-occlusion (planner {} does not start from one)",
                 args.planner
             );
         };
@@ -104,6 +105,6 @@ pub fn plan(args: PlanArgs) -> Result<()> {
             .with_context(|| format!("request {source} is not usable"))?;
         assert!(planner.set_warm_start(&z), "an SQP planner takes a start of its own dimension");
     }
-    let plan = planner.plan(&PlanRequest { belief: &belief, step: request.step });
+    let plan = planner.plan(&PlanRequest::new(&belief, request.step));
     print_stdout(&(serde_json::to_string_pretty(&PlanResponse::new(args.planner.name(), &plan))? + "\n"))
 }

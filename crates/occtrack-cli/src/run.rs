@@ -21,7 +21,8 @@ pub struct RunArgs {
     #[arg(long)]
     config: Option<PathBuf>,
     /// Planner: robust (the one to fly), ours (the paper's), hold, random, lattice,
-    /// no-occlusion, level-based.
+    /// no-occlusion, level-based, or clairvoyant (robust planned from the simulator's truth: a
+    /// reference, not a planner a robot can run).
     #[arg(long, default_value = "robust")]
     planner: PlannerKind,
     /// Reproduce the paper as published: no safety layer and the raw trace in the cost

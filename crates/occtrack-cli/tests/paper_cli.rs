@@ -94,10 +94,10 @@ fn small_study_writes_every_output() {
     assert!(published["random_samples"].as_u64().unwrap() >= 1 && published["lattice_samples"].as_u64().unwrap() >= 1);
     let runs = std::fs::read_to_string(dir.join("runs.csv")).unwrap();
     // 19 configurations of the paper, 58 of the regime study (10 moved settings × 5 planners,
-    // and the 4 baselines at team sizes 1 and 5; its other points are the paper's), 18 beyond it
-    // (6 planners × 3 trajectories), and the ablation: 6 changes × 6 settings plus robust with
-    // narrow cameras on 3 trajectories.
-    assert_eq!(runs.lines().count(), 1 + (19 + 58 + 18 + 36 + 3) * 2);
+    // and the 4 baselines at team sizes 1 and 5; its other points are the paper's), 21 beyond it
+    // (6 planners and the clairvoyant reference × 3 trajectories), and the ablation: 6 changes ×
+    // 6 settings plus robust with narrow cameras on 3 trajectories.
+    assert_eq!(runs.lines().count(), 1 + (19 + 58 + 21 + 36 + 3) * 2);
     check_regime(&dir, &runs, &report);
     assert!(
         runs.lines()
@@ -111,9 +111,45 @@ fn small_study_writes_every_output() {
             assert!(h.iter().any(|c| c == col), "{f} lacks {col}");
         }
     }
-    for needle in ["# Part 2: beyond the paper", "## Targets", "## Ablation of `robust`", "safety layer"] {
+    for needle in
+        ["# Part 2: beyond the paper", "## Targets", "## Ablation of `robust`", "safety layer", "never beaten"]
+    {
         assert!(report.contains(needle), "report.md lacks '{needle}'");
     }
+    check_clairvoyant_ratios(&dir, &runs);
+}
+
+/// beyond.csv's `clairvoyant_ratio` of every planner against an independent computation from
+/// runs.csv: its mean error over the seeds divided by the clairvoyant reference's.
+fn check_clairvoyant_ratios(dir: &Path, runs: &str) {
+    let mut lines = runs.lines();
+    let h: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| h.iter().position(|c| *c == name).unwrap();
+    let (m, v, t, e) = (col("method"), col("variant"), col("trajectory"), col("mean_error_m"));
+    let mean = |method: &str, traj: &str| {
+        let xs: Vec<f64> = runs
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .filter(|f| f[m] == method && f[v] == "default" && f[t] == traj)
+            .map(|f| f[e].parse::<f64>().unwrap())
+            .collect();
+        assert!(!xs.is_empty(), "no runs of {method} on {traj}");
+        xs.iter().sum::<f64>() / xs.len() as f64
+    };
+    let beyond = std::fs::read_to_string(dir.join("beyond.csv")).unwrap();
+    let bh: Vec<&str> = beyond.lines().next().unwrap().split(',').collect();
+    let bcol = |name: &str| bh.iter().position(|c| *c == name).unwrap();
+    let (bm, bt, br) = (bcol("method"), bcol("trajectory"), bcol("clairvoyant_ratio"));
+    let mut checked = 0;
+    for line in beyond.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let expected = mean(f[bm], f[bt]) / mean("clairvoyant", f[bt]);
+        let got: f64 = f[br].parse().unwrap();
+        assert!((got - expected).abs() <= 1e-5 * expected, "{} on {}: {got} vs {expected}", f[bm], f[bt]);
+        checked += 1;
+    }
+    assert_eq!(checked, 21, "every planner and the reference on 3 trajectories");
 }
 
 /// The regime study's table against an independent computation from `runs.csv`: at each
@@ -175,9 +211,11 @@ fn check_regime(dir: &Path, runs: &str, report: &str) {
 }
 
 /// The columns the safety tables must have (the list and more).
-const SAFETY_COLUMNS: [&str; 10] = [
+const SAFETY_COLUMNS: [&str; 12] = [
     "method",
     "case",
+    "clairvoyant_ratio",
+    "rmse_bound_ratio",
     "runs",
     "lost_runs",
     "collisions",
@@ -198,9 +236,10 @@ fn small_stress_set_writes_its_tables() {
         assert!(h.iter().any(|c| c == col), "stress.csv lacks {col}");
     }
     let table = std::fs::read_to_string(dir.join("stress.csv")).unwrap();
-    // 9 (case, trajectory) settings × 6 planners.
-    assert_eq!(table.lines().count(), 1 + 9 * 6);
+    // 9 (case, trajectory) settings × (6 planners and the clairvoyant reference).
+    assert_eq!(table.lines().count(), 1 + 9 * 7);
     let md = std::fs::read_to_string(dir.join("stress.md")).unwrap();
+    assert!(md.contains("robust is never beaten"), "stress.md lacks the verdict");
     for case in
         ["model-mismatch", "horizon-10", "five-quadrotors", "fast-target", "long-episode", "two-cameras", "narrow-fov"]
     {

@@ -462,6 +462,15 @@ pub struct RobustSettings {
     /// Availability that accounts for uncertainty: δ is the expected sigmoid over the
     /// relative position's distribution (probit approximation), not the sigmoid at the mean.
     pub uncertain_availability: bool,
+    /// Footprint-aware availability: the footprint's part of δ is the smooth membership of
+    /// every face of the footprint rectangle (and the depth range), not the sigmoid of the
+    /// distance to its nearest face (docs/MODEL.md §11.6).
+    pub footprint_availability: bool,
+    /// … at the first this many steps of the look-ahead; later steps keep the nearest-face term.
+    /// Their target position is an extrapolation of the constant-velocity model, and centring a
+    /// footprint on it cost accuracy (measured at horizon 10, 10 seeds: every step 0.075 m,
+    /// the first 4 steps 0.064 m, the first 2 0.066 m). Every step of the default horizon.
+    pub footprint_steps: usize,
     /// Weight of the team's own localization (sum of the quadrotors' position variances,
     /// relative to the reference trace) against the target term (0: off).
     pub localization_weight: f64,
@@ -475,16 +484,24 @@ pub struct RobustSettings {
     /// `robust`'s effort weight is `planner.gamma` times this. With the paper's γ the team lags
     /// the target's turns (measured: lost at 0.6 m/s and under model mismatch); 1 keeps γ.
     pub effort_scale: f64,
+    /// `robust`'s SQP iteration limit (in place of `planner.max_iterations`, which the paper's
+    /// planner keeps): its solves need a median of about 20 iterations and up to about 75 to
+    /// converge; with 40, 98–99 % of the steps of the 400-step studies and 89.5 % of a
+    /// 3,000-step episode's converged (docs/MODEL.md §11.5).
+    pub max_iterations: usize,
 }
 
 impl Default for RobustSettings {
     fn default() -> Self {
         Self {
             uncertain_availability: true,
+            footprint_availability: true,
+            footprint_steps: 4,
             localization_weight: 0.0,
             block_steps: 1,
-            coverage_weight: 10.0,
+            coverage_weight: 0.0,
             effort_scale: 0.1,
+            max_iterations: 40,
         }
     }
 }
@@ -958,6 +975,9 @@ impl Scenario {
         nonneg("robust.localization_weight", r.localization_weight)?;
         nonneg("robust.coverage_weight", r.coverage_weight)?;
         nonneg("robust.effort_scale", r.effort_scale)?;
+        if r.max_iterations == 0 {
+            return Err(SettingsError::invalid("robust.max_iterations", 0, "must be at least 1"));
+        }
         if r.block_steps == 0 || r.block_steps > MAX_BLOCK_STEPS {
             return Err(SettingsError::invalid(
                 "robust.block_steps",
@@ -1120,6 +1140,7 @@ impl Scenario {
             ("baselines.lattice_directions", self.baselines.lattice_directions, MAX_LATTICE_DIRECTIONS),
             ("baselines.level_switch_steps", self.baselines.level_switch_steps, MAX_STEPS),
             ("planner.max_iterations", self.planner.max_iterations, MAX_ITERATIONS),
+            ("robust.max_iterations", self.robust.max_iterations, MAX_ITERATIONS),
             ("planner.continuation_rounds", self.planner.continuation_rounds, MAX_CONTINUATION_ROUNDS),
             ("planner.threads", self.planner.threads, MAX_THREADS),
         ];

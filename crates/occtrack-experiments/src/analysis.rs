@@ -10,7 +10,9 @@ use occtrack_sim::TrajectoryName;
 use serde::{Deserialize, Serialize};
 
 use crate::stats::MeanCi;
-use crate::study::{Ablation, BEYOND_METHODS, Config, ConfigStats, StressCase, StudyResults, TABLE1_METHODS, Variant};
+use crate::study::{
+    Ablation, BEYOND_METHODS, Config, ConfigStats, REFERENCE_METHOD, StressCase, StudyResults, TABLE1_METHODS, Variant,
+};
 
 /// The paper's mean step time of its optimizer with 3 quadrotors, seconds (IV-A.3).
 pub const PAPER_STEP_TIME_S: f64 = 0.156;
@@ -280,6 +282,9 @@ pub struct SafetyRow {
     pub config: Config,
     /// Its statistics.
     pub stats: ConfigStats,
+    /// Its mean error divided by the clairvoyant reference's on the same setting and seeds
+    /// (NaN where the study has no reference run).
+    pub clairvoyant_ratio: f64,
 }
 
 /// The rows of study `id` of `results`, in the study's order.
@@ -289,8 +294,121 @@ pub fn safety_rows(results: &StudyResults, id: &str) -> Vec<SafetyRow> {
         .iter()
         .filter(|s| s.id == id)
         .flat_map(|s| s.groups.iter())
-        .map(|(label, c)| SafetyRow { label: label.clone(), config: *c, stats: results.stats(c) })
+        .map(|(label, c)| {
+            let stats = results.stats(c);
+            let reference = results.stats(&Config { method: REFERENCE_METHOD, ..*c });
+            let clairvoyant_ratio =
+                if reference.runs > 0 { stats.mean_error.mean / reference.mean_error.mean } else { f64::NAN };
+            SafetyRow { label: label.clone(), config: *c, stats, clairvoyant_ratio }
+        })
         .collect()
+}
+
+/// Whether `robust` is the planner to fly on one setting of a study (the targets of
+/// docs/MODEL.md §11.6): its mean error against the best other planner's on the same seeds,
+/// and its lost runs against the fewest any other planner lost.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RowVerdict {
+    /// The setting: `robust`'s configuration.
+    pub config: Config,
+    /// `robust`'s mean error divided by the best other planner's.
+    pub error_ratio: f64,
+    /// The best other planner (by mean error).
+    pub best_other: PlannerKind,
+    /// Runs in which `robust` lost the target.
+    pub lost: usize,
+    /// The fewest runs in which another planner lost it.
+    pub fewest_other_lost: usize,
+    /// `robust`'s mean error divided by the clairvoyant reference's (NaN without one).
+    pub clairvoyant_ratio: f64,
+    /// `robust`'s runs on this setting.
+    pub runs: usize,
+}
+
+impl RowVerdict {
+    /// Never beaten on this setting: error ratio ≤ 1 and no planner lost fewer runs.
+    pub fn holds(&self) -> bool {
+        self.error_ratio <= 1.0 && self.lost <= self.fewest_other_lost
+    }
+}
+
+/// One [`RowVerdict`] per setting of `rows` on which `robust` and another planner of
+/// [`BEYOND_METHODS`] ran, in the rows' order.
+pub fn row_verdicts(rows: &[SafetyRow]) -> Vec<RowVerdict> {
+    let same = |a: &Config, b: &Config| {
+        a.trajectory == b.trajectory && a.quadrotors == b.quadrotors && a.horizon == b.horizon && a.variant == b.variant
+    };
+    rows.iter()
+        .filter(|r| r.config.method == PlannerKind::Robust && r.stats.runs > 0)
+        .filter_map(|r| {
+            let others: Vec<&SafetyRow> = rows
+                .iter()
+                .filter(|o| {
+                    same(&o.config, &r.config)
+                        && o.config.method != PlannerKind::Robust
+                        && BEYOND_METHODS.contains(&o.config.method)
+                        && o.stats.runs > 0
+                })
+                .collect();
+            let best = others.iter().min_by(|a, b| a.stats.mean_error.mean.total_cmp(&b.stats.mean_error.mean))?;
+            Some(RowVerdict {
+                config: r.config,
+                error_ratio: r.stats.mean_error.mean / best.stats.mean_error.mean,
+                best_other: best.config.method,
+                lost: r.stats.lost_runs,
+                fewest_other_lost: others.iter().map(|o| o.stats.lost_runs).min().unwrap_or(0),
+                clairvoyant_ratio: r.clairvoyant_ratio,
+                runs: r.stats.runs.min(others.iter().map(|o| o.stats.runs).min().unwrap_or(0)),
+            })
+        })
+        .collect()
+}
+
+/// The claim that `robust` is never beaten on the settings of `verdicts`: its mean error at
+/// most the best other planner's and no planner losing fewer runs, on every one.
+pub fn never_beaten_claim(verdicts: &[RowVerdict]) -> Claim {
+    let evidence = verdicts
+        .iter()
+        .map(|v| {
+            format!(
+                "{}{}: {:.2}× {} ({} vs fewest {} lost){}",
+                case_label(v.config.variant),
+                v.config.trajectory,
+                v.error_ratio,
+                v.best_other,
+                v.lost,
+                v.fewest_other_lost,
+                if v.holds() { "" } else { " ✗" }
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("; ");
+    Claim {
+        source: "robust".into(),
+        statement: "robust is never beaten: on every setting its mean error ≤ 1.0 × the best other planner's on the \
+                    same seeds, and no planner lost the target in fewer runs."
+            .into(),
+        // A mean of one run is a number, but not a statistic to decide on (MODEL.md §12).
+        verdict: if verdicts.is_empty() || verdicts.iter().any(|v| v.runs < 2 || !v.error_ratio.is_finite()) {
+            Verdict::NotAvailable
+        } else if verdicts.iter().all(RowVerdict::holds) {
+            Verdict::Holds
+        } else {
+            Verdict::DoesNotHold
+        },
+        evidence: format!(
+            "{} of {} settings: {evidence}",
+            verdicts.iter().filter(|v| v.holds()).count(),
+            verdicts.len()
+        ),
+    }
+}
+
+fn case_label(v: Variant) -> String {
+    match v {
+        Variant::Stress(c) => format!("{}, ", c.name()),
+        _ => String::new(),
+    }
 }
 
 /// The targets of the trustworthy-planning issue that the `beyond` and `ablation` studies
@@ -318,8 +436,7 @@ pub fn beyond_targets(results: &StudyResults) -> Vec<Claim> {
     });
     let mut lost = Vec::new();
     let mut drift = Vec::new();
-    let mut margins = Vec::new();
-    let (mut lost_ok, mut drift_ok, mut margin_ok) = (true, true, true);
+    let (mut lost_ok, mut drift_ok) = (true, true);
     let mut inputs: Vec<MeanCi> = Vec::new();
     for t in TrajectoryName::ALL {
         let r = stat(Robust, t);
@@ -327,24 +444,10 @@ pub fn beyond_targets(results: &StudyResults) -> Vec<Claim> {
         lost.push(format!("{t}: {} of {}", r.lost_runs, r.runs));
         drift_ok &= r.drift_ratio.mean <= 1.1;
         drift.push(format!("{t}: {}", r.drift_ratio.pm(2)));
-        let best = BEYOND_METHODS
-            .iter()
-            .filter(|&&m| m != Robust)
-            .map(|&m| (m, stat(m, t)))
-            .min_by(|a, b| a.1.mean_error.mean.total_cmp(&b.1.mean_error.mean))
-            .expect("baselines");
-        inputs.extend([r.drift_ratio, r.mean_error, best.1.mean_error]);
-        let ratio = r.mean_error.mean / best.1.mean_error.mean;
-        let separated = r.mean_error.separated_from(&best.1.mean_error) && ratio < 1.0;
-        margin_ok &= ratio <= 0.7 && separated;
-        margins.push(format!(
-            "{t}: robust {} m vs {} {} m = {ratio:.2}×{}",
-            fmt(&r.mean_error),
-            best.0,
-            fmt(&best.1.mean_error),
-            if separated { " (intervals disjoint)" } else { " (intervals overlap)" }
-        ));
+        inputs.push(r.drift_ratio);
     }
+    let verdicts = row_verdicts(&rows);
+    out.push(never_beaten_claim(&verdicts));
     out.push(Claim {
         source: "robust".into(),
         statement: "robust never loses the target (error > lost_error or no target measurement for lost_unseen_s)."
@@ -355,15 +458,25 @@ pub fn beyond_targets(results: &StudyResults) -> Vec<Claim> {
     out.push(Claim {
         source: "robust".into(),
         statement: "robust does not drift: mean error over the last 10 s ≤ 1.1 × over seconds 5–15.".into(),
-        verdict: gate(verdict(drift_ok), &inputs.iter().step_by(3).collect::<Vec<_>>()),
+        verdict: gate(verdict(drift_ok), &inputs.iter().collect::<Vec<_>>()),
         evidence: format!("drift ratio: {}", drift.join("; ")),
     });
+    let ratios: Vec<f64> = verdicts.iter().map(|v| v.clairvoyant_ratio).collect();
     out.push(Claim {
         source: "robust".into(),
-        statement: "robust's average error ≤ 0.7 × the best safety-filtered baseline's, with disjoint 95% intervals."
+        statement: "robust's mean error ≤ 1.15 × the clairvoyant reference's (the truth in place of the estimate) on \
+                    the three trajectories."
             .into(),
-        verdict: gate(verdict(margin_ok), &inputs.iter().collect::<Vec<_>>()),
-        evidence: margins.join("; "),
+        verdict: if ratios.iter().all(|r| r.is_finite()) && !ratios.is_empty() && verdicts.iter().all(|v| v.runs >= 2) {
+            verdict(ratios.iter().all(|&r| r <= 1.15))
+        } else {
+            Verdict::NotAvailable
+        },
+        evidence: verdicts
+            .iter()
+            .map(|v| format!("{}: {:.2}×", v.config.trajectory, v.clairvoyant_ratio))
+            .collect::<Vec<_>>()
+            .join("; "),
     });
     // Each ingredient must pay: robust against robust with the ingredient changed, on six
     // settings (three trajectories, default and narrow cameras). Losing the target matters

@@ -14,7 +14,8 @@ pub mod study;
 pub mod sweep;
 
 pub use analysis::{
-    Claim, PAPER_STEP_TIME_S, SafetyRow, Table1Row, Verdict, beyond_targets, claims, safety_rows, table1,
+    Claim, PAPER_STEP_TIME_S, RowVerdict, SafetyRow, Table1Row, Verdict, beyond_targets, claims, never_beaten_claim,
+    row_verdicts, safety_rows, table1,
 };
 pub use calibration::{Calibration, CalibrationMode, calibrate};
 pub use communication::{
@@ -27,8 +28,8 @@ pub use regime::{
 };
 pub use stats::MeanCi;
 pub use study::{
-    Ablation, BEYOND_METHODS, Config, ConfigStats, RunResult, SCALING_SIZES, StressCase, StudyDef, StudyError,
-    StudyOptions, StudyResults, TABLE1_METHODS, Variant, beyond_studies, fit_power_law, paper_studies, run_study,
-    scaling_studies, stress_studies, total_steps,
+    Ablation, BEYOND_METHODS, Config, ConfigStats, REFERENCE_METHOD, RunResult, SCALING_SIZES, StressCase, StudyDef,
+    StudyError, StudyOptions, StudyResults, TABLE1_METHODS, Variant, beyond_studies, fit_power_law, paper_studies,
+    run_study, scaling_studies, stress_studies, total_steps,
 };
 pub use sweep::{Axis, CellStats, METRICS, Shard, SweepError, SweepOutcome, SweepSpec, merge, run_sweep};

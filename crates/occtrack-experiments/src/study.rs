@@ -32,12 +32,14 @@ use crate::stats::MeanCi;
 pub enum Ablation {
     /// Availability at the mean, as the paper (`robust.uncertain_availability = false`).
     NoUncertainAvailability,
-    /// No coverage term (`robust.coverage_weight = 0`).
-    NoCoverage,
+    /// The nearest-face availability of the paper instead of the footprint-aware one
+    /// (`robust.footprint_availability = false`).
+    NoFootprintAvailability,
+    /// With the coverage term of the earlier `robust` (`robust.coverage_weight = 10`), tried and
+    /// no longer kept.
+    WithCoverage,
     /// The raw trace instead of the scale-free one (`planner.trace_scaling = "raw"`).
     RawTrace,
-    /// With a team-localization term (`robust.localization_weight = 0.5`), tried and not kept.
-    WithLocalization,
     /// With controls held for 3 steps (`robust.block_steps = 3`), tried and not kept.
     WithBlocking,
     /// With the paper's effort weight (`robust.effort_scale = 1`).
@@ -48,10 +50,10 @@ impl Ablation {
     /// Every ablation, in display order.
     pub const ALL: [Ablation; 6] = [
         Ablation::NoUncertainAvailability,
-        Ablation::NoCoverage,
+        Ablation::NoFootprintAvailability,
+        Ablation::WithCoverage,
         Ablation::PaperEffort,
         Ablation::RawTrace,
-        Ablation::WithLocalization,
         Ablation::WithBlocking,
     ];
 
@@ -59,9 +61,9 @@ impl Ablation {
     pub fn name(self) -> &'static str {
         match self {
             Ablation::NoUncertainAvailability => "no-uncertain-availability",
-            Ablation::NoCoverage => "no-coverage",
+            Ablation::NoFootprintAvailability => "no-footprint-availability",
+            Ablation::WithCoverage => "with-coverage",
             Ablation::RawTrace => "raw-trace",
-            Ablation::WithLocalization => "with-localization",
             Ablation::WithBlocking => "with-blocking",
             Ablation::PaperEffort => "paper-effort",
         }
@@ -71,9 +73,9 @@ impl Ablation {
     pub fn label(self) -> &'static str {
         match self {
             Ablation::NoUncertainAvailability => "robust without uncertainty-aware availability",
-            Ablation::NoCoverage => "robust without the coverage term",
+            Ablation::NoFootprintAvailability => "robust without footprint-aware availability",
+            Ablation::WithCoverage => "robust with the coverage term",
             Ablation::RawTrace => "robust with the raw trace",
-            Ablation::WithLocalization => "robust with a localization term",
             Ablation::WithBlocking => "robust with 3-step blocks",
             Ablation::PaperEffort => "robust with the paper's effort weight",
         }
@@ -82,9 +84,9 @@ impl Ablation {
     fn apply(self, s: &mut Scenario) {
         match self {
             Ablation::NoUncertainAvailability => s.robust.uncertain_availability = false,
-            Ablation::NoCoverage => s.robust.coverage_weight = 0.0,
+            Ablation::NoFootprintAvailability => s.robust.footprint_availability = false,
+            Ablation::WithCoverage => s.robust.coverage_weight = 10.0,
             Ablation::RawTrace => s.planner.trace_scaling = TraceScaling::Raw,
-            Ablation::WithLocalization => s.robust.localization_weight = 0.5,
             Ablation::WithBlocking => s.robust.block_steps = 3,
             Ablation::PaperEffort => s.robust.effort_scale = 1.0,
         }
@@ -365,14 +367,19 @@ pub const BEYOND_METHODS: [PlannerKind; 6] = [
     PlannerKind::LevelBased,
 ];
 
-/// Beyond the paper: every planner with the defaults (safety layer, scale-free trace) on the
-/// three trajectories (`beyond`), and the ablation of `robust`'s ingredients (`ablation`) on the
-/// three trajectories with the default and with narrow cameras.
+/// The reference beside the planners beyond the paper: `clairvoyant` flies the same seeds, and
+/// every planner's error is also stated as a ratio to its (MODEL.md §11.8). It is not a
+/// competitor: verdicts compare `robust` with [`BEYOND_METHODS`] only.
+pub const REFERENCE_METHOD: PlannerKind = PlannerKind::Clairvoyant;
+
+/// Beyond the paper: every planner with the defaults (safety layer, scale-free trace) and the
+/// clairvoyant reference on the three trajectories (`beyond`), and the ablation of `robust`'s
+/// ingredients (`ablation`) on the three trajectories with the default and with narrow cameras.
 pub fn beyond_studies() -> Vec<StudyDef> {
     let mut table = Vec::new();
     let mut ablation = Vec::new();
     for t in TrajectoryName::ALL {
-        for m in BEYOND_METHODS {
+        for m in BEYOND_METHODS.into_iter().chain([REFERENCE_METHOD]) {
             table.push((format!("{m}, {t}"), Config::new(m, t, 3, 2, Variant::Default)));
         }
     }
@@ -407,14 +414,15 @@ pub fn beyond_studies() -> Vec<StudyDef> {
 }
 
 /// The stress set: every case of [`StressCase`] for every planner of [`BEYOND_METHODS`] with
-/// the safety layer.
+/// the safety layer, and the clairvoyant reference.
 pub fn stress_studies() -> Vec<StudyDef> {
     let groups = StressCase::ALL
         .iter()
         .flat_map(|&case| {
             case.settings().into_iter().flat_map(move |(t, n, h)| {
-                BEYOND_METHODS
-                    .map(|m| (format!("{m}, {}, {t}", case.name()), Config::new(m, t, n, h, Variant::Stress(case))))
+                BEYOND_METHODS.into_iter().chain([REFERENCE_METHOD]).map(move |m| {
+                    (format!("{m}, {}, {t}", case.name()), Config::new(m, t, n, h, Variant::Stress(case)))
+                })
             })
         })
         .collect();
@@ -690,6 +698,9 @@ pub struct ConfigStats {
     pub converged_share: f64,
     /// Mean over seeds of the drift ratio (mean error of the last 10 s over seconds 5–15).
     pub drift_ratio: MeanCi,
+    /// Mean over seeds of each run's RMSE divided by its posterior Cramér–Rao bound (MODEL.md
+    /// §11.8; NaN where the bound was not computed).
+    pub bound_ratio: MeanCi,
     /// Number of runs.
     pub runs: usize,
 }
@@ -729,6 +740,9 @@ impl StudyResults {
                 if total > 0 && iterative == total { converged as f64 / total as f64 } else { f64::NAN }
             },
             drift_ratio: MeanCi::of(&r.iter().filter_map(|x| x.summary.drift_ratio).collect::<Vec<_>>()),
+            bound_ratio: MeanCi::of(
+                &r.iter().filter_map(|x| x.summary.rmse_bound_m.map(|b| x.summary.rmse_m / b)).collect::<Vec<_>>(),
+            ),
             runs: r.len(),
         }
     }

@@ -99,12 +99,15 @@ pub struct CostOptions {
     pub block_steps: usize,
     /// Uncertainty-aware availability (per-pair probit slopes) on or off.
     pub uncertain_availability: bool,
+    /// Footprint-aware availability at the first this many steps (0: off; see
+    /// [`occtrack_core::geometry::footprint_log_ratio`]).
+    pub footprint_steps: usize,
 }
 
 impl CostOptions {
     /// The paper's cost: one control per step, δ at the mean.
     pub fn paper(occlusion: OcclusionMode) -> Self {
-        Self { occlusion, block_steps: 1, uncertain_availability: false }
+        Self { occlusion, block_steps: 1, uncertain_availability: false, footprint_steps: 0 }
     }
 }
 
@@ -207,7 +210,10 @@ impl HorizonCost {
         options: CostOptions,
     ) -> Self {
         let model = JointModel::new(scenario, n);
-        let prop_options = PropagationOptions::from_scenario(scenario, options.occlusion);
+        let prop_options = PropagationOptions {
+            footprint_steps: options.footprint_steps,
+            ..PropagationOptions::from_scenario(scenario, options.occlusion)
+        };
         let steps = blocks * options.block_steps.max(1);
         let trace = weights.alpha * weights.trace_scale;
         let quad = if weights.localization > 0.0 { trace * weights.localization / n.max(1) as f64 } else { 0.0 };
@@ -316,6 +322,12 @@ impl HorizonCost {
         } else {
             self.prop.pairs().len()
         };
+    }
+
+    /// Replaces the target's predicted positions at steps 1, 2, … by `path` (see
+    /// [`BeliefPropagator::set_target_path`]; screening must be off).
+    pub fn set_target_path(&mut self, path: Option<&[nalgebra::Vector2<f64>]>) {
+        self.prop.set_target_path(path);
     }
 
     /// Pairs kept by the last [`Self::prepare`]'s screening (all pairs without screening).

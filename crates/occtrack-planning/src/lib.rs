@@ -6,6 +6,7 @@
 //! [`Planner`] and returns finite controls inside the velocity box.
 
 pub mod boxqp;
+pub mod clairvoyant;
 pub mod cost;
 pub mod hessian;
 pub mod hold;
@@ -16,13 +17,16 @@ pub mod safety;
 pub mod sampling;
 pub mod sqp;
 
+pub use clairvoyant::ClairvoyantPlanner;
 pub use cost::{CostError, CostOptions, CostWeights, HorizonCost};
 pub use hold::HoldPlanner;
 pub use level_based::{LevelBasedPlanner, Topology};
-pub use planner::{ExitStatus, Plan, PlanReport, PlanRequest, Planner, PlannerKind, UnknownPlanner, sanitize};
+pub use planner::{
+    ExitStatus, Plan, PlanReport, PlanRequest, Planner, PlannerKind, TruthPreview, UnknownPlanner, sanitize,
+};
 pub use safety::{SafetyFilter, SafetyReport};
 pub use sampling::{SamplingKind, SamplingPlanner, fibonacci_sphere};
-pub use sqp::{IterationRecord, SolverStatus, SqpPlanner, SqpSettings, SqpSolution, TrustRegionSqp};
+pub use sqp::{HessianScaling, IterationRecord, SolverStatus, SqpPlanner, SqpSettings, SqpSolution, TrustRegionSqp};
 
 use occtrack_core::Scenario;
 use occtrack_core::geometry::OcclusionMode;
@@ -67,5 +71,6 @@ pub fn build_planner(
             Box::new(SamplingPlanner::new(scenario, n, SamplingKind::Lattice, b.lattice_samples, rng()))
         }
         PlannerKind::LevelBased => Box::new(LevelBasedPlanner::new(scenario, n)),
+        PlannerKind::Clairvoyant => Box::new(ClairvoyantPlanner::new(scenario, n)),
     })
 }

@@ -4,7 +4,7 @@ use std::fmt;
 use std::str::FromStr;
 use std::time::Duration;
 
-use nalgebra::Vector3;
+use nalgebra::{Vector2, Vector3};
 use occtrack_core::estimation::Belief;
 use serde::{Deserialize, Serialize};
 
@@ -15,6 +15,26 @@ pub struct PlanRequest<'a> {
     pub belief: &'a Belief,
     /// Index of the time step (0-based).
     pub step: usize,
+    /// What only a simulator knows: the true state now and the target's future. Every planner
+    /// but the clairvoyant reference ignores it (MODEL.md §11.8).
+    pub truth: Option<TruthPreview<'a>>,
+}
+
+impl<'a> PlanRequest<'a> {
+    /// A request with the belief only (no truth).
+    pub fn new(belief: &'a Belief, step: usize) -> Self {
+        Self { belief, step, truth: None }
+    }
+}
+
+/// The true state a simulator can show a planner: the clairvoyant reference plans with it.
+#[derive(Debug, Clone, Copy)]
+pub struct TruthPreview<'a> {
+    /// True quadrotor positions now.
+    pub quadrotors: &'a [Vector3<f64>],
+    /// The target's true position now (entry 0) and at the following steps, to the end of the
+    /// episode's path (at least entry 0).
+    pub target_path: &'a [Vector2<f64>],
 }
 
 /// How a planning step ended.
@@ -148,11 +168,14 @@ pub enum PlannerKind {
     LevelBased,
     /// The paper's optimizer with the additions of `[robust]`: the planner to fly.
     Robust,
+    /// `robust` planned from the truth (the simulator's true positions and the target's true
+    /// future): a reference for how much of an error is the planner's (MODEL.md §11.8).
+    Clairvoyant,
 }
 
 impl PlannerKind {
     /// Every planner.
-    pub const ALL: [PlannerKind; 7] = [
+    pub const ALL: [PlannerKind; 8] = [
         PlannerKind::Robust,
         PlannerKind::Ours,
         PlannerKind::Hold,
@@ -160,6 +183,7 @@ impl PlannerKind {
         PlannerKind::Lattice,
         PlannerKind::NoOcclusion,
         PlannerKind::LevelBased,
+        PlannerKind::Clairvoyant,
     ];
 
     /// Command-line name.
@@ -172,6 +196,7 @@ impl PlannerKind {
             PlannerKind::NoOcclusion => "no-occlusion",
             PlannerKind::LevelBased => "level-based",
             PlannerKind::Robust => "robust",
+            PlannerKind::Clairvoyant => "clairvoyant",
         }
     }
 }

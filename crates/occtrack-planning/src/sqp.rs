@@ -99,6 +99,27 @@ pub struct SqpSettings {
     pub initial_hessian: f64,
     /// Dense or compact quasi-Newton model ([`HessianForm::Auto`]: by problem size).
     pub hessian: HessianForm,
+    /// How the first curvature pair rescales the initial model.
+    pub scaling: HessianScaling,
+}
+
+/// How the first curvature pair (s, y) of a solve rescales the initial model B₀ = σI.
+///
+/// Both are the classical scalings of a quasi-Newton start (Nocedal & Wright, §6.1, and
+/// Barzilai & Borwein, IMA J. Numer. Anal. 8, 1988): yᵀy/sᵀy is the largest curvature the pair
+/// is consistent with (the Rayleigh quotient of the averaged Hessian's square), sᵀy/sᵀs the
+/// averaged Hessian's Rayleigh quotient along s, never larger (Cauchy–Schwarz).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum HessianScaling {
+    /// σ = yᵀy / sᵀy (the paper's planner, `ours`).
+    #[default]
+    GradientChange,
+    /// σ = sᵀy / sᵀs (`robust`): on the robust cost the first pair comes from a long, rejected
+    /// step across strongly curved terms, and yᵀy/sᵀy made the model too stiff in every other
+    /// direction: later steps reached about ⅔ of their predicted decrease's length and the
+    /// solve crawled (measured with the `sqp_quality` example, robust at n = 3 over 400 steps:
+    /// 83.0 % of the steps converged within 30 iterations with yᵀy/sᵀy, 91.5 % with sᵀy/sᵀs).
+    Rayleigh,
 }
 
 impl SqpSettings {
@@ -115,6 +136,7 @@ impl SqpSettings {
             accept_ratio: p.accept_ratio,
             initial_hessian,
             hessian: HessianForm::Auto,
+            scaling: HessianScaling::GradientChange,
         }
     }
 }
@@ -371,7 +393,11 @@ impl TrustRegionSqp {
                 if !scaled {
                     let sy = ws.s.dot(&ws.y);
                     if sy > 0.0 {
-                        ws.hess.reset(ws.y.norm_squared() / sy);
+                        let sc = match st.scaling {
+                            HessianScaling::GradientChange => ws.y.norm_squared() / sy,
+                            HessianScaling::Rayleigh => sy / ws.s.norm_squared(),
+                        };
+                        ws.hess.reset(sc);
                         ws.hess.mul(&ws.s, &mut ws.bs);
                         scaled = true;
                     }
@@ -480,9 +506,13 @@ impl SqpPlanner {
             occlusion: OcclusionMode::Occluding,
             block_steps: r.block_steps,
             uncertain_availability: r.uncertain_availability,
+            footprint_steps: if r.footprint_availability { r.footprint_steps } else { 0 },
         };
         let cost = HorizonCost::with_options(scenario, n, scenario.planner.horizon, weights, options);
-        Self::with_cost(scenario, "robust", cost)
+        let mut planner = Self::with_cost(scenario, "robust", cost);
+        planner.solver.settings.max_iterations = r.max_iterations.max(1);
+        planner.solver.settings.scaling = HessianScaling::Rayleigh;
+        planner
     }
 
     fn with_cost(scenario: &Scenario, name: &'static str, cost: HorizonCost) -> Self {

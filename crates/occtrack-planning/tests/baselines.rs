@@ -34,7 +34,7 @@ fn every_baseline_returns_controls_in_the_box() {
             let mut planner = build_planner(kind, &scenario, n, 7).unwrap();
             for step in 0..5 {
                 let b = random_belief(&mut rng, &scenario, n);
-                let plan = planner.plan(&PlanRequest { belief: &b, step });
+                let plan = planner.plan(&PlanRequest::new(&b, step));
                 assert_eq!(plan.first().len(), n);
                 assert_eq!(plan.sequence.len() % n, 0);
                 for u in &plan.sequence {
@@ -56,7 +56,7 @@ fn lattice_controls_have_norm_u_max_and_are_constant_over_the_horizon() {
     let mut planner = build_planner(PlannerKind::Lattice, &scenario, n, 1).unwrap();
     for step in 0..10 {
         let b = random_belief(&mut rng, &scenario, n);
-        let plan = planner.plan(&PlanRequest { belief: &b, step });
+        let plan = planner.plan(&PlanRequest::new(&b, step));
         for (k, u) in plan.sequence.iter().enumerate() {
             assert!((u.norm() - 0.8).abs() < 1e-12, "{u:?}");
             assert_eq!(*u, plan.sequence[k % n], "constant over the horizon");
@@ -85,12 +85,8 @@ fn random_sampling_is_seeded() {
     let mut scenario = Scenario::default();
     scenario.baselines.random_samples = 10;
     let b = random_belief(&mut ChaCha8Rng::seed_from_u64(1), &scenario, 3);
-    let plan = |seed| {
-        build_planner(PlannerKind::Random, &scenario, 3, seed)
-            .unwrap()
-            .plan(&PlanRequest { belief: &b, step: 0 })
-            .sequence
-    };
+    let plan =
+        |seed| build_planner(PlannerKind::Random, &scenario, 3, seed).unwrap().plan(&PlanRequest::new(&b, 0)).sequence;
     assert_eq!(plan(4), plan(4));
     assert_ne!(plan(4), plan(5));
 }

@@ -85,7 +85,7 @@ fn planner_with_either_model_plans_the_same_step() {
         let mut p = SqpPlanner::new(&s, 20, OcclusionMode::Occluding);
         p.solver = TrustRegionSqp::new(SqpSettings { hessian: form, ..*p.solver.settings() }, p.cost_mut().dim());
         assert_eq!(p.solver.compact_hessian(), form == HessianForm::Auto);
-        let plan = p.plan(&PlanRequest { belief: &path, step: 0 });
+        let plan = p.plan(&PlanRequest::new(&path, 0));
         assert!(plan.report.iterations >= 5, "{:?}", plan.report);
         plans.push((plan.report.cost, plan.sequence.clone(), plan.report.status));
     }

@@ -114,7 +114,7 @@ fn planner_never_returns_a_plan_costlier_than_its_warm_start() {
         for step in 0..2 {
             let warm = planner.warm_start();
             let warm_cost = planner.cost_mut().evaluate(&belief, &warm).unwrap();
-            let plan = planner.plan(&PlanRequest { belief: &belief, step });
+            let plan = planner.plan(&PlanRequest::new(&belief, step));
             assert!(plan.report.cost <= warm_cost, "case {case}: {} > warm start {warm_cost}", plan.report.cost);
             assert_eq!(plan.report.initial_cost, warm_cost);
             for u in &plan.sequence {
@@ -146,7 +146,7 @@ fn controls_stay_finite_and_bounded_on_degenerate_beliefs() {
     cases.push(nan);
     for (k, b) in cases.iter().enumerate() {
         let mut planner = SqpPlanner::new(&scenario, n, OcclusionMode::Occluding);
-        let plan = planner.plan(&PlanRequest { belief: b, step: 0 });
+        let plan = planner.plan(&PlanRequest::new(b, 0));
         for u in &plan.sequence {
             assert!(u.iter().all(|v| v.is_finite() && v.abs() <= scenario.quadrotor.u_max), "case {k}: {u:?}");
         }
@@ -163,7 +163,7 @@ fn slope_continuation_keeps_the_guarantees() {
         let mut planner = SqpPlanner::new(&scenario, 3, OcclusionMode::Occluding);
         let warm = planner.warm_start();
         let warm_cost = planner.cost_mut().evaluate(&belief, &warm).unwrap();
-        let plan = planner.plan(&PlanRequest { belief: &belief, step: 0 });
+        let plan = planner.plan(&PlanRequest::new(&belief, 0));
         assert!(plan.report.cost <= warm_cost);
         assert_eq!(planner.cost_mut().slope(), scenario.visibility.slope, "slope restored");
     }
@@ -180,9 +180,9 @@ fn optimizer_beats_random_sampling_on_its_own_objective() {
     for _ in 0..40 {
         let belief = random_belief(&mut rng, &scenario, 3);
         let mut sqp = SqpPlanner::new(&scenario, 3, OcclusionMode::Occluding);
-        let ours = sqp.plan(&PlanRequest { belief: &belief, step: 0 }).report.cost;
+        let ours = sqp.plan(&PlanRequest::new(&belief, 0)).report.cost;
         let mut sampler = SamplingPlanner::new(&scenario, 3, SamplingKind::Random, 200, ChaCha8Rng::seed_from_u64(1));
-        let sampled = sampler.plan(&PlanRequest { belief: &belief, step: 0 }).report.cost;
+        let sampled = sampler.plan(&PlanRequest::new(&belief, 0)).report.cost;
         total += 1;
         if ours <= sampled {
             wins += 1;
@@ -224,7 +224,7 @@ fn time_limit_is_a_status_with_valid_controls() {
     let mut rng = ChaCha8Rng::seed_from_u64(43);
     let belief = random_belief(&mut rng, &scenario, 5);
     let mut planner = SqpPlanner::new(&scenario, 5, OcclusionMode::Occluding);
-    let plan = planner.plan(&PlanRequest { belief: &belief, step: 0 });
+    let plan = planner.plan(&PlanRequest::new(&belief, 0));
     assert_eq!(plan.report.status, occtrack_planning::ExitStatus::TimeLimit);
     assert!(plan.sequence.iter().all(|u| u.iter().all(|v| v.is_finite() && v.abs() <= 1.0)));
 }
@@ -242,7 +242,7 @@ fn slope_continuation_stops_once_availability_agrees() {
         s.planner.continuation_rounds = rounds;
         s.planner.continuation_factor = 1e6;
         s.planner.continuation_tolerance = 0.05;
-        SqpPlanner::new(&s, 3, OcclusionMode::Occluding).plan(&PlanRequest { belief, step: 0 }).report.evaluations
+        SqpPlanner::new(&s, 3, OcclusionMode::Occluding).plan(&PlanRequest::new(belief, 0)).report.evaluations
     };
     let mut continued = 0;
     for _ in 0..30 {
@@ -259,17 +259,20 @@ fn slope_continuation_stops_once_availability_agrees() {
 #[test]
 fn robust_cost_gradient_matches_finite_differences() {
     // The robust cost adds the coverage term Π(1 − δ), per-pair-and-step probit slopes from
-    // the belief, the smaller effort weight and (here also) blocks of 2 steps and the
-    // localization term; its analytic gradient against central differences, as above.
+    // the belief, the smaller effort weight, in every other case the footprint-aware
+    // availability, and (here also) blocks of 2 steps and the localization term; its analytic
+    // gradient against central differences, as above.
     let mut scenario = Scenario::default();
     scenario.robust.block_steps = 2;
     scenario.robust.localization_weight = 0.5;
     let mut rng = ChaCha8Rng::seed_from_u64(19);
     let (mut compared, mut skipped, mut covered) = (0, 0, 0);
-    for case in 0..30 {
+    for case in 0..60 {
         let n = 1 + case % 3;
         let mut s = scenario.clone();
         s.planner.horizon = 1 + case % 2;
+        s.robust.footprint_availability = case % 4 < 2;
+        s.robust.coverage_weight = 10.0;
         let belief = random_belief(&mut rng, &s, n);
         let mut planner = SqpPlanner::robust(&s, n);
         let cost = planner.cost_mut();
@@ -283,7 +286,7 @@ fn robust_cost_gradient_matches_finite_differences() {
     }
     assert!(compared >= 9 * skipped, "compared {compared}, skipped {skipped}");
     // The coverage term must have been active (some observer sees the target) in many cases.
-    assert!(covered >= 10, "coverage active in only {covered} cases");
+    assert!(covered >= 20, "coverage active in only {covered} cases");
 }
 
 #[test]
@@ -345,9 +348,8 @@ fn the_scale_free_cost_makes_the_plan_independent_of_the_noise_scale() {
         let mut big = belief.clone();
         big.cov *= c * c;
         for (s, raw) in [(base.clone(), false), (base.clone().as_published(), true)] {
-            let a = SqpPlanner::new(&s, 3, OcclusionMode::Occluding).plan(&PlanRequest { belief: &belief, step: 0 });
-            let b =
-                SqpPlanner::new(&scaled(s), 3, OcclusionMode::Occluding).plan(&PlanRequest { belief: &big, step: 0 });
+            let a = SqpPlanner::new(&s, 3, OcclusionMode::Occluding).plan(&PlanRequest::new(&belief, 0));
+            let b = SqpPlanner::new(&scaled(s), 3, OcclusionMode::Occluding).plan(&PlanRequest::new(&big, 0));
             let diff = a.sequence.iter().zip(&b.sequence).map(|(x, y)| (x - y).amax()).fold(0.0, f64::max);
             if raw {
                 raw_differs |= diff > 1e-3;

@@ -249,7 +249,7 @@ fn plan(
             .map_err(|e| bad(&e))?;
         p.set_warm_start(&z);
     }
-    let out = py.detach(|| p.plan(&occtrack_planning::PlanRequest { belief: &belief, step: req.step }));
+    let out = py.detach(|| p.plan(&occtrack_planning::PlanRequest::new(&belief, req.step)));
     json_to_py(py, &PlanResponse::new(kind.name(), &out))
 }
 

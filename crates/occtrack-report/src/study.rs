@@ -122,6 +122,8 @@ pub fn write_safety_csv(dir: &Path, name: &str, rows: &[SafetyRow], timing: bool
         "avg_max_error_ci_m",
         "drift_ratio",
         "converged_share",
+        "clairvoyant_ratio",
+        "rmse_bound_ratio",
         "mean_plan_time_ms",
     ])?;
     for r in rows {
@@ -146,6 +148,8 @@ pub fn write_safety_csv(dir: &Path, name: &str, rows: &[SafetyRow], timing: bool
             num(s.max_error.ci),
             num(s.drift_ratio.mean),
             num(s.converged_share),
+            num(r.clairvoyant_ratio),
+            num(s.bound_ratio.mean),
             if timing { num(s.plan_time_ms.mean) } else { String::new() },
         ])?;
     }
@@ -156,18 +160,19 @@ pub fn write_safety_csv(dir: &Path, name: &str, rows: &[SafetyRow], timing: bool
 /// A Markdown table of safety rows.
 pub fn safety_markdown(rows: &[SafetyRow], timing: bool) -> String {
     let mut s = String::from(
-        "| configuration | runs | lost runs | lost [s] | collisions | min separation [m] | min clearance [m] | safety changed | avg error [m] | avg max error [m] | drift | converged |",
+        "| configuration | runs | lost runs | lost [s] | collisions | min separation [m] | min clearance [m] | safety changed | avg error [m] | avg max error [m] | ÷ clairvoyant | RMSE ÷ bound | drift | converged |",
     );
     s += if timing { " step [ms] |\n" } else { "\n" };
-    s += "|---|---|---|---|---|---|---|---|---|---|---|---|";
+    s += "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|";
     s += if timing { "---|\n" } else { "\n" };
     let pct = |v: f64| if v.is_finite() { format!("{:.0}%", 100.0 * v) } else { "–".into() };
     let opt = |v: f64| if v.is_finite() { format!("{v:.3}") } else { "–".into() };
+    let ratio = |v: f64| if v.is_finite() { format!("{v:.2}") } else { "–".into() };
     for r in rows {
         let st = &r.stats;
         let _ = write!(
             s,
-            "| {} | {} | {} | {:.1} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {:.1} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             r.label,
             st.runs,
             st.lost_runs,
@@ -178,6 +183,8 @@ pub fn safety_markdown(rows: &[SafetyRow], timing: bool) -> String {
             pct(st.safety_share),
             pm(&st.mean_error),
             pm(&st.max_error),
+            ratio(r.clairvoyant_ratio),
+            ratio(st.bound_ratio.mean),
             opt(st.drift_ratio.mean),
             pct(st.converged_share),
         );
@@ -194,8 +201,11 @@ const SAFETY_NOTES: &str = "\"lost runs\": runs in which the target counted as l
 time lost per run. \"collisions\": pair-steps with overlapping true bodies over all runs; \"min separation\": \
 smallest true centre distance; \"min clearance\": smallest true distance between two bodies' overlap set \
 (negative: overlap). \"safety changed\": share of steps at which the safety layer changed the planner's control. \
-\"drift\": mean error over the last 10 s divided by over seconds 5–15 (mean over runs). \"converged\": share of \
-optimizer steps that ended on a convergence test.\n";
+\"÷ clairvoyant\": mean error divided by the clairvoyant reference's (`robust` planned from the true positions \
+and the target's true future) on the same setting and seeds. \"RMSE ÷ bound\": each run's root mean square error \
+divided by its posterior Cramér–Rao bound (docs/MODEL.md §11.8), mean over runs. \"drift\": mean error over the \
+last 10 s divided by over seconds 5–15 (mean over runs). \"converged\": share of optimizer steps that ended on a \
+convergence test.\n";
 
 /// `stress.md`: one table per stress case.
 fn stress_markdown(results: &StudyResults, rows: &[SafetyRow], timing: bool) -> String {
@@ -219,6 +229,9 @@ fn stress_markdown(results: &StudyResults, rows: &[SafetyRow], timing: bool) -> 
         rows.iter().map(|r| r.stats.runs).sum::<usize>(),
         rows.iter().filter(|r| r.config.method.name() == "robust").map(|r| r.stats.runs).sum::<usize>()
     );
+    let verdicts = occtrack_experiments::row_verdicts(rows);
+    let claim = occtrack_experiments::never_beaten_claim(&verdicts);
+    let _ = writeln!(s, "**{}** — {}\n\n{}\n", claim.verdict, claim.statement, claim.evidence);
     for case in StressCase::ALL {
         let these: Vec<SafetyRow> =
             rows.iter().filter(|r| r.config.variant == Variant::Stress(case)).cloned().collect();
@@ -337,6 +350,7 @@ pub(crate) fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -
         "mean_error_m",
         "max_error_m",
         "rmse_m",
+        "rmse_bound_m",
         "mean_target_trace",
         "mean_target_nees",
         "collisions",
@@ -370,6 +384,7 @@ pub(crate) fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -
                 num(s.mean_error_m),
                 num(s.max_error_m),
                 num(s.rmse_m),
+                s.rmse_bound_m.map_or(String::new(), num),
                 num(s.mean_target_trace),
                 num(s.mean_target_nees),
                 s.collisions.to_string(),

@@ -67,7 +67,7 @@ fn state(n: usize, robust: bool) -> &'static (Belief, SqpPlanner) {
 fn mpc_step_h2(bencher: divan::Bencher, n: usize) {
     let (belief, planner) = state(n, false);
     bencher.with_inputs(|| planner.clone()).bench_local_values(|mut p| {
-        let plan = p.plan(&PlanRequest { belief, step: 0 });
+        let plan = p.plan(&PlanRequest::new(belief, 0));
         divan::black_box(plan.report.cost)
     });
 }
@@ -77,7 +77,7 @@ fn mpc_step_h2(bencher: divan::Bencher, n: usize) {
 fn mpc_step_h2_large(bencher: divan::Bencher, n: usize) {
     let (belief, planner) = state(n, false);
     bencher.with_inputs(|| planner.clone()).bench_local_values(|mut p| {
-        let plan = p.plan(&PlanRequest { belief, step: 0 });
+        let plan = p.plan(&PlanRequest::new(belief, 0));
         divan::black_box(plan.report.cost)
     });
 }
@@ -93,7 +93,7 @@ fn mpc_step_h2_no_pruning(bencher: divan::Bencher, n: usize) {
             p
         })
         .bench_local_values(|mut p| {
-            let plan = p.plan(&PlanRequest { belief, step: 0 });
+            let plan = p.plan(&PlanRequest::new(belief, 0));
             divan::black_box(plan.report.cost)
         });
 }
@@ -114,7 +114,7 @@ fn cost_and_gradient_h2(bencher: divan::Bencher, n: usize) {
 fn robust_step_h2(bencher: divan::Bencher, n: usize) {
     let (belief, planner) = state(n, true);
     bencher.with_inputs(|| planner.clone()).bench_local_values(|mut p| {
-        let plan = p.plan(&PlanRequest { belief, step: 0 });
+        let plan = p.plan(&PlanRequest::new(belief, 0));
         divan::black_box(plan.report.cost)
     });
 }
@@ -124,7 +124,7 @@ fn robust_step_h2(bencher: divan::Bencher, n: usize) {
 fn robust_step_h2_large(bencher: divan::Bencher, n: usize) {
     let (belief, planner) = state(n, true);
     bencher.with_inputs(|| planner.clone()).bench_local_values(|mut p| {
-        let plan = p.plan(&PlanRequest { belief, step: 0 });
+        let plan = p.plan(&PlanRequest::new(belief, 0));
         divan::black_box(plan.report.cost)
     });
 }
@@ -134,7 +134,7 @@ fn robust_step_h2_large(bencher: divan::Bencher, n: usize) {
 #[divan::bench(args = [3, 10], sample_count = 200)]
 fn safety_filter_safe_control(bencher: divan::Bencher, n: usize) {
     let (belief, planner) = state(n, true);
-    let safe = planner.clone().plan(&PlanRequest { belief, step: 0 }).first().to_vec();
+    let safe = planner.clone().plan(&PlanRequest::new(belief, 0)).first().to_vec();
     let mut filter = SafetyFilter::new(&Scenario::default(), n);
     bencher.with_inputs(|| safe.clone()).bench_local_values(|mut u| divan::black_box(filter.filter(belief, &mut u)));
 }

@@ -27,10 +27,10 @@
 
 use occtrack_core::Scenario;
 use occtrack_core::error::EstimationError;
-use occtrack_core::estimation::{Belief, JointEkf};
+use occtrack_core::estimation::{Belief, JointEkf, PosteriorCrb};
 use occtrack_core::geometry::SeparationShape;
 use occtrack_core::model::{Entity, JointModel};
-use occtrack_planning::{PlanRequest, Planner, SafetyFilter};
+use occtrack_planning::{PlanRequest, Planner, SafetyFilter, TruthPreview};
 
 pub use occtrack_core::rng::{rng_for, streams};
 
@@ -116,7 +116,16 @@ pub struct EpisodeSpec<'a> {
     /// Checked before every step: when set, the episode stops with [`SimError::Interrupted`]
     /// (the Python bindings set it on Ctrl-C).
     pub cancel: Option<&'a std::sync::atomic::AtomicBool>,
+    /// Advance the posterior Cramér–Rao bound along the true trajectory
+    /// ([`StepRecord::target_bound`], [`EpisodeSummary::rmse_bound_m`]). It costs what the
+    /// filter's updates cost; [`Self::from_scenario`] turns it on for teams of up to
+    /// [`PCRB_MAX_QUADROTORS`].
+    pub pcrb: bool,
 }
+
+/// Teams above this size skip the bound unless asked: its updates cost as much as the filter's
+/// (4.7 ms a step at 20 quadrotors), and the team-size study measures planners, not bounds.
+pub const PCRB_MAX_QUADROTORS: usize = 20;
 
 impl<'a> EpisodeSpec<'a> {
     /// The episode a scenario describes: its team layout (MODEL.md §9 or `team.positions`), its
@@ -132,6 +141,7 @@ impl<'a> EpisodeSpec<'a> {
             log_measurements: false,
             keep_replay: false,
             cancel: None,
+            pcrb: scenario.team.count <= PCRB_MAX_QUADROTORS,
         }
     }
 }
@@ -163,6 +173,7 @@ pub fn run_episode(
     let mut safety = SafetyFilter::new(sc, n);
     let shape = SeparationShape::from_scenario(sc);
     let mut lost = LostTarget::from_scenario(sc);
+    let mut crb = spec.pcrb.then(|| PosteriorCrb::new(JointModel::new(sc, n), &belief.cov));
     planner.reset();
     safety.reset();
     let mut records = Vec::with_capacity(spec.steps);
@@ -171,7 +182,8 @@ pub fn run_episode(
         if spec.cancel.is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed)) {
             return Err(SimError::Interrupted { step });
         }
-        let plan = planner.plan(&PlanRequest { belief: &belief, step });
+        let truth_now = TruthPreview { quadrotors: &truth.quadrotors, target_path: &spec.path.positions[step..] };
+        let plan = planner.plan(&PlanRequest { truth: Some(truth_now), ..PlanRequest::new(&belief, step) });
         let mut u = plan.first().to_vec();
         let guard = safety.filter(&belief, &mut u);
         truth.step(&u);
@@ -181,6 +193,12 @@ pub fn run_episode(
         // Sensing on the true state.
         let true_state = truth.state(layout, &belief.mean);
         sensing.measure(&true_state, &truth.quadrotors, &mut ms);
+        if let Some(crb) = crb.as_mut() {
+            crb.predict();
+            for m in &ms {
+                crb.update(&true_state, m.pair).map_err(|source| SimError::Filter { step, source })?;
+            }
+        }
         let mut measurement_log = Vec::new();
         if spec.log_measurements {
             // The planner's availability model at the predicted means (before the update).
@@ -244,6 +262,7 @@ pub fn run_episode(
             } else {
                 Vec::new()
             },
+            target_bound: crb.as_ref().map(PosteriorCrb::target_position_bound),
         };
         if let Some(what) = rec.first_non_finite() {
             return Err(SimError::NonFinite { step, what });

@@ -95,6 +95,9 @@ pub struct StepRecord {
     /// The planner's whole plan of this step, step-major (h·n controls, before the safety
     /// layer; empty unless [`EpisodeSpec::keep_replay`]).
     pub plan_sequence: Vec<Vector3<f64>>,
+    /// The posterior Cramér–Rao bound of the target position after this step's update: tr of
+    /// its 2 × 2 block, m² (MODEL.md §11.8; `None` unless [`EpisodeSpec::pcrb`]).
+    pub target_bound: Option<f64>,
 }
 
 impl StepRecord {
@@ -110,6 +113,7 @@ impl StepRecord {
             ("target trace", self.target_trace),
             ("target NEES", self.nees),
             ("safety correction", self.safety_correction),
+            ("target position bound", self.target_bound.unwrap_or(0.0)),
         ];
         if let Some((what, _)) = scalars.iter().find(|(_, v)| !v.is_finite()) {
             return Some((*what).to_owned());
@@ -191,6 +195,10 @@ pub struct EpisodeSummary {
     pub max_error_m: f64,
     /// Root mean square target position error, metres.
     pub rmse_m: f64,
+    /// The posterior Cramér–Rao bound of that root mean square error, √(mean over steps of the
+    /// bound's tr), metres (MODEL.md §11.8; absent when the bound was not computed).
+    #[serde(default)]
+    pub rmse_bound_m: Option<f64>,
     /// Mean trace of the target covariance block.
     pub mean_target_trace: f64,
     /// Mean NEES of the target position.
@@ -271,6 +279,12 @@ impl EpisodeSummary {
             mean_error_m: errors.iter().sum::<f64>() / k,
             max_error_m: errors.iter().cloned().fold(0.0, f64::max),
             rmse_m: (errors.iter().map(|e| e * e).sum::<f64>() / k).sqrt(),
+            rmse_bound_m: records
+                .iter()
+                .map(|r| r.target_bound)
+                .sum::<Option<f64>>()
+                .filter(|_| !records.is_empty())
+                .map(|b| (b / k).sqrt()),
             mean_target_trace: records.iter().map(|r| r.target_trace).sum::<f64>() / k,
             mean_target_nees: records.iter().map(|r| r.nees).sum::<f64>() / k,
             error_p99_m: percentile(&sorted, 0.99),

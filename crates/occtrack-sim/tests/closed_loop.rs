@@ -221,8 +221,8 @@ fn the_iteration_cap_costs_almost_nothing() {
         };
         let (mut gaps, mut converged) = (Vec::new(), 0);
         for (step, b) in beliefs.iter().enumerate().skip(10).step_by(3) {
-            let capped = make(20).plan(&PlanRequest { belief: b, step });
-            let long = make(200).plan(&PlanRequest { belief: b, step });
+            let capped = make(20).plan(&PlanRequest::new(b, step));
+            let long = make(200).plan(&PlanRequest::new(b, step));
             gaps.push((capped.report.cost - long.report.cost) / price);
             converged += usize::from(capped.report.status == occtrack_planning::ExitStatus::Converged);
         }

@@ -1,6 +1,7 @@
 //! Regression tests for each ingredient of the `robust` planner: on seeds where the ablation of
-//! `occtrack paper` showed robust keeping the target and robust without the ingredient losing
-//! it, robust must keep it in every run, and robust without the ingredient must lose it in most.
+//! `occtrack paper` (2026-12-17) showed robust keeping the target and robust without the
+//! ingredient losing it, robust must keep it in every run, and robust without the ingredient
+//! must lose it in most; the smaller effort weight, which pays in accuracy, must lower the error.
 //! Each test fails if its ingredient stops doing its job (or is removed).
 
 use occtrack_core::Scenario;
@@ -8,14 +9,19 @@ use occtrack_core::settings::TrajectoryKind;
 use occtrack_planning::{PlannerKind, build_planner};
 use occtrack_sim::{EpisodeSpec, TargetPath, run_episode};
 
-/// Whether robust lost the target in the 400-step episode of `scenario` with `seed`.
-fn lost(scenario: &Scenario, seed: u64) -> bool {
+/// The summary of robust's 400-step episode of `scenario` with `seed`.
+fn episode(scenario: &Scenario, seed: u64) -> occtrack_sim::EpisodeSummary {
     let mut s = scenario.clone();
     s.simulation.seed = seed;
     let path = TargetPath::for_scenario(&s).unwrap();
     let spec = EpisodeSpec { timing: false, ..EpisodeSpec::from_scenario(&s, &path) };
     let mut planner = build_planner(PlannerKind::Robust, &s, s.team.count, seed).unwrap();
-    run_episode(&spec, planner.as_mut(), |_| {}).unwrap().summary.lost_target
+    run_episode(&spec, planner.as_mut(), |_| {}).unwrap().summary
+}
+
+/// Whether robust lost the target in the 400-step episode of `scenario` with `seed`.
+fn lost(scenario: &Scenario, seed: u64) -> bool {
+    episode(scenario, seed).lost_target
 }
 
 fn narrow(kind: TrajectoryKind) -> Scenario {
@@ -35,35 +41,53 @@ fn compare(with: &Scenario, without: &Scenario, seeds: &[u64]) -> (usize, usize)
     })
 }
 
+/// (robust's, the changed planner's) lost runs over `cases` of (trajectory, seed) in narrow
+/// cameras, the changed planner being robust with `change` applied.
+fn compare_cases(cases: &[(TrajectoryKind, u64)], change: impl Fn(&mut Scenario)) -> (usize, usize) {
+    let (mut a, mut b) = (0, 0);
+    for &(kind, seed) in cases {
+        let with = narrow(kind);
+        let mut without = with.clone();
+        change(&mut without);
+        let (x, y) = compare(&with, &without, &[seed]);
+        a += x;
+        b += y;
+    }
+    (a, b)
+}
+
 #[test]
-fn the_coverage_term_keeps_the_target_in_narrow_cameras() {
-    let with = narrow(TrajectoryKind::FigureEight);
-    let mut without = with.clone();
-    without.robust.coverage_weight = 0.0;
-    let seeds = [0, 6, 7, 9];
-    let (a, b) = compare(&with, &without, &seeds);
-    assert_eq!(a, 0, "robust lost the target in {a} of {} runs", seeds.len());
-    assert!(b * 2 >= seeds.len(), "without the coverage term only {b} of {} runs lost the target", seeds.len());
+fn footprint_aware_availability_keeps_the_target_in_narrow_cameras() {
+    use TrajectoryKind::*;
+    let cases = [(FigureEight, 1), (FigureEight, 6), (FigureEight, 7), (Spiral, 0), (Spiral, 2), (Spiral, 4)];
+    let (a, b) = compare_cases(&cases, |s| s.robust.footprint_availability = false);
+    assert_eq!(a, 0, "robust lost the target in {a} of {} runs", cases.len());
+    assert!(b * 2 >= cases.len(), "without footprint-aware availability only {b} of {} runs lost it", cases.len());
 }
 
 #[test]
 fn uncertainty_aware_availability_keeps_the_target_in_narrow_cameras() {
-    let with = narrow(TrajectoryKind::RandomWalk);
-    let mut without = with.clone();
-    without.robust.uncertain_availability = false;
-    let seeds = [1, 5, 7, 9];
-    let (a, b) = compare(&with, &without, &seeds);
-    assert_eq!(a, 0, "robust lost the target in {a} of {} runs", seeds.len());
-    assert!(b * 2 >= seeds.len(), "without uncertainty-aware availability only {b} of {} runs lost it", seeds.len());
+    use TrajectoryKind::*;
+    let cases = [(Spiral, 3), (Spiral, 4), (Spiral, 5), (RandomWalk, 0), (RandomWalk, 4), (RandomWalk, 5)];
+    let (a, b) = compare_cases(&cases, |s| s.robust.uncertain_availability = false);
+    assert_eq!(a, 0, "robust lost the target in {a} of {} runs", cases.len());
+    assert!(b * 2 >= cases.len(), "without uncertainty-aware availability only {b} of {} runs lost it", cases.len());
 }
 
 #[test]
-fn the_smaller_effort_weight_keeps_up_with_turns() {
-    let with = narrow(TrajectoryKind::Spiral);
+fn the_smaller_effort_weight_lowers_the_error() {
+    // Default cameras, figure eight, seeds 0–4: the ablation measured robust's mean error below
+    // the paper's effort weight's on each of them (0.074 against 0.088 m on average).
+    let with = Scenario::default();
     let mut without = with.clone();
     without.robust.effort_scale = 1.0;
-    let seeds = [0, 4, 5, 6];
-    let (a, b) = compare(&with, &without, &seeds);
-    assert_eq!(a, 0, "robust lost the target in {a} of {} runs", seeds.len());
-    assert!(b * 2 >= seeds.len(), "with the paper's effort weight only {b} of {} runs lost it", seeds.len());
+    let seeds = [0, 1, 2, 3, 4];
+    let (a, b): (Vec<f64>, Vec<f64>) = std::thread::scope(|sc| {
+        let a = sc.spawn(|| seeds.iter().map(|&k| episode(&with, k).mean_error_m).collect());
+        let b = sc.spawn(|| seeds.iter().map(|&k| episode(&without, k).mean_error_m).collect());
+        (a.join().unwrap(), b.join().unwrap())
+    });
+    let lower = a.iter().zip(&b).filter(|(x, y)| x < y).count();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    assert!(lower >= 4 && mean(&a) < mean(&b), "robust {a:?} vs the paper's effort weight {b:?}");
 }

@@ -563,7 +563,7 @@ impl QuadrotorAgent {
         }
         self.planner.set_fixed(Some(&fixed));
         let belief = self.estimator.belief().clone();
-        let plan = self.planner.plan(&PlanRequest { belief: &belief, step });
+        let plan = self.planner.plan(&PlanRequest::new(&belief, step));
         let mut u: Vec<Vector3<f64>> = plan.first().to_vec();
         // The safety layer splits each pair's condition with a quadrotor heard from last step,
         // and takes it whole against one whose executed control of the last step has not

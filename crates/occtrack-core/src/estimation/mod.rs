@@ -2,10 +2,12 @@
 //! maximum-likelihood belief propagation (with its adjoint) used by the planner.
 
 pub mod ekf;
+pub mod pcrb;
 pub mod propagation;
 pub mod reference;
 
 pub use ekf::{Belief, JointEkf, Measurement, target_trace};
+pub use pcrb::PosteriorCrb;
 pub use propagation::{
     AdjointForm, BeliefPropagator, INFORMATION_FORM_UPDATES_PER_DIM, PropagationOptions, PropagationStats, UpdateForm,
 };

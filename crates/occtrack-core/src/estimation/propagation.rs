@@ -44,8 +44,8 @@ use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use super::ekf::{symmetrize, target_trace};
 use crate::error::EstimationError;
 use crate::geometry::{
-    NO_OCCLUDER, OcclusionMode, Query, SdGradient, SdPath, Visibility, signed_distance_for_availability,
-    smooth_availability, smooth_availability_derivative,
+    NO_OCCLUDER, OcclusionMode, Query, SdGradient, SdPath, Visibility, footprint_log_ratio,
+    signed_distance_for_availability, smooth_availability, smooth_availability_derivative,
 };
 use crate::model::{Entity, JointModel, Observer, Pair, all_pairs};
 use crate::settings::{AboveCamera, Scenario, TargetBlock};
@@ -59,6 +59,10 @@ pub struct PropagationOptions {
     pub prune_delta: f64,
     /// Occlusion reasoning on or off.
     pub occlusion: OcclusionMode,
+    /// Replace the footprint's nearest-face term of δ by the smooth box membership of every face
+    /// ([`footprint_log_ratio`]; the `robust` planner's footprint-aware availability) at the
+    /// first this many steps of the horizon (0: never).
+    pub footprint_steps: usize,
     /// The covariance block whose trace is reported.
     pub target_block: TargetBlock,
     /// How the measurements of one step are applied (the same Σ' either way, to round-off).
@@ -140,6 +144,7 @@ impl PropagationOptions {
             slope: s.visibility.slope,
             prune_delta: s.planner.prune_delta,
             occlusion,
+            footprint_steps: 0,
             target_block: s.planner.target_block,
             update_form: UpdateForm::Auto,
             adjoint: AdjointForm::Auto,
@@ -174,6 +179,10 @@ struct Record {
     /// δ and dδ/dsd (for the coverage term of target pairs).
     delta: f64,
     ddelta: f64,
+    /// With footprint-aware availability: ∂δ/∂(observed − camera) and ∂w/∂(observed − camera)
+    /// through the footprint factor (besides the paths through sd and d).
+    ddelta_rel: Vector3<f64>,
+    dw_drel: Vector3<f64>,
 }
 
 /// One measurement of the current step, waiting for the step's update.
@@ -250,8 +259,16 @@ impl QueryContext<'_> {
         if sd.path == SdPath::Pruned || sd.value > prune_sd {
             return Outcome::Pruned { polygon };
         }
-        let delta = smooth_availability(sd.value, slope);
         let rel = obs - cam;
+        let mut delta = smooth_availability(sd.value, slope);
+        // δ = σ(−s·sd)·ρ with the footprint factor ρ (MODEL.md §11.6), or ρ = 1.
+        let footprint = if k < self.options.footprint_steps {
+            footprint_log_ratio(vis.frustum(), rel, slope, self.options.slope)
+        } else {
+            None
+        };
+        let ratio = footprint.map_or(1.0, |(ln_ratio, _)| ln_ratio.exp());
+        delta *= ratio;
         let d = rel.norm();
         let r = self.noise.variance(d);
         let w = delta * delta / r;
@@ -269,14 +286,20 @@ impl QueryContext<'_> {
             },
             delta,
             ddelta: 0.0,
+            ddelta_rel: Vector3::zeros(),
+            dw_drel: Vector3::zeros(),
         };
         if self.record && w > 0.0 {
-            let ddelta = smooth_availability_derivative(sd.value, slope);
+            let ddelta = ratio * smooth_availability_derivative(sd.value, slope);
             rec.sd_grad = vis.gradient(&sd, &q);
             rec.dw_dd = -delta * delta * self.noise.variance_derivative(d) / (r * r);
             rec.dw_dsd = 2.0 * delta * ddelta / r;
             rec.dd_dobs = if d > 0.0 { rel / d } else { Vector3::zeros() };
             rec.ddelta = ddelta;
+            if let Some((_, g)) = footprint {
+                rec.ddelta_rel = g * delta;
+                rec.dw_drel = rec.ddelta_rel * (2.0 * delta / r);
+            }
         }
         Outcome::Measured { polygon, visible: sd.visible(), rec }
     }
@@ -333,6 +356,9 @@ pub struct BeliefPropagator {
     /// The first step's predicted covariance and its inverse, from the last information-form
     /// update of that step.
     first_prior: Option<(DMatrix<f64>, DMatrix<f64>)>,
+    /// Target positions replacing the model's mean prediction at steps 1, 2, … (the
+    /// clairvoyant reference's known future; `None`: the model's).
+    target_path: Option<Vec<nalgebra::Vector2<f64>>>,
 }
 
 /// The inverse of the symmetric positive definite `a` into `out`, by faer's blocked Cholesky
@@ -402,6 +428,22 @@ impl BeliefPropagator {
             outcomes: Vec::new(),
             workers: Vec::new(),
             first_prior: None,
+            target_path: None,
+        }
+    }
+
+    /// Replaces the target's predicted mean position at steps 1, 2, … of every forward pass by
+    /// `path[0]`, `path[1]`, … (steps beyond `path` keep the model's prediction); `None` restores
+    /// the model. The means do not depend on the controls either way, so the adjoint is
+    /// unchanged; screening assumes the model's prediction and must be off.
+    pub fn set_target_path(&mut self, path: Option<&[nalgebra::Vector2<f64>]>) {
+        match (path, &mut self.target_path) {
+            (None, p) => *p = None,
+            (Some(src), Some(dst)) => {
+                dst.clear();
+                dst.extend_from_slice(src);
+            }
+            (Some(src), p) => *p = Some(src.to_vec()),
         }
     }
 
@@ -609,6 +651,9 @@ impl BeliefPropagator {
             let (before, after) = self.means.split_at_mut(k + 1);
             after[0].copy_from(&before[k]);
             self.model.dynamics.predict_mean_in_place(&mut after[0], &controls[k * n..(k + 1) * n]);
+            if let Some(p) = self.target_path.as_ref().and_then(|p| p.get(k)) {
+                after[0].fixed_rows_mut::<2>(layout.target()).copy_from(p);
+            }
             self.bodies.extend((0..n).map(|i| layout.quad_position(&self.means[k + 1], i)));
         }
         let considered = self.active.as_ref().map_or(self.pairs.len(), Vec::len);
@@ -1041,6 +1086,7 @@ impl BeliefPropagator {
                     .map(|(_, x)| 1.0 - x.delta)
                     .product();
                 self.accumulate_sd(k, &rec, -c * others * rec.ddelta);
+                self.accumulate_rel(k, &rec, rec.ddelta_rel * (-c * others));
             }
             start = end;
         }
@@ -1063,7 +1109,23 @@ impl BeliefPropagator {
         }
     }
 
+    /// Adds `grad` = ∂J/∂(observed − camera) of record `rec` at step `k` (the footprint factor's
+    /// path).
+    fn accumulate_rel(&mut self, k: usize, rec: &Record, grad: Vector3<f64>) {
+        let n = self.model.layout.quadrotors();
+        let g = &mut self.position_grad[k * n..(k + 1) * n];
+        if let Observer::Quadrotor(i) = rec.pair.observer {
+            g[i] -= grad;
+        }
+        if let Entity::Quadrotor(j) = rec.pair.observed {
+            g[j] += grad;
+        }
+    }
+
     fn accumulate(&mut self, k: usize, rec: &Record, dj_dw: f64) {
+        if rec.dw_drel != Vector3::zeros() {
+            self.accumulate_rel(k, rec, rec.dw_drel * dj_dw);
+        }
         let n = self.model.layout.quadrotors();
         let dj_dd = dj_dw * rec.dw_dd;
         let dj_dsd = dj_dw * rec.dw_dsd;

@@ -8,7 +8,7 @@ pub mod screening;
 pub mod separation;
 pub mod visibility;
 
-pub use camera::Frustum;
+pub use camera::{Frustum, footprint_log_ratio};
 pub use feature::{Feature, FeatureKind, NO_OCCLUDER, SdGradient};
 pub use polygon::ConvexPolygon;
 pub use separation::{SeparationQuery, SeparationShape};

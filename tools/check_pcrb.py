@@ -1,0 +1,106 @@
+#!/usr/bin/env python3
+"""Recompute an `occtrack run` episode's posterior Cramér–Rao bound independently.
+
+Usage: check_pcrb.py RUN_DIR [--tolerance RELATIVE]
+
+Reads, from the output folder of `occtrack run`:
+  summary.json      the settings (Δt, σ_v, σ_a, σ₀, k, cameras) and the prior covariance P₀;
+  steps.csv         the true positions after every step and occtrack's bound (target_bound_m2);
+  measurements.csv  every measurement that arrived, with the variance it was drawn with.
+
+and rebuilds the bound of docs/MODEL.md §11.8 in information form with dense numpy inverses
+(occtrack carries it in covariance form with rank-3 and rank-1 updates): per step
+J ← (F J⁻¹ Fᵀ + Q)⁻¹, then for every measurement J += Hᵀ H / r(d) + (3/2)(r'(d)/r(d))² ∇d ∇dᵀ
+with d the true distance. It also checks that each logged noise variance is r(d) at the true
+distance. It prints the largest relative difference of tr of the target position block and exits
+1 if it exceeds the tolerance (default 1e-6). Needs numpy.
+"""
+
+import argparse
+import csv
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("run_dir", type=Path)
+    ap.add_argument("--tolerance", type=float, default=1e-6)
+    args = ap.parse_args()
+    summary = json.loads((args.run_dir / "summary.json").read_text())
+    s = summary["settings"]
+    n = summary["quadrotors"]
+    dt, sv, sa = s["world"]["dt"], s["quadrotor"]["sigma_v"], s["target"]["sigma_a"]
+    s0, k = s["sensor"]["sigma0"], s["sensor"]["noise_k"]
+    cameras = [np.array(c["position"], dtype=float) for c in s["cameras"]]
+    dim = 3 * n + 4
+    t = 3 * n
+    f = np.eye(dim)
+    f[t, t + 2] = f[t + 1, t + 3] = dt
+    q = np.zeros((dim, dim))
+    q[:t, :t] = np.eye(t) * (sv * dt) ** 2
+    for a in range(2):
+        q[t + a, t + a] = 0.25 * dt**4 * sa**2
+        q[t + a, t + 2 + a] = q[t + 2 + a, t + a] = 0.5 * dt**3 * sa**2
+        q[t + 2 + a, t + 2 + a] = dt**2 * sa**2
+    p = np.array(summary["initial_belief"]["covariance"], dtype=float)
+
+    with open(args.run_dir / "steps.csv", newline="") as fh:
+        steps = list(csv.DictReader(fh))
+    by_step = defaultdict(list)
+    with open(args.run_dir / "measurements.csv", newline="") as fh:
+        for row in csv.DictReader(fh):
+            by_step[int(row["step"])].append(row)
+
+    worst, worst_noise, fused = 0.0, 0.0, 0
+    for row in steps:
+        step = int(row["step"])
+        quads = [np.array([float(row[f"q{i}_true_{a}_m"]) for a in "xyz"]) for i in range(n)]
+        target = np.array([float(row["target_x_m"]), float(row["target_y_m"]), 0.0])
+        info = np.linalg.inv(f @ p @ f.T + q)
+        for m in by_step.get(step, []):
+            h = np.zeros((3, dim))
+            grad = np.zeros(dim)
+            if m["observed"] == "target":
+                point = target
+                h[0, t] = h[1, t + 1] = 1.0
+            else:
+                j = int(m["observed"].split(":")[1])
+                point = quads[j]
+                h[:, 3 * j : 3 * j + 3] = np.eye(3)
+            kind, i = m["observer"].split(":")
+            origin = cameras[int(i)] if kind == "camera" else quads[int(i)]
+            if kind == "quadrotor":
+                h[:, 3 * int(i) : 3 * int(i) + 3] -= np.eye(3)
+            rel = point - origin
+            d = np.linalg.norm(rel)
+            r = s0**2 * (1.0 + k**2 * d**4)
+            worst_noise = max(worst_noise, abs(r - float(m["noise_variance_m2"])) / r)
+            # ∇d: +rel/d on the observed point's entries, −rel/d on an observing quadrotor's.
+            grad[:dim] = h.T @ (rel / d)
+            c = 1.5 * (4.0 * s0**2 * k**2 * d**3 / r) ** 2
+            info += h.T @ h / r + c * np.outer(grad, grad)
+            fused += 1
+        p = np.linalg.inv(info)
+        p = 0.5 * (p + p.T)
+        bound = p[t, t] + p[t + 1, t + 1]
+        theirs = float(row["target_bound_m2"])
+        worst = max(worst, abs(bound - theirs) / bound)
+
+    print(
+        f"independent PCRB over {len(steps)} steps, {fused} measurements: largest relative difference of the "
+        f"target position bound {worst:.3e} (tolerance {args.tolerance:.1e}); logged noise variances agree "
+        f"with r(d) at the true distance to {worst_noise:.1e}"
+    )
+    if fused == 0:
+        print("no measurements: nothing was checked", file=sys.stderr)
+        return 1
+    return 0 if worst <= args.tolerance and worst_noise <= 1e-9 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
