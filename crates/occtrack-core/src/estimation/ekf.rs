@@ -158,14 +158,7 @@ impl JointEkf {
         let dim = belief.cov.nrows();
         h.cov_times_transpose(&belief.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
         // S = H Σ Hᵀ + R.
-        let mut s = Matrix3::identity() * r;
-        for a in 0..3 {
-            for (c, sg) in h.row_entries(a) {
-                for b in 0..3 {
-                    s[(a, b)] += sg * self.g[(c, b)];
-                }
-            }
-        }
+        let s = h.times(&self.g) + Matrix3::identity() * r;
         let chol = s
             .cholesky()
             .ok_or_else(|| EstimationError::NotPositiveDefinite { stage: format!("innovation of {}", m.pair) })?;

@@ -92,15 +92,7 @@ impl PosteriorCrb {
         // The mean's information Hᵀ H / r: P ← P − G (H G + r I)⁻¹ Gᵀ, G = P Hᵀ.
         let h = mm.jacobian(pair);
         h.cov_times_transpose(&self.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
-        let mut s = Matrix3::identity() * r;
-        for a in 0..3 {
-            for (c, sg) in h.row_entries(a) {
-                for b in 0..3 {
-                    s[(a, b)] += sg * self.g[(c, b)];
-                }
-            }
-        }
-        let s_inv = s
+        let s_inv = (h.times(&self.g) + Matrix3::identity() * r)
             .cholesky()
             .ok_or_else(|| EstimationError::NotPositiveDefinite { stage: format!("bound update of {pair}") })?
             .inverse();

@@ -72,6 +72,20 @@ impl SparseJacobian {
         h
     }
 
+    /// H G for a dim × 3 matrix G (the first 3 columns of `g`), from the sparse entries: with
+    /// G = Σ Hᵀ this is the innovation's H Σ Hᵀ.
+    pub fn times(&self, g: &DMatrix<f64>) -> Matrix3<f64> {
+        let mut out = Matrix3::zeros();
+        for a in 0..3 {
+            for (c, sg) in self.row_entries(a) {
+                for b in 0..3 {
+                    out[(a, b)] += sg * g[(c, b)];
+                }
+            }
+        }
+        out
+    }
+
     /// G = Σ Hᵀ (dim × 3) written into `out` without allocating: column r of G is column
     /// `observed + r` of Σ (if r < `observed_dim`) minus column `observer + r`.
     pub fn cov_times_transpose(&self, cov: &DMatrix<f64>, out: &mut nalgebra::DMatrixViewMut<'_, f64>) {
