@@ -7,7 +7,7 @@
 //! Σ is symmetrised after every update and checked for positive definiteness (Cholesky) after
 //! every batch.
 
-use nalgebra::{DMatrix, DVector, Matrix2, Matrix3, Vector2, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix2, Vector2, Vector3};
 
 use crate::error::EstimationError;
 use crate::model::{JointModel, Pair, StateLayout};
@@ -158,7 +158,7 @@ impl JointEkf {
         let dim = belief.cov.nrows();
         h.cov_times_transpose(&belief.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
         // S = H Σ Hᵀ + R.
-        let s = h.times(&self.g) + Matrix3::identity() * r;
+        let s = h.innovation(&self.g, r);
         let chol = s
             .cholesky()
             .ok_or_else(|| EstimationError::NotPositiveDefinite { stage: format!("innovation of {}", m.pair) })?;

@@ -24,7 +24,7 @@
 //! Every unbiased estimator then has E[(x̂ − x)(x̂ − x)ᵀ] ⪰ P_k, and the target position's mean
 //! squared error is at least tr(P_k) over its 2 × 2 block.
 
-use nalgebra::{DMatrix, DVector, Matrix3};
+use nalgebra::{DMatrix, DVector};
 
 use super::ekf::symmetrize;
 use crate::error::EstimationError;
@@ -92,7 +92,8 @@ impl PosteriorCrb {
         // The mean's information Hᵀ H / r: P ← P − G (H G + r I)⁻¹ Gᵀ, G = P Hᵀ.
         let h = mm.jacobian(pair);
         h.cov_times_transpose(&self.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
-        let s_inv = (h.times(&self.g) + Matrix3::identity() * r)
+        let s_inv = h
+            .innovation(&self.g, r)
             .cholesky()
             .ok_or_else(|| EstimationError::NotPositiveDefinite { stage: format!("bound update of {pair}") })?
             .inverse();

@@ -72,10 +72,11 @@ impl SparseJacobian {
         h
     }
 
-    /// H G for a dim × 3 matrix G (the first 3 columns of `g`), from the sparse entries: with
-    /// G = Σ Hᵀ this is the innovation's H Σ Hᵀ.
-    pub fn times(&self, g: &DMatrix<f64>) -> Matrix3<f64> {
-        let mut out = Matrix3::zeros();
+    /// r I + H G for a dim × 3 matrix G (the first 3 columns of `g`), from the sparse entries:
+    /// with G = Σ Hᵀ this is the innovation covariance S = H Σ Hᵀ + r I. (The sum starts from
+    /// r I, the order the filter has always used, so its results stay the same to the bit.)
+    pub fn innovation(&self, g: &DMatrix<f64>, r: f64) -> Matrix3<f64> {
+        let mut out = Matrix3::identity() * r;
         for a in 0..3 {
             for (c, sg) in self.row_entries(a) {
                 for b in 0..3 {
