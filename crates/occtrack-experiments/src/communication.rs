@@ -10,7 +10,7 @@
 use occtrack_core::Scenario;
 use occtrack_core::settings::TrajectoryKind;
 use occtrack_planning::SqpPlanner;
-use occtrack_sim::{EpisodeSpec, TargetPath, run_episode};
+use occtrack_sim::{EpisodeSpec, TargetPath, mean_step_change, run_episode};
 use occtrack_team::{TeamSpec, run_in_process};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -64,6 +64,11 @@ pub struct CommRun {
     pub team_collisions: usize,
     /// Decentralized smallest true clearance, metres.
     pub team_min_clearance_m: Option<f64>,
+    /// Centralized mean change per step of the smallest true clearance, metres
+    /// ([`mean_step_change`]; `None` for one quadrotor).
+    pub central_clearance_step_m: Option<f64>,
+    /// Decentralized mean change per step of the smallest true clearance, metres.
+    pub team_clearance_step_m: Option<f64>,
     /// Shares dropped, delayed, and arriving after the window.
     pub dropped: usize,
     /// Shares delayed.
@@ -93,6 +98,9 @@ pub struct CommRow {
     pub lost: (usize, usize),
     /// Collisions summed (decentralized, centralized).
     pub collisions: (usize, usize),
+    /// Decentralized / centralized change per step of the smallest clearance, per seed (how
+    /// much more the decentralized team's closest pair moves: 1 is as smooth as centralized).
+    pub smoothness_ratio: MeanCi,
 }
 
 /// The grid of the study.
@@ -184,6 +192,8 @@ pub fn run_comm_study(
                 team_lost: ts.lost_target,
                 team_collisions: ts.collisions,
                 team_min_clearance_m: ts.min_clearance_m,
+                central_clearance_step_m: mean_step_change(c.records.iter().map(|r| r.min_clearance)),
+                team_clearance_step_m: mean_step_change(t.records.iter().map(|r| r.bodies.min_clearance)),
                 dropped: ts.dropped,
                 delayed: ts.delayed,
                 too_late: ts.too_late,
@@ -218,7 +228,55 @@ pub fn comm_rows(cells: &[CommCell], runs: &[CommRun]) -> Vec<CommRow> {
                 team_trace: of(&|x| x.team_trace),
                 lost: (r.iter().filter(|x| x.team_lost).count(), r.iter().filter(|x| x.central_lost).count()),
                 collisions: (r.iter().map(|x| x.team_collisions).sum(), r.iter().map(|x| x.central_collisions).sum()),
+                smoothness_ratio: MeanCi::of(
+                    &r.iter()
+                        .filter_map(|x| Some(x.team_clearance_step_m? / x.central_clearance_step_m?))
+                        .filter(|v| v.is_finite())
+                        .collect::<Vec<_>>(),
+                ),
             }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(cell: CommCell, seed: u64, central: Option<f64>, team: Option<f64>) -> CommRun {
+        CommRun {
+            cell,
+            seed,
+            central_error_m: 0.1,
+            central_trace: 0.0,
+            central_nees: 2.0,
+            central_lost: false,
+            central_collisions: 0,
+            team_error_m: 0.2,
+            team_trace: 0.0,
+            team_nees: 2.0,
+            team_lost: seed == 0,
+            team_collisions: 0,
+            team_min_clearance_m: None,
+            central_clearance_step_m: central,
+            team_clearance_step_m: team,
+            dropped: 0,
+            delayed: 0,
+            too_late: 0,
+            team_plan_p50_ms: None,
+        }
+    }
+
+    #[test]
+    fn a_rows_smoothness_is_the_mean_of_the_per_seed_ratios() {
+        // Seeds 0 and 1: 0.04 / 0.02 = 2 and 0.03 / 0.01 = 3, mean 2.5; seed 2 has no pair (one
+        // quadrotor) and is left out, not counted as zero.
+        let cell = CommCell { quadrotors: 3, drop: 0.5, delay: 3 };
+        let runs =
+            [run(cell, 0, Some(0.02), Some(0.04)), run(cell, 1, Some(0.01), Some(0.03)), run(cell, 2, None, None)];
+        let rows = comm_rows(&[cell], &runs);
+        assert!((rows[0].smoothness_ratio.mean - 2.5).abs() < 1e-12, "{:?}", rows[0].smoothness_ratio);
+        assert_eq!(rows[0].lost, (1, 0));
+        assert!((rows[0].error_ratio.mean - 2.0).abs() < 1e-12);
+    }
 }

@@ -24,7 +24,7 @@ pub use level_based::{LevelBasedPlanner, Topology};
 pub use planner::{
     ExitStatus, Plan, PlanReport, PlanRequest, Planner, PlannerKind, TruthPreview, UnknownPlanner, sanitize,
 };
-pub use safety::{SafetyFilter, SafetyReport};
+pub use safety::{NeighbourKnowledge, SafetyFilter, SafetyReport};
 pub use sampling::{SamplingKind, SamplingPlanner, fibonacci_sphere};
 pub use sqp::{HessianScaling, IterationRecord, SolverStatus, SqpPlanner, SqpSettings, SqpSolution, TrustRegionSqp};
 

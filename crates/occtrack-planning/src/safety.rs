@@ -120,12 +120,25 @@ impl SafetyReport {
     }
 }
 
+/// What one quadrotor of a decentralized team knows of another's motion, for
+/// [`SafetyFilter::filter_for`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct NeighbourKnowledge {
+    /// Past steps (in the estimate) whose executed control of this quadrotor has not arrived:
+    /// the estimate moved it with a predicted control instead.
+    pub unknown_steps: usize,
+    /// The sum of the controls predicted for those steps, m/s.
+    pub predicted_sum: Vector3<f64>,
+}
+
 /// One affine constraint a·u ≥ rhs on at most two quadrotors' controls.
 #[derive(Debug, Clone, Copy)]
 struct Constraint {
     terms: [(usize, Vector3<f64>); 2],
     count: usize,
     rhs: f64,
+    /// The penalty on its slack: [`WORKSPACE_PENALTY`] or [`SLACK_PENALTY`].
+    penalty: f64,
 }
 
 impl Constraint {
@@ -136,6 +149,11 @@ impl Constraint {
 
 /// Penalty on a constraint's slack (per metre-equivalent), large against ‖u − u_nom‖² ≤ 12n.
 const SLACK_PENALTY: f64 = 1e6;
+/// The penalty on a workspace bound's slack in a decentralized quadrotor's layer. Where a
+/// separation condition and a bound cannot both hold, the bound wins: the floor is certain,
+/// while the pair's condition holds against the neighbour's worst case, which its own layer
+/// also keeps away from. (The centralized layer weighs all slacks alike.)
+const WORKSPACE_PENALTY: f64 = 1e3 * SLACK_PENALTY;
 /// The QP asks for this much more than each constraint (metres), so that the interior-point
 /// solution, accurate to ~10⁻⁸, satisfies the constraint itself.
 const TIGHTENING: f64 = 1e-7;
@@ -240,9 +258,16 @@ impl SafetyFilter {
 
     /// Builds the constraints the next step could violate, for the estimate of `belief`.
     fn build(&mut self, belief: &Belief) {
+        self.build_pruned(belief, 0.0, &[]);
+    }
+
+    /// [`Self::build`], keeping also the constraints whose rate-scaled slack exceeds what one
+    /// step can change by less than `extra` (metres), with `discount[j]` (m², missing: 0) taken
+    /// off the relative variance of every pair with quadrotor j (never below 2σ_q²).
+    fn build_pruned(&mut self, belief: &Belief, extra: f64, discount: &[f64]) {
         self.constraints.clear();
         let n = self.layout.quadrotors();
-        let reach = 2.0 * 3f64.sqrt() * self.u_max * self.dt;
+        let reach = 2.0 * 3f64.sqrt() * self.u_max * self.dt + extra;
         let p: Vec<Vector3<f64>> = (0..n).map(|i| self.layout.quad_position(&belief.mean, i)).collect();
         let block = |a: usize, b: usize| -> Matrix3<f64> {
             belief.cov.fixed_view::<3, 3>(self.layout.quadrotor(a), self.layout.quadrotor(b)).into_owned()
@@ -261,6 +286,7 @@ impl SafetyFilter {
                     terms: [(i, a), (i, Vector3::zeros())],
                     count: 1,
                     rhs: -self.rate * h,
+                    penalty: SLACK_PENALTY,
                 });
             }
         }
@@ -268,14 +294,20 @@ impl SafetyFilter {
             for j in i + 1..n {
                 let q = self.shape.query(&(p[j] - p[i]));
                 let rel = block(i, i) + block(j, j) - block(i, j) - block(j, i);
-                let var = q.normal.dot(&(rel * q.normal)) + 2.0 * self.sigma_q2;
+                let off = discount.get(i).copied().unwrap_or(0.0) + discount.get(j).copied().unwrap_or(0.0);
+                let var = (q.normal.dot(&(rel * q.normal)) - off).max(0.0) + 2.0 * self.sigma_q2;
                 let margin = self.clearance + self.kappa * var.max(0.0).sqrt();
                 let h = q.distance - margin;
                 if self.rate * h >= reach {
                     continue;
                 }
                 let a = q.normal * self.dt;
-                self.constraints.push(Constraint { terms: [(j, a), (i, -a)], count: 2, rhs: -self.rate * h });
+                self.constraints.push(Constraint {
+                    terms: [(j, a), (i, -a)],
+                    count: 2,
+                    rhs: -self.rate * h,
+                    penalty: SLACK_PENALTY,
+                });
             }
         }
     }
@@ -323,27 +355,31 @@ impl SafetyFilter {
     }
 
     /// The safety layer of one quadrotor of a decentralized team (docs/MODEL.md §15.3): only
-    /// `own`'s control may change, and only `own`'s constraints are enforced. A pair's barrier
-    /// condition a_own·u_own + a_j·u_j ≥ rhs is split between the two quadrotors when j is
-    /// heard from (`stale[j]` false): each takes a_own·u_own ≥ rhs/2, and j's layer takes the
-    /// other half (the split of Wang, Ames and Egerstedt, "Safety barrier certificates for
-    /// collisions-free multirobot systems", IEEE T-RO 33(3), 2017). When nothing recent was
-    /// heard from j (it may be gone, hovering), this quadrotor takes the whole condition with j
-    /// at its entry of `controls` (its predicted control). The others' entries of `controls`
-    /// are left as given.
+    /// `own`'s control may change, and only `own`'s constraints are enforced, whatever the
+    /// others do. No pair's condition is shared: each neighbour j is assumed to do its worst
+    /// within what it can reach, so no drop or delay of messages can break the condition.
+    ///
+    /// * Its next control is anywhere in the box: the pair's condition a_own·u_own + a_j·u_j ≥
+    ///   rhs becomes a_own·u_own ≥ rhs + u_max‖a_j‖₁ (the smallest a_j·u_j over the box).
+    /// * Its past controls that have not arrived (`neighbours[j]`: k steps, predicted sum S)
+    ///   entered the estimate as predicted; the true position differs by dt·Σ(u − u_pred), so
+    ///   along the pair's normal the slack h is smaller by at most k·u_max‖a_j‖₁ + a_j·S
+    ///   (a_j = ±n·dt is j's coefficient): h is lowered by that before the condition is formed.
+    ///
+    /// `neighbours[own]` is ignored; the others' entries of `controls` are left as given.
     pub fn filter_for(
         &mut self,
         belief: &Belief,
         controls: &mut [Vector3<f64>],
         own: usize,
-        stale: &[bool],
+        neighbours: &[NeighbourKnowledge],
     ) -> SafetyReport {
         let none = |status| SafetyReport { status, correction: 0.0, constraints: 0, violation: 0.0 };
         if !self.enabled {
             return none(SafetyStatus::Off);
         }
         let n = self.layout.quadrotors();
-        assert!(controls.len() == n && own < n, "one control per quadrotor, own in range");
+        assert!(controls.len() == n && own < n && neighbours.len() == n, "one control and entry per quadrotor");
         if !belief.mean.iter().chain(belief.cov.iter()).all(|v| v.is_finite()) {
             controls[own] = Vector3::zeros();
             return none(SafetyStatus::SolverFailed);
@@ -358,16 +394,32 @@ impl SafetyFilter {
             }
         }
         let returning = returning && self.returning[own];
-        self.build(belief);
+        // Pairs are pruned when no controls can violate them; the unknown past steps can lower a
+        // slack by up to 2 u_max √3 dt each, so the pruning keeps room for the most of them.
+        let unknown = neighbours.iter().enumerate().filter(|(j, _)| *j != own).map(|(_, k)| k.unknown_steps);
+        let extra = 2.0 * 3f64.sqrt() * self.u_max * self.dt * unknown.max().unwrap_or(0) as f64;
+        // The estimate already widened each unknown past control's neighbour by the variance of
+        // a control spread uniformly over the box, (u_max Δt)²/3 per axis and step; the hard
+        // bound below replaces that statistical allowance, so it is taken off the pair's
+        // variance (counting both would hold the pair twice as far apart for the same risk).
+        let spread = (self.u_max * self.dt).powi(2) / 3.0;
+        let discount: Vec<f64> = neighbours
+            .iter()
+            .enumerate()
+            .map(|(j, k)| if j == own { 0.0 } else { spread * k.unknown_steps as f64 })
+            .collect();
+        self.build_pruned(belief, self.rate * extra, &discount);
+        let (rate, u_max) = (self.rate, self.u_max);
         self.constraints.retain_mut(|c| {
             let Some(k) = c.terms[..c.count].iter().position(|(i, _)| *i == own) else { return false };
-            if c.count == 2 {
-                let (j, other) = c.terms[1 - k];
-                if stale.get(j).copied().unwrap_or(true) {
-                    c.rhs -= other.dot(&others[j]);
-                } else {
-                    c.rhs *= 0.5;
-                }
+            if c.count == 1 {
+                c.penalty = WORKSPACE_PENALTY;
+            } else {
+                let (j, a_j) = c.terms[1 - k];
+                let reach = u_max * a_j.abs().sum();
+                let past = &neighbours[j];
+                let lowered = past.unknown_steps as f64 * reach + a_j.dot(&past.predicted_sum);
+                c.rhs += rate * lowered + reach;
                 c.terms = [c.terms[k], (own, Vector3::zeros())];
                 c.count = 1;
             }
@@ -407,10 +459,11 @@ impl SafetyFilter {
         let m = self.constraints.len();
         let nx = nu + m;
         // Objective ½xᵀPx + qᵀx: ‖u − u_nom‖² + Σ (ρ s + ρ s²).
-        let p_diag: Vec<f64> = (0..nx).map(|k| if k < nu { 2.0 } else { 2.0 * SLACK_PENALTY }).collect();
+        let p_diag: Vec<f64> =
+            (0..nx).map(|k| if k < nu { 2.0 } else { 2.0 * self.constraints[k - nu].penalty }).collect();
         let P = CscMatrix::new(nx, nx, (0..=nx).collect(), (0..nx).collect(), p_diag);
         let mut q: Vec<f64> = nominal.iter().flat_map(|u| u.iter().map(|v| -2.0 * v)).collect();
-        q.extend(std::iter::repeat_n(SLACK_PENALTY, m));
+        q.extend(self.constraints.iter().map(|c| c.penalty));
         // Rows (all "≤ b" in the nonnegative cone): −a·u − s_c ≤ −rhs; −s_c ≤ 0; u ≤ u_max;
         // −u ≤ u_max. Built column by column.
         let rows = 2 * m + 2 * nu;

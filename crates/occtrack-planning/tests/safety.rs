@@ -6,8 +6,8 @@ use nalgebra::{DMatrix, Vector2, Vector3};
 use occtrack_core::Scenario;
 use occtrack_core::estimation::Belief;
 use occtrack_core::geometry::SeparationShape;
-use occtrack_planning::SafetyFilter;
 use occtrack_planning::safety::SafetyStatus;
+use occtrack_planning::{NeighbourKnowledge, SafetyFilter};
 use proptest::prelude::*;
 
 /// A belief with quadrotors at `quads` (each with position std `std`, plus random
@@ -243,46 +243,71 @@ fn a_quadrotor_that_lost_its_localization_is_flown_back_to_the_camera() {
     assert_ne!(fresh.filter(&b, &mut u).status, SafetyStatus::Returning);
 }
 
-#[test]
-fn each_side_filtering_its_own_control_keeps_a_head_on_pair_apart() {
-    // Decentralized safety (docs/MODEL.md §15.3): two quadrotors fly head-on at full speed;
-    // each filters only its own control with `filter_for`, either splitting the pair's
-    // condition (both heard from) or taking it whole against a silent one that really hovers.
-    // On the means, no step brings the bodies closer than the clearance; without the layer they
-    // overlap (the guard against a vacuous pass).
-    let s = Scenario::default();
-    let shape = SeparationShape::from_scenario(&s);
+/// One decentralized episode of two quadrotors flying at each other at full speed, each
+/// filtering only its own control with `filter_for` on a belief that has heard the other's
+/// controls `delays[k][own]` steps late and moved it meanwhile by a predicted control that is
+/// false (the other claims to hover). Returns the closest true clearance, and the largest delay.
+fn adversarial_pair(s: &Scenario, start: [Vector3<f64>; 2], delays: &[[usize; 2]], filtered: bool) -> (f64, usize) {
+    let shape = SeparationShape::from_scenario(s);
     let (dt, u_max) = (s.world.dt, s.quadrotor.u_max);
-    let start = vec![Vector3::new(-0.8, 0.0, 1.5), Vector3::new(0.8, 0.0, 1.5)];
-    let nominal = [Vector3::new(u_max, 0.0, 0.0), Vector3::new(-u_max, 0.0, 0.0)];
-    let unfiltered = (0..30).fold(start.clone(), |p, _| next(&p, &nominal, dt));
-    assert!(shape.overlaps(&(unfiltered[1] - unfiltered[0])) || (unfiltered[1] - unfiltered[0]).x < 0.0);
-    for silent_one in [false, true] {
-        let mut filters = [SafetyFilter::new(&s, 2), SafetyFilter::new(&s, 2)];
-        let mut p = start.clone();
-        let mut closest = f64::INFINITY;
-        for _ in 0..30 {
-            let b = belief(&s, &p, 0.01, &[0.0]);
-            let mut executed = nominal;
+    let mut filters = [SafetyFilter::new(s, 2), SafetyFilter::new(s, 2)];
+    let mut history = vec![start.to_vec()];
+    let mut closest = f64::INFINITY;
+    let mut largest = 0;
+    for delay in delays {
+        let p = history.last().expect("start").clone();
+        let toward = |own: usize| {
+            let d = p[1 - own] - p[own];
+            (d / d.norm().max(1e-9) * u_max * 3f64.sqrt()).map(|v| v.clamp(-u_max, u_max))
+        };
+        let mut executed = [toward(0), toward(1)];
+        if filtered {
             for own in 0..2 {
-                if silent_one && own == 1 {
-                    // Quadrotor 1 is gone: it hovers, and 0 hears nothing from it.
-                    executed[1] = Vector3::zeros();
-                    continue;
-                }
-                let mut u = nominal.to_vec();
-                if silent_one {
-                    u[1] = Vector3::zeros();
-                }
-                let stale = [false, silent_one];
-                let report = filters[own].filter_for(&b, &mut u, own, &stale);
+                let other = 1 - own;
+                let k = delay[own].min(history.len() - 1);
+                largest = largest.max(k);
+                // The other's last known position, moved by k predicted (zero) controls.
+                let mut known = p.clone();
+                known[other] = history[history.len() - 1 - k][other];
+                let b = belief(s, &known, 0.01, &[0.0]);
+                let mut neighbours = [NeighbourKnowledge::default(); 2];
+                neighbours[other].unknown_steps = k;
+                let mut u = executed.to_vec();
+                let report = filters[own].filter_for(&b, &mut u, own, &neighbours);
                 assert!(u[own].iter().all(|v| v.is_finite() && v.abs() <= u_max + 1e-12), "{report:?}");
                 executed[own] = u[own];
             }
-            p = next(&p, &executed, dt);
-            closest = closest.min(shape.query(&(p[1] - p[0])).distance);
         }
-        assert!(closest >= s.safety.clearance, "silent {silent_one}: closest {closest}");
-        assert!(closest < 0.5, "the pair must have come close ({closest})");
+        let p = next(&p, &executed, dt);
+        closest = closest.min(shape.query(&(p[1] - p[0])).distance);
+        history.push(p);
+    }
+    (closest, largest)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+    #[test]
+    fn each_side_alone_keeps_a_pair_apart_under_any_delay(
+        azimuth in 0.0..std::f64::consts::TAU,
+        rise in -0.6f64..0.6,
+        delays in proptest::collection::vec((0usize..6, 0usize..6), 40),
+    ) {
+        // Decentralized safety (docs/MODEL.md §15.3): neither quadrotor trusts the other's
+        // plan or timeliness; each holds the pair's barrier against every control the other
+        // can have applied since it was last heard from, and every control it can apply next.
+        // The delays differ per direction and step, and the predicted controls are false.
+        let s = Scenario::default();
+        let start = [
+            Vector3::new(0.0, 0.0, 2.0),
+            Vector3::new(1.2 * azimuth.cos(), 1.2 * azimuth.sin(), 2.0 + rise),
+        ];
+        let delays: Vec<[usize; 2]> = delays.iter().map(|&(a, b)| [a, b]).collect();
+        let (closest, largest) = adversarial_pair(&s, start, &delays, true);
+        prop_assert!(closest >= s.safety.clearance, "closest {closest}");
+        // Guards against a vacuous pass: unfiltered, the pair overlaps; the delays happened.
+        let (unfiltered, _) = adversarial_pair(&s, start, &delays, false);
+        prop_assert!(unfiltered <= 0.0, "unfiltered closest {unfiltered}");
+        prop_assert!(largest >= 3);
     }
 }

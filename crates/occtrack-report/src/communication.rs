@@ -47,6 +47,8 @@ pub fn write_communication(
         "central_collisions",
         "team_collisions",
         "team_min_clearance_m",
+        "central_clearance_step_m",
+        "team_clearance_step_m",
         "dropped",
         "delayed",
         "too_late",
@@ -69,6 +71,8 @@ pub fn write_communication(
             r.central_collisions.to_string(),
             r.team_collisions.to_string(),
             r.team_min_clearance_m.map_or(String::new(), num),
+            r.central_clearance_step_m.map_or(String::new(), num),
+            r.team_clearance_step_m.map_or(String::new(), num),
             r.dropped.to_string(),
             r.delayed.to_string(),
             r.too_late.to_string(),
@@ -101,15 +105,16 @@ fn markdown(rows: &[CommRow], runs: &[CommRun]) -> String {
         "Decentralized tracking (every quadrotor its own agent: replay-window EKF, best-response `robust` \
          planner, its own safety layer) against the centralized `robust` planner on the same seeds: figure eight, \
          {seeds} seeds per cell, {} runs of each. Mean ± 95 % interval over seeds; the ratio is per seed. Lost: runs \
-         in which the target was lost (decentralized: by any agent) / centralized. docs/MODEL.md §15.\n",
+         in which the target was lost (decentralized: by any agent) / centralized. Smoothness: how much the smallest \
+         clearance changes per step, decentralized ÷ centralized (per seed; 1 is as smooth). docs/MODEL.md §15.\n",
         runs.len()
     );
-    s.push_str("| n | delay | drop | error ratio | decentralized error (m) | centralized error (m) | NEES | lost (dec. / cen.) | collisions (dec. / cen.) |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str("| n | delay | drop | error ratio | decentralized error (m) | centralized error (m) | NEES | lost (dec. / cen.) | collisions (dec. / cen.) | smoothness |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} / {} | {} / {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} / {} | {} / {} | {} |",
             r.cell.quadrotors,
             r.cell.delay,
             r.cell.drop,
@@ -120,7 +125,8 @@ fn markdown(rows: &[CommRow], runs: &[CommRun]) -> String {
             r.lost.0,
             r.lost.1,
             r.collisions.0,
-            r.collisions.1
+            r.collisions.1,
+            r.smoothness_ratio.pm(2)
         );
     }
     s

@@ -392,3 +392,34 @@ mod lost_tests {
         assert!(!short.step(0.0, 0) && !short.step(0.0, 0) && short.step(0.0, 0));
     }
 }
+
+/// The mean absolute change between consecutive values, skipping pairs with a non-finite value
+/// (`None` without a finite pair): with the smallest clearance of each step, how much the team's
+/// closest pair moves per step (a chattering team moves it a lot while standing still).
+pub fn mean_step_change(values: impl IntoIterator<Item = f64>) -> Option<f64> {
+    let (mut sum, mut count, mut last) = (0.0, 0usize, None::<f64>);
+    for v in values {
+        if let Some(l) = last
+            && l.is_finite()
+            && v.is_finite()
+        {
+            sum += (v - l).abs();
+            count += 1;
+        }
+        last = Some(v);
+    }
+    (count > 0).then(|| sum / count as f64)
+}
+
+#[cfg(test)]
+mod step_change_tests {
+    use super::mean_step_change;
+
+    #[test]
+    fn mean_step_change_averages_finite_consecutive_differences() {
+        // |2 − 1| and |0.5 − 2| are counted; the pairs with ∞ are skipped: (1 + 1.5) / 2.
+        assert_eq!(mean_step_change([1.0, 2.0, 0.5, f64::INFINITY, 3.0]), Some(1.25));
+        assert_eq!(mean_step_change([f64::INFINITY, f64::INFINITY]), None);
+        assert_eq!(mean_step_change([]), None);
+    }
+}

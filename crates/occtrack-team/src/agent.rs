@@ -33,7 +33,7 @@ use occtrack_core::Scenario;
 use occtrack_core::estimation::{Belief, Measurement};
 use occtrack_core::geometry::SeparationShape;
 use occtrack_core::model::{JointModel, Observer, StateLayout};
-use occtrack_planning::{PlanRequest, Planner, SafetyFilter, SqpPlanner};
+use occtrack_planning::{NeighbourKnowledge, PlanRequest, Planner, SafetyFilter, SqpPlanner};
 use occtrack_sim::{BodyMetrics, Sensing, TargetPath, Truth};
 
 use crate::estimator::{EstimatorStats, ReplayEstimator};
@@ -480,7 +480,7 @@ impl QuadrotorAgent {
         {
             return Ok(());
         }
-        let PendingTick { shared, joining, sponsor, hovered, .. } = self.pending.take().expect("checked above");
+        let PendingTick { joining, sponsor, hovered, .. } = self.pending.take().expect("checked above");
         // A gone agent's body hovered: its control of the last step is known (zero), and it is
         // predicted to go on hovering until it shares again.
         if step > 0 {
@@ -541,13 +541,12 @@ impl QuadrotorAgent {
         if step >= self.steps {
             return Ok(());
         }
-        let heard: Vec<bool> = (0..self.n).map(|j| shared.contains(&Sender::Quadrotor(j as u32))).collect();
-        self.plan_step(step, &heard, out);
+        self.plan_step(step, out);
         Ok(())
     }
 
-    /// Plans step `step`; `shared[j]`: quadrotor j shared the last step (its agent is alive).
-    fn plan_step(&mut self, step: usize, shared: &[bool], out: &mut Outbox) {
+    /// Plans step `step`.
+    fn plan_step(&mut self, step: usize, out: &mut Outbox) {
         let start = Instant::now();
         let n = self.n;
         let me = self.id();
@@ -565,17 +564,11 @@ impl QuadrotorAgent {
         let belief = self.estimator.belief().clone();
         let plan = self.planner.plan(&PlanRequest::new(&belief, step));
         let mut u: Vec<Vector3<f64>> = plan.first().to_vec();
-        // The safety layer splits each pair's condition with a quadrotor heard from last step,
-        // and takes it whole against one whose executed control of the last step has not
-        // arrived, or whose agent is gone (at its predicted control).
-        let stale: Vec<bool> =
-            (0..n).map(|j| j != me && step > 0 && !(shared[j] && self.estimator.knows_control(step - 1, j))).collect();
-        for (j, uj) in u.iter_mut().enumerate() {
-            if j != me {
-                *uj = self.predicted(j, step);
-            }
-        }
-        self.safety.filter_for(&belief, &mut u, me, &stale);
+        // The safety layer holds each pair's condition against anything the others can do
+        // (their next control anywhere in the box, and their past controls that have not
+        // arrived anywhere in the box too).
+        let neighbours: Vec<NeighbourKnowledge> = (0..n).map(|j| self.estimator.unknown_controls(j)).collect();
+        self.safety.filter_for(&belief, &mut u, me, &neighbours);
         let own = u[me];
         let seconds = start.elapsed().as_secs_f64();
         self.stats.plan_seconds += seconds;

@@ -32,6 +32,8 @@ use occtrack_core::error::EstimationError;
 use occtrack_core::estimation::{Belief, JointEkf, Measurement};
 use occtrack_core::model::{JointModel, Pair, all_pairs};
 
+use occtrack_planning::NeighbourKnowledge;
+
 use crate::message::{SnapshotStep, WindowSnapshot, WireMeasurement};
 
 /// One step's data as known so far.
@@ -304,6 +306,17 @@ impl ReplayEstimator {
         }
         est.refresh().map_err(SnapshotError::Filter)?;
         Ok(est)
+    }
+
+    /// The steps of the window whose executed control of `robot` has not arrived, and the sum of
+    /// the controls predicted for them (what the estimate moved it by instead).
+    pub fn unknown_controls(&self, robot: usize) -> NeighbourKnowledge {
+        let mut k = NeighbourKnowledge::default();
+        for d in self.data.iter().filter(|d| d.controls.get(robot).is_some_and(Option::is_none)) {
+            k.unknown_steps += 1;
+            k.predicted_sum += d.predicted[robot];
+        }
+        k
     }
 
     /// Whether the executed control of `robot` at `step` is known (false outside the window).

@@ -379,3 +379,20 @@ mod over_zenoh {
         }
     }
 }
+
+#[test]
+fn ten_quadrotors_with_drops_and_three_step_delays_never_touch() {
+    // Safety under delay (docs/MODEL.md §15.3): each side holds every pair's barrier against
+    // what the neighbour can have done since it was last heard from and can do next. On this
+    // run (seed 2, drop 0.5, 3-step delays) the split conditions of the earlier safety layer
+    // let two bodies overlap at step 17; here none comes closer than the clearance, and none
+    // leaves the workspace (the bound wins where it conflicts with a separation condition).
+    let mut s = scenario(10, 60, 2);
+    s.communication.drop = 0.5;
+    s.communication.delay_steps = 3;
+    let sum = run(&s, false).summary;
+    assert!(sum.delayed > 100 && sum.dropped > 100, "the faults happened: {sum:?}");
+    assert_eq!(sum.collisions, 0, "{sum:?}");
+    assert_eq!(sum.workspace_violations, 0, "{sum:?}");
+    assert!(sum.min_clearance_m.is_some_and(|c| c >= s.safety.clearance), "{sum:?}");
+}
