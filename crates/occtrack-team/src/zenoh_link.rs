@@ -231,8 +231,12 @@ impl ZenohLink {
         for (key, body) in out.drain(..) {
             let mut payload = now_ns().to_le_bytes().to_vec();
             payload.extend_from_slice(&encode(&body));
+            // Block, not zenoh's default Drop for puts: the lock-step protocol needs every tick,
+            // actuation, done, hello and snapshot (a dropped one stalls the team; the radio's
+            // faults are injected by the agents, not left to congestion).
             self.session
                 .put(key.expr(&self.team), payload)
+                .congestion_control(zenoh::qos::CongestionControl::Block)
                 .wait()
                 .map_err(|e| TeamError::Transport(format!("cannot publish on {}: {e}", key.expr(&self.team))))?;
         }
