@@ -17,13 +17,12 @@ distance. It prints the largest relative difference of tr of the target position
 """
 
 import argparse
-import csv
-import json
 import sys
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+
+from run_model import jacobian, motion_model, read_run
 
 
 def main():
@@ -31,30 +30,15 @@ def main():
     ap.add_argument("run_dir", type=Path)
     ap.add_argument("--tolerance", type=float, default=1e-6)
     args = ap.parse_args()
-    summary = json.loads((args.run_dir / "summary.json").read_text())
+    summary, steps, by_step = read_run(args.run_dir)
     s = summary["settings"]
     n = summary["quadrotors"]
-    dt, sv, sa = s["world"]["dt"], s["quadrotor"]["sigma_v"], s["target"]["sigma_a"]
     s0, k = s["sensor"]["sigma0"], s["sensor"]["noise_k"]
     cameras = [np.array(c["position"], dtype=float) for c in s["cameras"]]
     dim = 3 * n + 4
     t = 3 * n
-    f = np.eye(dim)
-    f[t, t + 2] = f[t + 1, t + 3] = dt
-    q = np.zeros((dim, dim))
-    q[:t, :t] = np.eye(t) * (sv * dt) ** 2
-    for a in range(2):
-        q[t + a, t + a] = 0.25 * dt**4 * sa**2
-        q[t + a, t + 2 + a] = q[t + 2 + a, t + a] = 0.5 * dt**3 * sa**2
-        q[t + 2 + a, t + 2 + a] = dt**2 * sa**2
+    f, q = motion_model(s, n)
     p = np.array(summary["initial_belief"]["covariance"], dtype=float)
-
-    with open(args.run_dir / "steps.csv", newline="") as fh:
-        steps = list(csv.DictReader(fh))
-    by_step = defaultdict(list)
-    with open(args.run_dir / "measurements.csv", newline="") as fh:
-        for row in csv.DictReader(fh):
-            by_step[int(row["step"])].append(row)
 
     worst, worst_noise, fused = 0.0, 0.0, 0
     for row in steps:
@@ -63,19 +47,11 @@ def main():
         target = np.array([float(row["target_x_m"]), float(row["target_y_m"]), 0.0])
         info = np.linalg.inv(f @ p @ f.T + q)
         for m in by_step.get(step, []):
-            h = np.zeros((3, dim))
+            h = jacobian(m["observer"], m["observed"], n)
             grad = np.zeros(dim)
-            if m["observed"] == "target":
-                point = target
-                h[0, t] = h[1, t + 1] = 1.0
-            else:
-                j = int(m["observed"].split(":")[1])
-                point = quads[j]
-                h[:, 3 * j : 3 * j + 3] = np.eye(3)
+            point = target if m["observed"] == "target" else quads[int(m["observed"].split(":")[1])]
             kind, i = m["observer"].split(":")
             origin = cameras[int(i)] if kind == "camera" else quads[int(i)]
-            if kind == "quadrotor":
-                h[:, 3 * int(i) : 3 * int(i) + 3] -= np.eye(3)
             rel = point - origin
             d = np.linalg.norm(rel)
             r = s0**2 * (1.0 + k**2 * d**4)

@@ -16,37 +16,13 @@ and occtrack's (target and quadrotor positions) and exits 1 if it exceeds the to
 """
 
 import argparse
-import csv
-import json
 import sys
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-
-def entity(name, n):
-    """State offset and dimension of an observed entity ('quadrotor:i' or 'target')."""
-    if name == "target":
-        return 3 * n, 2
-    kind, i = name.split(":")
-    assert kind == "quadrotor", name
-    return 3 * int(i), 3
-
-
-def jacobian(observer, observed, n):
-    """H of docs/MODEL.md §3: z = observed point (camera) or observed − observer (quadrotor)."""
-    dim = 3 * n + 4
-    h = np.zeros((3, dim))
-    off, k = entity(observed, n)
-    for a in range(k):  # the target's point is (x, y, 0): no z entry
-        h[a, off + a] = 1.0
-    kind, i = observer.split(":")
-    if kind == "quadrotor":
-        for a in range(3):
-            h[a, 3 * int(i) + a] -= 1.0
-    return h
+from run_model import jacobian, motion_model, read_run
 
 
 def main():
@@ -54,33 +30,19 @@ def main():
     ap.add_argument("run_dir", type=Path)
     ap.add_argument("--tolerance", type=float, default=1e-9)
     args = ap.parse_args()
-    summary = json.loads((args.run_dir / "summary.json").read_text())
+    summary, steps, by_step = read_run(args.run_dir)
     s = summary["settings"]
     n = summary["quadrotors"]
-    dt, sv, sa = s["world"]["dt"], s["quadrotor"]["sigma_v"], s["target"]["sigma_a"]
+    dt = s["world"]["dt"]
     dim = 3 * n + 4
     t = 3 * n
 
     kf = KalmanFilter(dim_x=dim, dim_z=3, dim_u=3 * n)
     kf.x = np.array(summary["initial_belief"]["mean"], dtype=float).reshape(dim, 1)
     kf.P = np.array(summary["initial_belief"]["covariance"], dtype=float)
-    f = np.eye(dim)
-    f[t, t + 2] = f[t + 1, t + 3] = dt
+    f, q = motion_model(s, n)
     b = np.zeros((dim, 3 * n))
     b[:t, :] = np.eye(3 * n) * dt
-    q = np.zeros((dim, dim))
-    q[:t, :t] = np.eye(t) * (sv * dt) ** 2
-    for a in range(2):  # white-noise acceleration: V = [dt²/2; dt], Q = σ_a² V Vᵀ
-        q[t + a, t + a] = 0.25 * dt**4 * sa**2
-        q[t + a, t + 2 + a] = q[t + 2 + a, t + a] = 0.5 * dt**3 * sa**2
-        q[t + 2 + a, t + 2 + a] = dt**2 * sa**2
-
-    with open(args.run_dir / "steps.csv", newline="") as fh:
-        steps = list(csv.DictReader(fh))
-    by_step = defaultdict(list)
-    with open(args.run_dir / "measurements.csv", newline="") as fh:
-        for row in csv.DictReader(fh):
-            by_step[int(row["step"])].append(row)
 
     worst_target, worst_quad, fused = 0.0, 0.0, 0
     for row in steps:
