@@ -412,6 +412,7 @@ impl SafetyFilter {
         let (rate, u_max) = (self.rate, self.u_max);
         self.constraints.retain_mut(|c| {
             let Some(k) = c.terms[..c.count].iter().position(|(i, _)| *i == own) else { return false };
+            // `build` makes every pair condition two-term: the one-term ones are the bounds.
             if c.count == 1 {
                 c.penalty = WORKSPACE_PENALTY;
             } else {
