@@ -190,6 +190,9 @@ pub struct QuadrotorAgent {
     keep_beliefs: bool,
     stats: AgentStats,
     life: Life,
+    /// A snapshot for it that overtook the tick letting it in (links are not ordered with
+    /// each other): kept until that tick, then used as if it had come after it.
+    early_snapshot: Option<Body>,
     /// Wall time of each plan (with the safety layer), milliseconds.
     pub plan_times_ms: Vec<f64>,
 }
@@ -234,6 +237,7 @@ impl QuadrotorAgent {
             keep_beliefs: false,
             stats: AgentStats::default(),
             life: Life::Active,
+            early_snapshot: None,
             plan_times_ms: Vec::new(),
         }
     }
@@ -292,7 +296,7 @@ impl QuadrotorAgent {
     pub fn wants(&self, key: &Key) -> bool {
         match self.life {
             Life::Dead => false,
-            Life::Down { .. } => *key == Key::Tick,
+            Life::Down { .. } => *key == Key::Tick || *key == Key::Snapshot(self.id),
             Life::Joining => *key == Key::Tick || *key == Key::Snapshot(self.id),
             Life::Active => match key {
                 Key::Tick => true,
@@ -318,16 +322,27 @@ impl QuadrotorAgent {
                     self.life = Life::Joining;
                     self.joined_at = Some(step);
                     self.pending = Some(PendingTick { step, shared, joining, sponsor, hovered });
+                    let early = self.early_snapshot.take();
                     if sponsor.is_none() {
                         // Nobody to rejoin from: the common prior.
                         self.install(None);
                         self.try_advance(out)?;
+                    } else if let Some(snapshot) = early {
+                        return self.handle(snapshot, out);
                     }
                 } else if restart.is_some_and(|r| step + 1 >= r) {
                     out.push((Key::Hello(self.id), Body::Hello { robot: self.id }));
                 }
             }
-            (Life::Joining, Body::Snapshot { robot, window, plans, .. }) if robot == self.id => {
+            (Life::Down { .. }, body @ Body::Snapshot { robot, .. }) if robot == self.id => {
+                // The sponsor answered the tick that lets it in, and that tick is still on its
+                // way; a snapshot of another joining (an older one) is replaced.
+                self.early_snapshot = Some(body);
+            }
+            (Life::Joining, Body::Snapshot { robot, window, plans, from }) if robot == self.id => {
+                if self.pending.as_ref().is_some_and(|t| t.sponsor != Some(from)) {
+                    return Ok(());
+                }
                 self.install(Some((&window, &plans)));
                 self.try_advance(out)?;
             }

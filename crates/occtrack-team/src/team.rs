@@ -212,6 +212,61 @@ pub fn run_with_injection(
     Ok(finish(spec.scenario, bus.world, bus.quads, initial, stats))
 }
 
+/// [`run_in_process`] with the messages of every link delivered in an order drawn from
+/// `order_seed`: each (sender, receiver) pair is its own first-in-first-out queue, as one TCP
+/// link of the Zenoh mesh is, and the next message comes from a queue chosen at random. Zenoh
+/// keeps order on a link and nothing across links (a sponsor's snapshot can reach a rejoining
+/// agent before the world's tick that lets it in), so this is every order a mesh can show; the
+/// records equal [`run_in_process`]'s (tests check it).
+///
+/// # Errors
+/// As [`run_in_process`]; [`TeamError::Stalled`] when no message is left and the episode is
+/// not over (an agent waits for something it dropped).
+#[doc(hidden)]
+pub fn run_interleaved(spec: &TeamSpec<'_>, order_seed: u64) -> Result<TeamEpisode, TeamError> {
+    use rand::RngExt;
+    let (mut world, mut quads, initial) = build_agents(spec)?;
+    let agents = quads.len() + 1;
+    // links[s * agents + r]: from agent s to agent r (0 the world, i + 1 quadrotor i).
+    let mut links: Vec<VecDeque<(Key, Vec<u8>)>> = vec![VecDeque::new(); agents * agents];
+    let send = |links: &mut Vec<VecDeque<(Key, Vec<u8>)>>, from: usize, out: &mut Outbox| {
+        for (key, body) in out.drain(..) {
+            let bytes = encode(&body);
+            for to in (0..agents).filter(|&r| r != from) {
+                links[from * agents + to].push_back((key, bytes.clone()));
+            }
+        }
+    };
+    let mut rng = occtrack_core::rng::rng_for(order_seed, occtrack_core::rng::streams::COMMUNICATION);
+    let mut out = Vec::new();
+    let mut messages = 0;
+    world.start(&mut out);
+    send(&mut links, 0, &mut out);
+    loop {
+        let busy: Vec<usize> = (0..links.len()).filter(|&l| !links[l].is_empty()).collect();
+        if busy.is_empty() {
+            break;
+        }
+        let link = busy[rng.random_range(0..busy.len())];
+        let (key, bytes) = links[link].pop_front().expect("a busy link");
+        let to = link % agents;
+        messages += 1;
+        let body = decode(&bytes).expect("the agents' own messages decode");
+        if to == 0 {
+            if world.wants(&key) {
+                world.handle(body, &mut out);
+            }
+        } else if quads[to - 1].wants(&key) {
+            quads[to - 1].handle(body, &mut out)?;
+        }
+        send(&mut links, to, &mut out);
+    }
+    if !world.finished() {
+        return Err(TeamError::Stalled { step: world.step() });
+    }
+    Ok(finish(spec.scenario, world, quads, initial, (messages, 0, 0)))
+}
+
 /// The world and the quadrotor agents of `spec`, and their common initial belief.
 pub(crate) fn build_agents(spec: &TeamSpec<'_>) -> Result<(WorldAgent, Vec<QuadrotorAgent>, Belief), TeamError> {
     let sc = spec.scenario;

@@ -320,6 +320,31 @@ fn malformed_and_wrong_version_messages_are_dropped_without_harm() {
     assert_eq!(noisy.records, clean.records);
 }
 
+#[test]
+fn any_order_a_mesh_can_deliver_gives_the_same_run() {
+    // Over Zenoh each link keeps its order and nothing orders two links: a sponsor's snapshot
+    // can overtake the world's tick that lets the joiner in, a neighbour's share can overtake
+    // the world's sense. Every order drawn below gives the in-process run's records, with
+    // drops and delays, and with a restart (where an overtaking snapshot, dropped by an agent
+    // not yet let in, once left it waiting forever).
+    let mut faults = scenario(3, 30, 11);
+    faults.communication.drop = 0.3;
+    faults.communication.delay_steps = 2;
+    let mut restart = scenario(3, 40, 12);
+    restart.communication.drop = 0.1;
+    restart.communication.kill = vec![KillSettings { quadrotor: 2, step: 10, restart: Some(20) }];
+    for s in [faults, restart] {
+        let path = TargetPath::for_scenario(&s).unwrap();
+        let spec = TeamSpec::from_scenario(&s, &path);
+        let bus = run_in_process(&spec).unwrap();
+        for order in 0..12 {
+            let mixed = occtrack_team::team::run_interleaved(&spec, order)
+                .unwrap_or_else(|e| panic!("order {order}, kill {:?}: {e}", s.communication.kill));
+            assert!(mixed.records == bus.records, "order {order}, kill {:?}", s.communication.kill);
+        }
+    }
+}
+
 #[cfg(feature = "zenoh")]
 mod over_zenoh {
     use super::*;
