@@ -179,6 +179,7 @@ const FIELDS: &[(&str, &str, &[&str])] = &[
     ("robust", "localization_weight", NUM),
     ("robust", "block_steps", BLOCK),
     ("robust", "coverage_weight", NUM),
+    ("robust", "reach_weight", NUM),
     ("robust", "effort_scale", NUM),
     ("robust", "footprint_availability", BOOL),
     ("robust", "footprint_steps", COUNT),

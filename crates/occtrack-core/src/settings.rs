@@ -481,6 +481,11 @@ pub struct RobustSettings {
     /// Price of losing sight of the target: the probability that no observer sees it,
     /// Π(1 − δ), costs this many reference traces per step (0: off).
     pub coverage_weight: f64,
+    /// Price, in reference traces per m², of the target's predicted position at the end of the
+    /// look-ahead lying outside a quadrotor's footprint (the squared horizontal distance past the
+    /// footprint's edge): what draws a quadrotor that sees nothing back towards the target
+    /// (docs/MODEL.md §11.6; 0: off).
+    pub reach_weight: f64,
     /// `robust`'s effort weight is `planner.gamma` times this. With the paper's γ the team lags
     /// the target's turns (measured: lost at 0.6 m/s and under model mismatch); 1 keeps γ.
     pub effort_scale: f64,
@@ -500,6 +505,7 @@ impl Default for RobustSettings {
             localization_weight: 0.0,
             block_steps: 1,
             coverage_weight: 0.0,
+            reach_weight: 1.0,
             effort_scale: 0.1,
             max_iterations: 40,
         }
@@ -974,6 +980,7 @@ impl Scenario {
         let r = &self.robust;
         nonneg("robust.localization_weight", r.localization_weight)?;
         nonneg("robust.coverage_weight", r.coverage_weight)?;
+        nonneg("robust.reach_weight", r.reach_weight)?;
         nonneg("robust.effort_scale", r.effort_scale)?;
         if r.max_iterations == 0 {
             return Err(SettingsError::invalid("robust.max_iterations", 0, "must be at least 1"));
@@ -1322,6 +1329,16 @@ impl Scenario {
                 r.coverage_weight,
                 r.coverage_weight * p.alpha * p.reference_trace,
                 "robust.coverage_weight × planner.alpha × planner.reference_trace".into(),
+            ),
+            (
+                "robust.reach_weight",
+                r.reach_weight,
+                r.reach_weight
+                    * p.alpha
+                    * p.reference_trace
+                    * ((self.workspace.x[1] - self.workspace.x[0]).powi(2)
+                        + (self.workspace.y[1] - self.workspace.y[0]).powi(2)),
+                "robust.reach_weight × planner.alpha × planner.reference_trace × the workspace diagonal²".into(),
             ),
             (
                 "robust.localization_weight",

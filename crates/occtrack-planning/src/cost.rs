@@ -64,6 +64,9 @@ pub struct CostWeights {
     pub localization: f64,
     /// w_cov, the price of P_miss = 1 (nobody sees the target) in reference traces.
     pub coverage: f64,
+    /// w_reach, the price of the target's predicted position lying 1 m outside a quadrotor's
+    /// footprint at the end of the look-ahead, in reference traces per m² (see [`reach_cost`]).
+    pub reach: f64,
     /// tr_ref, the scenario's reference trace.
     pub reference: f64,
 }
@@ -84,6 +87,7 @@ impl CostWeights {
             trace_scale,
             localization: 0.0,
             coverage: 0.0,
+            reach: 0.0,
             reference,
         }
     }
@@ -128,6 +132,10 @@ pub struct HorizonCost {
     trace_weights: Vec<f64>,
     quad_weights: Vec<f64>,
     miss_weights: Vec<f64>,
+    /// w_reach·α·s_tr·tr_ref (0: off) and the footprint geometry it measures against.
+    reach: f64,
+    footprint: Footprint,
+    reach_value: f64,
     traces: Vec<f64>,
     quad_traces: Vec<f64>,
     miss: Vec<f64>,
@@ -142,6 +150,61 @@ pub struct HorizonCost {
     u_max: f64,
     screening: bool,
     screened: usize,
+}
+
+/// The footprint of a down-looking camera on the ground, as [`reach_cost`] uses it: half-widths
+/// `tan_x·z` and `tan_y·z` at altitude z, up to the far plane (higher, it sees nothing more).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Footprint {
+    /// tan(fov_x/2).
+    pub tan_x: f64,
+    /// tan(fov_y/2).
+    pub tan_y: f64,
+    /// The far plane, m.
+    pub far: f64,
+}
+
+impl Footprint {
+    /// The footprint of a scenario's `[sensor]`.
+    pub fn from_scenario(s: &Scenario) -> Self {
+        let half = |deg: f64| (0.5 * deg.to_radians()).tan();
+        Self { tan_x: half(s.sensor.fov_x_deg), tan_y: half(s.sensor.fov_y_deg), far: s.sensor.far }
+    }
+}
+
+/// The reach cost of quadrotor positions `positions` against a ground point `target` (the
+/// target's predicted mean at the end of the look-ahead), and, if `grad` is given, its gradient
+/// added into `grad` scaled by `scale`:
+///
+/// R = Σ_i e_x,i² + e_y,i²,  e_x = max(|x_i − x_t| − tan_x·ẑ_i, 0), e_y likewise,
+/// ẑ = min(max(z, 0), far),
+///
+/// the squared horizontal distance by which the point lies outside quadrotor i's footprint
+/// (whose growth stops at the far plane, beyond which a camera sees nothing). It is zero
+/// wherever the point is under the footprint and is continuously differentiable except at
+/// ẑ's two kinks (z = 0, z = far), where its z-derivative jumps. It stands for what the short look-ahead cannot see: a
+/// quadrotor whose footprint is metres from the target has no availability gradient (every
+/// sigmoid is flat there) and no reason to move; this one draws it towards the target and up
+/// (a wider footprint), until the trace term takes over.
+pub fn reach_cost(
+    positions: &[Vector3<f64>],
+    target: nalgebra::Vector2<f64>,
+    fp: Footprint,
+    mut grad: Option<(&mut [Vector3<f64>], f64)>,
+) -> f64 {
+    let mut c = 0.0;
+    for (i, p) in positions.iter().enumerate() {
+        let (dx, dy) = (p.x - target.x, p.y - target.y);
+        let z = p.z.clamp(0.0, fp.far);
+        let ex = (dx.abs() - fp.tan_x * z).max(0.0);
+        let ey = (dy.abs() - fp.tan_y * z).max(0.0);
+        c += ex * ex + ey * ey;
+        if let Some((g, scale)) = grad.as_mut() {
+            let dz = if p.z > 0.0 && p.z < fp.far { -fp.tan_x * ex - fp.tan_y * ey } else { 0.0 };
+            g[i] += Vector3::new(ex * dx.signum(), ey * dy.signum(), dz) * (2.0 * *scale);
+        }
+    }
+    c
 }
 
 /// The collision cost of one configuration and, if `grad` is given, its gradient added into
@@ -218,6 +281,7 @@ impl HorizonCost {
         let trace = weights.alpha * weights.trace_scale;
         let quad = if weights.localization > 0.0 { trace * weights.localization / n.max(1) as f64 } else { 0.0 };
         let miss = trace * weights.reference * weights.coverage;
+        let reach = trace * weights.reference * weights.reach;
         let target_q = model.dynamics.process_noise().fixed_view::<4, 4>(3 * n, 3 * n).into_owned();
         let sq = scenario.quadrotor.sigma_v * scenario.world.dt;
         let prop = BeliefPropagator::new(model, Visibility::from_scenario(scenario), prop_options);
@@ -238,6 +302,9 @@ impl HorizonCost {
             } else {
                 Vec::new()
             },
+            reach,
+            footprint: Footprint::from_scenario(scenario),
+            reach_value: 0.0,
             traces: Vec::with_capacity(steps + 1),
             quad_traces: Vec::with_capacity(steps + 1),
             miss: Vec::with_capacity(steps + 1),
@@ -395,6 +462,12 @@ impl HorizonCost {
         &self.miss
     }
 
+    /// The reach term's part of the last evaluation's J (0 when off or when every footprint
+    /// covers the target's predicted position).
+    pub fn reach_value(&self) -> f64 {
+        self.reach_value
+    }
+
     /// Number of evaluations since construction.
     pub fn evaluations(&self) -> usize {
         self.evaluations
@@ -439,7 +512,19 @@ impl HorizonCost {
                 j += w.gamma * self.controls[k * n..(k + 1) * n].iter().map(|u| u.norm_squared()).sum::<f64>();
             }
         }
-        j
+        self.reach_value = if self.reach > 0.0 {
+            self.reach * reach_cost(&self.positions[steps * n..], self.final_target(), self.footprint, None)
+        } else {
+            0.0
+        };
+        j + self.reach_value
+    }
+
+    /// The target's predicted horizontal mean at the end of the look-ahead (last propagation).
+    fn final_target(&self) -> nalgebra::Vector2<f64> {
+        let layout = self.prop.model().layout;
+        let m = self.prop.means().last().expect("the propagation has H + 1 means");
+        layout.target_position(m)
     }
 
     fn propagate(&mut self, start: &Belief, z: &[f64], record: bool) -> Result<f64, CostError> {
@@ -486,6 +571,16 @@ impl HorizonCost {
         for k in 0..=steps {
             let range = k * n..(k + 1) * n;
             collision_cost(&self.positions[range.clone()], w.d_max, Some((&mut self.position_grad[range], w.beta)));
+        }
+        if self.reach > 0.0 {
+            let target = self.final_target();
+            let last = steps * n..(steps + 1) * n;
+            reach_cost(
+                &self.positions[last.clone()],
+                target,
+                self.footprint,
+                Some((&mut self.position_grad[last], self.reach)),
+            );
         }
         // ∂J/∂u_i(l) = 2γ u_i(l) + Δt Σ_{k>l} ∂J/∂p_i(k): accumulate the suffix sums backwards,
         // and sum the steps of each block.

@@ -500,6 +500,7 @@ impl SqpPlanner {
             gamma: paper.gamma * r.effort_scale,
             localization: r.localization_weight,
             coverage: r.coverage_weight,
+            reach: r.reach_weight,
             ..paper
         };
         let options = CostOptions {
@@ -704,6 +705,7 @@ impl Planner for SqpPlanner {
             p.push(("block_steps".to_owned(), self.cost.block_steps() as f64));
             p.push(("localization_weight".to_owned(), w.localization));
             p.push(("coverage_weight".to_owned(), w.coverage));
+            p.push(("reach_weight".to_owned(), w.reach));
             p.push(("gamma".to_owned(), w.gamma));
         }
         p

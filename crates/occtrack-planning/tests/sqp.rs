@@ -290,6 +290,70 @@ fn robust_cost_gradient_matches_finite_differences() {
 }
 
 #[test]
+fn reach_cost_is_the_squared_distance_outside_the_footprint() {
+    // Analytic values (docs/MODEL.md §11.6) with the default 50° × 40° camera, far plane 3 m.
+    use occtrack_planning::cost::{Footprint, reach_cost};
+    let fp = Footprint::from_scenario(&Scenario::default());
+    let (tx, ty) = (25f64.to_radians().tan(), 20f64.to_radians().tan());
+    assert!((fp.tan_x - tx).abs() < 1e-15 && (fp.tan_y - ty).abs() < 1e-15 && fp.far == 3.0);
+    let target = Vector2::new(0.5, -0.5);
+    // Under its footprint (|Δx| = 0.3 < tan 25° · 1 m = 0.466, |Δy| = 0.2 < 0.364): nothing.
+    let mut g = vec![Vector3::zeros(); 1];
+    assert_eq!(reach_cost(&[Vector3::new(0.8, -0.3, 1.0)], target, fp, Some((&mut g, 1.0))), 0.0);
+    assert_eq!(g[0], Vector3::zeros());
+    // 2 m off along x, 1 m along y, 1 m high: e_x = 2 − tan 25°, e_y = 1 − tan 20°;
+    // ∂R/∂x = 2e_x, ∂R/∂y = −2e_y (the quadrotor is at lower y), ∂R/∂z = −2(tan 25° e_x + tan 20° e_y).
+    let q = Vector3::new(2.5, -1.5, 1.0);
+    let (ex, ey) = (2.0 - tx, 1.0 - ty);
+    let mut g = vec![Vector3::zeros(); 1];
+    let r = reach_cost(&[q], target, fp, Some((&mut g, 0.5)));
+    assert!((r - (ex * ex + ey * ey)).abs() < 1e-14, "{r}");
+    let expected = Vector3::new(ex, -ey, -(tx * ex + ty * ey));
+    assert!((g[0] - expected).norm() < 1e-14, "{} vs {expected}", g[0]);
+    // Above the far plane the footprint stops growing: the value is the far plane's and
+    // climbing higher does not lower it.
+    let high = reach_cost(&[Vector3::new(6.0, -0.5, 4.0)], target, fp, Some((&mut g, 1.0)));
+    assert!((high - (5.5 - 3.0 * tx).powi(2)).abs() < 1e-13, "{high}");
+    // Two quadrotors: the sum, and each gradient into its own slot.
+    let mut g = vec![Vector3::zeros(); 2];
+    let both = reach_cost(&[q, Vector3::new(0.8, -0.3, 1.0)], target, fp, Some((&mut g, 1.0)));
+    assert!((both - r).abs() < 1e-14 && g[1] == Vector3::zeros());
+}
+
+#[test]
+fn robust_cost_with_quadrotors_far_from_the_target_has_exact_gradients() {
+    // Quadrotors 1–3 m from the target, where nothing sees it and the reach term is what
+    // moves them: the whole robust cost (default settings, reach weight 1) against central
+    // differences, as above.
+    let scenario = Scenario::default();
+    assert!(scenario.robust.reach_weight > 0.0);
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let (mut compared, mut skipped, mut active) = (0, 0, 0);
+    for case in 0..30 {
+        let n = 1 + case % 3;
+        let quads: Vec<Vector3<f64>> = (0..n)
+            .map(|_| {
+                let (r, a) = (rng.random_range(1.0..3.0), rng.random_range(0.0..std::f64::consts::TAU));
+                Vector3::new(r * a.cos(), r * a.sin(), rng.random_range(0.4..2.5))
+            })
+            .collect();
+        let belief = Belief::initial(&scenario, &quads, Vector2::zeros(), Vector2::new(0.2, 0.1));
+        let mut planner = SqpPlanner::robust(&scenario, n);
+        let cost = planner.cost_mut();
+        cost.set_prune_delta(0.0);
+        cost.prepare(&belief);
+        let z: Vec<f64> = (0..cost.dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (c, k) = check_gradient(cost, &belief, &z, 1e-5, &format!("case {case} (n {n})"));
+        compared += c;
+        skipped += k;
+        cost.evaluate(&belief, &z).unwrap();
+        active += usize::from(cost.reach_value() > 0.0);
+    }
+    assert!(compared >= 9 * skipped, "compared {compared}, skipped {skipped}");
+    assert!(active >= 25, "the reach term acted in only {active} of 30 cases");
+}
+
+#[test]
 fn probit_slope_approximates_the_expected_sigmoid() {
     // E[σ(s·x)] for x ~ N(m, v) by Simpson's rule on ±8 standard deviations, against the
     // sigmoid at the probit slope: MacKay's approximation is accurate to ≈ 0.02.
