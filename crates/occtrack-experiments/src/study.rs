@@ -35,6 +35,8 @@ pub enum Ablation {
     /// The nearest-face availability of the paper instead of the footprint-aware one
     /// (`robust.footprint_availability = false`).
     NoFootprintAvailability,
+    /// Without the reach term (`robust.reach_weight = 0`).
+    NoReach,
     /// With the coverage term of the earlier `robust` (`robust.coverage_weight = 10`), tried and
     /// no longer kept.
     WithCoverage,
@@ -48,9 +50,10 @@ pub enum Ablation {
 
 impl Ablation {
     /// Every ablation, in display order.
-    pub const ALL: [Ablation; 6] = [
+    pub const ALL: [Ablation; 7] = [
         Ablation::NoUncertainAvailability,
         Ablation::NoFootprintAvailability,
+        Ablation::NoReach,
         Ablation::WithCoverage,
         Ablation::PaperEffort,
         Ablation::RawTrace,
@@ -62,6 +65,7 @@ impl Ablation {
         match self {
             Ablation::NoUncertainAvailability => "no-uncertain-availability",
             Ablation::NoFootprintAvailability => "no-footprint-availability",
+            Ablation::NoReach => "no-reach",
             Ablation::WithCoverage => "with-coverage",
             Ablation::RawTrace => "raw-trace",
             Ablation::WithBlocking => "with-blocking",
@@ -74,6 +78,7 @@ impl Ablation {
         match self {
             Ablation::NoUncertainAvailability => "robust without uncertainty-aware availability",
             Ablation::NoFootprintAvailability => "robust without footprint-aware availability",
+            Ablation::NoReach => "robust without the reach term",
             Ablation::WithCoverage => "robust with the coverage term",
             Ablation::RawTrace => "robust with the raw trace",
             Ablation::WithBlocking => "robust with 3-step blocks",
@@ -85,6 +90,7 @@ impl Ablation {
         match self {
             Ablation::NoUncertainAvailability => s.robust.uncertain_availability = false,
             Ablation::NoFootprintAvailability => s.robust.footprint_availability = false,
+            Ablation::NoReach => s.robust.reach_weight = 0.0,
             Ablation::WithCoverage => s.robust.coverage_weight = 10.0,
             Ablation::RawTrace => s.planner.trace_scaling = TraceScaling::Raw,
             Ablation::WithBlocking => s.robust.block_steps = 3,

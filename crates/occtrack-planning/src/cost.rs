@@ -6,7 +6,7 @@
 //! for the paper's planner), so the plan looks H = m·b steps ahead and u_k = v_⌊k/b⌋:
 //!
 //! ```text
-//! J(z) = Σ_{k=0}^{H−1} [ α τ_k + β c_coll(x_k) + γ ‖u_k‖² ] + α τ_H + β c_coll(x_H)
+//! J(z) = Σ_{k=0}^{H−1} [ α τ_k + β c_coll(x_k) + γ ‖u_k‖² ] + α τ_H + β c_coll(x_H) + α w_reach s_tr tr_ref R(x_H)
 //! τ_k  = s_tr · tr(C Σ_k) + w_loc · s_tr · (1/n) Σ_i tr(Σ_{p_i}(k)) + w_cov · s_tr · tr_ref · P_miss(k)
 //! c_coll(x) = Σ_{i<j} max(d_max − ‖p_j − p_i‖², 0)
 //! ```
@@ -17,12 +17,13 @@
 //! [`occtrack_core::estimation::reference`]). The last two terms are the `robust` planner's
 //! (w_loc = w_cov = 0 otherwise): the team's mean position variance, and the probability that no
 //! observer sees the target, P_miss(k) = Π_o (1 − δ_o(k)) for k ≥ 1, priced at w_cov reference
-//! traces.
+//! traces. R is `robust`'s reach term ([`reach_cost`], w_reach = 0 otherwise): how far the
+//! target's predicted position lies outside each quadrotor's footprint at the last step.
 //!
 //! The means are p_i(k) = p_i(0) + Δt Σ_{l<k} u_i(l), so
 //! ∂J/∂u_i(l) = 2γ u_i(l) + Δt Σ_{k>l} ∂J/∂p_i(k) and ∂J/∂v_i(j) is the sum of ∂J/∂u_i(l) over
 //! the steps l of block j; the trace part of ∂J/∂p comes from the propagator's adjoint, the
-//! collision part in closed form.
+//! collision and reach parts in closed form.
 //!
 //! **Uncertainty-aware availability** (`robust`): with the relative position of a pair
 //! uncertain, the expected availability E[σ(−s·sd)] over sd ~ N(sd̄, σ²) is close to the
@@ -182,8 +183,8 @@ impl Footprint {
 /// the squared horizontal distance by which the point lies outside quadrotor i's footprint
 /// (whose growth stops at the far plane, beyond which a camera sees nothing). It is zero
 /// wherever the point is under the footprint and is continuously differentiable except at
-/// ẑ's two kinks (z = 0, z = far), where its z-derivative jumps. It stands for what the short look-ahead cannot see: a
-/// quadrotor whose footprint is metres from the target has no availability gradient (every
+/// ẑ's two kinks (z = 0, z = far), where its z-derivative jumps. It stands for what the short
+/// look-ahead cannot see: a quadrotor whose footprint is metres from the target has no availability gradient (every
 /// sigmoid is flat there) and no reason to move; this one draws it towards the target and up
 /// (a wider footprint), until the trace term takes over.
 pub fn reach_cost(
