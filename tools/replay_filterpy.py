@@ -10,7 +10,9 @@ Reads, from the output folder of `occtrack run`:
 
 and rebuilds the filter from docs/MODEL.md §2–3 and §5 with FilterPy's KalmanFilter (its
 `update` is the Joseph form): per step, predict with F, B·u and Q, then one update per
-measurement with H, z and R = r·I₃. It prints the largest difference between its estimates
+measurement with H, z and R = r·I₃; with `target.within_workspace`, after the prediction and
+after the step's updates a target mean outside the workspace is moved to the Gaussian's
+conditional mean on the nearest (Mahalanobis) point of the workspace rectangle (§5). It prints the largest difference between its estimates
 and occtrack's (target and quadrotor positions) and exits 1 if it exceeds the tolerance
 (default 1e-9 m). Needs numpy and filterpy (`pip install numpy filterpy`).
 """
@@ -23,6 +25,32 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from run_model import jacobian, motion_model, read_run
+
+
+def project(kf, t, region):
+    """The estimate projection of docs/MODEL.md §5: the point of the rectangle `region`
+    ((x_min, x_max), (y_min, y_max)) nearest to the target mean in the Mahalanobis distance of
+    its 2×2 covariance P, searched over the rectangle's four edges (each a 1D quadratic whose
+    minimiser is clipped to the edge), and the whole state moved by Σ_{·,p} P⁻¹ (p − p̂)."""
+    p0 = kf.x[t : t + 2, 0].copy()
+    (x0, x1), (y0, y1) = region
+    if x0 <= p0[0] <= x1 and y0 <= p0[1] <= y1:
+        return
+    pc = kf.P[t : t + 2, t : t + 2]
+    pinv = np.linalg.inv(pc)
+    best, best_d = None, np.inf
+    for a, bounds, other in ((0, (x0, x1), (y0, y1)), (1, (y0, y1), (x0, x1))):
+        b = 1 - a
+        for v in bounds:
+            # On the edge p_a = v, the distance is a quadratic in p_b: minimise, then clip.
+            pb = np.clip(p0[b] + pc[b, a] / pc[a, a] * (v - p0[a]), *other)
+            p = np.empty(2)
+            p[a], p[b] = v, pb
+            d = (p - p0) @ pinv @ (p - p0)
+            if d < best_d:
+                best, best_d = p, d
+    kf.x = kf.x + kf.P[:, t : t + 2] @ (pinv @ (best - p0)).reshape(2, 1)
+    kf.x[t : t + 2, 0] = best
 
 
 def main():
@@ -44,16 +72,23 @@ def main():
     b = np.zeros((dim, 3 * n))
     b[:t, :] = np.eye(3 * n) * dt
 
+    ws = s["workspace"]
+    region = (tuple(ws["x"]), tuple(ws["y"])) if s["target"].get("within_workspace", False) else None
+
     worst_target, worst_quad, fused = 0.0, 0.0, 0
     for row in steps:
         k = int(row["step"])
         u = np.array([float(row[f"q{i}_u_{a}_mps"]) for i in range(n) for a in "xyz"]).reshape(3 * n, 1)
         kf.predict(u=u, B=b, F=f, Q=q)
+        if region:
+            project(kf, t, region)
         for m in by_step.get(k, []):
             z = np.array([float(m["z_x_m"]), float(m["z_y_m"]), float(m["z_z_m"])]).reshape(3, 1)
             r = float(m["filter_variance_m2"])
             kf.update(z, R=np.eye(3) * r, H=jacobian(m["observer"], m["observed"], n))
             fused += 1
+        if region:
+            project(kf, t, region)
         est = (float(row["estimate_x_m"]), float(row["estimate_y_m"]))
         worst_target = max(worst_target, abs(kf.x[t, 0] - est[0]), abs(kf.x[t + 1, 0] - est[1]))
         for i in range(n):

@@ -266,11 +266,15 @@ pub struct TargetSettings {
     pub position_std: f64,
     /// Initial velocity standard deviation, m/s.
     pub velocity_std: f64,
+    /// The target moves on the ground inside the workspace's x and y ranges, and the filter
+    /// knows it: a mean estimate that a prediction or an update carries outside is projected
+    /// back onto the boundary (MODEL.md §9.1). Off in the paper's profile.
+    pub within_workspace: bool,
 }
 
 impl Default for TargetSettings {
     fn default() -> Self {
-        Self { sigma_a: 1.0, position_std: 0.05, velocity_std: 0.1 }
+        Self { sigma_a: 1.0, position_std: 0.05, velocity_std: 0.1, within_workspace: true }
     }
 }
 
@@ -703,6 +707,7 @@ impl Scenario {
         self.safety.enabled = false;
         self.planner.trace_scaling = TraceScaling::Raw;
         self.visibility.above_camera = AboveCamera::Depth;
+        self.target.within_workspace = false;
         self
     }
 

@@ -176,3 +176,107 @@ fn target_nees_lies_in_the_chi_square_band() {
     let inside = nees.iter().filter(|&&v| lo <= v && v <= hi).count();
     assert!(inside * 100 >= 85 * steps, "{inside} of {steps} steps inside [{lo}, {hi}]: {nees:?}");
 }
+
+/// A random SPD covariance of dimension `dim` with strong correlations (A Aᵀ + 0.1 I).
+fn random_spd(rng: &mut ChaCha8Rng, dim: usize) -> DMatrix<f64> {
+    let a = DMatrix::from_fn(dim, dim, |_, _| normal(rng));
+    &a * a.transpose() + DMatrix::identity(dim, dim) * 0.1
+}
+
+#[test]
+fn a_target_mean_outside_the_workspace_is_projected_to_its_conditional_mean() {
+    // Independent reference: the Mahalanobis distance to the prior mean minimised over a fine
+    // grid of the box's boundary (2·10⁵ points), then the Gaussian conditional mean
+    // x̂ + Σ_{·,p} P⁻¹ (p − p̂) computed with a general solve.
+    let scenario = Scenario::default();
+    let [xr, yr] = [scenario.workspace.x, scenario.workspace.y];
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let (mut edges, mut corners) = (0, 0);
+    for case in 0..40 {
+        let n = 2;
+        let ekf = JointEkf::new(JointModel::new(&scenario, n));
+        let t = ekf.model().layout.target();
+        let dim = ekf.model().layout.dim();
+        let mut belief =
+            Belief { mean: DVector::from_fn(dim, |_, _| normal(&mut rng)), cov: random_spd(&mut rng, dim) };
+        // The target 0.2–3 m outside on x, y or both.
+        let out = |rng: &mut ChaCha8Rng, r: [f64; 2]| {
+            if rng.random_range(0.0..1.0) < 0.5 {
+                r[1] + rng.random_range(0.2..3.0)
+            } else {
+                r[0] - rng.random_range(0.2..3.0)
+            }
+        };
+        match case % 3 {
+            0 => belief.mean[t] = out(&mut rng, xr),
+            1 => belief.mean[t + 1] = out(&mut rng, yr),
+            _ => {
+                belief.mean[t] = out(&mut rng, xr);
+                belief.mean[t + 1] = out(&mut rng, yr);
+            }
+        }
+        let prior = belief.clone();
+        assert!(ekf.constrain(&mut belief));
+        assert_eq!(belief.cov, prior.cov, "the covariance is left unchanged");
+
+        let p0 = Vector2::new(prior.mean[t], prior.mean[t + 1]);
+        let pinv = prior.cov.fixed_view::<2, 2>(t, t).into_owned().try_inverse().unwrap();
+        let d = |p: Vector2<f64>| (p - p0).dot(&(pinv * (p - p0)));
+        let m = 50_000;
+        let mut best = (f64::INFINITY, Vector2::zeros());
+        for k in 0..=m {
+            let f = k as f64 / m as f64;
+            let (x, y) = (xr[0] + f * (xr[1] - xr[0]), yr[0] + f * (yr[1] - yr[0]));
+            for p in [Vector2::new(x, yr[0]), Vector2::new(x, yr[1]), Vector2::new(xr[0], y), Vector2::new(xr[1], y)] {
+                let v = d(p);
+                if v < best.0 {
+                    best = (v, p);
+                }
+            }
+        }
+        let p = Vector2::new(belief.mean[t], belief.mean[t + 1]);
+        assert!(p.x >= xr[0] && p.x <= xr[1] && p.y >= yr[0] && p.y <= yr[1], "case {case}: {p} is outside");
+        // The grid's spacing is 1.2·10⁻⁴ m; its minimum can only be above the exact one.
+        assert!(d(p) <= best.0 + 1e-9, "case {case}: {} against the grid's {}", d(p), best.0);
+        assert!((p - best.1).norm() < 1e-3, "case {case}: {p} against the grid's {}", best.1);
+        let expected = &prior.mean + prior.cov.columns(t, 2) * (pinv * (p - p0));
+        assert!((&belief.mean - &expected).amax() < 1e-9, "case {case}");
+        let on_corner = [xr, yr].iter().enumerate().all(|(a, r)| r.contains(&p[a]));
+        if on_corner { corners += 1 } else { edges += 1 }
+    }
+    // Both kinds of solution were exercised.
+    assert!(edges >= 10 && corners >= 3, "{edges} edge and {corners} corner solutions");
+}
+
+#[test]
+fn a_target_never_seen_stays_in_the_workspace_and_only_its_mean_changes() {
+    let scenario = Scenario::default();
+    let quads = [Vector3::new(0.0, 0.0, 2.0)];
+    let with = JointEkf::new(JointModel::new(&scenario, 1));
+    let mut free = scenario.clone();
+    free.target.within_workspace = false;
+    let without = JointEkf::new(JointModel::new(&free, 1));
+    let t = with.model().layout.target();
+    // The target estimate runs at 0.6 m/s (as after a bad batch of measurements) and nobody
+    // sees it for 100 s.
+    let mut a = Belief::initial(&scenario, &quads, Vector2::new(0.5, 0.5), Vector2::new(-0.3, -0.5));
+    let mut b = a.clone();
+    for step in 0..1000 {
+        with.predict(&mut a, &[Vector3::zeros()]).unwrap();
+        without.predict(&mut b, &[Vector3::zeros()]).unwrap();
+        assert_eq!(a.cov, b.cov, "step {step}");
+        let p = Vector2::new(a.mean[t], a.mean[t + 1]);
+        assert!(
+            (-3.0..=3.0).contains(&p.x) && (-3.0..=3.0).contains(&p.y),
+            "step {step}: the estimate left the workspace: {p}"
+        );
+        if step < 5 {
+            // Inside the workspace the two filters are the same, bit for bit.
+            assert_eq!(a.mean, b.mean, "step {step}");
+        }
+    }
+    // Without the region the estimate runs on, 50 m past the workspace.
+    assert!(b.mean[t + 1] < -40.0, "{}", b.mean[t + 1]);
+    // With it the target is held at the boundary, not followed.
+    assert!(a.mean[t + 1] == -3.0, "{}", a.mean[t + 1]);
+}

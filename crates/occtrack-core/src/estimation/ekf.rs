@@ -6,6 +6,14 @@
 //! d̂ (δ = 1 for a received measurement; a fractional δ gives the planner's weighted update).
 //! Σ is symmetrised after every update and checked for positive definiteness (Cholesky) after
 //! every batch.
+//!
+//! With a target region (`target.within_workspace`, MODEL.md §5), a mean that a prediction or
+//! a batch of updates leaves with the target's position outside the region is projected back:
+//! the active bounds D x = b are imposed as the conditional mean of the Gaussian,
+//! x ← x − Σ Dᵀ (D Σ Dᵀ)⁻¹ (D x − b) (estimate projection; Simon and Chia, "Kalman filtering
+//! with state equality constraints", IEEE T-AES 38(1), 2002), so the correlated components (the
+//! target's velocity above all) move with it. Σ is left unchanged: the constraint is an
+//! inequality, and conditioning Σ on the boundary would claim the target is known to be on it.
 
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2, Vector3};
 
@@ -139,7 +147,15 @@ impl JointEkf {
         self.model.dynamics.predict_mean_in_place(&mut belief.mean, controls);
         self.model.dynamics.predict_covariance_in_place(&mut belief.cov);
         symmetrize(&mut belief.cov);
+        self.constrain(belief);
         Ok(())
+    }
+
+    /// Projects the mean onto the target region (module docs); a mean inside it, or a model
+    /// without one, is left exactly as it is. Returns whether the mean moved.
+    pub fn constrain(&self, belief: &mut Belief) -> bool {
+        let Some(region) = self.model.target_region else { return false };
+        project_target_mean(belief, self.model.layout.target(), region)
     }
 
     /// Fuses one measurement with availability `delta` ∈ [0, 1] (R/δ²; δ = 0 skips it), in
@@ -187,6 +203,7 @@ impl JointEkf {
         for m in measurements {
             self.update(belief, m, 1.0)?;
         }
+        self.constrain(belief);
         belief.check("update")
     }
 
@@ -202,8 +219,61 @@ impl JointEkf {
         for m in measurements {
             variances.push(self.update(belief, m, 1.0)?);
         }
+        self.constrain(belief);
         belief.check("update")
     }
+}
+
+/// The estimate projection of [`JointEkf::constrain`] for the target position at offset `t`
+/// (x at `t`, y at `t + 1`) and `region = [[x_min, x_max], [y_min, y_max]]`.
+///
+/// The conditional mean given the active bounds is the minimiser of the Mahalanobis distance
+/// (p − p̂)ᵀ P⁻¹ (p − p̂) over the box (P the 2×2 position covariance), carried to the whole
+/// state by x ← x̂ + Σ_{·,p} P⁻¹ (p − p̂). In two dimensions the minimiser is one of few
+/// candidates, taken exactly: on an edge (one bound active, the other coordinate following the
+/// regression p_b = p̂_b + P_ba/P_aa·(bound − p̂_a), kept if inside its range) or at a corner.
+fn project_target_mean(belief: &mut Belief, t: usize, region: [[f64; 2]; 2]) -> bool {
+    let p0 = Vector2::new(belief.mean[t], belief.mean[t + 1]);
+    let inside = |p: &Vector2<f64>, a: usize| p[a] >= region[a][0] && p[a] <= region[a][1];
+    if inside(&p0, 0) && inside(&p0, 1) {
+        return false;
+    }
+    let pcov = belief.cov.fixed_view::<2, 2>(t, t).into_owned();
+    let Some(pinv) = pcov.try_inverse() else { return false };
+    let distance = |p: &Vector2<f64>| (p - p0).dot(&(pinv * (p - p0)));
+    let mut candidates: Vec<Vector2<f64>> = Vec::with_capacity(8);
+    for a in 0..2 {
+        let b = 1 - a;
+        for bound in region[a] {
+            let mut p = Vector2::zeros();
+            p[a] = bound;
+            p[b] = p0[b] + pcov[(b, a)] / pcov[(a, a)] * (bound - p0[a]);
+            if inside(&p, b) {
+                candidates.push(p);
+            }
+        }
+    }
+    for x in region[0] {
+        for y in region[1] {
+            candidates.push(Vector2::new(x, y));
+        }
+    }
+    let best = candidates
+        .into_iter()
+        .min_by(|p, q| distance(p).total_cmp(&distance(q)))
+        .expect("the four corners are always candidates");
+    let w = pinv * (best - p0);
+    let shift = belief.cov.columns(t, 2) * w;
+    belief.mean += shift;
+    // The bounds that are active hold exactly (not one rounding away).
+    for a in 0..2 {
+        for bound in region[a] {
+            if best[a] == bound {
+                belief.mean[t + a] = bound;
+            }
+        }
+    }
+    true
 }
 
 /// Σ ← (Σ + Σᵀ)/2.

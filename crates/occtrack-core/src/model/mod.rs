@@ -21,6 +21,9 @@ pub struct JointModel {
     pub dynamics: Dynamics,
     /// Measurement model.
     pub measurement: MeasurementModel,
+    /// The region the target's position is known to stay in, `[[x_min, x_max], [y_min,
+    /// y_max]]` (the workspace with `target.within_workspace`), or `None`.
+    pub target_region: Option<[[f64; 2]; 2]>,
 }
 
 impl JointModel {
@@ -37,6 +40,7 @@ impl JointModel {
                 cameras,
                 NoiseModel { sigma0: scenario.sensor.sigma0, k: scenario.sensor.noise_k },
             ),
+            target_region: scenario.target.within_workspace.then_some([scenario.workspace.x, scenario.workspace.y]),
         }
     }
 }
