@@ -12,9 +12,9 @@ and rebuilds the filter from docs/MODEL.md §2–3 and §5 with FilterPy's Kalma
 `update` is the Joseph form): per step, predict with F, B·u and Q, then one update per
 measurement with H, z and R = r·I₃; with `target.within_workspace`, after the prediction and
 after the step's updates a target mean outside the workspace is moved to the Gaussian's
-conditional mean on the nearest (Mahalanobis) point of the workspace rectangle (§5). It prints the largest difference between its estimates
-and occtrack's (target and quadrotor positions) and exits 1 if it exceeds the tolerance
-(default 1e-9 m). Needs numpy and filterpy (`pip install numpy filterpy`).
+conditional mean on the nearest (Mahalanobis) point of the workspace rectangle (§5). It
+prints the largest difference between its estimates and occtrack's (target and quadrotor
+positions) and exits 1 if it exceeds the tolerance (default 1e-9 m). Needs numpy and filterpy (`pip install numpy filterpy`).
 """
 
 import argparse

@@ -268,7 +268,7 @@ pub struct TargetSettings {
     pub velocity_std: f64,
     /// The target moves on the ground inside the workspace's x and y ranges, and the filter
     /// knows it: a mean estimate that a prediction or an update carries outside is projected
-    /// back onto the boundary (MODEL.md §9.1). Off in the paper's profile.
+    /// back onto the boundary (MODEL.md §5). Off in the paper's profile.
     pub within_workspace: bool,
 }
 

@@ -266,8 +266,9 @@ fn a_target_never_seen_stays_in_the_workspace_and_only_its_mean_changes() {
         without.predict(&mut b, &[Vector3::zeros()]).unwrap();
         assert_eq!(a.cov, b.cov, "step {step}");
         let p = Vector2::new(a.mean[t], a.mean[t + 1]);
+        let [xr, yr] = [scenario.workspace.x, scenario.workspace.y];
         assert!(
-            (-3.0..=3.0).contains(&p.x) && (-3.0..=3.0).contains(&p.y),
+            (xr[0]..=xr[1]).contains(&p.x) && (yr[0]..=yr[1]).contains(&p.y),
             "step {step}: the estimate left the workspace: {p}"
         );
         if step < 5 {
@@ -278,5 +279,5 @@ fn a_target_never_seen_stays_in_the_workspace_and_only_its_mean_changes() {
     // Without the region the estimate runs on, 50 m past the workspace.
     assert!(b.mean[t + 1] < -40.0, "{}", b.mean[t + 1]);
     // With it the target is held at the boundary, not followed.
-    assert!(a.mean[t + 1] == -3.0, "{}", a.mean[t + 1]);
+    assert!(a.mean[t + 1] == scenario.workspace.y[0], "{}", a.mean[t + 1]);
 }

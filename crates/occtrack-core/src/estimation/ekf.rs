@@ -239,6 +239,8 @@ fn project_target_mean(belief: &mut Belief, t: usize, region: [[f64; 2]; 2]) -> 
         return false;
     }
     let pcov = belief.cov.fixed_view::<2, 2>(t, t).into_owned();
+    // P is a principal block of the SPD Σ (`Belief::check`), so it is invertible; a Σ that has
+    // lost definiteness is left for that check to report.
     let Some(pinv) = pcov.try_inverse() else { return false };
     let distance = |p: &Vector2<f64>| (p - p0).dot(&(pinv * (p - p0)));
     let mut candidates: Vec<Vector2<f64>> = Vec::with_capacity(8);
