@@ -95,9 +95,9 @@ fn small_study_writes_every_output() {
     let runs = std::fs::read_to_string(dir.join("runs.csv")).unwrap();
     // 19 configurations of the paper, 58 of the regime study (10 moved settings × 5 planners,
     // and the 4 baselines at team sizes 1 and 5; its other points are the paper's), 21 beyond it
-    // (6 planners and the clairvoyant reference × 3 trajectories), and the ablation: 7 changes ×
+    // (6 planners and the clairvoyant reference × 3 trajectories), and the ablation: 8 changes ×
     // 6 settings plus robust with narrow cameras on 3 trajectories.
-    assert_eq!(runs.lines().count(), 1 + (19 + 58 + 21 + 42 + 3) * 2);
+    assert_eq!(runs.lines().count(), 1 + (19 + 58 + 21 + 48 + 3) * 2);
     check_regime(&dir, &runs, &report);
     assert!(
         runs.lines()

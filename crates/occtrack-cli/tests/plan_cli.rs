@@ -91,7 +91,14 @@ fn plan_reproduces_the_closed_loop_plan_of_a_step() {
     }
     assert_eq!(v["iterations"].as_u64().unwrap() as usize, plan.report.iterations);
     assert_eq!(v["cost"].as_f64().unwrap(), plan.report.cost);
-    assert_eq!(v["controls"].as_array().unwrap().len(), 2, "one entry per horizon step");
+    // One entry per look-ahead step: the horizon's 2 decision blocks, each held for
+    // robust.block_steps = 3 steps.
+    let steps = v["controls"].as_array().unwrap();
+    assert_eq!(steps.len(), 6, "one entry per look-ahead step");
+    for k in 0..6 {
+        assert_eq!(steps[k], steps[3 * (k / 3)], "step {k} is its block's control");
+    }
+    assert_ne!(steps[0], steps[3], "two blocks");
 }
 
 #[test]

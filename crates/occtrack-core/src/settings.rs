@@ -480,7 +480,8 @@ pub struct RobustSettings {
     pub localization_weight: f64,
     /// Each planned control is held for this many time steps, so the plan looks
     /// `planner.horizon × block_steps` steps ahead with the same number of decision variables
-    /// (1: off).
+    /// (1: one control per step, as the paper). 3: at the default horizon the plan sees 0.6 s
+    /// ahead, a turn of the target before it happens (docs/MODEL.md §11.6).
     pub block_steps: usize,
     /// Price of losing sight of the target: the probability that no observer sees it,
     /// Π(1 − δ), costs this many reference traces per step (0: off).
@@ -490,6 +491,11 @@ pub struct RobustSettings {
     /// footprint's edge): what draws a quadrotor that sees nothing back towards the target
     /// (docs/MODEL.md §11.6; 0: off).
     pub reach_weight: f64,
+    /// The collision term as a squared hinge, β·max(d_max − ‖Δp‖², 0)²/d_max per pair: the
+    /// paper's value at contact with a continuous gradient. The paper's hinge, concave inside
+    /// d_max and kinked at its edge, puts the optimum of a crowded team on its kinks, where the
+    /// SQP's steps are rejected one after another (docs/MODEL.md §11.5; false: the paper's).
+    pub smooth_collision: bool,
     /// `robust`'s effort weight is `planner.gamma` times this. With the paper's γ the team lags
     /// the target's turns (measured: lost at 0.6 m/s and under model mismatch); 1 keeps γ.
     pub effort_scale: f64,
@@ -507,9 +513,10 @@ impl Default for RobustSettings {
             footprint_availability: true,
             footprint_steps: 4,
             localization_weight: 0.0,
-            block_steps: 1,
+            block_steps: 3,
             coverage_weight: 0.0,
             reach_weight: 1.0,
+            smooth_collision: true,
             effort_scale: 0.1,
             max_iterations: 40,
         }

@@ -9,9 +9,8 @@
 
 use occtrack_core::Scenario;
 use occtrack_core::settings::TrajectoryKind;
-use occtrack_planning::SqpPlanner;
 use occtrack_sim::{EpisodeSpec, TargetPath, mean_step_change, run_episode};
-use occtrack_team::{TeamSpec, run_in_process};
+use occtrack_team::{TeamPlanner, TeamSpec, run_in_process};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -171,7 +170,9 @@ pub fn run_comm_study(
             };
             let s = comm_scenario(base, cell, steps, seed).validated().map_err(|e| fail(e.to_string()))?;
             let path = TargetPath::for_scenario(&s).map_err(|e| fail(e.to_string()))?;
-            let mut planner = SqpPlanner::robust(&s, cell.quadrotors);
+            // The agents' planner (one control per step), so the cell compares the same
+            // planner with and without the network.
+            let mut planner = TeamPlanner::Robust.build(&s, cell.quadrotors);
             let c = run_episode(&EpisodeSpec::from_scenario(&s, &path), &mut planner, |_| {})
                 .map_err(|e| fail(format!("centralized: {e}")))?;
             let t =

@@ -37,27 +37,30 @@ pub enum Ablation {
     NoFootprintAvailability,
     /// Without the reach term (`robust.reach_weight = 0`).
     NoReach,
+    /// The paper's collision hinge instead of the squared one (`robust.smooth_collision = false`).
+    HingeCollision,
     /// With the coverage term of the earlier `robust` (`robust.coverage_weight = 10`), tried and
     /// no longer kept.
     WithCoverage,
     /// The raw trace instead of the scale-free one (`planner.trace_scaling = "raw"`).
     RawTrace,
-    /// With controls held for 3 steps (`robust.block_steps = 3`), tried and not kept.
-    WithBlocking,
+    /// One control per step, as the paper (`robust.block_steps = 1`).
+    SingleSteps,
     /// With the paper's effort weight (`robust.effort_scale = 1`).
     PaperEffort,
 }
 
 impl Ablation {
     /// Every ablation, in display order.
-    pub const ALL: [Ablation; 7] = [
+    pub const ALL: [Ablation; 8] = [
         Ablation::NoUncertainAvailability,
         Ablation::NoFootprintAvailability,
         Ablation::NoReach,
+        Ablation::HingeCollision,
         Ablation::WithCoverage,
         Ablation::PaperEffort,
         Ablation::RawTrace,
-        Ablation::WithBlocking,
+        Ablation::SingleSteps,
     ];
 
     /// Name in outputs.
@@ -66,9 +69,10 @@ impl Ablation {
             Ablation::NoUncertainAvailability => "no-uncertain-availability",
             Ablation::NoFootprintAvailability => "no-footprint-availability",
             Ablation::NoReach => "no-reach",
+            Ablation::HingeCollision => "hinge-collision",
             Ablation::WithCoverage => "with-coverage",
             Ablation::RawTrace => "raw-trace",
-            Ablation::WithBlocking => "with-blocking",
+            Ablation::SingleSteps => "single-steps",
             Ablation::PaperEffort => "paper-effort",
         }
     }
@@ -79,9 +83,10 @@ impl Ablation {
             Ablation::NoUncertainAvailability => "robust without uncertainty-aware availability",
             Ablation::NoFootprintAvailability => "robust without footprint-aware availability",
             Ablation::NoReach => "robust without the reach term",
+            Ablation::HingeCollision => "robust with the paper's collision hinge",
             Ablation::WithCoverage => "robust with the coverage term",
             Ablation::RawTrace => "robust with the raw trace",
-            Ablation::WithBlocking => "robust with 3-step blocks",
+            Ablation::SingleSteps => "robust with one control per step",
             Ablation::PaperEffort => "robust with the paper's effort weight",
         }
     }
@@ -91,9 +96,10 @@ impl Ablation {
             Ablation::NoUncertainAvailability => s.robust.uncertain_availability = false,
             Ablation::NoFootprintAvailability => s.robust.footprint_availability = false,
             Ablation::NoReach => s.robust.reach_weight = 0.0,
+            Ablation::HingeCollision => s.robust.smooth_collision = false,
             Ablation::WithCoverage => s.robust.coverage_weight = 10.0,
             Ablation::RawTrace => s.planner.trace_scaling = TraceScaling::Raw,
-            Ablation::WithBlocking => s.robust.block_steps = 3,
+            Ablation::SingleSteps => s.robust.block_steps = 1,
             Ablation::PaperEffort => s.robust.effort_scale = 1.0,
         }
     }

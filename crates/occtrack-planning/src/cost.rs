@@ -107,12 +107,15 @@ pub struct CostOptions {
     /// Footprint-aware availability at the first this many steps (0: off; see
     /// [`occtrack_core::geometry::footprint_log_ratio`]).
     pub footprint_steps: usize,
+    /// The collision term as a squared hinge, max(d_max − ‖Δp‖², 0)²/d_max per pair
+    /// ([`smooth_collision_cost`]), instead of the paper's hinge.
+    pub smooth_collision: bool,
 }
 
 impl CostOptions {
     /// The paper's cost: one control per step, δ at the mean.
     pub fn paper(occlusion: OcclusionMode) -> Self {
-        Self { occlusion, block_steps: 1, uncertain_availability: false, footprint_steps: 0 }
+        Self { occlusion, block_steps: 1, uncertain_availability: false, footprint_steps: 0, smooth_collision: false }
     }
 }
 
@@ -221,6 +224,37 @@ pub fn collision_cost(positions: &[Vector3<f64>], d_max: f64, mut grad: Option<(
                 if let Some((g, scale)) = grad.as_mut() {
                     g[i] += diff * (2.0 * *scale);
                     g[j] -= diff * (2.0 * *scale);
+                }
+            }
+        }
+    }
+    c
+}
+
+/// The collision cost as a squared hinge, Σ_{i<j} max(d_max − ‖p_j − p_i‖², 0)²/d_max, and, if
+/// `grad` is given, its gradient added into `grad` scaled by `scale` (`robust`, MODEL.md §11.6).
+/// It equals the paper's hinge [`collision_cost`] at contact (d_max per pair) and has a
+/// continuous gradient, zero at ‖Δp‖² = d_max, where the hinge's jumps.
+pub fn smooth_collision_cost(
+    positions: &[Vector3<f64>],
+    d_max: f64,
+    mut grad: Option<(&mut [Vector3<f64>], f64)>,
+) -> f64 {
+    if d_max <= 0.0 {
+        return 0.0;
+    }
+    let mut c = 0.0;
+    for i in 0..positions.len() {
+        for j in i + 1..positions.len() {
+            let diff = positions[j] - positions[i];
+            let e = d_max - diff.norm_squared();
+            if e > 0.0 {
+                c += e * e / d_max;
+                if let Some((g, scale)) = grad.as_mut() {
+                    // ∂(e²/d_max)/∂p_j = −4e·Δ/d_max.
+                    let d = diff * (4.0 * e / d_max * *scale);
+                    g[i] += d;
+                    g[j] -= d;
                 }
             }
         }
@@ -501,8 +535,7 @@ impl HorizonCost {
         }
         let mut j = 0.0;
         for k in 0..=steps {
-            j += self.trace_weights[k] * self.traces[k]
-                + w.beta * collision_cost(&self.positions[k * n..(k + 1) * n], w.d_max, None);
+            j += self.trace_weights[k] * self.traces[k] + w.beta * self.collision(k);
             if let Some(q) = self.quad_weights.get(k) {
                 j += q * self.quad_traces[k];
             }
@@ -519,6 +552,115 @@ impl HorizonCost {
             0.0
         };
         j + self.reach_value
+    }
+
+    /// The reach term's Hessian at z for the belief `start`, as the columns of V with
+    /// ∇²(w·R) = V Vᵀ appended to `out` (none when the term is off or every footprint covers
+    /// the target). Each active e_c,i = max(|p_c,i(H) − x̂_c(H)| − tan_c·ẑ_i, 0) is linear in
+    /// quadrotor i's position p_i(H) = p_i(0) + Δt Σ_l u_i(l), with gradient
+    /// g = (sign, 0, −tan_c·[0 < z < far]) there, so w·e² has the exact Hessian 2w·g gᵀ in p
+    /// and 2w·(bΔt)²·g gᵀ between any two control blocks of that quadrotor (b steps each):
+    /// V gets the column √(2w)·bΔt·g in every block of quadrotor i. The target's predicted mean
+    /// does not depend on z; it is taken from the last propagation.
+    pub fn reach_curvature(&self, start: &Belief, z: &[f64], out: &mut crate::hessian::LowRank) {
+        if self.reach <= 0.0 || self.prop.means().is_empty() {
+            return;
+        }
+        let (n, b, steps) = (self.n, self.options.block_steps, self.lookahead());
+        let target = self.final_target();
+        let fp = self.footprint;
+        let scale = (2.0 * self.reach).sqrt() * b as f64 * self.dt;
+        let mut positions = Vec::with_capacity((steps + 1) * n);
+        self.planned_positions(start, z, &mut positions);
+        for (i, p) in positions[steps * n..].iter().enumerate() {
+            let zc = p.z.clamp(0.0, fp.far);
+            let inside = p.z > 0.0 && p.z < fp.far;
+            for (axis, d, tan) in [(0, p.x - target.x, fp.tan_x), (1, p.y - target.y, fp.tan_y)] {
+                if d.abs() - tan * zc <= 0.0 {
+                    continue;
+                }
+                let mut g = [0.0, 0.0, if inside { -tan } else { 0.0 }];
+                g[axis] = d.signum();
+                let col = out.push_column();
+                for block in 0..self.blocks {
+                    let o = 3 * n * block + 3 * i;
+                    for a in 0..3 {
+                        col[o + a] = scale * g[a];
+                    }
+                }
+            }
+        }
+    }
+
+    /// The collision term's value at step k of the last propagation (without β).
+    fn collision(&self, k: usize) -> f64 {
+        let positions = &self.positions[k * self.n..(k + 1) * self.n];
+        if self.options.smooth_collision {
+            smooth_collision_cost(positions, self.weights.d_max, None)
+        } else {
+            collision_cost(positions, self.weights.d_max, None)
+        }
+    }
+
+    /// The exactly known part of ∇²J at z for the belief `start`, as columns of V with
+    /// K = V Vᵀ appended to `out`: the reach term's Hessian ([`Self::reach_curvature`]) and,
+    /// with the smooth collision term, its Gauss–Newton part ([`Self::collision_curvature`]).
+    pub fn known_curvature(&self, start: &Belief, z: &[f64], out: &mut crate::hessian::LowRank) {
+        self.reach_curvature(start, z, out);
+        self.collision_curvature(start, z, out);
+    }
+
+    /// The planned positions p_i(k) = p_i(0) + Δt Σ_{l<k} u_i(l), k = 0…H, step-major.
+    fn planned_positions(&self, start: &Belief, z: &[f64], out: &mut Vec<Vector3<f64>>) {
+        let (n, b, steps) = (self.n, self.options.block_steps, self.lookahead());
+        let layout = self.prop.model().layout;
+        out.clear();
+        out.extend((0..n).map(|i| layout.quad_position(&start.mean, i)));
+        for k in 0..steps {
+            for i in 0..n {
+                let o = 3 * n * (k / b) + 3 * i;
+                let p = out[k * n + i] + Vector3::new(z[o], z[o + 1], z[o + 2]) * self.dt;
+                out.push(p);
+            }
+        }
+    }
+
+    /// The Gauss–Newton part of the smooth collision term's Hessian at z: with
+    /// e = d_max − ‖Δ‖², Δ = p_j(k) − p_i(k), β e²/d_max has the Hessian
+    /// (2β/d_max)(∇e ∇eᵀ + e ∇²e); the first part is positive semidefinite and kept, the
+    /// second (−2e·I per pair, concave) is left to the quasi-Newton model. ∇e is −2Δ·bΔt in
+    /// each block of quadrotor j before step k and +2Δ·bΔt in quadrotor i's, scaled by the
+    /// number of the block's steps before k. Nothing with the paper's hinge (whose Hessian is
+    /// −2β·I inside the threshold).
+    pub fn collision_curvature(&self, start: &Belief, z: &[f64], out: &mut crate::hessian::LowRank) {
+        let w = self.weights;
+        if !self.options.smooth_collision || w.beta <= 0.0 || w.d_max <= 0.0 {
+            return;
+        }
+        let (n, b, steps) = (self.n, self.options.block_steps, self.lookahead());
+        let mut positions = Vec::with_capacity((steps + 1) * n);
+        self.planned_positions(start, z, &mut positions);
+        let root = (2.0 * w.beta / w.d_max).sqrt();
+        for k in 1..=steps {
+            let at = &positions[k * n..(k + 1) * n];
+            for i in 0..n {
+                for j in i + 1..n {
+                    let diff = at[j] - at[i];
+                    if w.d_max - diff.norm_squared() <= 0.0 {
+                        continue;
+                    }
+                    let col = out.push_column();
+                    for l in 0..k {
+                        let blk = l / b;
+                        for a in 0..3 {
+                            let v = root * 2.0 * diff[a] * self.dt;
+                            col[3 * n * blk + 3 * j + a] -= v;
+                            col[3 * n * blk + 3 * i + a] += v;
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// The target's predicted horizontal mean at the end of the look-ahead (last propagation).
@@ -570,8 +712,13 @@ impl HorizonCost {
         self.position_grad.clear();
         self.position_grad.extend_from_slice(gp);
         for k in 0..=steps {
-            let range = k * n..(k + 1) * n;
-            collision_cost(&self.positions[range.clone()], w.d_max, Some((&mut self.position_grad[range], w.beta)));
+            let positions = &self.positions[k * n..(k + 1) * n];
+            let grad = Some((&mut self.position_grad[k * n..(k + 1) * n], w.beta));
+            if self.options.smooth_collision {
+                smooth_collision_cost(positions, w.d_max, grad);
+            } else {
+                collision_cost(positions, w.d_max, grad);
+            }
         }
         if self.reach > 0.0 {
             let target = self.final_target();

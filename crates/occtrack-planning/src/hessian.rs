@@ -210,6 +210,46 @@ impl CompactBfgs {
         self.c = c;
     }
 
+    /// diag(B) = σ − rowwise(U ∘ (U C⁻¹)ᵀ) (NaN entries if C is singular).
+    fn diagonal(&self) -> DVector<f64> {
+        let dim = self.s.nrows();
+        let Some(lu) = &self.c_lu else { return DVector::from_element(dim, self.sigma) };
+        let all: Vec<usize> = (0..dim).collect();
+        let u = self.u_rows(&all);
+        let Some(cinv_ut) = lu.solve(&u.transpose()) else { return DVector::from_element(dim, f64::NAN) };
+        DVector::from_fn(dim, |i, _| self.sigma - u.row(i).dot(&cinv_ut.column(i).transpose()))
+    }
+
+    /// The system of [`QpHessian::solve_free`] for B + V Vᵀ: with W = [U_F  V_F] and
+    /// M = diag(−C⁻¹, I), B_FF + V_F V_Fᵀ = σI + W M Wᵀ, whose inverse by Woodbury is
+    /// σ⁻¹I − σ⁻² W K⁻¹ Wᵀ with K = M⁻¹ + σ⁻¹ WᵀW = [−C + σ⁻¹U_FᵀU_F, σ⁻¹U_FᵀV_F; σ⁻¹V_FᵀU_F,
+    /// I + σ⁻¹V_FᵀV_F] (for V empty this is the solve above, with E = −K).
+    fn solve_free_plus(&self, known: &LowRank, free: &[usize], b: &DVector<f64>) -> Option<DVector<f64>> {
+        let (sigma, k, r) = (self.sigma, self.k, known.rank());
+        if sigma.is_nan() || sigma <= 0.0 {
+            return None;
+        }
+        let uf = self.u_rows(free);
+        let vf = DMatrix::from_fn(free.len(), r, |row, j| known.column(j)[free[row]]);
+        let mut w = DMatrix::zeros(free.len(), 2 * k + r);
+        w.view_mut((0, 0), (free.len(), 2 * k)).copy_from(&uf);
+        w.view_mut((0, 2 * k), (free.len(), r)).copy_from(&vf);
+        let mut kk = w.tr_mul(&w) / sigma;
+        for i in 0..2 * k {
+            for j in 0..2 * k {
+                kk[(i, j)] -= self.c[(i, j)];
+            }
+        }
+        for j in 0..r {
+            kk[(2 * k + j, 2 * k + j)] += 1.0;
+        }
+        let v = kk.lu().solve(&w.tr_mul(b))?;
+        let mut x = b / sigma;
+        x.gemv(-1.0 / (sigma * sigma), &w, &v, 1.0);
+        let finite = x.iter().all(|v| v.is_finite());
+        (finite && (x.dot(b) > 0.0 || b.amax() == 0.0)).then_some(x)
+    }
+
     /// Uᵀx = [σSᵀx; Yᵀx].
     fn ut(&self, x: &DVector<f64>) -> DVector<f64> {
         let k = self.k;
@@ -244,12 +284,10 @@ impl QpHessian for CompactBfgs {
     }
 
     fn magnitude(&self) -> f64 {
-        let Some(lu) = &self.c_lu else { return self.sigma.abs() };
-        // diag(B) = σ − rowwise(U ∘ (U C⁻¹)).
-        let all: Vec<usize> = (0..self.s.nrows()).collect();
-        let u = self.u_rows(&all);
-        let Some(cinv_ut) = lu.solve(&u.transpose()) else { return f64::NAN };
-        (0..u.nrows()).map(|i| self.sigma - u.row(i).dot(&cinv_ut.column(i).transpose())).fold(0.0, f64::max)
+        if self.c_lu.is_none() {
+            return self.sigma.abs();
+        }
+        self.diagonal().iter().fold(0.0, |m, &d| if d.is_nan() { f64::NAN } else { m.max(d) })
     }
 
     fn solve_free(&self, free: &[usize], b: &DVector<f64>) -> Option<DVector<f64>> {
@@ -288,6 +326,121 @@ impl QpHessian for CompactBfgs {
         // point along b (round-off destroyed definiteness) is refused.
         let finite = x.iter().all(|v| v.is_finite());
         (finite && (x.dot(b) > 0.0 || b.amax() == 0.0)).then_some(x)
+    }
+}
+
+/// A positive semidefinite matrix V Vᵀ held by the columns of V: the part of the Hessian an
+/// objective knows exactly (see [`Structured`]). Its storage is kept between uses.
+#[derive(Debug, Clone, Default)]
+pub struct LowRank {
+    dim: usize,
+    rank: usize,
+    data: Vec<f64>,
+}
+
+impl LowRank {
+    /// The zero matrix of dimension `dim`.
+    pub fn new(dim: usize) -> Self {
+        Self { dim, rank: 0, data: Vec::new() }
+    }
+
+    /// Back to the zero matrix (storage kept).
+    pub fn clear(&mut self) {
+        self.rank = 0;
+    }
+
+    /// The number of columns of V.
+    pub fn rank(&self) -> usize {
+        self.rank
+    }
+
+    /// The dimension.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Appends a column of zeros to V and returns it to be filled.
+    pub fn push_column(&mut self) -> &mut [f64] {
+        let (start, end) = (self.rank * self.dim, (self.rank + 1) * self.dim);
+        if self.data.len() < end {
+            self.data.resize(end, 0.0);
+        }
+        self.rank += 1;
+        let col = &mut self.data[start..end];
+        col.fill(0.0);
+        col
+    }
+
+    /// Column j of V.
+    pub fn column(&self, j: usize) -> &[f64] {
+        &self.data[j * self.dim..(j + 1) * self.dim]
+    }
+
+    /// `out ← out + V Vᵀ x`.
+    pub fn mul_add(&self, x: &[f64], out: &mut [f64]) {
+        for j in 0..self.rank {
+            let c = self.column(j);
+            let d: f64 = c.iter().zip(x).map(|(a, b)| a * b).sum();
+            if d != 0.0 {
+                out.iter_mut().zip(c).for_each(|(o, a)| *o += d * a);
+            }
+        }
+    }
+
+    /// Entry (i, i) of V Vᵀ.
+    fn diagonal(&self, i: usize) -> f64 {
+        (0..self.rank).map(|j| self.column(j)[i].powi(2)).sum()
+    }
+}
+
+/// The SQP's model of a structured Hessian, B = A + K: `learned` (A) is the quasi-Newton model
+/// of what the objective does not know, `known` (K = V Vᵀ) the part it computes exactly (for
+/// the horizon cost, the reach term's Hessian; MODEL.md §13.4). With K = 0 it is A itself, in
+/// the same arithmetic.
+#[derive(Debug, Clone, Copy)]
+pub struct Structured<'a> {
+    /// A, learned from curvature pairs.
+    pub learned: &'a QuasiNewton,
+    /// K, exact at the current iterate.
+    pub known: &'a LowRank,
+}
+
+impl QpHessian for Structured<'_> {
+    fn mul(&self, x: &DVector<f64>, out: &mut DVector<f64>) {
+        self.learned.mul(x, out);
+        self.known.mul_add(x.as_slice(), out.as_mut_slice());
+    }
+
+    fn magnitude(&self) -> f64 {
+        if self.known.rank() == 0 {
+            return self.learned.magnitude();
+        }
+        let diag = match self.learned {
+            QuasiNewton::Dense(b) => b.diagonal(),
+            QuasiNewton::Compact(c) => c.diagonal(),
+        };
+        diag.iter().enumerate().fold(0.0, |m, (i, &d)| {
+            let v = d + self.known.diagonal(i);
+            if v.is_nan() { f64::NAN } else { m.max(v) }
+        })
+    }
+
+    fn solve_free(&self, free: &[usize], b: &DVector<f64>) -> Option<DVector<f64>> {
+        let known = self.known;
+        if known.rank() == 0 {
+            return self.learned.solve_free(free, b);
+        }
+        match self.learned {
+            QuasiNewton::Dense(a) => {
+                let m = free.len();
+                let sub = DMatrix::from_fn(m, m, |r, c| {
+                    let (i, j) = (free[r], free[c]);
+                    a[(i, j)] + (0..known.rank()).map(|l| known.column(l)[i] * known.column(l)[j]).sum::<f64>()
+                });
+                solve_spd(sub, b.clone())
+            }
+            QuasiNewton::Compact(c) => c.solve_free_plus(known, free, b),
+        }
     }
 }
 
@@ -442,6 +595,59 @@ mod tests {
             let QuasiNewton::Compact(c) = &compact else { unreachable!() };
             assert!(c.pairs() >= updates / 2, "{} pairs", c.pairs());
             assert!((b - DMatrix::identity(dim, dim) * sigma).amax() > 0.1 * sigma);
+        }
+    }
+
+    /// B = A + V Vᵀ with A dense or compact (the same updates): products, magnitude and
+    /// free-block solves against the dense matrix A + V Vᵀ formed and factorised directly.
+    #[test]
+    fn structured_model_equals_the_dense_sum() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for &(dim, updates, rank) in &[(12, 4, 3), (60, 15, 20), (130, 25, 9)] {
+            let sigma = 10f64.powf(rng.random_range(-1.0..1.0));
+            let mut dense = QuasiNewton::new(dim, HessianForm::Dense, sigma);
+            let mut compact = QuasiNewton::new(dim, HessianForm::Compact, sigma);
+            let (mut bs, mut r) = (DVector::zeros(dim), DVector::zeros(dim));
+            for _ in 0..updates {
+                let s = DVector::from_fn(dim, |_, _| rng.random_range(-1.0..1.0));
+                let y = &s * rng.random_range(0.5..3.0) + DVector::from_fn(dim, |_, _| rng.random_range(-0.2..0.2));
+                dense.mul(&s, &mut bs);
+                dense.damped_update(&s, &y, &bs.clone(), &mut r);
+                compact.mul(&s, &mut bs);
+                compact.damped_update(&s, &y, &bs.clone(), &mut r);
+            }
+            let mut known = LowRank::new(dim);
+            for _ in 0..rank {
+                // Sparse columns, as the reach and collision terms give.
+                let col = known.push_column();
+                for v in col.iter_mut() {
+                    if rng.random_range(0.0..1.0) < 0.3 {
+                        *v = rng.random_range(-2.0..2.0);
+                    }
+                }
+            }
+            let QuasiNewton::Dense(a) = &dense else { unreachable!() };
+            let v = DMatrix::from_fn(dim, rank, |i, j| known.column(j)[i]);
+            let full = a + &v * v.transpose();
+            let x = DVector::from_fn(dim, |_, _| rng.random_range(-1.0..1.0));
+            let reference = &full * &x;
+            let free: Vec<usize> = (0..dim).filter(|i| i % 4 != 2).collect();
+            let rhs = DVector::from_fn(free.len(), |_, _| rng.random_range(-1.0..1.0));
+            let sub = DMatrix::from_fn(free.len(), free.len(), |r, c| full[(free[r], free[c])]);
+            let solved = sub.clone().cholesky().unwrap().solve(&rhs);
+            for learned in [&dense, &compact] {
+                let model = Structured { learned, known: &known };
+                let mut bx = DVector::zeros(dim);
+                model.mul(&x, &mut bx);
+                assert!((&bx - &reference).amax() <= 1e-9 * reference.amax(), "dim {dim}: product");
+                let m = model.magnitude();
+                assert!((m - full.diagonal().max()).abs() <= 1e-9 * m, "dim {dim}: magnitude");
+                let xs = model.solve_free(&free, &rhs).unwrap();
+                assert!((&xs - &solved).amax() <= 1e-7 * solved.amax(), "dim {dim}: {}", (&xs - &solved).amax());
+            }
+            // Not vacuous: V Vᵀ moves the solution.
+            let without = dense.solve_free(&free, &rhs).unwrap();
+            assert!((&without - &solved).amax() > 1e-2 * solved.amax());
         }
     }
 

@@ -54,7 +54,7 @@ use occtrack_core::settings::PlannerSettings;
 
 use crate::boxqp::{BoxQp, BoxQpStatus};
 use crate::cost::{CostError, CostOptions, CostWeights, HorizonCost};
-use crate::hessian::{HessianForm, QpHessian, QuasiNewton};
+use crate::hessian::{HessianForm, LowRank, QpHessian, QuasiNewton, Structured};
 use crate::planner::{ExitStatus, Plan, PlanReport, PlanRequest, Planner, sanitize};
 
 /// One SQP iteration, recorded when [`TrustRegionSqp::record_iterations`] is on.
@@ -186,11 +186,39 @@ impl SolverStatus {
 /// An objective: writes ∇f(z) into the second argument and returns f(z), or fails.
 pub type Objective<'a> = dyn FnMut(&[f64], &mut [f64]) -> Result<f64, CostError> + 'a;
 
+/// An objective that knows part of its Hessian exactly (see
+/// [`TrustRegionSqp::minimize_structured`]).
+pub trait StructuredObjective {
+    /// Writes ∇f(z) into `grad` and returns f(z), or fails.
+    ///
+    /// # Errors
+    /// When f cannot be evaluated at z.
+    fn evaluate(&mut self, z: &[f64], grad: &mut [f64]) -> Result<f64, CostError>;
+    /// Appends to `known` the columns of V with K(z) = V Vᵀ the exactly known, positive
+    /// semidefinite part of ∇²f(z). Called after [`Self::evaluate`] at the same z.
+    fn known_curvature(&mut self, z: &[f64], known: &mut LowRank);
+}
+
+/// A plain objective: nothing known about its Hessian.
+struct Plain<'f, 'a>(&'f mut Objective<'a>);
+
+impl StructuredObjective for Plain<'_, '_> {
+    fn evaluate(&mut self, z: &[f64], grad: &mut [f64]) -> Result<f64, CostError> {
+        (self.0)(z, grad)
+    }
+    fn known_curvature(&mut self, _: &[f64], _: &mut LowRank) {}
+}
+
 /// Preallocated vectors and matrices of one problem dimension, reused by every call.
 #[derive(Debug, Clone)]
 struct Workspace {
     qp: BoxQp,
     hess: QuasiNewton,
+    /// K at the current iterate and at the trial point.
+    known: LowRank,
+    known_trial: LowRank,
+    /// A s (the learned part alone), for its update.
+    as_: DVector<f64>,
     g: Vec<f64>,
     g_trial: Vec<f64>,
     z_trial: Vec<f64>,
@@ -208,6 +236,9 @@ impl Workspace {
         Self {
             qp: BoxQp::new(dim),
             hess: QuasiNewton::new(dim, form, 1.0),
+            known: LowRank::new(dim),
+            known_trial: LowRank::new(dim),
+            as_: DVector::zeros(dim),
             g: vec![0.0; dim],
             g_trial: vec![0.0; dim],
             z_trial: vec![0.0; dim],
@@ -288,13 +319,35 @@ impl TrustRegionSqp {
         hi: &[f64],
         deadline: Option<Instant>,
     ) -> SolverStatus {
+        self.minimize_structured(&mut Plain(f), z, lo, hi, deadline)
+    }
+
+    /// [`Self::minimize`] with a structured model B = A + K(z) (MODEL.md §13.4): `f` gives
+    /// the exactly known, positive semidefinite part K of its Hessian at each iterate, and the
+    /// quasi-Newton model A learns only the rest, from the pairs (s, y − K(z + s) s) (the
+    /// structured secant condition of Dennis, Martínez and Tapia, "Convergence theory for the
+    /// structured BFGS secant method", J. Optim. Theory Appl. 61, 1989,
+    /// DOI 10.1007/BF00962797). With K = 0 it is [`Self::minimize`], in the same arithmetic.
+    ///
+    /// Only the dense model uses K; the compact one (from [`crate::hessian::COMPACT_FROM`]
+    /// variables) ignores it: its Woodbury system grows by one row per column of V, one per
+    /// active pair and step, and at n = 50 (rank ≈ 190 of 300) a closed-loop step took 10 times
+    /// as long.
+    pub fn minimize_structured(
+        &mut self,
+        f: &mut dyn StructuredObjective,
+        z: &mut [f64],
+        lo: &[f64],
+        hi: &[f64],
+        deadline: Option<Instant>,
+    ) -> SolverStatus {
         let dim = z.len();
         assert!(lo.len() == dim && hi.len() == dim && self.ws.g.len() == dim, "problem dimension");
         self.iterations_log.clear();
         for i in 0..dim {
             z[i] = if z[i].is_finite() { z[i].clamp(lo[i], hi[i]) } else { 0.0f64.clamp(lo[i], hi[i]) };
         }
-        let f0 = match f(z, &mut self.ws.g) {
+        let f0 = match f.evaluate(z, &mut self.ws.g) {
             Ok(v) => v,
             Err(_) => {
                 let mut st = SolverStatus::new(f64::NAN);
@@ -303,13 +356,17 @@ impl TrustRegionSqp {
             }
         };
         let mut status = SolverStatus::new(f0);
+        self.ws.known.clear();
+        if !self.ws.hess.is_compact() {
+            f.known_curvature(z, &mut self.ws.known);
+        }
         self.run(f, z, lo, hi, deadline, &mut status);
         status
     }
 
     fn run(
         &mut self,
-        f: &mut Objective<'_>,
+        f: &mut dyn StructuredObjective,
         z: &mut [f64],
         lo_box: &[f64],
         hi_box: &[f64],
@@ -356,7 +413,8 @@ impl TrustRegionSqp {
                 ws.hi[i] = (hi_box[i] - z[i]).min(radius);
             }
             ws.s.fill(0.0);
-            let (qp_status, _) = ws.qp.solve(&ws.hess, &ws.q, &ws.lo, &ws.hi, &mut ws.s);
+            let model = Structured { learned: &ws.hess, known: &ws.known };
+            let (qp_status, _) = ws.qp.solve(&model, &ws.q, &ws.lo, &ws.hi, &mut ws.s);
             if qp_status == BoxQpStatus::NotPositiveDefinite {
                 // Damped BFGS keeps B positive definite in exact arithmetic; if round-off broke
                 // that, restart the model.
@@ -366,7 +424,7 @@ impl TrustRegionSqp {
                 continue;
             }
             let ws = &mut self.ws;
-            ws.hess.mul(&ws.s, &mut ws.bs);
+            Structured { learned: &ws.hess, known: &ws.known }.mul(&ws.s, &mut ws.bs);
             let predicted = -(ws.q.dot(&ws.s) + 0.5 * ws.s.dot(&ws.bs));
             let step_norm = ws.s.amax();
             if predicted <= st.decrease_tolerance * scale
@@ -378,7 +436,7 @@ impl TrustRegionSqp {
                 ws.z_trial[i] = (z[i] + ws.s[i]).clamp(lo_box[i], hi_box[i]);
             }
             status.evaluations += 1;
-            let trial = f(&ws.z_trial, &mut ws.g_trial);
+            let trial = f.evaluate(&ws.z_trial, &mut ws.g_trial);
             if trial.is_err() {
                 status.failed_evaluations += 1;
             }
@@ -389,6 +447,17 @@ impl TrustRegionSqp {
             if f_trial.is_finite() {
                 for i in 0..dim {
                     ws.y[i] = ws.g_trial[i] - ws.g[i];
+                }
+                ws.known_trial.clear();
+                if !ws.hess.is_compact() {
+                    f.known_curvature(&ws.z_trial, &mut ws.known_trial);
+                }
+                let structured = ws.known_trial.rank() > 0 || ws.known.rank() > 0;
+                if structured {
+                    // y − K(z + s) s: the gradient change the learned part must explain.
+                    ws.s.neg_mut();
+                    ws.known_trial.mul_add(ws.s.as_slice(), ws.y.as_mut_slice());
+                    ws.s.neg_mut();
                 }
                 if !scaled {
                     let sy = ws.s.dot(&ws.y);
@@ -402,7 +471,12 @@ impl TrustRegionSqp {
                         scaled = true;
                     }
                 }
-                ws.hess.damped_update(&ws.s, &ws.y, &ws.bs, &mut ws.r);
+                if structured {
+                    ws.hess.mul(&ws.s, &mut ws.as_);
+                    ws.hess.damped_update(&ws.s, &ws.y, &ws.as_, &mut ws.r);
+                } else {
+                    ws.hess.damped_update(&ws.s, &ws.y, &ws.bs, &mut ws.r);
+                }
             }
             let accepted = rho > st.accept_ratio && f_trial < fz;
             if self.record_iterations {
@@ -421,6 +495,7 @@ impl TrustRegionSqp {
                 z.copy_from_slice(&ws.z_trial);
                 fz = f_trial;
                 std::mem::swap(&mut ws.g, &mut ws.g_trial);
+                std::mem::swap(&mut ws.known, &mut ws.known_trial);
                 if step_norm <= st.step_tolerance {
                     return finish(self, status, ExitStatus::Converged, it + 1, fz, radius);
                 }
@@ -508,6 +583,7 @@ impl SqpPlanner {
             block_steps: r.block_steps,
             uncertain_availability: r.uncertain_availability,
             footprint_steps: if r.footprint_availability { r.footprint_steps } else { 0 },
+            smooth_collision: r.smooth_collision,
         };
         let cost = HorizonCost::with_options(scenario, n, scenario.planner.horizon, weights, options);
         let mut planner = Self::with_cost(scenario, "robust", cost);
@@ -580,9 +656,8 @@ impl SqpPlanner {
     pub fn solve(&mut self, belief: &Belief, z0: &[f64], deadline: Option<Instant>) -> SqpSolution {
         let mut z = z0.to_vec();
         let base_slope = self.cost.slope();
-        let cost = &mut self.cost;
-        let first = self.solver.minimize(
-            &mut |z, g| cost.evaluate_with_gradient(belief, z, g),
+        let first = self.solver.minimize_structured(
+            &mut Horizon { cost: &mut self.cost, belief },
             &mut z,
             &self.lo,
             &self.hi,
@@ -604,9 +679,8 @@ impl SqpPlanner {
             }
             slope *= factor;
             self.cost.set_slope(slope);
-            let cost = &mut self.cost;
-            let st = self.solver.minimize(
-                &mut |z, g| cost.evaluate_with_gradient(belief, z, g),
+            let st = self.solver.minimize_structured(
+                &mut Horizon { cost: &mut self.cost, belief },
                 &mut z,
                 &self.lo,
                 &self.hi,
@@ -623,6 +697,22 @@ impl SqpPlanner {
         }
         self.cost.set_slope(base_slope);
         SqpSolution { z: best.0, cost: best.1, initial_cost: first.initial_cost, status, iterations }
+    }
+}
+
+/// The horizon cost for one belief as the SQP's objective, with the reach term's Hessian as
+/// the known part of the model.
+struct Horizon<'c, 'b> {
+    cost: &'c mut HorizonCost,
+    belief: &'b Belief,
+}
+
+impl StructuredObjective for Horizon<'_, '_> {
+    fn evaluate(&mut self, z: &[f64], grad: &mut [f64]) -> Result<f64, CostError> {
+        self.cost.evaluate_with_gradient(self.belief, z, grad)
+    }
+    fn known_curvature(&mut self, z: &[f64], known: &mut LowRank) {
+        self.cost.known_curvature(self.belief, z, known);
     }
 }
 

@@ -354,6 +354,162 @@ fn robust_cost_with_quadrotors_far_from_the_target_has_exact_gradients() {
 }
 
 #[test]
+fn smooth_collision_cost_is_the_squared_hinge() {
+    // Analytic values: (d_max − r²)²/d_max per pair inside d_max, d_max at contact, 0 outside.
+    use occtrack_planning::cost::{collision_cost, smooth_collision_cost};
+    let d_max = 0.5;
+    let a = Vector3::new(0.1, -0.2, 1.0);
+    for (offset, expected) in [
+        (Vector3::new(0.3, 0.4, 0.0), (0.5f64 - 0.25).powi(2) / 0.5),
+        (Vector3::zeros(), 0.5),
+        (Vector3::new(0.0, 0.0, 0.8), 0.0),
+    ] {
+        let v = smooth_collision_cost(&[a, a + offset], d_max, None);
+        assert!((v - expected).abs() < 1e-15, "{offset:?}: {v} vs {expected}");
+        // The paper's hinge agrees at contact and outside only.
+        let hinge = collision_cost(&[a, a + offset], d_max, None);
+        assert_eq!(hinge == v, offset.norm() == 0.0 || offset.norm_squared() >= d_max, "{offset:?}");
+    }
+    // Gradient against central differences on random crowded teams (every pair within 0.7 m).
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let mut inside = 0;
+    for _ in 0..20 {
+        let p: Vec<Vector3<f64>> = (0..4)
+            .map(|_| Vector3::new(rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2), rng.random_range(1.0..1.3)))
+            .collect();
+        let mut g = vec![Vector3::zeros(); 4];
+        smooth_collision_cost(&p, d_max, Some((&mut g, 3.0)));
+        for i in 0..4 {
+            for a in 0..3 {
+                let eps = 1e-6;
+                let (mut pp, mut pm) = (p.clone(), p.clone());
+                pp[i][a] += eps;
+                pm[i][a] -= eps;
+                let fd = 3.0 * (smooth_collision_cost(&pp, d_max, None) - smooth_collision_cost(&pm, d_max, None))
+                    / (2.0 * eps);
+                assert!((fd - g[i][a]).abs() <= 1e-7 * fd.abs().max(1.0), "{fd} vs {}", g[i][a]);
+            }
+        }
+        inside += usize::from(g.iter().any(|v| v.norm() > 1e-3));
+    }
+    assert_eq!(inside, 20);
+}
+
+/// A team of `n` within 0.3 m of the point above the origin at 1–2 m, with the target 0.5–2.5 m
+/// away: every pair inside d_max (0.5 m²) and the reach term active for most quadrotors.
+fn crowded_far_belief(rng: &mut ChaCha8Rng, scenario: &Scenario, n: usize) -> Belief {
+    let quads: Vec<Vector3<f64>> = (0..n)
+        .map(|_| Vector3::new(rng.random_range(-0.15..0.15), rng.random_range(-0.15..0.15), rng.random_range(1.0..1.2)))
+        .collect();
+    let (r, a) = (rng.random_range(0.5..2.5), rng.random_range(0.0..std::f64::consts::TAU));
+    Belief::initial(scenario, &quads, Vector2::new(r * a.cos(), r * a.sin()), Vector2::new(0.2, -0.1))
+}
+
+#[test]
+fn robust_cost_with_a_crowded_team_has_exact_gradients() {
+    // The smooth collision term in the whole robust cost, against central differences.
+    let scenario = Scenario::default();
+    assert!(scenario.robust.smooth_collision);
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let (mut compared, mut skipped) = (0, 0);
+    for case in 0..12 {
+        let n = 2 + case % 4;
+        let belief = crowded_far_belief(&mut rng, &scenario, n);
+        let mut planner = SqpPlanner::robust(&scenario, n);
+        let cost = planner.cost_mut();
+        cost.set_prune_delta(0.0);
+        cost.prepare(&belief);
+        let z: Vec<f64> = (0..cost.dim()).map(|_| rng.random_range(-0.3..0.3)).collect();
+        let (c, k) = check_gradient(cost, &belief, &z, 1e-5, &format!("case {case} (n {n})"));
+        compared += c;
+        skipped += k;
+    }
+    assert!(compared >= 9 * skipped, "compared {compared}, skipped {skipped}");
+}
+
+#[test]
+fn known_curvature_is_the_reach_hessian_plus_the_collision_gauss_newton_part() {
+    // K = V Vᵀ from the cost against two independent computations: the Hessian of the reach
+    // term by second central differences of its value (piecewise quadratic in z, so exact away
+    // from its kinks), and the Gauss–Newton matrix (2β/d_max) Σ ∇e ∇eᵀ of the collision term,
+    // e = d_max − ‖p_j(k) − p_i(k)‖², with ∇e by central differences of e on positions
+    // integrated here, p(k) = p(0) + Δt Σ_{l<k} u(l), u(l) the control of l's block.
+    use occtrack_planning::hessian::LowRank;
+    let scenario = Scenario::default();
+    let (dt, beta, d_max) = (scenario.world.dt, scenario.planner.beta, scenario.planner.d_max);
+    let b = scenario.robust.block_steps;
+    let h = scenario.planner.horizon * b;
+    let mut rng = ChaCha8Rng::seed_from_u64(37);
+    let (mut reach_cases, mut collision_cases) = (0, 0);
+    for case in 0..8 {
+        let n = 2 + case % 3;
+        let belief = crowded_far_belief(&mut rng, &scenario, n);
+        let mut planner = SqpPlanner::robust(&scenario, n);
+        let cost = planner.cost_mut();
+        cost.prepare(&belief);
+        let dim = cost.dim();
+        let z: Vec<f64> = (0..dim).map(|_| rng.random_range(-0.3..0.3)).collect();
+        cost.evaluate(&belief, &z).unwrap();
+        let mut known = LowRank::new(dim);
+        cost.known_curvature(&belief, &z, &mut known);
+        let v = nalgebra::DMatrix::from_fn(dim, known.rank(), |i, j| known.column(j)[i]);
+        let k_matrix = &v * v.transpose();
+        // The reach term's Hessian.
+        let eps = 1e-4;
+        let mut reach = |z: &[f64]| {
+            cost.evaluate(&belief, z).unwrap();
+            cost.reach_value()
+        };
+        let mut reference = nalgebra::DMatrix::zeros(dim, dim);
+        for i in 0..dim {
+            for j in 0..dim {
+                let at = |si: f64, sj: f64| {
+                    let mut w = z.clone();
+                    w[i] += si * eps;
+                    w[j] += sj * eps;
+                    w
+                };
+                reference[(i, j)] = (reach(&at(1.0, 1.0)) - reach(&at(1.0, -1.0)) - reach(&at(-1.0, 1.0))
+                    + reach(&at(-1.0, -1.0)))
+                    / (4.0 * eps * eps);
+            }
+        }
+        reach_cases += usize::from(reference.amax() > 1e-3);
+        // The collision term's Gauss–Newton part.
+        let p0: Vec<Vector3<f64>> = (0..n).map(|i| belief.mean.fixed_rows::<3>(3 * i).into_owned()).collect();
+        let position = |z: &[f64], i: usize, k: usize| {
+            (0..k).fold(p0[i], |p, l| {
+                let o = 3 * ((l / b) * n + i);
+                p + Vector3::new(z[o], z[o + 1], z[o + 2]) * dt
+            })
+        };
+        for k in 1..=h {
+            for i in 0..n {
+                for j in i + 1..n {
+                    let e = |z: &[f64]| d_max - (position(z, j, k) - position(z, i, k)).norm_squared();
+                    if e(&z) <= 0.0 {
+                        continue;
+                    }
+                    collision_cases += 1;
+                    let grad = nalgebra::DVector::from_fn(dim, |c, _| {
+                        let (mut zp, mut zm) = (z.clone(), z.clone());
+                        zp[c] += 1e-6;
+                        zm[c] -= 1e-6;
+                        (e(&zp) - e(&zm)) / 2e-6
+                    });
+                    reference += &grad * grad.transpose() * (2.0 * beta / d_max);
+                }
+            }
+        }
+        let scale = reference.amax();
+        assert!((&k_matrix - &reference).amax() <= 1e-5 * scale, "case {case}: {}", (&k_matrix - &reference).amax());
+    }
+    // Not vacuous: both parts were present.
+    assert!(reach_cases >= 6, "reach active in {reach_cases} of 8 cases");
+    assert!(collision_cases >= 8, "{collision_cases} colliding pair-steps");
+}
+
+#[test]
 fn probit_slope_approximates_the_expected_sigmoid() {
     // E[σ(s·x)] for x ~ N(m, v) by Simpson's rule on ±8 standard deviations, against the
     // sigmoid at the probit slope: MacKay's approximation is accurate to ≈ 0.02.

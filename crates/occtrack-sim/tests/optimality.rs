@@ -120,3 +120,38 @@ fn robust_plans_reach_what_an_independent_optimizer_reaches() {
     assert!(median >= 0.99, "median {median:.4}");
     assert!(converged * 10 >= planned * 9, "converged in {converged} of {planned} steps");
 }
+
+#[test]
+fn a_crowded_team_of_ten_converges_to_what_an_independent_optimizer_reaches() {
+    // Ten quadrotors over one target: many pairs inside the collision threshold at every step.
+    // With the paper's collision hinge (concave inside d_max, kinked at its edge) the SQP ended
+    // on its iteration limit in 54 % of these steps (one control per step, MODEL.md §11.5); with
+    // the squared hinge and its Gauss–Newton curvature in the model, ≥ 90 % must converge, and
+    // the plans must reach 0.95 of PANOC's decrease. One control per step, as decentralized
+    // agents plan (3-step blocks converge in ≈ 85 % here: a longer look-ahead, the same limit).
+    let mut s = Scenario::default();
+    s.team.count = 10;
+    s.robust.block_steps = 1;
+    s.simulation.steps = 100;
+    s.simulation.seed = 1;
+    assert!(s.robust.smooth_collision);
+    let path = TargetPath::for_scenario(&s).unwrap();
+    let spec = EpisodeSpec { timing: false, ..EpisodeSpec::from_scenario(&s, &path) };
+    let n = s.team.count;
+    let mut capture =
+        Capture { inner: SqpPlanner::robust(&s, n), every: 20, steps: Vec::new(), converged: 0, planned: 0 };
+    run_episode(&spec, &mut capture, |_| {}).unwrap();
+    let mut fractions = Vec::new();
+    for step in &capture.steps {
+        let reference = panoc_cost(&s, n, &step.belief, &step.start);
+        let (ours, best) = (step.initial_cost - step.cost, step.initial_cost - reference.min(step.cost));
+        if best > 1e-9 * step.initial_cost.abs() {
+            fractions.push(ours / best);
+        }
+    }
+    fractions.sort_by(f64::total_cmp);
+    eprintln!("fractions {fractions:?}; converged {} of {}", capture.converged, capture.planned);
+    assert!(fractions.len() >= 4, "only {} beliefs with a decrease", fractions.len());
+    assert!(fractions[0] >= 0.95, "worst belief: {:.4}", fractions[0]);
+    assert!(capture.converged * 10 >= capture.planned * 9, "converged in {} of {}", capture.converged, capture.planned);
+}

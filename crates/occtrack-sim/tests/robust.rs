@@ -1,5 +1,5 @@
 //! Regression tests for each ingredient of the `robust` planner: on seeds where the ablation of
-//! `occtrack paper` (2026-12-17) showed robust keeping the target and robust without the
+//! `occtrack paper` (2026-12-20) showed robust keeping the target and robust without the
 //! ingredient losing it, robust must keep it in every run, and robust without the ingredient
 //! must lose it in most; the smaller effort weight, which pays in accuracy, must lower the error.
 //! Each test fails if its ingredient stops doing its job (or is removed).
@@ -44,10 +44,9 @@ fn compare(with: &Scenario, without: &Scenario, seeds: &[u64]) -> (usize, usize)
 /// (robust's, the changed planner's) lost runs over `cases` of (trajectory, seed) in narrow
 /// cameras, the changed planner being robust with `change` applied.
 ///
-/// The availability ingredients are each compared with the reach term off on both sides of
-/// the ablated planner: the reach term (added later) rescues some of these runs on its own
-/// (without footprint-aware or without uncertainty-aware availability, but with the reach
-/// term, 2 of 6 runs each lost the target, 2026-12-17), and each test isolates one ingredient.
+/// The cases are runs that the ablation of `occtrack paper --no-timing` (2026-12-20) found lost
+/// by the changed planner and kept by robust. Uncertainty-aware availability is compared with
+/// the reach term off on the ablated side: the reach term rescues some of its runs on its own.
 fn compare_cases(cases: &[(TrajectoryKind, u64)], change: impl Fn(&mut Scenario)) -> (usize, usize) {
     let (mut a, mut b) = (0, 0);
     for &(kind, seed) in cases {
@@ -64,11 +63,8 @@ fn compare_cases(cases: &[(TrajectoryKind, u64)], change: impl Fn(&mut Scenario)
 #[test]
 fn footprint_aware_availability_keeps_the_target_in_narrow_cameras() {
     use TrajectoryKind::*;
-    let cases = [(FigureEight, 1), (FigureEight, 6), (FigureEight, 7), (Spiral, 0), (Spiral, 2), (Spiral, 4)];
-    let (a, b) = compare_cases(&cases, |s| {
-        s.robust.footprint_availability = false;
-        s.robust.reach_weight = 0.0;
-    });
+    let cases = [(FigureEight, 9), (Spiral, 6), (Spiral, 7), (Spiral, 8), (RandomWalk, 6), (RandomWalk, 7)];
+    let (a, b) = compare_cases(&cases, |s| s.robust.footprint_availability = false);
     assert_eq!(a, 0, "robust lost the target in {a} of {} runs", cases.len());
     assert!(b * 2 >= cases.len(), "without footprint-aware availability only {b} of {} runs lost it", cases.len());
 }
@@ -87,13 +83,25 @@ fn uncertainty_aware_availability_keeps_the_target_in_narrow_cameras() {
 
 #[test]
 fn the_reach_term_keeps_the_target_in_narrow_cameras() {
-    // Narrow cameras, seeds 0–9 of each trajectory (2026-12-17): robust lost the target in 0
-    // of 30 runs, robust without the reach term in 3 (these three).
+    // Narrow cameras, seeds 0–9 of each trajectory (2026-12-20): robust lost the target in 0
+    // of 30 runs, robust without the reach term in 5 (spiral seeds 1, 3, 4, 7, 9).
     use TrajectoryKind::*;
-    let cases = [(FigureEight, 4), (Spiral, 6), (Spiral, 7)];
+    let cases = [(Spiral, 1), (Spiral, 3), (Spiral, 7)];
     let (a, b) = compare_cases(&cases, |s| s.robust.reach_weight = 0.0);
     assert_eq!(a, 0, "robust lost the target in {a} of {} runs", cases.len());
     assert!(b >= 2, "without the reach term only {b} of {} runs lost it", cases.len());
+}
+
+#[test]
+fn three_step_blocks_keep_the_target_in_narrow_cameras() {
+    // Narrow cameras, seeds 0–9 of each trajectory (2026-12-20): robust with one control per
+    // step lost the target in 3 of 30 runs (these), robust with 3-step blocks in none.
+    use TrajectoryKind::*;
+    let cases = [(FigureEight, 8), (Spiral, 4), (Spiral, 6)];
+    assert_eq!(Scenario::default().robust.block_steps, 3);
+    let (a, b) = compare_cases(&cases, |s| s.robust.block_steps = 1);
+    assert_eq!(a, 0, "robust lost the target in {a} of {} runs", cases.len());
+    assert!(b >= 2, "with one control per step only {b} of {} runs lost it", cases.len());
 }
 
 #[test]

@@ -28,11 +28,19 @@ pub enum TeamPlanner {
 }
 
 impl TeamPlanner {
-    /// The planner for a team of `n` under `scenario`.
+    /// The planner for a team of `n` under `scenario`. Agents plan one control per step
+    /// (`robust.block_steps` is not used here): the best response of 3-step blocks against the
+    /// neighbours' shared plans tracked worse than single steps (8 three-agent runs of 300
+    /// steps: 0.089 against 0.078 m without faults, 0.091 m and one lost target against
+    /// 0.071 m with 30 % drops; docs/MODEL.md §15.3).
     pub fn build(self, scenario: &Scenario, n: usize) -> SqpPlanner {
         match self {
             TeamPlanner::Ours => SqpPlanner::new(scenario, n, OcclusionMode::Occluding),
-            TeamPlanner::Robust => SqpPlanner::robust(scenario, n),
+            TeamPlanner::Robust => {
+                let mut single = scenario.clone();
+                single.robust.block_steps = 1;
+                SqpPlanner::robust(&single, n)
+            }
         }
     }
 }
