@@ -38,7 +38,7 @@ pub struct RunArgs {
     /// Number of quadrotors (default: the scenario's team.count).
     #[arg(long, allow_negative_numbers = true)]
     quadrotors: Option<usize>,
-    /// Planning horizon in time steps (default: the scenario's planner.horizon).
+    /// Planning horizon in decision steps (default: the scenario's planner.horizon; robust holds each for robust.block_steps steps)
     #[arg(long, allow_negative_numbers = true)]
     horizon: Option<usize>,
     /// Number of time steps (default: the scenario's simulation.steps).

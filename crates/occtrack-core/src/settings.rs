@@ -340,7 +340,8 @@ pub enum TraceScaling {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlannerSettings {
-    /// Horizon h in time steps.
+    /// Horizon h: decision steps (the paper's planners look h time steps ahead; `robust` holds
+    /// each for `robust.block_steps` steps and looks h × block_steps steps ahead).
     pub horizon: usize,
     /// Weight α of the target covariance trace.
     pub alpha: f64,
@@ -473,7 +474,8 @@ pub struct RobustSettings {
     /// … at the first this many steps of the look-ahead; later steps keep the nearest-face term.
     /// Their target position is an extrapolation of the constant-velocity model, and centring a
     /// footprint on it cost accuracy (measured at horizon 10, 10 seeds: every step 0.075 m,
-    /// the first 4 steps 0.064 m, the first 2 0.066 m). Every step of the default horizon.
+    /// the first 4 steps 0.064 m, the first 2 0.066 m). The first 4 of the 6 steps of the
+    /// default look-ahead.
     pub footprint_steps: usize,
     /// Weight of the team's own localization (sum of the quadrotors' position variances,
     /// relative to the reference trace) against the target term (0: off).
@@ -500,9 +502,10 @@ pub struct RobustSettings {
     /// the target's turns (measured: lost at 0.6 m/s and under model mismatch); 1 keeps γ.
     pub effort_scale: f64,
     /// `robust`'s SQP iteration limit (in place of `planner.max_iterations`, which the paper's
-    /// planner keeps): its solves need a median of about 20 iterations and up to about 75 to
-    /// converge; with 40, 98–99 % of the steps of the 400-step studies and 89.5 % of a
-    /// 3,000-step episode's converged (docs/MODEL.md §11.5).
+    /// planner keeps): with 3-step blocks its solves need a median of about 18 iterations and up
+    /// to about 76 to converge; with 40, 97–100 % of the steps of the 400-step studies and 97 %
+    /// of the stress set's 3,000-step episodes converge, ≈ 85 % at n = 10 and 47 % at horizon 10
+    /// (docs/MODEL.md §11.5).
     pub max_iterations: usize,
 }
 

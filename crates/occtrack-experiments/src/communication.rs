@@ -1,8 +1,9 @@
 //! The communication study (docs/MODEL.md §15.5): decentralized tracking against the
 //! centralized planner on the same seeds, over message drop probability × delay × team size.
 //!
-//! Every cell runs the figure eight over R seeds twice: the centralized `robust` planner
-//! (`run_episode`), and the decentralized team with the same planner as a best response
+//! Every cell runs the figure eight over R seeds twice: the centralized `robust` planner with
+//! one control per step, the agents' planner (`run_episode`), and the decentralized team with
+//! the same planner as a best response
 //! (`occtrack_team::run_in_process`, whose records equal a run over Zenoh for the same seed).
 //! Runs go in parallel on rayon's pool; the results depend only on the seeds (wall times
 //! aside).

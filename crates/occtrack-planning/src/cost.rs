@@ -18,7 +18,9 @@
 //! (w_loc = w_cov = 0 otherwise): the team's mean position variance, and the probability that no
 //! observer sees the target, P_miss(k) = Π_o (1 − δ_o(k)) for k ≥ 1, priced at w_cov reference
 //! traces. R is `robust`'s reach term ([`reach_cost`], w_reach = 0 otherwise): how far the
-//! target's predicted position lies outside each quadrotor's footprint at the last step.
+//! target's predicted position lies outside each quadrotor's footprint at the last step. With
+//! `smooth_collision` (`robust`'s default) c_coll(x) = Σ_{i<j} max(d_max − ‖p_j − p_i‖², 0)²/d_max
+//! ([`smooth_collision_cost`]).
 //!
 //! The means are p_i(k) = p_i(0) + Δt Σ_{l<k} u_i(l), so
 //! ∂J/∂u_i(l) = 2γ u_i(l) + Δt Σ_{k>l} ∂J/∂p_i(k) and ∂J/∂v_i(j) is the sum of ∂J/∂u_i(l) over

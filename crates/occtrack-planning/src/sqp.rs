@@ -700,8 +700,8 @@ impl SqpPlanner {
     }
 }
 
-/// The horizon cost for one belief as the SQP's objective, with the reach term's Hessian as
-/// the known part of the model.
+/// The horizon cost for one belief as the SQP's objective, with the reach term's Hessian and
+/// the smooth collision term's Gauss–Newton part as the known part of the model.
 struct Horizon<'c, 'b> {
     cost: &'c mut HorizonCost,
     belief: &'b Belief,
