@@ -215,46 +215,41 @@ pub fn reach_cost(
 
 /// The collision cost of one configuration and, if `grad` is given, its gradient added into
 /// `grad` (one entry per quadrotor) scaled by `scale`.
-pub fn collision_cost(positions: &[Vector3<f64>], d_max: f64, mut grad: Option<(&mut [Vector3<f64>], f64)>) -> f64 {
-    let mut c = 0.0;
-    for i in 0..positions.len() {
-        for j in i + 1..positions.len() {
-            let diff = positions[j] - positions[i];
-            let v = d_max - diff.norm_squared();
-            if v > 0.0 {
-                c += v;
-                if let Some((g, scale)) = grad.as_mut() {
-                    g[i] += diff * (2.0 * *scale);
-                    g[j] -= diff * (2.0 * *scale);
-                }
-            }
-        }
-    }
-    c
+pub fn collision_cost(positions: &[Vector3<f64>], d_max: f64, grad: Option<(&mut [Vector3<f64>], f64)>) -> f64 {
+    pair_penalty(positions, d_max, grad, |e, scale| (e, 2.0 * scale))
 }
 
 /// The collision cost as a squared hinge, Σ_{i<j} max(d_max − ‖p_j − p_i‖², 0)²/d_max, and, if
 /// `grad` is given, its gradient added into `grad` scaled by `scale` (`robust`, MODEL.md §11.6).
 /// It equals the paper's hinge [`collision_cost`] at contact (d_max per pair) and has a
 /// continuous gradient, zero at ‖Δp‖² = d_max, where the hinge's jumps.
-pub fn smooth_collision_cost(
-    positions: &[Vector3<f64>],
-    d_max: f64,
-    mut grad: Option<(&mut [Vector3<f64>], f64)>,
-) -> f64 {
+pub fn smooth_collision_cost(positions: &[Vector3<f64>], d_max: f64, grad: Option<(&mut [Vector3<f64>], f64)>) -> f64 {
     if d_max <= 0.0 {
         return 0.0;
     }
+    // ∂(e²/d_max)/∂p_j = −4e·Δ/d_max.
+    pair_penalty(positions, d_max, grad, |e, scale| (e * e / d_max, 4.0 * e / d_max * scale))
+}
+
+/// Σ_{i<j} φ(e) over the pairs with e = d_max − ‖p_j − p_i‖² > 0, where `phi(e, scale)` gives
+/// φ(e) and k = 2·scale·φ′(e) (∂e/∂p_i = 2Δ: the gradient adds k·Δ to p_i and −k·Δ to p_j).
+fn pair_penalty(
+    positions: &[Vector3<f64>],
+    d_max: f64,
+    mut grad: Option<(&mut [Vector3<f64>], f64)>,
+    phi: impl Fn(f64, f64) -> (f64, f64),
+) -> f64 {
+    let scale = grad.as_ref().map_or(0.0, |g| g.1);
     let mut c = 0.0;
     for i in 0..positions.len() {
         for j in i + 1..positions.len() {
             let diff = positions[j] - positions[i];
             let e = d_max - diff.norm_squared();
             if e > 0.0 {
-                c += e * e / d_max;
-                if let Some((g, scale)) = grad.as_mut() {
-                    // ∂(e²/d_max)/∂p_j = −4e·Δ/d_max.
-                    let d = diff * (4.0 * e / d_max * *scale);
+                let (value, k) = phi(e, scale);
+                c += value;
+                if let Some((g, _)) = grad.as_mut() {
+                    let d = diff * k;
                     g[i] += d;
                     g[j] -= d;
                 }
@@ -556,15 +551,15 @@ impl HorizonCost {
         j + self.reach_value
     }
 
-    /// The reach term's Hessian at z for the belief `start`, as the columns of V with
+    /// The reach term's Hessian at the controls of the last evaluation, as the columns of V with
     /// ∇²(w·R) = V Vᵀ appended to `out` (none when the term is off or every footprint covers
     /// the target). Each active e_c,i = max(|p_c,i(H) − x̂_c(H)| − tan_c·ẑ_i, 0) is linear in
     /// quadrotor i's position p_i(H) = p_i(0) + Δt Σ_l u_i(l), with gradient
     /// g = (sign, 0, −tan_c·[0 < z < far]) there, so w·e² has the exact Hessian 2w·g gᵀ in p
     /// and 2w·(bΔt)²·g gᵀ between any two control blocks of that quadrotor (b steps each):
-    /// V gets the column √(2w)·bΔt·g in every block of quadrotor i. The target's predicted mean
-    /// does not depend on z; it is taken from the last propagation.
-    pub fn reach_curvature(&self, start: &Belief, z: &[f64], out: &mut crate::hessian::LowRank) {
+    /// V gets the column √(2w)·bΔt·g in every block of quadrotor i. Positions and the target's
+    /// predicted mean are the last propagation's.
+    pub fn reach_curvature(&self, out: &mut crate::hessian::LowRank) {
         if self.reach <= 0.0 || self.prop.means().is_empty() {
             return;
         }
@@ -572,9 +567,7 @@ impl HorizonCost {
         let target = self.final_target();
         let fp = self.footprint;
         let scale = (2.0 * self.reach).sqrt() * b as f64 * self.dt;
-        let mut positions = Vec::with_capacity((steps + 1) * n);
-        self.planned_positions(start, z, &mut positions);
-        for (i, p) in positions[steps * n..].iter().enumerate() {
+        for (i, p) in self.positions[steps * n..].iter().enumerate() {
             let zc = p.z.clamp(0.0, fp.far);
             let inside = p.z > 0.0 && p.z < fp.far;
             for (axis, d, tan) in [(0, p.x - target.x, fp.tan_x), (1, p.y - target.y, fp.tan_y)] {
@@ -604,27 +597,14 @@ impl HorizonCost {
         }
     }
 
-    /// The exactly known part of ∇²J at z for the belief `start`, as columns of V with
-    /// K = V Vᵀ appended to `out`: the reach term's Hessian ([`Self::reach_curvature`]) and,
-    /// with the smooth collision term, its Gauss–Newton part ([`Self::collision_curvature`]).
-    pub fn known_curvature(&self, start: &Belief, z: &[f64], out: &mut crate::hessian::LowRank) {
-        self.reach_curvature(start, z, out);
-        self.collision_curvature(start, z, out);
-    }
-
-    /// The planned positions p_i(k) = p_i(0) + Δt Σ_{l<k} u_i(l), k = 0…H, step-major.
-    fn planned_positions(&self, start: &Belief, z: &[f64], out: &mut Vec<Vector3<f64>>) {
-        let (n, b, steps) = (self.n, self.options.block_steps, self.lookahead());
-        let layout = self.prop.model().layout;
-        out.clear();
-        out.extend((0..n).map(|i| layout.quad_position(&start.mean, i)));
-        for k in 0..steps {
-            for i in 0..n {
-                let o = 3 * n * (k / b) + 3 * i;
-                let p = out[k * n + i] + Vector3::new(z[o], z[o + 1], z[o + 2]) * self.dt;
-                out.push(p);
-            }
-        }
+    /// The exactly known part of ∇²J at the controls of the last evaluation ([`Self::evaluate`]
+    /// or [`Self::evaluate_with_gradient`]), as columns of V with K = V Vᵀ appended to `out`:
+    /// the reach term's Hessian ([`Self::reach_curvature`]) and, with the smooth collision
+    /// term, its Gauss–Newton part ([`Self::collision_curvature`]). It reads the positions the
+    /// propagation already holds, p_i(k) = p_i(0) + Δt Σ_{l<k} u_i(l).
+    pub fn known_curvature(&self, out: &mut crate::hessian::LowRank) {
+        self.reach_curvature(out);
+        self.collision_curvature(out);
     }
 
     /// The Gauss–Newton part of the smooth collision term's Hessian at z: with
@@ -634,17 +614,15 @@ impl HorizonCost {
     /// each block of quadrotor j before step k and +2Δ·bΔt in quadrotor i's, scaled by the
     /// number of the block's steps before k. Nothing with the paper's hinge (whose Hessian is
     /// −2β·I inside the threshold).
-    pub fn collision_curvature(&self, start: &Belief, z: &[f64], out: &mut crate::hessian::LowRank) {
+    pub fn collision_curvature(&self, out: &mut crate::hessian::LowRank) {
         let w = self.weights;
         if !self.options.smooth_collision || w.beta <= 0.0 || w.d_max <= 0.0 {
             return;
         }
         let (n, b, steps) = (self.n, self.options.block_steps, self.lookahead());
-        let mut positions = Vec::with_capacity((steps + 1) * n);
-        self.planned_positions(start, z, &mut positions);
         let root = (2.0 * w.beta / w.d_max).sqrt();
         for k in 1..=steps {
-            let at = &positions[k * n..(k + 1) * n];
+            let at = &self.positions[k * n..(k + 1) * n];
             for i in 0..n {
                 for j in i + 1..n {
                     let diff = at[j] - at[i];

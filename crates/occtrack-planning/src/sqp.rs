@@ -711,8 +711,9 @@ impl StructuredObjective for Horizon<'_, '_> {
     fn evaluate(&mut self, z: &[f64], grad: &mut [f64]) -> Result<f64, CostError> {
         self.cost.evaluate_with_gradient(self.belief, z, grad)
     }
-    fn known_curvature(&mut self, z: &[f64], known: &mut LowRank) {
-        self.cost.known_curvature(self.belief, z, known);
+    fn known_curvature(&mut self, _: &[f64], known: &mut LowRank) {
+        // Called after `evaluate` at the same z: the cost holds that propagation.
+        self.cost.known_curvature(known);
     }
 }
 

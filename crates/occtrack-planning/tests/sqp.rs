@@ -451,7 +451,7 @@ fn known_curvature_is_the_reach_hessian_plus_the_collision_gauss_newton_part() {
         let z: Vec<f64> = (0..dim).map(|_| rng.random_range(-0.3..0.3)).collect();
         cost.evaluate(&belief, &z).unwrap();
         let mut known = LowRank::new(dim);
-        cost.known_curvature(&belief, &z, &mut known);
+        cost.known_curvature(&mut known);
         let v = nalgebra::DMatrix::from_fn(dim, known.rank(), |i, j| known.column(j)[i]);
         let k_matrix = &v * v.transpose();
         // The reach term's Hessian.
