@@ -675,6 +675,13 @@ pub struct CommunicationSettings {
     /// Steps each agent keeps for replay (and each share repeats): data for a step older than
     /// this is too late. At least `delay_steps + 1`.
     pub window: usize,
+    /// The largest change of a decentralized agent's own control from one step to the next,
+    /// per axis, m/s per step (an acceleration bound of `max_control_change / dt`). Every agent
+    /// holds its own control to it and assumes it of its neighbours, so a neighbour heard from
+    /// k steps ago is within k·max_control_change of its last known control (or hovering, if
+    /// its agent died): docs/MODEL.md §15.3. At least 2·quadrotor.u_max leaves controls
+    /// unbounded in rate.
+    pub max_control_change: f64,
     /// Quadrotor agents killed during the run: from that step on the agent is gone; its body
     /// stays in the world, hovering (its control is zero, its motion noise goes on).
     pub kill: Vec<KillSettings>,
@@ -682,7 +689,7 @@ pub struct CommunicationSettings {
 
 impl Default for CommunicationSettings {
     fn default() -> Self {
-        Self { drop: 0.0, delay_steps: 0, window: 8, kill: Vec::new() }
+        Self { drop: 0.0, delay_steps: 0, window: 8, max_control_change: 0.2, kill: Vec::new() }
     }
 }
 
@@ -1084,6 +1091,7 @@ impl Scenario {
         pos("simulation.lost_unseen_s", sim.lost_unseen_s)?;
         let c = &self.communication;
         check("communication.drop", c.drop, (0.0..1.0).contains(&c.drop), "must lie in [0, 1)")?;
+        pos("communication.max_control_change", c.max_control_change)?;
         if c.window <= c.delay_steps || c.window > MAX_WINDOW {
             return Err(SettingsError::invalid(
                 "communication.window",

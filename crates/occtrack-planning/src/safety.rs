@@ -121,14 +121,59 @@ impl SafetyReport {
 }
 
 /// What one quadrotor of a decentralized team knows of another's motion, for
-/// [`SafetyFilter::filter_for`].
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+/// [`SafetyFilter::filter_for`]: where its true controls can lie, step by step, as per-axis
+/// intervals (the control box, or tighter when its rate of change is bounded).
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NeighbourKnowledge {
     /// Past steps (in the estimate) whose executed control of this quadrotor has not arrived:
     /// the estimate moved it with a predicted control instead.
     pub unknown_steps: usize,
     /// The sum of the controls predicted for those steps, m/s.
     pub predicted_sum: Vector3<f64>,
+    /// The sum over those steps of the lower ends of each step's interval of the true control,
+    /// per axis, m/s (−unknown_steps·u_max when nothing bounds it but the box).
+    pub low_sum: Vector3<f64>,
+    /// The sum of the upper ends (+unknown_steps·u_max for the box).
+    pub high_sum: Vector3<f64>,
+    /// The interval of its next control, per axis: (lower ends, upper ends), m/s.
+    pub next: (Vector3<f64>, Vector3<f64>),
+    /// The position variance per axis, m², the estimate added for those steps (the statistical
+    /// allowance the hard bound replaces; see [`SafetyFilter::filter_for`]).
+    pub added_variance: f64,
+}
+
+impl NeighbourKnowledge {
+    /// Nothing is known but the control box [−u_max, u_max]³: `unknown_steps` past controls
+    /// predicted to sum to `predicted_sum`, each adding `(u_max dt)²/3` to the position
+    /// variance (a control spread uniformly over the box), and the next control.
+    pub fn boxed(u_max: f64, dt: f64, unknown_steps: usize, predicted_sum: Vector3<f64>) -> Self {
+        let k = unknown_steps as f64;
+        let b = Vector3::repeat(u_max);
+        Self {
+            unknown_steps,
+            predicted_sum,
+            low_sum: -k * b,
+            high_sum: k * b,
+            next: (-b, b),
+            added_variance: k * (u_max * dt).powi(2) / 3.0,
+        }
+    }
+
+    /// How far the neighbour's true displacement can fall short of its predicted one along
+    /// its coefficient `a` of a pair condition (a·Σ(u − u_pred) ≥ −lowered), metres·s⁻¹·dt.
+    fn lowered(&self, a: &Vector3<f64>) -> f64 {
+        (0..3)
+            .map(|k| {
+                (a[k] * (self.predicted_sum[k] - self.low_sum[k]))
+                    .max(a[k] * (self.predicted_sum[k] - self.high_sum[k]))
+            })
+            .sum()
+    }
+
+    /// The smallest a·u over the next control's interval.
+    fn next_min(&self, a: &Vector3<f64>) -> f64 {
+        (0..3).map(|k| (a[k] * self.next.0[k]).min(a[k] * self.next.1[k])).sum()
+    }
 }
 
 /// One affine constraint a·u ≥ rhs on at most two quadrotors' controls.
@@ -355,16 +400,20 @@ impl SafetyFilter {
     }
 
     /// The safety layer of one quadrotor of a decentralized team (docs/MODEL.md §15.3): only
-    /// `own`'s control may change, and only `own`'s constraints are enforced, whatever the
-    /// others do. No pair's condition is shared: each neighbour j is assumed to do its worst
-    /// within what it can reach, so no drop or delay of messages can break the condition.
+    /// `own`'s control may change, it stays inside `own_bounds` (per-axis lower and upper
+    /// ends: the box, or the interval its rate bound leaves), and only `own`'s constraints are
+    /// enforced, whatever the others do. No pair's condition is shared: each neighbour j is
+    /// assumed to do its worst within what it can reach, so no drop or delay of messages can
+    /// break the condition.
     ///
-    /// * Its next control is anywhere in the box: the pair's condition a_own·u_own + a_j·u_j ≥
-    ///   rhs becomes a_own·u_own ≥ rhs + u_max‖a_j‖₁ (the smallest a_j·u_j over the box).
-    /// * Its past controls that have not arrived (`neighbours[j]`: k steps, predicted sum S)
-    ///   entered the estimate as predicted; the true position differs by dt·Σ(u − u_pred), so
-    ///   along the pair's normal the slack h is smaller by at most k·u_max‖a_j‖₁ + a_j·S
-    ///   (a_j = ±n·dt is j's coefficient): h is lowered by that before the condition is formed.
+    /// * Its next control is anywhere in its interval (`neighbours[j].next`): the pair's
+    ///   condition a_own·u_own + a_j·u_j ≥ rhs becomes a_own·u_own ≥ rhs − min a_j·u_j over the
+    ///   interval (u_max‖a_j‖₁ added for the box).
+    /// * Its past controls that have not arrived (`neighbours[j]`: k steps, predicted sum S,
+    ///   interval sums L and H) entered the estimate as predicted; the true position differs by
+    ///   dt·Σ(u − u_pred), so along the pair's normal the slack h is smaller by at most
+    ///   Σ_axes max(a(S − L), a(S − H)) (a = ±n·dt is j's coefficient; k·u_max‖a_j‖₁ + a_j·S
+    ///   for the box): h is lowered by that before the condition is formed.
     ///
     /// `neighbours[own]` is ignored; the others' entries of `controls` are left as given.
     pub fn filter_for(
@@ -372,6 +421,7 @@ impl SafetyFilter {
         belief: &Belief,
         controls: &mut [Vector3<f64>],
         own: usize,
+        own_bounds: &(Vector3<f64>, Vector3<f64>),
         neighbours: &[NeighbourKnowledge],
     ) -> SafetyReport {
         let none = |status| SafetyReport { status, correction: 0.0, constraints: 0, violation: 0.0 };
@@ -380,8 +430,13 @@ impl SafetyFilter {
         }
         let n = self.layout.quadrotors();
         assert!(controls.len() == n && own < n && neighbours.len() == n, "one control and entry per quadrotor");
+        let (lo, hi) = (
+            own_bounds.0.map(|v| v.clamp(-self.u_max, self.u_max)),
+            own_bounds.1.map(|v| v.clamp(-self.u_max, self.u_max)),
+        );
+        let clamp_own = |u: &Vector3<f64>| Vector3::from_fn(|a, _| u[a].clamp(lo[a], hi[a].max(lo[a])));
         if !belief.mean.iter().chain(belief.cov.iter()).all(|v| v.is_finite()) {
-            controls[own] = Vector3::zeros();
+            controls[own] = clamp_own(&Vector3::zeros());
             return none(SafetyStatus::SolverFailed);
         }
         let planned = controls[own];
@@ -394,22 +449,19 @@ impl SafetyFilter {
             }
         }
         let returning = returning && self.returning[own];
+        controls[own] = clamp_own(&controls[own]);
         // Pairs are pruned when no controls can violate them; the unknown past steps can lower a
         // slack by up to 2 u_max √3 dt each, so the pruning keeps room for the most of them.
         let unknown = neighbours.iter().enumerate().filter(|(j, _)| *j != own).map(|(_, k)| k.unknown_steps);
         let extra = 2.0 * 3f64.sqrt() * self.u_max * self.dt * unknown.max().unwrap_or(0) as f64;
-        // The estimate already widened each unknown past control's neighbour by the variance of
-        // a control spread uniformly over the box, (u_max Δt)²/3 per axis and step; the hard
-        // bound below replaces that statistical allowance, so it is taken off the pair's
-        // variance (counting both would hold the pair twice as far apart for the same risk).
-        let spread = (self.u_max * self.dt).powi(2) / 3.0;
-        let discount: Vec<f64> = neighbours
-            .iter()
-            .enumerate()
-            .map(|(j, k)| if j == own { 0.0 } else { spread * k.unknown_steps as f64 })
-            .collect();
+        // The estimate already widened each unknown past control's neighbour by a statistical
+        // allowance (`added_variance`); the hard bound below replaces it, so it is taken off the
+        // pair's variance (counting both would hold the pair twice as far apart for the same
+        // risk).
+        let discount: Vec<f64> =
+            neighbours.iter().enumerate().map(|(j, k)| if j == own { 0.0 } else { k.added_variance }).collect();
         self.build_pruned(belief, self.rate * extra, &discount);
-        let (rate, u_max) = (self.rate, self.u_max);
+        let rate = self.rate;
         self.constraints.retain_mut(|c| {
             let Some(k) = c.terms[..c.count].iter().position(|(i, _)| *i == own) else { return false };
             // `build` makes every pair condition two-term: the one-term ones are the bounds.
@@ -417,10 +469,8 @@ impl SafetyFilter {
                 c.penalty = WORKSPACE_PENALTY;
             } else {
                 let (j, a_j) = c.terms[1 - k];
-                let reach = u_max * a_j.abs().sum();
                 let past = &neighbours[j];
-                let lowered = past.unknown_steps as f64 * reach + a_j.dot(&past.predicted_sum);
-                c.rhs += rate * lowered + reach;
+                c.rhs += rate * past.lowered(&a_j) - past.next_min(&a_j);
                 c.terms = [c.terms[k], (own, Vector3::zeros())];
                 c.count = 1;
             }
@@ -429,21 +479,29 @@ impl SafetyFilter {
         let m = self.constraints.len();
         if self.constraints.iter().all(|c| c.value(controls) >= c.rhs) {
             let correction = (controls[own] - planned).amax();
-            let status = if returning { SafetyStatus::Returning } else { SafetyStatus::Unchanged };
+            let status = if returning {
+                SafetyStatus::Returning
+            } else if correction > 0.0 {
+                SafetyStatus::Filtered
+            } else {
+                SafetyStatus::Unchanged
+            };
             return SafetyReport { status, correction, constraints: m, violation: 0.0 };
         }
         let nominal = controls.to_vec();
-        match self.solve(&nominal) {
+        let mut bounds = vec![(Vector3::repeat(-self.u_max), Vector3::repeat(self.u_max)); n];
+        bounds[own] = (lo, hi.zip_map(&lo, f64::max));
+        match self.solve_within(&nominal, &bounds) {
             Some((u, violation)) => {
-                controls[own] = u[own];
-                let correction = (u[own] - planned).amax();
+                controls[own] = clamp_own(&u[own]);
+                let correction = (controls[own] - planned).amax();
                 SafetyReport::solved(returning, correction, m, violation)
             }
             None => {
-                controls[own] = Vector3::zeros();
+                controls[own] = clamp_own(&Vector3::zeros());
                 SafetyReport {
                     status: SafetyStatus::SolverFailed,
-                    correction: planned.amax(),
+                    correction: (controls[own] - planned).amax(),
                     constraints: m,
                     violation: f64::NAN,
                 }
@@ -453,8 +511,19 @@ impl SafetyFilter {
 
     /// Solves the QP; returns the controls (clamped into the box) and the largest violation of
     /// a constraint a·u ≥ rhs (in the units of a·u, m).
-    #[allow(non_snake_case)]
     fn solve(&self, nominal: &[Vector3<f64>]) -> Option<(Vec<Vector3<f64>>, f64)> {
+        let b = (Vector3::repeat(-self.u_max), Vector3::repeat(self.u_max));
+        self.solve_within(nominal, &vec![b; nominal.len()])
+    }
+
+    /// [`Self::solve`] with each quadrotor's control inside its own per-axis `bounds` (lower
+    /// and upper ends, inside the box).
+    #[allow(non_snake_case)]
+    fn solve_within(
+        &self,
+        nominal: &[Vector3<f64>],
+        bounds: &[(Vector3<f64>, Vector3<f64>)],
+    ) -> Option<(Vec<Vector3<f64>>, f64)> {
         let n = nominal.len();
         let nu = 3 * n;
         let m = self.constraints.len();
@@ -465,8 +534,8 @@ impl SafetyFilter {
         let P = CscMatrix::new(nx, nx, (0..=nx).collect(), (0..nx).collect(), p_diag);
         let mut q: Vec<f64> = nominal.iter().flat_map(|u| u.iter().map(|v| -2.0 * v)).collect();
         q.extend(self.constraints.iter().map(|c| c.penalty));
-        // Rows (all "≤ b" in the nonnegative cone): −a·u − s_c ≤ −rhs; −s_c ≤ 0; u ≤ u_max;
-        // −u ≤ u_max. Built column by column.
+        // Rows (all "≤ b" in the nonnegative cone): −a·u − s_c ≤ −rhs; −s_c ≤ 0; u ≤ hi;
+        // −u ≤ −lo. Built column by column.
         let rows = 2 * m + 2 * nu;
         let mut cols: Vec<Vec<(usize, f64)>> = vec![Vec::new(); nx];
         for (c, con) in self.constraints.iter().enumerate() {
@@ -497,7 +566,8 @@ impl SafetyFilter {
         let A = CscMatrix::new(rows, nx, colptr, rowval, nzval);
         let mut b: Vec<f64> = self.constraints.iter().map(|c| -c.rhs - TIGHTENING).collect();
         b.extend(std::iter::repeat_n(0.0, m));
-        b.extend(std::iter::repeat_n(self.u_max, 2 * nu));
+        b.extend(bounds.iter().flat_map(|(_, hi)| hi.iter().copied()));
+        b.extend(bounds.iter().flat_map(|(lo, _)| lo.iter().map(|v| -v)));
         let settings = DefaultSettings { verbose: false, ..DefaultSettings::default() };
         let mut solver = DefaultSolver::new(&P, &q, &A, &b, &[NonnegativeConeT(rows)], settings).ok()?;
         solver.solve();
@@ -509,7 +579,7 @@ impl SafetyFilter {
             return None;
         }
         let u: Vec<Vector3<f64>> =
-            (0..n).map(|i| Vector3::from_fn(|a, _| x[3 * i + a].clamp(-self.u_max, self.u_max))).collect();
+            (0..n).map(|i| Vector3::from_fn(|a, _| x[3 * i + a].clamp(bounds[i].0[a], bounds[i].1[a]))).collect();
         let violation = self.constraints.iter().map(|c| c.rhs - c.value(&u)).fold(0.0, f64::max);
         Some((u, violation))
     }

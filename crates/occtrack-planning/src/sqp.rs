@@ -615,19 +615,44 @@ impl SqpPlanner {
     /// response of one robot of a team fixes the other robots' controls at their plans
     /// (docs/MODEL.md §15.3); the solver then moves only the free ones.
     pub fn set_fixed(&mut self, fixed: Option<&[Option<f64>]>) {
+        let bounds: Option<Vec<(f64, f64)>> = fixed.map(|f| {
+            (0..self.lo.len())
+                .map(|i| match f.get(i).copied().flatten() {
+                    Some(v) => {
+                        let v = if v.is_finite() { v } else { 0.0 };
+                        (v, v)
+                    }
+                    None => (f64::NEG_INFINITY, f64::INFINITY),
+                })
+                .collect()
+        });
+        self.set_bounds(bounds.as_deref());
+    }
+
+    /// Bounds every decision variable to its entry (lo, hi) of `bounds`, intersected with the
+    /// control box (a non-finite end is the box's; lo > hi fixes the variable at the clamped
+    /// lo); a missing entry, or `None`, leaves the box. A decentralized agent bounds its own
+    /// controls by its rate bound and fixes the others' (docs/MODEL.md §15.3).
+    pub fn set_bounds(&mut self, bounds: Option<&[(f64, f64)]>) {
         let u = self.u_max;
         for i in 0..self.lo.len() {
-            match fixed.and_then(|f| f.get(i).copied().flatten()) {
-                Some(v) => {
-                    let v = if v.is_finite() { v.clamp(-u, u) } else { 0.0 };
-                    self.lo[i] = v;
-                    self.hi[i] = v;
-                }
-                None => {
-                    self.lo[i] = -u;
-                    self.hi[i] = u;
-                }
-            }
+            let (lo, hi) = bounds.and_then(|b| b.get(i).copied()).unwrap_or((-u, u));
+            let lo = if lo.is_finite() {
+                lo.clamp(-u, u)
+            } else if lo.is_nan() {
+                0.0
+            } else {
+                -u
+            };
+            let hi = if hi.is_finite() {
+                hi.clamp(-u, u)
+            } else if hi.is_nan() {
+                0.0
+            } else {
+                u
+            };
+            self.lo[i] = lo;
+            self.hi[i] = hi.max(lo);
         }
     }
 

@@ -246,19 +246,43 @@ fn a_quadrotor_that_lost_its_localization_is_flown_back_to_the_camera() {
 /// One decentralized episode of two quadrotors flying at each other at full speed, each
 /// filtering only its own control with `filter_for` on a belief that has heard the other's
 /// controls `delays[k][own]` steps late and moved it meanwhile by a predicted control that is
-/// false (the other claims to hover). Returns the closest true clearance, and the largest delay.
-fn adversarial_pair(s: &Scenario, start: [Vector3<f64>; 2], delays: &[[usize; 2]], filtered: bool) -> (f64, usize) {
+/// false (the other claims to hover). With `rate` (m/s per step) both hold their own control
+/// within `rate` of their last one or between that and zero, and know that of each other (the
+/// neighbour's intervals grow by `rate` per unknown step from its last known control, with a
+/// brake towards zero at any step); without, they know only the box. Returns the closest true clearance, and the largest delay.
+fn adversarial_pair(
+    s: &Scenario,
+    start: [Vector3<f64>; 2],
+    delays: &[[usize; 2]],
+    filtered: bool,
+    rate: Option<f64>,
+) -> (f64, usize) {
     let shape = SeparationShape::from_scenario(s);
     let (dt, u_max) = (s.world.dt, s.quadrotor.u_max);
+    let boxed = (Vector3::repeat(-u_max), Vector3::repeat(u_max));
+    let clamp =
+        |u: Vector3<f64>, (lo, hi): (Vector3<f64>, Vector3<f64>)| u.zip_zip_map(&lo, &hi, |v, l, h| v.clamp(l, h));
+    // The interval of a control m steps after a known control u (by the rate bound alone).
+    let after = |u: Vector3<f64>, m: usize| match rate {
+        Some(r) => ((u.add_scalar(-r * m as f64)).sup(&boxed.0), (u.add_scalar(r * m as f64)).inf(&boxed.1)),
+        None => boxed,
+    };
+    let hull =
+        |(lo, hi): (Vector3<f64>, Vector3<f64>), (l2, h2): (Vector3<f64>, Vector3<f64>)| (lo.inf(&l2), hi.sup(&h2));
+    // m steps after a known control u: rate steps, or braking towards zero at any of them.
+    let reachable = |u: Vector3<f64>, m: usize| hull(after(u, m), after(Vector3::zeros(), m - 1));
     let mut filters = [SafetyFilter::new(s, 2), SafetyFilter::new(s, 2)];
     let mut history = vec![start.to_vec()];
+    let mut controls: Vec<[Vector3<f64>; 2]> = vec![[Vector3::zeros(); 2]];
     let mut closest = f64::INFINITY;
     let mut largest = 0;
     for delay in delays {
         let p = history.last().expect("start").clone();
+        let last = *controls.last().expect("at rest");
         let toward = |own: usize| {
             let d = p[1 - own] - p[own];
-            (d / d.norm().max(1e-9) * u_max * 3f64.sqrt()).map(|v| v.clamp(-u_max, u_max))
+            let u = (d / d.norm().max(1e-9) * u_max * 3f64.sqrt()).map(|v| v.clamp(-u_max, u_max));
+            clamp(u, after(last[own], 1))
         };
         let mut executed = [toward(0), toward(1)];
         if filtered {
@@ -270,17 +294,35 @@ fn adversarial_pair(s: &Scenario, start: [Vector3<f64>; 2], delays: &[[usize; 2]
                 let mut known = p.clone();
                 known[other] = history[history.len() - 1 - k][other];
                 let b = belief(s, &known, 0.01, &[0.0]);
-                let mut neighbours = [NeighbourKnowledge::default(); 2];
-                neighbours[other].unknown_steps = k;
+                let mut neighbours = [NeighbourKnowledge::boxed(u_max, dt, 0, Vector3::zeros()); 2];
+                let mut nk = NeighbourKnowledge::boxed(u_max, dt, k, Vector3::zeros());
+                if rate.is_some() {
+                    // Its newest known control is that of step t − k − 1 (the step before the
+                    // first unknown one); at the start, at rest.
+                    let known_u = controls[controls.len().saturating_sub(k + 1)][other];
+                    nk.low_sum = Vector3::zeros();
+                    nk.high_sum = Vector3::zeros();
+                    for m in 1..=k {
+                        let (lo, hi) = reachable(known_u, m);
+                        nk.low_sum += lo;
+                        nk.high_sum += hi;
+                    }
+                    nk.next = reachable(known_u, k + 1);
+                }
+                neighbours[other] = nk;
+                // It may brake towards zero at once (the others' intervals allow for that).
+                let own_bounds = if rate.is_some() { reachable(last[own], 1) } else { boxed };
                 let mut u = executed.to_vec();
-                let report = filters[own].filter_for(&b, &mut u, own, &neighbours);
+                let report = filters[own].filter_for(&b, &mut u, own, &own_bounds, &neighbours);
                 assert!(u[own].iter().all(|v| v.is_finite() && v.abs() <= u_max + 1e-12), "{report:?}");
+                assert_eq!(clamp(u[own], own_bounds), u[own], "inside its own bounds: {report:?}");
                 executed[own] = u[own];
             }
         }
         let p = next(&p, &executed, dt);
         closest = closest.min(shape.query(&(p[1] - p[0])).distance);
         history.push(p);
+        controls.push(executed);
     }
     (closest, largest)
 }
@@ -303,10 +345,33 @@ proptest! {
             Vector3::new(1.2 * azimuth.cos(), 1.2 * azimuth.sin(), 2.0 + rise),
         ];
         let delays: Vec<[usize; 2]> = delays.iter().map(|&(a, b)| [a, b]).collect();
-        let (closest, largest) = adversarial_pair(&s, start, &delays, true);
+        let (closest, largest) = adversarial_pair(&s, start, &delays, true, None);
         prop_assert!(closest >= s.safety.clearance, "closest {closest}");
         // Guards against a vacuous pass: unfiltered, the pair overlaps; the delays happened.
-        let (unfiltered, _) = adversarial_pair(&s, start, &delays, false);
+        let (unfiltered, _) = adversarial_pair(&s, start, &delays, false, None);
+        prop_assert!(unfiltered <= 0.0, "unfiltered closest {unfiltered}");
+        prop_assert!(largest >= 3);
+    }
+
+    #[test]
+    fn rate_bounded_sides_keep_a_pair_apart_under_any_delay(
+        azimuth in 0.0..std::f64::consts::TAU,
+        rise in -0.6f64..0.6,
+        delays in proptest::collection::vec((0usize..6, 0usize..6), 60),
+    ) {
+        // The same with the agents' rate bound (communication.max_control_change): each holds
+        // its own control within the bound of its last one, and holds the pair against every
+        // control the other's bound allows since it was last heard from (or hovering).
+        let s = Scenario::default();
+        let rate = s.communication.max_control_change;
+        let start = [
+            Vector3::new(0.0, 0.0, 2.0),
+            Vector3::new(1.2 * azimuth.cos(), 1.2 * azimuth.sin(), 2.0 + rise),
+        ];
+        let delays: Vec<[usize; 2]> = delays.iter().map(|&(a, b)| [a, b]).collect();
+        let (closest, largest) = adversarial_pair(&s, start, &delays, true, Some(rate));
+        prop_assert!(closest >= s.safety.clearance, "closest {closest}");
+        let (unfiltered, _) = adversarial_pair(&s, start, &delays, false, Some(rate));
         prop_assert!(unfiltered <= 0.0, "unfiltered closest {unfiltered}");
         prop_assert!(largest >= 3);
     }

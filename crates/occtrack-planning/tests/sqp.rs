@@ -581,3 +581,42 @@ fn the_scale_free_cost_makes_the_plan_independent_of_the_noise_scale() {
     }
     assert!(raw_differs, "with the raw trace the noise scale must change the plan");
 }
+
+#[test]
+fn per_variable_bounds_hold_and_fixed_variables_stay_put() {
+    // `set_bounds` (a decentralized agent's rate bound on its own controls, the others fixed):
+    // every planned control lies in its bounds, on beliefs where the unbounded plan leaves
+    // them (a guard against a vacuous pass).
+    let s = Scenario::default();
+    let n = 3;
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let mut left = 0;
+    for _ in 0..6 {
+        let belief = random_belief(&mut rng, &s, n);
+        let mut free = SqpPlanner::robust(&s, n);
+        let unbounded = free.plan(&PlanRequest::new(&belief, 0));
+        let mut bounded = SqpPlanner::robust(&s, n);
+        let (b, m) = bounded.blocks();
+        let dim = 3 * n * m;
+        let bounds: Vec<(f64, f64)> = (0..dim)
+            .map(|i| match (i / 3) % n {
+                0 => (-0.1 - 0.1 * (i / (3 * n)) as f64, 0.2),
+                1 => (0.35, 0.35),
+                _ => (f64::NEG_INFINITY, f64::INFINITY),
+            })
+            .collect();
+        bounded.set_bounds(Some(&bounds));
+        let plan = bounded.plan(&PlanRequest::new(&belief, 0));
+        for (k, u) in plan.sequence.iter().enumerate() {
+            let (block, quad) = (k / n / b, k % n);
+            for a in 0..3 {
+                let (lo, hi) = bounds[(block * n + quad) * 3 + a];
+                let (lo, hi) = (lo.max(-s.quadrotor.u_max), hi.min(s.quadrotor.u_max));
+                assert!(u[a] >= lo - 1e-12 && u[a] <= hi + 1e-12, "step {k} quad {quad}: {} not in [{lo}, {hi}]", u[a]);
+                let v = unbounded.sequence[k][a];
+                left += usize::from(v < lo - 1e-6 || v > hi + 1e-6);
+            }
+        }
+    }
+    assert!(left > 10, "the bounds bind: {left}");
+}

@@ -464,22 +464,32 @@ impl QuadrotorAgent {
         }
     }
 
-    /// The control quadrotor `j` is predicted to apply at `step`: its last plan's, held for one
-    /// plan length past its end, then zero (hovering).
+    /// The control quadrotor `j` is predicted to apply at `step`: its last plan's, its last
+    /// control held past the plan's end (zero for a quadrotor that hovers or was never heard
+    /// from), clamped into what its rate bound allows ([`ReplayEstimator::rate_interval`]).
     fn predicted(&self, j: usize, step: usize) -> Vector3<f64> {
-        match &self.plans[j] {
-            Some((from, plan)) if step >= *from && !plan.is_empty() => {
-                let i = step - from;
-                if i < plan.len() {
-                    plan[i]
-                } else if i < 2 * plan.len() {
-                    plan[plan.len() - 1]
-                } else {
-                    Vector3::zeros()
-                }
-            }
+        let u = match &self.plans[j] {
+            Some((from, plan)) if step >= *from && !plan.is_empty() => plan[(step - from).min(plan.len() - 1)],
             _ => Vector3::zeros(),
+        };
+        let (lo, hi) = self.estimator.rate_interval(j, step);
+        u.zip_zip_map(&lo, &hi, |v, l, h| v.clamp(l, h))
+    }
+
+    /// The interval its own control of `step` must lie in: within `d` steps' rate bound of
+    /// its control of the step before (zero, hovering, after a restart or before the first
+    /// step), inside the box; with `braking`, also anywhere between that and zero (what the
+    /// safety layer may command: braking towards a hover is never limited).
+    fn own_interval(&self, step: usize, d: usize, braking: bool) -> (Vector3<f64>, Vector3<f64>) {
+        let u_max = Vector3::repeat(self.scenario.quadrotor.u_max);
+        let prev = self.control.filter(|(s, _)| *s + 1 == step).map_or(Vector3::zeros(), |(_, u)| u);
+        let r = Vector3::repeat(self.scenario.communication.max_control_change * d as f64);
+        let (mut lo, mut hi) = ((prev - r).sup(&-u_max), (prev + r).inf(&u_max));
+        if braking {
+            lo = lo.inf(&Vector3::zeros());
+            hi = hi.sup(&Vector3::zeros());
         }
+        (lo, hi)
     }
 
     fn try_advance(&mut self, out: &mut Outbox) -> Result<(), crate::TeamError> {
@@ -566,24 +576,31 @@ impl QuadrotorAgent {
         let n = self.n;
         let me = self.id();
         let (b, m) = self.planner.blocks();
-        let mut fixed = vec![None; 3 * n * m];
+        // The others' controls are fixed at their predictions; its own are bounded by its rate
+        // bound (block m starts m·b steps after this one).
+        let mut bounds = vec![(0.0, 0.0); 3 * n * m];
         for block in 0..m {
-            for j in (0..n).filter(|&j| j != me) {
-                let u = self.predicted(j, step + block * b);
+            for j in 0..n {
+                let (lo, hi) = if j == me {
+                    self.own_interval(step, block * b + 1, false)
+                } else {
+                    let u = self.predicted(j, step + block * b);
+                    (u, u)
+                };
                 for a in 0..3 {
-                    fixed[(block * n + j) * 3 + a] = Some(u[a]);
+                    bounds[(block * n + j) * 3 + a] = (lo[a], hi[a]);
                 }
             }
         }
-        self.planner.set_fixed(Some(&fixed));
+        self.planner.set_bounds(Some(&bounds));
         let belief = self.estimator.belief().clone();
         let plan = self.planner.plan(&PlanRequest::new(&belief, step));
         let mut u: Vec<Vector3<f64>> = plan.first().to_vec();
         // The safety layer holds each pair's condition against anything the others can do
-        // (their next control anywhere in the box, and their past controls that have not
-        // arrived anywhere in the box too).
+        // (their next control anywhere in its interval, and their past controls that have not
+        // arrived anywhere in theirs too); its own control stays inside its rate bound.
         let neighbours: Vec<NeighbourKnowledge> = (0..n).map(|j| self.estimator.unknown_controls(j)).collect();
-        self.safety.filter_for(&belief, &mut u, me, &neighbours);
+        self.safety.filter_for(&belief, &mut u, me, &self.own_interval(step, 1, true), &neighbours);
         let own = u[me];
         let seconds = start.elapsed().as_secs_f64();
         self.stats.plan_seconds += seconds;

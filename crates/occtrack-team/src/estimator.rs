@@ -14,10 +14,13 @@
 //! its belief equals the centralized one.
 //!
 //! **Unknown controls.** Until u_j(k) arrives the agent predicts quadrotor j with its predicted
-//! control (from j's last plan, zero beyond it) and adds (u_max Δt)²/3 per axis to j's position
-//! variance: the variance of a control spread uniformly over its bound, so the belief stays
-//! consistent whatever j really did. When the control arrives in the window the replay removes
-//! the inflation.
+//! control (from j's last plan, clamped into j's rate interval) and widens j's position
+//! variance per axis by [`ReplayEstimator::spread`]: Δt² times the variance of a control that
+//! changed by m increments spread uniformly over ±`communication.max_control_change` since its
+//! newest known control m steps earlier (at most a control spread uniformly over the box), so
+//! the belief stays consistent whatever j really did within its bound. The widening is fixed
+//! when the step is opened and travels with a snapshot. When the control arrives in the window
+//! the replay removes it.
 //!
 //! **Snapshots.** [`ReplayEstimator::snapshot`] writes the window (base belief and every step's
 //! data) for the wire, and [`ReplayEstimator::from_snapshot`] rebuilds an estimator from one by
@@ -41,6 +44,8 @@ use crate::message::{SnapshotStep, WindowSnapshot, WireMeasurement};
 struct StepData {
     controls: Vec<Option<Vector3<f64>>>,
     predicted: Vec<Vector3<f64>>,
+    /// Position variance per axis added where the control is unknown (fixed at opening).
+    spread: Vec<f64>,
     /// Measurements by canonical pair index.
     measurements: BTreeMap<usize, Vector3<f64>>,
     /// Fused at least once.
@@ -76,7 +81,12 @@ pub struct ReplayEstimator {
     pairs: Vec<Pair>,
     pair_index: HashMap<Pair, usize>,
     window: usize,
-    inflation: f64,
+    dt: f64,
+    u_max: f64,
+    /// `communication.max_control_change`.
+    rate_bound: f64,
+    /// Each quadrotor's newest known control among the steps that left the window.
+    left_window: Vec<Option<(usize, Vector3<f64>)>>,
     base: Belief,
     base_step: usize,
     data: VecDeque<StepData>,
@@ -98,7 +108,10 @@ impl ReplayEstimator {
             pair_index: pairs.iter().enumerate().map(|(i, p)| (*p, i)).collect(),
             pairs,
             window: window.max(1),
-            inflation: (scenario.quadrotor.u_max * dt).powi(2) / 3.0,
+            dt,
+            u_max: scenario.quadrotor.u_max,
+            rate_bound: scenario.communication.max_control_change,
+            left_window: vec![None; n],
             base: initial,
             base_step: 0,
             data: VecDeque::new(),
@@ -120,18 +133,52 @@ impl ReplayEstimator {
     }
 
     /// Opens the next step (must be [`Self::steps`]) with `predicted` controls for the
-    /// quadrotors whose executed control is not known yet.
+    /// quadrotors whose executed control is not known yet. Where it stays unknown, the filter
+    /// widens that quadrotor's position variance by [`Self::spread`] of this step.
     pub fn open_step(&mut self, step: usize, predicted: Vec<Vector3<f64>>) {
+        let spread = (0..predicted.len()).map(|j| self.spread(j, step)).collect();
+        self.open_step_with(step, predicted, spread);
+    }
+
+    fn open_step_with(&mut self, step: usize, predicted: Vec<Vector3<f64>>, spread: Vec<f64>) {
         assert_eq!(step, self.steps(), "steps are opened in order");
         let n = predicted.len();
         self.data.push_back(StepData {
             controls: vec![None; n],
             predicted,
+            spread,
             measurements: BTreeMap::new(),
             fused: false,
         });
         self.after.push_back(self.base.clone());
         self.mark(step);
+    }
+
+    /// The variance per axis, m², that an unknown control of `robot` at `step` adds to its
+    /// position: dt² times the variance of the control's deviation from its prediction. With
+    /// its newest known control m steps earlier, the control has changed by m increments of at
+    /// most `communication.max_control_change` (ε) each; spread uniformly, they add m·ε²/3,
+    /// never more than a control spread uniformly over the box, u_max²/3 (the value without a
+    /// known control).
+    pub fn spread(&self, robot: usize, step: usize) -> f64 {
+        let box_var = self.u_max * self.u_max / 3.0;
+        let var = match self.newest_known(robot, step) {
+            Some((s, _)) => ((step - s) as f64 * self.rate_bound * self.rate_bound / 3.0).min(box_var),
+            None => box_var,
+        };
+        self.dt * self.dt * var
+    }
+
+    /// `robot`'s newest known control of a step before `step`, with that step.
+    fn newest_known(&self, robot: usize, step: usize) -> Option<(usize, Vector3<f64>)> {
+        let in_window = self
+            .data
+            .iter()
+            .enumerate()
+            .take(step.saturating_sub(self.base_step))
+            .rev()
+            .find_map(|(i, d)| d.controls.get(robot).copied().flatten().map(|u| (self.base_step + i, u)));
+        in_window.or(self.left_window.get(robot).copied().flatten()).filter(|(s, _)| *s < step)
     }
 
     fn slot(&mut self, step: usize) -> Option<usize> {
@@ -189,7 +236,12 @@ impl ReplayEstimator {
         while self.data.len() > self.window {
             let unknown = self.data[0].controls.iter().filter(|c| c.is_none()).count();
             self.stats.unknown_controls += unknown;
-            self.data.pop_front();
+            let oldest = self.data.pop_front().expect("more than the window");
+            for (j, c) in oldest.controls.iter().enumerate() {
+                if let (Some(u), Some(slot)) = (c, self.left_window.get_mut(j)) {
+                    *slot = Some((self.base_step, *u));
+                }
+            }
             self.base = self.after.pop_front().expect("one belief per step");
             self.base_step += 1;
         }
@@ -205,7 +257,7 @@ impl ReplayEstimator {
             if c.is_none() {
                 let o = layout.quadrotor(j);
                 for a in 0..3 {
-                    belief.cov[(o + a, o + a)] += self.inflation;
+                    belief.cov[(o + a, o + a)] += d.spread[j];
                 }
             }
         }
@@ -237,6 +289,7 @@ impl ReplayEstimator {
                 .map(|d| SnapshotStep {
                     controls: d.controls.iter().map(|c| c.as_ref().map(v3)).collect(),
                     predicted: d.predicted.iter().map(v3).collect(),
+                    spread: d.spread.clone(),
                     measurements: d
                         .measurements
                         .iter()
@@ -283,7 +336,7 @@ impl ReplayEstimator {
         est.base_step = snapshot.base_step as usize;
         for (i, st) in snapshot.steps.iter().enumerate() {
             let step = est.base_step + i;
-            if st.controls.len() != n || st.predicted.len() != n {
+            if st.controls.len() != n || st.predicted.len() != n || st.spread.len() != n {
                 return Err(bad(format!("step {step} has controls for {} quadrotors, not {n}", st.controls.len())));
             }
             let finite = |u: &[f64; 3]| u.iter().all(|x| x.is_finite());
@@ -292,7 +345,10 @@ impl ReplayEstimator {
             {
                 return Err(bad(format!("a non-finite number at step {step}")));
             }
-            est.open_step(step, st.predicted.iter().map(|u| Vector3::from(*u)).collect());
+            if !st.spread.iter().all(|v| v.is_finite() && *v >= 0.0) {
+                return Err(bad(format!("step {step} has a spread that is not a finite number ≥ 0")));
+            }
+            est.open_step_with(step, st.predicted.iter().map(|u| Vector3::from(*u)).collect(), st.spread.clone());
             for (j, c) in st.controls.iter().enumerate() {
                 if let Some(u) = c {
                     est.add_control(step, j, Vector3::from(*u));
@@ -308,14 +364,55 @@ impl ReplayEstimator {
         Ok(est)
     }
 
-    /// The steps of the window whose executed control of `robot` has not arrived, and the sum of
-    /// the controls predicted for them (what the estimate moved it by instead).
-    pub fn unknown_controls(&self, robot: usize) -> NeighbourKnowledge {
-        let mut k = NeighbourKnowledge::default();
-        for d in self.data.iter().filter(|d| d.controls.get(robot).is_some_and(Option::is_none)) {
-            k.unknown_steps += 1;
-            k.predicted_sum += d.predicted[robot];
+    /// Where `robot`'s control at `step` can lie by its rate bound alone: within
+    /// `step − s` times `communication.max_control_change` of its newest control known for a
+    /// step s before `step`, per axis, and inside the control box (the box when none is known).
+    /// A prediction of its control is clamped into this interval.
+    pub fn rate_interval(&self, robot: usize, step: usize) -> (Vector3<f64>, Vector3<f64>) {
+        let b = Vector3::repeat(self.u_max);
+        match self.newest_known(robot, step) {
+            Some((s, u)) => {
+                let r = Vector3::repeat(self.rate_bound * (step - s) as f64);
+                ((u - r).sup(&-b), (u + r).inf(&b))
+            }
+            _ => (-b, b),
         }
+    }
+
+    /// The interval of `robot`'s true control at `step` for the safety layer. An agent holds its
+    /// control within its rate bound of its last one, or anywhere between that interval and
+    /// zero (braking towards a hover is never limited; a body whose agent died hovers), so m
+    /// steps after a known control u it lies in the hull of [u ± mε] and [±(m − 1)ε], inside
+    /// the box (docs/MODEL.md §15.3); the box without a known control.
+    fn true_interval(&self, robot: usize, step: usize) -> (Vector3<f64>, Vector3<f64>) {
+        let b = Vector3::repeat(self.u_max);
+        match self.newest_known(robot, step) {
+            Some((s, u)) => {
+                let m = (step - s) as f64;
+                let (r, r0) = (Vector3::repeat(self.rate_bound * m), Vector3::repeat(self.rate_bound * (m - 1.0)));
+                ((u - r).inf(&-r0).sup(&-b), (u + r).sup(&r0).inf(&b))
+            }
+            None => (-b, b),
+        }
+    }
+
+    /// What the estimate assumes of `robot`'s motion: the steps of the window whose executed
+    /// control has not arrived, the sum of the controls predicted for them (what the estimate
+    /// moved it by instead), the sums of the ends of their true controls' intervals, and the
+    /// interval of its next control (the step to be opened next).
+    pub fn unknown_controls(&self, robot: usize) -> NeighbourKnowledge {
+        let mut k = NeighbourKnowledge::boxed(self.u_max, self.dt, 0, Vector3::zeros());
+        for (i, d) in self.data.iter().enumerate() {
+            if d.controls.get(robot).is_some_and(Option::is_none) {
+                let (lo, hi) = self.true_interval(robot, self.base_step + i);
+                k.unknown_steps += 1;
+                k.predicted_sum += d.predicted[robot];
+                k.added_variance += d.spread[robot];
+                k.low_sum += lo;
+                k.high_sum += hi;
+            }
+        }
+        k.next = self.true_interval(robot, self.steps());
         k
     }
 
@@ -323,5 +420,70 @@ impl ReplayEstimator {
     pub fn knows_control(&self, step: usize, robot: usize) -> bool {
         step >= self.base_step
             && self.data.get(step - self.base_step).is_some_and(|d| d.controls.get(robot).is_some_and(Option::is_some))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn estimator(window: usize) -> (Scenario, ReplayEstimator) {
+        let s = Scenario::default();
+        let quads = [Vector3::new(0.0, 0.0, 1.0), Vector3::new(1.0, 0.0, 2.0)];
+        let b = Belief::initial(&s, &quads, nalgebra::Vector2::zeros(), nalgebra::Vector2::zeros());
+        (s.clone(), ReplayEstimator::new(&s, 2, b, window))
+    }
+
+    #[test]
+    fn an_unknown_control_spreads_by_its_age_and_its_interval_grows_by_the_rate_bound() {
+        let (s, mut est) = estimator(8);
+        let (eps, u_max, dt) = (s.communication.max_control_change, s.quadrotor.u_max, s.world.dt);
+        let box_spread = (u_max * dt).powi(2) / 3.0;
+        // Nothing known: the box (the spread of a control uniform over it).
+        assert!((est.spread(1, 0) - box_spread).abs() < 1e-15);
+        assert_eq!(est.rate_interval(1, 0), (Vector3::repeat(-u_max), Vector3::repeat(u_max)));
+        let u = Vector3::new(0.5, -0.95, 0.0);
+        est.open_step(0, vec![Vector3::zeros(); 2]);
+        est.add_control(0, 1, u);
+        for step in 1..4 {
+            est.open_step(step, vec![u; 2]);
+        }
+        est.refresh().unwrap();
+        // Three steps after the known control (steps 1, 2, 3 unknown; the next is step 4):
+        // m·ε²/3 per step, hand-computed, below the box's.
+        for (step, m) in [(1, 1.0), (2, 2.0), (3, 3.0)] {
+            let want = dt * dt * m * eps * eps / 3.0;
+            assert!((est.spread(1, step) - want).abs() < 1e-15 && want < box_spread, "step {step}");
+        }
+        let (lo, hi) = est.rate_interval(1, 4);
+        assert!((lo - Vector3::new(0.5 - 4.0 * eps, -u_max, -4.0 * eps)).amax() < 1e-12, "{lo}");
+        assert!((hi - Vector3::new((0.5 + 4.0 * eps).min(u_max), -0.95 + 4.0 * eps, 4.0 * eps)).amax() < 1e-12);
+        // The safety layer's intervals also reach zero by braking at any step: m steps after u,
+        // the hull of [u ± mε] and [±(m − 1)ε].
+        let k = est.unknown_controls(1);
+        assert_eq!(k.unknown_steps, 3);
+        let next_lo = Vector3::new((0.5 - 4.0 * eps).min(-3.0 * eps), -u_max, -4.0 * eps);
+        assert!((k.next.0 - next_lo).amax() < 1e-12, "{:?}", k.next);
+        let low: Vector3<f64> = (1..4)
+            .map(|m| {
+                let m = m as f64;
+                Vector3::new((0.5 - m * eps).min(-(m - 1.0) * eps), (-0.95 - m * eps).max(-u_max), -m * eps)
+            })
+            .sum();
+        assert!((k.low_sum - low).amax() < 1e-12, "{} vs {low}", k.low_sum);
+        assert!((k.predicted_sum - 3.0 * u).amax() < 1e-12);
+        let spread: f64 = (1..4).map(|step| est.spread(1, step)).sum();
+        assert!((k.added_variance - spread).abs() < 1e-15);
+        // The filter widened quadrotor 1 by exactly those spreads (against the same steps with
+        // the controls known).
+        let mut known = estimator(8).1;
+        for step in 0..4 {
+            known.open_step(step, vec![u; 2]);
+            known.add_control(step, 1, u);
+        }
+        known.refresh().unwrap();
+        let o = 3;
+        let gap = est.belief().cov[(o, o)] - known.belief().cov[(o, o)];
+        assert!((gap - spread).abs() < 1e-12, "{gap} vs {spread}");
     }
 }

@@ -35,7 +35,7 @@ use occtrack_core::model::Pair;
 use serde::{Deserialize, Serialize};
 
 /// The wire format's version; a message of another version is dropped.
-pub const WIRE_VERSION: u8 = 2;
+pub const WIRE_VERSION: u8 = 3;
 
 /// The first two bytes of every message.
 pub const MAGIC: [u8; 2] = *b"OT";
@@ -200,6 +200,9 @@ pub struct SnapshotStep {
     pub controls: Vec<Option<[f64; 3]>>,
     /// The controls the step was opened with (used where the executed one is unknown).
     pub predicted: Vec<[f64; 3]>,
+    /// The position variance per axis, m², added for each quadrotor whose executed control is
+    /// unknown (fixed when the step was opened, with the prediction).
+    pub spread: Vec<f64>,
     /// Its measurements, in the canonical pair order.
     pub measurements: Vec<WireMeasurement>,
 }
@@ -306,6 +309,7 @@ mod tests {
                     steps: vec![SnapshotStep {
                         controls: vec![None, Some([0.1, 0.2, 0.3])],
                         predicted: vec![[0.0; 3], [0.1, 0.2, 0.3]],
+                        spread: vec![3.3e-3, 0.0],
                         measurements: Vec::new(),
                     }],
                 },

@@ -424,3 +424,39 @@ fn ten_quadrotors_with_drops_and_three_step_delays_never_touch() {
     assert_eq!(sum.workspace_violations, 0, "{sum:?}");
     assert!(sum.min_clearance_m.is_some_and(|c| c >= s.safety.clearance), "{sum:?}");
 }
+
+#[test]
+fn every_agent_holds_its_rate_bound_or_brakes_towards_a_hover() {
+    // docs/MODEL.md §15.3: an agent's control changes by at most communication.
+    // max_control_change per axis and step, or moves towards zero (braking, which the
+    // neighbours' intervals allow for). Measured on the world's record of executed controls,
+    // with 3-step delays and drops, where the safety layer acts most.
+    let mut s = scenario(3, 150, 4);
+    s.communication.drop = 0.3;
+    s.communication.delay_steps = 3;
+    let eps = s.communication.max_control_change;
+    let ep = run(&s, false);
+    let (mut changes, mut brakes) = (0usize, 0usize);
+    for w in ep.records.windows(2) {
+        for (a, b) in w[0].controls.iter().zip(&w[1].controls) {
+            for k in 0..3 {
+                let (prev, now) = (a[k], b[k]);
+                let within = (now - prev).abs() <= eps + 1e-9;
+                // Between the rate interval and zero.
+                let braking = now * prev >= 0.0 && now.abs() <= prev.abs();
+                assert!(within || braking, "step {}: {prev} -> {now} (bound {eps})", w[1].step);
+                changes += usize::from((now - prev).abs() > 1e-6);
+                brakes += usize::from(!within);
+            }
+        }
+    }
+    // Guards against a vacuous pass: the controls did change, and often by the full bound.
+    assert!(changes > 500, "{changes} changes");
+    let largest = ep
+        .records
+        .windows(2)
+        .flat_map(|w| w[0].controls.iter().zip(&w[1].controls).map(|(a, b)| (b - a).amax()))
+        .fold(0.0, f64::max);
+    assert!(largest >= 0.9 * eps, "largest change {largest} ({brakes} brakes)");
+    assert_eq!(ep.summary.collisions, 0, "{:?}", ep.summary);
+}
