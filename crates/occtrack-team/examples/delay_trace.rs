@@ -1,6 +1,6 @@
 //! Diagnostics: one decentralized run, step by step (quadrotor altitudes, who sees the target,
 //! each agent's error and trace).
-//! `cargo run --release -p occtrack-team --example delay_trace -- n steps seed drop delay from to`
+//! `cargo run --release -p occtrack-team --example delay_trace -- n steps seed drop delay from to [kill_robot kill_step]`
 use occtrack_core::Scenario;
 use occtrack_core::model::{Entity, Observer};
 use occtrack_sim::TargetPath;
@@ -17,6 +17,13 @@ fn main() {
     s.communication.drop = drop;
     s.communication.delay_steps = delay;
     s.communication.window = s.communication.window.max(delay + 5);
+    if a.len() >= 9 {
+        s.communication.kill = vec![occtrack_core::settings::KillSettings {
+            quadrotor: a[7] as usize,
+            step: a[8] as usize,
+            restart: None,
+        }];
+    }
     let path = TargetPath::for_scenario(&s).unwrap();
     let mut spec = TeamSpec::from_scenario(&s, &path);
     spec.keep_beliefs = true;
@@ -30,6 +37,12 @@ fn main() {
             .flatten()
             .map(|x| ((x.estimate[0] - r.target[0]).powi(2) + (x.estimate[1] - r.target[1]).powi(2)).sqrt())
             .fold(0.0, f64::max);
+        let w = &s.workspace;
+        for (i, p) in r.quadrotors.iter().enumerate() {
+            if p.z < w.floor || p.z > s.ceiling() || p.x < w.x[0] || p.x > w.x[1] || p.y < w.y[0] || p.y > w.y[1] {
+                println!("OUTSIDE step {} quadrotor {i} at ({:.3}, {:.3}, {:.3})", r.step, p.x, p.y, p.z);
+            }
+        }
         if worst > s.simulation.lost_error || unseen >= 10 {
             println!("LOST step {} worst error {worst:.2} unseen {unseen}", r.step);
         }
