@@ -73,7 +73,7 @@ pub fn plan(args: PlanArgs) -> Result<()> {
             );
         };
         let cost = planner.cost_mut();
-        let blocks = cost.dim() / (3 * n);
+        let blocks = cost.decision().blocks();
         let Some(controls) = &request.controls else {
             bail!("--evaluate needs \"controls\" in the request: {blocks} decision blocks of {n} [ux, uy, uz]");
         };
@@ -94,14 +94,14 @@ pub fn plan(args: PlanArgs) -> Result<()> {
     let mut planner = build_planner(args.planner, &scenario, n, args.seed)
         .with_context(|| format!("cannot build planner {}", args.planner))?;
     if let Some(w) = &request.warm_start {
-        let dim = sqp(args.planner).map(|mut p| p.cost_mut().dim());
-        let Some(dim) = dim else {
+        let blocks = sqp(args.planner).map(|p| p.decision().blocks());
+        let Some(blocks) = blocks else {
             bail!(
                 "\"warm_start\" is only used by ours, robust, clairvoyant and no-occlusion (planner {} does not start from one)",
                 args.planner
             );
         };
-        let z = PlanRequestInput::decision_vector("warm_start", w, n, dim / (3 * n), u_max)
+        let z = PlanRequestInput::decision_vector("warm_start", w, n, blocks, u_max)
             .with_context(|| format!("request {source} is not usable"))?;
         assert!(planner.set_warm_start(&z), "an SQP planner takes a start of its own dimension");
     }

@@ -50,6 +50,8 @@ use occtrack_core::geometry::{OcclusionMode, Visibility};
 use occtrack_core::model::{Entity, JointModel, Observer, Pair, StateLayout};
 use occtrack_core::settings::TraceScaling;
 
+use crate::DecisionLayout;
+
 /// Weights of the cost terms.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CostWeights {
@@ -356,7 +358,12 @@ impl HorizonCost {
 
     /// Number of decision variables 3·n·m (m blocks).
     pub fn dim(&self) -> usize {
-        3 * self.n * self.blocks
+        self.decision().dim()
+    }
+
+    /// The layout of its decision vector.
+    pub fn decision(&self) -> DecisionLayout {
+        DecisionLayout::new(self.n, self.blocks, self.options.block_steps)
     }
 
     /// Number of decision blocks m (the paper's horizon h when `block_steps` = 1).
@@ -577,10 +584,10 @@ impl HorizonCost {
                 let mut g = [0.0, 0.0, if inside { -tan } else { 0.0 }];
                 g[axis] = d.signum();
                 let col = out.push_column();
+                let d = self.decision();
                 for block in 0..self.blocks {
-                    let o = 3 * n * block + 3 * i;
                     for a in 0..3 {
-                        col[o + a] = scale * g[a];
+                        col[d.index(block, i, a)] = scale * g[a];
                     }
                 }
             }
@@ -619,7 +626,7 @@ impl HorizonCost {
         if !self.options.smooth_collision || w.beta <= 0.0 || w.d_max <= 0.0 {
             return;
         }
-        let (n, b, steps) = (self.n, self.options.block_steps, self.lookahead());
+        let (n, d, steps) = (self.n, self.decision(), self.lookahead());
         let root = (2.0 * w.beta / w.d_max).sqrt();
         for k in 1..=steps {
             let at = &self.positions[k * n..(k + 1) * n];
@@ -631,11 +638,11 @@ impl HorizonCost {
                     }
                     let col = out.push_column();
                     for l in 0..k {
-                        let blk = l / b;
+                        let blk = d.block_of_step(l);
                         for a in 0..3 {
                             let v = root * 2.0 * diff[a] * self.dt;
-                            col[3 * n * blk + 3 * j + a] -= v;
-                            col[3 * n * blk + 3 * i + a] += v;
+                            col[d.index(blk, j, a)] -= v;
+                            col[d.index(blk, i, a)] += v;
                         }
                     }
                 }
@@ -652,9 +659,9 @@ impl HorizonCost {
 
     fn propagate(&mut self, start: &Belief, z: &[f64], record: bool) -> Result<f64, CostError> {
         assert_eq!(z.len(), self.dim(), "decision vector has the wrong length");
-        let (n, b) = (self.n, self.options.block_steps);
+        let (n, d) = (self.n, self.decision());
         for k in 0..self.lookahead() {
-            let block = &z[3 * n * (k / b)..3 * n * (k / b + 1)];
+            let block = d.block(z, d.block_of_step(k));
             for (u, c) in self.controls[k * n..(k + 1) * n].iter_mut().zip(block.chunks_exact(3)) {
                 *u = Vector3::new(c[0], c[1], c[2]);
             }
@@ -686,7 +693,7 @@ impl HorizonCost {
     pub fn evaluate_with_gradient(&mut self, start: &Belief, z: &[f64], grad: &mut [f64]) -> Result<f64, CostError> {
         let value = self.propagate(start, z, true)?;
         let n = self.n;
-        let (steps, b) = (self.lookahead(), self.options.block_steps);
+        let steps = self.lookahead();
         let w = self.weights;
         let gp = self.prop.backward(&self.trace_weights, &self.quad_weights, &self.miss_weights);
         self.position_grad.clear();
@@ -715,12 +722,13 @@ impl HorizonCost {
         grad.fill(0.0);
         self.suffix.clear();
         self.suffix.resize(n, Vector3::zeros());
+        let d = self.decision();
         for l in (0..steps).rev() {
-            let block = l / b;
+            let block = d.block_of_step(l);
             for i in 0..n {
                 self.suffix[i] += self.position_grad[(l + 1) * n + i];
                 let g = self.suffix[i] * self.dt + self.controls[l * n + i] * (2.0 * w.gamma);
-                let o = (block * n + i) * 3;
+                let o = d.offset(block, i);
                 for a in 0..3 {
                     grad[o + a] += g[a];
                 }

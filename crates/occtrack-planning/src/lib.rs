@@ -8,6 +8,7 @@
 pub mod boxqp;
 pub mod clairvoyant;
 pub mod cost;
+pub mod decision;
 pub mod hessian;
 pub mod hold;
 pub mod level_based;
@@ -19,6 +20,7 @@ pub mod sqp;
 
 pub use clairvoyant::ClairvoyantPlanner;
 pub use cost::{CostError, CostOptions, CostWeights, HorizonCost};
+pub use decision::DecisionLayout;
 pub use hold::HoldPlanner;
 pub use level_based::{LevelBasedPlanner, Topology};
 pub use planner::{

@@ -661,6 +661,11 @@ impl SqpPlanner {
         (self.cost.block_steps(), self.cost.horizon())
     }
 
+    /// The layout of its decision vector (the indices of [`Self::set_bounds`]).
+    pub fn decision(&self) -> crate::DecisionLayout {
+        self.cost.decision()
+    }
+
     /// The horizon cost (for inspection and tests).
     pub fn cost_mut(&mut self) -> &mut HorizonCost {
         &mut self.cost
@@ -766,12 +771,9 @@ impl Planner for SqpPlanner {
         let z0 = self.start.take().unwrap_or_else(|| self.warm_start());
         let sol = self.solve(request.belief, &z0, deadline);
         let n = self.cost.quadrotors();
-        let b = self.cost.block_steps();
-        let mut sequence: Vec<Vector3<f64>> = (0..self.cost.lookahead())
-            .flat_map(|k| {
-                let block = &sol.z[3 * n * (k / b)..3 * n * (k / b + 1)];
-                block.chunks_exact(3).map(|c| Vector3::new(c[0], c[1], c[2]))
-            })
+        let d = self.cost.decision();
+        let mut sequence: Vec<Vector3<f64>> = (0..d.lookahead())
+            .flat_map(|k| d.block(&sol.z, d.block_of_step(k)).chunks_exact(3).map(|c| Vector3::new(c[0], c[1], c[2])))
             .collect();
         let failed = sol.status == ExitStatus::EvaluationFailed;
         let finite = !failed && sanitize(&mut sequence, self.u_max);

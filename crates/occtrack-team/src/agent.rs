@@ -575,20 +575,21 @@ impl QuadrotorAgent {
         let start = Instant::now();
         let n = self.n;
         let me = self.id();
-        let (b, m) = self.planner.blocks();
+        let d = self.planner.decision();
         // The others' controls are fixed at their predictions; its own are bounded by its rate
-        // bound (block m starts m·b steps after this one).
-        let mut bounds = vec![(0.0, 0.0); 3 * n * m];
-        for block in 0..m {
+        // bound (a block starts `first_step(block)` steps after this one).
+        let mut bounds = vec![(0.0, 0.0); d.dim()];
+        for block in 0..d.blocks() {
+            let ahead = d.first_step(block);
             for j in 0..n {
                 let (lo, hi) = if j == me {
-                    self.own_interval(step, block * b + 1, false)
+                    self.own_interval(step, ahead + 1, false)
                 } else {
-                    let u = self.predicted(j, step + block * b);
+                    let u = self.predicted(j, step + ahead);
                     (u, u)
                 };
                 for a in 0..3 {
-                    bounds[(block * n + j) * 3 + a] = (lo[a], hi[a]);
+                    bounds[d.index(block, j, a)] = (lo[a], hi[a]);
                 }
             }
         }
