@@ -174,7 +174,7 @@ pub fn run_comm_study(
             // The agents' planner (one control per step), so the cell compares the same
             // planner with and without the network.
             let mut planner = TeamPlanner::Robust.build(&s, cell.quadrotors);
-            let c = run_episode(&EpisodeSpec::from_scenario(&s, &path), &mut planner, |_| {})
+            let c = run_episode(&EpisodeSpec::from_scenario(&s, &path), &mut *planner, |_| {})
                 .map_err(|e| fail(format!("centralized: {e}")))?;
             let t =
                 run_in_process(&TeamSpec::from_scenario(&s, &path)).map_err(|e| fail(format!("decentralized: {e}")))?;

@@ -24,7 +24,8 @@ pub use decision::DecisionLayout;
 pub use hold::HoldPlanner;
 pub use level_based::{LevelBasedPlanner, Topology};
 pub use planner::{
-    ExitStatus, Plan, PlanReport, PlanRequest, Planner, PlannerKind, TruthPreview, UnknownPlanner, sanitize,
+    BestResponse, ExitStatus, Plan, PlanReport, PlanRequest, Planner, PlannerKind, TruthPreview, UnknownPlanner,
+    sanitize,
 };
 pub use safety::{NeighbourKnowledge, SafetyFilter, SafetyReport};
 pub use sampling::{SamplingKind, SamplingPlanner, fibonacci_sphere};

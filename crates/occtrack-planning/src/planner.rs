@@ -135,6 +135,18 @@ pub trait Planner: Send {
     }
 }
 
+/// A planner that can plan for one robot of a team (docs/MODEL.md §15.3): it says how its
+/// decision vector is laid out and takes a bound per decision variable, so a decentralized
+/// agent fixes the others' controls at their predictions and bounds its own by its rate
+/// bound. A decentralized agent flies any planner that implements it.
+pub trait BestResponse: Planner {
+    /// The layout of its decision vector (the indices of [`Self::set_bounds`]).
+    fn decision(&self) -> crate::DecisionLayout;
+    /// Bounds every decision variable to its entry (lo, hi) of `bounds`, intersected with the
+    /// control box; `None` leaves the box. Applies to every plan until changed.
+    fn set_bounds(&mut self, bounds: Option<&[(f64, f64)]>);
+}
+
 /// Clamps every component into [−u_max, u_max]; if any is not finite, replaces the whole
 /// sequence by zeros and returns false.
 pub fn sanitize(sequence: &mut [Vector3<f64>], u_max: f64) -> bool {

@@ -758,6 +758,15 @@ pub fn shift_one_step(p: &[f64], block: usize) -> Vec<f64> {
     z
 }
 
+impl crate::BestResponse for SqpPlanner {
+    fn decision(&self) -> crate::DecisionLayout {
+        SqpPlanner::decision(self)
+    }
+    fn set_bounds(&mut self, bounds: Option<&[(f64, f64)]>) {
+        SqpPlanner::set_bounds(self, bounds);
+    }
+}
+
 impl Planner for SqpPlanner {
     fn name(&self) -> &'static str {
         self.name

@@ -33,7 +33,7 @@ use occtrack_core::Scenario;
 use occtrack_core::estimation::{Belief, Measurement};
 use occtrack_core::geometry::SeparationShape;
 use occtrack_core::model::{JointModel, Observer, StateLayout};
-use occtrack_planning::{NeighbourKnowledge, PlanRequest, Planner, SafetyFilter, SqpPlanner};
+use occtrack_planning::{BestResponse, NeighbourKnowledge, PlanRequest, SafetyFilter};
 use occtrack_sim::{BodyMetrics, Sensing, TargetPath, Truth};
 
 use crate::estimator::{EstimatorStats, ReplayEstimator};
@@ -92,6 +92,28 @@ pub fn fault_uniform(seed: u64, receiver: u32, sender: Sender, step: u64) -> f64
     };
     let h = mix(mix(mix(mix(seed ^ occtrack_core::rng::streams::COMMUNICATION) ^ u64::from(receiver)) ^ s) ^ step);
     (h >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// An agent's planner (a trait object has no `Debug`: its name stands for it).
+struct AgentPlanner(Box<dyn BestResponse>);
+
+impl std::fmt::Debug for AgentPlanner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "AgentPlanner({})", self.0.name())
+    }
+}
+
+impl std::ops::Deref for AgentPlanner {
+    type Target = dyn BestResponse;
+    fn deref(&self) -> &Self::Target {
+        self.0.as_ref()
+    }
+}
+
+impl std::ops::DerefMut for AgentPlanner {
+    fn deref_mut(&mut self) -> &mut Self::Target {
+        self.0.as_mut()
+    }
 }
 
 /// A quadrotor's report of its belief after fusing a step.
@@ -162,7 +184,7 @@ pub struct QuadrotorAgent {
     layout: StateLayout,
     block: occtrack_core::settings::TargetBlock,
     estimator: ReplayEstimator,
-    planner: SqpPlanner,
+    planner: AgentPlanner,
     safety: SafetyFilter,
     window: usize,
     drop: f64,
@@ -198,9 +220,17 @@ pub struct QuadrotorAgent {
 }
 
 impl QuadrotorAgent {
-    /// Quadrotor `id` of a team of `n` with `planner` (an SQP planner for n quadrotors) and
-    /// the common initial belief; `seed` is the episode's (for the fault decisions).
-    pub fn new(scenario: &Scenario, n: usize, id: usize, planner: SqpPlanner, initial: Belief, seed: u64) -> Self {
+    /// Quadrotor `id` of a team of `n` with `planner` (any planner for n quadrotors that can
+    /// give a best response) and the common initial belief; `seed` is the episode's (for the
+    /// fault decisions).
+    pub fn new(
+        scenario: &Scenario,
+        n: usize,
+        id: usize,
+        planner: Box<dyn BestResponse>,
+        initial: Belief,
+        seed: u64,
+    ) -> Self {
         let c = &scenario.communication;
         let mut planner = planner;
         planner.reset();
@@ -216,7 +246,7 @@ impl QuadrotorAgent {
             layout: JointModel::new(scenario, n).layout,
             block: scenario.planner.target_block,
             estimator: ReplayEstimator::new(scenario, n, initial, c.window),
-            planner,
+            planner: AgentPlanner(planner),
             safety,
             window: c.window,
             drop: c.drop,

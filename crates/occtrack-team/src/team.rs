@@ -10,7 +10,7 @@ use nalgebra::Vector3;
 use occtrack_core::Scenario;
 use occtrack_core::estimation::Belief;
 use occtrack_core::geometry::OcclusionMode;
-use occtrack_planning::SqpPlanner;
+use occtrack_planning::{BestResponse, SqpPlanner};
 use occtrack_sim::{LostTarget, TargetPath, TimeStats};
 use serde::{Deserialize, Serialize};
 
@@ -33,13 +33,13 @@ impl TeamPlanner {
     /// neighbours' shared plans tracked worse than single steps (8 three-agent runs of 300
     /// steps: 0.089 against 0.078 m without faults, 0.091 m and one lost target against
     /// 0.071 m with 30 % drops; docs/MODEL.md §15.3).
-    pub fn build(self, scenario: &Scenario, n: usize) -> SqpPlanner {
+    pub fn build(self, scenario: &Scenario, n: usize) -> Box<dyn BestResponse> {
         match self {
-            TeamPlanner::Ours => SqpPlanner::new(scenario, n, OcclusionMode::Occluding),
+            TeamPlanner::Ours => Box::new(SqpPlanner::new(scenario, n, OcclusionMode::Occluding)),
             TeamPlanner::Robust => {
                 let mut single = scenario.clone();
                 single.robust.block_steps = 1;
-                SqpPlanner::robust(&single, n)
+                Box::new(SqpPlanner::robust(&single, n))
             }
         }
     }
