@@ -27,7 +27,7 @@ pub use planner::{
     BestResponse, ExitStatus, Plan, PlanReport, PlanRequest, Planner, PlannerKind, TruthPreview, UnknownPlanner,
     sanitize,
 };
-pub use safety::{NeighbourKnowledge, SafetyFilter, SafetyReport};
+pub use safety::{NeighbourKnowledge, SafetyFilter, SafetyReport, rate_interval, reachable_interval};
 pub use sampling::{SamplingKind, SamplingPlanner, fibonacci_sphere};
 pub use sqp::{HessianScaling, IterationRecord, SolverStatus, SqpPlanner, SqpSettings, SqpSolution, TrustRegionSqp};
 

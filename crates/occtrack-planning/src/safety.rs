@@ -176,6 +176,23 @@ impl NeighbourKnowledge {
     }
 }
 
+/// Where a control held to the rate bound `eps` (m/s per step and axis) can be `m` steps after
+/// it was `u`: within m·eps of it per axis, inside the box [−u_max, u_max] (docs/MODEL.md
+/// §15.3).
+pub fn rate_interval(u: &Vector3<f64>, m: usize, eps: f64, u_max: f64) -> (Vector3<f64>, Vector3<f64>) {
+    let (r, b) = (Vector3::repeat(eps * m as f64), Vector3::repeat(u_max));
+    ((u - r).sup(&-b), (u + r).inf(&b))
+}
+
+/// [`rate_interval`] for an agent that may also brake towards a hover by any amount at any
+/// step (or whose agent died, so that its body hovers): the hull of [u ± m·eps] and
+/// [±(m − 1)·eps], inside the box. For m = 1 it is the rate interval widened to contain zero.
+pub fn reachable_interval(u: &Vector3<f64>, m: usize, eps: f64, u_max: f64) -> (Vector3<f64>, Vector3<f64>) {
+    let (lo, hi) = rate_interval(u, m, eps, u_max);
+    let (zlo, zhi) = rate_interval(&Vector3::zeros(), m.saturating_sub(1), eps, u_max);
+    (lo.inf(&zlo), hi.sup(&zhi))
+}
+
 /// One affine constraint a·u ≥ rhs on at most two quadrotors' controls.
 #[derive(Debug, Clone, Copy)]
 struct Constraint {
@@ -430,11 +447,9 @@ impl SafetyFilter {
         }
         let n = self.layout.quadrotors();
         assert!(controls.len() == n && own < n && neighbours.len() == n, "one control and entry per quadrotor");
-        let (lo, hi) = (
-            own_bounds.0.map(|v| v.clamp(-self.u_max, self.u_max)),
-            own_bounds.1.map(|v| v.clamp(-self.u_max, self.u_max)),
-        );
-        let clamp_own = |u: &Vector3<f64>| Vector3::from_fn(|a, _| u[a].clamp(lo[a], hi[a].max(lo[a])));
+        let lo = own_bounds.0.map(|v| v.clamp(-self.u_max, self.u_max));
+        let hi = own_bounds.1.map(|v| v.clamp(-self.u_max, self.u_max)).sup(&lo);
+        let clamp_own = |u: &Vector3<f64>| u.zip_zip_map(&lo, &hi, |v, l, h| v.clamp(l, h));
         if !belief.mean.iter().chain(belief.cov.iter()).all(|v| v.is_finite()) {
             controls[own] = clamp_own(&Vector3::zeros());
             return none(SafetyStatus::SolverFailed);
@@ -490,7 +505,7 @@ impl SafetyFilter {
         }
         let nominal = controls.to_vec();
         let mut bounds = vec![(Vector3::repeat(-self.u_max), Vector3::repeat(self.u_max)); n];
-        bounds[own] = (lo, hi.zip_map(&lo, f64::max));
+        bounds[own] = (lo, hi);
         match self.solve_within(&nominal, &bounds) {
             Some((u, violation)) => {
                 controls[own] = clamp_own(&u[own]);

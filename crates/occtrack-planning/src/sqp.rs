@@ -610,25 +610,6 @@ impl SqpPlanner {
         }
     }
 
-    /// Fixes every decision variable whose entry of `fixed` is `Some` (clamped into the control
-    /// box; a non-finite value becomes 0) and frees the others; `None` frees them all. A best
-    /// response of one robot of a team fixes the other robots' controls at their plans
-    /// (docs/MODEL.md §15.3); the solver then moves only the free ones.
-    pub fn set_fixed(&mut self, fixed: Option<&[Option<f64>]>) {
-        let bounds: Option<Vec<(f64, f64)>> = fixed.map(|f| {
-            (0..self.lo.len())
-                .map(|i| match f.get(i).copied().flatten() {
-                    Some(v) => {
-                        let v = if v.is_finite() { v } else { 0.0 };
-                        (v, v)
-                    }
-                    None => (f64::NEG_INFINITY, f64::INFINITY),
-                })
-                .collect()
-        });
-        self.set_bounds(bounds.as_deref());
-    }
-
     /// Bounds every decision variable to its entry (lo, hi) of `bounds`, intersected with the
     /// control box (a non-finite end is the box's; lo > hi fixes the variable at the clamped
     /// lo); a missing entry, or `None`, leaves the box. A decentralized agent bounds its own
@@ -654,11 +635,6 @@ impl SqpPlanner {
             self.lo[i] = lo;
             self.hi[i] = hi.max(lo);
         }
-    }
-
-    /// Steps each control block of the plan is held for, and the number of blocks.
-    pub fn blocks(&self) -> (usize, usize) {
-        (self.cost.block_steps(), self.cost.horizon())
     }
 
     /// The layout of its decision vector (the indices of [`Self::set_bounds`]).

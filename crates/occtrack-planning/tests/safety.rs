@@ -7,7 +7,7 @@ use occtrack_core::Scenario;
 use occtrack_core::estimation::Belief;
 use occtrack_core::geometry::SeparationShape;
 use occtrack_planning::safety::SafetyStatus;
-use occtrack_planning::{NeighbourKnowledge, SafetyFilter};
+use occtrack_planning::{NeighbourKnowledge, SafetyFilter, rate_interval, reachable_interval};
 use proptest::prelude::*;
 
 /// A belief with quadrotors at `quads` (each with position std `std`, plus random
@@ -262,15 +262,9 @@ fn adversarial_pair(
     let boxed = (Vector3::repeat(-u_max), Vector3::repeat(u_max));
     let clamp =
         |u: Vector3<f64>, (lo, hi): (Vector3<f64>, Vector3<f64>)| u.zip_zip_map(&lo, &hi, |v, l, h| v.clamp(l, h));
-    // The interval of a control m steps after a known control u (by the rate bound alone).
-    let after = |u: Vector3<f64>, m: usize| match rate {
-        Some(r) => ((u.add_scalar(-r * m as f64)).sup(&boxed.0), (u.add_scalar(r * m as f64)).inf(&boxed.1)),
-        None => boxed,
-    };
-    let hull =
-        |(lo, hi): (Vector3<f64>, Vector3<f64>), (l2, h2): (Vector3<f64>, Vector3<f64>)| (lo.inf(&l2), hi.sup(&h2));
-    // m steps after a known control u: rate steps, or braking towards zero at any of them.
-    let reachable = |u: Vector3<f64>, m: usize| hull(after(u, m), after(Vector3::zeros(), m - 1));
+    // The library's intervals (the safety of this test is what makes them sufficient).
+    let after = |u: Vector3<f64>, m: usize| rate.map_or(boxed, |r| rate_interval(&u, m, r, u_max));
+    let reachable = |u: Vector3<f64>, m: usize| rate.map_or(boxed, |r| reachable_interval(&u, m, r, u_max));
     let mut filters = [SafetyFilter::new(s, 2), SafetyFilter::new(s, 2)];
     let mut history = vec![start.to_vec()];
     let mut controls: Vec<[Vector3<f64>; 2]> = vec![[Vector3::zeros(); 2]];
@@ -311,7 +305,7 @@ fn adversarial_pair(
                 }
                 neighbours[other] = nk;
                 // It may brake towards zero at once (the others' intervals allow for that).
-                let own_bounds = if rate.is_some() { reachable(last[own], 1) } else { boxed };
+                let own_bounds = reachable(last[own], 1);
                 let mut u = executed.to_vec();
                 let report = filters[own].filter_for(&b, &mut u, own, &own_bounds, &neighbours);
                 assert!(u[own].iter().all(|v| v.is_finite() && v.abs() <= u_max + 1e-12), "{report:?}");
@@ -327,6 +321,21 @@ fn adversarial_pair(
     (closest, largest)
 }
 
+/// Flies [`adversarial_pair`] from a start 1.2 m apart at `azimuth`, `rise` m higher, with
+/// `rate` or the box: the clearance never falls below `safety.clearance`; unfiltered, the pair
+/// overlaps, and delays of 3 steps or more happened (guards against a vacuous pass).
+fn pair_kept_apart(azimuth: f64, rise: f64, delays: &[(usize, usize)], rate: Option<f64>) -> Result<(), TestCaseError> {
+    let s = Scenario::default();
+    let start = [Vector3::new(0.0, 0.0, 2.0), Vector3::new(1.2 * azimuth.cos(), 1.2 * azimuth.sin(), 2.0 + rise)];
+    let delays: Vec<[usize; 2]> = delays.iter().map(|&(a, b)| [a, b]).collect();
+    let (closest, largest) = adversarial_pair(&s, start, &delays, true, rate);
+    prop_assert!(closest >= s.safety.clearance, "closest {closest}");
+    let (unfiltered, _) = adversarial_pair(&s, start, &delays, false, rate);
+    prop_assert!(unfiltered <= 0.0, "unfiltered closest {unfiltered}");
+    prop_assert!(largest >= 3);
+    Ok(())
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]
     #[test]
@@ -339,18 +348,7 @@ proptest! {
         // plan or timeliness; each holds the pair's barrier against every control the other
         // can have applied since it was last heard from, and every control it can apply next.
         // The delays differ per direction and step, and the predicted controls are false.
-        let s = Scenario::default();
-        let start = [
-            Vector3::new(0.0, 0.0, 2.0),
-            Vector3::new(1.2 * azimuth.cos(), 1.2 * azimuth.sin(), 2.0 + rise),
-        ];
-        let delays: Vec<[usize; 2]> = delays.iter().map(|&(a, b)| [a, b]).collect();
-        let (closest, largest) = adversarial_pair(&s, start, &delays, true, None);
-        prop_assert!(closest >= s.safety.clearance, "closest {closest}");
-        // Guards against a vacuous pass: unfiltered, the pair overlaps; the delays happened.
-        let (unfiltered, _) = adversarial_pair(&s, start, &delays, false, None);
-        prop_assert!(unfiltered <= 0.0, "unfiltered closest {unfiltered}");
-        prop_assert!(largest >= 3);
+        pair_kept_apart(azimuth, rise, &delays, None)?;
     }
 
     #[test]
@@ -360,19 +358,8 @@ proptest! {
         delays in proptest::collection::vec((0usize..6, 0usize..6), 60),
     ) {
         // The same with the agents' rate bound (communication.max_control_change): each holds
-        // its own control within the bound of its last one, and holds the pair against every
-        // control the other's bound allows since it was last heard from (or hovering).
-        let s = Scenario::default();
-        let rate = s.communication.max_control_change;
-        let start = [
-            Vector3::new(0.0, 0.0, 2.0),
-            Vector3::new(1.2 * azimuth.cos(), 1.2 * azimuth.sin(), 2.0 + rise),
-        ];
-        let delays: Vec<[usize; 2]> = delays.iter().map(|&(a, b)| [a, b]).collect();
-        let (closest, largest) = adversarial_pair(&s, start, &delays, true, Some(rate));
-        prop_assert!(closest >= s.safety.clearance, "closest {closest}");
-        let (unfiltered, _) = adversarial_pair(&s, start, &delays, false, Some(rate));
-        prop_assert!(unfiltered <= 0.0, "unfiltered closest {unfiltered}");
-        prop_assert!(largest >= 3);
+        // its own control within the bound of its last one (or brakes), and holds the pair
+        // against every control the other's bound allows since it was last heard from.
+        pair_kept_apart(azimuth, rise, &delays, Some(Scenario::default().communication.max_control_change))?;
     }
 }

@@ -596,8 +596,8 @@ fn per_variable_bounds_hold_and_fixed_variables_stay_put() {
         let mut free = SqpPlanner::robust(&s, n);
         let unbounded = free.plan(&PlanRequest::new(&belief, 0));
         let mut bounded = SqpPlanner::robust(&s, n);
-        let (b, m) = bounded.blocks();
-        let dim = 3 * n * m;
+        let d = bounded.decision();
+        let (b, dim) = (d.block_steps(), d.dim());
         let bounds: Vec<(f64, f64)> = (0..dim)
             .map(|i| match (i / 3) % n {
                 0 => (-0.1 - 0.1 * (i / (3 * n)) as f64, 0.2),

@@ -33,7 +33,9 @@ use occtrack_core::Scenario;
 use occtrack_core::estimation::{Belief, Measurement};
 use occtrack_core::geometry::SeparationShape;
 use occtrack_core::model::{JointModel, Observer, StateLayout};
-use occtrack_planning::{BestResponse, NeighbourKnowledge, PlanRequest, SafetyFilter};
+use occtrack_planning::{
+    BestResponse, NeighbourKnowledge, PlanRequest, SafetyFilter, rate_interval, reachable_interval,
+};
 use occtrack_sim::{BodyMetrics, Sensing, TargetPath, Truth};
 
 use crate::estimator::{EstimatorStats, ReplayEstimator};
@@ -506,20 +508,10 @@ impl QuadrotorAgent {
         u.zip_zip_map(&lo, &hi, |v, l, h| v.clamp(l, h))
     }
 
-    /// The interval its own control of `step` must lie in: within `d` steps' rate bound of
-    /// its control of the step before (zero, hovering, after a restart or before the first
-    /// step), inside the box; with `braking`, also anywhere between that and zero (what the
-    /// safety layer may command: braking towards a hover is never limited).
-    fn own_interval(&self, step: usize, d: usize, braking: bool) -> (Vector3<f64>, Vector3<f64>) {
-        let u_max = Vector3::repeat(self.scenario.quadrotor.u_max);
-        let prev = self.control.filter(|(s, _)| *s + 1 == step).map_or(Vector3::zeros(), |(_, u)| u);
-        let r = Vector3::repeat(self.scenario.communication.max_control_change * d as f64);
-        let (mut lo, mut hi) = ((prev - r).sup(&-u_max), (prev + r).inf(&u_max));
-        if braking {
-            lo = lo.inf(&Vector3::zeros());
-            hi = hi.sup(&Vector3::zeros());
-        }
-        (lo, hi)
+    /// Its own control of the step before `step` (zero, hovering, after a restart or before
+    /// the first step): the centre of the intervals its rate bound leaves it.
+    fn previous_control(&self, step: usize) -> Vector3<f64> {
+        self.control.filter(|(s, _)| *s + 1 == step).map_or(Vector3::zeros(), |(_, u)| u)
     }
 
     fn try_advance(&mut self, out: &mut Outbox) -> Result<(), crate::TeamError> {
@@ -606,6 +598,7 @@ impl QuadrotorAgent {
         let n = self.n;
         let me = self.id();
         let d = self.planner.decision();
+        let (eps, u_max) = (self.scenario.communication.max_control_change, self.scenario.quadrotor.u_max);
         // The others' controls are fixed at their predictions; its own are bounded by its rate
         // bound (a block starts `first_step(block)` steps after this one).
         let mut bounds = vec![(0.0, 0.0); d.dim()];
@@ -613,7 +606,7 @@ impl QuadrotorAgent {
             let ahead = d.first_step(block);
             for j in 0..n {
                 let (lo, hi) = if j == me {
-                    self.own_interval(step, ahead + 1, false)
+                    rate_interval(&self.previous_control(step), ahead + 1, eps, u_max)
                 } else {
                     let u = self.predicted(j, step + ahead);
                     (u, u)
@@ -631,7 +624,9 @@ impl QuadrotorAgent {
         // (their next control anywhere in its interval, and their past controls that have not
         // arrived anywhere in theirs too); its own control stays inside its rate bound.
         let neighbours: Vec<NeighbourKnowledge> = (0..n).map(|j| self.estimator.unknown_controls(j)).collect();
-        self.safety.filter_for(&belief, &mut u, me, &self.own_interval(step, 1, true), &neighbours);
+        // Its own control: its rate interval, or braking towards a hover by any amount.
+        let own_bounds = reachable_interval(&self.previous_control(step), 1, eps, u_max);
+        self.safety.filter_for(&belief, &mut u, me, &own_bounds, &neighbours);
         let own = u[me];
         let seconds = start.elapsed().as_secs_f64();
         self.stats.plan_seconds += seconds;

@@ -35,7 +35,7 @@ use occtrack_core::error::EstimationError;
 use occtrack_core::estimation::{Belief, JointEkf, Measurement};
 use occtrack_core::model::{JointModel, Pair, all_pairs};
 
-use occtrack_planning::NeighbourKnowledge;
+use occtrack_planning::{NeighbourKnowledge, rate_interval, reachable_interval};
 
 use crate::message::{SnapshotStep, WindowSnapshot, WireMeasurement};
 
@@ -337,7 +337,12 @@ impl ReplayEstimator {
         for (i, st) in snapshot.steps.iter().enumerate() {
             let step = est.base_step + i;
             if st.controls.len() != n || st.predicted.len() != n || st.spread.len() != n {
-                return Err(bad(format!("step {step} has controls for {} quadrotors, not {n}", st.controls.len())));
+                return Err(bad(format!(
+                    "step {step} has {} controls, {} predicted controls and {} spreads, a team of {n} needs {n} of each",
+                    st.controls.len(),
+                    st.predicted.len(),
+                    st.spread.len()
+                )));
             }
             let finite = |u: &[f64; 3]| u.iter().all(|x| x.is_finite());
             if !st.predicted.iter().chain(st.controls.iter().flatten()).all(finite)
@@ -369,30 +374,18 @@ impl ReplayEstimator {
     /// step s before `step`, per axis, and inside the control box (the box when none is known).
     /// A prediction of its control is clamped into this interval.
     pub fn rate_interval(&self, robot: usize, step: usize) -> (Vector3<f64>, Vector3<f64>) {
-        let b = Vector3::repeat(self.u_max);
         match self.newest_known(robot, step) {
-            Some((s, u)) => {
-                let r = Vector3::repeat(self.rate_bound * (step - s) as f64);
-                ((u - r).sup(&-b), (u + r).inf(&b))
-            }
-            _ => (-b, b),
+            Some((s, u)) => rate_interval(&u, step - s, self.rate_bound, self.u_max),
+            None => (Vector3::repeat(-self.u_max), Vector3::repeat(self.u_max)),
         }
     }
 
-    /// The interval of `robot`'s true control at `step` for the safety layer. An agent holds its
-    /// control within its rate bound of its last one, or anywhere between that interval and
-    /// zero (braking towards a hover is never limited; a body whose agent died hovers), so m
-    /// steps after a known control u it lies in the hull of [u ± mε] and [±(m − 1)ε], inside
-    /// the box (docs/MODEL.md §15.3); the box without a known control.
+    /// The interval of `robot`'s true control at `step` for the safety layer: its
+    /// [`reachable_interval`] from its newest known control (the box without one).
     fn true_interval(&self, robot: usize, step: usize) -> (Vector3<f64>, Vector3<f64>) {
-        let b = Vector3::repeat(self.u_max);
         match self.newest_known(robot, step) {
-            Some((s, u)) => {
-                let m = (step - s) as f64;
-                let (r, r0) = (Vector3::repeat(self.rate_bound * m), Vector3::repeat(self.rate_bound * (m - 1.0)));
-                ((u - r).inf(&-r0).sup(&-b), (u + r).sup(&r0).inf(&b))
-            }
-            None => (-b, b),
+            Some((s, u)) => reachable_interval(&u, step - s, self.rate_bound, self.u_max),
+            None => (Vector3::repeat(-self.u_max), Vector3::repeat(self.u_max)),
         }
     }
 
