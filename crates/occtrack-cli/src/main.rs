@@ -100,7 +100,7 @@ fn execute(cli: Cli) -> Result<()> {
         Command::Scaling(args) => study::scaling(args)?,
         Command::Visibility { scene, config } => {
             let scenario = load_scenario(config.as_deref())?;
-            let text = std::fs::read_to_string(&scene)
+            let text = occtrack_core::input::read_file(&scene, occtrack_core::input::MAX_DATA_BYTES)
                 .with_context(|| format!("cannot read scene file {}", scene.display()))?;
             let scene_value =
                 Scene::from_json_str(&text).with_context(|| format!("scene file {} is not usable", scene.display()))?;

@@ -8,6 +8,12 @@
 //! earlier occtrack output (recognised by its [`MARKER`] file) is replaced only with
 //! `--force`; a `DIR` holding anything else is never touched, whatever the flags. Ctrl-C
 //! removes the staging folder too.
+//!
+//! **Resumable folders.** The studies (`paper`, `stress`, `scaling`, `comm`) stage into
+//! `.DIR.partial` (no process number) and keep it when they are interrupted (Ctrl-C, a killed
+//! process, a failed run): its journal holds every finished run, and the same command started
+//! again continues from it ([`StagedDir::begin_resumable`]). The journal is removed when the
+//! outputs are complete, so a continued study writes the same files as an uninterrupted one.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -66,6 +72,8 @@ pub struct StagedDir {
     target: PathBuf,
     staging: PathBuf,
     committed: bool,
+    /// Kept when dropped without commit (a resumable study's journal).
+    resumable: bool,
 }
 
 /// What is at the output path now.
@@ -103,6 +111,31 @@ impl StagedDir {
     /// Checks `dir` (see the module documentation) and creates the staging folder beside it,
     /// before any long computation, so that an unusable `--out` fails at once.
     pub fn begin(dir: &Path, force: bool) -> Result<Self> {
+        Self::start(dir, force, false)
+    }
+
+    /// As [`StagedDir::begin`], for a study that journals its runs: the staging folder is
+    /// `.DIR.partial`, kept when the study is interrupted or fails, and reused (with its
+    /// journal) by the next call for the same `DIR`. Returns the folder and whether it holds
+    /// an interrupted study.
+    pub fn begin_resumable(dir: &Path, force: bool) -> Result<(Self, bool)> {
+        let out = Self::start(dir, force, true)?;
+        let resumed = std::fs::read_dir(&out.staging)
+            .with_context(|| format!("cannot read {}", out.staging.display()))?
+            .filter_map(Result::ok)
+            .any(|e| e.file_name() != MARKER);
+        Ok((out, resumed))
+    }
+
+    /// Empties a resumable staging folder (an interrupted study of other options, replaced).
+    pub fn clear(&self) -> Result<()> {
+        std::fs::remove_dir_all(&self.staging)
+            .and_then(|()| std::fs::create_dir(&self.staging))
+            .and_then(|()| std::fs::write(self.staging.join(MARKER), marker_text()))
+            .with_context(|| format!("cannot empty {}", self.staging.display()))
+    }
+
+    fn start(dir: &Path, force: bool, resumable: bool) -> Result<Self> {
         if let Existing::OccTrackOutput = inspect(dir)?
             && !force
         {
@@ -122,18 +155,29 @@ impl StagedDir {
         };
         std::fs::create_dir_all(&parent)
             .with_context(|| format!("cannot create the folder {} for --out", parent.display()))?;
-        let staging = parent.join(format!(".{name}.partial-{}", std::process::id()));
-        if staging.exists() {
+        let staging = if resumable {
+            parent.join(format!(".{name}.partial"))
+        } else {
+            parent.join(format!(".{name}.partial-{}", std::process::id()))
+        };
+        if staging.exists() && !resumable {
             std::fs::remove_dir_all(&staging)
                 .with_context(|| format!("cannot remove the stale staging folder {}", staging.display()))?;
         }
-        std::fs::create_dir(&staging)
-            .with_context(|| format!("cannot create output folder {} (in {})", dir.display(), parent.display()))?;
-        if let Ok(mut dirs) = STAGING.lock() {
+        if !staging.is_dir() {
+            std::fs::create_dir(&staging)
+                .with_context(|| format!("cannot create output folder {} (in {})", dir.display(), parent.display()))?;
+        }
+        if resumable {
+            set_interrupt_note(format!(
+                "interrupted: the finished runs are kept in {}; the same command continues from them",
+                staging.display()
+            ));
+        } else if let Ok(mut dirs) = STAGING.lock() {
             dirs.push(staging.clone());
         }
-        let out = Self { target: dir.to_path_buf(), staging, committed: false };
-        std::fs::write(out.staging.join(MARKER), format!("occtrack {}\n", env!("CARGO_PKG_VERSION")))
+        let out = Self { target: dir.to_path_buf(), staging, committed: false, resumable };
+        std::fs::write(out.staging.join(MARKER), marker_text())
             .with_context(|| format!("output folder {} is not writable", parent.display()))?;
         Ok(out)
     }
@@ -141,6 +185,17 @@ impl StagedDir {
     /// The folder to write into now.
     pub fn path(&self) -> &Path {
         &self.staging
+    }
+
+    /// Removes a file of the staging folder that is not an output (a study's journal) before
+    /// [`StagedDir::commit`].
+    pub fn remove(&self, name: &str) -> Result<()> {
+        match std::fs::remove_file(self.staging.join(name)) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                Err(e).with_context(|| format!("cannot remove {}", self.staging.join(name).display()))
+            }
+            _ => Ok(()),
+        }
     }
 
     /// Moves the finished outputs into place, replacing an empty folder or (checked by
@@ -176,10 +231,54 @@ impl Drop for StagedDir {
         if let Ok(mut dirs) = STAGING.lock() {
             dirs.retain(|d| d != &self.staging);
         }
-        if !self.committed {
+        if !self.committed && !self.resumable {
             let _ = std::fs::remove_dir_all(&self.staging);
         }
     }
+}
+
+/// Runs a journaled study in the resumable staging folder `out` (`resumed`: it held one):
+/// `run(folder)` continues the journal there. When the journal is another study's
+/// (`is_other`), `--force` empties the folder and starts again (`restart` is told first);
+/// without it, the error names the folder.
+pub fn run_journaled<T, E: std::error::Error + Send + Sync + 'static>(
+    out: &StagedDir,
+    force: bool,
+    resumed: bool,
+    is_other: fn(&E) -> bool,
+    restart: impl Fn(),
+    mut run: impl FnMut(&Path) -> Result<T, E>,
+) -> Result<Result<T, E>> {
+    if resumed {
+        note(&format!("note: continuing from the journal in {}", out.path().display()));
+    }
+    match run(out.path()) {
+        Err(e) if is_other(&e) && force => {
+            note("note: --force: the interrupted study of other options in the staging folder is replaced");
+            out.clear()?;
+            restart();
+            Ok(run(out.path()))
+        }
+        Err(e) if is_other(&e) => bail!(
+            "{} holds an interrupted study of other options; run that command again to continue it, or pass --force \
+             to start this one instead",
+            out.path().display()
+        ),
+        other => Ok(other),
+    }
+}
+
+/// Says so when `--jobs` asks for more worker threads than there are cores (the engine uses
+/// one per core at most).
+pub fn note_workers(requested: usize) {
+    let workers = occtrack_experiments::worker_count(requested, usize::MAX);
+    if requested > workers {
+        note(&format!("note: --jobs {requested}: {workers} worker threads, one per core"));
+    }
+}
+
+fn marker_text() -> String {
+    format!("occtrack {}\n", env!("CARGO_PKG_VERSION"))
 }
 
 /// Writes `text` to stdout. A closed pipe (`occtrack visibility … | head -1`) ends the

@@ -1,11 +1,11 @@
 //! `occtrack plan`: one plan (or one cost evaluation) from a belief given as JSON.
 
-use std::io::Read;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use occtrack_core::geometry::OcclusionMode;
+use occtrack_core::input::{MAX_DATA_BYTES, read_file, read_text};
 use occtrack_planning::oneshot::{EvaluateResponse, PlanRequestInput, PlanResponse, control_blocks};
 use occtrack_planning::{PlanRequest, PlannerKind, SqpPlanner, build_planner};
 
@@ -36,11 +36,9 @@ pub struct PlanArgs {
 /// Plans (or evaluates) and prints the JSON response.
 pub fn plan(args: PlanArgs) -> Result<()> {
     let text = if args.request.as_os_str() == "-" {
-        let mut t = String::new();
-        std::io::stdin().read_to_string(&mut t).context("cannot read the request from standard input")?;
-        t
+        read_text(std::io::stdin().lock(), MAX_DATA_BYTES).context("cannot read the request from standard input")?
     } else {
-        std::fs::read_to_string(&args.request)
+        read_file(&args.request, MAX_DATA_BYTES)
             .with_context(|| format!("cannot read request file {}", args.request.display()))?
     };
     let source =

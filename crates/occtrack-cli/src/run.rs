@@ -8,9 +8,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use occtrack_core::Scenario;
 use occtrack_core::settings::TrajectoryKind;
 use occtrack_experiments::{CalibrationMode, calibrate};
-use occtrack_planning::{ExitStatus, PlannerKind, build_planner};
+use occtrack_planning::{ExitStatus, PlannerKind};
 use occtrack_report::{RunSummary, write_run};
-use occtrack_sim::{EpisodeSpec, TargetPath, TrajectoryName, run_episode};
+use occtrack_sim::{FlightOptions, TargetPath, TrajectoryName, fly};
 
 use crate::output::{StagedDir, note, print_stdout};
 
@@ -159,7 +159,6 @@ pub fn run(args: RunArgs) -> Result<()> {
     }
     let n = scenario.team.count;
     let steps = scenario.simulation.steps;
-    let seed = scenario.simulation.seed;
     let path = TargetPath::for_scenario(&scenario)?;
     let out = StagedDir::begin(&args.out.out, args.out.force)?;
     let mut scenario = scenario;
@@ -179,14 +178,12 @@ pub fn run(args: RunArgs) -> Result<()> {
         }
     }
     let scenario = scenario;
-    let mut planner = build_planner(args.planner, &scenario, n, seed)?;
-    let spec = EpisodeSpec {
+    let options = FlightOptions {
         timing: !args.no_timing,
         log_measurements: true,
         keep_replay: args.rerun.is_some(),
-        ..EpisodeSpec::from_scenario(&scenario, &path)
+        cancel: None,
     };
-
     let bar = ProgressBar::new(steps as u64);
     bar.set_style(
         ProgressStyle::with_template("{spinner} {msg} [{bar:40}] {pos}/{len} steps ({eta})")
@@ -194,7 +191,7 @@ pub fn run(args: RunArgs) -> Result<()> {
             .progress_chars("=> "),
     );
     bar.set_message(format!("{} on {}", args.planner, path.name));
-    let episode = run_episode(&spec, planner.as_mut(), |_| bar.inc(1)).context("the episode failed")?;
+    let (episode, _, planner) = fly(&scenario, args.planner, options, |_| bar.inc(1)).context("the episode failed")?;
     bar.finish_and_clear();
 
     let summary = RunSummary::new(args.planner.name(), &path.name, &scenario, &episode, planner.parameters());

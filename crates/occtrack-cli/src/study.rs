@@ -6,9 +6,10 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use occtrack_experiments::study::{STUDY_CALIBRATIONS, STUDY_JOURNAL, total_steps};
 use occtrack_experiments::{
-    CalibrationMode, SCALING_SIZES, StudyDef, StudyOptions, StudyResults, beyond_studies, paper_studies,
-    regime_studies, run_study, scaling_studies, stress_studies, study::total_steps,
+    CalibrationMode, SCALING_SIZES, StudyDef, StudyError, StudyOptions, StudyResults, beyond_studies, paper_studies,
+    regime_studies, run_study, scaling_studies, stress_studies,
 };
 use occtrack_report::{ReportError, write_scaling, write_stress, write_study};
 
@@ -98,7 +99,7 @@ fn run(
     write: fn(&std::path::Path, &StudyResults, bool) -> Result<Vec<String>, ReportError>,
 ) -> Result<()> {
     let (base, steps) = study_base(args.runs, args.steps, args.config.as_deref())?;
-    let out = crate::output::StagedDir::begin(&args.out.out, args.out.force)?;
+    let (out, resumed) = crate::output::StagedDir::begin_resumable(&args.out.out, args.out.force)?;
     let options = StudyOptions {
         runs: args.runs,
         steps,
@@ -114,8 +115,20 @@ fn run(
         .expect("valid template")
         .progress_chars("=> "),
     );
-    let results = run_study(studies, options, &|| bar.inc(1)).with_context(|| format!("the {what} failed"))?;
+    crate::output::note_workers(options.jobs);
+    let progress = |k: usize| bar.inc(k as u64);
+    let results = crate::output::run_journaled(
+        &out,
+        args.out.force,
+        resumed,
+        |e| matches!(e, StudyError::OtherJournal { .. }),
+        || bar.set_position(0),
+        |dir| run_study(studies.clone(), options.clone(), Some(dir), &progress),
+    )?
+    .with_context(|| format!("the {what} failed"))?;
     bar.finish_and_clear();
+    out.remove(STUDY_JOURNAL)?;
+    out.remove(STUDY_CALIBRATIONS)?;
     let warnings = write(out.path(), &results, !args.no_timing)
         .with_context(|| format!("cannot write the outputs into {}", args.out.out.display()))?;
     for w in warnings {

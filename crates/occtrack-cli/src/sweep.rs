@@ -82,6 +82,7 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
             .expect("valid template")
             .progress_chars("=> "),
     );
+    crate::output::note_workers(args.jobs);
     let start = std::time::Instant::now();
     let outcome = run_sweep(&spec, &args.out, shard, args.jobs, &|k, _| bar.set_position(k as u64), None)
         .with_context(|| format!("the sweep into {} stopped (finished runs are kept)", args.out.display()))?;

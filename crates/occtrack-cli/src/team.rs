@@ -8,7 +8,8 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use occtrack_core::Scenario;
 use occtrack_core::settings::KillSettings;
-use occtrack_experiments::{COMM_DELAYS, COMM_DROPS, COMM_SIZES, comm_cells, run_comm_study};
+use occtrack_experiments::communication::COMM_JOURNAL;
+use occtrack_experiments::{COMM_DELAYS, COMM_DROPS, COMM_SIZES, CommError, comm_cells, run_comm_study};
 use occtrack_sim::TargetPath;
 use occtrack_team::{TeamEpisode, TeamPlanner, TeamSpec};
 
@@ -448,7 +449,7 @@ pub fn comm(args: CommStudyArgs) -> Result<()> {
     if delays.is_empty() || delays.iter().any(|&d| d > 100) {
         bail!("--delays must be steps in 0..=100, got {delays:?}");
     }
-    let out = StagedDir::begin(&args.out.out, args.out.force)?;
+    let (out, resumed) = StagedDir::begin_resumable(&args.out.out, args.out.force)?;
     let cells = comm_cells(&sizes, &drops, &delays);
     let bar = ProgressBar::new((cells.len() * args.runs) as u64);
     bar.set_style(
@@ -459,9 +460,18 @@ pub fn comm(args: CommStudyArgs) -> Result<()> {
         .progress_chars("=> "),
     );
     let start = std::time::Instant::now();
-    let runs =
-        run_comm_study(&base, &cells, args.runs, steps, &|| bar.inc(1)).context("the communication study failed")?;
+    let progress = |k: usize| bar.inc(k as u64);
+    let runs = crate::output::run_journaled(
+        &out,
+        args.out.force,
+        resumed,
+        |e| matches!(e, CommError::OtherJournal { .. }),
+        || bar.set_position(0),
+        |dir| run_comm_study(&base, &cells, args.runs, steps, Some(dir), &progress),
+    )?
+    .context("the communication study failed")?;
     bar.finish_and_clear();
+    out.remove(COMM_JOURNAL)?;
     let warnings = occtrack_report::write_communication(out.path(), &cells, &runs, !args.no_timing)
         .with_context(|| format!("cannot write the outputs into {}", args.out.out.display()))?;
     for w in warnings {

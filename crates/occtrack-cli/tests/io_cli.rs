@@ -160,3 +160,41 @@ fn an_interrupted_run_leaves_nothing_behind() {
     assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
     assert!(files(&root).is_empty(), "left behind: {:?}", files(&root));
 }
+
+#[test]
+fn endless_inputs_are_refused_at_once_naming_the_file() {
+    // /dev/zero never ends: every input is read with a bound and refused past it.
+    let root = temp_dir("endless");
+    let o = root.join("out");
+    let cases: [(&[&str], &str); 3] = [
+        (&["run", "--config", "/dev/zero", "--out", o.to_str().unwrap()], "/dev/zero"),
+        (&["visibility", "--scene", "/dev/zero"], "/dev/zero"),
+        (&["plan", "--request", "/dev/zero"], "/dev/zero"),
+    ];
+    for (args, needle) in cases {
+        let out = occtrack(args);
+        let e = stderr(&out);
+        assert!(!out.status.success() && e.contains(needle) && e.contains("MiB") && !e.contains("panicked"), "{e}");
+    }
+    assert!(!o.exists());
+}
+
+#[test]
+fn more_jobs_than_cores_use_one_worker_per_core_with_a_note() {
+    let root = temp_dir("jobs");
+    let o = root.join("out");
+    let out = occtrack(&[
+        "paper",
+        "--jobs",
+        "10000",
+        "--runs",
+        "1",
+        "--steps",
+        "2",
+        "--no-timing",
+        "--out",
+        o.to_str().unwrap(),
+    ]);
+    let e = stderr(&out);
+    assert!(out.status.success() && e.contains("--jobs 10000") && e.contains("one per core"), "{e}");
+}

@@ -253,16 +253,88 @@ fn small_stress_set_writes_its_tables() {
     assert_eq!(long.split(',').nth(steps), Some("150"));
 }
 
-#[test]
-fn same_seeds_give_identical_tables() {
-    let (a, b) = (temp_dir("det-a"), temp_dir("det-b"));
-    for d in [&a, &b] {
-        let out = occtrack(&["paper", "--runs", "2", "--steps", "30", "--no-timing", "--out", d.to_str().unwrap()]);
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+/// Complete lines of a study's journal (the header included), 0 when it does not exist yet.
+fn journal_lines(partial: &Path) -> usize {
+    std::fs::read_to_string(partial.join("journal.jsonl")).map_or(0, |t| t.matches('\n').count())
+}
+
+/// Starts `occtrack args`, waits until its journal holds more than `after` complete lines,
+/// stops it with `signal` ("KILL": a killed machine; "INT": Ctrl-C) and returns the lines then.
+fn interrupt(args: &[&str], partial: &Path, after: usize, signal: &str) -> usize {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_occtrack"))
+        .args(args)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start occtrack");
+    let start = std::time::Instant::now();
+    while journal_lines(partial) <= after {
+        assert!(child.try_wait().unwrap().is_none(), "the study ended before it could be interrupted");
+        assert!(start.elapsed().as_secs() < 600, "no run finished in 10 minutes");
+        std::thread::sleep(std::time::Duration::from_millis(5));
     }
-    for f in ["table1.csv", "table1.md", "runs.csv", "fig7_occlusion.csv", "calibration.json", "report.md"] {
+    let status = Command::new("kill").args([&format!("-{signal}"), &child.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    let exit = child.wait().unwrap();
+    assert!(!exit.success(), "the study was stopped by SIG{signal}");
+    journal_lines(partial)
+}
+
+#[test]
+fn an_interrupted_study_continues_to_the_same_bytes() {
+    // The same seeds give the same bytes; a study killed twice (a killed machine, then Ctrl-C)
+    // and started again with the same command gives the bytes of an uninterrupted one.
+    let (a, b) = (temp_dir("det-a"), temp_dir("det-b"));
+    let args = |d: &Path| -> Vec<String> {
+        ["paper", "--runs", "2", "--steps", "30", "--no-timing", "--out", d.to_str().unwrap()]
+            .map(str::to_owned)
+            .to_vec()
+    };
+    let a_args = args(&a);
+    let out = occtrack(&a_args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let total = std::fs::read_to_string(a.join("runs.csv")).unwrap().lines().count() - 1;
+
+    let b_args = args(&b);
+    let b_args: Vec<&str> = b_args.iter().map(String::as_str).collect();
+    let partial = b.with_file_name(format!(".{}.partial", b.file_name().unwrap().to_string_lossy()));
+    let first = interrupt(&b_args, &partial, 10, "KILL");
+    let second = interrupt(&b_args, &partial, first + 10, "INT");
+    // Guards against a vacuous pass: both interruptions came mid-study, after runs of their own.
+    assert!(first > 10 && second > first && second < total, "{first} {second} of {total}");
+    assert!(!b.exists(), "no output folder before the study is complete");
+    let out = occtrack(&b_args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && stderr.contains("continuing from the journal"), "{stderr}");
+    assert!(!partial.exists(), "the staging folder became the output");
+
+    let mut names: Vec<String> =
+        std::fs::read_dir(&a).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    names.sort();
+    let mut b_names: Vec<String> =
+        std::fs::read_dir(&b).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    b_names.sort();
+    assert_eq!(names, b_names, "the same files (no journal left behind)");
+    for f in &names {
         assert_eq!(std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap(), "{f} differs");
     }
+
+    // Another study in the same staging folder is refused, naming it; --force replaces it.
+    let c = temp_dir("det-c");
+    let c_partial = c.with_file_name(format!(".{}.partial", c.file_name().unwrap().to_string_lossy()));
+    let c_args = args(&c);
+    let c_args: Vec<&str> = c_args.iter().map(String::as_str).collect();
+    interrupt(&c_args, &c_partial, 3, "KILL");
+    let mut other = c_args.clone();
+    other[4] = "20";
+    let out = occtrack(&other);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("interrupted study of other options"), "{stderr}");
+    assert!(stderr.contains(&*c_partial.file_name().unwrap().to_string_lossy()), "{stderr}");
+    other.push("--force");
+    let out = occtrack(&other);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && stderr.contains("replaced"), "{stderr}");
+    assert!(c.join("report.md").exists() && !c_partial.exists());
 }
 
 #[test]

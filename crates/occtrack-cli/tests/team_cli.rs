@@ -45,8 +45,8 @@ fn decentralized_run_over_the_in_process_bus_writes_its_outputs() {
     }
     let s = summary(&dir);
     assert_eq!(s["mode"], "decentralized");
-    assert!(s["metrics"]["dropped"].as_u64().unwrap() > 20);
-    assert_eq!(s["metrics"]["collisions"], 0);
+    assert!(s["dropped"].as_u64().unwrap() > 20);
+    assert_eq!(s["collisions"], 0);
     // One row per step and agent. Agent 2 is gone from the tick of step 30 on: its last report
     // is of step 28 (a step is reported at the next tick, when it is fused). Restarted at step
     // 45, it rejoins from its sponsor's snapshot and reports from step 45 on.
@@ -144,7 +144,7 @@ mod processes {
         }
         let s = summary(&dir);
         assert_eq!(s["transport"], "zenoh");
-        assert_eq!(s["metrics"]["lost_target"], false);
+        assert_eq!(s["lost_target"], false);
         assert!(s["latency_ms"][0].as_f64().unwrap() > 0.0);
         // The same run as over the in-process bus (the agents decide on what has arrived).
         let mem = temp_dir("procs-memory");
@@ -201,7 +201,7 @@ mod processes {
             String::from_utf8_lossy(&r.stderr)
         );
         let s = summary(&dir);
-        assert_eq!(s["metrics"]["lost_target"], false);
+        assert_eq!(s["lost_target"], false);
         let csv = std::fs::read_to_string(dir.join("team_steps.csv")).unwrap();
         let absent: Vec<usize> =
             (0..100).filter(|k| csv.lines().any(|l| l.starts_with(&format!("{k},1,false")))).collect();

@@ -13,12 +13,14 @@
 //! * [`model`]: state layout, dynamics, measurements and their Jacobians;
 //! * [`geometry`]: frusta, shadows, the signed distance sd and its gradient;
 //! * [`estimation`]: the joint EKF and the planner's belief propagation;
+//! * [`input`]: input files read with a bound on their size;
 //! * [`scene`]: the `occtrack visibility` report for a given team configuration;
 //! * [`rng`]: the seeded random streams every random draw comes from.
 
 pub mod error;
 pub mod estimation;
 pub mod geometry;
+pub mod input;
 pub mod model;
 pub mod rng;
 pub mod scene;

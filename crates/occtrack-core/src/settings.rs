@@ -746,7 +746,7 @@ impl Scenario {
     /// Reads, parses and validates a TOML scenario file. A relative `trajectory.csv` path is
     /// taken relative to the scenario file's folder.
     pub fn from_file(path: &std::path::Path) -> Result<Self, SettingsError> {
-        let text = std::fs::read_to_string(path)
+        let text = crate::input::read_file(path, crate::input::MAX_SETTINGS_BYTES)
             .map_err(|e| SettingsError::parse(Some(&path.display().to_string()), &e.to_string()))?;
         let mut s = Self::from_toml_str(&text, Some(&path.display().to_string()))?;
         if let (Some(csv), Some(dir)) = (&s.trajectory.csv, path.parent())

@@ -73,7 +73,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let options = StudyOptions { runs, steps, jobs: 0, calibration: CalibrationMode::Work, base };
     let studies = vec![StudyDef { id: "throughput".into(), title: "throughput".into(), groups }];
     let t = Instant::now();
-    let study = run_study(studies, options, &|| {})?;
+    let study = run_study(studies, options, None, &|_| {})?;
     let study_s = t.elapsed().as_secs_f64();
     println!("study engine: {} runs in {study_s:.1} s", study.runs.values().map(Vec::len).sum::<usize>());
 

@@ -5,16 +5,16 @@
 //! one control per step, the agents' planner (`run_episode`), and the decentralized team with
 //! the same planner as a best response
 //! (`occtrack_team::run_in_process`, whose records equal a run over Zenoh for the same seed).
-//! Runs go in parallel on rayon's pool; the results depend only on the seeds (wall times
-//! aside).
+//! Runs go through the study engine ([`crate::engine`]: in parallel, journaled and resumable
+//! when given a journal); the results depend only on the seeds (wall times aside).
 
 use occtrack_core::Scenario;
 use occtrack_core::settings::TrajectoryKind;
 use occtrack_sim::{EpisodeSpec, TargetPath, mean_step_change, run_episode};
 use occtrack_team::{TeamPlanner, TeamSpec, run_in_process};
-use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
+use crate::engine::{Engine, EngineError, JsonLines, execute};
 use crate::stats::MeanCi;
 
 /// Drop probabilities of the study.
@@ -25,7 +25,7 @@ pub const COMM_DELAYS: [usize; 3] = [0, 1, 3];
 pub const COMM_SIZES: [usize; 2] = [3, 10];
 
 /// One cell of the grid.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CommCell {
     /// Quadrotors.
     pub quadrotors: usize,
@@ -36,7 +36,7 @@ pub struct CommCell {
 }
 
 /// One seed of one cell: both runs' metrics.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CommRun {
     /// The cell.
     pub cell: CommCell,
@@ -131,78 +131,100 @@ pub fn comm_scenario(base: &Scenario, cell: CommCell, steps: usize, seed: u64) -
     s
 }
 
-/// A run of the study failed.
+/// A failure of the communication study.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("communication study, {quadrotors} quadrotors, drop {drop}, delay {delay}, seed {seed}: {reason}")]
-pub struct CommError {
-    /// Team size.
-    pub quadrotors: usize,
-    /// Drop probability.
-    pub drop: f64,
-    /// Delay.
-    pub delay: usize,
-    /// Seed.
-    pub seed: u64,
-    /// What failed.
-    pub reason: String,
+pub enum CommError {
+    /// A run failed.
+    #[error("communication study, {quadrotors} quadrotors, drop {drop}, delay {delay}, seed {seed}: {reason}")]
+    Run {
+        /// Team size.
+        quadrotors: usize,
+        /// Drop probability.
+        drop: f64,
+        /// Delay.
+        delay: usize,
+        /// Seed.
+        seed: u64,
+        /// What failed.
+        reason: String,
+    },
+    /// The journal could not be used.
+    #[error("{path}: {reason}")]
+    Journal {
+        /// The journal.
+        path: std::path::PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The journal is another study's (other cells, seeds, steps or scenario).
+    #[error("{path} is the journal of another study or of other options")]
+    OtherJournal {
+        /// The journal.
+        path: std::path::PathBuf,
+    },
 }
 
-/// Runs every cell over seeds 0…runs−1, `steps` steps each, calling `progress` after each run.
+impl From<EngineError<CommError>> for CommError {
+    fn from(e: EngineError<CommError>) -> Self {
+        match e {
+            EngineError::Run(e) => e,
+            EngineError::OtherWork { path } => Self::OtherJournal { path },
+            EngineError::Io { path, source } => Self::Journal { path, reason: source.to_string() },
+            EngineError::Journal { path, reason } => Self::Journal { path, reason },
+            EngineError::Interrupted => Self::Journal { path: Default::default(), reason: "interrupted".into() },
+            EngineError::Threads { reason, .. } => Self::Journal { path: Default::default(), reason },
+        }
+    }
+}
+
+/// The journal of the communication study in its folder: one JSON line per finished seed.
+pub const COMM_JOURNAL: &str = "journal.jsonl";
+
+/// Runs every cell over seeds 0…runs−1, `steps` steps each, calling `progress(k)` as k more
+/// runs are done (those read back from a journal at once). With a `journal` folder, every run
+/// is appended to [`COMM_JOURNAL`] there as it ends, and the same call again runs only what is
+/// missing (the same results, bit for bit).
 ///
 /// # Errors
-/// The first failed run.
+/// The first failed run; a journal of another study.
 pub fn run_comm_study(
     base: &Scenario,
     cells: &[CommCell],
     runs: usize,
     steps: usize,
-    progress: &(dyn Fn() + Sync),
+    journal: Option<&std::path::Path>,
+    progress: &(dyn Fn(usize) + Sync),
 ) -> Result<Vec<CommRun>, CommError> {
     let jobs: Vec<(CommCell, u64)> = cells.iter().flat_map(|c| (0..runs as u64).map(move |s| (*c, s))).collect();
-    let mut out: Vec<CommRun> = jobs
-        .par_iter()
-        .map(|&(cell, seed)| {
-            let fail = |reason: String| CommError {
-                quadrotors: cell.quadrotors,
-                drop: cell.drop,
-                delay: cell.delay,
-                seed,
-                reason,
-            };
-            let s = comm_scenario(base, cell, steps, seed).validated().map_err(|e| fail(e.to_string()))?;
-            let path = TargetPath::for_scenario(&s).map_err(|e| fail(e.to_string()))?;
-            // The agents' planner (one control per step), so the cell compares the same
-            // planner with and without the network.
-            let mut planner = TeamPlanner::Robust.build(&s, cell.quadrotors);
-            let c = run_episode(&EpisodeSpec::from_scenario(&s, &path), &mut *planner, |_| {})
-                .map_err(|e| fail(format!("centralized: {e}")))?;
-            let t =
-                run_in_process(&TeamSpec::from_scenario(&s, &path)).map_err(|e| fail(format!("decentralized: {e}")))?;
-            progress();
-            let (cs, ts) = (&c.summary, &t.summary);
-            Ok(CommRun {
-                cell,
-                seed,
-                central_error_m: cs.mean_error_m,
-                central_trace: cs.mean_target_trace,
-                central_nees: cs.mean_target_nees,
-                central_lost: cs.lost_target,
-                central_collisions: cs.collisions,
-                team_error_m: ts.mean_error_m,
-                team_trace: ts.mean_target_trace,
-                team_nees: ts.mean_target_nees,
-                team_lost: ts.lost_target,
-                team_collisions: ts.collisions,
-                team_min_clearance_m: ts.min_clearance_m,
-                central_clearance_step_m: mean_step_change(c.records.iter().map(|r| r.min_clearance)),
-                team_clearance_step_m: mean_step_change(t.records.iter().map(|r| r.bodies.min_clearance)),
-                dropped: ts.dropped,
-                delayed: ts.delayed,
-                too_late: ts.too_late,
-                team_plan_p50_ms: ts.plan_time_ms.map(|t| t.p50),
-            })
-        })
-        .collect::<Result<_, _>>()?;
+    #[derive(Serialize)]
+    struct Header<'a> {
+        journal: &'a str,
+        version: u32,
+        runs: usize,
+        steps: usize,
+        scenario: String,
+        cells: &'a [CommCell],
+    }
+    let header = Header { journal: "occtrack comm", version: 1, runs, steps, scenario: base.to_toml_string(), cells };
+    let format = JsonLines::<CommRun>::new(serde_json::to_string(&header).expect("a header serialises"));
+    let path = journal.map(|d| d.join(COMM_JOURNAL));
+    if let Some(p) = &path {
+        let (rows, _) = crate::engine::read_journal::<CommRun, CommError>(p, &format)?;
+        let held: std::collections::BTreeSet<usize> = rows.iter().map(|(r, _)| *r).collect();
+        if !held.is_empty() {
+            progress(held.len());
+        }
+    }
+    let engine = Engine {
+        journal: path.as_deref().map(|p| (p, &format as &dyn crate::engine::JournalFormat<CommRun>)),
+        on_run: &|_, _| progress(1),
+        ..Engine::new(0)
+    };
+    let batch = execute(&engine, jobs.len(), |r| {
+        let (cell, seed) = jobs[r];
+        run_comm(base, cell, steps, seed)
+    })?;
+    let mut out: Vec<CommRun> = batch.results.into_values().collect();
     out.sort_by(|a, b| {
         (a.cell.quadrotors, a.cell.delay, a.cell.drop.to_bits(), a.seed).cmp(&(
             b.cell.quadrotors,
@@ -212,6 +234,47 @@ pub fn run_comm_study(
         ))
     });
     Ok(out)
+}
+
+/// One seed of one cell, centralized and decentralized.
+fn run_comm(base: &Scenario, cell: CommCell, steps: usize, seed: u64) -> Result<CommRun, CommError> {
+    let fail = |reason: String| CommError::Run {
+        quadrotors: cell.quadrotors,
+        drop: cell.drop,
+        delay: cell.delay,
+        seed,
+        reason,
+    };
+    let s = comm_scenario(base, cell, steps, seed).validated().map_err(|e| fail(e.to_string()))?;
+    let path = TargetPath::for_scenario(&s).map_err(|e| fail(e.to_string()))?;
+    // The agents' planner (one control per step), so the cell compares the same
+    // planner with and without the network.
+    let mut planner = TeamPlanner::Robust.build(&s, cell.quadrotors);
+    let c = run_episode(&EpisodeSpec::from_scenario(&s, &path), &mut *planner, |_| {})
+        .map_err(|e| fail(format!("centralized: {e}")))?;
+    let t = run_in_process(&TeamSpec::from_scenario(&s, &path)).map_err(|e| fail(format!("decentralized: {e}")))?;
+    let (cs, ts) = (&c.summary, &t.summary);
+    Ok(CommRun {
+        cell,
+        seed,
+        central_error_m: cs.mean_error_m,
+        central_trace: cs.mean_target_trace,
+        central_nees: cs.mean_target_nees,
+        central_lost: cs.lost_target,
+        central_collisions: cs.collisions,
+        team_error_m: ts.mean_error_m,
+        team_trace: ts.mean_target_trace,
+        team_nees: ts.mean_target_nees,
+        team_lost: ts.lost_target,
+        team_collisions: ts.collisions,
+        team_min_clearance_m: ts.min_clearance_m,
+        central_clearance_step_m: mean_step_change(c.records.iter().map(|r| r.min_clearance)),
+        team_clearance_step_m: mean_step_change(t.records.iter().map(|r| r.bodies.min_clearance)),
+        dropped: ts.dropped,
+        delayed: ts.delayed,
+        too_late: ts.too_late,
+        team_plan_p50_ms: ts.plan_time_ms.map(|t| t.p50),
+    })
 }
 
 /// Across-seed statistics per cell, in the order of `cells`.

@@ -2,12 +2,13 @@
 //!
 //! The studies: the paper's (MODEL.md §10: the configurations of Figs. 4–8 and Table I, as
 //! published), beyond the paper (every planner with the safety layer, and the ablation of
-//! `robust`), the regime study (where the paper's margin holds), the stress set, and the communication study of decentralized teams; the fair calibration of the sampling baselines, parallel
-//! execution over seeds, across-seed statistics, and the verdict on each claim.
+//! `robust`), the regime study (where the paper's margin holds), the stress set, and the communication study of decentralized teams; the fair calibration of the sampling baselines, one engine for parallel,
+//! journaled, resumable execution over seeds, across-seed statistics, and the verdict on each claim.
 
 pub mod analysis;
 pub mod calibration;
 pub mod communication;
+pub mod engine;
 pub mod regime;
 pub mod stats;
 pub mod study;
@@ -22,6 +23,7 @@ pub use communication::{
     COMM_DELAYS, COMM_DROPS, COMM_SIZES, CommCell, CommError, CommRow, CommRun, comm_cells, comm_rows, comm_scenario,
     run_comm_study,
 };
+pub use engine::{Batch, Engine, EngineError, JournalFormat, JsonLines, Shard, ShardError, execute, worker_count};
 pub use regime::{
     MIN_VERDICT_RUNS, REGIME_BASELINES, RegimeAxis, RegimePoint, RegimeRow, RegimeSetting, RegimeVerdict, regime_axes,
     regime_axes_for, regime_rows, regime_studies, verdict,
@@ -32,4 +34,4 @@ pub use study::{
     StudyError, StudyOptions, StudyResults, TABLE1_METHODS, Variant, beyond_studies, fit_power_law, paper_studies,
     run_study, scaling_studies, stress_studies, total_steps,
 };
-pub use sweep::{Axis, CellStats, METRICS, Shard, SweepError, SweepOutcome, SweepSpec, merge, run_sweep};
+pub use sweep::{Axis, CellStats, METRICS, SweepError, SweepOutcome, SweepSpec, merge, run_sweep};

@@ -12,17 +12,16 @@
 //! case of the stress set.
 
 use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use occtrack_core::Scenario;
 use occtrack_core::settings::{FixedCameraSettings, TraceScaling};
-use occtrack_planning::{PlannerKind, build_planner};
-use occtrack_sim::{EpisodeSpec, EpisodeSummary, SimError, TargetPath, TrajectoryName, run_episode};
-use rayon::prelude::*;
+use occtrack_planning::PlannerKind;
+use occtrack_sim::{EpisodeSummary, FlightOptions, SimError, TrajectoryName, fly};
 use serde::{Deserialize, Serialize};
 
 use crate::calibration::{Calibration, CalibrationMode, calibrate};
+use crate::engine::{Engine, EngineError, JsonLines, execute};
 use crate::regime::RegimeSetting;
 use crate::stats::MeanCi;
 
@@ -495,8 +494,8 @@ pub struct StudyOptions {
     pub base: Scenario,
 }
 
-/// One finished episode of the study.
-#[derive(Debug, Clone, PartialEq)]
+/// One finished episode of the study (a line of the study's journal).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunResult {
     /// Its configuration.
     pub config: Config,
@@ -550,6 +549,79 @@ pub enum StudyError {
     /// The options are unusable.
     #[error("{0}")]
     Options(String),
+    /// The journal (or the calibrations beside it) could not be used.
+    #[error("{path}: {reason}")]
+    Journal {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The journal folder holds the journal of another study (other studies, options or
+    /// scenario).
+    #[error("{path} is the journal of another study or of other options")]
+    OtherJournal {
+        /// The journal.
+        path: std::path::PathBuf,
+    },
+    /// The study was cancelled; the finished runs are kept in the journal.
+    #[error("interrupted (the finished runs are kept in the journal)")]
+    Interrupted,
+}
+
+impl From<EngineError<StudyError>> for StudyError {
+    fn from(e: EngineError<StudyError>) -> Self {
+        match e {
+            EngineError::Run(e) => e,
+            EngineError::Interrupted => Self::Interrupted,
+            EngineError::Io { path, source } => Self::Journal { path, reason: source.to_string() },
+            EngineError::Journal { path, reason } => Self::Journal { path, reason },
+            EngineError::OtherWork { path } => Self::OtherJournal { path },
+            EngineError::Threads { reason, .. } => Self::Threads(reason),
+        }
+    }
+}
+
+/// The journal of a study in its folder: one JSON line per finished run.
+pub const STUDY_JOURNAL: &str = "journal.jsonl";
+
+/// The calibrations of a journaled study, beside its journal: a study continued after an
+/// interruption runs with the calibrations its first runs had (wall-time calibrations differ
+/// from one measurement to the next).
+pub const STUDY_CALIBRATIONS: &str = "journal-calibrations.json";
+
+/// The key of one calibration: variant, team size, horizon.
+type CalibrationKey = (Variant, usize, usize);
+
+#[derive(Serialize, Deserialize)]
+struct SavedCalibrations {
+    header: String,
+    calibrations: Vec<(CalibrationKey, Calibration)>,
+}
+
+/// The journal header of a study: everything its results depend on (the options, the base
+/// scenario, the configurations), so that a journal is only ever continued by the same study.
+fn journal_header(configs: &[Config], options: &StudyOptions) -> String {
+    #[derive(Serialize)]
+    struct Header<'a> {
+        journal: &'a str,
+        version: u32,
+        runs: usize,
+        steps: usize,
+        calibration: CalibrationMode,
+        scenario: String,
+        configurations: &'a [Config],
+    }
+    let h = Header {
+        journal: "occtrack study",
+        version: 1,
+        runs: options.runs,
+        steps: options.steps,
+        calibration: options.calibration,
+        scenario: options.base.to_toml_string(),
+        configurations: configs,
+    };
+    serde_json::to_string(&h).expect("a study header serialises")
 }
 
 /// The scenario of one configuration and seed: the variant's scenario with the
@@ -578,11 +650,9 @@ pub fn run_one(
     on_step: &(dyn Fn() + Sync),
 ) -> Result<RunResult, SimError> {
     let seed = scenario.simulation.seed;
-    let path = TargetPath::for_scenario(scenario).map_err(|e| SimError::Setup(e.to_string()))?;
-    let spec = EpisodeSpec { timing, ..EpisodeSpec::from_scenario(scenario, &path) };
-    let mut planner =
-        build_planner(config.method, scenario, config.quadrotors, seed).map_err(|e| SimError::Setup(e.to_string()))?;
-    let ep = run_episode(&spec, planner.as_mut(), |_| on_step())?;
+    debug_assert_eq!(scenario.team.count, config.quadrotors);
+    let (ep, _, planner) =
+        fly(scenario, config.method, FlightOptions { timing, ..FlightOptions::default() }, |_| on_step())?;
     Ok(RunResult {
         config,
         seed,
@@ -613,69 +683,124 @@ fn needs_samples(m: PlannerKind) -> bool {
 /// Calibrates the sampling baselines for every (variant, team size, horizon) that has one,
 /// against the variant's reference optimizer (not when the base scenario sets both sample
 /// counts: they are used as given), then runs every configuration of `studies` for
-/// seeds 0…runs−1 on `options.jobs` threads. `on_step` is called after every simulated step of
-/// every episode.
+/// seeds 0…runs−1 on `options.jobs` threads (the engine, [`crate::engine`]). `on_steps(k)` is
+/// called as simulated steps finish (k of them; the steps of runs read back from the journal
+/// at once).
+///
+/// With a `journal` folder, every finished run is appended to [`STUDY_JOURNAL`] there and the
+/// calibrations are kept in [`STUDY_CALIBRATIONS`]; called again with the same folder and the
+/// same studies and options, the study runs only what is missing and returns the same results
+/// as an uninterrupted run, bit for bit.
+///
+/// # Errors
+/// [`StudyError`]: bad options, a failed calibration or episode, a journal of another study.
 pub fn run_study(
     studies: Vec<StudyDef>,
     options: StudyOptions,
-    on_step: &(dyn Fn() + Sync),
+    journal: Option<&std::path::Path>,
+    on_steps: &(dyn Fn(usize) + Sync),
 ) -> Result<StudyResults, StudyError> {
     if options.runs == 0 || options.steps == 0 {
         return Err(StudyError::Options("runs and steps must be at least 1".into()));
     }
     let start = Instant::now();
     let configs = configurations(&studies);
+    let header = journal_header(&configs, &options);
+    let format = JsonLines::<RunResult>::new(header.clone());
+    let journal_path = journal.map(|d| d.join(STUDY_JOURNAL));
+    if let Some(path) = &journal_path {
+        // Refuse another study's journal before calibrating anything; count the steps of the
+        // runs it holds for the progress bar.
+        let (rows, _) = crate::engine::read_journal::<RunResult, StudyError>(path, &format)?;
+        let mut seen = std::collections::BTreeSet::new();
+        let steps: usize = rows.iter().filter(|(r, _)| seen.insert(*r)).map(|(_, res)| res.errors.len()).sum();
+        if steps > 0 {
+            on_steps(steps);
+        }
+    }
+    let calibrations = match journal.map(|d| d.join(STUDY_CALIBRATIONS)) {
+        Some(path) => match std::fs::read_to_string(&path) {
+            Ok(text) => match serde_json::from_str::<SavedCalibrations>(&text) {
+                Ok(saved) if saved.header == header => saved.calibrations,
+                _ => {
+                    let cals = calibrate_all(&configs, &options)?;
+                    save_calibrations(&path, header.clone(), &cals)?;
+                    cals
+                }
+            },
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                let cals = calibrate_all(&configs, &options)?;
+                save_calibrations(&path, header.clone(), &cals)?;
+                cals
+            }
+            Err(e) => return Err(StudyError::Journal { path, reason: e.to_string() }),
+        },
+        None => calibrate_all(&configs, &options)?,
+    };
+    let base = &options.base;
+    let cal_of =
+        |c: &Config| calibrations.iter().find(|(k, _)| *k == (c.variant, c.quadrotors, c.horizon)).map(|(_, cal)| cal);
+    let jobs: Vec<(Config, u64)> =
+        configs.iter().flat_map(|&c| (0..options.runs as u64).map(move |s| (c, s))).collect();
+    let timing = options.calibration == CalibrationMode::WallTime;
+    let engine = Engine {
+        journal: journal_path.as_deref().map(|p| (p, &format as &dyn crate::engine::JournalFormat<RunResult>)),
+        ..Engine::new(options.jobs)
+    };
+    let batch = execute(&engine, jobs.len(), |r| {
+        let (config, seed) = jobs[r];
+        let sc = scenario_for(base, &config, options.steps, seed, cal_of(&config));
+        run_one(&sc, config, timing, &|| on_steps(1)).map_err(|source| StudyError::Episode { config, seed, source })
+    })?;
+    for (r, res) in &batch.results {
+        if res.config != jobs[*r].0 || res.seed != jobs[*r].1 {
+            return Err(StudyError::Journal {
+                path: journal_path.clone().unwrap_or_default(),
+                reason: format!("run {r} holds another configuration or seed"),
+            });
+        }
+    }
+    let mut runs: BTreeMap<Config, Vec<RunResult>> = BTreeMap::new();
+    for r in batch.results.into_values() {
+        runs.entry(r.config).or_default().push(r);
+    }
+    let calibrations = calibrations.into_iter().map(|((v, _, _), c)| (v, c)).collect();
+    Ok(StudyResults { options, studies, calibrations, runs, wall_time: start.elapsed() })
+}
+
+/// The calibrations a study needs, one after the other (each measures wall time, which
+/// parallel runs would disturb).
+fn calibrate_all(configs: &[Config], options: &StudyOptions) -> Result<Vec<(CalibrationKey, Calibration)>, StudyError> {
     // A scenario that sets both sample counts needs no calibration (`Calibration::apply` keeps
     // counts that are set).
     let b = &options.base.baselines;
     let counts_set = b.random_samples > 0 && b.lattice_samples > 0;
-    let mut keys: Vec<(Variant, usize, usize)> = configs
+    let mut keys: Vec<CalibrationKey> = configs
         .iter()
         .filter(|c| needs_samples(c.method) && !counts_set)
         .map(|c| (c.variant, c.quadrotors, c.horizon))
         .collect();
     keys.sort();
     keys.dedup();
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(options.jobs)
-        .build()
-        .map_err(|e| StudyError::Threads(e.to_string()))?;
-    let base = &options.base;
-    // Calibrations one after the other (each measures wall time, which parallel runs would
-    // disturb).
     let mut calibrations = Vec::with_capacity(keys.len());
     for &(variant, n, h) in &keys {
-        let mut sc = variant.scenario(base);
+        let mut sc = variant.scenario(&options.base);
         sc.planner.horizon = h;
         let cal =
             calibrate(&sc, n, variant.reference_planner(), options.calibration).map_err(StudyError::Calibration)?;
         calibrations.push(((variant, n, h), cal));
     }
-    let cal_of =
-        |c: &Config| calibrations.iter().find(|(k, _)| *k == (c.variant, c.quadrotors, c.horizon)).map(|(_, cal)| cal);
-    let jobs: Vec<(Config, u64)> =
-        configs.iter().flat_map(|&c| (0..options.runs as u64).map(move |s| (c, s))).collect();
-    let done = AtomicUsize::new(0);
-    let timing = options.calibration == CalibrationMode::WallTime;
-    let results: Vec<Result<RunResult, StudyError>> = pool.install(|| {
-        jobs.par_iter()
-            .map(|&(config, seed)| {
-                let sc = scenario_for(base, &config, options.steps, seed, cal_of(&config));
-                run_one(&sc, config, timing, &|| {
-                    done.fetch_add(1, Ordering::Relaxed);
-                    on_step()
-                })
-                .map_err(|source| StudyError::Episode { config, seed, source })
-            })
-            .collect()
-    });
-    let mut runs: BTreeMap<Config, Vec<RunResult>> = BTreeMap::new();
-    for r in results {
-        let r = r?;
-        runs.entry(r.config).or_default().push(r);
-    }
-    let calibrations = calibrations.into_iter().map(|((v, _, _), c)| (v, c)).collect();
-    Ok(StudyResults { options, studies, calibrations, runs, wall_time: start.elapsed() })
+    Ok(calibrations)
+}
+
+fn save_calibrations(
+    path: &std::path::Path,
+    header: String,
+    calibrations: &[(CalibrationKey, Calibration)],
+) -> Result<(), StudyError> {
+    let saved = SavedCalibrations { header, calibrations: calibrations.to_vec() };
+    let text = serde_json::to_string(&saved).expect("calibrations serialise") + "\n";
+    std::fs::write(path, text).map_err(|e| StudyError::Journal { path: path.to_owned(), reason: e.to_string() })
 }
 
 /// Across-seed statistics of one configuration.

@@ -28,19 +28,16 @@
 //! half-width of its 95 % interval (Student's t, [`MeanCi`]).
 
 use std::collections::BTreeMap;
-use std::fs::{File, OpenOptions};
-use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 
 use occtrack_core::Scenario;
 use occtrack_core::error::SettingsError;
-use occtrack_planning::{PlannerKind, build_planner};
-use occtrack_sim::{EpisodeSpec, EpisodeSummary, SimError, TargetPath, run_episode};
-use rayon::prelude::*;
+use occtrack_planning::PlannerKind;
+use occtrack_sim::{EpisodeSummary, FlightOptions, SimError, fly};
 use serde::{Deserialize, Serialize};
 
 use crate::calibration::{Calibration, CalibrationMode, calibrate};
+use crate::engine::{self, Engine, EngineError, JournalFormat, Shard, ShardError, execute};
 use crate::stats::MeanCi;
 
 /// The metrics of every run, in column order (from the episode's summary; `lost_target` is 0
@@ -130,34 +127,6 @@ pub struct Cell {
     pub scenario: Scenario,
 }
 
-/// A slice of a sweep's runs: those r with r mod `count` = `index`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Shard {
-    /// 0-based.
-    pub index: usize,
-    /// Number of shards.
-    pub count: usize,
-}
-
-impl Shard {
-    /// Parses `K/N` (1 ≤ K ≤ N).
-    ///
-    /// # Errors
-    /// [`SweepError::Shard`].
-    pub fn parse(arg: &str) -> Result<Self, SweepError> {
-        let parsed =
-            arg.split_once('/').and_then(|(k, n)| Some((k.trim().parse::<usize>().ok()?, n.trim().parse().ok()?)));
-        match parsed {
-            Some((k, n)) if k >= 1 && k <= n => Ok(Self { index: k - 1, count: n }),
-            _ => Err(SweepError::Shard(arg.to_owned())),
-        }
-    }
-
-    fn holds(&self, run: usize) -> bool {
-        run % self.count == self.index
-    }
-}
-
 /// One finished run: its number and the metrics of [`METRICS`] (`None`: not available).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunRow {
@@ -221,8 +190,8 @@ pub enum SweepError {
     #[error("interrupted (the finished runs are kept in the journal)")]
     Interrupted,
     /// A bad `--shard`.
-    #[error("--shard {0:?}: expected K/N with 1 ≤ K ≤ N, e.g. 2/4")]
-    Shard(String),
+    #[error(transparent)]
+    Shard(#[from] ShardError),
     /// The options are unusable.
     #[error("{0}")]
     Options(String),
@@ -332,59 +301,49 @@ fn fmt(v: Option<f64>) -> String {
 const JOURNAL: &str = "runs.csv";
 const SPEC: &str = "sweep.json";
 
-fn journal_header() -> String {
-    format!("run,{}", METRICS.join(","))
+/// The sweep's journal, `runs.csv`: a header `run,<metrics>`, then one CSV line per run.
+struct CsvJournal;
+
+impl JournalFormat<RunRow> for CsvJournal {
+    fn header(&self) -> String {
+        format!("run,{}", METRICS.join(","))
+    }
+
+    fn encode(&self, run: usize, row: &RunRow) -> String {
+        format!("{run},{}", row.metrics.iter().map(|v| fmt(*v)).collect::<Vec<_>>().join(","))
+    }
+
+    fn decode(&self, line: &str) -> Option<(usize, RunRow)> {
+        let fields: Vec<&str> = line.split(',').collect();
+        if fields.len() != METRICS.len() + 1 {
+            return None;
+        }
+        let run = fields[0].parse().ok()?;
+        let metrics: Option<Vec<Option<f64>>> =
+            fields[1..].iter().map(|f| if f.is_empty() { Some(None) } else { f.parse().ok().map(Some) }).collect();
+        Some((run, RunRow { run, metrics: metrics? }))
+    }
 }
 
-/// Reads a journal: its complete rows, and the byte length they take (a last line cut short by
-/// an interruption is not complete).
-fn read_journal(path: &Path) -> Result<(Vec<RunRow>, u64), SweepError> {
-    let f = match File::open(path) {
-        Ok(f) => f,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((Vec::new(), 0)),
-        Err(e) => return Err(io(path)(e)),
-    };
-    let mut rows = Vec::new();
-    let mut good = 0u64;
-    let mut reader = BufReader::new(f);
-    let mut line = String::new();
-    let mut first = true;
-    loop {
-        line.clear();
-        let read = reader.read_line(&mut line).map_err(io(path))?;
-        if read == 0 || !line.ends_with('\n') {
-            break;
+fn engine_error(e: EngineError<SweepError>) -> SweepError {
+    match e {
+        EngineError::Run(e) => e,
+        EngineError::Interrupted => SweepError::Interrupted,
+        EngineError::Io { path, source } => SweepError::Io { path, source },
+        EngineError::Journal { path, reason } => SweepError::Options(format!("{}: {reason}", path.display())),
+        EngineError::OtherWork { path } => {
+            SweepError::Options(format!("{}: not a sweep journal of this version", path.display()))
         }
-        let text = line.trim_end();
-        if first {
-            if text != journal_header() {
-                return Err(SweepError::Options(format!(
-                    "{}: not a sweep journal of this version (header {text:?})",
-                    path.display()
-                )));
-            }
-            first = false;
-            good += read as u64;
-            continue;
+        EngineError::Threads { threads, reason } => {
+            SweepError::Options(format!("cannot start {threads} threads: {reason}"))
         }
-        let fields: Vec<&str> = text.split(',').collect();
-        let parsed = (fields.len() == METRICS.len() + 1)
-            .then(|| {
-                let run = fields[0].parse().ok()?;
-                let metrics: Option<Vec<Option<f64>>> = fields[1..]
-                    .iter()
-                    .map(|f| if f.is_empty() { Some(None) } else { f.parse().ok().map(Some) })
-                    .collect();
-                Some(RunRow { run, metrics: metrics? })
-            })
-            .flatten();
-        match parsed {
-            Some(r) => rows.push(r),
-            None => break,
-        }
-        good += read as u64;
     }
-    Ok((rows, good))
+}
+
+fn read_journal(path: &Path) -> Result<Vec<RunRow>, SweepError> {
+    engine::read_journal(path, &CsvJournal)
+        .map(|(rows, _)| rows.into_iter().map(|(_, r)| r).collect())
+        .map_err(engine_error)
 }
 
 /// Runs the sweep (or its `shard`) into `out`, resuming from the journal there, on `jobs`
@@ -408,47 +367,19 @@ pub fn run_sweep(
     std::fs::create_dir_all(out).map_err(io(out))?;
     check_spec(spec, out)?;
     let journal = out.join(JOURNAL);
-    let (done, good) = read_journal(&journal)?;
-    let total = spec.total_runs(cells.len());
-    let planned: Vec<usize> = (0..total).filter(|r| shard.is_none_or(|s| s.holds(*r))).collect();
-    let have: std::collections::HashSet<usize> = done.iter().map(|r| r.run).collect();
-    let todo: Vec<usize> = planned.iter().copied().filter(|r| !have.contains(r)).collect();
-    let resumed = planned.len() - todo.len();
-    // Drop a cut line, then append.
-    let mut file = OpenOptions::new().create(true).append(true).open(&journal).map_err(io(&journal))?;
-    file.set_len(good).map_err(io(&journal))?;
-    if good == 0 {
-        writeln!(file, "{}", journal_header()).map_err(io(&journal))?;
-    }
-    let file = Mutex::new(file);
     let calibrations = calibrations(&cells)?;
     write_calibrations(&cells, &calibrations, out)?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs)
-        .build()
-        .map_err(|e| SweepError::Options(format!("cannot start {jobs} threads: {e}")))?;
-    let count = std::sync::atomic::AtomicUsize::new(resumed);
-    pool.install(|| {
-        todo.par_iter().try_for_each(|&run| -> Result<(), SweepError> {
-            if cancel.is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed)) {
-                return Err(SweepError::Interrupted);
-            }
-            let cell = &cells[run / spec.runs];
-            let seed = (run % spec.runs) as u64;
-            let row = run_cell(spec, cell, seed, calibrations[cell.index].as_ref())?;
-            let line = format!("{run},{}\n", row.iter().map(|v| fmt(*v)).collect::<Vec<_>>().join(","));
-            {
-                let mut f = file.lock().expect("journal lock");
-                f.write_all(line.as_bytes()).and_then(|()| f.flush()).map_err(io(&journal))?;
-            }
-            let k = count.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-            on_run(k, planned.len());
-            Ok(())
-        })
-    })?;
-    let (rows, _) = read_journal(&journal)?;
+    let engine = Engine { threads: jobs, shard, journal: Some((journal.as_path(), &CsvJournal)), on_run, cancel };
+    let batch = execute(&engine, spec.total_runs(cells.len()), |run| {
+        let cell = &cells[run / spec.runs];
+        let seed = (run % spec.runs) as u64;
+        run_cell(spec, cell, seed, calibrations[cell.index].as_ref()).map(|metrics| RunRow { run, metrics })
+    })
+    .map_err(engine_error)?;
+    // The tables cover the whole journal (another shard's runs merged into this folder too).
+    let rows = read_journal(&journal)?;
     let stats = write_tables(spec, &cells, &rows, out)?;
-    Ok(SweepOutcome { planned: planned.len(), resumed, ran: todo.len(), cells: stats })
+    Ok(SweepOutcome { planned: batch.planned, resumed: batch.resumed, ran: batch.ran, cells: stats })
 }
 
 fn check_spec(spec: &SweepSpec, out: &Path) -> Result<(), SweepError> {
@@ -534,11 +465,8 @@ fn run_cell(
         cal.apply(&mut s);
     }
     let fail = |source| SweepError::Run { cell: cell.index, values: describe(spec, cell), seed, source };
-    let path = TargetPath::for_scenario(&s).map_err(|e| fail(SimError::Setup(e.to_string())))?;
-    let episode = EpisodeSpec { timing: spec.timing, ..EpisodeSpec::from_scenario(&s, &path) };
-    let mut planner =
-        build_planner(cell.planner, &s, s.team.count, seed).map_err(|e| fail(SimError::Setup(e.to_string())))?;
-    let ep = run_episode(&episode, planner.as_mut(), |_| {}).map_err(fail)?;
+    let (ep, _, _) = fly(&s, cell.planner, FlightOptions { timing: spec.timing, ..FlightOptions::default() }, |_| {})
+        .map_err(fail)?;
     Ok(metrics_of(&ep.summary, spec.timing))
 }
 
@@ -643,16 +571,16 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<(SweepSpec, usize, Vec<Cell
         if read_spec(d)? != spec {
             return Err(SweepError::Different { dir: d.clone() });
         }
-        rows.extend(read_journal(&d.join(JOURNAL))?.0);
+        rows.extend(read_journal(&d.join(JOURNAL))?);
     }
     rows.sort_by_key(|r| r.run);
     rows.dedup_by_key(|r| r.run);
     std::fs::create_dir_all(out).map_err(io(out))?;
     check_spec(&spec, out)?;
     let journal = out.join(JOURNAL);
-    let mut text = journal_header() + "\n";
+    let mut text = CsvJournal.header() + "\n";
     for r in &rows {
-        text.push_str(&format!("{},{}\n", r.run, r.metrics.iter().map(|v| fmt(*v)).collect::<Vec<_>>().join(",")));
+        text.push_str(&(CsvJournal.encode(r.run, r) + "\n"));
     }
     std::fs::write(&journal, text).map_err(io(&journal))?;
     // The shards calibrated the same cells the same way (counted work); keep the first's record.

@@ -15,7 +15,7 @@ use occtrack_core::error::SettingsError as RsSettingsError;
 use occtrack_core::scene::{Scene, visibility_report};
 use occtrack_experiments::{Axis, Shard, SweepSpec};
 use occtrack_planning::{PlannerKind, build_planner};
-use occtrack_sim::{EpisodeSpec, SimError, TargetPath, run_episode};
+use occtrack_sim::{FlightOptions, SimError, fly};
 use pyo3::exceptions::{PyKeyboardInterrupt, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -149,25 +149,23 @@ fn run_episode_py(
     }
     let s = s.validated().map_err(|e| settings_err(py, &e))?;
     let kind = planner_kind(planner)?;
-    let path = TargetPath::for_scenario(&s).map_err(|e| PyValueError::new_err(e.to_string()))?;
-    let mut p =
-        build_planner(kind, &s, s.team.count, s.simulation.seed).map_err(|e| PyValueError::new_err(e.to_string()))?;
     let interrupt = Interrupt { flag: AtomicBool::new(false) };
-    let spec = EpisodeSpec { timing, cancel: Some(&interrupt.flag), ..EpisodeSpec::from_scenario(&s, &path) };
+    let options = FlightOptions { timing, cancel: Some(&interrupt.flag), ..FlightOptions::default() };
     let start = std::time::Instant::now();
     let result = py.detach(|| {
-        run_episode(&spec, p.as_mut(), |r| {
+        fly(&s, kind, options, |r| {
             if r.step % 16 == 15 {
                 interrupt.poll();
             }
         })
     });
     let episode_seconds = start.elapsed().as_secs_f64();
-    let ep = match result {
-        Ok(ep) => ep,
+    let (ep, _, _) = match result {
+        Ok(flown) => flown,
         Err(SimError::Interrupted { step }) => {
             return Err(PyKeyboardInterrupt::new_err(format!("episode interrupted at step {step}")));
         }
+        Err(SimError::Setup(e)) => return Err(PyValueError::new_err(e)),
         Err(e) => return Err(PyRuntimeError::new_err(format!("the episode failed: {e}"))),
     };
     let k = ep.records.len();

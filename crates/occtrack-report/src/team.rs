@@ -34,7 +34,9 @@ pub struct TeamRunSummary<'a> {
     pub seed: u64,
     /// The communication settings.
     pub communication: &'a occtrack_core::settings::CommunicationSettings,
-    /// The metrics.
+    /// The metrics, at the top level of the JSON as those of a centralized run's
+    /// `summary.json` (the same names for the same metrics).
+    #[serde(flatten)]
     pub metrics: &'a TeamSummary,
     /// Message latency p50 / p99 over the run, milliseconds (Zenoh only).
     pub latency_ms: Option<[f64; 2]>,

@@ -146,6 +146,53 @@ impl<'a> EpisodeSpec<'a> {
     }
 }
 
+/// What [`fly`] sets on the episode of a scenario (the rest is [`EpisodeSpec::from_scenario`]).
+#[derive(Debug, Clone, Copy)]
+pub struct FlightOptions<'a> {
+    /// [`EpisodeSpec::timing`] (default on).
+    pub timing: bool,
+    /// [`EpisodeSpec::log_measurements`] (default off).
+    pub log_measurements: bool,
+    /// [`EpisodeSpec::keep_replay`] (default off).
+    pub keep_replay: bool,
+    /// [`EpisodeSpec::cancel`] (default none).
+    pub cancel: Option<&'a std::sync::atomic::AtomicBool>,
+}
+
+impl Default for FlightOptions<'_> {
+    fn default() -> Self {
+        Self { timing: true, log_measurements: false, keep_replay: false, cancel: None }
+    }
+}
+
+/// A scenario flown by a planner of `kind`: its target path, its episode and a planner built
+/// for its team and seed (`occtrack_planning::build_planner`). The one path from a scenario to
+/// an episode for the studies, the command line and the Python bindings. Returns the episode,
+/// the path and the planner (for its parameters).
+///
+/// # Errors
+/// [`SimError::Setup`] for a trajectory or planner the scenario cannot give; the episode's own
+/// errors.
+pub fn fly(
+    scenario: &Scenario,
+    kind: occtrack_planning::PlannerKind,
+    options: FlightOptions<'_>,
+    on_step: impl FnMut(&StepRecord),
+) -> Result<(Episode, TargetPath, Box<dyn Planner>), SimError> {
+    let path = TargetPath::for_scenario(scenario).map_err(|e| SimError::Setup(e.to_string()))?;
+    let spec = EpisodeSpec {
+        timing: options.timing,
+        log_measurements: options.log_measurements,
+        keep_replay: options.keep_replay,
+        cancel: options.cancel,
+        ..EpisodeSpec::from_scenario(scenario, &path)
+    };
+    let mut planner = occtrack_planning::build_planner(kind, scenario, scenario.team.count, scenario.simulation.seed)
+        .map_err(|e| SimError::Setup(e.to_string()))?;
+    let episode = run_episode(&spec, planner.as_mut(), on_step)?;
+    Ok((episode, path, planner))
+}
+
 /// Runs one episode with `planner`, calling `on_step` after every step (for progress bars).
 pub fn run_episode(
     spec: &EpisodeSpec<'_>,

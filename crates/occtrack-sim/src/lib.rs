@@ -10,7 +10,7 @@ pub mod sensing;
 pub mod trajectory;
 pub mod truth;
 
-pub use episode::{Episode, EpisodeSpec, SimError, rng_for, run_episode, streams};
+pub use episode::{Episode, EpisodeSpec, FlightOptions, SimError, fly, rng_for, run_episode, streams};
 pub use metrics::{BodyMetrics, EpisodeSummary, LostTarget, MeasurementLog, StepRecord, TimeStats, mean_step_change};
 pub use sensing::Sensing;
 pub use trajectory::{CsvTrajectory, Spiral, TargetPath, TrajectoryError, TrajectoryName, figure_eight};

@@ -255,7 +255,7 @@ pub struct CsvTrajectory {
 impl CsvTrajectory {
     /// Reads `t,x,y` rows (an optional header line `t,x,y`; times strictly increasing).
     pub fn from_file(path: &Path) -> Result<Self, TrajectoryError> {
-        let text = std::fs::read_to_string(path)
+        let text = occtrack_core::input::read_file(path, occtrack_core::input::MAX_DATA_BYTES)
             .map_err(|e| TrajectoryError::Io { path: path.to_owned(), message: e.to_string() })?;
         Self::from_csv_str(&text, path)
     }
