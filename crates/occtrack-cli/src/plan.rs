@@ -4,10 +4,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use occtrack_core::geometry::OcclusionMode;
 use occtrack_core::input::{MAX_DATA_BYTES, read_file, read_text};
 use occtrack_planning::oneshot::{EvaluateResponse, PlanRequestInput, PlanResponse, control_blocks};
-use occtrack_planning::{PlanRequest, PlannerKind, SqpPlanner, build_planner};
+use occtrack_planning::{PlanRequest, PlannerKind, build_optimizer, build_planner};
 
 use crate::output::print_stdout;
 
@@ -56,20 +55,9 @@ pub fn plan(args: PlanArgs) -> Result<()> {
     scenario.team.count = n;
     let scenario = scenario.validated().context("the scenario is not valid for the belief's team size")?;
     let u_max = scenario.quadrotor.u_max;
-    let sqp = |kind: PlannerKind| match kind {
-        PlannerKind::Ours => Some(SqpPlanner::new(&scenario, n, OcclusionMode::Occluding)),
-        PlannerKind::NoOcclusion => Some(SqpPlanner::new(&scenario, n, OcclusionMode::IgnoreOcclusions)),
-        // The clairvoyant reference plans robust's cost (from the belief: a request has no truth).
-        PlannerKind::Robust | PlannerKind::Clairvoyant => Some(SqpPlanner::robust(&scenario, n)),
-        _ => None,
-    };
     if args.evaluate {
-        let Some(mut planner) = sqp(args.planner) else {
-            bail!(
-                "--evaluate needs a planner with a horizon cost: ours, robust, clairvoyant or no-occlusion (got {})",
-                args.planner
-            );
-        };
+        let mut planner =
+            build_optimizer(args.planner, &scenario, n).context("--evaluate needs a planner with a horizon cost")?;
         let cost = planner.cost_mut();
         let blocks = cost.decision().blocks();
         let Some(controls) = &request.controls else {
@@ -92,13 +80,10 @@ pub fn plan(args: PlanArgs) -> Result<()> {
     let mut planner = build_planner(args.planner, &scenario, n, args.seed)
         .with_context(|| format!("cannot build planner {}", args.planner))?;
     if let Some(w) = &request.warm_start {
-        let blocks = sqp(args.planner).map(|p| p.decision().blocks());
-        let Some(blocks) = blocks else {
-            bail!(
-                "\"warm_start\" is only used by ours, robust, clairvoyant and no-occlusion (planner {} does not start from one)",
-                args.planner
-            );
-        };
+        let blocks = build_optimizer(args.planner, &scenario, n)
+            .context("\"warm_start\" is only used by a planner that optimises a horizon cost")?
+            .decision()
+            .blocks();
         let z = PlanRequestInput::decision_vector("warm_start", w, n, blocks, u_max)
             .with_context(|| format!("request {source} is not usable"))?;
         assert!(planner.set_warm_start(&z), "an SQP planner takes a start of its own dimension");

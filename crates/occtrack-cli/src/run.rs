@@ -154,6 +154,7 @@ pub fn run(args: RunArgs) -> Result<()> {
             transport: args.transport,
             base_port: args.base_port,
             real_time: args.real_time,
+            timing: !args.no_timing,
         };
         return crate::team::run_decentralized(run, out, &args.out.out);
     }

@@ -10,8 +10,9 @@ use occtrack_core::Scenario;
 use occtrack_core::settings::KillSettings;
 use occtrack_experiments::communication::COMM_JOURNAL;
 use occtrack_experiments::{COMM_DELAYS, COMM_DROPS, COMM_SIZES, CommError, comm_cells, run_comm_study};
+use occtrack_planning::{PlannerEntry, PlannerKind};
 use occtrack_sim::TargetPath;
-use occtrack_team::{TeamEpisode, TeamPlanner, TeamSpec};
+use occtrack_team::{TeamEpisode, TeamSpec};
 
 use crate::output::{StagedDir, note, print_stdout};
 
@@ -77,13 +78,10 @@ impl CommArgs {
     }
 }
 
-/// The planner of a decentralized team.
-pub fn team_planner(kind: occtrack_planning::PlannerKind) -> Result<TeamPlanner> {
-    Ok(match kind {
-        occtrack_planning::PlannerKind::Robust => TeamPlanner::Robust,
-        occtrack_planning::PlannerKind::Ours => TeamPlanner::Ours,
-        other => bail!("--decentralized runs the SQP planners (robust or ours) as best responses, not {other}"),
-    })
+/// The planner of a decentralized team: one with a best response, or an error naming it.
+pub fn team_planner(kind: PlannerKind) -> Result<PlannerKind> {
+    PlannerEntry::of(kind).check_best_response().context("--planner of a decentralized team")?;
+    Ok(kind)
 }
 
 /// Options of `run --decentralized`.
@@ -93,14 +91,17 @@ pub struct DecentralizedRun<'a> {
     pub scenario: &'a Scenario,
     /// Its target path.
     pub path: &'a TargetPath,
-    /// The planner.
-    pub planner: TeamPlanner,
+    /// The planner (one with a best response).
+    pub planner: PlannerKind,
     /// The transport.
     pub transport: Option<Transport>,
     /// First loopback port.
     pub base_port: u16,
     /// Pace at Δt.
     pub real_time: bool,
+    /// Record the agents' planner wall times (off: `--no-timing`, the outputs depend only on
+    /// the seed).
+    pub timing: bool,
 }
 
 /// Runs a decentralized episode and writes its outputs into `out`.
@@ -110,7 +111,7 @@ pub fn run_decentralized(run: DecentralizedRun<'_>, out: StagedDir, out_name: &s
     let n = spec.initial_quadrotors.len();
     let steps = run.scenario.simulation.steps;
     note(&format!("{n} quadrotor agents and the world, over {} ...", transport.name()));
-    let (episode, latency): (TeamEpisode, Option<[f64; 2]>) = match transport {
+    let (mut episode, latency): (TeamEpisode, Option<[f64; 2]>) = match transport {
         Transport::Memory => {
             if run.real_time {
                 bail!("--real-time paces the Zenoh agents; the in-process bus runs as fast as it can");
@@ -119,10 +120,10 @@ pub fn run_decentralized(run: DecentralizedRun<'_>, out: StagedDir, out_name: &s
         }
         Transport::Zenoh => zenoh_run(&spec, run.base_port, run.real_time, run.scenario.world.dt)?,
     };
-    let planner = match run.planner {
-        TeamPlanner::Robust => "robust",
-        TeamPlanner::Ours => "ours",
-    };
+    if !run.timing {
+        episode.summary.plan_time_ms = None;
+    }
+    let planner = run.planner.name();
     let summary = occtrack_team_summary(run, transport, planner, &episode, latency);
     let warnings = occtrack_report::write_team_run(out.path(), &summary, &episode)
         .with_context(|| format!("cannot write the outputs into {}", out_name.display()))?;
@@ -315,7 +316,7 @@ pub fn agent(args: AgentArgs) -> Result<()> {
 }
 
 #[cfg(feature = "zenoh")]
-fn agent_run(args: &AgentArgs, s: &Scenario, planner: TeamPlanner, index: usize) -> Result<()> {
+fn agent_run(args: &AgentArgs, s: &Scenario, planner: PlannerKind, index: usize) -> Result<()> {
     use occtrack_team::zenoh_link::{Endpoints, LoopOptions, ZenohLink, run_quadrotor, run_world};
     use occtrack_team::{QuadrotorAgent, WorldAgent};
     let n = s.team.count;
@@ -359,7 +360,7 @@ fn agent_run(args: &AgentArgs, s: &Scenario, planner: TeamPlanner, index: usize)
                 let summary = occtrack_report::TeamRunSummary {
                     mode: "decentralized",
                     transport: "zenoh",
-                    planner: if planner == TeamPlanner::Robust { "robust" } else { "ours" },
+                    planner: planner.name(),
                     trajectory: &path.name,
                     quadrotors: n,
                     steps: s.simulation.steps,
@@ -376,7 +377,14 @@ fn agent_run(args: &AgentArgs, s: &Scenario, planner: TeamPlanner, index: usize)
         Role::Quadrotor => {
             let i = index - 1;
             let link = ZenohLink::open(&args.team, Some(i as u32), &endpoints)?;
-            let mut agent = QuadrotorAgent::new(s, n, i, planner.build(s, n), spec.initial_belief(), seed);
+            let mut agent = QuadrotorAgent::new(
+                s,
+                n,
+                i,
+                occtrack_planning::build_best_response(planner, s, n)?,
+                spec.initial_belief(),
+                seed,
+            );
             if args.rejoin {
                 agent = agent.restarted();
             }
@@ -399,7 +407,7 @@ fn agent_run(args: &AgentArgs, s: &Scenario, planner: TeamPlanner, index: usize)
 }
 
 #[cfg(not(feature = "zenoh"))]
-fn agent_run(_: &AgentArgs, _: &Scenario, _: TeamPlanner, _: usize) -> Result<()> {
+fn agent_run(_: &AgentArgs, _: &Scenario, _: PlannerKind, _: usize) -> Result<()> {
     bail!(
         "occtrack agent needs occtrack built with the zenoh feature: cargo build --release -p occtrack-cli --features zenoh"
     )

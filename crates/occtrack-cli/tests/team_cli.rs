@@ -58,6 +58,51 @@ fn decentralized_run_over_the_in_process_bus_writes_its_outputs() {
 }
 
 #[test]
+fn every_planner_with_a_best_response_flies_a_team_and_the_others_are_named() {
+    let dir = temp_dir("planners");
+    for planner in ["ours", "no-occlusion", "robust"] {
+        let o = dir.join(planner);
+        let out = occtrack(&[
+            "run",
+            "--decentralized",
+            "--transport",
+            "memory",
+            "--planner",
+            planner,
+            "--steps",
+            "12",
+            "--no-timing",
+            "--out",
+            o.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{planner}: {}", String::from_utf8_lossy(&out.stderr));
+        let s = summary(&o);
+        assert_eq!(s["planner"], planner);
+        assert_eq!(s["collisions"], 0, "{planner}");
+        assert!(s["plan_time_ms"].is_null(), "--no-timing records no wall time");
+    }
+    for planner in ["lattice", "hold", "level-based", "clairvoyant"] {
+        let o = dir.join(planner);
+        let out = occtrack(&[
+            "run",
+            "--decentralized",
+            "--transport",
+            "memory",
+            "--planner",
+            planner,
+            "--steps",
+            "5",
+            "--out",
+            o.to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(&format!("'{planner}'")), "{planner}: {err}");
+        assert!(err.contains("no best response") && err.contains("robust, ours, no-occlusion"), "{err}");
+        assert!(!o.exists());
+    }
+}
+
+#[test]
 fn bad_communication_flags_fail_with_the_flag_named() {
     let dir = temp_dir("bad");
     let d = dir.to_str().unwrap();

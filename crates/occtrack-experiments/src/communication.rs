@@ -10,8 +10,9 @@
 
 use occtrack_core::Scenario;
 use occtrack_core::settings::TrajectoryKind;
+use occtrack_planning::{PlannerKind, build_best_response};
 use occtrack_sim::{EpisodeSpec, TargetPath, mean_step_change, run_episode};
-use occtrack_team::{TeamPlanner, TeamSpec, run_in_process};
+use occtrack_team::{TeamSpec, run_in_process};
 use serde::{Deserialize, Serialize};
 
 use crate::engine::{Engine, EngineError, JsonLines, execute};
@@ -249,7 +250,7 @@ fn run_comm(base: &Scenario, cell: CommCell, steps: usize, seed: u64) -> Result<
     let path = TargetPath::for_scenario(&s).map_err(|e| fail(e.to_string()))?;
     // The agents' planner (one control per step), so the cell compares the same
     // planner with and without the network.
-    let mut planner = TeamPlanner::Robust.build(&s, cell.quadrotors);
+    let mut planner = build_best_response(PlannerKind::Robust, &s, cell.quadrotors).map_err(|e| fail(e.to_string()))?;
     let c = run_episode(&EpisodeSpec::from_scenario(&s, &path), &mut *planner, |_| {})
         .map_err(|e| fail(format!("centralized: {e}")))?;
     let t = run_in_process(&TeamSpec::from_scenario(&s, &path)).map_err(|e| fail(format!("decentralized: {e}")))?;

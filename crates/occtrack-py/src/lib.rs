@@ -225,25 +225,11 @@ fn plan(
     let kind = planner_kind(planner)?;
     let mut p = build_planner(kind, &s, n, seed).map_err(|e| PyValueError::new_err(e.to_string()))?;
     if let Some(w) = &req.warm_start {
-        let dim = match kind {
-            PlannerKind::Ours => {
-                occtrack_planning::SqpPlanner::new(&s, n, occtrack_core::geometry::OcclusionMode::Occluding)
-                    .cost_mut()
-                    .dim()
-            }
-            PlannerKind::NoOcclusion => {
-                occtrack_planning::SqpPlanner::new(&s, n, occtrack_core::geometry::OcclusionMode::IgnoreOcclusions)
-                    .cost_mut()
-                    .dim()
-            }
-            PlannerKind::Robust => occtrack_planning::SqpPlanner::robust(&s, n).cost_mut().dim(),
-            _ => {
-                return Err(bad(&format!(
-                    "\"warm_start\" is only used by ours, robust and no-occlusion, not {planner}"
-                )));
-            }
-        };
-        let z = PlanRequestInput::decision_vector("warm_start", w, n, dim / (3 * n), s.quadrotor.u_max)
+        let blocks = occtrack_planning::build_optimizer(kind, &s, n)
+            .map_err(|e| bad(&format!("\"warm_start\" is only used by a planner with a horizon cost: {e}")))?
+            .decision()
+            .blocks();
+        let z = PlanRequestInput::decision_vector("warm_start", w, n, blocks, s.quadrotor.u_max)
             .map_err(|e| bad(&e))?;
         p.set_warm_start(&z);
     }

@@ -21,7 +21,7 @@ pub mod zenoh_link;
 pub use agent::{AgentReport, AgentStats, Key, QuadrotorAgent, TeamStepRecord, WorldAgent};
 pub use estimator::{EstimatorStats, ReplayEstimator};
 pub use message::{Body, DecodeError, Sender, WIRE_VERSION, decode, encode};
-pub use team::{TeamEpisode, TeamPlanner, TeamSpec, TeamSummary, finish_world, run_in_process};
+pub use team::{TeamEpisode, TeamSpec, TeamSummary, finish_world, run_in_process};
 
 use occtrack_core::error::EstimationError;
 
@@ -41,6 +41,9 @@ pub enum TeamError {
     /// The setup is not usable.
     #[error("{0}")]
     Setup(String),
+    /// The agents' planner cannot be built (e.g. it has no best response).
+    #[error(transparent)]
+    Planner(occtrack_planning::BuildError),
     /// A bad endpoint (Zenoh transport).
     #[error("bad endpoint {endpoint:?} ({reason})")]
     Endpoint {

@@ -9,41 +9,13 @@ use std::collections::VecDeque;
 use nalgebra::Vector3;
 use occtrack_core::Scenario;
 use occtrack_core::estimation::Belief;
-use occtrack_core::geometry::OcclusionMode;
-use occtrack_planning::{BestResponse, SqpPlanner};
+use occtrack_planning::{PlannerKind, build_best_response};
 use occtrack_sim::{LostTarget, TargetPath, TimeStats};
 use serde::{Deserialize, Serialize};
 
 use crate::TeamError;
 use crate::agent::{AgentStats, Key, Outbox, QuadrotorAgent, TeamStepRecord, WorldAgent};
 use crate::message::{decode, encode};
-
-/// The planner every quadrotor agent runs (a best response of the SQP planner).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum TeamPlanner {
-    /// The paper's planner.
-    Ours,
-    /// The robust planner.
-    Robust,
-}
-
-impl TeamPlanner {
-    /// The planner for a team of `n` under `scenario`. Agents plan one control per step
-    /// (`robust.block_steps` is not used here): the best response of 3-step blocks against the
-    /// neighbours' shared plans tracked worse than single steps (8 three-agent runs of 300
-    /// steps: 0.089 against 0.078 m without faults, 0.091 m and one lost target against
-    /// 0.071 m with 30 % drops; docs/MODEL.md §15.3).
-    pub fn build(self, scenario: &Scenario, n: usize) -> Box<dyn BestResponse> {
-        match self {
-            TeamPlanner::Ours => Box::new(SqpPlanner::new(scenario, n, OcclusionMode::Occluding)),
-            TeamPlanner::Robust => {
-                let mut single = scenario.clone();
-                single.robust.block_steps = 1;
-                Box::new(SqpPlanner::robust(&single, n))
-            }
-        }
-    }
-}
 
 /// Everything a decentralized episode needs.
 #[derive(Debug, Clone)]
@@ -56,8 +28,9 @@ pub struct TeamSpec<'a> {
     pub path: &'a TargetPath,
     /// The episode seed (truth, sensing and fault decisions).
     pub seed: u64,
-    /// The planner of every quadrotor agent.
-    pub planner: TeamPlanner,
+    /// The planner of every quadrotor agent (one with a best response,
+    /// `occtrack_planning::build_best_response`).
+    pub planner: PlannerKind,
     /// Keep every agent's belief after each step, and the world's measurement log (tests).
     pub keep_beliefs: bool,
 }
@@ -75,7 +48,7 @@ impl<'a> TeamSpec<'a> {
             initial_quadrotors: scenario.team.initial_positions(),
             path,
             seed: scenario.simulation.seed,
-            planner: TeamPlanner::Robust,
+            planner: PlannerKind::Robust,
             keep_beliefs: false,
         }
     }
@@ -293,10 +266,10 @@ pub(crate) fn build_agents(spec: &TeamSpec<'_>) -> Result<(WorldAgent, Vec<Quadr
     let initial = spec.initial_belief();
     let quads = (0..n)
         .map(|i| {
-            QuadrotorAgent::new(sc, n, i, spec.planner.build(sc, n), initial.clone(), spec.seed)
-                .keep_beliefs(spec.keep_beliefs)
+            let planner = build_best_response(spec.planner, sc, n).map_err(TeamError::Planner)?;
+            Ok(QuadrotorAgent::new(sc, n, i, planner, initial.clone(), spec.seed).keep_beliefs(spec.keep_beliefs))
         })
-        .collect();
+        .collect::<Result<_, TeamError>>()?;
     let world = WorldAgent::new(sc, &spec.initial_quadrotors, spec.path, spec.seed, spec.keep_beliefs);
     Ok((world, quads, initial))
 }

@@ -6,9 +6,10 @@ use occtrack_core::Scenario;
 use occtrack_core::estimation::{Belief, JointEkf};
 use occtrack_core::model::JointModel;
 use occtrack_core::settings::KillSettings;
+use occtrack_planning::PlannerKind;
 use occtrack_sim::TargetPath;
 use occtrack_team::message::Sender;
-use occtrack_team::{Key, ReplayEstimator, TeamEpisode, TeamPlanner, TeamSpec, run_in_process};
+use occtrack_team::{Key, ReplayEstimator, TeamEpisode, TeamSpec, run_in_process};
 
 fn scenario(n: usize, steps: usize, seed: u64) -> Scenario {
     let mut s = Scenario::default();
@@ -29,7 +30,7 @@ fn with_every_message_delivered_each_agent_equals_the_centralized_filter() {
     // The centralized joint EKF re-run on the world's log (every executed control, every
     // measurement in the canonical pair order): every agent's belief after every step equals it
     // to 1e-9 (mean and covariance, largest absolute difference).
-    for (n, planner) in [(3, TeamPlanner::Robust), (4, TeamPlanner::Ours)] {
+    for (n, planner) in [(3, PlannerKind::Robust), (4, PlannerKind::Ours)] {
         let s = scenario(n, 40, 5);
         let ep = run(&s, true);
         let mut ekf = JointEkf::new(JointModel::new(&s, n));
