@@ -9,6 +9,7 @@ pub mod analysis;
 pub mod calibration;
 pub mod communication;
 pub mod engine;
+pub mod format;
 pub mod regime;
 pub mod stats;
 pub mod study;

@@ -293,9 +293,10 @@ pub fn metrics_of(s: &EpisodeSummary, timing: bool) -> Vec<Option<f64>> {
     ]
 }
 
+/// The journal's and tables' cells: shortest round trip, so the journal parses back to the
+/// same bits.
 fn fmt(v: Option<f64>) -> String {
-    // Rust's shortest round-trip formatting: the journal parses back to the same bits.
-    v.filter(|x| x.is_finite()).map_or(String::new(), |x| format!("{x}"))
+    crate::format::shortest_opt(v)
 }
 
 const JOURNAL: &str = "runs.csv";

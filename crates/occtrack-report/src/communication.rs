@@ -3,6 +3,7 @@
 //! `communication.png` / `.svg` (the decentralized / centralized error ratio against the drop
 //! probability, one line per delay, one panel per team size).
 
+use occtrack_experiments::format::shortest;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -12,10 +13,6 @@ use plotters::prelude::*;
 
 use crate::ReportError;
 use crate::plot::{FONT, PALETTE, ensure_font, plot_err};
-
-fn num(v: f64) -> String {
-    if v.is_finite() { format!("{v}") } else { String::new() }
-}
 
 /// Writes the study's outputs into `dir`; returns warnings (a figure that could not be drawn).
 ///
@@ -57,26 +54,26 @@ pub fn write_communication(
     for r in runs {
         w.write_record([
             r.cell.quadrotors.to_string(),
-            num(r.cell.drop),
+            shortest(r.cell.drop),
             r.cell.delay.to_string(),
             r.seed.to_string(),
-            num(r.central_error_m),
-            num(r.team_error_m),
-            num(r.central_trace),
-            num(r.team_trace),
-            num(r.central_nees),
-            num(r.team_nees),
+            shortest(r.central_error_m),
+            shortest(r.team_error_m),
+            shortest(r.central_trace),
+            shortest(r.team_trace),
+            shortest(r.central_nees),
+            shortest(r.team_nees),
             r.central_lost.to_string(),
             r.team_lost.to_string(),
             r.central_collisions.to_string(),
             r.team_collisions.to_string(),
-            r.team_min_clearance_m.map_or(String::new(), num),
-            r.central_clearance_step_m.map_or(String::new(), num),
-            r.team_clearance_step_m.map_or(String::new(), num),
+            r.team_min_clearance_m.map_or(String::new(), shortest),
+            r.central_clearance_step_m.map_or(String::new(), shortest),
+            r.team_clearance_step_m.map_or(String::new(), shortest),
             r.dropped.to_string(),
             r.delayed.to_string(),
             r.too_late.to_string(),
-            if timing { r.team_plan_p50_ms.map_or(String::new(), num) } else { String::new() },
+            if timing { r.team_plan_p50_ms.map_or(String::new(), shortest) } else { String::new() },
         ])?;
     }
     w.flush()?;

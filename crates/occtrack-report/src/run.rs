@@ -1,5 +1,6 @@
 //! Outputs of one episode (`occtrack run`): `steps.csv`, `summary.json` and `run.png`.
 
+use occtrack_experiments::format::exact;
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
@@ -113,12 +114,12 @@ pub fn write_measurements_csv(out: impl Write, episode: &Episode) -> Result<(), 
                 r.step.to_string(),
                 m.pair.observer.to_string(),
                 m.pair.observed.to_string(),
-                num(m.z.x),
-                num(m.z.y),
-                num(m.z.z),
-                num(m.noise_variance),
-                num(m.filter_variance),
-                num(m.predicted_availability),
+                exact(m.z.x),
+                exact(m.z.y),
+                exact(m.z.z),
+                exact(m.noise_variance),
+                exact(m.filter_variance),
+                exact(m.predicted_availability),
             ])?;
         }
     }
@@ -175,45 +176,39 @@ pub fn write_steps_csv(out: impl Write, episode: &Episode, timing: bool) -> Resu
     for r in &episode.records {
         let mut row: Vec<String> = vec![
             r.step.to_string(),
-            num(r.time),
-            num(r.target.x),
-            num(r.target.y),
-            num(r.estimate.x),
-            num(r.estimate.y),
-            num(r.error),
-            num(r.target_trace),
-            num(r.nees),
-            r.target_bound.map(num).unwrap_or_default(),
+            exact(r.time),
+            exact(r.target.x),
+            exact(r.target.y),
+            exact(r.estimate.x),
+            exact(r.estimate.y),
+            exact(r.error),
+            exact(r.target_trace),
+            exact(r.nees),
+            r.target_bound.map(exact).unwrap_or_default(),
             r.measurements.to_string(),
             r.target_measurements.to_string(),
             u8::from(r.lost).to_string(),
             r.plan_status.to_string(),
             r.plan_iterations.to_string(),
-            if r.plan_cost.is_finite() { num(r.plan_cost) } else { String::new() },
+            if r.plan_cost.is_finite() { exact(r.plan_cost) } else { String::new() },
             if timing { format!("{:.4}", r.plan_time.as_secs_f64() * 1e3) } else { String::new() },
             r.plan_pairs.to_string(),
-            if r.min_separation.is_finite() { num(r.min_separation) } else { String::new() },
-            if r.min_clearance.is_finite() { num(r.min_clearance) } else { String::new() },
+            if r.min_separation.is_finite() { exact(r.min_separation) } else { String::new() },
+            if r.min_clearance.is_finite() { exact(r.min_clearance) } else { String::new() },
             r.collisions.to_string(),
             r.outside_workspace.to_string(),
             r.safety.to_string(),
-            num(r.safety_correction),
+            exact(r.safety_correction),
         ];
         for i in 0..n {
             for p in [&r.quadrotors[i], &r.quadrotor_estimates[i], &r.controls[i]] {
-                row.extend(p.iter().map(|v| num(*v)));
+                row.extend(p.iter().map(|v| exact(*v)));
             }
         }
         w.write_record(&row)?;
     }
     w.flush()?;
     Ok(())
-}
-
-/// A number as written in every CSV: the shortest text that reads back as the same double,
-/// with an exponent for very large or small magnitudes (`1e200`, not 201 digits).
-pub fn num(v: f64) -> String {
-    format!("{v:?}")
 }
 
 /// Writes `steps.csv`, `summary.json` and `run.png` into `dir` (which must exist). Returns

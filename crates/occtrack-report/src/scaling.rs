@@ -2,6 +2,7 @@
 //! `scaling.md`, `scaling.png` / `.svg` (planner step time against team size on log–log axes,
 //! with the fitted exponent), `runs.csv`.
 
+use occtrack_experiments::format::scientific;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -82,10 +83,6 @@ pub fn fitted_exponent(rows: &[ScalingRow], planner: PlannerKind) -> Option<(f64
     fit_power_law(&pts)
 }
 
-fn num(v: f64) -> String {
-    if v.is_finite() { format!("{v:.6e}") } else { String::new() }
-}
-
 /// Writes the study's outputs into `dir`; returns the warnings (a figure that cannot be
 /// drawn, e.g. without timing).
 pub fn write_scaling(dir: &Path, results: &StudyResults, timing: bool) -> Result<Vec<String>, ReportError> {
@@ -110,18 +107,18 @@ pub fn write_scaling(dir: &Path, results: &StudyResults, timing: bool) -> Result
         "collisions",
     ])?;
     for r in &rows {
-        let t = |v: Option<f64>| if timing { v.map_or(String::new(), num) } else { String::new() };
+        let t = |v: Option<f64>| if timing { v.map_or(String::new(), scientific) } else { String::new() };
         w.write_record([
             r.config.method.name().to_owned(),
             r.config.quadrotors.to_string(),
             r.runs.to_string(),
-            num(r.mean_error.mean),
-            num(r.mean_error.ci),
-            num(r.mean_trace.mean),
-            num(r.mean_trace.ci),
+            scientific(r.mean_error.mean),
+            scientific(r.mean_error.ci),
+            scientific(r.mean_trace.mean),
+            scientific(r.mean_trace.ci),
             t(r.step_p50_ms),
             t(r.step_p95_ms),
-            num(r.pairs),
+            scientific(r.pairs),
             r.all_pairs.to_string(),
             r.lost_runs.to_string(),
             r.collisions.to_string(),

@@ -3,6 +3,7 @@
 //! the calibrations, and `report.md`) and `occtrack stress` (`stress.md`, `stress.csv`, `runs.csv`,
 //! the calibrations).
 
+use occtrack_experiments::format::scientific;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -25,10 +26,6 @@ fn write(dir: &Path, name: &str, text: &str) -> Result<(), ReportError> {
 fn csv_writer(dir: &Path, name: &str) -> Result<csv::Writer<std::fs::File>, ReportError> {
     let f = std::fs::File::create(dir.join(name)).map_err(|e| ReportError::io(dir.join(name), e))?;
     Ok(csv::Writer::from_writer(f))
-}
-
-fn num(v: f64) -> String {
-    if v.is_finite() { format!("{v:.6e}") } else { String::new() }
 }
 
 /// Writes every output of the study into `dir` (which must exist). With `timing = false` the
@@ -136,21 +133,21 @@ pub fn write_safety_csv(dir: &Path, name: &str, rows: &[SafetyRow], timing: bool
             c.horizon.to_string(),
             s.runs.to_string(),
             s.lost_runs.to_string(),
-            num(s.lost_time_s.mean),
+            scientific(s.lost_time_s.mean),
             s.total_collisions.to_string(),
-            num(s.min_separation_m),
-            num(s.min_clearance_m),
-            num(s.safety_share),
+            scientific(s.min_separation_m),
+            scientific(s.min_clearance_m),
+            scientific(s.safety_share),
             s.workspace_violations.to_string(),
-            num(s.mean_error.mean),
-            num(s.mean_error.ci),
-            num(s.max_error.mean),
-            num(s.max_error.ci),
-            num(s.drift_ratio.mean),
-            num(s.converged_share),
-            num(r.clairvoyant_ratio),
-            num(s.bound_ratio.mean),
-            if timing { num(s.plan_time_ms.mean) } else { String::new() },
+            scientific(s.mean_error.mean),
+            scientific(s.mean_error.ci),
+            scientific(s.max_error.mean),
+            scientific(s.max_error.ci),
+            scientific(s.drift_ratio.mean),
+            scientific(s.converged_share),
+            scientific(r.clairvoyant_ratio),
+            scientific(s.bound_ratio.mean),
+            if timing { scientific(s.plan_time_ms.mean) } else { String::new() },
         ])?;
     }
     w.flush()?;
@@ -264,15 +261,15 @@ pub fn write_table1_csv(dir: &Path, rows: &[Table1Row], timing: bool) -> Result<
         w.write_record([
             r.method.name().to_owned(),
             r.trajectory.name().to_owned(),
-            num(r.avg_max_error.mean),
-            num(r.avg_max_error.ci),
-            num(r.avg_error.mean),
-            num(r.avg_error.ci),
-            if timing { num(r.mean_plan_time_ms) } else { String::new() },
+            scientific(r.avg_max_error.mean),
+            scientific(r.avg_max_error.ci),
+            scientific(r.avg_error.mean),
+            scientific(r.avg_error.ci),
+            if timing { scientific(r.mean_plan_time_ms) } else { String::new() },
             r.collisions.to_string(),
-            num(r.min_separation_m),
+            scientific(r.min_separation_m),
             r.lost_runs.to_string(),
-            num(r.safety_share),
+            scientific(r.safety_share),
         ])?;
     }
     w.flush()?;
@@ -381,26 +378,26 @@ pub(crate) fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -
                 r.config.quadrotors.to_string(),
                 r.config.horizon.to_string(),
                 r.seed.to_string(),
-                num(s.mean_error_m),
-                num(s.max_error_m),
-                num(s.rmse_m),
-                s.rmse_bound_m.map_or(String::new(), num),
-                num(s.mean_target_trace),
-                num(s.mean_target_nees),
+                scientific(s.mean_error_m),
+                scientific(s.max_error_m),
+                scientific(s.rmse_m),
+                s.rmse_bound_m.map_or(String::new(), scientific),
+                scientific(s.mean_target_trace),
+                scientific(s.mean_target_nees),
                 s.collisions.to_string(),
-                s.min_separation_m.map_or(String::new(), num),
-                s.min_clearance_m.map_or(String::new(), num),
+                s.min_separation_m.map_or(String::new(), scientific),
+                s.min_clearance_m.map_or(String::new(), scientific),
                 u8::from(s.lost_target).to_string(),
-                num(s.lost_time_s),
-                num(s.longest_lost_s),
-                s.drift_ratio.map_or(String::new(), num),
+                scientific(s.lost_time_s),
+                scientific(s.longest_lost_s),
+                s.drift_ratio.map_or(String::new(), scientific),
                 s.workspace_violations.to_string(),
                 s.safety_interventions.to_string(),
                 s.plan_status_counts.get("converged").copied().unwrap_or(0).to_string(),
                 r.errors.len().to_string(),
-                num(s.mean_measurements),
-                s.plan_time_ms.filter(|_| timing).map_or(String::new(), |t| num(t.mean)),
-                s.plan_time_ms.filter(|_| timing).map_or(String::new(), |t| num(t.p95)),
+                scientific(s.mean_measurements),
+                s.plan_time_ms.filter(|_| timing).map_or(String::new(), |t| scientific(t.mean)),
+                s.plan_time_ms.filter(|_| timing).map_or(String::new(), |t| scientific(t.p95)),
                 samples,
             ])?;
         }
@@ -437,10 +434,10 @@ fn write_study_csv(dir: &Path, study: &StudyDef, results: &StudyResults) -> Resu
                 c.horizon.to_string(),
                 k.to_string(),
                 format!("{:.1}", (k + 1) as f64 * dt),
-                num(e.mean),
-                num(e.ci),
-                num(t.mean),
-                num(t.ci),
+                scientific(e.mean),
+                scientific(e.ci),
+                scientific(t.mean),
+                scientific(t.ci),
                 e.n.to_string(),
             ])?;
         }

@@ -2,6 +2,7 @@
 //! `team_steps.csv` (one row per step and agent), `summary.json` and `team.png` (each agent's
 //! target error over time, with the true clearance).
 
+use occtrack_experiments::format::shortest;
 use std::path::Path;
 
 use occtrack_team::{TeamEpisode, TeamSummary};
@@ -10,10 +11,6 @@ use serde::Serialize;
 
 use crate::ReportError;
 use crate::plot::{FONT, ensure_font, plot_err, quad_color};
-
-fn num(v: f64) -> String {
-    if v.is_finite() { format!("{v}") } else { String::new() }
-}
 
 /// `summary.json` of a decentralized run.
 #[derive(Debug, Clone, Serialize)]
@@ -73,7 +70,7 @@ pub fn write_team_run(
             let (ex, ey, err, tr) = match rep {
                 Some(p) => {
                     let e = ((p.estimate[0] - r.target[0]).powi(2) + (p.estimate[1] - r.target[1]).powi(2)).sqrt();
-                    (num(p.estimate[0]), num(p.estimate[1]), num(e), num(p.trace))
+                    (shortest(p.estimate[0]), shortest(p.estimate[1]), shortest(e), shortest(p.trace))
                 }
                 None => Default::default(),
             };
@@ -81,13 +78,13 @@ pub fn write_team_run(
                 r.step.to_string(),
                 i.to_string(),
                 rep.is_some().to_string(),
-                num(r.target[0]),
-                num(r.target[1]),
+                shortest(r.target[0]),
+                shortest(r.target[1]),
                 ex,
                 ey,
                 err,
                 tr,
-                num(r.bodies.min_clearance),
+                shortest(r.bodies.min_clearance),
                 r.bodies.collisions.to_string(),
                 r.measurements.to_string(),
             ])?;
