@@ -16,27 +16,27 @@ use occtrack_report::{ReportError, write_scaling, write_stress, write_study};
 /// Arguments of `occtrack paper` and `occtrack stress`.
 #[derive(Debug, Args)]
 pub struct StudyArgs {
-    /// Seeds per configuration.
+    /// Seeds per configuration (per cell of `comm`).
     #[arg(long, default_value_t = 10, allow_negative_numbers = true)]
-    runs: usize,
+    pub runs: usize,
     /// Steps per episode (default: the scenario's simulation.steps, 400; the stress set's long
     /// case runs 7.5 times as many).
     #[arg(long, allow_negative_numbers = true)]
-    steps: Option<usize>,
-    /// Worker threads (default: one per core).
+    pub steps: Option<usize>,
+    /// Worker threads (default: one per core; never more than the cores).
     #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
-    jobs: usize,
+    pub jobs: usize,
     /// Scenario TOML every configuration starts from (team size, horizon, trajectory and
     /// planner are set per configuration).
     #[arg(long)]
-    config: Option<PathBuf>,
+    pub config: Option<PathBuf>,
     #[command(flatten)]
-    out: crate::output::OutArgs,
+    pub out: crate::output::OutArgs,
     /// Reproducible mode: calibrate the sampling baselines by counted work instead of wall
     /// time and leave the planner-time columns empty, so that every output depends only on
     /// the seeds.
     #[arg(long)]
-    no_timing: bool,
+    pub no_timing: bool,
 }
 
 /// `occtrack paper`: Figs. 4–8 and Table I as published, the regime study, then every planner with the safety

@@ -416,12 +416,8 @@ fn agent_run(_: &AgentArgs, _: &Scenario, _: PlannerKind, _: usize) -> Result<()
 /// Arguments of `occtrack comm`.
 #[derive(Debug, Args)]
 pub struct CommStudyArgs {
-    /// Seeds per cell.
-    #[arg(long, default_value_t = 10)]
-    runs: usize,
-    /// Steps per episode (default: the scenario's simulation.steps, 400).
-    #[arg(long)]
-    steps: Option<usize>,
+    #[command(flatten)]
+    study: crate::study::StudyArgs,
     /// Team sizes, comma-separated (default 3,10).
     #[arg(long, value_delimiter = ',')]
     sizes: Option<Vec<usize>>,
@@ -431,19 +427,11 @@ pub struct CommStudyArgs {
     /// Delays in steps, comma-separated (default 0,1,3).
     #[arg(long, value_delimiter = ',')]
     delays: Option<Vec<usize>>,
-    /// Scenario TOML every cell starts from.
-    #[arg(long)]
-    config: Option<PathBuf>,
-    #[command(flatten)]
-    out: crate::output::OutArgs,
-    /// Leave the planner-time column empty (every output then depends only on the seeds).
-    #[arg(long)]
-    no_timing: bool,
 }
 
 /// `occtrack comm`: the communication study.
 pub fn comm(args: CommStudyArgs) -> Result<()> {
-    let (base, steps) = crate::study::study_base(args.runs, args.steps, args.config.as_deref())?;
+    let (base, steps) = crate::study::study_base(args.study.runs, args.study.steps, args.study.config.as_deref())?;
     let sizes = args.sizes.unwrap_or_else(|| COMM_SIZES.to_vec());
     let drops = args.drops.unwrap_or_else(|| COMM_DROPS.to_vec());
     let delays = args.delays.unwrap_or_else(|| COMM_DELAYS.to_vec());
@@ -457,9 +445,9 @@ pub fn comm(args: CommStudyArgs) -> Result<()> {
     if delays.is_empty() || delays.iter().any(|&d| d > 100) {
         bail!("--delays must be steps in 0..=100, got {delays:?}");
     }
-    let (out, resumed) = StagedDir::begin_resumable(&args.out.out, args.out.force)?;
+    let (out, resumed) = StagedDir::begin_resumable(&args.study.out.out, args.study.out.force)?;
     let cells = comm_cells(&sizes, &drops, &delays);
-    let bar = ProgressBar::new((cells.len() * args.runs) as u64);
+    let bar = ProgressBar::new((cells.len() * args.study.runs) as u64);
     bar.set_style(
         ProgressStyle::with_template(
             "{spinner} communication study [{bar:40}] {pos}/{len} seeds × cells ({elapsed} elapsed, {eta} left)",
@@ -471,17 +459,17 @@ pub fn comm(args: CommStudyArgs) -> Result<()> {
     let progress = |k: usize| bar.inc(k as u64);
     let runs = crate::output::run_journaled(
         &out,
-        args.out.force,
+        args.study.out.force,
         resumed,
         |e| matches!(e, CommError::OtherJournal { .. }),
         || bar.set_position(0),
-        |dir| run_comm_study(&base, &cells, args.runs, steps, Some(dir), &progress),
+        |dir| run_comm_study(&base, &cells, args.study.runs, steps, args.study.jobs, Some(dir), &progress),
     )?
     .context("the communication study failed")?;
     bar.finish_and_clear();
     out.remove(COMM_JOURNAL)?;
-    let warnings = occtrack_report::write_communication(out.path(), &cells, &runs, !args.no_timing)
-        .with_context(|| format!("cannot write the outputs into {}", args.out.out.display()))?;
+    let warnings = occtrack_report::write_communication(out.path(), &cells, &runs, !args.study.no_timing)
+        .with_context(|| format!("cannot write the outputs into {}", args.study.out.out.display()))?;
     for w in warnings {
         note(&format!("warning: {w}"));
     }
@@ -489,7 +477,7 @@ pub fn comm(args: CommStudyArgs) -> Result<()> {
     print_stdout(&format!(
         "{} cells × {} seeds (each centralized and decentralized) in {:.1} s; report: {}\n",
         cells.len(),
-        args.runs,
+        args.study.runs,
         start.elapsed().as_secs_f64(),
         dir.join("communication.md").display()
     ))?;

@@ -60,21 +60,13 @@ fn decentralized_run_over_the_in_process_bus_writes_its_outputs() {
 #[test]
 fn every_planner_with_a_best_response_flies_a_team_and_the_others_are_named() {
     let dir = temp_dir("planners");
-    for planner in ["ours", "no-occlusion", "robust"] {
+    let team = |planner: &str| {
         let o = dir.join(planner);
-        let out = occtrack(&[
-            "run",
-            "--decentralized",
-            "--transport",
-            "memory",
-            "--planner",
-            planner,
-            "--steps",
-            "12",
-            "--no-timing",
-            "--out",
-            o.to_str().unwrap(),
-        ]);
+        let args = ["run", "--decentralized", "--transport", "memory", "--planner", planner, "--steps", "12"];
+        (occtrack(&[&args[..], &["--no-timing", "--out", o.to_str().unwrap()]].concat()), o)
+    };
+    for planner in ["ours", "no-occlusion", "robust"] {
+        let (out, o) = team(planner);
         assert!(out.status.success(), "{planner}: {}", String::from_utf8_lossy(&out.stderr));
         let s = summary(&o);
         assert_eq!(s["planner"], planner);
@@ -82,19 +74,7 @@ fn every_planner_with_a_best_response_flies_a_team_and_the_others_are_named() {
         assert!(s["plan_time_ms"].is_null(), "--no-timing records no wall time");
     }
     for planner in ["lattice", "hold", "level-based", "clairvoyant"] {
-        let o = dir.join(planner);
-        let out = occtrack(&[
-            "run",
-            "--decentralized",
-            "--transport",
-            "memory",
-            "--planner",
-            planner,
-            "--steps",
-            "5",
-            "--out",
-            o.to_str().unwrap(),
-        ]);
+        let (out, o) = team(planner);
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success() && err.contains(&format!("'{planner}'")), "{planner}: {err}");
         assert!(err.contains("no best response") && err.contains("robust, ours, no-occlusion"), "{err}");

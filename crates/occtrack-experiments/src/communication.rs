@@ -181,7 +181,8 @@ impl From<EngineError<CommError>> for CommError {
 /// The journal of the communication study in its folder: one JSON line per finished seed.
 pub const COMM_JOURNAL: &str = "journal.jsonl";
 
-/// Runs every cell over seeds 0…runs−1, `steps` steps each, calling `progress(k)` as k more
+/// Runs every cell over seeds 0…runs−1, `steps` steps each, on `threads` worker threads (0: one
+/// per core), calling `progress(k)` as k more
 /// runs are done (those read back from a journal at once). With a `journal` folder, every run
 /// is appended to [`COMM_JOURNAL`] there as it ends, and the same call again runs only what is
 /// missing (the same results, bit for bit).
@@ -193,6 +194,7 @@ pub fn run_comm_study(
     cells: &[CommCell],
     runs: usize,
     steps: usize,
+    threads: usize,
     journal: Option<&std::path::Path>,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<Vec<CommRun>, CommError> {
@@ -219,7 +221,7 @@ pub fn run_comm_study(
     let engine = Engine {
         journal: path.as_deref().map(|p| (p, &format as &dyn crate::engine::JournalFormat<CommRun>)),
         on_run: &|_, _| progress(1),
-        ..Engine::new(0)
+        ..Engine::new(threads)
     };
     let batch = execute(&engine, jobs.len(), |r| {
         let (cell, seed) = jobs[r];
