@@ -444,7 +444,7 @@ impl QpHessian for Structured<'_> {
     }
 }
 
-/// The quasi-Newton model of [`crate::sqp::TrustRegionSqp`].
+/// The quasi-Newton model of [`crate::solver::TrustRegionSqp`].
 // One per solver, built once: the size difference of the variants does not matter.
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]

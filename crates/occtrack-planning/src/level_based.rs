@@ -45,7 +45,7 @@ use occtrack_core::model::{Entity, Observer, Pair};
 
 use crate::cost::HorizonCost;
 use crate::planner::{ExitStatus, Plan, PlanReport, PlanRequest, Planner, sanitize};
-use crate::sqp::{SqpSettings, TrustRegionSqp, deadline_after};
+use crate::solver::{SolverExit, SqpSettings, TrustRegionSqp, deadline_after};
 
 /// An assignment of quadrotors to sensing levels.
 ///
@@ -285,8 +285,8 @@ impl LevelBasedPlanner {
         self.solver.reset();
         let st = self.solver.minimize(&mut f, &mut z, &lo, &hi, deadline);
         // A topology whose cost cannot be evaluated is never chosen.
-        let value = if st.exit == ExitStatus::EvaluationFailed { f64::INFINITY } else { st.cost };
-        (value, z, st.exit, st.iterations)
+        let value = if st.exit == SolverExit::EvaluationFailed { f64::INFINITY } else { st.cost };
+        (value, z, st.exit.into(), st.iterations)
     }
 }
 

@@ -16,6 +16,7 @@ pub mod oneshot;
 pub mod planner;
 pub mod safety;
 pub mod sampling;
+pub mod solver;
 pub mod sqp;
 
 pub use clairvoyant::ClairvoyantPlanner;
@@ -29,7 +30,8 @@ pub use planner::{
 };
 pub use safety::{NeighbourKnowledge, SafetyFilter, SafetyReport, rate_interval, reachable_interval};
 pub use sampling::{SamplingKind, SamplingPlanner, fibonacci_sphere};
-pub use sqp::{HessianScaling, IterationRecord, SolverStatus, SqpPlanner, SqpSettings, SqpSolution, TrustRegionSqp};
+pub use solver::{HessianScaling, IterationRecord, SolverExit, SolverStatus, SqpSettings, TrustRegionSqp};
+pub use sqp::{SqpPlanner, SqpSolution};
 
 use occtrack_core::Scenario;
 use occtrack_core::geometry::OcclusionMode;
