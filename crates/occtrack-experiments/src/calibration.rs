@@ -139,9 +139,9 @@ pub fn calibrate(
     sc.trajectory.kind = TrajectoryKind::FigureEight;
     sc.simulation.steps = CALIBRATION_STEPS;
     sc.simulation.seed = 0;
-    let path = TargetPath::for_scenario(&sc).map_err(|e| SimError::Setup(e.to_string()))?;
+    let path = TargetPath::for_scenario(&sc)?;
     let spec = EpisodeSpec::from_scenario(&sc, &path);
-    let mut optimizer = build_planner(reference, &sc, n, 0).map_err(|e| SimError::Setup(e.to_string()))?;
+    let mut optimizer = build_planner(reference, &sc, n, 0)?;
     let mut cap = Recorder::new(optimizer.as_mut(), mode == CalibrationMode::WallTime);
     run_episode(&spec, &mut cap, |_| {})?;
     let evals = mean(&cap.evaluations);

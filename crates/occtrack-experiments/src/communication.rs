@@ -136,7 +136,7 @@ pub fn comm_scenario(base: &Scenario, cell: CommCell, steps: usize, seed: u64) -
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CommError {
     /// A run failed.
-    #[error("communication study, {quadrotors} quadrotors, drop {drop}, delay {delay}, seed {seed}: {reason}")]
+    #[error("communication study, {quadrotors} quadrotors, drop {drop}, delay {delay}, seed {seed}")]
     Run {
         /// Team size.
         quadrotors: usize,
@@ -147,7 +147,7 @@ pub enum CommError {
         /// Seed.
         seed: u64,
         /// What failed.
-        reason: String,
+        source: CommCause,
     },
     /// The journal could not be used.
     #[error("{path}: {reason}")]
@@ -163,6 +163,26 @@ pub enum CommError {
         /// The journal.
         path: std::path::PathBuf,
     },
+}
+
+/// Why one run of the communication study failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CommCause {
+    /// The cell's scenario is not valid.
+    #[error(transparent)]
+    Settings(#[from] occtrack_core::SettingsError),
+    /// Its trajectory cannot be built.
+    #[error(transparent)]
+    Trajectory(#[from] occtrack_sim::TrajectoryError),
+    /// The agents' planner cannot be built.
+    #[error(transparent)]
+    Planner(#[from] occtrack_planning::BuildError),
+    /// The centralized episode failed.
+    #[error("the centralized episode")]
+    Centralized(#[source] occtrack_sim::SimError),
+    /// The decentralized episode failed.
+    #[error("the decentralized episode")]
+    Decentralized(#[source] occtrack_team::TeamError),
 }
 
 impl From<EngineError<CommError>> for CommError {
@@ -241,21 +261,21 @@ pub fn run_comm_study(
 
 /// One seed of one cell, centralized and decentralized.
 fn run_comm(base: &Scenario, cell: CommCell, steps: usize, seed: u64) -> Result<CommRun, CommError> {
-    let fail = |reason: String| CommError::Run {
+    let fail = |source: CommCause| CommError::Run {
         quadrotors: cell.quadrotors,
         drop: cell.drop,
         delay: cell.delay,
         seed,
-        reason,
+        source,
     };
-    let s = comm_scenario(base, cell, steps, seed).validated().map_err(|e| fail(e.to_string()))?;
-    let path = TargetPath::for_scenario(&s).map_err(|e| fail(e.to_string()))?;
+    let s = comm_scenario(base, cell, steps, seed).validated().map_err(|e| fail(e.into()))?;
+    let path = TargetPath::for_scenario(&s).map_err(|e| fail(e.into()))?;
     // The agents' planner (one control per step), so the cell compares the same
     // planner with and without the network.
-    let mut planner = build_best_response(PlannerKind::Robust, &s, cell.quadrotors).map_err(|e| fail(e.to_string()))?;
+    let mut planner = build_best_response(PlannerKind::Robust, &s, cell.quadrotors).map_err(|e| fail(e.into()))?;
     let c = run_episode(&EpisodeSpec::from_scenario(&s, &path), &mut *planner, |_| {})
-        .map_err(|e| fail(format!("centralized: {e}")))?;
-    let t = run_in_process(&TeamSpec::from_scenario(&s, &path)).map_err(|e| fail(format!("decentralized: {e}")))?;
+        .map_err(|e| fail(CommCause::Centralized(e)))?;
+    let t = run_in_process(&TeamSpec::from_scenario(&s, &path)).map_err(|e| fail(CommCause::Decentralized(e)))?;
     let (cs, ts) = (&c.summary, &t.summary);
     Ok(CommRun {
         cell,

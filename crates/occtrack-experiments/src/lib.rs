@@ -21,8 +21,8 @@ pub use analysis::{
 };
 pub use calibration::{Calibration, CalibrationMode, calibrate};
 pub use communication::{
-    COMM_DELAYS, COMM_DROPS, COMM_SIZES, CommCell, CommError, CommRow, CommRun, comm_cells, comm_rows, comm_scenario,
-    run_comm_study,
+    COMM_DELAYS, COMM_DROPS, COMM_SIZES, CommCause, CommCell, CommError, CommRow, CommRun, comm_cells, comm_rows,
+    comm_scenario, run_comm_study,
 };
 pub use engine::{Batch, Engine, EngineError, JournalFormat, JsonLines, Shard, ShardError, execute, worker_count};
 pub use regime::{

@@ -165,7 +165,9 @@ fn run_episode_py(
         Err(SimError::Interrupted { step }) => {
             return Err(PyKeyboardInterrupt::new_err(format!("episode interrupted at step {step}")));
         }
-        Err(SimError::Setup(e)) => return Err(PyValueError::new_err(e)),
+        Err(e @ (SimError::Setup(_) | SimError::Trajectory(_) | SimError::Planner(_))) => {
+            return Err(PyValueError::new_err(e.to_string()));
+        }
         Err(e) => return Err(PyRuntimeError::new_err(format!("the episode failed: {e}"))),
     };
     let k = ep.records.len();

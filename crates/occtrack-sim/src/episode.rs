@@ -62,6 +62,12 @@ pub enum SimError {
     /// The number of quadrotors does not match the initial positions.
     #[error("{0}")]
     Setup(String),
+    /// The scenario's target trajectory cannot be built.
+    #[error(transparent)]
+    Trajectory(#[from] crate::trajectory::TrajectoryError),
+    /// The planner cannot be built.
+    #[error(transparent)]
+    Planner(#[from] occtrack_planning::BuildError),
     /// [`EpisodeSpec::cancel`] was set (Ctrl-C in a caller): the episode stopped before `step`.
     #[error("interrupted at step {step}")]
     Interrupted {
@@ -171,15 +177,15 @@ impl Default for FlightOptions<'_> {
 /// the path and the planner (for its parameters).
 ///
 /// # Errors
-/// [`SimError::Setup`] for a trajectory or planner the scenario cannot give; the episode's own
-/// errors.
+/// [`SimError::Trajectory`] or [`SimError::Planner`] for a trajectory or planner the scenario
+/// cannot give; the episode's own errors.
 pub fn fly(
     scenario: &Scenario,
     kind: occtrack_planning::PlannerKind,
     options: FlightOptions<'_>,
     on_step: impl FnMut(&StepRecord),
 ) -> Result<(Episode, TargetPath, Box<dyn Planner>), SimError> {
-    let path = TargetPath::for_scenario(scenario).map_err(|e| SimError::Setup(e.to_string()))?;
+    let path = TargetPath::for_scenario(scenario)?;
     let spec = EpisodeSpec {
         timing: options.timing,
         log_measurements: options.log_measurements,
@@ -187,8 +193,7 @@ pub fn fly(
         cancel: options.cancel,
         ..EpisodeSpec::from_scenario(scenario, &path)
     };
-    let mut planner = occtrack_planning::build_planner(kind, scenario, scenario.team.count, scenario.simulation.seed)
-        .map_err(|e| SimError::Setup(e.to_string()))?;
+    let mut planner = occtrack_planning::build_planner(kind, scenario, scenario.team.count, scenario.simulation.seed)?;
     let episode = run_episode(&spec, planner.as_mut(), on_step)?;
     Ok((episode, path, planner))
 }
