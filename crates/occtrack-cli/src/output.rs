@@ -49,6 +49,21 @@ pub fn install_interrupt_handler() {
     });
 }
 
+/// `--shard` and `--merge` of the studies.
+#[derive(Debug, clap::Args)]
+pub struct ShardArgs {
+    /// Run one slice of the study, K/N: the runs r with r mod N = K − 1 (run r is
+    /// configuration r / R, seed r mod R). Its --out holds the slice's journal; join the slices
+    /// with --merge.
+    #[arg(long, value_name = "K/N", conflicts_with = "merge")]
+    pub shard: Option<String>,
+    /// Join the folders of the shards of one study (each run with --shard and otherwise the
+    /// same options as this command) and write the study's outputs into --out, as one
+    /// uninterrupted run would (runs no shard holds are run now).
+    #[arg(long, value_delimiter = ',', value_name = "DIR,…")]
+    pub merge: Vec<PathBuf>,
+}
+
 /// `--out` and `--force`, shared by every command that writes a folder.
 #[derive(Debug, clap::Args)]
 pub struct OutArgs {
@@ -237,22 +252,28 @@ impl Drop for StagedDir {
     }
 }
 
-/// Runs a journaled study in the resumable staging folder `out` (`resumed`: it held one):
-/// `run(folder)` continues the journal there. When the journal is another study's
-/// (`is_other`), `--force` empties the folder and starts again (`restart` is told first);
-/// without it, the error names the folder.
+/// Runs a journaled study in the resumable staging folder `out` (`resumed`: it held one;
+/// `merged`: it holds the journals of `--merge`): `run(folder)` continues the journal there.
+/// When the journal is another study's (`is_other`), `--force` empties the folder and starts
+/// again (`restart` is told first); without it, the error names the folder. Merged shards of
+/// other options are an error.
 pub fn run_journaled<T, E: std::error::Error + Send + Sync + 'static>(
     out: &StagedDir,
     force: bool,
     resumed: bool,
+    merged: bool,
     is_other: fn(&E) -> bool,
     restart: impl Fn(),
     mut run: impl FnMut(&Path) -> Result<T, E>,
 ) -> Result<Result<T, E>> {
-    if resumed {
+    if resumed && !merged {
         note(&format!("note: continuing from the journal in {}", out.path().display()));
     }
     match run(out.path()) {
+        Err(e) if is_other(&e) && merged => bail!(
+            "the folders of --merge hold shards of another study or of other options; give this command the \
+             options the shards ran with (--runs, --steps, --config, --no-timing, and the study's own)"
+        ),
         Err(e) if is_other(&e) && force => {
             note("note: --force: the interrupted study of other options in the staging folder is replaced");
             out.clear()?;
@@ -266,6 +287,20 @@ pub fn run_journaled<T, E: std::error::Error + Send + Sync + 'static>(
         ),
         other => Ok(other),
     }
+}
+
+/// Merges the journals of `--merge` (`sources`) into the staging folder `out` (journal `journal`
+/// and the `companions` beside it) and says how many runs they held.
+pub fn merge_into<T: serde::Serialize + serde::de::DeserializeOwned, E: std::error::Error + Send + Sync + 'static>(
+    out: &StagedDir,
+    sources: &[PathBuf],
+    journal: &str,
+    companions: &[&str],
+) -> Result<()> {
+    let runs = occtrack_experiments::merge_folders::<T, E>(sources, out.path(), journal, companions)
+        .context("cannot merge the shard folders of --merge")?;
+    note(&format!("merged {runs} runs from {} folders", sources.len()));
+    Ok(())
 }
 
 /// Says so when `--jobs` asks for more worker threads than there are cores (the engine uses

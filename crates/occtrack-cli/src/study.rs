@@ -11,6 +11,7 @@ use occtrack_experiments::{
     CalibrationMode, SCALING_SIZES, StudyDef, StudyError, StudyOptions, StudyResults, beyond_studies, paper_studies,
     regime_studies, run_study, scaling_studies, stress_studies,
 };
+use occtrack_experiments::{RunResult, Shard};
 use occtrack_report::{ReportError, write_scaling, write_stress, write_study};
 
 /// Arguments of `occtrack paper` and `occtrack stress`.
@@ -37,6 +38,8 @@ pub struct StudyArgs {
     /// the seeds.
     #[arg(long)]
     pub no_timing: bool,
+    #[command(flatten)]
+    pub shards: crate::output::ShardArgs,
 }
 
 /// `occtrack paper`: Figs. 4–8 and Table I as published, the regime study, then every planner with the safety
@@ -99,13 +102,24 @@ fn run(
     write: fn(&std::path::Path, &StudyResults, bool) -> Result<Vec<String>, ReportError>,
 ) -> Result<()> {
     let (base, steps) = study_base(args.runs, args.steps, args.config.as_deref())?;
+    let shard = args.shards.shard.as_deref().map(Shard::parse).transpose()?;
     let (out, resumed) = crate::output::StagedDir::begin_resumable(&args.out.out, args.out.force)?;
+    let merged = !args.shards.merge.is_empty();
+    if merged {
+        crate::output::merge_into::<RunResult, StudyError>(
+            &out,
+            &args.shards.merge,
+            STUDY_JOURNAL,
+            &[STUDY_CALIBRATIONS],
+        )?;
+    }
     let options = StudyOptions {
         runs: args.runs,
         steps,
         jobs: args.jobs,
         calibration: if args.no_timing { CalibrationMode::Work } else { CalibrationMode::WallTime },
         base,
+        shard,
     };
     let bar = ProgressBar::new(total_steps(&studies, &options) as u64);
     bar.set_style(
@@ -121,12 +135,25 @@ fn run(
         &out,
         args.out.force,
         resumed,
+        merged,
         |e| matches!(e, StudyError::OtherJournal { .. }),
         || bar.set_position(0),
         |dir| run_study(studies.clone(), options.clone(), Some(dir), &progress),
     )?
     .with_context(|| format!("the {what} failed"))?;
     bar.finish_and_clear();
+    if let Some(s) = shard {
+        // A shard's output is its journal (and calibrations), for --merge.
+        let dir = out.commit()?;
+        return crate::output::print_stdout(&format!(
+            "shard {}/{}: {} episodes in {:.1} s, journaled in {}; join the shards with --merge DIR,… --out DIR\n",
+            s.index + 1,
+            s.count,
+            results.runs.values().map(Vec::len).sum::<usize>(),
+            results.wall_time.as_secs_f64(),
+            dir.display()
+        ));
+    }
     out.remove(STUDY_JOURNAL)?;
     out.remove(STUDY_CALIBRATIONS)?;
     let warnings = write(out.path(), &results, !args.no_timing)

@@ -9,7 +9,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use occtrack_core::Scenario;
 use occtrack_core::settings::KillSettings;
 use occtrack_experiments::communication::COMM_JOURNAL;
-use occtrack_experiments::{COMM_DELAYS, COMM_DROPS, COMM_SIZES, CommError, comm_cells, run_comm_study};
+use occtrack_experiments::{COMM_DELAYS, COMM_DROPS, COMM_SIZES, CommError, CommOptions, comm_cells, run_comm_study};
 use occtrack_planning::{PlannerEntry, PlannerKind};
 use occtrack_sim::TargetPath;
 use occtrack_team::{TeamEpisode, TeamSpec};
@@ -445,9 +445,20 @@ pub fn comm(args: CommStudyArgs) -> Result<()> {
     if delays.is_empty() || delays.iter().any(|&d| d > 100) {
         bail!("--delays must be steps in 0..=100, got {delays:?}");
     }
+    let shard = args.study.shards.shard.as_deref().map(occtrack_experiments::Shard::parse).transpose()?;
     let (out, resumed) = StagedDir::begin_resumable(&args.study.out.out, args.study.out.force)?;
+    let merged = !args.study.shards.merge.is_empty();
+    if merged {
+        crate::output::merge_into::<occtrack_experiments::CommRun, CommError>(
+            &out,
+            &args.study.shards.merge,
+            COMM_JOURNAL,
+            &[],
+        )?;
+    }
     let cells = comm_cells(&sizes, &drops, &delays);
-    let bar = ProgressBar::new((cells.len() * args.study.runs) as u64);
+    let total = cells.len() * args.study.runs;
+    let bar = ProgressBar::new((0..total).filter(|r| shard.is_none_or(|s| s.holds(*r))).count() as u64);
     bar.set_style(
         ProgressStyle::with_template(
             "{spinner} communication study [{bar:40}] {pos}/{len} seeds × cells ({elapsed} elapsed, {eta} left)",
@@ -461,12 +472,28 @@ pub fn comm(args: CommStudyArgs) -> Result<()> {
         &out,
         args.study.out.force,
         resumed,
+        merged,
         |e| matches!(e, CommError::OtherJournal { .. }),
         || bar.set_position(0),
-        |dir| run_comm_study(&base, &cells, args.study.runs, steps, args.study.jobs, Some(dir), &progress),
+        |dir| {
+            let options = CommOptions { runs: args.study.runs, steps, threads: args.study.jobs, shard };
+            run_comm_study(&base, &cells, options, Some(dir), &progress)
+        },
     )?
     .context("the communication study failed")?;
     bar.finish_and_clear();
+    if let Some(s) = shard {
+        // A shard's output is its journal, for --merge.
+        let dir = out.commit()?;
+        return print_stdout(&format!(
+            "shard {}/{}: {} runs (each centralized and decentralized), journaled in {}; join the shards with \
+             --merge DIR,… --out DIR\n",
+            s.index + 1,
+            s.count,
+            runs.len(),
+            dir.display()
+        ));
+    }
     out.remove(COMM_JOURNAL)?;
     let warnings = occtrack_report::write_communication(out.path(), &cells, &runs, !args.study.no_timing)
         .with_context(|| format!("cannot write the outputs into {}", args.study.out.out.display()))?;

@@ -338,6 +338,44 @@ fn an_interrupted_study_continues_to_the_same_bytes() {
 }
 
 #[test]
+fn shards_merged_write_the_bytes_of_the_whole_study() {
+    let (whole, s1, s2, merged) = (temp_dir("sh-whole"), temp_dir("sh-1"), temp_dir("sh-2"), temp_dir("sh-m"));
+    let study = |out: &Path, extra: &[&str]| {
+        let args = ["paper", "--runs", "1", "--steps", "6", "--no-timing", "--out", out.to_str().unwrap()];
+        let o = occtrack(&[&args[..], extra].concat());
+        assert!(o.status.success(), "{extra:?}: {}", String::from_utf8_lossy(&o.stderr));
+        o
+    };
+    study(&whole, &[]);
+    study(&s1, &["--shard", "1/2"]);
+    study(&s2, &["--shard", "2/2"]);
+    // A shard's folder is its journal: no report yet.
+    assert!(s1.join("journal.jsonl").exists() && !s1.join("report.md").exists());
+    let o = study(&merged, &["--merge", &format!("{},{}", s1.display(), s2.display())]);
+    let total = std::fs::read_to_string(whole.join("runs.csv")).unwrap().lines().count() - 1;
+    assert!(String::from_utf8_lossy(&o.stderr).contains(&format!("merged {total} runs from 2 folders")));
+    let names = |d: &Path| {
+        let mut v: Vec<String> =
+            std::fs::read_dir(d).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        v.sort();
+        v
+    };
+    assert_eq!(names(&whole), names(&merged));
+    for f in names(&whole) {
+        assert_eq!(std::fs::read(whole.join(&f)).unwrap(), std::fs::read(merged.join(&f)).unwrap(), "{f} differs");
+    }
+    // Shards of other options are refused, naming what to give.
+    let other = temp_dir("sh-other");
+    let args = ["paper", "--runs", "1", "--steps", "7", "--no-timing", "--out", other.to_str().unwrap()];
+    let o = occtrack(&[&args[..], &["--merge", s1.to_str().unwrap()]].concat());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("options the shards ran with"), "{e}");
+    let _ = std::fs::remove_dir_all(
+        other.with_file_name(format!(".{}.partial", other.file_name().unwrap().to_string_lossy())),
+    );
+}
+
+#[test]
 fn bad_options_are_clear_errors() {
     let d = temp_dir("bad");
     for (args, needle) in [

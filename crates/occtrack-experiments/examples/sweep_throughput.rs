@@ -70,7 +70,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let sweep_s = t.elapsed().as_secs_f64();
     println!("sweep: {} runs in {sweep_s:.1} s", swept.ran);
 
-    let options = StudyOptions { runs, steps, jobs: 0, calibration: CalibrationMode::Work, base };
+    let options = StudyOptions { runs, steps, jobs: 0, calibration: CalibrationMode::Work, base, shard: None };
     let studies = vec![StudyDef { id: "throughput".into(), title: "throughput".into(), groups }];
     let t = Instant::now();
     let study = run_study(studies, options, None, &|_| {})?;

@@ -198,11 +198,24 @@ impl From<EngineError<CommError>> for CommError {
     }
 }
 
+/// How the communication study runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CommOptions {
+    /// Seeds per cell.
+    pub runs: usize,
+    /// Steps per episode.
+    pub steps: usize,
+    /// Worker threads (0: one per core).
+    pub threads: usize,
+    /// Only this shard's runs.
+    pub shard: Option<crate::engine::Shard>,
+}
+
 /// The journal of the communication study in its folder: one JSON line per finished seed.
 pub const COMM_JOURNAL: &str = "journal.jsonl";
 
-/// Runs every cell over seeds 0…runs−1, `steps` steps each, on `threads` worker threads (0: one
-/// per core), calling `progress(k)` as k more
+/// Runs every cell over seeds 0…runs−1 (or only the runs of the shard; run r = cell r / runs,
+/// seed r mod runs), `steps` steps each, on the options' worker threads, calling `progress(k)` as k more
 /// runs are done (those read back from a journal at once). With a `journal` folder, every run
 /// is appended to [`COMM_JOURNAL`] there as it ends, and the same call again runs only what is
 /// missing (the same results, bit for bit).
@@ -212,12 +225,11 @@ pub const COMM_JOURNAL: &str = "journal.jsonl";
 pub fn run_comm_study(
     base: &Scenario,
     cells: &[CommCell],
-    runs: usize,
-    steps: usize,
-    threads: usize,
+    options: CommOptions,
     journal: Option<&std::path::Path>,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<Vec<CommRun>, CommError> {
+    let CommOptions { runs, steps, threads, shard } = options;
     let jobs: Vec<(CommCell, u64)> = cells.iter().flat_map(|c| (0..runs as u64).map(move |s| (*c, s))).collect();
     #[derive(Serialize)]
     struct Header<'a> {
@@ -233,7 +245,8 @@ pub fn run_comm_study(
     let path = journal.map(|d| d.join(COMM_JOURNAL));
     if let Some(p) = &path {
         let (rows, _) = crate::engine::read_journal::<CommRun, CommError>(p, &format)?;
-        let held: std::collections::BTreeSet<usize> = rows.iter().map(|(r, _)| *r).collect();
+        let held: std::collections::BTreeSet<usize> =
+            rows.iter().map(|(r, _)| *r).filter(|r| shard.is_none_or(|s| s.holds(*r))).collect();
         if !held.is_empty() {
             progress(held.len());
         }
@@ -241,6 +254,7 @@ pub fn run_comm_study(
     let engine = Engine {
         journal: path.as_deref().map(|p| (p, &format as &dyn crate::engine::JournalFormat<CommRun>)),
         on_run: &|_, _| progress(1),
+        shard,
         ..Engine::new(threads)
     };
     let batch = execute(&engine, jobs.len(), |r| {

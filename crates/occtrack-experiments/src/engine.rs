@@ -19,7 +19,9 @@
 //! line written is decoded again at once, so a result that would not survive the journal (a
 //! NaN, which JSON cannot hold) is an error naming its run, not a silently redone run.
 //!
-//! **Shards.** [`Shard`] `K/N` runs the runs r with r mod N = K − 1.
+//! **Shards.** [`Shard`] `K/N` runs the runs r with r mod N = K − 1; [`merge_journals`] joins
+//! the journals of shards of one piece of work into one, from which [`execute`] runs nothing
+//! that is there.
 //!
 //! **Workers.** [`worker_count`]: the requested threads (0: one per core), never more than the
 //! cores nor than the runs left to do; more threads than cores only add contention.
@@ -216,6 +218,79 @@ pub fn read_journal<T, E: std::error::Error + 'static>(
         good += read as u64;
     }
     Ok((rows, good))
+}
+
+/// Joins the journals `sources` (shards of one piece of work: the same header) into a new
+/// journal at `into`: the header and every run once, by run number. Returns the number of
+/// runs.
+///
+/// # Errors
+/// [`EngineError::OtherWork`] naming the first source whose header is not `format`'s, file
+/// errors.
+pub fn merge_journals<T, E: std::error::Error + 'static>(
+    sources: &[PathBuf],
+    into: &Path,
+    format: &dyn JournalFormat<T>,
+) -> Result<usize, EngineError<E>> {
+    let mut runs = BTreeMap::new();
+    for path in sources {
+        if !path.exists() {
+            return Err(EngineError::Io {
+                path: path.clone(),
+                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no journal here"),
+            });
+        }
+        for (r, value) in read_journal::<T, E>(path, format)?.0 {
+            runs.entry(r).or_insert(value);
+        }
+    }
+    let mut text = format.header() + "\n";
+    for (r, value) in &runs {
+        text.push_str(&(format.encode(*r, value) + "\n"));
+    }
+    std::fs::write(into, text).map_err(|source| EngineError::Io { path: into.to_owned(), source })?;
+    Ok(runs.len())
+}
+
+/// Joins the JSON-lines journals named `journal` in the folders `sources` (shards of one
+/// study, their header taken from the first) into `into`, with each file of `companions`
+/// (e.g. the calibrations) copied, which must be the same bytes in every source or absent from
+/// all. Returns the number of runs.
+///
+/// # Errors
+/// [`EngineError::OtherWork`] for a source of other work, [`EngineError::Journal`] for
+/// companions that differ (shards calibrated by wall time, each its own), file errors.
+pub fn merge_folders<T: Serialize + DeserializeOwned, E: std::error::Error + 'static>(
+    sources: &[PathBuf],
+    into: &Path,
+    journal: &str,
+    companions: &[&str],
+) -> Result<usize, EngineError<E>> {
+    let Some(first) = sources.first() else {
+        return Err(EngineError::Journal { path: into.to_owned(), reason: "no folder to merge".into() });
+    };
+    let path = first.join(journal);
+    let text = std::fs::read_to_string(&path).map_err(|source| EngineError::Io { path: path.clone(), source })?;
+    let format = JsonLines::<T>::new(text.lines().next().unwrap_or_default());
+    let journals: Vec<PathBuf> = sources.iter().map(|d| d.join(journal)).collect();
+    let runs = merge_journals::<T, E>(&journals, &into.join(journal), &format)?;
+    for name in companions {
+        let read = |d: &PathBuf| std::fs::read(d.join(name)).ok();
+        let contents: Vec<Option<Vec<u8>>> = sources.iter().map(read).collect();
+        if contents.iter().any(|c| c != &contents[0]) {
+            return Err(EngineError::Journal {
+                path: first.join(name),
+                reason: format!(
+                    "differs between the folders (each shard calibrated by wall time?); the shards of one study must share their {name}"
+                ),
+            });
+        }
+        if let Some(bytes) = &contents[0] {
+            std::fs::write(into.join(name), bytes)
+                .map_err(|source| EngineError::Io { path: into.join(name), source })?;
+        }
+    }
+    Ok(runs)
 }
 
 /// The results of [`execute`], by run number (the runs of the shard, resumed ones included).
@@ -415,6 +490,35 @@ mod tests {
         let engine = Engine { journal: Some((path.as_path(), &format)), ..Engine::new(1) };
         let err = execute(&engine, 3, |r| if r == 1 { Ok::<f64, Failed>(f64::NAN) } else { square(r) }).unwrap_err();
         assert!(err.to_string().contains("run 1"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn merged_shard_journals_equal_the_whole() {
+        let dir = std::env::temp_dir().join(format!("occtrack-engine-merge-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let format = JsonLines::<f64>::new("merge work");
+        let paths: Vec<PathBuf> = (0..3).map(|k| dir.join(format!("shard{k}.jsonl"))).collect();
+        for (k, path) in paths.iter().enumerate() {
+            let engine = Engine {
+                shard: Some(Shard { index: k, count: 3 }),
+                journal: Some((path.as_path(), &format)),
+                ..Engine::new(1)
+            };
+            execute(&engine, 10, square).unwrap();
+        }
+        let whole = dir.join("whole.jsonl");
+        assert_eq!(merge_journals::<f64, Failed>(&paths, &whole, &format).unwrap(), 10);
+        // Every run read back, none run again.
+        let engine = Engine { journal: Some((whole.as_path(), &format)), ..Engine::new(1) };
+        let batch = execute(&engine, 10, |r| Err::<f64, Failed>(Failed(r))).unwrap();
+        assert_eq!((batch.resumed, batch.ran), (10, 0));
+        assert_eq!(batch.results, execute(&Engine::new(1), 10, square).unwrap().results);
+        // A journal of other work is refused, naming it.
+        let other = dir.join("other.jsonl");
+        std::fs::write(&other, "other work\n").unwrap();
+        let err = merge_journals::<f64, Failed>(&[paths[0].clone(), other.clone()], &whole, &format).unwrap_err();
+        assert!(err.to_string().contains("other.jsonl"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

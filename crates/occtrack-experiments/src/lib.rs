@@ -21,10 +21,13 @@ pub use analysis::{
 };
 pub use calibration::{Calibration, CalibrationMode, calibrate};
 pub use communication::{
-    COMM_DELAYS, COMM_DROPS, COMM_SIZES, CommCause, CommCell, CommError, CommRow, CommRun, comm_cells, comm_rows,
-    comm_scenario, run_comm_study,
+    COMM_DELAYS, COMM_DROPS, COMM_SIZES, CommCause, CommCell, CommError, CommOptions, CommRow, CommRun, comm_cells,
+    comm_rows, comm_scenario, run_comm_study,
 };
-pub use engine::{Batch, Engine, EngineError, JournalFormat, JsonLines, Shard, ShardError, execute, worker_count};
+pub use engine::{
+    Batch, Engine, EngineError, JournalFormat, JsonLines, Shard, ShardError, execute, merge_folders, merge_journals,
+    worker_count,
+};
 pub use regime::{
     MIN_VERDICT_RUNS, REGIME_BASELINES, RegimeAxis, RegimePoint, RegimeRow, RegimeSetting, RegimeVerdict, regime_axes,
     regime_axes_for, regime_rows, regime_studies, verdict,

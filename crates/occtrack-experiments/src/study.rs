@@ -492,6 +492,9 @@ pub struct StudyOptions {
     pub calibration: CalibrationMode,
     /// The scenario every configuration starts from.
     pub base: Scenario,
+    /// Only this shard's runs (run r = configuration r / runs, seed r mod runs; the results
+    /// then hold only those runs: merge the shards' journals for the whole study).
+    pub shard: Option<crate::engine::Shard>,
 }
 
 /// One finished episode of the study (a line of the study's journal).
@@ -673,7 +676,11 @@ pub fn configurations(studies: &[StudyDef]) -> Vec<Config> {
 
 /// Total number of simulated steps of a study (for progress bars).
 pub fn total_steps(studies: &[StudyDef], options: &StudyOptions) -> usize {
-    configurations(studies).iter().map(|c| c.steps(options.steps)).sum::<usize>() * options.runs
+    let configs = configurations(studies);
+    (0..configs.len() * options.runs)
+        .filter(|r| options.shard.is_none_or(|s| s.holds(*r)))
+        .map(|r| configs[r / options.runs].steps(options.steps))
+        .sum()
 }
 
 fn needs_samples(m: PlannerKind) -> bool {
@@ -713,7 +720,11 @@ pub fn run_study(
         // runs it holds for the progress bar.
         let (rows, _) = crate::engine::read_journal::<RunResult, StudyError>(path, &format)?;
         let mut seen = std::collections::BTreeSet::new();
-        let steps: usize = rows.iter().filter(|(r, _)| seen.insert(*r)).map(|(_, res)| res.errors.len()).sum();
+        let steps: usize = rows
+            .iter()
+            .filter(|(r, _)| options.shard.is_none_or(|s| s.holds(*r)) && seen.insert(*r))
+            .map(|(_, res)| res.errors.len())
+            .sum();
         if steps > 0 {
             on_steps(steps);
         }
@@ -745,6 +756,7 @@ pub fn run_study(
     let timing = options.calibration == CalibrationMode::WallTime;
     let engine = Engine {
         journal: journal_path.as_deref().map(|p| (p, &format as &dyn crate::engine::JournalFormat<RunResult>)),
+        shard: options.shard,
         ..Engine::new(options.jobs)
     };
     let batch = execute(&engine, jobs.len(), |r| {

@@ -66,7 +66,7 @@ impl QpHessian for DMatrix<f64> {
 const FAER_FROM: usize = 32;
 
 /// x with A x = b for a symmetric positive definite A, or `None`. Large systems go to faer's
-/// blocked Cholesky, 3–5× faster than nalgebra's there (../shared/DEPENDENCIES.md).
+/// blocked Cholesky, 3–5× faster than nalgebra's there (docs/MODEL.md §13).
 fn solve_spd(a: DMatrix<f64>, b: DVector<f64>) -> Option<DVector<f64>> {
     let m = a.nrows();
     if m < FAER_FROM {

@@ -362,8 +362,8 @@ pub struct BeliefPropagator {
 }
 
 /// The inverse of the symmetric positive definite `a` into `out`, by faer's blocked Cholesky
-/// (3–5× faster than nalgebra's from dimension ≈ 30 on; ../shared/DEPENDENCIES.md measured
-/// 276 µs against 1,282 µs at 154). `None` if `a` is not positive definite.
+/// (3–5× faster than nalgebra's from dimension ≈ 30 on: 276 µs against 1,282 µs at 154,
+/// docs/MODEL.md §13). `None` if `a` is not positive definite.
 fn spd_inverse(a: &DMatrix<f64>, out: &mut DMatrix<f64>) -> Option<()> {
     use faer::linalg::solvers::DenseSolveCore;
     let d = a.nrows();
