@@ -59,19 +59,25 @@ pub fn plan(args: PlanArgs) -> Result<()> {
         let mut planner =
             build_optimizer(args.planner, &scenario, n).context("--evaluate needs a planner with a horizon cost")?;
         let cost = planner.cost_mut();
-        let blocks = cost.decision().blocks();
+        let layout = cost.decision();
         let Some(controls) = &request.controls else {
-            bail!("--evaluate needs \"controls\" in the request: {blocks} decision blocks of {n} [ux, uy, uz]");
+            bail!(
+                "--evaluate needs \"controls\" in the request: {} decision blocks of {n} [ux, uy, uz]",
+                layout.blocks()
+            );
         };
-        let z = PlanRequestInput::decision_vector("controls", controls, n, blocks, u_max)
+        let z = PlanRequestInput::decision_vector("controls", controls, &layout, u_max)
             .with_context(|| format!("request {source} is not usable"))?;
         cost.prepare(&belief);
         let mut grad = vec![0.0; z.len()];
         let j = cost
             .evaluate_with_gradient(&belief, &z, &mut grad)
             .context("the cost could not be evaluated at these controls")?;
-        let response =
-            EvaluateResponse { planner: args.planner.name().to_owned(), cost: j, gradient: control_blocks(&grad, n) };
+        let response = EvaluateResponse {
+            planner: args.planner.name().to_owned(),
+            cost: j,
+            gradient: control_blocks(&grad, &layout),
+        };
         return print_stdout(&(serde_json::to_string_pretty(&response)? + "\n"));
     }
     if request.controls.is_some() {
@@ -80,11 +86,10 @@ pub fn plan(args: PlanArgs) -> Result<()> {
     let mut planner = build_planner(args.planner, &scenario, n, args.seed)
         .with_context(|| format!("cannot build planner {}", args.planner))?;
     if let Some(w) = &request.warm_start {
-        let blocks = build_optimizer(args.planner, &scenario, n)
+        let layout = build_optimizer(args.planner, &scenario, n)
             .context("\"warm_start\" is only used by a planner that optimises a horizon cost")?
-            .decision()
-            .blocks();
-        let z = PlanRequestInput::decision_vector("warm_start", w, n, blocks, u_max)
+            .decision();
+        let z = PlanRequestInput::decision_vector("warm_start", w, &layout, u_max)
             .with_context(|| format!("request {source} is not usable"))?;
         assert!(planner.set_warm_start(&z), "an SQP planner takes a start of its own dimension");
     }

@@ -8,6 +8,7 @@ use std::process::{Command, Output, Stdio};
 
 use occtrack_core::Scenario;
 use occtrack_core::estimation::Belief;
+use occtrack_planning::DecisionLayout;
 use occtrack_planning::oneshot::{BeliefInput, PlanRequestInput, control_blocks};
 use occtrack_planning::{Plan, PlanRequest, Planner, SqpPlanner};
 use occtrack_sim::{EpisodeSpec, TargetPath, run_episode};
@@ -63,8 +64,8 @@ fn request_json(b: &Belief, warm: Option<&[f64]>, controls: Option<&[f64]>) -> S
             mean: b.mean.iter().copied().collect(),
             covariance: (0..d).map(|r| (0..d).map(|c| b.cov[(r, c)]).collect()).collect(),
         },
-        warm_start: warm.map(|z| control_blocks(z, 3)),
-        controls: controls.map(|z| control_blocks(z, 3)),
+        warm_start: warm.map(|z| control_blocks(z, &DecisionLayout::new(3, z.len() / 9, 1))),
+        controls: controls.map(|z| control_blocks(z, &DecisionLayout::new(3, z.len() / 9, 1))),
         step: 0,
     };
     serde_json::to_string(&req).unwrap()

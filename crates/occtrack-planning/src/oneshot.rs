@@ -26,6 +26,7 @@ use occtrack_core::estimation::Belief;
 use occtrack_core::model::StateLayout;
 use serde::{Deserialize, Serialize};
 
+use crate::decision::DecisionLayout;
 use crate::planner::{ExitStatus, Plan};
 
 /// A request could not be used.
@@ -151,15 +152,15 @@ impl PlanRequestInput {
         Ok(belief)
     }
 
-    /// A control field (`warm_start` or `controls`) as the optimizer's decision vector: `blocks`
-    /// blocks of n controls, each component finite and within ±`u_max`.
+    /// A control field (`warm_start` or `controls`) as the optimizer's decision vector in
+    /// `layout`: its blocks of n controls, each component finite and within ±`u_max`.
     pub fn decision_vector(
         field: &str,
         value: &ControlBlocks,
-        n: usize,
-        blocks: usize,
+        layout: &DecisionLayout,
         u_max: f64,
     ) -> Result<Vec<f64>, RequestError> {
+        let (n, blocks) = (layout.quadrotors(), layout.blocks());
         if value.len() != blocks || value.iter().any(|b| b.len() != n) {
             return Err(invalid(
                 field,
@@ -171,7 +172,7 @@ impl PlanRequestInput {
                 ),
             ));
         }
-        let mut z = Vec::with_capacity(3 * n * blocks);
+        let mut z = vec![0.0; layout.dim()];
         for (k, block) in value.iter().enumerate() {
             for (i, u) in block.iter().enumerate() {
                 for (a, &v) in u.iter().enumerate() {
@@ -181,17 +182,17 @@ impl PlanRequestInput {
                             format!("{v} must be finite and within ±{u_max} m/s (quadrotor.u_max)"),
                         ));
                     }
-                    z.push(v);
                 }
+                layout.set_control(&mut z, k, i, &Vector3::from(*u));
             }
         }
         Ok(z)
     }
 }
 
-/// The decision vector as blocks of n controls.
-pub fn control_blocks(z: &[f64], n: usize) -> ControlBlocks {
-    z.chunks(3 * n.max(1)).map(|b| b.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()).collect()
+/// The decision vector `z` of `layout` as its blocks of n controls.
+pub fn control_blocks(z: &[f64], layout: &DecisionLayout) -> ControlBlocks {
+    (0..layout.blocks()).map(|k| (0..layout.quadrotors()).map(|i| layout.control(z, k, i).into()).collect()).collect()
 }
 
 /// The response of `occtrack plan`.
@@ -284,11 +285,15 @@ mod tests {
     #[test]
     fn control_blocks_round_trip_and_are_bounded() {
         let blocks = vec![vec![[0.1, 0.2, 0.3], [0.4, 0.5, 0.6]], vec![[0.0, -0.1, 1.0], [1.0, 1.0, -1.0]]];
-        let z = PlanRequestInput::decision_vector("warm_start", &blocks, 2, 2, 1.0).unwrap();
-        assert_eq!(control_blocks(&z, 2), blocks);
-        let err = PlanRequestInput::decision_vector("warm_start", &blocks, 2, 3, 1.0).unwrap_err();
+        let layout = DecisionLayout::new(2, 2, 1);
+        let z = PlanRequestInput::decision_vector("warm_start", &blocks, &layout, 1.0).unwrap();
+        // Block-major, quadrotor within block (the layout's order), as written.
+        assert_eq!(z[..6], [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]);
+        assert_eq!(control_blocks(&z, &layout), blocks);
+        let three = DecisionLayout::new(2, 3, 1);
+        let err = PlanRequestInput::decision_vector("warm_start", &blocks, &three, 1.0).unwrap_err();
         assert!(err.to_string().starts_with("warm_start: must be 3 decision blocks"), "{err}");
-        let err = PlanRequestInput::decision_vector("controls", &blocks, 2, 2, 0.5).unwrap_err();
+        let err = PlanRequestInput::decision_vector("controls", &blocks, &layout, 0.5).unwrap_err();
         assert!(err.to_string().starts_with("controls[0][1][2]: 0.6"), "{err}");
     }
 

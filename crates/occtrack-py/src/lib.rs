@@ -227,11 +227,10 @@ fn plan(
     let kind = planner_kind(planner)?;
     let mut p = build_planner(kind, &s, n, seed).map_err(|e| PyValueError::new_err(e.to_string()))?;
     if let Some(w) = &req.warm_start {
-        let blocks = occtrack_planning::build_optimizer(kind, &s, n)
+        let layout = occtrack_planning::build_optimizer(kind, &s, n)
             .map_err(|e| bad(&format!("\"warm_start\" is only used by a planner with a horizon cost: {e}")))?
-            .decision()
-            .blocks();
-        let z = PlanRequestInput::decision_vector("warm_start", w, n, blocks, s.quadrotor.u_max)
+            .decision();
+        let z = PlanRequestInput::decision_vector("warm_start", w, &layout, s.quadrotor.u_max)
             .map_err(|e| bad(&e))?;
         p.set_warm_start(&z);
     }
