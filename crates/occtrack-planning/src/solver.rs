@@ -9,8 +9,7 @@
 //! minimises it over the box intersected with the ∞-norm trust region (itself a box, so the
 //! subproblem is the box QP of [`crate::boxqp`]), and accepts the step when the actual decrease
 //! is at least `accept_ratio` times the predicted one. The trust radius grows after very good
-//! steps that reach it and shrinks after poor ones; the final radius of one call is the first
-//! radius of the next.
+//! steps that reach it and shrinks after poor ones.
 //!
 //! **Stopping** ([`SqpSettings`]), in the units of the problem. Converged when
 //! * the model's minimiser over the box lies within `step_tolerance` of z (in the units of
