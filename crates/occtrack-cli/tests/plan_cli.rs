@@ -64,6 +64,7 @@ fn request_json(b: &Belief, warm: Option<&[f64]>, controls: Option<&[f64]>) -> S
             mean: b.mean.iter().copied().collect(),
             covariance: (0..d).map(|r| (0..d).map(|c| b.cov[(r, c)]).collect()).collect(),
         },
+        // The requests of these tests are for 3 quadrotors: 9 numbers per decision block.
         warm_start: warm.map(|z| control_blocks(z, &DecisionLayout::new(3, z.len() / 9, 1))),
         controls: controls.map(|z| control_blocks(z, &DecisionLayout::new(3, z.len() / 9, 1))),
         step: 0,

@@ -157,6 +157,12 @@ pub enum CommError {
         /// What is wrong.
         reason: String,
     },
+    /// The study was cancelled; the finished runs are kept in the journal.
+    #[error("interrupted (the finished runs are kept in the journal)")]
+    Interrupted,
+    /// The worker threads could not be started.
+    #[error("worker threads: {0}")]
+    Threads(String),
     /// The journal is another study's (other cells, seeds, steps or scenario).
     #[error("{path} is the journal of another study or of other options")]
     OtherJournal {
@@ -192,8 +198,8 @@ impl From<EngineError<CommError>> for CommError {
             EngineError::OtherWork { path } => Self::OtherJournal { path },
             EngineError::Io { path, source } => Self::Journal { path, reason: source.to_string() },
             EngineError::Journal { path, reason } => Self::Journal { path, reason },
-            EngineError::Interrupted => Self::Journal { path: Default::default(), reason: "interrupted".into() },
-            EngineError::Threads { reason, .. } => Self::Journal { path: Default::default(), reason },
+            EngineError::Interrupted => Self::Interrupted,
+            EngineError::Threads { reason, .. } => Self::Threads(reason),
         }
     }
 }

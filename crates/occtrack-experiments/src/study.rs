@@ -730,22 +730,21 @@ pub fn run_study(
         }
     }
     let calibrations = match journal.map(|d| d.join(STUDY_CALIBRATIONS)) {
-        Some(path) => match std::fs::read_to_string(&path) {
-            Ok(text) => match serde_json::from_str::<SavedCalibrations>(&text) {
-                Ok(saved) if saved.header == header => saved.calibrations,
-                _ => {
+        Some(path) => {
+            let saved = match std::fs::read_to_string(&path) {
+                Ok(text) => serde_json::from_str::<SavedCalibrations>(&text).ok().filter(|s| s.header == header),
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+                Err(e) => return Err(StudyError::Journal { path, reason: e.to_string() }),
+            };
+            match saved {
+                Some(saved) => saved.calibrations,
+                None => {
                     let cals = calibrate_all(&configs, &options)?;
                     save_calibrations(&path, header.clone(), &cals)?;
                     cals
                 }
-            },
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                let cals = calibrate_all(&configs, &options)?;
-                save_calibrations(&path, header.clone(), &cals)?;
-                cals
             }
-            Err(e) => return Err(StudyError::Journal { path, reason: e.to_string() }),
-        },
+        }
         None => calibrate_all(&configs, &options)?,
     };
     let base = &options.base;
