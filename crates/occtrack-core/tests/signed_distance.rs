@@ -369,7 +369,7 @@ fn fast_paths_agree_with_the_boolean_path() {
     let mut fast = vis();
     let mut slow = vis();
     slow.force_polygon = true;
-    let mut fast_used = 0;
+    let (mut fast_used, mut occluded_used) = (0, 0);
     for _ in 0..3000 {
         let s = random_scene(&mut rng);
         let q = Query { camera: s.cam, observed: s.obs, bodies: &s.bodies, skip: NONE };
@@ -377,10 +377,19 @@ fn fast_paths_agree_with_the_boolean_path() {
         let b = slow.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY);
         if a.path == SdPath::FastPath {
             fast_used += 1;
+            // The closed form for a point inside shadows (the only fast path that names a
+            // shadow's feature with a positive distance) must name the boolean path's feature,
+            // so that value and gradient are the same arithmetic.
+            if a.value > 0.0 && a.feature.occluders[0] != NO_OCCLUDER {
+                occluded_used += 1;
+                assert_eq!(a.feature, b.feature, "occluded closed form vs boolean path: {a:?} vs {b:?}");
+                assert_eq!(a.value, b.value, "same feature, same arithmetic");
+            }
         }
         assert!((a.value - b.value).abs() < 1e-9, "fast {a:?} vs boolean {b:?}");
     }
     assert!(fast_used > 300, "fast path used only {fast_used} times");
+    assert!(occluded_used > 100, "the closed form inside shadows used only {occluded_used} times");
 }
 
 #[test]

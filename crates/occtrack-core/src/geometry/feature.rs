@@ -142,6 +142,12 @@ impl Feature {
     }
 
     /// Value and gradient of the signed distance.
+    ///
+    /// The dual numbers carry only the coordinates the feature depends on: 6 (camera, observed
+    /// point) for a footprint or depth feature, 9 with one occluder, 12 with two. Each
+    /// derivative component is computed by the same operations whatever the dimension, so the
+    /// result is the same to the bit as with all 12; the gradient's cost falls with the
+    /// dimension (it is most of the cost of a feature).
     pub fn gradient(
         &self,
         frustum: &Frustum,
@@ -149,17 +155,36 @@ impl Feature {
         obs: Vector3<f64>,
         occluders: &[Vector3<f64>],
     ) -> (f64, SdGradient) {
+        match self.occluders.iter().rposition(|&k| k != NO_OCCLUDER) {
+            None => self.gradient_in::<6>(frustum, cam, obs, occluders),
+            Some(0) => self.gradient_in::<9>(frustum, cam, obs, occluders),
+            Some(_) => self.gradient_in::<FEATURE_VARS>(frustum, cam, obs, occluders),
+        }
+    }
+
+    /// [`Self::gradient`] with dual numbers of dimension `N` (6, 9 or 12): the occluder slots
+    /// past the first N/3 − 2 are constants.
+    fn gradient_in<const N: usize>(
+        &self,
+        frustum: &Frustum,
+        cam: Vector3<f64>,
+        obs: Vector3<f64>,
+        occluders: &[Vector3<f64>],
+    ) -> (f64, SdGradient) {
         let slots = self.slots(occluders);
-        let seed = |v: Vector3<f64>, base: usize| -> [DualSVec64<FEATURE_VARS>; 3] {
-            [0, 1, 2].map(|a| DualSVec64::<FEATURE_VARS>::from_re(v[a]).derivative(base + a))
+        let seed = |v: Vector3<f64>, base: usize| -> [DualSVec64<N>; 3] {
+            [0, 1, 2].map(|a| {
+                let x = DualSVec64::<N>::from_re(v[a]);
+                if base + a < N { x.derivative(base + a) } else { x }
+            })
         };
         let body = Body { cam: seed(cam, 0), obs: seed(obs, 3), occ: [seed(slots[0], 6), seed(slots[1], 9)] };
         let r = self.eval(frustum, &body);
-        let g = r.eps.unwrap_generic(nalgebra::Const::<FEATURE_VARS>, nalgebra::U1);
+        let g = r.eps.unwrap_generic(nalgebra::Const::<N>, nalgebra::U1);
         // A zero distance to a vertex has no derivative (norm at 0): report zero, not NaN.
         let finite = g.iter().all(|x| x.is_finite());
         let get = |b: usize| {
-            if finite { Vector3::new(g[b], g[b + 1], g[b + 2]) } else { Vector3::zeros() }
+            if finite && b + 2 < N { Vector3::new(g[b], g[b + 1], g[b + 2]) } else { Vector3::zeros() }
         };
         let mut grad = SdGradient { camera: get(0), observed: get(3), occluders: [(NO_OCCLUDER, Vector3::zeros()); 2] };
         for s in 0..2 {
@@ -217,4 +242,67 @@ fn cross2<D: DualNum<Primitive = f64> + Copy>(a: [D; 2], b: [D; 2]) -> D {
 #[inline]
 fn norm2<D: DualNum<Primitive = f64> + Copy>(a: [D; 2]) -> D {
     (a[0] * a[0] + a[1] * a[1]).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::settings::SensorSettings;
+
+    /// The reduced dual dimensions give the 12-dimensional gradient to the bit, on every kind of
+    /// feature with zero, one and two occluders.
+    #[test]
+    fn reduced_dimensions_give_the_full_gradient_bit_for_bit() {
+        let frustum = Frustum::from_settings(&SensorSettings::default());
+        let cam = Vector3::new(0.3, -0.2, 3.1);
+        let obs = Vector3::new(0.1, 0.25, 0.0);
+        let bodies = [Vector3::new(0.2, 0.1, 2.0), Vector3::new(-0.1, 0.3, 1.4)];
+        let corner = |sx, sy| PointSource::FootprintCorner { sx, sy };
+        let shadow = |slot, x, y| PointSource::ShadowVertex { slot, offset: Vector2::new(x, y) };
+        let none = [NO_OCCLUDER; 2];
+        let features = [
+            Feature { kind: FeatureKind::Depth { far: true }, sign: 1.0, occluders: none },
+            Feature { kind: FeatureKind::Vertex(corner(1.0, -1.0)), sign: 1.0, occluders: none },
+            Feature { kind: FeatureKind::Edge(corner(-1.0, 1.0), corner(1.0, 1.0)), sign: -1.0, occluders: none },
+            Feature { kind: FeatureKind::Vertex(shadow(0, 0.1, 0.1)), sign: 1.0, occluders: [1, NO_OCCLUDER] },
+            Feature {
+                kind: FeatureKind::Edge(shadow(0, -0.1, 0.1), shadow(0, 0.1, 0.1)),
+                sign: 1.0,
+                occluders: [0, NO_OCCLUDER],
+            },
+            Feature {
+                kind: FeatureKind::Crossing([
+                    shadow(0, -0.1, 0.1),
+                    shadow(0, 0.1, 0.1),
+                    shadow(1, 0.1, -0.1),
+                    shadow(1, 0.1, 0.1),
+                ]),
+                sign: 1.0,
+                occluders: [0, 1],
+            },
+            Feature {
+                kind: FeatureKind::Crossing([
+                    corner(-1.0, 1.0),
+                    corner(1.0, 1.0),
+                    shadow(0, 0.1, -0.1),
+                    shadow(0, 0.1, 0.1),
+                ]),
+                sign: -1.0,
+                occluders: [1, NO_OCCLUDER],
+            },
+        ];
+        let mut dims = std::collections::BTreeSet::new();
+        for f in features {
+            dims.insert(f.occluders.iter().filter(|&&k| k != NO_OCCLUDER).count());
+            let (v, g) = f.gradient(&frustum, cam, obs, &bodies);
+            let (v12, g12) = f.gradient_in::<FEATURE_VARS>(&frustum, cam, obs, &bodies);
+            assert_eq!(v.to_bits(), v12.to_bits(), "{f:?}");
+            assert_eq!(g, g12, "{f:?}");
+            assert!(
+                g.observed.norm() > 0.0 || matches!(f.kind, FeatureKind::Depth { .. }),
+                "a vacuous gradient: {f:?}"
+            );
+        }
+        assert_eq!(dims.len(), 3, "features with 0, 1 and 2 occluders");
+    }
 }

@@ -21,11 +21,14 @@
 //! it would have to move to leave the shadows. It is finite, and positive except on the
 //! measure-zero set where o lies on both boundaries (it is then 0, still "not visible").
 //!
-//! **Fast paths.** The boolean operation is exact but allocates; two cases have closed forms
+//! **Fast paths.** The boolean operation is exact but allocates; three cases have closed forms
 //! that give the same value (tested against the boolean path on random scenes):
 //! * o ∈ F and in no shadow: dist(o, ∂V) = min(dist(o, ∂F), minₖ dist(o, S_k)), since the
 //!   complement of V is (ℝ² ∖ F) ∪ ⋃ S_k;
-//! * o ∉ F and the point q of F nearest to o is in no shadow: q ∈ V, so dist(o, V) = dist(o, F).
+//! * o ∉ F and the point q of F nearest to o is in no shadow: q ∈ V, so dist(o, V) = dist(o, F);
+//! * o ∈ F inside shadows, when the point p of the deepest shadow's boundary nearest to o lies
+//!   inside F and in no other shadow: dist(o, V) = |o − p| (see `occluded_path`; the common case
+//!   of a quadrotor looking at the target past a teammate below it).
 //!
 //! Every result carries the [`Feature`] (vertex, edge, crossing of two edges, depth plane) that
 //! realises it; the value is recomputed exactly from the feature, and its gradient with respect
@@ -266,7 +269,8 @@ impl Visibility {
                         if lb > prune_above {
                             return SignedDistance { value: lb, feature: depth.feature, path: SdPath::Pruned };
                         }
-                        self.polygon_path(q, &fp, o, s_f, footprint)
+                        let occluded = if self.force_polygon { None } else { self.occluded_path(q, &fp, o, s_f) };
+                        occluded.unwrap_or_else(|| self.polygon_path(q, &fp, o, s_f, footprint))
                     }
                 };
             }
@@ -388,6 +392,53 @@ impl Visibility {
                 path: SdPath::FastPath,
             })
         }
+    }
+
+    /// The third closed form: o ∈ F inside one or more shadows. Every shadow S_k holding o
+    /// bounds dist(o, V) ≥ dist(o, ℝ² ∖ S_k) (V ∩ S_k = ∅); let S_k* give the largest bound
+    /// and p be the point of ∂S_k* nearest to o. When p lies inside F and outside every other
+    /// shadow, points of V come arbitrarily close to p, so dist(o, V) ≤ |o − p| and the bound
+    /// is attained: sd = |o − p|, realised by p's edge of S_k*. Margins of the snapping
+    /// tolerance keep p away from the crossings and corners where the boolean path would name
+    /// another feature; `None` leaves those scenes to it.
+    fn occluded_path(
+        &self,
+        q: &Query<'_>,
+        fp: &[Vector2<f64>; 4],
+        o: Vector2<f64>,
+        s_f: f64,
+    ) -> Option<SignedDistance> {
+        if s_f >= 0.0 {
+            return None;
+        }
+        let mut best: Option<(f64, Shadow, PolyFeature)> = None;
+        for s in &self.shadows {
+            let (sk, fk) = convex_signed_distance(self.shadow(s), o);
+            if sk <= 0.0 && best.is_none_or(|b| -sk > b.0) {
+                best = Some((-sk, *s, fk));
+            }
+        }
+        let (dist, s, fk) = best?;
+        let PolyFeature::Edge(i) = fk else { return None };
+        let vertices = self.shadow(&s);
+        let p = nearest_boundary_point(vertices, o, fk);
+        let tol = snapping_tolerance(fp.iter().chain(self.shadows.iter().flat_map(|s| self.shadow(s))));
+        let m = vertices.len();
+        if (p - vertices[i]).norm() <= tol || (p - vertices[(i + 1) % m]).norm() <= tol {
+            return None;
+        }
+        if convex_signed_distance(fp, p).0 >= -tol {
+            return None;
+        }
+        if self.shadows.iter().any(|t| t.start != s.start && convex_signed_distance(self.shadow(t), p).0 <= tol) {
+            return None;
+        }
+        let feature = self.shadow_feature(&s, fk, 1.0);
+        Some(SignedDistance {
+            value: feature_value_or(&feature, &self.frustum, q, dist),
+            feature,
+            path: SdPath::FastPath,
+        })
     }
 
     /// dist(o, V) ≥ dist(o, ℝ² ∖ S_k) for every shadow containing o (V ∩ S_k = ∅).
