@@ -965,13 +965,17 @@ impl BeliefPropagator {
                 // Λ ← (I − wMH)ᵀ Λ (I − wMH) = Λ − w HᵀPᵀ − w P H + w² Hᵀ (MᵀP) H.
                 let hj = self.model.measurement.jacobian(rec.pair);
                 let w = rec.w;
+                debug_assert_eq!(self.p.nrows(), dim);
                 for a in 0..3 {
                     for (c, s) in hj.row_entries(a) {
                         let pa = self.p.column(a);
                         let mut col = self.lambda.column_mut(c);
                         col.axpy(-w * s, &pa, 1.0);
-                        for i in 0..dim {
-                            self.lambda[(c, i)] -= w * s * self.p[(i, a)];
+                        // Row c, strided in the column-major storage (Λ[(c, i)] for every i).
+                        let ws = w * s;
+                        let row = self.lambda.as_mut_slice()[c..].iter_mut().step_by(dim);
+                        for (x, &pv) in row.zip(&self.p.as_slice()[a * dim..(a + 1) * dim]) {
+                            *x -= ws * pv;
                         }
                     }
                 }

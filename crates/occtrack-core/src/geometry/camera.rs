@@ -65,12 +65,19 @@ fn ln_sigmoid_difference(x1: f64, x2: f64) -> (f64, f64, f64) {
         return (f64::NEG_INFINITY, 0.0, 0.0);
     }
     // σ(x₁) − σ(x₂) = σ(−x₂) − σ(−x₁): take the form whose arguments lean negative.
-    let (u, v) = if x1 + x2 > 0.0 { (-x2, -x1) } else { (x1, x2) };
+    let flipped = x1 + x2 > 0.0;
+    let (u, v) = if flipped { (-x2, -x1) } else { (x1, x2) };
     // σ(u) − σ(v) = eᵘ (1 − e^(v − u)) / ((1 + eᵘ)(1 + eᵛ)).
-    let ln_f = u + (-(v - u).exp_m1()).ln() + ln_sigmoid(-u) + ln_sigmoid(-v);
+    let (ln_su, ln_sv) = (ln_sigmoid(-u), ln_sigmoid(-v));
+    let ln_f = u + (-(v - u).exp_m1()).ln() + ln_su + ln_sv;
+    // ln σ(x) and ln σ(−x) for x = x₁, x₂: one of each pair is ln σ(−u) or ln σ(−v) above.
+    let (ls1, lm1, ls2, lm2) = if flipped {
+        (ln_sv, ln_sigmoid(-x1), ln_su, ln_sigmoid(-x2))
+    } else {
+        (ln_sigmoid(x1), ln_su, ln_sigmoid(x2), ln_sv)
+    };
     // d/dx σ(x) = σ(x) σ(−x); divided by the difference in logarithms (no underflow).
-    let ds_over_f = |x: f64| (ln_sigmoid(x) + ln_sigmoid(-x) - ln_f).exp();
-    (ln_f, ds_over_f(x1), -ds_over_f(x2))
+    (ln_f, (ls1 + lm1 - ln_f).exp(), -(ls2 + lm2 - ln_f).exp())
 }
 
 /// The footprint part of the smooth availability, replaced by a smooth box membership.
