@@ -11,8 +11,8 @@ use occtrack_experiments::{CommCell, CommRow, CommRun, comm_rows};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::ReportError;
 use crate::plot::{FONT, PALETTE, ensure_font, plot_err};
+use crate::{CsvFile, FigureError, ReportError};
 
 /// Writes the study's outputs into `dir`; returns warnings (a figure that could not be drawn).
 ///
@@ -26,9 +26,8 @@ pub fn write_communication(
 ) -> Result<Vec<String>, ReportError> {
     ensure_font();
     let path = dir.join("communication.csv");
-    let f = std::fs::File::create(&path).map_err(|e| ReportError::io(path.clone(), e))?;
-    let mut w = csv::Writer::from_writer(f);
-    w.write_record([
+    let mut w = CsvFile::create(path.clone())?;
+    w.record([
         "quadrotors",
         "drop",
         "delay_steps",
@@ -52,7 +51,7 @@ pub fn write_communication(
         "team_plan_p50_ms",
     ])?;
     for r in runs {
-        w.write_record([
+        w.record([
             r.cell.quadrotors.to_string(),
             shortest(r.cell.drop),
             r.cell.delay.to_string(),
@@ -76,18 +75,18 @@ pub fn write_communication(
             if timing { r.team_plan_p50_ms.map_or(String::new(), shortest) } else { String::new() },
         ])?;
     }
-    w.flush()?;
+    w.finish()?;
     let rows = comm_rows(cells, runs);
     let md = markdown(&rows, runs);
     std::fs::write(dir.join("communication.md"), md).map_err(|e| ReportError::io(dir.join("communication.md"), e))?;
     let mut warnings = Vec::new();
     match plot(dir, &rows) {
         Ok(()) => {}
-        Err(e @ ReportError::Unplottable(_)) => {
+        Err(e @ ReportError::Unplottable { .. }) => {
             for ext in ["png", "svg"] {
                 let _ = std::fs::remove_file(dir.join(format!("communication.{ext}")));
             }
-            warnings.push(format!("communication figure not drawn: {e}"));
+            warnings.push(e.to_string());
         }
         Err(e) => return Err(e),
     }
@@ -133,16 +132,16 @@ fn plot(dir: &Path, rows: &[CommRow]) -> Result<(), ReportError> {
     let png = dir.join("communication.png");
     {
         let root = BitMapBackend::new(&png, (1200, 520)).into_drawing_area();
-        draw(&root, rows)?;
-        root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", png.display())))?;
+        draw(&root, rows).map_err(|e| e.at(&png))?;
+        root.present().map_err(|e| FigureError::Draw(e.to_string()).at(&png))?;
     }
     let svg = dir.join("communication.svg");
     let root = SVGBackend::new(&svg, (1200, 520)).into_drawing_area();
-    draw(&root, rows)?;
-    root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", svg.display())))
+    draw(&root, rows).map_err(|e| e.at(&svg))?;
+    root.present().map_err(|e| FigureError::Draw(e.to_string()).at(&svg))
 }
 
-fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, rows: &[CommRow]) -> Result<(), ReportError>
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, rows: &[CommRow]) -> Result<(), FigureError>
 where
     DB::ErrorType: 'static,
 {

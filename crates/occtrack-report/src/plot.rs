@@ -10,7 +10,7 @@ use occtrack_sim::Episode;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::ReportError;
+use crate::{FigureError, ReportError};
 
 /// The font family name used by every figure.
 pub const FONT: &str = "sans-serif";
@@ -45,8 +45,8 @@ pub fn quad_color(i: usize) -> RGBColor {
     usable[i % usable.len()]
 }
 
-pub(crate) fn plot_err<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> ReportError {
-    ReportError::Plot(e.to_string())
+pub(crate) fn plot_err<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> FigureError {
+    FigureError::Draw(e.to_string())
 }
 
 /// Largest magnitude of an axis end a figure is drawn with; beyond it (or for a non-finite
@@ -54,13 +54,14 @@ pub(crate) fn plot_err<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKi
 /// on ranges near the limits of double precision.
 pub const MAX_AXIS: f64 = 1e12;
 
-/// `lo..hi` if a figure can be drawn over it, else [`ReportError::Unplottable`].
-pub(crate) fn axis(what: &str, lo: f64, hi: f64) -> Result<std::ops::Range<f64>, ReportError> {
+/// `lo..hi` if a figure can be drawn over it, else why not (a [`ReportError::Unplottable`] once
+/// the figure's file is attached).
+pub(crate) fn axis(what: &str, lo: f64, hi: f64) -> Result<std::ops::Range<f64>, FigureError> {
     let size = lo.abs().max(hi.abs());
     if lo.is_finite() && hi.is_finite() && hi > lo && size <= MAX_AXIS && hi - lo >= 1e-9 * size {
         Ok(lo..hi)
     } else {
-        Err(ReportError::Unplottable(format!("the {what} axis would span [{lo:e}, {hi:e}]")))
+        Err(FigureError::Unplottable(format!("the {what} axis would span [{lo:e}, {hi:e}]")))
     }
 }
 
@@ -92,7 +93,8 @@ pub fn plot_run(path: &Path, episode: &Episode, scenario: &Scenario, title: &str
     let drawn = {
         let root = BitMapBackend::new(path, (1400, 1400)).into_drawing_area();
         draw_run(&root, episode, scenario, title)
-            .and_then(|()| root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", path.display()))))
+            .and_then(|()| root.present().map_err(|e| FigureError::Draw(e.to_string())))
+            .map_err(|e| e.at(path))
     };
     if drawn.is_err() {
         let _ = std::fs::remove_file(path);
@@ -105,7 +107,7 @@ fn draw_run<DB: DrawingBackend>(
     ep: &Episode,
     sc: &Scenario,
     title: &str,
-) -> Result<(), ReportError>
+) -> Result<(), FigureError>
 where
     DB::ErrorType: 'static,
 {
@@ -293,14 +295,14 @@ pub const ANIMATION_FRAMES: usize = 100;
 /// [`ReportError::Unplottable`] (and writes no file) when an axis range cannot be drawn.
 pub fn plot_animation(path: &Path, episode: &Episode, scenario: &Scenario, title: &str) -> Result<(), ReportError> {
     ensure_font();
-    let drawn = draw_animation(path, episode, scenario, title);
+    let drawn = draw_animation(path, episode, scenario, title).map_err(|e| e.at(path));
     if drawn.is_err() {
         let _ = std::fs::remove_file(path);
     }
     drawn
 }
 
-fn draw_animation(path: &Path, ep: &Episode, sc: &Scenario, title: &str) -> Result<(), ReportError> {
+fn draw_animation(path: &Path, ep: &Episode, sc: &Scenario, title: &str) -> Result<(), FigureError> {
     let n = ep.initial_quadrotors.len();
     let frustum = Frustum::from_settings(&sc.sensor);
     let cams: Vec<[f64; 3]> = sc.cameras.iter().map(|c| c.position).collect();
@@ -331,9 +333,8 @@ fn draw_animation(path: &Path, ep: &Episode, sc: &Scenario, title: &str) -> Resu
     let trail = (1.0 / sc.world.dt).round().max(1.0) as usize;
     let half = |p: &[f64; 2]| (p[0].abs(), p[1].abs());
     let body_half = sc.quadrotor.body.iter().map(half).fold((0.0f64, 0.0f64), |a, b| (a.0.max(b.0), a.1.max(b.1)));
-    let root = BitMapBackend::gif(path, (720, 360), 10)
-        .map_err(|e| ReportError::Plot(format!("{}: {e}", path.display())))?
-        .into_drawing_area();
+    let root =
+        BitMapBackend::gif(path, (720, 360), 10).map_err(|e| FigureError::Draw(e.to_string()))?.into_drawing_area();
     for k in frames {
         let r = &ep.records[k];
         root.fill(&WHITE).map_err(plot_err)?;
@@ -418,7 +419,7 @@ fn draw_animation(path: &Path, ep: &Episode, sc: &Scenario, title: &str) -> Resu
             .map_err(plot_err)?;
         }
         side.draw_series(std::iter::once(Circle::new((r.target.x, 0.0), 4, BLUE.filled()))).map_err(plot_err)?;
-        root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", path.display())))?;
+        root.present().map_err(|e| FigureError::Draw(e.to_string()))?;
     }
     Ok(())
 }
@@ -436,7 +437,7 @@ mod tests {
         for (lo, hi) in
             [(0.0, f64::NAN), (f64::NEG_INFINITY, 0.0), (1.0, 1.0), (2.0, 1.0), (-1e300, 1e300), (1e15, 1e15 + 1.0)]
         {
-            assert!(matches!(axis("x", lo, hi), Err(ReportError::Unplottable(_))), "[{lo}, {hi}]");
+            assert!(matches!(axis("x", lo, hi), Err(FigureError::Unplottable(_))), "[{lo}, {hi}]");
         }
     }
 
@@ -456,7 +457,12 @@ mod tests {
         assert!(png.is_file());
         std::fs::remove_file(&png).unwrap();
         ep.records[1].quadrotors[0].x = 1e300;
-        assert!(matches!(plot_run(&png, &ep, &s, "huge"), Err(ReportError::Unplottable(_))));
+        match plot_run(&png, &ep, &s, "huge") {
+            Err(e @ ReportError::Unplottable { .. }) => {
+                assert!(e.to_string().contains(&png.display().to_string()), "the warning names the figure: {e}");
+            }
+            other => panic!("expected the figure skipped, got {other:?}"),
+        }
         assert!(!png.exists());
     }
 }

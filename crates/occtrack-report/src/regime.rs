@@ -11,8 +11,8 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use crate::ReportError;
 use crate::plot::{FONT, PALETTE, plot_err};
+use crate::{CsvFile, FigureError, ReportError};
 
 /// Writes `regime.csv` and the figure into `dir`; nothing without rows. Returns the warnings
 /// (the figure skipped because its axis cannot be drawn).
@@ -22,19 +22,18 @@ pub fn write_regime(dir: &Path, rows: &[RegimeRow]) -> Result<Vec<String>, Repor
     }
     crate::plot::ensure_font();
     let path = dir.join("regime.csv");
-    let f = std::fs::File::create(&path).map_err(|e| ReportError::io(path.clone(), e))?;
-    let mut w = csv::Writer::from_writer(f);
+    let mut w = CsvFile::create(path.clone())?;
     for r in rows {
         w.serialize(r)?;
     }
-    w.flush().map_err(|e| ReportError::io(path, e))?;
+    w.finish()?;
     match plot(dir, rows) {
         Ok(()) => Ok(Vec::new()),
-        Err(e @ ReportError::Unplottable(_)) => {
+        Err(e @ ReportError::Unplottable { .. }) => {
             for ext in ["png", "svg"] {
                 let _ = std::fs::remove_file(dir.join(format!("regime.{ext}")));
             }
-            Ok(vec![format!("regime not drawn: {e}")])
+            Ok(vec![e.to_string()])
         }
         Err(e) => Err(e),
     }
@@ -45,13 +44,13 @@ fn plot(dir: &Path, rows: &[RegimeRow]) -> Result<(), ReportError> {
     let png = dir.join("regime.png");
     {
         let root = BitMapBackend::new(&png, size).into_drawing_area();
-        draw(&root, rows)?;
-        root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", png.display())))?;
+        draw(&root, rows).map_err(|e| e.at(&png))?;
+        root.present().map_err(|e| FigureError::Draw(e.to_string()).at(&png))?;
     }
     let svg = dir.join("regime.svg");
     let root = SVGBackend::new(&svg, size).into_drawing_area();
-    draw(&root, rows)?;
-    root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", svg.display())))
+    draw(&root, rows).map_err(|e| e.at(&svg))?;
+    root.present().map_err(|e| FigureError::Draw(e.to_string()).at(&svg))
 }
 
 /// The axes in the order of the rows.
@@ -65,7 +64,7 @@ fn axes(rows: &[RegimeRow]) -> Vec<&str> {
     v
 }
 
-fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, rows: &[RegimeRow]) -> Result<(), ReportError>
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, rows: &[RegimeRow]) -> Result<(), FigureError>
 where
     DB::ErrorType: 'static,
 {

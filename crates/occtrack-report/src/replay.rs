@@ -35,8 +35,9 @@ fn f32s(v: Vector3<f64>) -> [f32; 3] {
     [v.x as f32, v.y as f32, v.z as f32]
 }
 
-fn rr_err(e: impl std::fmt::Display) -> ReportError {
-    ReportError::Rerun(e.to_string())
+/// The error of a failed write to the recording at `path`.
+fn rr_err<E: std::fmt::Display>(path: &std::path::Path) -> impl Fn(E) -> ReportError + '_ {
+    move |e| ReportError::Rerun { path: path.to_path_buf(), reason: e.to_string() }
 }
 
 /// The 12 edges of a truncated pyramid looking down from `c` (near and far rectangles and the
@@ -66,7 +67,7 @@ fn ellipsoid(cov: &Matrix3<f64>) -> ([f32; 3], [f32; 4]) {
 
 /// Writes the recording of `episode` to `path` (see the module documentation).
 pub fn write_rerun(path: &Path, episode: &Episode, scenario: &Scenario, title: &str) -> Result<(), ReportError> {
-    let rec = rerun::RecordingStreamBuilder::new("occtrack").save(path).map_err(rr_err)?;
+    let rec = rerun::RecordingStreamBuilder::new("occtrack").save(path).map_err(rr_err(path))?;
     let n = episode.initial_quadrotors.len();
     let frustum = Frustum::from_settings(&scenario.sensor);
     let mut vis = Visibility::from_scenario(scenario);
@@ -79,27 +80,27 @@ pub fn write_rerun(path: &Path, episode: &Episode, scenario: &Scenario, title: &
     let half_height = (scenario.quadrotor.body_height / 2.0) as f32;
     let cams: Vec<Vector3<f64>> = scenario.cameras.iter().map(|c| Vector3::from(c.position)).collect();
 
-    rec.log_static("world", &rerun::TextDocument::new(title.to_owned())).map_err(rr_err)?;
+    rec.log_static("world", &rerun::TextDocument::new(title.to_owned())).map_err(rr_err(path))?;
     for (c, cam) in cams.iter().enumerate() {
         rec.log_static(
             format!("world/cameras/{c}"),
             &rerun::Boxes3D::from_centers_and_half_sizes([f32s(*cam)], [[0.08f32, 0.08, 0.04]])
                 .with_colors([rerun::Color::from_rgb(0, 0, 0)]),
         )
-        .map_err(rr_err)?;
+        .map_err(rr_err(path))?;
         rec.log_static(
             format!("world/cameras/{c}/frustum"),
             &rerun::LineStrips3D::new(frustum_strips(&frustum, *cam, frustum.far.min(cam.z)))
                 .with_colors([rerun::Color::from_rgb(90, 90, 90)]),
         )
-        .map_err(rr_err)?;
+        .map_err(rr_err(path))?;
     }
     rec.log_static(
         "world/target/path",
         &rerun::LineStrips3D::new([episode.records.iter().map(|r| [r.target.x as f32, r.target.y as f32, 0.0])])
             .with_colors([rerun::Color::from_rgb(31, 119, 180)]),
     )
-    .map_err(rr_err)?;
+    .map_err(rr_err(path))?;
 
     let colors: Vec<rerun::Color> = (0..n)
         .map(|i| {
@@ -118,7 +119,7 @@ pub fn write_rerun(path: &Path, episode: &Episode, scenario: &Scenario, title: &
                 &rerun::Boxes3D::from_centers_and_half_sizes([f32s(q)], [[body_half[0], body_half[1], half_height]])
                     .with_colors([colors[i]]),
             )
-            .map_err(rr_err)?;
+            .map_err(rr_err(path))?;
             if let Some(cov) = r.quadrotor_covariances.get(i) {
                 let (half, quat) = ellipsoid(cov);
                 rec.log(
@@ -127,14 +128,14 @@ pub fn write_rerun(path: &Path, episode: &Episode, scenario: &Scenario, title: &
                         .with_quaternions([rerun::Quaternion::from_xyzw(quat)])
                         .with_colors([colors[i]]),
                 )
-                .map_err(rr_err)?;
+                .map_err(rr_err(path))?;
             }
             rec.log(
                 format!("{base}/frustum"),
                 &rerun::LineStrips3D::new(frustum_strips(&frustum, q, frustum.far.min(q.z.max(frustum.near))))
                     .with_colors([colors[i]]),
             )
-            .map_err(rr_err)?;
+            .map_err(rr_err(path))?;
             if !r.plan_sequence.is_empty() {
                 let mut p = r.quadrotor_estimates[i];
                 let mut strip = vec![f32s(p)];
@@ -143,7 +144,7 @@ pub fn write_rerun(path: &Path, episode: &Episode, scenario: &Scenario, title: &
                     strip.push(f32s(p));
                 }
                 rec.log(format!("{base}/plan"), &rerun::LineStrips3D::new([strip]).with_colors([colors[i]]))
-                    .map_err(rr_err)?;
+                    .map_err(rr_err(path))?;
             }
         }
         rec.log(
@@ -152,14 +153,14 @@ pub fn write_rerun(path: &Path, episode: &Episode, scenario: &Scenario, title: &
                 .with_radii([0.05f32])
                 .with_colors([rerun::Color::from_rgb(31, 119, 180)]),
         )
-        .map_err(rr_err)?;
+        .map_err(rr_err(path))?;
         rec.log(
             "world/target/estimate",
             &rerun::Points3D::new([[r.estimate.x as f32, r.estimate.y as f32, 0.0]])
                 .with_radii([0.04f32])
                 .with_colors([rerun::Color::from_rgb(214, 39, 40)]),
         )
-        .map_err(rr_err)?;
+        .map_err(rr_err(path))?;
         let ellipse: Vec<[f32; 3]> = crate::plot::covariance_ellipse(r.estimate, &r.target_cov, 2.0)
             .into_iter()
             .map(|(x, y)| [x as f32, y as f32, 0.0])
@@ -168,7 +169,7 @@ pub fn write_rerun(path: &Path, episode: &Episode, scenario: &Scenario, title: &
             "world/target/ellipse",
             &rerun::LineStrips3D::new([ellipse]).with_colors([rerun::Color::from_rgb(214, 39, 40)]),
         )
-        .map_err(rr_err)?;
+        .map_err(rr_err(path))?;
 
         // Rays and shadows from exact visibility on the true positions.
         let (mut visible, mut occluded, mut outside, mut shadows) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -217,10 +218,10 @@ pub fn write_rerun(path: &Path, episode: &Episode, scenario: &Scenario, title: &
             ("outside", outside, rerun::Color::from_unmultiplied_rgba(127, 127, 127, 90)),
         ] {
             rec.log(format!("world/rays/{name}"), &rerun::LineStrips3D::new(strips).with_colors([color]))
-                .map_err(rr_err)?;
+                .map_err(rr_err(path))?;
         }
         rec.log("world/shadows", &rerun::LineStrips3D::new(shadows).with_colors([rerun::Color::from_rgb(50, 50, 50)]))
-            .map_err(rr_err)?;
+            .map_err(rr_err(path))?;
 
         for (name, v) in [
             ("error_m", r.error),
@@ -228,9 +229,9 @@ pub fn write_rerun(path: &Path, episode: &Episode, scenario: &Scenario, title: &
             ("target_nees", r.nees),
             ("plan_time_ms", r.plan_time.as_secs_f64() * 1e3),
         ] {
-            rec.log(format!("plots/{name}"), &rerun::Scalars::single(v)).map_err(rr_err)?;
+            rec.log(format!("plots/{name}"), &rerun::Scalars::single(v)).map_err(rr_err(path))?;
         }
     }
-    rec.flush_blocking().map_err(rr_err)?;
+    rec.flush_blocking().map_err(rr_err(path))?;
     Ok(())
 }

@@ -2,14 +2,13 @@
 
 use occtrack_experiments::format::exact;
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::path::Path;
 
 use occtrack_core::Scenario;
 use occtrack_sim::{Episode, EpisodeSummary};
 use serde::{Deserialize, Serialize};
 
-use crate::ReportError;
+use crate::{CsvFile, ReportError};
 
 /// `summary.json`: what was run and how it went.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -88,16 +87,16 @@ pub fn write_animation(
     scenario: &Scenario,
 ) -> Result<Vec<String>, ReportError> {
     let title = format!("{} on {}", summary.planner, summary.trajectory);
-    skippable("run.gif", crate::plot::plot_animation(&dir.join("run.gif"), episode, scenario, &title))
+    skippable(crate::plot::plot_animation(&dir.join("run.gif"), episode, scenario, &title))
 }
 
 /// Writes `measurements.csv`: one row per measurement the filter fused, in the order it fused
 /// them (docs/MODEL.md §10): step, observer and observed (`camera:0`, `quadrotor:2`,
 /// `target`), the measured vector, the noise variance the simulator drew it with, the variance
 /// the filter used, and the availability the planner's model predicted for it.
-pub fn write_measurements_csv(out: impl Write, episode: &Episode) -> Result<(), ReportError> {
-    let mut w = csv::Writer::from_writer(out);
-    w.write_record([
+pub fn write_measurements_csv(path: &Path, episode: &Episode) -> Result<(), ReportError> {
+    let mut w = CsvFile::create(path.to_path_buf())?;
+    w.record([
         "step",
         "observer",
         "observed",
@@ -110,7 +109,7 @@ pub fn write_measurements_csv(out: impl Write, episode: &Episode) -> Result<(), 
     ])?;
     for r in &episode.records {
         for m in &r.measurement_log {
-            w.write_record([
+            w.record([
                 r.step.to_string(),
                 m.pair.observer.to_string(),
                 m.pair.observed.to_string(),
@@ -123,15 +122,15 @@ pub fn write_measurements_csv(out: impl Write, episode: &Episode) -> Result<(), 
             ])?;
         }
     }
-    w.flush()?;
+    w.finish()?;
     Ok(())
 }
 
 /// Writes one row per step. With `timing = false` the `plan_time_ms` column is left empty,
 /// so that the file is byte-for-byte reproducible from the seed (wall time is the only
 /// quantity that is not).
-pub fn write_steps_csv(out: impl Write, episode: &Episode, timing: bool) -> Result<(), ReportError> {
-    let mut w = csv::Writer::from_writer(out);
+pub fn write_steps_csv(path: &Path, episode: &Episode, timing: bool) -> Result<(), ReportError> {
+    let mut w = CsvFile::create(path.to_path_buf())?;
     let n = episode.initial_quadrotors.len();
     let mut header: Vec<String> = [
         "step",
@@ -172,7 +171,7 @@ pub fn write_steps_csv(out: impl Write, episode: &Episode, timing: bool) -> Resu
             header.push(format!("q{i}_u_{a}_mps"));
         }
     }
-    w.write_record(&header)?;
+    w.record(&header)?;
     for r in &episode.records {
         let mut row: Vec<String> = vec![
             r.step.to_string(),
@@ -205,9 +204,9 @@ pub fn write_steps_csv(out: impl Write, episode: &Episode, timing: bool) -> Resu
                 row.extend(p.iter().map(|v| exact(*v)));
             }
         }
-        w.write_record(&row)?;
+        w.record(&row)?;
     }
-    w.flush()?;
+    w.finish()?;
     Ok(())
 }
 
@@ -220,25 +219,25 @@ pub fn write_run(
     scenario: &Scenario,
     timing: bool,
 ) -> Result<Vec<String>, ReportError> {
-    let file = std::fs::File::create(dir.join("steps.csv")).map_err(|e| ReportError::io(dir.join("steps.csv"), e))?;
-    write_steps_csv(std::io::BufWriter::new(file), episode, timing)?;
+    write_steps_csv(&dir.join("steps.csv"), episode, timing)?;
     if episode.records.iter().any(|r| !r.measurement_log.is_empty()) {
         let path = dir.join("measurements.csv");
-        let file = std::fs::File::create(&path).map_err(|e| ReportError::io(path.clone(), e))?;
-        write_measurements_csv(std::io::BufWriter::new(file), episode)?;
+        write_measurements_csv(&path, episode)?;
     }
-    let json = serde_json::to_string_pretty(summary).expect("a summary always serialises");
-    std::fs::write(dir.join("summary.json"), json + "\n").map_err(|e| ReportError::io(dir.join("summary.json"), e))?;
+    let path = dir.join("summary.json");
+    let json =
+        serde_json::to_string_pretty(summary).map_err(|source| ReportError::Json { path: path.clone(), source })?;
+    std::fs::write(&path, json + "\n").map_err(|e| ReportError::io(path, e))?;
     let title = format!("{} on {}", summary.planner, summary.trajectory);
-    skippable("run.png", crate::plot::plot_run(&dir.join("run.png"), episode, scenario, &title))
+    skippable(crate::plot::plot_run(&dir.join("run.png"), episode, scenario, &title))
 }
 
 /// A figure's outcome as the warnings of a run: one that cannot be drawn
 /// ([`ReportError::Unplottable`]) is skipped with a warning, any other failure is an error.
-fn skippable(file: &str, drawn: Result<(), ReportError>) -> Result<Vec<String>, ReportError> {
+fn skippable(drawn: Result<(), ReportError>) -> Result<Vec<String>, ReportError> {
     match drawn {
         Ok(()) => Ok(Vec::new()),
-        Err(e @ ReportError::Unplottable(_)) => Ok(vec![format!("{file} not written: {e}")]),
+        Err(e @ ReportError::Unplottable { .. }) => Ok(vec![e.to_string()]),
         Err(e) => Err(e),
     }
 }

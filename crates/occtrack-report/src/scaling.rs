@@ -11,8 +11,8 @@ use occtrack_planning::PlannerKind;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::ReportError;
 use crate::plot::{FONT, PALETTE, ensure_font, plot_err};
+use crate::{CsvFile, FigureError, ReportError};
 
 /// One row of the study: a planner at a team size, over its seeds.
 #[derive(Debug, Clone, PartialEq)]
@@ -89,9 +89,8 @@ pub fn write_scaling(dir: &Path, results: &StudyResults, timing: bool) -> Result
     ensure_font();
     let rows = scaling_rows(results);
     let path = dir.join("scaling.csv");
-    let f = std::fs::File::create(&path).map_err(|e| ReportError::io(path.clone(), e))?;
-    let mut w = csv::Writer::from_writer(f);
-    w.write_record([
+    let mut w = CsvFile::create(path.clone())?;
+    w.record([
         "planner",
         "quadrotors",
         "runs",
@@ -108,7 +107,7 @@ pub fn write_scaling(dir: &Path, results: &StudyResults, timing: bool) -> Result
     ])?;
     for r in &rows {
         let t = |v: Option<f64>| if timing { v.map_or(String::new(), scientific) } else { String::new() };
-        w.write_record([
+        w.record([
             r.config.method.name().to_owned(),
             r.config.quadrotors.to_string(),
             r.runs.to_string(),
@@ -124,13 +123,13 @@ pub fn write_scaling(dir: &Path, results: &StudyResults, timing: bool) -> Result
             r.collisions.to_string(),
         ])?;
     }
-    w.flush()?;
+    w.finish()?;
     crate::study::write_runs_csv(dir, results, timing)?;
     let mut warnings = Vec::new();
     if timing {
         match plot_scaling(dir, &rows) {
             Ok(()) => {}
-            Err(e @ ReportError::Unplottable(_)) => {
+            Err(e @ ReportError::Unplottable { .. }) => {
                 for ext in ["png", "svg"] {
                     let _ = std::fs::remove_file(dir.join(format!("scaling.{ext}")));
                 }
@@ -201,16 +200,16 @@ fn plot_scaling(dir: &Path, rows: &[ScalingRow]) -> Result<(), ReportError> {
     let png = dir.join("scaling.png");
     {
         let root = BitMapBackend::new(&png, (900, 650)).into_drawing_area();
-        draw_scaling(&root, rows)?;
-        root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", png.display())))?;
+        draw_scaling(&root, rows).map_err(|e| e.at(&png))?;
+        root.present().map_err(|e| FigureError::Draw(e.to_string()).at(&png))?;
     }
     let svg = dir.join("scaling.svg");
     let root = SVGBackend::new(&svg, (900, 650)).into_drawing_area();
-    draw_scaling(&root, rows)?;
-    root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", svg.display())))
+    draw_scaling(&root, rows).map_err(|e| e.at(&svg))?;
+    root.present().map_err(|e| FigureError::Draw(e.to_string()).at(&svg))
 }
 
-fn draw_scaling<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, rows: &[ScalingRow]) -> Result<(), ReportError>
+fn draw_scaling<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, rows: &[ScalingRow]) -> Result<(), FigureError>
 where
     DB::ErrorType: 'static,
 {

@@ -16,16 +16,15 @@ use occtrack_sim::TrajectoryName;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::ReportError;
 use crate::plot::{FONT, PALETTE, ensure_font, plot_err};
+use crate::{CsvFile, FigureError, ReportError};
 
 fn write(dir: &Path, name: &str, text: &str) -> Result<(), ReportError> {
     std::fs::write(dir.join(name), text).map_err(|e| ReportError::io(dir.join(name), e))
 }
 
-fn csv_writer(dir: &Path, name: &str) -> Result<csv::Writer<std::fs::File>, ReportError> {
-    let f = std::fs::File::create(dir.join(name)).map_err(|e| ReportError::io(dir.join(name), e))?;
-    Ok(csv::Writer::from_writer(f))
+fn csv_writer(dir: &Path, name: &str) -> Result<CsvFile, ReportError> {
+    CsvFile::create(dir.join(name))
 }
 
 /// Writes every output of the study into `dir` (which must exist). With `timing = false` the
@@ -43,7 +42,7 @@ pub fn write_study(dir: &Path, results: &StudyResults, timing: bool) -> Result<V
         write_study_csv(dir, study, results)?;
         match plot_study(dir, study, results) {
             Ok(()) => {}
-            Err(e @ ReportError::Unplottable(_)) => {
+            Err(e @ ReportError::Unplottable { .. }) => {
                 for ext in ["png", "svg"] {
                     let _ = std::fs::remove_file(dir.join(format!("{}.{ext}", study.id)));
                 }
@@ -99,7 +98,7 @@ fn case_of(v: Variant) -> String {
 /// A CSV of safety rows: one per configuration, with the safety, loss and error statistics.
 pub fn write_safety_csv(dir: &Path, name: &str, rows: &[SafetyRow], timing: bool) -> Result<(), ReportError> {
     let mut w = csv_writer(dir, name)?;
-    w.write_record([
+    w.record([
         "method",
         "case",
         "trajectory",
@@ -125,7 +124,7 @@ pub fn write_safety_csv(dir: &Path, name: &str, rows: &[SafetyRow], timing: bool
     ])?;
     for r in rows {
         let (c, s) = (&r.config, &r.stats);
-        w.write_record([
+        w.record([
             c.method.name().to_owned(),
             case_of(c.variant),
             c.trajectory.name().to_owned(),
@@ -150,7 +149,7 @@ pub fn write_safety_csv(dir: &Path, name: &str, rows: &[SafetyRow], timing: bool
             if timing { scientific(s.plan_time_ms.mean) } else { String::new() },
         ])?;
     }
-    w.flush()?;
+    w.finish()?;
     Ok(())
 }
 
@@ -244,7 +243,7 @@ fn stress_markdown(results: &StudyResults, rows: &[SafetyRow], timing: bool) -> 
 /// `table1.csv`: one row per (method, trajectory).
 pub fn write_table1_csv(dir: &Path, rows: &[Table1Row], timing: bool) -> Result<(), ReportError> {
     let mut w = csv_writer(dir, "table1.csv")?;
-    w.write_record([
+    w.record([
         "method",
         "trajectory",
         "avg_max_error_m",
@@ -258,7 +257,7 @@ pub fn write_table1_csv(dir: &Path, rows: &[Table1Row], timing: bool) -> Result<
         "safety_share",
     ])?;
     for r in rows {
-        w.write_record([
+        w.record([
             r.method.name().to_owned(),
             r.trajectory.name().to_owned(),
             scientific(r.avg_max_error.mean),
@@ -272,7 +271,7 @@ pub fn write_table1_csv(dir: &Path, rows: &[Table1Row], timing: bool) -> Result<
             scientific(r.safety_share),
         ])?;
     }
-    w.flush()?;
+    w.finish()?;
     Ok(())
 }
 
@@ -337,7 +336,7 @@ pub fn table1_markdown(rows: &[Table1Row], timing: bool) -> String {
 
 pub(crate) fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -> Result<(), ReportError> {
     let mut w = csv_writer(dir, "runs.csv")?;
-    w.write_record([
+    w.record([
         "method",
         "variant",
         "trajectory",
@@ -371,7 +370,7 @@ pub(crate) fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -
             let s = &r.summary;
             let samples =
                 r.parameters.iter().find(|(k, _)| k == "samples").map_or(String::new(), |(_, v)| v.to_string());
-            w.write_record([
+            w.record([
                 r.config.method.name().to_owned(),
                 r.config.variant.to_string(),
                 r.config.trajectory.name().to_owned(),
@@ -402,14 +401,14 @@ pub(crate) fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -
             ])?;
         }
     }
-    w.flush()?;
+    w.finish()?;
     Ok(())
 }
 
 /// `<study>.csv`: per-step mean and 95% CI over seeds of error and trace, per group.
 fn write_study_csv(dir: &Path, study: &StudyDef, results: &StudyResults) -> Result<(), ReportError> {
     let mut w = csv_writer(dir, &format!("{}.csv", study.id))?;
-    w.write_record([
+    w.record([
         "label",
         "method",
         "trajectory",
@@ -426,7 +425,7 @@ fn write_study_csv(dir: &Path, study: &StudyDef, results: &StudyResults) -> Resu
     let dt = results.options.base.world.dt;
     for (label, c) in &study.groups {
         for (k, (e, t)) in results.per_step(c).iter().enumerate() {
-            w.write_record([
+            w.record([
                 label.clone(),
                 c.method.name().to_owned(),
                 c.trajectory.name().to_owned(),
@@ -442,7 +441,7 @@ fn write_study_csv(dir: &Path, study: &StudyDef, results: &StudyResults) -> Resu
             ])?;
         }
     }
-    w.flush()?;
+    w.finish()?;
     Ok(())
 }
 
@@ -452,7 +451,7 @@ fn draw_study<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     study: &StudyDef,
     results: &StudyResults,
-) -> Result<(), ReportError>
+) -> Result<(), FigureError>
 where
     DB::ErrorType: 'static,
 {
@@ -528,13 +527,13 @@ fn plot_study(dir: &Path, study: &StudyDef, results: &StudyResults) -> Result<()
     let png = dir.join(format!("{}.png", study.id));
     {
         let root = BitMapBackend::new(&png, size).into_drawing_area();
-        draw_study(&root, study, results)?;
-        root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", png.display())))?;
+        draw_study(&root, study, results).map_err(|e| e.at(&png))?;
+        root.present().map_err(|e| FigureError::Draw(e.to_string()).at(&png))?;
     }
     let svg = dir.join(format!("{}.svg", study.id));
     let root = SVGBackend::new(&svg, size).into_drawing_area();
-    draw_study(&root, study, results)?;
-    root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", svg.display())))
+    draw_study(&root, study, results).map_err(|e| e.at(&svg))?;
+    root.present().map_err(|e| FigureError::Draw(e.to_string()).at(&svg))
 }
 
 /// `report.md`: the setup, the numbers of every study, the step time beside the paper's, and

@@ -9,11 +9,11 @@ use occtrack_experiments::{CellStats, METRICS, SweepSpec};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::ReportError;
 use crate::plot::{FONT, PALETTE};
+use crate::{FigureError, ReportError};
 
-fn plot_err<E: std::fmt::Display>(e: E) -> ReportError {
-    ReportError::Plot(e.to_string())
+fn plot_err<E: std::fmt::Display>(e: E) -> FigureError {
+    FigureError::Draw(e.to_string())
 }
 
 /// Writes `sweep.md` and `figures/{metric}.png|svg` into `dir`. Returns warnings for figures
@@ -44,7 +44,7 @@ pub fn write_sweep(dir: &Path, spec: &SweepSpec, cells: &[CellStats]) -> Result<
                 let root = SVGBackend::new(&path, (900, 520)).into_drawing_area();
                 draw(&root, spec, cells, m).and_then(|()| root.present().map_err(plot_err))
             };
-            result.map_err(|e| ReportError::Plot(format!("{}: {e}", path.display())))?;
+            result.map_err(|e| e.at(&path))?;
         }
         drawn.push(*name);
     }
@@ -74,7 +74,7 @@ fn draw<DB: DrawingBackend>(
     spec: &SweepSpec,
     cells: &[CellStats],
     m: usize,
-) -> Result<(), ReportError>
+) -> Result<(), FigureError>
 where
     DB::ErrorType: 'static,
 {

@@ -9,8 +9,8 @@ use occtrack_team::{TeamEpisode, TeamSummary};
 use plotters::prelude::*;
 use serde::Serialize;
 
-use crate::ReportError;
 use crate::plot::{FONT, ensure_font, plot_err, quad_color};
+use crate::{CsvFile, FigureError, ReportError};
 
 /// `summary.json` of a decentralized run.
 #[derive(Debug, Clone, Serialize)]
@@ -49,9 +49,8 @@ pub fn write_team_run(
     episode: &TeamEpisode,
 ) -> Result<Vec<String>, ReportError> {
     let path = dir.join("team_steps.csv");
-    let f = std::fs::File::create(&path).map_err(|e| ReportError::io(path.clone(), e))?;
-    let mut w = csv::Writer::from_writer(f);
-    w.write_record([
+    let mut w = CsvFile::create(path.clone())?;
+    w.record([
         "step",
         "agent",
         "alive",
@@ -74,7 +73,7 @@ pub fn write_team_run(
                 }
                 None => Default::default(),
             };
-            w.write_record([
+            w.record([
                 r.step.to_string(),
                 i.to_string(),
                 rep.is_some().to_string(),
@@ -90,18 +89,20 @@ pub fn write_team_run(
             ])?;
         }
     }
-    w.flush()?;
-    let json = serde_json::to_string_pretty(summary).map_err(|e| ReportError::Plot(e.to_string()))? + "\n";
+    w.finish()?;
+    let json = serde_json::to_string_pretty(summary)
+        .map_err(|source| ReportError::Json { path: dir.join("summary.json"), source })?
+        + "\n";
     std::fs::write(dir.join("summary.json"), json).map_err(|e| ReportError::io(dir.join("summary.json"), e))?;
     let mut warnings = Vec::new();
-    if let Err(e) = plot(&dir.join("team.png"), episode) {
+    if let Err(e) = plot(&dir.join("team.png"), episode).map_err(|e| e.at(&dir.join("team.png"))) {
         let _ = std::fs::remove_file(dir.join("team.png"));
-        warnings.push(format!("team.png not drawn: {e}"));
+        warnings.push(e.to_string());
     }
     Ok(warnings)
 }
 
-fn plot(path: &Path, ep: &TeamEpisode) -> Result<(), ReportError> {
+fn plot(path: &Path, ep: &TeamEpisode) -> Result<(), FigureError> {
     ensure_font();
     let root = BitMapBackend::new(path, (1200, 700)).into_drawing_area();
     root.fill(&WHITE).map_err(plot_err)?;
@@ -174,5 +175,5 @@ fn plot(path: &Path, ep: &TeamEpisode) -> Result<(), ReportError> {
         .map_err(plot_err)?;
     chart.configure_mesh().x_desc("step").y_desc("clearance [m]").label_style((FONT, 14)).draw().map_err(plot_err)?;
     chart.draw_series(LineSeries::new(clear, BLACK.stroke_width(1))).map_err(plot_err)?;
-    root.present().map_err(|e| ReportError::Plot(format!("{}: {e}", path.display())))
+    root.present().map_err(|e| FigureError::Draw(e.to_string()))
 }

@@ -25,6 +25,57 @@ pub use team::{TeamEpisode, TeamSpec, TeamSummary, finish_world, run_in_process}
 
 use occtrack_core::error::EstimationError;
 
+/// How the transport between the agents failed ([`TeamError::Transport`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TransportFailure {
+    /// Zenoh refused an operation. Its errors are boxed trait objects (neither `Clone` nor
+    /// comparable), so their text is kept.
+    #[error("{operation}: {reason}")]
+    Zenoh {
+        /// What was attempted (opening the session, a configuration key, publishing on a key).
+        operation: String,
+        /// What Zenoh said.
+        reason: String,
+    },
+    /// Fewer peers connected than the team has agents.
+    #[error(
+        "connected to {connected} of the {expected} other agents after {waited_s:.0} s; check the endpoints and that every agent runs"
+    )]
+    Peers {
+        /// Peers connected.
+        connected: usize,
+        /// Peers expected.
+        expected: usize,
+        /// How long it waited, seconds.
+        waited_s: f64,
+    },
+    /// Quadrotor agents that never said hello to the world agent.
+    #[error("no hello from quadrotor agents {missing:?}")]
+    NoHello {
+        /// Their indices.
+        missing: Vec<usize>,
+    },
+    /// No message arrived for `idle_s` seconds (at the world's step `step`, when known).
+    #[error("no message for {idle_s:.0} s{}", step.map_or(String::new(), |k| format!(" at step {k}")))]
+    Silent {
+        /// The idle timeout, seconds.
+        idle_s: f64,
+        /// The world's step, for the world agent.
+        step: Option<usize>,
+    },
+    /// The world did not start the agent (or let a restarted one rejoin) in time.
+    #[error("the world did not {} within {waited_s:.0} s", if *rejoin { "let it rejoin" } else { "start" })]
+    NotAdmitted {
+        /// A restarted agent waiting to rejoin.
+        rejoin: bool,
+        /// How long it waited, seconds.
+        waited_s: f64,
+    },
+    /// An agent's thread panicked.
+    #[error("its thread panicked")]
+    Panicked,
+}
+
 /// A failure of a decentralized run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TeamError {
@@ -53,8 +104,13 @@ pub enum TeamError {
         reason: String,
     },
     /// The transport failed or an agent did not answer in time.
-    #[error("{0}")]
-    Transport(String),
+    #[error("{agent}: {failure}")]
+    Transport {
+        /// Which agent saw it: "the world agent" or "quadrotor agent i".
+        agent: String,
+        /// What failed.
+        failure: TransportFailure,
+    },
     /// The run stopped before the episode ended (no message left to deliver).
     #[error("the team stalled at step {step}: no message left to deliver")]
     Stalled {

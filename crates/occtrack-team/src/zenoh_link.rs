@@ -22,7 +22,10 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use zenoh::Wait;
 
-use crate::TeamError;
+use crate::{TeamError, TransportFailure};
+
+/// The world agent's name in errors.
+const WORLD: &str = "the world agent";
 use crate::agent::{Key, Outbox, QuadrotorAgent, WorldAgent};
 use crate::message::{Body, Sender, decode, encode};
 
@@ -86,6 +89,8 @@ enum Event {
 pub struct ZenohLink {
     session: zenoh::Session,
     team: String,
+    /// Whose session this is, for errors ("the world agent", "quadrotor agent i").
+    who: String,
     rx: mpsc::Receiver<Event>,
     latencies: Arc<Mutex<Vec<f64>>>,
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
@@ -147,8 +152,11 @@ impl ZenohLink {
     /// open the session or declare its subscriptions.
     pub fn open(team: &str, quadrotor: Option<u32>, endpoints: &Endpoints) -> Result<Self, TeamError> {
         endpoints.check()?;
-        let who = quadrotor.map_or("the world agent".to_owned(), |i| format!("quadrotor agent {i}"));
-        let transport = |what: &str, e: &dyn std::fmt::Display| TeamError::Transport(format!("{who}: {what}: {e}"));
+        let who = quadrotor.map_or(WORLD.to_owned(), |i| format!("quadrotor agent {i}"));
+        let transport = |what: &str, e: &dyn std::fmt::Display| TeamError::Transport {
+            agent: who.clone(),
+            failure: TransportFailure::Zenoh { operation: what.to_owned(), reason: e.to_string() },
+        };
         let mut config = zenoh::Config::default();
         let list = |v: &[String]| serde_json_list(v);
         for (k, v) in [
@@ -223,7 +231,7 @@ impl ZenohLink {
                 None
             }
         };
-        Ok(Self { session, team: team.to_owned(), rx, latencies, _subscribers: subs, _token: token })
+        Ok(Self { session, team: team.to_owned(), who, rx, latencies, _subscribers: subs, _token: token })
     }
 
     /// Publishes every message of `out`.
@@ -238,7 +246,13 @@ impl ZenohLink {
                 .put(key.expr(&self.team), payload)
                 .congestion_control(zenoh::qos::CongestionControl::Block)
                 .wait()
-                .map_err(|e| TeamError::Transport(format!("cannot publish on {}: {e}", key.expr(&self.team))))?;
+                .map_err(|e| TeamError::Transport {
+                    agent: self.who.clone(),
+                    failure: TransportFailure::Zenoh {
+                        operation: format!("cannot publish on {}", key.expr(&self.team)),
+                        reason: e.to_string(),
+                    },
+                })?;
         }
         Ok(())
     }
@@ -253,11 +267,14 @@ impl ZenohLink {
         let start = Instant::now();
         while self.peers() < count {
             if start.elapsed() > timeout {
-                return Err(TeamError::Transport(format!(
-                    "{who}: connected to {} of the {count} other agents after {:.0} s; check the endpoints and that every agent runs",
-                    self.peers(),
-                    timeout.as_secs_f64()
-                )));
+                return Err(TeamError::Transport {
+                    agent: who.to_owned(),
+                    failure: TransportFailure::Peers {
+                        connected: self.peers(),
+                        expected: count,
+                        waited_s: timeout.as_secs_f64(),
+                    },
+                });
             }
             std::thread::sleep(Duration::from_millis(10));
         }
@@ -323,9 +340,10 @@ pub fn run_world(
             Ok(_) => {}
             Err(_) => {
                 let missing: Vec<usize> = (0..n).filter(|&i| !hello[i]).collect();
-                return Err(TeamError::Transport(format!(
-                    "the world agent: no hello from quadrotor agents {missing:?}"
-                )));
+                return Err(TeamError::Transport {
+                    agent: WORLD.to_owned(),
+                    failure: TransportFailure::NoHello { missing },
+                });
             }
         }
     }
@@ -334,12 +352,9 @@ pub fn run_world(
     link.publish(&mut out)?;
     let t0 = Instant::now();
     while !world.finished() {
-        let ev = link.rx.recv_timeout(options.idle).map_err(|_| {
-            TeamError::Transport(format!(
-                "the world agent: no message for {:.0} s at step {}",
-                options.idle.as_secs_f64(),
-                world.step()
-            ))
+        let ev = link.rx.recv_timeout(options.idle).map_err(|_| TeamError::Transport {
+            agent: WORLD.to_owned(),
+            failure: TransportFailure::Silent { idle_s: options.idle.as_secs_f64(), step: Some(world.step()) },
         })?;
         match ev {
             Event::Message(key, bytes) => match decode(&bytes) {
@@ -393,11 +408,13 @@ pub fn run_quadrotor(
         let greet = if agent.waits_to_rejoin() { !agent.is_joined() } else { !started };
         if greet && last_hello.is_none_or(|t| t.elapsed() > Duration::from_millis(50)) {
             if start.elapsed() > options.startup {
-                let what = if agent.waits_to_rejoin() { "let it rejoin" } else { "start" };
-                return Err(TeamError::Transport(format!(
-                    "{who}: the world did not {what} within {:.0} s",
-                    options.startup.as_secs_f64()
-                )));
+                return Err(TeamError::Transport {
+                    agent: who.clone(),
+                    failure: TransportFailure::NotAdmitted {
+                        rejoin: agent.waits_to_rejoin(),
+                        waited_s: options.startup.as_secs_f64(),
+                    },
+                });
             }
             out.push((Key::Hello(agent.id() as u32), Body::Hello { robot: agent.id() as u32 }));
             link.publish(&mut out)?;
@@ -422,10 +439,10 @@ pub fn run_quadrotor(
             Ok(Event::Gone(_)) => {}
             Err(_) => {
                 if started && last_message.elapsed() > options.idle {
-                    return Err(TeamError::Transport(format!(
-                        "{who}: no message for {:.0} s",
-                        options.idle.as_secs_f64()
-                    )));
+                    return Err(TeamError::Transport {
+                        agent: who.clone(),
+                        failure: TransportFailure::Silent { idle_s: options.idle.as_secs_f64(), step: None },
+                    });
                 }
             }
         }
@@ -480,7 +497,10 @@ pub fn run_threads(
                 first_error.get_or_insert(e);
             }
             Err(_) => {
-                first_error.get_or_insert(TeamError::Transport("a quadrotor agent's thread panicked".into()));
+                first_error.get_or_insert(TeamError::Transport {
+                    agent: "a quadrotor agent".into(),
+                    failure: TransportFailure::Panicked,
+                });
             }
         }
     }
