@@ -1,0 +1,154 @@
+//! The world's sections: `[world]` (time step), `[[cameras]]`, `[sensor]`, `[visibility]` and
+//! `[workspace]`.
+
+use serde::{Deserialize, Serialize};
+
+use super::MAX_COORDINATE;
+use super::validate::{check, nonnegative, positive};
+use crate::error::SettingsError;
+
+use super::exact;
+
+/// `[world]`: time discretisation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorldSettings {
+    /// Length of one time step Δt in seconds (paper IV: 0.1 s).
+    pub dt: f64,
+}
+
+impl Default for WorldSettings {
+    fn default() -> Self {
+        Self { dt: 0.1 }
+    }
+}
+
+/// `[[cameras]]`: one fixed, down-looking camera.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FixedCameraSettings {
+    /// Position of the camera centre in the world frame, metres (default: 4 m above the origin).
+    #[serde(deserialize_with = "exact::array")]
+    pub position: [f64; 3],
+}
+
+impl Default for FixedCameraSettings {
+    fn default() -> Self {
+        Self { position: [0.0, 0.0, 4.0] }
+    }
+}
+
+/// `[sensor]`: the truncated-pyramid field of view shared by every camera and the noise model
+/// R(d) = σ₀² (1 + k² d⁴) I₃.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorSettings {
+    /// Full field-of-view angle along world x, degrees.
+    pub fov_x_deg: f64,
+    /// Full field-of-view angle along world y, degrees.
+    pub fov_y_deg: f64,
+    /// Near plane: minimum depth (camera altitude minus point altitude) that is seen, metres.
+    pub near: f64,
+    /// Far plane: maximum depth that is seen, metres ("3-metre high truncated pyramid").
+    pub far: f64,
+    /// Measurement standard deviation at zero distance σ₀, metres.
+    pub sigma0: f64,
+    /// Quartic growth factor k of the noise, m⁻².
+    pub noise_k: f64,
+}
+
+impl Default for SensorSettings {
+    fn default() -> Self {
+        Self { fov_x_deg: 50.0, fov_y_deg: 40.0, near: 0.3, far: 3.0, sigma0: 0.02, noise_k: 5.0 }
+    }
+}
+
+/// `[visibility]`: the smooth availability δ = 1/(1 + exp(s·sd)) used by the planner.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VisibilitySettings {
+    /// Sigmoid slope s, m⁻¹.
+    pub slope: f64,
+    /// The signed distance of a point level with or above the camera (depth d ≤ 0), where the
+    /// footprint is not defined (MODEL.md §4).
+    pub above_camera: AboveCamera,
+}
+
+impl Default for VisibilitySettings {
+    fn default() -> Self {
+        Self { slope: 20.0, above_camera: AboveCamera::Apex }
+    }
+}
+
+/// The signed distance of a point level with or above a down-looking camera (depth d ≤ 0),
+/// MODEL.md §4. Either way the point is never visible (sd ≥ near > 0); the choice only changes
+/// the planner's smooth availability of such points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AboveCamera {
+    /// sd = max(s_depth, ρ), ρ the horizontal distance from the camera: the limit of the
+    /// footprint term as the footprint shrinks to the camera's apex at d → 0⁺, so sd is
+    /// continuous across d = 0, and a quadrotor above another one far away is as unavailable as
+    /// its distance says. The default.
+    Apex,
+    /// sd = s_depth = near − d, whatever the horizontal distance (the model as first specified,
+    /// kept by [`Scenario::as_published`]): a point just above the camera 10 m away has
+    /// δ ≈ σ(−s·near) ≈ 2.5·10⁻³, above the pruning threshold, and sd jumps at d = 0.
+    Depth,
+}
+
+/// `[workspace]`: the box the quadrotor centres must stay in (enforced by the safety layer,
+/// counted on the truth by the simulator).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorkspaceSettings {
+    /// Lowest allowed altitude, metres (default: the near plane, 0.3 m; lower, a quadrotor
+    /// cannot see the ground target).
+    pub floor: f64,
+    /// Highest allowed altitude, metres (default, when absent: the highest fixed camera's).
+    pub ceiling: Option<f64>,
+    /// Allowed x range, metres.
+    #[serde(deserialize_with = "exact::array")]
+    pub x: [f64; 2],
+    /// Allowed y range, metres.
+    #[serde(deserialize_with = "exact::array")]
+    pub y: [f64; 2],
+}
+
+impl Default for WorkspaceSettings {
+    fn default() -> Self {
+        Self { floor: 0.3, ceiling: None, x: [-3.0, 3.0], y: [-3.0, 3.0] }
+    }
+}
+
+impl SensorSettings {
+    /// Checks the section's own values (the field of view, the depth range, the noise).
+    pub(super) fn validate(&self) -> Result<(), SettingsError> {
+        let s = self;
+        check("sensor.fov_x_deg", s.fov_x_deg, s.fov_x_deg > 0.0 && s.fov_x_deg < 180.0, "must lie in (0, 180)")?;
+        check("sensor.fov_y_deg", s.fov_y_deg, s.fov_y_deg > 0.0 && s.fov_y_deg < 180.0, "must lie in (0, 180)")?;
+        check(
+            "sensor.near",
+            s.near,
+            (0.0..=MAX_COORDINATE).contains(&s.near),
+            &format!("must be a finite number in [0, {MAX_COORDINATE:e}] m"),
+        )?;
+        check(
+            "sensor.far",
+            s.far,
+            s.far > s.near,
+            &format!("must be finite and greater than sensor.near = {:?}", s.near),
+        )?;
+        positive("sensor.sigma0", s.sigma0)?;
+        nonnegative("sensor.noise_k", s.noise_k)?;
+        Ok(())
+    }
+}
+
+impl VisibilitySettings {
+    /// Checks the section's own values.
+    pub(super) fn validate(&self) -> Result<(), SettingsError> {
+        positive("visibility.slope", self.slope)?;
+        Ok(())
+    }
+}
