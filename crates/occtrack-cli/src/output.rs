@@ -291,13 +291,13 @@ pub fn run_journaled<T, E: std::error::Error + Send + Sync + 'static>(
 
 /// Merges the journals of `--merge` (`sources`) into the staging folder `out` (journal `journal`
 /// and the `companions` beside it) and says how many runs they held.
-pub fn merge_into<T: serde::Serialize + serde::de::DeserializeOwned, E: std::error::Error + Send + Sync + 'static>(
+pub fn merge_into<T: serde::Serialize + serde::de::DeserializeOwned>(
     out: &StagedDir,
     sources: &[PathBuf],
     journal: &str,
     companions: &[&str],
 ) -> Result<()> {
-    let runs = occtrack_experiments::merge_folders::<T, E>(sources, out.path(), journal, companions)
+    let runs = occtrack_experiments::merge_folders::<T>(sources, out.path(), journal, companions)
         .context("cannot merge the shard folders of --merge")?;
     note(&format!("merged {runs} runs from {} folders", sources.len()));
     Ok(())

@@ -106,12 +106,7 @@ fn run(
     let (out, resumed) = crate::output::StagedDir::begin_resumable(&args.out.out, args.out.force)?;
     let merged = !args.shards.merge.is_empty();
     if merged {
-        crate::output::merge_into::<RunResult, StudyError>(
-            &out,
-            &args.shards.merge,
-            STUDY_JOURNAL,
-            &[STUDY_CALIBRATIONS],
-        )?;
+        crate::output::merge_into::<RunResult>(&out, &args.shards.merge, STUDY_JOURNAL, &[STUDY_CALIBRATIONS])?;
     }
     let options = StudyOptions {
         runs: args.runs,
@@ -136,7 +131,7 @@ fn run(
         args.out.force,
         resumed,
         merged,
-        |e| matches!(e, StudyError::OtherJournal { .. }),
+        |e| matches!(e, StudyError::Engine(occtrack_experiments::EngineFailure::OtherWork { .. })),
         || bar.set_position(0),
         |dir| run_study(studies.clone(), options.clone(), Some(dir), &progress),
     )?

@@ -449,12 +449,7 @@ pub fn comm(args: CommStudyArgs) -> Result<()> {
     let (out, resumed) = StagedDir::begin_resumable(&args.study.out.out, args.study.out.force)?;
     let merged = !args.study.shards.merge.is_empty();
     if merged {
-        crate::output::merge_into::<occtrack_experiments::CommRun, CommError>(
-            &out,
-            &args.study.shards.merge,
-            COMM_JOURNAL,
-            &[],
-        )?;
+        crate::output::merge_into::<occtrack_experiments::CommRun>(&out, &args.study.shards.merge, COMM_JOURNAL, &[])?;
     }
     let cells = comm_cells(&sizes, &drops, &delays);
     let total = cells.len() * args.study.runs;
@@ -473,7 +468,7 @@ pub fn comm(args: CommStudyArgs) -> Result<()> {
         args.study.out.force,
         resumed,
         merged,
-        |e| matches!(e, CommError::OtherJournal { .. }),
+        |e| matches!(e, CommError::Engine(occtrack_experiments::EngineFailure::OtherWork { .. })),
         || bar.set_position(0),
         |dir| {
             let options = CommOptions { runs: args.study.runs, steps, threads: args.study.jobs, shard };

@@ -15,7 +15,7 @@ use occtrack_sim::{EpisodeSpec, TargetPath, mean_step_change, run_episode};
 use occtrack_team::{TeamSpec, run_in_process};
 use serde::{Deserialize, Serialize};
 
-use crate::engine::{Engine, EngineError, JsonLines, execute};
+use crate::engine::{Engine, EngineError, EngineFailure, JsonLines, execute};
 use crate::stats::MeanCi;
 
 /// Drop probabilities of the study.
@@ -149,26 +149,9 @@ pub enum CommError {
         /// What failed.
         source: CommCause,
     },
-    /// The journal could not be used.
-    #[error("{path}: {reason}")]
-    Journal {
-        /// The journal.
-        path: std::path::PathBuf,
-        /// What is wrong.
-        reason: String,
-    },
-    /// The study was cancelled; the finished runs are kept in the journal.
-    #[error("interrupted (the finished runs are kept in the journal)")]
-    Interrupted,
-    /// The worker threads could not be started.
-    #[error("worker threads: {0}")]
-    Threads(String),
-    /// The journal is another study's (other cells, seeds, steps or scenario).
-    #[error("{path} is the journal of another study or of other options")]
-    OtherJournal {
-        /// The journal.
-        path: std::path::PathBuf,
-    },
+    /// The engine failed: the journal, the threads, a cancel.
+    #[error(transparent)]
+    Engine(#[from] EngineFailure),
 }
 
 /// Why one run of the communication study failed.
@@ -189,19 +172,6 @@ pub enum CommCause {
     /// The decentralized episode failed.
     #[error("the decentralized episode")]
     Decentralized(#[source] occtrack_team::TeamError),
-}
-
-impl From<EngineError<CommError>> for CommError {
-    fn from(e: EngineError<CommError>) -> Self {
-        match e {
-            EngineError::Run(e) => e,
-            EngineError::OtherWork { path } => Self::OtherJournal { path },
-            EngineError::Io { path, source } => Self::Journal { path, reason: source.to_string() },
-            EngineError::Journal { path, reason } => Self::Journal { path, reason },
-            EngineError::Interrupted => Self::Interrupted,
-            EngineError::Threads { reason, .. } => Self::Threads(reason),
-        }
-    }
 }
 
 /// How the communication study runs.
@@ -250,7 +220,7 @@ pub fn run_comm_study(
     let format = JsonLines::<CommRun>::new(serde_json::to_string(&header).expect("a header serialises"));
     let path = journal.map(|d| d.join(COMM_JOURNAL));
     if let Some(p) = &path {
-        let (rows, _) = crate::engine::read_journal::<CommRun, CommError>(p, &format)?;
+        let (rows, _) = crate::engine::read_journal::<CommRun>(p, &format)?;
         let held: std::collections::BTreeSet<usize> =
             rows.iter().map(|(r, _)| *r).filter(|r| shard.is_none_or(|s| s.holds(*r))).collect();
         if !held.is_empty() {
@@ -266,7 +236,8 @@ pub fn run_comm_study(
     let batch = execute(&engine, jobs.len(), |r| {
         let (cell, seed) = jobs[r];
         run_comm(base, cell, steps, seed)
-    })?;
+    })
+    .map_err(EngineError::flatten)?;
     let mut out: Vec<CommRun> = batch.results.into_values().collect();
     out.sort_by(|a, b| {
         (a.cell.quadrotors, a.cell.delay, a.cell.drop.to_bits(), a.seed).cmp(&(

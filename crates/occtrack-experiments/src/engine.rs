@@ -124,22 +124,21 @@ impl<T: Serialize + DeserializeOwned> JournalFormat<T> for JsonLines<T> {
     }
 }
 
-/// A failure of the engine, or of one of its runs (`E`).
-#[derive(Debug, thiserror::Error)]
-pub enum EngineError<E: std::error::Error + 'static> {
-    /// A run failed (the runs finished before it stay in the journal).
-    #[error(transparent)]
-    Run(E),
+/// How the engine itself failed, whatever its runs are: a cancel, the journal, the threads.
+/// Every study's error wraps it (`From<EngineFailure>`), so one type says it for all. (The
+/// I/O cause is kept as text so that the studies' errors stay `Clone` and comparable.)
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EngineFailure {
     /// The work was cancelled; finished runs are kept in the journal.
     #[error("interrupted (the finished runs are kept in the journal)")]
     Interrupted,
     /// The journal could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}: {reason}")]
     Io {
         /// The journal.
         path: PathBuf,
-        /// The cause.
-        source: std::io::Error,
+        /// The cause, as the operating system said it.
+        reason: String,
     },
     /// The journal belongs to other work (another study, other options or another version).
     #[error("{path} is the journal of other work (another study, other options or another version)")]
@@ -147,7 +146,7 @@ pub enum EngineError<E: std::error::Error + 'static> {
         /// The journal.
         path: PathBuf,
     },
-    /// A result does not survive the journal.
+    /// A result does not survive the journal, or the journal's folder is not usable.
     #[error("{path}: {reason}")]
     Journal {
         /// The journal.
@@ -163,6 +162,27 @@ pub enum EngineError<E: std::error::Error + 'static> {
         /// The cause.
         reason: String,
     },
+}
+
+/// A failure of [`execute`]: one of its runs (`E`), or the engine itself.
+#[derive(Debug, thiserror::Error)]
+pub enum EngineError<E: std::error::Error + 'static> {
+    /// A run failed (the runs finished before it stay in the journal).
+    #[error(transparent)]
+    Run(E),
+    /// The engine failed.
+    #[error(transparent)]
+    Engine(#[from] EngineFailure),
+}
+
+impl<E: std::error::Error + From<EngineFailure> + 'static> EngineError<E> {
+    /// The run's error, or the engine's failure as one: what a study returns.
+    pub fn flatten(self) -> E {
+        match self {
+            EngineError::Run(e) => e,
+            EngineError::Engine(f) => f.into(),
+        }
+    }
 }
 
 /// The number of worker threads for `requested` (0: one per core) and `runs` runs to do:
@@ -181,12 +201,9 @@ pub type JournalRows<T> = Vec<(usize, T)>;
 /// decoding) is not counted.
 ///
 /// # Errors
-/// [`EngineError::OtherWork`] when the header is not `format`'s, [`EngineError::Io`].
-pub fn read_journal<T, E: std::error::Error + 'static>(
-    path: &Path,
-    format: &dyn JournalFormat<T>,
-) -> Result<(JournalRows<T>, u64), EngineError<E>> {
-    let io = |source| EngineError::Io { path: path.to_owned(), source };
+/// [`EngineFailure::OtherWork`] when the header is not `format`'s, [`EngineFailure::Io`].
+pub fn read_journal<T>(path: &Path, format: &dyn JournalFormat<T>) -> Result<(JournalRows<T>, u64), EngineFailure> {
+    let io = |e: std::io::Error| EngineFailure::Io { path: path.to_owned(), reason: e.to_string() };
     let f = match File::open(path) {
         Ok(f) => f,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((Vec::new(), 0)),
@@ -206,7 +223,7 @@ pub fn read_journal<T, E: std::error::Error + 'static>(
         let text = line.trim_end_matches(['\n', '\r']);
         if first {
             if text != format.header() {
-                return Err(EngineError::OtherWork { path: path.to_owned() });
+                return Err(EngineFailure::OtherWork { path: path.to_owned() });
             }
             first = false;
         } else {
@@ -225,22 +242,19 @@ pub fn read_journal<T, E: std::error::Error + 'static>(
 /// runs.
 ///
 /// # Errors
-/// [`EngineError::OtherWork`] naming the first source whose header is not `format`'s, file
+/// [`EngineFailure::OtherWork`] naming the first source whose header is not `format`'s, file
 /// errors.
-pub fn merge_journals<T, E: std::error::Error + 'static>(
+pub fn merge_journals<T>(
     sources: &[PathBuf],
     into: &Path,
     format: &dyn JournalFormat<T>,
-) -> Result<usize, EngineError<E>> {
+) -> Result<usize, EngineFailure> {
     let mut runs = BTreeMap::new();
     for path in sources {
         if !path.exists() {
-            return Err(EngineError::Io {
-                path: path.clone(),
-                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no journal here"),
-            });
+            return Err(EngineFailure::Io { path: path.clone(), reason: "no journal here".into() });
         }
-        for (r, value) in read_journal::<T, E>(path, format)?.0 {
+        for (r, value) in read_journal(path, format)?.0 {
             runs.entry(r).or_insert(value);
         }
     }
@@ -248,7 +262,7 @@ pub fn merge_journals<T, E: std::error::Error + 'static>(
     for (r, value) in &runs {
         text.push_str(&(format.encode(*r, value) + "\n"));
     }
-    std::fs::write(into, text).map_err(|source| EngineError::Io { path: into.to_owned(), source })?;
+    std::fs::write(into, text).map_err(|e| EngineFailure::Io { path: into.to_owned(), reason: e.to_string() })?;
     Ok(runs.len())
 }
 
@@ -258,27 +272,28 @@ pub fn merge_journals<T, E: std::error::Error + 'static>(
 /// all. Returns the number of runs.
 ///
 /// # Errors
-/// [`EngineError::OtherWork`] for a source of other work, [`EngineError::Journal`] for
+/// [`EngineFailure::OtherWork`] for a source of other work, [`EngineFailure::Journal`] for
 /// companions that differ (shards calibrated by wall time, each its own), file errors.
-pub fn merge_folders<T: Serialize + DeserializeOwned, E: std::error::Error + 'static>(
+pub fn merge_folders<T: Serialize + DeserializeOwned>(
     sources: &[PathBuf],
     into: &Path,
     journal: &str,
     companions: &[&str],
-) -> Result<usize, EngineError<E>> {
+) -> Result<usize, EngineFailure> {
     let Some(first) = sources.first() else {
-        return Err(EngineError::Journal { path: into.to_owned(), reason: "no folder to merge".into() });
+        return Err(EngineFailure::Journal { path: into.to_owned(), reason: "no folder to merge".into() });
     };
     let path = first.join(journal);
-    let text = std::fs::read_to_string(&path).map_err(|source| EngineError::Io { path: path.clone(), source })?;
+    let text =
+        std::fs::read_to_string(&path).map_err(|e| EngineFailure::Io { path: path.clone(), reason: e.to_string() })?;
     let format = JsonLines::<T>::new(text.lines().next().unwrap_or_default());
     let journals: Vec<PathBuf> = sources.iter().map(|d| d.join(journal)).collect();
-    let runs = merge_journals::<T, E>(&journals, &into.join(journal), &format)?;
+    let runs = merge_journals(&journals, &into.join(journal), &format)?;
     for name in companions {
         let read = |d: &PathBuf| std::fs::read(d.join(name)).ok();
         let contents: Vec<Option<Vec<u8>>> = sources.iter().map(read).collect();
         if contents.iter().any(|c| c != &contents[0]) {
-            return Err(EngineError::Journal {
+            return Err(EngineFailure::Journal {
                 path: first.join(name),
                 reason: format!(
                     "differs between the folders (each shard calibrated by wall time?); the shards of one study must share their {name}"
@@ -287,7 +302,7 @@ pub fn merge_folders<T: Serialize + DeserializeOwned, E: std::error::Error + 'st
         }
         if let Some(bytes) = &contents[0] {
             std::fs::write(into.join(name), bytes)
-                .map_err(|source| EngineError::Io { path: into.join(name), source })?;
+                .map_err(|e| EngineFailure::Io { path: into.join(name), reason: e.to_string() })?;
         }
     }
     Ok(runs)
@@ -319,7 +334,7 @@ pub struct Engine<'a, T> {
     /// Called after each run with the number of the shard's runs done (resumed ones included)
     /// and the number planned.
     pub on_run: &'a (dyn Fn(usize, usize) + Sync),
-    /// When set, no further run starts and [`execute`] ends with [`EngineError::Interrupted`].
+    /// When set, no further run starts and [`execute`] ends with [`EngineFailure::Interrupted`].
     pub cancel: Option<&'a AtomicBool>,
 }
 
@@ -366,7 +381,7 @@ where
                 results.entry(r).or_insert(value);
             }
         }
-        let io = |source| EngineError::Io { path: path.to_owned(), source };
+        let io = |e: std::io::Error| EngineFailure::Io { path: path.to_owned(), reason: e.to_string() };
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
             std::fs::create_dir_all(parent).map_err(io)?;
         }
@@ -384,27 +399,28 @@ where
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(workers)
         .build()
-        .map_err(|e| EngineError::Threads { threads: workers, reason: e.to_string() })?;
+        .map_err(|e| EngineFailure::Threads { threads: workers, reason: e.to_string() })?;
     let done = AtomicUsize::new(resumed);
     let fresh: Vec<(usize, T)> = pool.install(|| {
         todo.par_iter()
             .map(|&r| -> Result<(usize, T), EngineError<E>> {
                 if engine.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
-                    return Err(EngineError::Interrupted);
+                    return Err(EngineFailure::Interrupted.into());
                 }
                 let value = run(r).map_err(EngineError::Run)?;
                 if let Some((path, format, file)) = &journal {
                     let line = format.encode(r, &value);
                     if line.contains('\n') || format.decode(&line).is_none_or(|(back, _)| back != r) {
-                        return Err(EngineError::Journal {
+                        return Err(EngineFailure::Journal {
                             path: path.to_path_buf(),
                             reason: format!("run {r}'s result does not survive the journal (a non-finite number?)"),
-                        });
+                        }
+                        .into());
                     }
                     let mut f = file.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
                     f.write_all(format!("{line}\n").as_bytes())
                         .and_then(|()| f.flush())
-                        .map_err(|source| EngineError::Io { path: path.to_path_buf(), source })?;
+                        .map_err(|e| EngineFailure::Io { path: path.to_path_buf(), reason: e.to_string() })?;
                 }
                 let k = done.fetch_add(1, Ordering::Relaxed) + 1;
                 (engine.on_run)(k, planned.len());
@@ -467,7 +483,7 @@ mod tests {
         let other = JsonLines::<f64>::new("other work v1");
         let engine = Engine { journal: Some((path.as_path(), &other)), ..Engine::new(1) };
         let err = execute(&engine, 20, square).unwrap_err();
-        assert!(matches!(err, EngineError::OtherWork { .. }), "{err}");
+        assert!(matches!(err, EngineError::Engine(EngineFailure::OtherWork { .. })), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -508,7 +524,7 @@ mod tests {
             execute(&engine, 10, square).unwrap();
         }
         let whole = dir.join("whole.jsonl");
-        assert_eq!(merge_journals::<f64, Failed>(&paths, &whole, &format).unwrap(), 10);
+        assert_eq!(merge_journals::<f64>(&paths, &whole, &format).unwrap(), 10);
         // Every run read back, none run again.
         let engine = Engine { journal: Some((whole.as_path(), &format)), ..Engine::new(1) };
         let batch = execute(&engine, 10, |r| Err::<f64, Failed>(Failed(r))).unwrap();
@@ -517,7 +533,7 @@ mod tests {
         // A journal of other work is refused, naming it.
         let other = dir.join("other.jsonl");
         std::fs::write(&other, "other work\n").unwrap();
-        let err = merge_journals::<f64, Failed>(&[paths[0].clone(), other.clone()], &whole, &format).unwrap_err();
+        let err = merge_journals::<f64>(&[paths[0].clone(), other.clone()], &whole, &format).unwrap_err();
         assert!(err.to_string().contains("other.jsonl"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -25,8 +25,8 @@ pub use communication::{
     comm_rows, comm_scenario, run_comm_study,
 };
 pub use engine::{
-    Batch, Engine, EngineError, JournalFormat, JsonLines, Shard, ShardError, execute, merge_folders, merge_journals,
-    worker_count,
+    Batch, Engine, EngineError, EngineFailure, JournalFormat, JsonLines, Shard, ShardError, execute, merge_folders,
+    merge_journals, worker_count,
 };
 pub use regime::{
     MIN_VERDICT_RUNS, REGIME_BASELINES, RegimeAxis, RegimePoint, RegimeRow, RegimeSetting, RegimeVerdict, regime_axes,

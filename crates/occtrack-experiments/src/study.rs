@@ -21,7 +21,7 @@ use occtrack_sim::{EpisodeSummary, FlightOptions, SimError, TrajectoryName, fly}
 use serde::{Deserialize, Serialize};
 
 use crate::calibration::{Calibration, CalibrationMode, calibrate};
-use crate::engine::{Engine, EngineError, JsonLines, execute};
+use crate::engine::{Engine, EngineError, EngineFailure, JsonLines, execute};
 use crate::regime::RegimeSetting;
 use crate::stats::MeanCi;
 
@@ -546,43 +546,12 @@ pub enum StudyError {
     /// The calibration episode failed.
     #[error("calibration: {0}")]
     Calibration(SimError),
-    /// The thread pool could not be created.
-    #[error("thread pool: {0}")]
-    Threads(String),
     /// The options are unusable.
     #[error("{0}")]
     Options(String),
-    /// The journal (or the calibrations beside it) could not be used.
-    #[error("{path}: {reason}")]
-    Journal {
-        /// The file.
-        path: std::path::PathBuf,
-        /// What is wrong.
-        reason: String,
-    },
-    /// The journal folder holds the journal of another study (other studies, options or
-    /// scenario).
-    #[error("{path} is the journal of another study or of other options")]
-    OtherJournal {
-        /// The journal.
-        path: std::path::PathBuf,
-    },
-    /// The study was cancelled; the finished runs are kept in the journal.
-    #[error("interrupted (the finished runs are kept in the journal)")]
-    Interrupted,
-}
-
-impl From<EngineError<StudyError>> for StudyError {
-    fn from(e: EngineError<StudyError>) -> Self {
-        match e {
-            EngineError::Run(e) => e,
-            EngineError::Interrupted => Self::Interrupted,
-            EngineError::Io { path, source } => Self::Journal { path, reason: source.to_string() },
-            EngineError::Journal { path, reason } => Self::Journal { path, reason },
-            EngineError::OtherWork { path } => Self::OtherJournal { path },
-            EngineError::Threads { reason, .. } => Self::Threads(reason),
-        }
-    }
+    /// The engine failed: the journal (or the calibrations beside it), the threads, a cancel.
+    #[error(transparent)]
+    Engine(#[from] EngineFailure),
 }
 
 /// The journal of a study in its folder: one JSON line per finished run.
@@ -718,7 +687,7 @@ pub fn run_study(
     if let Some(path) = &journal_path {
         // Refuse another study's journal before calibrating anything; count the steps of the
         // runs it holds for the progress bar.
-        let (rows, _) = crate::engine::read_journal::<RunResult, StudyError>(path, &format)?;
+        let (rows, _) = crate::engine::read_journal::<RunResult>(path, &format)?;
         let mut seen = std::collections::BTreeSet::new();
         let steps: usize = rows
             .iter()
@@ -734,7 +703,7 @@ pub fn run_study(
             let saved = match std::fs::read_to_string(&path) {
                 Ok(text) => serde_json::from_str::<SavedCalibrations>(&text).ok().filter(|s| s.header == header),
                 Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
-                Err(e) => return Err(StudyError::Journal { path, reason: e.to_string() }),
+                Err(e) => return Err(EngineFailure::Io { path, reason: e.to_string() }.into()),
             };
             match saved {
                 Some(saved) => saved.calibrations,
@@ -762,13 +731,15 @@ pub fn run_study(
         let (config, seed) = jobs[r];
         let sc = scenario_for(base, &config, options.steps, seed, cal_of(&config));
         run_one(&sc, config, timing, &|| on_steps(1)).map_err(|source| StudyError::Episode { config, seed, source })
-    })?;
+    })
+    .map_err(EngineError::flatten)?;
     for (r, res) in &batch.results {
         if res.config != jobs[*r].0 || res.seed != jobs[*r].1 {
-            return Err(StudyError::Journal {
+            return Err(EngineFailure::Journal {
                 path: journal_path.clone().unwrap_or_default(),
                 reason: format!("run {r} holds another configuration or seed"),
-            });
+            }
+            .into());
         }
     }
     let mut runs: BTreeMap<Config, Vec<RunResult>> = BTreeMap::new();
@@ -811,7 +782,7 @@ fn save_calibrations(
 ) -> Result<(), StudyError> {
     let saved = SavedCalibrations { header, calibrations: calibrations.to_vec() };
     let text = serde_json::to_string(&saved).expect("calibrations serialise") + "\n";
-    std::fs::write(path, text).map_err(|e| StudyError::Journal { path: path.to_owned(), reason: e.to_string() })
+    std::fs::write(path, text).map_err(|e| EngineFailure::Io { path: path.to_owned(), reason: e.to_string() }.into())
 }
 
 /// Across-seed statistics of one configuration.

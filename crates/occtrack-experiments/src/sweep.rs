@@ -37,7 +37,7 @@ use occtrack_sim::{EpisodeSummary, FlightOptions, SimError, fly};
 use serde::{Deserialize, Serialize};
 
 use crate::calibration::{Calibration, CalibrationMode, calibrate};
-use crate::engine::{self, Engine, EngineError, JournalFormat, Shard, ShardError, execute};
+use crate::engine::{self, Engine, EngineError, EngineFailure, JournalFormat, Shard, ShardError, execute};
 use crate::stats::MeanCi;
 
 /// The metrics of every run, in column order (from the episode's summary; `lost_target` is 0
@@ -186,9 +186,10 @@ pub enum SweepError {
         #[source]
         source: SettingsError,
     },
-    /// The sweep was cancelled (Ctrl-C in the Python bindings); finished runs are kept.
-    #[error("interrupted (the finished runs are kept in the journal)")]
-    Interrupted,
+    /// The engine failed: the journal, the threads, or a cancel (Ctrl-C in the Python
+    /// bindings; finished runs are kept).
+    #[error(transparent)]
+    Engine(#[from] EngineFailure),
     /// A bad `--shard`.
     #[error(transparent)]
     Shard(#[from] ShardError),
@@ -326,31 +327,16 @@ impl JournalFormat<RunRow> for CsvJournal {
     }
 }
 
-fn engine_error(e: EngineError<SweepError>) -> SweepError {
-    match e {
-        EngineError::Run(e) => e,
-        EngineError::Interrupted => SweepError::Interrupted,
-        EngineError::Io { path, source } => SweepError::Io { path, source },
-        EngineError::Journal { path, reason } => SweepError::Options(format!("{}: {reason}", path.display())),
-        EngineError::OtherWork { path } => {
-            SweepError::Options(format!("{}: not a sweep journal of this version", path.display()))
-        }
-        EngineError::Threads { threads, reason } => {
-            SweepError::Options(format!("cannot start {threads} threads: {reason}"))
-        }
-    }
-}
-
 fn read_journal(path: &Path) -> Result<Vec<RunRow>, SweepError> {
     engine::read_journal(path, &CsvJournal)
         .map(|(rows, _)| rows.into_iter().map(|(_, r)| r).collect())
-        .map_err(engine_error)
+        .map_err(SweepError::from)
 }
 
 /// Runs the sweep (or its `shard`) into `out`, resuming from the journal there, on `jobs`
 /// threads (0: one per core). `on_run` is called after each run with the number done so far
 /// (resumed ones included) and the number planned. When `cancel` is set, no further run
-/// starts and the sweep stops with [`SweepError::Interrupted`] (the finished runs stay in the
+/// starts and the sweep stops with [`EngineFailure::Interrupted`] (the finished runs stay in the
 /// journal). Writes `sweep.csv` and `cells.csv` from the journal at the end.
 ///
 /// # Errors
@@ -376,7 +362,7 @@ pub fn run_sweep(
         let seed = (run % spec.runs) as u64;
         run_cell(spec, cell, seed, calibrations[cell.index].as_ref()).map(|metrics| RunRow { run, metrics })
     })
-    .map_err(engine_error)?;
+    .map_err(EngineError::flatten)?;
     // The tables cover the whole journal (another shard's runs merged into this folder too).
     let rows = read_journal(&journal)?;
     let stats = write_tables(spec, &cells, &rows, out)?;

@@ -24,13 +24,13 @@
 //! `min_trust_radius` (only reachable with `step_tolerance` below it). Each call starts at the
 //! full trust radius.
 //!
-//! Why the paper's planner used to stop at its iteration limit on every step (measured with the
-//! `sqp_trace` example): the cost is only piecewise smooth (the signed distance changes its
-//! realising feature, a pair crosses the pruning threshold), so near a solution the model's
-//! predictions fail, steps are rejected and the radius shrinks towards 10⁻⁶; the only tests were
-//! relative tolerances of 10⁻⁸ on |J| (whose largest part is the trace at the current step, which
-//! no control changes); and the collapsed radius was carried into the next MPC step, which spent
-//! its first ~15 iterations doubling it back.
+//! Why these tests (measured with the `sqp_trace` example): the cost is only piecewise smooth
+//! (the signed distance changes its realising feature, a pair crosses the pruning threshold), so
+//! near a solution the model's predictions fail, steps are rejected and the radius shrinks
+//! towards zero. Relative tolerances on |J| alone then never fire: |J|'s largest part is the
+//! trace at the current step, which no control changes. The step and radius tests end such a
+//! solve where no step that matters is left, and each call starts at the full radius because a
+//! radius collapsed at one MPC step would cost the next its first iterations doubling it back.
 //!
 //! **Failures are statuses.** A cost evaluation that fails at the start ends the solve with
 //! [`SolverExit::EvaluationFailed`]; one that fails at a trial point rejects the step (the

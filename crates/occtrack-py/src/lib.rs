@@ -306,7 +306,7 @@ fn sweep(
     });
     let outcome = match result {
         Ok(Ok(o)) => o,
-        Ok(Err(occtrack_experiments::SweepError::Interrupted)) => {
+        Ok(Err(occtrack_experiments::SweepError::Engine(occtrack_experiments::EngineFailure::Interrupted))) => {
             return Err(PyKeyboardInterrupt::new_err(format!(
                 "sweep interrupted; the finished runs are kept in {}",
                 out.join("runs.csv").display()

@@ -1,5 +1,5 @@
 //! Regression tests for each ingredient of the `robust` planner: on seeds where the ablation of
-//! `occtrack paper` (2026-12-20) showed robust keeping the target and robust without the
+//! `occtrack paper --no-timing` (seeds 0–9 of each trajectory) showed robust keeping the target and robust without the
 //! ingredient losing it, robust must keep it in every run, and robust without the ingredient
 //! must lose it in most; the smaller effort weight, which pays in accuracy, must lower the error.
 //! Each test fails if its ingredient stops doing its job (or is removed).
@@ -44,7 +44,7 @@ fn compare(with: &Scenario, without: &Scenario, seeds: &[u64]) -> (usize, usize)
 /// (robust's, the changed planner's) lost runs over `cases` of (trajectory, seed) in narrow
 /// cameras, the changed planner being robust with `change` applied.
 ///
-/// The cases are runs that the ablation of `occtrack paper --no-timing` (2026-12-20) found lost
+/// The cases are runs that the ablation of `occtrack paper --no-timing` found lost
 /// by the changed planner and kept by robust. Uncertainty-aware availability is compared with
 /// the reach term off on the ablated side: the reach term rescues some of its runs on its own.
 fn compare_cases(cases: &[(TrajectoryKind, u64)], change: impl Fn(&mut Scenario)) -> (usize, usize) {
@@ -83,7 +83,7 @@ fn uncertainty_aware_availability_keeps_the_target_in_narrow_cameras() {
 
 #[test]
 fn the_reach_term_keeps_the_target_in_narrow_cameras() {
-    // Narrow cameras, seeds 0–9 of each trajectory (2026-12-20): robust lost the target in 0
+    // Narrow cameras, seeds 0–9 of each trajectory, in the ablation: robust lost the target in 0
     // of 30 runs, robust without the reach term in 5 (spiral seeds 1, 3, 4, 7, 9).
     use TrajectoryKind::*;
     let cases = [(Spiral, 1), (Spiral, 3), (Spiral, 7)];
@@ -94,7 +94,7 @@ fn the_reach_term_keeps_the_target_in_narrow_cameras() {
 
 #[test]
 fn three_step_blocks_keep_the_target_in_narrow_cameras() {
-    // Narrow cameras, seeds 0–9 of each trajectory (2026-12-20): robust with one control per
+    // Narrow cameras, seeds 0–9 of each trajectory, in the ablation: robust with one control per
     // step lost the target in 3 of 30 runs (these), robust with 3-step blocks in none.
     use TrajectoryKind::*;
     let cases = [(FigureEight, 8), (Spiral, 4), (Spiral, 6)];

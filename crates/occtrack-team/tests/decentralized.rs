@@ -293,7 +293,7 @@ fn a_gone_agents_body_is_known_to_hover_and_ten_quadrotors_keep_the_target() {
     );
     assert!(b > a, "not vacuous: it is unobserved and its uncertainty grows ({a} → {b})");
     // The nine left keep the target: at most 1 s of agent-steps lost per live agent in all.
-    // (Measured 2026-12-20: 54 agent-steps, 0.6 s at the figure eight's turn at step 270, where
+    // (This run, with the defaults of this version: 54 agent-steps, 0.6 s at the figure eight's turn at step 270, where
     // the estimate ran on straight without a target measurement for 1.2 s.)
     let sum = &ep.summary;
     assert!(sum.lost_agent_steps <= 9 * 10 && sum.collisions == 0, "{sum:?}");
