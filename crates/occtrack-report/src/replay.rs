@@ -31,6 +31,15 @@ use occtrack_sim::Episode;
 
 use crate::ReportError;
 
+/// The rerun names this module uses, from the SDK crates themselves (the `rerun` umbrella crate
+/// re-exports the same items).
+mod rerun {
+    pub use re_sdk::RecordingStreamBuilder;
+    pub use re_sdk_types::archetypes::{Boxes3D, Ellipsoids3D, LineStrips3D, Points3D, Scalars, TextDocument};
+    pub use re_sdk_types::components::Color;
+    pub use re_sdk_types::datatypes::Quaternion;
+}
+
 fn f32s(v: Vector3<f64>) -> [f32; 3] {
     [v.x as f32, v.y as f32, v.z as f32]
 }
