@@ -16,6 +16,15 @@ pub enum SettingsError {
         /// The parser's message (it names the line and the field).
         message: String,
     },
+    /// The scenario file could not be read (missing, unreadable, not UTF-8, or larger than
+    /// [`crate::input::MAX_SETTINGS_BYTES`]).
+    #[error("cannot read scenario '{path}': {reason}")]
+    Read {
+        /// The file.
+        path: String,
+        /// Why (as the operating system or the size check said it).
+        reason: String,
+    },
     /// A field has a value outside its valid range.
     #[error("invalid setting `{field}` = {value}: {reason}")]
     Invalid {

@@ -26,7 +26,7 @@ fn settings_err(py: Python<'_>, e: &RsSettingsError) -> PyErr {
     let err = SettingsError::new_err(e.to_string());
     let field = match e {
         RsSettingsError::Invalid { field, .. } => Some(field.clone()),
-        RsSettingsError::Parse { .. } => None,
+        RsSettingsError::Parse { .. } | RsSettingsError::Read { .. } => None,
     };
     let _ = err.value(py).setattr("field", field);
     err

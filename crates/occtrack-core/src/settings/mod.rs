@@ -138,7 +138,7 @@ impl Scenario {
     /// taken relative to the scenario file's folder.
     pub fn from_file(path: &std::path::Path) -> Result<Self, SettingsError> {
         let text = crate::input::read_file(path, crate::input::MAX_SETTINGS_BYTES)
-            .map_err(|e| SettingsError::parse(Some(&path.display().to_string()), &e.to_string()))?;
+            .map_err(|e| SettingsError::Read { path: path.display().to_string(), reason: e.to_string() })?;
         let mut s = Self::from_toml_str(&text, Some(&path.display().to_string()))?;
         if let (Some(csv), Some(dir)) = (&s.trajectory.csv, path.parent())
             && csv.is_relative()
@@ -479,5 +479,13 @@ mod tests {
         assert!((p[0][0] - 0.3).abs() < 1e-12 && p[0][1].abs() < 1e-12);
         let one = TeamSettings { count: 1, ..TeamSettings::default() }.initial_positions();
         assert_eq!(one[0][2], 3.0);
+    }
+
+    #[test]
+    fn an_unreadable_file_is_a_read_error_not_a_parse_error() {
+        let path = std::env::temp_dir().join(format!("occtrack-no-such-scenario-{}.toml", std::process::id()));
+        let err = Scenario::from_file(&path).unwrap_err();
+        assert!(matches!(&err, SettingsError::Read { path: p, .. } if *p == path.display().to_string()), "{err:?}");
+        assert!(err.to_string().starts_with("cannot read scenario"), "{err}");
     }
 }
