@@ -346,7 +346,12 @@ fn sweep_err(py: Python<'_>, e: occtrack_experiments::SweepError) -> PyErr {
         occtrack_experiments::SweepError::Axis { .. }
         | occtrack_experiments::SweepError::Shard(_)
         | occtrack_experiments::SweepError::Options(_)
-        | occtrack_experiments::SweepError::Different { .. } => PyValueError::new_err(e.to_string()),
+        | occtrack_experiments::SweepError::Different { .. }
+        | occtrack_experiments::SweepError::Engine(
+            occtrack_experiments::EngineFailure::OtherWork { .. }
+            | occtrack_experiments::EngineFailure::Journal { .. }
+            | occtrack_experiments::EngineFailure::Threads { .. },
+        ) => PyValueError::new_err(e.to_string()),
         _ => PyRuntimeError::new_err(format!("the sweep stopped (finished runs are kept): {e}")),
     }
 }

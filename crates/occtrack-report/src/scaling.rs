@@ -133,7 +133,7 @@ pub fn write_scaling(dir: &Path, results: &StudyResults, timing: bool) -> Result
                 for ext in ["png", "svg"] {
                     let _ = std::fs::remove_file(dir.join(format!("scaling.{ext}")));
                 }
-                warnings.push(format!("scaling figure not drawn: {e}"));
+                warnings.push(e.to_string());
             }
             Err(e) => return Err(e),
         }

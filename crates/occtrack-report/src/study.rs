@@ -46,7 +46,7 @@ pub fn write_study(dir: &Path, results: &StudyResults, timing: bool) -> Result<V
                 for ext in ["png", "svg"] {
                     let _ = std::fs::remove_file(dir.join(format!("{}.{ext}", study.id)));
                 }
-                warnings.push(format!("{} not drawn: {e}", study.id));
+                warnings.push(e.to_string());
             }
             Err(e) => return Err(e),
         }
@@ -83,7 +83,8 @@ fn write_calibrations(dir: &Path, results: &StudyResults) -> Result<(), ReportEr
     }
     let entries: Vec<Entry> =
         results.calibrations.iter().map(|(v, c)| Entry { variant: v.to_string(), calibration: c }).collect();
-    let text = serde_json::to_string_pretty(&entries).expect("calibrations serialise");
+    let text = serde_json::to_string_pretty(&entries)
+        .map_err(|source| ReportError::Json { path: dir.join("calibration.json"), source })?;
     write(dir, "calibration.json", &(text + "\n"))
 }
 

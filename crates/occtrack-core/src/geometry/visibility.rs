@@ -398,9 +398,9 @@ impl Visibility {
     /// bounds dist(o, V) ≥ dist(o, ℝ² ∖ S_k) (V ∩ S_k = ∅); let S_k* give the largest bound
     /// and p be the point of ∂S_k* nearest to o. When p lies inside F and outside every other
     /// shadow, points of V come arbitrarily close to p, so dist(o, V) ≤ |o − p| and the bound
-    /// is attained: sd = |o − p|, realised by p's edge of S_k*. Margins of the snapping
-    /// tolerance keep p away from the crossings and corners where the boolean path would name
-    /// another feature; `None` leaves those scenes to it.
+    /// is attained: sd = |o − p|, realised by p's edge of S_k*. Margins of twice the snapping
+    /// tolerance keep o off the edge and p away from the crossings and corners where the
+    /// boolean path would name another feature; `None` leaves those scenes to it.
     fn occluded_path(
         &self,
         q: &Query<'_>,
@@ -422,9 +422,11 @@ impl Visibility {
         let PolyFeature::Edge(i) = fk else { return None };
         let vertices = self.shadow(&s);
         let p = nearest_boundary_point(vertices, o, fk);
-        let tol = snapping_tolerance(fp.iter().chain(self.shadows.iter().flat_map(|s| self.shadow(s))));
+        // Twice the boolean path's identification tolerance: its output is snapped, so within
+        // one tolerance it may see another feature, or o on the other side of the edge.
+        let tol = 2.0 * snapping_tolerance(fp.iter().chain(self.shadows.iter().flat_map(|s| self.shadow(s))));
         let m = vertices.len();
-        if (p - vertices[i]).norm() <= tol || (p - vertices[(i + 1) % m]).norm() <= tol {
+        if dist <= tol || (p - vertices[i]).norm() <= tol || (p - vertices[(i + 1) % m]).norm() <= tol {
             return None;
         }
         if convex_signed_distance(fp, p).0 >= -tol {
