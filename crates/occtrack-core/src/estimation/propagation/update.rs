@@ -1,0 +1,103 @@
+//! The measurement updates of a forward pass: one rank-3 update per measurement (with the
+//! tape the adjoint reads) or all of a step's at once in information form.
+
+use super::*;
+
+impl BeliefPropagator {
+    /// Applies the pending measurements of horizon step `k + 1` one rank-3 update at a time;
+    /// with `record`, puts each M = Σ'Hᵀ on the tape.
+    pub(super) fn sequential_updates(&mut self, k: usize, record: bool) -> Result<(), EstimationError> {
+        let dim = self.model.layout.dim();
+        let n = self.model.layout.quadrotors();
+        for idx in 0..self.pending.len() {
+            let Pending { pair, w, record: ri } = self.pending[idx];
+            let hj = self.model.measurement.jacobian(pair);
+            hj.cov_times_transpose(&self.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
+            // I + w H G and K = w G (I + w H G)⁻¹.
+            let mut s = Matrix3::identity();
+            for a in 0..3 {
+                for (c, sg) in hj.row_entries(a) {
+                    for b in 0..3 {
+                        s[(a, b)] += w * sg * self.g[(c, b)];
+                    }
+                }
+            }
+            let Some(s_inv) = s.try_inverse() else {
+                return Err(EstimationError::NotFinite {
+                    what: format!("the planner's update {} at horizon step {}", pair, k + 1),
+                });
+            };
+            // p ← K = w G S⁻¹; Σ ← Σ − K Gᵀ.
+            self.p.gemm(w, &self.g, &s_inv, 0.0);
+            // Three rank-1 updates (measured as fast as one matrixmultiply rank-3 product).
+            for a in 0..3 {
+                self.cov.ger(-1.0, &self.p.column(a), &self.g.column(a), 1.0);
+            }
+            if record {
+                let col = self.tape_used;
+                if self.tape.ncols() < col + 3 {
+                    // Grow geometrically from room for ~8 updates per quadrotor and step
+                    // (most pairs are pruned; reserving every pair would be n² columns).
+                    let h = self.means.len().saturating_sub(1).max(1);
+                    let cols = (col + 3).max(2 * self.tape.ncols()).max(3 * 8 * n.max(1) * h);
+                    self.tape.resize_mut(dim, cols, 0.0);
+                }
+                // M = Σ' Hᵀ = K / w.
+                self.tape.view_mut((0, col), (dim, 3)).copy_from(&self.p);
+                self.tape.view_mut((0, col), (dim, 3)).scale_mut(1.0 / w);
+                self.tape_cols[ri] = col;
+                self.tape_used += 3;
+            }
+        }
+        self.step_info.push(None);
+        Ok(())
+    }
+
+    /// Applies every pending measurement of horizon step `k + 1` at once in information form,
+    /// Σ' = (Σ⁻¹ + Σ_m w_m H_mᵀ H_m)⁻¹, keeping Σ⁻¹ and Σ' for the adjoint.
+    pub(super) fn information_update(&mut self, k: usize) -> Result<(), EstimationError> {
+        let dim = self.model.layout.dim();
+        if self.info.len() <= self.info_used {
+            self.info.push((DMatrix::zeros(dim, dim), DMatrix::zeros(dim, dim)));
+        }
+        let slot = self.info_used;
+        let (mut prior_inv, mut post) = std::mem::take(&mut self.info[slot]);
+        if prior_inv.nrows() != dim {
+            prior_inv = DMatrix::zeros(dim, dim);
+            post = DMatrix::zeros(dim, dim);
+        }
+        let not_pd = |what: &str| EstimationError::NotPositiveDefinite {
+            stage: format!("the planner's {what} at horizon step {} (information form)", k + 1),
+        };
+        // The first step's prediction does not depend on the controls (only the means do): every
+        // evaluation of one plan inverts the same matrix, so its inverse is kept.
+        match &mut self.first_prior {
+            Some((cov, inv)) if k == 0 && *cov == self.cov => prior_inv.copy_from(inv),
+            cache => {
+                spd_inverse(&self.cov, &mut prior_inv).ok_or_else(|| not_pd("prediction"))?;
+                if k == 0 {
+                    *cache = Some((self.cov.clone(), prior_inv.clone()));
+                }
+            }
+        }
+        // The information matrix Σ⁻¹ + Σ_m w_m H_mᵀ H_m, built in `post`.
+        post.copy_from(&prior_inv);
+        for m in &self.pending {
+            let hj = self.model.measurement.jacobian(m.pair);
+            for a in 0..3 {
+                for (c1, s1) in hj.row_entries(a) {
+                    for (c2, s2) in hj.row_entries(a) {
+                        post[(c1, c2)] += m.w * s1 * s2;
+                    }
+                }
+            }
+        }
+        spd_inverse(&post, &mut self.cov).ok_or_else(|| not_pd("update"))?;
+        symmetrize(&mut self.cov);
+        post.copy_from(&self.cov);
+        self.info[slot] = (prior_inv, post);
+        self.step_info.push(Some(slot));
+        self.info_used += 1;
+        Ok(())
+    }
+}
