@@ -175,6 +175,9 @@ def mutate_vec(rng: random.Random, default: list, is_range: bool) -> tuple[str, 
     if choice == 6:
         return "[" + ", ".join(['"a"'] * len(v)) + "]", "strings"
     items = [fmt_val(x) for x in v]
+    if not items:
+        # An empty default (e.g. communication.kill): give it one extreme element.
+        return "[" + rng.choice(NUM_POOL) + "]", "element added"
     k = rng.randrange(len(items))
     items[k] = rng.choice(NUM_POOL)
     return "[" + ", ".join(items) + "]", f"element {k} extreme"
