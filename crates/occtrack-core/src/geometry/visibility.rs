@@ -265,11 +265,17 @@ impl Visibility {
                 plane = match fast {
                     Some(p) => p,
                     None => {
-                        let lb = self.shadow_lower_bound(o).max(s_f).max(s_depth);
+                        // One pass over the shadows gives the pruning bound and the closed form's
+                        // deepest shadow.
+                        let deepest = self.deepest_shadow(o);
+                        let lb = deepest.map_or(f64::NEG_INFINITY, |d| d.0).max(s_f).max(s_depth);
                         if lb > prune_above {
                             return SignedDistance { value: lb, feature: depth.feature, path: SdPath::Pruned };
                         }
-                        let occluded = if self.force_polygon { None } else { self.occluded_path(q, &fp, o, s_f) };
+                        let occluded = match deepest {
+                            Some(d) if !self.force_polygon => self.occluded_path(q, &fp, o, s_f, d),
+                            _ => None,
+                        };
                         occluded.unwrap_or_else(|| self.polygon_path(q, &fp, o, s_f, footprint))
                     }
                 };
@@ -407,18 +413,12 @@ impl Visibility {
         fp: &[Vector2<f64>; 4],
         o: Vector2<f64>,
         s_f: f64,
+        (dist, s, fk): (f64, Shadow, PolyFeature),
     ) -> Option<SignedDistance> {
-        if s_f >= 0.0 {
+        // o must lie in F and in the deepest shadow (its depth in it is ≥ 0).
+        if s_f >= 0.0 || dist < 0.0 {
             return None;
         }
-        let mut best: Option<(f64, Shadow, PolyFeature)> = None;
-        for s in &self.shadows {
-            let (sk, fk) = convex_signed_distance(self.shadow(s), o);
-            if sk <= 0.0 && best.is_none_or(|b| -sk > b.0) {
-                best = Some((-sk, *s, fk));
-            }
-        }
-        let (dist, s, fk) = best?;
         let PolyFeature::Edge(i) = fk else { return None };
         let vertices = self.shadow(&s);
         let p = nearest_boundary_point(vertices, o, fk);
@@ -443,9 +443,19 @@ impl Visibility {
         })
     }
 
-    /// dist(o, V) ≥ dist(o, ℝ² ∖ S_k) for every shadow containing o (V ∩ S_k = ∅).
-    fn shadow_lower_bound(&self, o: Vector2<f64>) -> f64 {
-        self.shadows.iter().map(|s| -convex_signed_distance(self.shadow(s), o).0).fold(f64::NEG_INFINITY, f64::max)
+    /// The shadow o lies deepest in: the largest −sd(o, S_k), with its shadow and the feature
+    /// of S_k nearest to o (`None` without shadows). For every shadow containing o,
+    /// dist(o, V) ≥ dist(o, ℝ² ∖ S_k) (V ∩ S_k = ∅), so a non-negative depth is a lower bound
+    /// of sd; a negative one means o is in no shadow.
+    fn deepest_shadow(&self, o: Vector2<f64>) -> Option<(f64, Shadow, PolyFeature)> {
+        let mut best: Option<(f64, Shadow, PolyFeature)> = None;
+        for s in &self.shadows {
+            let (sk, fk) = convex_signed_distance(self.shadow(s), o);
+            if best.is_none_or(|b| -sk > b.0) {
+                best = Some((-sk, *s, fk));
+            }
+        }
+        best
     }
 
     fn polygon_path(
