@@ -16,6 +16,7 @@ use occtrack_team::{TeamSpec, run_in_process};
 use serde::{Deserialize, Serialize};
 
 use crate::engine::{Engine, EngineError, EngineFailure, JsonLines, execute};
+use crate::metrics::Metric;
 use crate::stats::MeanCi;
 
 /// Drop probabilities of the study.
@@ -268,26 +269,30 @@ fn run_comm(base: &Scenario, cell: CommCell, steps: usize, seed: u64) -> Result<
         .map_err(|e| fail(CommCause::Centralized(e)))?;
     let t = run_in_process(&TeamSpec::from_scenario(&s, &path)).map_err(|e| fail(CommCause::Decentralized(e)))?;
     let (cs, ts) = (&c.summary, &t.summary);
+    // Both runs' numbers through the one metric list; every one read here exists for both
+    // kinds of run (a centralized summary always has them, so `expect` cannot fire).
+    let central = |m: Metric| m.of(cs, true).expect("a centralized episode has every team metric");
+    let team = |m: Metric| m.of_team(ts, true).expect("a team summary has this metric");
     Ok(CommRun {
         cell,
         seed,
-        central_error_m: cs.mean_error_m,
-        central_trace: cs.mean_target_trace,
-        central_nees: cs.mean_target_nees,
-        central_lost: cs.lost_target,
-        central_collisions: cs.collisions,
-        team_error_m: ts.mean_error_m,
-        team_trace: ts.mean_target_trace,
-        team_nees: ts.mean_target_nees,
-        team_lost: ts.lost_target,
-        team_collisions: ts.collisions,
-        team_min_clearance_m: ts.min_clearance_m,
+        central_error_m: central(Metric::MeanError),
+        central_trace: central(Metric::MeanTargetTrace),
+        central_nees: central(Metric::MeanTargetNees),
+        central_lost: central(Metric::LostTarget) > 0.0,
+        central_collisions: central(Metric::Collisions) as usize,
+        team_error_m: team(Metric::MeanError),
+        team_trace: team(Metric::MeanTargetTrace),
+        team_nees: team(Metric::MeanTargetNees),
+        team_lost: team(Metric::LostTarget) > 0.0,
+        team_collisions: team(Metric::Collisions) as usize,
+        team_min_clearance_m: Metric::MinClearance.of_team(ts, true),
         central_clearance_step_m: mean_step_change(c.records.iter().map(|r| r.min_clearance)),
         team_clearance_step_m: mean_step_change(t.records.iter().map(|r| r.bodies.min_clearance)),
         dropped: ts.dropped,
         delayed: ts.delayed,
         too_late: ts.too_late,
-        team_plan_p50_ms: ts.plan_time_ms.map(|t| t.p50),
+        team_plan_p50_ms: Metric::PlanTimeP50.of_team(ts, true),
     })
 }
 

@@ -3,13 +3,14 @@
 //! The studies: the paper's (MODEL.md §10: the configurations of Figs. 4–8 and Table I, as
 //! published), beyond the paper (every planner with the safety layer, and the ablation of
 //! `robust`), the regime study (where the paper's margin holds), the stress set, and the communication study of decentralized teams; the fair calibration of the sampling baselines, one engine for parallel,
-//! journaled, resumable execution over seeds, across-seed statistics, and the verdict on each claim.
+//! journaled, resumable execution over seeds, the metrics of a run (one name and definition each), across-seed statistics, and the verdict on each claim.
 
 pub mod analysis;
 pub mod calibration;
 pub mod communication;
 pub mod engine;
 pub mod format;
+pub mod metrics;
 pub mod regime;
 pub mod stats;
 pub mod study;
@@ -38,4 +39,5 @@ pub use study::{
     StudyError, StudyOptions, StudyResults, TABLE1_METHODS, Variant, beyond_studies, fit_power_law, paper_studies,
     run_study, scaling_studies, stress_studies, total_steps,
 };
-pub use sweep::{Axis, CellStats, METRICS, SweepError, SweepOutcome, SweepSpec, merge, run_sweep};
+pub use metrics::{Metric, SWEEP_METRICS, mean_over};
+pub use sweep::{Axis, CellStats, SweepError, SweepOutcome, SweepSpec, merge, run_sweep};

@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 use crate::calibration::{Calibration, CalibrationMode, calibrate};
 use crate::engine::{Engine, EngineError, EngineFailure, JsonLines, execute};
 use crate::regime::RegimeSetting;
+use crate::metrics::{Metric, mean_over};
 use crate::stats::MeanCi;
 
 /// A change to `robust` for the ablation study.
@@ -833,20 +834,25 @@ impl StudyResults {
     /// Across-seed statistics of `config`.
     pub fn stats(&self, config: &Config) -> ConfigStats {
         let r = self.runs_of(config);
-        let of = |f: &dyn Fn(&RunResult) -> f64| MeanCi::of(&r.iter().map(f).collect::<Vec<_>>());
+        let summaries = || r.iter().map(|x| &x.summary);
+        // Planner times are read whenever the runs recorded them (a study without timing
+        // has none, and its statistic is not available).
+        let of = |m: Metric| mean_over(m, summaries(), true);
+        let total = |m: Metric| summaries().filter_map(|s| m.of(s, true)).sum::<f64>() as usize;
+        let least = |m: Metric| summaries().filter_map(|s| m.of(s, true)).fold(f64::NAN, f64::min);
         ConfigStats {
-            max_error: of(&|x| x.summary.max_error_m),
-            mean_error: of(&|x| x.summary.mean_error_m),
-            mean_trace: of(&|x| x.summary.mean_target_trace),
-            plan_time_ms: of(&|x| x.summary.plan_time_ms.map_or(f64::NAN, |t| t.mean)),
-            collisions: of(&|x| x.summary.collisions as f64),
-            total_collisions: r.iter().map(|x| x.summary.collisions).sum(),
-            lost_runs: r.iter().filter(|x| x.summary.lost_target).count(),
-            lost_time_s: of(&|x| x.summary.lost_time_s),
-            min_separation_m: r.iter().filter_map(|x| x.summary.min_separation_m).fold(f64::NAN, f64::min),
-            min_clearance_m: r.iter().filter_map(|x| x.summary.min_clearance_m).fold(f64::NAN, f64::min),
+            max_error: of(Metric::MaxError),
+            mean_error: of(Metric::MeanError),
+            mean_trace: of(Metric::MeanTargetTrace),
+            plan_time_ms: of(Metric::PlanTimeMean),
+            collisions: of(Metric::Collisions),
+            total_collisions: total(Metric::Collisions),
+            lost_runs: total(Metric::LostTarget),
+            lost_time_s: of(Metric::LostTime),
+            min_separation_m: least(Metric::MinSeparation),
+            min_clearance_m: least(Metric::MinClearance),
             safety_share: share(r, |s| s.safety_interventions),
-            workspace_violations: r.iter().map(|x| x.summary.workspace_violations).sum(),
+            workspace_violations: total(Metric::WorkspaceViolations),
             converged_share: {
                 let total: usize = r.iter().flat_map(|x| x.summary.plan_status_counts.values()).sum();
                 let iterative: usize = r
@@ -858,10 +864,8 @@ impl StudyResults {
                 let converged: usize = r.iter().filter_map(|x| x.summary.plan_status_counts.get("converged")).sum();
                 if total > 0 && iterative == total { converged as f64 / total as f64 } else { f64::NAN }
             },
-            drift_ratio: MeanCi::of(&r.iter().filter_map(|x| x.summary.drift_ratio).collect::<Vec<_>>()),
-            bound_ratio: MeanCi::of(
-                &r.iter().filter_map(|x| x.summary.rmse_bound_m.map(|b| x.summary.rmse_m / b)).collect::<Vec<_>>(),
-            ),
+            drift_ratio: of(Metric::DriftRatio),
+            bound_ratio: of(Metric::BoundRatio),
             runs: r.len(),
         }
     }

@@ -24,7 +24,7 @@
 //! sample count at 0, the samples its planner ran with and the calibration they came from.
 //!
 //! **Tables.** `sweep.csv`: one row per run, with every swept value, the planner, the seed and
-//! the metrics of [`METRICS`]. `cells.csv`: per cell, the runs and, per metric, the mean and the
+//! the metrics of [`SWEEP_METRICS`]. `cells.csv`: per cell, the runs and, per metric, the mean and the
 //! half-width of its 95 % interval (Student's t, [`MeanCi`]).
 
 use std::collections::BTreeMap;
@@ -38,24 +38,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::calibration::{Calibration, CalibrationMode, calibrate};
 use crate::engine::{self, Engine, EngineError, EngineFailure, JournalFormat, Shard, ShardError, execute};
+use crate::metrics::SWEEP_METRICS;
 use crate::stats::MeanCi;
 
-/// The metrics of every run, in column order (from the episode's summary; `lost_target` is 0
-/// or 1, `plan_time_p50_ms` is empty without timing, `min_clearance_m` for one quadrotor).
-pub const METRICS: [&str; 12] = [
-    "mean_error_m",
-    "max_error_m",
-    "rmse_m",
-    "mean_target_trace",
-    "mean_target_nees",
-    "lost_target",
-    "lost_time_s",
-    "collisions",
-    "min_clearance_m",
-    "workspace_violations",
-    "safety_interventions",
-    "plan_time_p50_ms",
-];
 
 /// One axis of a sweep: a dotted scenario key and its values.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -127,7 +112,7 @@ pub struct Cell {
     pub scenario: Scenario,
 }
 
-/// One finished run: its number and the metrics of [`METRICS`] (`None`: not available).
+/// One finished run: its number and the metrics of [`SWEEP_METRICS`] (`None`: not available).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunRow {
     /// The run number r (cell r / runs, seed r mod runs).
@@ -147,7 +132,7 @@ pub struct CellStats {
     pub planner: PlannerKind,
     /// Runs in the table.
     pub runs: usize,
-    /// Per metric of [`METRICS`]: mean and 95 % interval over the runs that have it.
+    /// Per metric of [`SWEEP_METRICS`]: mean and 95 % interval over the runs that have it.
     pub metrics: Vec<MeanCi>,
 }
 
@@ -276,22 +261,14 @@ impl SweepSpec {
     }
 }
 
-/// The metrics of one episode, in [`METRICS`] order.
+/// The metrics of one episode, in [`SWEEP_METRICS`] order.
 pub fn metrics_of(s: &EpisodeSummary, timing: bool) -> Vec<Option<f64>> {
-    vec![
-        Some(s.mean_error_m),
-        Some(s.max_error_m),
-        Some(s.rmse_m),
-        Some(s.mean_target_trace),
-        Some(s.mean_target_nees),
-        Some(f64::from(u8::from(s.lost_target))),
-        Some(s.lost_time_s),
-        Some(s.collisions as f64),
-        s.min_clearance_m,
-        Some(s.workspace_violations as f64),
-        Some(s.safety_interventions as f64),
-        if timing { s.plan_time_ms.map(|t| t.p50) } else { None },
-    ]
+    SWEEP_METRICS.iter().map(|m| m.of(s, timing)).collect()
+}
+
+/// The column names of [`SWEEP_METRICS`].
+fn metric_names() -> Vec<&'static str> {
+    SWEEP_METRICS.iter().map(|m| m.name()).collect()
 }
 
 /// The journal's and tables' cells: shortest round trip, so the journal parses back to the
@@ -308,7 +285,7 @@ struct CsvJournal;
 
 impl JournalFormat<RunRow> for CsvJournal {
     fn header(&self) -> String {
-        format!("run,{}", METRICS.join(","))
+        format!("run,{}", metric_names().join(","))
     }
 
     fn encode(&self, run: usize, row: &RunRow) -> String {
@@ -317,7 +294,7 @@ impl JournalFormat<RunRow> for CsvJournal {
 
     fn decode(&self, line: &str) -> Option<(usize, RunRow)> {
         let fields: Vec<&str> = line.split(',').collect();
-        if fields.len() != METRICS.len() + 1 {
+        if fields.len() != SWEEP_METRICS.len() + 1 {
             return None;
         }
         let run = fields[0].parse().ok()?;
@@ -483,7 +460,7 @@ pub fn write_tables(
         by_run.entry(r.run).or_insert(r);
     }
     let axis_cols: Vec<&str> = spec.axes.iter().map(|a| a.key.as_str()).collect();
-    let mut sweep = format!("cell,{}planner,seed,{}\n", prefix(&axis_cols), METRICS.join(","));
+    let mut sweep = format!("cell,{}planner,seed,{}\n", prefix(&axis_cols), metric_names().join(","));
     let mut per_cell: Vec<Vec<&RunRow>> = vec![Vec::new(); cells.len()];
     for (&run, r) in &by_run {
         let Some(cell) = cells.get(run / spec.runs) else { continue };
@@ -499,12 +476,13 @@ pub fn write_tables(
     }
     let path = out.join("sweep.csv");
     std::fs::write(&path, sweep).map_err(io(&path))?;
-    let metric_cols: Vec<String> = METRICS.iter().flat_map(|m| [format!("{m}_mean"), format!("{m}_ci95")]).collect();
+    let metric_cols: Vec<String> =
+        metric_names().iter().flat_map(|m| [format!("{m}_mean"), format!("{m}_ci95")]).collect();
     let mut table = format!("cell,{}planner,runs,{}\n", prefix(&axis_cols), metric_cols.join(","));
     let mut all = Vec::with_capacity(cells.len());
     for cell in cells {
         let rs = &per_cell[cell.index];
-        let metrics: Vec<MeanCi> = (0..METRICS.len())
+        let metrics: Vec<MeanCi> = (0..SWEEP_METRICS.len())
             .map(|m| MeanCi::of(&rs.iter().filter_map(|r| r.metrics[m]).collect::<Vec<f64>>()))
             .collect();
         let stats: Vec<String> = metrics.iter().flat_map(|s| [fmt(Some(s.mean)), fmt(Some(s.ci))]).collect();

@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use occtrack_experiments::{
-    Claim, Config, MeanCi, PAPER_STEP_TIME_S, SafetyRow, StressCase, StudyDef, StudyResults, Table1Row, Variant,
+    Claim, Config, MeanCi, Metric, PAPER_STEP_TIME_S, SafetyRow, StressCase, StudyDef, StudyResults, Table1Row, Variant,
     beyond_targets, claims, safety_rows, table1,
 };
 use occtrack_planning::PlannerKind;
@@ -344,31 +344,33 @@ pub(crate) fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -
         "quadrotors",
         "horizon",
         "seed",
-        "mean_error_m",
-        "max_error_m",
-        "rmse_m",
+        Metric::MeanError.name(),
+        Metric::MaxError.name(),
+        Metric::Rmse.name(),
         "rmse_bound_m",
-        "mean_target_trace",
-        "mean_target_nees",
-        "collisions",
-        "min_separation_m",
-        "min_clearance_m",
-        "lost_target",
-        "lost_time_s",
+        Metric::MeanTargetTrace.name(),
+        Metric::MeanTargetNees.name(),
+        Metric::Collisions.name(),
+        Metric::MinSeparation.name(),
+        Metric::MinClearance.name(),
+        Metric::LostTarget.name(),
+        Metric::LostTime.name(),
         "longest_lost_s",
-        "drift_ratio",
-        "workspace_violations",
-        "safety_interventions",
+        Metric::DriftRatio.name(),
+        Metric::WorkspaceViolations.name(),
+        Metric::SafetyInterventions.name(),
         "converged_steps",
         "steps",
         "mean_measurements",
-        "plan_time_mean_ms",
+        Metric::PlanTimeMean.name(),
         "plan_time_p95_ms",
         "samples",
     ])?;
     for runs in results.runs.values() {
         for r in runs {
             let s = &r.summary;
+            // A metric in the study tables' format, empty where the run does not have it.
+            let m = |x: Metric| x.of(s, timing).map_or(String::new(), scientific);
             let samples =
                 r.parameters.iter().find(|(k, _)| k == "samples").map_or(String::new(), |(_, v)| v.to_string());
             w.record([
@@ -378,25 +380,25 @@ pub(crate) fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -
                 r.config.quadrotors.to_string(),
                 r.config.horizon.to_string(),
                 r.seed.to_string(),
-                scientific(s.mean_error_m),
-                scientific(s.max_error_m),
-                scientific(s.rmse_m),
+                m(Metric::MeanError),
+                m(Metric::MaxError),
+                m(Metric::Rmse),
                 s.rmse_bound_m.map_or(String::new(), scientific),
-                scientific(s.mean_target_trace),
-                scientific(s.mean_target_nees),
+                m(Metric::MeanTargetTrace),
+                m(Metric::MeanTargetNees),
                 s.collisions.to_string(),
-                s.min_separation_m.map_or(String::new(), scientific),
-                s.min_clearance_m.map_or(String::new(), scientific),
+                m(Metric::MinSeparation),
+                m(Metric::MinClearance),
                 u8::from(s.lost_target).to_string(),
-                scientific(s.lost_time_s),
+                m(Metric::LostTime),
                 scientific(s.longest_lost_s),
-                s.drift_ratio.map_or(String::new(), scientific),
+                m(Metric::DriftRatio),
                 s.workspace_violations.to_string(),
                 s.safety_interventions.to_string(),
                 s.plan_status_counts.get("converged").copied().unwrap_or(0).to_string(),
                 r.errors.len().to_string(),
                 scientific(s.mean_measurements),
-                s.plan_time_ms.filter(|_| timing).map_or(String::new(), |t| scientific(t.mean)),
+                m(Metric::PlanTimeMean),
                 s.plan_time_ms.filter(|_| timing).map_or(String::new(), |t| scientific(t.p95)),
                 samples,
             ])?;

@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use occtrack_experiments::{CellStats, METRICS, SweepSpec};
+use occtrack_experiments::{CellStats, Metric, SWEEP_METRICS, SweepSpec};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -27,10 +27,10 @@ pub fn write_sweep(dir: &Path, spec: &SweepSpec, cells: &[CellStats]) -> Result<
     std::fs::create_dir_all(&figures).map_err(|e| ReportError::io(figures.clone(), e))?;
     let mut warnings = Vec::new();
     let mut drawn = Vec::new();
-    for (m, name) in METRICS.iter().enumerate() {
+    for (m, name) in SWEEP_METRICS.iter().map(|m| m.name()).enumerate() {
         if !cells.iter().any(|c| c.metrics[m].mean.is_finite()) {
             // Planner times are absent by request without timing; anything else is news.
-            if spec.timing || *name != "plan_time_p50_ms" {
+            if spec.timing || name != Metric::PlanTimeP50.name() {
                 warnings.push(format!("figure {name} skipped: no run has it"));
             }
             continue;
@@ -46,7 +46,7 @@ pub fn write_sweep(dir: &Path, spec: &SweepSpec, cells: &[CellStats]) -> Result<
             };
             result.map_err(|e| e.at(&path))?;
         }
-        drawn.push(*name);
+        drawn.push(name);
     }
     let md = dir.join("sweep.md");
     std::fs::write(&md, markdown(spec, cells, &drawn)).map_err(|e| ReportError::io(md.clone(), e))?;
@@ -96,10 +96,10 @@ where
     let (lo, hi) = finite.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(*v), b.max(*v)));
     let pad = ((hi - lo) * 0.08).max(1e-9 * hi.abs().max(1.0));
     let x = crate::plot::axis("axis", -0.3, xs.len() as f64 - 0.7)?;
-    let y = crate::plot::axis(METRICS[m], lo - pad, hi + pad)?;
+    let y = crate::plot::axis(SWEEP_METRICS[m].name(), lo - pad, hi + pad)?;
     let xlabel = spec.axes.first().map_or("".to_owned(), |a| a.key.clone());
     let mut chart = ChartBuilder::on(root)
-        .caption(format!("{} (mean, 95 % interval over {} seeds)", METRICS[m], spec.runs), (FONT, 20))
+        .caption(format!("{} (mean, 95 % interval over {} seeds)", SWEEP_METRICS[m].name(), spec.runs), (FONT, 20))
         .margin(12)
         .x_label_area_size(45)
         .y_label_area_size(70)
@@ -109,7 +109,7 @@ where
     chart
         .configure_mesh()
         .x_desc(xlabel)
-        .y_desc(METRICS[m])
+        .y_desc(SWEEP_METRICS[m].name())
         .x_labels(xs.len().max(2))
         .x_label_formatter(&|v| crate::plot::category_label(&labels, *v))
         .label_style((FONT, 14))
@@ -164,15 +164,16 @@ fn markdown(spec: &SweepSpec, cells: &[CellStats], drawn: &[&str]) -> String {
         spec.runs.saturating_sub(1),
         spec.base.simulation.steps
     );
-    let shown = ["mean_error_m", "mean_target_nees", "lost_target", "collisions", "min_clearance_m"];
-    let idx: Vec<usize> = shown.iter().map(|n| METRICS.iter().position(|m| m == n).expect("a metric")).collect();
+    let shown = [Metric::MeanError, Metric::MeanTargetNees, Metric::LostTarget, Metric::Collisions, Metric::MinClearance];
+    let idx: Vec<usize> =
+        shown.iter().map(|n| SWEEP_METRICS.iter().position(|m| m == n).expect("a sweep metric")).collect();
     let mut head = String::from("| cell |");
     for a in &spec.axes {
         let _ = write!(head, " `{}` |", a.key);
     }
     head.push_str(" planner | runs |");
     for n in shown {
-        let _ = write!(head, " {n} |");
+        let _ = write!(head, " {} |", n.name());
     }
     let _ = writeln!(s, "{head}");
     let _ = writeln!(s, "|{}", "---|".repeat(3 + spec.axes.len() + shown.len()));
