@@ -3,6 +3,38 @@
 
 use super::*;
 
+/// The adjoint's workspace: Λ dense or in low-rank form, and the gradient it produces.
+#[derive(Debug, Clone)]
+pub(super) struct AdjointWork {
+    /// Λ = ∂J/∂Σ, dense (dim × dim).
+    pub(super) lambda: DMatrix<f64>,
+    /// A dim × dim product scratch of the dense form.
+    pub(super) scratch: DMatrix<f64>,
+    /// The low-rank adjoint Λ = L diag(s) Lᵀ: L (dim × r), its image Σ'L in an information
+    /// step, and s.
+    pub(super) low_l: DMatrix<f64>,
+    pub(super) low_q: DMatrix<f64>,
+    pub(super) low_s: Vec<f64>,
+    /// Mᵀ L of one rank-3 update (3 × r).
+    pub(super) low_t: DMatrix<f64>,
+    /// ∂J/∂p_i(k), entry k · n + i.
+    pub(super) position_grad: Vec<Vector3<f64>>,
+}
+
+impl AdjointWork {
+    pub(super) fn new(dim: usize) -> Self {
+        Self {
+            lambda: DMatrix::zeros(dim, dim),
+            scratch: DMatrix::zeros(dim, dim),
+            low_l: DMatrix::zeros(dim, 0),
+            low_q: DMatrix::zeros(dim, 0),
+            low_s: Vec::new(),
+            low_t: DMatrix::zeros(3, 0),
+            position_grad: Vec::new(),
+        }
+    }
+}
+
 impl BeliefPropagator {
     /// Gradient of J = Σ_k `weights[k]` · tr(C Σ_k) + `quad_weights[k]` · Σ_i tr(Σ_{p_i}(k)) +
     /// `miss_weights[k]` · P_miss(k) with respect to every quadrotor position of the last
@@ -11,7 +43,7 @@ impl BeliefPropagator {
     pub fn backward(&mut self, weights: &[f64], quad_weights: &[f64], miss_weights: &[f64]) -> &[Vector3<f64>] {
         let layout = self.model.layout;
         let n = layout.quadrotors();
-        let h = self.means.len() - 1;
+        let h = self.rollout.means.len() - 1;
         assert_eq!(weights.len(), h + 1, "one weight per step 0…h");
         assert!(quad_weights.is_empty() || quad_weights.len() == h + 1, "one quadrotor weight per step 0…h");
         assert!(miss_weights.is_empty() || miss_weights.len() == h + 1, "one coverage weight per step 0…h");
@@ -19,8 +51,8 @@ impl BeliefPropagator {
             TargetBlock::Full => 4,
             TargetBlock::Position => 2,
         };
-        self.position_grad.clear();
-        self.position_grad.resize((h + 1) * n, Vector3::zeros());
+        self.adjoint.position_grad.clear();
+        self.adjoint.position_grad.resize((h + 1) * n, Vector3::zeros());
         let weighted = |w: &[f64], k: usize| w.get(k).is_some_and(|&v| v != 0.0);
         let rank: usize = (1..=h)
             .map(|k| if weighted(weights, k) { block } else { 0 } + if weighted(quad_weights, k) { 3 * n } else { 0 })
@@ -39,54 +71,54 @@ impl BeliefPropagator {
         if !miss_weights.is_empty() {
             self.coverage_gradient(miss_weights);
         }
-        &self.position_grad
+        &self.adjoint.position_grad
     }
 
     /// The adjoint pass with Λ dense ([`AdjointForm::Dense`]).
     fn backward_dense(&mut self, weights: &[f64], quad_weights: &[f64], block: usize) {
         let layout = self.model.layout;
-        let (n, t, h) = (layout.quadrotors(), layout.target(), self.means.len() - 1);
-        self.lambda.fill(0.0);
+        let (n, t, h) = (layout.quadrotors(), layout.target(), self.rollout.means.len() - 1);
+        self.adjoint.lambda.fill(0.0);
         let dim = layout.dim();
-        let mut r = self.records.len();
+        let mut r = self.tape.records.len();
         for k in (1..=h).rev() {
             for a in 0..block {
-                self.lambda[(t + a, t + a)] += weights[k];
+                self.adjoint.lambda[(t + a, t + a)] += weights[k];
             }
             if let Some(&wq) = quad_weights.get(k) {
                 for a in 0..3 * n {
-                    self.lambda[(a, a)] += wq;
+                    self.adjoint.lambda[(a, a)] += wq;
                 }
             }
-            if let Some(slot) = self.step_info[k - 1] {
+            if let Some(slot) = self.tape.step_info[k - 1] {
                 // Information-form step: with B = Σ' Λ Σ', ∂J/∂w_m = −tr(H_m B H_mᵀ) and
                 // Λ ← Σ⁻¹ B Σ⁻¹ (from dΣ' = Σ'Σ⁻¹ dΣ Σ⁻¹Σ' − Σ' dY Σ', Y = Σ_m w_m H_mᵀH_m).
-                matmul(&mut self.scratch, &self.lambda, &self.info[slot].1);
-                matmul(&mut self.lambda, &self.info[slot].1, &self.scratch);
-                while r > 0 && self.records[r - 1].step == k {
+                matmul(&mut self.adjoint.scratch, &self.adjoint.lambda, &self.tape.info[slot].1);
+                matmul(&mut self.adjoint.lambda, &self.tape.info[slot].1, &self.adjoint.scratch);
+                while r > 0 && self.tape.records[r - 1].step == k {
                     r -= 1;
-                    let rec = self.records[r];
+                    let rec = self.tape.records[r];
                     let hj = self.model.measurement.jacobian(rec.pair);
                     let mut hbh = 0.0;
                     for a in 0..3 {
                         for (c1, s1) in hj.row_entries(a) {
                             for (c2, s2) in hj.row_entries(a) {
-                                hbh += s1 * s2 * self.lambda[(c1, c2)];
+                                hbh += s1 * s2 * self.adjoint.lambda[(c1, c2)];
                             }
                         }
                     }
                     self.accumulate(k, &rec, -hbh);
                 }
-                matmul(&mut self.scratch, &self.lambda, &self.info[slot].0);
-                matmul(&mut self.lambda, &self.info[slot].0, &self.scratch);
-                symmetrize(&mut self.lambda);
+                matmul(&mut self.adjoint.scratch, &self.adjoint.lambda, &self.tape.info[slot].0);
+                matmul(&mut self.adjoint.lambda, &self.tape.info[slot].0, &self.adjoint.scratch);
+                symmetrize(&mut self.adjoint.lambda);
             }
-            while r > 0 && self.records[r - 1].step == k {
+            while r > 0 && self.tape.records[r - 1].step == k {
                 r -= 1;
-                let rec = self.records[r];
-                let m = self.tape.view((0, self.tape_cols[r]), (dim, 3));
+                let rec = self.tape.records[r];
+                let m = self.tape.m(r);
                 // P = Λ M, ∂J/∂w = −tr(Mᵀ Λ M).
-                self.p.gemm(1.0, &self.lambda, &m, 0.0);
+                self.p.gemm(1.0, &self.adjoint.lambda, &m, 0.0);
                 let tm = Matrix3::from_fn(|a, b| m.column(a).dot(&self.p.column(b)));
                 let dj_dw = -tm.trace();
                 // Λ ← (I − wMH)ᵀ Λ (I − wMH) = Λ − w HᵀPᵀ − w P H + w² Hᵀ (MᵀP) H.
@@ -96,11 +128,11 @@ impl BeliefPropagator {
                 for a in 0..3 {
                     for (c, s) in hj.row_entries(a) {
                         let pa = self.p.column(a);
-                        let mut col = self.lambda.column_mut(c);
+                        let mut col = self.adjoint.lambda.column_mut(c);
                         col.axpy(-w * s, &pa, 1.0);
                         // Row c, strided in the column-major storage (Λ[(c, i)] for every i).
                         let ws = w * s;
-                        let row = self.lambda.as_mut_slice()[c..].iter_mut().step_by(dim);
+                        let row = self.adjoint.lambda.as_mut_slice()[c..].iter_mut().step_by(dim);
                         for (x, &pv) in row.zip(&self.p.as_slice()[a * dim..(a + 1) * dim]) {
                             *x -= ws * pv;
                         }
@@ -110,14 +142,14 @@ impl BeliefPropagator {
                     for (c1, s1) in hj.row_entries(a) {
                         for b in 0..3 {
                             for (c2, s2) in hj.row_entries(b) {
-                                self.lambda[(c1, c2)] += w * w * s1 * s2 * tm[(a, b)];
+                                self.adjoint.lambda[(c1, c2)] += w * w * s1 * s2 * tm[(a, b)];
                             }
                         }
                     }
                 }
                 self.accumulate(k, &rec, dj_dw);
             }
-            self.model.dynamics.adjoint_covariance_in_place(&mut self.lambda);
+            self.model.dynamics.adjoint_covariance_in_place(&mut self.adjoint.lambda);
         }
     }
 
@@ -129,19 +161,19 @@ impl BeliefPropagator {
     /// yet filled are zero and stay zero. `rank` is the number of columns all steps need.
     fn backward_low_rank(&mut self, weights: &[f64], quad_weights: &[f64], block: usize, rank: usize) {
         let layout = self.model.layout;
-        let (n, t, h, dim) = (layout.quadrotors(), layout.target(), self.means.len() - 1, layout.dim());
-        if self.low_l.ncols() != rank || self.low_l.nrows() != dim {
-            self.low_l = DMatrix::zeros(dim, rank);
-            self.low_q = DMatrix::zeros(dim, rank);
+        let (n, t, h, dim) = (layout.quadrotors(), layout.target(), self.rollout.means.len() - 1, layout.dim());
+        if self.adjoint.low_l.ncols() != rank || self.adjoint.low_l.nrows() != dim {
+            self.adjoint.low_l = DMatrix::zeros(dim, rank);
+            self.adjoint.low_q = DMatrix::zeros(dim, rank);
         } else {
-            self.low_l.fill(0.0);
+            self.adjoint.low_l.fill(0.0);
         }
-        if self.low_t.ncols() != rank {
-            self.low_t = DMatrix::zeros(3, rank);
+        if self.adjoint.low_t.ncols() != rank {
+            self.adjoint.low_t = DMatrix::zeros(3, rank);
         }
-        let mut s = std::mem::take(&mut self.low_s);
+        let mut s = std::mem::take(&mut self.adjoint.low_s);
         s.clear();
-        let mut r = self.records.len();
+        let mut r = self.tape.records.len();
         for k in (1..=h).rev() {
             let mut add = |entry: usize, weight: f64, l: &mut DMatrix<f64>| {
                 l[(entry, s.len())] = 1.0;
@@ -149,68 +181,68 @@ impl BeliefPropagator {
             };
             if weights[k] != 0.0 {
                 for a in 0..block {
-                    add(t + a, weights[k], &mut self.low_l);
+                    add(t + a, weights[k], &mut self.adjoint.low_l);
                 }
             }
             if let Some(&wq) = quad_weights.get(k).filter(|w| **w != 0.0) {
                 for a in 0..3 * n {
-                    add(a, wq, &mut self.low_l);
+                    add(a, wq, &mut self.adjoint.low_l);
                 }
             }
-            if let Some(slot) = self.step_info[k - 1] {
+            if let Some(slot) = self.tape.step_info[k - 1] {
                 // Q = Σ' L: B = Σ'ΛΣ' = Q diag(s) Qᵀ, ∂J/∂w_m = −Σ_j s_j ‖H_m q_j‖², L ← Σ⁻¹ Q.
-                matmul(&mut self.low_q, &self.info[slot].1, &self.low_l);
-                while r > 0 && self.records[r - 1].step == k {
+                matmul(&mut self.adjoint.low_q, &self.tape.info[slot].1, &self.adjoint.low_l);
+                while r > 0 && self.tape.records[r - 1].step == k {
                     r -= 1;
-                    let rec = self.records[r];
+                    let rec = self.tape.records[r];
                     let hj = self.model.measurement.jacobian(rec.pair);
                     let mut hbh = 0.0;
                     for a in 0..3 {
                         for (j, &sj) in s.iter().enumerate() {
-                            let hq: f64 = hj.row_entries(a).map(|(c, sc)| sc * self.low_q[(c, j)]).sum();
+                            let hq: f64 = hj.row_entries(a).map(|(c, sc)| sc * self.adjoint.low_q[(c, j)]).sum();
                             hbh += sj * hq * hq;
                         }
                     }
                     self.accumulate(k, &rec, -hbh);
                 }
-                matmul(&mut self.low_l, &self.info[slot].0, &self.low_q);
+                matmul(&mut self.adjoint.low_l, &self.tape.info[slot].0, &self.adjoint.low_q);
             }
-            while r > 0 && self.records[r - 1].step == k {
+            while r > 0 && self.tape.records[r - 1].step == k {
                 r -= 1;
-                let rec = self.records[r];
-                let m = self.tape.view((0, self.tape_cols[r]), (dim, 3));
+                let rec = self.tape.records[r];
+                let m = self.tape.m(r);
                 // T = Mᵀ L (3 × r): ∂J/∂w = −tr(Mᵀ Λ M) = −Σ_j s_j ‖T_j‖², L ← L − w Hᵀ T.
-                self.low_t.gemm_tr(1.0, &m, &self.low_l, 0.0);
-                let dj_dw = -s.iter().enumerate().map(|(j, sj)| sj * self.low_t.column(j).norm_squared()).sum::<f64>();
+                self.adjoint.low_t.gemm_tr(1.0, &m, &self.adjoint.low_l, 0.0);
+                let dj_dw = -s.iter().enumerate().map(|(j, sj)| sj * self.adjoint.low_t.column(j).norm_squared()).sum::<f64>();
                 let hj = self.model.measurement.jacobian(rec.pair);
                 let w = rec.w;
                 for a in 0..3 {
                     for (c, sc) in hj.row_entries(a) {
                         for j in 0..rank {
-                            self.low_l[(c, j)] -= w * sc * self.low_t[(a, j)];
+                            self.adjoint.low_l[(c, j)] -= w * sc * self.adjoint.low_t[(a, j)];
                         }
                     }
                 }
                 self.accumulate(k, &rec, dj_dw);
             }
-            self.model.dynamics.adjoint_columns_in_place(&mut self.low_l);
+            self.model.dynamics.adjoint_columns_in_place(&mut self.adjoint.low_l);
         }
-        self.low_s = s;
+        self.adjoint.low_s = s;
     }
 
     /// Adds ∂(Σ_k c_k P_miss(k))/∂positions into the position gradient.
     fn coverage_gradient(&mut self, miss_weights: &[f64]) {
         let mut start = 0;
-        while start < self.records.len() {
-            let k = self.records[start].step;
-            let end = start + self.records[start..].iter().take_while(|r| r.step == k).count();
+        while start < self.tape.records.len() {
+            let k = self.tape.records[start].step;
+            let end = start + self.tape.records[start..].iter().take_while(|r| r.step == k).count();
             let c = miss_weights[k];
             for r in start..end {
-                let rec = self.records[r];
+                let rec = self.tape.records[r];
                 if rec.pair.observed != Entity::Target || c == 0.0 {
                     continue;
                 }
-                let others: f64 = self.records[start..end]
+                let others: f64 = self.tape.records[start..end]
                     .iter()
                     .enumerate()
                     .filter(|(o, x)| start + o != r && x.pair.observed == Entity::Target)
@@ -226,7 +258,7 @@ impl BeliefPropagator {
     /// Adds `dj_dsd` · ∂sd/∂positions of record `rec` at step `k`.
     fn accumulate_sd(&mut self, k: usize, rec: &Record, dj_dsd: f64) {
         let n = self.model.layout.quadrotors();
-        let g = &mut self.position_grad[k * n..(k + 1) * n];
+        let g = &mut self.adjoint.position_grad[k * n..(k + 1) * n];
         if let Observer::Quadrotor(i) = rec.pair.observer {
             g[i] += rec.sd_grad.camera * dj_dsd;
         }
@@ -244,7 +276,7 @@ impl BeliefPropagator {
     /// path).
     fn accumulate_rel(&mut self, k: usize, rec: &Record, grad: Vector3<f64>) {
         let n = self.model.layout.quadrotors();
-        let g = &mut self.position_grad[k * n..(k + 1) * n];
+        let g = &mut self.adjoint.position_grad[k * n..(k + 1) * n];
         if let Observer::Quadrotor(i) = rec.pair.observer {
             g[i] -= grad;
         }
@@ -260,7 +292,7 @@ impl BeliefPropagator {
         let n = self.model.layout.quadrotors();
         let dj_dd = dj_dw * rec.dw_dd;
         let dj_dsd = dj_dw * rec.dw_dsd;
-        let g = &mut self.position_grad[k * n..(k + 1) * n];
+        let g = &mut self.adjoint.position_grad[k * n..(k + 1) * n];
         if let Observer::Quadrotor(i) = rec.pair.observer {
             g[i] += rec.sd_grad.camera * dj_dsd - rec.dd_dobs * dj_dd;
         }

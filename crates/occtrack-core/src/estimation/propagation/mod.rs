@@ -52,6 +52,8 @@ use crate::settings::{AboveCamera, Scenario, TargetBlock};
 
 mod adjoint;
 mod queries;
+mod screening;
+mod tape;
 mod update;
 
 use queries::{Outcome, Pending, Record};
@@ -173,59 +175,64 @@ pub struct PropagationStats {
 }
 
 /// Reusable workspace for propagating a belief over a horizon of controls.
+///
+/// Its parts, one job each: which pairs are queried and with which slopes
+/// ([`screening::PairSelection`]), the signed-distance queries of a pass
+/// ([`queries::QueryPool`]), what the pass produces per step ([`Rollout`]), what the adjoint
+/// reads back ([`tape::Tape`]) and the adjoint's own workspace ([`adjoint::AdjointWork`]).
 #[derive(Debug, Clone)]
 pub struct BeliefPropagator {
     model: JointModel,
     visibility: Visibility,
-    pairs: Vec<Pair>,
     /// Options in use (may be changed between calls, e.g. for slope continuation).
     pub options: PropagationOptions,
-    means: Vec<DVector<f64>>,
-    bodies: Vec<Vector3<f64>>,
-    cov: DMatrix<f64>,
-    traces: Vec<f64>,
-    records: Vec<Record>,
-    tape: DMatrix<f64>,
+    selection: screening::PairSelection,
+    queries: queries::QueryPool,
+    rollout: Rollout,
+    tape: tape::Tape,
+    adjoint: adjoint::AdjointWork,
+    /// G = Σ Hᵀ and P (K = w G S⁻¹ in an update, Λ M in the adjoint): dim × 3 workspaces.
     g: DMatrix<f64>,
     p: DMatrix<f64>,
-    lambda: DMatrix<f64>,
-    /// The low-rank adjoint Λ = L diag(s) Lᵀ: L (dim × r), its image Σ'L in an information
-    /// step, and s.
-    low_l: DMatrix<f64>,
-    low_q: DMatrix<f64>,
-    low_s: Vec<f64>,
-    /// Mᵀ L of one rank-3 update (3 × r).
-    low_t: DMatrix<f64>,
-    position_grad: Vec<Vector3<f64>>,
-    max_gap: f64,
-    stats: PropagationStats,
-    mask: Option<Vec<bool>>,
-    pair_slopes: Option<Vec<f64>>,
+}
+
+/// What a forward pass produces, per horizon step k = 0…h.
+#[derive(Debug, Clone)]
+struct Rollout {
+    /// The means (they follow f without noise, MODEL.md §5).
+    means: Vec<DVector<f64>>,
+    /// Quadrotor positions of steps 1…h, n per step.
+    bodies: Vec<Vector3<f64>>,
+    /// The running covariance: Σ_h after the pass.
+    cov: DMatrix<f64>,
+    /// tr(C Σ_k).
+    traces: Vec<f64>,
+    /// Σ_i tr(Σ_{p_i}(k)).
     quad_traces: Vec<f64>,
+    /// P_miss(k).
     miss: Vec<f64>,
-    pending: Vec<Pending>,
-    /// Per step k = 1…h: `None` (sequential, the records' M = Σ'Hᵀ are on `tape`) or the
-    /// index into `info` of (Σ_pred⁻¹, Σ') of an information-form step.
-    step_info: Vec<Option<usize>>,
-    info: Vec<(DMatrix<f64>, DMatrix<f64>)>,
-    info_used: usize,
-    /// Column of each record's M on `tape` (sequential steps only).
-    tape_cols: Vec<usize>,
-    tape_used: usize,
-    scratch: DMatrix<f64>,
-    /// The pairs kept by the last [`BeliefPropagator::screen`] (ascending), `None`: all.
-    active: Option<Vec<usize>>,
-    candidates: Vec<usize>,
-    /// The queries of the current forward pass, step-major.
-    outcomes: Vec<Outcome>,
-    /// Scratch evaluators of the other threads.
-    workers: Vec<Visibility>,
-    /// The first step's predicted covariance and its inverse, from the last information-form
-    /// update of that step.
-    first_prior: Option<(DMatrix<f64>, DMatrix<f64>)>,
+    stats: PropagationStats,
+    /// Largest |δ − exact availability| of the pass.
+    max_gap: f64,
     /// Target positions replacing the model's mean prediction at steps 1, 2, … (the
     /// clairvoyant reference's known future; `None`: the model's).
     target_path: Option<Vec<nalgebra::Vector2<f64>>>,
+}
+
+impl Rollout {
+    fn new(dim: usize) -> Self {
+        Self {
+            means: Vec::new(),
+            bodies: Vec::new(),
+            cov: DMatrix::zeros(dim, dim),
+            traces: Vec::new(),
+            quad_traces: Vec::new(),
+            miss: Vec::new(),
+            stats: PropagationStats::default(),
+            max_gap: 0.0,
+            target_path: None,
+        }
+    }
 }
 
 /// The inverse of the symmetric positive definite `a` into `out`, by faer's blocked Cholesky
@@ -261,41 +268,14 @@ impl BeliefPropagator {
         Self {
             model,
             visibility,
-            pairs,
             options,
-            means: Vec::new(),
-            bodies: Vec::new(),
-            cov: DMatrix::zeros(dim, dim),
-            traces: Vec::new(),
-            records: Vec::new(),
-            tape: DMatrix::zeros(dim, 0),
+            selection: screening::PairSelection::new(pairs),
+            queries: queries::QueryPool::default(),
+            rollout: Rollout::new(dim),
+            tape: tape::Tape::new(dim),
+            adjoint: adjoint::AdjointWork::new(dim),
             g: DMatrix::zeros(dim, 3),
             p: DMatrix::zeros(dim, 3),
-            lambda: DMatrix::zeros(dim, dim),
-            low_l: DMatrix::zeros(dim, 0),
-            low_q: DMatrix::zeros(dim, 0),
-            low_s: Vec::new(),
-            low_t: DMatrix::zeros(3, 0),
-            position_grad: Vec::new(),
-            max_gap: 0.0,
-            stats: PropagationStats::default(),
-            mask: None,
-            pair_slopes: None,
-            quad_traces: Vec::new(),
-            miss: Vec::new(),
-            pending: Vec::new(),
-            step_info: Vec::new(),
-            info: Vec::new(),
-            info_used: 0,
-            tape_cols: Vec::new(),
-            tape_used: 0,
-            scratch: DMatrix::zeros(dim, dim),
-            active: None,
-            candidates: Vec::new(),
-            outcomes: Vec::new(),
-            workers: Vec::new(),
-            first_prior: None,
-            target_path: None,
         }
     }
 
@@ -304,7 +284,7 @@ impl BeliefPropagator {
     /// the model. The means do not depend on the controls either way, so the adjoint is
     /// unchanged; screening assumes the model's prediction and must be off.
     pub fn set_target_path(&mut self, path: Option<&[nalgebra::Vector2<f64>]>) {
-        match (path, &mut self.target_path) {
+        match (path, &mut self.rollout.target_path) {
             (None, p) => *p = None,
             (Some(src), Some(dst)) => {
                 dst.clear();
@@ -319,10 +299,10 @@ impl BeliefPropagator {
     /// horizon of H steps; `None` uses `options.slope` for all.
     pub fn set_pair_slopes(&mut self, slopes: Option<&[f64]>) {
         assert!(
-            slopes.is_none_or(|m| !m.is_empty() && m.len() % self.pairs.len().max(1) == 0),
+            slopes.is_none_or(|m| !m.is_empty() && m.len() % self.selection.pairs.len().max(1) == 0),
             "slopes for every pair (at every step)"
         );
-        match (slopes, &mut self.pair_slopes) {
+        match (slopes, &mut self.selection.pair_slopes) {
             (Some(m), Some(own)) => own.copy_from_slice(m),
             (Some(m), own) => *own = Some(m.to_vec()),
             (None, own) => *own = None,
@@ -331,25 +311,25 @@ impl BeliefPropagator {
 
     /// Σ_i tr(Σ_{p_i}) (the quadrotors' position variances) of the last forward pass, k = 0…h.
     pub fn quad_traces(&self) -> &[f64] {
-        &self.quad_traces
+        &self.rollout.quad_traces
     }
 
     /// P_miss(k), the probability that no observer sees the target, of the last forward pass,
     /// k = 0…h (1 at k = 0: the current step is not planned).
     pub fn miss_probabilities(&self) -> &[f64] {
-        &self.miss
+        &self.rollout.miss
     }
 
     /// Every (observer, observed) pair considered, in the order of [`all_pairs`].
     pub fn pairs(&self) -> &[Pair] {
-        &self.pairs
+        &self.selection.pairs
     }
 
     /// Restricts the propagation to the pairs whose entry in `mask` (one per [`Self::pairs`])
     /// is true, e.g. a level-based sensing topology; `None` considers every pair.
     pub fn set_pair_mask(&mut self, mask: Option<&[bool]>) {
-        assert!(mask.is_none_or(|m| m.len() == self.pairs.len()), "one mask entry per pair");
-        match (mask, &mut self.mask) {
+        assert!(mask.is_none_or(|m| m.len() == self.selection.pairs.len()), "one mask entry per pair");
+        match (mask, &mut self.selection.mask) {
             (Some(m), Some(own)) => own.copy_from_slice(m),
             (Some(m), own) => *own = Some(m.to_vec()),
             (None, own) => *own = None,
@@ -386,54 +366,50 @@ impl BeliefPropagator {
         let dim = layout.dim();
         assert_eq!(controls.len() % n.max(1), 0, "controls must be h·n vectors");
         let h = controls.len() / n.max(1);
-        if self.means.len() != h + 1 {
-            self.means.resize(h + 1, DVector::zeros(dim));
+        if self.rollout.means.len() != h + 1 {
+            self.rollout.means.resize(h + 1, DVector::zeros(dim));
         }
-        self.means[0].copy_from(mean0);
-        self.cov.copy_from(cov0);
-        self.traces.clear();
-        self.traces.push(target_trace(&self.cov, layout, self.options.target_block));
-        self.quad_traces.clear();
-        self.quad_traces.push(quad_trace(&self.cov, n));
-        self.miss.clear();
-        self.miss.push(1.0);
-        self.records.clear();
-        self.tape_cols.clear();
-        self.tape_used = 0;
-        self.step_info.clear();
-        self.info_used = 0;
-        self.pending.clear();
-        self.stats = PropagationStats::default();
-        self.max_gap = 0.0;
+        self.rollout.means[0].copy_from(mean0);
+        self.rollout.cov.copy_from(cov0);
+        self.rollout.traces.clear();
+        self.rollout.traces.push(target_trace(&self.rollout.cov, layout, self.options.target_block));
+        self.rollout.quad_traces.clear();
+        self.rollout.quad_traces.push(quad_trace(&self.rollout.cov, n));
+        self.rollout.miss.clear();
+        self.rollout.miss.push(1.0);
+        self.tape.clear();
+        self.queries.pending.clear();
+        self.rollout.stats = PropagationStats::default();
+        self.rollout.max_gap = 0.0;
         // sd at which δ = prune_delta is logit/slope.
         let prune_logit = signed_distance_for_availability(self.options.prune_delta, 1.0);
         // The means follow f without noise (MODEL.md §5): every step's points are known before
         // any covariance, so all signed distances are computed first (on several threads for
         // large teams) and applied in pair order afterwards.
-        self.bodies.clear();
+        self.rollout.bodies.clear();
         for k in 0..h {
-            let (before, after) = self.means.split_at_mut(k + 1);
+            let (before, after) = self.rollout.means.split_at_mut(k + 1);
             after[0].copy_from(&before[k]);
             self.model.dynamics.predict_mean_in_place(&mut after[0], &controls[k * n..(k + 1) * n]);
-            if let Some(p) = self.target_path.as_ref().and_then(|p| p.get(k)) {
+            if let Some(p) = self.rollout.target_path.as_ref().and_then(|p| p.get(k)) {
                 after[0].fixed_rows_mut::<2>(layout.target()).copy_from(p);
             }
-            self.bodies.extend((0..n).map(|i| layout.quad_position(&self.means[k + 1], i)));
+            self.rollout.bodies.extend((0..n).map(|i| layout.quad_position(&self.rollout.means[k + 1], i)));
         }
-        let considered = self.active.as_ref().map_or(self.pairs.len(), Vec::len);
+        let considered = self.selection.active.as_ref().map_or(self.selection.pairs.len(), Vec::len);
         self.run_queries(h, considered, prune_logit, record);
         for k in 0..h {
-            self.model.dynamics.predict_covariance_in_place(&mut self.cov);
+            self.model.dynamics.predict_covariance_in_place(&mut self.rollout.cov);
             let mut miss = 1.0;
             for item in k * considered..(k + 1) * considered {
-                let (polygon, visible, rec) = match self.outcomes[item] {
+                let (polygon, visible, rec) = match self.queries.outcomes[item] {
                     Outcome::Masked => continue,
                     Outcome::Pruned { polygon } => (polygon, false, None),
                     Outcome::Measured { polygon, visible, rec } => (polygon, visible, Some(rec)),
                 };
-                self.stats.pairs += 1;
+                self.rollout.stats.pairs += 1;
                 if polygon {
-                    self.stats.polygon_ops += 1;
+                    self.rollout.stats.polygon_ops += 1;
                 }
                 let Some(rec) = rec else { continue };
                 let delta = rec.delta;
@@ -441,27 +417,26 @@ impl BeliefPropagator {
                     miss *= 1.0 - delta;
                 }
                 let exact = if visible { 1.0 } else { 0.0 };
-                self.max_gap = self.max_gap.max((delta - exact).abs());
+                self.rollout.max_gap = self.rollout.max_gap.max((delta - exact).abs());
                 if rec.w <= 0.0 {
                     continue;
                 }
-                self.stats.updates += 1;
+                self.rollout.stats.updates += 1;
                 if (0.01..0.99).contains(&delta) {
-                    self.stats.fractional += 1;
+                    self.rollout.stats.fractional += 1;
                 }
-                let index = self.records.len();
+                let index = self.tape.records.len();
                 if record {
-                    self.records.push(rec);
-                    self.tape_cols.push(usize::MAX);
+                    self.tape.push_record(rec);
                 }
-                self.pending.push(Pending { pair: rec.pair, w: rec.w, record: index });
+                self.queries.pending.push(Pending { pair: rec.pair, w: rec.w, record: index });
             }
             let information = match self.options.update_form {
                 UpdateForm::Sequential => false,
-                UpdateForm::Information => !self.pending.is_empty(),
+                UpdateForm::Information => !self.queries.pending.is_empty(),
                 UpdateForm::Auto => {
                     dim >= INFORMATION_FORM_MIN_DIM
-                        && self.pending.len() as f64 >= INFORMATION_FORM_UPDATES_PER_DIM * dim as f64
+                        && self.queries.pending.len() as f64 >= INFORMATION_FORM_UPDATES_PER_DIM * dim as f64
                 }
             };
             if information {
@@ -469,34 +444,34 @@ impl BeliefPropagator {
             } else {
                 self.sequential_updates(k, record)?;
             }
-            self.pending.clear();
+            self.queries.pending.clear();
             // The rank-3 updates are symmetric up to round-off; restore exact symmetry once per
             // step.
-            symmetrize(&mut self.cov);
-            self.traces.push(target_trace(&self.cov, layout, self.options.target_block));
-            self.quad_traces.push(quad_trace(&self.cov, n));
-            self.miss.push(miss);
+            symmetrize(&mut self.rollout.cov);
+            self.rollout.traces.push(target_trace(&self.rollout.cov, layout, self.options.target_block));
+            self.rollout.quad_traces.push(quad_trace(&self.rollout.cov, n));
+            self.rollout.miss.push(miss);
         }
-        if !self.cov.iter().all(|v| v.is_finite()) {
+        if !self.rollout.cov.iter().all(|v| v.is_finite()) {
             return Err(EstimationError::NotFinite { what: "the planner's predicted covariance".into() });
         }
-        Ok(&self.traces)
+        Ok(&self.rollout.traces)
     }
 
     /// Means of the last forward pass, k = 0…h.
     pub fn means(&self) -> &[DVector<f64>] {
-        &self.means
+        &self.rollout.means
     }
 
     /// Counters of the last forward pass.
     pub fn stats(&self) -> PropagationStats {
-        self.stats
+        self.rollout.stats
     }
 
     /// Largest |δ − exact availability| over the measurements of the last forward pass that
     /// were not pruned (pruned ones differ by less than `prune_delta`).
     pub fn max_availability_gap(&self) -> f64 {
-        self.max_gap
+        self.rollout.max_gap
     }
 }
 

@@ -9,10 +9,10 @@ impl BeliefPropagator {
     pub(super) fn sequential_updates(&mut self, k: usize, record: bool) -> Result<(), EstimationError> {
         let dim = self.model.layout.dim();
         let n = self.model.layout.quadrotors();
-        for idx in 0..self.pending.len() {
-            let Pending { pair, w, record: ri } = self.pending[idx];
+        for idx in 0..self.queries.pending.len() {
+            let Pending { pair, w, record: ri } = self.queries.pending[idx];
             let hj = self.model.measurement.jacobian(pair);
-            hj.cov_times_transpose(&self.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
+            hj.cov_times_transpose(&self.rollout.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
             // I + w H G and K = w G (I + w H G)⁻¹.
             let mut s = Matrix3::identity();
             for a in 0..3 {
@@ -31,25 +31,16 @@ impl BeliefPropagator {
             self.p.gemm(w, &self.g, &s_inv, 0.0);
             // Three rank-1 updates (measured as fast as one matrixmultiply rank-3 product).
             for a in 0..3 {
-                self.cov.ger(-1.0, &self.p.column(a), &self.g.column(a), 1.0);
+                self.rollout.cov.ger(-1.0, &self.p.column(a), &self.g.column(a), 1.0);
             }
             if record {
-                let col = self.tape_used;
-                if self.tape.ncols() < col + 3 {
-                    // Grow geometrically from room for ~8 updates per quadrotor and step
-                    // (most pairs are pruned; reserving every pair would be n² columns).
-                    let h = self.means.len().saturating_sub(1).max(1);
-                    let cols = (col + 3).max(2 * self.tape.ncols()).max(3 * 8 * n.max(1) * h);
-                    self.tape.resize_mut(dim, cols, 0.0);
-                }
-                // M = Σ' Hᵀ = K / w.
-                self.tape.view_mut((0, col), (dim, 3)).copy_from(&self.p);
-                self.tape.view_mut((0, col), (dim, 3)).scale_mut(1.0 / w);
-                self.tape_cols[ri] = col;
-                self.tape_used += 3;
+                // Room at first for ~8 updates per quadrotor and step (most pairs are pruned;
+                // reserving every pair would be n² columns), then geometric growth.
+                let h = self.rollout.means.len().saturating_sub(1).max(1);
+                self.tape.push_m(ri, &self.p, w, 3 * 8 * n.max(1) * h);
             }
         }
-        self.step_info.push(None);
+        self.tape.step_info.push(None);
         Ok(())
     }
 
@@ -57,11 +48,11 @@ impl BeliefPropagator {
     /// Σ' = (Σ⁻¹ + Σ_m w_m H_mᵀ H_m)⁻¹, keeping Σ⁻¹ and Σ' for the adjoint.
     pub(super) fn information_update(&mut self, k: usize) -> Result<(), EstimationError> {
         let dim = self.model.layout.dim();
-        if self.info.len() <= self.info_used {
-            self.info.push((DMatrix::zeros(dim, dim), DMatrix::zeros(dim, dim)));
+        if self.tape.info.len() <= self.tape.info_used {
+            self.tape.info.push((DMatrix::zeros(dim, dim), DMatrix::zeros(dim, dim)));
         }
-        let slot = self.info_used;
-        let (mut prior_inv, mut post) = std::mem::take(&mut self.info[slot]);
+        let slot = self.tape.info_used;
+        let (mut prior_inv, mut post) = std::mem::take(&mut self.tape.info[slot]);
         if prior_inv.nrows() != dim {
             prior_inv = DMatrix::zeros(dim, dim);
             post = DMatrix::zeros(dim, dim);
@@ -71,18 +62,18 @@ impl BeliefPropagator {
         };
         // The first step's prediction does not depend on the controls (only the means do): every
         // evaluation of one plan inverts the same matrix, so its inverse is kept.
-        match &mut self.first_prior {
-            Some((cov, inv)) if k == 0 && *cov == self.cov => prior_inv.copy_from(inv),
+        match &mut self.tape.first_prior {
+            Some((cov, inv)) if k == 0 && *cov == self.rollout.cov => prior_inv.copy_from(inv),
             cache => {
-                spd_inverse(&self.cov, &mut prior_inv).ok_or_else(|| not_pd("prediction"))?;
+                spd_inverse(&self.rollout.cov, &mut prior_inv).ok_or_else(|| not_pd("prediction"))?;
                 if k == 0 {
-                    *cache = Some((self.cov.clone(), prior_inv.clone()));
+                    *cache = Some((self.rollout.cov.clone(), prior_inv.clone()));
                 }
             }
         }
         // The information matrix Σ⁻¹ + Σ_m w_m H_mᵀ H_m, built in `post`.
         post.copy_from(&prior_inv);
-        for m in &self.pending {
+        for m in &self.queries.pending {
             let hj = self.model.measurement.jacobian(m.pair);
             for a in 0..3 {
                 for (c1, s1) in hj.row_entries(a) {
@@ -92,12 +83,12 @@ impl BeliefPropagator {
                 }
             }
         }
-        spd_inverse(&post, &mut self.cov).ok_or_else(|| not_pd("update"))?;
-        symmetrize(&mut self.cov);
-        post.copy_from(&self.cov);
-        self.info[slot] = (prior_inv, post);
-        self.step_info.push(Some(slot));
-        self.info_used += 1;
+        spd_inverse(&post, &mut self.rollout.cov).ok_or_else(|| not_pd("update"))?;
+        symmetrize(&mut self.rollout.cov);
+        post.copy_from(&self.rollout.cov);
+        self.tape.info[slot] = (prior_inv, post);
+        self.tape.step_info.push(Some(slot));
+        self.tape.info_used += 1;
         Ok(())
     }
 }
