@@ -182,30 +182,10 @@ where
         for (k, d) in delays.iter().enumerate() {
             let col = PALETTE[k % PALETTE.len()];
             let pts: Vec<&CommRow> = rows.iter().filter(|r| r.cell.quadrotors == n && r.cell.delay == *d).collect();
-            let line: Vec<(f64, f64)> = pts.iter().map(|r| (r.cell.drop, r.error_ratio.mean)).collect();
-            chart
-                .draw_series(LineSeries::new(line.clone(), col.stroke_width(2)))
-                .map_err(plot_err)?
-                .label(format!("delay {d} steps"))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
-            for r in &pts {
-                let (lo, hi) = (r.error_ratio.lo(), r.error_ratio.hi());
-                if lo.is_finite() && hi.is_finite() {
-                    chart
-                        .draw_series(std::iter::once(PathElement::new(vec![(r.cell.drop, lo), (r.cell.drop, hi)], col)))
-                        .map_err(plot_err)?;
-                }
-            }
-            chart.draw_series(line.iter().map(|&p| Circle::new(p, 4, col.filled()))).map_err(plot_err)?;
+            let points: Vec<(f64, occtrack_experiments::MeanCi)> = pts.iter().map(|r| (r.cell.drop, r.error_ratio)).collect();
+            crate::plot::draw_mean_ci(&mut chart, &points, col, format!("delay {d} steps"))?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font((FONT, 13))
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()
-            .map_err(plot_err)?;
+        crate::plot::draw_legend(&mut chart, SeriesLabelPosition::UpperLeft, 13)?;
     }
     Ok(())
 }

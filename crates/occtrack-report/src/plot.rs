@@ -49,6 +49,48 @@ pub(crate) fn plot_err<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKi
     FigureError::Draw(e.to_string())
 }
 
+/// The legend of `chart` in every figure's style (a white box with a black border, labels of
+/// `font_size` pt) at `position`.
+pub(crate) fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    font_size: u32,
+) -> Result<(), FigureError> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font((FONT, font_size))
+        .position(position)
+        .draw()
+        .map_err(plot_err)
+}
+
+/// Across-seed means at `points` (x, statistic) as a line with a dot per point and each
+/// point's 95 % interval as a vertical bar, in `color`, named `label` in the legend. A point
+/// whose mean is not finite is left out, and an interval that is not finite is not drawn.
+pub(crate) fn draw_mean_ci<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>,
+    points: &[(f64, occtrack_experiments::MeanCi)],
+    color: RGBColor,
+    label: String,
+) -> Result<(), FigureError> {
+    let line: Vec<(f64, f64)> = points.iter().filter(|(_, s)| s.mean.is_finite()).map(|(x, s)| (*x, s.mean)).collect();
+    chart
+        .draw_series(LineSeries::new(line.clone(), color.stroke_width(2)))
+        .map_err(plot_err)?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+    for (x, s) in points {
+        let (lo, hi) = (s.lo(), s.hi());
+        if lo.is_finite() && hi.is_finite() {
+            chart.draw_series(std::iter::once(PathElement::new(vec![(*x, lo), (*x, hi)], color))).map_err(plot_err)?;
+        }
+    }
+    chart.draw_series(line.iter().map(|&p| Circle::new(p, 4, color.filled()))).map_err(plot_err)?;
+    Ok(())
+}
+
 /// Largest magnitude of an axis end a figure is drawn with; beyond it (or for a non-finite
 /// or empty range) the figure is skipped with a warning. plotters' tick search does not end
 /// on ranges near the limits of double precision.
@@ -193,13 +235,7 @@ where
             s.label("2σ target ellipse").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], MAGENTA));
         }
     }
-    top.configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font((FONT, 14))
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(plot_err)?;
+    draw_legend(&mut top, SeriesLabelPosition::UpperRight, 14)?;
 
     // ---- Side view (x–z) with the cameras' frusta.
     let zmax = cams

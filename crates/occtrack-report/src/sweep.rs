@@ -121,32 +121,10 @@ where
         let col = PALETTE[k % PALETTE.len()];
         // A small offset per line, so that intervals at the same x do not hide each other.
         let dx = (k as f64 - (lines.len() as f64 - 1.0) / 2.0) * width;
-        let line: Vec<(f64, f64)> =
-            pts.iter().filter(|c| c.metrics[m].mean.is_finite()).map(|c| (xi(c) + dx, c.metrics[m].mean)).collect();
-        chart
-            .draw_series(LineSeries::new(line.clone(), col.stroke_width(2)))
-            .map_err(plot_err)?
-            .label(label.clone())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
-        for c in pts {
-            let s = c.metrics[m];
-            if s.lo().is_finite() && s.hi().is_finite() {
-                let xv = xi(c) + dx;
-                chart
-                    .draw_series(std::iter::once(PathElement::new(vec![(xv, s.lo()), (xv, s.hi())], col)))
-                    .map_err(plot_err)?;
-            }
-        }
-        chart.draw_series(line.iter().map(|&p| Circle::new(p, 4, col.filled()))).map_err(plot_err)?;
+        let points: Vec<(f64, occtrack_experiments::MeanCi)> = pts.iter().map(|c| (xi(c) + dx, c.metrics[m])).collect();
+        crate::plot::draw_mean_ci(&mut chart, &points, col, label.clone())?;
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font((FONT, 13))
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(plot_err)?;
+    crate::plot::draw_legend(&mut chart, SeriesLabelPosition::UpperRight, 13)?;
     Ok(())
 }
 
