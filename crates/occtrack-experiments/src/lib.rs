@@ -29,6 +29,7 @@ pub use engine::{
     Batch, Engine, EngineError, EngineFailure, JournalFormat, JsonLines, Shard, ShardError, execute, merge_folders,
     merge_journals, worker_count,
 };
+pub use metrics::{Metric, SWEEP_METRICS, mean_over};
 pub use regime::{
     MIN_VERDICT_RUNS, REGIME_BASELINES, RegimeAxis, RegimePoint, RegimeRow, RegimeSetting, RegimeVerdict, regime_axes,
     regime_axes_for, regime_rows, regime_studies, verdict,
@@ -39,5 +40,4 @@ pub use study::{
     StudyError, StudyOptions, StudyResults, TABLE1_METHODS, Variant, beyond_studies, fit_power_law, paper_studies,
     run_study, scaling_studies, stress_studies, total_steps,
 };
-pub use metrics::{Metric, SWEEP_METRICS, mean_over};
 pub use sweep::{Axis, CellStats, SweepError, SweepOutcome, SweepSpec, merge, run_sweep};

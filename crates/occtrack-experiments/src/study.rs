@@ -22,8 +22,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::calibration::{Calibration, CalibrationMode, calibrate};
 use crate::engine::{Engine, EngineError, EngineFailure, JsonLines, execute};
-use crate::regime::RegimeSetting;
 use crate::metrics::{Metric, mean_over};
+use crate::regime::RegimeSetting;
 use crate::stats::MeanCi;
 
 /// A change to `robust` for the ablation study.

@@ -41,7 +41,6 @@ use crate::engine::{self, Engine, EngineError, EngineFailure, JournalFormat, Sha
 use crate::metrics::SWEEP_METRICS;
 use crate::stats::MeanCi;
 
-
 /// One axis of a sweep: a dotted scenario key and its values.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Axis {

@@ -182,7 +182,8 @@ where
         for (k, d) in delays.iter().enumerate() {
             let col = PALETTE[k % PALETTE.len()];
             let pts: Vec<&CommRow> = rows.iter().filter(|r| r.cell.quadrotors == n && r.cell.delay == *d).collect();
-            let points: Vec<(f64, occtrack_experiments::MeanCi)> = pts.iter().map(|r| (r.cell.drop, r.error_ratio)).collect();
+            let points: Vec<(f64, occtrack_experiments::MeanCi)> =
+                pts.iter().map(|r| (r.cell.drop, r.error_ratio)).collect();
             crate::plot::draw_mean_ci(&mut chart, &points, col, format!("delay {d} steps"))?;
         }
         crate::plot::draw_legend(&mut chart, SeriesLabelPosition::UpperLeft, 13)?;

@@ -70,7 +70,11 @@ pub(crate) fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::Coor
 /// point's 95 % interval as a vertical bar, in `color`, named `label` in the legend. A point
 /// whose mean is not finite is left out, and an interval that is not finite is not drawn.
 pub(crate) fn draw_mean_ci<'a, DB: DrawingBackend + 'a>(
-    chart: &mut ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>,
+    chart: &mut ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
     points: &[(f64, occtrack_experiments::MeanCi)],
     color: RGBColor,
     label: String,

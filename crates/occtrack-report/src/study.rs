@@ -8,8 +8,8 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use occtrack_experiments::{
-    Claim, Config, MeanCi, Metric, PAPER_STEP_TIME_S, SafetyRow, StressCase, StudyDef, StudyResults, Table1Row, Variant,
-    beyond_targets, claims, safety_rows, table1,
+    Claim, Config, MeanCi, Metric, PAPER_STEP_TIME_S, SafetyRow, StressCase, StudyDef, StudyResults, Table1Row,
+    Variant, beyond_targets, claims, safety_rows, table1,
 };
 use occtrack_planning::PlannerKind;
 use occtrack_sim::TrajectoryName;

@@ -142,7 +142,8 @@ fn markdown(spec: &SweepSpec, cells: &[CellStats], drawn: &[&str]) -> String {
         spec.runs.saturating_sub(1),
         spec.base.simulation.steps
     );
-    let shown = [Metric::MeanError, Metric::MeanTargetNees, Metric::LostTarget, Metric::Collisions, Metric::MinClearance];
+    let shown =
+        [Metric::MeanError, Metric::MeanTargetNees, Metric::LostTarget, Metric::Collisions, Metric::MinClearance];
     let idx: Vec<usize> =
         shown.iter().map(|n| SWEEP_METRICS.iter().position(|m| m == n).expect("a sweep metric")).collect();
     let mut head = String::from("| cell |");

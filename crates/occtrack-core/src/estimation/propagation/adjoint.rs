@@ -213,7 +213,8 @@ impl BeliefPropagator {
                 let m = self.tape.m(r);
                 // T = Mᵀ L (3 × r): ∂J/∂w = −tr(Mᵀ Λ M) = −Σ_j s_j ‖T_j‖², L ← L − w Hᵀ T.
                 self.adjoint.low_t.gemm_tr(1.0, &m, &self.adjoint.low_l, 0.0);
-                let dj_dw = -s.iter().enumerate().map(|(j, sj)| sj * self.adjoint.low_t.column(j).norm_squared()).sum::<f64>();
+                let dj_dw =
+                    -s.iter().enumerate().map(|(j, sj)| sj * self.adjoint.low_t.column(j).norm_squared()).sum::<f64>();
                 let hj = self.model.measurement.jacobian(rec.pair);
                 let w = rec.w;
                 for a in 0..3 {

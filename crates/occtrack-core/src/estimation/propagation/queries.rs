@@ -193,10 +193,12 @@ impl BeliefPropagator {
             self.queries.workers.push(self.visibility.clone());
         }
         let chunk = items.div_ceil(threads);
-        self.queries.outcomes.par_chunks_mut(chunk).zip(self.queries.workers.par_iter_mut()).enumerate().for_each(|(c, (out, vis))| {
-            for (j, o) in out.iter_mut().enumerate() {
-                *o = ctx.run(vis, c * chunk + j);
-            }
-        });
+        self.queries.outcomes.par_chunks_mut(chunk).zip(self.queries.workers.par_iter_mut()).enumerate().for_each(
+            |(c, (out, vis))| {
+                for (j, o) in out.iter_mut().enumerate() {
+                    *o = ctx.run(vis, c * chunk + j);
+                }
+            },
+        );
     }
 }
