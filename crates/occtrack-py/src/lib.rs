@@ -230,8 +230,7 @@ fn plan(
         let layout = occtrack_planning::build_optimizer(kind, &s, n)
             .map_err(|e| bad(&format!("\"warm_start\" is only used by a planner with a horizon cost: {e}")))?
             .decision();
-        let z = PlanRequestInput::decision_vector("warm_start", w, &layout, s.quadrotor.u_max)
-            .map_err(|e| bad(&e))?;
+        let z = PlanRequestInput::decision_vector("warm_start", w, &layout, s.quadrotor.u_max).map_err(|e| bad(&e))?;
         p.set_warm_start(&z);
     }
     let out = py.detach(|| p.plan(&occtrack_planning::PlanRequest::new(&belief, req.step)));
