@@ -271,6 +271,15 @@ impl ReplayEstimator {
         self.after.back().unwrap_or(&self.base)
     }
 
+    /// The belief after the step `k` steps before the newest opened one (the base belief
+    /// when the window holds fewer; call [`Self::refresh`] first).
+    pub fn belief_before(&self, k: usize) -> &Belief {
+        match self.after.len().checked_sub(k + 1) {
+            Some(i) => &self.after[i],
+            None => &self.base,
+        }
+    }
+
     /// The counters so far.
     pub fn stats(&self) -> EstimatorStats {
         self.stats
@@ -425,6 +434,30 @@ mod tests {
         let quads = [Vector3::new(0.0, 0.0, 1.0), Vector3::new(1.0, 0.0, 2.0)];
         let b = Belief::initial(&s, &quads, nalgebra::Vector2::zeros(), nalgebra::Vector2::zeros());
         (s.clone(), ReplayEstimator::new(&s, 2, b, window))
+    }
+
+    #[test]
+    fn belief_before_counts_back_from_the_newest_step_and_stops_at_the_base() {
+        let (_, mut est) = estimator(3);
+        let initial = est.belief().clone();
+        assert_eq!(est.belief_before(0), &initial);
+        let mut traces = Vec::new();
+        for step in 0..5 {
+            est.open_step(step, vec![Vector3::zeros(); 2]);
+            est.refresh().unwrap();
+            traces.push(est.belief().cov.trace());
+        }
+        // Five steps in a window of three: the newest is step 4, k steps back is step 4 − k,
+        // and before step 2 only the base (the belief after step 1) is kept. Every step
+        // widens the belief (no measurement), so the traces tell the steps apart.
+        assert!(traces.windows(2).all(|w| w[1] > w[0]), "{traces:?}");
+        for k in 0..3 {
+            assert_eq!(est.belief_before(k).cov.trace(), traces[4 - k], "k = {k}");
+        }
+        assert_eq!(est.belief_before(0), est.belief());
+        for k in 3..6 {
+            assert_eq!(est.belief_before(k).cov.trace(), traces[1], "k = {k}: the base");
+        }
     }
 
     #[test]

@@ -461,3 +461,33 @@ fn every_agent_holds_its_rate_bound_or_brakes_towards_a_hover() {
     assert!(largest >= 0.9 * eps, "largest change {largest} ({brakes} brakes)");
     assert_eq!(ep.summary.collisions, 0, "{:?}", ep.summary);
 }
+
+#[test]
+fn three_quadrotors_with_three_step_delays_keep_the_target_and_move_smoothly() {
+    // docs/MODEL.md §15.3: an agent plans with the covariance of its newest belief that misses
+    // no share. Planning on its own belief instead (it lacks the teammates' last 4 steps of
+    // measurements), 3 of these 10 seeds lost the target at some step (an agent's error above
+    // 0.5 m; `occtrack comm --sizes 3 --delays 3`, drop 0, 2026-12-21), and the closest pair's
+    // clearance changed 3.1 times as much per step as under the centralized planner.
+    let mut ratios = Vec::new();
+    for seed in 0..10 {
+        let mut s = scenario(3, 400, seed);
+        s.communication.delay_steps = 3;
+        s.communication.window = s.communication.window.max(8);
+        let path = TargetPath::for_scenario(&s).unwrap();
+        let team = run(&s, false);
+        assert!(team.summary.delayed > 1000, "the faults happened: {:?}", team.summary);
+        assert!(!team.summary.lost_target, "seed {seed}: {:?}", team.summary);
+        assert_eq!(team.summary.collisions, 0, "seed {seed}");
+        let mut planner = occtrack_planning::build_best_response(PlannerKind::Robust, &s, 3).unwrap();
+        let central =
+            occtrack_sim::run_episode(&occtrack_sim::EpisodeSpec::from_scenario(&s, &path), &mut *planner, |_| {})
+                .unwrap();
+        let team_step = occtrack_sim::mean_step_change(team.records.iter().map(|r| r.bodies.min_clearance)).unwrap();
+        let central_step = occtrack_sim::mean_step_change(central.records.iter().map(|r| r.min_clearance)).unwrap();
+        ratios.push(team_step / central_step);
+    }
+    // The bound on smooth motion: within 2× the centralized run's, on the mean.
+    let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
+    assert!(mean <= 2.0, "clearance change per step, decentralized ÷ centralized: {ratios:?}");
+}

@@ -1,7 +1,7 @@
 //! A quadrotor agent: its own filter over a replay window, its best response to the others'
 //! shared plans, its safety layer against their reachable sets (docs/MODEL.md §15.2–15.3).
 
-use std::collections::{HashSet, VecDeque};
+use std::collections::{HashMap, HashSet, VecDeque};
 use std::time::Instant;
 
 use nalgebra::Vector3;
@@ -128,6 +128,10 @@ pub struct QuadrotorAgent {
     joined_at: Option<usize>,
     arrived: HashSet<(usize, Sender)>,
     delayed: Vec<(usize, Body)>,
+    /// The newest step of each sender whose share it has fused (after drops and delays).
+    heard: HashMap<Sender, usize>,
+    /// The senders the world's last tick listed as sharing (the live team and the cameras).
+    sharing: Vec<Sender>,
     /// Beliefs after fusing each step (kept with `keep_beliefs`; the last one is refreshed by
     /// later replays only inside the window).
     pub beliefs: Vec<Belief>,
@@ -186,6 +190,8 @@ impl QuadrotorAgent {
             joined_at: None,
             arrived: HashSet::new(),
             delayed: Vec::new(),
+            heard: HashMap::new(),
+            sharing: Vec::new(),
             beliefs: Vec::new(),
             belief_steps: Vec::new(),
             keep_beliefs: false,
@@ -350,6 +356,8 @@ impl QuadrotorAgent {
         self.pending = None;
         self.arrived.clear();
         self.delayed.clear();
+        self.heard.clear();
+        self.sharing.clear();
         self.planner.reset();
         self.safety.reset();
     }
@@ -409,6 +417,8 @@ impl QuadrotorAgent {
                 self.estimator.add_measurement(s, &Measurement::from(m));
             }
         }
+        let newest = self.heard.entry(*sender).or_insert(*step as usize);
+        *newest = (*newest).max(*step as usize);
         if let Sender::Quadrotor(j) = sender {
             let j = *j as usize;
             let s = *step as usize;
@@ -449,7 +459,8 @@ impl QuadrotorAgent {
         {
             return Ok(());
         }
-        let PendingTick { joining, sponsor, hovered, .. } = self.pending.take().expect("checked above");
+        let PendingTick { joining, sponsor, hovered, shared, .. } = self.pending.take().expect("checked above");
+        self.sharing = shared;
         // A gone agent's body hovered: its control of the last step is known (zero), and it is
         // predicted to go on hovering until it shares again.
         if step > 0 {
@@ -540,7 +551,8 @@ impl QuadrotorAgent {
         }
         self.planner.set_bounds(Some(&bounds));
         let belief = self.estimator.belief().clone();
-        let plan = self.planner.plan(&PlanRequest::new(&belief, step));
+        let planned = self.planning_belief(&belief, step);
+        let plan = self.planner.plan(&PlanRequest::new(planned.as_ref().unwrap_or(&belief), step));
         let mut u: Vec<Vector3<f64>> = plan.first().to_vec();
         // The safety layer holds each pair's condition against anything the others can do
         // (their next control anywhere in its interval, and their past controls that have not
@@ -566,6 +578,35 @@ impl QuadrotorAgent {
             Key::Actuation(self.id),
             Body::Actuation { step: step as u64, robot: self.id, control: [own.x, own.y, own.z] },
         ));
+    }
+
+    /// The belief its planner starts from at `step` (MODEL.md §15.3). Its own belief lacks
+    /// the measurements the teammates and the cameras took in the steps whose shares have not
+    /// reached it (delayed or dropped): the team holds them, and they reach it later. Planning
+    /// on it, the target and the neighbours look so uncertain that only coverage pays, and the
+    /// team climbs for wider footprints and noisier measurements. So it plans with the
+    /// covariance of its belief at the newest step of which it has fused every sender's share
+    /// (where nothing is missing), the team's covariance in steady state, at the mean of its
+    /// own. `None` when nothing is missing (its own belief is planned on): always without
+    /// faults.
+    fn planning_belief(&self, belief: &Belief, step: usize) -> Option<Belief> {
+        let me = Sender::Quadrotor(self.id);
+        // The newest step every other sender's share has been fused for; `None` while one has
+        // never been heard from (the first steps: its own belief is all it has).
+        let complete = self
+            .sharing
+            .iter()
+            .filter(|s| **s != me)
+            .map(|s| self.heard.get(s).copied())
+            .try_fold(None, |acc: Option<usize>, h| h.map(|h| Some(acc.map_or(h, |a| a.min(h)))))??;
+        // Its newest belief is of step − 1; a step older than the window gives the base.
+        let missing = step.checked_sub(1)?.saturating_sub(complete);
+        if missing == 0 {
+            return None;
+        }
+        let mut planned = belief.clone();
+        planned.cov.copy_from(&self.estimator.belief_before(missing).cov);
+        Some(planned)
     }
 
     fn on_sense(&mut self, step: usize, measurements: Vec<WireMeasurement>, out: &mut Outbox) {
