@@ -90,13 +90,16 @@ impl BeliefPropagator {
                     self.adjoint.lambda[(a, a)] += wq;
                 }
             }
+            // The records of step k (the tape holds them in step order); an information-form
+            // step reads them without tape columns, a sequential one with.
+            let records = self.tape.step_records(r, k);
+            r = records.start;
             if let Some(slot) = self.tape.step_info[k - 1] {
                 // Information-form step: with B = Σ' Λ Σ', ∂J/∂w_m = −tr(H_m B H_mᵀ) and
                 // Λ ← Σ⁻¹ B Σ⁻¹ (from dΣ' = Σ'Σ⁻¹ dΣ Σ⁻¹Σ' − Σ' dY Σ', Y = Σ_m w_m H_mᵀH_m).
                 matmul(&mut self.adjoint.scratch, &self.adjoint.lambda, &self.tape.info[slot].1);
                 matmul(&mut self.adjoint.lambda, &self.tape.info[slot].1, &self.adjoint.scratch);
-                while r > 0 && self.tape.records[r - 1].step == k {
-                    r -= 1;
+                for r in records.clone().rev() {
                     let rec = self.tape.records[r];
                     let hj = self.model.measurement.jacobian(rec.pair);
                     let mut hbh = 0.0;
@@ -112,42 +115,42 @@ impl BeliefPropagator {
                 matmul(&mut self.adjoint.scratch, &self.adjoint.lambda, &self.tape.info[slot].0);
                 matmul(&mut self.adjoint.lambda, &self.tape.info[slot].0, &self.adjoint.scratch);
                 symmetrize(&mut self.adjoint.lambda);
-            }
-            while r > 0 && self.tape.records[r - 1].step == k {
-                r -= 1;
-                let rec = self.tape.records[r];
-                let m = self.tape.m(r);
-                // P = Λ M, ∂J/∂w = −tr(Mᵀ Λ M).
-                self.p.gemm(1.0, &self.adjoint.lambda, &m, 0.0);
-                let tm = Matrix3::from_fn(|a, b| m.column(a).dot(&self.p.column(b)));
-                let dj_dw = -tm.trace();
-                // Λ ← (I − wMH)ᵀ Λ (I − wMH) = Λ − w HᵀPᵀ − w P H + w² Hᵀ (MᵀP) H.
-                let hj = self.model.measurement.jacobian(rec.pair);
-                let w = rec.w;
-                debug_assert_eq!(self.p.nrows(), dim);
-                for a in 0..3 {
-                    for (c, s) in hj.row_entries(a) {
-                        let pa = self.p.column(a);
-                        let mut col = self.adjoint.lambda.column_mut(c);
-                        col.axpy(-w * s, &pa, 1.0);
-                        // Row c, strided in the column-major storage (Λ[(c, i)] for every i).
-                        let ws = w * s;
-                        let row = self.adjoint.lambda.as_mut_slice()[c..].iter_mut().step_by(dim);
-                        for (x, &pv) in row.zip(&self.p.as_slice()[a * dim..(a + 1) * dim]) {
-                            *x -= ws * pv;
-                        }
-                    }
-                }
-                for a in 0..3 {
-                    for (c1, s1) in hj.row_entries(a) {
-                        for b in 0..3 {
-                            for (c2, s2) in hj.row_entries(b) {
-                                self.adjoint.lambda[(c1, c2)] += w * w * s1 * s2 * tm[(a, b)];
+            } else {
+                for r in records.rev() {
+                    let rec = self.tape.records[r];
+                    let m = self.tape.m(r);
+                    // P = Λ M, ∂J/∂w = −tr(Mᵀ Λ M).
+                    self.p.gemm(1.0, &self.adjoint.lambda, &m, 0.0);
+                    let tm = Matrix3::from_fn(|a, b| m.column(a).dot(&self.p.column(b)));
+                    let dj_dw = -tm.trace();
+                    // Λ ← (I − wMH)ᵀ Λ (I − wMH) = Λ − w HᵀPᵀ − w P H + w² Hᵀ (MᵀP) H.
+                    let hj = self.model.measurement.jacobian(rec.pair);
+                    let w = rec.w;
+                    debug_assert_eq!(self.p.nrows(), dim);
+                    for a in 0..3 {
+                        for (c, s) in hj.row_entries(a) {
+                            let pa = self.p.column(a);
+                            let mut col = self.adjoint.lambda.column_mut(c);
+                            col.axpy(-w * s, &pa, 1.0);
+                            // Row c, strided in the column-major storage (Λ[(c, i)] for every i).
+                            let ws = w * s;
+                            let row = self.adjoint.lambda.as_mut_slice()[c..].iter_mut().step_by(dim);
+                            for (x, &pv) in row.zip(&self.p.as_slice()[a * dim..(a + 1) * dim]) {
+                                *x -= ws * pv;
                             }
                         }
                     }
+                    for a in 0..3 {
+                        for (c1, s1) in hj.row_entries(a) {
+                            for b in 0..3 {
+                                for (c2, s2) in hj.row_entries(b) {
+                                    self.adjoint.lambda[(c1, c2)] += w * w * s1 * s2 * tm[(a, b)];
+                                }
+                            }
+                        }
+                    }
+                    self.accumulate(k, &rec, dj_dw);
                 }
-                self.accumulate(k, &rec, dj_dw);
             }
             self.model.dynamics.adjoint_covariance_in_place(&mut self.adjoint.lambda);
         }
@@ -189,11 +192,14 @@ impl BeliefPropagator {
                     add(a, wq, &mut self.adjoint.low_l);
                 }
             }
+            // The records of step k (the tape holds them in step order); an information-form
+            // step reads them without tape columns, a sequential one with.
+            let records = self.tape.step_records(r, k);
+            r = records.start;
             if let Some(slot) = self.tape.step_info[k - 1] {
                 // Q = Σ' L: B = Σ'ΛΣ' = Q diag(s) Qᵀ, ∂J/∂w_m = −Σ_j s_j ‖H_m q_j‖², L ← Σ⁻¹ Q.
                 matmul(&mut self.adjoint.low_q, &self.tape.info[slot].1, &self.adjoint.low_l);
-                while r > 0 && self.tape.records[r - 1].step == k {
-                    r -= 1;
+                for r in records.clone().rev() {
                     let rec = self.tape.records[r];
                     let hj = self.model.measurement.jacobian(rec.pair);
                     let mut hbh = 0.0;
@@ -206,25 +212,28 @@ impl BeliefPropagator {
                     self.accumulate(k, &rec, -hbh);
                 }
                 matmul(&mut self.adjoint.low_l, &self.tape.info[slot].0, &self.adjoint.low_q);
-            }
-            while r > 0 && self.tape.records[r - 1].step == k {
-                r -= 1;
-                let rec = self.tape.records[r];
-                let m = self.tape.m(r);
-                // T = Mᵀ L (3 × r): ∂J/∂w = −tr(Mᵀ Λ M) = −Σ_j s_j ‖T_j‖², L ← L − w Hᵀ T.
-                self.adjoint.low_t.gemm_tr(1.0, &m, &self.adjoint.low_l, 0.0);
-                let dj_dw =
-                    -s.iter().enumerate().map(|(j, sj)| sj * self.adjoint.low_t.column(j).norm_squared()).sum::<f64>();
-                let hj = self.model.measurement.jacobian(rec.pair);
-                let w = rec.w;
-                for a in 0..3 {
-                    for (c, sc) in hj.row_entries(a) {
-                        for j in 0..rank {
-                            self.adjoint.low_l[(c, j)] -= w * sc * self.adjoint.low_t[(a, j)];
+            } else {
+                for r in records.rev() {
+                    let rec = self.tape.records[r];
+                    let m = self.tape.m(r);
+                    // T = Mᵀ L (3 × r): ∂J/∂w = −tr(Mᵀ Λ M) = −Σ_j s_j ‖T_j‖², L ← L − w Hᵀ T.
+                    self.adjoint.low_t.gemm_tr(1.0, &m, &self.adjoint.low_l, 0.0);
+                    let dj_dw = -s
+                        .iter()
+                        .enumerate()
+                        .map(|(j, sj)| sj * self.adjoint.low_t.column(j).norm_squared())
+                        .sum::<f64>();
+                    let hj = self.model.measurement.jacobian(rec.pair);
+                    let w = rec.w;
+                    for a in 0..3 {
+                        for (c, sc) in hj.row_entries(a) {
+                            for j in 0..rank {
+                                self.adjoint.low_l[(c, j)] -= w * sc * self.adjoint.low_t[(a, j)];
+                            }
                         }
                     }
+                    self.accumulate(k, &rec, dj_dw);
                 }
-                self.accumulate(k, &rec, dj_dw);
             }
             self.model.dynamics.adjoint_columns_in_place(&mut self.adjoint.low_l);
         }

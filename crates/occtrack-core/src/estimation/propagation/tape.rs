@@ -74,6 +74,13 @@ impl Tape {
         self.used += 3;
     }
 
+    /// The records of step `k` that end at record `end` (exclusive): those of the run of
+    /// records of step `k` just before `end`.
+    pub(super) fn step_records(&self, end: usize, k: usize) -> std::ops::Range<usize> {
+        let count = self.records[..end].iter().rev().take_while(|r| r.step == k).count();
+        end - count..end
+    }
+
     /// M of record `r` (dim × 3), from a sequential step.
     pub(super) fn m(&self, r: usize) -> nalgebra::DMatrixView<'_, f64> {
         self.columns.view((0, self.record_cols[r]), (self.columns.nrows(), 3))
