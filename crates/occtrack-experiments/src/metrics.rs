@@ -180,6 +180,26 @@ mod tests {
     }
 
     #[test]
+    fn a_team_summary_gives_what_it_holds_and_none_of_the_rest() {
+        let mut s = Scenario::default();
+        s.simulation.steps = 4;
+        let path = occtrack_sim::TargetPath::for_scenario(&s).expect("the default path");
+        let t = occtrack_team::run_in_process(&occtrack_team::TeamSpec::from_scenario(&s, &path))
+            .expect("a short team run")
+            .summary;
+        assert_eq!(Metric::MeanError.of_team(&t, false), Some(t.mean_error_m));
+        assert_eq!(Metric::MeanTargetNees.of_team(&t, false), Some(t.mean_target_nees));
+        assert_eq!(Metric::Collisions.of_team(&t, false), Some(t.collisions as f64));
+        assert_eq!(Metric::MinClearance.of_team(&t, false), t.min_clearance_m);
+        assert!(t.min_clearance_m.is_some() && t.plan_time_ms.is_some(), "{t:?}");
+        assert_eq!(Metric::PlanTimeP50.of_team(&t, false), None);
+        assert_eq!(Metric::PlanTimeP50.of_team(&t, true), t.plan_time_ms.map(|p| p.p50));
+        for m in [Metric::Rmse, Metric::LostTime, Metric::MinSeparation, Metric::DriftRatio, Metric::BoundRatio] {
+            assert_eq!(m.of_team(&t, true), None, "{}", m.name());
+        }
+    }
+
+    #[test]
     fn column_names_are_unique_and_carry_their_unit() {
         let names: std::collections::BTreeSet<&str> = SWEEP_METRICS.iter().map(|m| m.name()).collect();
         assert_eq!(names.len(), SWEEP_METRICS.len());

@@ -591,15 +591,14 @@ impl QuadrotorAgent {
     /// faults.
     fn planning_belief(&self, belief: &Belief, step: usize) -> Option<Belief> {
         let me = Sender::Quadrotor(self.id);
-        // The newest step every other sender's share has been fused for; `None` while one has
-        // never been heard from (the first steps: its own belief is all it has).
-        let complete = self
-            .sharing
-            .iter()
-            .filter(|s| **s != me)
-            .map(|s| self.heard.get(s).copied())
-            .try_fold(None, |acc: Option<usize>, h| h.map(|h| Some(acc.map_or(h, |a| a.min(h)))))??;
-        // Its newest belief is of step − 1; a step older than the window gives the base.
+        // The newest step every other sender's share has been fused for; a sender never heard
+        // from (the first steps) leaves it its own belief, the only one it has.
+        let mut complete = usize::MAX;
+        for sender in self.sharing.iter().filter(|s| **s != me) {
+            complete = complete.min(*self.heard.get(sender)?);
+        }
+        // Its newest belief is of step − 1 (no other sender: nothing missing); a step older
+        // than the window gives the base.
         let missing = step.checked_sub(1)?.saturating_sub(complete);
         if missing == 0 {
             return None;
