@@ -1,6 +1,7 @@
 //! `occtrack`: the command-line interface. A thin layer over the library crates: it parses
 //! arguments, reads and writes files, shows progress, and reports errors a user can act on.
 
+mod numbers;
 mod output;
 mod plan;
 mod run;

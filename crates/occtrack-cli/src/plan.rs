@@ -28,7 +28,7 @@ pub struct PlanArgs {
     #[arg(long)]
     evaluate: bool,
     /// Seed of the sampling planners' random draws.
-    #[arg(long, default_value_t = 0)]
+    #[arg(value_parser = crate::numbers::seed, long, default_value_t = 0)]
     seed: u64,
 }
 

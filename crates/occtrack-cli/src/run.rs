@@ -32,23 +32,33 @@ pub struct RunArgs {
     /// Built-in target trajectory: figure-eight, spiral, random-walk (default: the scenario's).
     #[arg(long, conflicts_with = "trajectory_csv")]
     trajectory: Option<TrajectoryName>,
-    /// Target trajectory from a CSV file with columns t,x,y (linearly interpolated).
+    /// Target trajectory from a CSV file: columns t,x,y or time_s,x_m,y_m (s, m; found by the
+    /// header's names, any order), linearly interpolated; it must cover the episode
     #[arg(long)]
     trajectory_csv: Option<PathBuf>,
+    /// With --trajectory-csv: hold the file's first and last points where it does not cover
+    /// the episode (trajectory.hold_last), instead of an error
+    #[arg(long)]
+    hold_last: bool,
     /// Number of quadrotors (default: the scenario's team.count).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(value_parser = crate::numbers::whole, long, allow_negative_numbers = true)]
     quadrotors: Option<usize>,
     /// Planning horizon in decision steps (default: the scenario's planner.horizon; robust holds each for robust.block_steps steps)
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(value_parser = crate::numbers::whole, long, allow_negative_numbers = true)]
     horizon: Option<usize>,
     /// Number of time steps (default: the scenario's simulation.steps).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(value_parser = crate::numbers::whole, long, allow_negative_numbers = true)]
     steps: Option<usize>,
     /// Seed of every random draw (default: the scenario's simulation.seed).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(value_parser = crate::numbers::seed, long, allow_negative_numbers = true)]
     seed: Option<u64>,
     #[command(flatten)]
     out: crate::output::OutArgs,
+    /// Change one scalar setting of the scenario by its dotted key, e.g. --set
+    /// sensor.fov_x_deg=30 (repeatable; applied after --config and before the other flags;
+    /// `occtrack defaults` lists every key)
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
     /// Leave the plan_time_ms column of steps.csv empty, so that the file is byte-for-byte
     /// reproducible from the seed (wall time is the only quantity that is not).
     #[arg(long)]
@@ -71,7 +81,7 @@ pub struct RunArgs {
     #[arg(long, requires = "decentralized")]
     transport: Option<crate::team::Transport>,
     /// First loopback port of the agents' Zenoh mesh (ports P … P + n).
-    #[arg(long, default_value_t = 7447, requires = "decentralized")]
+    #[arg(value_parser = crate::numbers::port, long, default_value_t = 7447, requires = "decentralized")]
     base_port: u16,
     /// Real-time mode of --decentralized: the world paces the steps at Δt.
     #[arg(long, requires = "decentralized")]
@@ -83,6 +93,12 @@ pub struct RunArgs {
 /// The scenario of the arguments: the file (or defaults) with the command-line overrides.
 fn scenario_of(args: &RunArgs) -> Result<Scenario> {
     let mut s = crate::load_scenario(args.config.as_deref())?;
+    for kv in &args.set {
+        let Some((key, value)) = kv.split_once('=') else {
+            bail!("--set {kv}: expected KEY=VALUE, e.g. --set sensor.fov_x_deg=30");
+        };
+        s = s.with_setting(key.trim(), value).with_context(|| format!("--set {kv}"))?;
+    }
     if let Some(n) = args.quadrotors {
         if s.team.positions.as_ref().is_some_and(|p| p.len() != n) {
             bail!(
@@ -107,6 +123,9 @@ fn scenario_of(args: &RunArgs) -> Result<Scenario> {
     if let Some(p) = &args.trajectory_csv {
         s.trajectory.kind = TrajectoryKind::Csv;
         s.trajectory.csv = Some(p.clone());
+    }
+    if args.hold_last {
+        s.trajectory.hold_last = true;
     }
     if args.as_published {
         s = s.as_published();

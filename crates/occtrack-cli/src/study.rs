@@ -18,14 +18,14 @@ use occtrack_report::{ReportError, write_scaling, write_stress, write_study};
 #[derive(Debug, Args)]
 pub struct StudyArgs {
     /// Seeds per configuration (per cell of `comm`).
-    #[arg(long, default_value_t = 10, allow_negative_numbers = true)]
+    #[arg(value_parser = crate::numbers::whole, long, default_value_t = 10, allow_negative_numbers = true)]
     pub runs: usize,
     /// Steps per episode (default: the scenario's simulation.steps, 400; the stress set's long
     /// case runs 7.5 times as many).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(value_parser = crate::numbers::whole, long, allow_negative_numbers = true)]
     pub steps: Option<usize>,
     /// Worker threads (default: one per core; never more than the cores).
-    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
+    #[arg(value_parser = crate::numbers::whole, long, default_value_t = 0, allow_negative_numbers = true)]
     pub jobs: usize,
     /// Scenario TOML every configuration starts from (team size, horizon, trajectory and
     /// planner are set per configuration).
@@ -57,7 +57,7 @@ pub struct ScalingArgs {
     #[command(flatten)]
     study: StudyArgs,
     /// Team sizes, comma-separated (default 1,2,3,5,10,20,30,50).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(value_parser = crate::numbers::whole, long, value_delimiter = ',')]
     sizes: Option<Vec<usize>>,
 }
 

@@ -22,10 +22,10 @@ pub struct SweepArgs {
     #[arg(long, value_delimiter = ',', default_value = "robust")]
     planners: Vec<PlannerKind>,
     /// Seeds per cell (0 … R − 1).
-    #[arg(long, default_value_t = 10)]
+    #[arg(value_parser = crate::numbers::whole, long, default_value_t = 10)]
     runs: usize,
     /// Steps per episode (default: the scenario's simulation.steps).
-    #[arg(long)]
+    #[arg(value_parser = crate::numbers::whole, long)]
     steps: Option<usize>,
     /// Scenario TOML every cell starts from.
     #[arg(long)]
@@ -43,7 +43,7 @@ pub struct SweepArgs {
     #[arg(long)]
     no_timing: bool,
     /// Worker threads (0: one per core).
-    #[arg(long, default_value_t = 0)]
+    #[arg(value_parser = crate::numbers::whole, long, default_value_t = 0)]
     jobs: usize,
 }
 

@@ -38,10 +38,10 @@ impl Transport {
 #[derive(Debug, Args, Clone)]
 pub struct CommArgs {
     /// Probability that a receiver loses a shared message (communication.drop).
-    #[arg(long)]
+    #[arg(value_parser = crate::numbers::number, long)]
     pub drop: Option<f64>,
     /// Steps by which shared messages are delayed (communication.delay_steps).
-    #[arg(long)]
+    #[arg(value_parser = crate::numbers::whole, long)]
     pub delay: Option<usize>,
     /// Kill quadrotor agent I at step K, as I@K, or kill it and restart it at step R, as
     /// I@K:R (repeatable; communication.kill).
@@ -230,19 +230,19 @@ pub struct AgentArgs {
     #[arg(long)]
     role: Role,
     /// The quadrotor's index (0-based; quadrotor role only).
-    #[arg(long)]
+    #[arg(value_parser = crate::numbers::whole, long)]
     id: Option<usize>,
     /// Scenario TOML (every agent of a team must get the same one).
     #[arg(long)]
     config: Option<PathBuf>,
     /// Number of quadrotors (default: the scenario's team.count).
-    #[arg(long)]
+    #[arg(value_parser = crate::numbers::whole, long)]
     quadrotors: Option<usize>,
     /// Number of time steps (default: the scenario's simulation.steps).
-    #[arg(long)]
+    #[arg(value_parser = crate::numbers::whole, long)]
     steps: Option<usize>,
     /// Seed (default: the scenario's simulation.seed).
-    #[arg(long)]
+    #[arg(value_parser = crate::numbers::seed, long)]
     seed: Option<u64>,
     /// Planner: robust or ours.
     #[arg(long, default_value = "robust")]
@@ -251,7 +251,7 @@ pub struct AgentArgs {
     comm: CommArgs,
     /// First port of the loopback mesh: the world listens on P, quadrotor i on P + 1 + i, and
     /// each agent connects to the ones before it. Ignored with --listen.
-    #[arg(long, default_value_t = 7447)]
+    #[arg(value_parser = crate::numbers::port, long, default_value_t = 7447)]
     base_port: u16,
     /// Endpoint to listen on, e.g. tcp/192.168.1.5:7447 (several machines; with --connect).
     #[arg(long)]
@@ -272,7 +272,7 @@ pub struct AgentArgs {
     #[arg(long)]
     real_time: bool,
     /// Seconds to wait for the other agents at the start.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(value_parser = crate::numbers::number, long, default_value_t = 30.0)]
     startup_timeout: f64,
     /// A restarted quadrotor agent: it joins a running team at the next step, from a live
     /// agent's snapshot (quadrotor role; it connects to every other agent of the mesh).
@@ -419,13 +419,13 @@ pub struct CommStudyArgs {
     #[command(flatten)]
     study: crate::study::StudyArgs,
     /// Team sizes, comma-separated (default 3,10).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(value_parser = crate::numbers::whole, long, value_delimiter = ',')]
     sizes: Option<Vec<usize>>,
     /// Drop probabilities, comma-separated (default 0,0.1,0.3,0.5).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(value_parser = crate::numbers::number, long, value_delimiter = ',')]
     drops: Option<Vec<f64>>,
     /// Delays in steps, comma-separated (default 0,1,3).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(value_parser = crate::numbers::whole, long, value_delimiter = ',')]
     delays: Option<Vec<usize>>,
 }
 

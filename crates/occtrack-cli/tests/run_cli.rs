@@ -362,3 +362,69 @@ fn rerun_writes_a_recording() {
     let _ = std::fs::remove_file(&rrd);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The mistakes a newcomer makes in a first hour, each with a message that says what to do.
+#[test]
+fn a_newcomers_mistakes_get_messages_to_act_on() {
+    let dir = temp_dir("newcomer");
+    std::fs::create_dir_all(&dir).unwrap();
+    let d = dir.join("out").to_str().unwrap().to_owned();
+    let file = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_owned()
+    };
+    let one_table = file("cameras.toml", "[cameras]\nposition = [0.0, 0.0, 4.0]\n");
+    let short = file("short.csv", "t,x,y\n0,0,0\n1,0.5,0\n");
+    let far = file("far.csv", "t,x,y\n0,0,0\n20,47,0\n40,0,0\n");
+    let missing = dir.join("no-such.toml").to_str().unwrap().to_owned();
+    let cases: Vec<(Vec<&str>, Vec<&str>)> = vec![
+        // A negative count: the flag, the value and what it takes.
+        (
+            vec!["run", "--steps", "-5", "--out", &d],
+            vec!["--steps", "'-5'", "expected a whole number", "cannot be negative"],
+        ),
+        (vec!["run", "--decentralized", "--drop", "abc", "--out", &d], vec!["--drop", "expected a finite number"]),
+        // One table for a list.
+        (vec!["run", "--config", &one_table, "--out", &d], vec!["hint:", "[[cameras]]"]),
+        // A missing file, in words.
+        (vec!["run", "--config", &missing, "--out", &d], vec!["no-such.toml", "no such file"]),
+        // A key that does not exist: the nearest ones.
+        (vec!["run", "--set", "sensor.fov=30", "--out", &d], vec!["did you mean sensor.fov_x_deg, sensor.fov_y_deg?"]),
+        (vec!["sweep", "--set", "sensor.fov=30,40", "--out", &d], vec!["did you mean sensor.fov_x_deg"]),
+        // A planner that cannot fly in a team names the ones that can.
+        (vec!["agent", "--role", "quadrotor", "--id", "0", "--planner", "lattice"], vec!["planners that do: robust"]),
+        // A trajectory that ends before the episode, or leaves the workspace.
+        (vec!["run", "--trajectory-csv", &short, "--out", &d], vec!["covers t = 0 … 1 s", "40 s", "--hold-last"]),
+        (vec!["run", "--trajectory-csv", &far, "--steps", "100", "--out", &d], vec!["line 3", "outside the workspace"]),
+    ];
+    for (args, needles) in cases {
+        let o = occtrack(&args);
+        for needle in needles {
+            assert_clean_failure(&o, needle);
+        }
+    }
+    assert!(!Path::new(&d).exists(), "a failed command wrote its output folder");
+    // Our own column names, in any order, are read by name; --hold-last holds the last point.
+    let ours = file("ours.csv", "y_m,time_s,x_m\n0,0,0\n0.2,4,0.4\n");
+    ok(&occtrack(&["run", "--trajectory-csv", &ours, "--planner", "hold", "--steps", "20", "--out", &d]));
+    let steps = std::fs::read_to_string(dir.join("out/steps.csv")).unwrap();
+    let header: Vec<&str> = steps.lines().next().unwrap().split(',').collect();
+    let row: Vec<&str> = steps.lines().nth(20).unwrap().split(',').collect();
+    let col = |name: &str| row[header.iter().position(|h| *h == name).unwrap()].parse::<f64>().unwrap();
+    // Step 19 is captured at t = 2 s, half way: (0.2, 0.1) m.
+    assert!((col("target_x_m") - 0.2).abs() < 1e-12 && (col("target_y_m") - 0.1).abs() < 1e-12, "{row:?}");
+    ok(&occtrack(&[
+        "run",
+        "--trajectory-csv",
+        &short,
+        "--hold-last",
+        "--planner",
+        "hold",
+        "--steps",
+        "20",
+        "--out",
+        &d,
+        "--force",
+    ]));
+}

@@ -25,15 +25,33 @@ pub fn read_text(reader: impl Read, limit: u64) -> std::io::Result<String> {
             format!("larger than {} MiB, more than any input occtrack reads; is it the right file?", limit >> 20),
         ));
     }
-    String::from_utf8(bytes).map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))
+    String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("not UTF-8 text (byte {at} is not valid UTF-8): is it the right file?"),
+        )
+    })
 }
 
 /// [`read_text`] of the file at `path`.
 ///
 /// # Errors
 /// As [`read_text`], and the file's opening.
+/// The errors of opening are said in plain words (`no such file`, `permission denied`, `a
+/// folder, not a file`) rather than with the system's error numbers.
 pub fn read_file(path: &std::path::Path, limit: u64) -> std::io::Result<String> {
-    read_text(std::fs::File::open(path)?, limit)
+    use std::io::{Error, ErrorKind};
+    let plain = |e: Error| match e.kind() {
+        ErrorKind::NotFound => Error::new(ErrorKind::NotFound, "no such file"),
+        ErrorKind::PermissionDenied => Error::new(ErrorKind::PermissionDenied, "permission denied"),
+        ErrorKind::IsADirectory => Error::new(ErrorKind::IsADirectory, "a folder, not a file"),
+        _ => e,
+    };
+    if std::fs::metadata(path).is_ok_and(|m| m.is_dir()) {
+        return Err(Error::new(ErrorKind::IsADirectory, "a folder, not a file"));
+    }
+    read_text(std::fs::File::open(path).map_err(plain)?, limit).map_err(plain)
 }
 
 #[cfg(test)]
@@ -48,5 +66,15 @@ mod tests {
         assert!(err.to_string().contains("1 MiB"), "{err}");
         assert_eq!(read_text(&b"x = 1\n"[..], 6).unwrap(), "x = 1\n", "exactly the bound is read");
         assert_eq!(read_text(&[0xff, 0xfe][..], 10).unwrap_err().kind(), std::io::ErrorKind::InvalidData);
+    }
+
+    #[test]
+    fn opening_errors_are_said_in_plain_words() {
+        let dir = std::env::temp_dir();
+        let missing = dir.join(format!("occtrack-no-such-file-{}", std::process::id()));
+        assert_eq!(read_file(&missing, 10).unwrap_err().to_string(), "no such file");
+        assert_eq!(read_file(&dir, 10).unwrap_err().to_string(), "a folder, not a file");
+        let e = read_text(&b"ok\xff"[..], 10).unwrap_err().to_string();
+        assert!(e.starts_with("not UTF-8 text (byte 2"), "{e}");
     }
 }

@@ -25,8 +25,9 @@ pub enum TrajectoryError {
         /// The system's message.
         message: String,
     },
-    /// A line of the CSV file is not `t,x,y` with finite numbers and increasing t.
-    #[error("trajectory file {path}, line {line}: {message}")]
+    /// A line of the CSV file is not `t,x,y` with finite numbers and increasing t, or puts the
+    /// target outside the workspace.
+    #[error("trajectory file '{}', line {line}: {message}", path.display())]
     Csv {
         /// The file.
         path: PathBuf,
@@ -34,6 +35,44 @@ pub enum TrajectoryError {
         line: u64,
         /// What is wrong.
         message: String,
+    },
+    /// A trajectory file that does not cover the episode (without `trajectory.hold_last`).
+    #[error(
+        "trajectory file '{}' covers t = {first} … {last} s, but the episode runs from 0 to {end} s ({steps} \
+         steps of {dt} s): give rows from t = 0 to {end} s, run fewer steps, or set trajectory.hold_last = true \
+         (run --hold-last) to hold its first and last points",
+        path.display()
+    )]
+    Coverage {
+        /// The file.
+        path: PathBuf,
+        /// Its first time, seconds.
+        first: f64,
+        /// Its last time, seconds.
+        last: f64,
+        /// The episode's end, seconds.
+        end: f64,
+        /// The episode's steps.
+        steps: usize,
+        /// Δt, seconds.
+        dt: f64,
+    },
+    /// A built-in trajectory that leaves the workspace.
+    #[error(
+        "the target's path leaves the {workspace} at step {step}, at ({x:.3}, {y:.3}) m: make {setting} smaller \
+         or the workspace larger"
+    )]
+    Outside {
+        /// The first step outside.
+        step: usize,
+        /// Its x, metres.
+        x: f64,
+        /// Its y, metres.
+        y: f64,
+        /// The workspace, in words.
+        workspace: String,
+        /// The setting that moves the path.
+        setting: &'static str,
     },
     /// An unknown trajectory name.
     #[error("unknown trajectory '{0}' (known: figure-eight, spiral, random-walk; or give a CSV file)")]
@@ -139,18 +178,68 @@ impl TargetPath {
                     line: 0,
                     message: "trajectory.kind = \"csv\" needs trajectory.csv".into(),
                 })?;
-                let table = CsvTrajectory::from_file(path)?;
-                (format!("csv:{}", path.display()), times.map(|t| table.position(t)).collect())
+                return Self::from_table(&CsvTrajectory::from_file(path)?, settings, path, steps, dt);
             }
         };
         Ok(Self { name, positions, dt })
     }
 
     /// The trajectory of `scenario` over its `simulation.steps`, the random walk drawn from
-    /// the trajectory stream of its `simulation.seed`.
+    /// the trajectory stream of its `simulation.seed`. A path that leaves the workspace is an
+    /// error, naming the file's line or the setting.
     pub fn for_scenario(scenario: &occtrack_core::Scenario) -> Result<Self, TrajectoryError> {
         let mut rng = occtrack_core::rng::rng_for(scenario.simulation.seed, occtrack_core::rng::streams::TRAJECTORY);
-        Self::sample(&scenario.trajectory, scenario.simulation.steps, scenario.world.dt, &mut rng)
+        let (tr, steps, dt) = (&scenario.trajectory, scenario.simulation.steps, scenario.world.dt);
+        let w = &scenario.workspace;
+        let inside = |p: &Vector2<f64>| (w.x[0]..=w.x[1]).contains(&p.x) && (w.y[0]..=w.y[1]).contains(&p.y);
+        let workspace = format!("workspace x [{}, {}] m, y [{}, {}] m", w.x[0], w.x[1], w.y[0], w.y[1]);
+        if let (TrajectoryKind::Csv, Some(file)) = (tr.kind, &tr.csv) {
+            // The path interpolates between the rows it uses, so checking those rows (the box is
+            // convex) checks every sampled position.
+            let table = CsvTrajectory::from_file(file)?;
+            let path = Self::from_table(&table, tr, file, steps, dt)?;
+            if let Some((line, t, p)) = table.used_samples(steps as f64 * dt).find(|(_, _, p)| !inside(p)) {
+                return Err(TrajectoryError::Csv {
+                    path: file.clone(),
+                    line,
+                    message: format!(
+                        "the target at t = {t} s, ({}, {}) m, is outside the {workspace} (the truth must stay \
+                         where the team can fly)",
+                        p.x, p.y
+                    ),
+                });
+            }
+            return Ok(path);
+        }
+        let path = Self::sample(tr, steps, dt, &mut rng)?;
+        if let Some((k, p)) = path.positions.iter().enumerate().find(|(_, p)| !inside(p)) {
+            let knob = match tr.kind {
+                TrajectoryKind::FigureEight => "trajectory.figure_eight_radius",
+                TrajectoryKind::Spiral => "trajectory.spiral_radius",
+                TrajectoryKind::RandomWalk => "trajectory.random_walk_bound",
+                TrajectoryKind::Csv => "trajectory.csv",
+            };
+            return Err(TrajectoryError::Outside { step: k, x: p.x, y: p.y, workspace, setting: knob });
+        }
+        Ok(path)
+    }
+
+    /// The path of a trajectory file over `steps` steps of `dt`: an error if the file does not
+    /// cover the episode, unless `settings.hold_last`.
+    fn from_table(
+        table: &CsvTrajectory,
+        settings: &TrajectorySettings,
+        path: &Path,
+        steps: usize,
+        dt: f64,
+    ) -> Result<Self, TrajectoryError> {
+        let (first, last) = table.span();
+        let end = steps as f64 * dt;
+        if !settings.hold_last && (first > 0.0 || last < end * (1.0 - 1e-12)) {
+            return Err(TrajectoryError::Coverage { path: path.to_owned(), first, last, end, steps, dt });
+        }
+        let positions = (0..=steps).map(|k| table.position(k as f64 * dt)).collect();
+        Ok(Self { name: format!("csv:{}", path.display()), positions, dt })
     }
 
     /// The velocity at the start, (p_1 − p_0)/Δt (the filter's initial velocity estimate).
@@ -246,61 +335,125 @@ impl Spiral {
 }
 
 /// A trajectory given as samples (t, x, y), linearly interpolated; before the first sample the
-/// target is at the first position, after the last at the last.
+/// target is at the first position, after the last at the last (used only with
+/// `trajectory.hold_last`: [`TargetPath::sample`] refuses a file that does not cover the
+/// episode).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CsvTrajectory {
     samples: Vec<(f64, Vector2<f64>)>,
+    /// The file's line of each sample (1-based), for errors.
+    lines: Vec<u64>,
 }
 
+/// The names a trajectory file's header may give each column (case-insensitive): the short
+/// `t,x,y` and the unit-suffixed names of occtrack's own outputs.
+const COLUMN_NAMES: [(&str, [&str; 3]); 3] =
+    [("t", ["t", "time_s", "time"]), ("x", ["x", "x_m", "target_x_m"]), ("y", ["y", "y_m", "target_y_m"])];
+
 impl CsvTrajectory {
-    /// Reads `t,x,y` rows (an optional header line `t,x,y`; times strictly increasing).
+    /// Reads a trajectory file: see [`Self::from_csv_str`].
     pub fn from_file(path: &Path) -> Result<Self, TrajectoryError> {
         let text = occtrack_core::input::read_file(path, occtrack_core::input::MAX_DATA_BYTES)
             .map_err(|e| TrajectoryError::Io { path: path.to_owned(), message: e.to_string() })?;
         Self::from_csv_str(&text, path)
     }
 
-    /// Parses CSV text; `path` is used in errors.
+    /// Parses CSV text; `path` is used in errors. With a header line, columns are found by
+    /// name in any order (time `t` or `time_s`, positions `x`/`y` or `x_m`/`y_m`, in seconds
+    /// and metres; other columns are ignored); without one, every row is exactly `t,x,y`. Times
+    /// strictly increase.
     pub fn from_csv_str(text: &str, path: &Path) -> Result<Self, TrajectoryError> {
         let err = |line: u64, message: String| TrajectoryError::Csv { path: path.to_owned(), line, message };
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-        let mut reader = csv::ReaderBuilder::new().has_headers(false).trim(csv::Trim::All).from_reader(text.as_bytes());
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes());
         let short = |f: &str| occtrack_core::error::shorten(f, occtrack_core::error::MAX_ECHO);
         let max = occtrack_core::settings::MAX_COORDINATE;
         let mut samples: Vec<(f64, Vector2<f64>)> = Vec::new();
+        let mut lines = Vec::new();
+        // The field index of t, x and y, and the number of fields of a row.
+        let mut columns: Option<([usize; 3], usize)> = None;
         for (idx, record) in reader.records().enumerate() {
             let record = record.map_err(|e| err(idx as u64 + 1, e.to_string()))?;
             let line = record.position().map_or(idx as u64 + 1, |p| p.line());
-            if record.len() != 3 {
-                return Err(err(line, format!("expected 3 fields t,x,y, found {}", record.len())));
-            }
-            if idx == 0 && record.iter().zip(["t", "x", "y"]).all(|(a, b)| a.eq_ignore_ascii_case(b)) {
+            if idx == 0 && record.iter().any(|f| f.parse::<f64>().is_err()) {
+                columns = Some((Self::header(&record).map_err(|m| err(line, m))?, record.len()));
                 continue;
             }
+            let (cols, width) = columns.unwrap_or(([0, 1, 2], 3));
+            if record.len() != width {
+                let expected = if columns.is_some() { "as many as the header".to_owned() } else { "t,x,y".to_owned() };
+                return Err(err(line, format!("expected {width} fields ({expected}), found {}", record.len())));
+            }
             let mut v = [0.0; 3];
-            for (k, field) in record.iter().enumerate() {
-                v[k] = field.parse::<f64>().map_err(|_| err(line, format!("'{}' is not a number", short(field))))?;
+            for (k, &c) in cols.iter().enumerate() {
+                let field = &record[c];
+                let name = COLUMN_NAMES[k].0;
+                v[k] = field
+                    .parse::<f64>()
+                    .map_err(|_| err(line, format!("{name}: '{}' is not a number", short(field))))?;
                 if !v[k].is_finite() {
-                    return Err(err(line, format!("'{}' is not finite", short(field))));
+                    return Err(err(line, format!("{name}: '{}' is not finite", short(field))));
                 }
                 // Times are bounded like the episode (at most MAX_STEPS of MAX_DT).
                 let bound = if k == 0 { occtrack_core::settings::MAX_DT * 1e6 } else { max };
                 if v[k].abs() > bound {
-                    let name = ["t", "x", "y"][k];
                     return Err(err(line, format!("{name} = {:e} is beyond ±{bound:e}", v[k])));
                 }
             }
             if let Some(&(t_prev, _)) = samples.last()
                 && v[0] <= t_prev
             {
-                return Err(err(line, format!("time {} does not increase (previous {t_prev})", v[0])));
+                return Err(err(line, format!("time {} s does not increase (previous {t_prev} s)", v[0])));
             }
             samples.push((v[0], Vector2::new(v[1], v[2])));
+            lines.push(line);
         }
         if samples.is_empty() {
-            return Err(err(1, "no samples".into()));
+            return Err(err(1, "no samples (expected rows t,x,y: seconds, metres, metres)".into()));
         }
-        Ok(Self { samples })
+        Ok(Self { samples, lines })
+    }
+
+    /// The field index of t, x and y named by a header row.
+    fn header(record: &csv::StringRecord) -> Result<[usize; 3], String> {
+        let mut cols = [None; 3];
+        for (c, field) in record.iter().enumerate() {
+            for (k, (_, names)) in COLUMN_NAMES.iter().enumerate() {
+                if names.iter().any(|n| n.eq_ignore_ascii_case(field)) {
+                    if cols[k].is_some() {
+                        return Err(format!("the header names column {} twice", COLUMN_NAMES[k].0));
+                    }
+                    cols[k] = Some(c);
+                }
+            }
+        }
+        let missing: Vec<&str> = (0..3).filter(|&k| cols[k].is_none()).map(|k| COLUMN_NAMES[k].0).collect();
+        if !missing.is_empty() {
+            let shown = occtrack_core::error::shorten(&record.iter().collect::<Vec<_>>().join(","), 80);
+            return Err(format!(
+                "the header '{shown}' has no column {} (expected t,x,y or time_s,x_m,y_m: seconds, metres)",
+                missing.join(", ")
+            ));
+        }
+        Ok(cols.map(|c| c.expect("checked above")))
+    }
+
+    /// The times of the first and the last sample, seconds.
+    pub fn span(&self) -> (f64, f64) {
+        (self.samples[0].0, self.samples[self.samples.len() - 1].0)
+    }
+
+    /// Every sample whose position enters the path over `[0, end]` (interpolated or held):
+    /// (line, time, position).
+    fn used_samples(&self, end: f64) -> impl Iterator<Item = (u64, f64, Vector2<f64>)> + '_ {
+        let s = &self.samples;
+        let first = s.partition_point(|(t, _)| *t <= 0.0).saturating_sub(1);
+        let last = s.partition_point(|(t, _)| *t < end).min(s.len() - 1);
+        (first..=last).map(move |i| (self.lines[i], s[i].0, s[i].1))
     }
 
     /// Position at time `t`.
@@ -417,5 +570,90 @@ mod tests {
         // A byte-order mark and CRLF line ends are accepted.
         let t = CsvTrajectory::from_csv_str("\u{feff}t,x,y\r\n0,0,0\r\n1,1,2\r\n", p).unwrap();
         assert_eq!(t.position(1.0), Vector2::new(1.0, 2.0));
+    }
+
+    #[test]
+    fn csv_columns_are_found_by_name_in_any_order() {
+        let p = Path::new("x.csv");
+        let reference = CsvTrajectory::from_csv_str("0,0,0\n1,1,2\n", p).unwrap();
+        for text in [
+            "t,x,y\n0,0,0\n1,1,2\n",
+            "time_s,x_m,y_m\n0,0,0\n1,1,2\n",
+            "y_m,time_s,x_m\n0,0,0\n2,1,1\n",
+            "step,time_s,target_x_m,target_y_m,note\n0,0,0,0,a\n10,1,1,2,b\n",
+            "T,X,Y\n0,0,0\n1,1,2\n",
+        ] {
+            let t = CsvTrajectory::from_csv_str(text, p).unwrap_or_else(|e| panic!("{text:?}: {e}"));
+            assert_eq!(t, CsvTrajectory { lines: vec![2, 3], ..reference.clone() }, "{text:?}");
+        }
+        // A header must name all three, once; the message says what it expects.
+        for (text, needle) in [
+            ("time_s,x_m\n0,0\n", "no column y"),
+            ("a,b,c\n0,0,0\n", "no column t, x, y"),
+            ("t,x,x_m,y\n0,0,0,0\n", "column x twice"),
+            ("t,x,y\n0,0\n", "expected 3 fields"),
+            ("x,y,t\n0,0,zero\n", "t: 'zero' is not a number"),
+        ] {
+            let e = CsvTrajectory::from_csv_str(text, p).unwrap_err().to_string();
+            assert!(e.contains(needle), "{text:?}: {e}");
+        }
+    }
+
+    fn csv_scenario(text: &str, steps: usize) -> (occtrack_core::Scenario, PathBuf) {
+        let dir = std::env::temp_dir().join(format!("occtrack-traj-{}-{}", std::process::id(), text.len()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file =
+            dir.join(format!("{:x}.csv", text.bytes().fold(0u64, |h, b| h.wrapping_mul(31).wrapping_add(b as u64))));
+        std::fs::write(&file, text).unwrap();
+        let mut s = occtrack_core::Scenario::default();
+        s.simulation.steps = steps;
+        s.trajectory.kind = TrajectoryKind::Csv;
+        s.trajectory.csv = Some(file.clone());
+        (s, file)
+    }
+
+    #[test]
+    fn a_file_shorter_than_the_episode_is_an_error_unless_held() {
+        // 1 s of samples for 40 s of episode (400 steps of 0.1 s).
+        let (mut s, _) = csv_scenario("t,x,y\n0,0,0\n1,0.5,0\n", 400);
+        let e = TargetPath::for_scenario(&s).unwrap_err();
+        assert!(matches!(e, TrajectoryError::Coverage { last, end, .. } if last == 1.0 && end == 40.0), "{e}");
+        assert!(e.to_string().contains("trajectory.hold_last"), "{e}");
+        // Held: the last point from t = 1 s on.
+        s.trajectory.hold_last = true;
+        let path = TargetPath::for_scenario(&s).unwrap();
+        assert_eq!(path.positions.len(), 401);
+        assert_eq!(path.positions[5], Vector2::new(0.25, 0.0));
+        assert!(path.positions[10..].iter().all(|p| *p == Vector2::new(0.5, 0.0)));
+        // A file starting after t = 0 is refused the same way; one covering exactly the
+        // episode is accepted.
+        let (s, _) = csv_scenario("t,x,y\n0.5,0,0\n40,0.5,0\n", 400);
+        assert!(matches!(TargetPath::for_scenario(&s), Err(TrajectoryError::Coverage { first, .. }) if first == 0.5));
+        let (s, _) = csv_scenario("t,x,y\n0,0,0\n4,0.5,0\n", 40);
+        assert_eq!(TargetPath::for_scenario(&s).unwrap().positions[40], Vector2::new(0.5, 0.0));
+    }
+
+    #[test]
+    fn a_target_outside_the_workspace_is_an_error_naming_the_row() {
+        // The workspace is [−3, 3]² m; row 4 (line 4) is 47 m out.
+        let (s, file) = csv_scenario("t,x,y\n0,0,0\n1,1,0\n2,50,0\n3,0,0\n", 30);
+        let e = TargetPath::for_scenario(&s).unwrap_err();
+        assert!(matches!(&e, TrajectoryError::Csv { line: 4, path, .. } if *path == file), "{e}");
+        assert!(e.to_string().contains("outside the workspace"), "{e}");
+        // A row after the episode's end (and after the row that ends it) is never used.
+        let (s, _) = csv_scenario("t,x,y\n0,0,0\n3,1,0\n4,50,0\n", 30);
+        assert!(TargetPath::for_scenario(&s).is_ok());
+        // A built-in path that leaves the workspace names the setting that moves it.
+        let mut s = occtrack_core::Scenario::default();
+        s.trajectory.figure_eight_radius = 2.0;
+        let e = TargetPath::for_scenario(&s).unwrap_err();
+        assert!(matches!(e, TrajectoryError::Outside { setting: "trajectory.figure_eight_radius", .. }), "{e}");
+        // The default paths stay inside.
+        for kind in [TrajectoryKind::FigureEight, TrajectoryKind::Spiral, TrajectoryKind::RandomWalk] {
+            let mut s = occtrack_core::Scenario::default();
+            s.trajectory.kind = kind;
+            s.simulation.steps = 3000;
+            assert!(TargetPath::for_scenario(&s).is_ok(), "{kind:?}");
+        }
     }
 }

@@ -130,8 +130,58 @@ impl Scenario {
     pub fn from_toml_str(text: &str, source_name: Option<&str>) -> Result<Self, SettingsError> {
         // A byte-order mark (some Windows editors write one) is not part of the TOML.
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-        let scenario: Scenario = toml::from_str(text).map_err(|e| SettingsError::parse(source_name, &e.to_string()))?;
+        let scenario: Scenario = toml::from_str(text).map_err(|e| {
+            let mut message = e.to_string();
+            if let Some(hint) = toml_hint(text) {
+                message = format!("{}\nhint: {hint}", message.trim_end());
+            }
+            SettingsError::parse(source_name, &message)
+        })?;
         scenario.validated()
+    }
+
+    /// The dotted key of every scalar setting (what `--set` takes), in the order of
+    /// `occtrack defaults`, with the optional ones that are unset by default.
+    pub fn setting_keys() -> Vec<String> {
+        let doc: toml::Table =
+            toml::from_str(&Self::default().to_toml_string()).expect("a scenario's TOML parses back");
+        let mut keys = Vec::new();
+        for (section, value) in &doc {
+            if let toml::Value::Table(t) = value {
+                for (k, v) in t {
+                    if !matches!(v, toml::Value::Table(_) | toml::Value::Array(_)) {
+                        keys.push(format!("{section}.{k}"));
+                    }
+                }
+            }
+        }
+        keys.extend(["workspace.ceiling", "trajectory.csv"].map(str::to_owned));
+        keys
+    }
+
+    /// The settings whose keys are closest to `key` (a mistyped `--set` key): at most three,
+    /// the closest first.
+    pub fn nearest_settings(key: &str) -> Vec<String> {
+        let mut scored: Vec<(f64, String)> = Self::setting_keys()
+            .into_iter()
+            .map(|k| {
+                let (ks, kf) = k.split_once('.').unwrap_or(("", &k));
+                let (qs, qf) = key.split_once('.').unwrap_or(("", key));
+                // Within the section typed, the field's name decides (a key that starts with
+                // what was typed, `sensor.fov_x_deg` for `sensor.fov`, is as close as a near
+                // miss); across sections, the whole key.
+                let score = if ks == qs {
+                    let prefix = if !qf.is_empty() && kf.starts_with(qf) { 0.95 } else { 0.0 };
+                    strsim::jaro_winkler(qf, kf).max(prefix)
+                } else {
+                    strsim::jaro_winkler(key, &k) - 0.05
+                };
+                (score, k)
+            })
+            .filter(|(score, _)| *score >= 0.85)
+            .collect();
+        scored.sort_by(|a, b| b.0.total_cmp(&a.0).then_with(|| a.1.cmp(&b.1)));
+        scored.into_iter().take(3).map(|(_, k)| k).collect()
     }
 
     /// Reads, parses and validates a TOML scenario file. A relative `trajectory.csv` path is
@@ -163,6 +213,14 @@ impl Scenario {
     /// type, or a value the validation refuses.
     pub fn with_setting(&self, key: &str, value: &str) -> Result<Self, SettingsError> {
         let bad = |reason: &str| SettingsError::invalid(key, value, reason);
+        let unknown = || {
+            let near = Self::nearest_settings(key);
+            if near.is_empty() {
+                bad("no such setting (occtrack defaults lists them all)")
+            } else {
+                bad(&format!("no such setting; did you mean {}?", near.join(", ")))
+            }
+        };
         let mut doc: toml::Table = toml::from_str(&self.to_toml_string()).expect("a scenario's TOML parses back");
         let parts: Vec<&str> = key.split('.').collect();
         if parts.iter().any(|p| p.is_empty()) {
@@ -174,7 +232,7 @@ impl Scenario {
             table = match table.get_mut(*p) {
                 Some(toml::Value::Table(t)) => t,
                 Some(_) => return Err(bad(&format!("{p} is not a section"))),
-                None => return Err(bad("no such setting")),
+                None => return Err(unknown()),
             };
         }
         let v = value.trim();
@@ -206,7 +264,7 @@ impl Scenario {
         let text = toml::to_string(&doc).expect("a TOML table serialises");
         let s: Scenario = toml::from_str(&text).map_err(|e| {
             let msg = e.to_string();
-            if msg.contains("unknown field") { bad("no such setting") } else { bad(msg.trim()) }
+            if msg.contains("unknown field") { unknown() } else { bad(msg.trim()) }
         })?;
         s.validated()
     }
@@ -253,9 +311,58 @@ pub(crate) mod exact {
     }
 }
 
+/// A hint for the TOML slips the parser's own message does not explain: a list of tables
+/// (`[[cameras]]`, `[[communication.kill]]`) written as one table (`[cameras]`).
+fn toml_hint(text: &str) -> Option<String> {
+    for list in ["cameras", "communication.kill"] {
+        let single = format!("[{list}]");
+        if text.lines().any(|l| l.split('#').next().is_some_and(|l| l.trim() == single)) {
+            return Some(format!(
+                "{single} declares one table, but {list} is a list: write [[{list}]] (double brackets) above each entry"
+            ));
+        }
+    }
+    None
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_mistyped_key_gets_the_nearest_settings() {
+        let keys = Scenario::setting_keys();
+        assert!(keys.len() > 60 && keys.contains(&"sensor.fov_x_deg".to_owned()), "{keys:?}");
+        // Every listed key can be set (with its own default value): the list is not a guess.
+        let defaults: toml::Table = toml::from_str(&Scenario::default().to_toml_string()).unwrap();
+        for k in keys.iter().filter(|k| !matches!(k.as_str(), "workspace.ceiling" | "trajectory.csv")) {
+            let (sec, field) = k.split_once('.').unwrap();
+            let v = defaults[sec][field].to_string();
+            Scenario::default().with_setting(k, v.trim_matches('"')).unwrap_or_else(|e| panic!("{k}: {e}"));
+        }
+        assert_eq!(Scenario::nearest_settings("sensor.fov"), ["sensor.fov_x_deg", "sensor.fov_y_deg"]);
+        assert_eq!(Scenario::nearest_settings("planner.horizn")[0], "planner.horizon");
+        assert_eq!(Scenario::nearest_settings("robust.coverage_wieght")[0], "robust.coverage_weight");
+        assert!(Scenario::nearest_settings("zzz.qqq").is_empty());
+        let e = Scenario::default().with_setting("sensor.fov", "30").unwrap_err().to_string();
+        assert!(e.contains("did you mean sensor.fov_x_deg, sensor.fov_y_deg?"), "{e}");
+        let e = Scenario::default().with_setting("nope.fov", "30").unwrap_err().to_string();
+        assert!(e.contains("occtrack defaults lists them all"), "{e}");
+    }
+
+    #[test]
+    fn a_list_written_as_one_table_gets_a_hint() {
+        let e = Scenario::from_toml_str("[cameras]\nposition = [0, 0, 4]\n", None).unwrap_err().to_string();
+        assert!(e.contains("hint: [cameras] declares one table") && e.contains("[[cameras]]"), "{e}");
+        let e = Scenario::from_toml_str("[communication.kill] # one\nquadrotor = 1\nstep = 3\n", None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("[[communication.kill]]"), "{e}");
+        // The right form parses; an unrelated error gets no hint.
+        assert!(Scenario::from_toml_str("[[cameras]]\nposition = [0, 0, 4]\n", None).is_ok());
+        let e = Scenario::from_toml_str("[sensor]\nfov = 3\n", None).unwrap_err().to_string();
+        assert!(!e.contains("hint"), "{e}");
+    }
 
     #[test]
     fn one_setting_is_changed_by_its_dotted_key() {

@@ -62,8 +62,13 @@ pub struct TrajectorySettings {
     /// reflected, metres; absent: unbounded. A walk with no bound leaves any camera's reach
     /// in long episodes (its displacement grows as √steps).
     pub random_walk_bound: Option<f64>,
-    /// CSV file with columns `t,x,y` (for `kind = "csv"`); relative to the scenario file.
+    /// CSV file with columns `t,x,y` or `time_s,x_m,y_m` (for `kind = "csv"`); relative to
+    /// the scenario file.
     pub csv: Option<std::path::PathBuf>,
+    /// With `kind = "csv"`: hold the file's first point before its first time and its last
+    /// point after its last time. Without it (the default), a file that does not cover the
+    /// whole episode is an error.
+    pub hold_last: bool,
 }
 
 impl Default for TrajectorySettings {
@@ -77,6 +82,7 @@ impl Default for TrajectorySettings {
             random_walk_step: 0.03,
             random_walk_bound: Some(1.5),
             csv: None,
+            hold_last: false,
         }
     }
 }
