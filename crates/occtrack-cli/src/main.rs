@@ -4,6 +4,7 @@
 mod numbers;
 mod output;
 mod plan;
+mod progress;
 mod run;
 mod study;
 mod sweep;

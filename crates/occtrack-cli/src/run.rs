@@ -4,7 +4,6 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use occtrack_core::Scenario;
 use occtrack_core::settings::TrajectoryKind;
 use occtrack_experiments::{CalibrationMode, calibrate};
@@ -204,15 +203,9 @@ pub fn run(args: RunArgs) -> Result<()> {
         keep_replay: args.rerun.is_some(),
         cancel: None,
     };
-    let bar = ProgressBar::new(steps as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} {msg} [{bar:40}] {pos}/{len} steps ({eta})")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.set_message(format!("{} on {}", args.planner, path.name));
+    let bar = crate::progress::Progress::new(&format!("{} on {}", args.planner, path.name), steps as u64, "steps");
     let (episode, _, planner) = fly(&scenario, args.planner, options, |_| bar.inc(1)).context("the episode failed")?;
-    bar.finish_and_clear();
+    bar.finish();
 
     let summary = RunSummary::new(args.planner.name(), &path.name, &scenario, &episode, planner.parameters());
     let warnings = write_run(out.path(), &summary, &episode, &scenario, !args.no_timing)

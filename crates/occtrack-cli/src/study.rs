@@ -5,7 +5,6 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use occtrack_experiments::study::{STUDY_CALIBRATIONS, STUDY_JOURNAL, total_steps};
 use occtrack_experiments::{
     CalibrationMode, SCALING_SIZES, StudyDef, StudyError, StudyOptions, StudyResults, beyond_studies, paper_studies,
@@ -116,14 +115,7 @@ fn run(
         base,
         shard,
     };
-    let bar = ProgressBar::new(total_steps(&studies, &options) as u64);
-    bar.set_style(
-        ProgressStyle::with_template(&format!(
-            "{{spinner}} {what} [{{bar:40}}] {{percent}}% {{pos}}/{{len}} steps ({{elapsed}} elapsed, {{eta}} left)"
-        ))
-        .expect("valid template")
-        .progress_chars("=> "),
-    );
+    let bar = crate::progress::Progress::new(what, total_steps(&studies, &options) as u64, "steps");
     crate::output::note_workers(options.jobs);
     let progress = |k: usize| bar.inc(k as u64);
     let results = crate::output::run_journaled(
@@ -136,7 +128,7 @@ fn run(
         |dir| run_study(studies.clone(), options.clone(), Some(dir), &progress),
     )?
     .with_context(|| format!("the {what} failed"))?;
-    bar.finish_and_clear();
+    bar.finish();
     if let Some(s) = shard {
         // A shard's output is its journal (and calibrations), for --merge.
         let dir = out.commit()?;

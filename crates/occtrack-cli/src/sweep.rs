@@ -5,7 +5,6 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use occtrack_experiments::{Axis, Shard, SweepSpec, merge, run_sweep};
 use occtrack_planning::PlannerKind;
 
@@ -76,17 +75,12 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
         "interrupted: the finished runs are in {}; the same command resumes the sweep",
         args.out.join("runs.csv").display()
     ));
-    let bar = ProgressBar::new(planned as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} sweep [{bar:40}] {pos}/{len} runs ({elapsed} elapsed, {eta} left)")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
+    let bar = crate::progress::Progress::new("sweep", planned as u64, "runs");
     crate::output::note_workers(args.jobs);
     let start = std::time::Instant::now();
     let outcome = run_sweep(&spec, &args.out, shard, args.jobs, &|k, _| bar.set_position(k as u64), None)
         .with_context(|| format!("the sweep into {} stopped (finished runs are kept)", args.out.display()))?;
-    bar.finish_and_clear();
+    bar.finish();
     report(&args.out, &spec, &outcome.cells)?;
     if outcome.resumed > 0 {
         note(&format!("resumed: {} of {} runs were done already", outcome.resumed, outcome.planned));

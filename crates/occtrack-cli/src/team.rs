@@ -5,7 +5,6 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
 use occtrack_core::Scenario;
 use occtrack_core::settings::KillSettings;
 use occtrack_experiments::communication::COMM_JOURNAL;
@@ -453,13 +452,10 @@ pub fn comm(args: CommStudyArgs) -> Result<()> {
     }
     let cells = comm_cells(&sizes, &drops, &delays);
     let total = cells.len() * args.study.runs;
-    let bar = ProgressBar::new((0..total).filter(|r| shard.is_none_or(|s| s.holds(*r))).count() as u64);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} communication study [{bar:40}] {pos}/{len} seeds × cells ({elapsed} elapsed, {eta} left)",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
+    let bar = crate::progress::Progress::new(
+        "communication study",
+        (0..total).filter(|r| shard.is_none_or(|s| s.holds(*r))).count() as u64,
+        "seeds × cells",
     );
     let start = std::time::Instant::now();
     let progress = |k: usize| bar.inc(k as u64);
@@ -476,7 +472,7 @@ pub fn comm(args: CommStudyArgs) -> Result<()> {
         },
     )?
     .context("the communication study failed")?;
-    bar.finish_and_clear();
+    bar.finish();
     if let Some(s) = shard {
         // A shard's output is its journal, for --merge.
         let dir = out.commit()?;

@@ -198,3 +198,28 @@ fn more_jobs_than_cores_use_one_worker_per_core_with_a_note() {
     let e = stderr(&out);
     assert!(out.status.success() && e.contains("--jobs 10000") && e.contains("one per core"), "{e}");
 }
+
+#[test]
+fn long_work_reports_progress_in_lines_when_stderr_is_not_a_terminal() {
+    // stderr is a pipe here: no bar, but lines (one per update with the interval at 0 s) that
+    // say how far it is and how long it has run.
+    let root = temp_dir("progress");
+    let out = root.join("c");
+    let o = Command::new(env!("CARGO_BIN_EXE_occtrack"))
+        .args(["comm", "--sizes", "3", "--drops", "0", "--delays", "0", "--runs", "2", "--steps", "20", "--no-timing"])
+        .arg("--out")
+        .arg(&out)
+        .env("OCCTRACK_PROGRESS_S", "0")
+        .output()
+        .expect("run occtrack");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let lines: Vec<String> =
+        stderr(&o).lines().filter(|l| l.starts_with("communication study: ")).map(str::to_owned).collect();
+    // Two seeds of one cell: a line after the first (the last is the final summary on stdout).
+    assert_eq!(lines.len(), 1, "{}", stderr(&o));
+    assert!(lines[0].contains("50% (1/2 seeds × cells)") && lines[0].contains("elapsed"), "{lines:?}");
+    // Without the variable, a short job prints no line (the default interval is 30 s), and
+    // never a terminal's control characters.
+    let o = occtrack(&["run", "--steps", "5", "--no-timing", "--out", root.join("r").to_str().unwrap()]);
+    assert!(o.status.success() && !stderr(&o).contains('\r') && !stderr(&o).contains('\u{1b}'), "{}", stderr(&o));
+}
