@@ -111,7 +111,7 @@ impl Progress {
             && pos < self.len
         {
             s.last_line = now;
-            let percent = if self.len == 0 { 100 } else { pos * 100 / self.len };
+            let percent = (pos * 100).checked_div(self.len).unwrap_or(100);
             eprintln!("{}: {percent}% ({pos}/{} {}), {clock}", self.what, self.len, self.unit);
         }
     }
