@@ -67,7 +67,8 @@ enum Command {
     /// every cell over R seeds, in parallel; resumable, in shards (--shard K/N, --merge);
     /// writes sweep.csv (one row per run) and cells.csv (means and 95 % intervals).
     Sweep(sweep::SweepArgs),
-    /// Print the complete default scenario as TOML (a starting point for --config files).
+    /// Print the complete default scenario as TOML, each setting with its meaning and unit as a
+    /// comment, the unset optional ones commented out (a starting point for --config files).
     Defaults,
 }
 
@@ -113,7 +114,7 @@ fn execute(cli: Cli) -> Result<()> {
         Command::Agent(args) => team::agent(args)?,
         Command::Comm(args) => team::comm(args)?,
         Command::Sweep(args) => sweep::sweep(args)?,
-        Command::Defaults => output::print_stdout(&Scenario::default().to_toml_string())?,
+        Command::Defaults => output::print_stdout(&Scenario::default().to_commented_toml())?,
     }
     Ok(())
 }

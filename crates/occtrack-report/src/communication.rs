@@ -131,7 +131,7 @@ fn markdown(rows: &[CommRow], runs: &[CommRun]) -> String {
 fn plot(dir: &Path, rows: &[CommRow]) -> Result<(), ReportError> {
     let png = dir.join("communication.png");
     {
-        let root = BitMapBackend::new(&png, (1200, 520)).into_drawing_area();
+        let root = crate::glyphs::Glyphs::new(BitMapBackend::new(&png, (1200, 520))).into_drawing_area();
         draw(&root, rows).map_err(|e| e.at(&png))?;
         root.present().map_err(|e| FigureError::Draw(e.to_string()).at(&png))?;
     }

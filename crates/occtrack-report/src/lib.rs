@@ -4,6 +4,7 @@
 //! and studies.
 
 pub mod communication;
+pub mod glyphs;
 pub mod plot;
 pub mod regime;
 #[cfg(feature = "rerun")]

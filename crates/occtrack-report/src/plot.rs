@@ -45,6 +45,26 @@ pub fn quad_color(i: usize) -> RGBColor {
     usable[i % usable.len()]
 }
 
+/// An axis tick or a number in a title, in the one style of every figure: at most four
+/// significant digits, no trailing zeros, no exponent between 10⁻³ and 10⁵ (`0.05`, `12.5`,
+/// `40`), scientific notation outside (`2.5e-5`).
+pub fn tick(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return if v.is_finite() { "0".into() } else { format!("{v}") };
+    }
+    let magnitude = v.abs().log10().floor() as i32;
+    if !(-3..5).contains(&magnitude) {
+        let s = format!("{v:.3e}");
+        let (mantissa, exponent) = s.split_once('e').unwrap_or((&s, "0"));
+        let mantissa = mantissa.trim_end_matches('0').trim_end_matches('.');
+        return format!("{mantissa}e{exponent}");
+    }
+    let decimals = (3 - magnitude).clamp(0, 6) as usize;
+    let s = format!("{v:.decimals$}");
+    let s = if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_owned() } else { s };
+    if s == "-0" { "0".into() } else { s }
+}
+
 pub(crate) fn plot_err<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> FigureError {
     FigureError::Draw(e.to_string())
 }
@@ -137,7 +157,7 @@ pub fn covariance_ellipse(c: Vector2<f64>, cov: &Matrix2<f64>, sigmas: f64) -> V
 pub fn plot_run(path: &Path, episode: &Episode, scenario: &Scenario, title: &str) -> Result<(), ReportError> {
     ensure_font();
     let drawn = {
-        let root = BitMapBackend::new(path, (1400, 1400)).into_drawing_area();
+        let root = crate::glyphs::Glyphs::new(BitMapBackend::new(path, (1400, 1400))).into_drawing_area();
         draw_run(&root, episode, scenario, title)
             .and_then(|()| root.present().map_err(|e| FigureError::Draw(e.to_string())))
             .map_err(|e| e.at(path))
@@ -182,8 +202,10 @@ where
     }
     let (xmin, xmax) = xs.iter().fold((f64::MAX, f64::MIN), |a, &v| (a.0.min(v), a.1.max(v)));
     let (ymin, ymax) = ys.iter().fold((f64::MAX, f64::MIN), |a, &v| (a.0.min(v), a.1.max(v)));
-    let span = (xmax - xmin).max(ymax - ymin) * 1.1 + 0.1;
-    let (cx, cy) = ((xmin + xmax) / 2.0, (ymin + ymax) / 2.0);
+    // Room above the data for the legend (a quarter of the panel), so that it covers none.
+    let data_span = (xmax - xmin).max(ymax - ymin) * 1.1 + 0.1;
+    let span = data_span * 1.35;
+    let (cx, cy) = ((xmin + xmax) / 2.0, (ymin + ymax) / 2.0 + (span - data_span) / 2.0);
     let mut top = ChartBuilder::on(&panels[0])
         .caption("top view", (FONT, 22))
         .margin(12)
@@ -194,7 +216,14 @@ where
             axis("top view's y", cy - span / 2.0, cy + span / 2.0)?,
         )
         .map_err(plot_err)?;
-    top.configure_mesh().x_desc("x [m]").y_desc("y [m]").label_style((FONT, 15)).draw().map_err(plot_err)?;
+    top.configure_mesh()
+        .x_desc("x [m]")
+        .y_desc("y [m]")
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
+        .label_style((FONT, 15))
+        .draw()
+        .map_err(plot_err)?;
     for (k, c) in cams.iter().enumerate() {
         let (hx, hy) = (far_half.x, far_half.y);
         let rect = vec![
@@ -239,6 +268,30 @@ where
             s.label("2σ target ellipse").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], MAGENTA));
         }
     }
+    let w = &sc.workspace;
+    let inside = |x: f64, lo: f64, hi: f64| (lo..=hi).contains(&x);
+    let (vx, vy) = ((cx - span / 2.0, cx + span / 2.0), (cy - span / 2.0, cy + span / 2.0));
+    // The workspace's walls, where they fall in the view (the default 6 m square is wider than
+    // a figure-eight's view: its walls are then outside and not listed).
+    let walls = [
+        ((w.x[0], w.y[0]), (w.x[1], w.y[0])),
+        ((w.x[1], w.y[0]), (w.x[1], w.y[1])),
+        ((w.x[1], w.y[1]), (w.x[0], w.y[1])),
+        ((w.x[0], w.y[1]), (w.x[0], w.y[0])),
+    ];
+    let visible: Vec<_> = walls
+        .into_iter()
+        .filter(|((x0, y0), (x1, y1))| {
+            let on_line = if x0 == x1 { inside(*x0, vx.0, vx.1) } else { inside(*y0, vy.0, vy.1) };
+            on_line && !(x0.max(*x1) < vx.0 || x0.min(*x1) > vx.1 || y0.max(*y1) < vy.0 || y0.min(*y1) > vy.1)
+        })
+        .collect();
+    for (k, (a, b)) in visible.iter().enumerate() {
+        let s = top.draw_series(DashedLineSeries::new(vec![*a, *b], 8, 5, BLACK.stroke_width(2))).map_err(plot_err)?;
+        if k == 0 {
+            s.label("workspace").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+        }
+    }
     draw_legend(&mut top, SeriesLabelPosition::UpperRight, 14)?;
 
     // ---- Side view (x–z) with the cameras' frusta.
@@ -254,10 +307,17 @@ where
         .y_label_area_size(55)
         .build_cartesian_2d(
             axis("side view's x", cx - span / 2.0, cx + span / 2.0)?,
-            axis("side view's z", -0.1, zmax)?,
+            axis("side view's z", -0.6, zmax)?,
         )
         .map_err(plot_err)?;
-    side.configure_mesh().x_desc("x [m]").y_desc("z [m]").label_style((FONT, 15)).draw().map_err(plot_err)?;
+    side.configure_mesh()
+        .x_desc("x [m]")
+        .y_desc("z [m]")
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
+        .label_style((FONT, 15))
+        .draw()
+        .map_err(plot_err)?;
     for c in &cams {
         let (near, far) = (sc.sensor.near, sc.sensor.far);
         let t = frustum.tan_half_x;
@@ -282,6 +342,24 @@ where
     }
     side.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.target.x, 0.0)), BLUE.stroke_width(3)))
         .map_err(plot_err)?;
+    let (x0, x1) = (cx - span / 2.0, cx + span / 2.0);
+    for (k, z) in [w.floor, sc.ceiling()].into_iter().enumerate() {
+        if z <= zmax {
+            let s = side
+                .draw_series(DashedLineSeries::new(vec![(x0, z), (x1, z)], 8, 5, BLACK.stroke_width(2)))
+                .map_err(plot_err)?;
+            if k == 0 {
+                s.label("workspace floor and ceiling")
+                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+            }
+        }
+    }
+    side.draw_series(std::iter::once(PathElement::new(vec![(x0, -1.0), (x0, -1.0)], BLACK.mix(0.5).stroke_width(2))))
+        .map_err(plot_err)?
+        .label("camera frustum")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.5).stroke_width(2)));
+    // The colours are the top view's; this legend has the rest, below the ground (no data).
+    draw_legend(&mut side, SeriesLabelPosition::LowerRight, 14)?;
 
     // ---- Error and covariance over time.
     let tmax = ep.records.last().map_or(1.0, |r| r.time);
@@ -293,20 +371,30 @@ where
         .y_label_area_size(65)
         .build_cartesian_2d(axis("time", 0.0, tmax)?, axis("error", 0.0, emax)?)
         .map_err(plot_err)?;
-    err.configure_mesh().x_desc("time [s]").y_desc("[m]").label_style((FONT, 15)).draw().map_err(plot_err)?;
+    err.configure_mesh()
+        .x_desc("time [s]")
+        .y_desc("target position error [m]")
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
+        .label_style((FONT, 15))
+        .draw()
+        .map_err(plot_err)?;
     err.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.time, r.error)), RED))
         .map_err(plot_err)?
-        .label("error ‖p̂ − p‖")
+        .label("error: |estimate − truth|")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
     err.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.time, 2.0 * r.target_cov.trace().sqrt())), MAGENTA))
         .map_err(plot_err)?
-        .label("2·sqrt(tr Σ_pos)")
+        .label("2σ: 2·√(tr Σ_pos)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], MAGENTA));
-    err.configure_series_labels().border_style(BLACK).label_font((FONT, 14)).draw().map_err(plot_err)?;
+    draw_legend(&mut err, SeriesLabelPosition::UpperLeft, 14)?;
 
-    let thi = ep.records.iter().map(|r| r.target_trace).filter(|v| v.is_finite()).fold(1e-12, f64::max) * 1.05;
+    // The position block's trace (m²; the planner's trace may include the velocity block,
+    // whose units differ).
+    let pos_trace = |r: &occtrack_sim::StepRecord| r.target_cov.trace();
+    let thi = ep.records.iter().map(pos_trace).filter(|v| v.is_finite()).fold(1e-12, f64::max) * 1.05;
     let mut tr = ChartBuilder::on(&panels[3])
-        .caption("target covariance trace", (FONT, 22))
+        .caption("target position uncertainty", (FONT, 22))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(75)
@@ -314,12 +402,13 @@ where
         .map_err(plot_err)?;
     tr.configure_mesh()
         .x_desc("time [s]")
-        .y_desc("tr Σ_targ")
-        .y_label_formatter(&|v| format!("{v:.2e}"))
+        .y_desc("trace of the position covariance tr Σ_pos [m²]")
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
         .label_style((FONT, 15))
         .draw()
         .map_err(plot_err)?;
-    tr.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.time, r.target_trace.min(thi))), BLACK))
+    tr.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.time, pos_trace(r).min(thi))), BLACK))
         .map_err(plot_err)?;
     Ok(())
 }
@@ -373,8 +462,10 @@ fn draw_animation(path: &Path, ep: &Episode, sc: &Scenario, title: &str) -> Resu
     let trail = (1.0 / sc.world.dt).round().max(1.0) as usize;
     let half = |p: &[f64; 2]| (p[0].abs(), p[1].abs());
     let body_half = sc.quadrotor.body.iter().map(half).fold((0.0f64, 0.0f64), |a, b| (a.0.max(b.0), a.1.max(b.1)));
-    let root =
-        BitMapBackend::gif(path, (720, 360), 10).map_err(|e| FigureError::Draw(e.to_string()))?.into_drawing_area();
+    let root = crate::glyphs::Glyphs::new(
+        BitMapBackend::gif(path, (720, 360), 10).map_err(|e| FigureError::Draw(e.to_string()))?,
+    )
+    .into_drawing_area();
     for k in frames {
         let r = &ep.records[k];
         root.fill(&WHITE).map_err(plot_err)?;
@@ -466,6 +557,25 @@ fn draw_animation(path: &Path, ep: &Episode, sc: &Scenario, title: &str) -> Resu
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn ticks_have_one_style() {
+        for (v, t) in [
+            (0.0, "0"),
+            (0.05, "0.05"),
+            (0.15000000000000002, "0.15"),
+            (12.5, "12.5"),
+            (40.0, "40"),
+            (-1.5, "-1.5"),
+            (0.07, "0.07"),
+            (1234.0, "1234"),
+            (2.5e-5, "2.5e-5"),
+            (3e6, "3e6"),
+            (-0.00001, "-1e-5"),
+        ] {
+            assert_eq!(tick(v), t, "{v}");
+        }
+    }
+
     use super::*;
     use occtrack_planning::{PlannerKind, build_planner};
     use occtrack_sim::{EpisodeSpec, TargetPath, run_episode};

@@ -43,7 +43,7 @@ fn plot(dir: &Path, rows: &[RegimeRow]) -> Result<(), ReportError> {
     let size = (1800, 900);
     let png = dir.join("regime.png");
     {
-        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        let root = crate::glyphs::Glyphs::new(BitMapBackend::new(&png, size)).into_drawing_area();
         draw(&root, rows).map_err(|e| e.at(&png))?;
         root.present().map_err(|e| FigureError::Draw(e.to_string()).at(&png))?;
     }

@@ -86,7 +86,7 @@ pub fn write_animation(
     episode: &Episode,
     scenario: &Scenario,
 ) -> Result<Vec<String>, ReportError> {
-    let title = format!("{} on {}", summary.planner, summary.trajectory);
+    let title = figure_title(summary, scenario);
     skippable(crate::plot::plot_animation(&dir.join("run.gif"), episode, scenario, &title))
 }
 
@@ -228,8 +228,21 @@ pub fn write_run(
     let json =
         serde_json::to_string_pretty(summary).map_err(|source| ReportError::Json { path: path.clone(), source })?;
     std::fs::write(&path, json + "\n").map_err(|e| ReportError::io(path, e))?;
-    let title = format!("{} on {}", summary.planner, summary.trajectory);
+    let title = figure_title(summary, scenario);
     skippable(crate::plot::plot_run(&dir.join("run.png"), episode, scenario, &title))
+}
+
+/// The title of a run's figures: planner, trajectory, team size, seed and duration.
+fn figure_title(summary: &RunSummary, scenario: &Scenario) -> String {
+    let n = scenario.team.count;
+    format!(
+        "{} on {}: {n} quadrotor{}, seed {}, {} s",
+        summary.planner,
+        summary.trajectory,
+        if n == 1 { "" } else { "s" },
+        scenario.simulation.seed,
+        crate::plot::tick(scenario.simulation.steps as f64 * scenario.world.dt)
+    )
 }
 
 /// A figure's outcome as the warnings of a run: one that cannot be drawn

@@ -199,7 +199,7 @@ pub fn scaling_markdown(results: &StudyResults, rows: &[ScalingRow], timing: boo
 fn plot_scaling(dir: &Path, rows: &[ScalingRow]) -> Result<(), ReportError> {
     let png = dir.join("scaling.png");
     {
-        let root = BitMapBackend::new(&png, (900, 650)).into_drawing_area();
+        let root = crate::glyphs::Glyphs::new(BitMapBackend::new(&png, (900, 650))).into_drawing_area();
         draw_scaling(&root, rows).map_err(|e| e.at(&png))?;
         root.present().map_err(|e| FigureError::Draw(e.to_string()).at(&png))?;
     }

@@ -522,7 +522,7 @@ fn plot_study(dir: &Path, study: &StudyDef, results: &StudyResults) -> Result<()
     let size = (560 * cols.len() as u32 + 80, 900);
     let png = dir.join(format!("{}.png", study.id));
     {
-        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        let root = crate::glyphs::Glyphs::new(BitMapBackend::new(&png, size)).into_drawing_area();
         draw_study(&root, study, results).map_err(|e| e.at(&png))?;
         root.present().map_err(|e| FigureError::Draw(e.to_string()).at(&png))?;
     }

@@ -38,7 +38,7 @@ pub fn write_sweep(dir: &Path, spec: &SweepSpec, cells: &[CellStats]) -> Result<
         for ext in ["png", "svg"] {
             let path = figures.join(format!("{name}.{ext}"));
             let result = if ext == "png" {
-                let root = BitMapBackend::new(&path, (900, 520)).into_drawing_area();
+                let root = crate::glyphs::Glyphs::new(BitMapBackend::new(&path, (900, 520))).into_drawing_area();
                 draw(&root, spec, cells, m).and_then(|()| root.present().map_err(plot_err))
             } else {
                 let root = SVGBackend::new(&path, (900, 520)).into_drawing_area();

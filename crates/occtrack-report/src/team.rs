@@ -104,7 +104,7 @@ pub fn write_team_run(
 
 fn plot(path: &Path, ep: &TeamEpisode) -> Result<(), FigureError> {
     ensure_font();
-    let root = BitMapBackend::new(path, (1200, 700)).into_drawing_area();
+    let root = crate::glyphs::Glyphs::new(BitMapBackend::new(path, (1200, 700))).into_drawing_area();
     root.fill(&WHITE).map_err(plot_err)?;
     let (top, bottom) = root.split_vertically(420);
     let n = ep.records.first().map_or(0, |r| r.reports.len());

@@ -25,6 +25,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::SettingsError;
 
+mod commented;
 mod limits;
 mod planner;
 mod simulation;
@@ -43,7 +44,7 @@ pub use world::{
 };
 
 /// The complete description of a scenario: world, sensors, team, target, planner, simulation.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct Scenario {
     /// Time discretisation.

@@ -8,7 +8,7 @@ use super::{MAX_BLOCK_STEPS, MAX_PLAN_STEPS};
 use crate::error::SettingsError;
 
 /// Which block of the target covariance the planner's cost takes the trace of.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum TargetBlock {
     /// The full 4×4 block (position and velocity), as in the paper.
@@ -18,7 +18,7 @@ pub enum TargetBlock {
 }
 
 /// How the target covariance trace enters the cost.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum TraceScaling {
     /// α · tr(C Σ), the paper's Eq. 6 as published. The weights then only keep their balance
@@ -32,7 +32,7 @@ pub enum TraceScaling {
 }
 
 /// `[planner]`: the paper's cost (Eq. 6) and the SQP solver (MODEL.md §6).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlannerSettings {
     /// Horizon h: decision steps (the paper's planners look h time steps ahead; `robust` holds
@@ -122,7 +122,7 @@ impl Default for PlannerSettings {
 }
 
 /// `[baselines]`: parameters of the baselines of MODEL.md §7.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct BaselineSettings {
     /// Number of control sequences drawn by random sampling per step (0: calibrate to the
@@ -156,7 +156,7 @@ impl Default for BaselineSettings {
 /// `[robust]`: the ingredients of the `robust` planner, each of which can be switched off (the
 /// ablation study of `occtrack paper` does so one at a time). `robust` is the SQP planner of
 /// `[planner]` with these additions (docs/MODEL.md §11.6).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct RobustSettings {
     /// Availability that accounts for uncertainty: δ is the expected sigmoid over the
@@ -227,7 +227,7 @@ impl Default for RobustSettings {
 /// position and of one step of motion noise, and every quadrotor stays inside `[workspace]`
 /// by the same margin; a quadrotor that has lost its localization is flown back into a fixed
 /// camera's view (docs/MODEL.md §11.3).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct SafetySettings {
     /// On by default; off reproduces the paper as published.

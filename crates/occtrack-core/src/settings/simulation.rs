@@ -8,7 +8,7 @@ use super::{MAX_QUADROTOR_STEPS, MAX_STEPS};
 use crate::error::SettingsError;
 
 /// `[simulation]`: episode length and seed.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimulationSettings {
     /// Number of time steps of an episode.
@@ -30,7 +30,7 @@ impl Default for SimulationSettings {
 /// `[communication]`: the radio between the agents of a decentralized team (docs/MODEL.md §15).
 /// Faults act on the `share` messages only (the team's radio), never on a quadrotor's own
 /// camera and motors.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct CommunicationSettings {
     /// Probability that a receiver loses a shared message, in [0, 1).
@@ -59,7 +59,7 @@ impl Default for CommunicationSettings {
 }
 
 /// One killed quadrotor agent (`[[communication.kill]]`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct KillSettings {
     /// The quadrotor (0-based).

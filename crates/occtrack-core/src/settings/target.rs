@@ -7,7 +7,7 @@ use super::validate::{nonnegative, positive};
 use crate::error::SettingsError;
 
 /// `[target]`: the filter's constant-velocity target model and the initial target belief.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct TargetSettings {
     /// White-noise acceleration standard deviation σ_a of the constant-velocity model, m/s².
@@ -29,7 +29,7 @@ impl Default for TargetSettings {
 }
 
 /// Which true target trajectory is followed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum TrajectoryKind {
     /// Two circles joined by two crossing straights, looped.
@@ -43,7 +43,7 @@ pub enum TrajectoryKind {
 }
 
 /// `[trajectory]`: the target's true motion (MODEL.md §8).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrajectorySettings {
     /// Which trajectory.

@@ -10,7 +10,7 @@ use crate::error::SettingsError;
 use super::exact;
 
 /// `[quadrotor]`: body, control bound and motion noise of every quadrotor.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct QuadrotorSettings {
     /// Vertices of the horizontal, convex body polygon relative to the quadrotor centre, metres.
@@ -34,7 +34,7 @@ impl Default for QuadrotorSettings {
 }
 
 /// `[team]`: team size and initial configuration (MODEL.md §9).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct TeamSettings {
     /// Number of quadrotors n.

@@ -10,7 +10,7 @@ use crate::error::SettingsError;
 use super::exact;
 
 /// `[world]`: time discretisation.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct WorldSettings {
     /// Length of one time step Δt in seconds (paper IV: 0.1 s).
@@ -24,7 +24,7 @@ impl Default for WorldSettings {
 }
 
 /// `[[cameras]]`: one fixed, down-looking camera.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct FixedCameraSettings {
     /// Position of the camera centre in the world frame, metres (default: 4 m above the origin).
@@ -40,7 +40,7 @@ impl Default for FixedCameraSettings {
 
 /// `[sensor]`: the truncated-pyramid field of view shared by every camera and the noise model
 /// R(d) = σ₀² (1 + k² d⁴) I₃.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct SensorSettings {
     /// Full field-of-view angle along world x, degrees.
@@ -64,7 +64,7 @@ impl Default for SensorSettings {
 }
 
 /// `[visibility]`: the smooth availability δ = 1/(1 + exp(s·sd)) used by the planner.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct VisibilitySettings {
     /// Sigmoid slope s, m⁻¹.
@@ -83,7 +83,7 @@ impl Default for VisibilitySettings {
 /// The signed distance of a point level with or above a down-looking camera (depth d ≤ 0),
 /// MODEL.md §4. Either way the point is never visible (sd ≥ near > 0); the choice only changes
 /// the planner's smooth availability of such points.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum AboveCamera {
     /// sd = max(s_depth, ρ), ρ the horizontal distance from the camera: the limit of the
@@ -99,7 +99,7 @@ pub enum AboveCamera {
 
 /// `[workspace]`: the box the quadrotor centres must stay in (enforced by the safety layer,
 /// counted on the truth by the simulator).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct WorkspaceSettings {
     /// Lowest allowed altitude, metres (default: the near plane, 0.3 m; lower, a quadrotor
