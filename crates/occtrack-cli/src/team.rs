@@ -170,6 +170,7 @@ fn occtrack_team_summary<'a>(
         communication: &run.scenario.communication,
         metrics: &episode.summary,
         latency_ms: latency,
+        dt: run.scenario.world.dt,
     }
 }
 
@@ -367,6 +368,7 @@ fn agent_run(args: &AgentArgs, s: &Scenario, planner: PlannerKind, index: usize)
                     communication: &s.communication,
                     metrics: &episode.summary,
                     latency_ms: latency,
+                    dt: s.world.dt,
                 };
                 occtrack_report::write_team_run(staged.path(), &summary, &episode)
                     .with_context(|| format!("cannot write the outputs into {}", o.display()))?;

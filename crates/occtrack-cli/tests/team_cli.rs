@@ -5,6 +5,17 @@
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
+/// Whether `team_steps.csv` has agent `agent` alive at `step` (read by column name).
+fn alive_in(csv: &str, step: usize, agent: usize) -> bool {
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"));
+    let (s, a, alive) = (col("step"), col("agent"), col("alive"));
+    lines
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .any(|f| f[s] == step.to_string() && f[a] == agent.to_string() && f[alive] == "1")
+}
+
 fn occtrack(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_occtrack")).args(args).output().expect("run occtrack")
 }
@@ -52,9 +63,9 @@ fn decentralized_run_over_the_in_process_bus_writes_its_outputs() {
     // 45, it rejoins from its sponsor's snapshot and reports from step 45 on.
     let csv = std::fs::read_to_string(dir.join("team_steps.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + 60 * 3);
-    let row = |p: &str| csv.lines().any(|l| l.starts_with(p));
-    assert!(row("28,2,true") && row("29,2,false") && row("44,2,false"), "{csv}");
-    assert!(row("45,2,true") && row("59,2,true"), "{csv}");
+    let alive = |step: usize, agent: usize| alive_in(&csv, step, agent);
+    assert!(alive(28, 2) && !alive(29, 2) && !alive(44, 2), "{csv}");
+    assert!(alive(45, 2) && alive(59, 2), "{csv}");
 }
 
 #[test]
@@ -228,11 +239,10 @@ mod processes {
         let s = summary(&dir);
         assert_eq!(s["lost_target"], false);
         let csv = std::fs::read_to_string(dir.join("team_steps.csv")).unwrap();
-        let absent: Vec<usize> =
-            (0..100).filter(|k| csv.lines().any(|l| l.starts_with(&format!("{k},1,false")))).collect();
+        let absent: Vec<usize> = (0..100).filter(|k| !super::alive_in(&csv, *k, 1)).collect();
         assert!(absent.len() >= 10, "agent 1 was never gone: {absent:?}");
-        assert!(csv.lines().any(|l| l.starts_with("99,1,true")), "agent 1 did not rejoin: absent {absent:?}");
-        assert!(csv.lines().any(|l| l.starts_with("99,0,true")));
+        assert!(super::alive_in(&csv, 99, 1), "agent 1 did not rejoin: absent {absent:?}");
+        assert!(super::alive_in(&csv, 99, 0));
         for (i, q) in quads.into_iter().enumerate() {
             if i != 1 {
                 assert!(wait(q, Duration::from_secs(30)).status.success());
