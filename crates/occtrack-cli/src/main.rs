@@ -34,14 +34,17 @@ enum Command {
     /// holds (the regime study: one setting moved at a time) and go beyond it (every
     /// planner with the safety layer, the robust planner and its ablation): every configuration
     /// over R seeds, in parallel; writes tables, per-study CSVs, figures and report.md.
+    /// At the defaults, 1,490 episodes: 6 min 11 s on 2 idle cores (2026-12-21).
     Paper(study::StudyArgs),
     /// The stress set: every planner with the safety layer under model mismatch, horizon 10,
     /// five quadrotors, a fast target, long episodes, two cameras and narrow cameras; writes
-    /// stress.md, stress.csv, runs.csv and calibration.json.
+    /// stress.md, stress.csv, runs.csv and calibration.json. At the defaults, 630 episodes:
+    /// about 12 min on 2 cores shared with other work (2026-12-20).
     Stress(study::StudyArgs),
     /// The team-size study: `ours` and `robust` on the figure eight for teams of 1 to 50 (or
     /// --sizes), over R seeds in parallel; writes scaling.md, scaling.csv, scaling.png/.svg
-    /// (step time against team size, log-log, with the fitted exponent) and runs.csv.
+    /// (step time against team size, log-log, with the fitted exponent) and runs.csv. At the
+    /// defaults, 160 episodes: about 40 min on 2 cores (2026-12-14).
     Scaling(study::ScalingArgs),
     /// Which measurements a team configuration gets: signed distance and availability of every
     /// ordered (observer, observed) pair, as JSON on stdout.
@@ -62,6 +65,8 @@ enum Command {
     Agent(team::AgentArgs),
     /// The communication study: decentralized against centralized tracking over message drop
     /// × delay × team size (figure eight, R seeds); writes communication.md, .csv and .png.
+    /// At the defaults, 240 decentralized and 240 centralized episodes: about 10 min on 2
+    /// cores (2026-12-21).
     Comm(team::CommStudyArgs),
     /// A parameter sweep: any grid over scenario settings (--set KEY=V1,V2,…) and planners,
     /// every cell over R seeds, in parallel; resumable, in shards (--shard K/N, --merge);

@@ -16,11 +16,11 @@ use occtrack_report::{ReportError, write_scaling, write_stress, write_study};
 /// Arguments of `occtrack paper` and `occtrack stress`.
 #[derive(Debug, Args)]
 pub struct StudyArgs {
-    /// Seeds per configuration (per cell of `comm`).
+    /// Seeds per configuration: each configuration (each cell) flies seeds 0 … R − 1.
     #[arg(value_parser = crate::numbers::whole, long, default_value_t = 10, allow_negative_numbers = true)]
     pub runs: usize,
-    /// Steps per episode (default: the scenario's simulation.steps, 400; the stress set's long
-    /// case runs 7.5 times as many).
+    /// Steps per episode (default: the scenario's simulation.steps, 400; a study's long
+    /// episodes, such as the stress set's, keep their multiple of it).
     #[arg(value_parser = crate::numbers::whole, long, allow_negative_numbers = true)]
     pub steps: Option<usize>,
     /// Worker threads (default: one per core; never more than the cores).

@@ -473,13 +473,21 @@ fn draw_animation(path: &Path, ep: &Episode, sc: &Scenario, title: &str) -> Resu
         let area = root.titled(&caption, (FONT, 16)).map_err(plot_err)?;
         let (left, right) = area.split_horizontally(360);
         let mut top = ChartBuilder::on(&left)
-            .caption("top view (x, y)", (FONT, 12))
+            .caption("top view", (FONT, 12))
             .margin(6)
-            .x_label_area_size(22)
-            .y_label_area_size(30)
+            .x_label_area_size(30)
+            .y_label_area_size(40)
             .build_cartesian_2d(xr.clone(), yr.clone())
             .map_err(plot_err)?;
-        top.configure_mesh().disable_mesh().label_style((FONT, 11)).draw().map_err(plot_err)?;
+        top.configure_mesh()
+            .disable_mesh()
+            .x_desc("x [m]")
+            .y_desc("y [m]")
+            .x_label_formatter(&|v| tick(*v))
+            .y_label_formatter(&|v| tick(*v))
+            .label_style((FONT, 11))
+            .draw()
+            .map_err(plot_err)?;
         let rect = |c: (f64, f64), h: (f64, f64)| {
             vec![
                 (c.0 - h.0, c.1 - h.1),
@@ -509,18 +517,36 @@ fn draw_animation(path: &Path, ep: &Episode, sc: &Scenario, title: &str) -> Resu
             )))
             .map_err(plot_err)?;
         }
-        top.draw_series(std::iter::once(Circle::new((r.target.x, r.target.y), 4, BLUE.filled()))).map_err(plot_err)?;
+        top.draw_series(std::iter::once(Circle::new((r.target.x, r.target.y), 4, BLUE.filled())))
+            .map_err(plot_err)?
+            .label("target and its last second")
+            .legend(|(x, y)| Circle::new((x + 10, y), 4, BLUE.filled()));
         top.draw_series(std::iter::once(Cross::new((r.estimate.x, r.estimate.y), 5, RED.stroke_width(2))))
-            .map_err(plot_err)?;
+            .map_err(plot_err)?
+            .label("estimate")
+            .legend(|(x, y)| Cross::new((x + 10, y), 5, RED.stroke_width(2)));
+        top.draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+            .map_err(plot_err)?
+            .label("camera footprints on the ground")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.4)));
+        draw_legend(&mut top, SeriesLabelPosition::UpperLeft, 10)?;
 
         let mut side = ChartBuilder::on(&right)
-            .caption("side view (x, z)", (FONT, 12))
+            .caption("side view", (FONT, 12))
             .margin(6)
-            .x_label_area_size(22)
-            .y_label_area_size(30)
+            .x_label_area_size(30)
+            .y_label_area_size(40)
             .build_cartesian_2d(xr.clone(), zr.clone())
             .map_err(plot_err)?;
-        side.configure_mesh().disable_mesh().label_style((FONT, 11)).draw().map_err(plot_err)?;
+        side.configure_mesh()
+            .disable_mesh()
+            .x_desc("x [m]")
+            .y_desc("z [m]")
+            .x_label_formatter(&|v| tick(*v))
+            .y_label_formatter(&|v| tick(*v))
+            .label_style((FONT, 11))
+            .draw()
+            .map_err(plot_err)?;
         let t = frustum.tan_half_x;
         let frustum_side = |c: [f64; 3]| {
             let (near, far) = (sc.sensor.near, sc.sensor.far.min(c[2].max(sc.sensor.near)));
