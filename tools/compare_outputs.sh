@@ -12,7 +12,7 @@ commands=(
   "stress --runs 1 --steps 3"
   "scaling --runs 1 --steps 3 --sizes 1,3"
   "comm --runs 1 --steps 6 --sizes 3 --drops 0,0.5 --delays 0,3"
-  "sweep --set sensor.fov_x_deg=40,50 --planners robust,ours --runs 2 --steps 5"
+  "sweep --set sensor.fov_x_deg=40,50 --planners robust,hausman2016 --runs 2 --steps 5"
   "run --steps 60 --seed 3"
   "run --steps 60 --planner lattice --quadrotors 4"
   "run --decentralized --transport memory --steps 40 --drop 0.3 --delay 1"

@@ -42,7 +42,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 EXAMPLES = HERE.parent / "examples"
 CLASSES = ["PANIC", "HANG", "NONFINITE", "UNCLEAR", "OK"]
-PLANNERS = ["robust", "ours", "hold", "random", "lattice", "no-occlusion", "level-based"]
+PLANNERS = ["robust", "hausman2016", "hold", "random", "lattice", "no-occlusion", "level-based"]
 MEM_LIMIT = 4 << 30  # address-space cap per case: an allocation blow-up aborts instead of eating the machine
 
 

@@ -17,7 +17,7 @@ import time
 import occtrack
 
 GRID = [("team.count", [1, 2, 3, 4]), ("planner.horizon", [1, 2, 3, 4, 5])]
-PLANNERS = ["ours", "no-occlusion", "robust", "random", "lattice"]
+PLANNERS = ["hausman2016", "no-occlusion", "robust", "random", "lattice"]
 
 
 def main():

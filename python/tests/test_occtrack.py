@@ -68,7 +68,7 @@ def test_plan_gives_the_response_of_occtrack_plan(tmp_path):
     request = {"belief": {"mean": mean, "covariance": cov}, "step": 20}
     path = tmp_path / "request.json"
     path.write_text(json.dumps(request))
-    for planner in ["robust", "ours", "hold"]:
+    for planner in ["robust", "hausman2016", "hold"]:
         expected = json.loads(cli("plan", "--request", str(path), "--planner", planner))
         got = occtrack.plan(occtrack.Scenario(), request, planner=planner)
         # Planner wall times differ; everything else is the same.
@@ -121,11 +121,11 @@ SETTINGS = [("sensor.fov_x_deg", [30, 50]), ("team.count", [2, 3])]
 def test_a_sweep_matches_the_command_line_and_resumes(tmp_path):
     s = occtrack.Scenario().with_setting("simulation.steps", 30)
     out = tmp_path / "py"
-    first = occtrack.sweep(s, str(out), settings=SETTINGS, planners=["ours", "robust"], runs=2)
+    first = occtrack.sweep(s, str(out), settings=SETTINGS, planners=["hausman2016", "robust"], runs=2)
     assert first["ran"] == 16 and first["resumed"] == 0
-    again = occtrack.sweep(s, str(out), settings=SETTINGS, planners=["ours", "robust"], runs=2)
+    again = occtrack.sweep(s, str(out), settings=SETTINGS, planners=["hausman2016", "robust"], runs=2)
     assert again["ran"] == 0 and again["resumed"] == 16
-    cli("sweep", "--set", "sensor.fov_x_deg=30,50", "--set", "team.count=2,3", "--planners", "ours,robust",
+    cli("sweep", "--set", "sensor.fov_x_deg=30,50", "--set", "team.count=2,3", "--planners", "hausman2016,robust",
         "--runs", "2", "--steps", "30", "--no-timing", "--out", str(tmp_path / "cli"))
     for f in ["sweep.csv", "cells.csv"]:
         assert (out / f).read_bytes() == (tmp_path / "cli" / f).read_bytes(), f
@@ -135,11 +135,11 @@ def test_a_sweep_on_a_two_worker_loopback_dask_cluster_equals_the_local_one(tmp_
     distributed = pytest.importorskip("dask.distributed")
     s = occtrack.Scenario().with_setting("simulation.steps", 30)
     local = tmp_path / "local"
-    occtrack.sweep(s, str(local), settings=SETTINGS, planners=["ours", "robust"], runs=2)
+    occtrack.sweep(s, str(local), settings=SETTINGS, planners=["hausman2016", "robust"], runs=2)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
                                   processes=True) as cluster, distributed.Client(cluster) as client:
         merged = occtrack.dask_sweep(client, s, str(tmp_path / "dask"), settings=SETTINGS,
-                                     planners=["ours", "robust"], runs=2)
+                                     planners=["hausman2016", "robust"], runs=2)
     assert merged["runs"] == 16
     shards = sorted(p.name for p in (tmp_path / "dask-shards").iterdir())
     assert shards == ["1-of-2", "2-of-2"]

@@ -41,7 +41,7 @@ enum Command {
     /// stress.md, stress.csv, runs.csv and calibration.json. At the defaults, 630 episodes:
     /// about 12 min on 2 cores shared with other work (2026-12-20).
     Stress(study::StudyArgs),
-    /// The team-size study: `ours` and `robust` on the figure eight for teams of 1 to 50 (or
+    /// The team-size study: `hausman2016` and `robust` on the figure eight for teams of 1 to 50 (or
     /// --sizes), over R seeds in parallel; writes scaling.md, scaling.csv, scaling.png/.svg
     /// (step time against team size, log-log, with the fitted exponent) and runs.csv. At the
     /// defaults, 160 episodes: about 40 min on 2 cores (2026-12-14).

@@ -20,11 +20,12 @@ pub struct PlanArgs {
     /// Scenario TOML (cameras, sensor, planner settings); team.count is taken from the belief.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Planner: robust, ours, hold, random, lattice, no-occlusion, level-based.
+    /// Planner: robust, hausman2016 (the paper's method; `ours` also works), hold, random, lattice,
+    /// no-occlusion, level-based.
     #[arg(long, default_value = "robust")]
     planner: PlannerKind,
     /// Return the horizon cost J and its gradient at the request's "controls" instead of
-    /// optimizing (ours, robust, no-occlusion).
+    /// optimizing (hausman2016, robust, no-occlusion).
     #[arg(long)]
     evaluate: bool,
     /// Seed of the sampling planners' random draws.

@@ -19,8 +19,8 @@ pub struct RunArgs {
     /// Scenario TOML; every setting not given keeps its docs/MODEL.md default.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Planner: robust (the one to fly), ours (the paper's), hold, random, lattice,
-    /// no-occlusion, level-based, or clairvoyant (robust planned from the simulator's truth: a
+    /// Planner: robust (the one to fly), hausman2016 (the paper's method; `ours` also works),
+    /// hold, random, lattice, no-occlusion, level-based, or clairvoyant (robust planned from the simulator's truth: a
     /// reference, not a planner a robot can run).
     #[arg(long, default_value = "robust")]
     planner: PlannerKind,
@@ -187,7 +187,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         note("calibrating the sample count against the optimizer's step time ...");
         // The samplers get the step time of the optimizer they stand beside: the paper's when
         // reproducing the paper, robust otherwise.
-        let reference = if args.as_published { PlannerKind::Ours } else { PlannerKind::Robust };
+        let reference = if args.as_published { PlannerKind::Hausman2016 } else { PlannerKind::Robust };
         let cal = calibrate(&scenario, n, reference, mode).context("calibration of the sampling baseline failed")?;
         if scenario.baselines.random_samples == 0 {
             scenario.baselines.random_samples = cal.random_samples;

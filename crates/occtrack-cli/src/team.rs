@@ -244,7 +244,7 @@ pub struct AgentArgs {
     /// Seed (default: the scenario's simulation.seed).
     #[arg(value_parser = crate::numbers::seed, long)]
     seed: Option<u64>,
-    /// Planner: robust or ours.
+    /// Planner: robust, hausman2016 (the paper's method) or no-occlusion.
     #[arg(long, default_value = "robust")]
     planner: occtrack_planning::PlannerKind,
     #[command(flatten)]

@@ -319,7 +319,10 @@ fn flags_case() -> impl Strategy<Value = Vec<String>> {
         })
     };
     (
-        opt("--planner", &["robust", "ours", "hold", "random", "lattice", "no-occlusion", "level-based", "magic"]),
+        opt(
+            "--planner",
+            &["robust", "hausman2016", "hold", "random", "lattice", "no-occlusion", "level-based", "magic"],
+        ),
         opt("--quadrotors", &["0", "1", "2", "5", "12", "201", "-1", "abc", "1e3"]),
         opt("--horizon", &["0", "1", "3", "601", "x"]),
         opt("--steps", &["0", "1", "3", "1000001", "-5", "x"]),

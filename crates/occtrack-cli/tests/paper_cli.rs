@@ -47,7 +47,7 @@ fn small_study_writes_every_output() {
     let table = std::fs::read_to_string(dir.join("table1.csv")).unwrap();
     let rows: Vec<Vec<&str>> = table.lines().skip(1).map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), 15);
-    for m in ["level-based", "lattice", "random", "no-occlusion", "ours"] {
+    for m in ["level-based", "lattice", "random", "no-occlusion", "hausman2016"] {
         for t in ["figure-eight", "spiral", "random-walk"] {
             let r = rows.iter().find(|r| r[0] == m && r[1] == t).unwrap_or_else(|| panic!("no row {m} {t}"));
             for v in &r[2..] {
@@ -90,7 +90,7 @@ fn small_study_writes_every_output() {
         .find(|c| c["variant"] == "published" && c["quadrotors"] == 3)
         .expect("published, 3 quadrotors");
     let default = cal.as_array().unwrap().iter().find(|c| c["variant"] == "default").expect("default");
-    assert_eq!((published["reference"].as_str(), default["reference"].as_str()), (Some("ours"), Some("robust")));
+    assert_eq!((published["reference"].as_str(), default["reference"].as_str()), (Some("hausman2016"), Some("robust")));
     assert!(published["random_samples"].as_u64().unwrap() >= 1 && published["lattice_samples"].as_u64().unwrap() >= 1);
     let runs = std::fs::read_to_string(dir.join("runs.csv")).unwrap();
     // 19 configurations of the paper, 58 of the regime study (10 moved settings × 5 planners,
@@ -189,18 +189,18 @@ fn check_regime(dir: &Path, runs: &str, report: &str) {
                 .collect()
         };
         let mean = |xs: &[&Vec<&str>]| xs.iter().map(|x| x[e].parse::<f64>().unwrap()).sum::<f64>() / xs.len() as f64;
-        let ours = at("ours");
+        let ours = at("hausman2016");
         assert_eq!(ours.len(), 2, "{:?}", r);
         let bases: Vec<(&str, f64)> =
             ["level-based", "lattice", "random", "no-occlusion"].map(|b| (b, mean(&at(b)))).to_vec();
         let best = bases.iter().min_by(|a, b| a.1.total_cmp(&b.1)).unwrap();
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * b.abs();
         let got = |name: &str| r[rc(name)].parse::<f64>().unwrap();
-        assert!(close(got("ours_error_m"), mean(&ours)), "{r:?}");
+        assert!(close(got("hausman2016_error_m"), mean(&ours)), "{r:?}");
         assert_eq!(&r[rc("best")], best.0, "{r:?}");
         assert!(close(got("margin"), best.1 / mean(&ours)), "{r:?}");
         let lost_of = |xs: &[&Vec<&str>]| xs.iter().filter(|x| x[lost] == "1").count().to_string();
-        assert_eq!(&r[rc("ours_lost")], lost_of(&ours), "{r:?}");
+        assert_eq!(&r[rc("hausman2016_lost")], lost_of(&ours), "{r:?}");
         // Two seeds are too few for a verdict.
         assert_eq!(&r[rc("verdict")], "not-resolved", "{r:?}");
     }

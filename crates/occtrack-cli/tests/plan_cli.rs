@@ -108,7 +108,7 @@ fn evaluate_gives_the_cost_and_its_gradient() {
     let (belief, z0, _) = captured(8);
     let eval = |z: &[f64]| {
         let out = occtrack_with_stdin(
-            &["plan", "--planner", "ours", "--evaluate", "--request", "-"],
+            &["plan", "--planner", "hausman2016", "--evaluate", "--request", "-"],
             &request_json(&belief, None, Some(z)),
         );
         json(&out)
@@ -126,7 +126,7 @@ fn evaluate_gives_the_cost_and_its_gradient() {
     assert!(grad.iter().any(|g| g.abs() > 1e-3), "a non-trivial gradient");
     // The plan's initial cost at the same start is the same J.
     let p = json(&occtrack_with_stdin(
-        &["plan", "--planner", "ours", "--request", "-"],
+        &["plan", "--planner", "hausman2016", "--request", "-"],
         &request_json(&belief, Some(&z0), None),
     ));
     assert_eq!(p["initial_cost"].as_f64().unwrap(), j);

@@ -169,7 +169,16 @@ fn same_seed_gives_the_same_steps_csv_bytes() {
 #[test]
 fn as_published_turns_the_additions_off() {
     let dir = temp_dir("published");
-    ok(&occtrack(&["run", "--planner", "ours", "--as-published", "--steps", "20", "--out", dir.to_str().unwrap()]));
+    ok(&occtrack(&[
+        "run",
+        "--planner",
+        "hausman2016",
+        "--as-published",
+        "--steps",
+        "20",
+        "--out",
+        dir.to_str().unwrap(),
+    ]));
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(v["settings"]["safety"]["enabled"], false);
@@ -406,8 +415,8 @@ fn a_newcomers_mistakes_get_messages_to_act_on() {
     }
     assert!(!Path::new(&d).exists(), "a failed command wrote its output folder");
     // Our own column names, in any order, are read by name; --hold-last holds the last point.
-    let ours = file("ours.csv", "y_m,time_s,x_m\n0,0,0\n0.2,4,0.4\n");
-    ok(&occtrack(&["run", "--trajectory-csv", &ours, "--planner", "hold", "--steps", "20", "--out", &d]));
+    let own = file("own.csv", "y_m,time_s,x_m\n0,0,0\n0.2,4,0.4\n");
+    ok(&occtrack(&["run", "--trajectory-csv", &own, "--planner", "hold", "--steps", "20", "--out", &d]));
     let steps = std::fs::read_to_string(dir.join("out/steps.csv")).unwrap();
     let header: Vec<&str> = steps.lines().next().unwrap().split(',').collect();
     let row: Vec<&str> = steps.lines().nth(20).unwrap().split(',').collect();

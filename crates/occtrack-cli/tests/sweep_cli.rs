@@ -31,7 +31,7 @@ const GRID: [&str; 11] = [
     "--set",
     "team.count=2,3",
     "--planners",
-    "ours,robust",
+    "hausman2016,robust",
     "--runs",
     "3",
     "--no-timing",
@@ -54,7 +54,7 @@ fn a_sweep_writes_one_row_per_run_and_cell_means_of_them() {
         read(&dir, "sweep.csv").lines().skip(1).map(|l| l.split(',').map(str::to_owned).collect()).collect();
     assert_eq!(rows.len(), 8 * 3);
     // The swept values are the scenario's: the first axis slowest, the planner fastest.
-    assert_eq!(&rows[0][..5], ["0", "30", "2", "ours", "0"]);
+    assert_eq!(&rows[0][..5], ["0", "30", "2", "hausman2016", "0"]);
     assert_eq!(&rows[23][..5], ["7", "50", "3", "robust", "2"]);
     // A narrower camera is a different run (not a relabelled copy).
     assert_ne!(rows[0][5], rows[12][5], "fov 30 and 50 gave the same error");
@@ -176,7 +176,7 @@ fn a_sweep_records_the_sample_counts_of_its_sampling_cells() {
         "--set",
         "team.count=1,2",
         "--planners",
-        "ours,random",
+        "hausman2016,random",
         "--runs",
         "1",
         "--steps",
@@ -194,7 +194,7 @@ fn a_sweep_records_the_sample_counts_of_its_sampling_cells() {
         let c = &e["calibration"];
         assert_eq!(
             (e["planner"].as_str(), c["mode"].as_str(), c["reference"].as_str()),
-            (Some("random"), Some("work"), Some("ours"))
+            (Some("random"), Some("work"), Some("hausman2016"))
         );
         // Counted work: N = round(evaluations per step × 1.8), recomputed from the record
         // (calibration.rs, GRADIENT_EVALUATION_COST).

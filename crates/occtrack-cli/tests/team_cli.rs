@@ -76,7 +76,7 @@ fn every_planner_with_a_best_response_flies_a_team_and_the_others_are_named() {
         let args = ["run", "--decentralized", "--transport", "memory", "--planner", planner, "--steps", "12"];
         (occtrack(&[&args[..], &["--no-timing", "--out", o.to_str().unwrap()]].concat()), o)
     };
-    for planner in ["ours", "no-occlusion", "robust"] {
+    for planner in ["hausman2016", "no-occlusion", "robust"] {
         let (out, o) = team(planner);
         assert!(out.status.success(), "{planner}: {}", String::from_utf8_lossy(&out.stderr));
         let s = summary(&o);
@@ -88,7 +88,7 @@ fn every_planner_with_a_best_response_flies_a_team_and_the_others_are_named() {
         let (out, o) = team(planner);
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success() && err.contains(&format!("'{planner}'")), "{planner}: {err}");
-        assert!(err.contains("no best response") && err.contains("robust, ours, no-occlusion"), "{err}");
+        assert!(err.contains("no best response") && err.contains("robust, hausman2016, no-occlusion"), "{err}");
         assert!(!o.exists());
     }
 }

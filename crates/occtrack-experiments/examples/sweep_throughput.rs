@@ -5,7 +5,7 @@
 //! cargo run --release -p occtrack-experiments --example sweep_throughput -- [RUNS] [STEPS] [OUT]
 //! ```
 //!
-//! The grid: `team.count` ∈ {1, 2, 3, 4} × `planner.horizon` ∈ {1, …, 5} × the planners ours,
+//! The grid: `team.count` ∈ {1, 2, 3, 4} × `planner.horizon` ∈ {1, …, 5} × the planners hausman2016,
 //! no-occlusion, robust, random and lattice, on the figure eight with the defaults: 100 cells,
 //! RUNS seeds each (default 10), STEPS steps (default 400). The sampling baselines get fixed
 //! sample counts, so neither engine calibrates and both run exactly the same episodes; the
@@ -26,8 +26,13 @@ use occtrack_sim::TrajectoryName;
 
 const TEAMS: [usize; 4] = [1, 2, 3, 4];
 const HORIZONS: [usize; 5] = [1, 2, 3, 4, 5];
-const PLANNERS: [PlannerKind; 5] =
-    [PlannerKind::Ours, PlannerKind::NoOcclusion, PlannerKind::Robust, PlannerKind::Random, PlannerKind::Lattice];
+const PLANNERS: [PlannerKind; 5] = [
+    PlannerKind::Hausman2016,
+    PlannerKind::NoOcclusion,
+    PlannerKind::Robust,
+    PlannerKind::Random,
+    PlannerKind::Lattice,
+];
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();

@@ -148,7 +148,7 @@ pub fn claims(results: &StudyResults) -> Vec<Claim> {
     let mut out = Vec::new();
 
     // Fig. 4.
-    let hs: Vec<(usize, MeanCi)> = [2, 5, 10].iter().map(|&h| (h, err(cfg(Ours, FigureEight, 3, h)))).collect();
+    let hs: Vec<(usize, MeanCi)> = [2, 5, 10].iter().map(|&h| (h, err(cfg(Hausman2016, FigureEight, 3, h)))).collect();
     let separated = hs.iter().enumerate().any(|(i, a)| hs[i + 1..].iter().any(|b| a.1.separated_from(&b.1)));
     out.push(Claim {
         source: "Fig. 4".into(),
@@ -161,13 +161,16 @@ pub fn claims(results: &StudyResults) -> Vec<Claim> {
     });
 
     // Fig. 5.
-    let (r, l, o) =
-        (err(cfg(Random, FigureEight, 3, 2)), err(cfg(Lattice, FigureEight, 3, 2)), err(cfg(Ours, FigureEight, 3, 2)));
+    let (r, l, o) = (
+        err(cfg(Random, FigureEight, 3, 2)),
+        err(cfg(Lattice, FigureEight, 3, 2)),
+        err(cfg(Hausman2016, FigureEight, 3, 2)),
+    );
     out.push(Claim {
         source: "Fig. 5".into(),
         statement: "Optimization tracks better than random and lattice sampling.".into(),
         verdict: all(&[better(&o, &r), better(&o, &l)]),
-        evidence: format!("mean error: ours {} m, random {} m, lattice {} m", fmt(&o), fmt(&r), fmt(&l)),
+        evidence: format!("mean error: hausman2016 {} m, random {} m, lattice {} m", fmt(&o), fmt(&r), fmt(&l)),
     });
     out.push(Claim {
         source: "Fig. 5".into(),
@@ -177,7 +180,7 @@ pub fn claims(results: &StudyResults) -> Vec<Claim> {
     });
 
     // Fig. 6.
-    let n: Vec<MeanCi> = [1, 3, 5].iter().map(|&k| err(cfg(Ours, FigureEight, k, 2))).collect();
+    let n: Vec<MeanCi> = [1, 3, 5].iter().map(|&k| err(cfg(Hausman2016, FigureEight, k, 2))).collect();
     let improves = all(&[better(&n[1], &n[0]), better(&n[2], &n[1])]);
     let diminishing = n[0].mean - n[1].mean > n[1].mean - n[2].mean;
     out.push(Claim {
@@ -198,7 +201,7 @@ pub fn claims(results: &StudyResults) -> Vec<Claim> {
     let mut v = Vec::new();
     let mut ev = Vec::new();
     for t in TrajectoryName::ALL {
-        let (so, sn) = (results.stats(&cfg(Ours, t, 3, 2)), results.stats(&cfg(NoOcclusion, t, 3, 2)));
+        let (so, sn) = (results.stats(&cfg(Hausman2016, t, 3, 2)), results.stats(&cfg(NoOcclusion, t, 3, 2)));
         v.push(better(&so.mean_error, &sn.mean_error));
         v.push(better(&so.mean_trace, &sn.mean_trace));
         ev.push(format!(
@@ -215,7 +218,7 @@ pub fn claims(results: &StudyResults) -> Vec<Claim> {
             "Reasoning about occlusions lowers the tracking error and the target uncertainty on all three trajectories."
                 .into(),
         verdict: all(&v),
-        evidence: format!("ours vs no-occlusion — {}", ev.join("; ")),
+        evidence: format!("hausman2016 vs no-occlusion — {}", ev.join("; ")),
     });
 
     // Fig. 8.
@@ -224,7 +227,7 @@ pub fn claims(results: &StudyResults) -> Vec<Claim> {
         source: "Fig. 8".into(),
         statement: "The paper's method tracks better than the level-based method.".into(),
         verdict: better(&o, &lb),
-        evidence: format!("mean error (figure eight): ours {} m, level-based {} m", fmt(&o), fmt(&lb)),
+        evidence: format!("mean error (figure eight): hausman2016 {} m, level-based {} m", fmt(&o), fmt(&lb)),
     });
 
     // Table I.
@@ -234,8 +237,8 @@ pub fn claims(results: &StudyResults) -> Vec<Claim> {
     let (mut best_max_ratio, mut best_avg_ratio) = (0.0f64, 0.0f64);
     for t in TrajectoryName::ALL {
         let of = |m: PlannerKind| rows.iter().find(|r| r.method == m && r.trajectory == t).expect("row");
-        let ours = of(Ours);
-        let others: Vec<&Table1Row> = TABLE1_METHODS.iter().filter(|&&m| m != Ours).map(|&m| of(m)).collect();
+        let ours = of(Hausman2016);
+        let others: Vec<&Table1Row> = TABLE1_METHODS.iter().filter(|&&m| m != Hausman2016).map(|&m| of(m)).collect();
         for r in &others {
             v.push(better(&ours.avg_error, &r.avg_error));
             v.push(better(&ours.avg_max_error, &r.avg_max_error));
@@ -245,7 +248,7 @@ pub fn claims(results: &StudyResults) -> Vec<Claim> {
         best_max_ratio = best_max_ratio.max(next_max / ours.avg_max_error.mean);
         best_avg_ratio = best_avg_ratio.max(next_avg / ours.avg_error.mean);
         ev.push(format!(
-            "{t}: next best / ours = {:.2}× (max), {:.2}× (avg)",
+            "{t}: next best / hausman2016 = {:.2}× (max), {:.2}× (avg)",
             next_max / ours.avg_max_error.mean,
             next_avg / ours.avg_error.mean
         ));

@@ -4,22 +4,22 @@
 //! **Design.** One setting is moved at a time away from the paper's setting as published
 //! (3 quadrotors, h = 2, the figure eight, 50° × 40° cameras, `Scenario::as_published`), along
 //! seven axes: the cameras' field of view, the team size, the target's speed, the measurement
-//! noise's σ₀ and k, the cost's trace scaling, and the trajectory. At every point, `ours` and the
+//! noise's σ₀ and k, the cost's trace scaling, and the trajectory. At every point, `hausman2016` and the
 //! four baselines of Table I (level-based, lattice, random, no-occlusion) fly the same seeds. A
 //! full grid of these axes would have 1,944 points; moving one at a time keeps the study inside
-//! `occtrack paper` (every axis's base point, the trajectory axis and `ours` on the team axis
+//! `occtrack paper` (every axis's base point, the trajectory axis and `hausman2016` on the team axis
 //! are configurations the paper's figures already run, so they cost nothing extra).
 //! `occtrack sweep` explores any grid beyond it.
 //!
-//! **The margin.** At each point, the margin of `ours` is m = min_b ē_b / ē_ours, the mean
-//! tracking error of the best baseline over that of `ours` (m > 1: `ours` is better). Its 95 %
+//! **The margin.** At each point, the margin of `hausman2016` is m = min_b ē_b / ē_ours, the mean
+//! tracking error of the best baseline over that of `hausman2016` (m > 1: `hausman2016` is better). Its 95 %
 //! interval is a paired percentile bootstrap over seeds ([`BOOTSTRAP_RESAMPLES`] resamples,
 //! the same seeded draws at every point): every resample draws seeds with replacement, recomputes each planner's mean on
 //! them and chooses the best baseline again, so the interval includes the choice of the best
 //! baseline. With at least [`MIN_VERDICT_RUNS`] seeds, the verdict says "holds" when the whole interval lies above 1, "fails" when it
 //! lies below 1, and "not resolved" otherwise. A lost target (MODEL.md §11.4) makes an error of
 //! metres, which dominates a mean of centimetres, so the runs that lost the target are counted
-//! beside the margin for `ours` and the best baseline.
+//! beside the margin for `hausman2016` and the best baseline.
 
 use occtrack_core::rng::{rng_for, streams};
 use occtrack_planning::PlannerKind;
@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::study::{Config, StudyDef, StudyResults, Variant};
 
-/// The baselines the margin is taken over: Table I's columns other than `ours`.
+/// The baselines the margin is taken over: Table I's columns other than `hausman2016`.
 pub const REGIME_BASELINES: [PlannerKind; 4] =
     [PlannerKind::LevelBased, PlannerKind::Lattice, PlannerKind::Random, PlannerKind::NoOcclusion];
 
@@ -167,20 +167,20 @@ pub fn regime_axes() -> Vec<RegimeAxis> {
     ]
 }
 
-/// The regime study as a [`StudyDef`] (id `regime`): `ours` and [`REGIME_BASELINES`] at every
+/// The regime study as a [`StudyDef`] (id `regime`): `hausman2016` and [`REGIME_BASELINES`] at every
 /// point of [`regime_axes`].
 pub fn regime_studies() -> Vec<StudyDef> {
     let mut groups = Vec::new();
     for axis in regime_axes() {
         for p in &axis.points {
-            for m in std::iter::once(PlannerKind::Ours).chain(REGIME_BASELINES) {
+            for m in std::iter::once(PlannerKind::Hausman2016).chain(REGIME_BASELINES) {
                 groups.push((format!("{}: {}, {m}", axis.name, p.label), p.config(m)));
             }
         }
     }
     vec![StudyDef {
         id: "regime".into(),
-        title: "Regime study: the margin of ours over the best baseline, one setting moved at a time".into(),
+        title: "Regime study: the margin of hausman2016 over the best baseline, one setting moved at a time".into(),
         groups,
     }]
 }
@@ -189,7 +189,7 @@ pub fn regime_studies() -> Vec<StudyDef> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum RegimeVerdict {
-    /// The whole interval lies above 1: `ours` tracks better than every baseline.
+    /// The whole interval lies above 1: `hausman2016` tracks better than every baseline.
     Holds,
     /// The whole interval lies below 1: a baseline tracks better.
     Fails,
@@ -224,8 +224,8 @@ pub struct RegimeRow {
     pub quadrotors: usize,
     /// Paired runs (seeds every planner has).
     pub runs: usize,
-    /// Mean tracking error of `ours`, metres.
-    pub ours_error_m: f64,
+    /// Mean tracking error of `hausman2016`, metres.
+    pub hausman2016_error_m: f64,
     /// The baseline with the smallest mean error.
     pub best: PlannerKind,
     /// Its mean error, metres.
@@ -239,8 +239,8 @@ pub struct RegimeRow {
     /// The ratio of the medians over seeds (best baseline by median error), which a lost target
     /// moves less than the mean.
     pub median_margin: f64,
-    /// Runs of `ours` that lost the target.
-    pub ours_lost: usize,
+    /// Runs of `hausman2016` that lost the target.
+    pub hausman2016_lost: usize,
     /// Runs of the best baseline that lost the target.
     pub best_lost: usize,
     /// Runs of any baseline that lost the target, over all four.
@@ -268,7 +268,7 @@ pub fn margin_with_interval(
     rng: &mut impl rand::Rng,
 ) -> (f64, usize, f64, f64) {
     let n = ours.len();
-    assert!(baselines.iter().all(|b| b.len() == n), "every baseline needs one value per seed of ours");
+    assert!(baselines.iter().all(|b| b.len() == n), "every baseline needs one value per seed of hausman2016");
     let best_of = |means: &[f64]| {
         means.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).map_or((0, f64::NAN), |(i, &v)| (i, v))
     };
@@ -336,7 +336,7 @@ pub fn regime_rows(results: &StudyResults) -> Vec<RegimeRow> {
     for axis in regime_axes_for(&results.options.base) {
         for p in &axis.points {
             // Paired by seed: only the seeds every planner ran.
-            let methods: Vec<PlannerKind> = std::iter::once(PlannerKind::Ours).chain(REGIME_BASELINES).collect();
+            let methods: Vec<PlannerKind> = std::iter::once(PlannerKind::Hausman2016).chain(REGIME_BASELINES).collect();
             let runs_of: Vec<&[crate::study::RunResult]> =
                 methods.iter().map(|&m| results.runs_of(&p.config(m))).collect();
             let seeds: Vec<u64> = runs_of[0]
@@ -371,14 +371,14 @@ pub fn regime_rows(results: &StudyResults) -> Vec<RegimeRow> {
                 trajectory: p.trajectory,
                 quadrotors: p.quadrotors,
                 runs,
-                ours_error_m: mean(&ours),
+                hausman2016_error_m: mean(&ours),
                 best,
                 best_error_m: mean(&bases[bi]),
                 margin,
                 margin_lo: lo,
                 margin_hi: hi,
                 median_margin: median_best / median(&ours),
-                ours_lost: lost(0),
+                hausman2016_lost: lost(0),
                 best_lost: lost(bi + 1),
                 baselines_lost: (1..methods.len()).map(lost).sum(),
                 verdict,
@@ -443,22 +443,26 @@ mod tests {
     fn every_axis_passes_through_the_papers_setting_once() {
         let axes = regime_axes();
         assert_eq!(axes.len(), 7);
-        let paper = Config::paper(PlannerKind::Ours, TrajectoryName::FigureEight);
+        let paper = Config::paper(PlannerKind::Hausman2016, TrajectoryName::FigureEight);
         for a in &axes {
             let bases: Vec<&RegimePoint> = a.points.iter().filter(|p| p.base).collect();
             assert_eq!(bases.len(), 1, "{}", a.name);
-            assert_eq!(bases[0].config(PlannerKind::Ours), paper, "{}", a.name);
-            assert!(a.points.iter().filter(|p| !p.base).all(|p| p.config(PlannerKind::Ours) != paper), "{}", a.name);
+            assert_eq!(bases[0].config(PlannerKind::Hausman2016), paper, "{}", a.name);
+            assert!(
+                a.points.iter().filter(|p| !p.base).all(|p| p.config(PlannerKind::Hausman2016) != paper),
+                "{}",
+                a.name
+            );
         }
         // Every moved setting gives a valid scenario that differs from the paper's.
         let base = occtrack_core::Scenario::default();
         for a in &axes {
             for p in a.points.iter().filter(|p| !p.base) {
-                let s = crate::study::scenario_for(&base, &p.config(PlannerKind::Ours), 10, 0, None);
+                let s = crate::study::scenario_for(&base, &p.config(PlannerKind::Hausman2016), 10, 0, None);
                 s.validate().unwrap_or_else(|e| panic!("{} {}: {e}", a.name, p.label));
                 let published = crate::study::scenario_for(
                     &base,
-                    &Config::paper(PlannerKind::Ours, TrajectoryName::FigureEight),
+                    &Config::paper(PlannerKind::Hausman2016, TrajectoryName::FigureEight),
                     10,
                     0,
                     None,

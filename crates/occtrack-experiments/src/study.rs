@@ -2,7 +2,7 @@
 //! run, running them in parallel, and the per-configuration aggregates.
 //!
 //! Every configuration (method, trajectory, team size, horizon, scenario variant) needed by any
-//! study is run once for seeds 0…R−1; studies share runs (e.g. "ours, figure eight, 3
+//! study is run once for seeds 0…R−1; studies share runs (e.g. "hausman2016, figure eight, 3
 //! quadrotors, h = 2, as published" appears in Figs. 4–8 and Table I). All methods see the same
 //! seeds, hence the same random-walk path and the same noise streams.
 //!
@@ -260,7 +260,7 @@ impl Variant {
     /// setting, `robust` otherwise (it is the planner they are compared with).
     pub fn reference_planner(self) -> PlannerKind {
         match self {
-            Variant::Published | Variant::Regime(_) => PlannerKind::Ours,
+            Variant::Published | Variant::Regime(_) => PlannerKind::Hausman2016,
             _ => PlannerKind::Robust,
         }
     }
@@ -329,7 +329,7 @@ pub fn paper_studies() -> Vec<StudyDef> {
     let mut fig7 = Vec::new();
     for t in TrajectoryName::ALL {
         fig7.push((format!("no-occlusion, {t}"), c(NoOcclusion, t, 3, 2)));
-        fig7.push((format!("ours, {t}"), c(Ours, t, 3, 2)));
+        fig7.push((format!("hausman2016, {t}"), c(Hausman2016, t, 3, 2)));
     }
     let mut table = Vec::new();
     for t in TrajectoryName::ALL {
@@ -340,39 +340,44 @@ pub fn paper_studies() -> Vec<StudyDef> {
     vec![
         study(
             "fig4_horizon",
-            "Fig. 4: horizon 2, 5, 10 (ours, figure eight, 3 quadrotors)",
-            [2, 5, 10].map(|h| (format!("h = {h}"), c(Ours, FigureEight, 3, h))).to_vec(),
+            "Fig. 4: horizon 2, 5, 10 (hausman2016, figure eight, 3 quadrotors)",
+            [2, 5, 10].map(|h| (format!("h = {h}"), c(Hausman2016, FigureEight, 3, h))).to_vec(),
         ),
         study(
             "fig5_sampling",
             "Fig. 5: random sampling vs lattice sampling vs optimization (figure eight, 3 quadrotors)",
-            [Random, Lattice, Ours].map(|m| (m.name().to_owned(), c(m, FigureEight, 3, 2))).to_vec(),
+            [Random, Lattice, Hausman2016].map(|m| (m.name().to_owned(), c(m, FigureEight, 3, 2))).to_vec(),
         ),
         study(
             "fig6_team_size",
-            "Fig. 6: 1, 3, 5 quadrotors (ours, figure eight)",
+            "Fig. 6: 1, 3, 5 quadrotors (hausman2016, figure eight)",
             [1, 3, 5]
-                .map(|n| (format!("{n} quadrotor{}", if n == 1 { "" } else { "s" }), c(Ours, FigureEight, n, 2)))
+                .map(|n| (format!("{n} quadrotor{}", if n == 1 { "" } else { "s" }), c(Hausman2016, FigureEight, n, 2)))
                 .to_vec(),
         ),
         study("fig7_occlusion", "Fig. 7: without vs with occlusion reasoning (3 quadrotors)", fig7),
         study(
             "fig8_level_based",
-            "Fig. 8: level-based 2D optimization vs ours (figure eight, 3 quadrotors)",
-            [LevelBased, Ours].map(|m| (m.name().to_owned(), c(m, FigureEight, 3, 2))).to_vec(),
+            "Fig. 8: level-based 2D optimization vs hausman2016 (figure eight, 3 quadrotors)",
+            [LevelBased, Hausman2016].map(|m| (m.name().to_owned(), c(m, FigureEight, 3, 2))).to_vec(),
         ),
         study("table1", "Table I: five methods on three trajectories (3 quadrotors, h = 2)", table),
     ]
 }
 
 /// The methods of Table I, in the paper's column order.
-pub const TABLE1_METHODS: [PlannerKind; 5] =
-    [PlannerKind::LevelBased, PlannerKind::Lattice, PlannerKind::Random, PlannerKind::NoOcclusion, PlannerKind::Ours];
+pub const TABLE1_METHODS: [PlannerKind; 5] = [
+    PlannerKind::LevelBased,
+    PlannerKind::Lattice,
+    PlannerKind::Random,
+    PlannerKind::NoOcclusion,
+    PlannerKind::Hausman2016,
+];
 
 /// The methods beyond the paper: `robust` and every other planner, all with the safety layer.
 pub const BEYOND_METHODS: [PlannerKind; 6] = [
     PlannerKind::Robust,
-    PlannerKind::Ours,
+    PlannerKind::Hausman2016,
     PlannerKind::NoOcclusion,
     PlannerKind::Random,
     PlannerKind::Lattice,
@@ -444,10 +449,10 @@ pub fn stress_studies() -> Vec<StudyDef> {
 /// Team sizes of the team-size study (`occtrack scaling`).
 pub const SCALING_SIZES: [usize; 8] = [1, 2, 3, 5, 10, 20, 30, 50];
 
-/// The team-size study: `ours` and `robust` with the safety layer on the figure eight,
+/// The team-size study: `hausman2016` and `robust` with the safety layer on the figure eight,
 /// horizon 2, for each team size in `sizes` (MODEL.md §13.3).
 pub fn scaling_studies(sizes: &[usize]) -> Vec<StudyDef> {
-    let groups = [PlannerKind::Ours, PlannerKind::Robust]
+    let groups = [PlannerKind::Hausman2016, PlannerKind::Robust]
         .iter()
         .flat_map(|&m| {
             sizes.iter().map(move |&n| {

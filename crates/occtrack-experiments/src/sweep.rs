@@ -364,7 +364,7 @@ fn check_spec(spec: &SweepSpec, out: &Path) -> Result<(), SweepError> {
 }
 
 /// The sampling baselines' counts, per cell, when the cell's scenario leaves them unset:
-/// calibrated by counted work (reproducible) against `ours` (MODEL.md §10).
+/// calibrated by counted work (reproducible) against `hausman2016` (MODEL.md §10).
 fn calibrations(cells: &[Cell]) -> Result<Vec<Option<Calibration>>, SweepError> {
     cells
         .iter()
@@ -375,7 +375,7 @@ fn calibrations(cells: &[Cell]) -> Result<Vec<Option<Calibration>>, SweepError> 
             if !needs {
                 return Ok(None);
             }
-            calibrate(&c.scenario, c.scenario.team.count, PlannerKind::Ours, CalibrationMode::Work)
+            calibrate(&c.scenario, c.scenario.team.count, PlannerKind::Hausman2016, CalibrationMode::Work)
                 .map(Some)
                 .map_err(|source| SweepError::Run { cell: c.index, values: c.values.join(","), seed: 0, source })
         })

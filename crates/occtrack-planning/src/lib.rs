@@ -100,7 +100,7 @@ fn sampling(kind: SamplingKind, scenario: &Scenario, n: usize, seed: u64) -> Res
     Ok(Box::new(SamplingPlanner::new(scenario, n, kind, samples, rng)))
 }
 
-fn ours(scenario: &Scenario, n: usize) -> SqpPlanner {
+fn hausman2016(scenario: &Scenario, n: usize) -> SqpPlanner {
     SqpPlanner::new(scenario, n, OcclusionMode::Occluding)
 }
 
@@ -126,10 +126,10 @@ pub const PLANNERS: [PlannerEntry; 8] = [
         optimizer: Some(SqpPlanner::robust),
     },
     PlannerEntry {
-        kind: PlannerKind::Ours,
-        build: |s, n, _| Ok(Box::new(ours(s, n))),
-        best_response: Some(|s, n| Box::new(ours(s, n))),
-        optimizer: Some(ours),
+        kind: PlannerKind::Hausman2016,
+        build: |s, n, _| Ok(Box::new(hausman2016(s, n))),
+        best_response: Some(|s, n| Box::new(hausman2016(s, n))),
+        optimizer: Some(hausman2016),
     },
     PlannerEntry {
         kind: PlannerKind::Hold,
@@ -247,11 +247,24 @@ mod registry_tests {
     use super::*;
 
     #[test]
+    fn the_papers_method_has_its_authors_name_and_its_old_one_still_works() {
+        assert_eq!(PlannerKind::Hausman2016.name(), "hausman2016");
+        for name in ["hausman2016", "ours"] {
+            assert_eq!(name.parse::<PlannerKind>(), Ok(PlannerKind::Hausman2016), "{name}");
+            let from_json: PlannerKind = serde_json::from_str(&format!("\"{name}\"")).unwrap();
+            assert_eq!(from_json, PlannerKind::Hausman2016);
+        }
+        assert_eq!(serde_json::to_string(&PlannerKind::Hausman2016).unwrap(), "\"hausman2016\"");
+        let e = "magic".parse::<PlannerKind>().unwrap_err().to_string();
+        assert!(e.contains("hausman2016") && !e.contains("ours"), "{e}");
+    }
+
+    #[test]
     fn every_kind_is_registered_once_in_order() {
         assert_eq!(PLANNERS.map(|e| e.kind), PlannerKind::ALL);
         let s = Scenario::default();
         let err = build_best_response(PlannerKind::Lattice, &s, 3).err().unwrap().to_string();
-        assert!(err.contains("'lattice'") && err.contains("robust, ours, no-occlusion"), "{err}");
+        assert!(err.contains("'lattice'") && err.contains("robust, hausman2016, no-occlusion"), "{err}");
         let err = build_optimizer(PlannerKind::Hold, &s, 3).err().unwrap().to_string();
         assert!(err.contains("'hold'") && err.contains("clairvoyant"), "{err}");
         // A best response's decision layout: one control per step for every planner that has one.

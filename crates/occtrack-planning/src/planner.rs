@@ -166,8 +166,10 @@ pub fn sanitize(sequence: &mut [Vector3<f64>], u_max: f64) -> bool {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum PlannerKind {
-    /// The paper's method: SQP with occlusion-aware smooth availability.
-    Ours,
+    /// The paper's method (Hausman et al., IROS 2016): SQP with occlusion-aware smooth
+    /// availability. Named `hausman2016`; `ours`, its earlier name, is still accepted.
+    #[serde(alias = "ours")]
+    Hausman2016,
     /// Hold still: u = 0.
     Hold,
     /// Random sampling of control sequences.
@@ -189,7 +191,7 @@ impl PlannerKind {
     /// Every planner.
     pub const ALL: [PlannerKind; 8] = [
         PlannerKind::Robust,
-        PlannerKind::Ours,
+        PlannerKind::Hausman2016,
         PlannerKind::Hold,
         PlannerKind::Random,
         PlannerKind::Lattice,
@@ -201,7 +203,7 @@ impl PlannerKind {
     /// Command-line name.
     pub fn name(self) -> &'static str {
         match self {
-            PlannerKind::Ours => "ours",
+            PlannerKind::Hausman2016 => "hausman2016",
             PlannerKind::Hold => "hold",
             PlannerKind::Random => "random",
             PlannerKind::Lattice => "lattice",
@@ -232,6 +234,8 @@ pub struct UnknownPlanner {
 impl FromStr for PlannerKind {
     type Err = UnknownPlanner;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
+        // `ours`: the paper's method's earlier name, kept as an alias.
+        let s = if s == "ours" { "hausman2016" } else { s };
         Self::ALL
             .into_iter()
             .find(|k| k.name() == s)

@@ -128,7 +128,7 @@ pub struct SqpSettings {
 /// averaged Hessian's Rayleigh quotient along s, never larger (Cauchy–Schwarz).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum HessianScaling {
-    /// σ = yᵀy / sᵀy (the paper's planner, `ours`).
+    /// σ = yᵀy / sᵀy (the paper's planner, `hausman2016`).
     #[default]
     GradientChange,
     /// σ = sᵀy / sᵀs (`robust`): on the robust cost the first pair comes from a long, rejected

@@ -35,7 +35,7 @@ pub struct SqpSolution {
     pub iterations: usize,
 }
 
-/// Trust-region SQP planner: the paper's (`ours`), the same without occlusion reasoning
+/// Trust-region SQP planner: the paper's (`hausman2016`), the same without occlusion reasoning
 /// (`no-occlusion`), or with the `[robust]` additions (`robust`).
 #[derive(Debug, Clone)]
 pub struct SqpPlanner {
@@ -53,12 +53,12 @@ pub struct SqpPlanner {
 }
 
 impl SqpPlanner {
-    /// The paper's planner (`occlusion = Occluding`, name `ours`) or the baseline without
+    /// The paper's planner (`occlusion = Occluding`, name `hausman2016`) or the baseline without
     /// occlusion reasoning (`IgnoreOcclusions`, name `no-occlusion`), for `n` quadrotors with
     /// the horizon, weights and solver settings of `scenario.planner`.
     pub fn new(scenario: &Scenario, n: usize, occlusion: OcclusionMode) -> Self {
         let name = match occlusion {
-            OcclusionMode::Occluding => "ours",
+            OcclusionMode::Occluding => "hausman2016",
             OcclusionMode::IgnoreOcclusions => "no-occlusion",
         };
         let cost = HorizonCost::with_options(

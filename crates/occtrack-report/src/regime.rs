@@ -1,7 +1,7 @@
 //! The regime study's outputs (MODEL.md §17): `regime.csv` (one row per point), the section of
-//! `report.md`, and `regime.png`/`.svg`: one panel per axis, the margin of `ours` over the best
+//! `report.md`, and `regime.png`/`.svg`: one panel per axis, the margin of `hausman2016` over the best
 //! baseline at each point with its bootstrap interval, on a log scale, and the points where
-//! `ours` lost the target marked.
+//! `hausman2016` lost the target marked.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -73,7 +73,7 @@ where
     let root = root
         .titled(
             &format!(
-                "Margin of ours over the best baseline (best baseline's mean error / ours'; > 1: ours better), \
+                "Margin of hausman2016 over the best baseline (best baseline's mean error / hausman2016's; > 1: hausman2016 better), \
                  95 % bootstrap interval over {runs} seeds"
             ),
             (FONT, 22),
@@ -118,7 +118,7 @@ where
             .map_err(plot_err)?;
         for (i, r) in pts.iter().enumerate() {
             let x = i as f64;
-            let lost = r.ours_lost > 0;
+            let lost = r.hausman2016_lost > 0;
             let col = if lost { PALETTE[3] } else { PALETTE[0] };
             if let (Some(lo), Some(hi)) = (r.margin_lo, r.margin_hi) {
                 chart
@@ -140,10 +140,10 @@ where
             } else {
                 chart.draw_series([Circle::new((x, r.margin), 5, col.filled())]).map_err(plot_err)?;
             }
-            // Who lost the target here: ours in red, the baselines (all four) in grey below.
+            // Who lost the target here: hausman2016 in red, the baselines (all four) in grey below.
             let mut notes = Vec::new();
             if lost {
-                notes.push((format!("ours lost {}/{}", r.ours_lost, r.runs), col));
+                notes.push((format!("hausman2016 lost {}/{}", r.hausman2016_lost, r.runs), col));
             }
             if r.baselines_lost > 0 {
                 let all = r.runs * REGIME_BASELINES.len();
@@ -167,11 +167,11 @@ where
     // The last panel: the key.
     if let Some(key) = cells.get(names.len()) {
         let lines = [
-            "● ours never lost the target at this point".to_owned(),
-            "▲ ours lost the target in some runs (count beside)".to_owned(),
+            "● hausman2016 never lost the target at this point".to_owned(),
+            "▲ hausman2016 lost the target in some runs (count beside)".to_owned(),
             "grey: runs of the four baselines that lost the target".to_owned(),
             "○ ring: the paper's setting (every axis passes through it)".to_owned(),
-            "— line: margin 1 (ours as good as the best baseline)".to_owned(),
+            "— line: margin 1 (hausman2016 as good as the best baseline)".to_owned(),
             format!("baselines: {}", REGIME_BASELINES.map(|m| m.name()).join(", ")),
             "as published: no safety layer, raw trace".to_owned(),
             "one setting moved at a time".to_owned(),
@@ -213,9 +213,9 @@ pub fn regime_markdown(rows: &[RegimeRow], base: &occtrack_core::Scenario) -> St
     let _ = writeln!(
         s,
         "The paper's setting as published (3 quadrotors, h = 2, figure eight, {}° × {}° cameras), with one \
-         setting moved at a time along {} axes (docs/MODEL.md §17). At each point, `ours` and the baselines \
-         ({}) fly the same {runs} seeds; the margin is the best baseline's mean error over that of `ours` \
-         (> 1: `ours` tracks better), with a paired bootstrap 95 % interval that re-chooses the best baseline in \
+         setting moved at a time along {} axes (docs/MODEL.md §17). At each point, `hausman2016` and the baselines \
+         ({}) fly the same {runs} seeds; the margin is the best baseline's mean error over that of `hausman2016` \
+         (> 1: `hausman2016` tracks better), with a paired bootstrap 95 % interval that re-chooses the best baseline in \
          every resample. The claim **holds** where the interval lies above 1 and **fails** where it lies below.\n\n\
          Over {} distinct points (the paper's own lies on every axis): holds at {holds}, fails at {fails}, not \
          resolved at {open}.{} This is an exploratory study: at 95 % per point, about {:.1} of the {} points \
@@ -238,23 +238,23 @@ pub fn regime_markdown(rows: &[RegimeRow], base: &occtrack_core::Scenario) -> St
     let _ = writeln!(
         s,
         "With one quadrotor nothing can occlude a measurement (the fixed camera's view ends above the ground, so \
-         it never measures the target), so `no-occlusion` flies exactly as `ours` there and the margin is at most \
+         it never measures the target), so `no-occlusion` flies exactly as `hausman2016` there and the margin is at most \
          1.\n"
     );
     let lost: Vec<String> = points
         .iter()
-        .filter(|r| r.ours_lost > 0)
-        .map(|r| format!("{} = {} ({} of {})", r.axis, r.label, r.ours_lost, r.runs))
+        .filter(|r| r.hausman2016_lost > 0)
+        .map(|r| format!("{} = {} ({} of {})", r.axis, r.label, r.hausman2016_lost, r.runs))
         .collect();
     if lost.is_empty() {
-        let _ = writeln!(s, "`ours` kept the target in every run at every point.\n");
+        let _ = writeln!(s, "`hausman2016` kept the target in every run at every point.\n");
     } else {
-        let _ = writeln!(s, "`ours` lost the target (MODEL.md §11.4) at: {}.\n", lost.join("; "));
+        let _ = writeln!(s, "`hausman2016` lost the target (MODEL.md §11.4) at: {}.\n", lost.join("; "));
     }
     let _ = writeln!(
         s,
-        "| axis | value | ours: mean error [m] | best baseline | its mean error [m] | margin [95 % interval] | \
-         median margin | lost: ours / best / all baselines | verdict |\n|---|---|---|---|---|---|---|---|---|"
+        "| axis | value | hausman2016: mean error [m] | best baseline | its mean error [m] | margin [95 % interval] | \
+         median margin | lost: hausman2016 / best / all baselines | verdict |\n|---|---|---|---|---|---|---|---|---|"
     );
     for r in rows {
         let _ = writeln!(
@@ -263,7 +263,7 @@ pub fn regime_markdown(rows: &[RegimeRow], base: &occtrack_core::Scenario) -> St
             r.axis,
             r.label,
             if r.base { " (paper)" } else { "" },
-            r.ours_error_m,
+            r.hausman2016_error_m,
             r.best,
             r.best_error_m,
             r.margin,
@@ -272,7 +272,7 @@ pub fn regime_markdown(rows: &[RegimeRow], base: &occtrack_core::Scenario) -> St
                 _ => "[n/a]".to_owned(),
             },
             r.median_margin,
-            r.ours_lost,
+            r.hausman2016_lost,
             r.best_lost,
             r.baselines_lost,
             REGIME_BASELINES.len() * r.runs,

@@ -151,7 +151,7 @@ pub fn scaling_markdown(results: &StudyResults, rows: &[ScalingRow], timing: boo
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "# Team size\n\n`ours` and `robust` with the safety layer, figure eight, horizon 2, {} seeds of {} steps; teams of 10 \
+        "# Team size\n\n`hausman2016` and `robust` with the safety layer, figure eight, horizon 2, {} seeds of {} steps; teams of 10 \
          or more start in layers (docs/MODEL.md §9). Step time: the median over seeds of each run's median (p50) and 95th \
          percentile (p95) planner step, closed loop, on this machine with the episodes in parallel. Pairs: those the planner \
          considered per plan after screening, of all (observer, observed) pairs.\n",
@@ -182,7 +182,7 @@ pub fn scaling_markdown(results: &StudyResults, rows: &[ScalingRow], timing: boo
     }
     if timing {
         let _ = writeln!(s, "\nFitted step time ∝ n^p over n ≥ 3 (least squares on log–log axes, `scaling.png`):\n");
-        for m in [PlannerKind::Ours, PlannerKind::Robust] {
+        for m in [PlannerKind::Hausman2016, PlannerKind::Robust] {
             match fitted_exponent(rows, m) {
                 Some((p, c)) => {
                     let _ = writeln!(s, "- {m}: p = {p:.2} ({c:.3e} ms · n^{p:.2})");
@@ -236,7 +236,7 @@ where
         .label_style((FONT, 15))
         .draw()
         .map_err(plot_err)?;
-    for (k, m) in [PlannerKind::Ours, PlannerKind::Robust].into_iter().enumerate() {
+    for (k, m) in [PlannerKind::Hausman2016, PlannerKind::Robust].into_iter().enumerate() {
         let col = PALETTE[k % PALETTE.len()];
         let series: Vec<(f64, f64)> = rows
             .iter()

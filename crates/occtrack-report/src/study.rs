@@ -557,7 +557,7 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
     for c in claims {
         let _ = writeln!(s, "| {} | {} | **{}** | {} |", c.source, c.statement, c.verdict, c.evidence);
     }
-    let ours3 = results.stats(&Config::paper(PlannerKind::Ours, TrajectoryName::FigureEight));
+    let ours3 = results.stats(&Config::paper(PlannerKind::Hausman2016, TrajectoryName::FigureEight));
     let _ = writeln!(s, "\n## Optimizer step time (3 quadrotors, h = 2)\n");
     if timing {
         let ms = ours3.plan_time_ms.mean;

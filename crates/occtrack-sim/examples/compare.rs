@@ -33,7 +33,7 @@ fn main() {
     };
     let kinds: Vec<PlannerKind> = match args.get(4) {
         Some(list) => list.split(',').map(|k| k.parse().expect("planner name")).collect(),
-        None => vec![PlannerKind::Robust, PlannerKind::Ours],
+        None => vec![PlannerKind::Robust, PlannerKind::Hausman2016],
     };
     for kind in kinds {
         let summaries: Vec<(u64, EpisodeSummary)> = std::thread::scope(|s| {

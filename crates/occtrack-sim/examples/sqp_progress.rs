@@ -1,5 +1,5 @@
 //! Diagnostics: how much of each plan's cost decrease the SQP reaches after k iterations,
-//! closed loop. `cargo run --release -p occtrack-sim --example sqp_progress -- [ours|robust] steps n`
+//! closed loop. `cargo run --release -p occtrack-sim --example sqp_progress -- [hausman2016|robust] steps n`
 use occtrack_core::Scenario;
 use occtrack_core::geometry::OcclusionMode;
 use occtrack_planning::{Plan, PlanRequest, Planner, SqpPlanner};

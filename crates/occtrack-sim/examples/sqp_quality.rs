@@ -2,7 +2,7 @@
 //! At every `every`-th step a copy of the planner plans again from the same warm start with
 //! `max_iterations` = 1,000; the fraction of that plan's cost decrease that the real plan
 //! reached is printed (median, minimum), with the share of steps that ended on a convergence
-//! test. `cargo run --release -p occtrack-sim --example sqp_quality -- [ours|robust] steps
+//! test. `cargo run --release -p occtrack-sim --example sqp_quality -- [hausman2016|robust] steps
 //! seeds [scenario.toml] [trajectory]`.
 use occtrack_core::Scenario;
 use occtrack_core::geometry::OcclusionMode;

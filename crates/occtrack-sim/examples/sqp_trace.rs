@@ -1,6 +1,6 @@
 //! Prints the SQP iterations of the MPC steps `at`, `at + 1`, `at + 2` of a figure-eight
 //! episode (diagnostics).
-//! `cargo run --release -p occtrack-sim --example sqp_trace -- [at] [ours|robust] [scenario.toml]`.
+//! `cargo run --release -p occtrack-sim --example sqp_trace -- [at] [hausman2016|robust] [scenario.toml]`.
 
 use occtrack_core::Scenario;
 use occtrack_core::geometry::OcclusionMode;

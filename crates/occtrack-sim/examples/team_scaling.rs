@@ -1,5 +1,5 @@
 //! Planner step time and propagation work against team size, closed loop (diagnostics).
-//! `cargo run --release -p occtrack-sim --example team_scaling -- [ours|robust] [steps] [n ...]`
+//! `cargo run --release -p occtrack-sim --example team_scaling -- [hausman2016|robust] [steps] [n ...]`
 //! prints, per team size: planner step p50 / p95 (ms), pairs considered and measurements
 //! applied per cost evaluation (per horizon step), cost evaluations per plan, mean error.
 

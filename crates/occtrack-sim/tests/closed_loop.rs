@@ -20,11 +20,11 @@ fn paper_planner_tracks_better_than_holding_still() {
     // MODEL.md §10's setting: 3 quadrotors, figure eight, 400 steps; several seeds.
     let scenario = Scenario::default();
     for seed in 0..3 {
-        let ours = episode(&scenario, PlannerKind::Ours, 400, seed);
+        let ours = episode(&scenario, PlannerKind::Hausman2016, 400, seed);
         let hold = episode(&scenario, PlannerKind::Hold, 400, seed);
         assert!(
             ours.summary.mean_error_m < hold.summary.mean_error_m,
-            "seed {seed}: ours {} m vs hold {} m",
+            "seed {seed}: hausman2016 {} m vs hold {} m",
             ours.summary.mean_error_m,
             hold.summary.mean_error_m
         );
@@ -45,9 +45,9 @@ fn same_seed_same_episode_other_seed_other_episode() {
             .map(|r| (r.target, r.estimate, r.quadrotors.clone(), r.controls.clone(), r.plan_cost.to_bits()))
             .collect::<Vec<_>>()
     };
-    let a = episode(&scenario, PlannerKind::Ours, 60, 7);
-    let b = episode(&scenario, PlannerKind::Ours, 60, 7);
-    let c = episode(&scenario, PlannerKind::Ours, 60, 8);
+    let a = episode(&scenario, PlannerKind::Hausman2016, 60, 7);
+    let b = episode(&scenario, PlannerKind::Hausman2016, 60, 7);
+    let c = episode(&scenario, PlannerKind::Hausman2016, 60, 8);
     assert_eq!(strip(&a), strip(&b));
     assert_ne!(strip(&a), strip(&c));
 }
@@ -55,7 +55,7 @@ fn same_seed_same_episode_other_seed_other_episode() {
 #[test]
 fn summary_metrics_are_consistent_with_the_records() {
     let scenario = Scenario::default();
-    let e = episode(&scenario, PlannerKind::Ours, 50, 1);
+    let e = episode(&scenario, PlannerKind::Hausman2016, 50, 1);
     let errors: Vec<f64> = e.records.iter().map(|r| r.error).collect();
     let mean = errors.iter().sum::<f64>() / errors.len() as f64;
     assert!((e.summary.mean_error_m - mean).abs() < 1e-15);
@@ -209,11 +209,11 @@ fn the_iteration_cap_costs_almost_nothing() {
     use occtrack_planning::{PlanRequest, Planner, SqpPlanner};
     let scenario = Scenario::default();
     let price = scenario.planner.alpha * scenario.planner.reference_trace;
-    for kind in [PlannerKind::Ours, PlannerKind::Robust] {
+    for kind in [PlannerKind::Hausman2016, PlannerKind::Robust] {
         let beliefs = beliefs_of(&scenario, kind, 120);
         let make = |cap: usize| {
             let mut p = match kind {
-                PlannerKind::Ours => SqpPlanner::new(&scenario, 3, OcclusionMode::Occluding),
+                PlannerKind::Hausman2016 => SqpPlanner::new(&scenario, 3, OcclusionMode::Occluding),
                 _ => SqpPlanner::robust(&scenario, 3),
             };
             p.solver.set_max_iterations(cap);
@@ -236,7 +236,7 @@ fn the_iteration_cap_costs_almost_nothing() {
             gaps[gaps.len() - 1]
         );
         assert!(median <= 1e-3, "{kind}: median gap {median:e}");
-        if kind == PlannerKind::Ours {
+        if kind == PlannerKind::Hausman2016 {
             assert!(share >= 0.9, "{kind}: converged in {share}");
         }
     }

@@ -30,7 +30,7 @@ fn with_every_message_delivered_each_agent_equals_the_centralized_filter() {
     // The centralized joint EKF re-run on the world's log (every executed control, every
     // measurement in the canonical pair order): every agent's belief after every step equals it
     // to 1e-9 (mean and covariance, largest absolute difference).
-    for (n, planner) in [(3, PlannerKind::Robust), (4, PlannerKind::Ours)] {
+    for (n, planner) in [(3, PlannerKind::Robust), (4, PlannerKind::Hausman2016)] {
         let s = scenario(n, 40, 5);
         let ep = run(&s, true);
         let mut ekf = JointEkf::new(JointModel::new(&s, n));
