@@ -20,8 +20,12 @@ fn scenario(n: usize, steps: usize, seed: u64) -> Scenario {
 }
 
 fn run(s: &Scenario, keep: bool) -> TeamEpisode {
+    run_with(s, keep, PlannerKind::Robust)
+}
+
+fn run_with(s: &Scenario, keep: bool, planner: PlannerKind) -> TeamEpisode {
     let path = TargetPath::for_scenario(s).unwrap();
-    let spec = TeamSpec { keep_beliefs: keep, ..TeamSpec::from_scenario(s, &path) };
+    let spec = TeamSpec { keep_beliefs: keep, planner, ..TeamSpec::from_scenario(s, &path) };
     run_in_process(&spec).unwrap()
 }
 
@@ -32,7 +36,7 @@ fn with_every_message_delivered_each_agent_equals_the_centralized_filter() {
     // to 1e-9 (mean and covariance, largest absolute difference).
     for (n, planner) in [(3, PlannerKind::Robust), (4, PlannerKind::Hausman2016)] {
         let s = scenario(n, 40, 5);
-        let ep = run(&s, true);
+        let ep = run_with(&s, true, planner);
         let mut ekf = JointEkf::new(JointModel::new(&s, n));
         let mut central: Belief = ep.initial_belief.clone();
         let mut measured = 0;
@@ -50,7 +54,6 @@ fn with_every_message_delivered_each_agent_equals_the_centralized_filter() {
         assert!(measured > 40, "the run must measure ({measured})");
         assert!(ep.summary.dropped == 0 && ep.summary.replayed_steps == 0 && ep.summary.decode_errors == 0);
         assert!(!ep.summary.lost_target && ep.summary.collisions == 0, "{:?}", ep.summary);
-        let _ = planner;
     }
 }
 
