@@ -95,9 +95,9 @@ def reference(scene):
             bodies = [q for k, q in enumerate(quads) if k != oi and k != tj]
             sd = signed_distance(cam, pt, bodies, True)
             sd0 = signed_distance(cam, pt, bodies, False)
-            out[(oname, tname)] = dict(visible=sd < 0, signed_distance=sd,
+            out[(oname, tname)] = dict(visible=sd < 0, signed_distance_m=sd,
                                        availability=availability(sd),
-                                       signed_distance_ignoring_occlusion=sd0)
+                                       signed_distance_ignoring_occlusion_m=sd0)
     return out
 
 
@@ -198,8 +198,8 @@ def compare(scene, label, stats, bad):
     for key, r in ref.items():
         g = got[key]
         stats["pairs"] += 1
-        dsd = abs(g["signed_distance"] - r["signed_distance"])
-        dsd0 = abs(g["signed_distance_ignoring_occlusion"] - r["signed_distance_ignoring_occlusion"])
+        dsd = abs(g["signed_distance_m"] - r["signed_distance_m"])
+        dsd0 = abs(g["signed_distance_ignoring_occlusion_m"] - r["signed_distance_ignoring_occlusion_m"])
         dav = abs(g["availability"] - r["availability"])
         stats["sd"] = max(stats["sd"], dsd)
         stats["sd0"] = max(stats["sd0"], dsd0)
@@ -231,8 +231,8 @@ def main():
         print(b[0], json.dumps(b[1]), b[2])
         if isinstance(b[3], dict):
             t, r = b[3]["tool"], b[3]["ref"]
-            print("   tool sd=%r sd0=%r vis=%r av=%r" % (t["signed_distance"], t["signed_distance_ignoring_occlusion"], t["visible"], t["availability"]))
-            print("   ref  sd=%r sd0=%r vis=%r av=%r" % (r["signed_distance"], r["signed_distance_ignoring_occlusion"], r["visible"], r["availability"]))
+            print("   tool sd=%r sd0=%r vis=%r av=%r" % (t["signed_distance_m"], t["signed_distance_ignoring_occlusion_m"], t["visible"], t["availability"]))
+            print("   ref  sd=%r sd0=%r vis=%r av=%r" % (r["signed_distance_m"], r["signed_distance_ignoring_occlusion_m"], r["visible"], r["availability"]))
     sys.exit(1 if bad else 0)
 
 

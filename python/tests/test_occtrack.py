@@ -73,7 +73,7 @@ def test_plan_gives_the_response_of_occtrack_plan(tmp_path):
         got = occtrack.plan(occtrack.Scenario(), request, planner=planner)
         # Planner wall times differ; everything else is the same.
         for d in (expected, got):
-            d.pop("time_ms", None)
+            d.pop("plan_time_ms", None)
         assert got == expected, planner
     assert len(expected["controls"]) >= 1
     with pytest.raises(ValueError, match="covariance"):

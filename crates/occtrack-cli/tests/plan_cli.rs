@@ -184,3 +184,25 @@ fn bad_requests_are_clear_errors() {
     let out = occtrack_with_stdin(&["plan", "--request", missing.to_str().unwrap()], "");
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/request.json"));
 }
+
+#[test]
+fn a_runs_summary_is_a_request_for_its_initial_belief() {
+    // `occtrack run` writes the filter's initial belief into summary.json; that file, as it is,
+    // plans from it at step 0, as the same belief given as a request does.
+    let dir = std::env::temp_dir().join(format!("occtrack-plan-summary-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let o = Command::new(env!("CARGO_BIN_EXE_occtrack"))
+        .args(["run", "--steps", "3", "--no-timing", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary = dir.join("summary.json");
+    let from_summary = json(&occtrack_with_stdin(&["plan", "--request", summary.to_str().unwrap()], ""));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    let request = serde_json::json!({ "belief": v["initial_belief"], "step": 0 }).to_string();
+    let from_request = json(&occtrack_with_stdin(&["plan", "--request", "-"], &request));
+    assert_eq!(from_summary["controls"], from_request["controls"]);
+    assert!(from_summary["plan_time_ms"].as_f64().is_some(), "{from_summary}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -113,7 +113,7 @@ fn writes_steps_summary_and_figure() {
     let mut log_lines = log.lines();
     assert_eq!(
         log_lines.next().unwrap(),
-        "step,observer,observed,z_x_m,z_y_m,z_z_m,noise_variance_m2,filter_variance_m2,predicted_availability"
+        "step,observer,observed,z_x_m,z_y_m,z_z_m,z_frame,noise_variance_m2,filter_variance_m2,predicted_availability"
     );
     let counted: usize = {
         let col = header.iter().position(|c| *c == "measurements").unwrap();
@@ -126,8 +126,10 @@ fn writes_steps_summary_and_figure() {
         let num = |i: usize| r[i].parse::<f64>().unwrap();
         assert!(r[1].starts_with("camera:") || r[1].starts_with("quadrotor:"), "{r:?}");
         assert!(r[2] == "target" || r[2].starts_with("quadrotor:"), "{r:?}");
-        assert!(num(6) > 0.0 && num(7) > 0.0, "variances: {r:?}");
-        assert!((0.0..=1.0).contains(&num(8)), "availability: {r:?}");
+        // A fixed camera's z is in the world frame, a quadrotor's relative to itself.
+        assert_eq!(r[6], if r[1].starts_with("camera:") { "world" } else { "relative" }, "{r:?}");
+        assert!(num(7) > 0.0 && num(8) > 0.0, "variances: {r:?}");
+        assert!((0.0..=1.0).contains(&num(9)), "availability: {r:?}");
     }
     assert_eq!(v["horizon"], 3);
     assert_eq!(v["steps"], 30);

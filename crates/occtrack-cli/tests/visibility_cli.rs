@@ -47,11 +47,11 @@ fn reports_every_ordered_pair_with_spec_values() {
         ]
     );
     for p in pairs {
-        for key in ["visible", "signed_distance", "availability", "signed_distance_ignoring_occlusion"] {
+        for key in ["visible", "signed_distance_m", "availability", "signed_distance_ignoring_occlusion_m"] {
             assert!(p.get(key).is_some(), "missing {key}");
         }
     }
-    let sd = |i: usize| pairs[i]["signed_distance"].as_f64().unwrap();
+    let sd = |i: usize| pairs[i]["signed_distance_m"].as_f64().unwrap();
     let ty = 20f64.to_radians().tan();
     // Quadrotor 0 on the camera axis at depth 2: nearest footprint edge 2·tan 20°.
     assert!((sd(0) + 2.0 * ty).abs() < 1e-12);
@@ -79,8 +79,8 @@ fn scenario_file_changes_the_cameras() {
     // Camera 0 at 3 m looks at the ground target (depth 3 = far, s_depth = 0) past quadrotor 0
     // at 2 m, whose shadow (scale 3/1, half-width 0.45) covers it: sd = 0.45.
     assert_eq!(pairs[1]["observer"], "camera:0");
-    assert!((pairs[1]["signed_distance"].as_f64().unwrap() - 0.45).abs() < 1e-12);
-    assert_eq!(pairs[1]["signed_distance_ignoring_occlusion"].as_f64().unwrap(), 0.0);
+    assert!((pairs[1]["signed_distance_m"].as_f64().unwrap() - 0.45).abs() < 1e-12);
+    assert_eq!(pairs[1]["signed_distance_ignoring_occlusion_m"].as_f64().unwrap(), 0.0);
 }
 
 #[test]

@@ -66,11 +66,11 @@ pub struct PairReport {
     /// Exact availability: signed distance < 0.
     pub visible: bool,
     /// Occlusion-aware signed distance (MODEL.md §4), metres.
-    pub signed_distance: f64,
+    pub signed_distance_m: f64,
     /// Smooth availability δ = 1/(1 + exp(s·sd)) with the scenario's slope.
     pub availability: f64,
     /// Signed distance to the frustum alone, metres.
-    pub signed_distance_ignoring_occlusion: f64,
+    pub signed_distance_ignoring_occlusion_m: f64,
 }
 
 /// The report of `occtrack visibility`.
@@ -111,9 +111,9 @@ pub fn visibility_report(scenario: &Scenario, scene: &Scene) -> VisibilityReport
                 observer: pair.observer.to_string(),
                 observed: pair.observed.to_string(),
                 visible: sd.visible(),
-                signed_distance: sd.value,
+                signed_distance_m: sd.value,
                 availability: smooth_availability(sd.value, scenario.visibility.slope),
-                signed_distance_ignoring_occlusion: free.value,
+                signed_distance_ignoring_occlusion_m: free.value,
             }
         })
         .collect();

@@ -80,9 +80,20 @@ pub struct PlanRequestInput {
 }
 
 impl PlanRequestInput {
-    /// Parses a request (a byte-order mark is skipped).
+    /// Parses a request (a byte-order mark is skipped). A run's `summary.json` is a request
+    /// too: its `initial_belief` (the same `mean` and `covariance`) is planned from at step 0.
     pub fn from_json_str(text: &str) -> Result<Self, RequestError> {
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+        let value: serde_json::Value = serde_json::from_str(text).map_err(|e| RequestError::Parse(e.to_string()))?;
+        if let serde_json::Value::Object(map) = &value
+            && !map.contains_key("belief")
+            && let Some(initial) = map.get("initial_belief")
+        {
+            let belief = BeliefInput::deserialize(initial)
+                .map_err(|e| RequestError::Parse(format!("initial_belief of a run's summary.json: {e}")))?;
+            return Ok(Self { belief, warm_start: None, controls: None, step: 0 });
+        }
+        // Parsed again from the text, so that an error says its line and column.
         serde_json::from_str(text).map_err(|e| RequestError::Parse(e.to_string()))
     }
 
@@ -211,7 +222,7 @@ pub struct PlanResponse {
     /// Cost of the warm start.
     pub initial_cost: f64,
     /// Wall time of the plan, ms.
-    pub time_ms: f64,
+    pub plan_time_ms: f64,
     /// The controls: one entry per horizon step, each one [ux, uy, uz] per quadrotor, m/s. The
     /// first is the one to execute.
     pub controls: Vec<Vec<[f64; 3]>>,
@@ -230,7 +241,7 @@ impl PlanResponse {
             evaluations: plan.report.evaluations,
             cost: plan.report.cost,
             initial_cost: plan.report.initial_cost,
-            time_ms: plan.report.wall_time.as_secs_f64() * 1e3,
+            plan_time_ms: plan.report.wall_time.as_secs_f64() * 1e3,
             controls: controls.collect(),
         }
     }

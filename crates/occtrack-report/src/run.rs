@@ -103,6 +103,7 @@ pub fn write_measurements_csv(path: &Path, episode: &Episode) -> Result<(), Repo
         "z_x_m",
         "z_y_m",
         "z_z_m",
+        "z_frame",
         "noise_variance_m2",
         "filter_variance_m2",
         "predicted_availability",
@@ -116,6 +117,12 @@ pub fn write_measurements_csv(path: &Path, episode: &Episode) -> Result<(), Repo
                 exact(m.z.x),
                 exact(m.z.y),
                 exact(m.z.z),
+                // A fixed camera measures the observed position in the world frame; a quadrotor
+                // measures it relative to its own position (MODEL.md §3).
+                match m.pair.observer {
+                    occtrack_core::model::Observer::Camera(_) => "world".to_owned(),
+                    occtrack_core::model::Observer::Quadrotor(_) => "relative".to_owned(),
+                },
                 exact(m.noise_variance),
                 exact(m.filter_variance),
                 exact(m.predicted_availability),

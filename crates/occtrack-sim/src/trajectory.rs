@@ -57,23 +57,6 @@ pub enum TrajectoryError {
         /// Δt, seconds.
         dt: f64,
     },
-    /// A built-in trajectory that leaves the workspace.
-    #[error(
-        "the target's path leaves the {workspace} at step {step}, at ({x:.3}, {y:.3}) m: make {setting} smaller \
-         or the workspace larger"
-    )]
-    Outside {
-        /// The first step outside.
-        step: usize,
-        /// Its x, metres.
-        x: f64,
-        /// Its y, metres.
-        y: f64,
-        /// The workspace, in words.
-        workspace: String,
-        /// The setting that moves the path.
-        setting: &'static str,
-    },
     /// An unknown trajectory name.
     #[error("unknown trajectory '{0}' (known: figure-eight, spiral, random-walk; or give a CSV file)")]
     UnknownName(String),
@@ -185,8 +168,9 @@ impl TargetPath {
     }
 
     /// The trajectory of `scenario` over its `simulation.steps`, the random walk drawn from
-    /// the trajectory stream of its `simulation.seed`. A path that leaves the workspace is an
-    /// error, naming the file's line or the setting.
+    /// the trajectory stream of its `simulation.seed`. A trajectory file's row that puts the
+    /// target outside the workspace is an error naming its line (a built-in path may leave a
+    /// workspace narrower than itself: the filter's target region then acts, MODEL.md §5).
     pub fn for_scenario(scenario: &occtrack_core::Scenario) -> Result<Self, TrajectoryError> {
         let mut rng = occtrack_core::rng::rng_for(scenario.simulation.seed, occtrack_core::rng::streams::TRAJECTORY);
         let (tr, steps, dt) = (&scenario.trajectory, scenario.simulation.steps, scenario.world.dt);
@@ -203,25 +187,15 @@ impl TargetPath {
                     path: file.clone(),
                     line,
                     message: format!(
-                        "the target at t = {t} s, ({}, {}) m, is outside the {workspace} (the truth must stay \
-                         where the team can fly)",
+                        "the target at t = {t} s, ({}, {}) m, is outside the {workspace}: is the row, or its \
+                         unit (metres), right?",
                         p.x, p.y
                     ),
                 });
             }
             return Ok(path);
         }
-        let path = Self::sample(tr, steps, dt, &mut rng)?;
-        if let Some((k, p)) = path.positions.iter().enumerate().find(|(_, p)| !inside(p)) {
-            let knob = match tr.kind {
-                TrajectoryKind::FigureEight => "trajectory.figure_eight_radius",
-                TrajectoryKind::Spiral => "trajectory.spiral_radius",
-                TrajectoryKind::RandomWalk => "trajectory.random_walk_bound",
-                TrajectoryKind::Csv => "trajectory.csv",
-            };
-            return Err(TrajectoryError::Outside { step: k, x: p.x, y: p.y, workspace, setting: knob });
-        }
-        Ok(path)
+        Self::sample(tr, steps, dt, &mut rng)
     }
 
     /// The path of a trajectory file over `steps` steps of `dt`: an error if the file does not
@@ -643,17 +617,10 @@ mod tests {
         // A row after the episode's end (and after the row that ends it) is never used.
         let (s, _) = csv_scenario("t,x,y\n0,0,0\n3,1,0\n4,50,0\n", 30);
         assert!(TargetPath::for_scenario(&s).is_ok());
-        // A built-in path that leaves the workspace names the setting that moves it.
+        // A built-in path may leave a narrower workspace (the filter's target region acts).
         let mut s = occtrack_core::Scenario::default();
-        s.trajectory.figure_eight_radius = 2.0;
-        let e = TargetPath::for_scenario(&s).unwrap_err();
-        assert!(matches!(e, TrajectoryError::Outside { setting: "trajectory.figure_eight_radius", .. }), "{e}");
-        // The default paths stay inside.
-        for kind in [TrajectoryKind::FigureEight, TrajectoryKind::Spiral, TrajectoryKind::RandomWalk] {
-            let mut s = occtrack_core::Scenario::default();
-            s.trajectory.kind = kind;
-            s.simulation.steps = 3000;
-            assert!(TargetPath::for_scenario(&s).is_ok(), "{kind:?}");
-        }
+        s.workspace.x = [-0.9, 0.9];
+        s.workspace.y = [-0.4, 0.4];
+        assert!(TargetPath::for_scenario(&s).unwrap().positions.iter().any(|p| p.x.abs() > 0.9));
     }
 }
