@@ -308,7 +308,10 @@ pub fn merge_into<T: serde::Serialize + serde::de::DeserializeOwned>(
 pub fn note_workers(requested: usize) {
     let workers = occtrack_experiments::worker_count(requested, usize::MAX);
     if requested > workers {
-        note(&format!("note: --jobs {requested}: {workers} worker threads, one per core"));
+        note(&format!(
+            "note: --jobs {requested}: {}, one per core",
+            occtrack_experiments::format::count(workers, "worker thread")
+        ));
     }
 }
 

@@ -6,6 +6,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use occtrack_core::Scenario;
 use occtrack_core::settings::TrajectoryKind;
+use occtrack_experiments::format::count;
 use occtrack_experiments::{CalibrationMode, calibrate};
 use occtrack_planning::{ExitStatus, PlannerKind};
 use occtrack_report::{RunSummary, write_run};
@@ -242,19 +243,18 @@ pub fn run(args: RunArgs) -> Result<()> {
     let timing =
         m.plan_time_ms.map_or(String::new(), |t| format!(", planner {:.3} ms/step (p95 {:.3})", t.mean, t.p95));
     print_stdout(&format!(
-        "{} on {} with {} quadrotor{}, {} steps: mean error {:.4} m, max {:.4} m, target lost {:.1} s, {} collisions, \
-         min clearance {}, {} safety interventions{timing}; outputs in {}\n",
+        "{} on {} with {}, {}: mean error {:.4} m, max {:.4} m, target lost {:.1} s, {}, min clearance {}, \
+         {}{timing}; outputs in {}\n",
         summary.planner,
         summary.trajectory,
-        n,
-        if n == 1 { "" } else { "s" },
-        steps,
+        count(n, "quadrotor"),
+        count(steps, "step"),
         m.mean_error_m,
         m.max_error_m,
         m.lost_time_s,
-        m.collisions,
+        count(m.collisions, "collision"),
         m.min_clearance_m.map_or("-".to_owned(), |c| format!("{c:.3} m")),
-        m.safety_interventions,
+        count(m.safety_interventions, "safety intervention"),
         dir.display()
     ))?;
     Ok(())

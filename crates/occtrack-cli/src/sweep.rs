@@ -86,9 +86,9 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
         note(&format!("resumed: {} of {} runs were done already", outcome.resumed, outcome.planned));
     }
     print_stdout(&format!(
-        "{} cells × {} seeds: {} runs now in {:.1} s; report: {}\n",
-        cells.len(),
-        spec.runs,
+        "{} × {}: {} runs now in {:.1} s; report: {}\n",
+        occtrack_experiments::format::count(cells.len(), "cell"),
+        occtrack_experiments::format::count(spec.runs, "seed"),
         outcome.ran,
         start.elapsed().as_secs_f64(),
         args.out.join("sweep.md").display()

@@ -136,7 +136,7 @@ pub fn run_decentralized(run: DecentralizedRun<'_>, out: StagedDir, out_name: &s
         m.plan_time_ms.map_or(String::new(), |t| format!(", per-agent planner p50 {:.3} ms (p95 {:.3})", t.p50, t.p95));
     print_stdout(&format!(
         "decentralized {planner} with {n} quadrotor agents over {}, {steps} steps: mean error {:.4} m, max {:.4} m, \
-         NEES {:.2}, target lost: {}, {} collisions, min clearance {}, {} shares dropped, {} replayed steps{plan}{lat}; \
+         NEES {:.2} (2 is consistent), target lost: {}, {} collisions, min clearance {}, {} shares dropped, {} replayed steps{plan}{lat}; \
          outputs in {}\n",
         transport.name(),
         m.mean_error_m,
@@ -495,9 +495,9 @@ pub fn comm(args: CommStudyArgs) -> Result<()> {
     }
     let dir = out.commit()?;
     print_stdout(&format!(
-        "{} cells × {} seeds (each centralized and decentralized) in {:.1} s; report: {}\n",
-        cells.len(),
-        args.study.runs,
+        "{} × {} (each centralized and decentralized) in {:.1} s; report: {}\n",
+        occtrack_experiments::format::count(cells.len(), "cell"),
+        occtrack_experiments::format::count(args.study.runs, "seed"),
         start.elapsed().as_secs_f64(),
         dir.join("communication.md").display()
     ))?;

@@ -32,9 +32,22 @@ pub fn exact(v: f64) -> String {
     format!("{v:?}")
 }
 
+/// `n` and its noun, singular for one: `count(1, "seed")` is `1 seed`, `count(3, "seed")`
+/// `3 seeds` (every noun occtrack counts takes an s).
+pub fn count(n: usize, noun: &str) -> String {
+    if n == 1 { format!("1 {noun}") } else { format!("{n} {noun}s") }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_count_of_one_is_singular() {
+        assert_eq!(count(1, "seed"), "1 seed");
+        assert_eq!(count(0, "seed"), "0 seeds");
+        assert_eq!(count(10, "safety intervention"), "10 safety interventions");
+    }
 
     #[test]
     fn formats_read_back_or_stay_empty() {

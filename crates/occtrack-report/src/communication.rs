@@ -165,17 +165,17 @@ where
         chart
             .configure_mesh()
             .x_desc("message drop probability")
-            .y_desc("mean error ratio")
+            .y_desc("mean error ratio, decentralized / centralized")
+            .x_label_formatter(&|v| crate::plot::tick(*v))
+            .y_label_formatter(&|v| crate::plot::tick(*v))
             .label_style((FONT, 14))
             .draw()
             .map_err(plot_err)?;
-        for (limit, label) in [(1.1, "1.1 (no-loss target)"), (1.5, "1.5 (30 % drop target)")] {
-            chart
-                .draw_series(LineSeries::new([(-0.02, limit), (xmax + 0.05, limit)], BLACK.mix(0.3).stroke_width(1)))
-                .map_err(plot_err)?
-                .label(label)
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.3)));
-        }
+        chart
+            .draw_series(DashedLineSeries::new([(-0.02, 1.0), (xmax + 0.05, 1.0)], 8, 5, BLACK.stroke_width(2)))
+            .map_err(plot_err)?
+            .label("1: as accurate as centralized")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
         let mut delays: Vec<usize> = rows.iter().filter(|r| r.cell.quadrotors == n).map(|r| r.cell.delay).collect();
         delays.sort_unstable();
         delays.dedup();

@@ -108,7 +108,7 @@ where
             .configure_mesh()
             .x_labels(n.max(2))
             .x_label_formatter(&|v| crate::plot::category_label(&labels, *v))
-            .y_label_formatter(&|v| format!("{v:.2}"))
+            .y_label_formatter(&|v| crate::plot::tick(*v))
             .label_style((FONT, 13))
             .light_line_style(WHITE)
             .draw()

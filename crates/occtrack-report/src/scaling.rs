@@ -231,8 +231,8 @@ where
         .configure_mesh()
         .x_desc("quadrotors n")
         .y_desc("step time [ms]")
-        .x_label_formatter(&|v| format!("{v:.0}"))
-        .y_label_formatter(&|v| format!("{v}"))
+        .x_label_formatter(&|v| crate::plot::tick(*v))
+        .y_label_formatter(&|v| crate::plot::tick(*v))
         .label_style((FONT, 15))
         .draw()
         .map_err(plot_err)?;

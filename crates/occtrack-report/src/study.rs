@@ -469,7 +469,7 @@ where
         let groups: Vec<&(String, Config)> = study.groups.iter().filter(|g| g.1.trajectory == *t).collect();
         let series: Vec<Vec<(MeanCi, MeanCi)>> = groups.iter().map(|g| results.per_step(&g.1)).collect();
         let tmax = series.iter().map(|s| s.len()).max().unwrap_or(1) as f64 * dt;
-        for (row, what) in ["tracking error [m]", "target covariance trace"].iter().enumerate() {
+        for (row, what) in ["tracking error [m]", "target covariance trace (planner's block)"].iter().enumerate() {
             let pick = |p: &(MeanCi, MeanCi)| if row == 0 { p.0 } else { p.1 };
             let ymax = series
                 .iter()
@@ -486,7 +486,8 @@ where
             chart
                 .configure_mesh()
                 .x_desc("time [s]")
-                .y_label_formatter(&|v| if row == 0 { format!("{v:.3}") } else { format!("{v:.1e}") })
+                .x_label_formatter(&|v| crate::plot::tick(*v))
+                .y_label_formatter(&|v| crate::plot::tick(*v))
                 .label_style((FONT, 13))
                 .light_line_style(WHITE)
                 .draw()
@@ -565,11 +566,11 @@ pub fn report_markdown(results: &StudyResults, rows: &[Table1Row], claims: &[Cla
             s,
             "Mean planner step: {} ms (figure eight, mean over seeds of each run's mean); the paper reports \
              {:.0} ± 2 ms (FORCES QP solver, 2016 hardware): {:.0}× faster here. The study ran its episodes in \
-             parallel on {} threads, so these times include contention for the cores.\n",
+             parallel on {}, so these times include contention for the cores.\n",
             ours3.plan_time_ms.pm(3),
             PAPER_STEP_TIME_S * 1e3,
             PAPER_STEP_TIME_S * 1e3 / ms,
-            if o.jobs == 0 { rayon_threads() } else { o.jobs }
+            occtrack_experiments::format::count(if o.jobs == 0 { rayon_threads() } else { o.jobs }, "thread")
         );
     } else {
         let _ = writeln!(s, "Not measured (`--no-timing`).\n");

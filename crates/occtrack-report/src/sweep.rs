@@ -99,7 +99,14 @@ where
     let y = crate::plot::axis(SWEEP_METRICS[m].name(), lo - pad, hi + pad)?;
     let xlabel = spec.axes.first().map_or("".to_owned(), |a| a.key.clone());
     let mut chart = ChartBuilder::on(root)
-        .caption(format!("{} (mean, 95 % interval over {} seeds)", SWEEP_METRICS[m].name(), spec.runs), (FONT, 20))
+        .caption(
+            format!(
+                "{} (mean, 95 % interval over {})",
+                SWEEP_METRICS[m].name(),
+                occtrack_experiments::format::count(spec.runs, "seed")
+            ),
+            (FONT, 20),
+        )
         .margin(12)
         .x_label_area_size(45)
         .y_label_area_size(70)
@@ -112,6 +119,7 @@ where
         .y_desc(SWEEP_METRICS[m].name())
         .x_labels(xs.len().max(2))
         .x_label_formatter(&|v| crate::plot::category_label(&labels, *v))
+        .y_label_formatter(&|v| crate::plot::tick(*v))
         .label_style((FONT, 14))
         .draw()
         .map_err(plot_err)?;
