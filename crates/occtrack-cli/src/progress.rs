@@ -55,16 +55,16 @@ pub struct Progress {
 }
 
 impl Progress {
-    /// Progress of `what` over `len` units called `unit` (steps, runs).
+    /// Progress of `what` over `len` units called `unit` (steps, runs); with an empty `unit`
+    /// (units of work that mean nothing to a reader) only the percentage is shown.
     pub fn new(what: &str, len: u64, unit: &'static str) -> Self {
         let terminal = std::io::stderr().is_terminal();
         let bar = if terminal { ProgressBar::new(len) } else { ProgressBar::hidden() };
+        let counts = if unit.is_empty() { String::new() } else { format!("{{pos}}/{{len}} {unit} ") };
         bar.set_style(
-            ProgressStyle::with_template(&format!(
-                "{{spinner}} {what} [{{bar:40}}] {{percent}}% {{pos}}/{{len}} {unit} {{msg}}"
-            ))
-            .expect("valid template")
-            .progress_chars("=> "),
+            ProgressStyle::with_template(&format!("{{spinner}} {what} [{{bar:40}}] {{percent}}% {counts}{{msg}}"))
+                .expect("valid template")
+                .progress_chars("=> "),
         );
         let now = Instant::now();
         Self {
@@ -112,7 +112,11 @@ impl Progress {
         {
             s.last_line = now;
             let percent = (pos * 100).checked_div(self.len).unwrap_or(100);
-            eprintln!("{}: {percent}% ({pos}/{} {}), {clock}", self.what, self.len, self.unit);
+            if self.unit.is_empty() {
+                eprintln!("{}: {percent}%, {clock}", self.what);
+            } else {
+                eprintln!("{}: {percent}% ({pos}/{} {}), {clock}", self.what, self.len, self.unit);
+            }
         }
     }
 

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use occtrack_experiments::study::{STUDY_CALIBRATIONS, STUDY_JOURNAL, total_steps};
+use occtrack_experiments::study::{STUDY_CALIBRATIONS, STUDY_JOURNAL, total_work};
 use occtrack_experiments::{
     CalibrationMode, SCALING_SIZES, StudyDef, StudyError, StudyOptions, StudyResults, beyond_studies, paper_studies,
     regime_studies, run_study, scaling_studies, stress_studies,
@@ -115,7 +115,7 @@ fn run(
         base,
         shard,
     };
-    let bar = crate::progress::Progress::new(what, total_steps(&studies, &options) as u64, "steps");
+    let bar = crate::progress::Progress::new(what, total_work(&studies, &options) as u64, "");
     crate::output::note_workers(options.jobs);
     let progress = |k: usize| bar.inc(k as u64);
     let results = crate::output::run_journaled(

@@ -454,11 +454,12 @@ pub fn comm(args: CommStudyArgs) -> Result<()> {
     }
     let cells = comm_cells(&sizes, &drops, &delays);
     let total = cells.len() * args.study.runs;
-    let bar = crate::progress::Progress::new(
-        "communication study",
-        (0..total).filter(|r| shard.is_none_or(|s| s.holds(*r))).count() as u64,
-        "seeds × cells",
-    );
+    // Progress by work (steps × n² per run), so the time left follows the large teams' cost.
+    let work: usize = (0..total)
+        .filter(|r| shard.is_none_or(|s| s.holds(*r)))
+        .map(|r| occtrack_experiments::comm_work(&cells[r / args.study.runs], steps))
+        .sum();
+    let bar = crate::progress::Progress::new("communication study", work as u64, "");
     let start = std::time::Instant::now();
     let progress = |k: usize| bar.inc(k as u64);
     let runs = crate::output::run_journaled(

@@ -215,9 +215,10 @@ fn long_work_reports_progress_in_lines_when_stderr_is_not_a_terminal() {
     assert!(o.status.success(), "{}", stderr(&o));
     let lines: Vec<String> =
         stderr(&o).lines().filter(|l| l.starts_with("communication study: ")).map(str::to_owned).collect();
-    // Two seeds of one cell: a line after the first (the last is the final summary on stdout).
+    // Two seeds of one cell, of equal work: a line after the first (the last is the final
+    // summary on stdout).
     assert_eq!(lines.len(), 1, "{}", stderr(&o));
-    assert!(lines[0].contains("50% (1/2 seeds × cells)") && lines[0].contains("elapsed"), "{lines:?}");
+    assert!(lines[0].starts_with("communication study: 50%, ") && lines[0].contains("elapsed"), "{lines:?}");
     // Without the variable, a short job prints no line (the default interval is 30 s), and
     // never a terminal's control characters.
     let o = occtrack(&["run", "--steps", "5", "--no-timing", "--out", root.join("r").to_str().unwrap()]);

@@ -191,9 +191,15 @@ pub struct CommOptions {
 /// The journal of the communication study in its folder: one JSON line per finished seed.
 pub const COMM_JOURNAL: &str = "journal.jsonl";
 
+/// The work of one run of `cell` for progress: steps × n² (the team's pairs per step), so that
+/// the time left a progress bar estimates follows the cost of the large teams.
+pub fn comm_work(cell: &CommCell, steps: usize) -> usize {
+    steps * cell.quadrotors.max(1).pow(2)
+}
+
 /// Runs every cell over seeds 0…runs−1 (or only the runs of the shard; run r = cell r / runs,
-/// seed r mod runs), `steps` steps each, on the options' worker threads, calling `progress(k)` as k more
-/// runs are done (those read back from a journal at once). With a `journal` folder, every run
+/// seed r mod runs), `steps` steps each, on the options' worker threads, calling `progress(k)` as
+/// runs end with their work k ([`comm_work`] each; those read back from a journal at once). With a `journal` folder, every run
 /// is appended to [`COMM_JOURNAL`] there as it ends, and the same call again runs only what is
 /// missing (the same results, bit for bit).
 ///
@@ -225,18 +231,20 @@ pub fn run_comm_study(
         let held: std::collections::BTreeSet<usize> =
             rows.iter().map(|(r, _)| *r).filter(|r| shard.is_none_or(|s| s.holds(*r))).collect();
         if !held.is_empty() {
-            progress(held.len());
+            progress(held.iter().map(|r| comm_work(&jobs[*r].0, steps)).sum());
         }
     }
     let engine = Engine {
         journal: path.as_deref().map(|p| (p, &format as &dyn crate::engine::JournalFormat<CommRun>)),
-        on_run: &|_, _| progress(1),
+        on_run: &|_, _| {},
         shard,
         ..Engine::new(threads)
     };
     let batch = execute(&engine, jobs.len(), |r| {
         let (cell, seed) = jobs[r];
-        run_comm(base, cell, steps, seed)
+        let done = run_comm(base, cell, steps, seed);
+        progress(comm_work(&cell, steps));
+        done
     })
     .map_err(EngineError::flatten)?;
     let mut out: Vec<CommRun> = batch.results.into_values().collect();

@@ -23,7 +23,7 @@ pub use analysis::{
 pub use calibration::{Calibration, CalibrationMode, calibrate};
 pub use communication::{
     COMM_DELAYS, COMM_DROPS, COMM_SIZES, CommCause, CommCell, CommError, CommOptions, CommRow, CommRun, comm_cells,
-    comm_rows, comm_scenario, run_comm_study,
+    comm_rows, comm_scenario, comm_work, run_comm_study,
 };
 pub use engine::{
     Batch, Engine, EngineError, EngineFailure, JournalFormat, JsonLines, Shard, ShardError, execute, merge_folders,
@@ -38,6 +38,6 @@ pub use stats::MeanCi;
 pub use study::{
     Ablation, BEYOND_METHODS, Config, ConfigStats, REFERENCE_METHOD, RunResult, SCALING_SIZES, StressCase, StudyDef,
     StudyError, StudyOptions, StudyResults, TABLE1_METHODS, Variant, beyond_studies, fit_power_law, paper_studies,
-    run_study, scaling_studies, stress_studies, total_steps,
+    run_study, scaling_studies, step_work, stress_studies, total_work,
 };
 pub use sweep::{Axis, CellStats, SweepError, SweepOutcome, SweepSpec, merge, run_sweep};

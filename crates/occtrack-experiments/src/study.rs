@@ -649,12 +649,19 @@ pub fn configurations(studies: &[StudyDef]) -> Vec<Config> {
     v
 }
 
-/// Total number of simulated steps of a study (for progress bars).
-pub fn total_steps(studies: &[StudyDef], options: &StudyOptions) -> usize {
+/// The work of one simulated step of `config` for progress: n², the team's pairs, so that the
+/// time left a progress bar estimates follows the cost of large teams (a step of 50 quadrotors
+/// costs hundreds of times one of 3).
+pub fn step_work(config: &Config) -> usize {
+    config.quadrotors.max(1).pow(2)
+}
+
+/// Total work of a study (for progress bars): Σ steps × [`step_work`] over its runs.
+pub fn total_work(studies: &[StudyDef], options: &StudyOptions) -> usize {
     let configs = configurations(studies);
     (0..configs.len() * options.runs)
         .filter(|r| options.shard.is_none_or(|s| s.holds(*r)))
-        .map(|r| configs[r / options.runs].steps(options.steps))
+        .map(|r| configs[r / options.runs].steps(options.steps) * step_work(&configs[r / options.runs]))
         .sum()
 }
 
@@ -665,9 +672,9 @@ fn needs_samples(m: PlannerKind) -> bool {
 /// Calibrates the sampling baselines for every (variant, team size, horizon) that has one,
 /// against the variant's reference optimizer (not when the base scenario sets both sample
 /// counts: they are used as given), then runs every configuration of `studies` for
-/// seeds 0…runs−1 on `options.jobs` threads (the engine, [`crate::engine`]). `on_steps(k)` is
-/// called as simulated steps finish (k of them; the steps of runs read back from the journal
-/// at once).
+/// seeds 0…runs−1 on `options.jobs` threads (the engine, [`crate::engine`]). `on_work(k)` is
+/// called as simulated steps finish, with their work ([`step_work`] each; the runs read back
+/// from the journal at once).
 ///
 /// With a `journal` folder, every finished run is appended to [`STUDY_JOURNAL`] there and the
 /// calibrations are kept in [`STUDY_CALIBRATIONS`]; called again with the same folder and the
@@ -680,7 +687,7 @@ pub fn run_study(
     studies: Vec<StudyDef>,
     options: StudyOptions,
     journal: Option<&std::path::Path>,
-    on_steps: &(dyn Fn(usize) + Sync),
+    on_work: &(dyn Fn(usize) + Sync),
 ) -> Result<StudyResults, StudyError> {
     if options.runs == 0 || options.steps == 0 {
         return Err(StudyError::Options("runs and steps must be at least 1".into()));
@@ -698,10 +705,10 @@ pub fn run_study(
         let steps: usize = rows
             .iter()
             .filter(|(r, _)| options.shard.is_none_or(|s| s.holds(*r)) && seen.insert(*r))
-            .map(|(_, res)| res.errors.len())
+            .map(|(r, res)| res.errors.len() * configs.get(r / options.runs).map_or(1, step_work))
             .sum();
         if steps > 0 {
-            on_steps(steps);
+            on_work(steps);
         }
     }
     let calibrations = match journal.map(|d| d.join(STUDY_CALIBRATIONS)) {
@@ -736,7 +743,11 @@ pub fn run_study(
     let batch = execute(&engine, jobs.len(), |r| {
         let (config, seed) = jobs[r];
         let sc = scenario_for(base, &config, options.steps, seed, cal_of(&config));
-        run_one(&sc, config, timing, &|| on_steps(1)).map_err(|source| StudyError::Episode { config, seed, source })
+        run_one(&sc, config, timing, &|| on_work(step_work(&config))).map_err(|source| StudyError::Episode {
+            config,
+            seed,
+            source,
+        })
     })
     .map_err(EngineError::flatten)?;
     for (r, res) in &batch.results {

@@ -8,6 +8,7 @@ use occtrack_core::Scenario;
 use occtrack_core::geometry::Frustum;
 use occtrack_sim::Episode;
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::{FigureError, ReportError};
@@ -63,6 +64,30 @@ pub fn tick(v: f64) -> String {
     let s = format!("{v:.decimals$}");
     let s = if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_owned() } else { s };
     if s == "-0" { "0".into() } else { s }
+}
+
+/// Draws a chart's axes in the figures' one style: the descriptions (units in brackets), the
+/// ticks of [`tick`], the labels at `font` pt, and the grid unless `grid` is false.
+pub(crate) fn draw_axes<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    (x_desc, y_desc): (&str, &str),
+    font: u32,
+    grid: bool,
+) -> Result<(), FigureError>
+where
+    DB::ErrorType: 'static,
+{
+    let mut mesh = chart.configure_mesh();
+    if !grid {
+        mesh.disable_mesh();
+    }
+    mesh.x_desc(x_desc)
+        .y_desc(y_desc)
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
+        .label_style((FONT, font))
+        .draw()
+        .map_err(plot_err)
 }
 
 pub(crate) fn plot_err<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> FigureError {
@@ -216,14 +241,7 @@ where
             axis("top view's y", cy - span / 2.0, cy + span / 2.0)?,
         )
         .map_err(plot_err)?;
-    top.configure_mesh()
-        .x_desc("x [m]")
-        .y_desc("y [m]")
-        .x_label_formatter(&|v| tick(*v))
-        .y_label_formatter(&|v| tick(*v))
-        .label_style((FONT, 15))
-        .draw()
-        .map_err(plot_err)?;
+    draw_axes(&mut top, ("x [m]", "y [m]"), 15, true)?;
     for (k, c) in cams.iter().enumerate() {
         let (hx, hy) = (far_half.x, far_half.y);
         let rect = vec![
@@ -310,14 +328,7 @@ where
             axis("side view's z", -0.6, zmax)?,
         )
         .map_err(plot_err)?;
-    side.configure_mesh()
-        .x_desc("x [m]")
-        .y_desc("z [m]")
-        .x_label_formatter(&|v| tick(*v))
-        .y_label_formatter(&|v| tick(*v))
-        .label_style((FONT, 15))
-        .draw()
-        .map_err(plot_err)?;
+    draw_axes(&mut side, ("x [m]", "z [m]"), 15, true)?;
     for c in &cams {
         let (near, far) = (sc.sensor.near, sc.sensor.far);
         let t = frustum.tan_half_x;
@@ -371,14 +382,7 @@ where
         .y_label_area_size(65)
         .build_cartesian_2d(axis("time", 0.0, tmax)?, axis("error", 0.0, emax)?)
         .map_err(plot_err)?;
-    err.configure_mesh()
-        .x_desc("time [s]")
-        .y_desc("target position error [m]")
-        .x_label_formatter(&|v| tick(*v))
-        .y_label_formatter(&|v| tick(*v))
-        .label_style((FONT, 15))
-        .draw()
-        .map_err(plot_err)?;
+    draw_axes(&mut err, ("time [s]", "target position error [m]"), 15, true)?;
     err.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.time, r.error)), RED))
         .map_err(plot_err)?
         .label("error: |estimate − truth|")
@@ -400,14 +404,7 @@ where
         .y_label_area_size(75)
         .build_cartesian_2d(axis("time", 0.0, tmax)?, axis("trace", 0.0, thi)?)
         .map_err(plot_err)?;
-    tr.configure_mesh()
-        .x_desc("time [s]")
-        .y_desc("trace of the position covariance tr Σ_pos [m²]")
-        .x_label_formatter(&|v| tick(*v))
-        .y_label_formatter(&|v| tick(*v))
-        .label_style((FONT, 15))
-        .draw()
-        .map_err(plot_err)?;
+    draw_axes(&mut tr, ("time [s]", "trace of the position covariance tr Σ_pos [m²]"), 15, true)?;
     tr.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.time, pos_trace(r).min(thi))), BLACK))
         .map_err(plot_err)?;
     Ok(())
@@ -479,15 +476,7 @@ fn draw_animation(path: &Path, ep: &Episode, sc: &Scenario, title: &str) -> Resu
             .y_label_area_size(40)
             .build_cartesian_2d(xr.clone(), yr.clone())
             .map_err(plot_err)?;
-        top.configure_mesh()
-            .disable_mesh()
-            .x_desc("x [m]")
-            .y_desc("y [m]")
-            .x_label_formatter(&|v| tick(*v))
-            .y_label_formatter(&|v| tick(*v))
-            .label_style((FONT, 11))
-            .draw()
-            .map_err(plot_err)?;
+        draw_axes(&mut top, ("x [m]", "y [m]"), 11, false)?;
         let rect = |c: (f64, f64), h: (f64, f64)| {
             vec![
                 (c.0 - h.0, c.1 - h.1),
@@ -538,15 +527,7 @@ fn draw_animation(path: &Path, ep: &Episode, sc: &Scenario, title: &str) -> Resu
             .y_label_area_size(40)
             .build_cartesian_2d(xr.clone(), zr.clone())
             .map_err(plot_err)?;
-        side.configure_mesh()
-            .disable_mesh()
-            .x_desc("x [m]")
-            .y_desc("z [m]")
-            .x_label_formatter(&|v| tick(*v))
-            .y_label_formatter(&|v| tick(*v))
-            .label_style((FONT, 11))
-            .draw()
-            .map_err(plot_err)?;
+        draw_axes(&mut side, ("x [m]", "z [m]"), 11, false)?;
         let t = frustum.tan_half_x;
         let frustum_side = |c: [f64; 3]| {
             let (near, far) = (sc.sensor.near, sc.sensor.far.min(c[2].max(sc.sensor.near)));

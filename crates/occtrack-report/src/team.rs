@@ -159,14 +159,7 @@ fn plot(path: &Path, ep: &TeamEpisode, summary: &TeamRunSummary<'_>) -> Result<(
         .y_label_area_size(60)
         .build_cartesian_2d(crate::plot::axis("time", 0.0, tmax)?, crate::plot::axis("error", 0.0, emax * 1.1)?)
         .map_err(plot_err)?;
-    chart
-        .configure_mesh()
-        .y_desc("error [m]")
-        .x_label_formatter(&|v| tick(*v))
-        .y_label_formatter(&|v| tick(*v))
-        .label_style((FONT, 14))
-        .draw()
-        .map_err(plot_err)?;
+    crate::plot::draw_axes(&mut chart, ("", "error [m]"), 14, true)?;
     for (i, e) in errors.into_iter().enumerate() {
         let col = quad_color(i);
         // One line per stretch of consecutive reports: an agent that was down leaves a gap.
@@ -209,15 +202,7 @@ fn plot(path: &Path, ep: &TeamEpisode, summary: &TeamRunSummary<'_>) -> Result<(
         .y_label_area_size(60)
         .build_cartesian_2d(crate::plot::axis("time", 0.0, tmax)?, crate::plot::axis("clearance", 0.0, cmax * 1.1)?)
         .map_err(plot_err)?;
-    chart
-        .configure_mesh()
-        .x_desc("time [s]")
-        .y_desc("clearance [m]")
-        .x_label_formatter(&|v| tick(*v))
-        .y_label_formatter(&|v| tick(*v))
-        .label_style((FONT, 14))
-        .draw()
-        .map_err(plot_err)?;
+    crate::plot::draw_axes(&mut chart, ("time [s]", "clearance [m]"), 14, true)?;
     chart.draw_series(LineSeries::new(clear, BLACK.stroke_width(1))).map_err(plot_err)?;
     root.present().map_err(|e| FigureError::Draw(e.to_string()))
 }
