@@ -184,7 +184,12 @@ where
             let pts: Vec<&CommRow> = rows.iter().filter(|r| r.cell.quadrotors == n && r.cell.delay == *d).collect();
             let points: Vec<(f64, occtrack_experiments::MeanCi)> =
                 pts.iter().map(|r| (r.cell.drop, r.error_ratio)).collect();
-            crate::plot::draw_mean_ci(&mut chart, &points, col, format!("delay {d} steps"))?;
+            crate::plot::draw_mean_ci(
+                &mut chart,
+                &points,
+                col,
+                format!("delay {}", occtrack_experiments::format::count(*d, "step")),
+            )?;
         }
         crate::plot::draw_legend(&mut chart, SeriesLabelPosition::UpperLeft, 13)?;
     }
