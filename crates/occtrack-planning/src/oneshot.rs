@@ -157,9 +157,26 @@ impl PlanRequestInput {
         }
         let cov = (&cov + cov.transpose()) * 0.5;
         let belief = Belief { mean: DVector::from_column_slice(&b.mean), cov };
-        belief
-            .check("the request")
-            .map_err(|_| invalid("belief.covariance", "is not positive definite (its Cholesky factorisation fails)"))?;
+        belief.check("the request").map_err(|_| {
+            // Said in terms of the state: the direction with the least variance and its value.
+            let eig = nalgebra::SymmetricEigen::new(belief.cov.clone());
+            let (k, smallest) = eig
+                .eigenvalues
+                .iter()
+                .copied()
+                .enumerate()
+                .fold((0, f64::INFINITY), |a, (i, v)| if v < a.1 { (i, v) } else { a });
+            let v = eig.eigenvectors.column(k);
+            let entry = v.iamax();
+            invalid(
+                "belief.covariance",
+                format!(
+                    "is not positive definite: some combination of the state has a variance of {smallest:e} (every \
+                     variance must be > 0), mostly along entry {entry} of the mean (in the layout: quadrotor i at \
+                     3i…3i+2, then the target's x, y, vx, vy)"
+                ),
+            )
+        })?;
         Ok(belief)
     }
 
