@@ -1,7 +1,7 @@
 //! One vocabulary: every column of a run's `steps.csv` and `measurements.csv` and of a
-//! decentralized run's `team_steps.csv` is in the table of docs/MODEL.md §10.1 for that file,
-//! every column the table gives a file is in it, and a name's suffix is the unit the table
-//! gives it.
+//! decentralized run's `team_steps.csv`, and every top-level key of both runs' `summary.json`,
+//! is in the tables of docs/MODEL.md §10.1–10.2 for that file, every name the tables give a file
+//! is in it, and a name's suffix is the unit the table gives it.
 
 use std::path::Path;
 use std::process::Command;
@@ -13,9 +13,9 @@ struct Entry {
     files: String,
 }
 
-fn table() -> Vec<Entry> {
+fn table(heading: &str) -> Vec<Entry> {
     let model = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/MODEL.md")).unwrap();
-    let start = model.find("### 10.1 The columns of a run's files").expect("MODEL.md §10.1");
+    let start = model.find(heading).unwrap_or_else(|| panic!("MODEL.md has {heading}"));
     let section = &model[start..];
     let section = &section[..section[4..].find("\n#").map_or(section.len(), |e| e + 4)];
     let entries: Vec<Entry> = section
@@ -31,7 +31,7 @@ fn table() -> Vec<Entry> {
             }
         })
         .collect();
-    assert!(entries.len() > 30, "the table has its rows ({})", entries.len());
+    assert!(entries.len() > 20, "the table has its rows ({})", entries.len());
     entries
 }
 
@@ -71,6 +71,7 @@ fn suffix(unit: &str) -> Option<&'static str> {
         "s" => Some("_s"),
         "m/s" => Some("_mps"),
         "ms" => Some("_ms"),
+        "bytes" => Some("_bytes"),
         "" | "flag" | "count" | "word" | "mixed" => None,
         other => panic!("a unit the table's legend does not give: {other}"),
     }
@@ -81,21 +82,44 @@ fn header(path: &Path) -> Vec<String> {
     text.lines().next().unwrap().split(',').map(str::to_owned).collect()
 }
 
-#[test]
-fn every_column_of_a_runs_files_is_in_the_table_with_its_unit() {
-    let table = table();
-    for e in &table {
+/// Every name of `table` ends in the suffix of its unit, and a name without a unit in none.
+fn check_units(table: &[Entry]) {
+    for e in table {
         for p in &e.patterns {
             match suffix(&e.unit) {
                 Some(s) => assert!(p.ends_with(s), "{p}: its unit {} needs the suffix {s}", e.unit),
                 None => {
-                    for s in ["_m", "_m2", "_s", "_mps", "_ms"] {
+                    for s in ["_m", "_m2", "_s", "_mps", "_ms", "_bytes"] {
                         assert!(!p.ends_with(s), "{p} has the suffix {s} but no unit in the table");
                     }
                 }
             }
         }
     }
+}
+
+/// `names` (of a file with `letter` in the table) against `table`, both ways.
+fn check_names(table: &[Entry], file: &str, letter: char, names: &[String]) {
+    let for_file: Vec<&Entry> = table.iter().filter(|e| e.files.contains(letter)).collect();
+    for c in names {
+        assert!(
+            for_file.iter().any(|e| e.patterns.iter().any(|p| matches(p, c))),
+            "{file}: {c} is not in MODEL.md's table for this file"
+        );
+    }
+    for e in &for_file {
+        for p in &e.patterns {
+            assert!(names.iter().any(|c| matches(p, c)), "{file}: MODEL.md's table lists {p}, the file has none");
+        }
+    }
+}
+
+#[test]
+fn every_column_and_key_of_a_runs_files_is_in_the_tables_with_its_unit() {
+    let columns = table("### 10.1 The columns of a run's files");
+    let keys = table("### 10.2 The keys of a run's `summary.json`");
+    check_units(&columns);
+    check_units(&keys);
     let dir = std::env::temp_dir().join(format!("occtrack-vocabulary-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let run = |args: &[&str], out: &str| {
@@ -106,22 +130,12 @@ fn every_column_of_a_runs_files_is_in_the_table_with_its_unit() {
     run(&["run", "--steps", "5", "--no-timing"], "run");
     run(&["run", "--decentralized", "--steps", "5", "--no-timing"], "team");
     for (file, letter) in [("run/steps.csv", 'S'), ("run/measurements.csv", 'M'), ("team/team_steps.csv", 'T')] {
-        let columns = header(&dir.join(file));
-        let for_file: Vec<&Entry> = table.iter().filter(|e| e.files.contains(letter)).collect();
-        for c in &columns {
-            assert!(
-                for_file.iter().any(|e| e.patterns.iter().any(|p| matches(p, c))),
-                "{file}: column {c} is not in MODEL.md §10.1 for this file"
-            );
-        }
-        for e in &for_file {
-            for p in &e.patterns {
-                assert!(
-                    columns.iter().any(|c| matches(p, c)),
-                    "{file}: MODEL.md §10.1 lists {p}, the file has no such column"
-                );
-            }
-        }
+        check_names(&columns, file, letter, &header(&dir.join(file)));
+    }
+    for (file, letter) in [("run/summary.json", 'R'), ("team/summary.json", 'D')] {
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join(file)).unwrap()).unwrap();
+        let names: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
+        check_names(&keys, file, letter, &names);
     }
     let _ = std::fs::remove_dir_all(&dir);
     // The matcher itself.
