@@ -28,7 +28,7 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Run one closed-loop tracking episode (by default with the robust planner and the safety
-    /// layer) and write steps.csv, summary.json and run.png.
+    /// layer) and write steps.csv, measurements.csv, summary.json and run.png.
     Run(run::RunArgs),
     /// Reproduce the paper's study (Figs. 4–8, Table I, as published), find where its margin
     /// holds (the regime study: one setting moved at a time) and go beyond it (every

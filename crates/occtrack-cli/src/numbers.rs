@@ -3,7 +3,7 @@
 
 /// A whole number ≥ 0 (counts, steps, team sizes, indices).
 pub fn whole(s: &str) -> Result<usize, String> {
-    s.trim().parse::<usize>().map_err(|_| expected("a whole number (0, 1, 2, …)", s))
+    s.trim().parse::<usize>().map_err(|_| expected("a whole number such as 3", s))
 }
 
 /// A seed: a whole number from 0 to 2⁶⁴ − 1.
@@ -42,7 +42,7 @@ mod tests {
         assert_eq!(seed("0"), Ok(0));
         assert_eq!(port("7447"), Ok(7447));
         assert_eq!(number("1e-3"), Ok(1e-3));
-        assert_eq!(whole("-5").unwrap_err(), "expected a whole number (0, 1, 2, …) (it cannot be negative), got '-5'");
+        assert_eq!(whole("-5").unwrap_err(), "expected a whole number such as 3 (it cannot be negative), got '-5'");
         assert!(whole("ten").unwrap_err().contains("got 'ten'"));
         assert!(whole("1.5").unwrap_err().starts_with("expected a whole number"));
         assert!(seed("-1").unwrap_err().contains("cannot be negative"));

@@ -193,7 +193,8 @@ impl PlanRequestInput {
             return Err(invalid(
                 field,
                 format!(
-                    "must be {blocks} decision blocks (the horizon, or horizon / robust.block_steps) of {n} controls \
+                    "must be {blocks} decision blocks (planner.horizon; a plan's response has one entry per \
+                     look-ahead step, each block repeated for its robust.block_steps steps) of {n} controls \
                      [ux, uy, uz], one per quadrotor; got {} blocks of {:?}",
                     value.len(),
                     value.iter().map(Vec::len).collect::<Vec<_>>()
