@@ -772,7 +772,7 @@ NULL_OK_KEYS = re.compile(r"(^|\.)(drift_ratio|plan_time_ms|plan_time_mean_ms|pl
                           r"samples|converged_share)$")
 EMPTY_OK_COLS = re.compile(r"^(drift_ratio|plan_time_ms|plan_time_mean_ms|plan_time_p95_ms|mean_plan_time_ms|"
                            r"min_separation_m|min_clearance_m|samples|converged_share|.*_ms|"
-                           r".*_ci|.*_ci_m)$")  # *_ci: confidence interval, undefined for a single run
+                           r".*_ci|.*_ci_m|.*_ci95)$")  # *_ci, *_ci95: confidence interval, undefined for a single run
 
 
 def check_json_text(text: str, where: str) -> list[str]:

@@ -19,6 +19,37 @@ fn header(path: &Path) -> Vec<String> {
     text.lines().next().unwrap().split(',').map(str::to_owned).collect()
 }
 
+/// The naming rules of docs/MODEL.md §10.3 over every CSV of a study's folder: `planner`, never
+/// `method`; an aggregate over runs is a run metric's name (a column of `runs.csv`, or of a
+/// run's `steps.csv` for the per-step tables) with `_mean` or `_ci95`.
+fn study_vocabulary(dir: &Path) {
+    let runs = header(&dir.join("runs.csv"));
+    let per_step = ["error_m", "target_trace"];
+    let mut aggregates = 0;
+    let mut files = 0;
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "csv") {
+            continue;
+        }
+        files += 1;
+        let h = header(&path);
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(!h.iter().any(|c| c == "method"), "{name}: 'method' where every other output says 'planner'");
+        for c in &h {
+            if let Some(base) = c.strip_suffix("_mean").or_else(|| c.strip_suffix("_ci95")) {
+                aggregates += 1;
+                assert!(
+                    runs.iter().any(|r| r == base) || per_step.contains(&base),
+                    "{name}: '{c}' aggregates '{base}', which no run reports"
+                );
+            }
+        }
+    }
+    // Not vacuous: the folder has its tables, and they have aggregate columns.
+    assert!(files >= 10 && aggregates >= 20, "{files} tables, {aggregates} aggregate columns");
+}
+
 const STUDIES: [&str; 5] = ["fig4_horizon", "fig5_sampling", "fig6_team_size", "fig7_occlusion", "fig8_level_based"];
 
 #[test]
@@ -26,18 +57,19 @@ fn small_study_writes_every_output() {
     let dir = temp_dir("all");
     let out = occtrack(&["paper", "--runs", "2", "--steps", "40", "--out", dir.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    study_vocabulary(&dir);
 
     // Table I.
     assert_eq!(
         header(&dir.join("table1.csv")),
         [
-            "method",
+            "planner",
             "trajectory",
-            "avg_max_error_m",
-            "avg_max_error_ci_m",
-            "avg_error_m",
-            "avg_error_ci_m",
-            "mean_plan_time_ms",
+            "max_error_m_mean",
+            "max_error_m_ci95",
+            "mean_error_m_mean",
+            "mean_error_m_ci95",
+            "plan_time_mean_ms",
             "collisions",
             "min_separation_m",
             "lost_runs",
@@ -61,7 +93,9 @@ fn small_study_writes_every_output() {
     // One CSV and one figure (PNG and SVG) per study.
     for s in STUDIES {
         let h = header(&dir.join(format!("{s}.csv")));
-        for col in ["label", "method", "time_s", "mean_error_m", "error_ci_m", "mean_target_trace", "target_trace_ci"] {
+        for col in
+            ["label", "planner", "time_s", "error_m_mean", "error_m_ci95", "target_trace_mean", "target_trace_ci95"]
+        {
             assert!(h.iter().any(|c| c == col), "{s}.csv lacks {col}");
         }
         let png = std::fs::read(dir.join(format!("{s}.png"))).unwrap();
@@ -125,7 +159,7 @@ fn check_clairvoyant_ratios(dir: &Path, runs: &str) {
     let mut lines = runs.lines();
     let h: Vec<&str> = lines.next().unwrap().split(',').collect();
     let col = |name: &str| h.iter().position(|c| *c == name).unwrap();
-    let (m, v, t, e) = (col("method"), col("variant"), col("trajectory"), col("mean_error_m"));
+    let (m, v, t, e) = (col("planner"), col("variant"), col("trajectory"), col("mean_error_m"));
     let mean = |method: &str, traj: &str| {
         let xs: Vec<f64> = runs
             .lines()
@@ -140,7 +174,7 @@ fn check_clairvoyant_ratios(dir: &Path, runs: &str) {
     let beyond = std::fs::read_to_string(dir.join("beyond.csv")).unwrap();
     let bh: Vec<&str> = beyond.lines().next().unwrap().split(',').collect();
     let bcol = |name: &str| bh.iter().position(|c| *c == name).unwrap();
-    let (bm, bt, br) = (bcol("method"), bcol("trajectory"), bcol("clairvoyant_ratio"));
+    let (bm, bt, br) = (bcol("planner"), bcol("trajectory"), bcol("clairvoyant_ratio"));
     let mut checked = 0;
     for line in beyond.lines().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
@@ -160,7 +194,7 @@ fn check_regime(dir: &Path, runs: &str, report: &str) {
     let h: Vec<&str> = lines.next().unwrap().split(',').collect();
     let col = |name: &str| h.iter().position(|c| *c == name).unwrap_or_else(|| panic!("runs.csv lacks {name}"));
     let (m, v, t, n, hz, e, lost) = (
-        col("method"),
+        col("planner"),
         col("variant"),
         col("trajectory"),
         col("quadrotors"),
@@ -212,7 +246,7 @@ fn check_regime(dir: &Path, runs: &str, report: &str) {
 
 /// The columns the safety tables must have (the list and more).
 const SAFETY_COLUMNS: [&str; 12] = [
-    "method",
+    "planner",
     "case",
     "clairvoyant_ratio",
     "rmse_bound_ratio",
@@ -222,8 +256,8 @@ const SAFETY_COLUMNS: [&str; 12] = [
     "min_separation_m",
     "min_clearance_m",
     "safety_share",
-    "avg_error_m",
-    "avg_error_ci_m",
+    "mean_error_m_mean",
+    "mean_error_m_ci95",
 ];
 
 #[test]
@@ -470,7 +504,7 @@ fn sample_counts_set_by_the_scenario_are_used_without_calibration() {
     let mut lines = runs.lines();
     let h: Vec<&str> = lines.next().unwrap().split(',').collect();
     let (m, samples) =
-        (h.iter().position(|c| *c == "method").unwrap(), h.iter().position(|c| *c == "samples").unwrap());
+        (h.iter().position(|c| *c == "planner").unwrap(), h.iter().position(|c| *c == "samples").unwrap());
     let mut seen = 0;
     for l in lines {
         let f: Vec<&str> = l.split(',').collect();

@@ -100,7 +100,7 @@ fn case_of(v: Variant) -> String {
 pub fn write_safety_csv(dir: &Path, name: &str, rows: &[SafetyRow], timing: bool) -> Result<(), ReportError> {
     let mut w = csv_writer(dir, name)?;
     w.record([
-        "method",
+        "planner",
         "case",
         "trajectory",
         "quadrotors",
@@ -113,15 +113,15 @@ pub fn write_safety_csv(dir: &Path, name: &str, rows: &[SafetyRow], timing: bool
         "min_clearance_m",
         "safety_share",
         "workspace_violations",
-        "avg_error_m",
-        "avg_error_ci_m",
-        "avg_max_error_m",
-        "avg_max_error_ci_m",
+        "mean_error_m_mean",
+        "mean_error_m_ci95",
+        "max_error_m_mean",
+        "max_error_m_ci95",
         "drift_ratio",
         "converged_share",
         "clairvoyant_ratio",
         "rmse_bound_ratio",
-        "mean_plan_time_ms",
+        "plan_time_mean_ms",
     ])?;
     for r in rows {
         let (c, s) = (&r.config, &r.stats);
@@ -241,17 +241,17 @@ fn stress_markdown(results: &StudyResults, rows: &[SafetyRow], timing: bool) -> 
     s
 }
 
-/// `table1.csv`: one row per (method, trajectory).
+/// `table1.csv`: one row per (planner, trajectory).
 pub fn write_table1_csv(dir: &Path, rows: &[Table1Row], timing: bool) -> Result<(), ReportError> {
     let mut w = csv_writer(dir, "table1.csv")?;
     w.record([
-        "method",
+        "planner",
         "trajectory",
-        "avg_max_error_m",
-        "avg_max_error_ci_m",
-        "avg_error_m",
-        "avg_error_ci_m",
-        "mean_plan_time_ms",
+        "max_error_m_mean",
+        "max_error_m_ci95",
+        "mean_error_m_mean",
+        "mean_error_m_ci95",
+        "plan_time_mean_ms",
         "collisions",
         "min_separation_m",
         "lost_runs",
@@ -338,7 +338,7 @@ pub fn table1_markdown(rows: &[Table1Row], timing: bool) -> String {
 pub(crate) fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -> Result<(), ReportError> {
     let mut w = csv_writer(dir, "runs.csv")?;
     w.record([
-        "method",
+        "planner",
         "variant",
         "trajectory",
         "quadrotors",
@@ -413,16 +413,16 @@ fn write_study_csv(dir: &Path, study: &StudyDef, results: &StudyResults) -> Resu
     let mut w = csv_writer(dir, &format!("{}.csv", study.id))?;
     w.record([
         "label",
-        "method",
+        "planner",
         "trajectory",
         "quadrotors",
         "horizon",
         "step",
         "time_s",
-        "mean_error_m",
-        "error_ci_m",
-        "mean_target_trace",
-        "target_trace_ci",
+        "error_m_mean",
+        "error_m_ci95",
+        "target_trace_mean",
+        "target_trace_ci95",
         "runs",
     ])?;
     let dt = results.options.base.world.dt;
