@@ -649,11 +649,12 @@ pub fn configurations(studies: &[StudyDef]) -> Vec<Config> {
     v
 }
 
-/// The work of one simulated step of `config` for progress: n², the team's pairs, so that the
-/// time left a progress bar estimates follows the cost of large teams (a step of 50 quadrotors
-/// costs hundreds of times one of 3).
+/// The work of one simulated step of `config` for progress: n² · h, the team's pairs times the
+/// planner's horizon, so that the time left a progress bar estimates follows the cost of large
+/// teams (a step of 50 quadrotors costs hundreds of times one of 3) and of long horizons (the
+/// stress set's horizon-10 runs, which come last, once held its bar at 90% for minutes).
 pub fn step_work(config: &Config) -> usize {
-    config.quadrotors.max(1).pow(2)
+    config.quadrotors.max(1).pow(2) * config.horizon.max(1)
 }
 
 /// Total work of a study (for progress bars): Σ steps × [`step_work`] over its runs.

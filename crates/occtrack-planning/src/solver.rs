@@ -18,7 +18,10 @@
 //! * or the trust radius has shrunk below `step_tolerance` after rejected steps: no step that
 //!   matters lowers f (at a kink of the piecewise-smooth cost the gradient need not vanish);
 //! * or the projected gradient, or the model's predicted decrease, is below its tolerance
-//!   relative to max(1, |f|).
+//!   relative to max(1, |f|);
+//! * or (`progress_tolerance`, off unless set) the model's minimiser lies inside the trust
+//!   region and the decrease it predicts is below that fraction of the decrease the call has
+//!   already made: what is left is small against what was gained.
 //!
 //! Otherwise it stops at the iteration or time limit, or as stalled when the radius falls below
 //! `min_trust_radius` (only reachable with `step_tolerance` below it). Each call starts at the
@@ -103,6 +106,11 @@ pub struct SqpSettings {
     pub gradient_tolerance: f64,
     /// The model predicts a decrease ≤ this × max(1, |f|).
     pub decrease_tolerance: f64,
+    /// Relative progress: the model's minimiser lies inside the trust region and it predicts a
+    /// decrease ≤ this × the decrease this call has already made (0: off). Scale-free where
+    /// `decrease_tolerance` is not: |f| is mostly the trace at the current step, which no
+    /// control changes.
+    pub progress_tolerance: f64,
     /// The model's minimiser is within this of z (∞-norm, units of z), or an accepted step is
     /// shorter than this.
     pub step_tolerance: f64,
@@ -147,6 +155,7 @@ impl SqpSettings {
             max_iterations: p.max_iterations,
             gradient_tolerance: p.gradient_tolerance,
             decrease_tolerance: p.decrease_tolerance,
+            progress_tolerance: 0.0,
             step_tolerance: p.step_tolerance,
             trust_radius: p.trust_radius,
             min_trust_radius: p.min_trust_radius,
@@ -308,6 +317,12 @@ impl TrustRegionSqp {
         self.settings.max_iterations = max_iterations.max(1);
     }
 
+    /// Changes the relative-progress test (0: off), e.g. for a reference solve that must run
+    /// to a tight optimum.
+    pub fn set_progress_tolerance(&mut self, tolerance: f64) {
+        self.settings.progress_tolerance = tolerance.max(0.0);
+    }
+
     /// Trust radius at the end of the last call.
     pub fn last_radius(&self) -> f64 {
         self.radius
@@ -445,8 +460,11 @@ impl TrustRegionSqp {
             Structured { learned: &ws.hess, known: &ws.known }.mul(&ws.s, &mut ws.bs);
             let predicted = -(ws.q.dot(&ws.s) + 0.5 * ws.s.dot(&ws.bs));
             let step_norm = ws.s.amax();
+            let interior = step_norm < 0.99 * radius;
+            let made = status.initial_cost - fz;
             if predicted <= st.decrease_tolerance * scale
-                || (step_norm <= st.step_tolerance && step_norm < 0.99 * radius)
+                || (step_norm <= st.step_tolerance && interior)
+                || (interior && made > 0.0 && predicted <= st.progress_tolerance * made)
             {
                 return finish(self, status, SolverExit::Converged, it, fz, radius);
             }

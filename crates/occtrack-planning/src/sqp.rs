@@ -92,6 +92,7 @@ impl SqpPlanner {
         let cost = HorizonCost::with_options(scenario, n, scenario.planner.horizon, weights, options);
         let mut planner = Self::with_cost(scenario, "robust", cost);
         planner.solver.settings.max_iterations = r.max_iterations.max(1);
+        planner.solver.settings.progress_tolerance = r.progress_tolerance;
         planner.solver.settings.scaling = HessianScaling::Rayleigh;
         planner
     }

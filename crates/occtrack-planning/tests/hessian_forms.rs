@@ -133,3 +133,34 @@ fn box_qp_with_the_compact_model_matches_the_dense_model() {
     }
     assert!(active > 200, "{active}");
 }
+
+/// The relative-progress test (`SqpSettings::progress_tolerance`, `robust.progress_tolerance`)
+/// ends a solve that the other tests would let run on, and what it gives up is small: on the
+/// chained problem, against the same solver without it (the reference, run to its own
+/// tolerances), it stops in fewer iterations, on a convergence test, with at least 0.99 of the
+/// reference's decrease.
+#[test]
+fn the_progress_test_stops_early_and_keeps_the_decrease() {
+    let run = |tolerance: f64| {
+        let settings = SqpSettings { max_iterations: 500, progress_tolerance: tolerance, ..SqpSettings::default() };
+        let dim = 20;
+        let mut sqp = TrustRegionSqp::new(settings, dim);
+        let mut z: Vec<f64> = (0..dim).map(|i| 0.3 * ((i as f64) * 0.7).sin()).collect();
+        let (lo, hi) = (vec![-0.8; dim], vec![0.9; dim]);
+        sqp.minimize(&mut chained, &mut z, &lo, &hi, None)
+    };
+    let reference = run(0.0);
+    assert_eq!(reference.exit, occtrack_planning::SolverExit::Converged, "{reference:?}");
+    for tolerance in [3e-4, 1e-3] {
+        let early = run(tolerance);
+        assert_eq!(early.exit, occtrack_planning::SolverExit::Converged, "{early:?}");
+        assert!(
+            early.iterations < reference.iterations,
+            "{tolerance}: {} vs {} iterations",
+            early.iterations,
+            reference.iterations
+        );
+        let kept = (early.initial_cost - early.cost) / (reference.initial_cost - reference.cost);
+        assert!(kept >= 0.99, "{tolerance}: {kept:.5} of the reference's decrease");
+    }
+}

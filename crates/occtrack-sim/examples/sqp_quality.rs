@@ -1,6 +1,6 @@
 //! Diagnostics: how close each closed-loop plan of the SQP comes to the optimum it could reach.
 //! At every `every`-th step a copy of the planner plans again from the same warm start with
-//! `max_iterations` = 1,000; the fraction of that plan's cost decrease that the real plan
+//! `max_iterations` = 1,000 and no progress test; the fraction of that plan's cost decrease that the real plan
 //! reached is printed (median, minimum), with the share of steps that ended on a convergence
 //! test. `cargo run --release -p occtrack-sim --example sqp_quality -- [hausman2016|robust] steps
 //! seeds [scenario.toml] [trajectory]`.
@@ -25,6 +25,7 @@ impl Planner for Rec {
     fn plan(&mut self, r: &PlanRequest<'_>) -> Plan {
         let mut reference = self.inner.clone();
         reference.solver.set_max_iterations(1000);
+        reference.solver.set_progress_tolerance(0.0);
         let p = self.inner.plan(r);
         let q = reference.plan(r);
         self.steps += 1;

@@ -202,6 +202,12 @@ pub struct RobustSettings {
     /// of the stress set's 3,000-step episodes converge, ≈ 85 % at n = 10 and 47 % at horizon 10
     /// (docs/MODEL.md §11.5).
     pub max_iterations: usize,
+    /// `robust`'s SQP also stops, converged, when the model's minimiser lies inside the trust
+    /// region and predicts a decrease below this fraction of the decrease the solve has already
+    /// made (0: off, the default). The last third of a solve gains under 1% of its decrease:
+    /// 3·10⁻⁴ cut the iterations per step from 19 to 14.5 with the same error, but the target
+    /// was lost in 2 of 90 stress runs instead of 0 (docs/MODEL.md §11.5).
+    pub progress_tolerance: f64,
 }
 
 impl Default for RobustSettings {
@@ -217,6 +223,7 @@ impl Default for RobustSettings {
             smooth_collision: true,
             effort_scale: 0.1,
             max_iterations: 40,
+            progress_tolerance: 0.0,
         }
     }
 }
@@ -348,6 +355,7 @@ impl RobustSettings {
         nonnegative("robust.coverage_weight", r.coverage_weight)?;
         nonnegative("robust.reach_weight", r.reach_weight)?;
         nonnegative("robust.effort_scale", r.effort_scale)?;
+        nonnegative("robust.progress_tolerance", r.progress_tolerance)?;
         if r.max_iterations == 0 {
             return Err(SettingsError::invalid("robust.max_iterations", 0, "must be at least 1"));
         }
