@@ -205,8 +205,9 @@ pub struct RobustSettings {
     /// `robust`'s SQP also stops, converged, when the model's minimiser lies inside the trust
     /// region and predicts a decrease below this fraction of the decrease the solve has already
     /// made (0: off, the default). The last third of a solve gains under 1% of its decrease:
-    /// 3·10⁻⁴ cut the iterations per step from 19 to 14.5 with the same error, but the target
-    /// was lost in 2 of 90 stress runs instead of 0 (docs/MODEL.md §11.5).
+    /// 3·10⁻⁴ cut the iterations per step from 19 to 14.5 with the same error; the target was
+    /// lost in 2 of the studies' 90 stress runs instead of 0, and over 50 seeds of the
+    /// narrow-camera spiral as often as without it (docs/MODEL.md §11.5).
     pub progress_tolerance: f64,
 }
 
