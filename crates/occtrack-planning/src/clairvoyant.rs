@@ -35,10 +35,12 @@ pub struct ClairvoyantPlanner {
 impl ClairvoyantPlanner {
     /// The reference for `n` quadrotors: `robust` under `scenario`, with availability at the
     /// exact relative positions and without screening (its bounds assume the model's target
-    /// prediction).
+    /// prediction) and without the search for a lost target (it knows where the target is: its
+    /// reach term aims at the true position).
     pub fn new(scenario: &Scenario, n: usize) -> Self {
         let mut s = scenario.clone();
         s.planner.screening = false;
+        s.robust.search_coverage = 0.0;
         let inner = SqpPlanner::robust(&s, n);
         Self { inner, belief: None, path: Vec::new(), dt: s.world.dt }
     }

@@ -143,6 +143,9 @@ pub struct HorizonCost {
     /// w_reach·α·s_tr·tr_ref (0: off) and the footprint geometry it measures against.
     reach: f64,
     footprint: Footprint,
+    /// Each quadrotor's rectangle while the team searches ([`HorizonCost::set_aims`]); empty:
+    /// every quadrotor aims at the target's predicted position.
+    aims: Vec<Aim>,
     reach_value: f64,
     traces: Vec<f64>,
     quad_traces: Vec<f64>,
@@ -180,6 +183,25 @@ impl Footprint {
     }
 }
 
+/// A rectangle of the ground that one quadrotor's footprint should cover: `centre ± half`
+/// (half-widths ≥ 0). The reach term aims every quadrotor at the target's predicted position
+/// (`half` = 0) while the team tracks, and each quadrotor at its share of the target's
+/// uncertainty while the team searches ([`crate::search`], MODEL.md §11.6).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Aim {
+    /// The rectangle's centre on the ground, m.
+    pub centre: nalgebra::Vector2<f64>,
+    /// Its half-widths along x and y, m.
+    pub half: nalgebra::Vector2<f64>,
+}
+
+impl Aim {
+    /// A point of the ground (half-widths 0).
+    pub fn point(centre: nalgebra::Vector2<f64>) -> Self {
+        Self { centre, half: nalgebra::Vector2::zeros() }
+    }
+}
+
 /// The reach cost of quadrotor positions `positions` against a ground point `target` (the
 /// target's predicted mean at the end of the look-ahead), and, if `grad` is given, its gradient
 /// added into `grad` scaled by `scale`:
@@ -193,23 +215,59 @@ impl Footprint {
 /// ẑ's two kinks (z = 0, z = far), where its z-derivative jumps. It stands for what the short
 /// look-ahead cannot see: a quadrotor whose footprint is metres from the target has no availability gradient (every
 /// sigmoid is flat there) and no reason to move; this one draws it towards the target and up
-/// (a wider footprint), until the trace term takes over.
+/// (a wider footprint), until the trace term takes over. It is [`reach_cost_to`] with every
+/// quadrotor aimed at the point.
 pub fn reach_cost(
     positions: &[Vector3<f64>],
     target: nalgebra::Vector2<f64>,
+    fp: Footprint,
+    grad: Option<(&mut [Vector3<f64>], f64)>,
+) -> f64 {
+    reach_terms(positions, |_| Aim::point(target), fp, grad)
+}
+
+/// The reach cost of quadrotor i against its own rectangle `aims[i]` (one per position), and,
+/// if `grad` is given, its gradient added into `grad` scaled by `scale`:
+///
+/// R = Σ_i Σ_{c ∈ {x, y}} max(d_c + r_c − a_c, 0)² + max(−d_c + r_c − a_c, 0)²,
+/// d_c = p_i,c − centre_c, a_c = tan_c·ẑ_i, r_c = half_c,
+///
+/// the squared distances by which each edge of the rectangle lies outside the footprint. With
+/// r = 0 it is [`reach_cost`] (the two terms are that cost's two signs of d); with r > a both
+/// terms are active and their sum, 2d² + 2(r − a)², stays continuously differentiable at d = 0,
+/// where a single term in |d| would have a kink.
+pub fn reach_cost_to(
+    positions: &[Vector3<f64>],
+    aims: &[Aim],
+    fp: Footprint,
+    grad: Option<(&mut [Vector3<f64>], f64)>,
+) -> f64 {
+    assert_eq!(aims.len(), positions.len(), "one aim per quadrotor");
+    reach_terms(positions, |i| aims[i], fp, grad)
+}
+
+/// The edges' excesses (e₊, e₋) = (max(d + r − a, 0), max(−d + r − a, 0)) of one axis.
+fn edge_excess(d: f64, r: f64, a: f64) -> (f64, f64) {
+    ((d + r - a).max(0.0), (-d + r - a).max(0.0))
+}
+
+fn reach_terms(
+    positions: &[Vector3<f64>],
+    aim: impl Fn(usize) -> Aim,
     fp: Footprint,
     mut grad: Option<(&mut [Vector3<f64>], f64)>,
 ) -> f64 {
     let mut c = 0.0;
     for (i, p) in positions.iter().enumerate() {
-        let (dx, dy) = (p.x - target.x, p.y - target.y);
+        let a = aim(i);
+        let (dx, dy) = (p.x - a.centre.x, p.y - a.centre.y);
         let z = p.z.clamp(0.0, fp.far);
-        let ex = (dx.abs() - fp.tan_x * z).max(0.0);
-        let ey = (dy.abs() - fp.tan_y * z).max(0.0);
-        c += ex * ex + ey * ey;
+        let (xp, xm) = edge_excess(dx, a.half.x, fp.tan_x * z);
+        let (yp, ym) = edge_excess(dy, a.half.y, fp.tan_y * z);
+        c += xp * xp + xm * xm + yp * yp + ym * ym;
         if let Some((g, scale)) = grad.as_mut() {
-            let dz = if p.z > 0.0 && p.z < fp.far { -fp.tan_x * ex - fp.tan_y * ey } else { 0.0 };
-            g[i] += Vector3::new(ex * dx.signum(), ey * dy.signum(), dz) * (2.0 * *scale);
+            let dz = if p.z > 0.0 && p.z < fp.far { -fp.tan_x * (xp + xm) - fp.tan_y * (yp + ym) } else { 0.0 };
+            g[i] += Vector3::new(xp - xm, yp - ym, dz) * (2.0 * *scale);
         }
     }
     c
@@ -338,6 +396,7 @@ impl HorizonCost {
             },
             reach,
             footprint: Footprint::from_scenario(scenario),
+            aims: Vec::new(),
             reach_value: 0.0,
             traces: Vec::with_capacity(steps + 1),
             quad_traces: Vec::with_capacity(steps + 1),
@@ -379,6 +438,11 @@ impl HorizonCost {
     /// Steps looked ahead, H = m·b.
     pub fn lookahead(&self) -> usize {
         self.blocks * self.options.block_steps
+    }
+
+    /// The joint state's layout.
+    pub fn layout(&self) -> occtrack_core::model::StateLayout {
+        self.prop.model().layout
     }
 
     /// Number of quadrotors n.
@@ -550,19 +614,16 @@ impl HorizonCost {
                 j += w.gamma * self.controls[k * n..(k + 1) * n].iter().map(|u| u.norm_squared()).sum::<f64>();
             }
         }
-        self.reach_value = if self.reach > 0.0 {
-            self.reach * reach_cost(&self.positions[steps * n..], self.final_target(), self.footprint, None)
-        } else {
-            0.0
-        };
+        self.reach_value = if self.reach > 0.0 { self.reach * self.reach_at_end(None) } else { 0.0 };
         j + self.reach_value
     }
 
     /// The reach term's Hessian at the controls of the last evaluation, as the columns of V with
     /// ∇²(w·R) = V Vᵀ appended to `out` (none when the term is off or every footprint covers
-    /// the target). Each active e_c,i = max(|p_c,i(H) − x̂_c(H)| − tan_c·ẑ_i, 0) is linear in
-    /// quadrotor i's position p_i(H) = p_i(0) + Δt Σ_l u_i(l), with gradient
-    /// g = (sign, 0, −tan_c·[0 < z < far]) there, so w·e² has the exact Hessian 2w·g gᵀ in p
+    /// the target, or its rectangles). Each active edge excess e = max(±d_c + r_c − tan_c·ẑ_i, 0)
+    /// (d_c = p_c,i(H) − the aim's centre, r_c its half-width: 0 for the predicted position) is
+    /// linear in quadrotor i's position p_i(H) = p_i(0) + Δt Σ_l u_i(l), with gradient
+    /// g = (±1, 0, −tan_c·𝟙(0 < z < far)) there, so w·e² has the exact Hessian 2w·g gᵀ in p
     /// and 2w·(bΔt)²·g gᵀ between any two control blocks of that quadrotor (b steps each):
     /// V gets the column √(2w)·bΔt·g in every block of quadrotor i. Positions and the target's
     /// predicted mean are the last propagation's.
@@ -571,23 +632,30 @@ impl HorizonCost {
             return;
         }
         let (n, b, steps) = (self.n, self.options.block_steps, self.lookahead());
-        let target = self.final_target();
+        let target = Aim::point(self.final_target());
         let fp = self.footprint;
         let scale = (2.0 * self.reach).sqrt() * b as f64 * self.dt;
         for (i, p) in self.positions[steps * n..].iter().enumerate() {
+            let aim = self.aims.get(i).copied().unwrap_or(target);
             let zc = p.z.clamp(0.0, fp.far);
             let inside = p.z > 0.0 && p.z < fp.far;
-            for (axis, d, tan) in [(0, p.x - target.x, fp.tan_x), (1, p.y - target.y, fp.tan_y)] {
-                if d.abs() - tan * zc <= 0.0 {
-                    continue;
-                }
-                let mut g = [0.0, 0.0, if inside { -tan } else { 0.0 }];
-                g[axis] = d.signum();
-                let col = out.push_column();
-                let d = self.decision();
-                for block in 0..self.blocks {
-                    for a in 0..3 {
-                        col[d.index(block, i, a)] = scale * g[a];
+            for (axis, d, r, tan) in
+                [(0, p.x - aim.centre.x, aim.half.x, fp.tan_x), (1, p.y - aim.centre.y, aim.half.y, fp.tan_y)]
+            {
+                // One column per active edge: ∂e₊/∂p_c = 1, ∂e₋/∂p_c = −1, both −tan in z.
+                let (ep, em) = edge_excess(d, r, tan * zc);
+                for (e, sign) in [(ep, 1.0), (em, -1.0)] {
+                    if e <= 0.0 {
+                        continue;
+                    }
+                    let mut g = [0.0, 0.0, if inside { -tan } else { 0.0 }];
+                    g[axis] = sign;
+                    let col = out.push_column();
+                    let d = self.decision();
+                    for block in 0..self.blocks {
+                        for a in 0..3 {
+                            col[d.index(block, i, a)] = scale * g[a];
+                        }
                     }
                 }
             }
@@ -650,6 +718,44 @@ impl HorizonCost {
         }
     }
 
+    /// The reach term R at the last step of the last propagation (without its weight), its
+    /// gradient added into `grad` if given: against [`Self::set_aims`]'s rectangles, or the
+    /// target's predicted position.
+    fn reach_at_end(&self, grad: Option<(&mut [Vector3<f64>], f64)>) -> f64 {
+        let last = &self.positions[self.lookahead() * self.n..];
+        if self.aims.len() == self.n {
+            reach_cost_to(last, &self.aims, self.footprint, grad)
+        } else {
+            reach_cost(last, self.final_target(), self.footprint, grad)
+        }
+    }
+
+    /// Aims the reach term at one rectangle per quadrotor (`robust`'s search, MODEL.md §11.6)
+    /// instead of the target's predicted position; `None`, or a slice of the wrong length, goes
+    /// back to the predicted position. Holds for every evaluation until changed.
+    pub fn set_aims(&mut self, aims: Option<&[Aim]>) {
+        self.aims.clear();
+        if let Some(a) = aims
+            && a.len() == self.n
+        {
+            self.aims.extend_from_slice(a);
+        }
+    }
+
+    /// Scales the trace term's weight α·s_tr by `factor` (1: the cost as built). `robust`
+    /// searches with the trace term off (0): with the target lost, its prediction of the
+    /// information gained at the estimate's mean, which a search has reason to doubt, pulls
+    /// every quadrotor back there (MODEL.md §11.6).
+    pub fn set_trace_factor(&mut self, factor: f64) {
+        let w = self.weights.alpha * self.weights.trace_scale * factor;
+        self.trace_weights.fill(w);
+    }
+
+    /// The rectangles set by [`Self::set_aims`] (empty: the target's predicted position).
+    pub fn aims(&self) -> &[Aim] {
+        &self.aims
+    }
+
     /// The target's predicted horizontal mean at the end of the look-ahead (last propagation).
     fn final_target(&self) -> nalgebra::Vector2<f64> {
         let layout = self.prop.model().layout;
@@ -708,14 +814,10 @@ impl HorizonCost {
             }
         }
         if self.reach > 0.0 {
-            let target = self.final_target();
             let last = steps * n..(steps + 1) * n;
-            reach_cost(
-                &self.positions[last.clone()],
-                target,
-                self.footprint,
-                Some((&mut self.position_grad[last], self.reach)),
-            );
+            let mut g = std::mem::take(&mut self.position_grad);
+            self.reach_at_end(Some((&mut g[last], self.reach)));
+            self.position_grad = g;
         }
         // ∂J/∂u_i(l) = 2γ u_i(l) + Δt Σ_{k>l} ∂J/∂p_i(k): accumulate the suffix sums backwards,
         // and sum the steps of each block.

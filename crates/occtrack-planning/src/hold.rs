@@ -37,6 +37,7 @@ impl Planner for HoldPlanner {
                 initial_cost: f64::NAN,
                 wall_time: start.elapsed(),
                 pairs: 0,
+                searching: false,
             },
         }
     }

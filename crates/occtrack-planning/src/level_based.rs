@@ -346,6 +346,7 @@ impl Planner for LevelBasedPlanner {
                 initial_cost: f64::NAN,
                 wall_time: start.elapsed(),
                 pairs: self.cost.stats().pairs / self.cost.lookahead().max(1),
+                searching: false,
             },
         }
     }

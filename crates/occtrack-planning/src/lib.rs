@@ -16,6 +16,7 @@ pub mod oneshot;
 pub mod planner;
 pub mod safety;
 pub mod sampling;
+pub mod search;
 pub mod solver;
 pub mod sqp;
 

@@ -91,6 +91,9 @@ pub struct PlanReport {
     /// Pairs the plan's evaluations considered after screening (MODEL.md §13.1); 0 for
     /// planners without a horizon cost.
     pub pairs: usize,
+    /// Whether the planner was searching for a lost target (`robust`, MODEL.md §11.6) rather
+    /// than tracking it.
+    pub searching: bool,
 }
 
 /// The result of one planning step.
@@ -145,6 +148,11 @@ pub trait BestResponse: Planner {
     /// Bounds every decision variable to its entry (lo, hi) of `bounds`, intersected with the
     /// control box; `None` leaves the box. Applies to every plan until changed.
     fn set_bounds(&mut self, bounds: Option<&[(f64, f64)]>);
+    /// Which quadrotors still fly (a decentralized agent's teammates that share; a gone one's
+    /// body hovers and its camera is off), one flag per quadrotor; `None`: all. A planner that
+    /// searches for a lost target (`robust`, MODEL.md §11.6) gives search windows to flying
+    /// quadrotors only and counts only their footprints. Applies to every plan until changed.
+    fn set_active(&mut self, _active: Option<&[bool]>) {}
 }
 
 /// Clamps every component into [−u_max, u_max]; if any is not finite, replaces the whole

@@ -141,6 +141,7 @@ impl Planner for SamplingPlanner {
                 initial_cost: f64::NAN,
                 wall_time: start.elapsed(),
                 pairs: self.cost.screened_pairs(),
+                searching: false,
             },
         }
     }

@@ -16,9 +16,10 @@ use occtrack_core::estimation::Belief;
 use occtrack_core::geometry::OcclusionMode;
 use occtrack_core::settings::PlannerSettings;
 
-use crate::cost::{CostError, CostOptions, CostWeights, HorizonCost};
+use crate::cost::{Aim, CostError, CostOptions, CostWeights, HorizonCost};
 use crate::hessian::LowRank;
 use crate::planner::{ExitStatus, Plan, PlanReport, PlanRequest, Planner, sanitize};
+use crate::search::{GroundBelief, SearchGrid};
 use crate::solver::{HessianScaling, SqpSettings, StructuredObjective, TrustRegionSqp, deadline_after};
 /// Result of one planner solve from a given start.
 #[derive(Debug, Clone, PartialEq)]
@@ -50,6 +51,10 @@ pub struct SqpPlanner {
     pub solver: TrustRegionSqp,
     lo: Vec<f64>,
     hi: Vec<f64>,
+    /// `robust`'s search for a lost target (MODEL.md §11.6); `None` for the other planners.
+    search: Option<SearchGrid>,
+    /// The quadrotors that fly ([`crate::BestResponse::set_active`]); empty: all.
+    active: Vec<bool>,
 }
 
 impl SqpPlanner {
@@ -94,6 +99,9 @@ impl SqpPlanner {
         planner.solver.settings.max_iterations = r.max_iterations.max(1);
         planner.solver.settings.progress_tolerance = r.progress_tolerance;
         planner.solver.settings.scaling = HessianScaling::Rayleigh;
+        if r.search_coverage > 0.0 && r.reach_weight > 0.0 {
+            planner.search = Some(SearchGrid::from_scenario(scenario));
+        }
         planner
     }
 
@@ -112,6 +120,8 @@ impl SqpPlanner {
             start: None,
             lo: vec![-u; dim],
             hi: vec![u; dim],
+            search: None,
+            active: Vec::new(),
         }
     }
 
@@ -145,6 +155,33 @@ impl SqpPlanner {
     /// The layout of its decision vector (the indices of [`Self::set_bounds`]).
     pub fn decision(&self) -> crate::DecisionLayout {
         self.cost.decision()
+    }
+
+    /// Decides between tracking and searching for `belief` (`robust`'s search, MODEL.md §11.6)
+    /// and aims the reach term accordingly; returns whether the team searches.
+    fn aim(&mut self, belief: &Belief) -> bool {
+        let Some(grid) = self.search.as_mut() else { return false };
+        let layout = self.cost.layout();
+        let n = layout.quadrotors();
+        let flying: Vec<usize> = (0..n).filter(|&i| self.active.get(i).copied().unwrap_or(true)).collect();
+        let quads: Vec<Vector3<f64>> = flying.iter().map(|&i| layout.quad_position(&belief.mean, i)).collect();
+        let target = GroundBelief::of(belief, layout);
+        grid.update(&target, &quads);
+        if grid.searching() {
+            // Quadrotors that do not fly keep the tracking aim (their controls are not this
+            // planner's to choose).
+            let mut aims = vec![Aim::point(target.mean); n];
+            for (&i, aim) in flying.iter().zip(grid.aims(&quads)) {
+                aims[i] = aim;
+            }
+            self.cost.set_aims(Some(&aims));
+            self.cost.set_trace_factor(0.0);
+            true
+        } else {
+            self.cost.set_aims(None);
+            self.cost.set_trace_factor(1.0);
+            false
+        }
     }
 
     /// The horizon cost (for inspection and tests).
@@ -246,6 +283,10 @@ impl crate::BestResponse for SqpPlanner {
     fn set_bounds(&mut self, bounds: Option<&[(f64, f64)]>) {
         SqpPlanner::set_bounds(self, bounds);
     }
+    fn set_active(&mut self, active: Option<&[bool]>) {
+        self.active.clear();
+        self.active.extend_from_slice(active.unwrap_or(&[]));
+    }
 }
 
 impl Planner for SqpPlanner {
@@ -258,6 +299,7 @@ impl Planner for SqpPlanner {
         let evals0 = self.cost.evaluations();
         let deadline = deadline_after(start, self.settings.time_limit_ms);
         self.cost.prepare(request.belief);
+        let searching = self.aim(request.belief);
         let z0 = self.start.take().unwrap_or_else(|| self.warm_start());
         let sol = self.solve(request.belief, &z0, deadline);
         let n = self.cost.quadrotors();
@@ -288,6 +330,7 @@ impl Planner for SqpPlanner {
                 initial_cost: sol.initial_cost,
                 wall_time: start.elapsed(),
                 pairs: self.cost.screened_pairs(),
+                searching,
             },
         }
     }
@@ -296,6 +339,11 @@ impl Planner for SqpPlanner {
         self.previous = None;
         self.start = None;
         self.solver.reset();
+        if let Some(s) = self.search.as_mut() {
+            s.reset();
+            self.cost.set_aims(None);
+            self.cost.set_trace_factor(1.0);
+        }
     }
 
     fn set_warm_start(&mut self, z: &[f64]) -> bool {

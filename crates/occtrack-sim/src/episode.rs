@@ -298,6 +298,7 @@ pub fn run_episode(
             plan_cost: plan.report.cost,
             plan_time: plan.report.wall_time,
             plan_pairs: plan.report.pairs,
+            plan_searching: plan.report.searching,
             min_separation: bodies.min_separation,
             min_clearance: bodies.min_clearance,
             collisions: bodies.collisions,

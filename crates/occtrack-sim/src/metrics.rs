@@ -77,6 +77,8 @@ pub struct StepRecord {
     pub plan_time: Duration,
     /// Pairs the plan considered after screening ([`occtrack_planning::PlanReport::pairs`]).
     pub plan_pairs: usize,
+    /// Whether the planner searched for a lost target ([`occtrack_planning::PlanReport::searching`]).
+    pub plan_searching: bool,
     /// Smallest distance between two quadrotor centres, metres (∞ for one quadrotor).
     pub min_separation: f64,
     /// Smallest true clearance between two bodies (distance of the relative position to the
@@ -242,6 +244,9 @@ pub struct EpisodeSummary {
     /// Mean number of pairs the planner considered per step after screening (MODEL.md
     /// §13.1; 0 for planners without a horizon cost).
     pub mean_plan_pairs: f64,
+    /// Steps at which the planner searched for a lost target (`robust`, MODEL.md §11.6).
+    #[serde(default)]
+    pub search_steps: usize,
 }
 
 impl EpisodeSummary {
@@ -308,6 +313,7 @@ impl EpisodeSummary {
             plan_time_ms: timing.then(|| TimeStats::of(&times)),
             plan_status_counts: plan_counts,
             mean_plan_pairs: records.iter().map(|r| r.plan_pairs as f64).sum::<f64>() / k,
+            search_steps: records.iter().filter(|r| r.plan_searching).count(),
         }
     }
 }

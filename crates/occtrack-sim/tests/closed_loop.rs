@@ -135,6 +135,7 @@ impl occtrack_planning::Planner for Converge {
                 initial_cost: f64::NAN,
                 wall_time: std::time::Duration::ZERO,
                 pairs: 0,
+                searching: false,
             },
         }
     }

@@ -95,11 +95,15 @@ fn the_reach_term_keeps_the_target_in_narrow_cameras() {
 #[test]
 fn three_step_blocks_keep_the_target_in_narrow_cameras() {
     // Narrow cameras, seeds 0–9 of each trajectory, in the ablation: robust with one control per
-    // step lost the target in 3 of 30 runs (these), robust with 3-step blocks in none.
+    // step lost the target in 3 of 30 runs (these), robust with 3-step blocks in none. The search
+    // for a lost target is off on the ablated side: it rescues two of these runs on its own.
     use TrajectoryKind::*;
     let cases = [(FigureEight, 8), (Spiral, 4), (Spiral, 6)];
     assert_eq!(Scenario::default().robust.block_steps, 3);
-    let (a, b) = compare_cases(&cases, |s| s.robust.block_steps = 1);
+    let (a, b) = compare_cases(&cases, |s| {
+        s.robust.block_steps = 1;
+        s.robust.search_coverage = 0.0;
+    });
     assert_eq!(a, 0, "robust lost the target in {a} of {} runs", cases.len());
     assert!(b >= 2, "with one control per step only {b} of {} runs lost it", cases.len());
 }
@@ -120,4 +124,35 @@ fn the_smaller_effort_weight_lowers_the_error() {
     let lower = a.iter().zip(&b).filter(|(x, y)| x < y).count();
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     assert!(lower >= 4 && mean(&a) < mean(&b), "robust {a:?} vs the paper's effort weight {b:?}");
+}
+
+#[test]
+fn the_search_finds_a_lost_target_again() {
+    // Narrow cameras, seeds 0–49 (`occtrack sweep`, 2026-12-21): without the search the spiral
+    // lost the target for 10 s (seed 15), from 27.8 s to the end (seed 16) and for 4.2 s (seed
+    // 20), the random walk for 15.6 s (seed 22); with it (`robust.search_coverage` 0.7) these
+    // runs lost it for 1.6, 0, 0.1 and 0.3 s, and no run of the 150 for longer than 1.6 s
+    // (docs/MODEL.md §11.6 item 7).
+    use TrajectoryKind::*;
+    let cases = [(Spiral, 15), (Spiral, 16), (Spiral, 20), (RandomWalk, 22)];
+    assert!(Scenario::default().robust.search_coverage > 0.0);
+    let longest = |search: bool| -> Vec<f64> {
+        cases
+            .iter()
+            .map(|&(kind, seed)| {
+                let mut s = narrow(kind);
+                if !search {
+                    s.robust.search_coverage = 0.0;
+                }
+                episode(&s, seed).longest_lost_s
+            })
+            .collect()
+    };
+    let (a, b) = std::thread::scope(|sc| {
+        let a = sc.spawn(|| longest(true));
+        let b = sc.spawn(|| longest(false));
+        (a.join().unwrap(), b.join().unwrap())
+    });
+    assert!(a.iter().all(|&s| s <= 2.0), "with the search, longest losses {a:?} s");
+    assert!(b.iter().filter(|&&s| s >= 4.0).count() >= 3, "without it, longest losses only {b:?} s");
 }

@@ -209,6 +209,19 @@ pub struct RobustSettings {
     /// lost in 2 of the studies' 90 stress runs instead of 0, and over 50 seeds of the
     /// narrow-camera spiral as often as without it (docs/MODEL.md §11.5).
     pub progress_tolerance: f64,
+    /// The team searches for the target when the cameras' footprints hold less than this
+    /// fraction of the target's position belief (confined to the workspace): each quadrotor's
+    /// reach term then aims at its own share of the belief instead of the predicted position,
+    /// which spreads the team over the uncertainty and lifts its footprints (docs/MODEL.md
+    /// §11.6; 0: never search).
+    pub search_coverage: f64,
+    /// … and goes back to tracking once the footprints hold at least this fraction (≥
+    /// `search_coverage`).
+    pub resume_coverage: f64,
+    /// While searching, a place a footprint has covered counts as searched for about this many
+    /// seconds (the target moves, and may since have walked into it): the time constant τ of
+    /// the search's fading evidence (docs/MODEL.md §11.6; 0: no memory).
+    pub search_memory_s: f64,
 }
 
 impl Default for RobustSettings {
@@ -225,6 +238,9 @@ impl Default for RobustSettings {
             effort_scale: 0.1,
             max_iterations: 40,
             progress_tolerance: 0.0,
+            search_coverage: 0.7,
+            resume_coverage: 0.9,
+            search_memory_s: 3.0,
         }
     }
 }
@@ -357,6 +373,19 @@ impl RobustSettings {
         nonnegative("robust.reach_weight", r.reach_weight)?;
         nonnegative("robust.effort_scale", r.effort_scale)?;
         nonnegative("robust.progress_tolerance", r.progress_tolerance)?;
+        check(
+            "robust.search_coverage",
+            r.search_coverage,
+            (0.0..=1.0).contains(&r.search_coverage),
+            "must lie in [0, 1]",
+        )?;
+        check(
+            "robust.resume_coverage",
+            r.resume_coverage,
+            (r.search_coverage..=1.0).contains(&r.resume_coverage),
+            "must lie in [robust.search_coverage, 1]",
+        )?;
+        nonnegative("robust.search_memory_s", r.search_memory_s)?;
         if r.max_iterations == 0 {
             return Err(SettingsError::invalid("robust.max_iterations", 0, "must be at least 1"));
         }

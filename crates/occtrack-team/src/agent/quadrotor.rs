@@ -550,6 +550,11 @@ impl QuadrotorAgent {
             }
         }
         self.planner.set_bounds(Some(&bounds));
+        // The teammates the last tick listed as sharing fly; a gone one hovers, its camera off.
+        let active: Vec<bool> = (0..n)
+            .map(|j| j == me || self.sharing.iter().any(|s| matches!(s, Sender::Quadrotor(q) if *q as usize == j)))
+            .collect();
+        self.planner.set_active(Some(&active));
         let belief = self.estimator.belief().clone();
         let planned = self.planning_belief(&belief, step);
         let plan = self.planner.plan(&PlanRequest::new(planned.as_ref().unwrap_or(&belief), step));
