@@ -224,3 +224,21 @@ fn long_work_reports_progress_in_lines_when_stderr_is_not_a_terminal() {
     let o = occtrack(&["run", "--steps", "5", "--no-timing", "--out", root.join("r").to_str().unwrap()]);
     assert!(o.status.success() && !stderr(&o).contains('\r') && !stderr(&o).contains('\u{1b}'), "{}", stderr(&o));
 }
+
+#[test]
+fn exit_statuses_are_the_documented_ones() {
+    // README "Bad input, long runs, and where outputs go": 0 success, 1 an error the program
+    // reports, 2 a command line that cannot be parsed (130, interrupted, is tested above).
+    let root = temp_dir("status");
+    let out = root.join("run");
+    let o = out.to_str().unwrap();
+    assert_eq!(occtrack(&["run", "--steps", "2", "--no-timing", "--out", o]).status.code(), Some(0));
+    for args in [vec!["run", "--bogus"], vec!["run", "--steps", "-5", "--out", o], vec!["no-such-command"]] {
+        let r = occtrack(&args);
+        assert_eq!(r.status.code(), Some(2), "{args:?}: {}", stderr(&r));
+    }
+    let missing = root.join("missing.toml");
+    let r = occtrack(&["run", "--config", missing.to_str().unwrap(), "--out", o, "--force"]);
+    assert_eq!(r.status.code(), Some(1), "{}", stderr(&r));
+    assert!(stderr(&r).contains("missing.toml"), "{}", stderr(&r));
+}
