@@ -1,13 +1,11 @@
 //! `robust`'s search for a lost target (docs/MODEL.md §11.6 item 7): the reach term aimed at
-//! rectangles (values and gradients against the point form and finite differences, its
-//! curvature against second differences), the coverage against a Monte Carlo estimate, the
+//! rectangles (values and gradients against the point form and finite differences; its
+//! curvature against second differences is in `sqp.rs`), the coverage against a Monte Carlo estimate, the
 //! search windows and their assignment against brute force, the mode's hysteresis and the
 //! search's fading evidence.
 
 use nalgebra::{Matrix2, Vector2, Vector3};
 use occtrack_core::Scenario;
-use occtrack_core::estimation::Belief;
-use occtrack_planning::SqpPlanner;
 use occtrack_planning::cost::{Aim, Footprint, reach_cost, reach_cost_to};
 use occtrack_planning::search::{
     DETECTION_PROBABILITY, FOUND_DROP, GroundBelief, MEMORY_CELLS, SearchGrid, WINDOW_FILL,
@@ -85,63 +83,6 @@ fn the_rectangle_reach_cost_has_exact_gradients() {
     assert!((r - expected).abs() < 1e-14, "{r} vs {expected}");
     assert!(g[0].x.abs() < 1e-14 && g[0].y.abs() < 1e-14);
     assert!((g[0].z + 4.0 * (ax * (1.0 - ax) + ay * (1.0 - ay))).abs() < 1e-14, "{}", g[0].z);
-}
-
-#[test]
-fn the_curvature_of_the_aimed_reach_term_is_its_hessian() {
-    // K = V Vᵀ (the collision term off: β = 0) against second central differences of the
-    // reach term's value, with the reach term aimed at rectangles.
-    use occtrack_planning::hessian::LowRank;
-    let mut scenario = Scenario::default();
-    scenario.planner.beta = 0.0;
-    let mut rng = ChaCha8Rng::seed_from_u64(41);
-    let mut active = 0;
-    for case in 0..6 {
-        let n = 1 + case % 3;
-        let quads: Vec<Vector3<f64>> = (0..n).map(|_| random_position(&mut rng)).collect();
-        let belief = Belief::initial(&scenario, &quads, Vector2::zeros(), Vector2::zeros());
-        let aims: Vec<Aim> = (0..n)
-            .map(|_| Aim {
-                centre: Vector2::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)),
-                half: Vector2::new(rng.random_range(0.0..1.5), rng.random_range(0.0..1.5)),
-            })
-            .collect();
-        let mut planner = SqpPlanner::robust(&scenario, n);
-        let cost = planner.cost_mut();
-        cost.prepare(&belief);
-        cost.set_aims(Some(&aims));
-        assert_eq!(cost.aims(), &aims[..]);
-        let dim = cost.dim();
-        let z: Vec<f64> = (0..dim).map(|_| rng.random_range(-0.3..0.3)).collect();
-        cost.evaluate(&belief, &z).unwrap();
-        let mut known = LowRank::new(dim);
-        cost.known_curvature(&mut known);
-        let v = nalgebra::DMatrix::from_fn(dim, known.rank(), |i, j| known.column(j)[i]);
-        let k_matrix = &v * v.transpose();
-        let eps = 1e-4;
-        let mut reach = |z: &[f64]| {
-            cost.evaluate(&belief, z).unwrap();
-            cost.reach_value()
-        };
-        let mut reference = nalgebra::DMatrix::zeros(dim, dim);
-        for i in 0..dim {
-            for j in 0..dim {
-                let at = |si: f64, sj: f64| {
-                    let mut w = z.clone();
-                    w[i] += si * eps;
-                    w[j] += sj * eps;
-                    w
-                };
-                reference[(i, j)] = (reach(&at(1.0, 1.0)) - reach(&at(1.0, -1.0)) - reach(&at(-1.0, 1.0))
-                    + reach(&at(-1.0, -1.0)))
-                    / (4.0 * eps * eps);
-            }
-        }
-        active += usize::from(reference.amax() > 1e-3);
-        let err = (&k_matrix - &reference).amax();
-        assert!(err <= 1e-4 * (1.0 + reference.amax()), "case {case}: |K − ∇²R| = {err} of {}", reference.amax());
-    }
-    assert!(active >= 4, "the reach term was active in only {active} cases");
 }
 
 fn grid(scenario: &Scenario) -> SearchGrid {

@@ -434,7 +434,6 @@ fn known_curvature_is_the_reach_hessian_plus_the_collision_gauss_newton_part() {
     // from its kinks), and the Gauss–Newton matrix (2β/d_max) Σ ∇e ∇eᵀ of the collision term,
     // e = d_max − ‖p_j(k) − p_i(k)‖², with ∇e by central differences of e on positions
     // integrated here, p(k) = p(0) + Δt Σ_{l<k} u(l), u(l) the control of l's block.
-    use occtrack_planning::hessian::LowRank;
     let scenario = Scenario::default();
     let (dt, beta, d_max) = (scenario.world.dt, scenario.planner.beta, scenario.planner.d_max);
     let b = scenario.robust.block_steps;
@@ -450,30 +449,9 @@ fn known_curvature_is_the_reach_hessian_plus_the_collision_gauss_newton_part() {
         let dim = cost.dim();
         let z: Vec<f64> = (0..dim).map(|_| rng.random_range(-0.3..0.3)).collect();
         cost.evaluate(&belief, &z).unwrap();
-        let mut known = LowRank::new(dim);
-        cost.known_curvature(&mut known);
-        let v = nalgebra::DMatrix::from_fn(dim, known.rank(), |i, j| known.column(j)[i]);
-        let k_matrix = &v * v.transpose();
+        let k_matrix = known_matrix(cost);
         // The reach term's Hessian.
-        let eps = 1e-4;
-        let mut reach = |z: &[f64]| {
-            cost.evaluate(&belief, z).unwrap();
-            cost.reach_value()
-        };
-        let mut reference = nalgebra::DMatrix::zeros(dim, dim);
-        for i in 0..dim {
-            for j in 0..dim {
-                let at = |si: f64, sj: f64| {
-                    let mut w = z.clone();
-                    w[i] += si * eps;
-                    w[j] += sj * eps;
-                    w
-                };
-                reference[(i, j)] = (reach(&at(1.0, 1.0)) - reach(&at(1.0, -1.0)) - reach(&at(-1.0, 1.0))
-                    + reach(&at(-1.0, -1.0)))
-                    / (4.0 * eps * eps);
-            }
-        }
+        let mut reference = reach_hessian(cost, &belief, &z);
         reach_cases += usize::from(reference.amax() > 1e-3);
         // The collision term's Gauss–Newton part.
         let p0: Vec<Vector3<f64>> = (0..n).map(|i| belief.mean.fixed_rows::<3>(3 * i).into_owned()).collect();
@@ -619,4 +597,76 @@ fn per_variable_bounds_hold_and_fixed_variables_stay_put() {
         }
     }
     assert!(left > 10, "the bounds bind: {left}");
+}
+
+/// K = V Vᵀ of the cost's known curvature at its last evaluation.
+fn known_matrix(cost: &HorizonCost) -> nalgebra::DMatrix<f64> {
+    let dim = cost.dim();
+    let mut known = occtrack_planning::hessian::LowRank::new(dim);
+    cost.known_curvature(&mut known);
+    let v = nalgebra::DMatrix::from_fn(dim, known.rank(), |i, j| known.column(j)[i]);
+    &v * v.transpose()
+}
+
+/// The Hessian of the reach term's value at z by second central differences (piecewise
+/// quadratic, so exact away from its kinks).
+fn reach_hessian(cost: &mut HorizonCost, belief: &Belief, z: &[f64]) -> nalgebra::DMatrix<f64> {
+    let dim = cost.dim();
+    let eps = 1e-4;
+    let mut reach = |z: &[f64]| {
+        cost.evaluate(belief, z).unwrap();
+        cost.reach_value()
+    };
+    let mut reference = nalgebra::DMatrix::zeros(dim, dim);
+    for i in 0..dim {
+        for j in 0..dim {
+            let at = |si: f64, sj: f64| {
+                let mut w = z.to_vec();
+                w[i] += si * eps;
+                w[j] += sj * eps;
+                w
+            };
+            reference[(i, j)] = (reach(&at(1.0, 1.0)) - reach(&at(1.0, -1.0)) - reach(&at(-1.0, 1.0))
+                + reach(&at(-1.0, -1.0)))
+                / (4.0 * eps * eps);
+        }
+    }
+    reference
+}
+
+#[test]
+fn the_curvature_of_the_aimed_reach_term_is_its_hessian() {
+    // `robust`'s search (MODEL.md §11.6 item 7) aims the reach term at rectangles: K = V Vᵀ
+    // (the collision term off: β = 0) against second central differences of its value.
+    use occtrack_planning::cost::Aim;
+    let mut scenario = Scenario::default();
+    scenario.planner.beta = 0.0;
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let mut active = 0;
+    for case in 0..6 {
+        let n = 1 + case % 3;
+        let quads: Vec<Vector3<f64>> = (0..n)
+            .map(|_| Vector3::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(0.3..2.9)))
+            .collect();
+        let belief = Belief::initial(&scenario, &quads, Vector2::zeros(), Vector2::zeros());
+        let aims: Vec<Aim> = (0..n)
+            .map(|_| Aim {
+                centre: Vector2::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)),
+                half: Vector2::new(rng.random_range(0.0..1.5), rng.random_range(0.0..1.5)),
+            })
+            .collect();
+        let mut planner = SqpPlanner::robust(&scenario, n);
+        let cost = planner.cost_mut();
+        cost.prepare(&belief);
+        cost.set_aims(Some(&aims));
+        assert_eq!(cost.aims(), &aims[..]);
+        let z: Vec<f64> = (0..cost.dim()).map(|_| rng.random_range(-0.3..0.3)).collect();
+        cost.evaluate(&belief, &z).unwrap();
+        let k_matrix = known_matrix(cost);
+        let reference = reach_hessian(cost, &belief, &z);
+        active += usize::from(reference.amax() > 1e-3);
+        let err = (&k_matrix - &reference).amax();
+        assert!(err <= 1e-4 * (1.0 + reference.amax()), "case {case}: |K − ∇²R| = {err} of {}", reference.amax());
+    }
+    assert!(active >= 4, "the reach term was active in only {active} cases");
 }
