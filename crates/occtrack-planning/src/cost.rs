@@ -343,7 +343,7 @@ pub fn relative_horizontal_covariance(cov: &DMatrix<f64>, layout: StateLayout, p
 }
 
 /// Largest eigenvalue of a symmetric 2×2 matrix.
-fn max_eigenvalue(m: &Matrix2<f64>) -> f64 {
+pub(crate) fn max_eigenvalue(m: &Matrix2<f64>) -> f64 {
     let (a, b, d) = (m[(0, 0)], 0.5 * (m[(0, 1)] + m[(1, 0)]), m[(1, 1)]);
     0.5 * (a + d) + (0.25 * (a - d) * (a - d) + b * b).sqrt()
 }

@@ -39,28 +39,32 @@
 //! target keeps moving and may since have walked into a place already searched. p_D < 1 stands
 //! for occlusions, which the footprint test ignores.
 //!
-//! **Where to look.** Each cell of the memory grid is assigned to the nearest quadrotor
-//! (horizontally): the quadrotors' Voronoi cells of the search density's mass. Quadrotor i aims at the rectangle centred on
-//! the centroid of its cell's mass with half-widths √3 times the mass's standard deviation
-//! along each axis (the half-width of a uniform distribution of that variance; the grid's own
-//! spacing is added to the variance, c²/12, Sheppard's correction). Moving each quadrotor
-//! towards its cell's centroid is one step of Lloyd's algorithm, the coverage controller of
-//! Cortés, Martínez, Karataş and Bullo ("Coverage control for mobile sensing networks", IEEE
-//! Trans. Robotics and Automation 20(2), 2004); the rectangle's half-widths make the reach term
-//! lift the quadrotor until its footprint spans its share (up to the far plane). A quadrotor
-//! whose cell holds no mass aims at the belief's mean, as while tracking. As the evidence
-//! grows under a footprint, the mass of that quadrotor's cell moves away from it and so does
-//! its centroid: the team sweeps the workspace instead of settling on the belief's Voronoi
-//! centroids, which, for a belief wider than the workspace, leave its middle unseen.
+//! **Where to look.** Up to n disjoint windows of q, each `WINDOW_FILL` times the footprint at
+//! the far plane, are chosen one after another by the mass they hold (plus the mass of their
+//! inner half, which breaks ties between windows that hold all of a narrow belief towards the
+//! one holding it in its middle; a summed-area table over the grid), and assigned to the
+//! quadrotors by the least total horizontal distance (Kuhn–Munkres, `pathfinding`). Quadrotor i
+//! aims at its window: the reach term ([`crate::cost::reach_cost_to`]) lifts it until its
+//! footprint spans the window (just below the far plane) and centres it there. A quadrotor left
+//! without a window aims at the belief's mean, as while tracking. As the evidence grows under
+//! a footprint, the mass moves to places not yet seen and the windows with it: the team sweeps
+//! the workspace. (Aiming each quadrotor at the centroid of its Voronoi cell of the mass, one
+//! step of Lloyd's coverage controller, was tried first and left the middle of the workspace
+//! unseen for a belief wider than the workspace: MODEL.md §11.6.)
 //!
-//! Written here rather than taken from a crate: it is one pass over a small grid with the
-//! project's own footprint geometry, and no coverage-control crate fits the camera model.
+//! Written here rather than taken from a crate (except the assignment): it is a few passes
+//! over a small grid with the project's own footprint geometry, and no coverage-control crate
+//! fits the camera model.
+//!
+//! The coverage is computed only when it can matter: while searching, or for a belief wide
+//! enough to start a search. While the team tracks a target it sees, a planning step pays for
+//! the width test alone.
 
 use nalgebra::{Matrix2, Vector2, Vector3};
 use occtrack_core::Scenario;
 use occtrack_core::estimation::Belief;
 
-use crate::cost::{Aim, Footprint};
+use crate::cost::{Aim, Footprint, max_eigenvalue};
 
 /// Cells per axis of the coverage grid (over the box m ± 3σ).
 pub const GRID_CELLS: usize = 32;
@@ -109,8 +113,6 @@ pub struct SearchGrid {
     enter: f64,
     leave: f64,
     searching: bool,
-    /// The belief of the last [`Self::coverage`].
-    belief: Option<GroundBelief>,
     /// The evidence L of the memory grid (module docs), row-major over x then y.
     memory: Vec<f64>,
     /// λ = exp(−Δt/τ).
@@ -131,7 +133,6 @@ impl SearchGrid {
             enter: s.robust.search_coverage,
             leave: s.robust.resume_coverage.max(s.robust.search_coverage),
             searching: false,
-            belief: None,
             memory: vec![0.0; MEMORY_CELLS * MEMORY_CELLS],
             last_trace: None,
             decay: if s.robust.search_memory_s > 0.0 { (-s.world.dt / s.robust.search_memory_s).exp() } else { 0.0 },
@@ -178,11 +179,9 @@ impl SearchGrid {
     }
 
     /// The fraction of `target`'s mass (confined to the workspace) inside some footprint of the
-    /// quadrotors at `quadrotors` or of the fixed cameras (module docs). Keeps the belief for
-    /// [`Self::aims`]. A covariance that is not positive definite gives coverage 1 (nothing to
-    /// search).
-    pub fn coverage(&mut self, target: &GroundBelief, quadrotors: &[Vector3<f64>]) -> f64 {
-        self.belief = Some(*target);
+    /// quadrotors at `quadrotors` or of the fixed cameras (module docs). A covariance that is
+    /// not positive definite gives coverage 1 (nothing to search).
+    pub fn coverage(&self, target: &GroundBelief, quadrotors: &[Vector3<f64>]) -> f64 {
         let Some(info) =
             target.cov.try_inverse().filter(|_| target.cov[(0, 0)] > 0.0 && target.cov.determinant() > 0.0)
         else {
@@ -224,22 +223,25 @@ impl SearchGrid {
     /// Updates the mode from the coverage of `target` by the footprints at `quadrotors`
     /// (search below `robust.search_coverage` with a belief wider than a footprint, track from
     /// `robust.resume_coverage` or once the target's trace drops by `FOUND_DROP`; a threshold of
-    /// 0 never searches), adds this step's evidence while searching, and returns the coverage.
-    pub fn update(&mut self, target: &GroundBelief, quadrotors: &[Vector3<f64>]) -> f64 {
+    /// 0 never searches), adds this step's evidence while searching, and returns the coverage
+    /// when it was needed (`None` while tracking a belief too narrow to start a search).
+    pub fn update(&mut self, target: &GroundBelief, quadrotors: &[Vector3<f64>]) -> Option<f64> {
         if self.enter <= 0.0 {
             self.searching = false;
-            return 1.0;
+            return None;
         }
-        let c = self.coverage(target, quadrotors);
         let trace = target.cov.trace();
-        // The belief's 2σ along its major axis against the smaller half-width of a footprint at
-        // the far plane: a belief one footprint can hold is the trace term's to track.
-        let (a, b, d) = (target.cov[(0, 0)], target.cov[(0, 1)], target.cov[(1, 1)]);
-        let major = 0.5 * (a + d) + (0.25 * (a - d) * (a - d) + b * b).sqrt();
-        let wide = 2.0 * major.max(0.0).sqrt() > self.footprint.tan_x.min(self.footprint.tan_y) * self.footprint.far;
         let found = self.last_trace.is_some_and(|t| trace < (1.0 - FOUND_DROP) * t);
         self.last_trace = Some(trace);
+        // The belief's 2σ along its major axis against the smaller half-width of a footprint at
+        // the far plane: a belief one footprint can hold is the trace term's to track.
+        let wide = 2.0 * max_eigenvalue(&target.cov).max(0.0).sqrt()
+            > self.footprint.tan_x.min(self.footprint.tan_y) * self.footprint.far;
         let was = self.searching;
+        if !was && !wide {
+            return None;
+        }
+        let c = self.coverage(target, quadrotors);
         self.searching = if was { c < self.leave && !found } else { c < self.enter && wide };
         if self.searching && !was {
             self.memory.fill(0.0);
@@ -255,20 +257,18 @@ impl SearchGrid {
                 }
             }
         }
-        c
+        Some(c)
     }
 
     /// Each quadrotor's rectangle (module docs): up to n disjoint windows of the search
     /// density, each the size of `WINDOW_FILL` times the footprint at the far plane, chosen one
     /// after another by the mass they hold, assigned to the quadrotors by the least total
     /// horizontal distance (Kuhn–Munkres); a quadrotor left without a window aims at the
-    /// belief's mean. Uses the belief of the last [`Self::coverage`] (without one, every
-    /// quadrotor aims at the origin).
-    pub fn aims(&self, quadrotors: &[Vector3<f64>]) -> Vec<Aim> {
+    /// belief's mean. The search density is `target` times the evidence of [`Self::update`].
+    pub fn aims(&self, target: &GroundBelief, quadrotors: &[Vector3<f64>]) -> Vec<Aim> {
         let n = quadrotors.len();
-        let Some(b) = self.belief else { return vec![Aim::point(Vector2::zeros()); n] };
-        let mut aims = vec![Aim::point(b.mean); n];
-        let windows = self.windows(&b, n);
+        let mut aims = vec![Aim::point(target.mean); n];
+        let windows = self.windows(target, n);
         if windows.is_empty() {
             return aims;
         }

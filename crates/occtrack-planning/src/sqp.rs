@@ -171,7 +171,7 @@ impl SqpPlanner {
             // Quadrotors that do not fly keep the tracking aim (their controls are not this
             // planner's to choose).
             let mut aims = vec![Aim::point(target.mean); n];
-            for (&i, aim) in flying.iter().zip(grid.aims(&quads)) {
+            for (&i, aim) in flying.iter().zip(grid.aims(&target, &quads)) {
                 aims[i] = aim;
             }
             self.cost.set_aims(Some(&aims));

@@ -23,6 +23,7 @@ fn a_point_aim_is_the_reach_cost() {
     // unchanged by the search's generalisation).
     let fp = Footprint::from_scenario(&Scenario::default());
     let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut nonzero = 0;
     for _ in 0..200 {
         let quads: Vec<Vector3<f64>> = (0..3).map(|_| random_position(&mut rng)).collect();
         let target = Vector2::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0));
@@ -31,7 +32,9 @@ fn a_point_aim_is_the_reach_cost() {
         let b = reach_cost_to(&quads, &[Aim::point(target); 3], fp, Some((&mut g2, 0.7)));
         assert_eq!(a.to_bits(), b.to_bits());
         assert_eq!(g1, g2);
+        nonzero += usize::from(a > 0.0);
     }
+    assert!(nonzero >= 100, "only {nonzero} of 200 cases with a footprint short of the target");
 }
 
 #[test]
@@ -150,16 +153,19 @@ fn the_mode_switches_with_hysteresis() {
     let belief = |s: f64| GroundBelief { mean: Vector2::new(0.1, 0.1), cov: Matrix2::identity() * (s * s) };
     let tight = belief(0.05);
     let wide = belief(2.0);
-    let c_tight = g.update(&tight, &quads);
+    // A belief too narrow to start a search: no coverage computed.
+    let c_tight = g.coverage(&tight, &quads);
+    assert_eq!(g.update(&tight, &quads), None);
     assert!(c_tight >= leave && !g.searching(), "tight belief: coverage {c_tight}");
-    let c_wide = g.update(&wide, &quads);
+    let c_wide = g.update(&wide, &quads).expect("a wide belief's coverage");
     assert!(c_wide < enter && g.searching(), "wide belief: coverage {c_wide}");
     // A narrow belief at a footprint's edge is not searched for, however low its coverage: the
     // trace term tracks it.
     let mut g = grid(&scenario);
     let edge = GroundBelief { mean: Vector2::new(1.45, 0.0), cov: Matrix2::identity() * (0.4f64 * 0.4) };
     assert!(2.0 * 0.4 < half);
-    let c_edge = g.update(&edge, &quads);
+    let c_edge = g.coverage(&edge, &quads);
+    assert_eq!(g.update(&edge, &quads), None);
     assert!(c_edge < enter && !g.searching(), "edge belief: coverage {c_edge}");
     // A belief between the thresholds keeps the mode it finds (with its trace unchanged).
     let (mut mid, mut c_mid) = (None, 0.0);
@@ -174,7 +180,7 @@ fn the_mode_switches_with_hysteresis() {
     let mid = mid.expect("a belief whose coverage lies between the thresholds");
     let far = [Vector3::new(2.5, 2.5, 1.0)];
     let mut g = grid(&scenario);
-    assert!(g.update(&mid, &far) < enter && g.searching());
+    assert!(g.update(&mid, &far).is_some_and(|c| c < enter) && g.searching());
     g.update(&mid, &quads);
     assert!(g.searching(), "searching continues at coverage {c_mid}");
     let mut g = grid(&scenario);
@@ -188,7 +194,7 @@ fn the_mode_switches_with_hysteresis() {
     assert!(g.searching());
     let s = (wide.cov.trace() / 2.0 * (1.0 - FOUND_DROP) * 0.99).sqrt();
     let found = GroundBelief { cov: Matrix2::identity() * (s * s), ..wide };
-    assert!(g.update(&found, &far) < enter && !g.searching());
+    assert!(g.update(&found, &far).is_some_and(|c| c < enter) && !g.searching());
     g.update(&found, &far);
     assert!(g.searching());
     // Off: never searches.
@@ -239,16 +245,15 @@ fn the_search_windows_are_disjoint_and_their_assignment_is_optimal() {
     let half = Vector2::new(fp.tan_x, fp.tan_y) * (fp.far * WINDOW_FILL);
     let mut rng = ChaCha8Rng::seed_from_u64(17);
     for case in 0..10 {
-        let mut g = grid(&scenario);
+        let g = grid(&scenario);
         let quads: Vec<Vector3<f64>> = (0..3).map(|_| random_position(&mut rng)).collect();
         let s = rng.random_range(1.0..4.0);
         let b = GroundBelief {
             mean: Vector2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)),
             cov: Matrix2::identity() * (s * s),
         };
-        // The coverage only (no evidence): the search density is the belief.
-        g.coverage(&b, &quads);
-        let aims = g.aims(&quads);
+        // No update, so no evidence: the search density is the belief.
+        let aims = g.aims(&b, &quads);
         assert_eq!(aims.len(), 3);
         for a in &aims {
             assert!((a.half - half).norm() < 1e-12, "case {case}: a window's half-widths {}", a.half);
@@ -264,6 +269,8 @@ fn the_search_windows_are_disjoint_and_their_assignment_is_optimal() {
         }
         let dist = |perm: &[usize]| -> f64 { (0..3).map(|i| (quads[i].xy() - aims[perm[i]].centre).norm()).sum() };
         let chosen = dist(&[0, 1, 2]);
+        // Kuhn–Munkres optimises distances rounded to whole millimetres: 3 × 0.5 mm at most,
+        // 3 mm allowed.
         for perm in [[0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]] {
             assert!(chosen <= dist(&perm) + 3e-3, "case {case}: {chosen} > {} for {perm:?}", dist(&perm));
         }
