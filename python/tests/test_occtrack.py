@@ -75,7 +75,7 @@ def test_plan_gives_the_response_of_occtrack_plan(tmp_path):
         for d in (expected, got):
             d.pop("plan_time_ms", None)
         assert got == expected, planner
-    assert len(expected["controls"]) >= 1
+    assert len(expected["controls_mps"]) >= 1
     with pytest.raises(ValueError, match="covariance"):
         occtrack.plan(occtrack.Scenario(), {"belief": {"mean": mean, "covariance": cov[:-1]}})
 

@@ -14,7 +14,7 @@ use crate::output::print_stdout;
 #[derive(Debug, Args)]
 pub struct PlanArgs {
     /// Request JSON (`-` for standard input): {"belief": {"mean": [...], "covariance": [[...]]},
-    /// "warm_start": [[[ux, uy, uz], ...], ...], "controls": ..., "step": 0}; see README "One plan".
+    /// "warm_start_mps": [[[ux, uy, uz], ...], ...], "controls_mps": ..., "step": 0}; see README "One plan".
     #[arg(long)]
     request: PathBuf,
     /// Scenario TOML (cameras, sensor, planner settings); team.count is taken from the belief.
@@ -24,7 +24,7 @@ pub struct PlanArgs {
     /// no-occlusion, level-based.
     #[arg(long, default_value = "robust")]
     planner: PlannerKind,
-    /// Return the horizon cost J and its gradient at the request's "controls" instead of
+    /// Return the horizon cost J and its gradient at the request's "controls_mps" instead of
     /// optimizing (hausman2016, robust, no-occlusion).
     #[arg(long)]
     evaluate: bool,
@@ -63,11 +63,11 @@ pub fn plan(args: PlanArgs) -> Result<()> {
         let layout = cost.decision();
         let Some(controls) = &request.controls else {
             bail!(
-                "--evaluate needs \"controls\" in the request: {} decision blocks of {n} [ux, uy, uz]",
+                "--evaluate needs \"controls_mps\" in the request: {} decision blocks of {n} [ux, uy, uz]",
                 layout.blocks()
             );
         };
-        let z = PlanRequestInput::decision_vector("controls", controls, &layout, u_max)
+        let z = PlanRequestInput::decision_vector("controls_mps", controls, &layout, u_max)
             .with_context(|| format!("request {source} is not usable"))?;
         cost.prepare(&belief);
         let mut grad = vec![0.0; z.len()];
@@ -82,15 +82,15 @@ pub fn plan(args: PlanArgs) -> Result<()> {
         return print_stdout(&(serde_json::to_string_pretty(&response)? + "\n"));
     }
     if request.controls.is_some() {
-        bail!("\"controls\" is only read with --evaluate (the optimizer's start is \"warm_start\")");
+        bail!("\"controls_mps\" is only read with --evaluate (the optimizer's start is \"warm_start_mps\")");
     }
     let mut planner = build_planner(args.planner, &scenario, n, args.seed)
         .with_context(|| format!("cannot build planner {}", args.planner))?;
     if let Some(w) = &request.warm_start {
         let layout = build_optimizer(args.planner, &scenario, n)
-            .context("\"warm_start\" is only used by a planner that optimises a horizon cost")?
+            .context("\"warm_start_mps\" is only used by a planner that optimises a horizon cost")?
             .decision();
-        let z = PlanRequestInput::decision_vector("warm_start", w, &layout, u_max)
+        let z = PlanRequestInput::decision_vector("warm_start_mps", w, &layout, u_max)
             .with_context(|| format!("request {source} is not usable"))?;
         assert!(planner.set_warm_start(&z), "an SQP planner takes a start of its own dimension");
     }

@@ -84,7 +84,7 @@ fn plan_reproduces_the_closed_loop_plan_of_a_step() {
     let out = occtrack_with_stdin(&["plan", "--request", "-"], &request_json(&belief, Some(&z0), None));
     let v = json(&out);
     assert_eq!(v["planner"], "robust");
-    let first = &v["controls"][0];
+    let first = &v["controls_mps"][0];
     for i in 0..3 {
         for a in 0..3 {
             let got = first[i][a].as_f64().unwrap();
@@ -95,7 +95,7 @@ fn plan_reproduces_the_closed_loop_plan_of_a_step() {
     assert_eq!(v["cost"].as_f64().unwrap(), plan.report.cost);
     // One entry per look-ahead step: the horizon's 2 decision blocks, each held for
     // robust.block_steps = 3 steps.
-    let steps = v["controls"].as_array().unwrap();
+    let steps = v["controls_mps"].as_array().unwrap();
     assert_eq!(steps.len(), 6, "one entry per look-ahead step");
     for k in 0..6 {
         assert_eq!(steps[k], steps[3 * (k / 3)], "step {k} is its block's control");
@@ -165,8 +165,8 @@ fn bad_requests_are_clear_errors() {
         (vec![], short.to_string(), "belief.mean"),
         (vec![], asym.to_string(), "not symmetric"),
         (vec![], indefinite.to_string(), "not positive definite"),
-        (vec![], wrong_warm, "warm_start: must be 2 decision blocks"),
-        (vec!["--evaluate"], good.clone(), "needs \"controls\""),
+        (vec![], wrong_warm, "warm_start_mps: must be 2 decision blocks"),
+        (vec!["--evaluate"], good.clone(), "needs \"controls_mps\""),
         (vec!["--evaluate", "--planner", "hold"], good.clone(), "--evaluate needs a planner"),
         (vec!["--planner", "random"], good.clone(), "sample count"),
     ];
@@ -202,7 +202,7 @@ fn a_runs_summary_is_a_request_for_its_initial_belief() {
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     let request = serde_json::json!({ "belief": v["initial_belief"], "step": 0 }).to_string();
     let from_request = json(&occtrack_with_stdin(&["plan", "--request", "-"], &request));
-    assert_eq!(from_summary["controls"], from_request["controls"]);
+    assert_eq!(from_summary["controls_mps"], from_request["controls_mps"]);
     assert!(from_summary["plan_time_ms"].as_f64().is_some(), "{from_summary}");
     let _ = std::fs::remove_dir_all(&dir);
 }

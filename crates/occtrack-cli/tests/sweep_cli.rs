@@ -62,6 +62,19 @@ fn a_sweep_writes_one_row_per_run_and_cell_means_of_them() {
     let cells = read(&dir, "cells.csv");
     let header: Vec<&str> = cells.lines().next().unwrap().split(',').collect();
     let col = header.iter().position(|h| *h == "mean_error_m_mean").unwrap();
+    // docs/MODEL.md §10.3: an aggregate is a run metric's name (a column of sweep.csv) with
+    // `_mean` or `_ci95`; every metric has both.
+    let runs_header = read(&dir, "sweep.csv").lines().next().unwrap().to_owned();
+    let run_columns: Vec<&str> = runs_header.split(',').collect();
+    let mut aggregates = 0;
+    for h in &header {
+        if let Some(base) = h.strip_suffix("_mean").or_else(|| h.strip_suffix("_ci95")) {
+            assert!(run_columns.contains(&base), "cells.csv: {h} aggregates {base}, not a column of sweep.csv");
+            aggregates += 1;
+        }
+    }
+    let metrics = run_columns.iter().skip_while(|c| **c != "seed").skip(1).count();
+    assert!(metrics >= 10 && aggregates == 2 * metrics, "{aggregates} aggregates of {metrics} metrics: {header:?}");
     for (c, line) in cells.lines().skip(1).enumerate() {
         let f: Vec<&str> = line.split(',').collect();
         let values: Vec<f64> = rows.iter().filter(|r| r[0] == c.to_string()).map(|r| r[5].parse().unwrap()).collect();

@@ -7,8 +7,8 @@
 //! {
 //!   "belief": { "mean": [x1, y1, z1, …, xn, yn, zn, tx, ty, tvx, tvy],
 //!               "covariance": [[…], …] },
-//!   "warm_start": [[[ux, uy, uz], … one per quadrotor], … one per decision block],
-//!   "controls": same shape (only for --evaluate),
+//!   "warm_start_mps": [[[ux, uy, uz], … one per quadrotor], … one per decision block],
+//!   "controls_mps": same shape (only for --evaluate),
 //!   "step": 0
 //! }
 //! ```
@@ -16,10 +16,11 @@
 //! The mean is the joint state in the layout of [`occtrack_core::model::StateLayout`]
 //! (quadrotor i at 3i…3i+2, then the target's position and velocity); the team size is
 //! (len − 4)/3. The covariance is that state's, symmetric positive definite. A decision block is
-//! one horizon step (or `robust.block_steps` of them). `warm_start` (optional) is where the
+//! one horizon step (or `robust.block_steps` of them). `warm_start_mps` (optional, m/s) is where the
 //! optimizer starts (default: zeros, as at the first step of an episode); `step` (optional) is
 //! the time-step index a planner may use (none of the built-in ones does). Unknown fields are
-//! errors. Every error names the field it is about.
+//! errors. Every error names the field it is about. The keys and their units are the table of
+//! docs/MODEL.md §10.4; the names before it (`warm_start`, `controls`) are still read.
 
 use nalgebra::{DMatrix, DVector, Vector3};
 use occtrack_core::estimation::Belief;
@@ -68,11 +69,12 @@ pub type ControlBlocks = Vec<Vec<[f64; 3]>>;
 pub struct PlanRequestInput {
     /// The belief to plan from.
     pub belief: BeliefInput,
-    /// Where the optimizer starts (default zeros).
-    #[serde(default)]
+    /// Where the optimizer starts (default zeros), m/s: `warm_start_mps` (or `warm_start`).
+    #[serde(default, rename = "warm_start_mps", alias = "warm_start")]
     pub warm_start: Option<ControlBlocks>,
-    /// The controls at which `--evaluate` evaluates the cost and its gradient.
-    #[serde(default)]
+    /// The controls at which `--evaluate` evaluates the cost and its gradient, m/s:
+    /// `controls_mps` (or `controls`).
+    #[serde(default, rename = "controls_mps", alias = "controls")]
     pub controls: Option<ControlBlocks>,
     /// Time-step index.
     #[serde(default)]
@@ -241,8 +243,9 @@ pub struct PlanResponse {
     pub initial_cost: f64,
     /// Wall time of the plan, ms.
     pub plan_time_ms: f64,
-    /// The controls: one entry per horizon step, each one [ux, uy, uz] per quadrotor, m/s. The
-    /// first is the one to execute.
+    /// The controls (`controls_mps`): one entry per horizon step, each one [ux, uy, uz] per
+    /// quadrotor, m/s. The first is the one to execute.
+    #[serde(rename = "controls_mps")]
     pub controls: Vec<Vec<[f64; 3]>>,
 }
 
@@ -273,7 +276,7 @@ pub struct EvaluateResponse {
     pub planner: String,
     /// J.
     pub cost: f64,
-    /// ∂J/∂controls, per decision block and quadrotor.
+    /// ∂J/∂controls, per decision block and quadrotor (J per m/s).
     pub gradient: ControlBlocks,
 }
 
@@ -315,15 +318,15 @@ mod tests {
     fn control_blocks_round_trip_and_are_bounded() {
         let blocks = vec![vec![[0.1, 0.2, 0.3], [0.4, 0.5, 0.6]], vec![[0.0, -0.1, 1.0], [1.0, 1.0, -1.0]]];
         let layout = DecisionLayout::new(2, 2, 1);
-        let z = PlanRequestInput::decision_vector("warm_start", &blocks, &layout, 1.0).unwrap();
+        let z = PlanRequestInput::decision_vector("warm_start_mps", &blocks, &layout, 1.0).unwrap();
         // Block-major, quadrotor within block (the layout's order), as written.
         assert_eq!(z[..6], [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]);
         assert_eq!(control_blocks(&z, &layout), blocks);
         let three = DecisionLayout::new(2, 3, 1);
-        let err = PlanRequestInput::decision_vector("warm_start", &blocks, &three, 1.0).unwrap_err();
-        assert!(err.to_string().starts_with("warm_start: must be 3 decision blocks"), "{err}");
-        let err = PlanRequestInput::decision_vector("controls", &blocks, &layout, 0.5).unwrap_err();
-        assert!(err.to_string().starts_with("controls[0][1][2]: 0.6"), "{err}");
+        let err = PlanRequestInput::decision_vector("warm_start_mps", &blocks, &three, 1.0).unwrap_err();
+        assert!(err.to_string().starts_with("warm_start_mps: must be 3 decision blocks"), "{err}");
+        let err = PlanRequestInput::decision_vector("controls_mps", &blocks, &layout, 0.5).unwrap_err();
+        assert!(err.to_string().starts_with("controls_mps[0][1][2]: 0.6"), "{err}");
     }
 
     #[test]

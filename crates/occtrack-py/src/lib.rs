@@ -197,7 +197,7 @@ fn run_episode_py(
 }
 
 /// One plan from a belief, as `occtrack plan`: `request` is the request of README "One plan"
-/// ({"belief": {"mean": [...], "covariance": [[...]]}, "warm_start": ..., "step": k}); the
+/// ({"belief": {"mean": [...], "covariance": [[...]]}, "warm_start_mps": ..., "step": k}); the
 /// scenario gives the cameras, sensor and planner settings (its team.count is taken from the
 /// belief). Returns the response of `occtrack plan`.
 #[pyfunction]
@@ -216,7 +216,7 @@ fn plan(
     let n = req.quadrotors().map_err(|e| bad(&e))?;
     let belief = req.belief().map_err(|e| bad(&e))?;
     if req.controls.is_some() {
-        return Err(bad(&"\"controls\" is for evaluating the cost, not planning (the start is \"warm_start\")"));
+        return Err(bad(&"\"controls_mps\" is for evaluating the cost, not planning (the start is \"warm_start_mps\")"));
     }
     let mut s = scenario.inner.clone();
     if s.team.positions.as_ref().is_some_and(|p| p.len() != n) {
@@ -228,9 +228,9 @@ fn plan(
     let mut p = build_planner(kind, &s, n, seed).map_err(|e| PyValueError::new_err(e.to_string()))?;
     if let Some(w) = &req.warm_start {
         let layout = occtrack_planning::build_optimizer(kind, &s, n)
-            .map_err(|e| bad(&format!("\"warm_start\" is only used by a planner with a horizon cost: {e}")))?
+            .map_err(|e| bad(&format!("\"warm_start_mps\" is only used by a planner with a horizon cost: {e}")))?
             .decision();
-        let z = PlanRequestInput::decision_vector("warm_start", w, &layout, s.quadrotor.u_max).map_err(|e| bad(&e))?;
+        let z = PlanRequestInput::decision_vector("warm_start_mps", w, &layout, s.quadrotor.u_max).map_err(|e| bad(&e))?;
         p.set_warm_start(&z);
     }
     let out = py.detach(|| p.plan(&occtrack_planning::PlanRequest::new(&belief, req.step)));
