@@ -32,6 +32,10 @@ pub struct SweepArgs {
     /// Output folder. Started again on the same folder, a sweep runs only what is missing.
     #[arg(long)]
     out: PathBuf,
+    /// Replace the earlier sweep in --out (the whole folder, as the other studies' --force)
+    /// instead of resuming it; without it a different sweep there is refused.
+    #[arg(long, conflicts_with = "merge")]
+    force: bool,
     /// Run one slice, K/N: the runs r with r mod N = K − 1 (merge the folders with --merge).
     #[arg(long)]
     shard: Option<String>,
@@ -68,6 +72,11 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
         bail!("--planners needs at least one planner");
     }
     let spec = SweepSpec { base, axes, planners: args.planners.clone(), runs: args.runs, timing: !args.no_timing };
+    if args.force && args.out.join("sweep.json").is_file() {
+        // Only a folder that holds a sweep (its sweep.json) is replaced.
+        std::fs::remove_dir_all(&args.out)
+            .with_context(|| format!("cannot remove the earlier sweep in {}", args.out.display()))?;
+    }
     let cells = spec.cells()?;
     let total = spec.total_runs(cells.len());
     let planned = shard.map_or(total, |s| (0..total).filter(|r| r % s.count == s.index).count());

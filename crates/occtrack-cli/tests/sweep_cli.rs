@@ -178,7 +178,15 @@ fn bad_sweeps_fail_with_the_setting_named() {
     // Another sweep into the folder of a first one is refused.
     ok(&occtrack(&["sweep", "--runs", "1", "--steps", "5", "--out", d]));
     let out = occtrack(&["sweep", "--runs", "2", "--steps", "5", "--out", d]);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("different sweep"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("different sweep") && err.contains("--force"), "{err}");
+    // With --force it replaces the first: the tables are the second sweep's (2 seeds).
+    ok(&occtrack(&["sweep", "--runs", "2", "--steps", "5", "--out", d, "--force"]));
+    let rows = std::fs::read_to_string(Path::new(d).join("sweep.csv")).unwrap().lines().count();
+    assert_eq!(rows, 1 + 2, "a header and the second sweep's 2 runs");
+    // --force never removes a folder that holds no sweep.
+    let out = occtrack(&["sweep", "--runs", "1", "--steps", "5", "--force", "--out", other.to_str().unwrap()]);
+    assert!(!out.status.success() && other.join("notes.txt").is_file());
 }
 
 #[test]

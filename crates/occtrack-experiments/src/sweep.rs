@@ -181,7 +181,9 @@ pub enum SweepError {
     #[error("{0}")]
     Options(String),
     /// The output folder holds another sweep.
-    #[error("{dir} holds a different sweep (its sweep.json differs); give another --out")]
+    #[error(
+        "{dir} holds a different sweep (its sweep.json differs); give another --out (occtrack sweep --force replaces it)"
+    )]
     Different {
         /// The folder.
         dir: PathBuf,
