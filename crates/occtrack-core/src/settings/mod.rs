@@ -132,7 +132,7 @@ impl Scenario {
         // A byte-order mark (some Windows editors write one) is not part of the TOML.
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let scenario: Scenario = toml::from_str(text).map_err(|e| {
-            let mut message = e.to_string();
+            let mut message = plain_types(&e.to_string());
             if let Some(hint) = toml_hint(text) {
                 message = format!("{}\nhint: {hint}", message.trim_end());
             }
@@ -264,8 +264,11 @@ impl Scenario {
         table.insert((*last).to_owned(), new);
         let text = toml::to_string(&doc).expect("a TOML table serialises");
         let s: Scenario = toml::from_str(&text).map_err(|e| {
+            // The document is ours, not the user's: only serde's last line (what is wrong with
+            // the value) concerns the user, not a line number of the generated TOML.
             let msg = e.to_string();
-            if msg.contains("unknown field") { unknown() } else { bad(msg.trim()) }
+            let what = msg.trim().lines().last().unwrap_or_default();
+            if msg.contains("unknown field") { unknown() } else { bad(&plain_types(what)) }
         })?;
         s.validated()
     }
@@ -312,6 +315,21 @@ pub(crate) mod exact {
     }
 }
 
+/// serde's names of Rust types (`expected usize`, `expected f64`) in the words of the
+/// settings' documentation.
+fn plain_types(message: &str) -> String {
+    const WHOLE: &str = "expected a whole number such as 3 (it cannot be negative)";
+    [
+        ("expected usize", WHOLE),
+        ("expected u64", WHOLE),
+        ("expected u32", WHOLE),
+        ("expected f64", "expected a number such as 0.5"),
+        ("expected a boolean", "expected true or false"),
+    ]
+    .iter()
+    .fold(message.to_owned(), |m, (rust, words)| m.replace(rust, words))
+}
+
 /// A hint for the TOML slips the parser's own message does not explain: a list of tables
 /// (`[[cameras]]`, `[[communication.kill]]`) written as one table (`[cameras]`).
 fn toml_hint(text: &str) -> Option<String> {
@@ -329,6 +347,28 @@ fn toml_hint(text: &str) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_value_of_the_wrong_type_is_named_in_the_settings_words() {
+        // In a file: the parser's position, then the type in words, never a Rust type name.
+        for (text, words) in [
+            ("[team]\ncount = 2.5\n", "expected a whole number such as 3"),
+            ("[simulation]\nsteps = -4\n", "expected a whole number such as 3 (it cannot be negative)"),
+            ("[sensor]\nfar = \"x\"\n", "expected a number such as 0.5"),
+            ("[safety]\nenabled = 3\n", "expected true or false"),
+        ] {
+            let e = Scenario::from_toml_str(text, Some("s.toml")).unwrap_err().to_string();
+            assert!(e.contains(words) && e.contains("line 2"), "{text}: {e}");
+            for rust in ["usize", "u64", "f64", "a boolean"] {
+                assert!(!e.contains(rust), "{text}: {e}");
+            }
+        }
+        // With --set: the key, the value and what is wrong, without a line of the TOML
+        // document the setting was written into.
+        let e = Scenario::default().with_setting("simulation.steps", "-4").unwrap_err().to_string();
+        assert!(e.contains("simulation.steps") && e.contains("cannot be negative"), "{e}");
+        assert!(!e.contains("line") && !e.contains("usize"), "{e}");
+    }
 
     #[test]
     fn a_mistyped_key_gets_the_nearest_settings() {
