@@ -130,6 +130,10 @@ fn scenes_with_a_byte_order_mark_or_wrong_arrays() {
         (r#"{"quadrotors": [[0, 0, 2, 1]], "target": [0, 0]}"#, "exactly 3"),
         (r#"{"quadrotors": [[0, 0, 2]], "target": [0]}"#, "exactly 2"),
         (r#"{"quadrotors": [[1e300, 0, 2]], "target": [0, 0]}"#, "quadrotors[0][0]"),
+        // A value of the wrong type: the field's path and the type in words.
+        (r#"{"quadrotors": [[0, 0, 2], [0, 1, "a"]], "target": [0, 0]}"#, "quadrotors[1][2]: invalid type: string"),
+        (r#"{"quadrotors": [[0, 0, 2]], "target": [0, true]}"#, "expected a number such as 0.5"),
+        (r#"{"quadrotors": 3, "target": [0, 0]}"#, "quadrotors: invalid type: integer `3`, expected a list"),
     ] {
         let p = d.join("s.json");
         std::fs::write(&p, text).unwrap();

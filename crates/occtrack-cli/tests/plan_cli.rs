@@ -163,6 +163,11 @@ fn bad_requests_are_clear_errors() {
         (vec![], "{ not json".to_owned(), "not valid"),
         (vec![], r#"{"belief": {"mean": [], "covariance": []}, "extra": 1}"#.to_owned(), "unknown field"),
         (vec![], short.to_string(), "belief.mean"),
+        (
+            vec![],
+            r#"{"belief": {"mean": [0, 0, 1, 0, "x"], "covariance": []}}"#.to_owned(),
+            "belief.mean[4]: invalid type",
+        ),
         (vec![], asym.to_string(), "not symmetric"),
         (vec![], indefinite.to_string(), "not positive definite"),
         (vec![], wrong_warm, "warm_start_mps: must be 2 decision blocks"),

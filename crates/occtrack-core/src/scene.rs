@@ -29,7 +29,7 @@ impl Scene {
     /// Parses and validates a JSON scene.
     pub fn from_json_str(text: &str) -> Result<Self, SceneError> {
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-        let scene: Scene = serde_json::from_str(text).map_err(|e| SceneError::Parse(e.to_string()))?;
+        let scene: Scene = crate::settings::from_json_with_path(text).map_err(SceneError::Parse)?;
         if scene.quadrotors.len() > crate::settings::MAX_QUADROTORS {
             return Err(SceneError::Parse(format!(
                 "{} quadrotors; at most {} are supported",

@@ -95,8 +95,8 @@ impl PlanRequestInput {
                 .map_err(|e| RequestError::Parse(format!("initial_belief of a run's summary.json: {e}")))?;
             return Ok(Self { belief, warm_start: None, controls: None, step: 0 });
         }
-        // Parsed again from the text, so that an error says its line and column.
-        serde_json::from_str(text).map_err(|e| RequestError::Parse(e.to_string()))
+        // Parsed again from the text, so that an error says its field, line and column.
+        occtrack_core::settings::from_json_with_path(text).map_err(RequestError::Parse)
     }
 
     /// The team size of the belief: (len(mean) − 4)/3.

@@ -315,9 +315,20 @@ pub(crate) mod exact {
     }
 }
 
+/// Parses JSON into `T`; an error names the field it is about (`quadrotors[0][2]`,
+/// `belief.covariance[3]`: serde_path_to_error) and says what is wrong in the settings' words.
+pub fn from_json_with_path<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, String> {
+    let de = &mut serde_json::Deserializer::from_str(text);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = plain_types(&e.into_inner().to_string());
+        if path == "." || path.is_empty() { inner } else { format!("{path}: {inner}") }
+    })
+}
+
 /// serde's names of Rust types (`expected usize`, `expected f64`) in the words of the
 /// settings' documentation.
-fn plain_types(message: &str) -> String {
+pub(crate) fn plain_types(message: &str) -> String {
     const WHOLE: &str = "expected a whole number such as 3 (it cannot be negative)";
     [
         ("expected usize", WHOLE),
@@ -325,6 +336,7 @@ fn plain_types(message: &str) -> String {
         ("expected u32", WHOLE),
         ("expected f64", "expected a number such as 0.5"),
         ("expected a boolean", "expected true or false"),
+        ("expected a sequence", "expected a list"),
     ]
     .iter()
     .fold(message.to_owned(), |m, (rust, words)| m.replace(rust, words))
