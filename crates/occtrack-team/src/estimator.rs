@@ -158,19 +158,20 @@ impl ReplayEstimator {
     /// position: dt² times the variance of the control's deviation from its prediction. With
     /// its newest known control m steps earlier, the control has changed by m increments of at
     /// most `communication.max_control_change` (ε) each; spread uniformly, they add m·ε²/3,
-    /// never more than a control spread uniformly over the box, u_max²/3 (the value without a
-    /// known control).
+    /// never more than a control spread uniformly over the box, u_max²/3.
     pub fn spread(&self, robot: usize, step: usize) -> f64 {
         let box_var = self.u_max * self.u_max / 3.0;
-        let var = match self.newest_known(robot, step) {
-            Some((s, _)) => ((step - s) as f64 * self.rate_bound * self.rate_bound / 3.0).min(box_var),
-            None => box_var,
-        };
-        self.dt * self.dt * var
+        let (age, _) = self.newest_known(robot, step);
+        self.dt * self.dt * (age as f64 * self.rate_bound * self.rate_bound / 3.0).min(box_var)
     }
 
-    /// `robot`'s newest known control of a step before `step`, with that step.
-    fn newest_known(&self, robot: usize, step: usize) -> Option<(usize, Vector3<f64>)> {
+    /// `robot`'s newest known control of a step before `step`, with its age (`step` minus
+    /// that step, at least 1). The team starts at rest: without a control heard of, the
+    /// newest known one is the hover before step 0 (zero, `step + 1` steps old), which every
+    /// agent's rate bound has counted from (an agent's own first interval is around zero too,
+    /// and a restarted or gone agent's body hovers), so the intervals of a teammate never
+    /// heard from grow by ε per step from zero instead of starting at the whole box.
+    fn newest_known(&self, robot: usize, step: usize) -> (usize, Vector3<f64>) {
         let in_window = self
             .data
             .iter()
@@ -178,7 +179,10 @@ impl ReplayEstimator {
             .take(step.saturating_sub(self.base_step))
             .rev()
             .find_map(|(i, d)| d.controls.get(robot).copied().flatten().map(|u| (self.base_step + i, u)));
-        in_window.or(self.left_window.get(robot).copied().flatten()).filter(|(s, _)| *s < step)
+        in_window
+            .or(self.left_window.get(robot).copied().flatten())
+            .filter(|(s, _)| *s < step)
+            .map_or((step + 1, Vector3::zeros()), |(s, u)| (step - s, u))
     }
 
     fn slot(&mut self, step: usize) -> Option<usize> {
@@ -379,23 +383,19 @@ impl ReplayEstimator {
     }
 
     /// Where `robot`'s control at `step` can lie by its rate bound alone: within
-    /// `step − s` times `communication.max_control_change` of its newest control known for a
-    /// step s before `step`, per axis, and inside the control box (the box when none is known).
-    /// A prediction of its control is clamped into this interval.
+    /// m times `communication.max_control_change` of its newest known control, m steps
+    /// before `step` (the hover before step 0 when none is known), per axis, and inside the
+    /// control box. A prediction of its control is clamped into this interval.
     pub fn rate_interval(&self, robot: usize, step: usize) -> (Vector3<f64>, Vector3<f64>) {
-        match self.newest_known(robot, step) {
-            Some((s, u)) => rate_interval(&u, step - s, self.rate_bound, self.u_max),
-            None => (Vector3::repeat(-self.u_max), Vector3::repeat(self.u_max)),
-        }
+        let (age, u) = self.newest_known(robot, step);
+        rate_interval(&u, age, self.rate_bound, self.u_max)
     }
 
     /// The interval of `robot`'s true control at `step` for the safety layer: its
-    /// [`reachable_interval`] from its newest known control (the box without one).
+    /// [`reachable_interval`] from its newest known control.
     fn true_interval(&self, robot: usize, step: usize) -> (Vector3<f64>, Vector3<f64>) {
-        match self.newest_known(robot, step) {
-            Some((s, u)) => reachable_interval(&u, step - s, self.rate_bound, self.u_max),
-            None => (Vector3::repeat(-self.u_max), Vector3::repeat(self.u_max)),
-        }
+        let (age, u) = self.newest_known(robot, step);
+        reachable_interval(&u, age, self.rate_bound, self.u_max)
     }
 
     /// What the estimate assumes of `robot`'s motion: the steps of the window whose executed
@@ -465,9 +465,14 @@ mod tests {
         let (s, mut est) = estimator(8);
         let (eps, u_max, dt) = (s.communication.max_control_change, s.quadrotor.u_max, s.world.dt);
         let box_spread = (u_max * dt).powi(2) / 3.0;
-        // Nothing known: the box (the spread of a control uniform over it).
-        assert!((est.spread(1, 0) - box_spread).abs() < 1e-15);
-        assert_eq!(est.rate_interval(1, 0), (Vector3::repeat(-u_max), Vector3::repeat(u_max)));
+        // Nothing heard: the team starts at rest, so step 0's control is within ε of the
+        // hover before it (one increment, ε²/3), and step m's within (m + 1)ε, up to the box
+        // (the spread of a control uniform over it) once (m + 1)ε²/3 passes u_max²/3.
+        assert!((est.spread(1, 0) - dt * dt * eps * eps / 3.0).abs() < 1e-15);
+        assert_eq!(est.rate_interval(1, 0), (Vector3::repeat(-eps), Vector3::repeat(eps)));
+        let late = (3.0 * (u_max / eps).powi(2)) as usize;
+        assert!((est.spread(1, late) - box_spread).abs() < 1e-15 && est.spread(1, 2) < box_spread);
+        assert_eq!(est.rate_interval(1, late), (Vector3::repeat(-u_max), Vector3::repeat(u_max)));
         let u = Vector3::new(0.5, -0.95, 0.0);
         est.open_step(0, vec![Vector3::zeros(); 2]);
         est.add_control(0, 1, u);

@@ -596,15 +596,17 @@ impl QuadrotorAgent {
     /// faults.
     fn planning_belief(&self, belief: &Belief, step: usize) -> Option<Belief> {
         let me = Sender::Quadrotor(self.id);
-        // The newest step every other sender's share has been fused for; a sender never heard
-        // from (the first steps) leaves it its own belief, the only one it has.
-        let mut complete = usize::MAX;
-        for sender in self.sharing.iter().filter(|s| **s != me) {
-            complete = complete.min(*self.heard.get(sender)?);
-        }
-        // Its newest belief is of step − 1 (no other sender: nothing missing); a step older
-        // than the window gives the base.
-        let missing = step.checked_sub(1)?.saturating_sub(complete);
+        // Its newest belief is of step − 1; the steps missing are those after the newest step
+        // every other sender's share has been fused for. A sender never heard from (the first
+        // steps) misses every step so far: the complete belief is the one the team started
+        // from, which every agent holds. A step older than the window gives the base.
+        let newest = step.checked_sub(1)?;
+        let missing = self
+            .sharing
+            .iter()
+            .filter(|s| **s != me)
+            .map(|s| self.heard.get(s).map_or(step, |&c| newest.saturating_sub(c)))
+            .max()?;
         if missing == 0 {
             return None;
         }
@@ -633,5 +635,43 @@ impl QuadrotorAgent {
             },
         ));
         out.push((Key::Done(self.id), Body::Done { step: step as u64, robot: self.id }));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_planner_starts_from_the_newest_belief_that_misses_no_share() {
+        // docs/MODEL.md §15.3. Three steps without a measurement widen the belief at every
+        // step, so the steps' covariances tell them apart.
+        let s = Scenario::default();
+        let quads = [Vector3::new(0.0, 0.0, 1.0), Vector3::new(1.0, 0.0, 2.0)];
+        let initial = Belief::initial(&s, &quads, nalgebra::Vector2::zeros(), nalgebra::Vector2::zeros());
+        let planner = occtrack_planning::build_best_response(occtrack_planning::PlannerKind::Robust, &s, 2).unwrap();
+        let mut agent = QuadrotorAgent::new(&s, 2, 0, planner, initial.clone(), 0);
+        for step in 0..3 {
+            agent.estimator.open_step(step, vec![Vector3::zeros(); 2]);
+        }
+        agent.estimator.refresh().unwrap();
+        let belief = agent.estimator.belief().clone();
+        assert!(belief.cov.trace() > initial.cov.trace() * 1.01, "the steps widened the belief");
+        agent.sharing = vec![Sender::Quadrotor(0), Sender::Quadrotor(1)];
+        // Teammate 1 never heard from: every step so far is missing, and the belief the team
+        // started from (the window's base, here the initial one) is complete.
+        let start = agent.planning_belief(&belief, 3).expect("steps are missing");
+        assert_eq!(start.cov, initial.cov);
+        assert_eq!(start.mean, belief.mean, "the agent's own mean");
+        // Heard for step 1 of the newest step 2: one step missing.
+        agent.heard.insert(Sender::Quadrotor(1), 1);
+        assert_eq!(agent.planning_belief(&belief, 3).unwrap().cov, agent.estimator.belief_before(1).cov);
+        // Heard for the newest step: nothing missing, its own belief.
+        agent.heard.insert(Sender::Quadrotor(1), 2);
+        assert!(agent.planning_belief(&belief, 3).is_none());
+        // A teammate not sharing (gone) is not waited for.
+        agent.heard.clear();
+        agent.sharing = vec![Sender::Quadrotor(0)];
+        assert!(agent.planning_belief(&belief, 3).is_none());
     }
 }
