@@ -383,6 +383,26 @@ where
         .build_cartesian_2d(axis("time", 0.0, tmax)?, axis("error", 0.0, emax)?)
         .map_err(plot_err)?;
     draw_axes(&mut err, ("time [s]", "target position error [m]"), 15, true)?;
+    // The stretches where the target counted as lost (MODEL.md §11.4) and where the planner
+    // searched for it (§11.6), shaded behind the lines, each step from its start to its time.
+    let dt = sc.world.dt;
+    for (flag, colour, label) in [
+        (
+            &(|r: &occtrack_sim::StepRecord| r.lost) as &dyn Fn(&occtrack_sim::StepRecord) -> bool,
+            RED.mix(0.15),
+            "target lost",
+        ),
+        (&|r: &occtrack_sim::StepRecord| r.plan_searching, GREEN.mix(0.2), "planner searching"),
+    ] {
+        let spans = stretches(ep.records.iter().map(|r| (r.time, flag(r))), dt);
+        if spans.is_empty() {
+            continue;
+        }
+        err.draw_series(spans.iter().map(|&(t0, t1)| Rectangle::new([(t0, 0.0), (t1, emax)], colour.filled())))
+            .map_err(plot_err)?
+            .label(label)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], colour.filled()));
+    }
     err.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.time, r.error)), RED))
         .map_err(plot_err)?
         .label("error: |estimate − truth|")
@@ -408,6 +428,18 @@ where
     tr.draw_series(LineSeries::new(ep.records.iter().map(|r| (r.time, pos_trace(r).min(thi))), BLACK))
         .map_err(plot_err)?;
     Ok(())
+}
+
+/// The time intervals [t − dt, t] of consecutive steps (time t) whose flag is set, joined.
+fn stretches(steps: impl Iterator<Item = (f64, bool)>, dt: f64) -> Vec<(f64, f64)> {
+    let mut spans: Vec<(f64, f64)> = Vec::new();
+    for t in steps.filter(|s| s.1).map(|s| s.0) {
+        match spans.last_mut() {
+            Some(last) if (t - dt - last.1).abs() < 0.5 * dt => last.1 = t,
+            _ => spans.push((t - dt, t)),
+        }
+    }
+    spans
 }
 
 /// Frames of `run.gif` at most (a 400-step run gets one about every 4 steps).
@@ -564,6 +596,19 @@ fn draw_animation(path: &Path, ep: &Episode, sc: &Scenario, title: &str) -> Resu
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn flagged_steps_join_into_stretches_from_each_steps_start() {
+        // Steps at t = 0.1, 0.2, … (the end of each 0.1-s step): 2–4 and 7 flagged.
+        let flags = [false, true, true, true, false, false, true, false];
+        let steps = flags.iter().enumerate().map(|(k, &f)| ((k + 1) as f64 * 0.1, f));
+        let spans = super::stretches(steps, 0.1);
+        assert_eq!(spans.len(), 2, "{spans:?}");
+        for ((t0, t1), (a, b)) in spans.iter().zip([(0.1, 0.4), (0.6, 0.7)]) {
+            assert!((t0 - a).abs() < 1e-12 && (t1 - b).abs() < 1e-12, "{spans:?}");
+        }
+        assert!(super::stretches([(0.1, false)].into_iter(), 0.1).is_empty());
+    }
+
     #[test]
     fn ticks_have_one_style() {
         for (v, t) in [
