@@ -146,6 +146,9 @@ pub struct HorizonCost {
     /// Each quadrotor's rectangle while the team searches ([`HorizonCost::set_aims`]); empty:
     /// every quadrotor aims at the target's predicted position.
     aims: Vec<Aim>,
+    /// The quadrotor drawn into a fixed camera's useful range and that range
+    /// ([`HorizonCost::set_anchor`]), priced with the reach term's weight.
+    anchor: Option<(usize, AnchorRegion)>,
     reach_value: f64,
     traces: Vec<f64>,
     quad_traces: Vec<f64>,
@@ -269,6 +272,86 @@ fn reach_terms(
             let dz = if p.z > 0.0 && p.z < fp.far { -fp.tan_x * (xp + xm) - fp.tan_y * (yp + ym) } else { 0.0 };
             g[i] += Vector3::new(xp - xm, yp - ym, dz) * (2.0 * *scale);
         }
+    }
+    c
+}
+
+/// Where a fixed camera measures a quadrotor well: inside its frustum, at depths (below the
+/// camera) in [`depth_lo`, `depth_hi`], within `shrink` of the frustum's half-widths there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AnchorRegion {
+    /// The camera's position, m.
+    pub camera: Vector3<f64>,
+    /// The shallowest and deepest depth, m.
+    pub depth_lo: f64,
+    /// See `depth_lo`.
+    pub depth_hi: f64,
+    /// tan(fov_x/2)·shrink and tan(fov_y/2)·shrink: the half-widths per metre of depth.
+    pub tan_x: f64,
+    /// See `tan_x`.
+    pub tan_y: f64,
+}
+
+impl AnchorRegion {
+    /// The region of fixed camera `camera` for a scenario's `[sensor]`: depths from 0.1 m
+    /// below its near plane to `robust.anchor_depth` (at least 0.1 m more), within 0.8 of the
+    /// frustum's half-widths (so that the quadrotor is inside, not at the edge).
+    pub fn from_scenario(s: &Scenario, camera: Vector3<f64>) -> Self {
+        let fp = Footprint::from_scenario(s);
+        let depth_lo = s.sensor.near + 0.1;
+        Self {
+            camera,
+            depth_lo,
+            depth_hi: s.robust.anchor_depth.max(depth_lo + 0.1),
+            tan_x: 0.8 * fp.tan_x,
+            tan_y: 0.8 * fp.tan_y,
+        }
+    }
+
+    /// The active excesses at position `p` with their gradients in p: each is linear there, so
+    /// A = Σ e² has the Gauss–Newton Hessian 2 Σ g gᵀ, exact where no excess changes sign.
+    fn excesses(&self, p: &Vector3<f64>) -> impl Iterator<Item = (f64, Vector3<f64>)> {
+        let c = self.camera;
+        let depth = c.z - p.z;
+        // Above the camera the frustum has no width (and the depth terms are large).
+        let (wx, wy, slope) = if depth > 0.0 { (self.tan_x * depth, self.tan_y * depth, 1.0) } else { (0.0, 0.0, 0.0) };
+        let (dx, dy) = (p.x - c.x, p.y - c.y);
+        let (xp, xm) = edge_excess(dx, 0.0, wx);
+        let (yp, ym) = edge_excess(dy, 0.0, wy);
+        // ∂w/∂z = −tan·slope, so ∂(±d − w)/∂z = +tan·slope.
+        [
+            (xp, Vector3::new(1.0, 0.0, self.tan_x * slope)),
+            (xm, Vector3::new(-1.0, 0.0, self.tan_x * slope)),
+            (yp, Vector3::new(0.0, 1.0, self.tan_y * slope)),
+            (ym, Vector3::new(0.0, -1.0, self.tan_y * slope)),
+            ((self.depth_lo - depth).max(0.0), Vector3::new(0.0, 0.0, 1.0)),
+            ((depth - self.depth_hi).max(0.0), Vector3::new(0.0, 0.0, -1.0)),
+        ]
+        .into_iter()
+        .filter(|(e, _)| *e > 0.0)
+    }
+}
+
+/// The anchor cost of a quadrotor at `p` against `region`, and, if `grad` is given, its gradient
+/// added into `grad` scaled by `scale`:
+///
+/// A = Σ_c max(|p_c − c_c| − tan_c·d, 0)² + max(d_lo − d, 0)² + max(d − d_hi, 0)²,
+/// d = c_z − p_z (the depth below the camera), c ∈ {x, y}, the |·| as two one-sided edges,
+///
+/// the squared distances by which the quadrotor lies outside the region: zero inside, and
+/// continuously differentiable (each term is a squared hinge of a linear function). It stands
+/// for what the short look-ahead cannot see: a team whose common translation no fixed camera
+/// fixes drifts together, and the sigmoid availability of a camera metres away gives no gradient
+/// towards it (docs/MODEL.md §11.6).
+pub fn anchor_cost(p: &Vector3<f64>, region: &AnchorRegion, grad: Option<(&mut Vector3<f64>, f64)>) -> f64 {
+    let mut c = 0.0;
+    let mut g = Vector3::zeros();
+    for (e, de) in region.excesses(p) {
+        c += e * e;
+        g += de * (2.0 * e);
+    }
+    if let Some((out, scale)) = grad {
+        *out += g * scale;
     }
     c
 }
@@ -397,6 +480,7 @@ impl HorizonCost {
             reach,
             footprint: Footprint::from_scenario(scenario),
             aims: Vec::new(),
+            anchor: None,
             reach_value: 0.0,
             traces: Vec::with_capacity(steps + 1),
             quad_traces: Vec::with_capacity(steps + 1),
@@ -565,8 +649,9 @@ impl HorizonCost {
         &self.miss
     }
 
-    /// The reach term's part of the last evaluation's J (0 when off or when every footprint
-    /// covers the target's predicted position).
+    /// The reach and anchor terms' part of the last evaluation's J (0 when off, when every
+    /// footprint covers the target's predicted position and no quadrotor is drawn to an anchor
+    /// it is outside of).
     pub fn reach_value(&self) -> f64 {
         self.reach_value
     }
@@ -614,7 +699,8 @@ impl HorizonCost {
                 j += w.gamma * self.controls[k * n..(k + 1) * n].iter().map(|u| u.norm_squared()).sum::<f64>();
             }
         }
-        self.reach_value = if self.reach > 0.0 { self.reach * self.reach_at_end(None) } else { 0.0 };
+        self.reach_value =
+            if self.reach > 0.0 { self.reach * self.reach_at_end(None) + self.anchor_at_end(None) } else { 0.0 };
         j + self.reach_value
     }
 
@@ -674,11 +760,13 @@ impl HorizonCost {
 
     /// The exactly known part of ∇²J at the controls of the last evaluation ([`Self::evaluate`]
     /// or [`Self::evaluate_with_gradient`]), as columns of V with K = V Vᵀ appended to `out`:
-    /// the reach term's Hessian ([`Self::reach_curvature`]) and, with the smooth collision
+    /// the reach and anchor terms' Hessians ([`Self::reach_curvature`],
+    /// [`Self::anchor_curvature`]) and, with the smooth collision
     /// term, its Gauss–Newton part ([`Self::collision_curvature`]). It reads the positions the
     /// propagation already holds, p_i(k) = p_i(0) + Δt Σ_{l<k} u_i(l).
     pub fn known_curvature(&self, out: &mut crate::hessian::LowRank) {
         self.reach_curvature(out);
+        self.anchor_curvature(out);
         self.collision_curvature(out);
     }
 
@@ -728,6 +816,49 @@ impl HorizonCost {
         } else {
             reach_cost(last, self.final_target(), self.footprint, grad)
         }
+    }
+
+    /// The anchor term w_reach·A of [`anchor_cost`] at the last step of the last propagation
+    /// (0 without an anchor or with the reach term off), its gradient added into `grad` (the
+    /// last step's positions) if given.
+    fn anchor_at_end(&self, grad: Option<&mut [Vector3<f64>]>) -> f64 {
+        let Some((i, region)) = self.anchor.filter(|_| self.reach > 0.0) else { return 0.0 };
+        let p = self.positions[self.lookahead() * self.n + i];
+        self.reach * anchor_cost(&p, &region, grad.map(|g| (&mut g[i], self.reach)))
+    }
+
+    /// The anchor term's Hessian at the controls of the last evaluation, as columns of V with
+    /// ∇²(w·A) = V Vᵀ appended to `out`: each active excess e of [`anchor_cost`] is linear in
+    /// p_i(H) with gradient g, so w·e² has the Hessian 2w·g gᵀ in p and 2w(bΔt)²·g gᵀ between
+    /// any two control blocks of quadrotor i: V gets the column √(2w)·bΔt·g in every block.
+    pub fn anchor_curvature(&self, out: &mut crate::hessian::LowRank) {
+        let Some((i, region)) = self.anchor.filter(|_| self.reach > 0.0) else { return };
+        if self.prop.means().is_empty() {
+            return;
+        }
+        let scale = (2.0 * self.reach).sqrt() * self.options.block_steps as f64 * self.dt;
+        let p = self.positions[self.lookahead() * self.n + i];
+        let d = self.decision();
+        for (_, g) in region.excesses(&p) {
+            let col = out.push_column();
+            for block in 0..self.blocks {
+                for a in 0..3 {
+                    col[d.index(block, i, a)] = scale * g[a];
+                }
+            }
+        }
+    }
+
+    /// Draws quadrotor `i` into `region` (`robust`'s anchor, MODEL.md §11.6), priced with the
+    /// reach term's weight; `None` (or an index out of range) removes it. Holds for every
+    /// evaluation until changed.
+    pub fn set_anchor(&mut self, anchor: Option<(usize, AnchorRegion)>) {
+        self.anchor = anchor.filter(|(i, _)| *i < self.n);
+    }
+
+    /// The anchor set by [`Self::set_anchor`].
+    pub fn anchor(&self) -> Option<(usize, AnchorRegion)> {
+        self.anchor
     }
 
     /// Aims the reach term at one rectangle per quadrotor (`robust`'s search, MODEL.md §11.6)
@@ -817,6 +948,7 @@ impl HorizonCost {
             let last = steps * n..(steps + 1) * n;
             let mut g = std::mem::take(&mut self.position_grad);
             self.reach_at_end(Some((&mut g[last], self.reach)));
+            self.anchor_at_end(Some(&mut g[steps * n..]));
             self.position_grad = g;
         }
         // ∂J/∂u_i(l) = 2γ u_i(l) + Δt Σ_{k>l} ∂J/∂p_i(k): accumulate the suffix sums backwards,

@@ -38,6 +38,7 @@ impl Planner for HoldPlanner {
                 wall_time: start.elapsed(),
                 pairs: 0,
                 searching: false,
+                anchoring: false,
             },
         }
     }

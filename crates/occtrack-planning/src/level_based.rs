@@ -347,6 +347,7 @@ impl Planner for LevelBasedPlanner {
                 wall_time: start.elapsed(),
                 pairs: self.cost.stats().pairs / self.cost.lookahead().max(1),
                 searching: false,
+                anchoring: false,
             },
         }
     }

@@ -94,6 +94,9 @@ pub struct PlanReport {
     /// Whether the planner was searching for a lost target (`robust`, MODEL.md §11.6) rather
     /// than tracking it.
     pub searching: bool,
+    /// Whether the planner drew a quadrotor into a fixed camera's useful range to fix the
+    /// team's common translation (`robust`'s anchor, MODEL.md §11.6).
+    pub anchoring: bool,
 }
 
 /// The result of one planning step.

@@ -142,6 +142,7 @@ impl Planner for SamplingPlanner {
                 wall_time: start.elapsed(),
                 pairs: self.cost.screened_pairs(),
                 searching: false,
+                anchoring: false,
             },
         }
     }

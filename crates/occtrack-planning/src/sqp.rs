@@ -16,7 +16,7 @@ use occtrack_core::estimation::Belief;
 use occtrack_core::geometry::OcclusionMode;
 use occtrack_core::settings::PlannerSettings;
 
-use crate::cost::{Aim, CostError, CostOptions, CostWeights, HorizonCost};
+use crate::cost::{Aim, AnchorRegion, CostError, CostOptions, CostWeights, HorizonCost, anchor_cost};
 use crate::hessian::LowRank;
 use crate::planner::{ExitStatus, Plan, PlanReport, PlanRequest, Planner, sanitize};
 use crate::search::{GroundBelief, SearchGrid};
@@ -55,6 +55,19 @@ pub struct SqpPlanner {
     search: Option<SearchGrid>,
     /// The quadrotors that fly ([`crate::BestResponse::set_active`]); empty: all.
     active: Vec<bool>,
+    /// `robust`'s anchor (MODEL.md §11.6); `None` for the other planners.
+    anchor: Option<Anchor>,
+}
+
+/// `robust`'s anchor: above `std` of the team's common translation, one quadrotor is drawn into
+/// a fixed camera's useful range until the deviation is back below half of it.
+#[derive(Debug, Clone)]
+struct Anchor {
+    std: f64,
+    /// One region per fixed camera.
+    regions: Vec<AnchorRegion>,
+    /// The quadrotor drawn and its region, while on.
+    drawn: Option<(usize, AnchorRegion)>,
 }
 
 impl SqpPlanner {
@@ -102,6 +115,14 @@ impl SqpPlanner {
         if r.search_coverage > 0.0 && r.reach_weight > 0.0 {
             planner.search = Some(SearchGrid::from_scenario(scenario));
         }
+        if r.anchor_std > 0.0 && r.reach_weight > 0.0 && !scenario.cameras.is_empty() {
+            let regions = scenario
+                .cameras
+                .iter()
+                .map(|c| AnchorRegion::from_scenario(scenario, Vector3::from(c.position)))
+                .collect();
+            planner.anchor = Some(Anchor { std: r.anchor_std, regions, drawn: None });
+        }
         planner
     }
 
@@ -122,6 +143,7 @@ impl SqpPlanner {
             hi: vec![u; dim],
             search: None,
             active: Vec::new(),
+            anchor: None,
         }
     }
 
@@ -182,6 +204,40 @@ impl SqpPlanner {
             self.cost.set_trace_factor(1.0);
             false
         }
+    }
+
+    /// Decides whether to draw a quadrotor into a fixed camera's useful range for `belief`
+    /// (`robust`'s anchor, MODEL.md §11.6) and sets the cost's anchor accordingly; returns the
+    /// quadrotor drawn. The common translation c = (1/m) Σ p_i over the m flying quadrotors has
+    /// the covariance (1/m²) Σ_ij P_ij; its deviation is the root of that matrix's largest
+    /// eigenvalue. Once on, the quadrotor (the flying one nearest to a region, by the anchor
+    /// cost) stays the same until the deviation falls below half the threshold.
+    fn anchor(&mut self, belief: &Belief) -> Option<usize> {
+        let anchor = self.anchor.as_mut()?;
+        let layout = self.cost.layout();
+        let n = layout.quadrotors();
+        let flying: Vec<usize> = (0..n).filter(|&i| self.active.get(i).copied().unwrap_or(true)).collect();
+        let mut common = nalgebra::Matrix3::<f64>::zeros();
+        for &i in &flying {
+            for &j in &flying {
+                common += belief.cov.fixed_view::<3, 3>(layout.quadrotor(i), layout.quadrotor(j));
+            }
+        }
+        let m = flying.len().max(1) as f64;
+        let common = (common + common.transpose()) * (0.5 / (m * m));
+        let deviation = common.symmetric_eigenvalues().max().max(0.0).sqrt();
+        if deviation < 0.5 * anchor.std || flying.is_empty() {
+            anchor.drawn = None;
+        } else if deviation > anchor.std && anchor.drawn.is_none() {
+            anchor.drawn = flying
+                .iter()
+                .flat_map(|&i| anchor.regions.iter().map(move |r| (i, *r)))
+                .map(|(i, r)| (anchor_cost(&layout.quad_position(&belief.mean, i), &r, None), i, r))
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .map(|(_, i, r)| (i, r));
+        }
+        self.cost.set_anchor(anchor.drawn);
+        anchor.drawn.map(|(i, _)| i)
     }
 
     /// The horizon cost (for inspection and tests).
@@ -300,6 +356,7 @@ impl Planner for SqpPlanner {
         let deadline = deadline_after(start, self.settings.time_limit_ms);
         self.cost.prepare(request.belief);
         let searching = self.aim(request.belief);
+        let anchoring = self.anchor(request.belief).is_some();
         let z0 = self.start.take().unwrap_or_else(|| self.warm_start());
         let sol = self.solve(request.belief, &z0, deadline);
         let n = self.cost.quadrotors();
@@ -331,6 +388,7 @@ impl Planner for SqpPlanner {
                 wall_time: start.elapsed(),
                 pairs: self.cost.screened_pairs(),
                 searching,
+                anchoring,
             },
         }
     }
@@ -343,6 +401,10 @@ impl Planner for SqpPlanner {
             s.reset();
             self.cost.set_aims(None);
             self.cost.set_trace_factor(1.0);
+        }
+        if let Some(a) = self.anchor.as_mut() {
+            a.drawn = None;
+            self.cost.set_anchor(None);
         }
     }
 

@@ -278,6 +278,10 @@ fn robust_cost_gradient_matches_finite_differences() {
         let cost = planner.cost_mut();
         cost.set_prune_delta(0.0);
         cost.prepare(&belief);
+        // Every third case draws a quadrotor to an anchor (MODEL.md §11.6 item 8).
+        if case % 3 == 0 {
+            cost.set_anchor(Some((case % n, random_anchor(&mut rng, &s))));
+        }
         let z: Vec<f64> = (0..cost.dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
         let (c, k) = check_gradient(cost, &belief, &z, 1e-5, &format!("case {case} (n {n})"));
         compared += c;
@@ -632,6 +636,89 @@ fn reach_hessian(cost: &mut HorizonCost, belief: &Belief, z: &[f64]) -> nalgebra
         }
     }
     reference
+}
+
+/// A random anchor region of the default scenario's fixed camera, its depth range random too.
+fn random_anchor(rng: &mut ChaCha8Rng, scenario: &Scenario) -> occtrack_planning::cost::AnchorRegion {
+    let mut s = scenario.clone();
+    s.robust.anchor_depth = rng.random_range(0.5..3.0);
+    occtrack_planning::cost::AnchorRegion::from_scenario(&s, Vector3::from(s.cameras[0].position))
+}
+
+#[test]
+fn the_anchor_cost_has_exact_gradients_and_vanishes_inside_its_region() {
+    // MODEL.md §11.6 item 8: A against central differences (piecewise quadratic, so exact to
+    // round-off away from the edges), at positions inside, beside, above and below the region.
+    use occtrack_planning::cost::anchor_cost;
+    let scenario = Scenario::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(43);
+    let (mut active, mut inside) = (0, 0);
+    for case in 0..200 {
+        let region = random_anchor(&mut rng, &scenario);
+        let p = Vector3::new(rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0), rng.random_range(0.3..4.5));
+        let mut g = Vector3::zeros();
+        let a = anchor_cost(&p, &region, Some((&mut g, 1.0)));
+        let h = 1e-6;
+        for axis in 0..3 {
+            let (mut up, mut down) = (p, p);
+            up[axis] += h;
+            down[axis] -= h;
+            let fd = (anchor_cost(&up, &region, None) - anchor_cost(&down, &region, None)) / (2.0 * h);
+            assert!((g[axis] - fd).abs() <= 1e-6 * (1.0 + fd.abs()), "case {case}, axis {axis}: {} vs {fd}", g[axis]);
+        }
+        if a > 1e-6 {
+            active += 1;
+        } else {
+            inside += 1;
+            assert_eq!(g, Vector3::zeros(), "case {case}: zero inside, with a zero gradient");
+        }
+    }
+    // Not vacuous: both inside and outside cases.
+    assert!(active >= 100 && inside >= 3, "{active} outside, {inside} inside");
+    // A point inside by construction: under the camera, at the middle of the depth range.
+    let region = random_anchor(&mut rng, &scenario);
+    let c = region.camera;
+    let mid = Vector3::new(c.x, c.y, c.z - 0.5 * (region.depth_lo + region.depth_hi));
+    assert_eq!(anchor_cost(&mid, &region, None), 0.0);
+    // Straight below the deepest depth by 0.5 m: only the depth term, 0.5².
+    let below = Vector3::new(c.x, c.y, c.z - region.depth_hi - 0.5);
+    assert!((anchor_cost(&below, &region, None) - 0.25).abs() < 1e-12);
+}
+
+#[test]
+fn the_curvature_of_the_anchor_term_is_its_hessian() {
+    // K = V Vᵀ of the reach and anchor terms (the collision term off: β = 0) against second
+    // central differences of their value, with one quadrotor drawn to a random region.
+    let mut scenario = Scenario::default();
+    scenario.planner.beta = 0.0;
+    let mut rng = ChaCha8Rng::seed_from_u64(47);
+    let mut active = 0;
+    for case in 0..6 {
+        let n = 1 + case % 3;
+        let quads: Vec<Vector3<f64>> = (0..n)
+            .map(|_| Vector3::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(0.3..2.9)))
+            .collect();
+        let belief = Belief::initial(&scenario, &quads, Vector2::zeros(), Vector2::zeros());
+        let mut planner = SqpPlanner::robust(&scenario, n);
+        let cost = planner.cost_mut();
+        cost.prepare(&belief);
+        let region = random_anchor(&mut rng, &scenario);
+        cost.set_anchor(Some((case % n, region)));
+        let z: Vec<f64> = (0..cost.dim()).map(|_| rng.random_range(-0.3..0.3)).collect();
+        cost.evaluate(&belief, &z).unwrap();
+        let with_anchor = cost.reach_value();
+        cost.set_anchor(None);
+        cost.evaluate(&belief, &z).unwrap();
+        // Guard: the anchor adds to the value in this case.
+        active += usize::from(with_anchor > cost.reach_value() + 1e-6);
+        cost.set_anchor(Some((case % n, region)));
+        cost.evaluate(&belief, &z).unwrap();
+        let k_matrix = known_matrix(cost);
+        let reference = reach_hessian(cost, &belief, &z);
+        let err = (&k_matrix - &reference).amax();
+        assert!(err <= 1e-4 * (1.0 + reference.amax()), "case {case}: |K − ∇²(R + A)| = {err} of {}", reference.amax());
+    }
+    assert!(active >= 4, "the anchor term was active in only {active} cases");
 }
 
 #[test]

@@ -383,8 +383,9 @@ where
         .build_cartesian_2d(axis("time", 0.0, tmax)?, axis("error", 0.0, emax)?)
         .map_err(plot_err)?;
     draw_axes(&mut err, ("time [s]", "target position error [m]"), 15, true)?;
-    // The stretches where the target counted as lost (MODEL.md §11.4) and where the planner
-    // searched for it (§11.6), shaded behind the lines, each step from its start to its time.
+    // The stretches where the target counted as lost (MODEL.md §11.4), where the planner
+    // searched for it and where it drew a quadrotor to a fixed camera (§11.6), shaded behind
+    // the lines, each step from its start to its time.
     let dt = sc.world.dt;
     for (flag, colour, label) in [
         (
@@ -393,6 +394,7 @@ where
             "target lost",
         ),
         (&|r: &occtrack_sim::StepRecord| r.plan_searching, GREEN.mix(0.2), "planner searching"),
+        (&|r: &occtrack_sim::StepRecord| r.plan_anchoring, BLUE.mix(0.12), "a quadrotor drawn to a fixed camera"),
     ] {
         let spans = stretches(ep.records.iter().map(|r| (r.time, flag(r))), dt);
         if spans.is_empty() {

@@ -299,6 +299,7 @@ pub fn run_episode(
             plan_time: plan.report.wall_time,
             plan_pairs: plan.report.pairs,
             plan_searching: plan.report.searching,
+            plan_anchoring: plan.report.anchoring,
             min_separation: bodies.min_separation,
             min_clearance: bodies.min_clearance,
             collisions: bodies.collisions,

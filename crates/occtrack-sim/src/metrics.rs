@@ -79,6 +79,9 @@ pub struct StepRecord {
     pub plan_pairs: usize,
     /// Whether the planner searched for a lost target ([`occtrack_planning::PlanReport::searching`]).
     pub plan_searching: bool,
+    /// Whether the planner drew a quadrotor to a fixed camera
+    /// ([`occtrack_planning::PlanReport::anchoring`]).
+    pub plan_anchoring: bool,
     /// Smallest distance between two quadrotor centres, metres (∞ for one quadrotor).
     pub min_separation: f64,
     /// Smallest true clearance between two bodies (distance of the relative position to the
@@ -247,6 +250,10 @@ pub struct EpisodeSummary {
     /// Steps at which the planner searched for a lost target (`robust`, MODEL.md §11.6).
     #[serde(default)]
     pub search_steps: usize,
+    /// Steps at which the planner drew a quadrotor to a fixed camera (`robust`'s anchor,
+    /// MODEL.md §11.6).
+    #[serde(default)]
+    pub anchor_steps: usize,
 }
 
 impl EpisodeSummary {
@@ -314,6 +321,7 @@ impl EpisodeSummary {
             plan_status_counts: plan_counts,
             mean_plan_pairs: records.iter().map(|r| r.plan_pairs as f64).sum::<f64>() / k,
             search_steps: records.iter().filter(|r| r.plan_searching).count(),
+            anchor_steps: records.iter().filter(|r| r.plan_anchoring).count(),
         }
     }
 }

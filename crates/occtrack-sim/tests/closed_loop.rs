@@ -136,6 +136,7 @@ impl occtrack_planning::Planner for Converge {
                 wall_time: std::time::Duration::ZERO,
                 pairs: 0,
                 searching: false,
+                anchoring: false,
             },
         }
     }

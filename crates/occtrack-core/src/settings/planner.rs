@@ -222,6 +222,14 @@ pub struct RobustSettings {
     /// seconds (the target moves, and may since have walked into it): the time constant τ of
     /// the search's fading evidence (docs/MODEL.md §11.6; 0: no memory).
     pub search_memory_s: f64,
+    /// When the standard deviation of the team's common translation (the mean of the
+    /// quadrotors' positions, along its most uncertain axis) exceeds this, metres, one
+    /// quadrotor is drawn into a fixed camera's useful range, which fixes it: relative
+    /// measurements cannot (docs/MODEL.md §11.6; 0: never).
+    pub anchor_std: f64,
+    /// The useful range: inside the fixed camera's frustum, deeper than its near plane by
+    /// 0.1 m and at most this deep, metres (at 2 m a camera's σ is 0.4 m).
+    pub anchor_depth: f64,
 }
 
 impl Default for RobustSettings {
@@ -241,6 +249,8 @@ impl Default for RobustSettings {
             search_coverage: 0.7,
             resume_coverage: 0.9,
             search_memory_s: 3.0,
+            anchor_std: 0.1,
+            anchor_depth: 2.0,
         }
     }
 }
@@ -386,6 +396,8 @@ impl RobustSettings {
             "must lie in [robust.search_coverage, 1]",
         )?;
         nonnegative("robust.search_memory_s", r.search_memory_s)?;
+        nonnegative("robust.anchor_std", r.anchor_std)?;
+        nonnegative("robust.anchor_depth", r.anchor_depth)?;
         if r.max_iterations == 0 {
             return Err(SettingsError::invalid("robust.max_iterations", 0, "must be at least 1"));
         }
