@@ -685,6 +685,25 @@ fn the_anchor_cost_has_exact_gradients_and_vanishes_inside_its_region() {
     assert!((anchor_cost(&below, &region, None) - 0.25).abs() < 1e-12);
 }
 
+/// The initial belief of `n` quadrotors at random places (the target at the origin).
+fn random_team(rng: &mut ChaCha8Rng, scenario: &Scenario, n: usize) -> Belief {
+    let quads: Vec<Vector3<f64>> = (0..n)
+        .map(|_| Vector3::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(0.3..2.9)))
+        .collect();
+    Belief::initial(scenario, &quads, Vector2::zeros(), Vector2::zeros())
+}
+
+/// K = V Vᵀ of `cost`'s known curvature at z against second central differences of its reach
+/// (and anchor) value; returns the largest entry of the reference.
+fn assert_known_curvature_is_the_reach_hessian(cost: &mut HorizonCost, belief: &Belief, z: &[f64], what: &str) -> f64 {
+    cost.evaluate(belief, z).unwrap();
+    let k_matrix = known_matrix(cost);
+    let reference = reach_hessian(cost, belief, z);
+    let err = (&k_matrix - &reference).amax();
+    assert!(err <= 1e-4 * (1.0 + reference.amax()), "{what}: |K − ∇²| = {err} of {}", reference.amax());
+    reference.amax()
+}
+
 #[test]
 fn the_curvature_of_the_anchor_term_is_its_hessian() {
     // K = V Vᵀ of the reach and anchor terms (the collision term off: β = 0) against second
@@ -695,10 +714,7 @@ fn the_curvature_of_the_anchor_term_is_its_hessian() {
     let mut active = 0;
     for case in 0..6 {
         let n = 1 + case % 3;
-        let quads: Vec<Vector3<f64>> = (0..n)
-            .map(|_| Vector3::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(0.3..2.9)))
-            .collect();
-        let belief = Belief::initial(&scenario, &quads, Vector2::zeros(), Vector2::zeros());
+        let belief = random_team(&mut rng, &scenario, n);
         let mut planner = SqpPlanner::robust(&scenario, n);
         let cost = planner.cost_mut();
         cost.prepare(&belief);
@@ -712,11 +728,7 @@ fn the_curvature_of_the_anchor_term_is_its_hessian() {
         // Guard: the anchor adds to the value in this case.
         active += usize::from(with_anchor > cost.reach_value() + 1e-6);
         cost.set_anchor(Some((case % n, region)));
-        cost.evaluate(&belief, &z).unwrap();
-        let k_matrix = known_matrix(cost);
-        let reference = reach_hessian(cost, &belief, &z);
-        let err = (&k_matrix - &reference).amax();
-        assert!(err <= 1e-4 * (1.0 + reference.amax()), "case {case}: |K − ∇²(R + A)| = {err} of {}", reference.amax());
+        assert_known_curvature_is_the_reach_hessian(cost, &belief, &z, &format!("case {case}"));
     }
     assert!(active >= 4, "the anchor term was active in only {active} cases");
 }
@@ -732,10 +744,7 @@ fn the_curvature_of_the_aimed_reach_term_is_its_hessian() {
     let mut active = 0;
     for case in 0..6 {
         let n = 1 + case % 3;
-        let quads: Vec<Vector3<f64>> = (0..n)
-            .map(|_| Vector3::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(0.3..2.9)))
-            .collect();
-        let belief = Belief::initial(&scenario, &quads, Vector2::zeros(), Vector2::zeros());
+        let belief = random_team(&mut rng, &scenario, n);
         let aims: Vec<Aim> = (0..n)
             .map(|_| Aim {
                 centre: Vector2::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)),
@@ -748,12 +757,8 @@ fn the_curvature_of_the_aimed_reach_term_is_its_hessian() {
         cost.set_aims(Some(&aims));
         assert_eq!(cost.aims(), &aims[..]);
         let z: Vec<f64> = (0..cost.dim()).map(|_| rng.random_range(-0.3..0.3)).collect();
-        cost.evaluate(&belief, &z).unwrap();
-        let k_matrix = known_matrix(cost);
-        let reference = reach_hessian(cost, &belief, &z);
-        active += usize::from(reference.amax() > 1e-3);
-        let err = (&k_matrix - &reference).amax();
-        assert!(err <= 1e-4 * (1.0 + reference.amax()), "case {case}: |K − ∇²R| = {err} of {}", reference.amax());
+        let largest = assert_known_curvature_is_the_reach_hessian(cost, &belief, &z, &format!("case {case}"));
+        active += usize::from(largest > 1e-3);
     }
     assert!(active >= 4, "the reach term was active in only {active} cases");
 }
