@@ -202,6 +202,13 @@ impl StagedDir {
         &self.staging
     }
 
+    /// A resumable staging folder that held nothing before a `--merge`: if the study fails
+    /// (a folder that is not a shard's, shards of other options), it is removed like a
+    /// non-resumable one instead of being kept for a resume that has nothing to continue.
+    pub fn set_transient(&mut self) {
+        self.resumable = false;
+    }
+
     /// Removes a file of the staging folder that is not an output (a study's journal) before
     /// [`StagedDir::commit`].
     pub fn remove(&self, name: &str) -> Result<()> {
@@ -287,6 +294,21 @@ pub fn run_journaled<T, E: std::error::Error + Send + Sync + 'static>(
         ),
         other => Ok(other),
     }
+}
+
+/// Checks, before anything is written, that every folder of `--merge` holds a shard's
+/// `journal` (so that a mistyped folder leaves no staging folder behind).
+pub fn check_shard_folders(sources: &[PathBuf], journal: &str) -> Result<()> {
+    for s in sources {
+        if !s.join(journal).is_file() {
+            bail!(
+                "--merge {}: not the output folder of a --shard run (it has no {journal}); give the --out folders of \
+                 the shard runs",
+                s.display()
+            );
+        }
+    }
+    Ok(())
 }
 
 /// Merges the journals of `--merge` (`sources`) into the staging folder `out` (journal `journal`

@@ -102,8 +102,12 @@ fn run(
 ) -> Result<()> {
     let (base, steps) = study_base(args.runs, args.steps, args.config.as_deref())?;
     let shard = args.shards.shard.as_deref().map(Shard::parse).transpose()?;
-    let (out, resumed) = crate::output::StagedDir::begin_resumable(&args.out.out, args.out.force)?;
+    crate::output::check_shard_folders(&args.shards.merge, STUDY_JOURNAL)?;
+    let (mut out, resumed) = crate::output::StagedDir::begin_resumable(&args.out.out, args.out.force)?;
     let merged = !args.shards.merge.is_empty();
+    if merged && !resumed {
+        out.set_transient();
+    }
     if merged {
         crate::output::merge_into::<RunResult>(&out, &args.shards.merge, STUDY_JOURNAL, &[STUDY_CALIBRATIONS])?;
     }

@@ -447,8 +447,12 @@ pub fn comm(args: CommStudyArgs) -> Result<()> {
         bail!("--delays must be steps in 0..=100, got {delays:?}");
     }
     let shard = args.study.shards.shard.as_deref().map(occtrack_experiments::Shard::parse).transpose()?;
-    let (out, resumed) = StagedDir::begin_resumable(&args.study.out.out, args.study.out.force)?;
+    crate::output::check_shard_folders(&args.study.shards.merge, COMM_JOURNAL)?;
+    let (mut out, resumed) = StagedDir::begin_resumable(&args.study.out.out, args.study.out.force)?;
     let merged = !args.study.shards.merge.is_empty();
+    if merged && !resumed {
+        out.set_transient();
+    }
     if merged {
         crate::output::merge_into::<occtrack_experiments::CommRun>(&out, &args.study.shards.merge, COMM_JOURNAL, &[])?;
     }

@@ -404,9 +404,18 @@ fn shards_merged_write_the_bytes_of_the_whole_study() {
     let o = occtrack(&[&args[..], &["--merge", s1.to_str().unwrap()]].concat());
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && e.contains("options the shards ran with"), "{e}");
-    let _ = std::fs::remove_dir_all(
-        other.with_file_name(format!(".{}.partial", other.file_name().unwrap().to_string_lossy())),
+    // A failed merge leaves nothing behind: neither the folder nor its staging folder.
+    let partial = |d: &Path| d.with_file_name(format!(".{}.partial", d.file_name().unwrap().to_string_lossy()));
+    assert!(!other.exists() && !partial(&other).exists(), "a failed merge left {}", partial(&other).display());
+    // Nor does a folder that is not a shard's, and the error names it.
+    let missing = temp_dir("sh-missing");
+    let o = occtrack(&[&args[..], &["--merge", missing.to_str().unwrap()]].concat());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && e.contains("not the output folder of a --shard run") && e.contains("sh-missing"),
+        "{e}"
     );
+    assert!(!partial(&other).exists());
 }
 
 #[test]
