@@ -59,6 +59,12 @@ pub struct SqpPlanner {
     anchor: Option<Anchor>,
 }
 
+/// The quadrotors of a team of `n` that fly by `active` ([`crate::BestResponse::set_active`];
+/// all when it is empty).
+fn flying(active: &[bool], n: usize) -> Vec<usize> {
+    (0..n).filter(|&i| active.get(i).copied().unwrap_or(true)).collect()
+}
+
 /// `robust`'s anchor: above `std` of the team's common translation, one quadrotor is drawn into
 /// a fixed camera's useful range until the deviation is back below half of it.
 #[derive(Debug, Clone)]
@@ -185,7 +191,7 @@ impl SqpPlanner {
         let Some(grid) = self.search.as_mut() else { return false };
         let layout = self.cost.layout();
         let n = layout.quadrotors();
-        let flying: Vec<usize> = (0..n).filter(|&i| self.active.get(i).copied().unwrap_or(true)).collect();
+        let flying = flying(&self.active, n);
         let quads: Vec<Vector3<f64>> = flying.iter().map(|&i| layout.quad_position(&belief.mean, i)).collect();
         let target = GroundBelief::of(belief, layout);
         grid.update(&target, &quads);
@@ -216,7 +222,7 @@ impl SqpPlanner {
         let anchor = self.anchor.as_mut()?;
         let layout = self.cost.layout();
         let n = layout.quadrotors();
-        let flying: Vec<usize> = (0..n).filter(|&i| self.active.get(i).copied().unwrap_or(true)).collect();
+        let flying = flying(&self.active, n);
         let mut common = nalgebra::Matrix3::<f64>::zeros();
         for &i in &flying {
             for &j in &flying {
