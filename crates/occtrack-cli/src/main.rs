@@ -34,7 +34,7 @@ enum Command {
     /// holds (the regime study: one setting moved at a time) and go beyond it (every
     /// planner with the safety layer, the robust planner and its ablation): every configuration
     /// over R seeds, in parallel; writes tables, per-study CSVs, figures and report.md.
-    /// At the defaults, 1,490 episodes: 5 min 49 s on 2 idle cores (2026-12-21).
+    /// At the defaults, 1,490 episodes: 4 min 30 s on 2 idle cores (2026-12-21).
     Paper(study::StudyArgs),
     /// The stress set: every planner with the safety layer under model mismatch, horizon 10,
     /// five quadrotors, a fast target, long episodes, two cameras and narrow cameras; writes
