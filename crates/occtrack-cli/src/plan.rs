@@ -63,8 +63,10 @@ pub fn plan(args: PlanArgs) -> Result<()> {
         let layout = cost.decision();
         let Some(controls) = &request.controls else {
             bail!(
-                "--evaluate needs \"controls_mps\" in the request: {} decision blocks of {n} [ux, uy, uz]",
-                layout.blocks()
+                "--evaluate needs \"controls_mps\" in the request: {} decision blocks (or {} look-ahead steps, as a \
+                 plan's response) of {n} [ux, uy, uz]",
+                layout.blocks(),
+                layout.lookahead()
             );
         };
         let z = PlanRequestInput::decision_vector("controls_mps", controls, &layout, u_max)

@@ -101,6 +101,17 @@ fn plan_reproduces_the_closed_loop_plan_of_a_step() {
         assert_eq!(steps[k], steps[3 * (k / 3)], "step {k} is its block's control");
     }
     assert_ne!(steps[0], steps[3], "two blocks");
+    // The response feeds the next request as it is: as the warm start (the optimizer starts
+    // at the plan, so its initial cost is the plan's cost) and as the controls --evaluate reads.
+    let mut req: serde_json::Value = serde_json::from_str(&request_json(&belief, None, None)).unwrap();
+    req["warm_start_mps"] = v["controls_mps"].clone();
+    let again = json(&occtrack_with_stdin(&["plan", "--request", "-"], &req.to_string()));
+    assert_eq!(again["initial_cost"].as_f64().unwrap(), v["cost"].as_f64().unwrap());
+    let mut req: serde_json::Value = serde_json::from_str(&request_json(&belief, None, None)).unwrap();
+    req["controls_mps"] = v["controls_mps"].clone();
+    let eval = json(&occtrack_with_stdin(&["plan", "--evaluate", "--request", "-"], &req.to_string()));
+    assert_eq!(eval["cost"].as_f64().unwrap(), v["cost"].as_f64().unwrap());
+    assert_eq!(eval["gradient"].as_array().unwrap().len(), 2, "the gradient per decision block");
 }
 
 #[test]

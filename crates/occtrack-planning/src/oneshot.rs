@@ -183,38 +183,62 @@ impl PlanRequestInput {
     }
 
     /// A control field (`warm_start` or `controls`) as the optimizer's decision vector in
-    /// `layout`: its blocks of n controls, each component finite and within ±`u_max`.
+    /// `layout`: its blocks of n controls, each component finite and within ±`u_max`. The field
+    /// may hold one entry per decision block, or one per look-ahead step (each block repeated
+    /// for its `block_steps` steps, the shape of a plan's response `controls_mps`), so that a
+    /// response feeds the next request as it is; the steps of one block must then be equal.
     pub fn decision_vector(
         field: &str,
         value: &ControlBlocks,
         layout: &DecisionLayout,
         u_max: f64,
     ) -> Result<Vec<f64>, RequestError> {
-        let (n, blocks) = (layout.quadrotors(), layout.blocks());
-        if value.len() != blocks || value.iter().any(|b| b.len() != n) {
+        let (n, blocks, b) = (layout.quadrotors(), layout.blocks(), layout.block_steps());
+        let per_step = b > 1 && value.len() == layout.lookahead();
+        if !(value.len() == blocks || per_step) || value.iter().any(|e| e.len() != n) {
+            let steps = if b > 1 {
+                format!(", or {} look-ahead steps (each block repeated for its {b} steps, as a plan's response)", layout.lookahead())
+            } else {
+                String::new()
+            };
             return Err(invalid(
                 field,
                 format!(
-                    "must be {blocks} decision blocks (planner.horizon; a plan's response has one entry per \
-                     look-ahead step, each block repeated for its robust.block_steps steps) of {n} controls \
-                     [ux, uy, uz], one per quadrotor; got {} blocks of {:?}",
+                    "must be {blocks} decision blocks (planner.horizon){steps} of {n} controls [ux, uy, uz], one \
+                     per quadrotor; got {} entries of {:?}",
                     value.len(),
                     value.iter().map(Vec::len).collect::<Vec<_>>()
                 ),
             ));
         }
+        let stride = if per_step { b } else { 1 };
+        if per_step {
+            for (k, entry) in value.iter().enumerate() {
+                let first = layout.first_step(layout.block_of_step(k));
+                if k != first && *entry != value[first] {
+                    return Err(invalid(
+                        &format!("{field}[{k}]"),
+                        format!(
+                            "differs from {field}[{first}]: look-ahead steps {first}…{} share one decision block \
+                             (robust.block_steps = {b}), so their controls must be equal",
+                            first + b - 1
+                        ),
+                    ));
+                }
+            }
+        }
         let mut z = vec![0.0; layout.dim()];
-        for (k, block) in value.iter().enumerate() {
-            for (i, u) in block.iter().enumerate() {
+        for (e, entry) in value.iter().enumerate().step_by(stride) {
+            for (i, u) in entry.iter().enumerate() {
                 for (a, &v) in u.iter().enumerate() {
                     if !v.is_finite() || v.abs() > u_max {
                         return Err(invalid(
-                            &format!("{field}[{k}][{i}][{a}]"),
+                            &format!("{field}[{e}][{i}][{a}]"),
                             format!("{v} must be finite and within ±{u_max} m/s (quadrotor.u_max)"),
                         ));
                     }
                 }
-                layout.set_control(&mut z, k, i, &Vector3::from(*u));
+                layout.set_control(&mut z, e / stride, i, &Vector3::from(*u));
             }
         }
         Ok(z)
@@ -327,6 +351,33 @@ mod tests {
         assert!(err.to_string().starts_with("warm_start_mps: must be 3 decision blocks"), "{err}");
         let err = PlanRequestInput::decision_vector("controls_mps", &blocks, &layout, 0.5).unwrap_err();
         assert!(err.to_string().starts_with("controls_mps[0][1][2]: 0.6"), "{err}");
+    }
+
+    #[test]
+    fn a_response_shape_feeds_a_request() {
+        // Two blocks of three steps: the response lists six look-ahead steps, each block's
+        // three equal; read back, they give the two blocks.
+        let blocks = vec![vec![[0.1, 0.2, 0.3]], vec![[-0.4, 0.5, 0.0]]];
+        let layout = DecisionLayout::new(1, 2, 3);
+        let steps: ControlBlocks = (0..6).map(|k| blocks[k / 3].clone()).collect();
+        let from_steps = PlanRequestInput::decision_vector("warm_start_mps", &steps, &layout, 1.0).unwrap();
+        let from_blocks = PlanRequestInput::decision_vector("warm_start_mps", &blocks, &layout, 1.0).unwrap();
+        assert_eq!(from_steps, from_blocks);
+        assert_eq!(control_blocks(&from_steps, &layout), blocks);
+        // Unequal steps of one block, or a count that is neither, are errors naming the entry.
+        let mut uneven = steps.clone();
+        uneven[4][0][1] = 0.6;
+        let err = PlanRequestInput::decision_vector("warm_start_mps", &uneven, &layout, 1.0).unwrap_err();
+        assert!(err.to_string().starts_with("warm_start_mps[4]: differs from warm_start_mps[3]"), "{err}");
+        let err = PlanRequestInput::decision_vector("controls_mps", &steps[..5].to_vec(), &layout, 1.0).unwrap_err();
+        assert!(err.to_string().contains("must be 2 decision blocks (planner.horizon), or 6 look-ahead steps"), "{err}");
+        // An out-of-range entry names its look-ahead step.
+        let mut fast = steps;
+        for e in &mut fast[3..] {
+            e[0][0] = -1.5;
+        }
+        let err = PlanRequestInput::decision_vector("controls_mps", &fast, &layout, 1.0).unwrap_err();
+        assert!(err.to_string().starts_with("controls_mps[3][0][0]: -1.5"), "{err}");
     }
 
     #[test]
