@@ -197,7 +197,10 @@ impl PlanRequestInput {
         let per_step = b > 1 && value.len() == layout.lookahead();
         if !(value.len() == blocks || per_step) || value.iter().any(|e| e.len() != n) {
             let steps = if b > 1 {
-                format!(", or {} look-ahead steps (each block repeated for its {b} steps, as a plan's response)", layout.lookahead())
+                format!(
+                    ", or {} look-ahead steps (each block repeated for its {b} steps, as a plan's response)",
+                    layout.lookahead()
+                )
             } else {
                 String::new()
             };
@@ -370,7 +373,10 @@ mod tests {
         let err = PlanRequestInput::decision_vector("warm_start_mps", &uneven, &layout, 1.0).unwrap_err();
         assert!(err.to_string().starts_with("warm_start_mps[4]: differs from warm_start_mps[3]"), "{err}");
         let err = PlanRequestInput::decision_vector("controls_mps", &steps[..5].to_vec(), &layout, 1.0).unwrap_err();
-        assert!(err.to_string().contains("must be 2 decision blocks (planner.horizon), or 6 look-ahead steps"), "{err}");
+        assert!(
+            err.to_string().contains("must be 2 decision blocks (planner.horizon), or 6 look-ahead steps"),
+            "{err}"
+        );
         // An out-of-range entry names its look-ahead step.
         let mut fast = steps;
         for e in &mut fast[3..] {
