@@ -94,6 +94,19 @@ pub(crate) fn plot_err<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKi
     FigureError::Draw(e.to_string())
 }
 
+/// The largest font size up to `max` pt (and at least 12) at which `title` fits the width of
+/// `area` with a 10-px margin on each side: a long title shrinks instead of running off the
+/// figure's edges.
+pub(crate) fn title_size<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, title: &str, max: u32) -> u32 {
+    let width = area.dim_in_pixel().0.saturating_sub(20);
+    (12..=max)
+        .rev()
+        .find(|&size| {
+            area.estimate_text_size(title, &TextStyle::from((FONT, size).into_font())).is_ok_and(|(w, _)| w <= width)
+        })
+        .unwrap_or(12)
+}
+
 /// The legend of `chart` in every figure's style (a white box with a black border, labels of
 /// `font_size` pt) at `position`.
 pub(crate) fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(

@@ -463,7 +463,7 @@ where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE).map_err(plot_err)?;
-    let root = root.titled(&study.title, (FONT, 24)).map_err(plot_err)?;
+    let root = root.titled(&study.title, (FONT, crate::plot::title_size(root, &study.title, 24))).map_err(plot_err)?;
     let mut trajectories: Vec<TrajectoryName> = study.groups.iter().map(|g| g.1.trajectory).collect();
     trajectories.dedup();
     let cols = trajectories.len();
@@ -473,13 +473,19 @@ where
         let groups: Vec<&(String, Config)> = study.groups.iter().filter(|g| g.1.trajectory == *t).collect();
         let series: Vec<Vec<(MeanCi, MeanCi)>> = groups.iter().map(|g| results.per_step(&g.1)).collect();
         let tmax = series.iter().map(|s| s.len()).max().unwrap_or(1) as f64 * dt;
-        for (row, what) in ["tracking error [m]", "target covariance trace (planner's block)"].iter().enumerate() {
+        // The trace is that of the planner's block of the target's covariance (§6).
+        let trace = match results.options.base.planner.target_block {
+            occtrack_core::settings::TargetBlock::Full => "target covariance trace [m² + m²/s²]",
+            occtrack_core::settings::TargetBlock::Position => "target position covariance trace [m²]",
+        };
+        for (row, what) in ["tracking error [m]", trace].iter().enumerate() {
             let pick = |p: &(MeanCi, MeanCi)| if row == 0 { p.0 } else { p.1 };
             let ymax = series
                 .iter()
                 .flat_map(|s| s.iter().map(|p| pick(p).mean + if pick(p).ci.is_finite() { pick(p).ci } else { 0.0 }))
                 .fold(1e-9, f64::max)
-                * 1.05;
+                // Room above the bands for the legend in the upper right (it covers no data).
+                * 1.3;
             let mut chart = ChartBuilder::on(&cells[row * cols + ci])
                 .caption(format!("{t}: {what}"), (FONT, 18))
                 .margin(10)
