@@ -649,12 +649,16 @@ pub fn configurations(studies: &[StudyDef]) -> Vec<Config> {
     v
 }
 
-/// The work of one simulated step of `config` for progress: n² · h, the team's pairs times the
-/// planner's horizon, so that the time left a progress bar estimates follows the cost of large
-/// teams (a step of 50 quadrotors costs hundreds of times one of 3) and of long horizons (the
-/// stress set's horizon-10 runs, which come last, once held its bar at 90% for minutes).
+/// The work of one simulated step of `config` for progress: n² · h^2.5 (× 10, so that h = 1
+/// counts), the team's pairs times the cost of the planner's horizon, so that the time left a
+/// progress bar estimates follows the cost of large teams (a step of 50 quadrotors costs
+/// hundreds of times one of 3) and of long horizons. The horizon's exponent is measured: in the
+/// stress set of 2026-12-21 a step of horizon 10 took 43 ms against 0.75–0.97 ms at horizon 2
+/// (45–58 times: 5^2.5 ≈ 56; with n² · h, 5 times, the bar's estimate of the time left doubled
+/// while the horizon-10 runs, which come last, ran).
 pub fn step_work(config: &Config) -> usize {
-    config.quadrotors.max(1).pow(2) * config.horizon.max(1)
+    let h = config.horizon.max(1) as f64;
+    config.quadrotors.max(1).pow(2) * (10.0 * h.powf(2.5)).round() as usize
 }
 
 /// Total work of a study (for progress bars): Σ steps × [`step_work`] over its runs.
