@@ -39,7 +39,7 @@ enum Command {
     /// The stress set: every planner with the safety layer under model mismatch, horizon 10,
     /// five quadrotors, a fast target, long episodes, two cameras and narrow cameras; writes
     /// stress.md, stress.csv, runs.csv and calibration.json. At the defaults, 630 episodes:
-    /// about 12 min on 2 cores shared with other work (2026-12-20).
+    /// 14 min 20 s on 2 idle cores (2026-12-21; three quarters of it the horizon-10 runs).
     Stress(study::StudyArgs),
     /// The team-size study: `hausman2016` and `robust` on the figure eight for teams of 1 to 50 (or
     /// --sizes), over R seeds in parallel; writes scaling.md, scaling.csv, scaling.png/.svg
@@ -65,7 +65,7 @@ enum Command {
     Agent(team::AgentArgs),
     /// The communication study: decentralized against centralized tracking over message drop
     /// × delay × team size (figure eight, R seeds); writes communication.md, .csv and .png.
-    /// At the defaults, 240 decentralized and 240 centralized episodes: about 10 min on 2
+    /// At the defaults, 240 decentralized and 240 centralized episodes: 7 min 16 s on 2 idle
     /// cores (2026-12-21).
     Comm(team::CommStudyArgs),
     /// A parameter sweep: any grid over scenario settings (--set KEY=V1,V2,…) and planners,
