@@ -34,12 +34,13 @@ enum Command {
     /// holds (the regime study: one setting moved at a time) and go beyond it (every
     /// planner with the safety layer, the robust planner and its ablation): every configuration
     /// over R seeds, in parallel; writes tables, per-study CSVs, figures and report.md.
-    /// At the defaults, 1,490 episodes: 4 min 30 s on 2 idle cores (2026-12-21).
+    /// At the defaults, 1,490 episodes: 4 min 30 s on 2 idle cores (the `dist` build, 2026-12-21).
     Paper(study::StudyArgs),
     /// The stress set: every planner with the safety layer under model mismatch, horizon 10,
     /// five quadrotors, a fast target, long episodes, two cameras and narrow cameras; writes
     /// stress.md, stress.csv, runs.csv and calibration.json. At the defaults, 630 episodes:
-    /// 14 min 20 s on 2 idle cores (2026-12-21; three quarters of it the horizon-10 runs).
+    /// 14 min 20 s on 2 idle cores (the `dist` build, 2026-12-21; three quarters of it the
+    /// horizon-10 runs).
     Stress(study::StudyArgs),
     /// The team-size study: `hausman2016` and `robust` on the figure eight for teams of 1 to 50 (or
     /// --sizes), over R seeds in parallel; writes scaling.md, scaling.csv, scaling.png/.svg
@@ -66,7 +67,7 @@ enum Command {
     /// The communication study: decentralized against centralized tracking over message drop
     /// × delay × team size (figure eight, R seeds); writes communication.md, .csv and .png.
     /// At the defaults, 240 decentralized and 240 centralized episodes: 7 min 16 s on 2 idle
-    /// cores (2026-12-21).
+    /// cores (the `dist` build, 2026-12-21).
     Comm(team::CommStudyArgs),
     /// A parameter sweep: any grid over scenario settings (--set KEY=V1,V2,…) and planners,
     /// every cell over R seeds, in parallel; resumable, in shards (--shard K/N, --merge);
