@@ -468,16 +468,16 @@ where
     trajectories.dedup();
     let cols = trajectories.len();
     let cells = root.split_evenly((2, cols));
+    // The trace is that of the planner's block of the target's covariance (§6).
+    let trace = match results.options.base.planner.target_block {
+        occtrack_core::settings::TargetBlock::Full => "target covariance trace [m² + m²/s²]",
+        occtrack_core::settings::TargetBlock::Position => "target position covariance trace [m²]",
+    };
     let dt = results.options.base.world.dt;
     for (ci, t) in trajectories.iter().enumerate() {
         let groups: Vec<&(String, Config)> = study.groups.iter().filter(|g| g.1.trajectory == *t).collect();
         let series: Vec<Vec<(MeanCi, MeanCi)>> = groups.iter().map(|g| results.per_step(&g.1)).collect();
         let tmax = series.iter().map(|s| s.len()).max().unwrap_or(1) as f64 * dt;
-        // The trace is that of the planner's block of the target's covariance (§6).
-        let trace = match results.options.base.planner.target_block {
-            occtrack_core::settings::TargetBlock::Full => "target covariance trace [m² + m²/s²]",
-            occtrack_core::settings::TargetBlock::Position => "target position covariance trace [m²]",
-        };
         for (row, what) in ["tracking error [m]", trace].iter().enumerate() {
             let pick = |p: &(MeanCi, MeanCi)| if row == 0 { p.0 } else { p.1 };
             let ymax = series
