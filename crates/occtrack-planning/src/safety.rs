@@ -49,7 +49,7 @@
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Vector2, Vector3};
 use occtrack_core::Scenario;
 use occtrack_core::estimation::Belief;
 use occtrack_core::geometry::SeparationShape;
@@ -477,6 +477,9 @@ impl SafetyFilter {
             neighbours.iter().enumerate().map(|(j, k)| if j == own { 0.0 } else { k.added_variance }).collect();
         self.build_pruned(belief, self.rate * extra, &discount);
         let rate = self.rate;
+        let altitude: Vec<f64> = (0..n).map(|i| self.layout.quad_position(&belief.mean, i).z).collect();
+        let apart = self.shape.half_height();
+        let nominal = controls[own];
         self.constraints.retain_mut(|c| {
             let Some(k) = c.terms[..c.count].iter().position(|(i, _)| *i == own) else { return false };
             // `build` makes every pair condition two-term: the one-term ones are the bounds.
@@ -486,7 +489,20 @@ impl SafetyFilter {
                 let (j, a_j) = c.terms[1 - k];
                 let past = &neighbours[j];
                 c.rhs += rate * past.lowered(&a_j) - past.next_min(&a_j);
-                c.terms = [c.terms[k], (own, Vector3::zeros())];
+                let mut a = c.terms[k].1;
+                // Below a neighbour (the bodies apart in altitude), it holds the pair by its
+                // vertical control and by braking its horizontal approach, along the line of
+                // its nominal horizontal control only: a neighbour above never pushes it
+                // sideways off its work (docs/MODEL.md §15.3).
+                if altitude[j] - altitude[own] > apart {
+                    let along = nominal.xy().try_normalize(1e-12).unwrap_or_default();
+                    let approach = a.xy().dot(&along);
+                    let kept = if approach < 0.0 { along * approach } else { Vector2::zeros() };
+                    c.rhs -= (a.xy() - kept).dot(&nominal.xy());
+                    a.x = kept.x;
+                    a.y = kept.y;
+                }
+                c.terms = [(own, a), (own, Vector3::zeros())];
                 c.count = 1;
             }
             true

@@ -313,8 +313,15 @@ fn adversarial_pair(
                 executed[own] = u[own];
             }
         }
+        let before = p[1] - p[0];
         let p = next(&p, &executed, dt);
-        closest = closest.min(shape.query(&(p[1] - p[0])).distance);
+        // Between ticks the bodies move in straight lines: the clearance along the way, at 20
+        // points of the step (a step can carry one body through the other).
+        let after = p[1] - p[0];
+        for s in 1..=20 {
+            let delta = before + (after - before) * (s as f64 / 20.0);
+            closest = closest.min(shape.query(&delta).distance);
+        }
         history.push(p);
         controls.push(executed);
     }
@@ -325,8 +332,17 @@ fn adversarial_pair(
 /// `rate` or the box: the clearance never falls below `safety.clearance`; unfiltered, the pair
 /// overlaps, and delays of 3 steps or more happened (guards against a vacuous pass).
 fn pair_kept_apart(azimuth: f64, rise: f64, delays: &[(usize, usize)], rate: Option<f64>) -> Result<(), TestCaseError> {
+    pair_kept_apart_from(Vector3::new(1.2 * azimuth.cos(), 1.2 * azimuth.sin(), rise), delays, rate)
+}
+
+/// [`pair_kept_apart`] from quadrotor 0 at (0, 0, 2) and quadrotor 1 `offset` from it.
+fn pair_kept_apart_from(
+    offset: Vector3<f64>,
+    delays: &[(usize, usize)],
+    rate: Option<f64>,
+) -> Result<(), TestCaseError> {
     let s = Scenario::default();
-    let start = [Vector3::new(0.0, 0.0, 2.0), Vector3::new(1.2 * azimuth.cos(), 1.2 * azimuth.sin(), 2.0 + rise)];
+    let start = [Vector3::new(0.0, 0.0, 2.0), Vector3::new(0.0, 0.0, 2.0) + offset];
     let delays: Vec<[usize; 2]> = delays.iter().map(|&(a, b)| [a, b]).collect();
     let (closest, largest) = adversarial_pair(&s, start, &delays, true, rate);
     prop_assert!(closest >= s.safety.clearance, "closest {closest}");
@@ -361,5 +377,58 @@ proptest! {
         // its own control within the bound of its last one (or brakes), and holds the pair
         // against every control the other's bound allows since it was last heard from.
         pair_kept_apart(azimuth, rise, &delays, Some(Scenario::default().communication.max_control_change))?;
+    }
+
+    #[test]
+    fn a_stacked_pair_is_kept_apart_under_any_delay(
+        azimuth in 0.0..std::f64::consts::TAU,
+        across in 0.0f64..0.5,
+        above in 0.5f64..1.5,
+        delays in proptest::collection::vec((0usize..6, 0usize..6), 60),
+    ) {
+        // One quadrotor above the other (bodies apart in altitude): the lower holds the pair by
+        // its climb alone (docs/MODEL.md §15.3), the upper with every axis; both dive at each
+        // other at full speed, with the rate bound and false predictions.
+        let offset = Vector3::new(across * azimuth.cos(), across * azimuth.sin(), above);
+        pair_kept_apart_from(offset, &delays, Some(Scenario::default().communication.max_control_change))?;
+    }
+}
+
+/// A decentralized quadrotor tracking low under a neighbour whose last controls it has not heard
+/// of: the pair's worst-case condition cannot hold (the floor bars a descent). Flying on past
+/// the neighbour, its horizontal control stays as planned (it is not pushed sideways off its
+/// work); flying towards it, it brakes its approach (docs/MODEL.md §15.3). The same scenes with the altitudes swapped move the upper one
+/// sideways: the condition is active in this geometry (a guard against a vacuous pass).
+#[test]
+fn a_neighbour_above_does_not_push_a_low_quadrotor_sideways() {
+    let s = Scenario::default();
+    let (dt, u_max) = (s.world.dt, s.quadrotor.u_max);
+    let run = |planned: Vector3<f64>, own_z: f64, other_z: f64| {
+        let quads = [Vector3::new(0.0, 0.0, own_z), Vector3::new(0.5, 0.3, other_z)];
+        let b = belief(&s, &quads, 0.02, &[0.0]);
+        let mut neighbours = [NeighbourKnowledge::boxed(u_max, dt, 0, Vector3::zeros()); 2];
+        // Five steps of its controls unknown: anywhere in the box.
+        neighbours[1] = NeighbourKnowledge::boxed(u_max, dt, 5, Vector3::zeros());
+        let own_bounds = (Vector3::repeat(-u_max), Vector3::repeat(u_max));
+        let mut u = vec![planned, Vector3::zeros()];
+        let report = SafetyFilter::new(&s, 2).filter_for(&b, &mut u, 0, &own_bounds, &neighbours);
+        assert!(report.changed(), "{report:?}");
+        u[0]
+    };
+    // The QP's interior-point solution is accurate to about 1e-6.
+    let tol = 1e-5;
+    let past = Vector3::new(-0.4, 0.3, 0.0);
+    let low = run(past, 0.45, 1.25);
+    assert!((low.xy() - past.xy()).norm() < tol, "horizontal kept: {low:?}");
+    assert!(low.z < 0.0, "it descends as far as the floor lets it: {low:?}");
+    let towards = Vector3::new(0.3, 0.2, 0.0);
+    let low = run(towards, 0.45, 1.25);
+    let along = towards.xy().normalize();
+    assert!(low.xy().dot(&along) < towards.xy().norm() - 0.05, "it brakes its approach: {low:?}");
+    for planned in [past, towards] {
+        let high = run(planned, 1.25, 0.45);
+        let along = planned.xy().normalize();
+        let off_line = (high.xy() - along * high.xy().dot(&along)).norm();
+        assert!(off_line > 0.05 && high.z > 0.0, "the upper one dodges and climbs: {high:?}");
     }
 }

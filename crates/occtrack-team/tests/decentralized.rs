@@ -287,14 +287,16 @@ fn a_gone_agents_body_is_known_to_hover_and_ten_quadrotors_keep_the_target() {
         (0..3).map(|a| b.cov[(o + a, o + a)]).sum::<f64>()
     };
     let q = 3.0 * (s.quadrotor.sigma_v * s.world.dt).powi(2);
-    let (a, b) = (tr(60), tr(290));
-    assert!(
-        b - a <= 230.0 * q * (1.0 + 1e-9),
-        "grew by {:.4} m² in 230 steps, motion noise allows {:.4}",
-        b - a,
-        230.0 * q
-    );
-    assert!(b > a, "not vacuous: it is unobserved and its uncertainty grows ({a} → {b})");
+    // Step by step from step 60 on: it grows by the motion noise at most, and shrinks when a
+    // teammate's camera sees it.
+    let growth: Vec<f64> = (60..290).map(|k| tr(k + 1) - tr(k)).collect();
+    for (k, g) in growth.iter().enumerate() {
+        assert!(*g <= q * (1.0 + 1e-9), "step {}: grew by {g:.3e} m², motion noise allows {q:.3e}", 61 + k);
+    }
+    // Not vacuous: it went unobserved, its uncertainty growing, for 2 s or more (as an unknown
+    // control it would grow 100 times as much in each of those steps).
+    let unobserved = growth.iter().filter(|g| **g > 0.5 * q).count();
+    assert!(unobserved >= 20, "unobserved in {unobserved} of 230 steps");
     // The nine left keep the target: at most 1 s of agent-steps lost per live agent in all.
     // (This run, with the defaults of this version: 54 agent-steps, 0.6 s at the figure eight's turn at step 270, where
     // the estimate ran on straight without a target measurement for 1.2 s.)
