@@ -45,7 +45,7 @@ enum Command {
     /// The team-size study: `hausman2016` and `robust` on the figure eight for teams of 1 to 50 (or
     /// --sizes), over R seeds in parallel; writes scaling.md, scaling.csv, scaling.png/.svg
     /// (step time against team size, log-log, with the fitted exponent) and runs.csv. At the
-    /// defaults, 160 episodes: about 40 min on 2 cores (2026-12-14).
+    /// defaults, 160 episodes: 32 min on 2 idle cores (the `dist` build, 2026-12-23).
     Scaling(study::ScalingArgs),
     /// Which measurements a team configuration gets: signed distance and availability of every
     /// ordered (observer, observed) pair, as JSON on stdout.

@@ -656,10 +656,32 @@ pub fn configurations(studies: &[StudyDef]) -> Vec<Config> {
 /// stress set of 2026-12-21 a step of horizon 10 took 43 ms against 0.75–0.97 ms at horizon 2
 /// (45–58 times: 5^2.5 ≈ 56; with n² · h, 5 times, the bar's estimate of the time left doubled
 /// while the horizon-10 runs, which come last, ran).
+///
+/// Planners that take `robust`'s time count [`ROBUST_STEP_WEIGHT`] times as much: `robust`
+/// itself, the clairvoyant reference (its optimizer), and the sampling baselines wherever they
+/// are calibrated to `robust`'s step time ([`Variant::reference_planner`]); with one control per
+/// step (the `SingleSteps` ablation) the weight is a third of that.
 pub fn step_work(config: &Config) -> usize {
     let h = config.horizon.max(1) as f64;
-    config.quadrotors.max(1).pow(2) * (10.0 * h.powf(2.5)).round() as usize
+    let robust_time = match config.method {
+        PlannerKind::Robust | PlannerKind::Clairvoyant => true,
+        m => needs_samples(m) && config.variant.reference_planner() == PlannerKind::Robust,
+    };
+    let single = matches!(config.variant, Variant::Ablation { change: Ablation::SingleSteps, .. });
+    let weight = match (robust_time, single) {
+        (false, _) => 1,
+        (true, false) => ROBUST_STEP_WEIGHT,
+        (true, true) => ROBUST_STEP_WEIGHT / 3,
+    };
+    config.quadrotors.max(1).pow(2) * (10.0 * h.powf(2.5)).round() as usize * weight
 }
+
+/// How much longer a step of `robust` (3-step blocks) takes than one of `hausman2016`, for
+/// [`step_work`]: the team-size study of 2026-12-23 measured 5.3 / 7.1 / 16.8 / 11.4 / 10.9 /
+/// 8.2 times at n = 3 / 5 / 10 / 20 / 30 / 50 (p50 of the closed-loop step; 9 is about their
+/// median). With weight 1 the
+/// study's bar promised 6 min left at 8 min of its 32, and the last `robust` teams took the rest.
+pub const ROBUST_STEP_WEIGHT: usize = 9;
 
 /// Total work of a study (for progress bars): Σ steps × [`step_work`] over its runs.
 pub fn total_work(studies: &[StudyDef], options: &StudyOptions) -> usize {

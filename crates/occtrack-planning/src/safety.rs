@@ -431,6 +431,11 @@ impl SafetyFilter {
     ///   dt·Σ(u − u_pred), so along the pair's normal the slack h is smaller by at most
     ///   Σ_axes max(a(S − L), a(S − H)) (a = ±n·dt is j's coefficient; k·u_max‖a_j‖₁ + a_j·S
     ///   for the box): h is lowered by that before the condition is formed.
+    /// * Below j (its estimated altitude above `own`'s by more than the bodies' half height),
+    ///   `own` meets the condition with its vertical control and by braking its horizontal
+    ///   approach only: of its horizontal coefficient it keeps the part along its nominal
+    ///   horizontal control when that control approaches j, none otherwise (the rest enters the
+    ///   right-hand side at the nominal control), so a neighbour above never pushes it sideways.
     ///
     /// `neighbours[own]` is ignored; the others' entries of `controls` are left as given.
     pub fn filter_for(
