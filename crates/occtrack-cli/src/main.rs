@@ -66,8 +66,8 @@ enum Command {
     Agent(team::AgentArgs),
     /// The communication study: decentralized against centralized tracking over message drop
     /// × delay × team size (figure eight, R seeds); writes communication.md, .csv and .png.
-    /// At the defaults, 240 decentralized and 240 centralized episodes: 7 min 16 s on 2 idle
-    /// cores (the `dist` build, 2026-12-21).
+    /// At the defaults, 240 decentralized and 240 centralized episodes: 8 min 6 s on 2 idle
+    /// cores (the `dist` build, 2026-12-23).
     Comm(team::CommStudyArgs),
     /// A parameter sweep: any grid over scenario settings (--set KEY=V1,V2,…) and planners,
     /// every cell over R seeds, in parallel; resumable, in shards (--shard K/N, --merge);
