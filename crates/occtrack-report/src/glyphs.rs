@@ -42,8 +42,12 @@ fn rasterize(font: &FontRef<'_>, size: f64, text: &str, mut pixel: impl FnMut(i3
         prev = Some(id);
         let glyph = id.with_scale_and_position(size as f32, ab_glyph::point(pen, 0.0));
         if let Some(outline) = scaled.outline_glyph(glyph) {
+            // The bounds are whole pixels; the baseline may not be (odd sizes), so the row is
+            // floored: `as` truncates towards zero, which rounds a glyph whose top row is above
+            // y = 0 the other way from one whose top row is below, and at 11 px put "t", "d"
+            // and "l" one row below "a", "c" and "x".
             let bounds = outline.px_bounds();
-            let (x0, y0) = (bounds.min.x as i32, (size as f32 / 2.0 + bounds.min.y) as i32);
+            let (x0, y0) = (bounds.min.x.floor() as i32, (size as f32 / 2.0 + bounds.min.y).floor() as i32);
             outline.draw(|x, y, coverage| pixel(x as i32 + x0, y as i32 + y0, coverage));
         }
         pen += scaled.h_advance(id);
@@ -193,6 +197,33 @@ mod tests {
         xs.sort_unstable();
         xs.dedup();
         xs
+    }
+
+    /// The lowest row each glyph of `text` covers (by more than half), glyph by glyph.
+    fn bottoms(size: f64, text: &str) -> Vec<i32> {
+        let font = FontRef::try_from_slice(ttf_noto_sans::REGULAR).unwrap();
+        text.chars()
+            .map(|c| {
+                let mut bottom = i32::MIN;
+                rasterize(&font, size, &c.to_string(), |_, y, cov| {
+                    if cov > 0.3 {
+                        bottom = bottom.max(y);
+                    }
+                });
+                bottom
+            })
+            .collect()
+    }
+
+    #[test]
+    fn letters_on_the_baseline_end_on_one_row() {
+        // Letters without descenders stand on the baseline, whatever their height: at every
+        // size, odd ones included (a half-pixel baseline), they end on the same pixel row, as
+        // they do in the text of a figure. Measured glyph by glyph, independently of the pen.
+        for size in [11.0, 12.0, 13.0, 15.0, 20.0, 25.0] {
+            let rows = bottoms(size, "actdlxz");
+            assert!(rows.iter().all(|r| *r == rows[0]), "size {size}: {rows:?}");
+        }
     }
 
     #[test]
