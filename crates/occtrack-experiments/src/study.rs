@@ -660,7 +660,8 @@ pub fn configurations(studies: &[StudyDef]) -> Vec<Config> {
 /// Planners that take `robust`'s time count [`ROBUST_STEP_WEIGHT`] times as much: `robust`
 /// itself, the clairvoyant reference (its optimizer), and the sampling baselines wherever they
 /// are calibrated to `robust`'s step time ([`Variant::reference_planner`]); with one control per
-/// step (the `SingleSteps` ablation) the weight is a third of that.
+/// step (the `SingleSteps` ablation) the weight is a third of that (its step took 2.3–2.9 times
+/// less in the closed-loop table of docs/RESULTS.md, 2026-12-21).
 pub fn step_work(config: &Config) -> usize {
     let h = config.horizon.max(1) as f64;
     let robust_time = match config.method {
@@ -679,8 +680,8 @@ pub fn step_work(config: &Config) -> usize {
 /// How much longer a step of `robust` (3-step blocks) takes than one of `hausman2016`, for
 /// [`step_work`]: the team-size study of 2026-12-23 measured 5.3 / 7.1 / 16.8 / 11.4 / 10.9 /
 /// 8.2 times at n = 3 / 5 / 10 / 20 / 30 / 50 (p50 of the closed-loop step; 9 is about their
-/// median). With weight 1 the
-/// study's bar promised 6 min left at 8 min of its 32, and the last `robust` teams took the rest.
+/// median). With weight 1 the study's bar promised 6 min left at 8 min of its 32, and the last
+/// `robust` teams took the rest.
 pub const ROBUST_STEP_WEIGHT: usize = 9;
 
 /// Total work of a study (for progress bars): Σ steps × [`step_work`] over its runs.

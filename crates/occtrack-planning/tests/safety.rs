@@ -249,7 +249,9 @@ fn a_quadrotor_that_lost_its_localization_is_flown_back_to_the_camera() {
 /// false (the other claims to hover). With `rate` (m/s per step) both hold their own control
 /// within `rate` of their last one or between that and zero, and know that of each other (the
 /// neighbour's intervals grow by `rate` per unknown step from its last known control, with a
-/// brake towards zero at any step); without, they know only the box. Returns the closest true clearance, and the largest delay.
+/// brake towards zero at any step); without, they know only the box. Returns the closest true
+/// clearance along the flight (at 20 points of every step, not only at the ticks), and the
+/// largest delay.
 fn adversarial_pair(
     s: &Scenario,
     start: [Vector3<f64>; 2],
@@ -387,8 +389,9 @@ proptest! {
         delays in proptest::collection::vec((0usize..6, 0usize..6), 60),
     ) {
         // One quadrotor above the other (bodies apart in altitude): the lower holds the pair by
-        // its climb alone (docs/MODEL.md §15.3), the upper with every axis; both dive at each
-        // other at full speed, with the rate bound and false predictions.
+        // its vertical control and by braking its approach (docs/MODEL.md §15.3), the upper
+        // with every axis; both dive at each other at full speed, with the rate bound and false
+        // predictions.
         let offset = Vector3::new(across * azimuth.cos(), across * azimuth.sin(), above);
         pair_kept_apart_from(offset, &delays, Some(Scenario::default().communication.max_control_change))?;
     }
@@ -397,8 +400,9 @@ proptest! {
 /// A decentralized quadrotor tracking low under a neighbour whose last controls it has not heard
 /// of: the pair's worst-case condition cannot hold (the floor bars a descent). Flying on past
 /// the neighbour, its horizontal control stays as planned (it is not pushed sideways off its
-/// work); flying towards it, it brakes its approach (docs/MODEL.md §15.3). The same scenes with the altitudes swapped move the upper one
-/// sideways: the condition is active in this geometry (a guard against a vacuous pass).
+/// work); flying towards it, it brakes its approach (docs/MODEL.md §15.3). The same scenes with
+/// the altitudes swapped move the upper one sideways: the condition is active in this geometry
+/// (a guard against a vacuous pass).
 #[test]
 fn a_neighbour_above_does_not_push_a_low_quadrotor_sideways() {
     let s = Scenario::default();

@@ -199,7 +199,8 @@ mod tests {
         xs
     }
 
-    /// The lowest row each glyph of `text` covers (by more than half), glyph by glyph.
+    /// The lowest row each glyph of `text` covers (by more than 0.3: a thin stem such as 'l'
+    /// at 11 px covers no pixel by half), glyph by glyph.
     fn bottoms(size: f64, text: &str) -> Vec<i32> {
         let font = FontRef::try_from_slice(ttf_noto_sans::REGULAR).unwrap();
         text.chars()
