@@ -45,8 +45,8 @@ fn a_drifting_team_draws_one_quadrotor_to_the_camera_with_hysteresis() {
     let std = scenario.robust.anchor_std;
     let region = AnchorRegion::from_scenario(&scenario, Vector3::from(scenario.cameras[0].position));
     let mut planner = SqpPlanner::robust(&scenario, 3);
-    // Anchored: above the threshold (0.12 m against 0.1).
-    let wide = belief(&scenario, 0.12f64.powi(2));
+    // Anchored: above the threshold (twice it).
+    let wide = belief(&scenario, (2.0 * std).powi(2));
     assert!(deviation(&wide) > std, "{}", deviation(&wide));
     let plan = planner.plan(&PlanRequest::new(&wide, 0));
     assert!(plan.report.anchoring, "{:?}", plan.report);
@@ -76,8 +76,9 @@ fn a_drifting_team_draws_one_quadrotor_to_the_camera_with_hysteresis() {
         "anchor cost {} → {anchored}; without the anchor {free}",
         costs[drawn]
     );
-    // Hysteresis: still on at 0.07 m (above half the threshold), the same quadrotor; off at 0.04.
-    let between = belief(&scenario, 0.07f64.powi(2));
+    // Hysteresis: still on at 0.75 of the threshold (above half of it), the same quadrotor; off
+    // near zero.
+    let between = belief(&scenario, (0.75 * std).powi(2));
     assert!(deviation(&between) > 0.5 * std && deviation(&between) < std);
     assert!(planner.plan(&PlanRequest::new(&between, 1)).report.anchoring);
     assert_eq!(planner.cost_mut().anchor().map(|a| a.0), Some(drawn));
@@ -85,6 +86,6 @@ fn a_drifting_team_draws_one_quadrotor_to_the_camera_with_hysteresis() {
     assert!(deviation(&narrow) < 0.5 * std, "{}", deviation(&narrow));
     assert!(!planner.plan(&PlanRequest::new(&narrow, 2)).report.anchoring);
     assert!(planner.cost_mut().anchor().is_none());
-    // And from off, 0.07 m does not switch it on.
+    // And from off, 0.75 of the threshold does not switch it on.
     assert!(!planner.plan(&PlanRequest::new(&between, 3)).report.anchoring);
 }

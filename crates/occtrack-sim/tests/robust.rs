@@ -156,3 +156,51 @@ fn the_search_finds_a_lost_target_again() {
     assert!(a.iter().all(|&s| s <= 2.0), "with the search, longest losses {a:?} s");
     assert!(b.iter().filter(|&&s| s >= 4.0).count() >= 3, "without it, longest losses only {b:?} s");
 }
+
+#[test]
+fn the_anchor_keeps_a_quadrotor_near_the_camera_on_long_runs() {
+    // Over 120-s episodes (seeds 0–5 of each default trajectory, 2026-12-23) the team of three
+    // flies at about 0.45 / 1.1 / 2.2 m; the top quadrotor, 1.8 m under the global camera, is
+    // the one that camera fixes well (σ ≈ 0.3 m against 0.8 m from 1.2 m up), and through it
+    // the team's common translation. Its altitude hardly changes the 0.6-s look-ahead's cost
+    // (the target's trace at its end moves by about 10⁻³ of itself between climbing and sinking at
+    // 0.15 m/s: the `top_altitude` example), so with the anchor's earlier threshold of 0.1 m it
+    // sank below 1.6 m in 85 % of the steps after 20 s of spiral seed 2, the deviation of the
+    // common translation grew from 0.045 to 0.06 m and the mean error after 20 s was 0.085 m;
+    // with the threshold at 0.06 m, 8 % and 0.068 m (docs/MODEL.md §11.6 item 8).
+    let run = |anchor_std: f64| -> (f64, f64) {
+        let mut s = Scenario::default();
+        s.trajectory.kind = TrajectoryKind::Spiral;
+        s.simulation.seed = 2;
+        s.simulation.steps = 1200;
+        s.robust.anchor_std = anchor_std;
+        let path = TargetPath::for_scenario(&s).unwrap();
+        let spec = EpisodeSpec { timing: false, ..EpisodeSpec::from_scenario(&s, &path) };
+        let mut planner = build_planner(PlannerKind::Robust, &s, s.team.count, 2).unwrap();
+        let (mut low, mut late, mut error) = (0usize, 0usize, 0.0);
+        run_episode(&spec, planner.as_mut(), |r| {
+            if r.time > 20.0 {
+                let top = r.quadrotors.iter().map(|p| p.z).fold(f64::MIN, f64::max);
+                late += 1;
+                low += usize::from(top < 1.6);
+                error += r.error;
+            }
+        })
+        .unwrap();
+        (low as f64 / late as f64, error / late as f64)
+    };
+    let default = Scenario::default().robust.anchor_std;
+    let ((low, error), (low_before, error_before)) = std::thread::scope(|sc| {
+        let a = sc.spawn(|| run(default));
+        let b = sc.spawn(|| run(0.1));
+        (a.join().unwrap(), b.join().unwrap())
+    });
+    assert!(low <= 0.2, "the top quadrotor below 1.6 m in {:.0}% of the steps after 20 s", 100.0 * low);
+    assert!(error < error_before, "mean error after 20 s {error:.4} m, with the 0.1-m threshold {error_before:.4} m");
+    // Guard: with the earlier threshold the same run sinks.
+    assert!(
+        low_before >= 0.5,
+        "with the 0.1-m threshold the top quadrotor sank in only {:.0}% of the steps",
+        100.0 * low_before
+    );
+}

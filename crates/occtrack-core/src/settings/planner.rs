@@ -225,7 +225,9 @@ pub struct RobustSettings {
     /// When the standard deviation of the team's common translation (the mean of the
     /// quadrotors' positions, along its most uncertain axis) exceeds this, metres, one
     /// quadrotor is drawn into a fixed camera's useful range, which fixes it: relative
-    /// measurements cannot (docs/MODEL.md §11.6; 0: never).
+    /// measurements cannot (docs/MODEL.md §11.6; 0: never). 0.06: a team of three holds
+    /// 0.04–0.05 m with its top quadrotor in the default camera's range and 0.06–0.065 m once
+    /// that quadrotor has sunk out of it, which the short look-ahead does not see.
     pub anchor_std: f64,
     /// The useful range: inside the fixed camera's frustum, deeper than its near plane by
     /// 0.1 m and at most this deep, metres (at 2 m a camera's σ is 0.4 m).
@@ -249,7 +251,7 @@ impl Default for RobustSettings {
             search_coverage: 0.7,
             resume_coverage: 0.9,
             search_memory_s: 3.0,
-            anchor_std: 0.1,
+            anchor_std: 0.06,
             anchor_depth: 2.0,
         }
     }
