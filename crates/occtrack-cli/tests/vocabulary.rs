@@ -250,7 +250,15 @@ fn the_communication_studys_columns_are_the_runs_metrics_of_both_sides() {
         if ["quadrotors", "drop", "delay_steps", "seed"].contains(&c.as_str()) {
             continue;
         }
-        if ["central_clearance_step_m", "team_clearance_step_m", "team_plan_time_p50_ms"].contains(&c.as_str()) {
+        if [
+            "central_clearance_step_m",
+            "team_clearance_step_m",
+            "central_control_step_mps",
+            "team_control_step_mps",
+            "team_plan_time_p50_ms",
+        ]
+        .contains(&c.as_str())
+        {
             assert!(model.contains(&format!("`{c}`")), "{c}: the study's own column is named in MODEL.md §15.5");
         } else if let Some(k) = c.strip_prefix("central_") {
             assert!(is_key(k, 'R'), "{c}: {k} is not a run's summary key (MODEL.md §10.2)");

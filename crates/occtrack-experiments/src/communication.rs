@@ -11,7 +11,7 @@
 use occtrack_core::Scenario;
 use occtrack_core::settings::TrajectoryKind;
 use occtrack_planning::{PlannerKind, build_best_response};
-use occtrack_sim::{EpisodeSpec, TargetPath, mean_step_change, run_episode};
+use occtrack_sim::{EpisodeSpec, TargetPath, mean_control_change, mean_step_change, run_episode};
 use occtrack_team::{TeamSpec, run_in_process};
 use serde::{Deserialize, Serialize};
 
@@ -71,6 +71,11 @@ pub struct CommRun {
     pub central_clearance_step_m: Option<f64>,
     /// Decentralized mean change per step of the smallest true clearance, metres.
     pub team_clearance_step_m: Option<f64>,
+    /// Centralized mean change per step of the executed controls, m/s
+    /// ([`mean_control_change`]).
+    pub central_control_step_mps: Option<f64>,
+    /// Decentralized mean change per step of the executed controls, m/s.
+    pub team_control_step_mps: Option<f64>,
     /// Shares dropped, delayed, and arriving after the window.
     pub dropped: usize,
     /// Shares delayed.
@@ -103,6 +108,9 @@ pub struct CommRow {
     /// Decentralized / centralized change per step of the smallest clearance, per seed (how
     /// much more the decentralized team's closest pair moves: 1 is as smooth as centralized).
     pub smoothness_ratio: MeanCi,
+    /// Decentralized / centralized change per step of the executed controls, per seed (how
+    /// much more the decentralized team's commands jump: 1 is as steady as centralized).
+    pub control_ratio: MeanCi,
 }
 
 /// The grid of the study.
@@ -297,6 +305,8 @@ fn run_comm(base: &Scenario, cell: CommCell, steps: usize, seed: u64) -> Result<
         team_min_clearance_m: Metric::MinClearance.of_team(ts, true),
         central_clearance_step_m: mean_step_change(c.records.iter().map(|r| r.min_clearance)),
         team_clearance_step_m: mean_step_change(t.records.iter().map(|r| r.bodies.min_clearance)),
+        central_control_step_mps: mean_control_change(c.records.iter().map(|r| r.controls.as_slice())),
+        team_control_step_mps: mean_control_change(t.records.iter().map(|r| r.controls.as_slice())),
         dropped: ts.dropped,
         delayed: ts.delayed,
         too_late: ts.too_late,
@@ -326,6 +336,12 @@ pub fn comm_rows(cells: &[CommCell], runs: &[CommRun]) -> Vec<CommRow> {
                         .filter(|v| v.is_finite())
                         .collect::<Vec<_>>(),
                 ),
+                control_ratio: MeanCi::of(
+                    &r.iter()
+                        .filter_map(|x| Some(x.team_control_step_mps? / x.central_control_step_mps?))
+                        .filter(|v| v.is_finite())
+                        .collect::<Vec<_>>(),
+                ),
             }
         })
         .collect()
@@ -352,6 +368,8 @@ mod tests {
             team_min_clearance_m: None,
             central_clearance_step_m: central,
             team_clearance_step_m: team,
+            central_control_step_mps: central,
+            team_control_step_mps: team,
             dropped: 0,
             delayed: 0,
             too_late: 0,

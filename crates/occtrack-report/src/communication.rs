@@ -45,6 +45,8 @@ pub fn write_communication(
         "team_min_clearance_m",
         "central_clearance_step_m",
         "team_clearance_step_m",
+        "central_control_step_mps",
+        "team_control_step_mps",
         "dropped",
         "delayed",
         "too_late",
@@ -69,6 +71,8 @@ pub fn write_communication(
             r.team_min_clearance_m.map_or(String::new(), shortest),
             r.central_clearance_step_m.map_or(String::new(), shortest),
             r.team_clearance_step_m.map_or(String::new(), shortest),
+            r.central_control_step_mps.map_or(String::new(), shortest),
+            r.team_control_step_mps.map_or(String::new(), shortest),
             r.dropped.to_string(),
             r.delayed.to_string(),
             r.too_late.to_string(),
@@ -102,15 +106,17 @@ fn markdown(rows: &[CommRow], runs: &[CommRun]) -> String {
          planner, its own safety layer) against the centralized `robust` planner on the same seeds: figure eight, \
          {seeds} seeds per cell, {} runs of each. Mean ± 95 % interval over seeds; the ratio is per seed. Lost: runs \
          in which the target was lost (decentralized: by any agent) / centralized. Smoothness: how much the smallest \
-         clearance changes per step, decentralized ÷ centralized (per seed; 1 is as smooth). docs/MODEL.md §15.\n",
+         clearance changes per step, decentralized ÷ centralized (per seed; 1 is as smooth). Control change: how \
+         much the executed controls change per step, decentralized ÷ centralized (per seed; 1 is as steady). \
+         docs/MODEL.md §15.\n",
         runs.len()
     );
-    s.push_str("| n | delay | drop | error ratio | decentralized error (m) | centralized error (m) | NEES | lost (dec. / cen.) | collisions (dec. / cen.) | smoothness |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str("| n | delay | drop | error ratio | decentralized error (m) | centralized error (m) | NEES | lost (dec. / cen.) | collisions (dec. / cen.) | smoothness | control change |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} / {} | {} / {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} / {} | {} / {} | {} | {} |",
             r.cell.quadrotors,
             r.cell.delay,
             r.cell.drop,
@@ -122,7 +128,8 @@ fn markdown(rows: &[CommRow], runs: &[CommRun]) -> String {
             r.lost.1,
             r.collisions.0,
             r.collisions.1,
-            r.smoothness_ratio.pm(2)
+            r.smoothness_ratio.pm(2),
+            r.control_ratio.pm(2)
         );
     }
     s

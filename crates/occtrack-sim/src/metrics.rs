@@ -436,4 +436,38 @@ mod step_change_tests {
         assert_eq!(mean_step_change([f64::INFINITY, f64::INFINITY]), None);
         assert_eq!(mean_step_change([]), None);
     }
+
+    #[test]
+    fn mean_control_change_averages_over_steps_and_quadrotors() {
+        use super::mean_control_change;
+        use nalgebra::Vector3;
+        // Two quadrotors over three steps: ‖(0.3, 0.4, 0)‖ = 0.5 and 0 at the first change,
+        // 0 and ‖(0, 0, 0.2)‖ = 0.2 at the second: (0.5 + 0 + 0 + 0.2) / 4.
+        let z = Vector3::zeros();
+        let steps = [
+            vec![z, Vector3::new(0.1, 0.0, 0.0)],
+            vec![Vector3::new(0.3, 0.4, 0.0), Vector3::new(0.1, 0.0, 0.0)],
+            vec![Vector3::new(0.3, 0.4, 0.0), Vector3::new(0.1, 0.0, 0.2)],
+        ];
+        let v = mean_control_change(steps.iter().map(|u| u.as_slice())).unwrap();
+        assert!((v - 0.175).abs() < 1e-15, "{v}");
+        assert_eq!(mean_control_change(steps[..1].iter().map(|u| u.as_slice())), None);
+    }
+}
+
+/// The mean change per step of the executed controls, ‖u_i(k) − u_i(k−1)‖ over every step
+/// k ≥ 1 and quadrotor i, m/s (`None` before a second step): how much the team's commands
+/// jump from one step to the next (a chattering team's jump whatever its closest pair does).
+pub fn mean_control_change<'a>(controls: impl IntoIterator<Item = &'a [Vector3<f64>]>) -> Option<f64> {
+    let (mut sum, mut count, mut last) = (0.0, 0usize, None::<&[Vector3<f64>]>);
+    for u in controls {
+        if let Some(l) = last {
+            for (a, b) in l.iter().zip(u) {
+                sum += (b - a).norm();
+                count += 1;
+            }
+        }
+        last = Some(u);
+    }
+    (count > 0).then(|| sum / count as f64)
 }
