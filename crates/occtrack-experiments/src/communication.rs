@@ -378,7 +378,7 @@ mod tests {
     }
 
     #[test]
-    fn a_rows_smoothness_is_the_mean_of_the_per_seed_ratios() {
+    fn a_rows_smoothness_and_control_change_are_the_means_of_the_per_seed_ratios() {
         // Seeds 0 and 1: 0.04 / 0.02 = 2 and 0.03 / 0.01 = 3, mean 2.5; seed 2 has no pair (one
         // quadrotor) and is left out, not counted as zero.
         let cell = CommCell { quadrotors: 3, drop: 0.5, delay: 3 };
@@ -386,6 +386,9 @@ mod tests {
             [run(cell, 0, Some(0.02), Some(0.04)), run(cell, 1, Some(0.01), Some(0.03)), run(cell, 2, None, None)];
         let rows = comm_rows(&[cell], &runs);
         assert!((rows[0].smoothness_ratio.mean - 2.5).abs() < 1e-12, "{:?}", rows[0].smoothness_ratio);
+        // The control change's ratio takes the same per-seed values here (the helper gives both
+        // measures the same numbers), so the same mean, with the same seed left out.
+        assert!((rows[0].control_ratio.mean - 2.5).abs() < 1e-12, "{:?}", rows[0].control_ratio);
         assert_eq!(rows[0].lost, (1, 0));
         assert!((rows[0].error_ratio.mean - 2.0).abs() < 1e-12);
     }

@@ -456,8 +456,12 @@ mod step_change_tests {
 }
 
 /// The mean change per step of the executed controls, ‖u_i(k) − u_i(k−1)‖ over every step
-/// k ≥ 1 and quadrotor i, m/s (`None` before a second step): how much the team's commands
-/// jump from one step to the next (a chattering team's jump whatever its closest pair does).
+/// k ≥ 1 and quadrotor i, m/s (`None` without a second step of at least one quadrotor): how
+/// much the team's commands jump from one step to the next (a chattering team's commands jump,
+/// whatever its closest pair does). Every step is expected to hold the same quadrotors (a
+/// longer step's extra entries are not compared); a dead agent's body hovers and is recorded
+/// with a zero control, so its death counts as one change. Controls are finite (the planners'
+/// and the safety layer's contract); a non-finite one would make the mean non-finite.
 pub fn mean_control_change<'a>(controls: impl IntoIterator<Item = &'a [Vector3<f64>]>) -> Option<f64> {
     let (mut sum, mut count, mut last) = (0.0, 0usize, None::<&[Vector3<f64>]>);
     for u in controls {

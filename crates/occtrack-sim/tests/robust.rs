@@ -2,7 +2,8 @@
 //! `occtrack paper --no-timing` (seeds 0–9 of each trajectory) showed robust keeping the target and robust without the
 //! ingredient losing it, robust must keep it in every run, and robust without the ingredient
 //! must lose it in most; the smaller effort weight, which pays in accuracy, must lower the error.
-//! Each test fails if its ingredient stops doing its job (or is removed).
+//! Each test fails if its ingredient stops doing its job (or is removed). The anchor's test
+//! compares its threshold with the earlier one on a long run instead.
 
 use occtrack_core::Scenario;
 use occtrack_core::settings::TrajectoryKind;
