@@ -24,7 +24,7 @@ fn ekf_step(bencher: divan::Bencher, n: usize) {
     let (s, quads) = team(n);
     let model = JointModel::new(&s, n);
     let belief = Belief::initial(&s, &quads, Vector2::new(0.05, 0.0), Vector2::new(0.3, 0.0));
-    let pairs = all_pairs(1, n);
+    let pairs = all_pairs(1, n, 1);
     let ms: Vec<Measurement> = pairs
         .iter()
         .map(|&pair| Measurement {
@@ -48,7 +48,7 @@ fn visibility_all_pairs_n3(bencher: divan::Bencher) {
     for (i, q) in quads.iter().enumerate() {
         x.fixed_rows_mut::<3>(3 * i).copy_from(q);
     }
-    let pairs = all_pairs(1, 3);
+    let pairs = all_pairs(1, 3, 1);
     let mut vis = Visibility::from_scenario(&s);
     bencher.bench_local(|| {
         let mut acc = 0.0;

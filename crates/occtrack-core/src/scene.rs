@@ -85,7 +85,8 @@ pub fn visibility_report(scenario: &Scenario, scene: &Scene) -> VisibilityReport
     let mut vis = Visibility::from_scenario(scenario);
     let bodies: Vec<Vector3<f64>> = scene.quadrotors.iter().map(|p| Vector3::from(*p)).collect();
     let target = Vector3::new(scene.target[0], scene.target[1], 0.0);
-    let pairs = all_pairs(scenario.cameras.len(), bodies.len())
+    let names = crate::model::StateLayout::new(bodies.len());
+    let pairs = all_pairs(scenario.cameras.len(), bodies.len(), 1)
         .into_iter()
         .map(|pair| {
             let camera = match pair.observer {
@@ -94,7 +95,7 @@ pub fn visibility_report(scenario: &Scenario, scene: &Scene) -> VisibilityReport
             };
             let observed = match pair.observed {
                 Entity::Quadrotor(j) => bodies[j],
-                Entity::Target => target,
+                Entity::Target(_) => target,
             };
             let q = Query {
                 camera,
@@ -109,7 +110,7 @@ pub fn visibility_report(scenario: &Scenario, scene: &Scene) -> VisibilityReport
             let free = vis.frustum_signed_distance(&q);
             PairReport {
                 observer: pair.observer.to_string(),
-                observed: pair.observed.to_string(),
+                observed: names.entity_name(pair.observed),
                 visible: sd.visible(),
                 signed_distance_m: sd.value,
                 availability: smooth_availability(sd.value, scenario.visibility.slope),

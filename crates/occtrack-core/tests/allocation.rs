@@ -67,7 +67,7 @@ fn propagation_does_not_allocate_after_warm_up() {
     let controls: Vec<Vector3<f64>> = (0..n * h).map(|k| Vector3::new(0.1 * (k % 3) as f64, -0.2, 0.05)).collect();
     let weights = vec![1e6; h + 1];
     // Few enough queries that the propagator stays on this thread (what the count sees).
-    let queries = h * occtrack_core::model::all_pairs(scenario.cameras.len(), n).len();
+    let queries = h * occtrack_core::model::all_pairs(scenario.cameras.len(), n, 1).len();
     assert!(queries < occtrack_core::estimation::propagation::PARALLEL_MIN_QUERIES, "{queries} queries");
     prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap();
     prop.backward(&weights, &[], &[]);

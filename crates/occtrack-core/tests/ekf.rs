@@ -23,7 +23,7 @@ fn covariance_stays_spd_through_10000_random_steps() {
     while steps < 10_000 {
         let n = rng.random_range(1..6);
         let model = JointModel::new(&scenario, n);
-        let pairs = all_pairs(1, n);
+        let pairs = all_pairs(1, n, 1);
         let quads: Vec<Vector3<f64>> = (0..n)
             .map(|_| Vector3::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(0.5..3.5)))
             .collect();
@@ -57,7 +57,7 @@ fn joseph_update_equals_the_textbook_update() {
     let dim = belief.cov.nrows();
     let l = DMatrix::from_fn(dim, dim, |i, j| 0.002 * ((i * 7 + j * 3) % 11) as f64);
     belief.cov += &l * l.transpose();
-    for pair in all_pairs(1, 3) {
+    for pair in all_pairs(1, 3, 1) {
         let z = model.measurement.predict(&belief.mean, pair) + Vector3::new(0.01, -0.02, 0.005);
         for delta in [1.0, 0.3] {
             let mut ekf = JointEkf::new(model.clone());
@@ -85,7 +85,7 @@ fn zero_availability_leaves_the_belief_unchanged() {
     let quads = [Vector3::new(0.3, 0.0, 1.0), Vector3::new(-0.1, 0.2, 2.0)];
     let belief = Belief::initial(&scenario, &quads, Vector2::zeros(), Vector2::zeros());
     let mut b = belief.clone();
-    let pair = all_pairs(1, 2)[0];
+    let pair = all_pairs(1, 2, 1)[0];
     JointEkf::new(model).update(&mut b, &Measurement { pair, z: Vector3::new(5.0, 5.0, 5.0) }, 0.0).unwrap();
     assert_eq!(b, belief);
 }
@@ -99,7 +99,7 @@ fn bad_inputs_are_errors_not_panics() {
     let mut ekf = JointEkf::new(model);
     assert!(ekf.predict(&mut b, &[Vector3::zeros()]).is_err());
     assert!(ekf.predict(&mut b, &[Vector3::zeros(), Vector3::new(f64::NAN, 0.0, 0.0)]).is_err());
-    let pair = all_pairs(1, 2)[0];
+    let pair = all_pairs(1, 2, 1)[0];
     assert!(ekf.update(&mut b, &Measurement { pair, z: Vector3::new(f64::INFINITY, 0.0, 0.0) }, 1.0).is_err());
     b.cov[(0, 0)] = -1.0;
     assert!(b.check("test").is_err());
@@ -117,8 +117,8 @@ fn target_nees_lies_in_the_chi_square_band() {
     let model = JointModel::new(&scenario, n);
     let dyn_ = &model.dynamics;
     let mm = &model.measurement;
-    let layout = model.layout;
-    let pairs = all_pairs(1, n);
+    let layout = model.layout.clone();
+    let pairs = all_pairs(1, n, 1);
     let mut vis = Visibility::from_scenario(&scenario);
     let runs = 200;
     let steps = 100;
@@ -162,7 +162,7 @@ fn target_nees_lies_in_the_chi_square_band() {
             }
             received += ms.len();
             ekf.update_all(&mut belief, &ms).unwrap();
-            *slot += belief.target_nees(layout, layout.target_position(&truth)) / runs as f64;
+            *slot += belief.target_nees(&layout, 0, layout.target_position(&truth, 0)) / runs as f64;
         }
     }
     // The target must actually be observed for the test to mean something.
@@ -195,7 +195,7 @@ fn a_target_mean_outside_the_workspace_is_projected_to_its_conditional_mean() {
     for case in 0..40 {
         let n = 2;
         let ekf = JointEkf::new(JointModel::new(&scenario, n));
-        let t = ekf.model().layout.target();
+        let t = ekf.model().layout.target(0);
         let dim = ekf.model().layout.dim();
         let mut belief =
             Belief { mean: DVector::from_fn(dim, |_, _| normal(&mut rng)), cov: random_spd(&mut rng, dim) };
@@ -256,7 +256,7 @@ fn a_target_never_seen_stays_in_the_workspace_and_only_its_mean_changes() {
     let mut free = scenario.clone();
     free.target.within_workspace = false;
     let without = JointEkf::new(JointModel::new(&free, 1));
-    let t = with.model().layout.target();
+    let t = with.model().layout.target(0);
     // The target estimate runs at 0.6 m/s (as after a bad batch of measurements) and nobody
     // sees it for 100 s.
     let mut a = Belief::initial(&scenario, &quads, Vector2::new(0.5, 0.5), Vector2::new(-0.3, -0.5));
@@ -280,4 +280,109 @@ fn a_target_never_seen_stays_in_the_workspace_and_only_its_mean_changes() {
     assert!(b.mean[t + 1] < -40.0, "{}", b.mean[t + 1]);
     // With it the target is held at the boundary, not followed.
     assert!(a.mean[t + 1] == scenario.workspace.y[0], "{}", a.mean[t + 1]);
+}
+
+/// Average NEES of each target block over `runs` runs of a camera fixing `targets` (no
+/// quadrotor) for `steps` steps, the truth drawn from `truth_motion` exactly (x⁺ = F x + w,
+/// w ~ N(0, Q)) and filtered with `filter_motion`. Returns per target the final full-block
+/// ANEES (of the filter's block, truth and filter sharing it) or, when the two models differ in
+/// dimension, of the position alone, with its degrees of freedom.
+fn target_block_anees(
+    truth_motion: &[occtrack_core::model::TargetMotion],
+    filter_motion: &[occtrack_core::model::TargetMotion],
+    runs: usize,
+    steps: usize,
+) -> Vec<(f64, usize)> {
+    use occtrack_core::model::{Dynamics, Entity, MeasurementModel, NoiseModel, Observer, Pair};
+    let dt = 0.1;
+    let truth_dyn = Dynamics::new(0, dt, 0.0, truth_motion);
+    let filter_dyn = Dynamics::new(0, dt, 0.0, filter_motion);
+    let (tl, fl) = (truth_dyn.layout().clone(), filter_dyn.layout().clone());
+    // Constant noise (k = 0): the problem is linear-Gaussian, so the filter is exact.
+    let noise = NoiseModel { sigma0: 0.05, k: 0.0 };
+    let camera = vec![Vector3::new(0.0, 0.0, 3.0)];
+    let model = JointModel {
+        layout: fl.clone(),
+        dynamics: filter_dyn,
+        measurement: MeasurementModel::new(fl.clone(), camera, noise),
+        target_region: None,
+    };
+    let mut ekf = JointEkf::new(model.clone());
+    let m = tl.targets();
+    let prior_sd = |layout: &occtrack_core::model::StateLayout, motion: &[occtrack_core::model::TargetMotion]| {
+        let mut sd = DVector::zeros(layout.dim());
+        for (j, mo) in motion.iter().enumerate() {
+            let t = layout.target(j);
+            for a in 0..layout.target_dim(j) {
+                sd[t + a] = [0.05, 0.1, mo.sigma_a()][a / 2];
+            }
+        }
+        sd
+    };
+    let (truth_sd, filter_sd) = (prior_sd(&tl, truth_motion), prior_sd(&fl, filter_motion));
+    // w ~ N(0, W) through V: W is positive definite (Q itself need not be: the constant-velocity
+    // block's has rank 2).
+    let w_truth = truth_dyn.noise_covariance().cholesky().expect("W is positive definite");
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let mut anees = vec![0.0; m];
+    for _ in 0..runs {
+        let mut truth = DVector::from_fn(tl.dim(), |r, _| truth_sd[r] * normal(&mut rng));
+        let mut belief =
+            Belief { mean: DVector::zeros(fl.dim()), cov: DMatrix::from_diagonal(&filter_sd.map(|s| s * s)) };
+        for j in 0..m {
+            // The filter starts at the truth's prior mean (zero) on the components it shares.
+            belief.mean.fixed_rows_mut::<4>(fl.target(j)).fill(0.0);
+        }
+        for _ in 0..steps {
+            let w = w_truth.l() * DVector::from_fn(truth_dyn.noise_dim(), |_, _| normal(&mut rng));
+            truth = truth_dyn.step(&truth, &[], Some(&w));
+            ekf.predict(&mut belief, &[]).unwrap();
+            let ms: Vec<Measurement> = (0..m)
+                .map(|j| {
+                    let pair = Pair { observer: Observer::Camera(0), observed: Entity::Target(j) };
+                    let p = tl.entity_point(&truth, Entity::Target(j));
+                    let r = Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * noise.sigma0;
+                    Measurement { pair, z: p + r }
+                })
+                .collect();
+            ekf.update_all(&mut belief, &ms).unwrap();
+        }
+        for j in 0..m {
+            let same = tl.target_dim(j) == fl.target_dim(j);
+            let d = if same { fl.target_dim(j) } else { 2 };
+            let e = truth.rows(tl.target(j), d) - belief.mean.rows(fl.target(j), d);
+            let p = belief.cov.view((fl.target(j), fl.target(j)), (d, d)).into_owned();
+            anees[j] += e.dot(&p.cholesky().unwrap().solve(&e)) / runs as f64;
+        }
+    }
+    (0..m).map(|j| (anees[j], if tl.target_dim(j) == fl.target_dim(j) { fl.target_dim(j) } else { 2 })).collect()
+}
+
+#[test]
+fn several_targets_and_the_singer_model_are_filtered_consistently() {
+    use occtrack_core::model::TargetMotion;
+    let singer = TargetMotion::Singer { sigma_a: 1.3, correlation_time: 3.0 };
+    let cv = TargetMotion::ConstantVelocity { sigma_a: 0.8 };
+    let runs = 300;
+    let band = |dof: usize| {
+        let chi = ChiSquared::new((dof * runs) as f64).unwrap();
+        (chi.inverse_cdf(0.0025) / runs as f64, chi.inverse_cdf(0.9975) / runs as f64)
+    };
+    // Each target block (a Singer target, a constant-velocity one) filtered with its own model:
+    // the final ANEES of the whole block within the two-sided 99.5 % band of χ²(d·runs)/runs.
+    for (j, (a, dof)) in target_block_anees(&[singer, cv], &[singer, cv], runs, 60).into_iter().enumerate() {
+        let (lo, hi) = band(dof);
+        eprintln!("target {j} ({dof} states): ANEES {a:.3} in [{lo:.3}, {hi:.3}]?");
+        assert!(lo <= a && a <= hi, "target {j} ({dof} states): ANEES {a} outside [{lo}, {hi}]");
+    }
+    // The check can fail: the same Singer target filtered as constant velocity with its σ_a
+    // (white acceleration held per step, far too little velocity change) is overconfident.
+    let (a, dof) = target_block_anees(&[singer], &[cv_like(singer)], runs, 60)[0];
+    let hi = band(dof).1;
+    assert!(a > 1.3 * hi, "a mismatched model's position ANEES {a} should be well above the band's top {hi}");
+}
+
+/// The constant-velocity model with the Singer model's σ_a.
+fn cv_like(m: occtrack_core::model::TargetMotion) -> occtrack_core::model::TargetMotion {
+    occtrack_core::model::TargetMotion::ConstantVelocity { sigma_a: m.sigma_a() }
 }

@@ -6,12 +6,29 @@ use nalgebra::{DMatrix, DVector, Vector2, Vector3};
 use occtrack_core::Scenario;
 use occtrack_core::estimation::{AdjointForm, Belief, BeliefPropagator, PropagationOptions, UpdateForm};
 use occtrack_core::geometry::{OcclusionMode, Visibility, smooth_availability, smooth_availability_derivative};
-use occtrack_core::model::{JointModel, NoiseModel, all_pairs};
+use occtrack_core::model::{Dynamics, JointModel, MeasurementModel, NoiseModel, TargetMotion, all_pairs};
+use occtrack_core::settings::MotionKind;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
 
 fn config(cases: u32) -> Config {
     Config { cases, rng_seed: RngSeed::Fixed(20161009), failure_persistence: None, ..Config::default() }
+}
+
+/// The target configurations the dynamics tests run on: the paper's one constant-velocity
+/// target, one Singer target, and mixed teams of targets.
+const TARGET_SETS: usize = 4;
+
+fn dynamics(n: usize, config: usize) -> Dynamics {
+    let cv = TargetMotion::ConstantVelocity { sigma_a: 0.8 };
+    let singer = TargetMotion::Singer { sigma_a: 1.3, correlation_time: 0.7 };
+    let targets: &[TargetMotion] = match config {
+        0 => &[cv],
+        1 => &[singer],
+        2 => &[cv, singer],
+        _ => &[singer, cv, cv],
+    };
+    Dynamics::new(n, 0.1, 0.05, targets)
 }
 
 /// Central-difference Jacobian of `f` at `x`.
@@ -40,10 +57,9 @@ proptest! {
     #![proptest_config(config(64))]
 
     #[test]
-    fn dynamics_jacobians(n in 1usize..5, seed in vec_strategy(64, 2.0)) {
-        let model = JointModel::new(&Scenario::default(), n);
-        let dyn_ = &model.dynamics;
-        let dim = model.layout.dim();
+    fn dynamics_jacobians(n in 0usize..5, config in 0usize..TARGET_SETS, seed in vec_strategy(64, 2.0)) {
+        let dyn_ = dynamics(n, config);
+        let dim = dyn_.layout().dim();
         let x = DVector::from_iterator(dim, seed.iter().copied().cycle().take(dim));
         let u: Vec<f64> = seed.iter().rev().copied().cycle().take(3 * n).collect();
         let w = DVector::from_iterator(dyn_.noise_dim(), seed.iter().skip(5).copied().cycle().take(dyn_.noise_dim()));
@@ -60,10 +76,13 @@ proptest! {
     }
 
     #[test]
-    fn structured_covariance_products_equal_dense_ones(n in 1usize..5, seed in vec_strategy(400, 1.0)) {
-        let model = JointModel::new(&Scenario::default(), n);
-        let dyn_ = &model.dynamics;
-        let dim = model.layout.dim();
+    fn structured_covariance_products_equal_dense_ones(
+        n in 0usize..5,
+        config in 0usize..TARGET_SETS,
+        seed in vec_strategy(900, 1.0),
+    ) {
+        let dyn_ = dynamics(n, config);
+        let dim = dyn_.layout().dim();
         let l = DMatrix::from_iterator(dim, dim, seed.iter().copied().cycle().take(dim * dim));
         let s = &l * l.transpose();
         let a = dyn_.state_jacobian();
@@ -73,16 +92,21 @@ proptest! {
         let mut adj = s.clone();
         dyn_.adjoint_covariance_in_place(&mut adj);
         prop_assert!((adj - a.transpose() * &s * &a).amax() < 1e-12);
+        let mut cols = l.columns(0, 3.min(dim)).into_owned();
+        dyn_.adjoint_columns_in_place(&mut cols);
+        prop_assert!((cols - a.transpose() * l.columns(0, 3.min(dim))).amax() < 1e-12);
     }
 
     #[test]
-    fn measurement_jacobians(n in 1usize..5, seed in vec_strategy(64, 3.0)) {
-        let model = JointModel::new(&Scenario::default(), n);
-        let dim = model.layout.dim();
+    fn measurement_jacobians(n in 1usize..5, config in 0usize..TARGET_SETS, seed in vec_strategy(64, 3.0)) {
+        let dyn_ = dynamics(n, config);
+        let layout = dyn_.layout().clone();
+        let mm = MeasurementModel::new(layout.clone(), vec![Vector3::new(0.0, 0.0, -0.5)], NoiseModel { sigma0: 0.02, k: 5.0 });
+        let dim = layout.dim();
         let x = DVector::from_iterator(dim, seed.iter().copied().cycle().take(dim));
-        for pair in all_pairs(model.measurement.cameras().len(), n) {
-            let h = fd_jacobian(|x| DVector::from_column_slice(model.measurement.predict(x, pair).as_slice()), &x, 1e-6);
-            prop_assert!((h - model.measurement.jacobian(pair).dense(dim)).amax() < 1e-8, "pair {}", pair);
+        for pair in all_pairs(1, n, layout.targets()) {
+            let h = fd_jacobian(|x| DVector::from_column_slice(mm.predict(x, pair).as_slice()), &x, 1e-6);
+            prop_assert!((h - mm.jacobian(pair).dense(dim)).amax() < 1e-8, "pair {}", pair);
         }
     }
 
@@ -102,7 +126,13 @@ proptest! {
 /// A random belief and control sequence around the paper's setup: the team near the axis
 /// under the global camera, the target near the origin.
 fn random_problem(seed: &[f64], n: usize, h: usize) -> (Scenario, Belief, Vec<Vector3<f64>>) {
-    let scenario = Scenario::default();
+    random_problem_with(seed, n, h, MotionKind::ConstantVelocity)
+}
+
+/// [`random_problem`] with the target's motion model `motion`.
+fn random_problem_with(seed: &[f64], n: usize, h: usize, motion: MotionKind) -> (Scenario, Belief, Vec<Vector3<f64>>) {
+    let mut scenario = Scenario::default();
+    scenario.target.motion = motion;
     let mut it = seed.iter().copied().cycle();
     let mut next = move || it.next().unwrap();
     let quads: Vec<Vector3<f64>> = (0..n)
@@ -131,7 +161,7 @@ fn belief_propagation_adjoint() {
     // central difference at ε and at ε/2 disagree. The test requires most to be compared.
     // Every other case also weighs the team's position variances (the `robust` planner's
     // localization term) and gives each pair its own sigmoid slope (its uncertainty-aware
-    // availability).
+    // availability); every seventh models the target with the Singer model.
     use rand::{RngExt, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2016);
     let (mut compared, mut skipped, mut fractional, mut polygon) = (0usize, 0usize, 0usize, 0usize);
@@ -140,7 +170,8 @@ fn belief_propagation_adjoint() {
         let n = 1 + case % 4;
         let h = 1 + case % 3;
         let mode = if case % 5 == 4 { OcclusionMode::IgnoreOcclusions } else { OcclusionMode::Occluding };
-        let (scenario, belief, controls) = random_problem(&seed, n, h);
+        let motion = if case % 7 == 3 { MotionKind::Singer } else { MotionKind::ConstantVelocity };
+        let (scenario, belief, controls) = random_problem_with(&seed, n, h, motion);
         let model = JointModel::new(&scenario, n);
         // Every third case applies each step's measurements in information form; every other
         // case carries the adjoint in low-rank form.

@@ -30,6 +30,7 @@ pub struct ClairvoyantPlanner {
     belief: Option<Belief>,
     path: Vec<Vector2<f64>>,
     dt: f64,
+    layout: occtrack_core::model::StateLayout,
 }
 
 impl ClairvoyantPlanner {
@@ -42,7 +43,8 @@ impl ClairvoyantPlanner {
         s.planner.screening = false;
         s.robust.search_coverage = 0.0;
         let inner = SqpPlanner::robust(&s, n);
-        Self { inner, belief: None, path: Vec::new(), dt: s.world.dt }
+        let layout = occtrack_core::model::JointModel::new(&s, n).layout;
+        Self { inner, belief: None, path: Vec::new(), dt: s.world.dt, layout }
     }
 }
 
@@ -56,7 +58,7 @@ impl Planner for ClairvoyantPlanner {
             self.inner.cost_mut().set_target_path(None);
             return self.inner.plan(request);
         };
-        let layout = occtrack_core::model::StateLayout::new(truth.quadrotors.len());
+        let layout = &self.layout;
         let belief = match &mut self.belief {
             Some(b) => {
                 b.clone_from(request.belief);
@@ -68,7 +70,7 @@ impl Planner for ClairvoyantPlanner {
             belief.mean.fixed_rows_mut::<3>(layout.quadrotor(i)).copy_from(p);
         }
         let path = truth.target_path;
-        let t = layout.target();
+        let t = layout.target(0);
         belief.mean.fixed_rows_mut::<2>(t).copy_from(&path[0]);
         if path.len() > 1 {
             let v = (path[1] - path[0]) / self.dt;

@@ -154,7 +154,11 @@ pub struct HorizonCost {
     quad_traces: Vec<f64>,
     miss: Vec<f64>,
     sigma_q2: f64,
-    target_q: nalgebra::Matrix4<f64>,
+    /// The target's motion alone (no quadrotor), to predict its block's covariance.
+    target_motion: occtrack_core::model::Dynamics,
+    /// The target block of V Q Vᵀ, and the target block predicted over the look-ahead.
+    target_q: DMatrix<f64>,
+    target_p: DMatrix<f64>,
     positions: Vec<Vector3<f64>>,
     position_grad: Vec<Vector3<f64>>,
     suffix: Vec<Vector3<f64>>,
@@ -410,10 +414,10 @@ pub fn probit_slope(slope: f64, variance: f64) -> f64 {
 
 /// Covariance of the horizontal relative position (observed − observer) of `pair` under
 /// `cov`. A fixed camera is known exactly; the target's point is (x, y, 0).
-pub fn relative_horizontal_covariance(cov: &DMatrix<f64>, layout: StateLayout, pair: Pair) -> Matrix2<f64> {
+pub fn relative_horizontal_covariance(cov: &DMatrix<f64>, layout: &StateLayout, pair: Pair) -> Matrix2<f64> {
     let observed = match pair.observed {
         Entity::Quadrotor(j) => layout.quadrotor(j),
-        Entity::Target => layout.target(),
+        Entity::Target(j) => layout.target(j),
     };
     let block = |a: usize, b: usize| cov.fixed_view::<2, 2>(a, b).into_owned();
     match pair.observer {
@@ -457,7 +461,10 @@ impl HorizonCost {
         let quad = if weights.localization > 0.0 { trace * weights.localization / n.max(1) as f64 } else { 0.0 };
         let miss = trace * weights.reference * weights.coverage;
         let reach = trace * weights.reference * weights.reach;
-        let target_q = model.dynamics.process_noise().fixed_view::<4, 4>(3 * n, 3 * n).into_owned();
+        let (t, d) = (model.layout.target(0), model.layout.target_dim(0));
+        let target_q = model.dynamics.process_noise().view((t, t), (d, d)).into_owned();
+        let target_motion =
+            occtrack_core::model::Dynamics::new(0, scenario.world.dt, 0.0, &[model.dynamics.target_motion(0)]);
         let sq = scenario.quadrotor.sigma_v * scenario.world.dt;
         let prop = BeliefPropagator::new(model, Visibility::from_scenario(scenario), prop_options);
         let pairs = prop.pairs().len();
@@ -487,6 +494,8 @@ impl HorizonCost {
             miss: Vec::with_capacity(steps + 1),
             sigma_q2: sq * sq,
             target_q,
+            target_motion,
+            target_p: DMatrix::zeros(d, d),
             positions: Vec::with_capacity(n * (steps + 1)),
             position_grad: Vec::with_capacity(n * (steps + 1)),
             suffix: Vec::with_capacity(n),
@@ -525,8 +534,8 @@ impl HorizonCost {
     }
 
     /// The joint state's layout.
-    pub fn layout(&self) -> occtrack_core::model::StateLayout {
-        self.prop.model().layout
+    pub fn layout(&self) -> &occtrack_core::model::StateLayout {
+        &self.prop.model().layout
     }
 
     /// Number of quadrotors n.
@@ -602,18 +611,12 @@ impl HorizonCost {
         if !self.options.uncertain_availability {
             return;
         }
-        let layout = self.prop.model().layout;
+        let layout = &self.prop.model().layout;
         let base = self.prop.options.slope;
-        let t = layout.target();
+        let (t, d) = (layout.target(0), layout.target_dim(0));
         let npairs = self.prop.pairs().len();
-        let dt = self.dt;
-        let f = nalgebra::Matrix4::new(
-            1.0, 0.0, dt, 0.0, //
-            0.0, 1.0, 0.0, dt, //
-            0.0, 0.0, 1.0, 0.0, //
-            0.0, 0.0, 0.0, 1.0,
-        );
-        let p0 = belief.cov.fixed_view::<4, 4>(t, t).into_owned();
+        self.target_p.copy_from(&belief.cov.view((t, t), (d, d)));
+        let p0 = self.target_p.fixed_view::<2, 2>(0, 0).into_owned();
         // Each pair's planning-time variance once; the steps below add the growth.
         self.base_variances.clear();
         self.base_variances.extend(
@@ -622,15 +625,16 @@ impl HorizonCost {
                 .iter()
                 .map(|&pair| max_eigenvalue(&relative_horizontal_covariance(&belief.cov, layout, pair))),
         );
-        let mut p = p0;
         for k in 1..=self.lookahead() {
-            p = f * p * f.transpose() + self.target_q;
-            let growth = p.fixed_view::<2, 2>(0, 0) - p0.fixed_view::<2, 2>(0, 0);
+            // P ← F P Fᵀ + Q for the target block alone.
+            self.target_motion.transition_covariance_in_place(&mut self.target_p);
+            self.target_p += &self.target_q;
+            let growth = self.target_p.fixed_view::<2, 2>(0, 0) - p0;
             let target_growth = max_eigenvalue(&growth.into_owned()).max(0.0);
             for (pi, &pair) in self.prop.pairs().iter().enumerate() {
                 let quads = usize::from(matches!(pair.observer, Observer::Quadrotor(_)))
                     + usize::from(matches!(pair.observed, Entity::Quadrotor(_)));
-                let grown = if pair.observed == Entity::Target { target_growth } else { 0.0 };
+                let grown = if pair.observed == Entity::Target(0) { target_growth } else { 0.0 };
                 let var = self.base_variances[pi] + grown + quads as f64 * k as f64 * self.sigma_q2;
                 self.slopes[(k - 1) * npairs + pi] = if var.is_finite() { probit_slope(base, var) } else { base };
             }
@@ -681,7 +685,7 @@ impl HorizonCost {
         let w = self.weights;
         let n = self.n;
         let steps = self.lookahead();
-        let layout = self.prop.model().layout;
+        let layout = &self.prop.model().layout;
         self.positions.clear();
         for m in self.prop.means() {
             self.positions.extend((0..n).map(|i| layout.quad_position(m, i)));
@@ -889,9 +893,9 @@ impl HorizonCost {
 
     /// The target's predicted horizontal mean at the end of the look-ahead (last propagation).
     fn final_target(&self) -> nalgebra::Vector2<f64> {
-        let layout = self.prop.model().layout;
+        let layout = &self.prop.model().layout;
         let m = self.prop.means().last().expect("the propagation has H + 1 means");
-        layout.target_position(m)
+        layout.target_position(m, 0)
     }
 
     fn propagate(&mut self, start: &Belief, z: &[f64], record: bool) -> Result<f64, CostError> {

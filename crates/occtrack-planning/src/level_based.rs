@@ -153,9 +153,9 @@ impl Topology {
         let bottom = levels.iter().max().copied().unwrap_or(0);
         match (pair.observer, pair.observed) {
             (Observer::Camera(_), Entity::Quadrotor(j)) => levels[j] == 0,
-            (Observer::Camera(_), Entity::Target) => false,
+            (Observer::Camera(_), Entity::Target(_)) => false,
             (Observer::Quadrotor(i), Entity::Quadrotor(j)) => levels[j] == levels[i] + 1,
-            (Observer::Quadrotor(i), Entity::Target) => levels[i] == bottom,
+            (Observer::Quadrotor(i), Entity::Target(_)) => levels[i] == bottom,
         }
     }
 }
@@ -410,11 +410,11 @@ mod tests {
         assert!(!t.allows(p(Observer::Camera(0), Entity::Quadrotor(0))));
         assert!(t.allows(p(Observer::Quadrotor(1), Entity::Quadrotor(0))));
         assert!(!t.allows(p(Observer::Quadrotor(0), Entity::Quadrotor(2))));
-        assert!(t.allows(p(Observer::Quadrotor(0), Entity::Target)));
-        assert!(!t.allows(p(Observer::Quadrotor(1), Entity::Target)));
+        assert!(t.allows(p(Observer::Quadrotor(0), Entity::Target(0))));
+        assert!(!t.allows(p(Observer::Quadrotor(1), Entity::Target(0))));
         // With a gap (slots 0 and 2), the level below slot 0 is slot 2.
         let g = Topology::new(vec![0, 2], 3).unwrap();
         assert!(g.allows(p(Observer::Quadrotor(0), Entity::Quadrotor(1))));
-        assert!(g.allows(p(Observer::Quadrotor(1), Entity::Target)));
+        assert!(g.allows(p(Observer::Quadrotor(1), Entity::Target(0))));
     }
 }

@@ -97,9 +97,9 @@ pub struct GroundBelief {
 
 impl GroundBelief {
     /// The target block's position part of a joint belief.
-    pub fn of(belief: &Belief, layout: occtrack_core::model::StateLayout) -> Self {
-        let t = layout.target();
-        Self { mean: layout.target_position(&belief.mean), cov: belief.cov.fixed_view::<2, 2>(t, t).into_owned() }
+    pub fn of(belief: &Belief, layout: &occtrack_core::model::StateLayout) -> Self {
+        let t = layout.target(0);
+        Self { mean: layout.target_position(&belief.mean, 0), cov: belief.cov.fixed_view::<2, 2>(t, t).into_owned() }
     }
 }
 

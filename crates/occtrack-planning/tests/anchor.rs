@@ -16,7 +16,7 @@ fn belief(scenario: &Scenario, common: f64) -> Belief {
     let mut b = Belief::initial(scenario, &quads, Vector2::new(0.0, -1.45), Vector2::zeros());
     let layout = occtrack_core::model::StateLayout::new(3);
     let blocks: Vec<(usize, usize)> =
-        (0..3).map(|i| (layout.quadrotor(i), 3)).chain(std::iter::once((layout.target(), 2))).collect();
+        (0..3).map(|i| (layout.quadrotor(i), 3)).chain(std::iter::once((layout.target(0), 2))).collect();
     for &(r, nr) in &blocks {
         for &(c, nc) in &blocks {
             for a in 0..nr.min(nc).min(2) {

@@ -80,7 +80,7 @@ pub fn write_rerun(path: &Path, episode: &Episode, scenario: &Scenario, title: &
     let n = episode.initial_quadrotors.len();
     let frustum = Frustum::from_settings(&scenario.sensor);
     let mut vis = Visibility::from_scenario(scenario);
-    let pairs = all_pairs(scenario.cameras.len(), n);
+    let pairs = all_pairs(scenario.cameras.len(), n, 1);
     let body_half = scenario
         .quadrotor
         .body
@@ -189,7 +189,7 @@ pub fn write_rerun(path: &Path, episode: &Episode, scenario: &Scenario, title: &
             };
             let obs = match pair.observed {
                 Entity::Quadrotor(j) => r.quadrotors[j],
-                Entity::Target => Vector3::new(r.target.x, r.target.y, 0.0),
+                Entity::Target(_) => Vector3::new(r.target.x, r.target.y, 0.0),
             };
             let skip =
                 [pair.observer_quadrotor().unwrap_or(NO_OCCLUDER), pair.observed_quadrotor().unwrap_or(NO_OCCLUDER)];

@@ -113,7 +113,8 @@ pub fn write_measurements_csv(path: &Path, episode: &Episode) -> Result<(), Repo
             w.record([
                 r.step.to_string(),
                 m.pair.observer.to_string(),
-                m.pair.observed.to_string(),
+                // An episode tracks one target.
+                occtrack_core::model::entity_name(m.pair.observed, 1),
                 exact(m.z.x),
                 exact(m.z.y),
                 exact(m.z.z),

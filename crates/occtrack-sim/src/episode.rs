@@ -213,7 +213,8 @@ pub fn run_episode(
         return Err(SimError::PathTooShort { have: spec.path.positions.len(), need: spec.steps + 1 });
     }
     let model = JointModel::new(sc, n);
-    let layout = model.layout;
+    let layout = model.layout.clone();
+    let layout = &layout;
     let mut ekf = JointEkf::new(model);
     let mut truth = Truth::new(sc, &spec.initial_quadrotors, spec.path, spec.seed);
     let mut sensing = Sensing::new(sc, n, spec.seed);
@@ -272,9 +273,9 @@ pub fn run_episode(
             ekf.update_all(&mut belief, &ms).map_err(|source| SimError::Filter { step, source })?;
         }
 
-        let estimate = layout.target_position(&belief.mean);
+        let estimate = layout.target_position(&belief.mean, 0);
         let bodies = BodyMetrics::of(&truth.quadrotors, &shape, sc);
-        let target_ms = ms.iter().filter(|m| m.pair.observed == Entity::Target).count();
+        let target_ms = ms.iter().filter(|m| m.pair.observed == Entity::Target(0)).count();
         let error = (estimate - target).norm();
         let rec = StepRecord {
             step,
@@ -282,9 +283,9 @@ pub fn run_episode(
             target,
             estimate,
             error,
-            target_trace: belief.target_trace(layout, sc.planner.target_block),
-            target_cov: belief.target_position_cov(layout),
-            nees: belief.target_nees(layout, target),
+            target_trace: belief.target_trace(layout, 0, sc.planner.target_block),
+            target_cov: belief.target_position_cov(layout, 0),
+            nees: belief.target_nees(layout, 0, target),
             measurements: ms.len(),
             target_measurements: target_ms,
             lost: lost.step(error, target_ms),
@@ -316,7 +317,7 @@ pub fn run_episode(
             } else {
                 Vec::new()
             },
-            target_bound: crb.as_ref().map(PosteriorCrb::target_position_bound),
+            target_bound: crb.as_ref().map(|c| c.target_position_bound(0)),
         };
         if let Some(what) = rec.first_non_finite() {
             return Err(SimError::NonFinite { step, what });

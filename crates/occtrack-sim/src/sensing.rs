@@ -27,7 +27,7 @@ impl Sensing {
     pub fn new(scenario: &Scenario, n: usize, seed: u64) -> Self {
         Self {
             model: JointModel::new(scenario, n),
-            pairs: all_pairs(scenario.cameras.len(), n),
+            pairs: all_pairs(scenario.cameras.len(), n, 1),
             vis: Visibility::from_scenario(scenario),
             rng: rng_for(seed, streams::MEASUREMENT),
             slope: scenario.visibility.slope,
@@ -69,7 +69,7 @@ impl Sensing {
     /// The planner model's smooth availability of `pair` (MODEL.md §4, occlusions on) at the
     /// estimated state `mean` with the quadrotors at their estimated positions.
     pub fn predicted_availability(&mut self, mean: &DVector<f64>, pair: Pair) -> f64 {
-        let layout = self.model.layout;
+        let layout = &self.model.layout;
         let bodies: Vec<Vector3<f64>> = (0..layout.quadrotors()).map(|i| layout.quad_position(mean, i)).collect();
         let q = self.query(mean, &bodies, pair);
         smooth_availability(self.vis.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY).value, self.slope)

@@ -62,14 +62,14 @@ impl Truth {
         self.path.positions[self.step]
     }
 
-    /// The true joint state in `layout`, with the target velocity entries taken from
-    /// `template` (the measurements do not depend on them).
-    pub fn state(&self, layout: StateLayout, template: &DVector<f64>) -> DVector<f64> {
+    /// The true joint state in `layout`, with the target's entries past its position (velocity,
+    /// acceleration) taken from `template` (the measurements do not depend on them).
+    pub fn state(&self, layout: &StateLayout, template: &DVector<f64>) -> DVector<f64> {
         let mut truth = template.clone();
         for (i, p) in self.quadrotors.iter().enumerate() {
             truth.fixed_rows_mut::<3>(layout.quadrotor(i)).copy_from(p);
         }
-        truth.fixed_rows_mut::<2>(layout.target()).copy_from(&self.target());
+        truth.fixed_rows_mut::<2>(layout.target(0)).copy_from(&self.target());
         truth
     }
 }

@@ -52,7 +52,7 @@ fn main() {
         let seers: Vec<String> = r
             .log
             .iter()
-            .filter(|m| m.pair.observed == Entity::Target)
+            .filter(|m| m.pair.observed == Entity::Target(0))
             .map(|m| match m.pair.observer {
                 Observer::Camera(c) => format!("c{c}"),
                 Observer::Quadrotor(i) => format!("q{i}"),

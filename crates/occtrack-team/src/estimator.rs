@@ -101,7 +101,7 @@ impl ReplayEstimator {
     /// An estimator for `n` quadrotors of `scenario` starting from `initial` (the belief at
     /// t_0), keeping `window` steps (`communication.window`).
     pub fn new(scenario: &Scenario, n: usize, initial: Belief, window: usize) -> Self {
-        let pairs = all_pairs(scenario.cameras.len(), n);
+        let pairs = all_pairs(scenario.cameras.len(), n, 1);
         let dt = scenario.world.dt;
         Self {
             ekf: JointEkf::new(JointModel::new(scenario, n)),
@@ -256,10 +256,9 @@ impl ReplayEstimator {
         let d = &self.data[i];
         let u: Vec<Vector3<f64>> = d.controls.iter().zip(&d.predicted).map(|(c, p)| c.unwrap_or(*p)).collect();
         self.ekf.predict(belief, &u)?;
-        let layout = self.ekf.model().layout;
         for (j, c) in d.controls.iter().enumerate() {
             if c.is_none() {
-                let o = layout.quadrotor(j);
+                let o = self.ekf.model().layout.quadrotor(j);
                 for a in 0..3 {
                     belief.cov[(o + a, o + a)] += d.spread[j];
                 }

@@ -28,6 +28,7 @@
 //!
 //! Version history: 1, the first; 2 added [`Body::Tick`]'s `joining` and `hovered` and
 //! [`Body::Snapshot`] (restarting a killed agent, and a gone agent's body known to hover).
+//! 3 the control-rate bound's fields; 4: an observed target carries its index (`Entity::Target(j)`).
 
 use nalgebra::Vector3;
 use occtrack_core::estimation::Measurement;
@@ -35,7 +36,7 @@ use occtrack_core::model::Pair;
 use serde::{Deserialize, Serialize};
 
 /// The wire format's version; a message of another version is dropped.
-pub const WIRE_VERSION: u8 = 3;
+pub const WIRE_VERSION: u8 = 4;
 
 /// The first two bytes of every message.
 pub const MAGIC: [u8; 2] = *b"OT";
@@ -280,7 +281,7 @@ mod tests {
                 step: 7,
                 control: Some([0.1, -0.2, 0.0]),
                 measurements: vec![WireMeasurement {
-                    pair: Pair { observer: Observer::Quadrotor(2), observed: Entity::Target },
+                    pair: Pair { observer: Observer::Quadrotor(2), observed: Entity::Target(0) },
                     z: [0.3, -1.0 / 3.0, 1e-300],
                 }],
             }],

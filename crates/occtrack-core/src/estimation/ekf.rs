@@ -1,4 +1,4 @@
-//! The joint EKF over quadrotors and target (MODEL.md §5, paper Eq. 5).
+//! The joint EKF over quadrotors and targets (MODEL.md §5, paper Eq. 5).
 //!
 //! Predict: Σ⁻ = A Σ Aᵀ + V Q Vᵀ, mean through f with the executed controls. Update: the
 //! measurements that arrived are fused one at a time (Markov assumption) in Joseph form,
@@ -32,43 +32,48 @@ pub struct Belief {
 
 impl Belief {
     /// The initial belief of MODEL.md §8–9: quadrotors at `quadrotors` with std
-    /// `team.position_std`, the target at `target_position` / `target_velocity` with std
-    /// `target.position_std` / `target.velocity_std`; all independent.
+    /// `team.position_std`, the scenario's one target at `target_position` / `target_velocity`
+    /// with std `target.position_std` / `target.velocity_std` (and, for the Singer model, its
+    /// acceleration at 0 with std `target.sigma_a`, the stationary one); all independent.
     pub fn initial(
         scenario: &Scenario,
         quadrotors: &[Vector3<f64>],
         target_position: Vector2<f64>,
         target_velocity: Vector2<f64>,
     ) -> Self {
-        let layout = StateLayout::new(quadrotors.len());
+        let t = &scenario.target;
+        let motion = t.motion_model();
+        let layout = StateLayout::with_targets(quadrotors.len(), &[motion.dim()]);
         let mut mean = DVector::zeros(layout.dim());
         let mut var = DVector::zeros(layout.dim());
         for (i, p) in quadrotors.iter().enumerate() {
             mean.fixed_rows_mut::<3>(layout.quadrotor(i)).copy_from(p);
             var.fixed_rows_mut::<3>(layout.quadrotor(i)).fill(scenario.team.position_std.powi(2));
         }
-        let t = layout.target();
-        mean.fixed_rows_mut::<2>(t).copy_from(&target_position);
-        mean.fixed_rows_mut::<2>(t + 2).copy_from(&target_velocity);
-        var.fixed_rows_mut::<2>(t).fill(scenario.target.position_std.powi(2));
-        var.fixed_rows_mut::<2>(t + 2).fill(scenario.target.velocity_std.powi(2));
+        let o = layout.target(0);
+        mean.fixed_rows_mut::<2>(o).copy_from(&target_position);
+        mean.fixed_rows_mut::<2>(o + 2).copy_from(&target_velocity);
+        var.fixed_rows_mut::<2>(o).fill(t.position_std.powi(2));
+        var.fixed_rows_mut::<2>(o + 2).fill(t.velocity_std.powi(2));
+        // Components past the velocity (the Singer acceleration): zero mean, stationary spread.
+        var.rows_mut(o + 4, layout.target_dim(0) - 4).fill(motion.sigma_a().powi(2));
         Self { mean, cov: DMatrix::from_diagonal(&var) }
     }
 
-    /// The 2×2 covariance of the target position.
-    pub fn target_position_cov(&self, layout: StateLayout) -> Matrix2<f64> {
-        self.cov.fixed_view::<2, 2>(layout.target(), layout.target()).into_owned()
+    /// The 2×2 covariance of target `j`'s position.
+    pub fn target_position_cov(&self, layout: &StateLayout, j: usize) -> Matrix2<f64> {
+        self.cov.fixed_view::<2, 2>(layout.target(j), layout.target(j)).into_owned()
     }
 
-    /// Trace of the target covariance block (`Full`: 4×4, `Position`: 2×2).
-    pub fn target_trace(&self, layout: StateLayout, block: TargetBlock) -> f64 {
-        target_trace(&self.cov, layout, block)
+    /// Trace of target `j`'s covariance block (`Full`: the whole block, `Position`: 2×2).
+    pub fn target_trace(&self, layout: &StateLayout, j: usize, block: TargetBlock) -> f64 {
+        target_trace(&self.cov, layout, j, block)
     }
 
-    /// Normalised estimation error squared of the target position, eᵀ Σ_pos⁻¹ e.
-    pub fn target_nees(&self, layout: StateLayout, true_position: Vector2<f64>) -> f64 {
-        let e = true_position - layout.target_position(&self.mean);
-        match self.target_position_cov(layout).cholesky() {
+    /// Normalised estimation error squared of target `j`'s position, eᵀ Σ_pos⁻¹ e.
+    pub fn target_nees(&self, layout: &StateLayout, j: usize, true_position: Vector2<f64>) -> f64 {
+        let e = true_position - layout.target_position(&self.mean, j);
+        match self.target_position_cov(layout, j).cholesky() {
             Some(c) => e.dot(&c.solve(&e)),
             None => f64::INFINITY,
         }
@@ -88,11 +93,11 @@ impl Belief {
     }
 }
 
-/// Trace of the target block of a joint covariance.
-pub fn target_trace(cov: &DMatrix<f64>, layout: StateLayout, block: TargetBlock) -> f64 {
-    let t = layout.target();
+/// Trace of target `j`'s block of a joint covariance.
+pub fn target_trace(cov: &DMatrix<f64>, layout: &StateLayout, j: usize, block: TargetBlock) -> f64 {
+    let t = layout.target(j);
     let k = match block {
-        TargetBlock::Full => 4,
+        TargetBlock::Full => layout.target_dim(j),
         TargetBlock::Position => 2,
     };
     (0..k).map(|a| cov[(t + a, t + a)]).sum()
@@ -151,11 +156,16 @@ impl JointEkf {
         Ok(())
     }
 
-    /// Projects the mean onto the target region (module docs); a mean inside it, or a model
-    /// without one, is left exactly as it is. Returns whether the mean moved.
+    /// Projects each target's mean onto the target region (module docs); a mean inside it, or
+    /// a model without one, is left exactly as it is. Returns whether a mean moved.
     pub fn constrain(&self, belief: &mut Belief) -> bool {
         let Some(region) = self.model.target_region else { return false };
-        project_target_mean(belief, self.model.layout.target(), region)
+        let layout = &self.model.layout;
+        let mut moved = false;
+        for j in 0..layout.targets() {
+            moved |= project_target_mean(belief, layout.target(j), region);
+        }
+        moved
     }
 
     /// Fuses one measurement with availability `delta` ∈ [0, 1] (R/δ²; δ = 0 skips it), in

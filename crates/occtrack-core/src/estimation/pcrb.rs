@@ -61,10 +61,10 @@ impl PosteriorCrb {
         &self.cov
     }
 
-    /// tr of the target position block of P_k: a lower bound on the mean squared error of any
-    /// unbiased estimate of the target position, m².
-    pub fn target_position_bound(&self) -> f64 {
-        let t = self.model.layout.target();
+    /// tr of target `j`'s position block of P_k: a lower bound on the mean squared error of
+    /// any unbiased estimate of that target's position, m².
+    pub fn target_position_bound(&self, j: usize) -> f64 {
+        let t = self.model.layout.target(j);
         self.cov[(t, t)] + self.cov[(t + 1, t + 1)]
     }
 
@@ -84,7 +84,7 @@ impl PosteriorCrb {
             return Err(EstimationError::NotFinite { what: format!("the true state of {pair}") });
         }
         let mm = &self.model.measurement;
-        let layout = self.model.layout;
+        let layout = &self.model.layout;
         let rel = layout.entity_point(truth, pair.observed) - mm.observer_position(truth, pair.observer);
         let d = rel.norm();
         let r = mm.noise.variance(d);
@@ -108,7 +108,7 @@ impl PosteriorCrb {
             let u = rel / d;
             match pair.observed {
                 Entity::Quadrotor(j) => self.grad.fixed_rows_mut::<3>(layout.quadrotor(j)).copy_from(&u),
-                Entity::Target => self.grad.fixed_rows_mut::<2>(layout.target()).copy_from(&u.xy()),
+                Entity::Target(j) => self.grad.fixed_rows_mut::<2>(layout.target(j)).copy_from(&u.xy()),
             }
             if let Observer::Quadrotor(i) = pair.observer {
                 let o = layout.quadrotor(i);
@@ -153,7 +153,7 @@ mod tests {
         let mut crb = PosteriorCrb::new(model, &belief.cov);
         let pairs = [
             Pair { observer: Observer::Camera(0), observed: Entity::Quadrotor(0) },
-            Pair { observer: Observer::Quadrotor(0), observed: Entity::Target },
+            Pair { observer: Observer::Quadrotor(0), observed: Entity::Target(0) },
             Pair { observer: Observer::Quadrotor(1), observed: Entity::Quadrotor(0) },
         ];
         for _ in 0..5 {
@@ -177,7 +177,7 @@ mod tests {
         // built densely (J₀ + Hᵀ H / r + c ∇d ∇dᵀ).
         let (_, model, truth, belief) = setup();
         let mut crb = PosteriorCrb::new(model.clone(), &belief.cov);
-        let pair = Pair { observer: Observer::Quadrotor(0), observed: Entity::Target };
+        let pair = Pair { observer: Observer::Quadrotor(0), observed: Entity::Target(0) };
         crb.update(&truth, pair).unwrap();
         let dim = truth.len();
         let mm = &model.measurement;
@@ -186,7 +186,7 @@ mod tests {
         let r = mm.noise.variance(d);
         let h = mm.jacobian(pair).dense(dim);
         let mut grad = DVector::zeros(dim);
-        let t = model.layout.target();
+        let t = model.layout.target(0);
         grad[t] = rel.x / d;
         grad[t + 1] = rel.y / d;
         for a in 0..3 {

@@ -1,12 +1,12 @@
-//! Measurement models (MODEL.md §3): absolute (a fixed camera observes a quadrotor or the target)
-//! and relative (quadrotor i observes quadrotor j or the target), with the quartic distance
+//! Measurement models (MODEL.md §3): absolute (a fixed camera observes a quadrotor or a target)
+//! and relative (quadrotor i observes quadrotor j or a target), with the quartic distance
 //! noise R(d) = σ₀² (1 + k² d⁴) I₃.
 //!
 //! ```text
 //! absolute: z = p_j + r                    relative: z = p_j − p_i + r
 //! ```
 //!
-//! where the target's point is p_targ = (x, y, 0). Both models are linear in the state, so the
+//! where target j's point is p_targ,j = (x_j, y_j, 0). Both models are linear in the state, so the
 //! Jacobian H is constant and sparse: +E on the observed block and −I₃ on the observing
 //! quadrotor's block (E = I₃ for a quadrotor, the 3×2 embedding of (x, y) for the target).
 
@@ -120,8 +120,8 @@ impl MeasurementModel {
     }
 
     /// The state layout.
-    pub fn layout(&self) -> StateLayout {
-        self.layout
+    pub fn layout(&self) -> &StateLayout {
+        &self.layout
     }
 
     /// Positions of the fixed cameras.
@@ -155,7 +155,7 @@ impl MeasurementModel {
     pub fn jacobian(&self, pair: Pair) -> SparseJacobian {
         let (observed, observed_dim) = match pair.observed {
             Entity::Quadrotor(j) => (self.layout.quadrotor(j), 3),
-            Entity::Target => (self.layout.target(), 2),
+            Entity::Target(j) => (self.layout.target(j), 2),
         };
         let observer = pair.observer_quadrotor().map(|i| self.layout.quadrotor(i));
         SparseJacobian { observed, observed_dim, observer }

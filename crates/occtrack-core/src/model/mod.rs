@@ -2,11 +2,13 @@
 
 pub mod dynamics;
 pub mod measurement;
+pub mod motion;
 pub mod state;
 
 pub use dynamics::Dynamics;
 pub use measurement::{MeasurementModel, NoiseModel, SparseJacobian};
-pub use state::{Entity, Observer, Pair, StateLayout, all_pairs};
+pub use motion::{DiscreteMotion, TargetMotion};
+pub use state::{Entity, Observer, Pair, StateLayout, all_pairs, entity_name};
 
 use nalgebra::Vector3;
 
@@ -30,11 +32,13 @@ impl JointModel {
     /// The model of `scenario` with `n` quadrotors (the scenario's team size is not used, so
     /// that a caller can override it).
     pub fn new(scenario: &Scenario, n: usize) -> Self {
-        let layout = StateLayout::new(n);
+        let dynamics =
+            Dynamics::new(n, scenario.world.dt, scenario.quadrotor.sigma_v, &[scenario.target.motion_model()]);
+        let layout = dynamics.layout().clone();
         let cameras = scenario.cameras.iter().map(|c| Vector3::from(c.position)).collect();
         Self {
-            layout,
-            dynamics: Dynamics::new(layout, scenario.world.dt, scenario.quadrotor.sigma_v, scenario.target.sigma_a),
+            layout: layout.clone(),
+            dynamics,
             measurement: MeasurementModel::new(
                 layout,
                 cameras,

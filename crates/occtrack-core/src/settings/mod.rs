@@ -37,7 +37,7 @@ mod world;
 pub use limits::*;
 pub use planner::{BaselineSettings, PlannerSettings, RobustSettings, SafetySettings, TargetBlock, TraceScaling};
 pub use simulation::{CommunicationSettings, KillSettings, MAX_WINDOW, SimulationSettings};
-pub use target::{TargetSettings, TrajectoryKind, TrajectorySettings};
+pub use target::{MotionKind, TargetSettings, TrajectoryKind, TrajectorySettings};
 pub use team::{QuadrotorSettings, TeamSettings};
 pub use world::{
     AboveCamera, FixedCameraSettings, SensorSettings, VisibilitySettings, WorkspaceSettings, WorldSettings,

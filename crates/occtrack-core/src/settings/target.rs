@@ -6,12 +6,33 @@ use serde::{Deserialize, Serialize};
 use super::validate::{nonnegative, positive};
 use crate::error::SettingsError;
 
-/// `[target]`: the filter's constant-velocity target model and the initial target belief.
+/// The filter's model of the target's motion (MODEL.md §2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum MotionKind {
+    /// Constant velocity driven by white acceleration held over each step (the paper's);
+    /// state [x, y, vx, vy].
+    ConstantVelocity,
+    /// Singer's model: the acceleration is a Gauss–Markov process with correlation time
+    /// `target.correlation_time` and stationary standard deviation `target.sigma_a`; state
+    /// [x, y, vx, vy, ax, ay].
+    Singer,
+}
+
+/// `[target]`: the filter's target motion model and the initial target belief.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct TargetSettings {
-    /// White-noise acceleration standard deviation σ_a of the constant-velocity model, m/s².
+    /// The filter's motion model of the target: "constant-velocity" (the paper's) or
+    /// "singer".
+    pub motion: MotionKind,
+    /// Acceleration standard deviation σ_a, m/s²: of the white acceleration of the
+    /// constant-velocity model, or the stationary one of the Singer model (which also starts
+    /// the target's acceleration belief at mean 0 with this standard deviation).
     pub sigma_a: f64,
+    /// Correlation time τ of the Singer model's acceleration, seconds (not used by the
+    /// constant-velocity model).
+    pub correlation_time: f64,
     /// Initial position standard deviation, metres.
     pub position_std: f64,
     /// Initial velocity standard deviation, m/s.
@@ -24,7 +45,14 @@ pub struct TargetSettings {
 
 impl Default for TargetSettings {
     fn default() -> Self {
-        Self { sigma_a: 1.0, position_std: 0.05, velocity_std: 0.1, within_workspace: true }
+        Self {
+            motion: MotionKind::ConstantVelocity,
+            sigma_a: 1.0,
+            correlation_time: 2.0,
+            position_std: 0.05,
+            velocity_std: 0.1,
+            within_workspace: true,
+        }
     }
 }
 
@@ -88,9 +116,24 @@ impl Default for TrajectorySettings {
 }
 
 impl TargetSettings {
+    /// The filter's motion model of the target, as the joint model takes it.
+    pub fn motion_model(&self) -> crate::model::TargetMotion {
+        match self.motion {
+            MotionKind::ConstantVelocity => crate::model::TargetMotion::ConstantVelocity { sigma_a: self.sigma_a },
+            MotionKind::Singer => {
+                crate::model::TargetMotion::Singer { sigma_a: self.sigma_a, correlation_time: self.correlation_time }
+            }
+        }
+    }
+
     /// Checks the filter's target model.
     pub(super) fn validate(&self) -> Result<(), SettingsError> {
         nonnegative("target.sigma_a", self.sigma_a)?;
+        positive("target.correlation_time", self.correlation_time)?;
+        if self.motion == MotionKind::Singer {
+            // The acceleration's initial belief has this standard deviation: it must be > 0.
+            positive("target.sigma_a", self.sigma_a)?;
+        }
         positive("target.position_std", self.position_std)?;
         positive("target.velocity_std", self.velocity_std)?;
         Ok(())

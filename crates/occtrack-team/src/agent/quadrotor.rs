@@ -504,8 +504,8 @@ impl QuadrotorAgent {
                 self.beliefs.push(b.clone());
                 self.belief_steps.push(step - 1);
             }
-            let p = self.layout.target_position(&b.mean);
-            let c = b.target_position_cov(self.layout);
+            let p = self.layout.target_position(&b.mean, 0);
+            let c = b.target_position_cov(&self.layout, 0);
             out.push((
                 Key::Actuation(self.id),
                 Body::Report {
@@ -513,7 +513,7 @@ impl QuadrotorAgent {
                     robot: self.id,
                     estimate: [p.x, p.y],
                     cov: [c[(0, 0)], c[(0, 1)], c[(1, 1)]],
-                    trace: b.target_trace(self.layout, self.block),
+                    trace: b.target_trace(&self.layout, 0, self.block),
                     plan_ms: self.plan_times_ms.last().copied().unwrap_or(0.0),
                 },
             ));

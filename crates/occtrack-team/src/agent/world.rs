@@ -254,7 +254,7 @@ impl WorldAgent {
         self.hovered = (0..self.n).filter(|&i| self.actuations[i].is_none()).map(|i| i as u32).collect();
         self.truth.step(&u);
         let zeros = nalgebra::DVector::zeros(self.layout.dim());
-        let state = self.truth.state(self.layout, &zeros);
+        let state = self.truth.state(&self.layout, &zeros);
         self.sensing.measure(&state, &self.truth.quadrotors, &mut self.ms);
         let k = self.step as u64;
         for i in 0..self.n {
@@ -284,7 +284,7 @@ impl WorldAgent {
         }
         let target = self.truth.target();
         let target_measurements =
-            self.ms.iter().filter(|m| m.pair.observed == occtrack_core::model::Entity::Target).count();
+            self.ms.iter().filter(|m| m.pair.observed == occtrack_core::model::Entity::Target(0)).count();
         self.records.push(TeamStepRecord {
             step: self.step,
             target: [target.x, target.y],

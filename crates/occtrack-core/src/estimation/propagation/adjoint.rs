@@ -41,14 +41,13 @@ impl BeliefPropagator {
     /// recorded forward pass: entry `k * n + i` is ∂J/∂p_i(k), k = 0…h. `quad_weights` and
     /// `miss_weights` may be empty (no such term).
     pub fn backward(&mut self, weights: &[f64], quad_weights: &[f64], miss_weights: &[f64]) -> &[Vector3<f64>] {
-        let layout = self.model.layout;
-        let n = layout.quadrotors();
+        let (n, dim, tdim) = (self.model.layout.quadrotors(), self.model.layout.dim(), self.model.layout.target_dim(0));
         let h = self.rollout.means.len() - 1;
         assert_eq!(weights.len(), h + 1, "one weight per step 0…h");
         assert!(quad_weights.is_empty() || quad_weights.len() == h + 1, "one quadrotor weight per step 0…h");
         assert!(miss_weights.is_empty() || miss_weights.len() == h + 1, "one coverage weight per step 0…h");
         let block = match self.options.target_block {
-            TargetBlock::Full => 4,
+            TargetBlock::Full => tdim,
             TargetBlock::Position => 2,
         };
         self.adjoint.position_grad.clear();
@@ -57,7 +56,6 @@ impl BeliefPropagator {
         let rank: usize = (1..=h)
             .map(|k| if weighted(weights, k) { block } else { 0 } + if weighted(quad_weights, k) { 3 * n } else { 0 })
             .sum();
-        let dim = layout.dim();
         let low_rank = match self.options.adjoint {
             AdjointForm::Dense => false,
             AdjointForm::LowRank => true,
@@ -76,10 +74,9 @@ impl BeliefPropagator {
 
     /// The adjoint pass with Λ dense ([`AdjointForm::Dense`]).
     fn backward_dense(&mut self, weights: &[f64], quad_weights: &[f64], block: usize) {
-        let layout = self.model.layout;
-        let (n, t, h) = (layout.quadrotors(), layout.target(), self.rollout.means.len() - 1);
+        let (n, t, h) = (self.model.layout.quadrotors(), self.model.layout.target(0), self.rollout.means.len() - 1);
         self.adjoint.lambda.fill(0.0);
-        let dim = layout.dim();
+        let dim = self.model.layout.dim();
         let mut r = self.tape.records.len();
         for k in (1..=h).rev() {
             for a in 0..block {
@@ -163,8 +160,8 @@ impl BeliefPropagator {
     /// changes; a weight at step k fills one more column of L with a unit vector. Columns not
     /// yet filled are zero and stay zero. `rank` is the number of columns all steps need.
     fn backward_low_rank(&mut self, weights: &[f64], quad_weights: &[f64], block: usize, rank: usize) {
-        let layout = self.model.layout;
-        let (n, t, h, dim) = (layout.quadrotors(), layout.target(), self.rollout.means.len() - 1, layout.dim());
+        let layout = &self.model.layout;
+        let (n, t, h, dim) = (layout.quadrotors(), layout.target(0), self.rollout.means.len() - 1, layout.dim());
         if self.adjoint.low_l.ncols() != rank || self.adjoint.low_l.nrows() != dim {
             self.adjoint.low_l = DMatrix::zeros(dim, rank);
             self.adjoint.low_q = DMatrix::zeros(dim, rank);
@@ -249,13 +246,13 @@ impl BeliefPropagator {
             let c = miss_weights[k];
             for r in start..end {
                 let rec = self.tape.records[r];
-                if rec.pair.observed != Entity::Target || c == 0.0 {
+                if rec.pair.observed != Entity::Target(0) || c == 0.0 {
                     continue;
                 }
                 let others: f64 = self.tape.records[start..end]
                     .iter()
                     .enumerate()
-                    .filter(|(o, x)| start + o != r && x.pair.observed == Entity::Target)
+                    .filter(|(o, x)| start + o != r && x.pair.observed == Entity::Target(0))
                     .map(|(_, x)| 1.0 - x.delta)
                     .product();
                 self.accumulate_sd(k, &rec, -c * others * rec.ddelta);

@@ -262,9 +262,14 @@ fn matmul(out: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
 
 impl BeliefPropagator {
     /// A propagator for `model`, with cameras of `visibility` and `options`.
+    ///
+    /// # Panics
+    /// If `model` has more than one target: the planner's propagation (its cost, coverage and
+    /// screening) is written for the one target of the paper's setting.
     pub fn new(model: JointModel, visibility: Visibility, options: PropagationOptions) -> Self {
+        assert_eq!(model.layout.targets(), 1, "the planner's belief propagation takes one target");
         let dim = model.layout.dim();
-        let pairs = all_pairs(model.measurement.cameras().len(), model.layout.quadrotors());
+        let pairs = all_pairs(model.measurement.cameras().len(), model.layout.quadrotors(), model.layout.targets());
         Self {
             model,
             visibility,
@@ -361,9 +366,7 @@ impl BeliefPropagator {
         if !controls.iter().all(|u| u.iter().all(|v| v.is_finite())) {
             return Err(EstimationError::NotFinite { what: "the controls the planner propagates".into() });
         }
-        let layout = self.model.layout;
-        let n = layout.quadrotors();
-        let dim = layout.dim();
+        let (n, dim, t) = (self.model.layout.quadrotors(), self.model.layout.dim(), self.model.layout.target(0));
         assert_eq!(controls.len() % n.max(1), 0, "controls must be h·n vectors");
         let h = controls.len() / n.max(1);
         if self.rollout.means.len() != h + 1 {
@@ -372,7 +375,7 @@ impl BeliefPropagator {
         self.rollout.means[0].copy_from(mean0);
         self.rollout.cov.copy_from(cov0);
         self.rollout.traces.clear();
-        self.rollout.traces.push(target_trace(&self.rollout.cov, layout, self.options.target_block));
+        self.rollout.traces.push(target_trace(&self.rollout.cov, &self.model.layout, 0, self.options.target_block));
         self.rollout.quad_traces.clear();
         self.rollout.quad_traces.push(quad_trace(&self.rollout.cov, n));
         self.rollout.miss.clear();
@@ -392,9 +395,10 @@ impl BeliefPropagator {
             after[0].copy_from(&before[k]);
             self.model.dynamics.predict_mean_in_place(&mut after[0], &controls[k * n..(k + 1) * n]);
             if let Some(p) = self.rollout.target_path.as_ref().and_then(|p| p.get(k)) {
-                after[0].fixed_rows_mut::<2>(layout.target()).copy_from(p);
+                after[0].fixed_rows_mut::<2>(t).copy_from(p);
             }
-            self.rollout.bodies.extend((0..n).map(|i| layout.quad_position(&self.rollout.means[k + 1], i)));
+            let means = &self.rollout.means[k + 1];
+            self.rollout.bodies.extend((0..n).map(|i| self.model.layout.quad_position(means, i)));
         }
         let considered = self.selection.active.as_ref().map_or(self.selection.pairs.len(), Vec::len);
         self.run_queries(h, considered, prune_logit, record);
@@ -413,7 +417,7 @@ impl BeliefPropagator {
                 }
                 let Some(rec) = rec else { continue };
                 let delta = rec.delta;
-                if rec.pair.observed == Entity::Target {
+                if rec.pair.observed == Entity::Target(0) {
                     miss *= 1.0 - delta;
                 }
                 let exact = if visible { 1.0 } else { 0.0 };
@@ -448,7 +452,7 @@ impl BeliefPropagator {
             // The rank-3 updates are symmetric up to round-off; restore exact symmetry once per
             // step.
             symmetrize(&mut self.rollout.cov);
-            self.rollout.traces.push(target_trace(&self.rollout.cov, layout, self.options.target_block));
+            self.rollout.traces.push(target_trace(&self.rollout.cov, &self.model.layout, 0, self.options.target_block));
             self.rollout.quad_traces.push(quad_trace(&self.rollout.cov, n));
             self.rollout.miss.push(miss);
         }

@@ -58,7 +58,7 @@ pub(super) struct QueryPool {
 
 /// Everything one signed-distance query of a forward pass reads, shared by the threads.
 struct QueryContext<'a> {
-    layout: crate::model::StateLayout,
+    layout: &'a crate::model::StateLayout,
     cameras: &'a [Vector3<f64>],
     pairs: &'a [Pair],
     active: Option<&'a [usize]>,
@@ -162,7 +162,7 @@ impl BeliefPropagator {
         self.queries.outcomes.clear();
         self.queries.outcomes.resize(items, Outcome::Masked);
         let ctx = QueryContext {
-            layout: self.model.layout,
+            layout: &self.model.layout,
             cameras: self.model.measurement.cameras(),
             pairs: &self.selection.pairs,
             active: self.selection.active.as_deref(),

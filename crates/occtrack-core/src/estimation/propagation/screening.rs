@@ -36,7 +36,7 @@ impl BeliefPropagator {
     /// set first. Returns the number of pairs kept. Cost O(n log n + candidates · steps).
     pub fn screen(&mut self, mean0: &DVector<f64>, steps: usize, u_max: f64) -> usize {
         use crate::geometry::screening::{QuadrotorIndex, candidate_radius, signed_distance_lower_bound};
-        let layout = self.model.layout;
+        let layout = &self.model.layout;
         let n = layout.quadrotors();
         let cams = self.model.measurement.cameras().to_vec();
         let npairs = self.selection.pairs.len();
@@ -64,10 +64,10 @@ impl BeliefPropagator {
         let mut m = mean0.clone();
         let zero = vec![Vector3::zeros(); n];
         let mut target = Vec::with_capacity(steps + 1);
-        target.push(layout.entity_point(&m, Entity::Target));
+        target.push(layout.entity_point(&m, Entity::Target(0)));
         for _ in 0..steps {
             self.model.dynamics.predict_mean_in_place(&mut m, &zero);
-            target.push(layout.entity_point(&m, Entity::Target));
+            target.push(layout.entity_point(&m, Entity::Target(0)));
         }
         let rho = |k: usize| k as f64 * self.model.dynamics.dt * u_max * 3f64.sqrt();
         let keeps = |pi: usize, rel: &dyn Fn(usize) -> Vector3<f64>, movers: f64| {
