@@ -384,3 +384,180 @@ fn threads_do_not_change_the_propagation() {
         }
     }
 }
+
+/// A random problem with one target block per entry of `motions` (positions near the origin,
+/// small velocities, a correlated prior), `n` quadrotors under the global camera and `h` steps of
+/// controls.
+fn random_multi_target_problem(
+    seed: &[f64],
+    n: usize,
+    h: usize,
+    motions: &[TargetMotion],
+) -> (Scenario, JointModel, Belief, Vec<Vector3<f64>>) {
+    let scenario = Scenario::default();
+    let model = JointModel::with_targets(&scenario, n, motions);
+    let layout = &model.layout;
+    let mut it = seed.iter().copied().cycle();
+    let mut next = move || it.next().unwrap();
+    let dim = layout.dim();
+    let mut mean = DVector::zeros(dim);
+    let mut var = DVector::from_element(dim, 1e-4);
+    for i in 0..n {
+        let p = Vector3::new(0.4 * next(), 0.4 * next(), 1.0 + 2.0 * i as f64 / n as f64 + 0.3 * next());
+        mean.fixed_rows_mut::<3>(layout.quadrotor(i)).copy_from(&p);
+    }
+    for j in 0..layout.targets() {
+        let t = layout.target(j);
+        mean[t] = 0.3 * next();
+        mean[t + 1] = 0.3 * next();
+        mean[t + 2] = 0.2 * next();
+        mean[t + 3] = 0.2 * next();
+        for a in 0..layout.target_dim(j) {
+            var[t + a] = [2.5e-3, 1e-2, 0.25][a / 2];
+        }
+    }
+    let l = DMatrix::from_fn(dim, dim, |_, _| 0.003 * next());
+    let cov = DMatrix::from_diagonal(&var) + &l * l.transpose();
+    let controls = (0..n * h).map(|_| Vector3::new(next(), next(), next())).collect();
+    (scenario, model, Belief { mean, cov }, controls)
+}
+
+/// The target sets of the several-target propagation tests.
+fn target_set(case: usize) -> Vec<TargetMotion> {
+    let cv = TargetMotion::ConstantVelocity { sigma_a: 1.0 };
+    let singer = TargetMotion::Singer { sigma_a: 0.8, correlation_time: 1.5 };
+    match case % 3 {
+        0 => vec![cv, cv],
+        1 => vec![cv, singer],
+        _ => vec![singer, cv, cv],
+    }
+}
+
+#[test]
+fn belief_propagation_adjoint_with_several_targets() {
+    // As `belief_propagation_adjoint`, with two or three targets (constant velocity and Singer)
+    // and every term: a trace weight per step and target, the team's position variances, and a
+    // miss-probability weight per step and target.
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2017);
+    let (mut compared, mut skipped, mut seen) = (0usize, 0usize, 0usize);
+    for case in 0..30 {
+        let seed: Vec<f64> = (0..300).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (n, h) = (1 + case % 4, 1 + case % 3);
+        let motions = target_set(case);
+        let (scenario, model, belief, controls) = random_multi_target_problem(&seed, n, h, &motions);
+        let m = motions.len();
+        let options = PropagationOptions {
+            prune_delta: 0.0,
+            update_form: if case % 2 == 0 { UpdateForm::Information } else { UpdateForm::Sequential },
+            adjoint: if case % 4 < 2 { AdjointForm::LowRank } else { AdjointForm::Dense },
+            ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding)
+        };
+        let mut prop = BeliefPropagator::new(model, Visibility::from_scenario(&scenario), options);
+        let weights: Vec<f64> = (0..(h + 1) * m).map(|_| 1e6 * rng.random_range(0.5..2.0)).collect();
+        let quad: Vec<f64> = (0..=h).map(|_| 3e5).collect();
+        let miss: Vec<f64> = (0..(h + 1) * m).map(|e| if e < m { 0.0 } else { 5e3 * rng.random_range(0.5..2.0) }).collect();
+        prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap();
+        // Some target must be seen partly for the miss term to have a gradient.
+        seen += prop.miss_probabilities().iter().skip(m).filter(|&&p| p < 0.99).count();
+        let grad = prop.backward(&weights, &quad, &miss).to_vec();
+        let mut cost = |u: &[Vector3<f64>]| {
+            let traces = prop.forward(&belief.mean, &belief.cov, u, false).unwrap().to_vec();
+            assert_eq!(traces.len(), (h + 1) * m);
+            let t: f64 = traces.iter().zip(&weights).map(|(t, w)| t * w).sum();
+            let q: f64 = prop.quad_traces().iter().zip(&quad).map(|(t, w)| t * w).sum();
+            let p: f64 = prop.miss_probabilities().iter().zip(&miss).map(|(t, w)| t * w).sum();
+            t + q + p
+        };
+        let c0 = cost(&controls);
+        let dt = scenario.world.dt;
+        let eps = 1e-4;
+        for j in 0..h {
+            for i in 0..n {
+                for a in 0..3 {
+                    let central = |cost: &mut dyn FnMut(&[Vector3<f64>]) -> f64, e: f64| {
+                        let (mut up, mut um) = (controls.clone(), controls.clone());
+                        up[j * n + i][a] += e;
+                        um[j * n + i][a] -= e;
+                        (cost(&up) - cost(&um)) / (2.0 * e)
+                    };
+                    let an: f64 = grad.iter().skip((j + 1) * n + i).step_by(n).map(|g| g[a]).sum::<f64>() * dt;
+                    let fd = central(&mut cost, eps);
+                    let fd_half = central(&mut cost, eps / 2.0);
+                    let noise = 1e-13 * c0.abs() / eps;
+                    if (fd - fd_half).abs() > 1e-6 * fd.abs() + 4.0 * noise {
+                        skipped += 1;
+                        continue;
+                    }
+                    assert!(
+                        (fd - an).abs() <= 1e-5 * fd.abs().max(an.abs()) + noise,
+                        "case {case} ({m} targets): u_{i}({j})[{a}]: adjoint {an}, finite difference {fd}"
+                    );
+                    compared += 1;
+                }
+            }
+        }
+    }
+    eprintln!("compared {compared}, skipped {skipped}, partly seen target-steps {seen}");
+    assert!(compared >= 9 * skipped && compared > 200, "compared {compared}, skipped {skipped}");
+    assert!(seen >= 20, "the targets must be partly seen ({seen} target-steps)");
+}
+
+#[test]
+fn several_targets_update_forms_adjoint_forms_and_screening_agree() {
+    // Information form = sequential, low rank = dense (to round-off), and screening changes no
+    // bit, with two or three targets; the screened problems are large enough (8–9 quadrotors)
+    // for screening to run, and it must drop pairs.
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+    let (mut kept, mut total) = (0usize, 0usize);
+    for case in 0..12 {
+        let seed: Vec<f64> = (0..400).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (n, h) = (8 + case % 2, 1 + case % 3);
+        let motions = target_set(case);
+        let (scenario, model, mut belief, controls) = random_multi_target_problem(&seed, n, h, &motions);
+        // Spread the team over the workspace so that screening has pairs to drop.
+        for i in 0..n {
+            let o = model.layout.quadrotor(i);
+            belief.mean[o] = 3.0 * seed[3 * i];
+            belief.mean[o + 1] = 3.0 * seed[3 * i + 1];
+            belief.mean[o + 2] = 2.0 + 1.7 * seed[3 * i + 2];
+        }
+        let controls: Vec<Vector3<f64>> = controls.iter().map(|u| u * scenario.quadrotor.u_max).collect();
+        let m = motions.len();
+        let weights: Vec<f64> = (0..(h + 1) * m).map(|e| 1e6 * (1.0 + e as f64)).collect();
+        let quad: Vec<f64> = (0..=h).map(|_| 3e5).collect();
+        let miss: Vec<f64> = (0..(h + 1) * m).map(|e| if e < m { 0.0 } else { 50.0 }).collect();
+        let run = |update_form: UpdateForm, adjoint: AdjointForm, screen: bool| {
+            let options = PropagationOptions {
+                update_form,
+                adjoint,
+                ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding)
+            };
+            let mut prop = BeliefPropagator::new(model.clone(), Visibility::from_scenario(&scenario), options);
+            let pairs = prop.pairs().len();
+            let active = if screen { prop.screen(&belief.mean, h, scenario.quadrotor.u_max) } else { pairs };
+            let traces = prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap().to_vec();
+            let p = prop.miss_probabilities().to_vec();
+            let g = prop.backward(&weights, &quad, &miss).to_vec();
+            (traces, p, g, active, pairs)
+        };
+        let (ts, ps, gs, _, _) = run(UpdateForm::Sequential, AdjointForm::Dense, false);
+        for (form, adjoint) in [(UpdateForm::Information, AdjointForm::Dense), (UpdateForm::Sequential, AdjointForm::LowRank)] {
+            let (t, p, g, _, _) = run(form, adjoint, false);
+            let tscale = ts.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            assert!(t.iter().zip(&ts).all(|(a, b)| (a - b).abs() <= 1e-9 * tscale), "case {case}: traces");
+            assert!(p.iter().zip(&ps).all(|(a, b)| (a - b).abs() <= 1e-12), "case {case}: miss");
+            let gscale = gs.iter().fold(0.0f64, |a, v| a.max(v.amax()));
+            assert!(g.iter().zip(&gs).all(|(a, b)| (a - b).amax() <= 1e-7 * gscale), "case {case}: gradient");
+        }
+        let (t, p, g, active, pairs) = run(UpdateForm::Sequential, AdjointForm::Dense, true);
+        kept += active;
+        total += pairs;
+        assert!(t.iter().zip(&ts).all(|(a, b)| a.to_bits() == b.to_bits()), "case {case}: screened traces differ");
+        assert!(p.iter().zip(&ps).all(|(a, b)| a.to_bits() == b.to_bits()), "case {case}: screened miss differs");
+        assert!(g.iter().zip(&gs).all(|(a, b)| a == b), "case {case}: screened gradient differs");
+    }
+    eprintln!("screening kept {kept} of {total} pairs");
+    assert!(kept * 10 < total * 9, "screening kept {kept} of {total} pairs");
+}

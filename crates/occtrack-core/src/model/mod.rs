@@ -32,8 +32,13 @@ impl JointModel {
     /// The model of `scenario` with `n` quadrotors (the scenario's team size is not used, so
     /// that a caller can override it).
     pub fn new(scenario: &Scenario, n: usize) -> Self {
-        let dynamics =
-            Dynamics::new(n, scenario.world.dt, scenario.quadrotor.sigma_v, &[scenario.target.motion_model()]);
+        Self::with_targets(scenario, n, &[scenario.target.motion_model()])
+    }
+
+    /// The model of `scenario` with `n` quadrotors and one target block per entry of
+    /// `targets` (the scenario's own `[target]` model is not used).
+    pub fn with_targets(scenario: &Scenario, n: usize, targets: &[TargetMotion]) -> Self {
+        let dynamics = Dynamics::new(n, scenario.world.dt, scenario.quadrotor.sigma_v, targets);
         let layout = dynamics.layout().clone();
         let cameras = scenario.cameras.iter().map(|c| Vector3::from(c.position)).collect();
         Self {

@@ -36,25 +36,28 @@ impl AdjointWork {
 }
 
 impl BeliefPropagator {
-    /// Gradient of J = Σ_k `weights[k]` · tr(C Σ_k) + `quad_weights[k]` · Σ_i tr(Σ_{p_i}(k)) +
-    /// `miss_weights[k]` · P_miss(k) with respect to every quadrotor position of the last
-    /// recorded forward pass: entry `k * n + i` is ∂J/∂p_i(k), k = 0…h. `quad_weights` and
-    /// `miss_weights` may be empty (no such term).
+    /// Gradient of J = Σ_k Σ_j `weights[k·m + j]` · tr(C_j Σ_k) + `quad_weights[k]` ·
+    /// Σ_i tr(Σ_{p_i}(k)) + Σ_j `miss_weights[k·m + j]` · P_miss,j(k) (m targets; with one,
+    /// entry k is step k) with respect to every quadrotor position of the last recorded forward
+    /// pass: entry `k * n + i` is ∂J/∂p_i(k), k = 0…h. `quad_weights` and `miss_weights` may
+    /// be empty (no such term).
     pub fn backward(&mut self, weights: &[f64], quad_weights: &[f64], miss_weights: &[f64]) -> &[Vector3<f64>] {
-        let (n, dim, tdim) = (self.model.layout.quadrotors(), self.model.layout.dim(), self.model.layout.target_dim(0));
+        let (n, dim, m) = (self.model.layout.quadrotors(), self.model.layout.dim(), self.model.layout.targets());
         let h = self.rollout.means.len() - 1;
-        assert_eq!(weights.len(), h + 1, "one weight per step 0…h");
+        assert_eq!(weights.len(), (h + 1) * m, "one weight per step 0…h and target");
         assert!(quad_weights.is_empty() || quad_weights.len() == h + 1, "one quadrotor weight per step 0…h");
-        assert!(miss_weights.is_empty() || miss_weights.len() == h + 1, "one coverage weight per step 0…h");
-        let block = match self.options.target_block {
-            TargetBlock::Full => tdim,
-            TargetBlock::Position => 2,
-        };
+        assert!(
+            miss_weights.is_empty() || miss_weights.len() == (h + 1) * m,
+            "one coverage weight per step 0…h and target"
+        );
         self.adjoint.position_grad.clear();
         self.adjoint.position_grad.resize((h + 1) * n, Vector3::zeros());
         let weighted = |w: &[f64], k: usize| w.get(k).is_some_and(|&v| v != 0.0);
         let rank: usize = (1..=h)
-            .map(|k| if weighted(weights, k) { block } else { 0 } + if weighted(quad_weights, k) { 3 * n } else { 0 })
+            .map(|k| {
+                (0..m).filter(|j| weighted(weights, k * m + j)).map(|j| self.target_rows(j).1).sum::<usize>()
+                    + if weighted(quad_weights, k) { 3 * n } else { 0 }
+            })
             .sum();
         let low_rank = match self.options.adjoint {
             AdjointForm::Dense => false,
@@ -62,9 +65,9 @@ impl BeliefPropagator {
             AdjointForm::Auto => dim >= LOW_RANK_MIN_DIM && rank * LOW_RANK_DIM_PER_COLUMN <= dim,
         };
         if low_rank {
-            self.backward_low_rank(weights, quad_weights, block, rank);
+            self.backward_low_rank(weights, quad_weights, rank);
         } else {
-            self.backward_dense(weights, quad_weights, block);
+            self.backward_dense(weights, quad_weights);
         }
         if !miss_weights.is_empty() {
             self.coverage_gradient(miss_weights);
@@ -72,15 +75,28 @@ impl BeliefPropagator {
         &self.adjoint.position_grad
     }
 
+    /// The offset of target `j`'s block and the number of its entries the trace covers.
+    fn target_rows(&self, j: usize) -> (usize, usize) {
+        let layout = &self.model.layout;
+        let block = match self.options.target_block {
+            TargetBlock::Full => layout.target_dim(j),
+            TargetBlock::Position => 2,
+        };
+        (layout.target(j), block)
+    }
+
     /// The adjoint pass with Λ dense ([`AdjointForm::Dense`]).
-    fn backward_dense(&mut self, weights: &[f64], quad_weights: &[f64], block: usize) {
-        let (n, t, h) = (self.model.layout.quadrotors(), self.model.layout.target(0), self.rollout.means.len() - 1);
+    fn backward_dense(&mut self, weights: &[f64], quad_weights: &[f64]) {
+        let (n, m, h) = (self.model.layout.quadrotors(), self.model.layout.targets(), self.rollout.means.len() - 1);
         self.adjoint.lambda.fill(0.0);
         let dim = self.model.layout.dim();
         let mut r = self.tape.records.len();
         for k in (1..=h).rev() {
-            for a in 0..block {
-                self.adjoint.lambda[(t + a, t + a)] += weights[k];
+            for j in 0..m {
+                let (t, block) = self.target_rows(j);
+                for a in 0..block {
+                    self.adjoint.lambda[(t + a, t + a)] += weights[k * m + j];
+                }
             }
             if let Some(&wq) = quad_weights.get(k) {
                 for a in 0..3 * n {
@@ -159,9 +175,9 @@ impl BeliefPropagator {
     /// adds weighted diagonal entries (the cost's weights at a step). So L ← Mᵀ L and s never
     /// changes; a weight at step k fills one more column of L with a unit vector. Columns not
     /// yet filled are zero and stay zero. `rank` is the number of columns all steps need.
-    fn backward_low_rank(&mut self, weights: &[f64], quad_weights: &[f64], block: usize, rank: usize) {
+    fn backward_low_rank(&mut self, weights: &[f64], quad_weights: &[f64], rank: usize) {
         let layout = &self.model.layout;
-        let (n, t, h, dim) = (layout.quadrotors(), layout.target(0), self.rollout.means.len() - 1, layout.dim());
+        let (n, m, h, dim) = (layout.quadrotors(), layout.targets(), self.rollout.means.len() - 1, layout.dim());
         if self.adjoint.low_l.ncols() != rank || self.adjoint.low_l.nrows() != dim {
             self.adjoint.low_l = DMatrix::zeros(dim, rank);
             self.adjoint.low_q = DMatrix::zeros(dim, rank);
@@ -179,9 +195,13 @@ impl BeliefPropagator {
                 l[(entry, s.len())] = 1.0;
                 s.push(weight);
             };
-            if weights[k] != 0.0 {
-                for a in 0..block {
-                    add(t + a, weights[k], &mut self.adjoint.low_l);
+            for j in 0..m {
+                let w = weights[k * m + j];
+                if w != 0.0 {
+                    let (t, block) = self.target_rows(j);
+                    for a in 0..block {
+                        add(t + a, w, &mut self.adjoint.low_l);
+                    }
                 }
             }
             if let Some(&wq) = quad_weights.get(k).filter(|w| **w != 0.0) {
@@ -237,22 +257,24 @@ impl BeliefPropagator {
         self.adjoint.low_s = s;
     }
 
-    /// Adds ∂(Σ_k c_k P_miss(k))/∂positions into the position gradient.
+    /// Adds ∂(Σ_k Σ_j c_kj P_miss,j(k))/∂positions into the position gradient.
     fn coverage_gradient(&mut self, miss_weights: &[f64]) {
+        let m = self.model.layout.targets();
         let mut start = 0;
         while start < self.tape.records.len() {
             let k = self.tape.records[start].step;
             let end = start + self.tape.records[start..].iter().take_while(|r| r.step == k).count();
-            let c = miss_weights[k];
             for r in start..end {
                 let rec = self.tape.records[r];
-                if rec.pair.observed != Entity::Target(0) || c == 0.0 {
+                let Entity::Target(j) = rec.pair.observed else { continue };
+                let c = miss_weights[k * m + j];
+                if c == 0.0 {
                     continue;
                 }
                 let others: f64 = self.tape.records[start..end]
                     .iter()
                     .enumerate()
-                    .filter(|(o, x)| start + o != r && x.pair.observed == Entity::Target(0))
+                    .filter(|(o, x)| start + o != r && x.pair.observed == rec.pair.observed)
                     .map(|(_, x)| 1.0 - x.delta)
                     .product();
                 self.accumulate_sd(k, &rec, -c * others * rec.ddelta);

@@ -30,11 +30,15 @@
 //! availability); the slope is a constant of the pass, so the derivative of δ is the sigmoid's
 //! at that slope.
 //!
-//! **Target coverage.** The pass also reports, per step, the probability that no observer sees
-//! the target, P_miss(k) = Π_o (1 − δ_{o→target}(k)) over the target pairs not pruned (a pruned
-//! pair has 1 − δ > 1 − `prune_delta`). `backward` takes a weight per step for it: with
-//! J_miss = Σ_k c_k P_miss(k), ∂J/∂sd_o = −c_k Π_{o'≠o}(1 − δ_o') · dδ_o/dsd_o, carried to the
-//! positions through sd's gradient like the information terms.
+//! **Target coverage.** The pass also reports, per step and target j, the probability that no
+//! observer sees it, P_miss,j(k) = Π_o (1 − δ_{o→j}(k)) over its pairs not pruned (a pruned
+//! pair has 1 − δ > 1 − `prune_delta`). `backward` takes a weight per step and target for it:
+//! with J_miss = Σ_k Σ_j c_kj P_miss,j(k), ∂J/∂sd_o = −c_kj Π_{o'≠o}(1 − δ_o'→j) · dδ_o/dsd_o,
+//! carried to the positions through sd's gradient like the information terms.
+//!
+//! **Several targets.** With m target blocks every per-step quantity of a target (its trace,
+//! its weight, its miss probability and the miss weight) is indexed k·m + j; with one target
+//! that is the step k. The target path of [`BeliefPropagator::set_target_path`] is target 0's.
 //!
 //! **Failures.** A non-finite start, or an innovation matrix I + wHG that cannot be inverted
 //! (only possible with non-finite values), is an [`EstimationError`], never a silent fallback.
@@ -205,11 +209,11 @@ struct Rollout {
     bodies: Vec<Vector3<f64>>,
     /// The running covariance: Σ_h after the pass.
     cov: DMatrix<f64>,
-    /// tr(C Σ_k).
+    /// tr(C_j Σ_k) at entry k·m + j (m targets).
     traces: Vec<f64>,
     /// Σ_i tr(Σ_{p_i}(k)).
     quad_traces: Vec<f64>,
-    /// P_miss(k).
+    /// P_miss,j(k) at entry k·m + j.
     miss: Vec<f64>,
     stats: PropagationStats,
     /// Largest |δ − exact availability| of the pass.
@@ -263,11 +267,7 @@ fn matmul(out: &mut DMatrix<f64>, a: &DMatrix<f64>, b: &DMatrix<f64>) {
 impl BeliefPropagator {
     /// A propagator for `model`, with cameras of `visibility` and `options`.
     ///
-    /// # Panics
-    /// If `model` has more than one target: the planner's propagation (its cost, coverage and
-    /// screening) is written for the one target of the paper's setting.
     pub fn new(model: JointModel, visibility: Visibility, options: PropagationOptions) -> Self {
-        assert_eq!(model.layout.targets(), 1, "the planner's belief propagation takes one target");
         let dim = model.layout.dim();
         let pairs = all_pairs(model.measurement.cameras().len(), model.layout.quadrotors(), model.layout.targets());
         Self {
@@ -284,7 +284,7 @@ impl BeliefPropagator {
         }
     }
 
-    /// Replaces the target's predicted mean position at steps 1, 2, … of every forward pass by
+    /// Replaces target 0's predicted mean position at steps 1, 2, … of every forward pass by
     /// `path[0]`, `path[1]`, … (steps beyond `path` keep the model's prediction); `None` restores
     /// the model. The means do not depend on the controls either way, so the adjoint is
     /// unchanged; screening assumes the model's prediction and must be off.
@@ -319,8 +319,9 @@ impl BeliefPropagator {
         &self.rollout.quad_traces
     }
 
-    /// P_miss(k), the probability that no observer sees the target, of the last forward pass,
-    /// k = 0…h (1 at k = 0: the current step is not planned).
+    /// P_miss,j(k), the probability that no observer sees target j, of the last forward pass,
+    /// at entry k·m + j for k = 0…h and the m targets (1 at k = 0: the current step is not
+    /// planned).
     pub fn miss_probabilities(&self) -> &[f64] {
         &self.rollout.miss
     }
@@ -347,7 +348,8 @@ impl BeliefPropagator {
     }
 
     /// Propagates (`mean0`, `cov0`) through `controls` (h·n vectors, step-major: control of
-    /// quadrotor i at step k is `controls[k * n + i]`). Returns tr(C Σ_k) for k = 0…h. With
+    /// quadrotor i at step k is `controls[k * n + i]`). Returns tr(C_j Σ_k), the trace of target
+    /// j's block, at entry k·m + j for k = 0…h and the m targets (one per step with one target). With
     /// `record`, keeps what [`Self::backward`] needs.
     ///
     /// # Errors
@@ -366,7 +368,8 @@ impl BeliefPropagator {
         if !controls.iter().all(|u| u.iter().all(|v| v.is_finite())) {
             return Err(EstimationError::NotFinite { what: "the controls the planner propagates".into() });
         }
-        let (n, dim, t) = (self.model.layout.quadrotors(), self.model.layout.dim(), self.model.layout.target(0));
+        let (n, dim, t, m) =
+            (self.model.layout.quadrotors(), self.model.layout.dim(), self.model.layout.target(0), self.model.layout.targets());
         assert_eq!(controls.len() % n.max(1), 0, "controls must be h·n vectors");
         let h = controls.len() / n.max(1);
         if self.rollout.means.len() != h + 1 {
@@ -375,11 +378,11 @@ impl BeliefPropagator {
         self.rollout.means[0].copy_from(mean0);
         self.rollout.cov.copy_from(cov0);
         self.rollout.traces.clear();
-        self.rollout.traces.push(target_trace(&self.rollout.cov, &self.model.layout, 0, self.options.target_block));
+        self.push_traces();
         self.rollout.quad_traces.clear();
         self.rollout.quad_traces.push(quad_trace(&self.rollout.cov, n));
         self.rollout.miss.clear();
-        self.rollout.miss.push(1.0);
+        self.rollout.miss.resize(m, 1.0);
         self.tape.clear();
         self.queries.pending.clear();
         self.rollout.stats = PropagationStats::default();
@@ -404,7 +407,8 @@ impl BeliefPropagator {
         self.run_queries(h, considered, prune_logit, record);
         for k in 0..h {
             self.model.dynamics.predict_covariance_in_place(&mut self.rollout.cov);
-            let mut miss = 1.0;
+            let miss = self.rollout.miss.len();
+            self.rollout.miss.resize(miss + m, 1.0);
             for item in k * considered..(k + 1) * considered {
                 let (polygon, visible, rec) = match self.queries.outcomes[item] {
                     Outcome::Masked => continue,
@@ -417,8 +421,8 @@ impl BeliefPropagator {
                 }
                 let Some(rec) = rec else { continue };
                 let delta = rec.delta;
-                if rec.pair.observed == Entity::Target(0) {
-                    miss *= 1.0 - delta;
+                if let Entity::Target(j) = rec.pair.observed {
+                    self.rollout.miss[miss + j] *= 1.0 - delta;
                 }
                 let exact = if visible { 1.0 } else { 0.0 };
                 self.rollout.max_gap = self.rollout.max_gap.max((delta - exact).abs());
@@ -452,14 +456,21 @@ impl BeliefPropagator {
             // The rank-3 updates are symmetric up to round-off; restore exact symmetry once per
             // step.
             symmetrize(&mut self.rollout.cov);
-            self.rollout.traces.push(target_trace(&self.rollout.cov, &self.model.layout, 0, self.options.target_block));
+            self.push_traces();
             self.rollout.quad_traces.push(quad_trace(&self.rollout.cov, n));
-            self.rollout.miss.push(miss);
         }
         if !self.rollout.cov.iter().all(|v| v.is_finite()) {
             return Err(EstimationError::NotFinite { what: "the planner's predicted covariance".into() });
         }
         Ok(&self.rollout.traces)
+    }
+
+    /// Appends every target's tr(C Σ_j) of the running covariance to the traces.
+    fn push_traces(&mut self) {
+        let layout = &self.model.layout;
+        for j in 0..layout.targets() {
+            self.rollout.traces.push(target_trace(&self.rollout.cov, layout, j, self.options.target_block));
+        }
     }
 
     /// Means of the last forward pass, k = 0…h.

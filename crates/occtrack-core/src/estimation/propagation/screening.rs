@@ -37,7 +37,7 @@ impl BeliefPropagator {
     pub fn screen(&mut self, mean0: &DVector<f64>, steps: usize, u_max: f64) -> usize {
         use crate::geometry::screening::{QuadrotorIndex, candidate_radius, signed_distance_lower_bound};
         let layout = &self.model.layout;
-        let n = layout.quadrotors();
+        let (n, m) = (layout.quadrotors(), layout.targets());
         let cams = self.model.measurement.cameras().to_vec();
         let npairs = self.selection.pairs.len();
         let frustum = *self.visibility.frustum();
@@ -58,16 +58,16 @@ impl BeliefPropagator {
             None => self.options.slope,
             Some(s) => s.iter().copied().fold(f64::INFINITY, f64::min),
         };
-        // The target's predicted points (they do not depend on the controls); the quadrotors
-        // stay where they are under zero controls.
+        // The targets' predicted points (they do not depend on the controls), entry k·m + j;
+        // the quadrotors stay where they are under zero controls.
         let quads: Vec<Vector3<f64>> = (0..n).map(|i| layout.quad_position(mean0, i)).collect();
-        let mut m = mean0.clone();
+        let mut mean = mean0.clone();
         let zero = vec![Vector3::zeros(); n];
-        let mut target = Vec::with_capacity(steps + 1);
-        target.push(layout.entity_point(&m, Entity::Target(0)));
+        let mut target = Vec::with_capacity((steps + 1) * m);
+        target.extend((0..m).map(|j| layout.entity_point(&mean, Entity::Target(j))));
         for _ in 0..steps {
-            self.model.dynamics.predict_mean_in_place(&mut m, &zero);
-            target.push(layout.entity_point(&m, Entity::Target(0)));
+            self.model.dynamics.predict_mean_in_place(&mut mean, &zero);
+            target.extend((0..m).map(|j| layout.entity_point(&mean, Entity::Target(j))));
         }
         let rho = |k: usize| k as f64 * self.model.dynamics.dt * u_max * 3f64.sqrt();
         let keeps = |pi: usize, rel: &dyn Fn(usize) -> Vector3<f64>, movers: f64| {
@@ -77,14 +77,17 @@ impl BeliefPropagator {
         };
         let mut active = Vec::new();
         for (c, cam) in cams.iter().enumerate() {
-            let base = c * (n + 1);
+            // The pair order of `all_pairs`: per observer the quadrotors, then the targets.
+            let base = c * (n + m);
             for (j, q) in quads.iter().enumerate() {
                 if keeps(base + j, &|_| q - cam, 1.0) {
                     active.push(base + j);
                 }
             }
-            if keeps(base + n, &|k| target[k] - cam, 0.0) {
-                active.push(base + n);
+            for j in 0..m {
+                if keeps(base + n + j, &|k| target[k * m + j] - cam, 0.0) {
+                    active.push(base + n + j);
+                }
             }
         }
         let index = QuadrotorIndex::new(&quads);
@@ -98,7 +101,7 @@ impl BeliefPropagator {
         by_altitude.sort_by(|a, b| a.0.total_cmp(&b.0));
         let mut candidates = std::mem::take(&mut self.selection.candidates);
         for (i, qi) in quads.iter().enumerate() {
-            let base = cams.len() * (n + 1) + i * n;
+            let base = cams.len() * (n + m) + i * (n - 1 + m);
             index.within(*qi, radius, &mut candidates);
             let (lo, hi) = (qi.z - reach, qi.z + prune_max + reach - frustum.near);
             if band && lo <= hi {
@@ -114,8 +117,10 @@ impl BeliefPropagator {
                     active.push(pi);
                 }
             }
-            if keeps(base + n - 1, &|k| target[k] - qi, 1.0) {
-                active.push(base + n - 1);
+            for j in 0..m {
+                if keeps(base + n - 1 + j, &|k| target[k * m + j] - qi, 1.0) {
+                    active.push(base + n - 1 + j);
+                }
             }
         }
         self.selection.candidates = candidates;
