@@ -43,6 +43,11 @@ pub struct RunArgs {
     /// Number of quadrotors (default: the scenario's team.count).
     #[arg(value_parser = crate::numbers::whole, long, allow_negative_numbers = true)]
     quadrotors: Option<usize>,
+    /// Number of targets: N copies of the scenario's [target] and [trajectory], the paths 1 m
+    /// from the trajectory's offset in the directions 2πj/N (docs/MODEL.md §8; default: the
+    /// scenario's, one without [[targets]])
+    #[arg(value_parser = crate::numbers::whole, long, allow_negative_numbers = true, conflicts_with = "decentralized")]
+    targets: Option<usize>,
     /// Planning horizon in decision steps (default: the scenario's planner.horizon; robust holds each for robust.block_steps steps)
     #[arg(value_parser = crate::numbers::whole, long, allow_negative_numbers = true)]
     horizon: Option<usize>,
@@ -126,6 +131,17 @@ fn scenario_of(args: &RunArgs) -> Result<Scenario> {
     }
     if args.hold_last {
         s.trajectory.hold_last = true;
+    }
+    if let Some(m) = args.targets {
+        if m == 0 {
+            bail!("--targets 0: an episode needs at least one target");
+        }
+        if !s.targets.is_empty() && m != s.targets.len() {
+            bail!("--targets {m} conflicts with the {} [[targets]] of the scenario", s.targets.len());
+        }
+        if s.targets.is_empty() {
+            s = s.with_target_count(m);
+        }
     }
     if args.as_published {
         s = s.as_published();

@@ -439,3 +439,50 @@ fn a_newcomers_mistakes_get_messages_to_act_on() {
         "--force",
     ]));
 }
+
+#[test]
+fn several_targets_write_each_targets_columns_and_metrics() {
+    let dir = temp_dir("targets");
+    let out = occtrack(&[
+        "run",
+        "--targets",
+        "2",
+        "--steps",
+        "30",
+        "--seed",
+        "2",
+        "--no-timing",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    ok(&out);
+    let steps = std::fs::read_to_string(dir.join("steps.csv")).unwrap();
+    let header: Vec<&str> = steps.lines().next().unwrap().split(',').collect();
+    for j in 0..2 {
+        for c in ["x_m", "y_m", "est_x_m", "est_y_m", "error_m", "trace"] {
+            assert!(header.contains(&format!("target{j}_{c}").as_str()), "missing target{j}_{c}: {header:?}");
+        }
+    }
+    assert!(!header.contains(&"target_x_m") && header.contains(&"error_m"), "{header:?}");
+    // target0 starts 1 m to +x of the figure eight, target1 1 m to −x.
+    let row: Vec<&str> = steps.lines().nth(1).unwrap().split(',').collect();
+    let col = |name: &str| row[header.iter().position(|h| *h == name).unwrap()].parse::<f64>().unwrap();
+    assert!(col("target0_x_m") > 0.5 && col("target1_x_m") < -0.5);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["targets"].as_array().map(Vec::len), Some(2));
+    assert!(summary["gospa_m"].as_f64().is_some_and(|g| g.is_finite() && g > 0.0));
+    assert_eq!(summary["settings"]["targets"].as_array().map(Vec::len), Some(2));
+    let ms = std::fs::read_to_string(dir.join("measurements.csv")).unwrap();
+    assert!(ms.contains(",target:0,") && ms.contains(",target:1,") && !ms.contains(",target,"));
+    let _ = std::fs::remove_dir_all(&dir);
+    // What cannot take several targets says so.
+    let bad = temp_dir("targets-bad");
+    let out = bad.to_str().unwrap();
+    assert_clean_failure(&occtrack(&["run", "--targets", "0", "--steps", "5", "--out", out]), "--targets 0");
+    let clairvoyant = ["run", "--targets", "2", "--planner", "clairvoyant", "--steps", "5", "--out", out];
+    assert_clean_failure(&occtrack(&clairvoyant), "tracks one target");
+    let team = ["run", "--targets", "2", "--decentralized", "--steps", "5", "--out", out];
+    assert_clean_failure(&occtrack(&team), "--targets");
+    let _ = std::fs::remove_dir_all(&bad);
+}

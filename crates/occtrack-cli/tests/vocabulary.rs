@@ -36,14 +36,14 @@ fn table(heading: &str, rows: usize) -> Vec<Entry> {
     entries
 }
 
-/// Whether `name` is an instance of `pattern` (`{i}`: digits, `{a}`: x, y or z).
+/// Whether `name` is an instance of `pattern` (`{i}`, `{j}`: digits, `{a}`: x, y or z).
 fn matches(pattern: &str, name: &str) -> bool {
     let (mut p, mut n) = (pattern, name);
     loop {
         if p.is_empty() {
             return n.is_empty();
         }
-        if let Some(rest) = p.strip_prefix("{i}") {
+        if let Some(rest) = p.strip_prefix("{i}").or_else(|| p.strip_prefix("{j}")) {
             let digits = n.chars().take_while(char::is_ascii_digit).count();
             if digits == 0 {
                 return false;
@@ -129,15 +129,29 @@ fn every_column_and_key_of_a_runs_files_is_in_the_tables_with_its_unit() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     };
     run(&["run", "--steps", "5", "--no-timing"], "run");
+    run(&["run", "--targets", "2", "--steps", "5", "--no-timing"], "targets");
     run(&["run", "--decentralized", "--steps", "5", "--no-timing"], "team");
-    for (file, letter) in [("run/steps.csv", 'S'), ("run/measurements.csv", 'M'), ("team/team_steps.csv", 'T')] {
-        check_names(&columns, file, letter, &header(&dir.join(file)));
+    // A run's files: the names of a one-target and of a two-target run together (some names
+    // are only in one of them), each name in the table.
+    let both = |file: &str, read: &dyn Fn(&Path) -> Vec<String>| -> Vec<String> {
+        let mut names = read(&dir.join("run").join(file));
+        for c in read(&dir.join("targets").join(file)) {
+            if !names.contains(&c) {
+                names.push(c);
+            }
+        }
+        names
+    };
+    let json_keys = |path: &Path| -> Vec<String> {
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        v.as_object().unwrap().keys().cloned().collect()
+    };
+    for (file, letter) in [("steps.csv", 'S'), ("measurements.csv", 'M')] {
+        check_names(&columns, &format!("run/{file}"), letter, &both(file, &|p| header(p)));
     }
-    for (file, letter) in [("run/summary.json", 'R'), ("team/summary.json", 'D')] {
-        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join(file)).unwrap()).unwrap();
-        let names: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
-        check_names(&keys, file, letter, &names);
-    }
+    check_names(&columns, "team/team_steps.csv", 'T', &header(&dir.join("team/team_steps.csv")));
+    check_names(&keys, "run/summary.json", 'R', &both("summary.json", &json_keys));
+    check_names(&keys, "team/summary.json", 'D', &json_keys(&dir.join("team/summary.json")));
     let _ = std::fs::remove_dir_all(&dir);
     // The matcher itself.
     assert!(matches("q{i}_true_{a}_m", "q12_true_z_m") && !matches("q{i}_true_{a}_m", "q_true_z_m"));

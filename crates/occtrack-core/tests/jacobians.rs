@@ -456,7 +456,8 @@ fn belief_propagation_adjoint_with_several_targets() {
         let mut prop = BeliefPropagator::new(model, Visibility::from_scenario(&scenario), options);
         let weights: Vec<f64> = (0..(h + 1) * m).map(|_| 1e6 * rng.random_range(0.5..2.0)).collect();
         let quad: Vec<f64> = (0..=h).map(|_| 3e5).collect();
-        let miss: Vec<f64> = (0..(h + 1) * m).map(|e| if e < m { 0.0 } else { 5e3 * rng.random_range(0.5..2.0) }).collect();
+        let miss: Vec<f64> =
+            (0..(h + 1) * m).map(|e| if e < m { 0.0 } else { 5e3 * rng.random_range(0.5..2.0) }).collect();
         prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap();
         // Some target must be seen partly for the miss term to have a gradient.
         seen += prop.miss_probabilities().iter().skip(m).filter(|&&p| p < 0.99).count();
@@ -543,7 +544,9 @@ fn several_targets_update_forms_adjoint_forms_and_screening_agree() {
             (traces, p, g, active, pairs)
         };
         let (ts, ps, gs, _, _) = run(UpdateForm::Sequential, AdjointForm::Dense, false);
-        for (form, adjoint) in [(UpdateForm::Information, AdjointForm::Dense), (UpdateForm::Sequential, AdjointForm::LowRank)] {
+        for (form, adjoint) in
+            [(UpdateForm::Information, AdjointForm::Dense), (UpdateForm::Sequential, AdjointForm::LowRank)]
+        {
             let (t, p, g, _, _) = run(form, adjoint, false);
             let tscale = ts.iter().fold(0.0f64, |a, v| a.max(v.abs()));
             assert!(t.iter().zip(&ts).all(|(a, b)| (a - b).abs() <= 1e-9 * tscale), "case {case}: traces");

@@ -96,6 +96,20 @@ impl CostWeights {
             reference,
         }
     }
+
+    /// The weights of the `robust` planner: the paper's, with the effort scaled by
+    /// `robust.effort_scale` and the localization, coverage and reach terms of `[robust]`.
+    pub fn robust(s: &Scenario) -> Self {
+        let r = &s.robust;
+        let paper = Self::from_scenario(s);
+        Self {
+            gamma: paper.gamma * r.effort_scale,
+            localization: r.localization_weight,
+            coverage: r.coverage_weight,
+            reach: r.reach_weight,
+            ..paper
+        }
+    }
 }
 
 /// How the plan is parameterised beyond the paper's one control per step, and how
@@ -120,6 +134,18 @@ impl CostOptions {
     /// The paper's cost: one control per step, δ at the mean.
     pub fn paper(occlusion: OcclusionMode) -> Self {
         Self { occlusion, block_steps: 1, uncertain_availability: false, footprint_steps: 0, smooth_collision: false }
+    }
+
+    /// The `robust` planner's options from `[robust]` (occlusions on).
+    pub fn robust(s: &Scenario) -> Self {
+        let r = &s.robust;
+        Self {
+            occlusion: OcclusionMode::Occluding,
+            block_steps: r.block_steps,
+            uncertain_availability: r.uncertain_availability,
+            footprint_steps: if r.footprint_availability { r.footprint_steps } else { 0 },
+            smooth_collision: r.smooth_collision,
+        }
     }
 }
 
@@ -154,11 +180,17 @@ pub struct HorizonCost {
     quad_traces: Vec<f64>,
     miss: Vec<f64>,
     sigma_q2: f64,
-    /// The target's motion alone (no quadrotor), to predict its block's covariance.
-    target_motion: occtrack_core::model::Dynamics,
-    /// The target block of V Q Vᵀ, and the target block predicted over the look-ahead.
-    target_q: DMatrix<f64>,
-    target_p: DMatrix<f64>,
+    /// Number of targets m.
+    targets: usize,
+    /// Per target: its motion alone (no quadrotor), to predict its block's covariance; its
+    /// block of V Q Vᵀ; and its block predicted over the look-ahead.
+    target_motion: Vec<occtrack_core::model::Dynamics>,
+    target_q: Vec<DMatrix<f64>>,
+    target_p: Vec<DMatrix<f64>>,
+    /// Per target, the largest eigenvalue of its position covariance's growth at each step of
+    /// the look-ahead (the slopes' preparation).
+    target_growth: Vec<f64>,
+    target_p0: Vec<nalgebra::Matrix2<f64>>,
     positions: Vec<Vector3<f64>>,
     position_grad: Vec<Vector3<f64>>,
     suffix: Vec<Vector3<f64>>,
@@ -451,7 +483,22 @@ impl HorizonCost {
         weights: CostWeights,
         options: CostOptions,
     ) -> Self {
-        let model = JointModel::new(scenario, n);
+        Self::with_model(scenario, JointModel::new(scenario, n), blocks, weights, options)
+    }
+
+    /// [`Self::with_options`] for a joint model of the caller's (its team size n, and one or
+    /// several targets; the rest of the scenario as `with_options` reads it). With m targets,
+    /// J sums their traces, each with the trace weight (every target's trace is scale-free
+    /// against the same reference), and their miss probabilities, each with the coverage
+    /// weight; the reach term aims every quadrotor at the target nearest to it (MODEL.md §11.9).
+    pub fn with_model(
+        scenario: &Scenario,
+        model: JointModel,
+        blocks: usize,
+        weights: CostWeights,
+        options: CostOptions,
+    ) -> Self {
+        let (n, m) = (model.layout.quadrotors(), model.layout.targets());
         let prop_options = PropagationOptions {
             footprint_steps: options.footprint_steps,
             ..PropagationOptions::from_scenario(scenario, options.occlusion)
@@ -461,10 +508,18 @@ impl HorizonCost {
         let quad = if weights.localization > 0.0 { trace * weights.localization / n.max(1) as f64 } else { 0.0 };
         let miss = trace * weights.reference * weights.coverage;
         let reach = trace * weights.reference * weights.reach;
-        let (t, d) = (model.layout.target(0), model.layout.target_dim(0));
-        let target_q = model.dynamics.process_noise().view((t, t), (d, d)).into_owned();
-        let target_motion =
-            occtrack_core::model::Dynamics::new(0, scenario.world.dt, 0.0, &[model.dynamics.target_motion(0)]);
+        let process_noise = model.dynamics.process_noise();
+        let blocks_of = |j: usize| (model.layout.target(j), model.layout.target_dim(j));
+        let target_q: Vec<DMatrix<f64>> = (0..m)
+            .map(|j| {
+                let (t, d) = blocks_of(j);
+                process_noise.view((t, t), (d, d)).into_owned()
+            })
+            .collect();
+        let target_motion = (0..m)
+            .map(|j| occtrack_core::model::Dynamics::new(0, scenario.world.dt, 0.0, &[model.dynamics.target_motion(j)]))
+            .collect();
+        let target_p = (0..m).map(|j| DMatrix::zeros(blocks_of(j).1, blocks_of(j).1)).collect();
         let sq = scenario.quadrotor.sigma_v * scenario.world.dt;
         let prop = BeliefPropagator::new(model, Visibility::from_scenario(scenario), prop_options);
         let pairs = prop.pairs().len();
@@ -476,11 +531,11 @@ impl HorizonCost {
             blocks,
             dt: scenario.world.dt,
             controls: vec![Vector3::zeros(); n * steps],
-            trace_weights: vec![trace; steps + 1],
+            trace_weights: vec![trace; (steps + 1) * m],
             quad_weights: if quad > 0.0 { vec![quad; steps + 1] } else { Vec::new() },
             // Step 0 is not planned.
             miss_weights: if miss > 0.0 {
-                (0..=steps).map(|k| if k == 0 { 0.0 } else { miss }).collect()
+                (0..(steps + 1) * m).map(|e| if e < m { 0.0 } else { miss }).collect()
             } else {
                 Vec::new()
             },
@@ -489,13 +544,16 @@ impl HorizonCost {
             aims: Vec::new(),
             anchor: None,
             reach_value: 0.0,
-            traces: Vec::with_capacity(steps + 1),
+            traces: Vec::with_capacity((steps + 1) * m),
             quad_traces: Vec::with_capacity(steps + 1),
-            miss: Vec::with_capacity(steps + 1),
+            miss: Vec::with_capacity((steps + 1) * m),
             sigma_q2: sq * sq,
+            targets: m,
             target_q,
             target_motion,
-            target_p: DMatrix::zeros(d, d),
+            target_p,
+            target_growth: vec![0.0; m],
+            target_p0: vec![nalgebra::Matrix2::zeros(); m],
             positions: Vec::with_capacity(n * (steps + 1)),
             position_grad: Vec::with_capacity(n * (steps + 1)),
             suffix: Vec::with_capacity(n),
@@ -613,10 +671,12 @@ impl HorizonCost {
         }
         let layout = &self.prop.model().layout;
         let base = self.prop.options.slope;
-        let (t, d) = (layout.target(0), layout.target_dim(0));
         let npairs = self.prop.pairs().len();
-        self.target_p.copy_from(&belief.cov.view((t, t), (d, d)));
-        let p0 = self.target_p.fixed_view::<2, 2>(0, 0).into_owned();
+        for (j, p) in self.target_p.iter_mut().enumerate() {
+            let (t, d) = (layout.target(j), layout.target_dim(j));
+            p.copy_from(&belief.cov.view((t, t), (d, d)));
+            self.target_p0[j] = p.fixed_view::<2, 2>(0, 0).into_owned();
+        }
         // Each pair's planning-time variance once; the steps below add the growth.
         self.base_variances.clear();
         self.base_variances.extend(
@@ -626,15 +686,17 @@ impl HorizonCost {
                 .map(|&pair| max_eigenvalue(&relative_horizontal_covariance(&belief.cov, layout, pair))),
         );
         for k in 1..=self.lookahead() {
-            // P ← F P Fᵀ + Q for the target block alone.
-            self.target_motion.transition_covariance_in_place(&mut self.target_p);
-            self.target_p += &self.target_q;
-            let growth = self.target_p.fixed_view::<2, 2>(0, 0) - p0;
-            let target_growth = max_eigenvalue(&growth.into_owned()).max(0.0);
+            // P ← F P Fᵀ + Q for each target block alone.
+            for j in 0..self.targets {
+                self.target_motion[j].transition_covariance_in_place(&mut self.target_p[j]);
+                self.target_p[j] += &self.target_q[j];
+                let growth = self.target_p[j].fixed_view::<2, 2>(0, 0) - self.target_p0[j];
+                self.target_growth[j] = max_eigenvalue(&growth.into_owned()).max(0.0);
+            }
             for (pi, &pair) in self.prop.pairs().iter().enumerate() {
                 let quads = usize::from(matches!(pair.observer, Observer::Quadrotor(_)))
                     + usize::from(matches!(pair.observed, Entity::Quadrotor(_)));
-                let grown = if pair.observed == Entity::Target(0) { target_growth } else { 0.0 };
+                let grown = if let Entity::Target(j) = pair.observed { self.target_growth[j] } else { 0.0 };
                 let var = self.base_variances[pi] + grown + quads as f64 * k as f64 * self.sigma_q2;
                 self.slopes[(k - 1) * npairs + pi] = if var.is_finite() { probit_slope(base, var) } else { base };
             }
@@ -648,7 +710,8 @@ impl HorizonCost {
         &self.slopes
     }
 
-    /// P_miss(k), k = 0…H, of the last evaluation.
+    /// P_miss,j(k) of the last evaluation, entry k·m + j for k = 0…H and the m targets (one
+    /// per step with one target).
     pub fn miss_probabilities(&self) -> &[f64] {
         &self.miss
     }
@@ -675,7 +738,8 @@ impl HorizonCost {
         self.prop.max_availability_gap()
     }
 
-    /// Target traces tr(C Σ_k), k = 0…H, of the last evaluation.
+    /// Target traces tr(C_j Σ_k) of the last evaluation, entry k·m + j for k = 0…H and the m
+    /// targets (one per step with one target).
     pub fn traces(&self) -> &[f64] {
         &self.traces
     }
@@ -690,14 +754,18 @@ impl HorizonCost {
         for m in self.prop.means() {
             self.positions.extend((0..n).map(|i| layout.quad_position(m, i)));
         }
+        let m = self.targets;
         let mut j = 0.0;
         for k in 0..=steps {
-            j += self.trace_weights[k] * self.traces[k] + w.beta * self.collision(k);
+            let trace: f64 = (k * m..(k + 1) * m).map(|e| self.trace_weights[e] * self.traces[e]).sum();
+            j += trace + w.beta * self.collision(k);
             if let Some(q) = self.quad_weights.get(k) {
                 j += q * self.quad_traces[k];
             }
-            if let Some(c) = self.miss_weights.get(k) {
-                j += c * self.miss[k];
+            if !self.miss_weights.is_empty() {
+                for e in k * m..(k + 1) * m {
+                    j += self.miss_weights[e] * self.miss[e];
+                }
             }
             if k < steps {
                 j += w.gamma * self.controls[k * n..(k + 1) * n].iter().map(|u| u.norm_squared()).sum::<f64>();
@@ -722,11 +790,10 @@ impl HorizonCost {
             return;
         }
         let (n, b, steps) = (self.n, self.options.block_steps, self.lookahead());
-        let target = Aim::point(self.final_target());
         let fp = self.footprint;
         let scale = (2.0 * self.reach).sqrt() * b as f64 * self.dt;
         for (i, p) in self.positions[steps * n..].iter().enumerate() {
-            let aim = self.aims.get(i).copied().unwrap_or(target);
+            let aim = self.aims.get(i).copied().unwrap_or_else(|| Aim::point(self.final_target(i)));
             let zc = p.z.clamp(0.0, fp.far);
             let inside = p.z > 0.0 && p.z < fp.far;
             for (axis, d, r, tan) in
@@ -817,8 +884,11 @@ impl HorizonCost {
         let last = &self.positions[self.lookahead() * self.n..];
         if self.aims.len() == self.n {
             reach_cost_to(last, &self.aims, self.footprint, grad)
+        } else if self.targets == 1 {
+            reach_cost(last, self.final_target(0), self.footprint, grad)
         } else {
-            reach_cost(last, self.final_target(), self.footprint, grad)
+            let aims: Vec<Aim> = (0..self.n).map(|i| Aim::point(self.final_target(i))).collect();
+            reach_cost_to(last, &aims, self.footprint, grad)
         }
     }
 
@@ -882,6 +952,7 @@ impl HorizonCost {
     /// information gained at the estimate's mean, which a search has reason to doubt, pulls
     /// every quadrotor back there (MODEL.md §11.6).
     pub fn set_trace_factor(&mut self, factor: f64) {
+        // Every target's trace weight.
         let w = self.weights.alpha * self.weights.trace_scale * factor;
         self.trace_weights.fill(w);
     }
@@ -891,11 +962,25 @@ impl HorizonCost {
         &self.aims
     }
 
-    /// The target's predicted horizontal mean at the end of the look-ahead (last propagation).
-    fn final_target(&self) -> nalgebra::Vector2<f64> {
+    /// The predicted horizontal mean at the end of the look-ahead (last propagation) of the
+    /// target quadrotor `i` aims at: with one target, that target; with several, the one
+    /// nearest to the quadrotor's position at the start (horizontally), so that the aim does
+    /// not change with the plan being evaluated.
+    fn final_target(&self, i: usize) -> nalgebra::Vector2<f64> {
         let layout = &self.prop.model().layout;
-        let m = self.prop.means().last().expect("the propagation has H + 1 means");
-        layout.target_position(m, 0)
+        let means = self.prop.means();
+        let last = means.last().expect("the propagation has H + 1 means");
+        if self.targets == 1 {
+            return layout.target_position(last, 0);
+        }
+        let p = layout.quad_position(&means[0], i).xy();
+        let nearest = (0..self.targets)
+            .min_by(|&a, &b| {
+                let d = |j: usize| (layout.target_position(&means[0], j) - p).norm_squared();
+                d(a).total_cmp(&d(b))
+            })
+            .unwrap_or(0);
+        layout.target_position(last, nearest)
     }
 
     fn propagate(&mut self, start: &Belief, z: &[f64], record: bool) -> Result<f64, CostError> {

@@ -56,6 +56,16 @@ pub enum BuildError {
         /// The planners that have one.
         supported: String,
     },
+    /// The planner (or the decentralized team) takes one target and the scenario has several.
+    #[error("planner '{planner}' tracks one target and the scenario has {targets} ({why})")]
+    OneTarget {
+        /// The planner asked for.
+        planner: &'static str,
+        /// The scenario's number of targets.
+        targets: usize,
+        /// Why.
+        why: &'static str,
+    },
     /// The planner does not optimise a horizon cost (`occtrack plan --evaluate`, a warm start).
     #[error("planner '{planner}' has no horizon cost (planners that do: {supported})")]
     NoHorizonCost {
@@ -214,6 +224,14 @@ pub fn build_planner(
     n: usize,
     seed: u64,
 ) -> Result<Box<dyn Planner>, BuildError> {
+    let targets = scenario.target_count();
+    if targets > 1 && kind == PlannerKind::Clairvoyant {
+        return Err(BuildError::OneTarget {
+            planner: kind.name(),
+            targets,
+            why: "the reference knows one target's true future path",
+        });
+    }
     (PlannerEntry::of(kind).build)(scenario, n, seed)
 }
 

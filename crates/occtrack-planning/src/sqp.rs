@@ -98,27 +98,15 @@ impl SqpPlanner {
     /// The `robust` planner: the paper's SQP with the ingredients of `scenario.robust`.
     pub fn robust(scenario: &Scenario, n: usize) -> Self {
         let r = &scenario.robust;
-        let paper = CostWeights::from_scenario(scenario);
-        let weights = CostWeights {
-            gamma: paper.gamma * r.effort_scale,
-            localization: r.localization_weight,
-            coverage: r.coverage_weight,
-            reach: r.reach_weight,
-            ..paper
-        };
-        let options = CostOptions {
-            occlusion: OcclusionMode::Occluding,
-            block_steps: r.block_steps,
-            uncertain_availability: r.uncertain_availability,
-            footprint_steps: if r.footprint_availability { r.footprint_steps } else { 0 },
-            smooth_collision: r.smooth_collision,
-        };
+        let (weights, options) = (CostWeights::robust(scenario), CostOptions::robust(scenario));
         let cost = HorizonCost::with_options(scenario, n, scenario.planner.horizon, weights, options);
         let mut planner = Self::with_cost(scenario, "robust", cost);
         planner.solver.settings.max_iterations = r.max_iterations.max(1);
         planner.solver.settings.progress_tolerance = r.progress_tolerance;
         planner.solver.settings.scaling = HessianScaling::Rayleigh;
-        if r.search_coverage > 0.0 && r.reach_weight > 0.0 {
+        // The search (MODEL.md §11.6 item 7) looks for the one target of the scenario; with
+        // several, every quadrotor's reach term aims at the target nearest to it instead.
+        if r.search_coverage > 0.0 && r.reach_weight > 0.0 && scenario.target_count() == 1 {
             planner.search = Some(SearchGrid::from_scenario(scenario));
         }
         if r.anchor_std > 0.0 && r.reach_weight > 0.0 && !scenario.cameras.is_empty() {

@@ -762,3 +762,61 @@ fn the_curvature_of_the_aimed_reach_term_is_its_hessian() {
     }
     assert!(active >= 4, "the reach term was active in only {active} cases");
 }
+
+#[test]
+fn robust_cost_with_several_targets_has_exact_gradients() {
+    // Two or three targets (constant velocity and Singer, spread ±1 m so that the quadrotors
+    // aim at different ones): J sums their traces and miss probabilities, the reach term aims
+    // each quadrotor at the target nearest to it; the analytic gradient against central
+    // differences as above.
+    use occtrack_core::model::{JointModel, TargetMotion};
+    use occtrack_planning::cost::{CostOptions, CostWeights};
+    let mut scenario = Scenario::default();
+    scenario.robust.coverage_weight = 10.0;
+    let mut rng = ChaCha8Rng::seed_from_u64(22);
+    let (mut compared, mut skipped, mut covered) = (0, 0, 0);
+    for case in 0..24 {
+        let n = 1 + case % 3;
+        let cv = TargetMotion::ConstantVelocity { sigma_a: 1.0 };
+        let singer = TargetMotion::Singer { sigma_a: 0.8, correlation_time: 1.5 };
+        let motions = if case % 2 == 0 { vec![cv, singer] } else { vec![singer, cv, cv] };
+        let model = JointModel::with_targets(&scenario, n, &motions);
+        let layout = model.layout.clone();
+        let mut mean = nalgebra::DVector::zeros(layout.dim());
+        let mut var = nalgebra::DVector::from_element(layout.dim(), 1e-4);
+        for i in 0..n {
+            let p = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-0.5..0.5), rng.random_range(0.5..3.0));
+            mean.fixed_rows_mut::<3>(layout.quadrotor(i)).copy_from(&p);
+        }
+        for j in 0..layout.targets() {
+            let t = layout.target(j);
+            mean[t] = -1.0 + 2.0 * j as f64 / (layout.targets() - 1) as f64 + rng.random_range(-0.2..0.2);
+            mean[t + 1] = rng.random_range(-0.3..0.3);
+            mean[t + 2] = rng.random_range(-0.3..0.3);
+            for a in 0..layout.target_dim(j) {
+                var[t + a] = [2.5e-3, 1e-2, 0.25][a / 2];
+            }
+        }
+        let l = nalgebra::DMatrix::from_fn(layout.dim(), layout.dim(), |_, _| rng.random_range(-0.02..0.02));
+        let belief = Belief { mean, cov: nalgebra::DMatrix::from_diagonal(&var) + &l * l.transpose() };
+        let mut cost = HorizonCost::with_model(
+            &scenario,
+            model,
+            1 + case % 2,
+            CostWeights::robust(&scenario),
+            CostOptions::robust(&scenario),
+        );
+        cost.set_prune_delta(0.0);
+        cost.prepare(&belief);
+        let z: Vec<f64> = (0..cost.dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (c, k) =
+            check_gradient(&mut cost, &belief, &z, 1e-5, &format!("case {case} (n {n}, {} targets)", motions.len()));
+        compared += c;
+        skipped += k;
+        let m = motions.len();
+        assert_eq!(cost.traces().len(), (cost.lookahead() + 1) * m);
+        covered += usize::from(cost.miss_probabilities()[m..].iter().any(|&p| p < 0.999));
+    }
+    assert!(compared >= 9 * skipped, "compared {compared}, skipped {skipped}");
+    assert!(covered >= 8, "coverage active in only {covered} cases");
+}

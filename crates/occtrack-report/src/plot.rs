@@ -228,6 +228,10 @@ where
     for r in &ep.records {
         xs.extend([r.target.x, r.estimate.x]);
         ys.extend([r.target.y, r.estimate.y]);
+        for t in &r.targets {
+            xs.extend([t.truth.x, t.estimate.x]);
+            ys.extend([t.truth.y, t.estimate.y]);
+        }
         for q in &r.quadrotors {
             xs.push(q.x);
             ys.push(q.y);
@@ -290,6 +294,20 @@ where
         .map_err(plot_err)?
         .label("target (estimate)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
+    // Several targets: the others' paths and estimates in the same colours (target 0's are
+    // the ones above).
+    for j in 1..ep.records.first().map_or(0, |r| r.targets.len()) {
+        top.draw_series(LineSeries::new(
+            ep.records.iter().map(|r| (r.targets[j].truth.x, r.targets[j].truth.y)),
+            BLUE.stroke_width(2),
+        ))
+        .map_err(plot_err)?;
+        top.draw_series(LineSeries::new(
+            ep.records.iter().map(|r| (r.targets[j].estimate.x, r.targets[j].estimate.y)),
+            RED,
+        ))
+        .map_err(plot_err)?;
+    }
     let every = (ep.records.len() / 8).max(1);
     for (k, r) in ep.records.iter().enumerate().filter(|(k, _)| k % every == every - 1) {
         let s = top

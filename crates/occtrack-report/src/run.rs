@@ -108,13 +108,13 @@ pub fn write_measurements_csv(path: &Path, episode: &Episode) -> Result<(), Repo
         "filter_variance_m2",
         "predicted_availability",
     ])?;
+    let targets = episode.records.first().map_or(1, |r| r.targets.len().max(1));
     for r in &episode.records {
         for m in &r.measurement_log {
             w.record([
                 r.step.to_string(),
                 m.pair.observer.to_string(),
-                // An episode tracks one target.
-                occtrack_core::model::entity_name(m.pair.observed, 1),
+                occtrack_core::model::entity_name(m.pair.observed, targets),
                 exact(m.z.x),
                 exact(m.z.y),
                 exact(m.z.z),
@@ -140,37 +140,47 @@ pub fn write_measurements_csv(path: &Path, episode: &Episode) -> Result<(), Repo
 pub fn write_steps_csv(path: &Path, episode: &Episode, timing: bool) -> Result<(), ReportError> {
     let mut w = CsvFile::create(path.to_path_buf())?;
     let n = episode.initial_quadrotors.len();
-    let mut header: Vec<String> = [
-        "step",
-        "time_s",
-        "target_x_m",
-        "target_y_m",
-        "estimate_x_m",
-        "estimate_y_m",
-        "error_m",
-        "target_trace",
-        "target_nees",
-        "target_bound_m2",
-        "measurements",
-        "target_measurements",
-        "target_lost",
-        "plan_status",
-        "plan_iterations",
-        "plan_cost",
-        "plan_time_ms",
-        "plan_pairs",
-        "plan_searching",
-        "plan_anchoring",
-        "min_separation_m",
-        "min_clearance_m",
-        "collisions",
-        "outside_workspace",
-        "safety",
-        "safety_correction_mps",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
+    // Several targets: each one's columns in place of the one target's position columns.
+    let m = episode.records.first().map_or(0, |r| r.targets.len());
+    let position_columns: Vec<String> = if m == 0 {
+        ["target_x_m", "target_y_m", "estimate_x_m", "estimate_y_m"].iter().map(|s| s.to_string()).collect()
+    } else {
+        (0..m)
+            .flat_map(|j| {
+                ["x_m", "y_m", "est_x_m", "est_y_m", "error_m", "trace"]
+                    .into_iter()
+                    .map(move |c| format!("target{j}_{c}"))
+            })
+            .collect()
+    };
+    let mut header: Vec<String> = ["step", "time_s"].iter().map(|s| s.to_string()).collect();
+    header.extend(position_columns);
+    header.extend(
+        [
+            "error_m",
+            "target_trace",
+            "target_nees",
+            "target_bound_m2",
+            "measurements",
+            "target_measurements",
+            "target_lost",
+            "plan_status",
+            "plan_iterations",
+            "plan_cost",
+            "plan_time_ms",
+            "plan_pairs",
+            "plan_searching",
+            "plan_anchoring",
+            "min_separation_m",
+            "min_clearance_m",
+            "collisions",
+            "outside_workspace",
+            "safety",
+            "safety_correction_mps",
+        ]
+        .iter()
+        .map(|s| s.to_string()),
+    );
     for i in 0..n {
         for what in ["true", "est"] {
             for a in ["x", "y", "z"] {
@@ -183,13 +193,21 @@ pub fn write_steps_csv(path: &Path, episode: &Episode, timing: bool) -> Result<(
     }
     w.record(&header)?;
     for r in &episode.records {
-        let mut row: Vec<String> = vec![
-            r.step.to_string(),
-            exact(r.time),
-            exact(r.target.x),
-            exact(r.target.y),
-            exact(r.estimate.x),
-            exact(r.estimate.y),
+        let mut row: Vec<String> = vec![r.step.to_string(), exact(r.time)];
+        if m == 0 {
+            row.extend([exact(r.target.x), exact(r.target.y), exact(r.estimate.x), exact(r.estimate.y)]);
+        }
+        for t in &r.targets {
+            row.extend([
+                exact(t.truth.x),
+                exact(t.truth.y),
+                exact(t.estimate.x),
+                exact(t.estimate.y),
+                exact(t.error),
+                exact(t.trace),
+            ]);
+        }
+        row.extend([
             exact(r.error),
             exact(r.target_trace),
             exact(r.nees),
@@ -210,7 +228,7 @@ pub fn write_steps_csv(path: &Path, episode: &Episode, timing: bool) -> Result<(
             r.outside_workspace.to_string(),
             r.safety.to_string(),
             exact(r.safety_correction),
-        ];
+        ]);
         for i in 0..n {
             for p in [&r.quadrotors[i], &r.quadrotor_estimates[i], &r.controls[i]] {
                 row.extend(p.iter().map(|v| exact(*v)));

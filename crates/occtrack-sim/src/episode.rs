@@ -34,7 +34,7 @@ use occtrack_planning::{PlanRequest, Planner, SafetyFilter, TruthPreview};
 
 pub use occtrack_core::rng::{rng_for, streams};
 
-use crate::metrics::{BodyMetrics, EpisodeSummary, LostTarget, MeasurementLog, StepRecord};
+use crate::metrics::{BodyMetrics, EpisodeSummary, LostTarget, MeasurementLog, StepRecord, TargetStep};
 use crate::sensing::Sensing;
 use crate::trajectory::TargetPath;
 use crate::truth::Truth;
@@ -104,8 +104,12 @@ pub struct EpisodeSpec<'a> {
     pub scenario: &'a Scenario,
     /// True initial quadrotor positions.
     pub initial_quadrotors: Vec<Vector3<f64>>,
-    /// The target's true path (at least `steps + 1` positions).
+    /// The target's true path (at least `steps + 1` positions; the first target's, with
+    /// several).
     pub path: &'a TargetPath,
+    /// With several targets (`[[targets]]`), the true paths of targets 1, 2, … (as long as
+    /// `path`); empty with one.
+    pub other_paths: &'a [TargetPath],
     /// Number of steps.
     pub steps: usize,
     /// Seed of the motion and measurement noise.
@@ -141,6 +145,7 @@ impl<'a> EpisodeSpec<'a> {
             scenario,
             initial_quadrotors: scenario.team.initial_positions(),
             path,
+            other_paths: &[],
             steps: scenario.simulation.steps,
             seed: scenario.simulation.seed,
             timing: true,
@@ -185,17 +190,19 @@ pub fn fly(
     options: FlightOptions<'_>,
     on_step: impl FnMut(&StepRecord),
 ) -> Result<(Episode, TargetPath, Box<dyn Planner>), SimError> {
-    let path = TargetPath::for_scenario(scenario)?;
+    let paths = TargetPath::all_for_scenario(scenario)?;
     let spec = EpisodeSpec {
         timing: options.timing,
         log_measurements: options.log_measurements,
         keep_replay: options.keep_replay,
         cancel: options.cancel,
-        ..EpisodeSpec::from_scenario(scenario, &path)
+        other_paths: &paths[1..],
+        ..EpisodeSpec::from_scenario(scenario, &paths[0])
     };
     let mut planner = occtrack_planning::build_planner(kind, scenario, scenario.team.count, scenario.simulation.seed)?;
     let episode = run_episode(&spec, planner.as_mut(), on_step)?;
-    Ok((episode, path, planner))
+    let first = paths.into_iter().next().expect("a scenario has at least one target");
+    Ok((episode, first, planner))
 }
 
 /// Runs one episode with `planner`, calling `on_step` after every step (for progress bars).
@@ -209,23 +216,33 @@ pub fn run_episode(
     if n == 0 {
         return Err(SimError::Setup("an episode needs at least one quadrotor".into()));
     }
-    if spec.path.positions.len() < spec.steps + 1 {
-        return Err(SimError::PathTooShort { have: spec.path.positions.len(), need: spec.steps + 1 });
+    let paths: Vec<&TargetPath> = std::iter::once(spec.path).chain(spec.other_paths).collect();
+    let m = sc.target_count();
+    if paths.len() != m {
+        return Err(SimError::Setup(format!(
+            "the scenario has {m} targets, the episode was given {} paths",
+            paths.len()
+        )));
+    }
+    if let Some(p) = paths.iter().find(|p| p.positions.len() < spec.steps + 1) {
+        return Err(SimError::PathTooShort { have: p.positions.len(), need: spec.steps + 1 });
     }
     let model = JointModel::new(sc, n);
     let layout = model.layout.clone();
     let layout = &layout;
     let mut ekf = JointEkf::new(model);
-    let mut truth = Truth::new(sc, &spec.initial_quadrotors, spec.path, spec.seed);
+    let owned: Vec<TargetPath> = paths.iter().map(|p| (*p).clone()).collect();
+    let mut truth = Truth::with_paths(sc, &spec.initial_quadrotors, &owned, spec.seed);
     let mut sensing = Sensing::new(sc, n, spec.seed);
     let dt = sc.world.dt;
 
-    let mut belief = Belief::initial(sc, &truth.quadrotors, truth.target(), spec.path.initial_velocity());
+    let starts: Vec<_> = (0..m).map(|j| (truth.target_at(j), paths[j].initial_velocity())).collect();
+    let mut belief = Belief::initial_targets(sc, &truth.quadrotors, &starts);
     let initial_belief = belief.clone();
     let mut variances = Vec::new();
     let mut safety = SafetyFilter::new(sc, n);
     let shape = SeparationShape::from_scenario(sc);
-    let mut lost = LostTarget::from_scenario(sc);
+    let mut lost = vec![LostTarget::from_scenario(sc); m];
     let mut crb = spec.pcrb.then(|| PosteriorCrb::new(JointModel::new(sc, n), &belief.cov));
     planner.reset();
     safety.reset();
@@ -273,22 +290,40 @@ pub fn run_episode(
             ekf.update_all(&mut belief, &ms).map_err(|source| SimError::Filter { step, source })?;
         }
 
-        let estimate = layout.target_position(&belief.mean, 0);
         let bodies = BodyMetrics::of(&truth.quadrotors, &shape, sc);
-        let target_ms = ms.iter().filter(|m| m.pair.observed == Entity::Target(0)).count();
-        let error = (estimate - target).norm();
+        let targets: Vec<TargetStep> = (0..m)
+            .map(|j| {
+                let (truth_j, estimate) = (truth.target_at(j), layout.target_position(&belief.mean, j));
+                let error = (estimate - truth_j).norm();
+                let measurements = ms.iter().filter(|x| x.pair.observed == Entity::Target(j)).count();
+                TargetStep {
+                    truth: truth_j,
+                    estimate,
+                    error,
+                    trace: belief.target_trace(layout, j, sc.planner.target_block),
+                    nees: belief.target_nees(layout, j, truth_j),
+                    measurements,
+                    lost: lost[j].step(error, measurements),
+                    bound: crb.as_ref().map(|c| c.target_position_bound(j)),
+                }
+            })
+            .collect();
+        // One target: its own values; several: the aggregates of `StepRecord::targets`.
+        let mean = |f: &dyn Fn(&TargetStep) -> f64| {
+            if m == 1 { f(&targets[0]) } else { targets.iter().map(f).sum::<f64>() / m as f64 }
+        };
         let rec = StepRecord {
             step,
             time: (step + 1) as f64 * dt,
             target,
-            estimate,
-            error,
-            target_trace: belief.target_trace(layout, 0, sc.planner.target_block),
+            estimate: targets[0].estimate,
+            error: mean(&|t| t.error),
+            target_trace: mean(&|t| t.trace),
             target_cov: belief.target_position_cov(layout, 0),
-            nees: belief.target_nees(layout, 0, target),
+            nees: mean(&|t| t.nees),
             measurements: ms.len(),
-            target_measurements: target_ms,
-            lost: lost.step(error, target_ms),
+            target_measurements: targets.iter().map(|t| t.measurements).sum(),
+            lost: targets.iter().any(|t| t.lost),
             quadrotors: truth.quadrotors.clone(),
             quadrotor_estimates: (0..n).map(|i| layout.quad_position(&belief.mean, i)).collect(),
             controls: u,
@@ -317,7 +352,8 @@ pub fn run_episode(
             } else {
                 Vec::new()
             },
-            target_bound: crb.as_ref().map(|c| c.target_position_bound(0)),
+            target_bound: crb.as_ref().map(|_| mean(&|t| t.bound.unwrap_or(f64::NAN))),
+            targets: if m == 1 { Vec::new() } else { targets },
         };
         if let Some(what) = rec.first_non_finite() {
             return Err(SimError::NonFinite { step, what });
@@ -325,6 +361,6 @@ pub fn run_episode(
         on_step(&rec);
         records.push(rec);
     }
-    let summary = EpisodeSummary::from_records(&records, dt, spec.timing);
+    let summary = EpisodeSummary::from_records_with(&records, dt, spec.timing, sc.simulation.lost_error);
     Ok(Episode { initial_quadrotors: spec.initial_quadrotors.clone(), initial_belief, records, summary })
 }

@@ -103,6 +103,142 @@ pub struct StepRecord {
     /// The posterior Cramér–Rao bound of the target position after this step's update: tr of
     /// its 2 × 2 block, m² (MODEL.md §11.8; `None` unless [`EpisodeSpec::pcrb`]).
     pub target_bound: Option<f64>,
+    /// With several targets, each one's step (the fields above then aggregate them: `error`,
+    /// `target_trace`, `nees` and `target_bound` are the means over the targets,
+    /// `target_measurements` the sum, `lost` whether any is lost; `target`, `estimate` and
+    /// `target_cov` are the first target's). Empty with one target.
+    pub targets: Vec<TargetStep>,
+}
+
+/// One target's part of a step of an episode with several targets.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TargetStep {
+    /// True position.
+    pub truth: Vector2<f64>,
+    /// Estimated position.
+    pub estimate: Vector2<f64>,
+    /// ‖estimate − truth‖, metres.
+    pub error: f64,
+    /// Trace of its covariance block (the planner's block setting).
+    pub trace: f64,
+    /// NEES of its position.
+    pub nees: f64,
+    /// Measurements of it received.
+    pub measurements: usize,
+    /// Whether it counts as lost.
+    pub lost: bool,
+    /// The posterior Cramér–Rao bound of its position, m² (as [`StepRecord::target_bound`]).
+    pub bound: Option<f64>,
+}
+
+/// The target metrics of an episode (for one target of several: `summary.json`'s `targets`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TargetSummary {
+    /// Mean position error, metres.
+    pub mean_error_m: f64,
+    /// Maximum position error, metres.
+    pub max_error_m: f64,
+    /// Root mean square position error, metres.
+    pub rmse_m: f64,
+    /// Its posterior Cramér–Rao bound, metres (absent when the bound was not computed).
+    #[serde(default)]
+    pub rmse_bound_m: Option<f64>,
+    /// Mean trace of its covariance block.
+    pub mean_target_trace: f64,
+    /// Mean NEES of its position.
+    pub mean_target_nees: f64,
+    /// 99th percentile of the position error, metres.
+    pub error_p99_m: f64,
+    /// Mean error over the last 10 s divided by the mean error over seconds 5–15; absent for
+    /// episodes shorter than 25 s.
+    pub drift_ratio: Option<f64>,
+    /// Whether it was lost at any step.
+    pub lost_target: bool,
+    /// Steps at which it counted as lost.
+    pub lost_steps: usize,
+    /// Time it counted as lost, seconds.
+    pub lost_time_s: f64,
+    /// Longest stretch of consecutive lost steps, seconds.
+    pub longest_lost_s: f64,
+}
+
+/// One step of one target as [`TargetSummary::of`] reads it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TargetSample {
+    /// Time of the step, seconds.
+    pub time: f64,
+    /// Position error, metres.
+    pub error: f64,
+    /// Trace of the covariance block.
+    pub trace: f64,
+    /// NEES of the position.
+    pub nees: f64,
+    /// The bound's tr, m².
+    pub bound: Option<f64>,
+    /// Lost at this step.
+    pub lost: bool,
+}
+
+impl TargetSummary {
+    /// The metrics of one target's steps (each `dt` long).
+    pub fn of(samples: &[TargetSample], dt: f64) -> Self {
+        let k = samples.len().max(1) as f64;
+        let errors: Vec<f64> = samples.iter().map(|s| s.error).collect();
+        let (mut longest, mut run) = (0usize, 0usize);
+        for s in samples {
+            run = if s.lost { run + 1 } else { 0 };
+            longest = longest.max(run);
+        }
+        let lost_steps = samples.iter().filter(|s| s.lost).count();
+        let mean_between = |from: f64, to: f64| {
+            let e: Vec<f64> = samples.iter().filter(|s| s.time > from && s.time <= to).map(|s| s.error).collect();
+            e.iter().sum::<f64>() / e.len().max(1) as f64
+        };
+        let duration = samples.last().map_or(0.0, |s| s.time);
+        let drift_ratio = (duration >= 25.0).then(|| mean_between(duration - 10.0, duration) / mean_between(5.0, 15.0));
+        let mut sorted = errors.clone();
+        sorted.sort_by(f64::total_cmp);
+        Self {
+            mean_error_m: errors.iter().sum::<f64>() / k,
+            max_error_m: errors.iter().cloned().fold(0.0, f64::max),
+            rmse_m: (errors.iter().map(|e| e * e).sum::<f64>() / k).sqrt(),
+            rmse_bound_m: samples
+                .iter()
+                .map(|s| s.bound)
+                .sum::<Option<f64>>()
+                .filter(|_| !samples.is_empty())
+                .map(|b| (b / k).sqrt()),
+            mean_target_trace: samples.iter().map(|s| s.trace).sum::<f64>() / k,
+            mean_target_nees: samples.iter().map(|s| s.nees).sum::<f64>() / k,
+            error_p99_m: percentile(&sorted, 0.99),
+            drift_ratio: drift_ratio.filter(|d| d.is_finite()),
+            lost_target: lost_steps > 0,
+            lost_steps,
+            lost_time_s: lost_steps as f64 * dt,
+            longest_lost_s: longest as f64 * dt,
+        }
+    }
+}
+
+/// GOSPA (generalised optimal sub-pattern assignment; Rahmathullah, García-Fernández and
+/// Svensson, FUSION 2017) between equally many true and estimated points with p = 2, cut-off
+/// `c` and α = 2: √(min over assignments π of Σ_i min(‖x_i − y_π(i)‖, c)²) (with equal
+/// cardinalities there is no miss or false-target term; a pair farther apart than c costs c²,
+/// what a miss and a false target cost together). The assignment is Kuhn–Munkres
+/// (`pathfinding`) on the distances in integer units of 10⁻¹² m²; the value is then computed
+/// in floating point from the assignment found.
+pub fn gospa(truth: &[Vector2<f64>], estimates: &[Vector2<f64>], c: f64) -> f64 {
+    let m = truth.len().min(estimates.len());
+    if m == 0 {
+        return 0.0;
+    }
+    let cost = |i: usize, j: usize| (truth[i] - estimates[j]).norm().min(c).powi(2);
+    let weights: Vec<i64> =
+        (0..m).flat_map(|i| (0..m).map(move |j| (i, j))).map(|(i, j)| -(cost(i, j) * 1e12).round() as i64).collect();
+    let assignment = pathfinding::matrix::Matrix::from_vec(m, m, weights)
+        .map(|w| pathfinding::kuhn_munkres::kuhn_munkres(&w).1)
+        .unwrap_or_else(|_| (0..m).collect());
+    assignment.iter().enumerate().map(|(i, &j)| cost(i, j)).sum::<f64>().sqrt()
 }
 
 impl StepRecord {
@@ -254,14 +390,28 @@ pub struct EpisodeSummary {
     /// MODEL.md §11.6).
     #[serde(default)]
     pub anchor_steps: usize,
+    /// With several targets, each one's metrics (the target metrics above are then those of
+    /// the per-step aggregates of [`StepRecord::targets`]); absent with one target.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub targets: Vec<TargetSummary>,
+    /// With several targets, the mean over steps of the GOSPA distance between the true and
+    /// the estimated target positions ([`gospa`], c = `simulation.lost_error`), metres; absent
+    /// with one target.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gospa_m: Option<f64>,
 }
 
 impl EpisodeSummary {
     /// Summarises step records of steps `dt` long. With `timing = false` the planner times are
     /// left out (they are the only quantity that is not reproducible from the seed).
     pub fn from_records(records: &[StepRecord], dt: f64, timing: bool) -> Self {
+        Self::from_records_with(records, dt, timing, 0.0)
+    }
+
+    /// [`Self::from_records`], with the GOSPA cut-off `gospa_cutoff` (m) for an episode of
+    /// several targets.
+    pub fn from_records_with(records: &[StepRecord], dt: f64, timing: bool, gospa_cutoff: f64) -> Self {
         let k = records.len().max(1) as f64;
-        let errors: Vec<f64> = records.iter().map(|r| r.error).collect();
         let times: Vec<f64> = records.iter().map(|r| r.plan_time.as_secs_f64() * 1e3).collect();
         let min_sep = records.iter().map(|r| r.min_separation).fold(f64::INFINITY, f64::min);
         let min_clear = records.iter().map(|r| r.min_clearance).fold(f64::INFINITY, f64::min);
@@ -271,40 +421,33 @@ impl EpisodeSummary {
             *plan_counts.entry(r.plan_status.to_string()).or_insert(0) += 1;
             *safety_counts.entry(r.safety.to_string()).or_insert(0) += 1;
         }
-        let (mut longest, mut run) = (0usize, 0usize);
-        for r in records {
-            run = if r.lost { run + 1 } else { 0 };
-            longest = longest.max(run);
-        }
-        let lost_steps = records.iter().filter(|r| r.lost).count();
-        let mean_between = |from: f64, to: f64| {
-            let e: Vec<f64> = records.iter().filter(|r| r.time > from && r.time <= to).map(|r| r.error).collect();
-            e.iter().sum::<f64>() / e.len().max(1) as f64
-        };
-        let duration = records.last().map_or(0.0, |r| r.time);
-        let drift_ratio = (duration >= 25.0).then(|| mean_between(duration - 10.0, duration) / mean_between(5.0, 15.0));
-        let mut sorted = errors.clone();
-        sorted.sort_by(f64::total_cmp);
+        let top: Vec<TargetSample> = records
+            .iter()
+            .map(|r| TargetSample {
+                time: r.time,
+                error: r.error,
+                trace: r.target_trace,
+                nees: r.nees,
+                bound: r.target_bound,
+                lost: r.lost,
+            })
+            .collect();
+        let t = TargetSummary::of(&top, dt);
         let altitudes = records.iter().flat_map(|r| r.quadrotors.iter().map(|q| q.z));
         let (zmin, zmax) = altitudes.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), z| (a.min(z), b.max(z)));
         Self {
-            mean_error_m: errors.iter().sum::<f64>() / k,
-            max_error_m: errors.iter().cloned().fold(0.0, f64::max),
-            rmse_m: (errors.iter().map(|e| e * e).sum::<f64>() / k).sqrt(),
-            rmse_bound_m: records
-                .iter()
-                .map(|r| r.target_bound)
-                .sum::<Option<f64>>()
-                .filter(|_| !records.is_empty())
-                .map(|b| (b / k).sqrt()),
-            mean_target_trace: records.iter().map(|r| r.target_trace).sum::<f64>() / k,
-            mean_target_nees: records.iter().map(|r| r.nees).sum::<f64>() / k,
-            error_p99_m: percentile(&sorted, 0.99),
-            drift_ratio: drift_ratio.filter(|d| d.is_finite()),
-            lost_target: lost_steps > 0,
-            lost_steps,
-            lost_time_s: lost_steps as f64 * dt,
-            longest_lost_s: longest as f64 * dt,
+            mean_error_m: t.mean_error_m,
+            max_error_m: t.max_error_m,
+            rmse_m: t.rmse_m,
+            rmse_bound_m: t.rmse_bound_m,
+            mean_target_trace: t.mean_target_trace,
+            mean_target_nees: t.mean_target_nees,
+            error_p99_m: t.error_p99_m,
+            drift_ratio: t.drift_ratio,
+            lost_target: t.lost_target,
+            lost_steps: t.lost_steps,
+            lost_time_s: t.lost_time_s,
+            longest_lost_s: t.longest_lost_s,
             collisions: records.iter().map(|r| r.collisions).sum(),
             min_separation_m: min_sep.is_finite().then_some(min_sep),
             min_clearance_m: min_clear.is_finite().then_some(min_clear),
@@ -322,6 +465,36 @@ impl EpisodeSummary {
             mean_plan_pairs: records.iter().map(|r| r.plan_pairs as f64).sum::<f64>() / k,
             search_steps: records.iter().filter(|r| r.plan_searching).count(),
             anchor_steps: records.iter().filter(|r| r.plan_anchoring).count(),
+            targets: (0..records.first().map_or(0, |r| r.targets.len()))
+                .map(|j| {
+                    let samples: Vec<TargetSample> = records
+                        .iter()
+                        .map(|r| {
+                            let t = &r.targets[j];
+                            TargetSample {
+                                time: r.time,
+                                error: t.error,
+                                trace: t.trace,
+                                nees: t.nees,
+                                bound: t.bound,
+                                lost: t.lost,
+                            }
+                        })
+                        .collect();
+                    TargetSummary::of(&samples, dt)
+                })
+                .collect(),
+            gospa_m: records.first().filter(|r| !r.targets.is_empty()).map(|_| {
+                records
+                    .iter()
+                    .map(|r| {
+                        let truth: Vec<_> = r.targets.iter().map(|t| t.truth).collect();
+                        let est: Vec<_> = r.targets.iter().map(|t| t.estimate).collect();
+                        gospa(&truth, &est, gospa_cutoff)
+                    })
+                    .sum::<f64>()
+                    / k
+            }),
         }
     }
 }
@@ -474,4 +647,56 @@ pub fn mean_control_change<'a>(controls: impl IntoIterator<Item = &'a [Vector3<f
         last = Some(u);
     }
     (count > 0).then(|| sum / count as f64)
+}
+
+#[cfg(test)]
+mod gospa_tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+
+    /// GOSPA by brute force over every assignment (an independent reference).
+    fn brute_force(x: &[Vector2<f64>], y: &[Vector2<f64>], c: f64) -> f64 {
+        fn permutations(k: usize) -> Vec<Vec<usize>> {
+            if k == 0 {
+                return vec![Vec::new()];
+            }
+            permutations(k - 1)
+                .into_iter()
+                .flat_map(|p| {
+                    (0..k).map(move |at| {
+                        let mut q = p.clone();
+                        q.insert(at, k - 1);
+                        q
+                    })
+                })
+                .collect()
+        }
+        permutations(x.len())
+            .iter()
+            .map(|p| p.iter().enumerate().map(|(i, &j)| (x[i] - y[j]).norm().min(c).powi(2)).sum::<f64>())
+            .fold(f64::INFINITY, f64::min)
+            .sqrt()
+    }
+
+    #[test]
+    fn gospa_is_the_best_assignment_with_the_cut_off() {
+        // Hand values: matched in the swapped order; a pair beyond c costs c².
+        let x = [Vector2::new(0.0, 0.0), Vector2::new(1.0, 0.0)];
+        let y = [Vector2::new(1.1, 0.0), Vector2::new(0.0, 0.2)];
+        assert!((gospa(&x, &y, 0.5) - (0.01f64 + 0.04).sqrt()).abs() < 1e-12);
+        let far = [Vector2::new(5.0, 0.0), Vector2::new(0.0, 0.2)];
+        assert!((gospa(&x, &far, 0.5) - (0.25f64 + 0.04).sqrt()).abs() < 1e-12);
+        assert_eq!(gospa(&[], &[], 0.5), 0.0);
+        // Random sets of 1–6 points against brute force.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for case in 0..200 {
+            let m = 1 + case % 6;
+            let pts = |rng: &mut rand_chacha::ChaCha8Rng| -> Vec<Vector2<f64>> {
+                (0..m).map(|_| Vector2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))).collect()
+            };
+            let (x, y) = (pts(&mut rng), pts(&mut rng));
+            let (a, b) = (gospa(&x, &y, 0.5), brute_force(&x, &y, 0.5));
+            assert!((a - b).abs() <= 1e-9, "case {case}: {a} vs brute force {b}");
+        }
+    }
 }

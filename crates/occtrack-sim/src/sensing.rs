@@ -27,7 +27,7 @@ impl Sensing {
     pub fn new(scenario: &Scenario, n: usize, seed: u64) -> Self {
         Self {
             model: JointModel::new(scenario, n),
-            pairs: all_pairs(scenario.cameras.len(), n, 1),
+            pairs: all_pairs(scenario.cameras.len(), n, scenario.target_count()),
             vis: Visibility::from_scenario(scenario),
             rng: rng_for(seed, streams::MEASUREMENT),
             slope: scenario.visibility.slope,

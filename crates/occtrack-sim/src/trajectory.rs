@@ -172,10 +172,51 @@ impl TargetPath {
     /// target outside the workspace is an error naming its line (a built-in path may leave a
     /// workspace narrower than itself: the filter's target region then acts, MODEL.md §5).
     pub fn for_scenario(scenario: &occtrack_core::Scenario) -> Result<Self, TrajectoryError> {
-        let mut rng = occtrack_core::rng::rng_for(scenario.simulation.seed, occtrack_core::rng::streams::TRAJECTORY);
-        let (tr, steps, dt) = (&scenario.trajectory, scenario.simulation.steps, scenario.world.dt);
+        Self::for_trajectory(scenario, &scenario.target_list()[0].1, occtrack_core::rng::streams::TRAJECTORY)
+    }
+
+    /// Every target's path ([`occtrack_core::Scenario::target_list`]): target 0's as
+    /// [`Self::for_scenario`], target j's (j ≥ 1) random walk from stream
+    /// [`occtrack_core::rng::streams::target_trajectory`]`(j)` of the seed.
+    pub fn all_for_scenario(scenario: &occtrack_core::Scenario) -> Result<Vec<Self>, TrajectoryError> {
+        scenario
+            .target_list()
+            .iter()
+            .enumerate()
+            .map(|(j, (_, tr))| Self::for_trajectory(scenario, tr, occtrack_core::rng::streams::target_trajectory(j)))
+            .collect()
+    }
+
+    /// The path `tr` over the scenario's `simulation.steps`, the random walk drawn from
+    /// `stream` of its seed, shifted by `tr.offset`.
+    fn for_trajectory(
+        scenario: &occtrack_core::Scenario,
+        tr: &TrajectorySettings,
+        stream: u64,
+    ) -> Result<Self, TrajectoryError> {
+        let mut path = Self::unshifted(scenario, tr, stream)?;
+        let offset = Vector2::from(tr.offset);
+        if offset != Vector2::zeros() {
+            for p in &mut path.positions {
+                *p += offset;
+            }
+        }
+        Ok(path)
+    }
+
+    fn unshifted(
+        scenario: &occtrack_core::Scenario,
+        tr: &TrajectorySettings,
+        stream: u64,
+    ) -> Result<Self, TrajectoryError> {
+        let mut rng = occtrack_core::rng::rng_for(scenario.simulation.seed, stream);
+        let (steps, dt) = (scenario.simulation.steps, scenario.world.dt);
+        let offset = Vector2::from(tr.offset);
         let w = &scenario.workspace;
-        let inside = |p: &Vector2<f64>| (w.x[0]..=w.x[1]).contains(&p.x) && (w.y[0]..=w.y[1]).contains(&p.y);
+        let inside = |p: &Vector2<f64>| {
+            let p = p + offset;
+            (w.x[0]..=w.x[1]).contains(&p.x) && (w.y[0]..=w.y[1]).contains(&p.y)
+        };
         let workspace = format!("workspace x [{}, {}] m, y [{}, {}] m", w.x[0], w.x[1], w.y[0], w.y[1]);
         if let (TrajectoryKind::Csv, Some(file)) = (tr.kind, &tr.csv) {
             // The path interpolates between the rows it uses, so checking those rows (the box is

@@ -16,12 +16,12 @@ pub fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
     Vector3::new(StandardNormal.sample(rng), StandardNormal.sample(rng), StandardNormal.sample(rng))
 }
 
-/// The true quadrotors and target of one episode.
+/// The true quadrotors and targets of one episode.
 #[derive(Debug, Clone)]
 pub struct Truth {
     /// True quadrotor positions.
     pub quadrotors: Vec<Vector3<f64>>,
-    path: TargetPath,
+    paths: Vec<TargetPath>,
     step: usize,
     dt: f64,
     sigma_q: f64,
@@ -32,10 +32,15 @@ impl Truth {
     /// The truth at step 0: the quadrotors at `initial`, the target at the start of `path`;
     /// motion noise from stream [`streams::MOTION`] of `seed`.
     pub fn new(scenario: &Scenario, initial: &[Vector3<f64>], path: &TargetPath, seed: u64) -> Self {
+        Self::with_paths(scenario, initial, std::slice::from_ref(path), seed)
+    }
+
+    /// [`Self::new`] with one path per target (target j at the start of `paths[j]`).
+    pub fn with_paths(scenario: &Scenario, initial: &[Vector3<f64>], paths: &[TargetPath], seed: u64) -> Self {
         let dt = scenario.world.dt;
         Self {
             quadrotors: initial.to_vec(),
-            path: path.clone(),
+            paths: paths.to_vec(),
             step: 0,
             dt,
             sigma_q: scenario.quadrotor.sigma_v * dt,
@@ -57,9 +62,19 @@ impl Truth {
         self.step
     }
 
-    /// The true target position now.
+    /// The true position now of the target (the first, with several).
     pub fn target(&self) -> Vector2<f64> {
-        self.path.positions[self.step]
+        self.paths[0].positions[self.step]
+    }
+
+    /// The true position now of target `j`.
+    pub fn target_at(&self, j: usize) -> Vector2<f64> {
+        self.paths[j].positions[self.step]
+    }
+
+    /// The number of targets.
+    pub fn targets(&self) -> usize {
+        self.paths.len()
     }
 
     /// The true joint state in `layout`, with the target's entries past its position (velocity,
@@ -69,7 +84,9 @@ impl Truth {
         for (i, p) in self.quadrotors.iter().enumerate() {
             truth.fixed_rows_mut::<3>(layout.quadrotor(i)).copy_from(p);
         }
-        truth.fixed_rows_mut::<2>(layout.target(0)).copy_from(&self.target());
+        for j in 0..layout.targets().min(self.paths.len()) {
+            truth.fixed_rows_mut::<2>(layout.target(j)).copy_from(&self.target_at(j));
+        }
         truth
     }
 }

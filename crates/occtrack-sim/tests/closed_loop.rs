@@ -261,3 +261,67 @@ fn screening_leaves_a_large_team_episode_unchanged() {
     let off = episode(&s, PlannerKind::Robust, 25, 4);
     assert_eq!(strip(&on), strip(&off));
 }
+
+#[test]
+fn one_target_written_as_a_targets_entry_flies_the_same_episode() {
+    // [[targets]] with one entry equal to [target] + [trajectory] is the one-target scenario:
+    // the same records bit for bit (the several-target code path reduces to the paper's).
+    let mut scenario = Scenario::default();
+    scenario.simulation.steps = 60;
+    let mut listed = scenario.clone();
+    listed.targets = vec![occtrack_core::settings::TargetSettings {
+        trajectory: Some(scenario.trajectory.clone()),
+        ..scenario.target.clone()
+    }];
+    let options = occtrack_sim::FlightOptions { timing: false, ..Default::default() };
+    let (mut a, _, _) = occtrack_sim::fly(&scenario, PlannerKind::Robust, options, |_| {}).unwrap();
+    let (mut b, _, _) = occtrack_sim::fly(&listed, PlannerKind::Robust, options, |_| {}).unwrap();
+    // Wall times are the one thing that differs.
+    for r in a.records.iter_mut().chain(b.records.iter_mut()) {
+        r.plan_time = std::time::Duration::ZERO;
+    }
+    assert_eq!(a.records, b.records);
+    assert_eq!(a.summary, b.summary);
+}
+
+#[test]
+fn two_and_three_targets_are_all_tracked() {
+    // `run --targets N`'s placement, 3 quadrotors, 300 steps (30 s): nobody collides, robust
+    // loses no target, and with two targets each one's mean error stays below 0.2 m for robust
+    // and the paper's planner (one target alone: ≈ 0.06–0.09 m; the paper's planner loses
+    // target 0 for one step here, 0.51 m off, as it loses the one target more often than
+    // robust does, docs/RESULTS.md). Three targets for three quadrotors are tracked (never lost) but
+    // not to that accuracy: every quadrotor flies low over its target, none stays where the
+    // global camera fixes the team, and the common translation drifts (docs/MODEL.md §11.9).
+    // The summary's per-target metrics and GOSPA agree with the records.
+    for (count, kind) in [(2, PlannerKind::Robust), (2, PlannerKind::Hausman2016), (3, PlannerKind::Robust)] {
+        let mut scenario = Scenario::default().with_target_count(count);
+        scenario.simulation.steps = 300;
+        let options = occtrack_sim::FlightOptions { timing: false, ..Default::default() };
+        let (e, _, _) = occtrack_sim::fly(&scenario, kind, options, |_| {}).unwrap();
+        let s = &e.summary;
+        assert_eq!(s.targets.len(), count);
+        assert_eq!(s.collisions, 0, "{count} targets, {kind}");
+        for (j, t) in s.targets.iter().enumerate() {
+            assert!(kind != PlannerKind::Robust || !t.lost_target, "{count} targets, {kind}: target {j} lost {t:?}");
+            assert!(count > 2 || t.mean_error_m < 0.2, "{count} targets, {kind}: target {j} {t:?}");
+        }
+        assert!(e.records.iter().all(|r| r.targets.len() == count));
+        let mean: f64 = s.targets.iter().map(|t| t.mean_error_m).sum::<f64>() / count as f64;
+        assert!((s.mean_error_m - mean).abs() < 1e-12, "the top level is the mean over the targets");
+        // GOSPA per step is at most the root of the summed squared (cut-off) errors: the
+        // labelled assignment is one candidate.
+        let g = s.gospa_m.expect("several targets have a GOSPA");
+        let labelled: f64 = e
+            .records
+            .iter()
+            .map(|r| r.targets.iter().map(|t| t.error.min(scenario.simulation.lost_error).powi(2)).sum::<f64>().sqrt())
+            .sum::<f64>()
+            / e.records.len() as f64;
+        assert!(g > 0.0 && g <= labelled + 1e-12, "GOSPA {g} vs labelled {labelled}");
+        // Every target is measured.
+        for j in 0..count {
+            assert!(e.records.iter().filter(|r| r.targets[j].measurements > 0).count() > 150, "target {j} rarely seen");
+        }
+    }
+}

@@ -256,6 +256,12 @@ pub(crate) fn build_agents(spec: &TeamSpec<'_>) -> Result<(WorldAgent, Vec<Quadr
     if n == 0 {
         return Err(TeamError::Setup("a team needs at least one quadrotor".into()));
     }
+    if sc.target_count() > 1 {
+        return Err(TeamError::Setup(format!(
+            "a decentralized team tracks one target and the scenario has {} ([[targets]]); run it centralized",
+            sc.target_count()
+        )));
+    }
     if spec.path.positions.len() < steps + 1 {
         return Err(TeamError::Setup(format!(
             "the target path has {} positions, the episode needs {}",

@@ -41,22 +41,40 @@ impl Belief {
         target_position: Vector2<f64>,
         target_velocity: Vector2<f64>,
     ) -> Self {
-        let t = &scenario.target;
-        let motion = t.motion_model();
-        let layout = StateLayout::with_targets(quadrotors.len(), &[motion.dim()]);
+        let one = Scenario { targets: Vec::new(), ..scenario.clone() };
+        Self::initial_targets(&one, quadrotors, &[(target_position, target_velocity)])
+    }
+
+    /// [`Self::initial`] for every target of [`Scenario::target_list`]: target j at
+    /// `targets[j]` = (position, velocity) with its own `position_std` and `velocity_std` (and
+    /// `sigma_a` for a Singer acceleration). `targets` has one entry per target of the
+    /// scenario (extra entries are ignored, missing ones start at the origin at rest).
+    pub fn initial_targets(
+        scenario: &Scenario,
+        quadrotors: &[Vector3<f64>],
+        targets: &[(Vector2<f64>, Vector2<f64>)],
+    ) -> Self {
+        let list = scenario.target_list();
+        let motions: Vec<_> = list.iter().map(|(t, _)| t.motion_model()).collect();
+        let dims: Vec<usize> = motions.iter().map(|m| m.dim()).collect();
+        let layout = StateLayout::with_targets(quadrotors.len(), &dims);
         let mut mean = DVector::zeros(layout.dim());
         let mut var = DVector::zeros(layout.dim());
         for (i, p) in quadrotors.iter().enumerate() {
             mean.fixed_rows_mut::<3>(layout.quadrotor(i)).copy_from(p);
             var.fixed_rows_mut::<3>(layout.quadrotor(i)).fill(scenario.team.position_std.powi(2));
         }
-        let o = layout.target(0);
-        mean.fixed_rows_mut::<2>(o).copy_from(&target_position);
-        mean.fixed_rows_mut::<2>(o + 2).copy_from(&target_velocity);
-        var.fixed_rows_mut::<2>(o).fill(t.position_std.powi(2));
-        var.fixed_rows_mut::<2>(o + 2).fill(t.velocity_std.powi(2));
-        // Components past the velocity (the Singer acceleration): zero mean, stationary spread.
-        var.rows_mut(o + 4, layout.target_dim(0) - 4).fill(motion.sigma_a().powi(2));
+        for (j, ((t, _), motion)) in list.iter().zip(&motions).enumerate() {
+            let (position, velocity) = targets.get(j).copied().unwrap_or_default();
+            let o = layout.target(j);
+            mean.fixed_rows_mut::<2>(o).copy_from(&position);
+            mean.fixed_rows_mut::<2>(o + 2).copy_from(&velocity);
+            var.fixed_rows_mut::<2>(o).fill(t.position_std.powi(2));
+            var.fixed_rows_mut::<2>(o + 2).fill(t.velocity_std.powi(2));
+            // Components past the velocity (the Singer acceleration): zero mean, stationary
+            // spread.
+            var.rows_mut(o + 4, layout.target_dim(j) - 4).fill(motion.sigma_a().powi(2));
+        }
         Self { mean, cov: DMatrix::from_diagonal(&var) }
     }
 

@@ -23,6 +23,15 @@ use nalgebra::{DMatrix, DVector, Vector3};
 use super::motion::{DiscreteMotion, TargetMotion};
 use super::state::{QUAD_DIM, StateLayout};
 
+/// One row a of an upper-triangular matrix with anything off its unit diagonal: the row index,
+/// its diagonal entry and its other nonzero entries (column, value).
+#[derive(Debug, Clone, PartialEq)]
+struct SparseRow {
+    index: usize,
+    diagonal: f64,
+    off: Vec<(usize, f64)>,
+}
+
 /// One target block, discretised: its offset in the joint state and the nonzero structure of
 /// its transition and noise.
 #[derive(Debug, Clone, PartialEq)]
@@ -30,12 +39,11 @@ struct MotionBlock {
     offset: usize,
     model: TargetMotion,
     discrete: DiscreteMotion,
-    /// Per row a of F with anything off its unit diagonal: (a, F_aa, [(k, F_ak) for k > a,
-    /// F_ak ≠ 0]).
-    rows: Vec<(usize, f64, Vec<(usize, f64)>)>,
-    /// Per column a of F with anything off its unit diagonal, descending: (a, F_aa, [(k, F_ka)
-    /// for k < a, F_ka ≠ 0]) (the rows of Fᵀ).
-    cols: Vec<(usize, f64, Vec<(usize, f64)>)>,
+    /// The rows a of F with anything off its unit diagonal, ascending (off: F_ak ≠ 0, k > a).
+    rows: Vec<SparseRow>,
+    /// The columns a of F with anything off its unit diagonal, descending (off: F_ka ≠ 0,
+    /// k < a): the rows of Fᵀ.
+    cols: Vec<SparseRow>,
     /// The nonzero entries (r, c, Q_rc) of Q.
     noise: Vec<(usize, usize, f64)>,
 }
@@ -48,14 +56,14 @@ impl MotionBlock {
         let rows = (0..d)
             .filter_map(|a| {
                 let off: Vec<_> = (a + 1..d).filter(|&k| f[(a, k)] != 0.0).map(|k| (k, f[(a, k)])).collect();
-                (!off.is_empty() || f[(a, a)] != 1.0).then_some((a, f[(a, a)], off))
+                (!off.is_empty() || f[(a, a)] != 1.0).then_some(SparseRow { index: a, diagonal: f[(a, a)], off })
             })
             .collect();
         let cols = (0..d)
             .rev()
             .filter_map(|a| {
                 let off: Vec<_> = (0..a).filter(|&k| f[(k, a)] != 0.0).map(|k| (k, f[(k, a)])).collect();
-                (!off.is_empty() || f[(a, a)] != 1.0).then_some((a, f[(a, a)], off))
+                (!off.is_empty() || f[(a, a)] != 1.0).then_some(SparseRow { index: a, diagonal: f[(a, a)], off })
             })
             .collect();
         let q = &discrete.process_noise;
@@ -71,11 +79,11 @@ impl MotionBlock {
     /// `data[index(k)]`. `self.rows` (ascending) applies F, `self.cols` (descending) Fᵀ: with
     /// F upper triangular, each row reads only entries not yet rewritten.
     #[inline]
-    fn apply(entries: &[(usize, f64, Vec<(usize, f64)>)], data: &mut [f64], index: impl Fn(usize) -> usize) {
-        for (a, faa, off) in entries {
-            let ia = index(*a);
-            let mut v = if *faa == 1.0 { data[ia] } else { faa * data[ia] };
-            for &(k, f) in off {
+    fn apply(entries: &[SparseRow], data: &mut [f64], index: impl Fn(usize) -> usize) {
+        for row in entries {
+            let ia = index(row.index);
+            let mut v = if row.diagonal == 1.0 { data[ia] } else { row.diagonal * data[ia] };
+            for &(k, f) in &row.off {
                 v += f * data[index(k)];
             }
             data[ia] = v;

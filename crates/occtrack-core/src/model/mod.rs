@@ -30,9 +30,10 @@ pub struct JointModel {
 
 impl JointModel {
     /// The model of `scenario` with `n` quadrotors (the scenario's team size is not used, so
-    /// that a caller can override it).
+    /// that a caller can override it) and every target of [`Scenario::target_list`].
     pub fn new(scenario: &Scenario, n: usize) -> Self {
-        Self::with_targets(scenario, n, &[scenario.target.motion_model()])
+        let motions: Vec<TargetMotion> = scenario.target_list().iter().map(|(t, _)| t.motion_model()).collect();
+        Self::with_targets(scenario, n, &motions)
     }
 
     /// The model of `scenario` with `n` quadrotors and one target block per entry of
@@ -49,7 +50,11 @@ impl JointModel {
                 cameras,
                 NoiseModel { sigma0: scenario.sensor.sigma0, k: scenario.sensor.noise_k },
             ),
-            target_region: scenario.target.within_workspace.then_some([scenario.workspace.x, scenario.workspace.y]),
+            // One region for every target: the first target's setting (all of them in practice).
+            target_region: scenario.target_list()[0]
+                .0
+                .within_workspace
+                .then_some([scenario.workspace.x, scenario.workspace.y]),
         }
     }
 }

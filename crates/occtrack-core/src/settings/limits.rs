@@ -7,6 +7,8 @@ pub const MAX_BODY_EXTENT: f64 = 100.0;
 pub const MAX_BODY_VERTICES: usize = 1000;
 /// Largest team a scenario may ask for (memory grows with n², time with n³).
 pub const MAX_QUADROTORS: usize = 200;
+/// Largest number of targets (`[[targets]]`; the state grows by 4–6 entries per target).
+pub const MAX_TARGETS: usize = 100;
 /// Largest horizon × team size (the planner's dense Hessian has (3·h·n)² entries).
 pub const MAX_PLAN_STEPS: usize = 600;
 /// Largest episode length (every step is recorded).

@@ -78,6 +78,11 @@ pub struct Scenario {
     /// The team's radio for decentralized tracking (`occtrack run --decentralized`): faults
     /// injected and the replay window.
     pub communication: CommunicationSettings,
+    /// Several targets: one entry per target, each with every field of `[target]` and its own
+    /// `trajectory` (every field of `[trajectory]`, its `offset` placing it). Absent (the
+    /// default): one target, described by `[target]` and `[trajectory]`.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub targets: Vec<TargetSettings>,
 }
 
 impl Default for Scenario {
@@ -98,7 +103,57 @@ impl Default for Scenario {
             trajectory: TrajectorySettings::default(),
             simulation: SimulationSettings::default(),
             communication: CommunicationSettings::default(),
+            targets: Vec::new(),
         }
+    }
+}
+
+/// Distance of the targets' offsets from the scenario's own path offset when
+/// [`Scenario::with_target_count`] places several targets, metres.
+pub const TARGET_RING_RADIUS: f64 = 1.0;
+
+impl Scenario {
+    /// Every target: its filter model and initial uncertainty (a `[target]` without
+    /// `trajectory`) and its true path. The entries of `[[targets]]`, each with its own
+    /// trajectory or the scenario's `[trajectory]`; without `[[targets]]`, the one target of
+    /// `[target]` and `[trajectory]`.
+    pub fn target_list(&self) -> Vec<(TargetSettings, TrajectorySettings)> {
+        if self.targets.is_empty() {
+            return vec![(TargetSettings { trajectory: None, ..self.target.clone() }, self.trajectory.clone())];
+        }
+        self.targets
+            .iter()
+            .map(|t| {
+                let path = t.trajectory.clone().unwrap_or_else(|| self.trajectory.clone());
+                (TargetSettings { trajectory: None, ..t.clone() }, path)
+            })
+            .collect()
+    }
+
+    /// The number of targets.
+    pub fn target_count(&self) -> usize {
+        self.targets.len().max(1)
+    }
+
+    /// This scenario with `count` targets placed by the rule of `occtrack run --targets`
+    /// (MODEL.md §8): `count` = 1 leaves it as it is; otherwise every target has the model of
+    /// `[target]` and the path of `[trajectory]` shifted by `TARGET_RING_RADIUS` (1 m) in the
+    /// direction 2πj/`count` from the path's own offset (j = 0, 1, …: two targets at ±1 m in
+    /// x), replacing any `[[targets]]`.
+    pub fn with_target_count(mut self, count: usize) -> Self {
+        if count <= 1 {
+            return self;
+        }
+        self.targets = (0..count)
+            .map(|j| {
+                let a = 2.0 * std::f64::consts::PI * j as f64 / count as f64;
+                let mut path = self.trajectory.clone();
+                path.offset =
+                    [path.offset[0] + TARGET_RING_RADIUS * a.cos(), path.offset[1] + TARGET_RING_RADIUS * a.sin()];
+                TargetSettings { trajectory: Some(path), ..self.target.clone() }
+            })
+            .collect();
+        self
     }
 }
 
@@ -191,10 +246,16 @@ impl Scenario {
         let text = crate::input::read_file(path, crate::input::MAX_SETTINGS_BYTES)
             .map_err(|e| SettingsError::Read { path: path.display().to_string(), reason: e.to_string() })?;
         let mut s = Self::from_toml_str(&text, Some(&path.display().to_string()))?;
-        if let (Some(csv), Some(dir)) = (&s.trajectory.csv, path.parent())
-            && csv.is_relative()
-        {
-            s.trajectory.csv = Some(dir.join(csv));
+        if let Some(dir) = path.parent() {
+            let paths =
+                std::iter::once(&mut s.trajectory).chain(s.targets.iter_mut().filter_map(|t| t.trajectory.as_mut()));
+            for tr in paths {
+                if let Some(csv) = &tr.csv
+                    && csv.is_relative()
+                {
+                    tr.csv = Some(dir.join(csv));
+                }
+            }
         }
         Ok(s)
     }
@@ -579,6 +640,81 @@ mod tests {
             assert!(matches!(err, SettingsError::Parse { .. }), "{text}: {err}");
             assert!(err.to_string().contains("x.toml"));
         }
+    }
+
+    #[test]
+    fn several_targets_parse_validate_and_round_trip() {
+        let text = "[[targets]]\ntrajectory = { kind = \"figure-eight\", offset = [-1.0, 0.0] }\n\
+                    [[targets]]\nsigma_a = 0.5\nmotion = \"singer\"\n\
+                    trajectory = { kind = \"spiral\", offset = [1.0, 0.0] }\n\
+                    [[targets]]\nposition_std = 0.2\n";
+        let s = Scenario::from_toml_str(text, None).unwrap();
+        assert_eq!(s.target_count(), 3);
+        let list = s.target_list();
+        assert_eq!(list[0].1.offset, [-1.0, 0.0]);
+        assert_eq!(
+            (list[1].0.sigma_a, list[1].0.motion, list[1].1.kind),
+            (0.5, MotionKind::Singer, TrajectoryKind::Spiral)
+        );
+        // An entry without its own trajectory takes [trajectory]; every entry's other fields
+        // default as [target]'s do.
+        assert_eq!(list[2].1, s.trajectory);
+        assert_eq!(list[2].0.position_std, 0.2);
+        assert_eq!(list[2].0.velocity_std, TargetSettings::default().velocity_std);
+        assert!(list.iter().all(|(t, _)| t.trajectory.is_none()));
+        // The TOML it writes reads back to the same scenario.
+        assert_eq!(Scenario::from_toml_str(&s.to_toml_string(), None).unwrap(), s);
+        // Without [[targets]]: the one target of [target] and [trajectory], and nothing new in
+        // the TOML written.
+        let one = Scenario::default();
+        assert_eq!(one.target_count(), 1);
+        assert_eq!(one.target_list(), vec![(one.target.clone(), one.trajectory.clone())]);
+        assert!(!one.to_toml_string().contains("targets"));
+    }
+
+    #[test]
+    fn a_bad_target_entry_is_named_by_its_index() {
+        let cases = [
+            ("[[targets]]\n[[targets]]\nsigma_a = -1.0\n", "targets[1].sigma_a"),
+            ("[[targets]]\ntrajectory = { speed = 0.0 }\n", "targets[0].trajectory.speed"),
+            ("[[targets]]\ntrajectory = { offset = [1.0, inf] }\n", "targets[0].trajectory.offset[1]"),
+            ("[[targets]]\nmotion = \"singer\"\ncorrelation_time = 0.0\n", "targets[0].correlation_time"),
+            ("[target]\ntrajectory = { kind = \"spiral\" }\n", "target.trajectory"),
+        ];
+        for (text, field) in cases {
+            match Scenario::from_toml_str(text, None) {
+                Err(SettingsError::Invalid { field: f, .. }) => assert_eq!(f, field, "{text}"),
+                other => panic!("{text}: {other:?}"),
+            }
+        }
+        // An unknown field in an entry or in its trajectory is a parse error naming it.
+        for (text, name) in
+            [("[[targets]]\nsigma = 1.0\n", "sigma"), ("[[targets]]\ntrajectory = { kinds = 1 }\n", "kinds")]
+        {
+            let err = Scenario::from_toml_str(text, None).unwrap_err();
+            assert!(matches!(err, SettingsError::Parse { .. }) && err.to_string().contains(name), "{text}: {err}");
+        }
+        let many = "[[targets]]\n".repeat(MAX_TARGETS + 1);
+        assert!(
+            matches!(Scenario::from_toml_str(&many, None), Err(SettingsError::Invalid { field, .. }) if field == "targets")
+        );
+    }
+
+    #[test]
+    fn targets_are_placed_on_a_ring_around_the_paths_offset() {
+        let mut s = Scenario::default();
+        s.trajectory.offset = [0.5, 0.0];
+        assert_eq!(s.clone().with_target_count(1), s, "one target: unchanged");
+        let two = s.clone().with_target_count(2);
+        let offsets: Vec<[f64; 2]> = two.target_list().iter().map(|(_, t)| t.offset).collect();
+        assert_eq!(offsets[0], [1.5, 0.0]);
+        assert!((offsets[1][0] + 0.5).abs() < 1e-15 && offsets[1][1].abs() < 1e-15, "{offsets:?}");
+        let three = s.with_target_count(3);
+        for (j, (_, t)) in three.target_list().iter().enumerate() {
+            let d = ((t.offset[0] - 0.5).powi(2) + t.offset[1].powi(2)).sqrt();
+            assert!((d - TARGET_RING_RADIUS).abs() < 1e-12, "target {j}: {d}");
+        }
+        three.validate().unwrap();
     }
 
     #[test]

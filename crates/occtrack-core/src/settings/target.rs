@@ -41,6 +41,11 @@ pub struct TargetSettings {
     /// knows it: a mean estimate that a prediction or an update carries outside is projected
     /// back onto the boundary (MODEL.md §5). Off in the paper's profile.
     pub within_workspace: bool,
+    /// Only in an entry of `[[targets]]`: this target's true path, with every field of
+    /// `[trajectory]` (absent: the scenario's `[trajectory]`). The one-target form takes
+    /// `[trajectory]` instead.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trajectory: Option<TrajectorySettings>,
 }
 
 impl Default for TargetSettings {
@@ -52,6 +57,7 @@ impl Default for TargetSettings {
             position_std: 0.05,
             velocity_std: 0.1,
             within_workspace: true,
+            trajectory: None,
         }
     }
 }
@@ -97,6 +103,9 @@ pub struct TrajectorySettings {
     /// point after its last time. Without it (the default), a file that does not cover the
     /// whole episode is an error.
     pub hold_last: bool,
+    /// A shift of the whole path on the ground, [x, y] metres (with several targets, where
+    /// each one's path is placed).
+    pub offset: [f64; 2],
 }
 
 impl Default for TrajectorySettings {
@@ -111,6 +120,7 @@ impl Default for TrajectorySettings {
             random_walk_bound: Some(1.5),
             csv: None,
             hold_last: false,
+            offset: [0.0, 0.0],
         }
     }
 }
@@ -151,6 +161,9 @@ impl TrajectorySettings {
         positive("trajectory.random_walk_step", tr.random_walk_step)?;
         if let Some(b) = tr.random_walk_bound {
             positive("trajectory.random_walk_bound", b)?;
+        }
+        for (a, v) in tr.offset.iter().enumerate() {
+            super::validate::check(&format!("trajectory.offset[{a}]"), *v, v.is_finite(), "must be finite")?;
         }
         if tr.kind == TrajectoryKind::Csv && tr.csv.is_none() {
             return Err(SettingsError::invalid(

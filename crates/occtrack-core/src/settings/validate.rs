@@ -5,6 +5,7 @@ use super::*;
 impl Scenario {
     /// Checks every value; the error names the first offending field.
     pub fn validate(&self) -> Result<(), SettingsError> {
+        self.validate_targets()?;
         positive("world.dt", self.world.dt)?;
         self.validate_bounds()?;
         for (i, c) in self.cameras.iter().enumerate() {
@@ -26,6 +27,49 @@ impl Scenario {
         self.communication.validate(self.team.count)?;
         self.trajectory.validate()?;
         self.validate_derived()
+    }
+
+    /// `[[targets]]`: at most [`MAX_TARGETS`] entries, each valid as the `[target]` and
+    /// `[trajectory]` of a one-target scenario (every check of this module, with the entry's
+    /// field names: `targets[j].sigma_a`, `targets[j].trajectory.kind`); `[target]` itself has
+    /// no `trajectory`.
+    fn validate_targets(&self) -> Result<(), SettingsError> {
+        if self.target.trajectory.is_some() {
+            return Err(SettingsError::invalid(
+                "target.trajectory",
+                "a table",
+                "is only for the entries of [[targets]]; one target's path is the [trajectory] section",
+            ));
+        }
+        if self.targets.len() > MAX_TARGETS {
+            return Err(SettingsError::invalid(
+                "targets",
+                self.targets.len(),
+                format!("must have at most {MAX_TARGETS} entries"),
+            ));
+        }
+        for (j, entry) in self.targets.iter().enumerate() {
+            let mut one = self.clone();
+            one.targets.clear();
+            one.target = TargetSettings { trajectory: None, ..entry.clone() };
+            if let Some(tr) = &entry.trajectory {
+                one.trajectory = tr.clone();
+            }
+            one.validate().map_err(|e| match e {
+                SettingsError::Invalid { field, value, reason } => {
+                    let field = if let Some(rest) = field.strip_prefix("target.") {
+                        format!("targets[{j}].{rest}")
+                    } else if let (Some(rest), true) = (field.strip_prefix("trajectory."), entry.trajectory.is_some()) {
+                        format!("targets[{j}].trajectory.{rest}")
+                    } else {
+                        field
+                    };
+                    SettingsError::Invalid { field, value, reason }
+                }
+                other => other,
+            })?;
+        }
+        Ok(())
     }
 
     /// The workspace: finite bounds with room for a body, and every quadrotor starting inside

@@ -368,8 +368,12 @@ impl BeliefPropagator {
         if !controls.iter().all(|u| u.iter().all(|v| v.is_finite())) {
             return Err(EstimationError::NotFinite { what: "the controls the planner propagates".into() });
         }
-        let (n, dim, t, m) =
-            (self.model.layout.quadrotors(), self.model.layout.dim(), self.model.layout.target(0), self.model.layout.targets());
+        let (n, dim, t, m) = (
+            self.model.layout.quadrotors(),
+            self.model.layout.dim(),
+            self.model.layout.target(0),
+            self.model.layout.targets(),
+        );
         assert_eq!(controls.len() % n.max(1), 0, "controls must be h·n vectors");
         let h = controls.len() / n.max(1);
         if self.rollout.means.len() != h + 1 {
