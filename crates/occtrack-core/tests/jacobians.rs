@@ -197,44 +197,63 @@ fn belief_propagation_adjoint() {
         let grad_p = prop.backward(&weights, &quad_weights, &[]).to_vec();
         let dt = scenario.world.dt;
         let c0 = cost(&mut prop, &belief, &controls, &weights, &quad_weights);
-        // ∂J/∂u_i(j) = Δt Σ_{k > j} ∂J/∂p_i(k). J is O(1e6): a step of 1e-4 keeps round-off
-        // (1e-16·J/ε ≈ 1e-6) and truncation (O(ε²)) well below the tolerance.
-        let eps = 1e-4;
-        let mut central = |idx: usize, a: usize, e: f64| {
-            let mut up = controls.clone();
-            let mut um = controls.clone();
-            up[idx][a] += e;
-            um[idx][a] -= e;
-            (cost(&mut prop, &belief, &up, &weights, &quad_weights)
-                - cost(&mut prop, &belief, &um, &weights, &quad_weights))
-                / (2.0 * e)
-        };
-        for j in 0..h {
-            for i in 0..n {
-                for a in 0..3 {
-                    let an: f64 = grad_p.iter().skip((j + 1) * n + i).step_by(n).map(|g| g[a]).sum::<f64>() * dt;
-                    let fd = central(j * n + i, a, eps);
-                    let fd_half = central(j * n + i, a, eps / 2.0);
-                    // Round-off of the quotient: the propagation is accurate to ~1e-13
-                    // relative, i.e. 1e-13·|J|/ε absolute.
-                    let noise = 1e-13 * c0.abs() / eps;
-                    if (fd - fd_half).abs() > 1e-6 * fd.abs() + 4.0 * noise {
-                        skipped += 1;
-                        continue;
-                    }
-                    assert!(
-                        (fd - an).abs() <= 1e-5 * fd.abs().max(an.abs()) + noise,
-                        "case {case}: u_{i}({j})[{a}]: adjoint {an}, finite difference {fd}"
-                    );
-                    compared += 1;
-                }
-            }
-        }
+        let mut j = |u: &[Vector3<f64>]| cost(&mut prop, &belief, u, &weights, &quad_weights);
+        let (c, k) = compare_control_gradient(&mut j, &controls, &grad_p, n, dt, c0, &format!("case {case}"));
+        compared += c;
+        skipped += k;
     }
     eprintln!("compared {compared}, skipped {skipped}, fractional updates {fractional}, polygon ops {polygon}");
     assert!(compared >= 9 * skipped, "compared {compared}, skipped {skipped}");
     // The availability's slope and the shadows must have been exercised.
     assert!(fractional >= 20 && polygon >= 5, "fractional {fractional}, polygon {polygon}");
+}
+
+/// The adjoint's control gradient against central differences of `cost`, coordinate by
+/// coordinate: ∂J/∂u_i(j) = Δt Σ_{k > j} ∂J/∂p_i(k) from `grad` (entry k·n + i), for the
+/// controls (h·n, step-major) of a cost of size `c0`. J is O(1e6): a step of 1e-4 keeps
+/// round-off (1e-16·J/ε ≈ 1e-6) and truncation (O(ε²)) well below the tolerance. Coordinates
+/// at a kink of the signed distance (the differences at ε and ε/2 disagree) are skipped.
+/// Returns (compared, skipped).
+fn compare_control_gradient(
+    cost: &mut dyn FnMut(&[Vector3<f64>]) -> f64,
+    controls: &[Vector3<f64>],
+    grad: &[Vector3<f64>],
+    n: usize,
+    dt: f64,
+    c0: f64,
+    what: &str,
+) -> (usize, usize) {
+    let eps = 1e-4;
+    let h = controls.len() / n;
+    let (mut compared, mut skipped) = (0, 0);
+    let mut central = |idx: usize, a: usize, e: f64| {
+        let (mut up, mut um) = (controls.to_vec(), controls.to_vec());
+        up[idx][a] += e;
+        um[idx][a] -= e;
+        (cost(&up) - cost(&um)) / (2.0 * e)
+    };
+    for j in 0..h {
+        for i in 0..n {
+            for a in 0..3 {
+                let an: f64 = grad.iter().skip((j + 1) * n + i).step_by(n).map(|g| g[a]).sum::<f64>() * dt;
+                let fd = central(j * n + i, a, eps);
+                let fd_half = central(j * n + i, a, eps / 2.0);
+                // Round-off of the quotient: the propagation is accurate to ~1e-13 relative,
+                // i.e. 1e-13·|J|/ε absolute.
+                let noise = 1e-13 * c0.abs() / eps;
+                if (fd - fd_half).abs() > 1e-6 * fd.abs() + 4.0 * noise {
+                    skipped += 1;
+                    continue;
+                }
+                assert!(
+                    (fd - an).abs() <= 1e-5 * fd.abs().max(an.abs()) + noise,
+                    "{what}: u_{i}({j})[{a}]: adjoint {an}, finite difference {fd}"
+                );
+                compared += 1;
+            }
+        }
+    }
+    (compared, skipped)
 }
 
 /// Forward and backward with every weight of the robust planner's cost (trace, team
@@ -471,33 +490,17 @@ fn belief_propagation_adjoint_with_several_targets() {
             t + q + p
         };
         let c0 = cost(&controls);
-        let dt = scenario.world.dt;
-        let eps = 1e-4;
-        for j in 0..h {
-            for i in 0..n {
-                for a in 0..3 {
-                    let central = |cost: &mut dyn FnMut(&[Vector3<f64>]) -> f64, e: f64| {
-                        let (mut up, mut um) = (controls.clone(), controls.clone());
-                        up[j * n + i][a] += e;
-                        um[j * n + i][a] -= e;
-                        (cost(&up) - cost(&um)) / (2.0 * e)
-                    };
-                    let an: f64 = grad.iter().skip((j + 1) * n + i).step_by(n).map(|g| g[a]).sum::<f64>() * dt;
-                    let fd = central(&mut cost, eps);
-                    let fd_half = central(&mut cost, eps / 2.0);
-                    let noise = 1e-13 * c0.abs() / eps;
-                    if (fd - fd_half).abs() > 1e-6 * fd.abs() + 4.0 * noise {
-                        skipped += 1;
-                        continue;
-                    }
-                    assert!(
-                        (fd - an).abs() <= 1e-5 * fd.abs().max(an.abs()) + noise,
-                        "case {case} ({m} targets): u_{i}({j})[{a}]: adjoint {an}, finite difference {fd}"
-                    );
-                    compared += 1;
-                }
-            }
-        }
+        let (c, k) = compare_control_gradient(
+            &mut cost,
+            &controls,
+            &grad,
+            n,
+            scenario.world.dt,
+            c0,
+            &format!("case {case} ({m} targets)"),
+        );
+        compared += c;
+        skipped += k;
     }
     eprintln!("compared {compared}, skipped {skipped}, partly seen target-steps {seen}");
     assert!(compared >= 9 * skipped && compared > 200, "compared {compared}, skipped {skipped}");
