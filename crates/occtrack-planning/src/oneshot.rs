@@ -107,7 +107,8 @@ impl PlanRequestInput {
                 "belief.mean",
                 format!(
                     "has {len} numbers; a team of n quadrotors and the target has 3n + 4 (7, 10, 13, …): each \
-                     quadrotor's x, y, z, then the target's x, y, vx, vy"
+                     quadrotor's x, y, z, then the target's x, y, vx, vy (plan takes the paper's one \
+                     constant-velocity target, not the Singer model or several targets)"
                 ),
             ));
         }

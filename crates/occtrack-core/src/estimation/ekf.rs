@@ -32,17 +32,17 @@ pub struct Belief {
 
 impl Belief {
     /// The initial belief of MODEL.md §8–9: quadrotors at `quadrotors` with std
-    /// `team.position_std`, the scenario's one target at `target_position` / `target_velocity`
-    /// with std `target.position_std` / `target.velocity_std` (and, for the Singer model, its
-    /// acceleration at 0 with std `target.sigma_a`, the stationary one); all independent.
+    /// `team.position_std`, the scenario's (first) target at `target_position` /
+    /// `target_velocity` with std `target.position_std` / `target.velocity_std` (and, for the
+    /// Singer model, its acceleration at 0 with std `target.sigma_a`, the stationary one); all
+    /// independent. With several targets, [`Self::initial_targets`].
     pub fn initial(
         scenario: &Scenario,
         quadrotors: &[Vector3<f64>],
         target_position: Vector2<f64>,
         target_velocity: Vector2<f64>,
     ) -> Self {
-        let one = Scenario { targets: Vec::new(), ..scenario.clone() };
-        Self::initial_targets(&one, quadrotors, &[(target_position, target_velocity)])
+        Self::initial_targets(scenario, quadrotors, &[(target_position, target_velocity)])
     }
 
     /// [`Self::initial`] for every target of [`Scenario::target_list`]: target j at
