@@ -114,8 +114,9 @@ pub enum EstimationError {
         /// What held the value.
         what: String,
     },
-    /// A control vector or measurement refers to a robot that is not in the state.
-    #[error("{what}: expected {expected} quadrotors, got {got}")]
+    /// A list has one entry per robot or target and the wrong length (`what` says of what,
+    /// e.g. `controls (one per quadrotor)`).
+    #[error("{what}: expected {expected}, got {got}")]
     Dimension {
         /// What had the wrong size.
         what: String,

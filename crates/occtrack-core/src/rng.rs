@@ -21,6 +21,8 @@ pub mod streams {
     pub const COMMUNICATION: u64 = 4;
     /// Resampling in the analysis of a study (the regime study's bootstrap), not in an episode.
     pub const ANALYSIS: u64 = 5;
+    /// Detections: whether a visible target is detected (p_D) and the false detections.
+    pub const DETECTION: u64 = 6;
     /// The true path of target j of several (its random walk); target 0 uses [`TRAJECTORY`].
     pub const fn target_trajectory(j: usize) -> u64 {
         if j == 0 { TRAJECTORY } else { 100 + j as u64 }

@@ -454,8 +454,8 @@ fn target_set(case: usize) -> Vec<TargetMotion> {
 
 #[test]
 fn belief_propagation_adjoint_with_several_targets() {
-    // As `belief_propagation_adjoint`, with two or three targets (constant velocity and Singer)
-    // and every term: a trace weight per step and target, the team's position variances, and a
+    // As `belief_propagation_adjoint`, with two or three targets (constant velocity and Singer),
+    // a detection probability p_D < 1 in every third case, and every term: a trace weight per step and target, the team's position variances, and a
     // miss-probability weight per step and target.
     use rand::{RngExt, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2017);
@@ -470,6 +470,8 @@ fn belief_propagation_adjoint_with_several_targets() {
             prune_delta: 0.0,
             update_form: if case % 2 == 0 { UpdateForm::Information } else { UpdateForm::Sequential },
             adjoint: if case % 4 < 2 { AdjointForm::LowRank } else { AdjointForm::Dense },
+            // Every third case with a detection probability below 1 (its availability p_D·δ).
+            detection_probability: if case % 3 == 1 { 0.7 } else { 1.0 },
             ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding)
         };
         let mut prop = BeliefPropagator::new(model, Visibility::from_scenario(&scenario), options);
@@ -505,6 +507,39 @@ fn belief_propagation_adjoint_with_several_targets() {
     eprintln!("compared {compared}, skipped {skipped}, partly seen target-steps {seen}");
     assert!(compared >= 9 * skipped && compared > 200, "compared {compared}, skipped {skipped}");
     assert!(seen >= 20, "the targets must be partly seen ({seen} target-steps)");
+}
+
+#[test]
+fn detection_probability_scales_the_availability_of_targets_only() {
+    // p_D multiplies a target pair's availability: the information weight (p_D δ)²/r, the
+    // miss factor 1 − p_D δ. Against p_D = 1: no target's trace or miss probability
+    // Π(1 − p_D δ) falls, and both grow for every target some camera may see.
+    let seed: Vec<f64> = (0..300).map(|k| ((k * 37 % 101) as f64 / 50.0) - 1.0).collect();
+    let motions = target_set(0);
+    let (scenario, model, belief, controls) = random_multi_target_problem(&seed, 3, 2, &motions);
+    let run = |p_d: f64| {
+        let options = PropagationOptions {
+            prune_delta: 0.0,
+            detection_probability: p_d,
+            ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding)
+        };
+        let mut prop = BeliefPropagator::new(model.clone(), Visibility::from_scenario(&scenario), options);
+        let traces = prop.forward(&belief.mean, &belief.cov, &controls, false).unwrap().to_vec();
+        (traces, prop.miss_probabilities().to_vec())
+    };
+    let (t1, miss1) = run(1.0);
+    let (t6, miss6) = run(0.6);
+    let m = motions.len();
+    let mut seen = 0;
+    for e in m..t1.len() {
+        assert!(t6[e] >= t1[e], "entry {e}: {} < {}", t6[e], t1[e]);
+        assert!(miss6[e] >= miss1[e], "entry {e}");
+        if miss1[e] < 0.99 {
+            seen += 1;
+            assert!(t6[e] > t1[e] && miss6[e] > miss1[e], "entry {e}: a seen target must lose information");
+        }
+    }
+    assert!(seen > 0, "some target must be seen");
 }
 
 #[test]

@@ -15,7 +15,7 @@
 //! target's velocity above all) move with it. Σ is left unchanged: the constraint is an
 //! inequality, and conditioning Σ on the boundary would claim the target is known to be on it.
 
-use nalgebra::{DMatrix, DVector, Matrix2, Vector2, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix2, Matrix3, Vector2, Vector3};
 
 use crate::error::EstimationError;
 use crate::model::{JointModel, Pair, StateLayout};
@@ -162,7 +162,11 @@ impl JointEkf {
     pub fn predict(&self, belief: &mut Belief, controls: &[Vector3<f64>]) -> Result<(), EstimationError> {
         let n = self.model.layout.quadrotors();
         if controls.len() != n {
-            return Err(EstimationError::Dimension { what: "controls".into(), expected: n, got: controls.len() });
+            return Err(EstimationError::Dimension {
+                what: "controls (one per quadrotor)".into(),
+                expected: n,
+                got: controls.len(),
+            });
         }
         if let Some(i) = controls.iter().position(|u| !u.iter().all(|v| v.is_finite())) {
             return Err(EstimationError::NotFinite { what: format!("control of quadrotor {i}") });
@@ -197,21 +201,36 @@ impl JointEkf {
             return Ok(0.0);
         }
         let mm = &self.model.measurement;
-        let h = mm.jacobian(m.pair);
         let r = mm.noise.variance(mm.distance(&belief.mean, m.pair)) / (delta * delta);
+        self.gain(belief, m.pair, r)?;
+        let innovation = m.z - self.model.measurement.predict(&belief.mean, m.pair);
+        belief.mean.gemv(1.0, &self.k, &innovation, 1.0);
+        self.joseph(belief, m.pair, r);
+        Ok(r)
+    }
+
+    /// G = Σ Hᵀ into `self.g` and K = G S⁻¹ into `self.k` for `pair` with R = r·I₃; returns
+    /// S = H Σ Hᵀ + R.
+    fn gain(&mut self, belief: &Belief, pair: Pair, r: f64) -> Result<Matrix3<f64>, EstimationError> {
+        let h = self.model.measurement.jacobian(pair);
         let dim = belief.cov.nrows();
         h.cov_times_transpose(&belief.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
         // S = H Σ Hᵀ + R.
         let s = h.innovation(&self.g, r);
         let chol = s
             .cholesky()
-            .ok_or_else(|| EstimationError::NotPositiveDefinite { stage: format!("innovation of {}", m.pair) })?;
+            .ok_or_else(|| EstimationError::NotPositiveDefinite { stage: format!("innovation of {pair}") })?;
         let s_inv = chol.inverse();
         self.k.gemm(1.0, &self.g, &s_inv, 0.0);
-        let innovation = m.z - mm.predict(&belief.mean, m.pair);
-        belief.mean.gemv(1.0, &self.k, &innovation, 1.0);
-        // Joseph form with the sparse H: X = (I − KH)Σ = Σ − K Gᵀ (HΣ = Gᵀ), then
-        // Σ' = X (I − KH)ᵀ + K R Kᵀ = X − (X Hᵀ) Kᵀ + r K Kᵀ.
+        Ok(s)
+    }
+
+    /// The Joseph-form covariance update with the gain of [`Self::gain`]: with the sparse H,
+    /// X = (I − KH)Σ = Σ − K Gᵀ (HΣ = Gᵀ), then Σ' = X (I − KH)ᵀ + K R Kᵀ = X − (X Hᵀ) Kᵀ +
+    /// r K Kᵀ.
+    fn joseph(&mut self, belief: &mut Belief, pair: Pair, r: f64) {
+        let h = self.model.measurement.jacobian(pair);
+        let dim = belief.cov.nrows();
         self.x.copy_from(&belief.cov);
         for a in 0..3 {
             self.x.ger(-1.0, &self.k.column(a), &self.g.column(a), 1.0);
@@ -222,6 +241,69 @@ impl JointEkf {
             belief.cov.ger(-1.0, &self.xh.column(a), &self.k.column(a), 1.0);
             belief.cov.ger(r, &self.k.column(a), &self.k.column(a), 1.0);
         }
+        symmetrize(&mut belief.cov);
+    }
+
+    /// The innovation ν = z − h(x̂) of a measurement `z` of `pair` at the current estimate, its
+    /// covariance S = H Σ Hᵀ + r I₃ and the per-axis variance r = R(d̂) (what the association
+    /// of unlabelled detections gates and weighs with, MODEL.md §5.1).
+    pub fn innovation(
+        &mut self,
+        belief: &Belief,
+        pair: Pair,
+        z: &Vector3<f64>,
+    ) -> Result<(Vector3<f64>, Matrix3<f64>, f64), EstimationError> {
+        if !z.iter().all(|v| v.is_finite()) {
+            return Err(EstimationError::NotFinite { what: format!("detection of {}", pair.observer) });
+        }
+        let mm = &self.model.measurement;
+        let r = mm.noise.variance(mm.distance(&belief.mean, pair));
+        let nu = z - mm.predict(&belief.mean, pair);
+        let h = mm.jacobian(pair);
+        let dim = belief.cov.nrows();
+        h.cov_times_transpose(&belief.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
+        Ok((nu, h.innovation(&self.g, r), r))
+    }
+
+    /// The probabilistic data association update of `pair`'s target with the detections `zs`
+    /// of weights `betas` (β_d, the probability that detection d is the target's; 1 − Σ β_d
+    /// that none is): with the gain K of the combined innovation ν̄ = Σ β_d ν_d,
+    ///
+    /// x ← x + K ν̄,  Σ ← β₀ Σ + (1 − β₀) Σ_c + K (Σ_d β_d ν_d ν_dᵀ − ν̄ ν̄ᵀ) Kᵀ,
+    ///
+    /// Σ_c the Joseph-form update of one detection (Bar-Shalom, Daum and Huang, "The
+    /// probabilistic data association filter", IEEE Control Systems 29(6), 2009, eq. 30–36).
+    /// Returns the per-axis variance r used (0 when every β is 0 and nothing is fused).
+    pub fn update_pda(
+        &mut self,
+        belief: &mut Belief,
+        pair: Pair,
+        zs: &[Vector3<f64>],
+        betas: &[f64],
+    ) -> Result<f64, EstimationError> {
+        let fused: f64 = betas.iter().sum();
+        if fused <= 0.0 {
+            return Ok(0.0);
+        }
+        let mm = &self.model.measurement;
+        let r = mm.noise.variance(mm.distance(&belief.mean, pair));
+        let predicted = mm.predict(&belief.mean, pair);
+        let nus: Vec<Vector3<f64>> = zs.iter().map(|z| z - predicted).collect();
+        let nu_bar: Vector3<f64> = nus.iter().zip(betas).map(|(nu, b)| nu * *b).sum();
+        let mut spread = -nu_bar * nu_bar.transpose();
+        for (nu, b) in nus.iter().zip(betas) {
+            spread += nu * nu.transpose() * *b;
+        }
+        self.gain(belief, pair, r)?;
+        let prior = belief.cov.clone();
+        belief.mean.gemv(1.0, &self.k, &nu_bar, 1.0);
+        self.joseph(belief, pair, r);
+        // Σ = β₀ Σ⁻ + (1 − β₀) Σ_c + K P̃ Kᵀ.
+        let beta0 = (1.0 - fused).max(0.0);
+        belief.cov *= 1.0 - beta0;
+        belief.cov += prior * beta0;
+        let kp = &self.k * spread;
+        belief.cov += &kp * self.k.transpose();
         symmetrize(&mut belief.cov);
         Ok(r)
     }

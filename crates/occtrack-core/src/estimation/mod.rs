@@ -1,11 +1,13 @@
 //! State estimation (MODEL.md §5, paper Eq. 5): the joint EKF used in the loop, and the
 //! maximum-likelihood belief propagation (with its adjoint) used by the planner.
 
+pub mod association;
 pub mod ekf;
 pub mod pcrb;
 pub mod propagation;
 pub mod reference;
 
+pub use association::{Associator, DetectionFate};
 pub use ekf::{Belief, JointEkf, Measurement, target_trace};
 pub use pcrb::PosteriorCrb;
 pub use propagation::{

@@ -9,6 +9,9 @@ pub const MAX_BODY_VERTICES: usize = 1000;
 pub const MAX_QUADROTORS: usize = 200;
 /// Largest number of targets (`[[targets]]`; the state grows by 4–6 entries per target).
 pub const MAX_TARGETS: usize = 100;
+/// Largest clutter rate (false detections per camera per step; each is gated against every
+/// target).
+pub const MAX_CLUTTER_RATE: f64 = 1000.0;
 /// Largest horizon × team size (the planner's dense Hessian has (3·h·n)² entries).
 pub const MAX_PLAN_STEPS: usize = 600;
 /// Largest episode length (every step is recorded).

@@ -40,7 +40,7 @@ pub use simulation::{CommunicationSettings, KillSettings, MAX_WINDOW, Simulation
 pub use target::{MotionKind, TargetSettings, TrajectoryKind, TrajectorySettings};
 pub use team::{QuadrotorSettings, TeamSettings};
 pub use world::{
-    AboveCamera, FixedCameraSettings, SensorSettings, VisibilitySettings, WorkspaceSettings, WorldSettings,
+    AboveCamera, Association, FixedCameraSettings, SensorSettings, VisibilitySettings, WorkspaceSettings, WorldSettings,
 };
 
 /// The complete description of a scenario: world, sensors, team, target, planner, simulation.

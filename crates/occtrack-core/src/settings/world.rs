@@ -55,12 +55,60 @@ pub struct SensorSettings {
     pub sigma0: f64,
     /// Quartic growth factor k of the noise, m⁻².
     pub noise_k: f64,
+    /// Each detection of a target says which target it is (the paper's). With `false` a camera
+    /// reports unlabelled detections and the filter associates them with the targets
+    /// (`sensor.association`, MODEL.md §5.1). Measurements of quadrotors stay labelled.
+    pub labelled: bool,
+    /// Probability p_D that a camera that sees a target detects it (per camera, target and
+    /// step), in (0, 1]. The planner's availability of a target pair is p_D·δ.
+    pub detection_probability: f64,
+    /// False detections per camera per step (the mean of a Poisson count), uniform over the
+    /// camera's footprint on the ground; only with `labelled = false` (a false detection has
+    /// no label).
+    pub clutter_rate: f64,
+    /// How the filter assigns unlabelled detections to targets: "jpda" (joint probabilistic
+    /// data association, the default) or "gnn" (global nearest neighbour with gating: the most
+    /// probable joint event only, which clutter can lead away from its target, MODEL.md §5.1).
+    pub association: Association,
+    /// Gate of the association: a detection is a candidate for a target when its innovation's
+    /// squared Mahalanobis distance is below the χ² quantile (3 degrees of freedom) of this
+    /// probability, in (0, 1).
+    pub gate_probability: f64,
 }
 
 impl Default for SensorSettings {
     fn default() -> Self {
-        Self { fov_x_deg: 50.0, fov_y_deg: 40.0, near: 0.3, far: 3.0, sigma0: 0.02, noise_k: 5.0 }
+        Self {
+            fov_x_deg: 50.0,
+            fov_y_deg: 40.0,
+            near: 0.3,
+            far: 3.0,
+            sigma0: 0.02,
+            noise_k: 5.0,
+            labelled: true,
+            detection_probability: 1.0,
+            clutter_rate: 0.0,
+            association: Association::Jpda,
+            gate_probability: 0.999,
+        }
     }
+}
+
+/// Data association of unlabelled detections (MODEL.md §5.1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum Association {
+    /// Global nearest neighbour: per camera and step, the most probable joint event (the
+    /// assignment of detections to gated targets that maximises the summed log-likelihood
+    /// ratios against clutter, Kuhn–Munkres); each assigned detection is fused as a labelled
+    /// one.
+    Gnn,
+    /// Joint probabilistic data association (the default): per camera and step, every feasible
+    /// joint event (each detection to at most one gated target, each target at most one
+    /// detection) weighed by its likelihood, p_D, the predicted availability and the clutter
+    /// density; each target fused with its detections' combined innovation (the PDA update
+    /// with its spread term).
+    Jpda,
 }
 
 /// `[visibility]`: the smooth availability δ = 1/(1 + exp(s·sd)) used by the planner.
@@ -141,6 +189,34 @@ impl SensorSettings {
         )?;
         positive("sensor.sigma0", s.sigma0)?;
         nonnegative("sensor.noise_k", s.noise_k)?;
+        check(
+            "sensor.detection_probability",
+            s.detection_probability,
+            s.detection_probability > 0.0 && s.detection_probability <= 1.0,
+            "must lie in (0, 1]",
+        )?;
+        check(
+            "sensor.clutter_rate",
+            s.clutter_rate,
+            (0.0..=super::limits::MAX_CLUTTER_RATE).contains(&s.clutter_rate),
+            &format!(
+                "must be a finite number in [0, {}] false detections per camera per step",
+                super::limits::MAX_CLUTTER_RATE
+            ),
+        )?;
+        if s.clutter_rate > 0.0 && s.labelled {
+            return Err(SettingsError::invalid(
+                "sensor.clutter_rate",
+                format!("{:?}", s.clutter_rate),
+                "needs sensor.labelled = false: a false detection carries no label (set sensor.labelled = false, or clutter_rate = 0)",
+            ));
+        }
+        check(
+            "sensor.gate_probability",
+            s.gate_probability,
+            s.gate_probability > 0.0 && s.gate_probability < 1.0,
+            "must lie in (0, 1)",
+        )?;
         Ok(())
     }
 }

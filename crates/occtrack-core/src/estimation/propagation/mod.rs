@@ -85,6 +85,10 @@ pub struct PropagationOptions {
     /// result does not depend on it: each query is computed alone and they are applied in
     /// pair order.
     pub threads: usize,
+    /// p_D, the probability that a camera that sees a target detects it
+    /// (`sensor.detection_probability`): a target pair's availability is p_D·δ (its
+    /// information weight (p_D·δ)²/r, its factor of the miss probability 1 − p_D·δ).
+    pub detection_probability: f64,
 }
 
 /// How the measurements of one horizon step update Σ. Both give the same Σ' (the updates of
@@ -161,6 +165,7 @@ impl PropagationOptions {
             update_form: UpdateForm::Auto,
             adjoint: AdjointForm::Auto,
             threads: s.planner.threads,
+            detection_probability: s.sensor.detection_probability,
         }
     }
 }

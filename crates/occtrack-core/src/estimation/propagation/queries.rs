@@ -116,7 +116,9 @@ impl QueryContext<'_> {
         } else {
             None
         };
-        let ratio = footprint.map_or(1.0, |(ln_ratio, _)| ln_ratio.exp());
+        // A target is detected with probability p_D when it is available (1 for quadrotors).
+        let detect = if matches!(pair.observed, Entity::Target(_)) { self.options.detection_probability } else { 1.0 };
+        let ratio = footprint.map_or(1.0, |(ln_ratio, _)| ln_ratio.exp()) * detect;
         delta *= ratio;
         let d = rel.norm();
         let r = self.noise.variance(d);

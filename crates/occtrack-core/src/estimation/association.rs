@@ -1,0 +1,349 @@
+//! Data association of unlabelled detections (MODEL.md §5.1).
+//!
+//! With `sensor.labelled = false` a camera reports detections that do not say which target
+//! they are, some of them false (clutter). Each camera's detections of one step form a scan,
+//! associated against the targets at the belief the scan finds (after the cameras before it in
+//! pair order) and fused before the next camera's.
+//!
+//! - **Gating.** Detection d is a candidate for target j when the squared Mahalanobis distance
+//!   of its innovation, d²_dj = ν_djᵀ S_j⁻¹ ν_dj with ν_dj = z_d − h_j(x̂) and
+//!   S_j = H_j Σ H_jᵀ + R(d̂), is below γ, the χ² quantile (3 degrees of freedom) of
+//!   `sensor.gate_probability` P_G, and the camera can detect target j at all (P_j > 0 below).
+//! - **The joint events.** A joint event θ assigns each detection to at most one candidate
+//!   target and each target at most one detection; the rest is clutter. With P_j = p_D·δ_j·P_G
+//!   the probability that target j gives a detection inside its gate (p_D =
+//!   `sensor.detection_probability`, δ_j the planner model's smooth availability of the pair at
+//!   the estimate, MODEL.md §4) and κ(z) the clutter density in measurement space (below),
+//!   P(θ) ∝ Π_{(d,j) ∈ θ} P_j N(ν_dj; 0, S_j)/κ(z_d) · Π_{j undetected in θ} (1 − P_j)
+//!   ∝ exp Σ_{(d,j) ∈ θ} L_dj, with the log-likelihood ratio
+//!   L_dj = ln P_j + ln N(ν_dj; 0, S_j) − ln κ(z_d) − ln(1 − P_j)
+//!   (the factor Π_j (1 − P_j) is common to every event).
+//! - **Global nearest neighbour** (`association = "gnn"`) fuses the most probable joint event: the
+//!   assignment that minimises Σ −L_dj over its pairs (a detection left unassigned costs 0),
+//!   solved by Kuhn–Munkres (`pathfinding`) on the costs in integer units of 10⁻⁹. A target the
+//!   camera is predicted not to see (δ_j small) does not take the clutter of that camera's
+//!   footprint, and a detection is left to clutter when it is likelier clutter than the
+//!   target's. The assigned detections are fused as labelled measurements, in target order (a
+//!   scan of correctly assigned detections is fused in the labelled filter's order, to the bit).
+//! - **JPDA** (the default) weighs every joint event: β_dj is the normalised probability of the events that
+//!   pair d with j, and target j is fused with [`JointEkf::update_pda`]. A scan with more than
+//!   [`MAX_JOINT_EVENTS`] events falls back to the nearest-neighbour assignment. Where a
+//!   detection is ambiguous, JPDA moves the estimate less and widens the covariance by the
+//!   spread of the candidates; nearest neighbour fuses its choice with full weight, and a
+//!   camera that follows the estimate then keeps feeding it the clutter of its own footprint
+//!   (the measurements of MODEL.md §5.1: three targets, clutter 1, GOSPA 0.66–0.73 m with
+//!   nearest neighbour against 0.17–0.20 m with JPDA), which is why JPDA is the default.
+//!
+//! A clutter detection is a point drawn uniformly on the camera's footprint on the ground and
+//! measured as a target would be (with R at its distance), so its density in measurement space
+//! is κ(z) = λ/A · N(z_w; 0, r): λ = `sensor.clutter_rate`, A the footprint's area at the
+//! camera's estimated altitude ĉ_z, z_w the detection's height in the world frame (the ground's,
+//! 0, with the measurement's noise: z_z for a fixed camera, z_z + ĉ_z for a quadrotor), r =
+//! R(‖z_rel‖) at the distance the detection itself shows (z_rel = z for a quadrotor, z − ĉ for
+//! a fixed camera). Without clutter (λ = 0, or a camera whose footprint misses the ground)
+//! κ is floored at [`CLUTTER_DENSITY_FLOOR`], so that a detection no target explains still has
+//! an event.
+
+use nalgebra::{Matrix3, Vector3};
+use statrs::distribution::{ChiSquared, ContinuousCDF};
+
+use super::ekf::{Belief, JointEkf};
+use crate::error::EstimationError;
+use crate::model::{Entity, Observer, Pair};
+use crate::settings::{Association, Scenario};
+
+/// A scan with more joint events than this is associated by nearest neighbour instead of JPDA.
+pub const MAX_JOINT_EVENTS: usize = 100_000;
+
+/// The smallest clutter density κ, per m³ of measurement space.
+pub const CLUTTER_DENSITY_FLOOR: f64 = 1e-9;
+
+/// What the filter did with one detection of a scan.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectionFate {
+    /// The target the detection was fused into (nearest neighbour), or the target of its
+    /// largest association probability if that exceeds the probability that it is clutter
+    /// (JPDA); `None`: treated as clutter.
+    pub associated: Option<usize>,
+    /// The association probability β of `associated` (1 for nearest neighbour).
+    pub weight: f64,
+    /// The per-axis variance r = R(d̂) the filter used with it (0 when it was not fused).
+    pub filter_variance: f64,
+}
+
+/// The association settings of a scenario's `[sensor]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Associator {
+    /// Nearest neighbour or JPDA.
+    pub method: Association,
+    /// The gate γ on the squared Mahalanobis distance.
+    pub gate: f64,
+    /// P_G, the probability that a target's detection falls inside its gate.
+    pub gate_probability: f64,
+    /// p_D.
+    pub detection_probability: f64,
+    /// λ, false detections per camera per step.
+    pub clutter_rate: f64,
+    /// tan(fov_x/2), tan(fov_y/2): the footprint's half-widths per metre of depth.
+    pub tan: (f64, f64),
+    /// The depth range [near, far] of the cameras.
+    pub depth: (f64, f64),
+}
+
+impl Associator {
+    /// The associator of `s.sensor`.
+    pub fn from_scenario(s: &Scenario) -> Self {
+        let gate = ChiSquared::new(3.0).map(|c| c.inverse_cdf(s.sensor.gate_probability)).unwrap_or(f64::INFINITY);
+        Self {
+            method: s.sensor.association,
+            gate,
+            gate_probability: s.sensor.gate_probability,
+            detection_probability: s.sensor.detection_probability,
+            clutter_rate: s.sensor.clutter_rate,
+            tan: ((s.sensor.fov_x_deg.to_radians() / 2.0).tan(), (s.sensor.fov_y_deg.to_radians() / 2.0).tan()),
+            depth: (s.sensor.near, s.sensor.far),
+        }
+    }
+
+    /// κ(z) of a detection at world height `height` (its vertical component in the world
+    /// frame: z_z for a fixed camera, z_z + ĉ_z for a quadrotor) by a camera at estimated
+    /// altitude `altitude`, with per-axis variance `r` (module docs).
+    pub fn clutter_density(&self, altitude: f64, height: f64, r: f64) -> f64 {
+        let (near, far) = self.depth;
+        if self.clutter_rate <= 0.0 || altitude < near || altitude > far {
+            return CLUTTER_DENSITY_FLOOR;
+        }
+        let area = 4.0 * altitude * altitude * self.tan.0 * self.tan.1;
+        let vertical = (-0.5 * height * height / r).exp() / (2.0 * std::f64::consts::PI * r).sqrt();
+        (self.clutter_rate / area * vertical).max(CLUTTER_DENSITY_FLOOR)
+    }
+
+    /// Associates the detections `zs` of `observer` with the targets and fuses them into
+    /// `belief`; `availability[j]` is δ_j, the planner model's smooth availability of target j
+    /// from `observer` at the estimate (module docs). `fates` receives one entry per detection,
+    /// in order.
+    pub fn fuse_scan(
+        &self,
+        ekf: &mut JointEkf,
+        belief: &mut Belief,
+        observer: Observer,
+        zs: &[Vector3<f64>],
+        availability: &[f64],
+        fates: &mut Vec<DetectionFate>,
+    ) -> Result<(), EstimationError> {
+        let m = ekf.model().layout.targets();
+        let start = fates.len();
+        fates.extend(std::iter::repeat_n(
+            DetectionFate { associated: None, weight: 0.0, filter_variance: 0.0 },
+            zs.len(),
+        ));
+        if zs.is_empty() || m == 0 {
+            return Ok(());
+        }
+        if availability.len() != m {
+            return Err(EstimationError::Dimension {
+                what: format!("availabilities from {observer} (one per target)"),
+                expected: m,
+                got: availability.len(),
+            });
+        }
+        let ln_kappa = self.ln_clutter_densities(ekf, belief, observer, zs);
+        // The candidates of each detection and their log-likelihood ratios L_dj.
+        let mut gated: Vec<Vec<(usize, f64)>> = vec![Vec::new(); zs.len()];
+        for j in 0..m {
+            let p = self.detection_probability * availability[j].clamp(0.0, 1.0) * self.gate_probability;
+            if p <= 0.0 || !p.is_finite() {
+                continue;
+            }
+            let ln_odds = p.ln() - (1.0 - p).ln();
+            let pair = Pair { observer, observed: Entity::Target(j) };
+            for (d, z) in zs.iter().enumerate() {
+                let (nu, s, _) = ekf.innovation(belief, pair, z)?;
+                let Some((d2, ln_det)) = mahalanobis(&nu, &s) else {
+                    return Err(EstimationError::NotPositiveDefinite { stage: format!("innovation of {pair}") });
+                };
+                if d2 <= self.gate {
+                    let ln_density = -0.5 * (d2 + ln_det + 3.0 * (2.0 * std::f64::consts::PI).ln());
+                    gated[d].push((j, ln_odds + ln_density - ln_kappa[d]));
+                }
+            }
+        }
+        let fates = &mut fates[start..];
+        let jpda = match self.method {
+            Association::Jpda => jpda_weights(&gated, m),
+            Association::Gnn => None,
+        };
+        match jpda {
+            Some(beta) => {
+                for j in 0..m {
+                    let members: Vec<usize> = (0..zs.len()).filter(|&d| beta[d][j] > 0.0).collect();
+                    if members.is_empty() {
+                        continue;
+                    }
+                    let pair = Pair { observer, observed: Entity::Target(j) };
+                    let z: Vec<Vector3<f64>> = members.iter().map(|&d| zs[d]).collect();
+                    let b: Vec<f64> = members.iter().map(|&d| beta[d][j]).collect();
+                    let r = ekf.update_pda(belief, pair, &z, &b)?;
+                    for &d in &members {
+                        fates[d].filter_variance = r;
+                    }
+                }
+                for (d, fate) in fates.iter_mut().enumerate() {
+                    let (j, w) =
+                        beta[d].iter().copied().enumerate().fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+                    let clutter = 1.0 - beta[d].iter().sum::<f64>();
+                    if w > clutter {
+                        fate.associated = Some(j);
+                        fate.weight = w;
+                    }
+                }
+            }
+            None => {
+                let assignment = nearest_neighbour(&gated);
+                let mut order: Vec<(usize, usize)> =
+                    assignment.iter().enumerate().filter_map(|(d, j)| j.map(|j| (j, d))).collect();
+                order.sort_unstable();
+                for (j, d) in order {
+                    let pair = Pair { observer, observed: Entity::Target(j) };
+                    let r = ekf.update(belief, &super::Measurement { pair, z: zs[d] }, 1.0)?;
+                    fates[d] = DetectionFate { associated: Some(j), weight: 1.0, filter_variance: r };
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// ln κ(z_d) of every detection of the scan (module docs).
+    fn ln_clutter_densities(
+        &self,
+        ekf: &JointEkf,
+        belief: &Belief,
+        observer: Observer,
+        zs: &[Vector3<f64>],
+    ) -> Vec<f64> {
+        let mm = &ekf.model().measurement;
+        let camera = mm.observer_position(&belief.mean, observer);
+        zs.iter()
+            .map(|z| {
+                // A clutter point's noise is that of its own distance, which the detection
+                // shows: |z| for a quadrotor's relative measurement, |z − ĉ| for a fixed camera.
+                let (rel, height) = match observer {
+                    Observer::Camera(_) => (z - camera, z.z),
+                    Observer::Quadrotor(_) => (*z, z.z + camera.z),
+                };
+                self.clutter_density(camera.z, height, mm.noise.variance(rel.norm())).ln()
+            })
+            .collect()
+    }
+}
+
+/// β[d][j] of every detection and target by enumerating the joint events (module docs) of the
+/// candidates `gated` (target, L_dj), or `None` when there are more than [`MAX_JOINT_EVENTS`].
+fn jpda_weights(gated: &[Vec<(usize, f64)>], m: usize) -> Option<Vec<Vec<f64>>> {
+    // The events, each as (ln weight, the target of each detection).
+    let mut events: Vec<(f64, Vec<Option<usize>>)> = Vec::new();
+    let mut current = vec![None; gated.len()];
+    let mut used = vec![false; m];
+    if !enumerate(gated, 0, &mut current, &mut used, &mut events) {
+        return None;
+    }
+    for e in &mut events {
+        e.0 =
+            e.1.iter()
+                .enumerate()
+                .filter_map(|(d, j)| j.and_then(|j| gated[d].iter().find(|g| g.0 == j)))
+                .map(|g| g.1)
+                .sum();
+    }
+    // The event "everything is clutter" has weight exp 0 = 1, so the sum is at least 1 after
+    // the shift by the largest weight (no overflow, no division by zero).
+    let top = events.iter().map(|e| e.0).fold(f64::NEG_INFINITY, f64::max);
+    let mut beta = vec![vec![0.0; m]; gated.len()];
+    let mut total = 0.0;
+    for (w, assign) in &events {
+        let p = (w - top).exp();
+        total += p;
+        for (d, j) in assign.iter().enumerate() {
+            if let Some(j) = j {
+                beta[d][*j] += p;
+            }
+        }
+    }
+    for row in &mut beta {
+        for b in row.iter_mut() {
+            *b /= total;
+        }
+    }
+    Some(beta)
+}
+
+/// Fills `events` with every feasible assignment of detections `d..` (each to clutter or a
+/// gated, unused target); false when their number would pass [`MAX_JOINT_EVENTS`].
+fn enumerate(
+    gated: &[Vec<(usize, f64)>],
+    d: usize,
+    current: &mut Vec<Option<usize>>,
+    used: &mut Vec<bool>,
+    events: &mut Vec<(f64, Vec<Option<usize>>)>,
+) -> bool {
+    if d == gated.len() {
+        if events.len() >= MAX_JOINT_EVENTS {
+            return false;
+        }
+        events.push((0.0, current.clone()));
+        return true;
+    }
+    current[d] = None;
+    if !enumerate(gated, d + 1, current, used, events) {
+        return false;
+    }
+    for &(j, _) in &gated[d] {
+        if !used[j] {
+            used[j] = true;
+            current[d] = Some(j);
+            let ok = enumerate(gated, d + 1, current, used, events);
+            used[j] = false;
+            current[d] = None;
+            if !ok {
+                return false;
+            }
+        }
+    }
+    true
+}
+
+/// νᵀ S⁻¹ ν and ln det S, or `None` if S is not positive definite.
+fn mahalanobis(nu: &Vector3<f64>, s: &Matrix3<f64>) -> Option<(f64, f64)> {
+    let c = s.cholesky()?;
+    let ln_det = 2.0 * c.l().diagonal().iter().map(|v| v.ln()).sum::<f64>();
+    Some((nu.dot(&c.solve(nu)), ln_det))
+}
+
+/// The nearest-neighbour assignment (module docs) of the candidates `gated` (for each
+/// detection, its candidate targets with their log-likelihood ratios L_dj): the assignment, each
+/// target at most once, that maximises Σ L_dj over its pairs (an unassigned detection adds 0).
+/// For each detection, its target or `None`.
+pub fn nearest_neighbour(gated: &[Vec<(usize, f64)>]) -> Vec<Option<usize>> {
+    let n = gated.len();
+    let m = gated.iter().flatten().map(|g| g.0 + 1).max().unwrap_or(0);
+    if n == 0 || m == 0 {
+        return vec![None; n];
+    }
+    // Rows: detections; columns: the m targets, then one "unassigned" column per detection
+    // (weight 0). Kuhn–Munkres maximises the total weight; a non-candidate pair (and another
+    // detection's unassigned column) weighs less than every feasible assignment can lose.
+    let unit = 1e9;
+    let scale = gated.iter().flatten().map(|g| g.1.abs()).fold(0.0, f64::max).min(1e6);
+    let forbidden = -(((scale * (n as f64 + 1.0)) + 1.0) * unit).round() as i64;
+    let cols = m + n;
+    let mut w = vec![forbidden; n * cols];
+    for (d, row) in gated.iter().enumerate() {
+        for &(j, l) in row {
+            w[d * cols + j] = (l.clamp(-1e6, 1e6) * unit).round() as i64;
+        }
+        w[d * cols + m + d] = 0;
+    }
+    let Ok(matrix) = pathfinding::matrix::Matrix::from_vec(n, cols, w) else { return vec![None; n] };
+    let (_, assignment) = pathfinding::kuhn_munkres::kuhn_munkres(&matrix);
+    assignment.into_iter().enumerate().map(|(d, c)| (c < m && gated[d].iter().any(|g| g.0 == c)).then_some(c)).collect()
+}
