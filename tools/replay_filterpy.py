@@ -8,6 +8,11 @@ Reads, from the output folder of `occtrack run`:
   steps.csv         the executed controls (q{i}_u_*) and occtrack's estimates (estimate_*, q{i}_est_*);
   measurements.csv  every fused measurement in order, with the variance the filter used.
 
+With unlabelled detections (`sensor.labelled = false`) the run must associate them by nearest
+neighbour (`sensor.association = "gnn"`): each detection the filter assigned to the target is
+replayed as that target's measurement and those it took for clutter (`observed = none`) are
+skipped, so the replay checks the filter, not the association. A JPDA run is refused.
+
 and rebuilds the filter from docs/MODEL.md §2–3 and §5 with FilterPy's KalmanFilter (its
 `update` is the Joseph form): per step, predict with F, B·u and Q, then one update per
 measurement with H, z and R = r·I₃; with `target.within_workspace`, after the prediction and
@@ -61,6 +66,13 @@ def main():
     summary, steps, by_step = read_run(args.run_dir)
     s = summary["settings"]
     n = summary["quadrotors"]
+    if not s["sensor"].get("labelled", True) and s["sensor"].get("association") != "gnn":
+        print(
+            "a run with unlabelled detections replays only with sensor.association = \"gnn\" "
+            f"(this one has {s['sensor'].get('association')!r}: its updates weigh several detections)",
+            file=sys.stderr,
+        )
+        return 2
     dt = s["world"]["dt"]
     dim = 3 * n + 4
     t = 3 * n
@@ -83,6 +95,8 @@ def main():
         if region:
             project(kf, t, region)
         for m in by_step.get(k, []):
+            if m["observed"] == "none":
+                continue
             z = np.array([float(m["z_x_m"]), float(m["z_y_m"]), float(m["z_z_m"])]).reshape(3, 1)
             r = float(m["filter_variance_m2"])
             kf.update(z, R=np.eye(3) * r, H=jacobian(m["observer"], m["observed"], n))

@@ -484,5 +484,70 @@ fn several_targets_write_each_targets_columns_and_metrics() {
     assert_clean_failure(&occtrack(&clairvoyant), "tracks one target");
     let team = ["run", "--targets", "2", "--decentralized", "--steps", "5", "--out", out];
     assert_clean_failure(&occtrack(&team), "--targets");
+    let team = ["run", "--set", "sensor.labelled=false", "--decentralized", "--steps", "5", "--out", out];
+    assert_clean_failure(&occtrack(&team), "sensor.labelled");
+    // Clutter needs unlabelled detections; the detection probability lies in (0, 1].
+    let clutter = ["run", "--set", "sensor.clutter_rate=1", "--steps", "5", "--out", out];
+    assert_clean_failure(&occtrack(&clutter), "sensor.clutter_rate");
+    let p_d = ["run", "--set", "sensor.detection_probability=0", "--steps", "5", "--out", out];
+    assert_clean_failure(&occtrack(&p_d), "sensor.detection_probability");
     let _ = std::fs::remove_dir_all(&bad);
+}
+
+#[test]
+fn unlabelled_detections_are_logged_raw_with_their_source_and_association() {
+    let dir = temp_dir("unlabelled");
+    let out = occtrack(&[
+        "run",
+        "--targets",
+        "2",
+        "--steps",
+        "40",
+        "--no-timing",
+        "--set",
+        "sensor.labelled=false",
+        "--set",
+        "sensor.clutter_rate=1",
+        "--set",
+        "sensor.detection_probability=0.9",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    ok(&out);
+    let ms = std::fs::read_to_string(dir.join("measurements.csv")).unwrap();
+    let header: Vec<&str> = ms.lines().next().unwrap().split(',').collect();
+    let at = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no {name}: {header:?}"));
+    let (observed, source, weight) = (at("observed"), at("source"), at("association_weight"));
+    let (mut clutter, mut associated, mut quads) = (0, 0, 0);
+    for line in ms.lines().skip(1) {
+        let row: Vec<&str> = line.split(',').collect();
+        assert_eq!(row.len(), header.len(), "{line}");
+        let w: f64 = row[weight].parse().unwrap();
+        assert!((0.0..=1.0).contains(&w), "{line}");
+        match (row[observed], row[source]) {
+            (o, s) if o.starts_with("quadrotor:") => {
+                assert_eq!(o, s, "a quadrotor's measurement stays labelled: {line}");
+                quads += 1;
+            }
+            (o, "clutter") => {
+                assert!(o == "none" || o.starts_with("target:"), "{line}");
+                clutter += 1;
+            }
+            (o, s) => {
+                assert!(s.starts_with("target:") && (o == "none" || o.starts_with("target:")), "{line}");
+                associated += usize::from(o == s);
+            }
+        }
+    }
+    assert!(
+        clutter > 20 && associated > 20 && quads > 20,
+        "clutter {clutter}, associated {associated}, quadrotors {quads}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let d = &summary["detections"];
+    assert_eq!(d["clutter"].as_u64(), Some(clutter as u64), "{d}");
+    assert!(summary["identity_swaps"].as_u64().is_some());
+    assert_eq!(summary["settings"]["sensor"]["association"].as_str(), Some("jpda"));
+    let _ = std::fs::remove_dir_all(&dir);
 }

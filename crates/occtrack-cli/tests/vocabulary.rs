@@ -129,10 +129,12 @@ fn every_column_and_key_of_a_runs_files_is_in_the_tables_with_its_unit() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     };
     run(&["run", "--steps", "5", "--no-timing"], "run");
-    run(&["run", "--targets", "2", "--steps", "5", "--no-timing"], "targets");
+    // The two-target run has unlabelled detections with clutter (their columns and keys).
+    let unlabelled = ["--set", "sensor.labelled=false", "--set", "sensor.clutter_rate=1"];
+    run(&[&["run", "--targets", "2", "--steps", "5", "--no-timing"][..], &unlabelled[..]].concat(), "targets");
     run(&["run", "--decentralized", "--steps", "5", "--no-timing"], "team");
-    // A run's files: the names of a one-target and of a two-target run together (some names
-    // are only in one of them), each name in the table.
+    // A run's files: the names of a one-target and of a two-target unlabelled run together
+    // (some names are only in one of them), each name in the table.
     let both = |file: &str, read: &dyn Fn(&Path) -> Vec<String>| -> Vec<String> {
         let mut names = read(&dir.join("run").join(file));
         for c in read(&dir.join("targets").join(file)) {

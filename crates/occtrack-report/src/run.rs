@@ -93,10 +93,14 @@ pub fn write_animation(
 /// Writes `measurements.csv`: one row per measurement the filter fused, in the order it fused
 /// them (docs/MODEL.md §10): step, observer and observed (`camera:0`, `quadrotor:2`,
 /// `target`), the measured vector, the noise variance the simulator drew it with, the variance
-/// the filter used, and the availability the planner's model predicted for it.
+/// the filter used, and the availability the planner's model predicted for it. With unlabelled
+/// detections (docs/MODEL.md §5.1) there is one row per detection, fused or not: `observed` is
+/// the target the filter associated it with (`none`: taken for clutter), and two more columns
+/// say where it came from (`source`: `target:j` or `clutter`) and the association's weight.
 pub fn write_measurements_csv(path: &Path, episode: &Episode) -> Result<(), ReportError> {
     let mut w = CsvFile::create(path.to_path_buf())?;
-    w.record([
+    let unlabelled = episode.records.iter().any(|r| r.detections.is_some());
+    let mut header = vec![
         "step",
         "observer",
         "observed",
@@ -107,14 +111,26 @@ pub fn write_measurements_csv(path: &Path, episode: &Episode) -> Result<(), Repo
         "noise_variance_m2",
         "filter_variance_m2",
         "predicted_availability",
-    ])?;
+    ];
+    if unlabelled {
+        header.extend(["source", "association_weight"]);
+    }
+    w.record(header)?;
     let targets = episode.records.first().map_or(1, |r| r.targets.len().max(1));
+    let name = |e| occtrack_core::model::entity_name(e, targets);
+    let target_name = |j: Option<usize>, none: &str| {
+        j.map_or_else(|| none.to_owned(), |j| name(occtrack_core::model::Entity::Target(j)))
+    };
     for r in &episode.records {
         for m in &r.measurement_log {
-            w.record([
+            let observed = match m.detection {
+                Some(d) => target_name(d.associated, "none"),
+                None => name(m.pair.observed),
+            };
+            let mut row = vec![
                 r.step.to_string(),
                 m.pair.observer.to_string(),
-                occtrack_core::model::entity_name(m.pair.observed, targets),
+                observed,
                 exact(m.z.x),
                 exact(m.z.y),
                 exact(m.z.z),
@@ -127,7 +143,14 @@ pub fn write_measurements_csv(path: &Path, episode: &Episode) -> Result<(), Repo
                 exact(m.noise_variance),
                 exact(m.filter_variance),
                 exact(m.predicted_availability),
-            ])?;
+            ];
+            if unlabelled {
+                match m.detection {
+                    Some(d) => row.extend([target_name(d.source, "clutter"), exact(d.weight)]),
+                    None => row.extend([name(m.pair.observed), exact(1.0)]),
+                }
+            }
+            w.record(row)?;
         }
     }
     w.finish()?;

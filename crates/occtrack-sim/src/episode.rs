@@ -27,14 +27,16 @@
 
 use occtrack_core::Scenario;
 use occtrack_core::error::EstimationError;
-use occtrack_core::estimation::{Belief, JointEkf, PosteriorCrb};
+use occtrack_core::estimation::{Associator, Belief, JointEkf, PosteriorCrb};
 use occtrack_core::geometry::SeparationShape;
-use occtrack_core::model::{Entity, JointModel};
+use occtrack_core::model::{Entity, JointModel, Pair};
 use occtrack_planning::{PlanRequest, Planner, SafetyFilter, TruthPreview};
 
 pub use occtrack_core::rng::{rng_for, streams};
 
-use crate::metrics::{BodyMetrics, EpisodeSummary, LostTarget, MeasurementLog, StepRecord, TargetStep};
+use crate::metrics::{
+    BodyMetrics, DetectionCounts, DetectionLog, EpisodeSummary, LostTarget, MeasurementLog, StepRecord, TargetStep,
+};
 use crate::sensing::Sensing;
 use crate::trajectory::TargetPath;
 use crate::truth::Truth;
@@ -248,6 +250,9 @@ pub fn run_episode(
     safety.reset();
     let mut records = Vec::with_capacity(spec.steps);
     let mut ms = Vec::new();
+    let mut detections = Vec::new();
+    let mut fates = Vec::new();
+    let associator = Associator::from_scenario(sc);
     for step in 0..spec.steps {
         if spec.cancel.is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed)) {
             return Err(SimError::Interrupted { step });
@@ -262,11 +267,18 @@ pub fn run_episode(
 
         // Sensing on the true state.
         let true_state = truth.state(layout, &belief.mean);
-        sensing.measure(&true_state, &truth.quadrotors, &mut ms);
+        sensing.sense(&true_state, &truth.quadrotors, &mut ms, &mut detections);
         if let Some(crb) = crb.as_mut() {
             crb.predict();
             for m in &ms {
                 crb.update(&true_state, m.pair).map_err(|source| SimError::Filter { step, source })?;
+            }
+            // A detection's information at its true source (the bound knows the labels).
+            for d in &detections {
+                if let Some(j) = d.source {
+                    let pair = Pair { observer: d.observer, observed: Entity::Target(j) };
+                    crb.update(&true_state, pair).map_err(|source| SimError::Filter { step, source })?;
+                }
             }
         }
         let mut measurement_log = Vec::new();
@@ -279,23 +291,99 @@ pub fn run_episode(
                     noise_variance: sensing.noise_variance(&true_state, m.pair),
                     filter_variance: 0.0,
                     predicted_availability: sensing.predicted_availability(&belief.mean, m.pair),
+                    detection: None,
                 });
             }
-            ekf.update_all_logged(&mut belief, &ms, &mut variances)
-                .map_err(|source| SimError::Filter { step, source })?;
-            for (l, r) in measurement_log.iter_mut().zip(&variances) {
-                l.filter_variance = *r;
+        }
+        fates.clear();
+        if detections.is_empty() && sc.sensor.labelled {
+            if spec.log_measurements {
+                ekf.update_all_logged(&mut belief, &ms, &mut variances)
+                    .map_err(|source| SimError::Filter { step, source })?;
+                for (l, r) in measurement_log.iter_mut().zip(&variances) {
+                    l.filter_variance = *r;
+                }
+            } else {
+                ekf.update_all(&mut belief, &ms).map_err(|source| SimError::Filter { step, source })?;
             }
         } else {
-            ekf.update_all(&mut belief, &ms).map_err(|source| SimError::Filter { step, source })?;
+            // Observer by observer in pair order: its labelled measurements, then its scan of
+            // unlabelled detections (MODEL.md §5.1).
+            let labelled_log = std::mem::take(&mut measurement_log);
+            let (mut a, mut b) = (0, 0);
+            while a < ms.len() || b < detections.len() {
+                let observer = match (ms.get(a), detections.get(b)) {
+                    (Some(x), Some(d)) => x.pair.observer.min(d.observer),
+                    (Some(x), None) => x.pair.observer,
+                    (None, Some(d)) => d.observer,
+                    (None, None) => unreachable!("the loop runs while one is left"),
+                };
+                while let Some(x) = ms.get(a).filter(|x| x.pair.observer == observer) {
+                    let r = ekf.update(&mut belief, x, 1.0).map_err(|source| SimError::Filter { step, source })?;
+                    if let Some(mut l) = labelled_log.get(a).copied() {
+                        l.filter_variance = r;
+                        measurement_log.push(l);
+                    }
+                    a += 1;
+                }
+                let end = b + detections[b..].iter().take_while(|d| d.observer == observer).count();
+                if end > b {
+                    let zs: Vec<Vector3<f64>> = detections[b..end].iter().map(|d| d.z).collect();
+                    let predicted: Vec<f64> = if spec.log_measurements {
+                        detections[b..end]
+                            .iter()
+                            .map(|d| {
+                                let pair = Pair { observer, observed: Entity::Target(d.source.unwrap_or(0)) };
+                                d.source.map_or(0.0, |_| sensing.predicted_availability(&belief.mean, pair))
+                            })
+                            .collect()
+                    } else {
+                        Vec::new()
+                    };
+                    // δ_j of each target from this camera at the scan's estimate (MODEL.md §5.1).
+                    let availability: Vec<f64> = (0..m)
+                        .map(|j| {
+                            let pair = Pair { observer, observed: Entity::Target(j) };
+                            sensing.predicted_availability(&belief.mean, pair)
+                        })
+                        .collect();
+                    let first = fates.len();
+                    associator
+                        .fuse_scan(&mut ekf, &mut belief, observer, &zs, &availability, &mut fates)
+                        .map_err(|source| SimError::Filter { step, source })?;
+                    if spec.log_measurements {
+                        for (k, (d, fate)) in detections[b..end].iter().zip(&fates[first..]).enumerate() {
+                            let observed = Entity::Target(fate.associated.or(d.source).unwrap_or(0));
+                            measurement_log.push(MeasurementLog {
+                                pair: Pair { observer, observed },
+                                z: d.z,
+                                noise_variance: d.noise_variance,
+                                filter_variance: fate.filter_variance,
+                                predicted_availability: predicted[k],
+                                detection: Some(DetectionLog {
+                                    source: d.source,
+                                    associated: fate.associated,
+                                    weight: fate.weight,
+                                }),
+                            });
+                        }
+                    }
+                }
+                b = end;
+            }
+            ekf.constrain(&mut belief);
+            belief.check("update").map_err(|source| SimError::Filter { step, source })?;
         }
+        let associated = |j: usize| fates.iter().filter(|f| f.associated == Some(j)).count();
+        let misassociated =
+            detections.iter().zip(&fates).filter(|(d, f)| f.associated.is_some() && f.associated != d.source).count();
 
         let bodies = BodyMetrics::of(&truth.quadrotors, &shape, sc);
         let targets: Vec<TargetStep> = (0..m)
             .map(|j| {
                 let (truth_j, estimate) = (truth.target_at(j), layout.target_position(&belief.mean, j));
                 let error = (estimate - truth_j).norm();
-                let measurements = ms.iter().filter(|x| x.pair.observed == Entity::Target(j)).count();
+                let measurements = ms.iter().filter(|x| x.pair.observed == Entity::Target(j)).count() + associated(j);
                 TargetStep {
                     truth: truth_j,
                     estimate,
@@ -321,8 +409,13 @@ pub fn run_episode(
             target_trace: mean(&|t| t.trace),
             target_cov: belief.target_position_cov(layout, 0),
             nees: mean(&|t| t.nees),
-            measurements: ms.len(),
+            measurements: ms.len() + fates.iter().filter(|f| f.filter_variance > 0.0).count(),
             target_measurements: targets.iter().map(|t| t.measurements).sum(),
+            detections: (!sc.sensor.labelled).then(|| DetectionCounts {
+                detections: detections.len(),
+                clutter: detections.iter().filter(|d| d.source.is_none()).count(),
+                misassociated,
+            }),
             lost: targets.iter().any(|t| t.lost),
             quadrotors: truth.quadrotors.clone(),
             quadrotor_estimates: (0..n).map(|i| layout.quad_position(&belief.mean, i)).collect(),

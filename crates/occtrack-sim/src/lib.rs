@@ -12,9 +12,9 @@ pub mod truth;
 
 pub use episode::{Episode, EpisodeSpec, FlightOptions, SimError, fly, rng_for, run_episode, streams};
 pub use metrics::{
-    BodyMetrics, EpisodeSummary, LostTarget, MeasurementLog, StepRecord, TimeStats, mean_control_change,
-    mean_step_change,
+    BodyMetrics, DetectionCounts, DetectionLog, DetectionTotals, EpisodeSummary, LostTarget, MeasurementLog,
+    StepRecord, TimeStats, mean_control_change, mean_step_change,
 };
-pub use sensing::Sensing;
+pub use sensing::{Detection, Sensing};
 pub use trajectory::{CsvTrajectory, Spiral, TargetPath, TrajectoryError, TrajectoryName, figure_eight};
 pub use truth::Truth;

@@ -30,6 +30,32 @@ pub struct MeasurementLog {
     /// (slope `visibility.slope`, occlusions on) at the filter's predicted means of this step,
     /// before the update.
     pub predicted_availability: f64,
+    /// For an unlabelled detection (`sensor.labelled = false`): where it came from and what
+    /// the filter made of it (`pair.observed` is then the associated target, or the source
+    /// when none was); `None` for a labelled measurement.
+    pub detection: Option<DetectionLog>,
+}
+
+/// The truth and the association of one unlabelled detection (MODEL.md §5.1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectionLog {
+    /// The target it is a detection of, or `None` for clutter.
+    pub source: Option<usize>,
+    /// The target the filter associated it with, or `None` (treated as clutter).
+    pub associated: Option<usize>,
+    /// The association probability of `associated` (1 for nearest neighbour; 0 when none).
+    pub weight: f64,
+}
+
+/// The unlabelled detections of one step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DetectionCounts {
+    /// Detections reported (of targets and false).
+    pub detections: usize,
+    /// False detections among them.
+    pub clutter: usize,
+    /// Detections the filter associated with a target they are not from (clutter included).
+    pub misassociated: usize,
 }
 
 /// What happened at one step (at time t_{k+1}, after the update).
@@ -108,6 +134,8 @@ pub struct StepRecord {
     /// `target_measurements` the sum, `lost` whether any is lost; `target`, `estimate` and
     /// `target_cov` are the first target's). Empty with one target.
     pub targets: Vec<TargetStep>,
+    /// With unlabelled detections, their counts at this step; `None` when labelled.
+    pub detections: Option<DetectionCounts>,
 }
 
 /// One target's part of a step of an episode with several targets.
@@ -228,17 +256,23 @@ impl TargetSummary {
 /// (`pathfinding`) on the distances in integer units of 10⁻¹² m²; the value is then computed
 /// in floating point from the assignment found.
 pub fn gospa(truth: &[Vector2<f64>], estimates: &[Vector2<f64>], c: f64) -> f64 {
+    let cost = |i: usize, j: usize| (truth[i] - estimates[j]).norm().min(c).powi(2);
+    gospa_assignment(truth, estimates, c).iter().enumerate().map(|(i, &j)| cost(i, j)).sum::<f64>().sqrt()
+}
+
+/// The assignment of [`gospa`]: for each of the first min(|truth|, |estimates|) true targets,
+/// its estimate.
+pub fn gospa_assignment(truth: &[Vector2<f64>], estimates: &[Vector2<f64>], c: f64) -> Vec<usize> {
     let m = truth.len().min(estimates.len());
     if m == 0 {
-        return 0.0;
+        return Vec::new();
     }
     let cost = |i: usize, j: usize| (truth[i] - estimates[j]).norm().min(c).powi(2);
     let weights: Vec<i64> =
         (0..m).flat_map(|i| (0..m).map(move |j| (i, j))).map(|(i, j)| -(cost(i, j) * 1e12).round() as i64).collect();
-    let assignment = pathfinding::matrix::Matrix::from_vec(m, m, weights)
+    pathfinding::matrix::Matrix::from_vec(m, m, weights)
         .map(|w| pathfinding::kuhn_munkres::kuhn_munkres(&w).1)
-        .unwrap_or_else(|_| (0..m).collect());
-    assignment.iter().enumerate().map(|(i, &j)| cost(i, j)).sum::<f64>().sqrt()
+        .unwrap_or_else(|_| (0..m).collect())
 }
 
 impl StepRecord {
@@ -399,6 +433,27 @@ pub struct EpisodeSummary {
     /// with one target.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gospa_m: Option<f64>,
+    /// With several targets, the identity swaps: the estimate-steps at which an estimate's
+    /// true target (by the GOSPA assignment, pairs within the cut-off) differs from the one
+    /// it had at the step before; absent with one target.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub identity_swaps: Option<usize>,
+    /// With unlabelled detections: detections reported, false ones among them, and those the
+    /// filter associated with a target they are not from, summed over the steps; absent when
+    /// labelled.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detections: Option<DetectionTotals>,
+}
+
+/// The unlabelled detections of an episode ([`EpisodeSummary::detections`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct DetectionTotals {
+    /// Detections reported (of targets and false).
+    pub detections: usize,
+    /// False detections among them.
+    pub clutter: usize,
+    /// Detections associated with a target they are not from (clutter included).
+    pub misassociated: usize,
 }
 
 impl EpisodeSummary {
@@ -495,8 +550,46 @@ impl EpisodeSummary {
                     .sum::<f64>()
                     / k
             }),
+            identity_swaps: records.first().filter(|r| !r.targets.is_empty()).map(|_| {
+                let steps = records.iter().map(|r| {
+                    (r.targets.iter().map(|t| t.truth).collect(), r.targets.iter().map(|t| t.estimate).collect())
+                });
+                identity_swaps(steps, gospa_cutoff)
+            }),
+            detections: records.first().and_then(|r| r.detections).map(|_| {
+                let mut t = DetectionTotals::default();
+                for c in records.iter().filter_map(|r| r.detections) {
+                    t.detections += c.detections;
+                    t.clutter += c.clutter;
+                    t.misassociated += c.misassociated;
+                }
+                t
+            }),
         }
     }
+}
+
+/// [`EpisodeSummary::identity_swaps`] of the steps' (true, estimated) target positions with
+/// the cut-off `c`: per step, the true target each estimate is assigned to by GOSPA (if within
+/// `c`); a swap is an estimate whose true target is another than at the step before (an
+/// estimate without one at either step is not counted).
+pub fn identity_swaps(steps: impl IntoIterator<Item = (Vec<Vector2<f64>>, Vec<Vector2<f64>>)>, c: f64) -> usize {
+    let mut previous: Vec<Option<usize>> = Vec::new();
+    let mut swaps = 0;
+    for (truth, est) in steps {
+        // owner[e]: the truth assigned to estimate e, if within the cut-off.
+        let mut owner = vec![None; est.len()];
+        for (i, e) in gospa_assignment(&truth, &est, c).into_iter().enumerate() {
+            if (truth[i] - est[e]).norm() < c {
+                owner[e] = Some(i);
+            }
+        }
+        if !previous.is_empty() {
+            swaps += owner.iter().zip(&previous).filter(|(a, b)| a.is_some() && b.is_some() && a != b).count();
+        }
+        previous = owner;
+    }
+    swaps
 }
 
 /// Nearest-rank percentile of sorted values (0 for none).
@@ -676,6 +769,20 @@ mod gospa_tests {
             .map(|p| p.iter().enumerate().map(|(i, &j)| (x[i] - y[j]).norm().min(c).powi(2)).sum::<f64>())
             .fold(f64::INFINITY, f64::min)
             .sqrt()
+    }
+
+    #[test]
+    fn identity_swaps_count_estimates_that_change_their_true_target() {
+        let truth = vec![Vector2::new(0.0, 0.0), Vector2::new(2.0, 0.0)];
+        let near = |a: &Vector2<f64>| a + Vector2::new(0.05, 0.0);
+        let tracked = (truth.clone(), vec![near(&truth[0]), near(&truth[1])]);
+        let swapped = (truth.clone(), vec![near(&truth[1]), near(&truth[0])]);
+        // Estimate 1 drifts beyond the cut-off: it has no true target, which is no swap.
+        let far = (truth.clone(), vec![near(&truth[0]), Vector2::new(9.0, 9.0)]);
+        let steps = vec![tracked.clone(), tracked.clone(), swapped.clone(), swapped, tracked.clone(), far, tracked];
+        // Two at the swap, two at the swap back, none around the lost step.
+        assert_eq!(identity_swaps(steps, 0.5), 4);
+        assert_eq!(identity_swaps(Vec::new(), 0.5), 0);
     }
 
     #[test]

@@ -1,15 +1,49 @@
 //! The world's sensing: exact occlusion-aware visibility on the true state decides which pairs
 //! give a measurement, and each is drawn with the noise of its true distance (MODEL.md §3–4).
+//! A visible target is detected with probability p_D (`sensor.detection_probability`); with
+//! `sensor.labelled = false` its detections lose their label and each camera adds a Poisson
+//! number of false detections (`sensor.clutter_rate`) uniform over its footprint on the ground
+//! (MODEL.md §5.1). The detection draws and the clutter come from their own stream
+//! ([`streams::DETECTION`]), so the measurement noise of every pair is the same draw whatever
+//! p_D, the labels and the clutter are.
 
 use nalgebra::{DVector, Vector3};
 use occtrack_core::Scenario;
 use occtrack_core::estimation::Measurement;
 use occtrack_core::geometry::{NO_OCCLUDER, OcclusionMode, Query, Visibility, smooth_availability};
+use occtrack_core::model::{Entity, Observer};
 use occtrack_core::model::{JointModel, Pair, all_pairs};
 use occtrack_core::rng::{rng_for, streams};
+use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Poisson};
 
 use crate::truth::normal3;
+
+/// One unlabelled detection: the measured vector, in the frame a labelled measurement of a
+/// target by the same observer has (MODEL.md §3), and where it came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Detection {
+    /// The camera that reported it.
+    pub observer: Observer,
+    /// The measured vector (world frame for a fixed camera, relative for a quadrotor), metres.
+    pub z: Vector3<f64>,
+    /// The target it is a detection of, or `None` for a false detection (clutter): the
+    /// simulator's truth, which the filter does not see.
+    pub source: Option<usize>,
+    /// The per-axis variance its noise was drawn with, m².
+    pub noise_variance: f64,
+}
+
+/// The detection model of `[sensor]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct DetectionModel {
+    labelled: bool,
+    probability: f64,
+    clutter: Option<Poisson<f64>>,
+    tan: (f64, f64),
+    depth: (f64, f64),
+}
 
 /// The cameras of a scene and the measurement noise of an episode.
 #[derive(Debug, Clone)]
@@ -19,6 +53,8 @@ pub struct Sensing {
     vis: Visibility,
     rng: ChaCha8Rng,
     slope: f64,
+    detection: DetectionModel,
+    detection_rng: ChaCha8Rng,
 }
 
 impl Sensing {
@@ -31,6 +67,19 @@ impl Sensing {
             vis: Visibility::from_scenario(scenario),
             rng: rng_for(seed, streams::MEASUREMENT),
             slope: scenario.visibility.slope,
+            detection: DetectionModel {
+                labelled: scenario.sensor.labelled,
+                probability: scenario.sensor.detection_probability,
+                clutter: (!scenario.sensor.labelled && scenario.sensor.clutter_rate > 0.0)
+                    .then(|| Poisson::new(scenario.sensor.clutter_rate).ok())
+                    .flatten(),
+                tan: (
+                    (scenario.sensor.fov_x_deg.to_radians() / 2.0).tan(),
+                    (scenario.sensor.fov_y_deg.to_radians() / 2.0).tan(),
+                ),
+                depth: (scenario.sensor.near, scenario.sensor.far),
+            },
+            detection_rng: rng_for(seed, streams::DETECTION),
         }
     }
 
@@ -45,19 +94,82 @@ impl Sensing {
     }
 
     /// The measurements of the true state `truth` (quadrotor bodies at `quads`), in pair
-    /// order, into `out` (cleared first).
+    /// order, into `out` (cleared first). With unlabelled detections
+    /// (`sensor.labelled = false`) use [`Self::sense`]: this drops them.
     pub fn measure(&mut self, truth: &DVector<f64>, quads: &[Vector3<f64>], out: &mut Vec<Measurement>) {
-        out.clear();
+        let mut unlabelled = Vec::new();
+        self.sense(truth, quads, out, &mut unlabelled);
+    }
+
+    /// The labelled measurements (in pair order, into `measurements`) and the unlabelled
+    /// detections (grouped by observer in pair order, each observer's detections of targets in
+    /// target order and then its clutter, into `detections`) of the true state `truth` with the
+    /// quadrotor bodies at `quads`. Both are cleared first.
+    pub fn sense(
+        &mut self,
+        truth: &DVector<f64>,
+        quads: &[Vector3<f64>],
+        measurements: &mut Vec<Measurement>,
+        detections: &mut Vec<Detection>,
+    ) {
+        measurements.clear();
+        detections.clear();
         for i in 0..self.pairs.len() {
             let pair = self.pairs[i];
             let q = self.query(truth, quads, pair);
             if self.vis.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY).visible() {
-                let sd = self.noise_variance(truth, pair).sqrt();
-                out.push(Measurement {
-                    pair,
-                    z: self.model.measurement.predict(truth, pair) + normal3(&mut self.rng) * sd,
-                });
+                let variance = self.noise_variance(truth, pair);
+                let z = self.model.measurement.predict(truth, pair) + normal3(&mut self.rng) * variance.sqrt();
+                let Entity::Target(j) = pair.observed else {
+                    measurements.push(Measurement { pair, z });
+                    continue;
+                };
+                if self.detection.probability < 1.0 && self.detection_rng.random::<f64>() >= self.detection.probability
+                {
+                    continue;
+                }
+                if self.detection.labelled {
+                    measurements.push(Measurement { pair, z });
+                } else {
+                    detections.push(Detection {
+                        observer: pair.observer,
+                        z,
+                        source: Some(j),
+                        noise_variance: variance,
+                    });
+                }
             }
+            let last_of_observer = self.pairs.get(i + 1).is_none_or(|p| p.observer != pair.observer);
+            if last_of_observer {
+                self.clutter(truth, pair.observer, detections);
+            }
+        }
+    }
+
+    /// The false detections of `observer` (module docs): a Poisson count, each a point
+    /// uniform over its footprint on the ground, measured with the noise of its distance.
+    fn clutter(&mut self, truth: &DVector<f64>, observer: Observer, out: &mut Vec<Detection>) {
+        let Some(poisson) = self.detection.clutter else { return };
+        let count = poisson.sample(&mut self.detection_rng) as usize;
+        let camera = self.model.measurement.observer_position(truth, observer);
+        let depth = camera.z;
+        if depth < self.detection.depth.0 || depth > self.detection.depth.1 {
+            return;
+        }
+        let (hx, hy) = (self.detection.tan.0 * depth, self.detection.tan.1 * depth);
+        for _ in 0..count {
+            let point = Vector3::new(
+                camera.x + self.detection_rng.random_range(-hx..=hx),
+                camera.y + self.detection_rng.random_range(-hy..=hy),
+                0.0,
+            );
+            let variance = self.model.measurement.noise.variance((point - camera).norm());
+            let noise = normal3(&mut self.detection_rng) * variance.sqrt();
+            let z = match observer {
+                Observer::Camera(_) => point,
+                Observer::Quadrotor(_) => point - camera,
+            } + noise;
+            out.push(Detection { observer, z, source: None, noise_variance: variance });
         }
     }
 

@@ -262,6 +262,13 @@ pub(crate) fn build_agents(spec: &TeamSpec<'_>) -> Result<(WorldAgent, Vec<Quadr
             sc.target_count()
         )));
     }
+    if !sc.sensor.labelled {
+        return Err(TeamError::Setup(
+            "a decentralized team fuses labelled measurements only and the scenario has sensor.labelled = false \
+             (unlabelled detections, MODEL.md §5.1); run it centralized"
+                .into(),
+        ));
+    }
     if spec.path.positions.len() < steps + 1 {
         return Err(TeamError::Setup(format!(
             "the target path has {} positions, the episode needs {}",
