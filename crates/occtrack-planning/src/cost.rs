@@ -48,7 +48,7 @@ use occtrack_core::estimation::{
 };
 use occtrack_core::geometry::{OcclusionMode, Visibility};
 use occtrack_core::model::{Entity, JointModel, Observer, Pair, StateLayout};
-use occtrack_core::settings::TraceScaling;
+use occtrack_core::settings::{TargetObjective, TraceScaling};
 
 use crate::DecisionLayout;
 
@@ -164,6 +164,11 @@ pub struct HorizonCost {
     dt: f64,
     controls: Vec<Vector3<f64>>,
     trace_weights: Vec<f64>,
+    /// With several targets and `planner.target_objective = "worst"`: the smooth maximum's
+    /// temperature T in cost units (else `None`: the sum), and the weights ∂J/∂tr_kj of the
+    /// last evaluation that the adjoint takes in place of `trace_weights`.
+    worst_temperature: Option<f64>,
+    worst_weights: Vec<f64>,
     quad_weights: Vec<f64>,
     miss_weights: Vec<f64>,
     /// w_reach·α·s_tr·tr_ref (0: off) and the footprint geometry it measures against.
@@ -532,6 +537,11 @@ impl HorizonCost {
             dt: scenario.world.dt,
             controls: vec![Vector3::zeros(); n * steps],
             trace_weights: vec![trace; (steps + 1) * m],
+            // One reference trace held over the look-ahead's steps costs
+            // trace·tr_ref·(steps + 1) (with `raw` scaling tr_ref is still the scenario's).
+            worst_temperature: (m > 1 && scenario.planner.target_objective == TargetObjective::Worst)
+                .then(|| scenario.planner.worst_temperature * trace * weights.reference * (steps + 1) as f64),
+            worst_weights: vec![trace; (steps + 1) * m],
             quad_weights: if quad > 0.0 { vec![quad; steps + 1] } else { Vec::new() },
             // Step 0 is not planned.
             miss_weights: if miss > 0.0 {
@@ -756,8 +766,15 @@ impl HorizonCost {
         }
         let m = self.targets;
         let mut j = 0.0;
+        if let Some(t) = self.worst_temperature {
+            j += self.worst_trace_term(t, steps);
+        }
         for k in 0..=steps {
-            let trace: f64 = (k * m..(k + 1) * m).map(|e| self.trace_weights[e] * self.traces[e]).sum();
+            let trace: f64 = if self.worst_temperature.is_some() {
+                0.0
+            } else {
+                (k * m..(k + 1) * m).map(|e| self.trace_weights[e] * self.traces[e]).sum()
+            };
             j += trace + w.beta * self.collision(k);
             if let Some(q) = self.quad_weights.get(k) {
                 j += q * self.quad_traces[k];
@@ -774,6 +791,27 @@ impl HorizonCost {
         self.reach_value =
             if self.reach > 0.0 { self.reach * self.reach_at_end(None) + self.anchor_at_end(None) } else { 0.0 };
         j + self.reach_value
+    }
+
+    /// The trace term with `target_objective = "worst"` (MODEL.md §11.9): with S_j = Σ_k w_kj
+    /// tr_kj target j's weighted traces over the look-ahead, J_tr = m·T·ln((1/m) Σ_j
+    /// exp(S_j/T)) (between m·mean S and m·max S, the sum when every S_j is equal), evaluated
+    /// shifted by max S for range; and the adjoint's weights ∂J_tr/∂tr_kj = m·p_j·w_kj with the
+    /// softmax p_j = exp(S_j/T)/Σ exp(S_l/T), into `worst_weights`.
+    fn worst_trace_term(&mut self, t: f64, steps: usize) -> f64 {
+        let m = self.targets;
+        let sum_of =
+            |j: usize| (0..=steps).map(|k| self.trace_weights[k * m + j] * self.traces[k * m + j]).sum::<f64>();
+        let s: Vec<f64> = (0..m).map(sum_of).collect();
+        let top = s.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let e: Vec<f64> = s.iter().map(|v| ((v - top) / t).exp()).collect();
+        let total: f64 = e.iter().sum();
+        for k in 0..=steps {
+            for (j, ej) in e.iter().enumerate() {
+                self.worst_weights[k * m + j] = m as f64 * ej / total * self.trace_weights[k * m + j];
+            }
+        }
+        m as f64 * (top + t * (total / m as f64).ln())
     }
 
     /// The reach term's Hessian at the controls of the last evaluation, as the columns of V with
@@ -1021,7 +1059,8 @@ impl HorizonCost {
         let n = self.n;
         let steps = self.lookahead();
         let w = self.weights;
-        let gp = self.prop.backward(&self.trace_weights, &self.quad_weights, &self.miss_weights);
+        let trace_weights = if self.worst_temperature.is_some() { &self.worst_weights } else { &self.trace_weights };
+        let gp = self.prop.backward(trace_weights, &self.quad_weights, &self.miss_weights);
         self.position_grad.clear();
         self.position_grad.extend_from_slice(gp);
         for k in 0..=steps {

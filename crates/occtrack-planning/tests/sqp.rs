@@ -767,14 +767,15 @@ fn the_curvature_of_the_aimed_reach_term_is_its_hessian() {
 fn robust_cost_with_several_targets_has_exact_gradients() {
     // Two or three targets (constant velocity and Singer, spread ±1 m so that the quadrotors
     // aim at different ones): J sums their traces and miss probabilities, the reach term aims
-    // each quadrotor at the target nearest to it; the analytic gradient against central
+    // each quadrotor at the target nearest to it (or, every third case, price the worst
+    // target's traces by a smooth maximum); the analytic gradient against central
     // differences as above.
     use occtrack_core::model::{JointModel, TargetMotion};
     use occtrack_planning::cost::{CostOptions, CostWeights};
     let mut scenario = Scenario::default();
     scenario.robust.coverage_weight = 10.0;
     let mut rng = ChaCha8Rng::seed_from_u64(22);
-    let (mut compared, mut skipped, mut covered) = (0, 0, 0);
+    let (mut compared, mut skipped, mut covered, mut worst_cases) = (0, 0, 0, 0);
     for case in 0..24 {
         let n = 1 + case % 3;
         let cv = TargetMotion::ConstantVelocity { sigma_a: 1.0 };
@@ -799,16 +800,41 @@ fn robust_cost_with_several_targets_has_exact_gradients() {
         }
         let l = nalgebra::DMatrix::from_fn(layout.dim(), layout.dim(), |_, _| rng.random_range(-0.02..0.02));
         let belief = Belief { mean, cov: nalgebra::DMatrix::from_diagonal(&var) + &l * l.transpose() };
-        let mut cost = HorizonCost::with_model(
-            &scenario,
-            model,
-            1 + case % 2,
-            CostWeights::robust(&scenario),
-            CostOptions::robust(&scenario),
-        );
-        cost.set_prune_delta(0.0);
-        cost.prepare(&belief);
+        // Every third case prices the worst target (a smooth maximum, sharpened to T = 0.3).
+        let mut sc = scenario.clone();
+        if case % 3 == 2 {
+            sc.planner.target_objective = occtrack_core::settings::TargetObjective::Worst;
+            sc.planner.worst_temperature = 0.3;
+        }
+        let build = |sc: &Scenario| {
+            let mut cost = HorizonCost::with_model(
+                sc,
+                model.clone(),
+                1 + case % 2,
+                CostWeights::robust(sc),
+                CostOptions::robust(sc),
+            );
+            cost.set_prune_delta(0.0);
+            cost.prepare(&belief);
+            cost
+        };
+        let mut cost = build(&sc);
         let z: Vec<f64> = (0..cost.dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
+        if case % 3 == 2 {
+            // m·mean S ≤ J_tr ≤ m·max S: against the sum (the same J but for the trace term),
+            // the worst-target cost is larger and by at most m·max S − Σ S.
+            let worst = cost.evaluate(&belief, &z).unwrap();
+            let mut sum_cost = build(&scenario);
+            let sum = sum_cost.evaluate(&belief, &z).unwrap();
+            let (m, w) = (motions.len(), sum_cost.weights().alpha * sum_cost.weights().trace_scale);
+            let per_target: Vec<f64> =
+                (0..m).map(|j| sum_cost.traces().iter().skip(j).step_by(m).sum::<f64>() * w).collect();
+            let top = per_target.iter().copied().fold(0.0, f64::max);
+            let spread = m as f64 * top - per_target.iter().sum::<f64>();
+            assert!(worst >= sum - 1e-9 * sum.abs(), "case {case}: worst {worst} < sum {sum}");
+            assert!(worst <= sum + spread + 1e-9 * sum.abs(), "case {case}: worst {worst}, sum {sum} + {spread}");
+            worst_cases += usize::from(worst > sum + 1e-6 * sum.abs());
+        }
         let (c, k) =
             check_gradient(&mut cost, &belief, &z, 1e-5, &format!("case {case} (n {n}, {} targets)", motions.len()));
         compared += c;
@@ -819,4 +845,5 @@ fn robust_cost_with_several_targets_has_exact_gradients() {
     }
     assert!(compared >= 9 * skipped, "compared {compared}, skipped {skipped}");
     assert!(covered >= 8, "coverage active in only {covered} cases");
+    assert!(worst_cases >= 4, "the smooth maximum must differ from the sum ({worst_cases} cases)");
 }

@@ -35,7 +35,9 @@ mod validate;
 mod world;
 
 pub use limits::*;
-pub use planner::{BaselineSettings, PlannerSettings, RobustSettings, SafetySettings, TargetBlock, TraceScaling};
+pub use planner::{
+    BaselineSettings, PlannerSettings, RobustSettings, SafetySettings, TargetBlock, TargetObjective, TraceScaling,
+};
 pub use simulation::{CommunicationSettings, KillSettings, MAX_WINDOW, SimulationSettings};
 pub use target::{MotionKind, TargetSettings, TrajectoryKind, TrajectorySettings};
 pub use team::{QuadrotorSettings, TeamSettings};

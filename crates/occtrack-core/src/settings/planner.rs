@@ -31,6 +31,19 @@ pub enum TraceScaling {
     Reference,
 }
 
+/// How the targets' traces combine in the planners' cost when there are several (MODEL.md
+/// §11.9).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum TargetObjective {
+    /// The sum of the targets' (scale-free) traces.
+    Sum,
+    /// The worst target's: m times a smooth maximum (log-sum-exp with temperature
+    /// `planner.worst_temperature`) of the targets' summed traces, so that with equal traces it
+    /// is the sum.
+    Worst,
+}
+
 /// `[planner]`: the paper's cost (Eq. 6) and the SQP solver (MODEL.md §6).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
@@ -55,6 +68,12 @@ pub struct PlannerSettings {
     pub d_max: f64,
     /// Block of the target covariance in the cost.
     pub target_block: TargetBlock,
+    /// With several targets, how their traces combine: "sum" (the default) or "worst" (a
+    /// smooth maximum over the targets).
+    pub target_objective: TargetObjective,
+    /// The smooth maximum's temperature, in the cost of one reference trace held over the
+    /// look-ahead's steps (smaller: closer to the maximum).
+    pub worst_temperature: f64,
     /// Measurements whose smooth availability is provably below this are skipped in the
     /// planner's belief propagation (0 disables pruning).
     pub prune_delta: f64,
@@ -103,6 +122,8 @@ impl Default for PlannerSettings {
             gamma: 1.0,
             d_max: 0.5,
             target_block: TargetBlock::Full,
+            target_objective: TargetObjective::Sum,
+            worst_temperature: 1.0,
             prune_delta: 1e-4,
             max_iterations: 20,
             gradient_tolerance: 1e-8,
@@ -345,6 +366,7 @@ impl PlannerSettings {
             "must lie in (0, 1)",
         )?;
 
+        positive("planner.worst_temperature", p.worst_temperature)?;
         positive("planner.reference_trace", p.reference_trace)?;
         nonnegative("planner.reference_distance", p.reference_distance)?;
         Ok(())
