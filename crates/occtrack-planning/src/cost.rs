@@ -169,6 +169,7 @@ pub struct HorizonCost {
     /// last evaluation that the adjoint takes in place of `trace_weights`.
     worst_temperature: Option<f64>,
     worst_weights: Vec<f64>,
+    worst_scratch: Vec<f64>,
     quad_weights: Vec<f64>,
     miss_weights: Vec<f64>,
     /// w_reach·α·s_tr·tr_ref (0: off) and the footprint geometry it measures against.
@@ -542,6 +543,7 @@ impl HorizonCost {
             worst_temperature: (m > 1 && scenario.planner.target_objective == TargetObjective::Worst)
                 .then(|| scenario.planner.worst_temperature * trace * weights.reference * (steps + 1) as f64),
             worst_weights: vec![trace; (steps + 1) * m],
+            worst_scratch: Vec::with_capacity(m),
             quad_weights: if quad > 0.0 { vec![quad; steps + 1] } else { Vec::new() },
             // Step 0 is not planned.
             miss_weights: if miss > 0.0 {
@@ -800,17 +802,23 @@ impl HorizonCost {
     /// softmax p_j = exp(S_j/T)/Σ exp(S_l/T), into `worst_weights`.
     fn worst_trace_term(&mut self, t: f64, steps: usize) -> f64 {
         let m = self.targets;
-        let sum_of =
-            |j: usize| (0..=steps).map(|k| self.trace_weights[k * m + j] * self.traces[k * m + j]).sum::<f64>();
-        let s: Vec<f64> = (0..m).map(sum_of).collect();
-        let top = s.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let e: Vec<f64> = s.iter().map(|v| ((v - top) / t).exp()).collect();
+        // S_j, then exp((S_j − max S)/T), in a buffer kept between evaluations.
+        let mut e = std::mem::take(&mut self.worst_scratch);
+        e.clear();
+        e.extend(
+            (0..m).map(|j| (0..=steps).map(|k| self.trace_weights[k * m + j] * self.traces[k * m + j]).sum::<f64>()),
+        );
+        let top = e.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        for v in e.iter_mut() {
+            *v = ((*v - top) / t).exp();
+        }
         let total: f64 = e.iter().sum();
         for k in 0..=steps {
             for (j, ej) in e.iter().enumerate() {
                 self.worst_weights[k * m + j] = m as f64 * ej / total * self.trace_weights[k * m + j];
             }
         }
+        self.worst_scratch = e;
         m as f64 * (top + t * (total / m as f64).ln())
     }
 

@@ -329,17 +329,6 @@ pub fn run_episode(
                 let end = b + detections[b..].iter().take_while(|d| d.observer == observer).count();
                 if end > b {
                     let zs: Vec<Vector3<f64>> = detections[b..end].iter().map(|d| d.z).collect();
-                    let predicted: Vec<f64> = if spec.log_measurements {
-                        detections[b..end]
-                            .iter()
-                            .map(|d| {
-                                let pair = Pair { observer, observed: Entity::Target(d.source.unwrap_or(0)) };
-                                d.source.map_or(0.0, |_| sensing.predicted_availability(&belief.mean, pair))
-                            })
-                            .collect()
-                    } else {
-                        Vec::new()
-                    };
                     // δ_j of each target from this camera at the scan's estimate (MODEL.md §5.1).
                     let availability: Vec<f64> = (0..m)
                         .map(|j| {
@@ -352,14 +341,16 @@ pub fn run_episode(
                         .fuse_scan(&mut ekf, &mut belief, observer, &zs, &availability, &mut fates)
                         .map_err(|source| SimError::Filter { step, source })?;
                     if spec.log_measurements {
-                        for (k, (d, fate)) in detections[b..end].iter().zip(&fates[first..]).enumerate() {
+                        for (d, fate) in detections[b..end].iter().zip(&fates[first..]) {
+                            // A detection's predicted availability is its source's (0 for clutter).
+                            let predicted = d.source.map_or(0.0, |j| availability[j]);
                             let observed = Entity::Target(fate.associated.or(d.source).unwrap_or(0));
                             measurement_log.push(MeasurementLog {
                                 pair: Pair { observer, observed },
                                 z: d.z,
                                 noise_variance: d.noise_variance,
                                 filter_variance: fate.filter_variance,
-                                predicted_availability: predicted[k],
+                                predicted_availability: predicted,
                                 detection: Some(DetectionLog {
                                     source: d.source,
                                     associated: fate.associated,

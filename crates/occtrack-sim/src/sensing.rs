@@ -10,7 +10,7 @@
 use nalgebra::{DVector, Vector3};
 use occtrack_core::Scenario;
 use occtrack_core::estimation::Measurement;
-use occtrack_core::geometry::{NO_OCCLUDER, OcclusionMode, Query, Visibility, smooth_availability};
+use occtrack_core::geometry::{Frustum, NO_OCCLUDER, OcclusionMode, Query, Visibility, smooth_availability};
 use occtrack_core::model::{Entity, Observer};
 use occtrack_core::model::{JointModel, Pair, all_pairs};
 use occtrack_core::rng::{rng_for, streams};
@@ -41,8 +41,7 @@ struct DetectionModel {
     labelled: bool,
     probability: f64,
     clutter: Option<Poisson<f64>>,
-    tan: (f64, f64),
-    depth: (f64, f64),
+    frustum: Frustum,
 }
 
 /// The cameras of a scene and the measurement noise of an episode.
@@ -73,11 +72,7 @@ impl Sensing {
                 clutter: (!scenario.sensor.labelled && scenario.sensor.clutter_rate > 0.0)
                     .then(|| Poisson::new(scenario.sensor.clutter_rate).ok())
                     .flatten(),
-                tan: (
-                    (scenario.sensor.fov_x_deg.to_radians() / 2.0).tan(),
-                    (scenario.sensor.fov_y_deg.to_radians() / 2.0).tan(),
-                ),
-                depth: (scenario.sensor.near, scenario.sensor.far),
+                frustum: Frustum::from_settings(&scenario.sensor),
             },
             detection_rng: rng_for(seed, streams::DETECTION),
         }
@@ -153,10 +148,12 @@ impl Sensing {
         let count = poisson.sample(&mut self.detection_rng) as usize;
         let camera = self.model.measurement.observer_position(truth, observer);
         let depth = camera.z;
-        if depth < self.detection.depth.0 || depth > self.detection.depth.1 {
+        let frustum = &self.detection.frustum;
+        if depth < frustum.near || depth > frustum.far {
             return;
         }
-        let (hx, hy) = (self.detection.tan.0 * depth, self.detection.tan.1 * depth);
+        let half = frustum.half_widths(depth);
+        let (hx, hy) = (half.x, half.y);
         for _ in 0..count {
             let point = Vector3::new(
                 camera.x + self.detection_rng.random_range(-hx..=hx),

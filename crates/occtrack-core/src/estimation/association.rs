@@ -44,11 +44,12 @@
 //! κ is floored at [`CLUTTER_DENSITY_FLOOR`], so that a detection no target explains still has
 //! an event.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 use super::ekf::{Belief, JointEkf};
 use crate::error::EstimationError;
+use crate::geometry::Frustum;
 use crate::model::{Entity, Observer, Pair};
 use crate::settings::{Association, Scenario};
 
@@ -84,10 +85,9 @@ pub struct Associator {
     pub detection_probability: f64,
     /// λ, false detections per camera per step.
     pub clutter_rate: f64,
-    /// tan(fov_x/2), tan(fov_y/2): the footprint's half-widths per metre of depth.
-    pub tan: (f64, f64),
-    /// The depth range [near, far] of the cameras.
-    pub depth: (f64, f64),
+    /// The cameras' field of view (the footprint's half-widths per metre of depth, the depth
+    /// range).
+    pub frustum: Frustum,
 }
 
 impl Associator {
@@ -100,8 +100,7 @@ impl Associator {
             gate_probability: s.sensor.gate_probability,
             detection_probability: s.sensor.detection_probability,
             clutter_rate: s.sensor.clutter_rate,
-            tan: ((s.sensor.fov_x_deg.to_radians() / 2.0).tan(), (s.sensor.fov_y_deg.to_radians() / 2.0).tan()),
-            depth: (s.sensor.near, s.sensor.far),
+            frustum: Frustum::from_settings(&s.sensor),
         }
     }
 
@@ -109,11 +108,11 @@ impl Associator {
     /// frame: z_z for a fixed camera, z_z + ĉ_z for a quadrotor) by a camera at estimated
     /// altitude `altitude`, with per-axis variance `r` (module docs).
     pub fn clutter_density(&self, altitude: f64, height: f64, r: f64) -> f64 {
-        let (near, far) = self.depth;
+        let Frustum { tan_half_x, tan_half_y, near, far } = self.frustum;
         if self.clutter_rate <= 0.0 || altitude < near || altitude > far {
             return CLUTTER_DENSITY_FLOOR;
         }
-        let area = 4.0 * altitude * altitude * self.tan.0 * self.tan.1;
+        let area = 4.0 * altitude * altitude * tan_half_x * tan_half_y;
         let vertical = (-0.5 * height * height / r).exp() / (2.0 * std::f64::consts::PI * r).sqrt();
         (self.clutter_rate / area * vertical).max(CLUTTER_DENSITY_FLOOR)
     }
@@ -157,11 +156,19 @@ impl Associator {
             }
             let ln_odds = p.ln() - (1.0 - p).ln();
             let pair = Pair { observer, observed: Entity::Target(j) };
+            // S_j does not depend on the detection: one factorisation per target.
+            let (s, _) = ekf.innovation_covariance(belief, pair);
+            let Some(chol) = s.cholesky() else {
+                return Err(EstimationError::NotPositiveDefinite { stage: format!("innovation of {pair}") });
+            };
+            let ln_det = 2.0 * chol.l().diagonal().iter().map(|v| v.ln()).sum::<f64>();
+            let predicted = ekf.model().measurement.predict(&belief.mean, pair);
             for (d, z) in zs.iter().enumerate() {
-                let (nu, s, _) = ekf.innovation(belief, pair, z)?;
-                let Some((d2, ln_det)) = mahalanobis(&nu, &s) else {
-                    return Err(EstimationError::NotPositiveDefinite { stage: format!("innovation of {pair}") });
-                };
+                if !z.iter().all(|v| v.is_finite()) {
+                    return Err(EstimationError::NotFinite { what: format!("detection of {observer}") });
+                }
+                let nu = z - predicted;
+                let d2 = nu.dot(&chol.solve(&nu));
                 if d2 <= self.gate {
                     let ln_density = -0.5 * (d2 + ln_det + 3.0 * (2.0 * std::f64::consts::PI).ln());
                     gated[d].push((j, ln_odds + ln_density - ln_kappa[d]));
@@ -310,13 +317,6 @@ fn enumerate(
         }
     }
     true
-}
-
-/// νᵀ S⁻¹ ν and ln det S, or `None` if S is not positive definite.
-fn mahalanobis(nu: &Vector3<f64>, s: &Matrix3<f64>) -> Option<(f64, f64)> {
-    let c = s.cholesky()?;
-    let ln_det = 2.0 * c.l().diagonal().iter().map(|v| v.ln()).sum::<f64>();
-    Some((nu.dot(&c.solve(nu)), ln_det))
 }
 
 /// The nearest-neighbour assignment (module docs) of the candidates `gated` (for each

@@ -256,13 +256,20 @@ impl JointEkf {
         if !z.iter().all(|v| v.is_finite()) {
             return Err(EstimationError::NotFinite { what: format!("detection of {}", pair.observer) });
         }
+        let nu = z - self.model.measurement.predict(&belief.mean, pair);
+        let (s, r) = self.innovation_covariance(belief, pair);
+        Ok((nu, s, r))
+    }
+
+    /// S = H Σ Hᵀ + r I₃ of `pair` at the current estimate and r = R(d̂): what every
+    /// detection's innovation of the pair shares ([`Self::innovation`]).
+    pub fn innovation_covariance(&mut self, belief: &Belief, pair: Pair) -> (Matrix3<f64>, f64) {
         let mm = &self.model.measurement;
         let r = mm.noise.variance(mm.distance(&belief.mean, pair));
-        let nu = z - mm.predict(&belief.mean, pair);
         let h = mm.jacobian(pair);
         let dim = belief.cov.nrows();
         h.cov_times_transpose(&belief.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
-        Ok((nu, h.innovation(&self.g, r), r))
+        (h.innovation(&self.g, r), r)
     }
 
     /// The probabilistic data association update of `pair`'s target with the detections `zs`
