@@ -11,7 +11,11 @@ Reads, from the output folder of `occtrack run`:
 With unlabelled detections (`sensor.labelled = false`) the run must associate them by nearest
 neighbour (`sensor.association = "gnn"`): each detection the filter assigned to the target is
 replayed as that target's measurement and those it took for clutter (`observed = none`) are
-skipped, so the replay checks the filter, not the association. A JPDA run is refused.
+skipped, so the replay checks the filter, not the association. A JPDA run is refused. After a
+step's updates, the replay applies the track-quality test's outcome as `steps.csv` records it
+(`track_resets`: the target's correlations dropped, its variances raised to the workspace's
+uniform spread and the initial velocity prior's) and caps the target position's variance per
+axis at that spread, as the filter does with unlabelled detections (MODEL.md §5.1).
 
 and rebuilds the filter from docs/MODEL.md §2–3 and §5 with FilterPy's KalmanFilter (its
 `update` is the Joseph form): per step, predict with F, B·u and Q, then one update per
@@ -58,6 +62,27 @@ def project(kf, t, region):
     kf.x[t : t + 2, 0] = best
 
 
+def forget_target(kf, t, prior):
+    """A lost track (MODEL.md §5.1): the target block's correlations dropped, each variance
+    raised to at least the prior's."""
+    var = [max(kf.P[t + a, t + a], prior[a]) for a in range(4)]
+    kf.P[t:t + 4, :] = 0.0
+    kf.P[:, t:t + 4] = 0.0
+    for a in range(4):
+        kf.P[t + a, t + a] = var[a]
+
+
+def cap_position_variance(kf, t, cap):
+    """Scales the row and column of each target position axis whose variance exceeds its cap."""
+    for a in range(2):
+        v = kf.P[t + a, t + a]
+        if v > cap[a]:
+            scale = np.sqrt(cap[a] / v)
+            kf.P[t + a, :] *= scale
+            kf.P[:, t + a] *= scale
+            kf.P[t + a, t + a] = cap[a]
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("run_dir", type=Path)
@@ -86,8 +111,11 @@ def main():
 
     ws = s["workspace"]
     region = (tuple(ws["x"]), tuple(ws["y"])) if s["target"].get("within_workspace", False) else None
+    unlabelled = not s["sensor"].get("labelled", True)
+    spread = [(ws["x"][1] - ws["x"][0]) ** 2 / 12.0, (ws["y"][1] - ws["y"][0]) ** 2 / 12.0]
+    lost_prior = spread + [s["target"]["velocity_std"] ** 2] * 2
 
-    worst_target, worst_quad, fused = 0.0, 0.0, 0
+    worst_target, worst_quad, fused, resets = 0.0, 0.0, 0, 0
     for row in steps:
         k = int(row["step"])
         u = np.array([float(row[f"q{i}_u_{a}_mps"]) for i in range(n) for a in "xyz"]).reshape(3 * n, 1)
@@ -101,6 +129,11 @@ def main():
             r = float(m["filter_variance_m2"])
             kf.update(z, R=np.eye(3) * r, H=jacobian(m["observer"], m["observed"], n))
             fused += 1
+        if unlabelled:
+            if int(row["track_resets"]) > 0:
+                forget_target(kf, t, lost_prior)
+                resets += 1
+            cap_position_variance(kf, t, spread)
         if region:
             project(kf, t, region)
         est = (float(row["estimate_x_m"]), float(row["estimate_y_m"]))
@@ -111,7 +144,8 @@ def main():
 
     worst = max(worst_target, worst_quad)
     print(
-        f"FilterPy replay of {len(steps)} steps, {fused} measurements: largest difference from occtrack's "
+        f"FilterPy replay of {len(steps)} steps, {fused} measurements, {resets} lost tracks widened: "
+        f"largest difference from occtrack's "
         f"estimates {worst:.3e} m (target {worst_target:.3e} m, quadrotors {worst_quad:.3e} m); "
         f"tolerance {args.tolerance:.1e} m"
     )

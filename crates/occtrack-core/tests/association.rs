@@ -5,8 +5,10 @@
 
 use nalgebra::{DMatrix, DVector, Vector3};
 use occtrack_core::Scenario;
-use occtrack_core::estimation::association::{CLUTTER_DENSITY_FLOOR, nearest_neighbour};
-use occtrack_core::estimation::{Associator, Belief, JointEkf, Measurement};
+use occtrack_core::estimation::association::{
+    CLUTTER_DENSITY_FLOOR, TRACK_CONFIDENT_LOG_ODDS, TRACK_LOST_LOG_ODDS, nearest_neighbour,
+};
+use occtrack_core::estimation::{Associator, Belief, JointEkf, Measurement, TrackQuality};
 use occtrack_core::model::{Entity, JointModel, Observer, Pair, TargetMotion};
 use occtrack_core::settings::Association;
 use rand::{RngExt, SeedableRng};
@@ -188,7 +190,7 @@ fn jpda_weights_of_a_one_target_scan_have_the_closed_form() {
     let mut fused = belief.clone();
     let mut fates = Vec::new();
     let availability = [0.8, 0.6];
-    assoc.fuse_scan(&mut ekf, &mut fused, observer, &zs, &availability, &mut fates).unwrap();
+    let evidence = assoc.fuse_scan(&mut ekf, &mut fused, observer, &zs, &availability, &mut fates).unwrap();
     // The closed form.
     let mut ekf2 = JointEkf::new(model.clone());
     let altitude = mm.observer_position(&belief.mean, observer).z;
@@ -211,6 +213,12 @@ fn jpda_weights_of_a_one_target_scan_have_the_closed_form() {
     }
     let total = w[0] + w[1] + (1.0 - pd);
     let betas = [w[0] / total, w[1] / total];
+    // The scan's evidence of the track quality: Λ_0 = (1 − P) + Σ_d P N_d/κ_d, the events'
+    // total; target 1, gated out of both detections, has only its missed detection, 1 − P_1.
+    assert!((evidence[0] - total.ln()).abs() < 1e-12, "ln Λ_0 {} against {}", evidence[0], total.ln());
+    let p1 = 0.9 * availability[1] * scenario.sensor.gate_probability;
+    assert!((evidence[1] - (1.0 - p1).ln()).abs() < 1e-12);
+    assert!(evidence[0] > 0.0, "detections where the track predicts raise its quality");
     assert!(betas[0] > 0.05 && betas[1] > 0.05 && 1.0 - betas[0] - betas[1] > 1e-3, "non-trivial weights {betas:?}");
     let mut expected = belief.clone();
     ekf2.update_pda(&mut expected, pair, &zs, &betas).unwrap();
@@ -267,4 +275,148 @@ fn nearest_neighbour_scan_of_correct_detections_is_the_labelled_update() {
     assoc.fuse_scan(&mut ekf, &mut unseen, observer, &zs[..1], &[0.0, 1.0], &mut fates).unwrap();
     assert_eq!(fates[0].associated, None);
     assert_eq!(unseen, belief);
+}
+
+#[test]
+fn track_quality_finds_a_track_lost_after_repeated_misses_and_keeps_a_good_one() {
+    // A camera that should see the target (δ = 1, p_D = 0.9) and sees nothing near the estimate
+    // lowers the log-odds by ln(1 − 0.9 P_G) ≈ ln 0.1 per scan: from the cap ln 999 to below
+    // ln(1/99) takes ⌈(ln 999 + ln 99)/(−ln(1 − 0.9 P_G))⌉ = ⌈11.50/2.29⌉ = 6 scans (P_G =
+    // 0.999). Two detections where the track predicts for every miss keep the track.
+    let (mut scenario, model, belief) = problem();
+    scenario.sensor.labelled = false;
+    scenario.sensor.detection_probability = 0.9;
+    scenario.sensor.clutter_rate = 1.0;
+    let assoc = Associator::from_scenario(&scenario);
+    let observer = Observer::Quadrotor(0);
+    let mut ekf = JointEkf::new(model.clone());
+    let mut fates = Vec::new();
+    let miss = assoc.fuse_scan(&mut ekf, &mut belief.clone(), observer, &[], &[1.0, 0.0], &mut fates).unwrap();
+    let p = 0.9 * scenario.sensor.gate_probability;
+    assert!((miss[0] - (1.0 - p).ln()).abs() < 1e-12 && miss[1] == 0.0, "{miss:?}");
+    let scans = ((TRACK_CONFIDENT_LOG_ODDS - TRACK_LOST_LOG_ODDS) / -miss[0]).ceil() as usize;
+    assert_eq!(scans, 6);
+    let mut quality = TrackQuality::new(2);
+    for k in 1..=scans {
+        quality.add(&miss);
+        let lost = quality.take_lost(0);
+        assert_eq!(lost, k == scans, "scan {k}: log-odds {}", quality.log_odds(0));
+        assert!(!quality.take_lost(1), "an unseen target keeps its track");
+    }
+    assert_eq!(quality.log_odds(0), 0.0, "a lost track restarts at even odds");
+    // Misses with a detection at the prediction in between: the track holds.
+    let pair = Pair { observer, observed: Entity::Target(0) };
+    let z = model.measurement.predict(&belief.mean, pair);
+    let hit = assoc.fuse_scan(&mut ekf, &mut belief.clone(), observer, &[z], &[1.0, 0.0], &mut fates).unwrap();
+    assert!(hit[0] > 0.0 && 2.0 * hit[0] > -miss[0], "two detections at the prediction outweigh a miss: {hit:?}");
+    let mut quality = TrackQuality::new(2);
+    for _ in 0..100 {
+        quality.add(&miss);
+        quality.add(&hit);
+        quality.add(&hit);
+        assert!(!quality.take_lost(0));
+    }
+    assert_eq!(quality.log_odds(0), TRACK_CONFIDENT_LOG_ODDS, "capped");
+}
+
+#[test]
+fn forgetting_a_target_drops_its_correlations_and_widens_it_to_the_prior() {
+    let (scenario, model, mut belief) = problem();
+    let layout = &model.layout;
+    // Correlate everything first, as a filter does.
+    let dim = layout.dim();
+    let l = nalgebra::DMatrix::from_fn(dim, dim, |i, j| 0.01 * (((i * 7 + j * 3) % 11) as f64 - 5.0) / 5.0);
+    belief.cov += &l * l.transpose();
+    let before = belief.clone();
+    let prior = Belief::lost_target_prior(&scenario, layout, 0);
+    // The position uniform over the workspace, the velocity the initial prior's.
+    let w = &scenario.workspace;
+    assert_eq!(prior[0], (w.x[1] - w.x[0]).powi(2) / 12.0);
+    assert_eq!(prior[2], scenario.target.velocity_std.powi(2));
+    let mut prior = prior;
+    prior[3] = 1e-12; // below the block's own: kept
+    belief.forget_target(layout, 0, &prior);
+    belief.check("forgotten").expect("still symmetric positive definite");
+    assert_eq!(belief.mean, before.mean);
+    let (t, td) = (layout.target(0), layout.target_dim(0));
+    for a in 0..dim {
+        for b in 0..dim {
+            let inside = (t..t + td).contains(&a) || (t..t + td).contains(&b);
+            if !inside {
+                assert_eq!(belief.cov[(a, b)], before.cov[(a, b)], "({a}, {b}) is not the target's");
+            } else if a == b {
+                assert_eq!(belief.cov[(a, a)], before.cov[(a, a)].max(prior[a - t]));
+            } else {
+                assert_eq!(belief.cov[(a, b)], 0.0, "({a}, {b})");
+            }
+        }
+    }
+    assert_eq!(belief.cov[(t + 3, t + 3)], before.cov[(t + 3, t + 3)]);
+}
+
+#[test]
+fn capping_a_target_position_variance_keeps_its_correlations() {
+    let (_, model, mut belief) = problem();
+    let layout = &model.layout;
+    let dim = layout.dim();
+    let l = DMatrix::from_fn(dim, dim, |i, j| 0.3 * (((i * 5 + j * 3) % 7) as f64 - 3.0) / 3.0);
+    belief.cov += &l * l.transpose();
+    let t = layout.target(0);
+    let (vx, vy) = (belief.cov[(t, t)], belief.cov[(t + 1, t + 1)]);
+    let cap = [0.5 * vx, 2.0 * vy];
+    let before = belief.clone();
+    belief.cap_target_position_variance(layout, 0, cap);
+    belief.check("capped").expect("still symmetric positive definite");
+    assert_eq!(belief.cov[(t, t)], cap[0], "the axis above its cap is capped");
+    assert_eq!(belief.cov[(t + 1, t + 1)], vy, "the axis below its cap is left alone");
+    let corr = |c: &DMatrix<f64>, a: usize, b: usize| c[(a, b)] / (c[(a, a)] * c[(b, b)]).sqrt();
+    for b in 0..dim {
+        if b != t {
+            assert!((corr(&belief.cov, t, b) - corr(&before.cov, t, b)).abs() < 1e-12, "correlation ({t}, {b})");
+        }
+    }
+}
+
+#[test]
+fn footprint_probability_is_the_gaussian_mass_in_the_footprint() {
+    // Against a Monte Carlo count of the relative position's samples inside the footprint's
+    // rectangle (the two axes drawn independently, as the function takes them).
+    let (scenario, model, mut belief) = problem();
+    let assoc = Associator::from_scenario(&scenario);
+    let layout = &model.layout;
+    let t = layout.target(0);
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let normal = rand_distr::StandardNormal;
+    // The higher quadrotor's footprint is wider: a wider belief overlaps it in part. The fixed
+    // camera (4 m up, depth range up to 3 m) does not reach the ground.
+    assert_eq!(assoc.footprint_probability(&model, &belief, Observer::Camera(0), 0, 0.01), 0.0);
+    for (observer, vx, vy) in [(Observer::Quadrotor(1), 1.0, 0.6), (Observer::Quadrotor(0), 0.09, 0.04)] {
+        belief.cov[(t, t)] = vx;
+        belief.cov[(t + 1, t + 1)] = vy;
+        let p = assoc.footprint_probability(&model, &belief, observer, 0, 0.01);
+        let camera = model.measurement.observer_position(&belief.mean, observer);
+        let half = assoc.frustum.half_widths(camera.z);
+        let mut sd = [0.0; 2];
+        for (a, s) in sd.iter_mut().enumerate() {
+            let mut v = belief.cov[(t + a, t + a)] + 0.01;
+            if let Observer::Quadrotor(i) = observer {
+                let q = layout.quadrotor(i) + a;
+                v += belief.cov[(q, q)] - 2.0 * belief.cov[(t + a, q)];
+            }
+            *s = v.sqrt();
+        }
+        let samples = 200_000;
+        let inside = (0..samples)
+            .filter(|_| {
+                (0..2).all(|a| {
+                    let x: f64 = rng.sample(normal);
+                    (belief.mean[t + a] - camera[a] + sd[a] * x).abs() <= half[a]
+                })
+            })
+            .count() as f64
+            / samples as f64;
+        let tolerance = 4.0 * (p * (1.0 - p) / samples as f64).sqrt();
+        assert!(p > 0.05 && p < 0.95, "{observer}: a partial overlap ({p})");
+        assert!((p - inside).abs() < tolerance, "{observer}: {p} against {inside} ± {tolerance}");
+    }
 }

@@ -176,6 +176,9 @@ pub fn write_steps_csv(path: &Path, episode: &Episode, timing: bool) -> Result<(
             })
             .collect()
     };
+    // Unlabelled detections: the tracks found lost at each step (MODEL.md §5.1), after
+    // `target_lost`.
+    let unlabelled = episode.records.first().is_some_and(|r| r.detections.is_some());
     let mut header: Vec<String> = ["step", "time_s"].iter().map(|s| s.to_string()).collect();
     header.extend(position_columns);
     header.extend(
@@ -204,6 +207,10 @@ pub fn write_steps_csv(path: &Path, episode: &Episode, timing: bool) -> Result<(
         .iter()
         .map(|s| s.to_string()),
     );
+    if unlabelled {
+        let at = header.iter().position(|c| c == "target_lost").map_or(header.len(), |p| p + 1);
+        header.insert(at, "track_resets".into());
+    }
     for i in 0..n {
         for what in ["true", "est"] {
             for a in ["x", "y", "z"] {
@@ -238,6 +245,11 @@ pub fn write_steps_csv(path: &Path, episode: &Episode, timing: bool) -> Result<(
             r.measurements.to_string(),
             r.target_measurements.to_string(),
             u8::from(r.lost).to_string(),
+        ]);
+        if let Some(d) = r.detections.filter(|_| unlabelled) {
+            row.push(d.track_resets.to_string());
+        }
+        row.extend([
             r.plan_status.to_string(),
             r.plan_iterations.to_string(),
             if r.plan_cost.is_finite() { exact(r.plan_cost) } else { String::new() },

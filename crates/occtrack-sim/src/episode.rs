@@ -27,9 +27,9 @@
 
 use occtrack_core::Scenario;
 use occtrack_core::error::EstimationError;
-use occtrack_core::estimation::{Associator, Belief, JointEkf, PosteriorCrb};
+use occtrack_core::estimation::{Associator, Belief, JointEkf, PosteriorCrb, TrackQuality};
 use occtrack_core::geometry::SeparationShape;
-use occtrack_core::model::{Entity, JointModel, Pair};
+use occtrack_core::model::{Entity, JointModel, Observer, Pair};
 use occtrack_planning::{PlanRequest, Planner, SafetyFilter, TruthPreview};
 
 pub use occtrack_core::rng::{rng_for, streams};
@@ -253,6 +253,14 @@ pub fn run_episode(
     let mut detections = Vec::new();
     let mut fates = Vec::new();
     let associator = Associator::from_scenario(sc);
+    let mut quality = TrackQuality::new(m);
+    let lost_prior: Vec<Vec<f64>> = (0..m).map(|j| Belief::lost_target_prior(sc, layout, j)).collect();
+    let cameras = sc.cameras.len();
+    let mut scanned = vec![false; cameras + n];
+    let observer_index = |o: Observer| match o {
+        Observer::Camera(c) => c,
+        Observer::Quadrotor(i) => cameras + i,
+    };
     for step in 0..spec.steps {
         if spec.cancel.is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed)) {
             return Err(SimError::Interrupted { step });
@@ -296,6 +304,7 @@ pub fn run_episode(
             }
         }
         fates.clear();
+        let mut track_resets = 0;
         if detections.is_empty() && sc.sensor.labelled {
             if spec.log_measurements {
                 ekf.update_all_logged(&mut belief, &ms, &mut variances)
@@ -333,13 +342,15 @@ pub fn run_episode(
                     let availability: Vec<f64> = (0..m)
                         .map(|j| {
                             let pair = Pair { observer, observed: Entity::Target(j) };
-                            sensing.predicted_availability(&belief.mean, pair)
+                            sensing.scan_availability(&associator, ekf.model(), &belief, pair, quality.reacquiring(j))
                         })
                         .collect();
                     let first = fates.len();
-                    associator
+                    let evidence = associator
                         .fuse_scan(&mut ekf, &mut belief, observer, &zs, &availability, &mut fates)
                         .map_err(|source| SimError::Filter { step, source })?;
+                    quality.add(&evidence);
+                    scanned[observer_index(observer)] = true;
                     if spec.log_measurements {
                         for (d, fate) in detections[b..end].iter().zip(&fates[first..]) {
                             // A detection's predicted availability is its source's (0 for clutter).
@@ -361,6 +372,33 @@ pub fn run_episode(
                     }
                 }
                 b = end;
+            }
+            // Track quality (MODEL.md §5.1): a camera that detected nothing is evidence too
+            // (at the belief after the step's scans); a lost track is widened.
+            for (index, seen) in scanned.iter_mut().enumerate() {
+                if !std::mem::take(seen) {
+                    let observer =
+                        if index < cameras { Observer::Camera(index) } else { Observer::Quadrotor(index - cameras) };
+                    let availability: Vec<f64> = (0..m)
+                        .map(|j| {
+                            let pair = Pair { observer, observed: Entity::Target(j) };
+                            sensing.scan_availability(&associator, ekf.model(), &belief, pair, quality.reacquiring(j))
+                        })
+                        .collect();
+                    let evidence = associator
+                        .fuse_scan(&mut ekf, &mut belief, observer, &[], &availability, &mut fates)
+                        .map_err(|source| SimError::Filter { step, source })?;
+                    quality.add(&evidence);
+                }
+            }
+            for (j, prior) in lost_prior.iter().enumerate() {
+                if quality.take_lost(j) {
+                    belief.forget_target(layout, j, prior);
+                    track_resets += 1;
+                }
+                // The target stays in the workspace: its position is never more uncertain than
+                // uniform over it (a lost track's Gaussian would otherwise outgrow every gate).
+                belief.cap_target_position_variance(layout, j, [prior[0], prior[1]]);
             }
             ekf.constrain(&mut belief);
             belief.check("update").map_err(|source| SimError::Filter { step, source })?;
@@ -406,6 +444,7 @@ pub fn run_episode(
                 detections: detections.len(),
                 clutter: detections.iter().filter(|d| d.source.is_none()).count(),
                 misassociated,
+                track_resets,
             }),
             lost: targets.iter().any(|t| t.lost),
             quadrotors: truth.quadrotors.clone(),

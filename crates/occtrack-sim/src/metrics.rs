@@ -56,6 +56,8 @@ pub struct DetectionCounts {
     pub clutter: usize,
     /// Detections the filter associated with a target they are not from (clutter included).
     pub misassociated: usize,
+    /// Tracks the filter found lost at this step and widened (MODEL.md §5.1, track quality).
+    pub track_resets: usize,
 }
 
 /// What happened at one step (at time t_{k+1}, after the update).
@@ -454,6 +456,9 @@ pub struct DetectionTotals {
     pub clutter: usize,
     /// Detections associated with a target they are not from (clutter included).
     pub misassociated: usize,
+    /// Times a track was found lost and widened (MODEL.md §5.1, track quality).
+    #[serde(default)]
+    pub track_resets: usize,
 }
 
 impl EpisodeSummary {
@@ -562,6 +567,7 @@ impl EpisodeSummary {
                     t.detections += c.detections;
                     t.clutter += c.clutter;
                     t.misassociated += c.misassociated;
+                    t.track_resets += c.track_resets;
                 }
                 t
             }),

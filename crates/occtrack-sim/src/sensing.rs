@@ -9,7 +9,7 @@
 
 use nalgebra::{DVector, Vector3};
 use occtrack_core::Scenario;
-use occtrack_core::estimation::Measurement;
+use occtrack_core::estimation::{Associator, Belief, Measurement};
 use occtrack_core::geometry::{Frustum, NO_OCCLUDER, OcclusionMode, Query, Visibility, smooth_availability};
 use occtrack_core::model::{Entity, Observer};
 use occtrack_core::model::{JointModel, Pair, all_pairs};
@@ -182,5 +182,39 @@ impl Sensing {
         let bodies: Vec<Vector3<f64>> = (0..layout.quadrotors()).map(|i| layout.quad_position(mean, i)).collect();
         let q = self.query(mean, &bodies, pair);
         smooth_availability(self.vis.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY).value, self.slope)
+    }
+
+    /// δ of a scan (MODEL.md §5.1): the availability at the estimate,
+    /// [`Self::predicted_availability`], or, where the belief is spread wider than the
+    /// footprint, the probability that the target is in the footprint under the belief
+    /// ([`Associator::footprint_probability`], with the sigmoid's own variance π²/(3s²) added)
+    /// times the share of δ that occlusion leaves at the estimate, if that is larger. A lost
+    /// track's estimate may lie outside every footprint while its belief covers them.
+    pub fn scan_availability(
+        &mut self,
+        associator: &Associator,
+        model: &JointModel,
+        belief: &Belief,
+        pair: Pair,
+        spread: bool,
+    ) -> f64 {
+        let layout = &self.model.layout;
+        let bodies: Vec<Vector3<f64>> =
+            (0..layout.quadrotors()).map(|i| layout.quad_position(&belief.mean, i)).collect();
+        let q = self.query(&belief.mean, &bodies, pair);
+        let delta = smooth_availability(
+            self.vis.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY).value,
+            self.slope,
+        );
+        let Entity::Target(j) = pair.observed else { return delta };
+        if !spread {
+            return delta;
+        }
+        let footprint = smooth_availability(self.vis.frustum_signed_distance(&q).value, self.slope);
+        // Occlusion's share of δ at the estimate; unknown (1) when the estimate is outside.
+        let occlusion = if footprint > 0.01 { (delta / footprint).min(1.0) } else { 1.0 };
+        let sigmoid_variance = std::f64::consts::PI.powi(2) / (3.0 * self.slope * self.slope);
+        let spread = associator.footprint_probability(model, belief, pair.observer, j, sigmoid_variance);
+        delta.max(occlusion * spread)
     }
 }

@@ -159,3 +159,30 @@ fn jpda_tracks_three_targets_through_misses_and_clutter() {
     assert!(b.summary.targets.iter().all(|t| !t.lost_target), "{:?}", b.summary.targets);
     assert!(gb <= 1.3 * ga, "GOSPA {gb} vs labelled {ga}");
 }
+
+#[test]
+fn the_track_quality_test_recovers_a_random_walk_from_track_seduction() {
+    // The flight of MODEL.md §5.1 that track seduction lost: one target on the random walk,
+    // three quadrotors, p_D = 0.9, one false detection per camera per step, seed 0. Without
+    // the track-quality test it lost the target at 36 s for the rest of its first 600 steps
+    // (238 steps in one loss); with it, 30 steps (the longest loss 27 steps, 2.7 s). A track is found lost and widened at
+    // least once, and the flight ends tracking.
+    let mut scenario = Scenario::default();
+    scenario.trajectory.kind = occtrack_core::settings::TrajectoryKind::RandomWalk;
+    scenario.simulation.steps = 600;
+    scenario.simulation.seed = 0;
+    scenario.sensor.labelled = false;
+    scenario.sensor.detection_probability = 0.9;
+    scenario.sensor.clutter_rate = 1.0;
+    let e = flight(&scenario, PlannerKind::Robust);
+    let totals = e.summary.detections.unwrap();
+    eprintln!(
+        "{totals:?}; lost {} steps (longest {} s), mean error {:.4} m",
+        e.summary.lost_steps, e.summary.longest_lost_s, e.summary.mean_error_m
+    );
+    assert!(totals.clutter > 1000, "{totals:?}");
+    assert!(totals.track_resets > 0, "the seduced track must be found lost: {totals:?}");
+    assert_eq!(e.summary.collisions, 0);
+    assert!(e.summary.lost_steps <= 60 && e.summary.longest_lost_s <= 5.0, "{:?}", e.summary);
+    assert!(!e.records.last().unwrap().lost, "the flight must end tracking");
+}

@@ -34,6 +34,22 @@
 //!   (the measurements of MODEL.md §5.1: three targets, clutter 1, GOSPA 0.66–0.73 m with
 //!   nearest neighbour against 0.17–0.20 m with JPDA), which is why JPDA is the default.
 //!
+//! - **Track quality** ([`TrackQuality`]). A camera that follows a track it has lost keeps
+//!   reporting the clutter of its own footprint beside the estimate, which JPDA takes for the
+//!   target (track seduction, MODEL.md §5.1). Per target, the filter keeps the log-odds o_j
+//!   that its track follows the target, against the target being somewhere no camera expects
+//!   it: each scan, camera by camera (a camera without detections too), adds the scan's
+//!   log-likelihood ratio ln Λ_j = ln(1 − P_j) + ln(1 + Σ_d exp L_dj), the likelihood of the
+//!   scan with target j where the track says over its likelihood as clutter alone (the
+//!   integrated PDA's existence update, Mušicki, Evans and Stanković, IEEE TAC 39(6), 1994,
+//!   with the target certain to exist); o_j is capped at [`TRACK_CONFIDENT_LOG_ODDS`]. A
+//!   camera that should see the target and sees nothing near the estimate lowers it by
+//!   ln(1 − P_j) (ln 0.1 at p_D = 0.9); a detection where the track predicts raises it. Below
+//!   [`TRACK_LOST_LOG_ODDS`] the track is lost: the episode widens target j's covariance to
+//!   the workspace (uniform over it) and drops its correlations, so the gate opens to every
+//!   detection consistent with the target and the planner's search starts (MODEL.md §11.6),
+//!   and o_j restarts at 0.
+//!
 //! A clutter detection is a point drawn uniformly on the camera's footprint on the ground and
 //! measured as a target would be (with R at its distance), so its density in measurement space
 //! is κ(z) = λ/A · N(z_w; 0, r): λ = `sensor.clutter_rate`, A the footprint's area at the
@@ -46,11 +62,12 @@
 
 use nalgebra::Vector3;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
+use statrs::function::erf::erf;
 
 use super::ekf::{Belief, JointEkf};
 use crate::error::EstimationError;
 use crate::geometry::Frustum;
-use crate::model::{Entity, Observer, Pair};
+use crate::model::{Entity, JointModel, Observer, Pair};
 use crate::settings::{Association, Scenario};
 
 /// A scan with more joint events than this is associated by nearest neighbour instead of JPDA.
@@ -58,6 +75,59 @@ pub const MAX_JOINT_EVENTS: usize = 100_000;
 
 /// The smallest clutter density κ, per m³ of measurement space.
 pub const CLUTTER_DENSITY_FLOOR: f64 = 1e-9;
+
+/// [`TrackQuality`] caps a track's log-odds here (ψ ≤ 0.999), so that a track that was good
+/// for a long time is found lost as soon as one that was just good.
+pub const TRACK_CONFIDENT_LOG_ODDS: f64 = 6.906_754_778_648_554; // ln(999)
+
+/// [`TrackQuality`] declares a track lost below these log-odds (ψ < 0.01).
+pub const TRACK_LOST_LOG_ODDS: f64 = -4.595_119_850_134_59; // ln(1/99)
+
+/// The quality of each target's track from unlabelled detections (module docs): the log-odds
+/// that it follows its target.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackQuality {
+    log_odds: Vec<f64>,
+    reacquiring: Vec<bool>,
+}
+
+impl TrackQuality {
+    /// `m` tracks started on their targets (log-odds [`TRACK_CONFIDENT_LOG_ODDS`]).
+    pub fn new(m: usize) -> Self {
+        Self { log_odds: vec![TRACK_CONFIDENT_LOG_ODDS; m], reacquiring: vec![false; m] }
+    }
+
+    /// Adds one scan's evidence ln Λ_j of every target (from [`Associator::fuse_scan`]).
+    pub fn add(&mut self, evidence: &[f64]) {
+        for (j, (o, e)) in self.log_odds.iter_mut().zip(evidence).enumerate() {
+            *o = (*o + e).min(TRACK_CONFIDENT_LOG_ODDS);
+            if *o >= TRACK_CONFIDENT_LOG_ODDS {
+                self.reacquiring[j] = false;
+            }
+        }
+    }
+
+    /// Whether target `j`'s track was found lost and has not yet reached the cap again.
+    pub fn reacquiring(&self, j: usize) -> bool {
+        self.reacquiring[j]
+    }
+
+    /// The log-odds of target `j`'s track.
+    pub fn log_odds(&self, j: usize) -> f64 {
+        self.log_odds[j]
+    }
+
+    /// Whether target `j`'s track is lost (below [`TRACK_LOST_LOG_ODDS`]); if so, its log-odds
+    /// restart at 0 (the caller widens its covariance).
+    pub fn take_lost(&mut self, j: usize) -> bool {
+        let lost = self.log_odds[j] < TRACK_LOST_LOG_ODDS;
+        if lost {
+            self.log_odds[j] = 0.0;
+            self.reacquiring[j] = true;
+        }
+        lost
+    }
+}
 
 /// What the filter did with one detection of a scan.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -104,6 +174,46 @@ impl Associator {
         }
     }
 
+    /// The probability that target `j` lies inside `observer`'s footprint under `belief`: the
+    /// Gaussian mass, axis by axis, of its horizontal position relative to the camera (the
+    /// target's covariance, for a quadrotor plus its own and minus their cross-covariance,
+    /// plus `extra_variance`; the correlation between the two axes left out) on the
+    /// footprint's rectangle at the camera's estimated height over the ground (the target is on
+    /// it); 0 beyond the depth range.
+    pub fn footprint_probability(
+        &self,
+        model: &JointModel,
+        belief: &Belief,
+        observer: Observer,
+        j: usize,
+        extra_variance: f64,
+    ) -> f64 {
+        let layout = &model.layout;
+        let camera = model.measurement.observer_position(&belief.mean, observer);
+        let h = camera.z;
+        if !(self.frustum.near..=self.frustum.far).contains(&h) {
+            return 0.0;
+        }
+        let half = self.frustum.half_widths(h);
+        let t = layout.target(j);
+        let mut p = 1.0;
+        for a in 0..2 {
+            let mu = belief.mean[t + a] - camera[a];
+            let mut var = belief.cov[(t + a, t + a)] + extra_variance;
+            if let Observer::Quadrotor(i) = observer {
+                let q = layout.quadrotor(i) + a;
+                var += belief.cov[(q, q)] - 2.0 * belief.cov[(t + a, q)];
+            }
+            let scale = (2.0 * var.max(0.0)).sqrt();
+            p *= if scale > 0.0 {
+                0.5 * (erf((half[a] - mu) / scale) - erf((-half[a] - mu) / scale))
+            } else {
+                f64::from(u8::from(mu.abs() <= half[a]))
+            };
+        }
+        p.clamp(0.0, 1.0)
+    }
+
     /// κ(z) of a detection at world height `height` (its vertical component in the world
     /// frame: z_z for a fixed camera, z_z + ĉ_z for a quadrotor) by a camera at estimated
     /// altitude `altitude`, with per-axis variance `r` (module docs).
@@ -120,7 +230,9 @@ impl Associator {
     /// Associates the detections `zs` of `observer` with the targets and fuses them into
     /// `belief`; `availability[j]` is δ_j, the planner model's smooth availability of target j
     /// from `observer` at the estimate (module docs). `fates` receives one entry per detection,
-    /// in order.
+    /// in order. Returns, per target, the scan's log-likelihood ratio ln Λ_j of the track
+    /// following its target against its target being out of this camera's sight (the evidence
+    /// of [`TrackQuality`]; an empty scan is evidence too: ln(1 − P_j)).
     pub fn fuse_scan(
         &self,
         ekf: &mut JointEkf,
@@ -129,16 +241,13 @@ impl Associator {
         zs: &[Vector3<f64>],
         availability: &[f64],
         fates: &mut Vec<DetectionFate>,
-    ) -> Result<(), EstimationError> {
+    ) -> Result<Vec<f64>, EstimationError> {
         let m = ekf.model().layout.targets();
         let start = fates.len();
         fates.extend(std::iter::repeat_n(
             DetectionFate { associated: None, weight: 0.0, filter_variance: 0.0 },
             zs.len(),
         ));
-        if zs.is_empty() || m == 0 {
-            return Ok(());
-        }
         if availability.len() != m {
             return Err(EstimationError::Dimension {
                 what: format!("availabilities from {observer} (one per target)"),
@@ -146,12 +255,22 @@ impl Associator {
                 got: availability.len(),
             });
         }
+        // P_j, the probability that target j gives a detection inside its gate.
+        let detect: Vec<f64> = availability
+            .iter()
+            .map(|a| self.detection_probability * a.clamp(0.0, 1.0) * self.gate_probability)
+            .map(|p| if p.is_finite() { p.clamp(0.0, 1.0) } else { 0.0 })
+            .collect();
+        let mut evidence: Vec<f64> = detect.iter().map(|p| (-p).ln_1p()).collect();
+        if zs.is_empty() || m == 0 {
+            return Ok(evidence);
+        }
         let ln_kappa = self.ln_clutter_densities(ekf, belief, observer, zs);
         // The candidates of each detection and their log-likelihood ratios L_dj.
         let mut gated: Vec<Vec<(usize, f64)>> = vec![Vec::new(); zs.len()];
         for j in 0..m {
-            let p = self.detection_probability * availability[j].clamp(0.0, 1.0) * self.gate_probability;
-            if p <= 0.0 || !p.is_finite() {
+            let p = detect[j];
+            if p <= 0.0 || p >= 1.0 {
                 continue;
             }
             let ln_odds = p.ln() - (1.0 - p).ln();
@@ -174,6 +293,12 @@ impl Associator {
                     gated[d].push((j, ln_odds + ln_density - ln_kappa[d]));
                 }
             }
+        }
+        // ln Λ_j = ln(1 − P_j) + ln(1 + Σ_d exp L_dj) (module docs), by log-sum-exp.
+        for (j, e) in evidence.iter_mut().enumerate() {
+            let ls: Vec<f64> = gated.iter().flatten().filter(|g| g.0 == j).map(|g| g.1).collect();
+            let top = ls.iter().copied().fold(0.0, f64::max);
+            *e += top + ((-top).exp() + ls.iter().map(|l| (l - top).exp()).sum::<f64>()).ln();
         }
         let fates = &mut fates[start..];
         let jpda = match self.method {
@@ -217,7 +342,7 @@ impl Associator {
                 }
             }
         }
-        Ok(())
+        Ok(evidence)
     }
 
     /// ln κ(z_d) of every detection of the scan (module docs).

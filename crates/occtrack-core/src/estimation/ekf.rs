@@ -78,6 +78,58 @@ impl Belief {
         Self { mean, cov: DMatrix::from_diagonal(&var) }
     }
 
+    /// The variances a lost target's track widens to ([`Self::forget_target`], MODEL.md §5.1),
+    /// one per component of target `j`'s block in `layout`: its position uniform over the
+    /// workspace (w²/12 per axis), its velocity the initial prior's (`target.velocity_std`),
+    /// further components (the Singer acceleration) their stationary spread.
+    pub fn lost_target_prior(scenario: &Scenario, layout: &StateLayout, j: usize) -> Vec<f64> {
+        let list = scenario.target_list();
+        let (t, _) = list.get(j).or(list.first()).expect("a scenario has at least one target");
+        let w = &scenario.workspace;
+        let mut prior = vec![t.motion_model().sigma_a().powi(2); layout.target_dim(j)];
+        prior[0] = (w.x[1] - w.x[0]).powi(2) / 12.0;
+        prior[1] = (w.y[1] - w.y[0]).powi(2) / 12.0;
+        prior[2] = t.velocity_std.powi(2);
+        prior[3] = t.velocity_std.powi(2);
+        prior
+    }
+
+    /// Forgets what the belief knows of target `j` but its mean (a lost track, MODEL.md §5.1):
+    /// the target's correlations with the rest of the state and among its own components are
+    /// dropped, and each component's variance becomes the larger of its own and `prior`'s
+    /// entry (one per component of the block). The covariance stays positive definite: a
+    /// positive diagonal block beside a principal block of an SPD matrix.
+    ///
+    /// # Panics
+    /// If `prior` does not have one entry per component of target `j`'s block.
+    pub fn forget_target(&mut self, layout: &StateLayout, j: usize, prior: &[f64]) {
+        let (t, dim) = (layout.target(j), layout.target_dim(j));
+        assert_eq!(prior.len(), dim, "one prior variance per component of target {j}");
+        let var: Vec<f64> = (0..dim).map(|a| self.cov[(t + a, t + a)].max(prior[a])).collect();
+        self.cov.rows_mut(t, dim).fill(0.0);
+        self.cov.columns_mut(t, dim).fill(0.0);
+        for (a, v) in var.into_iter().enumerate() {
+            self.cov[(t + a, t + a)] = v;
+        }
+    }
+
+    /// Caps the variance of each axis of target `j`'s position at `cap` (m²): an axis with a
+    /// larger variance v has its row and column of Σ scaled by √(cap/v), a congruence with a
+    /// positive diagonal matrix, so Σ stays positive definite and its correlations stay as
+    /// they are. For a target known to stay in a region whose uniform spread is `cap`.
+    pub fn cap_target_position_variance(&mut self, layout: &StateLayout, j: usize, cap: [f64; 2]) {
+        let t = layout.target(j);
+        for (a, cap) in cap.into_iter().enumerate() {
+            let v = self.cov[(t + a, t + a)];
+            if v > cap {
+                let scale = (cap / v).sqrt();
+                self.cov.row_mut(t + a).scale_mut(scale);
+                self.cov.column_mut(t + a).scale_mut(scale);
+                self.cov[(t + a, t + a)] = cap;
+            }
+        }
+    }
+
     /// The 2×2 covariance of target `j`'s position.
     pub fn target_position_cov(&self, layout: &StateLayout, j: usize) -> Matrix2<f64> {
         self.cov.fixed_view::<2, 2>(layout.target(j), layout.target(j)).into_owned()

@@ -7,7 +7,7 @@ pub mod pcrb;
 pub mod propagation;
 pub mod reference;
 
-pub use association::{Associator, DetectionFate};
+pub use association::{Associator, DetectionFate, TrackQuality};
 pub use ekf::{Belief, JointEkf, Measurement, target_trace};
 pub use pcrb::PosteriorCrb;
 pub use propagation::{
