@@ -1,5 +1,6 @@
 //! One MPC step of the paper's planner (h = 2, with the default scale-free cost) for teams of
-//! 1 to 100 quadrotors, of the robust planner, and one call of the safety layer.
+//! 1 to 100 quadrotors, of the robust planner (also with three targets), and one call of the
+//! safety layer.
 //!
 //! The belief is realistic: the state of a figure-eight episode after 40 closed-loop steps
 //! with the same planner (seed 0). Each sample plans from a clone of the planner as it was
@@ -41,25 +42,31 @@ impl Planner for Capture {
 /// robust, built on first use. The warm-up is 40 steps, 10 for teams of 50 and more (their
 /// steps take 0.2–1.5 s).
 fn state(n: usize, robust: bool) -> &'static (Belief, SqpPlanner) {
-    type Cache = Vec<((usize, bool), &'static (Belief, SqpPlanner))>;
+    state_with_targets(n, 1, robust)
+}
+
+/// [`state`] with `m` targets (`Scenario::with_target_count`: the paths 1 m from the
+/// trajectory's offset, MODEL.md §8).
+fn state_with_targets(n: usize, m: usize, robust: bool) -> &'static (Belief, SqpPlanner) {
+    type Cache = Vec<((usize, usize, bool), &'static (Belief, SqpPlanner))>;
     static CACHE: Mutex<Cache> = Mutex::new(Vec::new());
     let mut cache = CACHE.lock().unwrap();
-    if let Some((_, s)) = cache.iter().find(|(k, _)| *k == (n, robust)) {
+    if let Some((_, s)) = cache.iter().find(|(k, _)| *k == (n, m, robust)) {
         return s;
     }
-    let mut scenario = Scenario::default();
+    let mut scenario = Scenario::default().with_target_count(m);
     scenario.team.count = n;
     let warmup = if n >= 50 { 10 } else { 40 };
     scenario.simulation.steps = warmup + 1;
     scenario.simulation.seed = 0;
-    let path = TargetPath::for_scenario(&scenario).unwrap();
-    let spec = EpisodeSpec::from_scenario(&scenario, &path);
+    let paths = TargetPath::all_for_scenario(&scenario).unwrap();
+    let spec = EpisodeSpec { other_paths: &paths[1..], ..EpisodeSpec::from_scenario(&scenario, &paths[0]) };
     let inner =
         if robust { SqpPlanner::robust(&scenario, n) } else { SqpPlanner::new(&scenario, n, OcclusionMode::Occluding) };
     let mut cap = Capture { inner, at: warmup, captured: None };
     run_episode(&spec, &mut cap, |_| {}).unwrap();
     let built: &'static (Belief, SqpPlanner) = Box::leak(Box::new(cap.captured.unwrap()));
-    cache.push(((n, robust), built));
+    cache.push(((n, m, robust), built));
     built
 }
 
@@ -113,6 +120,17 @@ fn cost_and_gradient_h2(bencher: divan::Bencher, n: usize) {
 #[divan::bench(args = [3, 5, 10, 20], sample_count = 60)]
 fn robust_step_h2(bencher: divan::Bencher, n: usize) {
     let (belief, planner) = state(n, true);
+    bencher.with_inputs(|| planner.clone()).bench_local_values(|mut p| {
+        let plan = p.plan(&PlanRequest::new(belief, 0));
+        divan::black_box(plan.report.cost)
+    });
+}
+
+/// One robust step (h = 2) of five quadrotors tracking one or three targets (issue: m = 3 at
+/// most 5 ms, m = 1 as fast as one target alone).
+#[divan::bench(args = [1, 3], sample_count = 60)]
+fn robust_step_h2_five_quadrotors_targets(bencher: divan::Bencher, m: usize) {
+    let (belief, planner) = state_with_targets(5, m, true);
     bencher.with_inputs(|| planner.clone()).bench_local_values(|mut p| {
         let plan = p.plan(&PlanRequest::new(belief, 0));
         divan::black_box(plan.report.cost)

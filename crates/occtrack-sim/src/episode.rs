@@ -27,19 +27,20 @@
 
 use occtrack_core::Scenario;
 use occtrack_core::error::EstimationError;
-use occtrack_core::estimation::{Associator, Belief, JointEkf, PosteriorCrb, TrackQuality};
+use occtrack_core::estimation::{Belief, JointEkf, PosteriorCrb};
 use occtrack_core::geometry::SeparationShape;
-use occtrack_core::model::{Entity, JointModel, Observer, Pair};
+use occtrack_core::model::{Entity, JointModel, Pair};
 use occtrack_planning::{PlanRequest, Planner, SafetyFilter, TruthPreview};
 
 pub use occtrack_core::rng::{rng_for, streams};
 
 use crate::metrics::{
-    BodyMetrics, DetectionCounts, DetectionLog, EpisodeSummary, LostTarget, MeasurementLog, StepRecord, TargetStep,
+    BodyMetrics, DetectionCounts, EpisodeSummary, LostTarget, MeasurementLog, StepRecord, TargetStep,
 };
 use crate::sensing::Sensing;
 use crate::trajectory::TargetPath;
 use crate::truth::Truth;
+use crate::unlabelled::UnlabelledFusion;
 use nalgebra::Vector3;
 
 /// A failure during an episode.
@@ -252,15 +253,7 @@ pub fn run_episode(
     let mut ms = Vec::new();
     let mut detections = Vec::new();
     let mut fates = Vec::new();
-    let associator = Associator::from_scenario(sc);
-    let mut quality = TrackQuality::new(m);
-    let lost_prior: Vec<Vec<f64>> = (0..m).map(|j| Belief::lost_target_prior(sc, layout, j)).collect();
-    let cameras = sc.cameras.len();
-    let mut scanned = vec![false; cameras + n];
-    let observer_index = |o: Observer| match o {
-        Observer::Camera(c) => c,
-        Observer::Quadrotor(i) => cameras + i,
-    };
+    let mut unlabelled = UnlabelledFusion::new(sc, layout);
     for step in 0..spec.steps {
         if spec.cancel.is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed)) {
             return Err(SimError::Interrupted { step });
@@ -304,8 +297,7 @@ pub fn run_episode(
             }
         }
         fates.clear();
-        let mut track_resets = 0;
-        if detections.is_empty() && sc.sensor.labelled {
+        let track_resets = if detections.is_empty() && sc.sensor.labelled {
             if spec.log_measurements {
                 ekf.update_all_logged(&mut belief, &ms, &mut variances)
                     .map_err(|source| SimError::Filter { step, source })?;
@@ -315,94 +307,16 @@ pub fn run_episode(
             } else {
                 ekf.update_all(&mut belief, &ms).map_err(|source| SimError::Filter { step, source })?;
             }
+            0
         } else {
-            // Observer by observer in pair order: its labelled measurements, then its scan of
-            // unlabelled detections (MODEL.md §5.1).
-            let labelled_log = std::mem::take(&mut measurement_log);
-            let (mut a, mut b) = (0, 0);
-            while a < ms.len() || b < detections.len() {
-                let observer = match (ms.get(a), detections.get(b)) {
-                    (Some(x), Some(d)) => x.pair.observer.min(d.observer),
-                    (Some(x), None) => x.pair.observer,
-                    (None, Some(d)) => d.observer,
-                    (None, None) => unreachable!("the loop runs while one is left"),
-                };
-                while let Some(x) = ms.get(a).filter(|x| x.pair.observer == observer) {
-                    let r = ekf.update(&mut belief, x, 1.0).map_err(|source| SimError::Filter { step, source })?;
-                    if let Some(mut l) = labelled_log.get(a).copied() {
-                        l.filter_variance = r;
-                        measurement_log.push(l);
-                    }
-                    a += 1;
-                }
-                let end = b + detections[b..].iter().take_while(|d| d.observer == observer).count();
-                if end > b {
-                    let zs: Vec<Vector3<f64>> = detections[b..end].iter().map(|d| d.z).collect();
-                    // δ_j of each target from this camera at the scan's estimate (MODEL.md §5.1).
-                    let availability: Vec<f64> = (0..m)
-                        .map(|j| {
-                            let pair = Pair { observer, observed: Entity::Target(j) };
-                            sensing.scan_availability(&associator, ekf.model(), &belief, pair, quality.reacquiring(j))
-                        })
-                        .collect();
-                    let first = fates.len();
-                    let evidence = associator
-                        .fuse_scan(&mut ekf, &mut belief, observer, &zs, &availability, &mut fates)
-                        .map_err(|source| SimError::Filter { step, source })?;
-                    quality.add(&evidence);
-                    scanned[observer_index(observer)] = true;
-                    if spec.log_measurements {
-                        for (d, fate) in detections[b..end].iter().zip(&fates[first..]) {
-                            // A detection's predicted availability is its source's (0 for clutter).
-                            let predicted = d.source.map_or(0.0, |j| availability[j]);
-                            let observed = Entity::Target(fate.associated.or(d.source).unwrap_or(0));
-                            measurement_log.push(MeasurementLog {
-                                pair: Pair { observer, observed },
-                                z: d.z,
-                                noise_variance: d.noise_variance,
-                                filter_variance: fate.filter_variance,
-                                predicted_availability: predicted,
-                                detection: Some(DetectionLog {
-                                    source: d.source,
-                                    associated: fate.associated,
-                                    weight: fate.weight,
-                                }),
-                            });
-                        }
-                    }
-                }
-                b = end;
-            }
-            // Track quality (MODEL.md §5.1): a camera that detected nothing is evidence too
-            // (at the belief after the step's scans); a lost track is widened.
-            for (index, seen) in scanned.iter_mut().enumerate() {
-                if !std::mem::take(seen) {
-                    let observer =
-                        if index < cameras { Observer::Camera(index) } else { Observer::Quadrotor(index - cameras) };
-                    let availability: Vec<f64> = (0..m)
-                        .map(|j| {
-                            let pair = Pair { observer, observed: Entity::Target(j) };
-                            sensing.scan_availability(&associator, ekf.model(), &belief, pair, quality.reacquiring(j))
-                        })
-                        .collect();
-                    let evidence = associator
-                        .fuse_scan(&mut ekf, &mut belief, observer, &[], &availability, &mut fates)
-                        .map_err(|source| SimError::Filter { step, source })?;
-                    quality.add(&evidence);
-                }
-            }
-            for (j, prior) in lost_prior.iter().enumerate() {
-                if quality.take_lost(j) {
-                    belief.forget_target(layout, j, prior);
-                    track_resets += 1;
-                }
-                // The target stays in the workspace: its position is never more uncertain than
-                // uniform over it (a lost track's Gaussian would otherwise outgrow every gate).
-                belief.cap_target_position_variance(layout, j, [prior[0], prior[1]]);
-            }
+            let log = spec.log_measurements.then_some(&mut measurement_log);
+            let resets = unlabelled
+                .fuse_step(&mut ekf, &mut belief, &mut sensing, &ms, &detections, &mut fates, log)
+                .map_err(|source| SimError::Filter { step, source })?;
             ekf.constrain(&mut belief);
             belief.check("update").map_err(|source| SimError::Filter { step, source })?;
-        }
+            resets
+        };
         let associated = |j: usize| fates.iter().filter(|f| f.associated == Some(j)).count();
         let misassociated =
             detections.iter().zip(&fates).filter(|(d, f)| f.associated.is_some() && f.associated != d.source).count();

@@ -9,6 +9,7 @@ pub mod metrics;
 pub mod sensing;
 pub mod trajectory;
 pub mod truth;
+pub mod unlabelled;
 
 pub use episode::{Episode, EpisodeSpec, FlightOptions, SimError, fly, rng_for, run_episode, streams};
 pub use metrics::{
