@@ -11,7 +11,10 @@ Reads, from the output folder of `occtrack run`:
 With unlabelled detections (`sensor.labelled = false`) the run must associate them by nearest
 neighbour (`sensor.association = "gnn"`): each detection the filter assigned to the target is
 replayed as that target's measurement and those it took for clutter (`observed = none`) are
-skipped, so the replay checks the filter, not the association. A JPDA run is refused. After a
+skipped, so the replay checks the filter, not the association. A JPDA run is refused. A
+detection logged with `update = targets` (its track being re-acquired) is fused by the Schmidt
+update that leaves the quadrotors' estimates alone (the gain's quadrotor rows zero, Joseph
+form), computed with numpy. After a
 step's updates, the replay applies the track-quality test's outcome as `steps.csv` records it
 (`track_resets`: the target's correlations dropped, its variances raised to the workspace's
 uniform spread and the initial velocity prior's) and caps the target position's variance per
@@ -60,6 +63,19 @@ def project(kf, t, region):
                 best, best_d = p, d
     kf.x = kf.x + kf.P[:, t : t + 2] @ (pinv @ (best - p0)).reshape(2, 1)
     kf.x[t : t + 2, 0] = best
+
+
+def targets_only_update(kf, z, h, r, t):
+    """The Schmidt ("consider") update of a detection whose track is being re-acquired
+    (MODEL.md §5.1): the optimal gain with its quadrotor rows (the first t states) set to zero,
+    in Joseph form."""
+    p = kf.P
+    s = h @ p @ h.T + r
+    k = p @ h.T @ np.linalg.inv(s)
+    k[:t, :] = 0.0
+    kf.x = kf.x + k @ (z - h @ kf.x)
+    a = np.eye(p.shape[0]) - k @ h
+    kf.P = a @ p @ a.T + k @ r @ k.T
 
 
 def forget_target(kf, t, prior):
@@ -115,7 +131,7 @@ def main():
     spread = [(ws["x"][1] - ws["x"][0]) ** 2 / 12.0, (ws["y"][1] - ws["y"][0]) ** 2 / 12.0]
     lost_prior = spread + [s["target"]["velocity_std"] ** 2] * 2
 
-    worst_target, worst_quad, fused, resets = 0.0, 0.0, 0, 0
+    worst_target, worst_quad, fused, resets, considered = 0.0, 0.0, 0, 0, 0
     for row in steps:
         k = int(row["step"])
         u = np.array([float(row[f"q{i}_u_{a}_mps"]) for i in range(n) for a in "xyz"]).reshape(3 * n, 1)
@@ -127,7 +143,12 @@ def main():
                 continue
             z = np.array([float(m["z_x_m"]), float(m["z_y_m"]), float(m["z_z_m"])]).reshape(3, 1)
             r = float(m["filter_variance_m2"])
-            kf.update(z, R=np.eye(3) * r, H=jacobian(m["observer"], m["observed"], n))
+            h = jacobian(m["observer"], m["observed"], n)
+            if m.get("update") == "targets":
+                targets_only_update(kf, z, h, np.eye(3) * r, t)
+                considered += 1
+            else:
+                kf.update(z, R=np.eye(3) * r, H=h)
             fused += 1
         if unlabelled:
             if int(row["track_resets"]) > 0:
@@ -144,7 +165,8 @@ def main():
 
     worst = max(worst_target, worst_quad)
     print(
-        f"FilterPy replay of {len(steps)} steps, {fused} measurements, {resets} lost tracks widened: "
+        f"FilterPy replay of {len(steps)} steps, {fused} measurements ({considered} by the targets-only "
+        f"update), {resets} lost tracks widened: "
         f"largest difference from occtrack's "
         f"estimates {worst:.3e} m (target {worst_target:.3e} m, quadrotors {worst_quad:.3e} m); "
         f"tolerance {args.tolerance:.1e} m"

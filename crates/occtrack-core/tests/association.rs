@@ -157,6 +157,58 @@ fn pda_update_equals_the_textbook_formulas() {
 }
 
 #[test]
+fn targets_only_pda_is_the_schmidt_update_in_joseph_form() {
+    // With the gain's quadrotor rows zero (K_s), the PDA update in Joseph form:
+    // x' = x + K_s ν̄, Σ' = β₀Σ + (1 − β₀)((I − K_s H)Σ(I − K_s H)ᵀ + K_s R K_sᵀ) + K_s P̃ K_sᵀ.
+    // The quadrotors' means and covariance block do not move; the targets' do; Σ stays SPD.
+    // Against the full update: the targets-only one leaves more variance (a suboptimal gain).
+    let (_, model, mut belief) = problem();
+    let dim = belief.cov.nrows();
+    // Correlate the quadrotors with the target, as a filter does.
+    let l = DMatrix::from_fn(dim, dim, |i, j| 0.01 * (((i * 5 + j * 7) % 9) as f64 - 4.0) / 4.0);
+    belief.cov += &l * l.transpose();
+    let mm = &model.measurement;
+    let layout = &model.layout;
+    let quads = 3 * layout.quadrotors();
+    for observer in [Observer::Camera(0), Observer::Quadrotor(1)] {
+        let pair = Pair { observer, observed: Entity::Target(0) };
+        let zp = mm.predict(&belief.mean, pair);
+        let zs = [zp + Vector3::new(0.02, -0.01, 0.005), zp + Vector3::new(-0.03, 0.02, 0.0)];
+        for betas in [[0.6, 0.3], [1.0, 0.0]] {
+            let mut ekf = JointEkf::new(model.clone());
+            let mut b = belief.clone();
+            let r = ekf.update_pda_targets_only(&mut b, pair, &zs, &betas).unwrap();
+            let h = mm.jacobian(pair).dense(dim);
+            let rm = DMatrix::identity(3, 3) * r;
+            let s = &h * &belief.cov * h.transpose() + &rm;
+            let mut k = &belief.cov * h.transpose() * s.try_inverse().unwrap();
+            k.rows_mut(0, quads).fill(0.0);
+            let nus: Vec<DVector<f64>> = zs.iter().map(|z| DVector::from_column_slice((z - zp).as_slice())).collect();
+            let nu_bar = &nus[0] * betas[0] + &nus[1] * betas[1];
+            let beta0 = 1.0 - betas[0] - betas[1];
+            let mut spread = -&nu_bar * nu_bar.transpose();
+            for (nu, beta) in nus.iter().zip(betas) {
+                spread += nu * nu.transpose() * beta;
+            }
+            let a = DMatrix::identity(dim, dim) - &k * &h;
+            let joseph = &a * &belief.cov * a.transpose() + &k * &rm * k.transpose();
+            let cov = &belief.cov * beta0 + joseph * (1.0 - beta0) + &k * spread * k.transpose();
+            let mean = &belief.mean + &k * &nu_bar;
+            assert!((&b.mean - &mean).amax() < 1e-12, "{pair} {betas:?}");
+            assert!((&b.cov - &cov).amax() < 1e-12, "{pair} {betas:?}");
+            b.check("targets-only pda").unwrap();
+            assert_eq!(b.mean.rows(0, quads), belief.mean.rows(0, quads), "{pair}: the quadrotors stay");
+            assert_eq!(b.cov.view((0, 0), (quads, quads)), belief.cov.view((0, 0), (quads, quads)));
+            let t = layout.target(0);
+            assert!((b.mean[t] - belief.mean[t]).abs() > 1e-4, "{pair}: the target moves");
+            let mut full = belief.clone();
+            JointEkf::new(model.clone()).update_pda(&mut full, pair, &zs, &betas).unwrap();
+            assert!(b.cov.trace() > full.cov.trace(), "{pair}: a suboptimal gain leaves more variance");
+        }
+    }
+}
+
+#[test]
 fn pda_with_one_certain_detection_is_the_kalman_update() {
     let (_, model, belief) = problem();
     let pair = Pair { observer: Observer::Quadrotor(0), observed: Entity::Target(0) };
@@ -304,11 +356,19 @@ fn track_quality_finds_a_track_lost_after_repeated_misses_and_keeps_a_good_one()
         assert!(!quality.take_lost(1), "an unseen target keeps its track");
     }
     assert_eq!(quality.log_odds(0), 0.0, "a lost track restarts at even odds");
+    assert!(quality.reacquiring(0) && !quality.reacquiring(1), "target 0 is being re-acquired");
     // Misses with a detection at the prediction in between: the track holds.
     let pair = Pair { observer, observed: Entity::Target(0) };
     let z = model.measurement.predict(&belief.mean, pair);
     let hit = assoc.fuse_scan(&mut ekf, &mut belief.clone(), observer, &[z], &[1.0, 0.0], &mut fates).unwrap();
     assert!(hit[0] > 0.0 && 2.0 * hit[0] > -miss[0], "two detections at the prediction outweigh a miss: {hit:?}");
+    // Re-acquired once confident again: detections bring the lost track back to the cap.
+    let mut lost = quality.clone();
+    while lost.reacquiring(0) {
+        assert!(lost.log_odds(0) < TRACK_CONFIDENT_LOG_ODDS);
+        lost.add(&hit);
+    }
+    assert_eq!(lost.log_odds(0), TRACK_CONFIDENT_LOG_ODDS);
     let mut quality = TrackQuality::new(2);
     for _ in 0..100 {
         quality.add(&miss);

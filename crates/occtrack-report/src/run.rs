@@ -113,7 +113,7 @@ pub fn write_measurements_csv(path: &Path, episode: &Episode) -> Result<(), Repo
         "predicted_availability",
     ];
     if unlabelled {
-        header.extend(["source", "association_weight"]);
+        header.extend(["source", "association_weight", "update"]);
     }
     w.record(header)?;
     let targets = episode.records.first().map_or(1, |r| r.targets.len().max(1));
@@ -146,8 +146,12 @@ pub fn write_measurements_csv(path: &Path, episode: &Episode) -> Result<(), Repo
             ];
             if unlabelled {
                 match m.detection {
-                    Some(d) => row.extend([target_name(d.source, "clutter"), exact(d.weight)]),
-                    None => row.extend([name(m.pair.observed), exact(1.0)]),
+                    Some(d) => row.extend([
+                        target_name(d.source, "clutter"),
+                        exact(d.weight),
+                        (if d.targets_only { "targets" } else { "joint" }).to_owned(),
+                    ]),
+                    None => row.extend([name(m.pair.observed), exact(1.0), "joint".to_owned()]),
                 }
             }
             w.record(row)?;

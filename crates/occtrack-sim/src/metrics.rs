@@ -45,6 +45,9 @@ pub struct DetectionLog {
     pub associated: Option<usize>,
     /// The association probability of `associated` (1 for nearest neighbour; 0 when none).
     pub weight: f64,
+    /// Fused by the Schmidt update that leaves the quadrotors' estimates alone (its target's
+    /// track being re-acquired, MODEL.md §5.1).
+    pub targets_only: bool,
 }
 
 /// The unlabelled detections of one step.

@@ -83,7 +83,10 @@ impl UnlabelledFusion {
                 let zs: Vec<Vector3<f64>> = detections[b..end].iter().map(|d| d.z).collect();
                 let availability = self.availability(sensing, ekf, belief, observer, m);
                 let first = fates.len();
-                let evidence = self.associator.fuse_scan(ekf, belief, observer, &zs, &availability, fates)?;
+                // A track being re-acquired must not drag the quadrotors' estimates.
+                let doubtful: Vec<bool> = (0..m).map(|j| self.quality.reacquiring(j)).collect();
+                let evidence =
+                    self.associator.fuse_scan_with(ekf, belief, observer, &zs, &availability, &doubtful, fates)?;
                 self.quality.add(&evidence);
                 let index = self.index(observer);
                 self.scanned[index] = true;
@@ -102,6 +105,7 @@ impl UnlabelledFusion {
                                 source: d.source,
                                 associated: fate.associated,
                                 weight: fate.weight,
+                                targets_only: fate.targets_only,
                             }),
                         });
                     }

@@ -107,7 +107,9 @@ impl TrackQuality {
         }
     }
 
-    /// Whether target `j`'s track was found lost and has not yet reached the cap again.
+    /// Whether target `j`'s track was found lost and has not yet reached the cap again (its
+    /// scans then take the footprint probability as availability, and its detections inform
+    /// the target alone, MODEL.md §5.1).
     pub fn reacquiring(&self, j: usize) -> bool {
         self.reacquiring[j]
     }
@@ -140,6 +142,9 @@ pub struct DetectionFate {
     pub weight: f64,
     /// The per-axis variance r = R(d̂) the filter used with it (0 when it was not fused).
     pub filter_variance: f64,
+    /// Fused by the Schmidt update that leaves the quadrotors' estimates alone (its target's
+    /// track in doubt, [`Associator::fuse_scan_with`]).
+    pub targets_only: bool,
 }
 
 /// The association settings of a scenario's `[sensor]`.
@@ -242,10 +247,28 @@ impl Associator {
         availability: &[f64],
         fates: &mut Vec<DetectionFate>,
     ) -> Result<Vec<f64>, EstimationError> {
+        self.fuse_scan_with(ekf, belief, observer, zs, availability, &[], fates)
+    }
+
+    /// [`Self::fuse_scan`], with the detections of every target j with `doubtful[j]` fused by
+    /// the Schmidt update [`JointEkf::update_pda_targets_only`] (a missing entry: not
+    /// doubtful); [`DetectionFate::targets_only`] says which were.
+    #[allow(clippy::too_many_arguments)]
+    pub fn fuse_scan_with(
+        &self,
+        ekf: &mut JointEkf,
+        belief: &mut Belief,
+        observer: Observer,
+        zs: &[Vector3<f64>],
+        availability: &[f64],
+        doubtful: &[bool],
+        fates: &mut Vec<DetectionFate>,
+    ) -> Result<Vec<f64>, EstimationError> {
+        let doubt = |j: usize| doubtful.get(j).copied().unwrap_or(false);
         let m = ekf.model().layout.targets();
         let start = fates.len();
         fates.extend(std::iter::repeat_n(
-            DetectionFate { associated: None, weight: 0.0, filter_variance: 0.0 },
+            DetectionFate { associated: None, weight: 0.0, filter_variance: 0.0, targets_only: false },
             zs.len(),
         ));
         if availability.len() != m {
@@ -315,9 +338,14 @@ impl Associator {
                     let pair = Pair { observer, observed: Entity::Target(j) };
                     let z: Vec<Vector3<f64>> = members.iter().map(|&d| zs[d]).collect();
                     let b: Vec<f64> = members.iter().map(|&d| beta[d][j]).collect();
-                    let r = ekf.update_pda(belief, pair, &z, &b)?;
+                    let r = if doubt(j) {
+                        ekf.update_pda_targets_only(belief, pair, &z, &b)?
+                    } else {
+                        ekf.update_pda(belief, pair, &z, &b)?
+                    };
                     for &d in &members {
                         fates[d].filter_variance = r;
+                        fates[d].targets_only = doubt(j);
                     }
                 }
                 for (d, fate) in fates.iter_mut().enumerate() {
@@ -337,8 +365,13 @@ impl Associator {
                 order.sort_unstable();
                 for (j, d) in order {
                     let pair = Pair { observer, observed: Entity::Target(j) };
-                    let r = ekf.update(belief, &super::Measurement { pair, z: zs[d] }, 1.0)?;
-                    fates[d] = DetectionFate { associated: Some(j), weight: 1.0, filter_variance: r };
+                    let r = if doubt(j) {
+                        ekf.update_pda_targets_only(belief, pair, &zs[d..=d], &[1.0])?
+                    } else {
+                        ekf.update(belief, &super::Measurement { pair, z: zs[d] }, 1.0)?
+                    };
+                    fates[d] =
+                        DetectionFate { associated: Some(j), weight: 1.0, filter_variance: r, targets_only: doubt(j) };
                 }
             }
         }

@@ -340,6 +340,33 @@ impl JointEkf {
         zs: &[Vector3<f64>],
         betas: &[f64],
     ) -> Result<f64, EstimationError> {
+        self.pda(belief, pair, zs, betas, false)
+    }
+
+    /// [`Self::update_pda`] as a Schmidt ("consider") update: the gain's rows of every
+    /// quadrotor state are zero, so the detections move the targets' estimates and leave the
+    /// quadrotors' as they are (their covariance block too; the Joseph form gives the error
+    /// covariance of any gain, so Σ stays that of the estimate). For detections whose target's
+    /// track is in doubt, which must not drag the estimate of the quadrotor that made them
+    /// (MODEL.md §5.1).
+    pub fn update_pda_targets_only(
+        &mut self,
+        belief: &mut Belief,
+        pair: Pair,
+        zs: &[Vector3<f64>],
+        betas: &[f64],
+    ) -> Result<f64, EstimationError> {
+        self.pda(belief, pair, zs, betas, true)
+    }
+
+    fn pda(
+        &mut self,
+        belief: &mut Belief,
+        pair: Pair,
+        zs: &[Vector3<f64>],
+        betas: &[f64],
+        targets_only: bool,
+    ) -> Result<f64, EstimationError> {
         let fused: f64 = betas.iter().sum();
         if fused <= 0.0 {
             return Ok(0.0);
@@ -354,6 +381,11 @@ impl JointEkf {
             spread += nu * nu.transpose() * *b;
         }
         self.gain(belief, pair, r)?;
+        if targets_only {
+            for i in 0..self.model.layout.quadrotors() {
+                self.k.rows_mut(self.model.layout.quadrotor(i), 3).fill(0.0);
+            }
+        }
         let prior = belief.cov.clone();
         belief.mean.gemv(1.0, &self.k, &nu_bar, 1.0);
         self.joseph(belief, pair, r);
