@@ -47,6 +47,12 @@ enum Command {
     /// (step time against team size, log-log, with the fitted exponent) and runs.csv. At the
     /// defaults, 160 episodes: 32 min on 2 idle cores (the `dist` build, 2026-12-23).
     Scaling(study::ScalingArgs),
+    /// The several-target study: m targets (--targets, default 1,2,3,5) × n quadrotors
+    /// (--sizes, default 3,5,8) × sensing (--sensing: labelled, or unlabelled with 0, 1, 5 false
+    /// detections per camera per step) × planner, over R seeds in parallel; writes targets.md
+    /// (GOSPA and lost targets per cell, the paper's margins), targets.csv, targets.png/.svg,
+    /// runs.csv and calibration.json.
+    Targets(study::TargetsArgs),
     /// Which measurements a team configuration gets: signed distance and availability of every
     /// ordered (observer, observed) pair, as JSON on stdout.
     Visibility {
@@ -107,6 +113,7 @@ fn execute(cli: Cli) -> Result<()> {
         Command::Paper(args) => study::paper(args)?,
         Command::Stress(args) => study::stress(args)?,
         Command::Scaling(args) => study::scaling(args)?,
+        Command::Targets(args) => study::targets(args)?,
         Command::Visibility { scene, config } => {
             let scenario = load_scenario(config.as_deref())?;
             let text = occtrack_core::input::read_file(&scene, occtrack_core::input::MAX_DATA_BYTES)

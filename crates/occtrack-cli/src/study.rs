@@ -11,7 +11,7 @@ use occtrack_experiments::{
     regime_studies, run_study, scaling_studies, stress_studies,
 };
 use occtrack_experiments::{RunResult, Shard};
-use occtrack_report::{ReportError, write_scaling, write_stress, write_study};
+use occtrack_report::{ReportError, write_scaling, write_stress, write_study, write_targets};
 
 /// Arguments of `occtrack paper` and `occtrack stress`.
 #[derive(Debug, Args)]
@@ -68,6 +68,66 @@ pub fn scaling(args: ScalingArgs) -> Result<()> {
         bail!("--sizes must be team sizes in 1..={max}, got {sizes:?}");
     }
     run(args.study, scaling_studies(&sizes), "team-size study", "scaling.md", write_scaling)
+}
+
+/// Arguments of `occtrack targets`.
+#[derive(Debug, Args)]
+pub struct TargetsArgs {
+    #[command(flatten)]
+    study: StudyArgs,
+    /// Target counts, comma-separated (default 1,2,3,5).
+    #[arg(value_parser = crate::numbers::whole, long, value_delimiter = ',')]
+    targets: Option<Vec<usize>>,
+    /// Team sizes, comma-separated (default 3,5,8).
+    #[arg(value_parser = crate::numbers::whole, long, value_delimiter = ',')]
+    sizes: Option<Vec<usize>>,
+    /// Sensings, comma-separated: `labelled`, or `clutterK` for unlabelled detections (p_D 0.9)
+    /// with K false detections per camera per step (default labelled,clutter0,clutter1,clutter5).
+    #[arg(long, value_delimiter = ',', value_parser = occtrack_experiments::Sensing::parse)]
+    sensing: Option<Vec<occtrack_experiments::Sensing>>,
+    /// Planners, comma-separated (default robust,hausman2016,no-occlusion,lattice,random).
+    #[arg(long, value_delimiter = ',')]
+    planners: Option<Vec<occtrack_planning::PlannerKind>>,
+}
+
+/// `occtrack targets`: the several-target study.
+pub fn targets(args: TargetsArgs) -> Result<()> {
+    use occtrack_experiments::{TARGET_COUNTS, TARGET_METHODS, TARGET_SENSINGS, TARGET_TEAM_SIZES, targets_studies};
+    use occtrack_planning::PlannerKind;
+    let targets = args.targets.unwrap_or_else(|| TARGET_COUNTS.to_vec());
+    let sizes = args.sizes.unwrap_or_else(|| TARGET_TEAM_SIZES.to_vec());
+    let sensings = args.sensing.unwrap_or_else(|| TARGET_SENSINGS.to_vec());
+    let planners = args.planners.unwrap_or_else(|| TARGET_METHODS.to_vec());
+    let (max_n, max_m) = (occtrack_core::settings::MAX_QUADROTORS, occtrack_core::settings::MAX_TARGETS);
+    if targets.is_empty() || targets.iter().any(|&m| m == 0 || m > max_m) {
+        bail!("--targets must be target counts in 1..={max_m}, got {targets:?}");
+    }
+    if sizes.is_empty() || sizes.iter().any(|&n| n == 0 || n > max_n) {
+        bail!("--sizes must be team sizes in 1..={max_n}, got {sizes:?}");
+    }
+    if sensings.is_empty() || planners.is_empty() {
+        bail!("--sensing and --planners need at least one value each");
+    }
+    if planners.contains(&PlannerKind::Clairvoyant) {
+        bail!("--planners: the clairvoyant reference takes one target only");
+    }
+    let base = crate::load_scenario(args.study.config.as_deref())?;
+    if !base.targets.is_empty() {
+        bail!(
+            "the scenario of --config has [[targets]]: the targets study places its own (--targets counts on the ring rule \
+             of `run --targets`); give a scenario with one [target] and [trajectory]"
+        );
+    }
+    if !base.sensor.labelled || base.sensor.clutter_rate > 0.0 {
+        bail!("the scenario of --config sets unlabelled sensing: the targets study sets it per cell (--sensing)");
+    }
+    run(
+        args.study,
+        targets_studies(&targets, &sizes, &sensings, &planners),
+        "targets study",
+        "targets.md",
+        write_targets,
+    )
 }
 
 /// `occtrack stress`: every planner with the safety layer on the stress cases.

@@ -137,10 +137,16 @@ pub fn calibrate(
     sc.team.count = n;
     sc.team.positions = None;
     sc.trajectory.kind = TrajectoryKind::FigureEight;
+    for t in &mut sc.targets {
+        if let Some(tr) = &mut t.trajectory {
+            tr.kind = TrajectoryKind::FigureEight;
+        }
+    }
     sc.simulation.steps = CALIBRATION_STEPS;
     sc.simulation.seed = 0;
-    let path = TargetPath::for_scenario(&sc)?;
-    let spec = EpisodeSpec::from_scenario(&sc, &path);
+    // Every target's path (several targets: each on its own place of the figure eight).
+    let paths = TargetPath::all_for_scenario(&sc)?;
+    let spec = EpisodeSpec { other_paths: &paths[1..], ..EpisodeSpec::from_scenario(&sc, &paths[0]) };
     let mut optimizer = build_planner(reference, &sc, n, 0)?;
     let mut cap = Recorder::new(optimizer.as_mut(), mode == CalibrationMode::WallTime);
     run_episode(&spec, &mut cap, |_| {})?;

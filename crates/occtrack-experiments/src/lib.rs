@@ -2,7 +2,7 @@
 //!
 //! The studies: the paper's (MODEL.md §10: the configurations of Figs. 4–8 and Table I, as
 //! published), beyond the paper (every planner with the safety layer, and the ablation of
-//! `robust`), the regime study (where the paper's margin holds), the stress set, and the communication study of decentralized teams; the fair calibration of the sampling baselines, one engine for parallel,
+//! `robust`), the regime study (where the paper's margin holds), the stress set, the communication study of decentralized teams and the several-target study; the fair calibration of the sampling baselines, one engine for parallel,
 //! journaled, resumable execution over seeds, the metrics of a run (one name and definition each), across-seed statistics, and the verdict on each claim.
 
 pub mod analysis;
@@ -15,6 +15,7 @@ pub mod regime;
 pub mod stats;
 pub mod study;
 pub mod sweep;
+pub mod targets;
 
 pub use analysis::{
     Claim, PAPER_STEP_TIME_S, RowVerdict, SafetyRow, Table1Row, Verdict, beyond_targets, claims, never_beaten_claim,
@@ -41,3 +42,7 @@ pub use study::{
     run_study, scaling_studies, step_work, stress_studies, total_work,
 };
 pub use sweep::{Axis, CellStats, SweepError, SweepOutcome, SweepSpec, merge, run_sweep};
+pub use targets::{
+    Sensing, TARGET_COUNTS, TARGET_METHODS, TARGET_SENSINGS, TARGET_TEAM_SIZES, TargetsCase, TargetsRow, margin,
+    targets_rows, targets_studies,
+};

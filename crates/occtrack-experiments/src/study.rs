@@ -25,6 +25,7 @@ use crate::engine::{Engine, EngineError, EngineFailure, JsonLines, execute};
 use crate::metrics::{Metric, mean_over};
 use crate::regime::RegimeSetting;
 use crate::stats::MeanCi;
+use crate::targets::TargetsCase;
 
 /// A change to `robust` for the ablation study.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -213,6 +214,9 @@ pub enum Variant {
     Stress(StressCase),
     /// The paper as published with one setting moved (the regime study, MODEL.md §17).
     Regime(RegimeSetting),
+    /// The scenario as given with several targets and one sensing (the several-target study,
+    /// [`crate::targets`]).
+    Targets(TargetsCase),
 }
 
 impl std::fmt::Display for Variant {
@@ -225,6 +229,7 @@ impl std::fmt::Display for Variant {
             }
             Variant::Stress(c) => write!(f, "stress:{}", c.name()),
             Variant::Regime(r) => write!(f, "regime:{r}"),
+            Variant::Targets(c) => write!(f, "targets:{c}"),
         }
     }
 }
@@ -253,6 +258,7 @@ impl Variant {
                 r.apply(&mut s);
                 s
             }
+            Variant::Targets(c) => c.apply(base),
         }
     }
 
@@ -606,11 +612,14 @@ fn journal_header(configs: &[Config], options: &StudyOptions) -> String {
 /// configuration's team, horizon, trajectory, steps and seed, and the sampling baselines'
 /// calibrated counts (unless the scenario sets them).
 pub fn scenario_for(base: &Scenario, config: &Config, steps: usize, seed: u64, cal: Option<&Calibration>) -> Scenario {
-    let mut s = config.variant.scenario(base);
+    // The trajectory first: a several-target variant copies it into every target. (No other
+    // variant reads or sets the trajectory's kind.)
+    let mut with_path = base.clone();
+    with_path.trajectory.kind = config.trajectory.kind();
+    let mut s = config.variant.scenario(&with_path);
     s.team.count = config.quadrotors;
     s.team.positions = None;
     s.planner.horizon = config.horizon;
-    s.trajectory.kind = config.trajectory.kind();
     s.simulation.steps = config.steps(steps);
     s.simulation.seed = seed;
     if let Some(cal) = cal {
@@ -674,7 +683,13 @@ pub fn step_work(config: &Config) -> usize {
         (true, false) => ROBUST_STEP_WEIGHT,
         (true, true) => ROBUST_STEP_WEIGHT / 3,
     };
-    config.quadrotors.max(1).pow(2) * (10.0 * h.powf(2.5)).round() as usize * weight
+    let work = config.quadrotors.max(1).pow(2) * (10.0 * h.powf(2.5)).round() as usize * weight;
+    match config.variant {
+        // Each target adds about a third of a one-target step (the n = 5 bench of docs/RESULTS.md:
+        // 5.23 ms with one target, 8.31 ms with three).
+        Variant::Targets(c) => work * (c.targets + 2) / 3,
+        _ => work,
+    }
 }
 
 /// How much longer a step of `robust` (3-step blocks) takes than one of `hausman2016`, for

@@ -13,6 +13,7 @@ pub mod run;
 pub mod scaling;
 pub mod study;
 pub mod sweep;
+pub mod targets;
 pub mod team;
 
 pub use communication::write_communication;
@@ -21,6 +22,7 @@ pub use run::{InitialBelief, RunSummary, write_animation, write_measurements_csv
 pub use scaling::write_scaling;
 pub use study::{write_stress, write_study};
 pub use sweep::write_sweep;
+pub use targets::write_targets;
 pub use team::{TeamRunSummary, write_team_run};
 
 use std::path::PathBuf;

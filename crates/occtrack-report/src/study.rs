@@ -74,7 +74,7 @@ pub fn write_stress(dir: &Path, results: &StudyResults, timing: bool) -> Result<
     Ok(Vec::new())
 }
 
-fn write_calibrations(dir: &Path, results: &StudyResults) -> Result<(), ReportError> {
+pub(crate) fn write_calibrations(dir: &Path, results: &StudyResults) -> Result<(), ReportError> {
     #[derive(serde::Serialize)]
     struct Entry<'a> {
         variant: String,
@@ -336,8 +336,20 @@ pub fn table1_markdown(rows: &[Table1Row], timing: bool) -> String {
 }
 
 pub(crate) fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -> Result<(), ReportError> {
+    write_runs_csv_with(dir, results, timing, &[], |_| Vec::new())
+}
+
+/// `runs.csv` with a study's own columns after the common ones: `names` and, per run, their
+/// `values` (as many).
+pub(crate) fn write_runs_csv_with(
+    dir: &Path,
+    results: &StudyResults,
+    timing: bool,
+    names: &[&str],
+    values: impl Fn(&occtrack_experiments::RunResult) -> Vec<String>,
+) -> Result<(), ReportError> {
     let mut w = csv_writer(dir, "runs.csv")?;
-    w.record([
+    let common = [
         "planner",
         "variant",
         "trajectory",
@@ -367,7 +379,8 @@ pub(crate) fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -
         Metric::PlanTimeMean.name(),
         "plan_time_p95_ms",
         "samples",
-    ])?;
+    ];
+    w.record(common.iter().chain(names))?;
     for runs in results.runs.values() {
         for r in runs {
             let s = &r.summary;
@@ -375,7 +388,7 @@ pub(crate) fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -
             let m = |x: Metric| x.of(s, timing).map_or(String::new(), scientific);
             let samples =
                 r.parameters.iter().find(|(k, _)| k == "samples").map_or(String::new(), |(_, v)| v.to_string());
-            w.record([
+            let row = [
                 r.config.method.name().to_owned(),
                 r.config.variant.to_string(),
                 r.config.trajectory.name().to_owned(),
@@ -405,7 +418,8 @@ pub(crate) fn write_runs_csv(dir: &Path, results: &StudyResults, timing: bool) -
                 m(Metric::PlanTimeMean),
                 s.plan_time_ms.filter(|_| timing).map_or(String::new(), |t| scientific(t.p95)),
                 samples,
-            ])?;
+            ];
+            w.record(row.into_iter().chain(values(r)))?;
         }
     }
     w.finish()?;
