@@ -164,9 +164,10 @@ def main():
                 worst_quad = max(worst_quad, abs(kf.x[3 * i + a, 0] - float(row[f"q{i}_est_{axis}_m"])))
 
     worst = max(worst_target, worst_quad)
+    # The targets-only updates and the widened tracks exist with unlabelled detections only.
+    detail = f" ({considered} by the targets-only update), {resets} lost tracks widened" if unlabelled else ""
     print(
-        f"FilterPy replay of {len(steps)} steps, {fused} measurements ({considered} by the targets-only "
-        f"update), {resets} lost tracks widened: "
+        f"FilterPy replay of {len(steps)} steps, {fused} measurements{detail}: "
         f"largest difference from occtrack's "
         f"estimates {worst:.3e} m (target {worst_target:.3e} m, quadrotors {worst_quad:.3e} m); "
         f"tolerance {args.tolerance:.1e} m"

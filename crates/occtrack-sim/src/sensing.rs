@@ -178,10 +178,20 @@ impl Sensing {
     /// The planner model's smooth availability of `pair` (MODEL.md §4, occlusions on) at the
     /// estimated state `mean` with the quadrotors at their estimated positions.
     pub fn predicted_availability(&mut self, mean: &DVector<f64>, pair: Pair) -> f64 {
+        self.availability_at(mean, pair, false).0
+    }
+
+    /// δ at `mean` for `pair` (the bodies at the estimated quadrotor positions) and, with
+    /// `footprint`, the smooth availability of the frustum alone (no occlusion) of that query.
+    fn availability_at(&mut self, mean: &DVector<f64>, pair: Pair, footprint: bool) -> (f64, Option<f64>) {
         let layout = &self.model.layout;
         let bodies: Vec<Vector3<f64>> = (0..layout.quadrotors()).map(|i| layout.quad_position(mean, i)).collect();
         let q = self.query(mean, &bodies, pair);
-        smooth_availability(self.vis.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY).value, self.slope)
+        let delta = smooth_availability(
+            self.vis.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY).value,
+            self.slope,
+        );
+        (delta, footprint.then(|| smooth_availability(self.vis.frustum_signed_distance(&q).value, self.slope)))
     }
 
     /// δ of a scan (MODEL.md §5.1): the availability at the estimate,
@@ -198,23 +208,16 @@ impl Sensing {
         pair: Pair,
         spread: bool,
     ) -> f64 {
-        let layout = &self.model.layout;
-        let bodies: Vec<Vector3<f64>> =
-            (0..layout.quadrotors()).map(|i| layout.quad_position(&belief.mean, i)).collect();
-        let q = self.query(&belief.mean, &bodies, pair);
-        let delta = smooth_availability(
-            self.vis.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY).value,
-            self.slope,
-        );
-        let Entity::Target(j) = pair.observed else { return delta };
-        if !spread {
-            return delta;
-        }
-        let footprint = smooth_availability(self.vis.frustum_signed_distance(&q).value, self.slope);
+        let target = match pair.observed {
+            Entity::Target(j) if spread => j,
+            _ => return self.predicted_availability(&belief.mean, pair),
+        };
+        let (delta, footprint) = self.availability_at(&belief.mean, pair, true);
+        let footprint = footprint.unwrap_or(0.0);
         // Occlusion's share of δ at the estimate; unknown (1) when the estimate is outside.
         let occlusion = if footprint > 0.01 { (delta / footprint).min(1.0) } else { 1.0 };
         let sigmoid_variance = std::f64::consts::PI.powi(2) / (3.0 * self.slope * self.slope);
-        let spread = associator.footprint_probability(model, belief, pair.observer, j, sigmoid_variance);
+        let spread = associator.footprint_probability(model, belief, pair.observer, target, sigmoid_variance);
         delta.max(occlusion * spread)
     }
 }
