@@ -83,18 +83,7 @@ pub fn write_communication(
     let rows = comm_rows(cells, runs);
     let md = markdown(&rows, runs);
     std::fs::write(dir.join("communication.md"), md).map_err(|e| ReportError::io(dir.join("communication.md"), e))?;
-    let mut warnings = Vec::new();
-    match plot(dir, &rows) {
-        Ok(()) => {}
-        Err(e @ ReportError::Unplottable { .. }) => {
-            for ext in ["png", "svg"] {
-                let _ = std::fs::remove_file(dir.join(format!("communication.{ext}")));
-            }
-            warnings.push(e.to_string());
-        }
-        Err(e) => return Err(e),
-    }
-    Ok(warnings)
+    Ok(crate::plot::figure_or_warning(dir, "communication", plot(dir, &rows))?.into_iter().collect())
 }
 
 fn markdown(rows: &[CommRow], runs: &[CommRun]) -> String {

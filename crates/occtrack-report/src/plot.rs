@@ -153,6 +153,26 @@ pub(crate) fn draw_mean_ci<'a, DB: DrawingBackend + 'a>(
     Ok(())
 }
 
+/// The outcome of drawing the figure `stem` (`stem.png` and `stem.svg` in `dir`): drawn, or a
+/// warning when its axes cannot be drawn (its files are then removed, so no half-drawn figure
+/// is left), or the error of any other failure.
+pub(crate) fn figure_or_warning(
+    dir: &std::path::Path,
+    stem: &str,
+    drawn: Result<(), ReportError>,
+) -> Result<Option<String>, ReportError> {
+    match drawn {
+        Ok(()) => Ok(None),
+        Err(e @ ReportError::Unplottable { .. }) => {
+            for ext in ["png", "svg"] {
+                let _ = std::fs::remove_file(dir.join(format!("{stem}.{ext}")));
+            }
+            Ok(Some(e.to_string()))
+        }
+        Err(e) => Err(e),
+    }
+}
+
 /// Largest magnitude of an axis end a figure is drawn with; beyond it (or for a non-finite
 /// or empty range) the figure is skipped with a warning. plotters' tick search does not end
 /// on ranges near the limits of double precision.

@@ -27,16 +27,7 @@ pub fn write_regime(dir: &Path, rows: &[RegimeRow]) -> Result<Vec<String>, Repor
         w.serialize(r)?;
     }
     w.finish()?;
-    match plot(dir, rows) {
-        Ok(()) => Ok(Vec::new()),
-        Err(e @ ReportError::Unplottable { .. }) => {
-            for ext in ["png", "svg"] {
-                let _ = std::fs::remove_file(dir.join(format!("regime.{ext}")));
-            }
-            Ok(vec![e.to_string()])
-        }
-        Err(e) => Err(e),
-    }
+    Ok(crate::plot::figure_or_warning(dir, "regime", plot(dir, rows))?.into_iter().collect())
 }
 
 fn plot(dir: &Path, rows: &[RegimeRow]) -> Result<(), ReportError> {

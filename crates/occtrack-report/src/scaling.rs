@@ -127,16 +127,7 @@ pub fn write_scaling(dir: &Path, results: &StudyResults, timing: bool) -> Result
     crate::study::write_runs_csv(dir, results, timing)?;
     let mut warnings = Vec::new();
     if timing {
-        match plot_scaling(dir, &rows) {
-            Ok(()) => {}
-            Err(e @ ReportError::Unplottable { .. }) => {
-                for ext in ["png", "svg"] {
-                    let _ = std::fs::remove_file(dir.join(format!("scaling.{ext}")));
-                }
-                warnings.push(e.to_string());
-            }
-            Err(e) => return Err(e),
-        }
+        warnings.extend(crate::plot::figure_or_warning(dir, "scaling", plot_scaling(dir, &rows))?);
     } else {
         warnings.push("no step times with --no-timing: scaling.png and the fitted exponents are left out".into());
     }

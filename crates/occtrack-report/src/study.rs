@@ -40,16 +40,7 @@ pub fn write_study(dir: &Path, results: &StudyResults, timing: bool) -> Result<V
     write_calibrations(dir, results)?;
     for study in results.studies.iter().filter(|s| s.id.starts_with("fig")) {
         write_study_csv(dir, study, results)?;
-        match plot_study(dir, study, results) {
-            Ok(()) => {}
-            Err(e @ ReportError::Unplottable { .. }) => {
-                for ext in ["png", "svg"] {
-                    let _ = std::fs::remove_file(dir.join(format!("{}.{ext}", study.id)));
-                }
-                warnings.push(e.to_string());
-            }
-            Err(e) => return Err(e),
-        }
+        warnings.extend(crate::plot::figure_or_warning(dir, &study.id, plot_study(dir, study, results))?);
     }
     for id in ["beyond", "ablation"] {
         let rows = safety_rows(results, id);

@@ -83,17 +83,8 @@ pub fn write_targets(dir: &Path, results: &StudyResults, timing: bool) -> Result
         },
     )?;
     crate::study::write_calibrations(dir, results)?;
-    let mut warnings = Vec::new();
-    match plot_targets(dir, &rows) {
-        Ok(()) => {}
-        Err(e @ ReportError::Unplottable { .. }) => {
-            for ext in ["png", "svg"] {
-                let _ = std::fs::remove_file(dir.join(format!("targets.{ext}")));
-            }
-            warnings.push(e.to_string());
-        }
-        Err(e) => return Err(e),
-    }
+    let warnings: Vec<String> =
+        crate::plot::figure_or_warning(dir, "targets", plot_targets(dir, &rows))?.into_iter().collect();
     let md = targets_markdown(results, &rows);
     std::fs::write(dir.join("targets.md"), md).map_err(|e| ReportError::io(dir.join("targets.md"), e))?;
     Ok(warnings)
