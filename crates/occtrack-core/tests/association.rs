@@ -231,6 +231,9 @@ fn jpda_weights_of_a_one_target_scan_have_the_closed_form() {
     scenario.sensor.detection_probability = 0.9;
     scenario.sensor.clutter_rate = 2.0;
     scenario.sensor.association = Association::Jpda;
+    // Every detection informs the quadrotors here (the rule of an ambiguous scan is the test
+    // below).
+    scenario.sensor.localizing_weight = 0.0;
     let assoc = Associator::from_scenario(&scenario);
     let observer = Observer::Quadrotor(0);
     let pair = Pair { observer, observed: Entity::Target(0) };
@@ -286,6 +289,83 @@ fn jpda_weights_of_a_one_target_scan_have_the_closed_form() {
             assert_eq!(f.associated, None);
         }
     }
+}
+
+#[test]
+fn an_ambiguous_scan_informs_the_target_alone() {
+    // With JPDA, a scan's detections of a target move the quadrotors' estimates only when one
+    // of them carries β ≥ sensor.localizing_weight; below, the Schmidt update. Two detections
+    // with β from the closed form (below), the threshold just above and just below the larger.
+    let (mut scenario, model, belief) = problem();
+    scenario.sensor.labelled = false;
+    scenario.sensor.detection_probability = 0.9;
+    scenario.sensor.clutter_rate = 2.0;
+    let observer = Observer::Quadrotor(0);
+    let pair = Pair { observer, observed: Entity::Target(0) };
+    let zp = model.measurement.predict(&belief.mean, pair);
+    let zs = [zp + Vector3::new(0.03, -0.02, 0.01), zp + Vector3::new(-0.1, 0.08, 0.02)];
+    let availability = [0.8, 0.6];
+    let betas = pda_weights(&scenario, &model, &belief, observer, &zs, &availability);
+    let top = betas.iter().copied().fold(0.0, f64::max);
+    assert!(top > 0.05 && top < 0.95, "an ambiguous scan: β {betas:?}");
+    let fuse = |min: f64| {
+        let mut sc = scenario.clone();
+        sc.sensor.localizing_weight = min;
+        let assoc = Associator::from_scenario(&sc);
+        let mut b = belief.clone();
+        let mut fates = Vec::new();
+        assoc.fuse_scan(&mut JointEkf::new(model.clone()), &mut b, observer, &zs, &availability, &mut fates).unwrap();
+        (b, fates)
+    };
+    let (joint, joint_fates) = fuse(top * 0.99);
+    let (alone, alone_fates) = fuse(top * 1.01);
+    assert!(joint_fates.iter().all(|f| !f.targets_only) && alone_fates.iter().all(|f| f.targets_only));
+    // Schmidt: the quadrotors' means and their block untouched, the target moved.
+    let nq = 3 * model.layout.quadrotors();
+    assert_eq!(alone.mean.rows(0, nq), belief.mean.rows(0, nq));
+    assert_eq!(alone.cov.view((0, 0), (nq, nq)), belief.cov.view((0, 0), (nq, nq)));
+    let t = model.layout.target(0);
+    assert!((alone.mean[t] - belief.mean[t]).abs() > 1e-4, "the target moves");
+    // The full update moves the observing quadrotor (not vacuous: the two rules differ).
+    let q = model.layout.quadrotor(0);
+    assert!((joint.mean.fixed_rows::<3>(q) - belief.mean.fixed_rows::<3>(q)).norm() > 1e-4);
+    // Each equals its update with the closed-form β: the PDA, and its Schmidt form.
+    let mut e = JointEkf::new(model.clone());
+    let mut reference = belief.clone();
+    e.update_pda_targets_only(&mut reference, pair, &zs, &betas).unwrap();
+    assert!((&alone.mean - &reference.mean).amax() < 1e-12 && (&alone.cov - &reference.cov).amax() < 1e-12);
+    let mut reference = belief.clone();
+    e.update_pda(&mut reference, pair, &zs, &betas).unwrap();
+    assert!((&joint.mean - &reference.mean).amax() < 1e-12 && (&joint.cov - &reference.cov).amax() < 1e-12);
+}
+
+/// β_d of a one-target scan in closed form (see the JPDA test): w_d = P N(ν_d; S)/κ(z_d),
+/// β_d = w_d / (Σ w + 1 − P), P = p_D δ P_G, target 1 gated out.
+fn pda_weights(
+    scenario: &Scenario,
+    model: &JointModel,
+    belief: &Belief,
+    observer: Observer,
+    zs: &[Vector3<f64>],
+    availability: &[f64],
+) -> Vec<f64> {
+    let assoc = Associator::from_scenario(scenario);
+    let mm = &model.measurement;
+    let pair = Pair { observer, observed: Entity::Target(0) };
+    let mut ekf = JointEkf::new(model.clone());
+    let altitude = mm.observer_position(&belief.mean, observer).z;
+    let pd = scenario.sensor.detection_probability * availability[0] * scenario.sensor.gate_probability;
+    let w: Vec<f64> = zs
+        .iter()
+        .map(|z| {
+            let (nu, s, _) = ekf.innovation(belief, pair, z).unwrap();
+            let d2 = nu.dot(&(s.try_inverse().unwrap() * nu));
+            let density = (-0.5 * d2).exp() / ((2.0 * std::f64::consts::PI).powi(3) * s.determinant()).sqrt();
+            pd * density / assoc.clutter_density(altitude, z.z + altitude, mm.noise.variance(z.norm()))
+        })
+        .collect();
+    let total = w.iter().sum::<f64>() + 1.0 - pd;
+    w.iter().map(|x| x / total).collect()
 }
 
 #[test]

@@ -163,11 +163,12 @@ fn jpda_tracks_three_targets_through_misses_and_clutter() {
 #[test]
 fn the_track_quality_test_recovers_a_random_walk_from_track_seduction() {
     // The flight of MODEL.md §5.1 that track seduction lost: one target on the random walk,
-    // three quadrotors, p_D = 0.9, one false detection per camera per step, seed 0. Without
-    // the track-quality test it lost the target at 36 s for the rest of its first 600 steps
-    // (238 steps in one loss); with it, 65 steps (the longest loss 5 s, 2026-12-24). Asserted:
-    // under half as many steps lost, no loss of 10 s, a track found lost and widened at least
-    // once, and the flight ending tracking.
+    // three quadrotors, p_D = 0.9, one false detection per camera per step, seed 0, every
+    // detection of a confident track moving the quadrotors (sensor.localizing_weight = 0).
+    // Without the track-quality test it lost the target at 36 s for the rest of its first 600
+    // steps (238 steps in one loss); with it, 65 steps (the longest loss 5 s, 2026-12-24).
+    // Asserted: under half as many steps lost, no loss of 10 s, a track found lost and widened
+    // at least once, and the flight ending tracking.
     let mut scenario = Scenario::default();
     scenario.trajectory.kind = occtrack_core::settings::TrajectoryKind::RandomWalk;
     scenario.simulation.steps = 600;
@@ -175,7 +176,9 @@ fn the_track_quality_test_recovers_a_random_walk_from_track_seduction() {
     scenario.sensor.labelled = false;
     scenario.sensor.detection_probability = 0.9;
     scenario.sensor.clutter_rate = 1.0;
-    let e = flight(&scenario, PlannerKind::Robust);
+    let mut every = scenario.clone();
+    every.sensor.localizing_weight = 0.0;
+    let e = flight(&every, PlannerKind::Robust);
     let totals = e.summary.detections.unwrap();
     eprintln!(
         "{totals:?}; lost {} steps (longest {} s), mean error {:.4} m",
@@ -186,4 +189,50 @@ fn the_track_quality_test_recovers_a_random_walk_from_track_seduction() {
     assert_eq!(e.summary.collisions, 0);
     assert!(e.summary.lost_steps < 238 / 2 && e.summary.longest_lost_s < 10.0, "{:?}", e.summary);
     assert!(!e.records.last().unwrap().lost, "the flight must end tracking");
+    // With the default, an ambiguous scan informs the target alone (MODEL.md §5.1): the
+    // quadrotor over the target is no longer dragged along with it, and this flight is not
+    // seduced at all (0 steps lost, 2026-12-24). Asserted: fewer steps lost than with every
+    // detection moving the quadrotors, no collision, every quadrotor in the workspace.
+    let d = flight(&scenario, PlannerKind::Robust);
+    eprintln!("default: lost {} steps, mean error {:.4} m", d.summary.lost_steps, d.summary.mean_error_m);
+    assert!(d.summary.lost_steps < e.summary.lost_steps.max(1), "{:?}", d.summary);
+    assert_eq!((d.summary.collisions, d.summary.workspace_violations), (0, 0));
+}
+
+#[test]
+fn ambiguous_scans_keep_the_team_localized_in_dense_clutter() {
+    // Five false detections per camera per step, one target, five quadrotors, seed 1: with
+    // every detection of a confident track moving the quadrotors, the low quadrotors fused
+    // their own footprints' clutter with the wandering target estimate and one drifted 1 m
+    // from its estimate with a small covariance, 97 quadrotor-steps outside the workspace
+    // (2026-12-24). With the default sensor.localizing_weight an ambiguous scan informs the
+    // target alone: the target is still lost (clutter 5 is denser than the detections tell
+    // apart), but the team's localization holds. Asserted: no collision, every quadrotor in
+    // the workspace, every quadrotor's error under 0.5 m; guard: the old rule leaves it.
+    let mut scenario = Scenario::default();
+    scenario.team.count = 5;
+    scenario.simulation.seed = 1;
+    scenario.sensor.labelled = false;
+    scenario.sensor.detection_probability = 0.9;
+    scenario.sensor.clutter_rate = 5.0;
+    let worst = |e: &occtrack_sim::Episode| {
+        e.records
+            .iter()
+            .flat_map(|r| r.quadrotors.iter().zip(&r.quadrotor_estimates).map(|(t, x)| (t - x).norm()))
+            .fold(0.0, f64::max)
+    };
+    let d = flight(&scenario, PlannerKind::Robust);
+    let mut every = scenario.clone();
+    every.sensor.localizing_weight = 0.0;
+    let e = flight(&every, PlannerKind::Robust);
+    eprintln!(
+        "default: {} outside, worst quadrotor error {:.3} m; every detection: {} outside, {:.3} m",
+        d.summary.workspace_violations,
+        worst(&d),
+        e.summary.workspace_violations,
+        worst(&e)
+    );
+    assert_eq!((d.summary.collisions, d.summary.workspace_violations), (0, 0), "{:?}", d.summary);
+    assert!(worst(&d) < 0.5, "worst quadrotor error {}", worst(&d));
+    assert!(e.summary.workspace_violations > 0 && worst(&e) > 0.5, "the guard: {:?}", e.summary);
 }

@@ -163,6 +163,10 @@ pub struct Associator {
     /// The cameras' field of view (the footprint's half-widths per metre of depth, the depth
     /// range).
     pub frustum: Frustum,
+    /// β_min: with JPDA, the weight one detection of a scan must carry for the scan's
+    /// detections of that target to move the quadrotors' estimates (`sensor.localizing_weight`,
+    /// module docs).
+    pub localizing_weight: f64,
 }
 
 impl Associator {
@@ -176,6 +180,7 @@ impl Associator {
             detection_probability: s.sensor.detection_probability,
             clutter_rate: s.sensor.clutter_rate,
             frustum: Frustum::from_settings(&s.sensor),
+            localizing_weight: s.sensor.localizing_weight,
         }
     }
 
@@ -264,7 +269,6 @@ impl Associator {
         doubtful: &[bool],
         fates: &mut Vec<DetectionFate>,
     ) -> Result<Vec<f64>, EstimationError> {
-        let doubt = |j: usize| doubtful.get(j).copied().unwrap_or(false);
         let m = ekf.model().layout.targets();
         let start = fates.len();
         fates.extend(std::iter::repeat_n(
@@ -323,6 +327,9 @@ impl Associator {
             let top = ls.iter().copied().fold(0.0, f64::max);
             *e += top + ((-top).exp() + ls.iter().map(|l| (l - top).exp()).sum::<f64>()).ln();
         }
+        // Nearest neighbour fuses each assigned detection with weight 1: only a doubtful track
+        // informs its target alone.
+        let doubt = |j: usize| doubtful.get(j).copied().unwrap_or(false);
         let fates = &mut fates[start..];
         let jpda = match self.method {
             Association::Jpda => jpda_weights(&gated, m),
@@ -330,6 +337,11 @@ impl Associator {
         };
         match jpda {
             Some(beta) => {
+                // A scan whose detections of target j are ambiguous (none with β ≥ β_min)
+                // informs the target alone (module docs).
+                let ambiguous: Vec<bool> =
+                    (0..m).map(|j| beta.iter().map(|b| b[j]).fold(0.0, f64::max) < self.localizing_weight).collect();
+                let doubt = |j: usize| doubtful.get(j).copied().unwrap_or(false) || ambiguous[j];
                 for j in 0..m {
                     let members: Vec<usize> = (0..zs.len()).filter(|&d| beta[d][j] > 0.0).collect();
                     if members.is_empty() {

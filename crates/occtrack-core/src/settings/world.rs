@@ -74,6 +74,12 @@ pub struct SensorSettings {
     /// squared Mahalanobis distance is below the χ² quantile (3 degrees of freedom) of this
     /// probability, in (0, 1).
     pub gate_probability: f64,
+    /// With JPDA, the association weight β that one of a camera's detections of a target must
+    /// carry in its scan for the scan's detections of that target to move the quadrotors'
+    /// estimates too; below it they inform the target alone (a Schmidt update): an ambiguous
+    /// scan, whose detections may be clutter, would drag the camera's own position estimate
+    /// (MODEL.md §5.1). In [0, 1]; 0: every detection of a confident track moves them.
+    pub localizing_weight: f64,
 }
 
 impl Default for SensorSettings {
@@ -90,6 +96,7 @@ impl Default for SensorSettings {
             clutter_rate: 0.0,
             association: Association::Jpda,
             gate_probability: 0.999,
+            localizing_weight: 0.9,
         }
     }
 }
@@ -216,6 +223,12 @@ impl SensorSettings {
             s.gate_probability,
             s.gate_probability > 0.0 && s.gate_probability < 1.0,
             "must lie in (0, 1)",
+        )?;
+        check(
+            "sensor.localizing_weight",
+            s.localizing_weight,
+            (0.0..=1.0).contains(&s.localizing_weight),
+            "must lie in [0, 1]",
         )?;
         Ok(())
     }
