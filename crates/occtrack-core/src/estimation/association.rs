@@ -50,6 +50,15 @@
 //!   detection consistent with the target and the planner's search starts (MODEL.md §11.6),
 //!   and o_j restarts at 0.
 //!
+//! - **Ambiguous scans** (JPDA). A target detection is a relative measurement, so it also moves
+//!   the estimate of the quadrotor that made it; a detection that may be clutter then drags
+//!   that estimate with a covariance that does not hold the error. A scan's detections of
+//!   target j move the quadrotors' estimates only when one of them carries β_dj ≥
+//!   `sensor.localizing_weight` (default 0.9); otherwise, and while j's track is being
+//!   re-acquired, they are fused by the Schmidt update [`JointEkf::update_pda_targets_only`],
+//!   which informs the targets alone (MODEL.md §5.1). Nearest neighbour fuses its assignment
+//!   with weight 1 and is not affected.
+//!
 //! A clutter detection is a point drawn uniformly on the camera's footprint on the ground and
 //! measured as a target would be (with R at its distance), so its density in measurement space
 //! is κ(z) = λ/A · N(z_w; 0, r): λ = `sensor.clutter_rate`, A the footprint's area at the
