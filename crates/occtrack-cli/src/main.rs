@@ -51,7 +51,8 @@ enum Command {
     /// (--sizes, default 3,5,8) × sensing (--sensing: labelled, or unlabelled with 0, 1, 5 false
     /// detections per camera per step) × planner, over R seeds in parallel; writes targets.md
     /// (GOSPA and lost targets per cell, the paper's margins), targets.csv, targets.png/.svg,
-    /// runs.csv and calibration.json.
+    /// runs.csv and calibration.json. At the defaults, 2,400 episodes; 900 of them (m = 1, 3, 5;
+    /// n = 3, 5; labelled, clutter 1 and 5) took 21 min on one core (2026-12-24).
     Targets(study::TargetsArgs),
     /// Which measurements a team configuration gets: signed distance and availability of every
     /// ordered (observer, observed) pair, as JSON on stdout.
