@@ -560,3 +560,104 @@ fn footprint_probability_is_the_gaussian_mass_in_the_footprint() {
         assert!((p - inside).abs() < tolerance, "{observer}: {p} against {inside} ± {tolerance}");
     }
 }
+
+#[test]
+fn pixel_scans_are_associated_in_image_space() {
+    // Pinhole cameras (MODEL.md §3.1): a one-target scan's β against the closed form computed
+    // independently in image space (H by central differences of h, S = HΣHᵀ + R on the model's
+    // rows, the density with 2 or 3 degrees of freedom, the gate the χ² quantile of as many,
+    // κ = λ/(w h) per px², times the depth reading's Gaussian around the camera's altitude), and
+    // the PDA update against the textbook formulas with that dense H.
+    use occtrack_core::settings::SensorKind;
+    use statrs::distribution::{ChiSquared, ContinuousCDF};
+    for kind in [SensorKind::Pixel, SensorKind::PixelDepth] {
+        let (mut scenario, _, belief) = problem();
+        scenario.sensor.labelled = false;
+        scenario.sensor.detection_probability = 0.9;
+        scenario.sensor.clutter_rate = 2.0;
+        scenario.sensor.association = Association::Jpda;
+        scenario.sensor.localizing_weight = 0.0;
+        scenario.sensor.pixel_sigma = 3.0;
+        scenario.sensor.set_model(kind);
+        let scenario = scenario.validated().unwrap();
+        let cv = TargetMotion::ConstantVelocity { sigma_a: 1.0 };
+        let model = JointModel::with_targets(&scenario, 2, &[cv, cv]);
+        let mm = &model.measurement;
+        let rows = mm.sensor.dim();
+        let assoc = Associator::from_scenario(&scenario);
+        let gate = ChiSquared::new(rows as f64).unwrap().inverse_cdf(scenario.sensor.gate_probability);
+        assert!((assoc.gate - gate).abs() < 1e-12, "{kind:?}: the gate has {rows} degrees of freedom");
+        let observer = Observer::Quadrotor(0);
+        let pair = Pair { observer, observed: Entity::Target(0) };
+        let zp = mm.predict(&belief.mean, pair);
+        let depth = if rows == 3 { 1.0 } else { 0.0 };
+        let zs = [zp + Vector3::new(6.0, -4.0, 0.01 * depth), zp + Vector3::new(-14.0, 11.0, -0.02 * depth)];
+        let availability = [0.8, 0.6];
+        let mut ekf = JointEkf::new(model.clone());
+        let mut fused = belief.clone();
+        let mut fates = Vec::new();
+        let evidence = assoc.fuse_scan(&mut ekf, &mut fused, observer, &zs, &availability, &mut fates).unwrap();
+        // The closed form.
+        let dim = belief.cov.nrows();
+        let eps = 1e-6;
+        let dense_h = |pair: Pair| {
+            DMatrix::from_fn(rows, dim, |r, c| {
+                let (mut up, mut dn) = (belief.mean.clone(), belief.mean.clone());
+                up[c] += eps;
+                dn[c] -= eps;
+                (mm.predict(&up, pair)[r] - mm.predict(&dn, pair)[r]) / (2.0 * eps)
+            })
+        };
+        let noise = |pair: Pair| {
+            let r = mm.sensor.noise(&mm.relative(&belief.mean, pair), &mm.noise);
+            DMatrix::from_fn(rows, rows, |a, b| r[(a, b)])
+        };
+        let innovation = |pair: Pair, z: &Vector3<f64>| {
+            let h = dense_h(pair);
+            let s = &h * &belief.cov * h.transpose() + noise(pair);
+            let nu = DVector::from_iterator(rows, (z - mm.predict(&belief.mean, pair)).iter().take(rows).copied());
+            let d2 = nu.dot(&(s.clone().try_inverse().unwrap() * &nu));
+            (h, s, nu, d2)
+        };
+        let altitude = mm.observer_position(&belief.mean, observer).z;
+        let pd = 0.9 * availability[0] * scenario.sensor.gate_probability;
+        let mut w = Vec::new();
+        for z in &zs {
+            let other = Pair { observer, observed: Entity::Target(1) };
+            assert!(innovation(other, z).3 > gate, "{kind:?}: target 1 must be gated out");
+            let (_, s, _, d2) = innovation(pair, z);
+            assert!(d2 < gate, "{kind:?}: d² {d2}");
+            let density = (-0.5 * d2).exp() / ((2.0 * std::f64::consts::PI).powi(rows as i32) * s.determinant()).sqrt();
+            let mut kappa = 2.0 / (scenario.sensor.image_px[0] * scenario.sensor.image_px[1]);
+            if rows == 3 {
+                let r = mm.noise.variance(z.z);
+                kappa *= (-0.5 * (z.z - altitude).powi(2) / r).exp() / (2.0 * std::f64::consts::PI * r).sqrt();
+            }
+            w.push(pd * density / kappa);
+        }
+        let total = w[0] + w[1] + (1.0 - pd);
+        let betas = [w[0] / total, w[1] / total];
+        assert!(betas[0] > 0.05 && betas[1] > 0.05 && 1.0 - betas[0] - betas[1] > 1e-3, "{kind:?}: β {betas:?}");
+        assert!((evidence[0] - total.ln()).abs() < 1e-6, "{kind:?}: ln Λ_0 {} against {}", evidence[0], total.ln());
+        let mut expected = belief.clone();
+        ekf.update_pda(&mut expected, pair, &zs, &betas).unwrap();
+        assert!((&fused.mean - &expected.mean).amax() < 1e-9, "{kind:?}");
+        assert!((&fused.cov - &expected.cov).amax() < 1e-9, "{kind:?}");
+        // The PDA update with the dense H (Bar-Shalom, Daum and Huang 2009, eq. 30–36).
+        let (h, s, _, _) = innovation(pair, &zs[0]);
+        let k = &belief.cov * h.transpose() * s.clone().try_inverse().unwrap();
+        let nus: Vec<DVector<f64>> = zs.iter().map(|z| innovation(pair, z).2).collect();
+        let nu_bar = &nus[0] * betas[0] + &nus[1] * betas[1];
+        let beta0 = 1.0 - betas[0] - betas[1];
+        let mut spread = -&nu_bar * nu_bar.transpose();
+        for (nu, beta) in nus.iter().zip(betas) {
+            spread += nu * nu.transpose() * beta;
+        }
+        let mean = &belief.mean + &k * &nu_bar;
+        let cov =
+            &belief.cov * beta0 + (&belief.cov - &k * &s * k.transpose()) * (1.0 - beta0) + &k * spread * k.transpose();
+        assert!((&expected.mean - mean).amax() < 1e-7, "{kind:?}: PDA mean");
+        assert!((&expected.cov - cov).amax() < 1e-7 * belief.cov.amax(), "{kind:?}: PDA covariance");
+        expected.check("pda").unwrap();
+    }
+}

@@ -113,13 +113,33 @@ fn bad_inputs_are_errors_not_panics() {
 fn target_nees_lies_in_the_chi_square_band() {
     let mut scenario = Scenario::default();
     scenario.target.sigma_a = 0.1;
+    check_target_nees(&scenario);
+}
+
+/// The same consistency with pinhole cameras, bearing only and with depth (MODEL.md §3.1): the
+/// filter is an extended Kalman filter now, linearised at its estimate, and must stay
+/// consistent; the measurements are drawn with the sensor model's noise at the truth.
+#[test]
+fn target_nees_lies_in_the_chi_square_band_with_pixel_cameras() {
+    for kind in [occtrack_core::settings::SensorKind::Pixel, occtrack_core::settings::SensorKind::PixelDepth] {
+        let mut scenario = Scenario::default();
+        scenario.target.sigma_a = 0.1;
+        scenario.sensor.model = kind;
+        // A noisier detector than the default 1 px, so that the filter's linearisation is used
+        // over errors of centimetres, not millimetres.
+        scenario.sensor.pixel_sigma = 8.0;
+        check_target_nees(&scenario.validated().unwrap());
+    }
+}
+
+fn check_target_nees(scenario: &Scenario) {
     let n = 2;
-    let model = JointModel::new(&scenario, n);
+    let model = JointModel::new(scenario, n);
     let dyn_ = &model.dynamics;
     let mm = &model.measurement;
     let layout = model.layout.clone();
     let pairs = all_pairs(1, n, 1);
-    let mut vis = Visibility::from_scenario(&scenario);
+    let mut vis = Visibility::from_scenario(scenario);
     let runs = 200;
     let steps = 100;
     let mut nees = vec![0.0; steps];
@@ -128,7 +148,7 @@ fn target_nees_lies_in_the_chi_square_band() {
     let start = [Vector3::new(0.0, 0.0, 2.5), Vector3::new(0.3, 0.0, 1.2)];
     for _ in 0..runs {
         let target0 = Vector2::new(0.2, 0.0);
-        let mut belief = Belief::initial(&scenario, &start, target0, Vector2::zeros());
+        let mut belief = Belief::initial(scenario, &start, target0, Vector2::zeros());
         // Truth drawn from the prior.
         let chol = belief.cov.clone().cholesky().unwrap();
         let mut truth = &belief.mean + chol.l() * DVector::from_fn(layout.dim(), |_, _| normal(&mut rng));
@@ -155,8 +175,13 @@ fn target_nees_lies_in_the_chi_square_band() {
                     ],
                 };
                 if vis.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY).visible() {
-                    let sd = mm.noise.variance(mm.distance(&truth, pair)).sqrt();
-                    let r = Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * sd;
+                    let v = Vector3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng));
+                    let r = if mm.sensor.is_position() {
+                        v * mm.noise.variance(mm.distance(&truth, pair)).sqrt()
+                    } else {
+                        let cov = mm.sensor.noise(&mm.relative(&truth, pair), &mm.noise);
+                        Vector3::from_fn(|a, _| if a < mm.sensor.dim() { v[a] * cov[(a, a)].sqrt() } else { 0.0 })
+                    };
                     ms.push(Measurement { pair, z: mm.predict(&truth, pair) + r });
                 }
             }
@@ -171,10 +196,65 @@ fn target_nees_lies_in_the_chi_square_band() {
     let chi = ChiSquared::new(2.0 * runs as f64).unwrap();
     let (lo, hi) = (chi.inverse_cdf(0.025) / runs as f64, chi.inverse_cdf(0.975) / runs as f64);
     let last = nees[steps - 1];
+    eprintln!("{:?}: final ANEES {last:.3} in [{lo:.3}, {hi:.3}]?", scenario.sensor.model);
     assert!(lo <= last && last <= hi, "final ANEES {last} outside [{lo}, {hi}]");
     // Over the run, about 95% of the steps should be inside the band; require 85%.
     let inside = nees.iter().filter(|&&v| lo <= v && v <= hi).count();
     assert!(inside * 100 >= 85 * steps, "{inside} of {steps} steps inside [{lo}, {hi}]: {nees:?}");
+}
+
+#[test]
+fn pixel_update_equals_the_textbook_extended_kalman_update() {
+    // The EKF update of a pixel camera (MODEL.md §3.1) against the textbook one built
+    // independently: H by central differences of h (not the sensor's analytic Jacobian), R from
+    // the sensor's noise, K = ΣHᵀ(HΣHᵀ + R/δ²)⁻¹, x += K(z − h(x̂)), Σ = (I − KH)Σ.
+    for kind in [occtrack_core::settings::SensorKind::Pixel, occtrack_core::settings::SensorKind::PixelDepth] {
+        let mut scenario = Scenario::default();
+        scenario.sensor.model = kind;
+        let scenario = scenario.validated().unwrap();
+        let model = JointModel::new(&scenario, 3);
+        let mm = &model.measurement;
+        let rows = mm.sensor.dim();
+        let quads = [Vector3::new(0.3, 0.0, 1.0), Vector3::new(-0.1, 0.2, 2.0), Vector3::new(0.0, -0.2, 3.0)];
+        let mut belief = Belief::initial(&scenario, &quads, Vector2::new(0.05, 0.0), Vector2::zeros());
+        let dim = belief.cov.nrows();
+        let l = DMatrix::from_fn(dim, dim, |i, j| 0.002 * ((i * 7 + j * 3) % 11) as f64);
+        belief.cov += &l * l.transpose();
+        let mut checked = 0;
+        for pair in all_pairs(1, 3, 1) {
+            // Only pairs whose observed lies below its camera have an image point.
+            if mm.relative(&belief.mean, pair).z > -0.3 {
+                continue;
+            }
+            let offset = Vector3::new(1.5, -2.0, if rows == 3 { 0.01 } else { 0.0 });
+            let z = mm.predict(&belief.mean, pair) + offset;
+            for delta in [1.0, 0.3] {
+                let mut ekf = JointEkf::new(model.clone());
+                let mut b = belief.clone();
+                ekf.update(&mut b, &Measurement { pair, z }, delta).unwrap();
+                let eps = 1e-6;
+                let h = DMatrix::from_fn(rows, dim, |r, c| {
+                    let (mut up, mut dn) = (belief.mean.clone(), belief.mean.clone());
+                    up[c] += eps;
+                    dn[c] -= eps;
+                    (mm.predict(&up, pair)[r] - mm.predict(&dn, pair)[r]) / (2.0 * eps)
+                });
+                let r_full = mm.sensor.noise(&mm.relative(&belief.mean, pair), &mm.noise) / (delta * delta);
+                let r = DMatrix::from_fn(rows, rows, |a, c| r_full[(a, c)]);
+                let s = &h * &belief.cov * h.transpose() + r;
+                let k = &belief.cov * h.transpose() * s.try_inverse().unwrap();
+                let innov =
+                    DVector::from_iterator(rows, (z - mm.predict(&belief.mean, pair)).iter().take(rows).copied());
+                let mean = &belief.mean + &k * innov;
+                let cov = (DMatrix::identity(dim, dim) - &k * &h) * &belief.cov;
+                assert!((&b.mean - mean).amax() < 1e-7, "{kind:?} {pair}: mean");
+                assert!((&b.cov - cov).amax() < 1e-7 * belief.cov.amax(), "{kind:?} {pair}: covariance");
+                assert!((&b.mean - &belief.mean).amax() > 1e-4, "{kind:?} {pair}: the update must move the mean");
+                checked += 1;
+            }
+        }
+        assert!(checked >= 8, "{kind:?}: {checked} updates checked");
+    }
 }
 
 /// A random SPD covariance of dimension `dim` with strong correlations (A Aᵀ + 0.1 I).

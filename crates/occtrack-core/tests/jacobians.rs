@@ -7,7 +7,7 @@ use occtrack_core::Scenario;
 use occtrack_core::estimation::{AdjointForm, Belief, BeliefPropagator, PropagationOptions, UpdateForm};
 use occtrack_core::geometry::{OcclusionMode, Visibility, smooth_availability, smooth_availability_derivative};
 use occtrack_core::model::{Dynamics, JointModel, MeasurementModel, NoiseModel, TargetMotion, all_pairs};
-use occtrack_core::settings::MotionKind;
+use occtrack_core::settings::{MotionKind, SensorKind};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
 
@@ -601,4 +601,126 @@ fn several_targets_update_forms_adjoint_forms_and_screening_agree() {
     }
     eprintln!("screening kept {kept} of {total} pairs");
     assert!(kept * 10 < total * 9, "screening kept {kept} of {total} pairs");
+}
+
+/// [`random_problem`] with pixel cameras (`sensor.model`), the field of view normalised as a
+/// settings file gets it.
+fn pixel_problem(seed: &[f64], n: usize, h: usize, kind: SensorKind) -> (Scenario, Belief, Vec<Vector3<f64>>) {
+    let (mut scenario, belief, controls) = random_problem(seed, n, h);
+    scenario.sensor.model = kind;
+    scenario.sensor.focal_px = 400.0;
+    scenario.sensor.pixel_sigma = 2.0;
+    [scenario.sensor.fov_x_deg, scenario.sensor.fov_y_deg] = scenario.sensor.pinhole_fov_deg();
+    (scenario, belief, controls)
+}
+
+#[test]
+fn pixel_models_adjoint_matches_finite_differences_in_every_form() {
+    // The planner's propagation with a general information block W = δ²·A(Δ) (MODEL.md §3.1,
+    // §13): its gradient against central differences, for both pixel models, both update forms
+    // and both adjoint forms, with the coverage term and the footprint-aware availability in
+    // half of the cases.
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
+    let (mut compared, mut skipped, mut updates) = (0usize, 0usize, 0usize);
+    for case in 0..32 {
+        let seed: Vec<f64> = (0..200).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (n, h) = (1 + case % 4, 1 + case % 3);
+        let kind = if case % 2 == 0 { SensorKind::Pixel } else { SensorKind::PixelDepth };
+        let (scenario, belief, controls) = pixel_problem(&seed, n, h, kind);
+        let options = PropagationOptions {
+            prune_delta: 0.0,
+            update_form: if case % 4 < 2 { UpdateForm::Sequential } else { UpdateForm::Information },
+            adjoint: if case % 8 < 4 { AdjointForm::Dense } else { AdjointForm::LowRank },
+            footprint_steps: if case % 3 == 0 { h } else { 0 },
+            ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding)
+        };
+        let mut prop =
+            BeliefPropagator::new(JointModel::new(&scenario, n), Visibility::from_scenario(&scenario), options);
+        let weights: Vec<f64> = (0..=h).map(|k| 1e6 * (1.0 + k as f64)).collect();
+        let quad: Vec<f64> = if case % 2 == 1 { (0..=h).map(|_| 3e5).collect() } else { Vec::new() };
+        let miss: Vec<f64> = (0..=h).map(|k| if k == 0 || case % 2 == 0 { 0.0 } else { 5e4 }).collect();
+        prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap();
+        updates += prop.stats().updates;
+        let grad = prop.backward(&weights, &quad, &miss).to_vec();
+        let mut j = |u: &[Vector3<f64>]| {
+            let c = cost(&mut prop, &belief, u, &weights, &quad);
+            c + prop.miss_probabilities().iter().zip(&miss).map(|(p, w)| p * w).sum::<f64>()
+        };
+        let c0 = j(&controls);
+        let (c, k) =
+            compare_control_gradient(&mut j, &controls, &grad, n, scenario.world.dt, c0, &format!("case {case}"));
+        compared += c;
+        skipped += k;
+    }
+    eprintln!("pixel models: compared {compared}, skipped {skipped}, updates {updates}");
+    assert!(updates > 100, "the problems must apply updates ({updates})");
+    assert!(compared >= 9 * skipped && compared >= 300, "compared {compared}, skipped {skipped}");
+}
+
+#[test]
+fn pixel_models_propagate_the_dense_information_update() {
+    // One horizon step against an independent dense computation: Σ' = (Σ_pred⁻¹ + Σ_m Hᵀ W_m H)⁻¹
+    // with H = J_π(Δ) H_pos and W_m = δ_m² R⁻¹ on the model's rows, J_π and R from the sensor
+    // model's own functions (not from its information block). Both update forms.
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let mut checked = 0;
+    for case in 0..12 {
+        let seed: Vec<f64> = (0..200).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let n = 1 + case % 3;
+        let kind = if case % 2 == 0 { SensorKind::Pixel } else { SensorKind::PixelDepth };
+        let (scenario, belief, controls) = pixel_problem(&seed, n, 1, kind);
+        let model = JointModel::new(&scenario, n);
+        let dim = belief.cov.nrows();
+        for form in [UpdateForm::Sequential, UpdateForm::Information] {
+            let options = PropagationOptions {
+                prune_delta: 0.0,
+                update_form: form,
+                ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding)
+            };
+            let mut prop = BeliefPropagator::new(model.clone(), Visibility::from_scenario(&scenario), options);
+            let traces = prop.forward(&belief.mean, &belief.cov, &controls, false).unwrap().to_vec();
+            if prop.stats().updates == 0 {
+                continue;
+            }
+            // Every pair's δ at the predicted means, recomputed from the signed distance.
+            let mean = &prop.means()[1];
+            let mut cov = belief.cov.clone();
+            model.dynamics.predict_covariance_in_place(&mut cov);
+            let mut info = cov.clone().try_inverse().unwrap();
+            let mut vis = Visibility::from_scenario(&scenario);
+            let mm = &model.measurement;
+            for &pair in prop.pairs() {
+                let cam = mm.observer_position(mean, pair.observer);
+                let obs = model.layout.entity_point(mean, pair.observed);
+                let bodies: Vec<Vector3<f64>> = (0..n).map(|i| model.layout.quad_position(mean, i)).collect();
+                let q = occtrack_core::geometry::Query {
+                    camera: cam,
+                    observed: obs,
+                    bodies: &bodies,
+                    skip: [
+                        pair.observer_quadrotor().unwrap_or(occtrack_core::geometry::NO_OCCLUDER),
+                        pair.observed_quadrotor().unwrap_or(occtrack_core::geometry::NO_OCCLUDER),
+                    ],
+                };
+                let sd = vis.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY);
+                let delta = occtrack_core::geometry::smooth_availability(sd.value, scenario.visibility.slope);
+                let rel = obs - cam;
+                let jpi = mm.sensor.jacobian(&rel);
+                let r = mm.sensor.noise(&rel, &mm.noise);
+                let hpos = mm.jacobian(pair).dense(dim);
+                for a in 0..mm.sensor.dim() {
+                    let row = jpi.row(a) * &hpos;
+                    info += row.transpose() * &row * (delta * delta / r[(a, a)]);
+                }
+            }
+            let expected = info.try_inverse().unwrap();
+            let want = occtrack_core::estimation::target_trace(&expected, &model.layout, 0, options.target_block);
+            let got = traces[1];
+            assert!((want - got).abs() <= 1e-9 * want, "case {case} {form:?}: trace {got} vs dense {want}");
+            checked += 1;
+        }
+    }
+    assert!(checked >= 12, "checked {checked}");
 }

@@ -77,7 +77,7 @@ use super::ekf::{Belief, JointEkf};
 use crate::error::EstimationError;
 use crate::geometry::Frustum;
 use crate::model::{Entity, JointModel, Observer, Pair};
-use crate::settings::{Association, Scenario};
+use crate::settings::{Association, Scenario, SensorKind};
 
 /// A scan with more joint events than this is associated by nearest neighbour instead of JPDA.
 pub const MAX_JOINT_EVENTS: usize = 100_000;
@@ -176,12 +176,18 @@ pub struct Associator {
     /// detections of that target to move the quadrotors' estimates (`sensor.localizing_weight`,
     /// module docs).
     pub localizing_weight: f64,
+    /// What the cameras measure: the measurement space the gate, the likelihoods and the
+    /// clutter density live in (MODEL.md §3.1).
+    pub sensor: SensorKind,
+    /// The image's area w·h in px² (pixel models: the clutter density is uniform over it).
+    pub image_area: f64,
 }
 
 impl Associator {
     /// The associator of `s.sensor`.
     pub fn from_scenario(s: &Scenario) -> Self {
-        let gate = ChiSquared::new(3.0).map(|c| c.inverse_cdf(s.sensor.gate_probability)).unwrap_or(f64::INFINITY);
+        let dof = if s.sensor.model == SensorKind::Pixel { 2.0 } else { 3.0 };
+        let gate = ChiSquared::new(dof).map(|c| c.inverse_cdf(s.sensor.gate_probability)).unwrap_or(f64::INFINITY);
         Self {
             method: s.sensor.association,
             gate,
@@ -190,6 +196,8 @@ impl Associator {
             clutter_rate: s.sensor.clutter_rate,
             frustum: Frustum::from_settings(&s.sensor),
             localizing_weight: s.sensor.localizing_weight,
+            sensor: s.sensor.model,
+            image_area: s.sensor.image_px[0] * s.sensor.image_px[1],
         }
     }
 
@@ -302,6 +310,8 @@ impl Associator {
             return Ok(evidence);
         }
         let ln_kappa = self.ln_clutter_densities(ekf, belief, observer, zs);
+        // The measurement's dimension (a pixel model's padding adds nothing to d² or ln det S).
+        let dim = ekf.model().measurement.sensor.dim() as f64;
         // The candidates of each detection and their log-likelihood ratios L_dj.
         let mut gated: Vec<Vec<(usize, f64)>> = vec![Vec::new(); zs.len()];
         for j in 0..m {
@@ -325,7 +335,7 @@ impl Associator {
                 let nu = z - predicted;
                 let d2 = nu.dot(&chol.solve(&nu));
                 if d2 <= self.gate {
-                    let ln_density = -0.5 * (d2 + ln_det + 3.0 * (2.0 * std::f64::consts::PI).ln());
+                    let ln_density = -0.5 * (d2 + ln_det + dim * (2.0 * std::f64::consts::PI).ln());
                     gated[d].push((j, ln_odds + ln_density - ln_kappa[d]));
                 }
             }
@@ -409,6 +419,26 @@ impl Associator {
     ) -> Vec<f64> {
         let mm = &ekf.model().measurement;
         let camera = mm.observer_position(&belief.mean, observer);
+        if self.sensor != SensorKind::Position {
+            // A ground point uniform on the footprint is an image point uniform on the image
+            // (its depth is the camera's altitude): λ / (w h) per px², with a depth reading
+            // times the Gaussian of the reading around the altitude ĉ_z (MODEL.md §3.1).
+            let (near, far) = (self.frustum.near, self.frustum.far);
+            return zs
+                .iter()
+                .map(|z| {
+                    if self.clutter_rate <= 0.0 || camera.z < near || camera.z > far {
+                        return CLUTTER_DENSITY_FLOOR.ln();
+                    }
+                    let mut kappa = self.clutter_rate / self.image_area;
+                    if self.sensor == SensorKind::PixelDepth {
+                        let r = mm.noise.variance(z.z.max(0.0));
+                        kappa *= (-0.5 * (z.z - camera.z).powi(2) / r).exp() / (2.0 * std::f64::consts::PI * r).sqrt();
+                    }
+                    kappa.max(CLUTTER_DENSITY_FLOOR).ln()
+                })
+                .collect();
+        }
         zs.iter()
             .map(|z| {
                 // A clutter point's noise is that of its own distance, which the detection

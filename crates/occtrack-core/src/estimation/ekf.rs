@@ -252,6 +252,9 @@ impl JointEkf {
         if delta <= 0.0 {
             return Ok(0.0);
         }
+        if !self.model.measurement.sensor.is_position() {
+            return self.update_camera(belief, m, delta);
+        }
         let mm = &self.model.measurement;
         let r = mm.noise.variance(mm.distance(&belief.mean, m.pair)) / (delta * delta);
         self.gain(belief, m.pair, r)?;
@@ -259,6 +262,67 @@ impl JointEkf {
         belief.mean.gemv(1.0, &self.k, &innovation, 1.0);
         self.joseph(belief, m.pair, r);
         Ok(r)
+    }
+
+    /// [`Self::update`] for a pixel model (MODEL.md §3.1), linearised at the estimate:
+    /// H = J_π(Δ̂) H_pos, R = R(Δ̂)/δ², the same Joseph form with the general H and R. Returns
+    /// the variance of [`crate::model::SensorModel::logged_variance`] over δ².
+    fn update_camera(&mut self, belief: &mut Belief, m: &Measurement, delta: f64) -> Result<f64, EstimationError> {
+        let (jpi, noise, logged) = self.linearize(belief, m.pair);
+        let noise = noise / (delta * delta);
+        let innovation = m.z - self.model.measurement.predict(&belief.mean, m.pair);
+        self.camera_gain(belief, m.pair, &jpi, &noise)?;
+        belief.mean.gemv(1.0, &self.k, &innovation, 1.0);
+        self.camera_joseph(belief, m.pair, &jpi, &noise);
+        Ok(logged / (delta * delta))
+    }
+
+    /// A pixel model's J_π(Δ̂), R(Δ̂) and logged variance for `pair` at the estimate.
+    fn linearize(&self, belief: &Belief, pair: Pair) -> (Matrix3<f64>, Matrix3<f64>, f64) {
+        let mm = &self.model.measurement;
+        let rel = mm.relative(&belief.mean, pair);
+        (mm.sensor.jacobian(&rel), mm.sensor.noise(&rel, &mm.noise), mm.sensor.logged_variance(&rel, &mm.noise))
+    }
+
+    /// [`Self::gain`] for H = J_π H_pos and a general R: G_pos = Σ H_posᵀ, G = Σ Hᵀ = G_pos J_πᵀ
+    /// into `self.g`, K = G S⁻¹ into `self.k`; returns S = J_π (H_pos G_pos) J_πᵀ + R.
+    fn camera_gain(
+        &mut self,
+        belief: &Belief,
+        pair: Pair,
+        jpi: &Matrix3<f64>,
+        noise: &Matrix3<f64>,
+    ) -> Result<Matrix3<f64>, EstimationError> {
+        let h = self.model.measurement.jacobian(pair);
+        let dim = belief.cov.nrows();
+        h.cov_times_transpose(&belief.cov, &mut self.xh.view_mut((0, 0), (dim, 3)));
+        let c_pos = h.innovation(&self.xh, 0.0);
+        self.g.gemm(1.0, &self.xh, &jpi.transpose(), 0.0);
+        let s = jpi * c_pos * jpi.transpose() + noise;
+        let chol = s
+            .cholesky()
+            .ok_or_else(|| EstimationError::NotPositiveDefinite { stage: format!("innovation of {pair}") })?;
+        self.k.gemm(1.0, &self.g, &chol.inverse(), 0.0);
+        Ok(s)
+    }
+
+    /// [`Self::joseph`] for H = J_π H_pos and a general (diagonal) R: X = Σ − K Gᵀ,
+    /// Σ' = X − (X Hᵀ) Kᵀ + K R Kᵀ with X Hᵀ = (X H_posᵀ) J_πᵀ.
+    fn camera_joseph(&mut self, belief: &mut Belief, pair: Pair, jpi: &Matrix3<f64>, noise: &Matrix3<f64>) {
+        let h = self.model.measurement.jacobian(pair);
+        let dim = belief.cov.nrows();
+        self.x.copy_from(&belief.cov);
+        for a in 0..3 {
+            self.x.ger(-1.0, &self.k.column(a), &self.g.column(a), 1.0);
+        }
+        h.cov_times_transpose(&self.x, &mut self.xh.view_mut((0, 0), (dim, 3)));
+        let xh = &self.xh * jpi.transpose();
+        belief.cov.copy_from(&self.x);
+        for a in 0..3 {
+            belief.cov.ger(-1.0, &xh.column(a), &self.k.column(a), 1.0);
+            belief.cov.ger(noise[(a, a)], &self.k.column(a), &self.k.column(a), 1.0);
+        }
+        symmetrize(&mut belief.cov);
     }
 
     /// G = Σ Hᵀ into `self.g` and K = G S⁻¹ into `self.k` for `pair` with R = r·I₃; returns
@@ -316,6 +380,14 @@ impl JointEkf {
     /// S = H Σ Hᵀ + r I₃ of `pair` at the current estimate and r = R(d̂): what every
     /// detection's innovation of the pair shares ([`Self::innovation`]).
     pub fn innovation_covariance(&mut self, belief: &Belief, pair: Pair) -> (Matrix3<f64>, f64) {
+        if !self.model.measurement.sensor.is_position() {
+            // J_π H Σ Hᵀ J_πᵀ + R (a pixel model's padding row: 1 on the diagonal, §3.1).
+            let (jpi, noise, logged) = self.linearize(belief, pair);
+            let h = self.model.measurement.jacobian(pair);
+            let dim = belief.cov.nrows();
+            h.cov_times_transpose(&belief.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
+            return (jpi * h.innovation(&self.g, 0.0) * jpi.transpose() + noise, logged);
+        }
         let mm = &self.model.measurement;
         let r = mm.noise.variance(mm.distance(&belief.mean, pair));
         let h = mm.jacobian(pair);
@@ -371,8 +443,12 @@ impl JointEkf {
         if fused <= 0.0 {
             return Ok(0.0);
         }
+        let camera = (!self.model.measurement.sensor.is_position()).then(|| self.linearize(belief, pair));
         let mm = &self.model.measurement;
-        let r = mm.noise.variance(mm.distance(&belief.mean, pair));
+        let r = match camera {
+            Some((_, _, logged)) => logged,
+            None => mm.noise.variance(mm.distance(&belief.mean, pair)),
+        };
         let predicted = mm.predict(&belief.mean, pair);
         let nus: Vec<Vector3<f64>> = zs.iter().map(|z| z - predicted).collect();
         let nu_bar: Vector3<f64> = nus.iter().zip(betas).map(|(nu, b)| nu * *b).sum();
@@ -380,7 +456,10 @@ impl JointEkf {
         for (nu, b) in nus.iter().zip(betas) {
             spread += nu * nu.transpose() * *b;
         }
-        self.gain(belief, pair, r)?;
+        match &camera {
+            Some((jpi, noise, _)) => self.camera_gain(belief, pair, jpi, noise)?,
+            None => self.gain(belief, pair, r)?,
+        };
         if targets_only {
             for i in 0..self.model.layout.quadrotors() {
                 self.k.rows_mut(self.model.layout.quadrotor(i), 3).fill(0.0);
@@ -388,7 +467,10 @@ impl JointEkf {
         }
         let prior = belief.cov.clone();
         belief.mean.gemv(1.0, &self.k, &nu_bar, 1.0);
-        self.joseph(belief, pair, r);
+        match &camera {
+            Some((jpi, noise, _)) => self.camera_joseph(belief, pair, jpi, noise),
+            None => self.joseph(belief, pair, r),
+        }
         // Σ = β₀ Σ⁻ + (1 − β₀) Σ_c + K P̃ Kᵀ.
         let beta0 = (1.0 - fused).max(0.0);
         belief.cov *= 1.0 - beta0;

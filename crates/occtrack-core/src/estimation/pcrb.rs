@@ -24,7 +24,7 @@
 //! Every unbiased estimator then has E[(x̂ − x)(x̂ − x)ᵀ] ⪰ P_k, and the target position's mean
 //! squared error is at least tr(P_k) over its 2 × 2 block.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, Matrix3};
 
 use super::ekf::symmetrize;
 use crate::error::EstimationError;
@@ -86,26 +86,29 @@ impl PosteriorCrb {
         let mm = &self.model.measurement;
         let layout = &self.model.layout;
         let rel = layout.entity_point(truth, pair.observed) - mm.observer_position(truth, pair.observer);
-        let d = rel.norm();
-        let r = mm.noise.variance(d);
         let dim = self.cov.nrows();
-        // The mean's information Hᵀ H / r: P ← P − G (H G + r I)⁻¹ Gᵀ, G = P Hᵀ.
         let h = mm.jacobian(pair);
         h.cov_times_transpose(&self.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
-        let s_inv = h
-            .innovation(&self.g, r)
-            .cholesky()
-            .ok_or_else(|| EstimationError::NotPositiveDefinite { stage: format!("bound update of {pair}") })?
-            .inverse();
-        self.k.gemm(1.0, &self.g, &s_inv, 0.0);
+        let not_pd = || EstimationError::NotPositiveDefinite { stage: format!("bound update of {pair}") };
+        if let Some((info, _)) = mm.sensor.information(&rel, &mm.noise) {
+            // A pixel model's information H_posᵀ A H_pos (A of rank 2 without depth):
+            // P ← P − G (I + A C)⁻¹ A Gᵀ, C = H_pos G, valid for a singular A.
+            let c = h.innovation(&self.g, 0.0);
+            let s = (Matrix3::identity() + info * c).try_inverse().ok_or_else(not_pd)? * info;
+            self.k.gemm(1.0, &self.g, &s, 0.0);
+        } else {
+            // The mean's information Hᵀ H / r: P ← P − G (H G + r I)⁻¹ Gᵀ, G = P Hᵀ.
+            let r = mm.noise.variance(rel.norm());
+            let s_inv = h.innovation(&self.g, r).cholesky().ok_or_else(not_pd)?.inverse();
+            self.k.gemm(1.0, &self.g, &s_inv, 0.0);
+        }
         for a in 0..3 {
             self.cov.ger(-1.0, &self.k.column(a), &self.g.column(a), 1.0);
         }
-        // The noise's information (3/2)(r'/r)² ∇d ∇dᵀ, by Sherman–Morrison.
-        if d > 0.0 {
-            let c = 1.5 * (mm.noise.variance_derivative(d) / r).powi(2);
+        // The noise's information c ∇q ∇qᵀ ((3/2)(r'/r)² ∇d ∇dᵀ for the position model), by
+        // Sherman–Morrison.
+        if let Some((c, u)) = mm.sensor.noise_information(&rel, &mm.noise) {
             self.grad.fill(0.0);
-            let u = rel / d;
             match pair.observed {
                 Entity::Quadrotor(j) => self.grad.fixed_rows_mut::<3>(layout.quadrotor(j)).copy_from(&u),
                 Entity::Target(j) => self.grad.fixed_rows_mut::<2>(layout.target(j)).copy_from(&u.xy()),
@@ -201,5 +204,46 @@ mod tests {
         let gap = &plain - crb.bound();
         assert!(gap.symmetric_eigenvalues().min() >= -1e-15, "the bound must not exceed the plain covariance");
         assert!(grad.dot(&(&gap * &grad)) > 0.0);
+    }
+
+    #[test]
+    fn pixel_cameras_add_their_fisher_information() {
+        // A pixel-depth camera's Fisher information, built densely and independently: H by
+        // central differences of h, R⁻¹ on the model's rows, and the depth noise's own
+        // information ½ (r'(d)/r(d))² ∇d ∇dᵀ with r' by central differences (MODEL.md §3.1).
+        // Bearing only, the same without the depth row and term.
+        for kind in [crate::settings::SensorKind::Pixel, crate::settings::SensorKind::PixelDepth] {
+            let (mut s, _, truth, belief) = setup();
+            s.sensor.model = kind;
+            let s = s.validated().unwrap();
+            let model = JointModel::new(&s, 2);
+            let mm = &model.measurement;
+            let pair = Pair { observer: Observer::Quadrotor(1), observed: Entity::Target(0) };
+            let mut crb = PosteriorCrb::new(model.clone(), &belief.cov);
+            crb.update(&truth, pair).unwrap();
+            let dim = truth.len();
+            let rows = mm.sensor.dim();
+            let eps = 1e-6;
+            let h = DMatrix::from_fn(rows, dim, |r, c| {
+                let (mut up, mut dn) = (truth.clone(), truth.clone());
+                up[c] += eps;
+                dn[c] -= eps;
+                (mm.predict(&up, pair)[r] - mm.predict(&dn, pair)[r]) / (2.0 * eps)
+            });
+            let rel = mm.relative(&truth, pair);
+            let noise = mm.sensor.noise(&rel, &mm.noise);
+            let r_inv = DMatrix::from_fn(rows, rows, |a, c| if a == c { 1.0 / noise[(a, a)] } else { 0.0 });
+            let mut info = belief.cov.clone().try_inverse().unwrap() + h.transpose() * r_inv * &h;
+            if rows == 3 {
+                let d = -rel.z;
+                let dr = (mm.noise.variance(d + eps) - mm.noise.variance(d - eps)) / (2.0 * eps);
+                let grad = h.row(2).transpose();
+                info += &grad * grad.transpose() * (0.5 * (dr / mm.noise.variance(d)).powi(2));
+            }
+            let expected = info.try_inverse().unwrap();
+            let diff = (&expected - crb.bound()).amax();
+            assert!(diff <= 1e-7 * expected.amax(), "{kind:?}: difference {diff}");
+            assert!((&belief.cov - crb.bound()).amax() > 1e-4 * belief.cov.amax(), "{kind:?}: the bound must move");
+        }
     }
 }

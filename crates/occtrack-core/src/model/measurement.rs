@@ -111,12 +111,26 @@ pub struct MeasurementModel {
     cameras: Vec<Vector3<f64>>,
     /// The noise model shared by all cameras.
     pub noise: NoiseModel,
+    /// What every camera measures (the paper's position fixes by default).
+    pub sensor: super::SensorModel,
 }
 
 impl MeasurementModel {
     /// Model for `layout` with fixed cameras at `cameras`.
     pub fn new(layout: StateLayout, cameras: Vec<Vector3<f64>>, noise: NoiseModel) -> Self {
-        Self { layout, cameras, noise }
+        Self { layout, cameras, noise, sensor: super::SensorModel::Position }
+    }
+
+    /// The model with cameras that measure as `sensor` does.
+    pub fn with_sensor(mut self, sensor: super::SensorModel) -> Self {
+        self.sensor = sensor;
+        self
+    }
+
+    /// Δ = p_obs − c: the observed's position relative to the observing camera in state `x`
+    /// (the argument of every sensor model, [`super::SensorModel`]).
+    pub fn relative(&self, x: &DVector<f64>, pair: Pair) -> Vector3<f64> {
+        self.layout.entity_point(x, pair.observed) - self.observer_position(x, pair.observer)
     }
 
     /// The state layout.
@@ -137,8 +151,11 @@ impl MeasurementModel {
         }
     }
 
-    /// h(x, 0) for `pair`.
+    /// h(x, 0) for `pair` (a pixel model's in its first two or three components).
     pub fn predict(&self, x: &DVector<f64>, pair: Pair) -> Vector3<f64> {
+        if !self.sensor.is_position() {
+            return self.sensor.predict(&self.relative(x, pair));
+        }
         let o = self.layout.entity_point(x, pair.observed);
         match pair.observer {
             Observer::Camera(_) => o,
@@ -151,7 +168,8 @@ impl MeasurementModel {
         (self.layout.entity_point(x, pair.observed) - self.observer_position(x, pair.observer)).norm()
     }
 
-    /// H = ∂h/∂x for `pair` (constant).
+    /// H_pos = ∂Δ/∂x for `pair` (constant): the position model's Jacobian, and the factor of
+    /// every model's, H = (∂g/∂Δ) H_pos.
     pub fn jacobian(&self, pair: Pair) -> SparseJacobian {
         let (observed, observed_dim) = match pair.observed {
             Entity::Quadrotor(j) => (self.layout.quadrotor(j), 3),

@@ -3,11 +3,13 @@
 pub mod dynamics;
 pub mod measurement;
 pub mod motion;
+pub mod sensor;
 pub mod state;
 
 pub use dynamics::Dynamics;
 pub use measurement::{MeasurementModel, NoiseModel, SparseJacobian};
 pub use motion::{DiscreteMotion, TargetMotion};
+pub use sensor::{Pinhole, SensorModel};
 pub use state::{Entity, Observer, Pair, StateLayout, all_pairs, entity_name};
 
 use nalgebra::Vector3;
@@ -49,7 +51,8 @@ impl JointModel {
                 layout,
                 cameras,
                 NoiseModel { sigma0: scenario.sensor.sigma0, k: scenario.sensor.noise_k },
-            ),
+            )
+            .with_sensor(SensorModel::from_settings(&scenario.sensor)),
             // One region for every target: the first target's setting (all of them in practice).
             target_region: scenario.target_list()[0]
                 .0

@@ -176,7 +176,7 @@ mod tests {
         assert_eq!(Scenario::from_toml_str(&text, None).unwrap(), Scenario::default());
         // A comment above a setting, the unset ones commented out with an example that
         // parses when uncommented.
-        assert!(text.contains("# Full field-of-view angle along world x, degrees.\nfov_x_deg = 50.0\n"), "{text}");
+        assert!(text.contains("# and `image_px`).\nfov_x_deg = 50.0\n"), "{text}");
         assert!(text.contains("# ceiling = 4.0   (unset)"), "{text}");
         assert!(text.contains("# csv = \"target.csv\"   (unset)"), "{text}");
         assert!(text.contains("[[cameras]]\n"), "{text}");

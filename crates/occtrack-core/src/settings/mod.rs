@@ -42,7 +42,8 @@ pub use simulation::{CommunicationSettings, KillSettings, MAX_WINDOW, Simulation
 pub use target::{MotionKind, TargetSettings, TrajectoryKind, TrajectorySettings};
 pub use team::{QuadrotorSettings, TeamSettings};
 pub use world::{
-    AboveCamera, Association, FixedCameraSettings, SensorSettings, VisibilitySettings, WorkspaceSettings, WorldSettings,
+    AboveCamera, Association, FixedCameraSettings, SensorKind, SensorSettings, VisibilitySettings, WorkspaceSettings,
+    WorldSettings,
 };
 
 /// The complete description of a scenario: world, sensors, team, target, planner, simulation.
@@ -339,6 +340,7 @@ impl Scenario {
     /// Validates and normalises (body polygon stored counter-clockwise).
     pub fn validated(mut self) -> Result<Self, SettingsError> {
         self.validate()?;
+        self.sensor.normalize();
         self.quadrotor.body = crate::geometry::ConvexPolygon::new(
             self.quadrotor.body.iter().map(|v| nalgebra::Vector2::new(v[0], v[1])).collect(),
         )
@@ -443,6 +445,38 @@ mod tests {
         let e = Scenario::default().with_setting("simulation.steps", "-4").unwrap_err().to_string();
         assert!(e.contains("simulation.steps") && e.contains("cannot be negative"), "{e}");
         assert!(!e.contains("line") && !e.contains("usize"), "{e}");
+    }
+
+    #[test]
+    fn pixel_cameras_take_their_field_of_view_from_the_image() {
+        // sensor.model = "pixel": the field of view follows focal_px and image_px, whatever
+        // was given for it and in whichever order the settings arrive.
+        let s = Scenario::from_toml_str(
+            "[sensor]\nmodel = \"pixel\"\nfov_x_deg = 30\nfocal_px = 320\nimage_px = [640, 480]\n",
+            None,
+        )
+        .unwrap();
+        let expected = [2.0 * 1.0f64.atan().to_degrees(), 2.0 * 0.75f64.atan().to_degrees()];
+        assert!((s.sensor.fov_x_deg - expected[0]).abs() < 1e-12 && (s.sensor.fov_y_deg - expected[1]).abs() < 1e-12);
+        let chained = Scenario::default()
+            .with_setting("sensor.model", "pixel-depth")
+            .and_then(|s| s.with_setting("sensor.focal_px", "320"))
+            .unwrap();
+        assert!((chained.sensor.fov_x_deg - expected[0]).abs() < 1e-12);
+        // The position model keeps the angles given.
+        let s = Scenario::from_toml_str("[sensor]\nfov_x_deg = 30\nfocal_px = 320\n", None).unwrap();
+        assert_eq!(s.sensor.fov_x_deg, 30.0);
+        // Bad intrinsics are refused, naming the field.
+        for (text, field) in [
+            ("[sensor]\nmodel = \"pixel\"\nfocal_px = 0\n", "sensor.focal_px"),
+            ("[sensor]\nmodel = \"pixel\"\nimage_px = [0.5, 480]\n", "sensor.image_px[0]"),
+            ("[sensor]\nmodel = \"pixel-depth\"\npixel_sigma = -1\n", "sensor.pixel_sigma"),
+        ] {
+            let e = Scenario::from_toml_str(text, None).unwrap_err().to_string();
+            assert!(e.contains(field), "{text}: {e}");
+        }
+        let e = Scenario::from_toml_str("[sensor]\nmodel = \"fisheye\"\n", None).unwrap_err().to_string();
+        assert!(e.contains("pixel-depth"), "{e}");
     }
 
     #[test]

@@ -43,9 +43,10 @@ impl Default for FixedCameraSettings {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct SensorSettings {
-    /// Full field-of-view angle along world x, degrees.
+    /// Full field-of-view angle along world x, degrees (with a pixel `model`, derived from
+    /// `focal_px` and `image_px`).
     pub fov_x_deg: f64,
-    /// Full field-of-view angle along world y, degrees.
+    /// Full field-of-view angle along world y, degrees (likewise).
     pub fov_y_deg: f64,
     /// Near plane: minimum depth (camera altitude minus point altitude) that is seen, metres.
     pub near: f64,
@@ -80,6 +81,55 @@ pub struct SensorSettings {
     /// scan, whose detections may be clutter, would drag the camera's own position estimate
     /// (MODEL.md §5.1). In [0, 1]; 0: every detection of a confident track moves them.
     pub localizing_weight: f64,
+    /// What a camera measures (MODEL.md §3.1): "position" (the paper's: the observed's position,
+    /// absolute for a fixed camera and relative for a quadrotor, R = r(d)·I₃), "pixel" (a
+    /// pinhole camera's image point (u, v), bearing only) or "pixel-depth" (the image point and
+    /// the depth, an RGB-D camera). With a pixel model the field of view follows from
+    /// `focal_px` and `image_px`.
+    pub model: SensorKind,
+    /// Focal length of the pinhole cameras, pixels (pixel models only).
+    pub focal_px: f64,
+    /// Image width and height, pixels (pixel models only): the field of view is
+    /// 2·atan(w / 2f) × 2·atan(h / 2f).
+    #[serde(deserialize_with = "exact::array")]
+    pub image_px: [f64; 2],
+    /// Standard deviation of an image coordinate, pixels (pixel models only).
+    pub pixel_sigma: f64,
+}
+
+/// What a camera measures (`sensor.model`, MODEL.md §3.1).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum SensorKind {
+    /// The observed's 3D position (the paper's).
+    #[default]
+    Position,
+    /// A pinhole camera's image point (u, v) of the observed, in pixels: bearing only.
+    Pixel,
+    /// The image point and the depth z_cam − z_obs (an RGB-D camera), the depth with the
+    /// quartic noise r(depth).
+    PixelDepth,
+}
+
+impl SensorKind {
+    /// The word of the settings file.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Position => "position",
+            Self::Pixel => "pixel",
+            Self::PixelDepth => "pixel-depth",
+        }
+    }
+}
+
+impl SensorSettings {
+    /// The full field-of-view angles (x, y) in degrees that `focal_px` and `image_px` give a
+    /// pinhole camera: 2·atan(w / 2f), 2·atan(h / 2f).
+    pub fn pinhole_fov_deg(&self) -> [f64; 2] {
+        self.image_px.map(|w| 2.0 * (w / (2.0 * self.focal_px)).atan().to_degrees())
+    }
 }
 
 impl Default for SensorSettings {
@@ -97,6 +147,10 @@ impl Default for SensorSettings {
             association: Association::Jpda,
             gate_probability: 0.999,
             localizing_weight: 0.9,
+            model: SensorKind::Position,
+            focal_px: 686.0,
+            image_px: [640.0, 480.0],
+            pixel_sigma: 1.0,
         }
     }
 }
@@ -230,7 +284,30 @@ impl SensorSettings {
             (0.0..=1.0).contains(&s.localizing_weight),
             "must lie in [0, 1]",
         )?;
+        if s.model != SensorKind::Position {
+            positive("sensor.focal_px", s.focal_px)?;
+            for (a, w) in s.image_px.iter().enumerate() {
+                check(&format!("sensor.image_px[{a}]"), *w, w.is_finite() && *w >= 1.0, "must be at least 1 pixel")?;
+            }
+            positive("sensor.pixel_sigma", s.pixel_sigma)?;
+        }
         Ok(())
+    }
+
+    /// Sets `model` and, with a pixel model, the field of view that follows from it
+    /// ([`Self::pinhole_fov_deg`]).
+    pub fn set_model(&mut self, model: SensorKind) {
+        self.model = model;
+        self.normalize();
+    }
+
+    /// With a pixel model, sets `fov_x_deg` and `fov_y_deg` to the pinhole's
+    /// ([`Self::pinhole_fov_deg`]), so that every user of the field of view sees the camera's
+    /// (a value given for them is replaced: the image and the focal length decide).
+    pub(super) fn normalize(&mut self) {
+        if self.model != SensorKind::Position {
+            [self.fov_x_deg, self.fov_y_deg] = self.pinhole_fov_deg();
+        }
     }
 }
 

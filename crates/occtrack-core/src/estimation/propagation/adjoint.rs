@@ -115,6 +115,19 @@ impl BeliefPropagator {
                 for r in records.clone().rev() {
                     let rec = self.tape.records[r];
                     let hj = self.model.measurement.jacobian(rec.pair);
+                    if rec.shape.is_some() {
+                        // ∂J/∂W = −H B Hᵀ (3 × 3).
+                        let lambda = &self.adjoint.lambda;
+                        let hbh = Matrix3::from_fn(|a, b| {
+                            hj.row_entries(a)
+                                .map(|(c1, s1)| {
+                                    hj.row_entries(b).map(|(c2, s2)| s1 * s2 * lambda[(c1, c2)]).sum::<f64>()
+                                })
+                                .sum()
+                        });
+                        self.accumulate_shaped(k, &rec, &(-hbh));
+                        continue;
+                    }
                     let mut hbh = 0.0;
                     for a in 0..3 {
                         for (c1, s1) in hj.row_entries(a) {
@@ -134,11 +147,24 @@ impl BeliefPropagator {
                     let m = self.tape.m(r);
                     // P = Λ M, ∂J/∂w = −tr(Mᵀ Λ M).
                     self.p.gemm(1.0, &self.adjoint.lambda, &m, 0.0);
-                    let tm = Matrix3::from_fn(|a, b| m.column(a).dot(&self.p.column(b)));
+                    let mut tm = Matrix3::from_fn(|a, b| m.column(a).dot(&self.p.column(b)));
                     let dj_dw = -tm.trace();
                     // Λ ← (I − wMH)ᵀ Λ (I − wMH) = Λ − w HᵀPᵀ − w P H + w² Hᵀ (MᵀP) H.
                     let hj = self.model.measurement.jacobian(rec.pair);
-                    let w = rec.w;
+                    let mut w = rec.w;
+                    if let Some(a) = rec.shape {
+                        // K = M W, W = w A: ∂J/∂W = −MᵀΛM, and the same Λ ← (I − KH)ᵀ Λ (I − KH)
+                        // with P W and W (MᵀΛM) W in place of w P and w² MᵀΛM.
+                        let wa = a * w;
+                        self.accumulate_shaped(k, &rec, &(-tm));
+                        let dim = self.p.nrows();
+                        for i in 0..dim {
+                            let row = self.p.fixed_view::<1, 3>(i, 0) * wa;
+                            self.p.fixed_view_mut::<1, 3>(i, 0).copy_from(&row);
+                        }
+                        tm = wa * tm * wa;
+                        w = 1.0;
+                    }
                     debug_assert_eq!(self.p.nrows(), dim);
                     for a in 0..3 {
                         for (c, s) in hj.row_entries(a) {
@@ -162,7 +188,9 @@ impl BeliefPropagator {
                             }
                         }
                     }
-                    self.accumulate(k, &rec, dj_dw);
+                    if rec.shape.is_none() {
+                        self.accumulate(k, &rec, dj_dw);
+                    }
                 }
             }
             self.model.dynamics.adjoint_covariance_in_place(&mut self.adjoint.lambda);
@@ -219,6 +247,18 @@ impl BeliefPropagator {
                 for r in records.clone().rev() {
                     let rec = self.tape.records[r];
                     let hj = self.model.measurement.jacobian(rec.pair);
+                    if rec.shape.is_some() {
+                        // ∂J/∂W = −H B Hᵀ = −Σ_j s_j (H q_j)(H q_j)ᵀ.
+                        let mut hbh = Matrix3::zeros();
+                        for (j, &sj) in s.iter().enumerate() {
+                            let hq = Vector3::from_fn(|a, _| {
+                                hj.row_entries(a).map(|(c, sc)| sc * self.adjoint.low_q[(c, j)]).sum::<f64>()
+                            });
+                            hbh += hq * hq.transpose() * sj;
+                        }
+                        self.accumulate_shaped(k, &rec, &(-hbh));
+                        continue;
+                    }
                     let mut hbh = 0.0;
                     for a in 0..3 {
                         for (j, &sj) in s.iter().enumerate() {
@@ -241,7 +281,22 @@ impl BeliefPropagator {
                         .map(|(j, sj)| sj * self.adjoint.low_t.column(j).norm_squared())
                         .sum::<f64>();
                     let hj = self.model.measurement.jacobian(rec.pair);
-                    let w = rec.w;
+                    let mut w = rec.w;
+                    if let Some(a) = rec.shape {
+                        // ∂J/∂W = −Σ_j s_j T_j T_jᵀ; L ← L − Hᵀ (W T), W = w A.
+                        let mut gamma = Matrix3::zeros();
+                        for (j, &sj) in s.iter().enumerate() {
+                            let t = self.adjoint.low_t.fixed_view::<3, 1>(0, j);
+                            gamma -= t * t.transpose() * sj;
+                        }
+                        self.accumulate_shaped(k, &rec, &gamma);
+                        let wa = a * w;
+                        for j in 0..rank {
+                            let t = wa * self.adjoint.low_t.fixed_view::<3, 1>(0, j);
+                            self.adjoint.low_t.fixed_view_mut::<3, 1>(0, j).copy_from(&t);
+                        }
+                        w = 1.0;
+                    }
                     for a in 0..3 {
                         for (c, sc) in hj.row_entries(a) {
                             for j in 0..rank {
@@ -249,7 +304,9 @@ impl BeliefPropagator {
                             }
                         }
                     }
-                    self.accumulate(k, &rec, dj_dw);
+                    if rec.shape.is_none() {
+                        self.accumulate(k, &rec, dj_dw);
+                    }
                 }
             }
             self.model.dynamics.adjoint_columns_in_place(&mut self.adjoint.low_l);
@@ -312,6 +369,18 @@ impl BeliefPropagator {
         if let Entity::Quadrotor(j) = rec.pair.observed {
             g[j] += grad;
         }
+    }
+
+    /// Adds the gradient of a record whose information is W = w·A(Δ) (a pixel model), given
+    /// `gamma` = ∂J/∂W: ∂J/∂w = ⟨Γ, A⟩ through every path of w (availability, footprint), and
+    /// w·⟨Γ, ∂A/∂Δ_c⟩ through Δ = observed − camera.
+    fn accumulate_shaped(&mut self, k: usize, rec: &Record, gamma: &Matrix3<f64>) {
+        let mm = &self.model.measurement;
+        let (a, da) = mm.sensor.information(&rec.rel, &mm.noise).expect("a shaped record comes from a pixel model");
+        let dj_dw = gamma.component_mul(&a).sum();
+        let grad = Vector3::from_fn(|c, _| gamma.component_mul(&da[c]).sum()) * rec.w;
+        self.accumulate_rel(k, rec, grad);
+        self.accumulate(k, rec, dj_dw);
     }
 
     fn accumulate(&mut self, k: usize, rec: &Record, dj_dw: f64) {

@@ -10,9 +10,13 @@ impl BeliefPropagator {
         let dim = self.model.layout.dim();
         let n = self.model.layout.quadrotors();
         for idx in 0..self.queries.pending.len() {
-            let Pending { pair, w, record: ri } = self.queries.pending[idx];
+            let Pending { pair, w, shape, record: ri } = self.queries.pending[idx];
             let hj = self.model.measurement.jacobian(pair);
             hj.cov_times_transpose(&self.rollout.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
+            if let Some(a) = shape {
+                self.shaped_update(k, pair, a * w, ri, record)?;
+                continue;
+            }
             // I + w H G and K = w G (I + w H G)⁻¹.
             let mut s = Matrix3::identity();
             for a in 0..3 {
@@ -41,6 +45,39 @@ impl BeliefPropagator {
             }
         }
         self.tape.step_info.push(None);
+        Ok(())
+    }
+
+    /// One update with a general information block W = w·A (a pixel model, MODEL.md §3.1),
+    /// `self.g` holding G = Σ H_posᵀ: with C = H_pos G, K = G (I + W C)⁻¹ W (valid for a
+    /// singular W), Σ ← Σ − K Gᵀ; the tape keeps M = Σ' H_posᵀ = G − K C (then K = M W).
+    fn shaped_update(
+        &mut self,
+        k: usize,
+        pair: Pair,
+        info: Matrix3<f64>,
+        ri: usize,
+        record: bool,
+    ) -> Result<(), EstimationError> {
+        let (dim, n) = (self.model.layout.dim(), self.model.layout.quadrotors());
+        let hj = self.model.measurement.jacobian(pair);
+        let c = hj.innovation(&self.g, 0.0);
+        let Some(s_inv) = (Matrix3::identity() + info * c).try_inverse() else {
+            return Err(EstimationError::NotFinite {
+                what: format!("the planner's update {} at horizon step {}", pair, k + 1),
+            });
+        };
+        self.p.gemm(1.0, &self.g, &(s_inv * info), 0.0);
+        for a in 0..3 {
+            self.rollout.cov.ger(-1.0, &self.p.column(a), &self.g.column(a), 1.0);
+        }
+        if record {
+            // M = G − K C, into `g` (no longer needed).
+            self.g.gemm(-1.0, &self.p, &c, 1.0);
+            let h = self.rollout.means.len().saturating_sub(1).max(1);
+            self.tape.push_m(ri, &self.g, 1.0, 3 * 8 * n.max(1) * h);
+        }
+        debug_assert_eq!(self.g.nrows(), dim);
         Ok(())
     }
 
@@ -75,6 +112,19 @@ impl BeliefPropagator {
         post.copy_from(&prior_inv);
         for m in &self.queries.pending {
             let hj = self.model.measurement.jacobian(m.pair);
+            if let Some(shape) = m.shape {
+                // H_posᵀ (w A) H_pos.
+                for a in 0..3 {
+                    for (c1, s1) in hj.row_entries(a) {
+                        for b in 0..3 {
+                            for (c2, s2) in hj.row_entries(b) {
+                                post[(c1, c2)] += m.w * shape[(a, b)] * s1 * s2;
+                            }
+                        }
+                    }
+                }
+                continue;
+            }
             for a in 0..3 {
                 for (c1, s1) in hj.row_entries(a) {
                     for (c2, s2) in hj.row_entries(a) {
