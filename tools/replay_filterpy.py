@@ -22,7 +22,10 @@ axis at that spread, as the filter does with unlabelled detections (MODEL.md §5
 
 and rebuilds the filter from docs/MODEL.md §2–3 and §5 with FilterPy's KalmanFilter (its
 `update` is the Joseph form): per step, predict with F, B·u and Q, then one update per
-measurement with H, z and R = r·I₃; with `target.within_workspace`, after the prediction and
+measurement with H, z and R = r·I₃ (pixel cameras, `sensor.model = "pixel"` or
+`"pixel-depth"`, §3.1: the extended Kalman filter's update, linearised at the estimate by
+`run_model.pixel_measurement`, H = J_π H_pos, the innovation z − h(x̂), and R = diag(σ_px²,
+σ_px²[, r]) with the logged depth variance r); with `target.within_workspace`, after the prediction and
 after the step's updates a target mean outside the workspace is moved to the Gaussian's
 conditional mean on the nearest (Mahalanobis) point of the workspace rectangle (§5). It
 prints the largest difference between its estimates and occtrack's (target and quadrotor
@@ -36,7 +39,7 @@ from pathlib import Path
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from run_model import jacobian, motion_model, read_run
+from run_model import jacobian, motion_model, pixel_measurement, read_run
 
 
 def project(kf, t, region):
@@ -118,7 +121,9 @@ def main():
     dim = 3 * n + 4
     t = 3 * n
 
-    kf = KalmanFilter(dim_x=dim, dim_z=3, dim_u=3 * n)
+    sensor = s["sensor"].get("model", "position")
+    rows = 2 if sensor == "pixel" else 3
+    kf = KalmanFilter(dim_x=dim, dim_z=rows, dim_u=3 * n)
     kf.x = np.array(summary["initial_belief"]["mean"], dtype=float).reshape(dim, 1)
     kf.P = np.array(summary["initial_belief"]["covariance"], dtype=float)
     f, q = motion_model(s, n)
@@ -140,6 +145,20 @@ def main():
             project(kf, t, region)
         for m in by_step.get(k, []):
             if m["observed"] == "none":
+                continue
+            if sensor != "position":
+                # The EKF update as a linear one: z − h(x̂) = (z − h(x̂) + H x̂) − H x̂.
+                cols = ["u_px", "v_px", "depth_m"][:rows]
+                z = np.array([float(m[c]) for c in cols]).reshape(rows, 1)
+                zh, h = pixel_measurement(s, kf.x, m["observer"], m["observed"], n)
+                px2 = s["sensor"]["pixel_sigma"] ** 2
+                var = [px2, px2] + ([float(m["filter_variance_m2"])] if rows == 3 else [])
+                if m.get("update") == "targets":
+                    targets_only_update(kf, z - zh + h @ kf.x, h, np.diag(var), t)
+                    considered += 1
+                else:
+                    kf.update(z - zh + h @ kf.x, R=np.diag(var), H=h)
+                fused += 1
                 continue
             z = np.array([float(m["z_x_m"]), float(m["z_y_m"]), float(m["z_z_m"])]).reshape(3, 1)
             r = float(m["filter_variance_m2"])

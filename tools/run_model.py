@@ -33,6 +33,29 @@ def jacobian(observer, observed, n):
     return h
 
 
+def pixel_measurement(settings, x, observer, observed, n):
+    """h(x) and its Jacobian H = J_π H_pos of a pixel camera (docs/MODEL.md §3.1), linearised
+    at the state x: Δ = observed − camera, depth d = −Δz floored at d_min = max(near/2, 0.05),
+    (u, v) = f (Δx, Δy) / d̄, and with `pixel-depth` the depth d̄ as a third component."""
+    s = settings["sensor"]
+    f = s["focal_px"]
+    h_pos = jacobian(observer, observed, n)
+    off, k = entity(observed, n)
+    point = np.zeros(3)
+    point[:k] = x[off : off + k, 0]
+    kind, i = observer.split(":")
+    cam = np.array(settings["cameras"][int(i)]["position"]) if kind == "camera" else x[3 * int(i) : 3 * int(i) + 3, 0]
+    rel = point - cam
+    d_min = max(0.5 * s["near"], 0.05)
+    floor = -rel[2] <= d_min
+    d = d_min if floor else -rel[2]
+    a, b = (0.0, 0.0) if floor else (rel[0] / d, rel[1] / d)
+    jpi = np.array([[f / d, 0.0, f / d * a], [0.0, f / d, f / d * b], [0.0, 0.0, 0.0 if floor else -1.0]])
+    z = np.array([f * rel[0] / d, f * rel[1] / d, d])
+    rows = 3 if s["model"] == "pixel-depth" else 2
+    return z[:rows].reshape(rows, 1), (jpi @ h_pos)[:rows, :]
+
+
 def motion_model(settings, n):
     """F and Q of docs/MODEL.md §2 for n quadrotors: quadrotors move by their controls with
     noise σ_v Δt per axis; the target is constant velocity with white-noise acceleration,

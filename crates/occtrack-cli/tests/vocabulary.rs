@@ -73,6 +73,8 @@ fn suffix(unit: &str) -> Option<&'static str> {
         "m/s" => Some("_mps"),
         "ms" => Some("_ms"),
         "bytes" => Some("_bytes"),
+        "px" => Some("_px"),
+        "px²" => Some("_px2"),
         "" | "flag" | "count" | "word" | "mixed" => None,
         other => panic!("a unit the table's legend does not give: {other}"),
     }
@@ -90,7 +92,7 @@ fn check_units(table: &[Entry]) {
             match suffix(&e.unit) {
                 Some(s) => assert!(p.ends_with(s), "{p}: its unit {} needs the suffix {s}", e.unit),
                 None => {
-                    for s in ["_m", "_m2", "_s", "_mps", "_ms", "_bytes"] {
+                    for s in ["_m", "_m2", "_s", "_mps", "_ms", "_bytes", "_px", "_px2"] {
                         assert!(!p.ends_with(s), "{p} has the suffix {s} but no unit in the table");
                     }
                 }
@@ -133,13 +135,18 @@ fn every_column_and_key_of_a_runs_files_is_in_the_tables_with_its_unit() {
     let unlabelled = ["--set", "sensor.labelled=false", "--set", "sensor.clutter_rate=1"];
     run(&[&["run", "--targets", "2", "--steps", "5", "--no-timing"][..], &unlabelled[..]].concat(), "targets");
     run(&["run", "--decentralized", "--steps", "5", "--no-timing"], "team");
-    // A run's files: the names of a one-target and of a two-target unlabelled run together
-    // (some names are only in one of them), each name in the table.
+    // Pixel cameras, bearing only and with depth (their measurement columns).
+    run(&["run", "--steps", "5", "--no-timing", "--set", "sensor.model=pixel"], "pixel");
+    run(&["run", "--steps", "5", "--no-timing", "--set", "sensor.model=pixel-depth"], "pixel-depth");
+    // A run's files: the names of a one-target run, a two-target unlabelled run and the pixel
+    // runs together (some names are only in one of them), each name in the table.
     let both = |file: &str, read: &dyn Fn(&Path) -> Vec<String>| -> Vec<String> {
         let mut names = read(&dir.join("run").join(file));
-        for c in read(&dir.join("targets").join(file)) {
-            if !names.contains(&c) {
-                names.push(c);
+        for other in ["targets", "pixel", "pixel-depth"] {
+            for c in read(&dir.join(other).join(file)) {
+                if !names.contains(&c) {
+                    names.push(c);
+                }
             }
         }
         names

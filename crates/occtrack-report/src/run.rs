@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use occtrack_core::Scenario;
+use occtrack_core::settings::SensorKind;
 use occtrack_sim::{Episode, EpisodeSummary};
 use serde::{Deserialize, Serialize};
 
@@ -93,25 +94,26 @@ pub fn write_animation(
 /// Writes `measurements.csv`: one row per measurement the filter fused, in the order it fused
 /// them (docs/MODEL.md §10): step, observer and observed (`camera:0`, `quadrotor:2`,
 /// `target`), the measured vector, the noise variance the simulator drew it with, the variance
-/// the filter used, and the availability the planner's model predicted for it. With unlabelled
+/// the filter used, and the availability the planner's model predicted for it. The measured
+/// vector's columns follow `sensor` (docs/MODEL.md §3.1): `z_x_m, z_y_m, z_z_m` for position
+/// fixes; `u_px, v_px` (and `depth_m`) for pixel cameras, whose variance columns are the image
+/// coordinates' σ_px² (pixel, px²) or the depth's (pixel-depth, m²). With unlabelled
 /// detections (docs/MODEL.md §5.1) there is one row per detection, fused or not: `observed` is
 /// the target the filter associated it with (`none`: taken for clutter), and two more columns
 /// say where it came from (`source`: `target:j` or `clutter`) and the association's weight.
-pub fn write_measurements_csv(path: &Path, episode: &Episode) -> Result<(), ReportError> {
+pub fn write_measurements_csv(path: &Path, episode: &Episode, sensor: SensorKind) -> Result<(), ReportError> {
     let mut w = CsvFile::create(path.to_path_buf())?;
     let unlabelled = episode.records.iter().any(|r| r.detections.is_some());
-    let mut header = vec![
-        "step",
-        "observer",
-        "observed",
-        "z_x_m",
-        "z_y_m",
-        "z_z_m",
-        "z_frame",
-        "noise_variance_m2",
-        "filter_variance_m2",
-        "predicted_availability",
-    ];
+    let (vector, frame_of, variance): (&[&str], _, [&str; 2]) = match sensor {
+        SensorKind::Position => (&["z_x_m", "z_y_m", "z_z_m"], None, ["noise_variance_m2", "filter_variance_m2"]),
+        SensorKind::Pixel => (&["u_px", "v_px"], Some("image"), ["noise_variance_px2", "filter_variance_px2"]),
+        SensorKind::PixelDepth => {
+            (&["u_px", "v_px", "depth_m"], Some("image"), ["noise_variance_m2", "filter_variance_m2"])
+        }
+    };
+    let mut header = vec!["step", "observer", "observed"];
+    header.extend(vector);
+    header.extend(["z_frame", variance[0], variance[1], "predicted_availability"]);
     if unlabelled {
         header.extend(["source", "association_weight", "update"]);
     }
@@ -127,23 +129,21 @@ pub fn write_measurements_csv(path: &Path, episode: &Episode) -> Result<(), Repo
                 Some(d) => target_name(d.associated, "none"),
                 None => name(m.pair.observed),
             };
-            let mut row = vec![
-                r.step.to_string(),
-                m.pair.observer.to_string(),
-                observed,
-                exact(m.z.x),
-                exact(m.z.y),
-                exact(m.z.z),
+            let mut row = vec![r.step.to_string(), m.pair.observer.to_string(), observed];
+            row.extend(m.z.iter().take(vector.len()).map(|v| exact(*v)));
+            row.extend([
                 // A fixed camera measures the observed position in the world frame; a quadrotor
-                // measures it relative to its own position (MODEL.md §3).
-                match m.pair.observer {
-                    occtrack_core::model::Observer::Camera(_) => "world".to_owned(),
-                    occtrack_core::model::Observer::Quadrotor(_) => "relative".to_owned(),
+                // measures it relative to its own position (MODEL.md §3); a pixel camera, the
+                // image point of either.
+                match (frame_of, m.pair.observer) {
+                    (Some(frame), _) => frame.to_owned(),
+                    (None, occtrack_core::model::Observer::Camera(_)) => "world".to_owned(),
+                    (None, occtrack_core::model::Observer::Quadrotor(_)) => "relative".to_owned(),
                 },
                 exact(m.noise_variance),
                 exact(m.filter_variance),
                 exact(m.predicted_availability),
-            ];
+            ]);
             if unlabelled {
                 match m.detection {
                     Some(d) => row.extend([
@@ -291,7 +291,7 @@ pub fn write_run(
     write_steps_csv(&dir.join("steps.csv"), episode, timing)?;
     if episode.records.iter().any(|r| !r.measurement_log.is_empty()) {
         let path = dir.join("measurements.csv");
-        write_measurements_csv(&path, episode)?;
+        write_measurements_csv(&path, episode, scenario.sensor.model)?;
     }
     let path = dir.join("summary.json");
     let json =

@@ -1,6 +1,6 @@
 //! One MPC step of the paper's planner (h = 2, with the default scale-free cost) for teams of
-//! 1 to 100 quadrotors, of the robust planner (also with three targets), and one call of the
-//! safety layer.
+//! 1 to 100 quadrotors, of the robust planner (also with three targets, and with pinhole
+//! cameras), and one call of the safety layer.
 //!
 //! The belief is realistic: the state of a figure-eight episode after 40 closed-loop steps
 //! with the same planner (seed 0). Each sample plans from a clone of the planner as it was
@@ -12,6 +12,7 @@ use nalgebra::Vector3;
 use occtrack_core::Scenario;
 use occtrack_core::estimation::Belief;
 use occtrack_core::geometry::OcclusionMode;
+use occtrack_core::settings::SensorKind;
 use occtrack_planning::{Plan, PlanRequest, Planner, SafetyFilter, SqpPlanner};
 use occtrack_sim::{EpisodeSpec, TargetPath, run_episode};
 
@@ -48,14 +49,20 @@ fn state(n: usize, robust: bool) -> &'static (Belief, SqpPlanner) {
 /// [`state`] with `m` targets (`Scenario::with_target_count`: the paths 1 m from the
 /// trajectory's offset, MODEL.md §8).
 fn state_with_targets(n: usize, m: usize, robust: bool) -> &'static (Belief, SqpPlanner) {
-    type Cache = Vec<((usize, usize, bool), &'static (Belief, SqpPlanner))>;
+    state_with_sensor(n, m, robust, SensorKind::Position)
+}
+
+/// [`state_with_targets`] with cameras that measure as `sensor` does (MODEL.md §3.1).
+fn state_with_sensor(n: usize, m: usize, robust: bool, sensor: SensorKind) -> &'static (Belief, SqpPlanner) {
+    type Cache = Vec<((usize, usize, bool, SensorKind), &'static (Belief, SqpPlanner))>;
     static CACHE: Mutex<Cache> = Mutex::new(Vec::new());
     let mut cache = CACHE.lock().unwrap();
-    if let Some((_, s)) = cache.iter().find(|(k, _)| *k == (n, m, robust)) {
+    if let Some((_, s)) = cache.iter().find(|(k, _)| *k == (n, m, robust, sensor)) {
         return s;
     }
     let mut scenario = Scenario::default().with_target_count(m);
     scenario.team.count = n;
+    scenario.sensor.set_model(sensor);
     let warmup = if n >= 50 { 10 } else { 40 };
     scenario.simulation.steps = warmup + 1;
     scenario.simulation.seed = 0;
@@ -66,7 +73,7 @@ fn state_with_targets(n: usize, m: usize, robust: bool) -> &'static (Belief, Sqp
     let mut cap = Capture { inner, at: warmup, captured: None };
     run_episode(&spec, &mut cap, |_| {}).unwrap();
     let built: &'static (Belief, SqpPlanner) = Box::leak(Box::new(cap.captured.unwrap()));
-    cache.push(((n, m, robust), built));
+    cache.push(((n, m, robust, sensor), built));
     built
 }
 
@@ -114,6 +121,27 @@ fn cost_and_gradient_h2(bencher: divan::Bencher, n: usize) {
     let z = p.warm_start();
     let mut g = vec![0.0; z.len()];
     bencher.bench_local(|| divan::black_box(p.cost_mut().evaluate_with_gradient(belief, &z, &mut g)));
+}
+
+/// [`cost_and_gradient_h2`] with bearing-only pinhole cameras: what the 3 × 3 information
+/// block and its derivative cost over the position model's scalar weight.
+#[divan::bench(args = [3, 10], sample_count = 40)]
+fn cost_and_gradient_h2_pixel(bencher: divan::Bencher, n: usize) {
+    let (belief, planner) = state_with_sensor(n, 1, false, SensorKind::Pixel);
+    let mut p = planner.clone();
+    let z = p.warm_start();
+    let mut g = vec![0.0; z.len()];
+    bencher.bench_local(|| divan::black_box(p.cost_mut().evaluate_with_gradient(belief, &z, &mut g)));
+}
+
+/// One robust step (h = 2) with bearing-only pinhole cameras.
+#[divan::bench(args = [3, 5], sample_count = 60)]
+fn robust_step_h2_pixel(bencher: divan::Bencher, n: usize) {
+    let (belief, planner) = state_with_sensor(n, 1, true, SensorKind::Pixel);
+    bencher.with_inputs(|| planner.clone()).bench_local_values(|mut p| {
+        let plan = p.plan(&PlanRequest::new(belief, 0));
+        divan::black_box(plan.report.cost)
+    });
 }
 
 /// One MPC step of the robust planner (h = 2).

@@ -114,7 +114,17 @@ impl Sensing {
             let q = self.query(truth, quads, pair);
             if self.vis.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY).visible() {
                 let variance = self.noise_variance(truth, pair);
-                let z = self.model.measurement.predict(truth, pair) + normal3(&mut self.rng) * variance.sqrt();
+                let mm = &self.model.measurement;
+                let z = if mm.sensor.is_position() {
+                    mm.predict(truth, pair) + normal3(&mut self.rng) * variance.sqrt()
+                } else {
+                    // A pixel model's noise per component (MODEL.md §3.1); the padding stays 0.
+                    let r = mm.sensor.noise(&mm.relative(truth, pair), &mm.noise);
+                    let v = normal3(&mut self.rng);
+                    let used = mm.sensor.dim();
+                    mm.predict(truth, pair)
+                        + Vector3::from_fn(|a, _| if a < used { v[a] * r[(a, a)].sqrt() } else { 0.0 })
+                };
                 let Entity::Target(j) = pair.observed else {
                     measurements.push(Measurement { pair, z });
                     continue;
@@ -160,7 +170,20 @@ impl Sensing {
                 camera.y + self.detection_rng.random_range(-hy..=hy),
                 0.0,
             );
-            let variance = self.model.measurement.noise.variance((point - camera).norm());
+            let mm = &self.model.measurement;
+            if !mm.sensor.is_position() {
+                // Its image point (and depth) with the sensor's noise (MODEL.md §3.1).
+                let rel = point - camera;
+                let r = mm.sensor.noise(&rel, &mm.noise);
+                let v = normal3(&mut self.detection_rng);
+                let used = mm.sensor.dim();
+                let z = mm.sensor.predict(&rel)
+                    + Vector3::from_fn(|a, _| if a < used { v[a] * r[(a, a)].sqrt() } else { 0.0 });
+                let noise_variance = mm.sensor.logged_variance(&rel, &mm.noise);
+                out.push(Detection { observer, z, source: None, noise_variance });
+                continue;
+            }
+            let variance = mm.noise.variance((point - camera).norm());
             let noise = normal3(&mut self.detection_rng) * variance.sqrt();
             let z = match observer {
                 Observer::Camera(_) => point,
@@ -170,9 +193,12 @@ impl Sensing {
         }
     }
 
-    /// R(d) per axis for `pair` at the state `x`.
+    /// The variance a measurement of `pair` at the state `x` is drawn with, as the log records
+    /// it: R(d) per axis (position, m²), σ_px² (pixel, px²) or the depth's r(d) (pixel-depth, m²;
+    /// its image coordinates have σ_px², a setting).
     pub fn noise_variance(&self, x: &DVector<f64>, pair: Pair) -> f64 {
-        self.model.measurement.noise.variance(self.model.measurement.distance(x, pair))
+        let mm = &self.model.measurement;
+        mm.sensor.logged_variance(&mm.relative(x, pair), &mm.noise)
     }
 
     /// The planner model's smooth availability of `pair` (MODEL.md §4, occlusions on) at the

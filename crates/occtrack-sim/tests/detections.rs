@@ -5,7 +5,7 @@
 use nalgebra::{DVector, Vector3};
 use occtrack_core::Scenario;
 use occtrack_core::model::{Entity, JointModel, Observer};
-use occtrack_core::settings::Association;
+use occtrack_core::settings::{Association, SensorKind};
 use occtrack_planning::PlannerKind;
 use occtrack_sim::{Episode, FlightOptions, Sensing, fly};
 
@@ -18,25 +18,53 @@ fn flight(scenario: &Scenario, kind: PlannerKind) -> Episode {
 fn unlabelled_detections_without_misses_or_clutter_are_the_labelled_filter() {
     // Two targets 2 m apart, p_D = 1, no clutter, nearest neighbour with a gate no true
     // detection leaves (P_G = 1 − 1e-9): every scan is assigned correctly and fused in the
-    // labelled filter's order, so the episode is the labelled one to the bit.
-    let mut labelled = Scenario::default().with_target_count(2);
-    labelled.simulation.steps = 150;
-    labelled.sensor.gate_probability = 1.0 - 1e-9;
-    let mut unlabelled = labelled.clone();
-    unlabelled.sensor.labelled = false;
-    unlabelled.sensor.association = Association::Gnn;
-    let a = flight(&labelled, PlannerKind::Robust);
-    let b = flight(&unlabelled, PlannerKind::Robust);
-    let totals = b.summary.detections.expect("unlabelled runs count their detections");
-    assert!(totals.detections > 300, "{totals:?}");
-    assert_eq!((totals.clutter, totals.misassociated), (0, 0));
-    assert!(a.summary.detections.is_none());
-    for (x, y) in a.records.iter().zip(&b.records) {
-        let est = |r: &occtrack_sim::StepRecord| r.targets.iter().map(|t| t.estimate).collect::<Vec<_>>();
-        assert_eq!(est(x), est(y), "step {}", x.step);
-        assert_eq!(x.quadrotor_estimates, y.quadrotor_estimates, "step {}", x.step);
-        assert_eq!(x.controls, y.controls, "step {}", x.step);
-        assert_eq!(x.measurements, y.measurements, "step {}", x.step);
+    // labelled filter's order, so the episode is the labelled one to the bit; with position
+    // fixes and with pixel cameras (their gate, likelihoods and clutter in image space, MODEL.md
+    // §3.1).
+    for model in [SensorKind::Position, SensorKind::Pixel, SensorKind::PixelDepth] {
+        let mut labelled = Scenario::default().with_target_count(2);
+        labelled.simulation.steps = 150;
+        labelled.sensor.gate_probability = 1.0 - 1e-9;
+        labelled.sensor.set_model(model);
+        let mut unlabelled = labelled.clone();
+        unlabelled.sensor.labelled = false;
+        unlabelled.sensor.association = Association::Gnn;
+        let a = flight(&labelled, PlannerKind::Robust);
+        let b = flight(&unlabelled, PlannerKind::Robust);
+        let totals = b.summary.detections.expect("unlabelled runs count their detections");
+        assert!(totals.detections > 300, "{model:?}: {totals:?}");
+        assert_eq!((totals.clutter, totals.misassociated), (0, 0), "{model:?}");
+        assert!(a.summary.detections.is_none());
+        for (x, y) in a.records.iter().zip(&b.records) {
+            let est = |r: &occtrack_sim::StepRecord| r.targets.iter().map(|t| t.estimate).collect::<Vec<_>>();
+            assert_eq!(est(x), est(y), "{model:?} step {}", x.step);
+            assert_eq!(x.quadrotor_estimates, y.quadrotor_estimates, "{model:?} step {}", x.step);
+            assert_eq!(x.controls, y.controls, "{model:?} step {}", x.step);
+            assert_eq!(x.measurements, y.measurements, "{model:?} step {}", x.step);
+        }
+    }
+}
+
+#[test]
+fn pixel_cameras_track_several_targets_through_clutter() {
+    // Unlabelled pixel detections (bearing only, and with depth) with misses and clutter, JPDA:
+    // the clutter is drawn and taken for clutter, and the targets are kept (errors a fraction
+    // of the labelled position fixes' on the same scene), without a collision.
+    for model in [SensorKind::Pixel, SensorKind::PixelDepth] {
+        let mut s = Scenario::default().with_target_count(3);
+        s.team.count = 5;
+        s.simulation.steps = 300;
+        s.sensor.set_model(model);
+        s.sensor.labelled = false;
+        s.sensor.detection_probability = 0.9;
+        s.sensor.clutter_rate = 1.0;
+        let e = flight(&s.validated().unwrap(), PlannerKind::Robust);
+        let totals = e.summary.detections.expect("unlabelled runs count their detections");
+        assert!(totals.clutter > 100, "{model:?}: the clutter must be drawn ({totals:?})");
+        assert!(totals.misassociated * 20 < totals.detections, "{model:?}: {totals:?}");
+        assert_eq!(e.summary.collisions, 0, "{model:?}");
+        let gospa = e.summary.gospa_m.expect("several targets have a GOSPA");
+        assert!(gospa < 0.1, "{model:?}: GOSPA {gospa} m");
     }
 }
 
