@@ -48,11 +48,12 @@ enum Command {
     /// defaults, 160 episodes: 32 min on 2 idle cores (the `dist` build, 2026-12-23).
     Scaling(study::ScalingArgs),
     /// The several-target study: m targets (--targets, default 1,2,3,5) × n quadrotors
-    /// (--sizes, default 3,5,8) × sensing (--sensing: labelled, or unlabelled with 0, 1, 5 false
-    /// detections per camera per step) × planner, over R seeds in parallel; writes targets.md
-    /// (GOSPA and lost targets per cell, the paper's margins), targets.csv, targets.png/.svg,
-    /// runs.csv and calibration.json. At the defaults, 2,400 episodes; 900 of them (m = 1, 3, 5;
-    /// n = 3, 5; labelled, clutter 1 and 5) took 21 min on one core (2026-12-24).
+    /// (--sizes, default 3,5,8) × sensing (--sensing: labelled position fixes, labelled pixel
+    /// cameras, or unlabelled with 0, 1, 5 false detections per camera per step) × planner, over
+    /// R seeds in parallel; writes targets.md (GOSPA and lost targets per cell, the paper's
+    /// margins), targets.csv, targets.png/.svg, runs.csv and calibration.json. At the defaults,
+    /// 3,000 episodes; 900 of them (m = 1, 3, 5; n = 3, 5; labelled, clutter 1 and 5) took 21 min
+    /// on one core (2026-12-24).
     Targets(study::TargetsArgs),
     /// Which measurements a team configuration gets: signed distance and availability of every
     /// ordered (observer, observed) pair, as JSON on stdout.

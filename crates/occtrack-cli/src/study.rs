@@ -81,8 +81,10 @@ pub struct TargetsArgs {
     /// Team sizes, comma-separated (default 3,5,8).
     #[arg(value_parser = crate::numbers::whole, long, value_delimiter = ',')]
     sizes: Option<Vec<usize>>,
-    /// Sensings, comma-separated: `labelled`, or `clutterK` for unlabelled detections (p_D 0.9)
-    /// with K false detections per camera per step (default labelled,clutter0,clutter1,clutter5).
+    /// Sensings, comma-separated: `labelled` (position fixes) or `clutterK` (unlabelled, p_D
+    /// 0.9, K false detections per camera per step), and the same with pinhole cameras:
+    /// `pixel`, `pixel-clutterK`, `pixel-depth`, `pixel-depth-clutterK` (default
+    /// labelled,pixel,clutter0,clutter1,clutter5).
     #[arg(long, value_delimiter = ',', value_parser = occtrack_experiments::Sensing::parse)]
     sensing: Option<Vec<occtrack_experiments::Sensing>>,
     /// Planners, comma-separated (default robust,hausman2016,no-occlusion,lattice,random).
@@ -120,6 +122,13 @@ pub fn targets(args: TargetsArgs) -> Result<()> {
     }
     if !base.sensor.labelled || base.sensor.clutter_rate > 0.0 {
         bail!("the scenario of --config sets unlabelled sensing: the targets study sets it per cell (--sensing)");
+    }
+    if base.sensor.model != occtrack_core::settings::SensorKind::Position {
+        bail!(
+            "the scenario of --config sets sensor.model = \"{}\": the targets study sets the cameras per cell \
+             (--sensing pixel or pixel-depth)",
+            base.sensor.model.name()
+        );
     }
     run(
         args.study,

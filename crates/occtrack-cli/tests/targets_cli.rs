@@ -33,7 +33,7 @@ const SMALL: [&str; 14] = [
     "--sizes",
     "3",
     "--sensing",
-    "labelled,clutter1",
+    "labelled,clutter1,pixel-clutter1",
     "--planners",
     "robust,lattice",
     "--no-timing",
@@ -47,9 +47,9 @@ fn a_small_targets_study_writes_its_tables_and_figure_reproducibly() {
     for f in ["targets.md", "targets.csv", "targets.png", "targets.svg", "runs.csv", "calibration.json"] {
         assert!(dir.join(f).is_file(), "{f} missing");
     }
-    // 2 target counts × 1 team × 2 sensings × 2 planners = 8 cells of 2 seeds.
+    // 2 target counts × 1 team × 3 sensings × 2 planners = 12 cells of 2 seeds.
     let cells = rows(&dir.join("targets.csv"));
-    assert_eq!(cells.len(), 8);
+    assert_eq!(cells.len(), 12);
     for c in &cells {
         let m: usize = c["targets"].parse().unwrap();
         assert_eq!(c["runs"], "2");
@@ -66,7 +66,7 @@ fn a_small_targets_study_writes_its_tables_and_figure_reproducibly() {
     // runs.csv: one row per seed with the study's columns; its GOSPA per run averages to the
     // cell's (the table is computed from the runs, not separately).
     let runs = rows(&dir.join("runs.csv"));
-    assert_eq!(runs.len(), 16);
+    assert_eq!(runs.len(), 24);
     for c in &cells {
         let mine: Vec<f64> = runs
             .iter()
@@ -81,6 +81,7 @@ fn a_small_targets_study_writes_its_tables_and_figure_reproducibly() {
     }
     let md = std::fs::read_to_string(dir.join("targets.md")).unwrap();
     assert!(md.contains("## labelled") && md.contains("## clutter1") && md.contains("paper's margins"), "{md}");
+    assert!(md.contains("## pixel-clutter1"), "{md}");
     // The same seeds give the same bytes.
     let again = temp_dir("again");
     let out = occtrack(&[&SMALL[..], &["--out", again.to_str().unwrap()]].concat());
@@ -97,6 +98,8 @@ fn bad_targets_options_are_clear_errors() {
     let config = d.join("two.toml");
     std::fs::create_dir_all(&d).unwrap();
     std::fs::write(&config, "[[targets]]\n[[targets]]\n").unwrap();
+    let pixel = d.join("pixel.toml");
+    std::fs::write(&pixel, "[sensor]\nmodel = \"pixel\"\n").unwrap();
     let o = out.to_str().unwrap();
     for (args, needle) in [
         (vec!["targets", "--targets", "0", "--out", o], "--targets"),
@@ -104,6 +107,8 @@ fn bad_targets_options_are_clear_errors() {
         (vec!["targets", "--sensing", "clutter", "--out", o], "clutterK"),
         (vec!["targets", "--planners", "clairvoyant", "--out", o], "clairvoyant"),
         (vec!["targets", "--config", config.to_str().unwrap(), "--out", o], "[[targets]]"),
+        (vec!["targets", "--config", pixel.to_str().unwrap(), "--out", o], "--sensing pixel"),
+        (vec!["targets", "--sensing", "pixel-labelled", "--out", o], "pixel-depth"),
     ] {
         let r = occtrack(&args);
         let stderr = String::from_utf8_lossy(&r.stderr);

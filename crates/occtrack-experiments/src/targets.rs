@@ -5,7 +5,8 @@
 //! **Cells.** A cell is a [`Config`] whose variant is [`Variant::Targets`]: the scenario as
 //! given, with m targets placed by the rule of `run --targets` ([`Scenario::with_target_count`]:
 //! copies of the configuration's trajectory on a ring of 1 m around its offset) and one
-//! [`Sensing`]: labelled position fixes (the paper's sensing), or unlabelled detections with
+//! [`Sensing`]: labelled position fixes (the paper's sensing), labelled pinhole cameras
+//! (bearing only, or with depth: MODEL.md §3.1), or unlabelled detections (position fixes) with
 //! p_D = [`UNLABELLED_DETECTION_PROBABILITY`] and 0, 1 or 5 false detections per camera per
 //! step (the scenario's association, JPDA by default). The sampling baselines are calibrated per
 //! cell against `robust` (their step time depends on the targets and the sensing).
@@ -20,6 +21,7 @@
 //! buys) and against the better sampler (what optimization buys).
 
 use occtrack_core::Scenario;
+use occtrack_core::settings::SensorKind;
 use occtrack_planning::PlannerKind;
 use serde::{Deserialize, Serialize};
 
@@ -36,12 +38,14 @@ pub const TARGET_COUNTS: [usize; 4] = [1, 2, 3, 5];
 /// Team sizes of the study by default.
 pub const TARGET_TEAM_SIZES: [usize; 3] = [3, 5, 8];
 
-/// Sensings of the study by default.
-pub const TARGET_SENSINGS: [Sensing; 4] = [
-    Sensing::Labelled,
-    Sensing::Unlabelled { clutter: 0 },
-    Sensing::Unlabelled { clutter: 1 },
-    Sensing::Unlabelled { clutter: 5 },
+/// Sensings of the study by default: position fixes labelled and unlabelled, and labelled
+/// bearing-only pixel cameras (`pixel-depth` on request).
+pub const TARGET_SENSINGS: [Sensing; 5] = [
+    Sensing::LABELLED,
+    Sensing::labelled(SensorKind::Pixel),
+    Sensing::unlabelled(0),
+    Sensing::unlabelled(1),
+    Sensing::unlabelled(5),
 ];
 
 /// Planners of the study by default: `robust`, the paper's, and the paper's baselines that take
@@ -54,41 +58,71 @@ pub const TARGET_METHODS: [PlannerKind; 5] = [
     PlannerKind::Random,
 ];
 
-/// How the targets are sensed in a cell of the study.
+/// How the targets are sensed in a cell of the study: the cameras (`sensor.model`: position
+/// fixes, or pinhole cameras, MODEL.md §3.1) and whether the detections are labelled.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Sensing {
-    /// Every measurement names its target (the paper's sensing; p_D and clutter as the
-    /// scenario sets them, by default 1 and 0).
-    Labelled,
-    /// Unlabelled detections (`sensor.labelled = false`) with p_D =
-    /// [`UNLABELLED_DETECTION_PROBABILITY`] and `clutter` false detections per camera per step.
-    Unlabelled {
-        /// `sensor.clutter_rate`.
-        clutter: u8,
-    },
+pub struct Sensing {
+    /// What the cameras measure.
+    pub camera: SensorKind,
+    /// `None`: every measurement names its target (the paper's sensing; p_D and clutter as the
+    /// scenario sets them, by default 1 and 0). `Some(K)`: unlabelled detections
+    /// (`sensor.labelled = false`) with p_D = [`UNLABELLED_DETECTION_PROBABILITY`] and K false
+    /// detections per camera per step (`sensor.clutter_rate`).
+    pub clutter: Option<u8>,
 }
 
 impl Sensing {
-    /// Parses `labelled` or `clutterK` (unlabelled with K false detections per camera per step,
-    /// 0 ≤ K ≤ 100).
+    /// Labelled position fixes (the paper's sensing).
+    pub const LABELLED: Sensing = Sensing { camera: SensorKind::Position, clutter: None };
+
+    /// Unlabelled position detections with `clutter` false detections per camera per step.
+    pub const fn unlabelled(clutter: u8) -> Self {
+        Sensing { camera: SensorKind::Position, clutter: Some(clutter) }
+    }
+
+    /// Labelled detections by cameras that measure as `camera` does.
+    pub const fn labelled(camera: SensorKind) -> Self {
+        Sensing { camera, clutter: None }
+    }
+
+    /// Parses the word of [`Sensing`]'s `Display`: `labelled` or `clutterK` (position fixes,
+    /// labelled or unlabelled with K false detections per camera per step, 0 ≤ K ≤ 100), and the
+    /// same with pinhole cameras: `pixel`, `pixel-clutterK`, `pixel-depth`,
+    /// `pixel-depth-clutterK`.
     ///
     /// # Errors
-    /// The argument, when it is neither.
+    /// The argument, when it is none of these.
     pub fn parse(arg: &str) -> Result<Self, String> {
         let a = arg.trim();
-        if a == "labelled" {
-            return Ok(Sensing::Labelled);
-        }
-        a.strip_prefix("clutter")
-            .and_then(|k| k.parse::<u8>().ok())
-            .filter(|&k| k <= 100)
-            .map(|clutter| Sensing::Unlabelled { clutter })
-            .ok_or_else(|| format!("{arg:?}: expected `labelled` or `clutterK` (unlabelled, K = 0 … 100 false detections per camera per step)"))
+        let (camera, rest) = if let Some(r) = a.strip_prefix("pixel-depth") {
+            (SensorKind::PixelDepth, r)
+        } else if let Some(r) = a.strip_prefix("pixel") {
+            (SensorKind::Pixel, r)
+        } else {
+            (SensorKind::Position, a)
+        };
+        let labelling = match (camera, rest) {
+            (SensorKind::Position, "labelled") => Some(None),
+            (SensorKind::Position, r) => r.strip_prefix("clutter").map(Some),
+            (_, "") => Some(None),
+            (_, r) => r.strip_prefix("-clutter").map(Some),
+        };
+        let clutter = match labelling {
+            Some(None) => Some(None),
+            Some(Some(k)) => k.parse::<u8>().ok().filter(|&k| k <= 100).map(Some),
+            None => None,
+        };
+        clutter.map(|clutter| Sensing { camera, clutter }).ok_or_else(|| {
+            format!(
+                "{arg:?}: expected `labelled` or `clutterK` (unlabelled, K = 0 … 100 false detections per camera per \
+                 step), for pinhole cameras prefixed `pixel` or `pixel-depth` (`pixel`, `pixel-clutter1`, …)"
+            )
+        })
     }
 
     fn apply(self, s: &mut Scenario) {
-        if let Sensing::Unlabelled { clutter } = self {
+        s.sensor.set_model(self.camera);
+        if let Some(clutter) = self.clutter {
             s.sensor.labelled = false;
             s.sensor.detection_probability = UNLABELLED_DETECTION_PROBABILITY;
             s.sensor.clutter_rate = f64::from(clutter);
@@ -98,9 +132,11 @@ impl Sensing {
 
 impl std::fmt::Display for Sensing {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Sensing::Labelled => f.write_str("labelled"),
-            Sensing::Unlabelled { clutter } => write!(f, "clutter{clutter}"),
+        match (self.camera, self.clutter) {
+            (SensorKind::Position, None) => f.write_str("labelled"),
+            (SensorKind::Position, Some(k)) => write!(f, "clutter{k}"),
+            (camera, None) => f.write_str(camera.name()),
+            (camera, Some(k)) => write!(f, "{}-clutter{k}", camera.name()),
         }
     }
 }
@@ -258,12 +294,37 @@ mod tests {
 
     #[test]
     fn sensing_parses_its_names_and_refuses_others() {
-        assert_eq!(Sensing::parse("labelled"), Ok(Sensing::Labelled));
-        assert_eq!(Sensing::parse("clutter5"), Ok(Sensing::Unlabelled { clutter: 5 }));
-        for s in [Sensing::Labelled, Sensing::Unlabelled { clutter: 0 }, Sensing::Unlabelled { clutter: 17 }] {
+        assert_eq!(Sensing::parse("labelled"), Ok(Sensing::LABELLED));
+        assert_eq!(Sensing::parse("clutter5"), Ok(Sensing::unlabelled(5)));
+        assert_eq!(Sensing::parse("pixel"), Ok(Sensing::labelled(SensorKind::Pixel)));
+        assert_eq!(
+            Sensing::parse("pixel-depth-clutter1"),
+            Ok(Sensing { camera: SensorKind::PixelDepth, clutter: Some(1) })
+        );
+        for s in [
+            Sensing::LABELLED,
+            Sensing::unlabelled(0),
+            Sensing::unlabelled(17),
+            Sensing::labelled(SensorKind::Pixel),
+            Sensing::labelled(SensorKind::PixelDepth),
+            Sensing { camera: SensorKind::Pixel, clutter: Some(5) },
+            Sensing { camera: SensorKind::PixelDepth, clutter: Some(0) },
+        ] {
             assert_eq!(Sensing::parse(&s.to_string()), Ok(s));
         }
-        for bad in ["", "clutter", "clutter-1", "clutter101", "unlabelled", "Labelled"] {
+        for bad in [
+            "",
+            "clutter",
+            "clutter-1",
+            "clutter101",
+            "unlabelled",
+            "Labelled",
+            "pixel-labelled",
+            "pixelclutter1",
+            "pixel-clutter",
+            "pixel-depth-",
+            "position",
+        ] {
             assert!(Sensing::parse(bad).is_err(), "{bad:?} was accepted");
         }
     }
@@ -272,7 +333,7 @@ mod tests {
     fn a_case_places_m_targets_on_the_configurations_trajectory_with_its_sensing() {
         let mut base = Scenario::default();
         base.trajectory.kind = occtrack_core::settings::TrajectoryKind::Spiral;
-        let s = TargetsCase { targets: 3, sensing: Sensing::Unlabelled { clutter: 1 } }.apply(&base);
+        let s = TargetsCase { targets: 3, sensing: Sensing::unlabelled(1) }.apply(&base);
         assert_eq!(s.target_count(), 3);
         assert!(
             s.targets
@@ -284,11 +345,18 @@ mod tests {
         assert_eq!(s.sensor.detection_probability, UNLABELLED_DETECTION_PROBABILITY);
         assert_eq!(s.sensor.clutter_rate, 1.0);
         s.clone().validated().expect("the case's scenario is valid");
+        // Pinhole cameras: the model set and its field of view with it.
+        let px =
+            TargetsCase { targets: 2, sensing: Sensing { camera: SensorKind::Pixel, clutter: Some(1) } }.apply(&base);
+        assert_eq!(px.sensor.model, SensorKind::Pixel);
+        assert_eq!([px.sensor.fov_x_deg, px.sensor.fov_y_deg], px.sensor.pinhole_fov_deg());
+        assert!(!px.sensor.labelled);
+        px.validated().expect("a pixel case's scenario is valid");
         // One labelled target is the scenario as given, byte for byte.
-        let one = TargetsCase { targets: 1, sensing: Sensing::Labelled }.apply(&base);
+        let one = TargetsCase { targets: 1, sensing: Sensing::LABELLED }.apply(&base);
         assert_eq!(one.to_toml_string(), base.to_toml_string());
         // Applied twice (as scenario_for does after setting the trajectory), still m targets.
-        let again = TargetsCase { targets: 3, sensing: Sensing::Labelled }.apply(&s);
+        let again = TargetsCase { targets: 3, sensing: Sensing::LABELLED }.apply(&s);
         assert_eq!(again.target_count(), 3);
     }
 

@@ -119,7 +119,8 @@ pub fn targets_markdown(results: &StudyResults, rows: &[TargetsRow]) -> String {
         "# Several targets\n\nm targets on the figure eight (copies on a ring of 1 m, the rule of `run --targets`), n \
          quadrotors with the safety layer, horizon 2, {} seed{} of {} steps. Labelled: every measurement names its target; \
          clutterK: unlabelled detections, p_D = {}, K false detections per camera per step, the scenario's association \
-         (`sensor.association`). GOSPA: the mean over steps of the GOSPA distance between true and estimated target \
+         (`sensor.association`); position fixes, or pinhole cameras where the sensing starts with `pixel` (the image \
+         point) or `pixel-depth` (and the depth), docs/MODEL.md §3.1. GOSPA: the mean over steps of the GOSPA distance between true and estimated target \
          positions (p = 2, c = {} m, α = 2), mean ± 95 % interval over seeds; lost: targets lost at some step \
          (error above c) of the targets flown (m × seeds). docs/MODEL.md §11.10.\n",
         o.runs,
@@ -229,17 +230,29 @@ fn draw_targets<DB: DrawingBackend>(
 where
     DB::ErrorType: 'static,
 {
+    if rows.is_empty() || sensings.is_empty() || sizes.is_empty() {
+        return Err(FigureError::Unplottable("the study has no cell to draw".into()));
+    }
     root.fill(&WHITE).map_err(plot_err)?;
     let title = "GOSPA against the number of targets (mean and 95 % interval over seeds)";
     let (top, body) = root.split_vertically(50);
     top.titled(title, (FONT, crate::plot::title_size(&top, title, 22))).map_err(plot_err)?;
     let planners = distinct(rows, |r| r.config.method);
     let mmax = rows.iter().map(|r| r.case.targets).max().unwrap_or(1) as f64;
-    // The top of every interval, or the mean where there is none (a single seed).
-    let ymax = rows.iter().flat_map(|r| [r.gospa.mean, r.gospa.hi()]).filter(|v| v.is_finite()).fold(0.0f64, f64::max);
-    let panels = body.split_evenly((sensings.len().max(1), sizes.len().max(1)));
+    // Per sensing (a row of panels, so that the team sizes compare on one scale): the top of
+    // every interval, or the mean where there is none (a single seed). Pixel cameras' GOSPA is
+    // a hundredth of position fixes'.
+    let ymax = |sensing: Sensing| {
+        rows.iter()
+            .filter(|r| r.case.sensing == sensing)
+            .flat_map(|r| [r.gospa.mean, r.gospa.hi()])
+            .filter(|v| v.is_finite())
+            .fold(0.0f64, f64::max)
+    };
+    let panels = body.split_evenly((sensings.len(), sizes.len()));
     for (k, panel) in panels.iter().enumerate() {
         let (sensing, n) = (sensings[k / sizes.len()], sizes[k % sizes.len()]);
+        let ymax = ymax(sensing);
         let x = crate::plot::axis("targets", 0.5, mmax + 0.5)?;
         let y = crate::plot::axis("GOSPA", 0.0, ymax * 1.1)?;
         let mut chart = ChartBuilder::on(panel)
