@@ -87,6 +87,7 @@ impl BeliefPropagator {
 
     /// The adjoint pass with Λ dense ([`AdjointForm::Dense`]).
     fn backward_dense(&mut self, weights: &[f64], quad_weights: &[f64]) {
+        let pixel = !self.model.measurement.sensor.is_position();
         let (n, m, h) = (self.model.layout.quadrotors(), self.model.layout.targets(), self.rollout.means.len() - 1);
         self.adjoint.lambda.fill(0.0);
         let dim = self.model.layout.dim();
@@ -115,7 +116,7 @@ impl BeliefPropagator {
                 for r in records.clone().rev() {
                     let rec = self.tape.records[r];
                     let hj = self.model.measurement.jacobian(rec.pair);
-                    if rec.shape.is_some() {
+                    if pixel {
                         // ∂J/∂W = −H B Hᵀ (3 × 3).
                         let lambda = &self.adjoint.lambda;
                         let hbh = Matrix3::from_fn(|a, b| {
@@ -152,7 +153,8 @@ impl BeliefPropagator {
                     // Λ ← (I − wMH)ᵀ Λ (I − wMH) = Λ − w HᵀPᵀ − w P H + w² Hᵀ (MᵀP) H.
                     let hj = self.model.measurement.jacobian(rec.pair);
                     let mut w = rec.w;
-                    if let Some(a) = rec.shape {
+                    if pixel {
+                        let a = self.information_at(&rec);
                         // K = M W, W = w A: ∂J/∂W = −MᵀΛM, and the same Λ ← (I − KH)ᵀ Λ (I − KH)
                         // with P W and W (MᵀΛM) W in place of w P and w² MᵀΛM.
                         let wa = a * w;
@@ -188,7 +190,7 @@ impl BeliefPropagator {
                             }
                         }
                     }
-                    if rec.shape.is_none() {
+                    if !pixel {
                         self.accumulate(k, &rec, dj_dw);
                     }
                 }
@@ -204,6 +206,7 @@ impl BeliefPropagator {
     /// changes; a weight at step k fills one more column of L with a unit vector. Columns not
     /// yet filled are zero and stay zero. `rank` is the number of columns all steps need.
     fn backward_low_rank(&mut self, weights: &[f64], quad_weights: &[f64], rank: usize) {
+        let pixel = !self.model.measurement.sensor.is_position();
         let layout = &self.model.layout;
         let (n, m, h, dim) = (layout.quadrotors(), layout.targets(), self.rollout.means.len() - 1, layout.dim());
         if self.adjoint.low_l.ncols() != rank || self.adjoint.low_l.nrows() != dim {
@@ -247,7 +250,7 @@ impl BeliefPropagator {
                 for r in records.clone().rev() {
                     let rec = self.tape.records[r];
                     let hj = self.model.measurement.jacobian(rec.pair);
-                    if rec.shape.is_some() {
+                    if pixel {
                         // ∂J/∂W = −H B Hᵀ = −Σ_j s_j (H q_j)(H q_j)ᵀ.
                         let mut hbh = Matrix3::zeros();
                         for (j, &sj) in s.iter().enumerate() {
@@ -282,7 +285,8 @@ impl BeliefPropagator {
                         .sum::<f64>();
                     let hj = self.model.measurement.jacobian(rec.pair);
                     let mut w = rec.w;
-                    if let Some(a) = rec.shape {
+                    if pixel {
+                        let a = self.information_at(&rec);
                         // ∂J/∂W = −Σ_j s_j T_j T_jᵀ; L ← L − Hᵀ (W T), W = w A.
                         let mut gamma = Matrix3::zeros();
                         for (j, &sj) in s.iter().enumerate() {
@@ -304,7 +308,7 @@ impl BeliefPropagator {
                             }
                         }
                     }
-                    if rec.shape.is_none() {
+                    if !pixel {
                         self.accumulate(k, &rec, dj_dw);
                     }
                 }
@@ -376,11 +380,19 @@ impl BeliefPropagator {
     /// w·⟨Γ, ∂A/∂Δ_c⟩ through Δ = observed − camera.
     fn accumulate_shaped(&mut self, k: usize, rec: &Record, gamma: &Matrix3<f64>) {
         let mm = &self.model.measurement;
-        let (a, da) = mm.sensor.information(&rec.rel, &mm.noise).expect("a shaped record comes from a pixel model");
+        // A pixel record keeps Δ in `dd_dobs` (queries.rs).
+        let (a, da) =
+            mm.sensor.information(&rec.dd_dobs, &mm.noise).unwrap_or((Matrix3::zeros(), [Matrix3::zeros(); 3]));
         let dj_dw = gamma.component_mul(&a).sum();
         let grad = Vector3::from_fn(|c, _| gamma.component_mul(&da[c]).sum()) * rec.w;
         self.accumulate_rel(k, rec, grad);
         self.accumulate(k, rec, dj_dw);
+    }
+
+    /// A pixel record's information block A(Δ) (Δ kept in `dd_dobs`).
+    fn information_at(&self, rec: &Record) -> Matrix3<f64> {
+        let mm = &self.model.measurement;
+        mm.sensor.information(&rec.dd_dobs, &mm.noise).map_or_else(Matrix3::zeros, |(a, _)| a)
     }
 
     fn accumulate(&mut self, k: usize, rec: &Record, dj_dw: f64) {

@@ -446,7 +446,7 @@ impl BeliefPropagator {
                 if record {
                     self.tape.push_record(rec);
                 }
-                self.queries.pending.push(Pending { pair: rec.pair, w: rec.w, shape: rec.shape, record: index });
+                self.queries.pending.push(Pending { pair: rec.pair, w: rec.w, record: index });
             }
             let information = match self.options.update_form {
                 UpdateForm::Sequential => false,

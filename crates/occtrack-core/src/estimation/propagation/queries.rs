@@ -3,7 +3,6 @@
 //! applied in pair order (so the result does not depend on the threads).
 
 use super::*;
-use nalgebra::Matrix3;
 
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Record {
@@ -12,7 +11,9 @@ pub(super) struct Record {
     pub(super) w: f64,
     pub(super) dw_dd: f64,
     pub(super) dw_dsd: f64,
-    /// ∂d/∂(observed point); ∂d/∂(camera) is its negative.
+    /// ∂d/∂(observed point); ∂d/∂(camera) is its negative. With a pixel model (whose distance
+    /// enters through its information block A(Δ), not through w) Δ = observed − camera itself,
+    /// where the adjoint evaluates ∂A/∂Δ (kept here so that the record does not grow).
     pub(super) dd_dobs: Vector3<f64>,
     pub(super) sd_grad: SdGradient,
     /// δ and dδ/dsd (for the coverage term of target pairs).
@@ -22,11 +23,6 @@ pub(super) struct Record {
     /// through the footprint factor (besides the paths through sd and d).
     pub(super) ddelta_rel: Vector3<f64>,
     pub(super) dw_drel: Vector3<f64>,
-    /// A pixel model's information block A(Δ) (the measurement's information is w·A, w = δ²),
-    /// `None` for the position model (w·I₃, w = δ²/r); and Δ = observed − camera, where the
-    /// adjoint evaluates ∂A/∂Δ.
-    pub(super) shape: Option<Matrix3<f64>>,
-    pub(super) rel: Vector3<f64>,
 }
 
 /// One measurement of the current step, waiting for the step's update.
@@ -34,8 +30,6 @@ pub(super) struct Record {
 pub(super) struct Pending {
     pub(super) pair: Pair,
     pub(super) w: f64,
-    /// Its information block A (pixel models; the information is w·A), `None`: w·I₃.
-    pub(super) shape: Option<Matrix3<f64>>,
     /// Index of its [`Record`] (when recording).
     pub(super) record: usize,
 }
@@ -130,9 +124,10 @@ impl QueryContext<'_> {
         let ratio = footprint.map_or(1.0, |(ln_ratio, _)| ln_ratio.exp()) * detect;
         delta *= ratio;
         let d = rel.norm();
-        // A pixel model's information is δ²·A(Δ) (MODEL.md §3.1); the position model's δ²/r·I₃.
-        let shape = self.sensor.information(&rel, &self.noise).map(|(a, _)| a);
-        let r = if shape.is_some() { 1.0 } else { self.noise.variance(d) };
+        // A pixel model's information is δ²·A(Δ) (MODEL.md §3.1, A applied in the update); the
+        // position model's δ²/r·I₃.
+        let pixel = !self.sensor.is_position();
+        let r = if pixel { 1.0 } else { self.noise.variance(d) };
         let w = delta * delta / r;
         let mut rec = Record {
             step: k + 1,
@@ -150,18 +145,22 @@ impl QueryContext<'_> {
             ddelta: 0.0,
             ddelta_rel: Vector3::zeros(),
             dw_drel: Vector3::zeros(),
-            shape,
-            rel,
         };
         if self.record && w > 0.0 {
             let ddelta = ratio * smooth_availability_derivative(sd.value, slope);
             rec.sd_grad = vis.gradient(&sd, &q);
             // (A pixel model's distance enters through A, in the adjoint.)
-            if shape.is_none() {
+            if !pixel {
                 rec.dw_dd = -delta * delta * self.noise.variance_derivative(d) / (r * r);
             }
             rec.dw_dsd = 2.0 * delta * ddelta / r;
-            rec.dd_dobs = if d > 0.0 { rel / d } else { Vector3::zeros() };
+            rec.dd_dobs = if pixel {
+                rel
+            } else if d > 0.0 {
+                rel / d
+            } else {
+                Vector3::zeros()
+            };
             rec.ddelta = ddelta;
             if let Some((_, g)) = footprint {
                 rec.ddelta_rel = g * delta;

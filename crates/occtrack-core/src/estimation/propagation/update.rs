@@ -9,11 +9,13 @@ impl BeliefPropagator {
     pub(super) fn sequential_updates(&mut self, k: usize, record: bool) -> Result<(), EstimationError> {
         let dim = self.model.layout.dim();
         let n = self.model.layout.quadrotors();
+        let pixel = !self.model.measurement.sensor.is_position();
         for idx in 0..self.queries.pending.len() {
-            let Pending { pair, w, shape, record: ri } = self.queries.pending[idx];
+            let Pending { pair, w, record: ri } = self.queries.pending[idx];
             let hj = self.model.measurement.jacobian(pair);
             hj.cov_times_transpose(&self.rollout.cov, &mut self.g.view_mut((0, 0), (dim, 3)));
-            if let Some(a) = shape {
+            if pixel {
+                let a = self.information_block(k, pair);
                 self.shaped_update(k, pair, a * w, ri, record)?;
                 continue;
             }
@@ -46,6 +48,14 @@ impl BeliefPropagator {
         }
         self.tape.step_info.push(None);
         Ok(())
+    }
+
+    /// A pixel model's information block A(Δ) of `pair` at the means of horizon step `k + 1`
+    /// (MODEL.md §3.1).
+    pub(super) fn information_block(&self, k: usize, pair: Pair) -> Matrix3<f64> {
+        let mm = &self.model.measurement;
+        let rel = mm.relative(&self.rollout.means[k + 1], pair);
+        mm.sensor.information(&rel, &mm.noise).map_or_else(Matrix3::zeros, |(a, _)| a)
     }
 
     /// One update with a general information block W = w·A (a pixel model, MODEL.md §3.1),
@@ -110,9 +120,11 @@ impl BeliefPropagator {
         }
         // The information matrix Σ⁻¹ + Σ_m w_m H_mᵀ H_m, built in `post`.
         post.copy_from(&prior_inv);
+        let pixel = !self.model.measurement.sensor.is_position();
         for m in &self.queries.pending {
             let hj = self.model.measurement.jacobian(m.pair);
-            if let Some(shape) = m.shape {
+            if pixel {
+                let shape = self.information_block(k, m.pair);
                 // H_posᵀ (w A) H_pos.
                 for a in 0..3 {
                     for (c1, s1) in hj.row_entries(a) {
