@@ -138,22 +138,34 @@ fn pda_update_equals_the_textbook_formulas() {
             let r_ref = mm.noise.variance(mm.distance(&belief.mean, pair));
             assert_eq!(r, r_ref);
             let s = &h * &belief.cov * h.transpose() + DMatrix::identity(3, 3) * r_ref;
-            let k = &belief.cov * h.transpose() * s.clone().try_inverse().unwrap();
             let nus: Vec<DVector<f64>> = zs.iter().map(|z| DVector::from_column_slice((z - zp).as_slice())).collect();
-            let nu_bar = &nus[0] * betas[0] + &nus[1] * betas[1];
-            let beta0 = 1.0 - betas[0] - betas[1];
-            let mut spread = -&nu_bar * nu_bar.transpose();
-            for (nu, beta) in nus.iter().zip(betas) {
-                spread += nu * nu.transpose() * beta;
-            }
-            let mean = &belief.mean + &k * &nu_bar;
-            let updated = &belief.cov - &k * &s * k.transpose();
-            let cov = &belief.cov * beta0 + updated * (1.0 - beta0) + &k * spread * k.transpose();
+            let (mean, cov) = textbook_pda(&belief, &h, &s, &nus, &betas);
             assert!((&b.mean - mean).amax() < 1e-12, "{pair} {betas:?}");
             assert!((&b.cov - cov).amax() < 1e-12, "{pair} {betas:?}");
             b.check("pda").unwrap();
         }
     }
+}
+
+/// The PDA update of Bar-Shalom, Daum and Huang (2009), eq. 30–36, with a dense H and S:
+/// K = ΣHᵀS⁻¹, x' = x + Kν̄, Σ' = β₀Σ + (1 − β₀)(Σ − KSKᵀ) + K(Σ β ν νᵀ − ν̄ν̄ᵀ)Kᵀ.
+fn textbook_pda(
+    belief: &Belief,
+    h: &DMatrix<f64>,
+    s: &DMatrix<f64>,
+    nus: &[DVector<f64>],
+    betas: &[f64],
+) -> (DVector<f64>, DMatrix<f64>) {
+    let k = &belief.cov * h.transpose() * s.clone().try_inverse().unwrap();
+    let nu_bar = nus.iter().zip(betas).fold(DVector::zeros(s.nrows()), |acc, (nu, b)| acc + nu * *b);
+    let beta0 = 1.0 - betas.iter().sum::<f64>();
+    let mut spread = -&nu_bar * nu_bar.transpose();
+    for (nu, beta) in nus.iter().zip(betas) {
+        spread += nu * nu.transpose() * *beta;
+    }
+    let mean = &belief.mean + &k * &nu_bar;
+    let updated = &belief.cov - &k * s * k.transpose();
+    (mean, &belief.cov * beta0 + updated * (1.0 - beta0) + &k * spread * k.transpose())
 }
 
 #[test]
@@ -645,17 +657,8 @@ fn pixel_scans_are_associated_in_image_space() {
         assert!((&fused.cov - &expected.cov).amax() < 1e-9, "{kind:?}");
         // The PDA update with the dense H (Bar-Shalom, Daum and Huang 2009, eq. 30–36).
         let (h, s, _, _) = innovation(pair, &zs[0]);
-        let k = &belief.cov * h.transpose() * s.clone().try_inverse().unwrap();
         let nus: Vec<DVector<f64>> = zs.iter().map(|z| innovation(pair, z).2).collect();
-        let nu_bar = &nus[0] * betas[0] + &nus[1] * betas[1];
-        let beta0 = 1.0 - betas[0] - betas[1];
-        let mut spread = -&nu_bar * nu_bar.transpose();
-        for (nu, beta) in nus.iter().zip(betas) {
-            spread += nu * nu.transpose() * beta;
-        }
-        let mean = &belief.mean + &k * &nu_bar;
-        let cov =
-            &belief.cov * beta0 + (&belief.cov - &k * &s * k.transpose()) * (1.0 - beta0) + &k * spread * k.transpose();
+        let (mean, cov) = textbook_pda(&belief, &h, &s, &nus, &betas);
         assert!((&expected.mean - mean).amax() < 1e-7, "{kind:?}: PDA mean");
         assert!((&expected.cov - cov).amax() < 1e-7 * belief.cov.amax(), "{kind:?}: PDA covariance");
         expected.check("pda").unwrap();

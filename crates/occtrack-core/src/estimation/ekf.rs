@@ -306,25 +306,6 @@ impl JointEkf {
         Ok(s)
     }
 
-    /// [`Self::joseph`] for H = J_π H_pos and a general (diagonal) R: X = Σ − K Gᵀ,
-    /// Σ' = X − (X Hᵀ) Kᵀ + K R Kᵀ with X Hᵀ = (X H_posᵀ) J_πᵀ.
-    fn camera_joseph(&mut self, belief: &mut Belief, pair: Pair, jpi: &Matrix3<f64>, noise: &Matrix3<f64>) {
-        let h = self.model.measurement.jacobian(pair);
-        let dim = belief.cov.nrows();
-        self.x.copy_from(&belief.cov);
-        for a in 0..3 {
-            self.x.ger(-1.0, &self.k.column(a), &self.g.column(a), 1.0);
-        }
-        h.cov_times_transpose(&self.x, &mut self.xh.view_mut((0, 0), (dim, 3)));
-        let xh = &self.xh * jpi.transpose();
-        belief.cov.copy_from(&self.x);
-        for a in 0..3 {
-            belief.cov.ger(-1.0, &xh.column(a), &self.k.column(a), 1.0);
-            belief.cov.ger(noise[(a, a)], &self.k.column(a), &self.k.column(a), 1.0);
-        }
-        symmetrize(&mut belief.cov);
-    }
-
     /// G = Σ Hᵀ into `self.g` and K = G S⁻¹ into `self.k` for `pair` with R = r·I₃; returns
     /// S = H Σ Hᵀ + R.
     fn gain(&mut self, belief: &Belief, pair: Pair, r: f64) -> Result<Matrix3<f64>, EstimationError> {
@@ -345,6 +326,18 @@ impl JointEkf {
     /// X = (I − KH)Σ = Σ − K Gᵀ (HΣ = Gᵀ), then Σ' = X (I − KH)ᵀ + K R Kᵀ = X − (X Hᵀ) Kᵀ +
     /// r K Kᵀ.
     fn joseph(&mut self, belief: &mut Belief, pair: Pair, r: f64) {
+        self.joseph_with(belief, pair, None, [r; 3]);
+    }
+
+    /// [`Self::joseph`] for H = J_π H_pos and a general (diagonal) R, with the gain of
+    /// [`Self::camera_gain`]: X Hᵀ = (X H_posᵀ) J_πᵀ.
+    fn camera_joseph(&mut self, belief: &mut Belief, pair: Pair, jpi: &Matrix3<f64>, noise: &Matrix3<f64>) {
+        self.joseph_with(belief, pair, Some(jpi), [noise[(0, 0)], noise[(1, 1)], noise[(2, 2)]]);
+    }
+
+    /// Σ' = X − (X Hᵀ) Kᵀ + K R Kᵀ, X = Σ − K Gᵀ, H = J_π H_pos (J_π = I when `None`),
+    /// R = diag(`noise`).
+    fn joseph_with(&mut self, belief: &mut Belief, pair: Pair, jpi: Option<&Matrix3<f64>>, noise: [f64; 3]) {
         let h = self.model.measurement.jacobian(pair);
         let dim = belief.cov.nrows();
         self.x.copy_from(&belief.cov);
@@ -352,8 +345,12 @@ impl JointEkf {
             self.x.ger(-1.0, &self.k.column(a), &self.g.column(a), 1.0);
         }
         h.cov_times_transpose(&self.x, &mut self.xh.view_mut((0, 0), (dim, 3)));
+        if let Some(j) = jpi {
+            let projected = &self.xh * j.transpose();
+            self.xh.copy_from(&projected);
+        }
         belief.cov.copy_from(&self.x);
-        for a in 0..3 {
+        for (a, r) in noise.into_iter().enumerate() {
             belief.cov.ger(-1.0, &self.xh.column(a), &self.k.column(a), 1.0);
             belief.cov.ger(r, &self.k.column(a), &self.k.column(a), 1.0);
         }
