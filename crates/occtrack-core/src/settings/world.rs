@@ -85,7 +85,9 @@ pub struct SensorSettings {
     /// absolute for a fixed camera and relative for a quadrotor, R = r(d)·I₃), "pixel" (a
     /// pinhole camera's image point (u, v), bearing only) or "pixel-depth" (the image point and
     /// the depth, an RGB-D camera). With a pixel model the field of view follows from
-    /// `focal_px` and `image_px`.
+    /// `focal_px` and `image_px`: a settings file or `--set` applies that rule
+    /// ([`Scenario::validated`](super::Scenario::validated)); in code, set the model with
+    /// [`SensorSettings::set_model`].
     pub model: SensorKind,
     /// Focal length of the pinhole cameras, pixels (pixel models only).
     pub focal_px: f64,
