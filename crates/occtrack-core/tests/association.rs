@@ -258,28 +258,22 @@ fn jpda_weights_of_a_one_target_scan_have_the_closed_form() {
     let mut fates = Vec::new();
     let availability = [0.8, 0.6];
     let evidence = assoc.fuse_scan(&mut ekf, &mut fused, observer, &zs, &availability, &mut fates).unwrap();
-    // The closed form.
+    // The closed form: target 1 gated out of both detections, target 0 in, the clutter density
+    // the model's (not its floor).
     let mut ekf2 = JointEkf::new(model.clone());
     let altitude = mm.observer_position(&belief.mean, observer).z;
-    let pd = 0.9 * availability[0] * scenario.sensor.gate_probability;
-    let mut w = Vec::new();
     for z in &zs {
         let other = Pair { observer, observed: Entity::Target(1) };
         let (nu1, s1, _) = ekf2.innovation(&belief, other, z).unwrap();
         let d2_other = nu1.dot(&(s1.try_inverse().unwrap() * nu1));
         assert!(d2_other > assoc.gate, "target 1 must be gated out: d² {d2_other}, nu {nu1:?}");
         let (nu, s, _) = ekf2.innovation(&belief, pair, z).unwrap();
-        // The clutter density at the distance the (relative) detection shows.
-        let r = mm.noise.variance(z.norm());
-        let d2 = nu.dot(&(s.try_inverse().unwrap() * nu));
-        assert!(d2 < assoc.gate);
-        let density = (-0.5 * d2).exp() / ((2.0 * std::f64::consts::PI).powi(3) * s.determinant()).sqrt();
-        let kappa = assoc.clutter_density(altitude, z.z + altitude, r);
+        assert!(nu.dot(&(s.try_inverse().unwrap() * nu)) < assoc.gate);
+        let kappa = assoc.clutter_density(altitude, z.z + altitude, mm.noise.variance(z.norm()));
         assert!(kappa > CLUTTER_DENSITY_FLOOR, "the clutter density must be the model's");
-        w.push(pd * density / kappa);
     }
-    let total = w[0] + w[1] + (1.0 - pd);
-    let betas = [w[0] / total, w[1] / total];
+    let (betas, total) = pda_weights(&scenario, &model, &belief, observer, &zs, &availability);
+    let betas = [betas[0], betas[1]];
     // The scan's evidence of the track quality: Λ_0 = (1 − P) + Σ_d P N_d/κ_d, the events'
     // total; target 1, gated out of both detections, has only its missed detection, 1 − P_1.
     assert!((evidence[0] - total.ln()).abs() < 1e-12, "ln Λ_0 {} against {}", evidence[0], total.ln());
@@ -317,7 +311,7 @@ fn an_ambiguous_scan_informs_the_target_alone() {
     let zp = model.measurement.predict(&belief.mean, pair);
     let zs = [zp + Vector3::new(0.03, -0.02, 0.01), zp + Vector3::new(-0.1, 0.08, 0.02)];
     let availability = [0.8, 0.6];
-    let betas = pda_weights(&scenario, &model, &belief, observer, &zs, &availability);
+    let (betas, _) = pda_weights(&scenario, &model, &belief, observer, &zs, &availability);
     let top = betas.iter().copied().fold(0.0, f64::max);
     assert!(top > 0.05 && top < 0.95, "an ambiguous scan: β {betas:?}");
     let fuse = |min: f64| {
@@ -352,7 +346,8 @@ fn an_ambiguous_scan_informs_the_target_alone() {
 }
 
 /// β_d of a one-target scan in closed form (see the JPDA test): w_d = P N(ν_d; S)/κ(z_d),
-/// β_d = w_d / (Σ w + 1 − P), P = p_D δ P_G, target 1 gated out.
+/// β_d = w_d / (Σ w + 1 − P), P = p_D δ P_G, target 1 gated out; and the events' total
+/// Σ w + 1 − P.
 fn pda_weights(
     scenario: &Scenario,
     model: &JointModel,
@@ -360,7 +355,7 @@ fn pda_weights(
     observer: Observer,
     zs: &[Vector3<f64>],
     availability: &[f64],
-) -> Vec<f64> {
+) -> (Vec<f64>, f64) {
     let assoc = Associator::from_scenario(scenario);
     let mm = &model.measurement;
     let pair = Pair { observer, observed: Entity::Target(0) };
@@ -377,7 +372,7 @@ fn pda_weights(
         })
         .collect();
     let total = w.iter().sum::<f64>() + 1.0 - pd;
-    w.iter().map(|x| x / total).collect()
+    (w.iter().map(|x| x / total).collect(), total)
 }
 
 #[test]
