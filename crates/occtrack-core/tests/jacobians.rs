@@ -607,10 +607,9 @@ fn several_targets_update_forms_adjoint_forms_and_screening_agree() {
 /// settings file gets it.
 fn pixel_problem(seed: &[f64], n: usize, h: usize, kind: SensorKind) -> (Scenario, Belief, Vec<Vector3<f64>>) {
     let (mut scenario, belief, controls) = random_problem(seed, n, h);
-    scenario.sensor.model = kind;
     scenario.sensor.focal_px = 400.0;
     scenario.sensor.pixel_sigma = 2.0;
-    [scenario.sensor.fov_x_deg, scenario.sensor.fov_y_deg] = scenario.sensor.pinhole_fov_deg();
+    scenario.sensor.set_model(kind);
     (scenario, belief, controls)
 }
 

@@ -154,11 +154,10 @@ impl BeliefPropagator {
                     let hj = self.model.measurement.jacobian(rec.pair);
                     let mut w = rec.w;
                     if pixel {
-                        let a = self.information_at(&rec);
                         // K = M W, W = w A: ∂J/∂W = −MᵀΛM, and the same Λ ← (I − KH)ᵀ Λ (I − KH)
                         // with P W and W (MᵀΛM) W in place of w P and w² MᵀΛM.
+                        let a = self.accumulate_shaped(k, &rec, &(-tm));
                         let wa = a * w;
-                        self.accumulate_shaped(k, &rec, &(-tm));
                         let dim = self.p.nrows();
                         for i in 0..dim {
                             let row = self.p.fixed_view::<1, 3>(i, 0) * wa;
@@ -286,14 +285,13 @@ impl BeliefPropagator {
                     let hj = self.model.measurement.jacobian(rec.pair);
                     let mut w = rec.w;
                     if pixel {
-                        let a = self.information_at(&rec);
                         // ∂J/∂W = −Σ_j s_j T_j T_jᵀ; L ← L − Hᵀ (W T), W = w A.
                         let mut gamma = Matrix3::zeros();
                         for (j, &sj) in s.iter().enumerate() {
                             let t = self.adjoint.low_t.fixed_view::<3, 1>(0, j);
                             gamma -= t * t.transpose() * sj;
                         }
-                        self.accumulate_shaped(k, &rec, &gamma);
+                        let a = self.accumulate_shaped(k, &rec, &gamma);
                         let wa = a * w;
                         for j in 0..rank {
                             let t = wa * self.adjoint.low_t.fixed_view::<3, 1>(0, j);
@@ -377,8 +375,9 @@ impl BeliefPropagator {
 
     /// Adds the gradient of a record whose information is W = w·A(Δ) (a pixel model), given
     /// `gamma` = ∂J/∂W: ∂J/∂w = ⟨Γ, A⟩ through every path of w (availability, footprint), and
-    /// w·⟨Γ, ∂A/∂Δ_c⟩ through Δ = observed − camera.
-    fn accumulate_shaped(&mut self, k: usize, rec: &Record, gamma: &Matrix3<f64>) {
+    /// w·⟨Γ, ∂A/∂Δ_c⟩ through Δ = observed − camera. Returns A (what the sequential adjoint
+    /// needs next, computed once).
+    fn accumulate_shaped(&mut self, k: usize, rec: &Record, gamma: &Matrix3<f64>) -> Matrix3<f64> {
         let mm = &self.model.measurement;
         // A pixel record keeps Δ in `dd_dobs` (queries.rs).
         let (a, da) =
@@ -387,12 +386,7 @@ impl BeliefPropagator {
         let grad = Vector3::from_fn(|c, _| gamma.component_mul(&da[c]).sum()) * rec.w;
         self.accumulate_rel(k, rec, grad);
         self.accumulate(k, rec, dj_dw);
-    }
-
-    /// A pixel record's information block A(Δ) (Δ kept in `dd_dobs`).
-    fn information_at(&self, rec: &Record) -> Matrix3<f64> {
-        let mm = &self.model.measurement;
-        mm.sensor.information(&rec.dd_dobs, &mm.noise).map_or_else(Matrix3::zeros, |(a, _)| a)
+        a
     }
 
     fn accumulate(&mut self, k: usize, rec: &Record, dj_dw: f64) {
