@@ -89,6 +89,8 @@ pub struct StagedDir {
     committed: bool,
     /// Kept when dropped without commit (a resumable study's journal).
     resumable: bool,
+    /// The option that named the folder, for errors.
+    flag: &'static str,
 }
 
 /// What is at the output path now.
@@ -98,14 +100,14 @@ enum Existing {
     OccTrackOutput,
 }
 
-fn inspect(dir: &Path) -> Result<Existing> {
+fn inspect(dir: &Path, flag: &str) -> Result<Existing> {
     let meta = match std::fs::symlink_metadata(dir) {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Existing::Nothing),
         Err(e) => return Err(e).with_context(|| format!("cannot inspect output folder {}", dir.display())),
         Ok(m) => m,
     };
     if !meta.is_dir() {
-        bail!("--out {} exists and is not a folder; choose a new or empty folder", dir.display());
+        bail!("{flag} {} exists and is not a folder; choose a new or empty folder", dir.display());
     }
     let mut entries = std::fs::read_dir(dir).with_context(|| format!("cannot read output folder {}", dir.display()))?;
     if entries.next().is_none() {
@@ -115,7 +117,7 @@ fn inspect(dir: &Path) -> Result<Existing> {
         Ok(Existing::OccTrackOutput)
     } else {
         bail!(
-            "--out {} is not empty and does not hold an occtrack output; choose a new or empty folder (occtrack never \
+            "{flag} {} is not empty and does not hold an occtrack output; choose a new or empty folder (occtrack never \
              overwrites files it did not write)",
             dir.display()
         )
@@ -126,7 +128,13 @@ impl StagedDir {
     /// Checks `dir` (see the module documentation) and creates the staging folder beside it,
     /// before any long computation, so that an unusable `--out` fails at once.
     pub fn begin(dir: &Path, force: bool) -> Result<Self> {
-        Self::start(dir, force, false)
+        Self::start(dir, force, false, "--out")
+    }
+
+    /// As [`StagedDir::begin`] for a folder given by another option than `--out` (`flag`, named
+    /// in the errors), e.g. `run --bag`.
+    pub fn begin_for(dir: &Path, force: bool, flag: &'static str) -> Result<Self> {
+        Self::start(dir, force, false, flag)
     }
 
     /// As [`StagedDir::begin`], for a study that journals its runs: the staging folder is
@@ -134,7 +142,7 @@ impl StagedDir {
     /// journal) by the next call for the same `DIR`. Returns the folder and whether it holds
     /// an interrupted study.
     pub fn begin_resumable(dir: &Path, force: bool) -> Result<(Self, bool)> {
-        let out = Self::start(dir, force, true)?;
+        let out = Self::start(dir, force, true, "--out")?;
         let resumed = std::fs::read_dir(&out.staging)
             .with_context(|| format!("cannot read {}", out.staging.display()))?
             .filter_map(Result::ok)
@@ -150,18 +158,18 @@ impl StagedDir {
             .with_context(|| format!("cannot empty {}", self.staging.display()))
     }
 
-    fn start(dir: &Path, force: bool, resumable: bool) -> Result<Self> {
-        if let Existing::OccTrackOutput = inspect(dir)?
+    fn start(dir: &Path, force: bool, resumable: bool, flag: &'static str) -> Result<Self> {
+        if let Existing::OccTrackOutput = inspect(dir, flag)?
             && !force
         {
             bail!(
-                "--out {} holds the outputs of an earlier run; pass --force to replace them, or choose another folder",
+                "{flag} {} holds the outputs of an earlier run; pass --force to replace them, or choose another folder",
                 dir.display()
             );
         }
         let name = dir
             .file_name()
-            .with_context(|| format!("--out {} does not name a folder", dir.display()))?
+            .with_context(|| format!("{flag} {} does not name a folder", dir.display()))?
             .to_string_lossy()
             .into_owned();
         let parent = match dir.parent() {
@@ -169,7 +177,7 @@ impl StagedDir {
             _ => PathBuf::from("."),
         };
         std::fs::create_dir_all(&parent)
-            .with_context(|| format!("cannot create the folder {} for --out", parent.display()))?;
+            .with_context(|| format!("cannot create the folder {} for {flag}", parent.display()))?;
         let staging = if resumable {
             parent.join(format!(".{name}.partial"))
         } else {
@@ -191,7 +199,7 @@ impl StagedDir {
         } else if let Ok(mut dirs) = STAGING.lock() {
             dirs.push(staging.clone());
         }
-        let out = Self { target: dir.to_path_buf(), staging, committed: false, resumable };
+        let out = Self { target: dir.to_path_buf(), staging, committed: false, resumable, flag };
         std::fs::write(out.staging.join(MARKER), marker_text())
             .with_context(|| format!("output folder {} is not writable", parent.display()))?;
         Ok(out)
@@ -224,7 +232,7 @@ impl StagedDir {
     /// [`StagedDir::begin`]) an earlier occtrack output.
     pub fn commit(mut self) -> Result<PathBuf> {
         // Checked again: the folder may have changed while the run was going.
-        let existing = inspect(&self.target)?;
+        let existing = inspect(&self.target, self.flag)?;
         if let Existing::Empty | Existing::OccTrackOutput = existing {
             let old = self.staging.with_file_name(format!(
                 ".{}.old-{}",

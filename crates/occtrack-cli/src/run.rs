@@ -76,10 +76,16 @@ pub struct RunArgs {
     /// `--features rerun`).
     #[arg(long)]
     rerun: Option<PathBuf>,
+    /// Also write the episode as a rosbag2 bag into this folder (metadata.yaml and one MCAP
+    /// file; ROS 2's common_interfaces types, which ros2 bag, Foxglove and rosbags open as they
+    /// are; topics and stamps in docs/MODEL.md §18). Like --out, it may be new, empty or an
+    /// earlier occtrack output (replaced only with --force)
+    #[arg(long)]
+    bag: Option<PathBuf>,
     /// Decentralized: every quadrotor its own agent (own filter, planner and safety layer),
     /// sharing only messages (docs/MODEL.md §15); writes team_steps.csv, summary.json and
     /// team.png.
-    #[arg(long, conflicts_with_all = ["animate", "rerun", "as_published"])]
+    #[arg(long, conflicts_with_all = ["animate", "rerun", "bag", "as_published"])]
     decentralized: bool,
     /// Transport of --decentralized: zenoh (one Zenoh session per agent over loopback TCP; the
     /// default when built with the zenoh feature) or memory (an in-process bus; same results).
@@ -168,6 +174,11 @@ fn scenario_of(args: &RunArgs) -> Result<Scenario> {
     })
 }
 
+/// Whether two paths name one folder (compared as given, and canonicalised where they exist).
+fn same_folder(a: &std::path::Path, b: &std::path::Path) -> bool {
+    a == b || matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y)
+}
+
 /// Runs the episode and writes its outputs.
 pub fn run(args: RunArgs) -> Result<()> {
     if args.rerun.is_some() && !cfg!(feature = "rerun") {
@@ -197,6 +208,13 @@ pub fn run(args: RunArgs) -> Result<()> {
     let steps = scenario.simulation.steps;
     let path = TargetPath::for_scenario(&scenario)?;
     let out = StagedDir::begin(&args.out.out, args.out.force)?;
+    let bag_dir = match &args.bag {
+        Some(b) if same_folder(b, &args.out.out) => {
+            bail!("--bag {} is the --out folder; give the bag its own folder", b.display())
+        }
+        Some(b) => Some(StagedDir::begin_for(b, args.out.force, "--bag")?),
+        None => None,
+    };
     let mut scenario = scenario;
     let sampling = matches!(args.planner, PlannerKind::Random | PlannerKind::Lattice);
     if sampling && (scenario.baselines.random_samples == 0 || scenario.baselines.lattice_samples == 0) {
@@ -217,7 +235,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let options = FlightOptions {
         timing: !args.no_timing,
         log_measurements: true,
-        keep_replay: args.rerun.is_some(),
+        keep_replay: args.rerun.is_some() || args.bag.is_some(),
         cancel: None,
     };
     let bar = crate::progress::Progress::new(&format!("{} on {}", args.planner, path.name), steps as u64, "steps");
@@ -237,7 +255,22 @@ pub fn run(args: RunArgs) -> Result<()> {
             note(&format!("warning: {w}"));
         }
     }
+    let bag = match (bag_dir, &args.bag) {
+        (Some(staged), Some(b)) => {
+            let name = b.file_name().map_or_else(|| "occtrack".to_owned(), |n| n.to_string_lossy().into_owned());
+            let written = occtrack_ros::episode_bag(&episode, &scenario)
+                .context("cannot turn the episode into a bag")?
+                .finish(staged.path(), &name)
+                .with_context(|| format!("cannot write the bag into {}", b.display()))?;
+            Some((staged, written))
+        }
+        _ => None,
+    };
     let dir = out.commit()?;
+    if let Some((staged, written)) = bag {
+        let b = staged.commit()?;
+        note(&format!("bag: {} messages on {} topics in {}", written.messages, written.topics, b.display()));
+    }
     #[cfg(feature = "rerun")]
     if let Some(rrd) = &args.rerun {
         occtrack_report::replay::write_rerun(

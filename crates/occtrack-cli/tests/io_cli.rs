@@ -246,3 +246,32 @@ fn exit_statuses_are_the_documented_ones() {
     assert_eq!(r.status.code(), Some(1), "{}", stderr(&r));
     assert!(stderr(&r).contains("missing.toml"), "{}", stderr(&r));
 }
+
+#[test]
+fn a_bag_folder_is_written_in_full_and_replaced_only_as_out_is() {
+    let root = temp_dir("bag");
+    let (out, bag) = (root.join("run"), root.join("flight"));
+    let (o, b) = (out.to_str().unwrap(), bag.to_str().unwrap());
+    let run =
+        |extra: &[&str]| occtrack(&[&["run", "--steps", "4", "--no-timing", "--out", o, "--bag", b], extra].concat());
+    let first = run(&[]);
+    assert!(first.status.success(), "{}", stderr(&first));
+    assert_eq!(files(&bag), [".occtrack-output", "flight_0.mcap", "metadata.yaml"]);
+    assert!(stderr(&first).contains("bag: "), "{}", stderr(&first));
+    // Again without --force: refused, naming --bag's folder (the --out folder is checked first).
+    let again =
+        occtrack(&["run", "--steps", "4", "--no-timing", "--out", root.join("run2").to_str().unwrap(), "--bag", b]);
+    assert!(!again.status.success());
+    assert!(stderr(&again).contains("--bag") && stderr(&again).contains("--force"), "{}", stderr(&again));
+    assert!(run(&["--force"]).status.success());
+    // The bag cannot be the --out folder, nor a folder of someone else's files.
+    let same = occtrack(&["run", "--steps", "2", "--out", o, "--bag", o, "--force"]);
+    assert!(!same.status.success() && stderr(&same).contains("its own folder"), "{}", stderr(&same));
+    let foreign = root.join("foreign");
+    std::fs::create_dir_all(&foreign).unwrap();
+    std::fs::write(foreign.join("notes.txt"), "mine").unwrap();
+    let refused = occtrack(&["run", "--steps", "2", "--out", o, "--force", "--bag", foreign.to_str().unwrap()]);
+    assert!(!refused.status.success() && stderr(&refused).contains("--bag"), "{}", stderr(&refused));
+    assert_eq!(files(&foreign), ["notes.txt"]);
+    let _ = std::fs::remove_dir_all(&root);
+}

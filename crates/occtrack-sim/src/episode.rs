@@ -332,6 +332,7 @@ pub fn run_episode(
                     estimate,
                     error,
                     trace: belief.target_trace(layout, j, sc.planner.target_block),
+                    cov: belief.target_position_cov(layout, j),
                     nees: belief.target_nees(layout, j, truth_j),
                     measurements,
                     lost: lost[j].step(error, measurements),

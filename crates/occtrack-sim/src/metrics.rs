@@ -154,6 +154,8 @@ pub struct TargetStep {
     pub error: f64,
     /// Trace of its covariance block (the planner's block setting).
     pub trace: f64,
+    /// 2×2 covariance of its position.
+    pub cov: Matrix2<f64>,
     /// NEES of its position.
     pub nees: f64,
     /// Measurements of it received.

@@ -1,0 +1,13 @@
+//! occtrack's ROS 2 interfaces: an episode as a rosbag2 bag that `ros2 bag`, Foxglove and
+//! `rosbags` open with the standard `common_interfaces` types (docs/MODEL.md §18).
+//!
+//! - [`messages`]: the message types, their CDR encoding and their schemas and type hashes;
+//! - [`bag`]: a rosbag2 folder (MCAP storage) from messages;
+//! - [`episode`]: the topics of an episode ([`episode_bag`]).
+
+pub mod bag;
+pub mod episode;
+pub mod messages;
+
+pub use bag::{BagError, BagSummary, BagWriter};
+pub use episode::{EpisodeBagError, episode_bag};

@@ -1,0 +1,374 @@
+//! The ROS 2 message types occtrack reads and writes: a few of `common_interfaces`
+//! (`std_msgs`, `geometry_msgs`, Jazzy), as serde structs whose field order is the
+//! definition's, so that plain CDR ([`encode`], [`decode`]) gives the bytes any ROS 2 node
+//! sends.
+//!
+//! Each top-level type carries, through [`RosMessage`], its name, its `ros2msg` schema (the
+//! definition followed by those of the types it uses, each after a line of 80 `=` and
+//! `MSG: package/Name`, the text rosbag2 and Foxglove read from an MCAP schema) and its RIHS01
+//! type hash (the SHA-256 of its type description, REP 2011), which rosbag2's `metadata.yaml`
+//! and rmw_zenoh's key expressions name. The hashes are those of Jazzy's definitions; the CI
+//! checks every one, and every schema, against an independent ROS 2 implementation
+//! (`rosbags`' typestore, `tools/check_bag.py`).
+
+use byteorder::{BigEndian, LittleEndian};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use serde_big_array::BigArray;
+
+/// A message type of `common_interfaces`.
+pub trait RosMessage: Serialize + DeserializeOwned {
+    /// Its full name, e.g. `geometry_msgs/msg/PoseStamped`.
+    const TYPE: &'static str;
+    /// Its `ros2msg` schema: its definition and those of the types it uses.
+    const SCHEMA: &'static str;
+    /// Its RIHS01 type hash (`RIHS01_` and 64 hexadecimal digits).
+    const HASH: &'static str;
+}
+
+/// `builtin_interfaces/msg/Time`: seconds and nanoseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Time {
+    /// Whole seconds.
+    pub sec: i32,
+    /// Nanoseconds past `sec`, below 10⁹.
+    pub nanosec: u32,
+}
+
+impl Time {
+    /// The time of `nanoseconds` since the start (simulation time 0).
+    pub fn from_nanoseconds(nanoseconds: u64) -> Self {
+        Self {
+            sec: i32::try_from(nanoseconds / 1_000_000_000).unwrap_or(i32::MAX),
+            nanosec: (nanoseconds % 1_000_000_000) as u32,
+        }
+    }
+
+    /// Nanoseconds since time 0 (`None` before it).
+    pub fn nanoseconds(&self) -> Option<u64> {
+        u64::try_from(self.sec).ok().map(|s| s * 1_000_000_000 + u64::from(self.nanosec))
+    }
+}
+
+/// `std_msgs/msg/Header`.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Header {
+    /// When the data holds.
+    pub stamp: Time,
+    /// The frame the data is expressed in.
+    pub frame_id: String,
+}
+
+/// `geometry_msgs/msg/Point`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Point {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+}
+
+/// `geometry_msgs/msg/Vector3`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Vector3 {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+}
+
+/// `geometry_msgs/msg/Quaternion`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Quaternion {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+    /// w.
+    pub w: f64,
+}
+
+impl Default for Quaternion {
+    /// The identity (the definition's defaults).
+    fn default() -> Self {
+        Self { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }
+    }
+}
+
+/// `geometry_msgs/msg/Pose`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Pose {
+    /// Position.
+    pub position: Point,
+    /// Orientation.
+    pub orientation: Quaternion,
+}
+
+/// `geometry_msgs/msg/PoseStamped`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct PoseStamped {
+    /// Stamp and frame.
+    pub header: Header,
+    /// The pose.
+    pub pose: Pose,
+}
+
+/// `geometry_msgs/msg/PoseWithCovariance`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PoseWithCovariance {
+    /// The pose.
+    pub pose: Pose,
+    /// Row-major 6 × 6 covariance of (x, y, z, rotation about x, y, z).
+    #[serde(with = "BigArray")]
+    pub covariance: [f64; 36],
+}
+
+/// `geometry_msgs/msg/PoseWithCovarianceStamped`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PoseWithCovarianceStamped {
+    /// Stamp and frame.
+    pub header: Header,
+    /// The pose and its covariance.
+    pub pose: PoseWithCovariance,
+}
+
+/// `geometry_msgs/msg/Twist`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Twist {
+    /// Linear velocity.
+    pub linear: Vector3,
+    /// Angular velocity.
+    pub angular: Vector3,
+}
+
+/// `geometry_msgs/msg/TwistStamped`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct TwistStamped {
+    /// Stamp and frame.
+    pub header: Header,
+    /// The velocity.
+    pub twist: Twist,
+}
+
+/// `geometry_msgs/msg/PointStamped`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct PointStamped {
+    /// Stamp and frame.
+    pub header: Header,
+    /// The point.
+    pub point: Point,
+}
+
+/// The line between a schema's definitions.
+macro_rules! separator {
+    () => {
+        "================================================================================\n"
+    };
+}
+
+macro_rules! header_schema {
+    () => {
+        concat!(
+            separator!(),
+            "MSG: std_msgs/Header\n",
+            "builtin_interfaces/Time stamp\n",
+            "string frame_id\n",
+            separator!(),
+            "MSG: builtin_interfaces/Time\n",
+            "int32 sec\n",
+            "uint32 nanosec\n"
+        )
+    };
+}
+
+macro_rules! pose_schema {
+    () => {
+        concat!(
+            separator!(),
+            "MSG: geometry_msgs/Pose\n",
+            "geometry_msgs/Point position\n",
+            "geometry_msgs/Quaternion orientation\n",
+            point_schema!(),
+            separator!(),
+            "MSG: geometry_msgs/Quaternion\n",
+            "float64 x 0\n",
+            "float64 y 0\n",
+            "float64 z 0\n",
+            "float64 w 1\n"
+        )
+    };
+}
+
+macro_rules! point_schema {
+    () => {
+        concat!(separator!(), "MSG: geometry_msgs/Point\n", "float64 x\n", "float64 y\n", "float64 z\n")
+    };
+}
+
+impl RosMessage for PoseStamped {
+    const TYPE: &'static str = "geometry_msgs/msg/PoseStamped";
+    const SCHEMA: &'static str =
+        concat!("std_msgs/Header header\n", "geometry_msgs/Pose pose\n", header_schema!(), pose_schema!());
+    const HASH: &'static str = "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8";
+}
+
+impl RosMessage for PoseWithCovarianceStamped {
+    const TYPE: &'static str = "geometry_msgs/msg/PoseWithCovarianceStamped";
+    const SCHEMA: &'static str = concat!(
+        "std_msgs/Header header\n",
+        "geometry_msgs/PoseWithCovariance pose\n",
+        header_schema!(),
+        separator!(),
+        "MSG: geometry_msgs/PoseWithCovariance\n",
+        "geometry_msgs/Pose pose\n",
+        "float64[36] covariance\n",
+        pose_schema!()
+    );
+    const HASH: &'static str = "RIHS01_26432f9803e43727d3c8f668d1fdb3c630f548af631e2f4e31382371bfea3b6e";
+}
+
+impl RosMessage for TwistStamped {
+    const TYPE: &'static str = "geometry_msgs/msg/TwistStamped";
+    const SCHEMA: &'static str = concat!(
+        "std_msgs/Header header\n",
+        "geometry_msgs/Twist twist\n",
+        header_schema!(),
+        separator!(),
+        "MSG: geometry_msgs/Twist\n",
+        "geometry_msgs/Vector3 linear\n",
+        "geometry_msgs/Vector3 angular\n",
+        separator!(),
+        "MSG: geometry_msgs/Vector3\n",
+        "float64 x\n",
+        "float64 y\n",
+        "float64 z\n"
+    );
+    const HASH: &'static str = "RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64";
+}
+
+impl RosMessage for PointStamped {
+    const TYPE: &'static str = "geometry_msgs/msg/PointStamped";
+    const SCHEMA: &'static str =
+        concat!("std_msgs/Header header\n", "geometry_msgs/Point point\n", header_schema!(), point_schema!());
+    const HASH: &'static str = "RIHS01_4c0296af86e01e562e9e0405d138a01537247580076c58ea38d7923ac1045897";
+}
+
+/// A CDR payload that cannot be decoded.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CdrError {
+    /// Shorter than the 4-byte encapsulation header.
+    #[error("the payload has {0} bytes, fewer than the 4 of the CDR encapsulation header")]
+    Truncated(usize),
+    /// An encapsulation other than plain CDR (little- or big-endian).
+    #[error("encapsulation {0:#06x} is not plain CDR (0x0000 big-endian, 0x0001 little-endian)")]
+    Encapsulation(u16),
+    /// The body does not decode as the type.
+    #[error("the payload does not decode as {ty}: {reason}")]
+    Body {
+        /// The type expected.
+        ty: &'static str,
+        /// What the decoder said.
+        reason: String,
+    },
+}
+
+/// The CDR payload of `message` as ROS 2 sends it: the encapsulation header of little-endian
+/// plain CDR (`00 01 00 00`), then the body, aligned from its first byte.
+pub fn encode<M: RosMessage>(message: &M) -> Vec<u8> {
+    let mut bytes = vec![0x00, 0x01, 0x00, 0x00];
+    // The types above hold only numbers, fixed arrays and strings, which plain CDR always
+    // encodes: an error here is a bug of this module, not of its input.
+    let body =
+        cdr_encoding::to_vec::<M, LittleEndian>(message).expect("plain CDR encodes every common_interfaces type");
+    bytes.extend_from_slice(&body);
+    bytes
+}
+
+/// The message of a CDR payload (either byte order).
+///
+/// # Errors
+/// [`CdrError`] for a short payload, another encapsulation or a body that is not the type.
+pub fn decode<M: RosMessage>(payload: &[u8]) -> Result<M, CdrError> {
+    if payload.len() < 4 {
+        return Err(CdrError::Truncated(payload.len()));
+    }
+    let kind = u16::from_be_bytes([payload[0], payload[1]]);
+    let body = &payload[4..];
+    let decoded = match kind {
+        0x0001 => cdr_encoding::from_bytes::<M, LittleEndian>(body),
+        0x0000 => cdr_encoding::from_bytes::<M, BigEndian>(body),
+        other => return Err(CdrError::Encapsulation(other)),
+    };
+    decoded.map(|(m, _)| m).map_err(|e| CdrError::Body { ty: M::TYPE, reason: e.to_string() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pose_stamped() -> PoseStamped {
+        PoseStamped {
+            header: Header { stamp: Time { sec: 0, nanosec: 100_000_000 }, frame_id: "world".to_owned() },
+            pose: Pose { position: Point { x: 1.0, y: 2.0, z: 3.0 }, orientation: Quaternion::default() },
+        }
+    }
+
+    #[test]
+    fn a_pose_stamped_encodes_as_ros_2_does() {
+        // The bytes rosbags 0.11.9's `serialize_cdr` (an independent ROS 2 implementation)
+        // gives for this message: header, stamp (0 s, 10⁸ ns), "world" with its terminator and
+        // its length 6, padding to 8, then seven float64.
+        let expected = "000100000000000000e1f50506000000776f726c6400000000000000000000000000f03f\
+                        00000000000000400000000000000840000000000000000000000000000000000000000000\
+                        000000000000000000f03f";
+        let hex: String = encode(&pose_stamped()).iter().map(|b| format!("{b:02x}")).collect();
+        assert_eq!(hex, expected);
+    }
+
+    #[test]
+    fn every_type_round_trips_in_both_byte_orders() {
+        let m = pose_stamped();
+        assert_eq!(decode::<PoseStamped>(&encode(&m)).unwrap(), m);
+        let mut cov = [0.0; 36];
+        cov.iter_mut().enumerate().for_each(|(i, c)| *c = i as f64 * 0.5 - 3.0);
+        let c = PoseWithCovarianceStamped {
+            header: m.header.clone(),
+            pose: PoseWithCovariance { pose: m.pose, covariance: cov },
+        };
+        assert_eq!(decode::<PoseWithCovarianceStamped>(&encode(&c)).unwrap(), c);
+        let t = TwistStamped {
+            header: Header { stamp: Time { sec: 3, nanosec: 7 }, frame_id: "q".to_owned() },
+            twist: Twist { linear: Vector3 { x: 0.1, y: -0.2, z: 0.3 }, angular: Vector3::default() },
+        };
+        assert_eq!(decode::<TwistStamped>(&encode(&t)).unwrap(), t);
+        let p = PointStamped { header: Header::default(), point: Point { x: -1.5, y: 0.25, z: 9.0 } };
+        assert_eq!(decode::<PointStamped>(&encode(&p)).unwrap(), p);
+        // Big-endian: the same body with the other header and byte order.
+        let mut be = vec![0x00, 0x00, 0x00, 0x00];
+        be.extend(cdr_encoding::to_vec::<PointStamped, BigEndian>(&p).unwrap());
+        assert_eq!(decode::<PointStamped>(&be).unwrap(), p);
+    }
+
+    #[test]
+    fn bad_payloads_are_errors() {
+        assert_eq!(decode::<PointStamped>(&[0, 1]), Err(CdrError::Truncated(2)));
+        assert_eq!(decode::<PointStamped>(&[0, 2, 0, 0, 1, 2]), Err(CdrError::Encapsulation(2)));
+        let bytes = encode(&pose_stamped());
+        let err = decode::<PoseWithCovarianceStamped>(&bytes[..bytes.len() - 8]).unwrap_err();
+        assert!(matches!(err, CdrError::Body { ty: "geometry_msgs/msg/PoseWithCovarianceStamped", .. }), "{err}");
+    }
+
+    #[test]
+    fn nanoseconds_round_trip_through_time() {
+        for ns in [0, 1, 999_999_999, 1_000_000_000, 40_100_000_000] {
+            assert_eq!(Time::from_nanoseconds(ns).nanoseconds(), Some(ns));
+        }
+        assert_eq!(Time { sec: -1, nanosec: 0 }.nanoseconds(), None);
+    }
+}

@@ -1,0 +1,232 @@
+//! A flown episode written as a rosbag2 bag and read back with the MCAP reader: every message
+//! decodes as its type and holds the record's numbers to the bit, with the stamps and order of
+//! docs/MODEL.md §18. (CI also reads such a bag with `rosbags`, an independent ROS 2
+//! implementation: `tools/check_bag.py`.)
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use occtrack_core::Scenario;
+use occtrack_core::model::{Entity, Observer};
+use occtrack_planning::PlannerKind;
+use occtrack_ros::messages::{PointStamped, PoseStamped, PoseWithCovarianceStamped, RosMessage, TwistStamped, decode};
+use occtrack_ros::{BagError, BagWriter, EpisodeBagError, episode_bag};
+use occtrack_sim::{Episode, FlightOptions, fly};
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("occtrack-ros-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn episode(scenario: &Scenario, keep: bool) -> Episode {
+    let options = FlightOptions { timing: false, log_measurements: keep, keep_replay: keep, cancel: None };
+    fly(scenario, PlannerKind::Robust, options, |_| {}).unwrap().0
+}
+
+/// (topic, log time, schema name, payload) of every message, in file order.
+fn read(path: &std::path::Path) -> Vec<(String, u64, String, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            let schema = m.channel.schema.as_ref().unwrap();
+            assert_eq!(schema.encoding, "ros2msg");
+            assert_eq!(m.channel.message_encoding, "cdr");
+            assert_eq!(m.log_time, m.publish_time);
+            (m.channel.topic.clone(), m.log_time, schema.name.clone(), m.data.into_owned())
+        })
+        .collect()
+}
+
+#[test]
+fn a_bag_holds_every_record_of_the_episode_to_the_bit() {
+    let mut scenario = Scenario::default();
+    scenario.simulation.steps = 30;
+    let ep = episode(&scenario, true);
+    let dir = temp_dir("episode");
+    let summary = episode_bag(&ep, &scenario).unwrap().finish(&dir, "episode").unwrap();
+    assert_eq!(summary.mcap, dir.join("episode_0.mcap"));
+    let messages = read(&summary.mcap);
+    assert_eq!(messages.len() as u64, summary.messages);
+
+    let dt_ns = 100_000_000u64;
+    let n = scenario.team.count;
+    let mut by_topic: BTreeMap<String, Vec<(u64, Vec<u8>)>> = BTreeMap::new();
+    for (topic, t, schema, data) in &messages {
+        let expected_schema = match topic.rsplit('/').next().unwrap() {
+            "truth" => PoseStamped::TYPE,
+            "estimate" => PoseWithCovarianceStamped::TYPE,
+            "cmd_vel" => TwistStamped::TYPE,
+            _ if topic.contains("/sees/") => PointStamped::TYPE,
+            other => panic!("unexpected topic {topic} ({other})"),
+        };
+        assert_eq!(schema, expected_schema, "{topic}");
+        by_topic.entry(topic.clone()).or_default().push((*t, data.clone()));
+    }
+    // File order: stamps never decrease, and at one stamp the command comes last.
+    for w in messages.windows(2) {
+        let ((ta, a), (tb, b)) = ((&w[0].0, w[0].1), (&w[1].0, w[1].1));
+        let command_first = ta.ends_with("/cmd_vel") && !tb.ends_with("/cmd_vel");
+        assert!(b > a || (b == a && !command_first), "{tb} after {ta}");
+    }
+
+    for i in 0..n {
+        let truth = &by_topic[&format!("/occtrack/quadrotor{i}/truth")];
+        let est = &by_topic[&format!("/occtrack/quadrotor{i}/estimate")];
+        let cmd = &by_topic[&format!("/occtrack/quadrotor{i}/cmd_vel")];
+        assert_eq!((truth.len(), est.len(), cmd.len()), (30, 30, 30));
+        for (k, r) in ep.records.iter().enumerate() {
+            let t: PoseStamped = decode(&truth[k].1).unwrap();
+            let e: PoseWithCovarianceStamped = decode(&est[k].1).unwrap();
+            let u: TwistStamped = decode(&cmd[k].1).unwrap();
+            assert_eq!(
+                (truth[k].0, est[k].0, cmd[k].0),
+                ((k as u64 + 1) * dt_ns, (k as u64 + 1) * dt_ns, k as u64 * dt_ns)
+            );
+            assert_eq!(t.header.stamp.nanoseconds(), Some(truth[k].0));
+            assert_eq!(t.header.frame_id, "world");
+            let p = t.pose.position;
+            assert_eq!([p.x, p.y, p.z], [r.quadrotors[i].x, r.quadrotors[i].y, r.quadrotors[i].z]);
+            let q = e.pose.pose.position;
+            let qe = r.quadrotor_estimates[i];
+            assert_eq!([q.x, q.y, q.z], [qe.x, qe.y, qe.z]);
+            let c = &e.pose.covariance;
+            for a in 0..6 {
+                for b in 0..6 {
+                    let want = if a < 3 && b < 3 { r.quadrotor_covariances[i][(a, b)] } else { 0.0 };
+                    assert_eq!(c[6 * a + b], want, "quadrotor {i} step {k} covariance ({a}, {b})");
+                }
+            }
+            let v = u.twist.linear;
+            assert_eq!([v.x, v.y, v.z], [r.controls[i].x, r.controls[i].y, r.controls[i].z]);
+            assert_eq!(e.pose.pose.orientation.w, 1.0);
+        }
+    }
+    let target = &by_topic["/occtrack/target/truth"];
+    let target_est = &by_topic["/occtrack/target/estimate"];
+    for (k, r) in ep.records.iter().enumerate() {
+        let t: PoseStamped = decode(&target[k].1).unwrap();
+        let e: PoseWithCovarianceStamped = decode(&target_est[k].1).unwrap();
+        assert_eq!([t.pose.position.x, t.pose.position.y, t.pose.position.z], [r.target.x, r.target.y, 0.0]);
+        assert_eq!([e.pose.pose.position.x, e.pose.pose.position.y], [r.estimate.x, r.estimate.y]);
+        let c = &e.pose.covariance;
+        assert_eq!(
+            [c[0], c[1], c[6], c[7]],
+            [r.target_cov[(0, 0)], r.target_cov[(0, 1)], r.target_cov[(1, 0)], r.target_cov[(1, 1)]]
+        );
+        assert!(c.iter().enumerate().all(|(x, v)| [0, 1, 6, 7].contains(&x) || *v == 0.0));
+    }
+
+    // Every measurement fused, on its pair's topic, in its observer's frame.
+    let mut expected: BTreeMap<String, Vec<(u64, [f64; 3], String)>> = BTreeMap::new();
+    let mut count = 0;
+    for r in &ep.records {
+        for l in &r.measurement_log {
+            let (observer, z) = match l.pair.observer {
+                Observer::Camera(c) => {
+                    let cam = scenario.cameras[c].position;
+                    (format!("camera{c}"), [l.z.x - cam[0], l.z.y - cam[1], l.z.z - cam[2]])
+                }
+                Observer::Quadrotor(i) => (format!("quadrotor{i}"), [l.z.x, l.z.y, l.z.z]),
+            };
+            let observed = match l.pair.observed {
+                Entity::Quadrotor(i) => format!("quadrotor{i}"),
+                Entity::Target(_) => "target".to_owned(),
+            };
+            expected.entry(format!("/occtrack/{observer}/sees/{observed}")).or_default().push((
+                (r.step as u64 + 1) * dt_ns,
+                z,
+                observer,
+            ));
+            count += 1;
+        }
+    }
+    assert!(count > 100, "a vacuous check: {count} measurements");
+    let bag_count: usize = by_topic.iter().filter(|(t, _)| t.contains("/sees/")).map(|(_, v)| v.len()).sum();
+    assert_eq!(bag_count, count);
+    for (topic, want) in &expected {
+        let got = &by_topic[topic];
+        assert_eq!(got.len(), want.len(), "{topic}");
+        for ((t, data), (wt, z, frame)) in got.iter().zip(want) {
+            let p: PointStamped = decode(data).unwrap();
+            assert_eq!(*t, *wt);
+            assert_eq!(&p.header.frame_id, frame);
+            assert_eq!([p.point.x, p.point.y, p.point.z], *z, "{topic} at {t} ns");
+        }
+    }
+
+    // metadata.yaml: each topic's type hash and count, and the totals.
+    let meta = std::fs::read_to_string(dir.join("metadata.yaml")).unwrap();
+    assert!(meta.contains("  version: 9\n") && meta.contains("storage_identifier: mcap"), "{meta}");
+    assert!(meta.contains(&format!("  message_count: {}\n", messages.len())), "{meta}");
+    assert!(meta.contains("    - episode_0.mcap\n"), "{meta}");
+    assert!(meta.contains(&format!("  duration:\n    nanoseconds: {}\n", 30 * dt_ns)), "{meta}");
+    for (topic, msgs) in &by_topic {
+        let entry = format!("        name: {topic}\n");
+        let at = meta.find(&entry).unwrap_or_else(|| panic!("{topic} not in metadata.yaml"));
+        let block = &meta[at..];
+        let count_line = block.find("      message_count: ").unwrap();
+        let count: usize = block[count_line + 21..].lines().next().unwrap().parse().unwrap();
+        assert_eq!(count, msgs.len(), "{topic}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn several_targets_have_a_topic_each() {
+    let mut scenario = Scenario::default().with_target_count(2);
+    scenario.simulation.steps = 5;
+    let ep = episode(&scenario, true);
+    let dir = temp_dir("targets");
+    let summary = episode_bag(&ep, &scenario).unwrap().finish(&dir, "targets").unwrap();
+    let messages = read(&summary.mcap);
+    for j in 0..2 {
+        let truth: Vec<_> = messages.iter().filter(|m| m.0 == format!("/occtrack/target{j}/truth")).collect();
+        let est: Vec<_> = messages.iter().filter(|m| m.0 == format!("/occtrack/target{j}/estimate")).collect();
+        assert_eq!((truth.len(), est.len()), (5, 5));
+        for (k, r) in ep.records.iter().enumerate() {
+            let t: PoseStamped = decode(&truth[k].3).unwrap();
+            let e: PoseWithCovarianceStamped = decode(&est[k].3).unwrap();
+            assert_eq!([t.pose.position.x, t.pose.position.y], [r.targets[j].truth.x, r.targets[j].truth.y]);
+            assert_eq!(
+                [e.pose.pose.position.x, e.pose.pose.position.y],
+                [r.targets[j].estimate.x, r.targets[j].estimate.y]
+            );
+            assert_eq!(e.pose.covariance[7], r.targets[j].cov[(1, 1)]);
+        }
+    }
+    assert!(!messages.iter().any(|m| m.0 == "/occtrack/target/truth"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_episode_without_logs_or_a_topic_of_two_types_is_an_error() {
+    let mut scenario = Scenario::default();
+    scenario.simulation.steps = 3;
+    let err = episode_bag(&episode(&scenario, false), &scenario).unwrap_err();
+    assert!(matches!(err, EpisodeBagError::Missing { step: 0, option: "keep_replay = true", .. }), "{err}");
+    let mut bag = BagWriter::new();
+    bag.add("/a", 0, &PointStamped::default()).unwrap();
+    let err = bag.add("/a", 1, &TwistStamped::default()).unwrap_err();
+    assert!(matches!(err, BagError::TopicType { .. }), "{err}");
+    assert!(err.to_string().contains("/a") && err.to_string().contains("geometry_msgs/msg/TwistStamped"), "{err}");
+}
+
+#[test]
+fn stamps_are_k_dt_rounded_to_the_nanosecond() {
+    // 30 Hz: Δt is no whole number of nanoseconds; each stamp is k·Δt rounded on its own, so
+    // the stamps do not drift from the episode's time.
+    let mut scenario = Scenario::default();
+    scenario.world.dt = 1.0 / 30.0;
+    scenario.simulation.steps = 4;
+    let ep = episode(&scenario, true);
+    let dir = temp_dir("stamps");
+    let summary = episode_bag(&ep, &scenario).unwrap().finish(&dir, "stamps").unwrap();
+    let stamps: Vec<u64> =
+        read(&summary.mcap).into_iter().filter(|m| m.0 == "/occtrack/quadrotor0/truth").map(|m| m.1).collect();
+    assert_eq!(stamps, [33_333_333, 66_666_667, 100_000_000, 133_333_333]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
