@@ -5,6 +5,7 @@ mod numbers;
 mod output;
 mod plan;
 mod progress;
+mod replay;
 mod run;
 mod study;
 mod sweep;
@@ -55,6 +56,10 @@ enum Command {
     /// 3,000 episodes; 900 of them (m = 1, 3, 5; n = 3, 5; labelled, clutter 1 and 5) took 21 min
     /// on one core (2026-12-24).
     Targets(study::TargetsArgs),
+    /// The joint EKF run offline on a rosbag2 bag (written by `run --bag` or any tool): its
+    /// commands and measurements under the flight's scenario; writes steps.csv and
+    /// summary.json, with errors where the bag has the truth (docs/MODEL.md §18.1).
+    Replay(replay::ReplayArgs),
     /// Which measurements a team configuration gets: signed distance and availability of every
     /// ordered (observer, observed) pair, as JSON on stdout.
     Visibility {
@@ -94,6 +99,17 @@ pub fn load_scenario(path: Option<&Path>) -> Result<Scenario> {
     }
 }
 
+/// `scenario` with every `--set KEY=VALUE` of `sets` applied in order.
+pub fn with_settings(mut scenario: Scenario, sets: &[String]) -> Result<Scenario> {
+    for kv in sets {
+        let Some((key, value)) = kv.split_once('=') else {
+            anyhow::bail!("--set {kv}: expected KEY=VALUE, e.g. --set sensor.fov_x_deg=30");
+        };
+        scenario = scenario.with_setting(key.trim(), value).with_context(|| format!("--set {kv}"))?;
+    }
+    Ok(scenario)
+}
+
 fn main() {
     let cli = Cli::parse();
     output::install_interrupt_handler();
@@ -116,6 +132,7 @@ fn execute(cli: Cli) -> Result<()> {
         Command::Stress(args) => study::stress(args)?,
         Command::Scaling(args) => study::scaling(args)?,
         Command::Targets(args) => study::targets(args)?,
+        Command::Replay(args) => replay::replay(args)?,
         Command::Visibility { scene, config } => {
             let scenario = load_scenario(config.as_deref())?;
             let text = occtrack_core::input::read_file(&scene, occtrack_core::input::MAX_DATA_BYTES)

@@ -103,13 +103,7 @@ pub struct RunArgs {
 
 /// The scenario of the arguments: the file (or defaults) with the command-line overrides.
 fn scenario_of(args: &RunArgs) -> Result<Scenario> {
-    let mut s = crate::load_scenario(args.config.as_deref())?;
-    for kv in &args.set {
-        let Some((key, value)) = kv.split_once('=') else {
-            bail!("--set {kv}: expected KEY=VALUE, e.g. --set sensor.fov_x_deg=30");
-        };
-        s = s.with_setting(key.trim(), value).with_context(|| format!("--set {kv}"))?;
-    }
+    let mut s = crate::with_settings(crate::load_scenario(args.config.as_deref())?, &args.set)?;
     if let Some(n) = args.quadrotors {
         if s.team.positions.as_ref().is_some_and(|p| p.len() != n) {
             bail!(

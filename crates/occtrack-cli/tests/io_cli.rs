@@ -258,6 +258,28 @@ fn a_bag_folder_is_written_in_full_and_replaced_only_as_out_is() {
     assert!(first.status.success(), "{}", stderr(&first));
     assert_eq!(files(&bag), [".occtrack-output", "flight_0.mcap", "metadata.yaml"]);
     assert!(stderr(&first).contains("bag: "), "{}", stderr(&first));
+    // The bag replays to the run's estimates: the same cells of steps.csv, to the character.
+    let replayed = root.join("replayed");
+    let rep = occtrack(&["replay", "--bag", b, "--out", replayed.to_str().unwrap()]);
+    assert!(rep.status.success(), "{}", stderr(&rep));
+    let table = |p: PathBuf| -> Vec<std::collections::BTreeMap<String, String>> {
+        let text = std::fs::read_to_string(p).unwrap();
+        let mut lines = text.lines();
+        let head: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+        lines.map(|l| head.iter().cloned().zip(l.split(',').map(String::from)).collect()).collect()
+    };
+    let (ran, again) = (table(out.join("steps.csv")), table(replayed.join("steps.csv")));
+    assert_eq!(ran.len(), again.len());
+    for (a, b) in ran.iter().zip(&again) {
+        for col in
+            ["estimate_x_m", "estimate_y_m", "error_m", "target_trace", "q2_est_z_m", "q1_u_x_mps", "measurements"]
+        {
+            assert_eq!(a[col], b[col], "{col}");
+        }
+    }
+    // A folder that is no bag: an error that says so.
+    let none = occtrack(&["replay", "--bag", root.to_str().unwrap(), "--out", root.join("r2").to_str().unwrap()]);
+    assert!(!none.status.success() && stderr(&none).contains("no metadata.yaml and no .mcap"), "{}", stderr(&none));
     // Again without --force: refused, naming --bag's folder (the --out folder is checked first).
     let again =
         occtrack(&["run", "--steps", "4", "--no-timing", "--out", root.join("run2").to_str().unwrap(), "--bag", b]);

@@ -138,6 +138,12 @@ fn every_column_and_key_of_a_runs_files_is_in_the_tables_with_its_unit() {
     // Pixel cameras, bearing only and with depth (their measurement columns).
     run(&["run", "--steps", "5", "--no-timing", "--set", "sensor.model=pixel"], "pixel");
     run(&["run", "--steps", "5", "--no-timing", "--set", "sensor.model=pixel-depth"], "pixel-depth");
+    // Replays (§18.1): of a one-target bag with a planner beside, and of a two-target bag.
+    let bag = |name: &str| dir.join(name).to_string_lossy().into_owned();
+    run(&["run", "--steps", "5", "--no-timing", "--bag", &bag("bag1")], "bagged1");
+    run(&["run", "--steps", "5", "--targets", "2", "--no-timing", "--bag", &bag("bag2")], "bagged2");
+    run(&["replay", "--bag", &bag("bag1"), "--planner", "robust"], "replay1");
+    run(&["replay", "--bag", &bag("bag2"), "--targets", "2"], "replay2");
     // A run's files: the names of a one-target run, a two-target unlabelled run and the pixel
     // runs together (some names are only in one of them), each name in the table.
     let both = |file: &str, read: &dyn Fn(&Path) -> Vec<String>| -> Vec<String> {
@@ -161,6 +167,15 @@ fn every_column_and_key_of_a_runs_files_is_in_the_tables_with_its_unit() {
     check_names(&columns, "team/team_steps.csv", 'T', &header(&dir.join("team/team_steps.csv")));
     check_names(&keys, "run/summary.json", 'R', &both("summary.json", &json_keys));
     check_names(&keys, "team/summary.json", 'D', &json_keys(&dir.join("team/summary.json")));
+    let replays = |file: &str, read: &dyn Fn(&Path) -> Vec<String>| -> Vec<String> {
+        let mut names = read(&dir.join("replay1").join(file));
+        names.extend(
+            read(&dir.join("replay2").join(file)).into_iter().filter(|c| !names.contains(c)).collect::<Vec<_>>(),
+        );
+        names
+    };
+    check_names(&columns, "replay/steps.csv", 'P', &replays("steps.csv", &|p| header(p)));
+    check_names(&keys, "replay/summary.json", 'Y', &replays("summary.json", &json_keys));
     let _ = std::fs::remove_dir_all(&dir);
     // The matcher itself.
     assert!(matches("q{i}_true_{a}_m", "q12_true_z_m") && !matches("q{i}_true_{a}_m", "q_true_z_m"));

@@ -3,11 +3,17 @@
 //!
 //! - [`messages`]: the message types, their CDR encoding and their schemas and type hashes;
 //! - [`bag`]: a rosbag2 folder (MCAP storage) from messages;
-//! - [`episode`]: the topics of an episode ([`episode_bag`]).
+//! - [`episode`]: the topics of an episode ([`episode_bag`]);
+//! - [`reader`]: a bag's commands, measurements and truth ([`read_bag`]);
+//! - [`replay`]: the joint EKF run on them ([`replay()`]).
 
 pub mod bag;
 pub mod episode;
 pub mod messages;
+pub mod reader;
+pub mod replay;
 
 pub use bag::{BagError, BagSummary, BagWriter};
 pub use episode::{EpisodeBagError, episode_bag};
+pub use reader::{BagContents, BagReadError, read_bag};
+pub use replay::{Replay, ReplayError, ReplayStep, replay};

@@ -10,7 +10,7 @@ use occtrack_core::Scenario;
 use occtrack_core::model::{Entity, Observer};
 use occtrack_planning::PlannerKind;
 use occtrack_ros::messages::{PointStamped, PoseStamped, PoseWithCovarianceStamped, RosMessage, TwistStamped, decode};
-use occtrack_ros::{BagError, BagWriter, EpisodeBagError, episode_bag};
+use occtrack_ros::{BagError, BagReadError, BagWriter, EpisodeBagError, episode_bag};
 use occtrack_sim::{Episode, FlightOptions, fly};
 
 fn temp_dir(name: &str) -> PathBuf {
@@ -228,5 +228,140 @@ fn stamps_are_k_dt_rounded_to_the_nanosecond() {
     let stamps: Vec<u64> =
         read(&summary.mcap).into_iter().filter(|m| m.0 == "/occtrack/quadrotor0/truth").map(|m| m.1).collect();
     assert_eq!(stamps, [33_333_333, 66_666_667, 100_000_000, 133_333_333]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The largest difference between a replay's estimates and the episode's.
+fn replay_gap(ep: &Episode, r: &occtrack_ros::Replay) -> f64 {
+    assert_eq!(r.steps.len(), ep.records.len());
+    let mut worst: f64 = 0.0;
+    for (s, rec) in r.steps.iter().zip(&ep.records) {
+        for (a, b) in s.quadrotor_estimates.iter().zip(&rec.quadrotor_estimates) {
+            worst = worst.max((a - b).amax());
+        }
+        let targets: Vec<_> =
+            if rec.targets.is_empty() { vec![rec.estimate] } else { rec.targets.iter().map(|t| t.estimate).collect() };
+        for (a, b) in s.target_estimates.iter().zip(&targets) {
+            worst = worst.max((a - b).amax());
+        }
+        assert_eq!(s.measurements, rec.measurements, "step {}", rec.step);
+    }
+    worst
+}
+
+#[test]
+fn a_bag_replays_to_the_estimates_of_its_run() {
+    for (model, targets) in [("position", 1), ("pixel-depth", 1), ("pixel", 1), ("position", 2)] {
+        let mut scenario = Scenario::default().with_setting("sensor.model", model).unwrap();
+        if targets > 1 {
+            scenario = scenario.with_target_count(targets);
+        }
+        scenario.simulation.steps = 60;
+        let scenario = scenario.validated().unwrap();
+        let ep = episode(&scenario, true);
+        let dir = temp_dir(&format!("replay-{model}-{targets}"));
+        episode_bag(&ep, &scenario).unwrap().finish(&dir, "replay").unwrap();
+        let contents = occtrack_ros::read_bag(&dir).unwrap();
+        let r = occtrack_ros::replay(&scenario, &contents, None).unwrap();
+        let gap = replay_gap(&ep, &r);
+        assert!(gap <= 1e-9, "{model}, {targets} targets: replay off by {gap:e}");
+        assert_eq!(r.unused_measurements, 0);
+        // Errors against the bag's truth are the run's.
+        let (mean, ..) = r.errors().unwrap();
+        assert!((mean - ep.summary.mean_error_m).abs() < 1e-9, "{model}: {mean} vs {}", ep.summary.mean_error_m);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+/// A bag of `messages` (topic, stamp, message) written into a fresh folder.
+fn bag_of(name: &str, build: impl FnOnce(&mut BagWriter)) -> PathBuf {
+    let dir = temp_dir(name);
+    let mut bag = BagWriter::new();
+    build(&mut bag);
+    bag.finish(&dir, name).unwrap();
+    dir
+}
+
+#[test]
+fn bad_bags_are_errors_that_name_the_topic() {
+    let scenario = Scenario::default();
+    let cmd = |t: u64| TwistStamped {
+        header: occtrack_ros::messages::Header {
+            stamp: occtrack_ros::messages::Time::from_nanoseconds(t),
+            frame_id: "world".into(),
+        },
+        ..TwistStamped::default()
+    };
+    // Quadrotor 2's commands missing.
+    let dir = bag_of("missing", |b| {
+        for i in 0..2 {
+            b.add(&format!("/occtrack/quadrotor{i}/cmd_vel"), 0, &cmd(0)).unwrap();
+        }
+    });
+    let err = occtrack_ros::replay(&scenario, &occtrack_ros::read_bag(&dir).unwrap(), None).unwrap_err();
+    assert!(err.to_string().contains("/occtrack/quadrotor2/cmd_vel"), "{err}");
+    // Out-of-order stamps on a topic (the header's stamp; the log time is sorted).
+    let dir = bag_of("order", |b| {
+        b.add("/occtrack/quadrotor0/cmd_vel", 0, &cmd(200)).unwrap();
+        b.add("/occtrack/quadrotor0/cmd_vel", 1, &cmd(100)).unwrap();
+    });
+    let err = occtrack_ros::read_bag(&dir).unwrap_err();
+    assert!(matches!(err, BagReadError::OutOfOrder { index: 1, stamp: 100, previous: 200, .. }), "{err}");
+    assert!(err.to_string().contains("/occtrack/quadrotor0/cmd_vel"), "{err}");
+    // A known topic of another type.
+    let dir = bag_of("type", |b| b.add("/occtrack/quadrotor0/cmd_vel", 0, &PointStamped::default()).unwrap());
+    let err = occtrack_ros::read_bag(&dir).unwrap_err();
+    assert!(matches!(err, BagReadError::Type { expected: "geometry_msgs/msg/TwistStamped", .. }), "{err}");
+    assert!(err.to_string().contains("geometry_msgs/msg/PointStamped"), "{err}");
+    // A truncated file, at every tenth of its length: an error, never a panic.
+    let dir = bag_of("truncated", |b| {
+        for k in 0..50 {
+            b.add("/occtrack/quadrotor0/cmd_vel", k * 100, &cmd(k * 100)).unwrap();
+        }
+    });
+    let file = dir.join("truncated_0.mcap");
+    let bytes = std::fs::read(&file).unwrap();
+    for cut in (1..10).map(|t| bytes.len() * t / 10) {
+        std::fs::write(&file, &bytes[..cut]).unwrap();
+        let err = occtrack_ros::read_bag(&dir).unwrap_err();
+        assert!(matches!(err, BagReadError::Mcap { .. }), "cut at {cut}: {err}");
+    }
+    // No storage file at all.
+    let empty = temp_dir("empty");
+    assert!(matches!(occtrack_ros::read_bag(&empty).unwrap_err(), BagReadError::Storage(_)));
+    // Measurements by a camera the scenario does not have.
+    let dir = bag_of("camera", |b| {
+        for i in 0..3 {
+            b.add(&format!("/occtrack/quadrotor{i}/cmd_vel"), 0, &cmd(0)).unwrap();
+        }
+        b.add("/occtrack/camera4/sees/target", 100, &PointStamped::default()).unwrap();
+    });
+    let err = occtrack_ros::replay(&scenario, &occtrack_ros::read_bag(&dir).unwrap(), None).unwrap_err();
+    assert!(err.to_string().contains("camera4"), "{err}");
+    for d in ["missing", "order", "type", "truncated", "empty", "camera"] {
+        let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("occtrack-ros-{}-{d}", std::process::id())));
+    }
+}
+
+#[test]
+fn the_flights_planner_replayed_commands_what_was_executed() {
+    // Replayed with the run's own planner, the plan at each step is made on the same belief
+    // (to rounding: a fixed camera's point goes through −c + c), so it commands what the run
+    // executed; a different planner does not.
+    let mut scenario = Scenario::default();
+    scenario.simulation.steps = 40;
+    let ep = episode(&scenario, true);
+    let dir = temp_dir("planner");
+    episode_bag(&ep, &scenario).unwrap().finish(&dir, "planner").unwrap();
+    let contents = occtrack_ros::read_bag(&dir).unwrap();
+    let gap = |kind: PlannerKind| {
+        let mut planner = occtrack_planning::build_planner(kind, &scenario, 3, scenario.simulation.seed).unwrap();
+        let r = occtrack_ros::replay(&scenario, &contents, Some(planner.as_mut())).unwrap();
+        r.steps.iter().flat_map(|s| s.planned.iter().zip(&s.controls).map(|(p, u)| (p - u).amax())).fold(0.0, f64::max)
+    };
+    let same = gap(PlannerKind::Robust);
+    assert!(same <= 1e-6, "robust's replayed commands differ from the executed ones by {same:e}");
+    let other = gap(PlannerKind::Hausman2016);
+    assert!(other > 1e-3, "a different planner gives the same commands ({other:e}): the check is vacuous");
     let _ = std::fs::remove_dir_all(&dir);
 }
