@@ -106,7 +106,9 @@ def main():
     with Reader(bag) as r:
         for c, t, raw in r.messages():
             m = jazzy.deserialize_cdr(raw, c.msgtype)
-            stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            # A MarkerArray has no header of its own: its markers carry the stamp.
+            header = m.header if hasattr(m, "header") else m.markers[0].header
+            stamp = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
             if stamp != t:
                 fail(f"{c.topic}: header stamp {stamp} ns, log time {t} ns")
             msgs[c.topic].append(m)
@@ -179,6 +181,26 @@ def main():
             if t.pose.position.z != 0.0 or e.pose.pose.position.z != 0.0:
                 fail(f"{name} step {step}: z is not 0")
             check_cov(e.pose.covariance, 2, f"{name} step {step}")
+
+    # The 3D scene: one MarkerArray per step, bodies at the truth, the targets at theirs.
+    scenes = msgs["/occtrack/markers"]
+    if len(scenes) != k:
+        fail(f"/occtrack/markers: {len(scenes)} messages for {k} steps")
+    for row, scene in zip(steps, scenes):
+        step = int(row["step"])
+        if not all(at(step + 1)(stamp(mk)) for mk in scene.markers):
+            fail(f"/occtrack/markers step {step}: a marker is not stamped at the step's end")
+        by_ns = defaultdict(list)
+        for mk in scene.markers:
+            by_ns[mk.ns].append(mk)
+        counts = {ns: len(by_ns[ns]) for ns in ("bodies", "estimates", "quadrotor_cameras", "cameras", "targets", "target_estimates")}
+        if counts != {"bodies": n, "estimates": n, "quadrotor_cameras": n, "cameras": len(cameras), "targets": m, "target_estimates": m}:
+            fail(f"/occtrack/markers step {step}: markers per namespace {counts}")
+        for i, body in enumerate(by_ns["bodies"]):
+            for axis in "xyz":
+                same(getattr(body.pose.position, axis), row[f"q{i}_true_{axis}_m"], f"marker of quadrotor{i}'s body, step {step}")
+        tx = "target_x_m" if m == 1 else "target0_x_m"
+        same(by_ns["targets"][0].pose.position.x, row[tx], f"marker of the target, step {step}")
 
     # Measurements: every fused row of measurements.csv, in order per topic.
     def name_of(entity):

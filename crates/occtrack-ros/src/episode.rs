@@ -16,6 +16,7 @@
 //! | `/occtrack/target/truth` (`target{j}` with several) | `geometry_msgs/msg/PoseStamped` | `world` | the true position (z = 0) |
 //! | `/occtrack/target/estimate` (`target{j}`) | `geometry_msgs/msg/PoseWithCovarianceStamped` | `world` | the filter's position and its 2 × 2 covariance |
 //! | `/occtrack/{observer}/sees/{observed}` | `geometry_msgs/msg/PointStamped` | the observer | every measurement the filter fused |
+//! | `/occtrack/markers` | `visualization_msgs/msg/MarkerArray` | `world` | a 3D scene of the step ([`markers`]) |
 //!
 //! Orientations are the identity and their variances 0: the model's bodies and cameras keep
 //! the world's axes (level, no yaw; docs/MODEL.md §1), so a quadrotor's or a camera's frame is
@@ -28,16 +29,17 @@
 //! Unlabelled detections appear as the target the filter associated them with; those it took
 //! for clutter were not fused and are not in the bag.
 
-use nalgebra::{Matrix2, Matrix3, Vector3};
+use nalgebra::{Matrix2, Matrix3, Rotation3, UnitQuaternion, Vector3};
 use occtrack_core::Scenario;
+use occtrack_core::geometry::Frustum;
 use occtrack_core::model::{Entity, Observer};
 use occtrack_core::settings::SensorKind;
 use occtrack_sim::Episode;
 
 use crate::bag::{BagError, BagWriter};
 use crate::messages::{
-    Header, Point, PointStamped, Pose, PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, Quaternion, Time,
-    Twist, TwistStamped, Vector3 as RosVector3,
+    ColorRgba, Header, Marker, MarkerArray, Point, PointStamped, Pose, PoseStamped, PoseWithCovariance,
+    PoseWithCovarianceStamped, Quaternion, Time, Twist, TwistStamped, Vector3 as RosVector3,
 };
 
 /// An episode that cannot become a bag.
@@ -198,6 +200,166 @@ pub fn episode_bag(episode: &Episode, scenario: &Scenario) -> Result<BagWriter, 
             };
             bag.add(&format!("/occtrack/{name}/estimate"), held, &estimate)?;
         }
+        bag.add("/occtrack/markers", held, &markers(r, scenario, held))?;
     }
     Ok(bag)
+}
+
+const GREY: ColorRgba = ColorRgba { r: 0.45, g: 0.45, b: 0.5, a: 1.0 };
+const BLUE: ColorRgba = ColorRgba { r: 0.15, g: 0.35, b: 0.9, a: 0.35 };
+const RED: ColorRgba = ColorRgba { r: 0.85, g: 0.1, b: 0.1, a: 1.0 };
+const ORANGE: ColorRgba = ColorRgba { r: 1.0, g: 0.55, b: 0.0, a: 0.45 };
+const CAMERA: ColorRgba = ColorRgba { r: 0.1, g: 0.6, b: 0.3, a: 0.8 };
+
+/// The eigen-axes of a covariance as an orientation and the 2σ ellipsoid's diameters (4σ along
+/// each axis; a non-positive variance gives a flat axis).
+fn ellipsoid(cov: &Matrix3<f64>) -> (Quaternion, RosVector3) {
+    let sym = (cov + cov.transpose()) * 0.5;
+    let eig = sym.symmetric_eigen();
+    let mut axes = eig.eigenvectors;
+    if axes.determinant() < 0.0 {
+        axes.column_mut(2).neg_mut();
+    }
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(axes));
+    let d = |k: usize| 4.0 * eig.eigenvalues[k].max(0.0).sqrt();
+    (Quaternion { x: q.i, y: q.j, z: q.k, w: q.w }, RosVector3 { x: d(0), y: d(1), z: d(2) })
+}
+
+/// A ground covariance's 2σ ellipse as a flat cylinder: rotated about z to its eigen-axes, its
+/// diameters 4σ along each, 0.01 m thick.
+fn ellipse(cov: &Matrix2<f64>) -> (Quaternion, RosVector3) {
+    let eig = ((cov + cov.transpose()) * 0.5).symmetric_eigen();
+    let v = eig.eigenvectors.column(0);
+    let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), v.y.atan2(v.x));
+    let d = |k: usize| 4.0 * eig.eigenvalues[k].max(0.0).sqrt();
+    (Quaternion { x: q.i, y: q.j, z: q.k, w: q.w }, RosVector3 { x: d(0), y: d(1), z: 0.01 })
+}
+
+/// A camera's truncated pyramid at `p` as line segments: both depth planes' rectangles and the
+/// four lateral edges, the far plane raised to the ground where it lies below it (nothing
+/// below the ground can be seen).
+fn frustum_lines(frustum: &Frustum, p: &Vector3<f64>) -> Vec<Point> {
+    let corners = |d: f64| {
+        let h = frustum.half_widths(d);
+        [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)].map(|(sx, sy)| Point {
+            x: p.x + sx * h.x,
+            y: p.y + sy * h.y,
+            z: p.z - d,
+        })
+    };
+    let (near, far) = (corners(frustum.near), corners(frustum.far.min(p.z).max(frustum.near)));
+    let mut lines = Vec::with_capacity(24);
+    for k in 0..4 {
+        lines.extend([near[k], near[(k + 1) % 4], far[k], far[(k + 1) % 4], near[k], far[k]]);
+    }
+    lines
+}
+
+/// The 3D scene of one record at `stamp` (frame `world`), one marker per thing, replaced at
+/// every step by its namespace and id: `bodies` (each quadrotor's true body, a box of its
+/// polygon's extent and `quadrotor.body_height`), `estimates` (its estimate's 2σ ellipsoid),
+/// `cameras` and `quadrotor_cameras` (each frustum as lines, at the fixed camera and at the
+/// true quadrotor), `targets` (the true target, a 0.08 m sphere) and `target_estimates` (the
+/// estimate's 2σ ellipse, a flat cylinder); a frustum's far plane is cut at the ground. Needs the quadrotors' covariances (an episode
+/// flown with `keep_replay`).
+pub fn markers(r: &occtrack_sim::StepRecord, scenario: &Scenario, stamp: u64) -> MarkerArray {
+    let base = |ns: &str, id: usize, kind: i32, color: ColorRgba| Marker {
+        header: header(stamp, "world"),
+        ns: ns.to_owned(),
+        id: i32::try_from(id).unwrap_or(i32::MAX),
+        kind,
+        action: Marker::ADD,
+        color,
+        ..Marker::default()
+    };
+    let body = &scenario.quadrotor.body;
+    let extent = |a: usize| {
+        let (lo, hi) = body.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v[a]), hi.max(v[a])));
+        (hi - lo).max(0.0)
+    };
+    let size = RosVector3 { x: extent(0), y: extent(1), z: scenario.quadrotor.body_height };
+    let frustum = Frustum::from_settings(&scenario.sensor);
+    let mut markers = Vec::new();
+    for (i, p) in r.quadrotors.iter().enumerate() {
+        markers.push(Marker { pose: pose(p), scale: size, ..base("bodies", i, Marker::CUBE, GREY) });
+        let lines = frustum_lines(&frustum, p);
+        markers.push(Marker {
+            points: lines,
+            scale: RosVector3 { x: 0.01, ..RosVector3::default() },
+            ..base("quadrotor_cameras", i, Marker::LINE_LIST, CAMERA)
+        });
+    }
+    for (i, (p, cov)) in r.quadrotor_estimates.iter().zip(&r.quadrotor_covariances).enumerate() {
+        let (orientation, scale) = ellipsoid(cov);
+        let pose = Pose { position: Point { x: p.x, y: p.y, z: p.z }, orientation };
+        markers.push(Marker { pose, scale, ..base("estimates", i, Marker::SPHERE, BLUE) });
+    }
+    for (c, camera) in scenario.cameras.iter().enumerate() {
+        let lines = frustum_lines(&frustum, &Vector3::from(camera.position));
+        markers.push(Marker {
+            points: lines,
+            scale: RosVector3 { x: 0.01, ..RosVector3::default() },
+            ..base("cameras", c, Marker::LINE_LIST, CAMERA)
+        });
+    }
+    let targets: Vec<_> = if r.targets.is_empty() {
+        vec![(r.target, r.estimate, r.target_cov)]
+    } else {
+        r.targets.iter().map(|t| (t.truth, t.estimate, t.cov)).collect()
+    };
+    for (j, (truth, estimate, cov)) in targets.iter().enumerate() {
+        let ball = RosVector3 { x: 0.08, y: 0.08, z: 0.08 };
+        markers.push(Marker {
+            pose: pose(&Vector3::new(truth.x, truth.y, 0.0)),
+            scale: ball,
+            ..base("targets", j, Marker::SPHERE, RED)
+        });
+        let (orientation, scale) = ellipse(cov);
+        let pose = Pose { position: Point { x: estimate.x, y: estimate.y, z: 0.0 }, orientation };
+        markers.push(Marker { pose, scale, ..base("target_estimates", j, Marker::CYLINDER, ORANGE) });
+    }
+    MarkerArray { markers }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix2, Matrix3};
+
+    /// R · diag((d/4)²) · Rᵀ of a marker's orientation and diameters: the covariance it draws.
+    fn drawn(q: &Quaternion, d: [f64; 3]) -> Matrix3<f64> {
+        let r = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z)).to_rotation_matrix();
+        let s = Matrix3::from_diagonal(&Vector3::new(d[0], d[1], d[2]).map(|v| (v / 4.0).powi(2)));
+        r.matrix() * s * r.matrix().transpose()
+    }
+
+    #[test]
+    fn an_ellipsoid_marker_draws_its_covariance() {
+        // Covariances with correlated axes (A·Aᵀ of a fixed A) and a diagonal one: the
+        // marker's pose and diameters give back the matrix.
+        let a = Matrix3::new(0.3, 0.05, -0.02, 0.1, 0.2, 0.04, -0.06, 0.03, 0.15);
+        for cov in [a * a.transpose(), Matrix3::from_diagonal(&Vector3::new(0.01, 0.04, 0.0009))] {
+            let (q, s) = ellipsoid(&cov);
+            let back = drawn(&q, [s.x, s.y, s.z]);
+            assert!((back - cov).amax() < 1e-12, "{back} vs {cov}");
+        }
+        let c2 = Matrix2::new(0.04, 0.015, 0.015, 0.01);
+        let (q, s) = ellipse(&c2);
+        let back = drawn(&q, [s.x, s.y, 0.0]);
+        assert!((back.fixed_view::<2, 2>(0, 0) - c2).amax() < 1e-12, "{back}");
+        assert_eq!(s.z, 0.01);
+    }
+
+    #[test]
+    fn a_frustum_is_twelve_edges_between_its_depth_planes() {
+        let f = Frustum { tan_half_x: 0.5, tan_half_y: 0.25, near: 0.5, far: 2.0 };
+        let lines = frustum_lines(&f, &Vector3::new(1.0, 2.0, 4.0));
+        assert_eq!(lines.len(), 24);
+        // 1 m up, the far plane (2 m deep) is cut at the ground.
+        assert!(frustum_lines(&f, &Vector3::new(0.0, 0.0, 1.0)).iter().all(|p| p.z == 0.5 || p.z == 0.0));
+        let (xs, zs): (Vec<f64>, Vec<f64>) = lines.iter().map(|p| (p.x, p.z)).unzip();
+        assert_eq!(xs.iter().copied().fold(f64::NEG_INFINITY, f64::max), 1.0 + 2.0 * 0.5);
+        assert!(zs.iter().all(|&z| z == 3.5 || z == 2.0));
+        assert!(lines.iter().all(|p| (p.y - 2.0).abs() <= 0.25 * (4.0 - p.z) + 1e-12));
+    }
 }

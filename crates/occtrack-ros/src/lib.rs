@@ -3,7 +3,7 @@
 //!
 //! - [`messages`]: the message types, their CDR encoding and their schemas and type hashes;
 //! - [`bag`]: a rosbag2 folder (MCAP storage) from messages;
-//! - [`episode`]: the topics of an episode ([`episode_bag`]);
+//! - [`episode`]: the topics of an episode ([`episode_bag`]) and a step's 3D scene;
 //! - [`reader`]: a bag's commands, measurements and truth ([`read_bag`]);
 //! - [`replay`]: the joint EKF run on them ([`replay()`]).
 

@@ -165,6 +165,121 @@ pub struct PointStamped {
     pub point: Point,
 }
 
+/// `std_msgs/msg/ColorRGBA`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ColorRgba {
+    /// Red, 0–1.
+    pub r: f32,
+    /// Green, 0–1.
+    pub g: f32,
+    /// Blue, 0–1.
+    pub b: f32,
+    /// Opacity, 0–1.
+    pub a: f32,
+}
+
+/// `builtin_interfaces/msg/Duration`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Duration {
+    /// Whole seconds.
+    pub sec: i32,
+    /// Nanoseconds past `sec`.
+    pub nanosec: u32,
+}
+
+/// `sensor_msgs/msg/CompressedImage` (a marker's texture; occtrack leaves it empty).
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct CompressedImage {
+    /// Stamp and frame.
+    pub header: Header,
+    /// The encoding, e.g. `png`.
+    pub format: String,
+    /// The bytes.
+    pub data: Vec<u8>,
+}
+
+/// `visualization_msgs/msg/UVCoordinate`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct UvCoordinate {
+    /// u.
+    pub u: f32,
+    /// v.
+    pub v: f32,
+}
+
+/// `visualization_msgs/msg/MeshFile` (a marker's mesh; occtrack leaves it empty).
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct MeshFile {
+    /// The file's name.
+    pub filename: String,
+    /// Its bytes.
+    pub data: Vec<u8>,
+}
+
+/// `visualization_msgs/msg/Marker` (Jazzy: with texture and mesh fields).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Marker {
+    /// Stamp and frame.
+    pub header: Header,
+    /// Namespace: with `id`, which marker a message replaces.
+    pub ns: String,
+    /// Identifier within `ns`.
+    pub id: i32,
+    /// Shape ([`Marker::CUBE`], [`Marker::SPHERE`], [`Marker::CYLINDER`], [`Marker::LINE_LIST`], …).
+    #[serde(rename = "type")]
+    pub kind: i32,
+    /// [`Marker::ADD`] (add or replace).
+    pub action: i32,
+    /// The shape's pose.
+    pub pose: Pose,
+    /// Its size along its axes (a line list: the line width in x).
+    pub scale: Vector3,
+    /// Its colour.
+    pub color: ColorRgba,
+    /// How long it stays (0: until replaced).
+    pub lifetime: Duration,
+    /// Whether it follows its frame.
+    pub frame_locked: bool,
+    /// A line list's end points, in pairs.
+    pub points: Vec<Point>,
+    /// Per-point colours (empty: `color`).
+    pub colors: Vec<ColorRgba>,
+    /// Texture (unused).
+    pub texture_resource: String,
+    /// Texture (unused).
+    pub texture: CompressedImage,
+    /// Texture coordinates (unused).
+    pub uv_coordinates: Vec<UvCoordinate>,
+    /// Text (unused).
+    pub text: String,
+    /// Mesh (unused).
+    pub mesh_resource: String,
+    /// Mesh (unused).
+    pub mesh_file: MeshFile,
+    /// Mesh (unused).
+    pub mesh_use_embedded_materials: bool,
+}
+
+impl Marker {
+    /// A box.
+    pub const CUBE: i32 = 1;
+    /// An ellipsoid (scale: its diameters).
+    pub const SPHERE: i32 = 2;
+    /// An elliptic cylinder along its z axis.
+    pub const CYLINDER: i32 = 3;
+    /// Line segments between consecutive pairs of `points`.
+    pub const LINE_LIST: i32 = 5;
+    /// Add, or replace the marker of the same `ns` and `id`.
+    pub const ADD: i32 = 0;
+}
+
+/// `visualization_msgs/msg/MarkerArray`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct MarkerArray {
+    /// The markers.
+    pub markers: Vec<Marker>,
+}
+
 /// The line between a schema's definitions.
 macro_rules! separator {
     () => {
@@ -209,6 +324,82 @@ macro_rules! point_schema {
     () => {
         concat!(separator!(), "MSG: geometry_msgs/Point\n", "float64 x\n", "float64 y\n", "float64 z\n")
     };
+}
+
+impl RosMessage for MarkerArray {
+    const TYPE: &'static str = "visualization_msgs/msg/MarkerArray";
+    const SCHEMA: &'static str = concat!(
+        "visualization_msgs/Marker[] markers\n",
+        separator!(),
+        "MSG: visualization_msgs/Marker\n",
+        "int32 ARROW=0\n",
+        "int32 CUBE=1\n",
+        "int32 SPHERE=2\n",
+        "int32 CYLINDER=3\n",
+        "int32 LINE_STRIP=4\n",
+        "int32 LINE_LIST=5\n",
+        "int32 CUBE_LIST=6\n",
+        "int32 SPHERE_LIST=7\n",
+        "int32 POINTS=8\n",
+        "int32 TEXT_VIEW_FACING=9\n",
+        "int32 MESH_RESOURCE=10\n",
+        "int32 TRIANGLE_LIST=11\n",
+        "int32 ARROW_STRIP=12\n",
+        "int32 ADD=0\n",
+        "int32 MODIFY=0\n",
+        "int32 DELETE=2\n",
+        "int32 DELETEALL=3\n",
+        "std_msgs/Header header\n",
+        "string ns\n",
+        "int32 id\n",
+        "int32 type\n",
+        "int32 action\n",
+        "geometry_msgs/Pose pose\n",
+        "geometry_msgs/Vector3 scale\n",
+        "std_msgs/ColorRGBA color\n",
+        "builtin_interfaces/Duration lifetime\n",
+        "bool frame_locked\n",
+        "geometry_msgs/Point[] points\n",
+        "std_msgs/ColorRGBA[] colors\n",
+        "string texture_resource\n",
+        "sensor_msgs/CompressedImage texture\n",
+        "visualization_msgs/UVCoordinate[] uv_coordinates\n",
+        "string text\n",
+        "string mesh_resource\n",
+        "visualization_msgs/MeshFile mesh_file\n",
+        "bool mesh_use_embedded_materials\n",
+        header_schema!(),
+        pose_schema!(),
+        separator!(),
+        "MSG: geometry_msgs/Vector3\n",
+        "float64 x\n",
+        "float64 y\n",
+        "float64 z\n",
+        separator!(),
+        "MSG: std_msgs/ColorRGBA\n",
+        "float32 r\n",
+        "float32 g\n",
+        "float32 b\n",
+        "float32 a\n",
+        separator!(),
+        "MSG: builtin_interfaces/Duration\n",
+        "int32 sec\n",
+        "uint32 nanosec\n",
+        separator!(),
+        "MSG: sensor_msgs/CompressedImage\n",
+        "std_msgs/Header header\n",
+        "string format\n",
+        "uint8[] data\n",
+        separator!(),
+        "MSG: visualization_msgs/UVCoordinate\n",
+        "float32 u\n",
+        "float32 v\n",
+        separator!(),
+        "MSG: visualization_msgs/MeshFile\n",
+        "string filename\n",
+        "uint8[] data\n"
+    );
+    const HASH: &'static str = "RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf";
 }
 
 impl RosMessage for PoseStamped {

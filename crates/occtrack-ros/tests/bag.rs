@@ -9,7 +9,9 @@ use std::path::PathBuf;
 use occtrack_core::Scenario;
 use occtrack_core::model::{Entity, Observer};
 use occtrack_planning::PlannerKind;
-use occtrack_ros::messages::{PointStamped, PoseStamped, PoseWithCovarianceStamped, RosMessage, TwistStamped, decode};
+use occtrack_ros::messages::{
+    Marker, MarkerArray, PointStamped, PoseStamped, PoseWithCovarianceStamped, RosMessage, TwistStamped, decode,
+};
 use occtrack_ros::{BagError, BagReadError, BagWriter, EpisodeBagError, episode_bag};
 use occtrack_sim::{Episode, FlightOptions, fly};
 
@@ -60,6 +62,7 @@ fn a_bag_holds_every_record_of_the_episode_to_the_bit() {
             "truth" => PoseStamped::TYPE,
             "estimate" => PoseWithCovarianceStamped::TYPE,
             "cmd_vel" => TwistStamped::TYPE,
+            "markers" => MarkerArray::TYPE,
             _ if topic.contains("/sees/") => PointStamped::TYPE,
             other => panic!("unexpected topic {topic} ({other})"),
         };
@@ -118,6 +121,28 @@ fn a_bag_holds_every_record_of_the_episode_to_the_bit() {
             [r.target_cov[(0, 0)], r.target_cov[(0, 1)], r.target_cov[(1, 0)], r.target_cov[(1, 1)]]
         );
         assert!(c.iter().enumerate().all(|(x, v)| [0, 1, 6, 7].contains(&x) || *v == 0.0));
+    }
+
+    // The scene: per step, each quadrotor's body at its truth, its estimate's ellipsoid, each
+    // frustum, the target and its ellipse.
+    let scenes = &by_topic["/occtrack/markers"];
+    assert_eq!(scenes.len(), 30);
+    for (k, r) in ep.records.iter().enumerate() {
+        assert_eq!(scenes[k].0, (k as u64 + 1) * dt_ns);
+        let a: MarkerArray = decode(&scenes[k].1).unwrap();
+        let of = |ns: &str| a.markers.iter().filter(|m| m.ns == ns).collect::<Vec<_>>();
+        assert_eq!((of("bodies").len(), of("estimates").len(), of("quadrotor_cameras").len()), (n, n, n));
+        assert_eq!((of("cameras").len(), of("targets").len(), of("target_estimates").len()), (1, 1, 1));
+        for (i, b) in of("bodies").iter().enumerate() {
+            let p = b.pose.position;
+            assert_eq!(
+                (b.id, b.kind, [p.x, p.y, p.z]),
+                (i as i32, Marker::CUBE, [r.quadrotors[i].x, r.quadrotors[i].y, r.quadrotors[i].z])
+            );
+        }
+        let t = of("targets")[0].pose.position;
+        assert_eq!([t.x, t.y], [r.target.x, r.target.y]);
+        assert!(of("cameras")[0].points.len() == 24 && of("cameras")[0].points.iter().all(|p| p.z < 4.0));
     }
 
     // Every measurement fused, on its pair's topic, in its observer's frame.
