@@ -252,9 +252,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let bag = match (bag_dir, &args.bag) {
         (Some(staged), Some(b)) => {
             let name = b.file_name().map_or_else(|| "occtrack".to_owned(), |n| n.to_string_lossy().into_owned());
-            let written = occtrack_ros::episode_bag(&episode, &scenario)
-                .context("cannot turn the episode into a bag")?
-                .finish(staged.path(), &name)
+            let written = occtrack_ros::write_episode_bag(&episode, &scenario, staged.path(), &name)
                 .with_context(|| format!("cannot write the bag into {}", b.display()))?;
             Some((staged, written))
         }

@@ -2,13 +2,15 @@
 //! CDR messages, uncompressed), which `ros2 bag`, Foxglove and `rosbags` open without any
 //! definitions of ours.
 //!
-//! [`BagWriter`] collects messages in memory and writes the folder in [`BagWriter::finish`]:
-//! the MCAP file with its messages ordered by stamp (log and publish time are the stamp;
-//! equal stamps keep the order they were added in), then `metadata.yaml` (rosbag2's format
-//! version 9, that of Jazzy). `metadata.yaml` is written by hand: its layout is fixed, and no
-//! maintained YAML serializer is among the project's dependencies (serde_yaml is archived).
+//! [`BagWriter`] streams: each message goes into the MCAP file as it is added (stamps must
+//! not decrease; log and publish time are the stamp), so a long episode's bag does not sit in
+//! memory; [`BagWriter::finish`] writes the MCAP summary and then `metadata.yaml` (rosbag2's
+//! format version 9, that of Jazzy), which needs the counts. `metadata.yaml` is written by
+//! hand: its layout is fixed, and no maintained YAML serializer is among the project's
+//! dependencies (serde_yaml is archived).
 
 use std::collections::BTreeMap;
+use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
@@ -43,6 +45,18 @@ pub enum BagError {
         /// The other type.
         second: &'static str,
     },
+    /// A message stamped before the one added before it.
+    #[error(
+        "topic {topic}: a message stamped {stamp} ns follows one stamped {last} ns (a bag is written in stamp order)"
+    )]
+    Order {
+        /// The topic.
+        topic: String,
+        /// Its stamp.
+        stamp: u64,
+        /// The latest stamp so far.
+        last: u64,
+    },
 }
 
 /// One topic of a bag.
@@ -50,18 +64,29 @@ pub enum BagError {
 struct Topic {
     name: String,
     ty: &'static str,
-    schema: &'static str,
     hash: &'static str,
+    channel: u16,
     count: u64,
 }
 
-/// A rosbag2 folder being assembled.
-#[derive(Debug, Default)]
+/// A rosbag2 folder being written.
 pub struct BagWriter {
+    dir: PathBuf,
+    file: String,
+    path: PathBuf,
+    writer: mcap::Writer<BufWriter<File>>,
     topics: Vec<Topic>,
     index: BTreeMap<String, usize>,
-    /// (stamp in ns, topic index, CDR payload), in the order added.
-    messages: Vec<(u64, usize, Vec<u8>)>,
+    schemas: BTreeMap<&'static str, u16>,
+    /// (first, last) stamp so far.
+    span: Option<(u64, u64)>,
+    messages: u64,
+}
+
+impl std::fmt::Debug for BagWriter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("BagWriter").field("path", &self.path).field("messages", &self.messages).finish_non_exhaustive()
+    }
 }
 
 /// What [`BagWriter::finish`] wrote.
@@ -76,120 +101,121 @@ pub struct BagSummary {
 }
 
 impl BagWriter {
-    /// An empty bag.
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// Adds `message` on `topic`, stamped `stamp_ns` (nanoseconds of simulation time).
+    /// Starts the bag in the folder `dir` (which must exist): its storage file is
+    /// `<name>_0.mcap`, as rosbag2 names the first file of a bag folder called `<name>`.
     ///
     /// # Errors
-    /// [`BagError::TopicType`] when `topic` already carries another type.
-    pub fn add<M: RosMessage>(&mut self, topic: &str, stamp_ns: u64, message: &M) -> Result<(), BagError> {
-        let k = match self.index.get(topic) {
-            Some(&k) => {
-                if self.topics[k].ty != M::TYPE {
-                    return Err(BagError::TopicType {
-                        topic: topic.to_owned(),
-                        first: self.topics[k].ty,
-                        second: M::TYPE,
-                    });
-                }
-                k
-            }
-            None => {
-                self.topics.push(Topic {
-                    name: topic.to_owned(),
-                    ty: M::TYPE,
-                    schema: M::SCHEMA,
-                    hash: M::HASH,
-                    count: 0,
-                });
-                self.index.insert(topic.to_owned(), self.topics.len() - 1);
-                self.topics.len() - 1
-            }
-        };
-        self.topics[k].count += 1;
-        self.messages.push((stamp_ns, k, encode(message)));
-        Ok(())
-    }
-
-    /// Messages added so far.
-    pub fn len(&self) -> usize {
-        self.messages.len()
-    }
-
-    /// Whether nothing was added.
-    pub fn is_empty(&self) -> bool {
-        self.messages.is_empty()
-    }
-
-    /// Writes the bag into the folder `dir` (which must exist): `metadata.yaml` and
-    /// `<name>_0.mcap`, as rosbag2 names the storage file of a bag folder called `<name>`.
-    ///
-    /// # Errors
-    /// [`BagError`] when a file cannot be written.
-    pub fn finish(mut self, dir: &Path, name: &str) -> Result<BagSummary, BagError> {
+    /// [`BagError`] when the file cannot be created.
+    pub fn create(dir: &Path, name: &str) -> Result<Self, BagError> {
         let file = format!("{name}_0.mcap");
         let path = dir.join(&file);
-        let io = |path: &Path| {
-            let path = path.to_path_buf();
-            move |source| BagError::Io { path, source }
-        };
-        let mcap_err = |reason: mcap::McapError| BagError::Mcap { path: path.clone(), reason: reason.to_string() };
-        // A stable sort: equal stamps keep the order they were added in (a measurement before
-        // the command of the same instant, as they happened).
-        self.messages.sort_by_key(|m| m.0);
-        let out = std::fs::File::create(&path).map_err(io(&path))?;
+        let out = File::create(&path).map_err(|source| BagError::Io { path: path.clone(), source })?;
         let options = mcap::WriteOptions::new()
             .compression(None)
             .profile("ros2")
             .library(concat!("occtrack-", env!("CARGO_PKG_VERSION")));
-        let mut writer = options.create(BufWriter::new(out)).map_err(mcap_err)?;
-        let mut channels = Vec::with_capacity(self.topics.len());
-        let mut schemas: BTreeMap<&str, u16> = BTreeMap::new();
-        for t in &self.topics {
-            let schema = match schemas.get(t.ty) {
-                Some(&id) => id,
-                None => {
-                    let id = writer.add_schema(t.ty, "ros2msg", t.schema.as_bytes()).map_err(mcap_err)?;
-                    schemas.insert(t.ty, id);
-                    id
-                }
-            };
-            let metadata = BTreeMap::from([
-                ("offered_qos_profiles".to_owned(), "[]".to_owned()),
-                ("topic_type_hash".to_owned(), t.hash.to_owned()),
-            ]);
-            channels.push(writer.add_channel(schema, &t.name, "cdr", &metadata).map_err(mcap_err)?);
-        }
+        let mut writer = options
+            .create(BufWriter::new(out))
+            .map_err(|e| BagError::Mcap { path: path.clone(), reason: e.to_string() })?;
         writer
             .write_metadata(&mcap::records::Metadata {
                 name: "rosbag2".to_owned(),
                 metadata: BTreeMap::from([("ros_distro".to_owned(), "jazzy".to_owned())]),
             })
-            .map_err(mcap_err)?;
-        for (sequence, (stamp, k, payload)) in self.messages.iter().enumerate() {
-            let header = mcap::records::MessageHeader {
-                channel_id: channels[*k],
-                sequence: u32::try_from(sequence).unwrap_or(u32::MAX),
-                log_time: *stamp,
-                publish_time: *stamp,
-            };
-            writer.write_to_known_channel(&header, payload).map_err(mcap_err)?;
-        }
-        writer.finish().map_err(mcap_err)?;
-        let mut inner = writer.into_inner();
-        inner.flush().map_err(io(&path))?;
-        drop(inner);
+            .map_err(|e| BagError::Mcap { path: path.clone(), reason: e.to_string() })?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            file,
+            path,
+            writer,
+            topics: Vec::new(),
+            index: BTreeMap::new(),
+            schemas: BTreeMap::new(),
+            span: None,
+            messages: 0,
+        })
+    }
 
-        let start = self.messages.first().map_or(0, |m| m.0);
-        let duration = self.messages.last().map_or(0, |m| m.0) - start;
-        let total = self.messages.len() as u64;
-        let yaml = metadata_yaml(&self.topics, &file, start, duration, total);
+    fn mcap_error(&self, e: mcap::McapError) -> BagError {
+        BagError::Mcap { path: self.path.clone(), reason: e.to_string() }
+    }
+
+    /// Writes `message` on `topic`, stamped `stamp_ns` (nanoseconds of simulation time; not
+    /// before the stamp of the message added before it).
+    ///
+    /// # Errors
+    /// [`BagError::TopicType`] when `topic` already carries another type, [`BagError::Order`]
+    /// for a stamp before the last one, [`BagError::Mcap`] when the file cannot be written.
+    pub fn add<M: RosMessage>(&mut self, topic: &str, stamp_ns: u64, message: &M) -> Result<(), BagError> {
+        if let Some((_, last)) = self.span
+            && stamp_ns < last
+        {
+            return Err(BagError::Order { topic: topic.to_owned(), stamp: stamp_ns, last });
+        }
+        let k = match self.index.get(topic) {
+            Some(&k) if self.topics[k].ty != M::TYPE => {
+                return Err(BagError::TopicType { topic: topic.to_owned(), first: self.topics[k].ty, second: M::TYPE });
+            }
+            Some(&k) => k,
+            None => {
+                let schema = match self.schemas.get(M::TYPE) {
+                    Some(&id) => id,
+                    None => {
+                        let id = self.writer.add_schema(M::TYPE, "ros2msg", M::SCHEMA.as_bytes());
+                        let id = id.map_err(|e| self.mcap_error(e))?;
+                        self.schemas.insert(M::TYPE, id);
+                        id
+                    }
+                };
+                let metadata = BTreeMap::from([
+                    ("offered_qos_profiles".to_owned(), "[]".to_owned()),
+                    ("topic_type_hash".to_owned(), M::HASH.to_owned()),
+                ]);
+                let channel =
+                    self.writer.add_channel(schema, topic, "cdr", &metadata).map_err(|e| self.mcap_error(e))?;
+                self.topics.push(Topic { name: topic.to_owned(), ty: M::TYPE, hash: M::HASH, channel, count: 0 });
+                self.index.insert(topic.to_owned(), self.topics.len() - 1);
+                self.topics.len() - 1
+            }
+        };
+        let header = mcap::records::MessageHeader {
+            channel_id: self.topics[k].channel,
+            sequence: u32::try_from(self.messages).unwrap_or(u32::MAX),
+            log_time: stamp_ns,
+            publish_time: stamp_ns,
+        };
+        self.writer.write_to_known_channel(&header, &encode(message)).map_err(|e| self.mcap_error(e))?;
+        self.topics[k].count += 1;
+        self.messages += 1;
+        self.span = Some(self.span.map_or((stamp_ns, stamp_ns), |(first, _)| (first, stamp_ns)));
+        Ok(())
+    }
+
+    /// Messages written so far.
+    pub fn len(&self) -> u64 {
+        self.messages
+    }
+
+    /// Whether nothing was written.
+    pub fn is_empty(&self) -> bool {
+        self.messages == 0
+    }
+
+    /// Ends the MCAP file and writes `metadata.yaml`.
+    ///
+    /// # Errors
+    /// [`BagError`] when a file cannot be written.
+    pub fn finish(mut self) -> Result<BagSummary, BagError> {
+        self.writer.finish().map_err(|e| self.mcap_error(e))?;
+        let Self { dir, file, path, writer, topics, span, messages, .. } = self;
+        let mut inner = writer.into_inner();
+        inner.flush().map_err(|source| BagError::Io { path: path.clone(), source })?;
+        drop(inner);
+        let (start, last) = span.unwrap_or((0, 0));
+        let yaml = metadata_yaml(&topics, &file, start, last - start, messages);
         let meta = dir.join("metadata.yaml");
-        std::fs::write(&meta, yaml).map_err(io(&meta))?;
-        Ok(BagSummary { mcap: path, messages: total, topics: self.topics.len() })
+        std::fs::write(&meta, yaml).map_err(|source| BagError::Io { path: meta, source })?;
+        Ok(BagSummary { mcap: path, messages, topics: topics.len() })
     }
 }
 

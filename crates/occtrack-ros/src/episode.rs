@@ -36,7 +36,7 @@ use occtrack_core::model::{Entity, Observer};
 use occtrack_core::settings::SensorKind;
 use occtrack_sim::Episode;
 
-use crate::bag::{BagError, BagWriter};
+use crate::bag::{BagError, BagSummary, BagWriter};
 use crate::messages::{
     ColorRgba, Header, Marker, MarkerArray, Point, PointStamped, Pose, PoseStamped, PoseWithCovariance,
     PoseWithCovarianceStamped, Quaternion, Time, Twist, TwistStamped, Vector3 as RosVector3,
@@ -105,13 +105,20 @@ fn ground_covariance(cov: &Matrix2<f64>) -> [f64; 36] {
     covariance(&m)
 }
 
-/// The bag of `episode`, flown under `scenario` with measurement logging and the quadrotors'
-/// covariances kept (`FlightOptions { log_measurements: true, keep_replay: true, .. }`).
+/// Writes the bag of `episode`, flown under `scenario` with measurement logging and the
+/// quadrotors' covariances kept (`FlightOptions { log_measurements: true, keep_replay: true, .. }`),
+/// into the folder `dir` (which must exist) as the bag `name` ([`BagWriter::create`]).
 ///
 /// # Errors
-/// [`EpisodeBagError::Missing`] for an episode flown without them; [`EpisodeBagError::TimeStep`]
-/// for stamps that do not fit a ROS time.
-pub fn episode_bag(episode: &Episode, scenario: &Scenario) -> Result<BagWriter, EpisodeBagError> {
+/// [`EpisodeBagError::Missing`] for an episode flown without them (checked before anything is
+/// written); [`EpisodeBagError::TimeStep`] for stamps that do not fit a ROS time;
+/// [`EpisodeBagError::Bag`] when the bag cannot be written.
+pub fn write_episode_bag(
+    episode: &Episode,
+    scenario: &Scenario,
+    dir: &std::path::Path,
+    name: &str,
+) -> Result<BagSummary, EpisodeBagError> {
     let dt = scenario.world.dt;
     let last = episode.records.last().map_or(0, |r| r.step + 1) as f64;
     // Stamps in whole nanoseconds, each rounded from k·Δt (Δt need not be a whole number of
@@ -123,9 +130,7 @@ pub fn episode_bag(episode: &Episode, scenario: &Scenario) -> Result<BagWriter, 
     let m = scenario.target_count();
     let sensor = scenario.sensor.model;
     let image = sensor != SensorKind::Position;
-    let mut bag = BagWriter::new();
     for r in &episode.records {
-        let (issued, held) = (stamp(r.step), stamp(r.step + 1));
         if r.quadrotor_covariances.len() != r.quadrotors.len() {
             return Err(EpisodeBagError::Missing {
                 step: r.step,
@@ -140,6 +145,10 @@ pub fn episode_bag(episode: &Episode, scenario: &Scenario) -> Result<BagWriter, 
                 option: "log_measurements = true",
             });
         }
+    }
+    let mut bag = BagWriter::create(dir, name)?;
+    for r in &episode.records {
+        let (issued, held) = (stamp(r.step), stamp(r.step + 1));
         for (i, u) in r.controls.iter().enumerate() {
             let twist = Twist { linear: RosVector3 { x: u.x, y: u.y, z: u.z }, angular: RosVector3::default() };
             bag.add(
@@ -202,7 +211,7 @@ pub fn episode_bag(episode: &Episode, scenario: &Scenario) -> Result<BagWriter, 
         }
         bag.add("/occtrack/markers", held, &markers(r, scenario, held))?;
     }
-    Ok(bag)
+    Ok(bag.finish()?)
 }
 
 const GREY: ColorRgba = ColorRgba { r: 0.45, g: 0.45, b: 0.5, a: 1.0 };

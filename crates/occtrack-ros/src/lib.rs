@@ -3,7 +3,7 @@
 //!
 //! - [`messages`]: the message types, their CDR encoding and their schemas and type hashes;
 //! - [`bag`]: a rosbag2 folder (MCAP storage) from messages;
-//! - [`episode`]: the topics of an episode ([`episode_bag`]) and a step's 3D scene;
+//! - [`episode`]: the topics of an episode ([`write_episode_bag`]) and a step's 3D scene;
 //! - [`reader`]: a bag's commands, measurements and truth ([`read_bag`]);
 //! - [`replay`]: the joint EKF run on them ([`replay()`]).
 
@@ -14,6 +14,6 @@ pub mod reader;
 pub mod replay;
 
 pub use bag::{BagError, BagSummary, BagWriter};
-pub use episode::{EpisodeBagError, episode_bag};
+pub use episode::{EpisodeBagError, markers, write_episode_bag};
 pub use reader::{BagContents, BagReadError, read_bag};
 pub use replay::{Replay, ReplayError, ReplayStep, replay};

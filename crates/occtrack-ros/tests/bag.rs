@@ -12,7 +12,7 @@ use occtrack_planning::PlannerKind;
 use occtrack_ros::messages::{
     Marker, MarkerArray, PointStamped, PoseStamped, PoseWithCovarianceStamped, RosMessage, TwistStamped, decode,
 };
-use occtrack_ros::{BagError, BagReadError, BagWriter, EpisodeBagError, episode_bag};
+use occtrack_ros::{BagError, BagReadError, BagWriter, EpisodeBagError, write_episode_bag};
 use occtrack_sim::{Episode, FlightOptions, fly};
 
 fn temp_dir(name: &str) -> PathBuf {
@@ -49,7 +49,7 @@ fn a_bag_holds_every_record_of_the_episode_to_the_bit() {
     scenario.simulation.steps = 30;
     let ep = episode(&scenario, true);
     let dir = temp_dir("episode");
-    let summary = episode_bag(&ep, &scenario).unwrap().finish(&dir, "episode").unwrap();
+    let summary = write_episode_bag(&ep, &scenario, &dir, "episode").unwrap();
     assert_eq!(summary.mcap, dir.join("episode_0.mcap"));
     let messages = read(&summary.mcap);
     assert_eq!(messages.len() as u64, summary.messages);
@@ -206,7 +206,7 @@ fn several_targets_have_a_topic_each() {
     scenario.simulation.steps = 5;
     let ep = episode(&scenario, true);
     let dir = temp_dir("targets");
-    let summary = episode_bag(&ep, &scenario).unwrap().finish(&dir, "targets").unwrap();
+    let summary = write_episode_bag(&ep, &scenario, &dir, "targets").unwrap();
     let messages = read(&summary.mcap);
     for j in 0..2 {
         let truth: Vec<_> = messages.iter().filter(|m| m.0 == format!("/occtrack/target{j}/truth")).collect();
@@ -231,13 +231,19 @@ fn several_targets_have_a_topic_each() {
 fn an_episode_without_logs_or_a_topic_of_two_types_is_an_error() {
     let mut scenario = Scenario::default();
     scenario.simulation.steps = 3;
-    let err = episode_bag(&episode(&scenario, false), &scenario).unwrap_err();
+    let dir = temp_dir("errors");
+    let err = write_episode_bag(&episode(&scenario, false), &scenario, &dir, "errors").unwrap_err();
     assert!(matches!(err, EpisodeBagError::Missing { step: 0, option: "keep_replay = true", .. }), "{err}");
-    let mut bag = BagWriter::new();
-    bag.add("/a", 0, &PointStamped::default()).unwrap();
-    let err = bag.add("/a", 1, &TwistStamped::default()).unwrap_err();
+    assert!(std::fs::read_dir(&dir).unwrap().next().is_none(), "nothing is written for an episode without its logs");
+    let mut bag = BagWriter::create(&dir, "errors").unwrap();
+    bag.add("/a", 5, &PointStamped::default()).unwrap();
+    let err = bag.add("/a", 6, &TwistStamped::default()).unwrap_err();
     assert!(matches!(err, BagError::TopicType { .. }), "{err}");
     assert!(err.to_string().contains("/a") && err.to_string().contains("geometry_msgs/msg/TwistStamped"), "{err}");
+    let err = bag.add("/b", 4, &PointStamped::default()).unwrap_err();
+    assert!(matches!(err, BagError::Order { stamp: 4, last: 5, .. }), "{err}");
+    assert_eq!(bag.finish().unwrap().messages, 1);
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -249,7 +255,7 @@ fn stamps_are_k_dt_rounded_to_the_nanosecond() {
     scenario.simulation.steps = 4;
     let ep = episode(&scenario, true);
     let dir = temp_dir("stamps");
-    let summary = episode_bag(&ep, &scenario).unwrap().finish(&dir, "stamps").unwrap();
+    let summary = write_episode_bag(&ep, &scenario, &dir, "stamps").unwrap();
     let stamps: Vec<u64> =
         read(&summary.mcap).into_iter().filter(|m| m.0 == "/occtrack/quadrotor0/truth").map(|m| m.1).collect();
     assert_eq!(stamps, [33_333_333, 66_666_667, 100_000_000, 133_333_333]);
@@ -285,7 +291,7 @@ fn a_bag_replays_to_the_estimates_of_its_run() {
         let scenario = scenario.validated().unwrap();
         let ep = episode(&scenario, true);
         let dir = temp_dir(&format!("replay-{model}-{targets}"));
-        episode_bag(&ep, &scenario).unwrap().finish(&dir, "replay").unwrap();
+        write_episode_bag(&ep, &scenario, &dir, "replay").unwrap();
         let contents = occtrack_ros::read_bag(&dir).unwrap();
         let r = occtrack_ros::replay(&scenario, &contents, None).unwrap();
         let gap = replay_gap(&ep, &r);
@@ -298,12 +304,12 @@ fn a_bag_replays_to_the_estimates_of_its_run() {
     }
 }
 
-/// A bag of `messages` (topic, stamp, message) written into a fresh folder.
+/// The bag `build` writes, in a fresh folder.
 fn bag_of(name: &str, build: impl FnOnce(&mut BagWriter)) -> PathBuf {
     let dir = temp_dir(name);
-    let mut bag = BagWriter::new();
+    let mut bag = BagWriter::create(&dir, name).unwrap();
     build(&mut bag);
-    bag.finish(&dir, name).unwrap();
+    bag.finish().unwrap();
     dir
 }
 
@@ -377,7 +383,7 @@ fn the_flights_planner_replayed_commands_what_was_executed() {
     scenario.simulation.steps = 40;
     let ep = episode(&scenario, true);
     let dir = temp_dir("planner");
-    episode_bag(&ep, &scenario).unwrap().finish(&dir, "planner").unwrap();
+    write_episode_bag(&ep, &scenario, &dir, "planner").unwrap();
     let contents = occtrack_ros::read_bag(&dir).unwrap();
     let gap = |kind: PlannerKind| {
         let mut planner = occtrack_planning::build_planner(kind, &scenario, 3, scenario.simulation.seed).unwrap();
