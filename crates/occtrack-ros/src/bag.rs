@@ -20,7 +20,7 @@ use crate::messages::{RosMessage, encode};
 #[derive(Debug, thiserror::Error)]
 pub enum BagError {
     /// A file of the folder cannot be created or written.
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}")]
     Io {
         /// The file.
         path: PathBuf,

@@ -556,6 +556,31 @@ mod tests {
     }
 
     #[test]
+    fn garbage_and_huge_lengths_are_errors() {
+        // A sequence that claims 2³² − 1 markers, a string that claims 4 GB: errors, not an
+        // allocation of that size.
+        let mut huge = vec![0x00, 0x01, 0x00, 0x00];
+        huge.extend(u32::MAX.to_le_bytes());
+        assert!(decode::<MarkerArray>(&huge).is_err());
+        assert!(decode::<PointStamped>(&[0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0xff, 0xff, 0xff, 0x7f]).is_err());
+        // Seeded random payloads of every type: each decodes or is an error.
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        for len in 0..400usize {
+            let mut bytes = vec![0x00, 0x01, 0x00, 0x00];
+            bytes.extend((0..len % 97).map(|_| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                state as u8
+            }));
+            let _ = decode::<MarkerArray>(&bytes);
+            let _ = decode::<PoseWithCovarianceStamped>(&bytes);
+            let _ = decode::<TwistStamped>(&bytes);
+            let _ = decode::<PointStamped>(&bytes);
+        }
+    }
+
+    #[test]
     fn nanoseconds_round_trip_through_time() {
         for ns in [0, 1, 999_999_999, 1_000_000_000, 40_100_000_000] {
             assert_eq!(Time::from_nanoseconds(ns).nanoseconds(), Some(ns));

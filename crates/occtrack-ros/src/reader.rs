@@ -19,7 +19,7 @@ use crate::messages::{
 #[derive(Debug, thiserror::Error)]
 pub enum BagReadError {
     /// A file of the folder cannot be read.
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -48,7 +48,7 @@ pub enum BagReadError {
         expected: &'static str,
     },
     /// A message that does not decode.
-    #[error("topic {topic}, message {index}: {source}")]
+    #[error("topic {topic}, message {index} does not decode")]
     Decode {
         /// The topic.
         topic: String,

@@ -48,7 +48,7 @@ pub enum ReplayError {
     #[error("the scenario's trajectory: {0}")]
     Trajectory(String),
     /// The filter failed.
-    #[error("the filter failed at step {step}: {source}")]
+    #[error("the filter failed at step {step}")]
     Filter {
         /// The step.
         step: usize,

@@ -396,3 +396,36 @@ fn the_flights_planner_replayed_commands_what_was_executed() {
     assert!(other > 1e-3, "a different planner gives the same commands ({other:e}): the check is vacuous");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_damaged_bag_is_an_error_or_a_bag_never_a_panic() {
+    // Seeded byte flips anywhere in a small bag's MCAP file: `read_bag` (and the replay of
+    // whatever it reads) returns, whatever the damage.
+    use rand::{RngExt, SeedableRng};
+    let mut scenario = Scenario::default();
+    scenario.simulation.steps = 4;
+    let ep = episode(&scenario, true);
+    let dir = temp_dir("damaged");
+    let summary = write_episode_bag(&ep, &scenario, &dir, "damaged").unwrap();
+    let clean = std::fs::read(&summary.mcap).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+    let (mut errors, mut read) = (0, 0);
+    for _ in 0..300 {
+        let mut bytes = clean.clone();
+        for _ in 0..rng.random_range(1..4) {
+            let at = rng.random_range(0..bytes.len());
+            bytes[at] = rng.random();
+        }
+        std::fs::write(&summary.mcap, &bytes).unwrap();
+        let outcome = std::panic::catch_unwind(|| {
+            occtrack_ros::read_bag(&dir).map(|c| occtrack_ros::replay(&scenario, &c, None).is_ok())
+        });
+        match outcome {
+            Ok(Ok(_)) => read += 1,
+            Ok(Err(_)) => errors += 1,
+            Err(_) => panic!("read_bag panicked on a damaged file"),
+        }
+    }
+    assert!(errors > 0 && read > 0, "{errors} errors, {read} read: the damage never (or always) mattered");
+    let _ = std::fs::remove_dir_all(&dir);
+}
