@@ -93,15 +93,24 @@ def main():
                 w.write(sees[topic], ns, ts.serialize_cdr(msg, PointStamped.__msgtype__))
 
     out = work / "replay"
+    # The flight's seed (a random walk's initial velocity depends on it) and team.
+    flags = ["--set", f"simulation.seed={summary['seed']}", "--quadrotors", str(n), *flags]
+    if m > 1:
+        flags += ["--targets", str(m)]
     subprocess.run([binary, "replay", "--bag", str(bag), "--out", str(out), "--force", *flags], check=True)
+    replay_summary = json.loads((out / "summary.json").read_text())
+    if replay_summary["unused_measurements"] != 0 or replay_summary["fused_measurements"] != len(rows):
+        print(f"bag_roundtrip: FAIL: the replay fused {replay_summary['fused_measurements']} of {len(rows)} measurements")
+        sys.exit(1)
     replayed = list(csv.DictReader(open(out / "steps.csv")))
     if len(replayed) != len(steps):
         print(f"bag_roundtrip: FAIL: {len(replayed)} replayed steps, the run has {len(steps)}")
         sys.exit(1)
     cols = [f"q{i}_est_{a}_m" for i in range(n) for a in "xyz"]
     cols += ["estimate_x_m", "estimate_y_m"] if m == 1 else [f"target{j}_est_{a}_m" for j in range(m) for a in "xy"]
-    worst = max(abs(float(a[c]) - float(b[c])) for a, b in zip(steps, replayed) for c in cols)
-    if not worst <= 1e-9:
+    gaps = [abs(float(a[c]) - float(b[c])) for a, b in zip(steps, replayed) for c in cols]
+    worst = max(gaps)
+    if not all(g <= 1e-9 for g in gaps):  # NaN fails too
         print(f"bag_roundtrip: FAIL: the replay of the rosbags bag is off the run by {worst:.3e} m")
         sys.exit(1)
     if any(r["error_m" if m == 1 else "target0_error_m"] != "" for r in replayed):

@@ -20,11 +20,11 @@ Usage: python3 tools/check_bag.py BAG RUN
 
 import csv
 import json
-import math
 import sys
 from collections import defaultdict
 from pathlib import Path
 
+import numpy
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -123,7 +123,7 @@ def main():
         return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
 
     def same(a, b, what):
-        if a != float(b):
+        if not a == float(b):  # NaN never equals
             fail(f"{what}: bag {a!r}, csv {b}")
 
     def check_cov(c, dims, what):
@@ -133,20 +133,11 @@ def main():
                     fail(f"{what}: covariance not symmetric at ({i}, {j})")
                 if (i >= dims or j >= dims) and c[6 * i + j] != 0.0:
                     fail(f"{what}: covariance ({i}, {j}) = {c[6 * i + j]}, expected 0")
-        # Positive semi-definite: Cholesky-free test through the leading principal minors of
-        # the position block (dims ≤ 3).
-        a = [[c[6 * i + j] for j in range(dims)] for i in range(dims)]
-        minors = [a[0][0]]
-        if dims >= 2:
-            minors.append(a[0][0] * a[1][1] - a[0][1] ** 2)
-        if dims == 3:
-            minors.append(
-                a[0][0] * (a[1][1] * a[2][2] - a[1][2] ** 2)
-                - a[0][1] * (a[0][1] * a[2][2] - a[1][2] * a[0][2])
-                + a[0][2] * (a[0][1] * a[1][2] - a[1][1] * a[0][2])
-            )
-        if min(minors) < 0.0:
-            fail(f"{what}: covariance not positive semi-definite (minors {minors})")
+        # Positive semi-definite: the position block's eigenvalues (numpy), none below
+        # rounding of its largest.
+        eig = numpy.linalg.eigvalsh(numpy.array([[c[6 * i + j] for j in range(dims)] for i in range(dims)]))
+        if not (numpy.all(numpy.isfinite(eig)) and eig.min() >= -1e-12 * max(1.0, abs(eig).max())):
+            fail(f"{what}: covariance not positive semi-definite (eigenvalues {eig})")
 
     for i in range(n):
         truth, est, cmd = (msgs[f"/occtrack/quadrotor{i}/{x}"] for x in ("truth", "estimate", "cmd_vel"))
@@ -241,8 +232,11 @@ def main():
             if g.header.frame_id != frame:
                 fail(f"{topic} step {step}: frame {g.header.frame_id!r}, expected {frame!r}")
             p = (g.point.x, g.point.y, g.point.z)
-            worst = max(worst, max(abs(a - b) for a, b in zip(p, z)))
-    if not math.isfinite(worst) or worst > 1e-12:
+            for a, b in zip(p, z):
+                if not abs(a - b) <= 1e-12:  # NaN fails too
+                    fail(f"{topic} step {step}: point {p}, measurements.csv {z}")
+                worst = max(worst, abs(a - b))
+    if not worst <= 1e-12:
         fail(f"measurements differ from measurements.csv by up to {worst:.3e}")
     print(
         f"check_bag: {sum(len(v) for v in msgs.values())} messages on {len(msgs)} topics match the run "

@@ -110,6 +110,33 @@ pub fn with_settings(mut scenario: Scenario, sets: &[String]) -> Result<Scenario
     Ok(scenario)
 }
 
+/// `scenario` with `--quadrotors N` (team.count; it must agree with explicit team.positions)
+/// and `--targets M` (M copies of its [target] and [trajectory] on a ring, docs/MODEL.md §8; it
+/// must agree with explicit [[targets]]).
+pub fn with_team(mut s: Scenario, quadrotors: Option<usize>, targets: Option<usize>) -> Result<Scenario> {
+    if let Some(n) = quadrotors {
+        if s.team.positions.as_ref().is_some_and(|p| p.len() != n) {
+            anyhow::bail!(
+                "--quadrotors {n} conflicts with the {} explicit team.positions of the scenario",
+                s.team.positions.as_ref().map_or(0, Vec::len)
+            );
+        }
+        s.team.count = n;
+    }
+    if let Some(m) = targets {
+        if m == 0 {
+            anyhow::bail!("--targets 0: an episode needs at least one target");
+        }
+        if !s.targets.is_empty() && m != s.targets.len() {
+            anyhow::bail!("--targets {m} conflicts with the {} [[targets]] of the scenario", s.targets.len());
+        }
+        if s.targets.is_empty() {
+            s = s.with_target_count(m);
+        }
+    }
+    Ok(s)
+}
+
 fn main() {
     let cli = Cli::parse();
     output::install_interrupt_handler();

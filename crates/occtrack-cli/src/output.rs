@@ -76,6 +76,44 @@ pub struct OutArgs {
     pub force: bool,
 }
 
+/// `p` as an absolute path without `.` and `..`, through the file system's own name of its
+/// longest existing ancestor (symbolic links resolved), so that two spellings of one folder,
+/// existing or not, compare equal.
+fn normalized(p: &Path) -> PathBuf {
+    let abs = if p.is_absolute() { p.to_path_buf() } else { std::env::current_dir().unwrap_or_default().join(p) };
+    let mut clean = PathBuf::new();
+    for c in abs.components() {
+        match c {
+            std::path::Component::CurDir => {}
+            std::path::Component::ParentDir => {
+                clean.pop();
+            }
+            other => clean.push(other),
+        }
+    }
+    // The longest existing ancestor, canonicalised, with the rest appended.
+    let mut rest = Vec::new();
+    let mut head = clean.clone();
+    loop {
+        if let Ok(real) = head.canonicalize() {
+            return rest.iter().rev().fold(real, |acc: PathBuf, name: &std::ffi::OsString| acc.join(name));
+        }
+        match (head.file_name().map(ToOwned::to_owned), head.parent().map(Path::to_path_buf)) {
+            (Some(name), Some(parent)) => {
+                rest.push(name);
+                head = parent;
+            }
+            _ => return clean,
+        }
+    }
+}
+
+/// Whether two output folders overlap: one is the other, or inside it.
+pub fn overlapping(a: &Path, b: &Path) -> bool {
+    let (a, b) = (normalized(a), normalized(b));
+    a.starts_with(&b) || b.starts_with(&a)
+}
+
 /// The file every occtrack output folder carries, so that `--force` only ever replaces a
 /// folder occtrack wrote.
 pub const MARKER: &str = ".occtrack-output";
@@ -365,4 +403,18 @@ pub fn print_stdout(text: &str) -> Result<()> {
 /// left to report it).
 pub fn note(text: &str) {
     let _ = writeln!(std::io::stderr(), "{text}");
+}
+
+#[cfg(test)]
+mod overlap_tests {
+    use super::*;
+
+    #[test]
+    fn spellings_of_one_folder_and_nested_folders_overlap() {
+        assert!(overlapping(Path::new("x"), Path::new("./x")));
+        assert!(overlapping(Path::new("r"), Path::new("r/bag")));
+        assert!(overlapping(Path::new("a/../r/bag"), Path::new("r")));
+        assert!(!overlapping(Path::new("r"), Path::new("rb")));
+        assert!(!overlapping(Path::new("out/run"), Path::new("out/bag")));
+    }
 }

@@ -65,24 +65,24 @@ struct ReplaySummary {
 
 /// Replays the bag and writes steps.csv and summary.json.
 pub fn replay(args: ReplayArgs) -> Result<()> {
-    let mut scenario = crate::with_settings(crate::load_scenario(args.config.as_deref())?, &args.set)?;
-    if let Some(n) = args.quadrotors {
-        scenario.team.count = n;
-    }
-    match args.targets {
-        Some(0) => anyhow::bail!("--targets 0: a flight has at least one target"),
-        Some(m) if !scenario.targets.is_empty() && m != scenario.targets.len() => {
-            anyhow::bail!("--targets {m} conflicts with the {} [[targets]] of the scenario", scenario.targets.len())
-        }
-        Some(m) if scenario.targets.is_empty() => scenario = scenario.with_target_count(m),
-        _ => {}
-    }
+    let scenario = crate::with_team(
+        crate::with_settings(crate::load_scenario(args.config.as_deref())?, &args.set)?,
+        args.quadrotors,
+        args.targets,
+    )?;
     let scenario =
         scenario.validated().context("the scenario of --config, --set, --quadrotors and --targets is invalid")?;
     if !scenario.sensor.labelled {
         note(
             "warning: the scenario's detections are unlabelled; the replay fuses each as a measurement of the target \
              the bag files it under (the association weights are not in a bag), so its estimates are not the run's",
+        );
+    }
+    if crate::output::overlapping(&args.bag, &args.out.out) {
+        anyhow::bail!(
+            "--out {} and --bag {} overlap; write the replay into a folder of its own (it would replace the bag)",
+            args.out.out.display(),
+            args.bag.display()
         );
     }
     let out = StagedDir::begin(&args.out.out, args.out.force)?;

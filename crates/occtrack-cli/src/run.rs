@@ -104,15 +104,6 @@ pub struct RunArgs {
 /// The scenario of the arguments: the file (or defaults) with the command-line overrides.
 fn scenario_of(args: &RunArgs) -> Result<Scenario> {
     let mut s = crate::with_settings(crate::load_scenario(args.config.as_deref())?, &args.set)?;
-    if let Some(n) = args.quadrotors {
-        if s.team.positions.as_ref().is_some_and(|p| p.len() != n) {
-            bail!(
-                "--quadrotors {n} conflicts with the {} explicit team.positions of the scenario",
-                s.team.positions.as_ref().map_or(0, Vec::len)
-            );
-        }
-        s.team.count = n;
-    }
     if let Some(h) = args.horizon {
         s.planner.horizon = h;
     }
@@ -132,17 +123,7 @@ fn scenario_of(args: &RunArgs) -> Result<Scenario> {
     if args.hold_last {
         s.trajectory.hold_last = true;
     }
-    if let Some(m) = args.targets {
-        if m == 0 {
-            bail!("--targets 0: an episode needs at least one target");
-        }
-        if !s.targets.is_empty() && m != s.targets.len() {
-            bail!("--targets {m} conflicts with the {} [[targets]] of the scenario", s.targets.len());
-        }
-        if s.targets.is_empty() {
-            s = s.with_target_count(m);
-        }
-    }
+    s = crate::with_team(s, args.quadrotors, args.targets)?;
     if args.as_published {
         s = s.as_published();
     }
@@ -166,11 +147,6 @@ fn scenario_of(args: &RunArgs) -> Result<Scenario> {
             None => "the command-line options give an invalid scenario".to_owned(),
         })
     })
-}
-
-/// Whether two paths name one folder (compared as given, and canonicalised where they exist).
-fn same_folder(a: &std::path::Path, b: &std::path::Path) -> bool {
-    a == b || matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y)
 }
 
 /// Runs the episode and writes its outputs.
@@ -203,8 +179,12 @@ pub fn run(args: RunArgs) -> Result<()> {
     let path = TargetPath::for_scenario(&scenario)?;
     let out = StagedDir::begin(&args.out.out, args.out.force)?;
     let bag_dir = match &args.bag {
-        Some(b) if same_folder(b, &args.out.out) => {
-            bail!("--bag {} is the --out folder; give the bag its own folder", b.display())
+        Some(b) if crate::output::overlapping(b, &args.out.out) => {
+            bail!(
+                "--bag {} and --out {} overlap; give the bag a folder of its own",
+                b.display(),
+                args.out.out.display()
+            )
         }
         Some(b) => Some(StagedDir::begin_for(b, args.out.force, "--bag")?),
         None => None,

@@ -278,7 +278,9 @@ fn a_bag_folder_is_written_in_full_and_replaced_only_as_out_is() {
         }
     }
     // A folder that is no bag: an error that says so.
-    let none = occtrack(&["replay", "--bag", root.to_str().unwrap(), "--out", root.join("r2").to_str().unwrap()]);
+    let nobag = root.join("nobag");
+    std::fs::create_dir_all(&nobag).unwrap();
+    let none = occtrack(&["replay", "--bag", nobag.to_str().unwrap(), "--out", root.join("r2").to_str().unwrap()]);
     assert!(!none.status.success() && stderr(&none).contains("no metadata.yaml and no .mcap"), "{}", stderr(&none));
     // Again without --force: refused, naming --bag's folder (the --out folder is checked first).
     let again =
@@ -288,7 +290,13 @@ fn a_bag_folder_is_written_in_full_and_replaced_only_as_out_is() {
     assert!(run(&["--force"]).status.success());
     // The bag cannot be the --out folder, nor a folder of someone else's files.
     let same = occtrack(&["run", "--steps", "2", "--out", o, "--bag", o, "--force"]);
-    assert!(!same.status.success() && stderr(&same).contains("its own folder"), "{}", stderr(&same));
+    assert!(!same.status.success() && stderr(&same).contains("of its own"), "{}", stderr(&same));
+    // … nor inside it, however spelt; and a replay cannot be written over its bag.
+    let nested = occtrack(&["run", "--steps", "2", "--out", o, "--force", "--bag", &format!("{o}/./inner")]);
+    assert!(!nested.status.success() && stderr(&nested).contains("overlap"), "{}", stderr(&nested));
+    let over = occtrack(&["replay", "--bag", b, "--out", &format!("{b}/../flight"), "--force"]);
+    assert!(!over.status.success() && stderr(&over).contains("overlap"), "{}", stderr(&over));
+    assert!(bag.join("metadata.yaml").is_file(), "the bag survived");
     let foreign = root.join("foreign");
     std::fs::create_dir_all(&foreign).unwrap();
     std::fs::write(foreign.join("notes.txt"), "mine").unwrap();

@@ -5,7 +5,7 @@
 //! issued at t_k and applies until t_{k+1}; the bodies' true positions, the measurements the
 //! step ends with and the filter's estimate after fusing them hold at t_{k+1} (`time_s` in
 //! `steps.csv`). At one instant a bag holds, in this order, the measurements, the truth, the
-//! estimates and then the next command: a measurement and a command with the same stamp mean
+//! estimates, the scene and then the next command: a measurement and a command with the same stamp mean
 //! that the measurement was taken before the command moved anything.
 //!
 //! | topic | type | frame | what |
@@ -56,8 +56,15 @@ pub enum EpisodeBagError {
         option: &'static str,
     },
     /// The stamps do not fit a ROS time: Δt not positive, or the episode longer than 2³¹ s.
-    #[error("world.dt = {0} s: the episode's stamps do not fit a ROS time (positive, below 2^31 s)")]
-    TimeStep(f64),
+    #[error(
+        "world.dt = {dt} s over {steps} steps: the episode's stamps do not fit a ROS time (positive, below 2^31 s)"
+    )]
+    TimeStep {
+        /// The scenario's Δt, s.
+        dt: f64,
+        /// The episode's steps.
+        steps: usize,
+    },
     /// The bag rejected a message.
     #[error(transparent)]
     Bag(#[from] BagError),
@@ -124,7 +131,7 @@ pub fn write_episode_bag(
     // Stamps in whole nanoseconds, each rounded from k·Δt (Δt need not be a whole number of
     // them); `builtin_interfaces/Time` holds whole seconds in an int32.
     if !(dt > 0.0 && last * dt < f64::from(i32::MAX)) {
-        return Err(EpisodeBagError::TimeStep(dt));
+        return Err(EpisodeBagError::TimeStep { dt, steps: episode.records.len() });
     }
     let stamp = |k: usize| (k as f64 * dt * 1e9).round() as u64;
     let m = scenario.target_count();
@@ -187,12 +194,7 @@ pub fn write_episode_bag(
             };
             bag.add(&format!("/occtrack/quadrotor{i}/estimate"), held, &estimate)?;
         }
-        let targets: Vec<_> = if r.targets.is_empty() {
-            vec![(r.target, r.estimate, r.target_cov)]
-        } else {
-            r.targets.iter().map(|t| (t.truth, t.estimate, t.cov)).collect()
-        };
-        for (j, (truth, estimate, cov)) in targets.iter().enumerate() {
+        for (j, (truth, estimate, cov)) in targets_of(r).iter().enumerate() {
             let name = entity_name(Entity::Target(j), m);
             let truth = pose(&Vector3::new(truth.x, truth.y, 0.0));
             bag.add(
@@ -212,6 +214,16 @@ pub fn write_episode_bag(
         bag.add("/occtrack/markers", held, &markers(r, scenario, held))?;
     }
     Ok(bag.finish()?)
+}
+
+/// Each target's (truth, estimate, position covariance) at a record: the record's own fields
+/// with one target, its `targets` with several.
+fn targets_of(r: &occtrack_sim::StepRecord) -> Vec<(nalgebra::Vector2<f64>, nalgebra::Vector2<f64>, Matrix2<f64>)> {
+    if r.targets.is_empty() {
+        vec![(r.target, r.estimate, r.target_cov)]
+    } else {
+        r.targets.iter().map(|t| (t.truth, t.estimate, t.cov)).collect()
+    }
 }
 
 const GREY: ColorRgba = ColorRgba { r: 0.45, g: 0.45, b: 0.5, a: 1.0 };
@@ -288,15 +300,15 @@ pub fn markers(r: &occtrack_sim::StepRecord, scenario: &Scenario, stamp: u64) ->
     };
     let size = RosVector3 { x: extent(0), y: extent(1), z: scenario.quadrotor.body_height };
     let frustum = Frustum::from_settings(&scenario.sensor);
+    let frustum_marker = |ns: &str, id: usize, at: &Vector3<f64>| Marker {
+        points: frustum_lines(&frustum, at),
+        scale: RosVector3 { x: 0.01, ..RosVector3::default() },
+        ..base(ns, id, Marker::LINE_LIST, CAMERA)
+    };
     let mut markers = Vec::new();
     for (i, p) in r.quadrotors.iter().enumerate() {
         markers.push(Marker { pose: pose(p), scale: size, ..base("bodies", i, Marker::CUBE, GREY) });
-        let lines = frustum_lines(&frustum, p);
-        markers.push(Marker {
-            points: lines,
-            scale: RosVector3 { x: 0.01, ..RosVector3::default() },
-            ..base("quadrotor_cameras", i, Marker::LINE_LIST, CAMERA)
-        });
+        markers.push(frustum_marker("quadrotor_cameras", i, p));
     }
     for (i, (p, cov)) in r.quadrotor_estimates.iter().zip(&r.quadrotor_covariances).enumerate() {
         let (orientation, scale) = ellipsoid(cov);
@@ -304,19 +316,9 @@ pub fn markers(r: &occtrack_sim::StepRecord, scenario: &Scenario, stamp: u64) ->
         markers.push(Marker { pose, scale, ..base("estimates", i, Marker::SPHERE, BLUE) });
     }
     for (c, camera) in scenario.cameras.iter().enumerate() {
-        let lines = frustum_lines(&frustum, &Vector3::from(camera.position));
-        markers.push(Marker {
-            points: lines,
-            scale: RosVector3 { x: 0.01, ..RosVector3::default() },
-            ..base("cameras", c, Marker::LINE_LIST, CAMERA)
-        });
+        markers.push(frustum_marker("cameras", c, &Vector3::from(camera.position)));
     }
-    let targets: Vec<_> = if r.targets.is_empty() {
-        vec![(r.target, r.estimate, r.target_cov)]
-    } else {
-        r.targets.iter().map(|t| (t.truth, t.estimate, t.cov)).collect()
-    };
-    for (j, (truth, estimate, cov)) in targets.iter().enumerate() {
+    for (j, (truth, estimate, cov)) in targets_of(r).iter().enumerate() {
         let ball = RosVector3 { x: 0.08, y: 0.08, z: 0.08 };
         markers.push(Marker {
             pose: pose(&Vector3::new(truth.x, truth.y, 0.0)),

@@ -44,9 +44,10 @@ impl Time {
         }
     }
 
-    /// Nanoseconds since time 0 (`None` before it).
+    /// Nanoseconds since time 0 (`None` before it, or for `nanosec` ≥ 10⁹).
     pub fn nanoseconds(&self) -> Option<u64> {
-        u64::try_from(self.sec).ok().map(|s| s * 1_000_000_000 + u64::from(self.nanosec))
+        let sec = u64::try_from(self.sec).ok()?;
+        (self.nanosec < 1_000_000_000).then(|| sec * 1_000_000_000 + u64::from(self.nanosec))
     }
 }
 
@@ -540,6 +541,18 @@ mod tests {
         assert_eq!(decode::<TwistStamped>(&encode(&t)).unwrap(), t);
         let p = PointStamped { header: Header::default(), point: Point { x: -1.5, y: 0.25, z: 9.0 } };
         assert_eq!(decode::<PointStamped>(&encode(&p)).unwrap(), p);
+        let marker = Marker {
+            header: m.header.clone(),
+            ns: "bodies".into(),
+            id: 3,
+            kind: Marker::LINE_LIST,
+            points: vec![Point { x: 1.0, y: 2.0, z: 3.0 }; 3],
+            colors: vec![ColorRgba { r: 0.5, g: 0.25, b: 1.0, a: 0.75 }],
+            frame_locked: true,
+            ..Marker::default()
+        };
+        let a = MarkerArray { markers: vec![marker.clone(), Marker::default(), marker] };
+        assert_eq!(decode::<MarkerArray>(&encode(&a)).unwrap(), a);
         // Big-endian: the same body with the other header and byte order.
         let mut be = vec![0x00, 0x00, 0x00, 0x00];
         be.extend(cdr_encoding::to_vec::<PointStamped, BigEndian>(&p).unwrap());
@@ -586,5 +599,6 @@ mod tests {
             assert_eq!(Time::from_nanoseconds(ns).nanoseconds(), Some(ns));
         }
         assert_eq!(Time { sec: -1, nanosec: 0 }.nanoseconds(), None);
+        assert_eq!(Time { sec: 1, nanosec: 1_000_000_000 }.nanoseconds(), None);
     }
 }

@@ -3,8 +3,10 @@
 //!
 //! The storage file is the one `metadata.yaml` lists under `relative_file_paths` (or, without
 //! a `metadata.yaml`, the folder's one `.mcap` file). Every message of a topic occtrack knows
-//! must carry that topic's type and decode as it; stamps (the header's) must not decrease
-//! along a topic. Topics occtrack does not know (a `/tf`, a camera image) are skipped.
+//! must carry that topic's type and decode as it into finite numbers; stamps (the header's)
+//! must not decrease along a topic. Topics occtrack does not know (a `/tf`, a camera image)
+//! are skipped and listed; occtrack's own outputs (`…/estimate`, `/occtrack/markers`) are
+//! skipped unread. The storage file is read into memory whole.
 
 use std::path::{Path, PathBuf};
 
@@ -69,9 +71,17 @@ pub enum BagReadError {
         /// The previous message's stamp.
         previous: u64,
     },
-    /// A stamp before time 0.
-    #[error("topic {topic}: message {index} is stamped before time 0")]
-    NegativeStamp {
+    /// A stamp before time 0, or with 10⁹ nanoseconds or more.
+    #[error("topic {topic}: message {index} has no valid stamp (before time 0, or nanosec ≥ 10⁹)")]
+    Stamp {
+        /// The topic.
+        topic: String,
+        /// The message's index on its topic.
+        index: usize,
+    },
+    /// A number that is NaN or infinite.
+    #[error("topic {topic}: message {index} holds a value that is not a finite number")]
+    NonFinite {
         /// The topic.
         topic: String,
         /// The message's index on its topic.
@@ -140,7 +150,8 @@ enum Known {
     Command(usize),
     QuadTruth(usize),
     TargetTruth(usize),
-    Estimate,
+    /// occtrack's own output (estimates, the scene): not read.
+    Ignored,
     Sees(Pair),
 }
 
@@ -155,7 +166,8 @@ fn classify(topic: &str) -> Option<(Known, &'static str)> {
             Entity::Quadrotor(i) => Some((Known::QuadTruth(i), PoseStamped::TYPE)),
             Entity::Target(j) => Some((Known::TargetTruth(j), PoseStamped::TYPE)),
         },
-        [body, "estimate"] => entity(body).map(|_| (Known::Estimate, PoseWithCovarianceStamped::TYPE)),
+        [body, "estimate"] => entity(body).map(|_| (Known::Ignored, PoseWithCovarianceStamped::TYPE)),
+        ["markers"] => Some((Known::Ignored, "visualization_msgs/msg/MarkerArray")),
         [obs, "sees", seen] => {
             let pair = Pair { observer: observer(obs)?, observed: entity(seen)? };
             Some((Known::Sees(pair), PointStamped::TYPE))
@@ -238,6 +250,9 @@ pub fn read_bag(dir: &Path) -> Result<BagContents, BagReadError> {
             }
             continue;
         };
+        if matches!(known, Known::Ignored) {
+            continue;
+        }
         let found = message.channel.schema.as_ref().map_or("", |s| s.name.as_str());
         if found != expected {
             return Err(BagReadError::Type { topic: topic.to_owned(), found: found.to_owned(), expected });
@@ -256,18 +271,16 @@ pub fn read_bag(dir: &Path) -> Result<BagContents, BagReadError> {
                 let p = m.pose.position;
                 (m.header.stamp, Vector3::new(p.x, p.y, p.z))
             }
-            Known::Estimate => {
-                let m: PoseWithCovarianceStamped = decoded(topic, index, data)?;
-                let p = m.pose.pose.position;
-                (m.header.stamp, Vector3::new(p.x, p.y, p.z))
-            }
+            Known::Ignored => unreachable!("skipped above"),
             Known::Sees(_) => {
                 let m: PointStamped = decoded(topic, index, data)?;
                 (m.header.stamp, Vector3::new(m.point.x, m.point.y, m.point.z))
             }
         };
-        let stamp =
-            stamp.nanoseconds().ok_or_else(|| BagReadError::NegativeStamp { topic: topic.to_owned(), index })?;
+        let stamp = stamp.nanoseconds().ok_or_else(|| BagReadError::Stamp { topic: topic.to_owned(), index })?;
+        if !value.iter().all(|v| v.is_finite()) {
+            return Err(BagReadError::NonFinite { topic: topic.to_owned(), index });
+        }
         if index > 0 && stamp < entry.1 {
             return Err(BagReadError::OutOfOrder { topic: topic.to_owned(), index, stamp, previous: entry.1 });
         }
@@ -276,7 +289,7 @@ pub fn read_bag(dir: &Path) -> Result<BagContents, BagReadError> {
             Known::Command(i) => put(&mut out.commands, i, (stamp, value)),
             Known::QuadTruth(i) => put(&mut out.quadrotor_truth, i, (stamp, value)),
             Known::TargetTruth(j) => put(&mut out.target_truth, j, (stamp, value)),
-            Known::Estimate => {}
+            Known::Ignored => {}
             Known::Sees(pair) => out.measurements.push(BagMeasurement { stamp, pair, point: value }),
         }
     }

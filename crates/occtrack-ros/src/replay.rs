@@ -44,6 +44,19 @@ pub enum ReplayError {
         /// Quadrotor 0's stamp of that command.
         expected: u64,
     },
+    /// Commands not Δt apart.
+    #[error(
+        "/occtrack/quadrotor0/cmd_vel: command {index} follows the one before it by {gap_ns} ns, and the scenario's \
+         world.dt is {dt} s (give the flight's scenario)"
+    )]
+    TimeStep {
+        /// The command's index.
+        index: usize,
+        /// Its distance from the one before, ns.
+        gap_ns: u64,
+        /// The scenario's Δt, s.
+        dt: f64,
+    },
     /// The scenario's trajectory cannot give the initial belief.
     #[error("the scenario's trajectory: {0}")]
     Trajectory(String),
@@ -131,28 +144,28 @@ pub fn replay(
     let reference: Vec<u64> = bag.commands[0].iter().map(|c| c.0).collect();
     for (i, list) in bag.commands.iter().enumerate().skip(1) {
         let topic = format!("/occtrack/quadrotor{i}/cmd_vel");
-        for (index, expected) in reference.iter().enumerate() {
-            match list.get(index) {
-                Some(&(stamp, _)) if stamp == *expected => {}
-                Some(&(stamp, _)) => {
-                    return Err(ReplayError::CommandStamp { topic, index, stamp, expected: *expected });
-                }
-                None => {
-                    return Err(ReplayError::Mismatch(format!(
-                        "{topic} has {} commands, quadrotor 0 has {}",
-                        list.len(),
-                        reference.len()
-                    )));
-                }
-            }
-        }
-        if list.len() > reference.len() {
+        if list.len() != reference.len() {
             return Err(ReplayError::Mismatch(format!(
                 "{topic} has {} commands, quadrotor 0 has {}",
                 list.len(),
                 reference.len()
             )));
         }
+        for (index, (&(stamp, _), &expected)) in list.iter().zip(&reference).enumerate() {
+            if stamp != expected {
+                return Err(ReplayError::CommandStamp { topic, index, stamp, expected });
+            }
+        }
+    }
+    // Commands Δt apart (±1 ns: k·Δt rounded to the nanosecond), or the prediction would use
+    // another time step than the flight's.
+    let dt_ns = (scenario.world.dt * 1e9).round() as u64;
+    if let Some(k) = reference.windows(2).position(|w| (w[1] - w[0]).abs_diff(dt_ns) > 1) {
+        return Err(ReplayError::TimeStep {
+            index: k + 1,
+            gap_ns: reference[k + 1] - reference[k],
+            dt: scenario.world.dt,
+        });
     }
     for meas in &bag.measurements {
         let bad = match (meas.pair.observer, meas.pair.observed) {
@@ -178,7 +191,6 @@ pub fn replay(
     let model = JointModel::new(scenario, n);
     let layout = model.layout.clone();
     let mut ekf = JointEkf::new(model);
-    let dt_ns = (scenario.world.dt * 1e9).round() as u64;
     let image = scenario.sensor.model != SensorKind::Position;
 
     let mut safety = SafetyFilter::new(scenario, n);
@@ -197,8 +209,9 @@ pub fn replay(
         next += 1;
     }
     for (k, &issued) in reference.iter().enumerate() {
-        // The last step ends one Δt after its command (1 ns of slack for another rounding).
-        let end = reference.get(k + 1).copied().unwrap_or(issued + dt_ns + 1);
+        // The step ends at the next command (the last one Δt after its own), with 1 ns of slack
+        // for a writer that rounds k·Δt the other way.
+        let end = reference.get(k + 1).copied().unwrap_or(issued + dt_ns) + 1;
         let controls: Vec<Vector3<f64>> = bag.commands.iter().map(|c| c[k].1).collect();
         let planned = match planner.as_deref_mut() {
             Some(p) => {

@@ -235,6 +235,10 @@ fn an_episode_without_logs_or_a_topic_of_two_types_is_an_error() {
     let err = write_episode_bag(&episode(&scenario, false), &scenario, &dir, "errors").unwrap_err();
     assert!(matches!(err, EpisodeBagError::Missing { step: 0, option: "keep_replay = true", .. }), "{err}");
     assert!(std::fs::read_dir(&dir).unwrap().next().is_none(), "nothing is written for an episode without its logs");
+    let options = FlightOptions { timing: false, log_measurements: false, keep_replay: true, cancel: None };
+    let unlogged = fly(&scenario, PlannerKind::Robust, options, |_| {}).unwrap().0;
+    let err = write_episode_bag(&unlogged, &scenario, &dir, "errors").unwrap_err();
+    assert!(matches!(err, EpisodeBagError::Missing { option: "log_measurements = true", .. }), "{err}");
     let mut bag = BagWriter::create(&dir, "errors").unwrap();
     bag.add("/a", 5, &PointStamped::default()).unwrap();
     let err = bag.add("/a", 6, &TwistStamped::default()).unwrap_err();
@@ -369,7 +373,28 @@ fn bad_bags_are_errors_that_name_the_topic() {
     });
     let err = occtrack_ros::replay(&scenario, &occtrack_ros::read_bag(&dir).unwrap(), None).unwrap_err();
     assert!(err.to_string().contains("camera4"), "{err}");
-    for d in ["missing", "order", "type", "truncated", "empty", "camera"] {
+    // Commands 0.1 s apart replayed under Δt = 0.05 s: the flight's scenario is another.
+    let dir = bag_of("dt", |b| {
+        for k in 0..3 {
+            for i in 0..3 {
+                b.add(&format!("/occtrack/quadrotor{i}/cmd_vel"), k * 100_000_000, &cmd(k * 100_000_000)).unwrap();
+            }
+        }
+    });
+    let mut fast = scenario.clone();
+    fast.world.dt = 0.05;
+    let err = occtrack_ros::replay(&fast, &occtrack_ros::read_bag(&dir).unwrap(), None).unwrap_err();
+    assert!(err.to_string().contains("world.dt is 0.05"), "{err}");
+    assert!(occtrack_ros::replay(&scenario, &occtrack_ros::read_bag(&dir).unwrap(), None).is_ok());
+    // A command that is not a number.
+    let dir = bag_of("nan", |b| {
+        let mut bad = cmd(0);
+        bad.twist.linear.y = f64::NAN;
+        b.add("/occtrack/quadrotor1/cmd_vel", 0, &bad).unwrap();
+    });
+    let err = occtrack_ros::read_bag(&dir).unwrap_err();
+    assert!(matches!(err, BagReadError::NonFinite { index: 0, .. }) && err.to_string().contains("quadrotor1"), "{err}");
+    for d in ["missing", "order", "type", "truncated", "empty", "camera", "dt", "nan"] {
         let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("occtrack-ros-{}-{d}", std::process::id())));
     }
 }
@@ -386,7 +411,8 @@ fn the_flights_planner_replayed_commands_what_was_executed() {
     write_episode_bag(&ep, &scenario, &dir, "planner").unwrap();
     let contents = occtrack_ros::read_bag(&dir).unwrap();
     let gap = |kind: PlannerKind| {
-        let mut planner = occtrack_planning::build_planner(kind, &scenario, 3, scenario.simulation.seed).unwrap();
+        let n = scenario.team.count;
+        let mut planner = occtrack_planning::build_planner(kind, &scenario, n, scenario.simulation.seed).unwrap();
         let r = occtrack_ros::replay(&scenario, &contents, Some(planner.as_mut())).unwrap();
         r.steps.iter().flat_map(|s| s.planned.iter().zip(&s.controls).map(|(p, u)| (p - u).amax())).fold(0.0, f64::max)
     };
@@ -427,5 +453,30 @@ fn a_damaged_bag_is_an_error_or_a_bag_never_a_panic() {
         }
     }
     assert!(errors > 0 && read > 0, "{errors} errors, {read} read: the damage never (or always) mattered");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_unlabelled_runs_bag_holds_the_detections_the_filter_fused() {
+    // Clutter and detections the filter took for clutter are not in the bag; the detections
+    // it associated are, under the target it associated them with.
+    let mut scenario = Scenario::default()
+        .with_setting("sensor.labelled", "false")
+        .unwrap()
+        .with_setting("sensor.clutter_rate", "2")
+        .unwrap()
+        .with_setting("sensor.detection_probability", "0.9")
+        .unwrap();
+    scenario.simulation.steps = 40;
+    let scenario = scenario.validated().unwrap();
+    let ep = episode(&scenario, true);
+    let logs: Vec<_> = ep.records.iter().flat_map(|r| &r.measurement_log).collect();
+    let fused = logs.iter().filter(|l| l.detection.is_none_or(|d| d.associated.is_some())).count();
+    let dropped = logs.len() - fused;
+    assert!(dropped > 0, "a vacuous check: the filter took nothing for clutter");
+    let dir = temp_dir("unlabelled");
+    let summary = write_episode_bag(&ep, &scenario, &dir, "unlabelled").unwrap();
+    let sees = read(&summary.mcap).iter().filter(|m| m.0.contains("/sees/")).count();
+    assert_eq!(sees, fused, "{} logged, {dropped} taken for clutter", logs.len());
     let _ = std::fs::remove_dir_all(&dir);
 }
