@@ -5,7 +5,8 @@ Usage: replay_filterpy.py RUN_DIR [--tolerance METRES]
 
 Reads, from the output folder of `occtrack run`:
   summary.json      the settings (Δt, σ_v, σ_a, cameras) and the filter's initial belief;
-  steps.csv         the executed controls (q{i}_u_*) and occtrack's estimates (estimate_*, q{i}_est_*);
+  steps.csv         the executed controls (q{i}_u_*; with robots that lag, MODEL.md §2.1, the
+                    velocities flown, q{i}_flown_*) and occtrack's estimates (estimate_*, q{i}_est_*);
   measurements.csv  every fused measurement in order, with the variance the filter used.
 
 With unlabelled detections (`sensor.labelled = false`) the run must associate them by nearest
@@ -139,7 +140,10 @@ def main():
     worst_target, worst_quad, fused, resets, considered = 0.0, 0.0, 0, 0, 0
     for row in steps:
         k = int(row["step"])
-        u = np.array([float(row[f"q{i}_u_{a}_mps"]) for i in range(n) for a in "xyz"]).reshape(3 * n, 1)
+        # The velocity each quadrotor flew: its command, or with robots that lag the response
+        # the run records (the prediction's input either way, MODEL.md §2.1).
+        moved = "flown" if "q0_flown_x_mps" in row else "u"
+        u = np.array([float(row[f"q{i}_{moved}_{a}_mps"]) for i in range(n) for a in "xyz"]).reshape(3 * n, 1)
         kf.predict(u=u, B=b, F=f, Q=q)
         if region:
             project(kf, t, region)

@@ -38,10 +38,11 @@ enum Command {
     /// At the defaults, 1,490 episodes: 4 min 30 s on 2 idle cores (the `dist` build, 2026-12-21).
     Paper(study::StudyArgs),
     /// The stress set: every planner with the safety layer under model mismatch, horizon 10,
-    /// five quadrotors, a fast target, long episodes, two cameras and narrow cameras; writes
-    /// stress.md, stress.csv, runs.csv and calibration.json. At the defaults, 630 episodes:
-    /// 14 min 20 s on 2 idle cores (the `dist` build, 2026-12-21; three quarters of it the
-    /// horizon-10 runs).
+    /// five quadrotors, a fast target, long episodes, two cameras, narrow cameras and robots
+    /// that lag; writes stress.md, stress.csv, runs.csv and calibration.json. At the defaults,
+    /// 700 episodes: the 630 without the lagging robots took 14 min 20 s on 2 idle cores (the
+    /// `dist` build, 2026-12-21; three quarters of it the horizon-10 runs), the lagging robots'
+    /// 70 take about 25 s more.
     Stress(study::StudyArgs),
     /// The team-size study: `hausman2016` and `robust` on the figure eight for teams of 1 to 50 (or
     /// --sizes), over R seeds in parallel; writes scaling.md, scaling.csv, scaling.png/.svg

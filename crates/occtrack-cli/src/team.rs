@@ -294,6 +294,7 @@ pub fn agent(args: AgentArgs) -> Result<()> {
     }
     args.comm.apply(&mut s)?;
     let s = s.validated().context("the options give an invalid scenario")?;
+    occtrack_team::check_scenario(&s)?;
     let planner = team_planner(args.planner)?;
     let n = s.team.count;
     let index = match (args.role, args.id) {

@@ -270,13 +270,20 @@ fn small_stress_set_writes_its_tables() {
         assert!(h.iter().any(|c| c == col), "stress.csv lacks {col}");
     }
     let table = std::fs::read_to_string(dir.join("stress.csv")).unwrap();
-    // 9 (case, trajectory) settings × (6 planners and the clairvoyant reference).
-    assert_eq!(table.lines().count(), 1 + 9 * 7);
+    // 10 (case, trajectory) settings × (6 planners and the clairvoyant reference).
+    assert_eq!(table.lines().count(), 1 + 10 * 7);
     let md = std::fs::read_to_string(dir.join("stress.md")).unwrap();
     assert!(md.contains("robust is never beaten"), "stress.md lacks the verdict");
-    for case in
-        ["model-mismatch", "horizon-10", "five-quadrotors", "fast-target", "long-episode", "two-cameras", "narrow-fov"]
-    {
+    for case in [
+        "model-mismatch",
+        "horizon-10",
+        "five-quadrotors",
+        "fast-target",
+        "long-episode",
+        "two-cameras",
+        "narrow-fov",
+        "lagging-robots",
+    ] {
         assert!(md.contains(&format!("## {case}")), "stress.md lacks {case}");
     }
     // The long case runs 7.5 × the steps.

@@ -551,3 +551,64 @@ fn unlabelled_detections_are_logged_raw_with_their_source_and_association() {
     assert_eq!(summary["settings"]["sensor"]["association"].as_str(), Some("jpda"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn lagging_robots_fly_their_flown_velocities_and_the_filter_predicts_with_them() {
+    // `quadrotor.dynamics = "first-order"` with one step of latency (MODEL.md §2.1): steps.csv
+    // gains the flown velocities. Checked here from the outputs alone: the first step flies
+    // hover (the latency), each later step's velocity follows the command sent a step earlier by
+    // the first-order response (clipped by norm at a_max·Δt).
+    let dir = temp_dir("lagging");
+    let set = |kv: &str| ["--set".to_string(), kv.to_string()];
+    let mut args: Vec<String> =
+        ["run", "--steps", "120", "--seed", "3", "--no-timing", "--out"].iter().map(|s| s.to_string()).collect();
+    args.push(dir.to_str().unwrap().into());
+    for kv in ["quadrotor.dynamics=first-order", "quadrotor.latency_steps=1"] {
+        args.extend(set(kv));
+    }
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    ok(&occtrack(&args));
+    let text = std::fs::read_to_string(dir.join("steps.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let rows: Vec<Vec<f64>> =
+        lines.map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap_or(f64::NAN)).collect()).collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"));
+    let (alpha, reach) = (-(-0.1f64 / 0.3).exp_m1(), 2.0 * 0.1);
+    let mut clipped = 0;
+    for i in 0..3 {
+        let axes = ["x", "y", "z"];
+        let u = |k: usize| axes.map(|a| rows[k][col(&format!("q{i}_u_{a}_mps"))]);
+        let w = |k: usize| axes.map(|a| rows[k][col(&format!("q{i}_flown_{a}_mps"))]);
+        assert_eq!(w(0), [0.0; 3], "quadrotor {i} hovers while its first command is on its way");
+        for k in 1..rows.len() {
+            let d: Vec<f64> = (0..3).map(|a| (u(k - 1)[a] - w(k - 1)[a]) * alpha).collect();
+            let norm = d.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let scale = if norm > reach { reach / norm } else { 1.0 };
+            clipped += usize::from(norm > reach);
+            for a in 0..3 {
+                let expect = w(k - 1)[a] + d[a] * scale;
+                assert!((w(k)[a] - expect).abs() < 1e-12, "quadrotor {i} step {k} axis {a}: {} vs {expect}", w(k)[a]);
+            }
+        }
+    }
+    assert!(clipped > 0, "the acceleration bound never acted");
+    assert_eq!(text.lines().count(), 121);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["collisions"].as_u64(), Some(0));
+    assert_eq!(summary["settings"]["quadrotor"]["dynamics"].as_str(), Some("first-order"));
+    let _ = std::fs::remove_dir_all(&dir);
+    // The paper's model writes no such columns.
+    let plain = temp_dir("not-lagging");
+    ok(&occtrack(&["run", "--steps", "5", "--no-timing", "--out", plain.to_str().unwrap()]));
+    assert!(!std::fs::read_to_string(plain.join("steps.csv")).unwrap().contains("_flown_"));
+    let _ = std::fs::remove_dir_all(&plain);
+    // A decentralized team refuses robots that lag; a latency the horizon cannot see is an error.
+    let bad = temp_dir("lagging-bad");
+    let out = bad.to_str().unwrap();
+    let team = ["run", "--set", "quadrotor.latency_steps=1", "--decentralized", "--steps", "5", "--out", out];
+    assert_clean_failure(&occtrack(&team), "quadrotor.latency_steps = 1");
+    let late = ["run", "--set", "quadrotor.latency_steps=2", "--steps", "5", "--out", out];
+    assert_clean_failure(&occtrack(&late), "planner.horizon");
+}

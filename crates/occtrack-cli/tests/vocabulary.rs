@@ -138,17 +138,20 @@ fn every_column_and_key_of_a_runs_files_is_in_the_tables_with_its_unit() {
     // Pixel cameras, bearing only and with depth (their measurement columns).
     run(&["run", "--steps", "5", "--no-timing", "--set", "sensor.model=pixel"], "pixel");
     run(&["run", "--steps", "5", "--no-timing", "--set", "sensor.model=pixel-depth"], "pixel-depth");
+    // Robots that lag (their flown velocities, MODEL.md §2.1).
+    let lag = ["--set", "quadrotor.dynamics=first-order", "--set", "quadrotor.latency_steps=1"];
+    run(&[&["run", "--steps", "5", "--no-timing"][..], &lag[..]].concat(), "lagging");
     // Replays (§18.1): of a one-target bag with a planner beside, and of a two-target bag.
     let bag = |name: &str| dir.join(name).to_string_lossy().into_owned();
     run(&["run", "--steps", "5", "--no-timing", "--bag", &bag("bag1")], "bagged1");
     run(&["run", "--steps", "5", "--targets", "2", "--no-timing", "--bag", &bag("bag2")], "bagged2");
     run(&["replay", "--bag", &bag("bag1"), "--planner", "robust"], "replay1");
     run(&["replay", "--bag", &bag("bag2"), "--targets", "2"], "replay2");
-    // A run's files: the names of a one-target run, a two-target unlabelled run and the pixel
-    // runs together (some names are only in one of them), each name in the table.
+    // A run's files: the names of a one-target run, a two-target unlabelled run, the pixel runs
+    // and the lagging one together (some names are only in one of them), each name in the table.
     let both = |file: &str, read: &dyn Fn(&Path) -> Vec<String>| -> Vec<String> {
         let mut names = read(&dir.join("run").join(file));
-        for other in ["targets", "pixel", "pixel-depth"] {
+        for other in ["targets", "pixel", "pixel-depth", "lagging"] {
             for c in read(&dir.join(other).join(file)) {
                 if !names.contains(&c) {
                     names.push(c);

@@ -124,11 +124,14 @@ pub enum StressCase {
     TwoCameras,
     /// Narrow cameras: 30° × 24°.
     NarrowFov,
+    /// Robots that lag: first-order velocity response (τ = 0.3 s, a_max = 2 m/s²) and one
+    /// step of command latency (MODEL.md §2.1).
+    LaggingRobots,
 }
 
 impl StressCase {
     /// Every case, in display order.
-    pub const ALL: [StressCase; 7] = [
+    pub const ALL: [StressCase; 8] = [
         StressCase::Mismatch,
         StressCase::LongHorizon,
         StressCase::FiveQuadrotors,
@@ -136,6 +139,7 @@ impl StressCase {
         StressCase::LongEpisode,
         StressCase::TwoCameras,
         StressCase::NarrowFov,
+        StressCase::LaggingRobots,
     ];
 
     /// Name in outputs.
@@ -148,6 +152,7 @@ impl StressCase {
             StressCase::LongEpisode => "long-episode",
             StressCase::TwoCameras => "two-cameras",
             StressCase::NarrowFov => "narrow-fov",
+            StressCase::LaggingRobots => "lagging-robots",
         }
     }
 
@@ -161,6 +166,9 @@ impl StressCase {
             StressCase::LongEpisode => "episodes 7.5 × as long (3,000 steps at the default 400)",
             StressCase::TwoCameras => "two fixed cameras at (±1, 0, 4)",
             StressCase::NarrowFov => "sensor.fov 30° × 24°",
+            StressCase::LaggingRobots => {
+                "quadrotor.dynamics = first-order, tau_s = 0.3 s, a_max = 2 m/s², latency_steps = 1"
+            }
         }
     }
 
@@ -188,6 +196,12 @@ impl StressCase {
             StressCase::NarrowFov => {
                 s.sensor.fov_x_deg = 30.0;
                 s.sensor.fov_y_deg = 24.0;
+            }
+            StressCase::LaggingRobots => {
+                s.quadrotor.dynamics = occtrack_core::settings::QuadrotorDynamics::FirstOrder;
+                s.quadrotor.tau_s = 0.3;
+                s.quadrotor.a_max = 2.0;
+                s.quadrotor.latency_steps = 1;
             }
             StressCase::LongHorizon | StressCase::FiveQuadrotors | StressCase::LongEpisode => {}
         }

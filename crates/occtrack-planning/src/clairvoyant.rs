@@ -79,7 +79,7 @@ impl Planner for ClairvoyantPlanner {
         self.path.clear();
         self.path.extend_from_slice(&path[1..]);
         self.inner.cost_mut().set_target_path(Some(&self.path));
-        self.inner.plan(&PlanRequest { belief, step: request.step, truth: request.truth })
+        self.inner.plan(&PlanRequest { belief, step: request.step, truth: request.truth, actuator: request.actuator })
     }
 
     fn reset(&mut self) {

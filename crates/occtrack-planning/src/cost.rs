@@ -47,7 +47,7 @@ use occtrack_core::estimation::{
     Belief, BeliefPropagator, PropagationOptions, PropagationStats, reference_target_trace,
 };
 use occtrack_core::geometry::{OcclusionMode, Visibility};
-use occtrack_core::model::{Entity, JointModel, Observer, Pair, StateLayout};
+use occtrack_core::model::{Actuation, ActuatorState, Entity, JointModel, Observer, Pair, StateLayout};
 use occtrack_core::settings::{TargetObjective, TraceScaling};
 
 use crate::DecisionLayout;
@@ -206,6 +206,14 @@ pub struct HorizonCost {
     u_max: f64,
     screening: bool,
     screened: usize,
+    /// How the quadrotors' velocities follow the commands (MODEL.md §2.1), the team's actuator
+    /// state at the start of the plan ([`HorizonCost::set_actuator`]), and the velocities the
+    /// commands make them fly with their gradients (unused with immediate actuation).
+    actuation: Actuation,
+    actuator: ActuatorState,
+    flown: Vec<Vector3<f64>>,
+    flown_grad: Vec<Vector3<f64>>,
+    command_grad: Vec<Vector3<f64>>,
 }
 
 /// The footprint of a down-looking camera on the ground, as [`reach_cost`] uses it: half-widths
@@ -575,6 +583,23 @@ impl HorizonCost {
             u_max: scenario.quadrotor.u_max,
             screening: scenario.planner.screening,
             screened: pairs,
+            actuation: Actuation::from_scenario(scenario),
+            actuator: Actuation::from_scenario(scenario).at_rest(n),
+            flown: Vec::with_capacity(n * steps),
+            flown_grad: Vec::with_capacity(n * steps),
+            command_grad: Vec::with_capacity(n * steps),
+        }
+    }
+
+    /// The team's actuator state at the start of the plan (velocities and queued commands,
+    /// MODEL.md §2.1); `None`: at rest with hover commands queued. Only the first-order model
+    /// and a latency use it.
+    pub fn set_actuator(&mut self, state: Option<&ActuatorState>) {
+        match state {
+            Some(s) if s.velocity.len() == self.n && s.queue.len() == self.actuation.latency => {
+                self.actuator.clone_from(s);
+            }
+            _ => self.actuator = self.actuation.at_rest(self.n),
         }
     }
 
@@ -787,7 +812,10 @@ impl HorizonCost {
                 }
             }
             if k < steps {
-                j += w.gamma * self.controls[k * n..(k + 1) * n].iter().map(|u| u.norm_squared()).sum::<f64>();
+                // The effort of the velocities flown (the commands themselves in the paper's
+                // model; with robots that lag, MODEL.md §2.1, what the quadrotors do).
+                let flown = if self.actuation.is_immediate() { &self.controls } else { &self.flown };
+                j += w.gamma * flown[k * n..(k + 1) * n].iter().map(|u| u.norm_squared()).sum::<f64>();
             }
         }
         self.reach_value =
@@ -854,12 +882,41 @@ impl HorizonCost {
                     let mut g = [0.0, 0.0, if inside { -tan } else { 0.0 }];
                     g[axis] = sign;
                     let col = out.push_column();
+                    if !self.actuation.is_immediate() {
+                        let g = Vector3::from(g) * (2.0 * self.reach).sqrt();
+                        self.push_lagging_directions(col, &[(i, steps, g)]);
+                        continue;
+                    }
                     let d = self.decision();
                     for block in 0..self.blocks {
                         for a in 0..3 {
                             col[d.index(block, i, a)] = scale * g[a];
                         }
                     }
+                }
+            }
+        }
+    }
+
+    /// With robots that lag (MODEL.md §2.1), adds to `col` the decision-space image of
+    /// position-space directions: for each (i, k, g), ∇_z(gᵀ p_i(k)), with p_i(k) moved by
+    /// Δt Σ_{l<k} w_i(l) and the actuator's chain rule from the flown velocities to the commands
+    /// at the last evaluation.
+    fn push_lagging_directions(&self, col: &mut [f64], dirs: &[(usize, usize, Vector3<f64>)]) {
+        let (n, steps, d) = (self.n, self.lookahead(), self.decision());
+        let mut flown_grad = vec![Vector3::zeros(); steps * n];
+        for &(i, k, g) in dirs {
+            for l in 0..k.min(steps) {
+                flown_grad[l * n + i] += g * self.dt;
+            }
+        }
+        let mut command_grad = vec![Vector3::zeros(); steps * n];
+        self.actuation.chain(&self.actuator, &self.controls, &self.flown, &flown_grad, &mut command_grad);
+        for l in 0..steps {
+            let blk = d.block_of_step(l);
+            for i in 0..n {
+                for a in 0..3 {
+                    col[d.index(blk, i, a)] += command_grad[l * n + i][a];
                 }
             }
         }
@@ -880,7 +937,9 @@ impl HorizonCost {
     /// the reach and anchor terms' Hessians ([`Self::reach_curvature`],
     /// [`Self::anchor_curvature`]) and, with the smooth collision
     /// term, its Gauss–Newton part ([`Self::collision_curvature`]). It reads the positions the
-    /// propagation already holds, p_i(k) = p_i(0) + Δt Σ_{l<k} u_i(l).
+    /// propagation already holds, p_i(k) = p_i(0) + Δt Σ_{l<k} u_i(l) (with robots that lag,
+    /// the flown velocities w_i(l), mapped to the commands by the actuator's chain rule: the
+    /// Gauss–Newton part of the first-order response, its clipping's curvature left out).
     pub fn known_curvature(&self, out: &mut crate::hessian::LowRank) {
         self.reach_curvature(out);
         self.anchor_curvature(out);
@@ -910,6 +969,11 @@ impl HorizonCost {
                         continue;
                     }
                     let col = out.push_column();
+                    if !self.actuation.is_immediate() {
+                        let g = diff * (root * 2.0);
+                        self.push_lagging_directions(col, &[(j, k, -g), (i, k, g)]);
+                        continue;
+                    }
                     for l in 0..k {
                         let blk = d.block_of_step(l);
                         for a in 0..3 {
@@ -961,6 +1025,11 @@ impl HorizonCost {
         let d = self.decision();
         for (_, g) in region.excesses(&p) {
             let col = out.push_column();
+            if !self.actuation.is_immediate() {
+                let g = g * (2.0 * self.reach).sqrt();
+                self.push_lagging_directions(col, &[(i, self.lookahead(), g)]);
+                continue;
+            }
             for block in 0..self.blocks {
                 for a in 0..3 {
                     col[d.index(block, i, a)] = scale * g[a];
@@ -1039,7 +1108,13 @@ impl HorizonCost {
             }
         }
         self.evaluations += 1;
-        let traces = self.prop.forward(&start.mean, &start.cov, &self.controls, record)?;
+        let flown = if self.actuation.is_immediate() {
+            &self.controls
+        } else {
+            self.actuation.rollout(&self.actuator, &self.controls, &mut self.flown);
+            &self.flown
+        };
+        let traces = self.prop.forward(&start.mean, &start.cov, flown, record)?;
         self.traces.clear();
         self.traces.extend_from_slice(traces);
         self.quad_traces.clear();
@@ -1093,14 +1168,39 @@ impl HorizonCost {
         self.suffix.clear();
         self.suffix.resize(n, Vector3::zeros());
         let d = self.decision();
-        for l in (0..steps).rev() {
-            let block = d.block_of_step(l);
-            for i in 0..n {
-                self.suffix[i] += self.position_grad[(l + 1) * n + i];
-                let g = self.suffix[i] * self.dt + self.controls[l * n + i] * (2.0 * w.gamma);
-                let o = d.offset(block, i);
-                for a in 0..3 {
-                    grad[o + a] += g[a];
+        if self.actuation.is_immediate() {
+            for l in (0..steps).rev() {
+                let block = d.block_of_step(l);
+                for i in 0..n {
+                    self.suffix[i] += self.position_grad[(l + 1) * n + i];
+                    let g = self.suffix[i] * self.dt + self.controls[l * n + i] * (2.0 * w.gamma);
+                    let o = d.offset(block, i);
+                    for a in 0..3 {
+                        grad[o + a] += g[a];
+                    }
+                }
+            }
+        } else {
+            // ∂J/∂w_i(l) = Δt Σ_{k>l} ∂J/∂p_i(k) + 2γ w_i(l) for the flown velocities, then the
+            // actuator's chain rule to the commands (MODEL.md §2.1).
+            self.flown_grad.clear();
+            self.flown_grad.resize(steps * n, Vector3::zeros());
+            for l in (0..steps).rev() {
+                for i in 0..n {
+                    self.suffix[i] += self.position_grad[(l + 1) * n + i];
+                    self.flown_grad[l * n + i] = self.suffix[i] * self.dt + self.flown[l * n + i] * (2.0 * w.gamma);
+                }
+            }
+            self.command_grad.resize(steps * n, Vector3::zeros());
+            self.actuation.chain(&self.actuator, &self.controls, &self.flown, &self.flown_grad, &mut self.command_grad);
+            for l in 0..steps {
+                let block = d.block_of_step(l);
+                for i in 0..n {
+                    let g = self.command_grad[l * n + i];
+                    let o = d.offset(block, i);
+                    for a in 0..3 {
+                        grad[o + a] += g[a];
+                    }
                 }
             }
         }

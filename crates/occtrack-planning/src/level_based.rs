@@ -297,6 +297,7 @@ impl Planner for LevelBasedPlanner {
 
     fn plan(&mut self, request: &PlanRequest<'_>) -> Plan {
         let start = Instant::now();
+        self.cost.set_actuator(request.actuator);
         let layout = occtrack_core::model::StateLayout::new(self.cost.quadrotors());
         let n = layout.quadrotors();
         let altitudes: Vec<f64> = (0..n).map(|i| layout.quad_position(&request.belief.mean, i).z).collect();

@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use nalgebra::{Vector2, Vector3};
 use occtrack_core::estimation::Belief;
+use occtrack_core::model::ActuatorState;
 use serde::{Deserialize, Serialize};
 
 /// What the planner is given at one MPC step.
@@ -18,12 +19,15 @@ pub struct PlanRequest<'a> {
     /// What only a simulator knows: the true state now and the target's future. Every planner
     /// but the clairvoyant reference ignores it (MODEL.md §11.8).
     pub truth: Option<TruthPreview<'a>>,
+    /// The team's actuators (velocities and commands sent but not yet executed, MODEL.md
+    /// §2.1); `None`: at rest. Only the first-order model and a latency read it.
+    pub actuator: Option<&'a ActuatorState>,
 }
 
 impl<'a> PlanRequest<'a> {
-    /// A request with the belief only (no truth).
+    /// A request with the belief only (no truth, actuators at rest).
     pub fn new(belief: &'a Belief, step: usize) -> Self {
-        Self { belief, step, truth: None }
+        Self { belief, step, truth: None, actuator: None }
     }
 }
 

@@ -48,12 +48,12 @@
 //! estimates drifted metres from the truth, and quadrotors flew below the ground.
 
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SecondOrderConeT, SolverStatus};
 use nalgebra::{Matrix3, Vector2, Vector3};
 use occtrack_core::Scenario;
 use occtrack_core::estimation::Belief;
 use occtrack_core::geometry::SeparationShape;
-use occtrack_core::model::StateLayout;
+use occtrack_core::model::{Actuation, ActuatorState, StateLayout};
 use serde::{Deserialize, Serialize};
 
 /// What the filter did at one step.
@@ -222,6 +222,29 @@ const TIGHTENING: f64 = 1e-7;
 /// A step counts as relaxed when a constraint is left violated by more than this, metres.
 const RELAXED_ABOVE: f64 = 1e-6;
 
+/// The report of a QP's outcome for the whole team: its controls written into `controls`, or
+/// hover (0) when the solver failed; corrections measured against `planned`.
+fn apply_solution(
+    solved: Option<(Vec<Vector3<f64>>, f64)>,
+    controls: &mut [Vector3<f64>],
+    planned: &[Vector3<f64>],
+    returning: bool,
+    constraints: usize,
+) -> SafetyReport {
+    match solved {
+        Some((u, violation)) => {
+            controls.copy_from_slice(&u);
+            let correction = u.iter().zip(planned).map(|(a, b)| (a - b).amax()).fold(0.0, f64::max);
+            SafetyReport::solved(returning, correction, constraints, violation)
+        }
+        None => {
+            controls.iter_mut().for_each(|u| *u = Vector3::zeros());
+            let correction = planned.iter().map(|u| u.amax()).fold(0.0, f64::max);
+            SafetyReport { status: SafetyStatus::SolverFailed, correction, constraints, violation: f64::NAN }
+        }
+    }
+}
+
 /// The safety filter for one team size; holds its constraint scratch space.
 #[derive(Debug, Clone)]
 pub struct SafetyFilter {
@@ -240,6 +263,9 @@ pub struct SafetyFilter {
     /// Where a lost quadrotor is sent: under each fixed camera, mid-depth.
     havens: Vec<Vector3<f64>>,
     returning: Vec<bool>,
+    /// How velocities follow commands (MODEL.md §2.1) and the state of actuators at rest.
+    actuation: Actuation,
+    rest: ActuatorState,
 }
 
 impl SafetyFilter {
@@ -279,6 +305,8 @@ impl SafetyFilter {
                 })
                 .collect(),
             returning: vec![false; n],
+            actuation: Actuation::from_scenario(scenario),
+            rest: Actuation::from_scenario(scenario).at_rest(n),
         }
     }
 
@@ -375,8 +403,23 @@ impl SafetyFilter {
     }
 
     /// Filters `controls` (one per quadrotor, already finite and in the box) for the estimate
-    /// of `belief`, in place.
+    /// of `belief`, in place, with the actuators at rest ([`Self::filter_actuated`]).
     pub fn filter(&mut self, belief: &Belief, controls: &mut [Vector3<f64>]) -> SafetyReport {
+        let rest = std::mem::replace(&mut self.rest, ActuatorState { velocity: Vec::new(), queue: Default::default() });
+        let report = self.filter_actuated(belief, &rest, controls);
+        self.rest = rest;
+        report
+    }
+
+    /// [`Self::filter`] for the team's actuators in `state` (MODEL.md §2.1): with the
+    /// first-order model or a latency the conditions hold where the commands act, after the
+    /// queued ones, and keep each quadrotor's braking segment clear (MODEL.md §11.3).
+    pub fn filter_actuated(
+        &mut self,
+        belief: &Belief,
+        state: &ActuatorState,
+        controls: &mut [Vector3<f64>],
+    ) -> SafetyReport {
         let none = |status| SafetyReport { status, correction: 0.0, constraints: 0, violation: 0.0 };
         if !self.enabled {
             return none(SafetyStatus::Off);
@@ -386,6 +429,9 @@ impl SafetyFilter {
         if !belief.mean.iter().chain(belief.cov.iter()).all(|v| v.is_finite()) {
             controls.iter_mut().for_each(|u| *u = Vector3::zeros());
             return none(SafetyStatus::SolverFailed);
+        }
+        if !self.actuation.is_immediate() {
+            return self.filter_lagging(belief, state, controls);
         }
         let planned = controls.to_vec();
         let returning = self.failsafe(belief, controls);
@@ -402,18 +448,140 @@ impl SafetyFilter {
             };
         }
         let nominal = controls.to_vec();
-        match self.solve(&nominal) {
-            Some((u, violation)) => {
-                controls.copy_from_slice(&u);
-                let correction = correction_from(&u);
-                SafetyReport::solved(returning, correction, m, violation)
-            }
-            None => {
-                controls.iter_mut().for_each(|u| *u = Vector3::zeros());
-                let correction = planned.iter().map(|u| u.amax()).fold(0.0, f64::max);
-                SafetyReport { status: SafetyStatus::SolverFailed, correction, constraints: m, violation: f64::NAN }
+        let solved = self.solve(&nominal);
+        apply_solution(solved, controls, &planned, returning, m)
+    }
+
+    /// The layer with the first-order model or a latency (MODEL.md §11.3, "Robots that lag").
+    ///
+    /// The commands chosen now act at step L, after the queued ones: the estimate is moved
+    /// through the queue on its means (p_L, v_L), and the command u of quadrotor i makes it fly
+    /// w_i = v_L + α(u − v_L) (first-order; u kept where the acceleration bound does not clip,
+    /// so w is affine in u) or w_i = u (velocity). Every condition is written on w as
+    /// a·w ≥ rhs: the pairs' and the bounds' conditions of [`Self::filter`] at step L + 1, on the
+    /// ends of each quadrotor's braking segment [p, p + β_i w_i] (β_i the braking factor at the
+    /// largest speed it can fly next, ‖v_L‖ + a_max Δt, an upper bound of its braking
+    /// distance): a half-space holds a segment iff it holds both ends, so a pair needs the four
+    /// combinations of ends and a bound the two. The planner's commands are kept, bit for bit,
+    /// when the velocities they make the quadrotors fly (clipped or not) meet every condition.
+    fn filter_lagging(
+        &mut self,
+        belief: &Belief,
+        state: &ActuatorState,
+        controls: &mut [Vector3<f64>],
+    ) -> SafetyReport {
+        let n = self.layout.quadrotors();
+        let act = self.actuation;
+        let planned = controls.to_vec();
+        let returning = self.failsafe(belief, controls);
+        // The means moved through the queue.
+        let mut p: Vec<Vector3<f64>> = (0..n).map(|i| self.layout.quad_position(&belief.mean, i)).collect();
+        let mut v: Vec<Vector3<f64>> = state.velocity.clone();
+        v.resize(n, Vector3::zeros());
+        for queued in &state.queue {
+            for i in 0..n {
+                let w = act.respond(&v[i], queued.get(i).unwrap_or(&Vector3::zeros()));
+                p[i] += w * self.dt;
+                v[i] = w;
             }
         }
+        let first_order = act.dynamics == occtrack_core::settings::QuadrotorDynamics::FirstOrder;
+        let gain = if first_order { act.alpha } else { 1.0 };
+        let beta: Vec<f64> = v.iter().map(|vi| act.braking_factor(vi.norm() + act.reach)).collect();
+        let steps = (state.queue.len() + 1) as f64;
+        let block = |a: usize, b: usize| -> Matrix3<f64> {
+            belief.cov.fixed_view::<3, 3>(self.layout.quadrotor(a), self.layout.quadrotor(b)).into_owned()
+        };
+        let rate = self.rate;
+        let reach_pos = 2.0 * 3f64.sqrt() * self.u_max * self.dt;
+        // Conditions on w (terms: coefficients on w_i), all with the slack penalty.
+        let mut on_w: Vec<Constraint> = Vec::new();
+        let mut push = |terms: [(usize, Vector3<f64>); 2], count: usize, rhs: f64| {
+            on_w.push(Constraint { terms, count, rhs, penalty: SLACK_PENALTY });
+        };
+        for i in 0..n {
+            let cov = block(i, i);
+            for &(axis, sign, bound) in &self.bounds {
+                let margin = self.clearance + self.kappa * (cov[(axis, axis)] + steps * self.sigma_q2).sqrt();
+                let h = sign * (p[i][axis] - bound) - margin;
+                // Never violated: along the axis the position moves by at most Δt u_max and the
+                // stop point by (Δt + β) u_max, from a stop point at most β u_max ahead.
+                if rate * h >= (self.dt + 2.0 * beta[i]) * self.u_max + reach_pos {
+                    continue;
+                }
+                let mut a = Vector3::zeros();
+                // Position at L + 1: sign·Δt·w ≥ −λ h.
+                a[axis] = sign * self.dt;
+                push([(i, a), (i, Vector3::zeros())], 1, -rate * h);
+                if beta[i] > 0.0 {
+                    // Stop point p_{L+1} + β w against the stop point now, p_L + β v_L.
+                    let h_stop = h + sign * beta[i] * v[i][axis];
+                    let mut a = Vector3::zeros();
+                    a[axis] = sign * (self.dt + beta[i]);
+                    push([(i, a), (i, Vector3::zeros())], 1, (1.0 - rate) * h_stop - h);
+                }
+            }
+        }
+        for i in 0..n {
+            for j in i + 1..n {
+                let q = self.shape.query(&(p[j] - p[i]));
+                let rel = block(i, i) + block(j, j) - block(i, j) - block(j, i);
+                let var = q.normal.dot(&(rel * q.normal)).max(0.0) + 2.0 * steps * self.sigma_q2;
+                let margin = self.clearance + self.kappa * var.sqrt();
+                let hb = q.distance - margin;
+                let spread = (beta[i] + beta[j]) * 3f64.sqrt() * self.u_max;
+                if rate * hb >= reach_pos + spread {
+                    continue;
+                }
+                let nrm = q.normal;
+                // The stop barrier now: hb + min(0, β_j nᵀv_j) + min(0, −β_i nᵀv_i).
+                let h0 = hb + (beta[j] * nrm.dot(&v[j])).min(0.0) + (-beta[i] * nrm.dot(&v[i])).min(0.0);
+                // hb(next) = hb + Δt nᵀ(w_j − w_i); each corner adds β_j nᵀw_j and/or −β_i nᵀw_i.
+                for (with_j, with_i) in [(false, false), (true, false), (false, true), (true, true)] {
+                    if (with_j && beta[j] == 0.0) || (with_i && beta[i] == 0.0) {
+                        continue;
+                    }
+                    let aj = nrm * (self.dt + if with_j { beta[j] } else { 0.0 });
+                    let ai = -nrm * (self.dt + if with_i { beta[i] } else { 0.0 });
+                    push([(j, aj), (i, ai)], 2, (1.0 - rate) * h0 - hb);
+                }
+            }
+        }
+        // The velocities the commands would fly, clipped or not.
+        let flown: Vec<Vector3<f64>> = (0..n).map(|i| act.respond(&v[i], &controls[i])).collect();
+        let m = on_w.len();
+        let correction_from =
+            |u: &[Vector3<f64>]| u.iter().zip(&planned).map(|(a, b)| (a - b).amax()).fold(0.0, f64::max);
+        if on_w.iter().all(|c| c.value(&flown) >= c.rhs) {
+            return if returning {
+                let correction = correction_from(controls);
+                SafetyReport { status: SafetyStatus::Returning, correction, constraints: m, violation: 0.0 }
+            } else {
+                SafetyReport { status: SafetyStatus::Unchanged, correction: 0.0, constraints: m, violation: 0.0 }
+            };
+        }
+        // Solved for the velocities w themselves: a command u = v_L + (w − v_L)/g in the box is
+        // w ∈ (1 − g) v_L + g·[−u_max, u_max], and the first-order step is not clipped while
+        // ‖w − v_L‖ ≤ a_max Δt (a ball, a second-order cone); ‖u − u_nom‖² is ‖w − w_nom‖²/g²
+        // with w_nom = (1 − g) v_L + g u_nom (unclipped).
+        self.constraints = on_w;
+        let bounds: Vec<(Vector3<f64>, Vector3<f64>)> = v
+            .iter()
+            .map(|vi| {
+                let centre = vi * (1.0 - gain);
+                (centre - Vector3::repeat(gain * self.u_max), centre + Vector3::repeat(gain * self.u_max))
+            })
+            .collect();
+        // (The radius a little inside, so that the solver's accuracy, ~1e-8, never clips.)
+        let balls: Vec<(Vector3<f64>, f64)> = v.iter().map(|vi| (*vi, (act.reach - 1e-7).max(0.0))).collect();
+        let nominal_w: Vec<Vector3<f64>> = (0..n).map(|i| v[i] * (1.0 - gain) + controls[i] * gain).collect();
+        let solved = self.solve_within(&nominal_w, &bounds, first_order.then_some(&balls[..]));
+        let commands = solved.map(|(w, violation)| {
+            let u: Vec<Vector3<f64>> =
+                (0..n).map(|i| (v[i] + (w[i] - v[i]) / gain).map(|x| x.clamp(-self.u_max, self.u_max))).collect();
+            (u, violation)
+        });
+        apply_solution(commands, controls, &planned, returning, m)
     }
 
     /// The safety layer of one quadrotor of a decentralized team (docs/MODEL.md §15.3): only
@@ -527,7 +695,7 @@ impl SafetyFilter {
         let nominal = controls.to_vec();
         let mut bounds = vec![(Vector3::repeat(-self.u_max), Vector3::repeat(self.u_max)); n];
         bounds[own] = (lo, hi);
-        match self.solve_within(&nominal, &bounds) {
+        match self.solve_within(&nominal, &bounds, None) {
             Some((u, violation)) => {
                 controls[own] = clamp_own(&u[own]);
                 let correction = (controls[own] - planned).amax();
@@ -549,16 +717,17 @@ impl SafetyFilter {
     /// a constraint a·u ≥ rhs (in the units of a·u, m).
     fn solve(&self, nominal: &[Vector3<f64>]) -> Option<(Vec<Vector3<f64>>, f64)> {
         let b = (Vector3::repeat(-self.u_max), Vector3::repeat(self.u_max));
-        self.solve_within(nominal, &vec![b; nominal.len()])
+        self.solve_within(nominal, &vec![b; nominal.len()], None)
     }
 
     /// [`Self::solve`] with each quadrotor's control inside its own per-axis `bounds` (lower
-    /// and upper ends, inside the box).
+    /// and upper ends, inside the box) and, with `balls`, inside the ball ‖u_i − c_i‖ ≤ r_i too.
     #[allow(non_snake_case)]
     fn solve_within(
         &self,
         nominal: &[Vector3<f64>],
         bounds: &[(Vector3<f64>, Vector3<f64>)],
+        balls: Option<&[(Vector3<f64>, f64)]>,
     ) -> Option<(Vec<Vector3<f64>>, f64)> {
         let n = nominal.len();
         let nu = 3 * n;
@@ -589,6 +758,13 @@ impl SafetyFilter {
             cols[k].push((2 * m + k, 1.0));
             cols[k].push((2 * m + nu + k, -1.0));
         }
+        // A ball as a second-order cone: (r_i, u_i − c_i) = b − A x with rows [0; −I].
+        if balls.is_some() {
+            for (k, col) in cols.iter_mut().enumerate().take(nu) {
+                let (i, axis) = (k / 3, k % 3);
+                col.push((rows + 4 * i + 1 + axis, -1.0));
+            }
+        }
         let (mut colptr, mut rowval, mut nzval) = (vec![0], Vec::new(), Vec::new());
         for col in &mut cols {
             // Several entries of one constraint on one column (a pair with i = j cannot occur).
@@ -599,13 +775,20 @@ impl SafetyFilter {
             }
             colptr.push(rowval.len());
         }
-        let A = CscMatrix::new(rows, nx, colptr, rowval, nzval);
+        let cone_rows = if balls.is_some() { 4 * n } else { 0 };
+        let A = CscMatrix::new(rows + cone_rows, nx, colptr, rowval, nzval);
         let mut b: Vec<f64> = self.constraints.iter().map(|c| -c.rhs - TIGHTENING).collect();
         b.extend(std::iter::repeat_n(0.0, m));
         b.extend(bounds.iter().flat_map(|(_, hi)| hi.iter().copied()));
         b.extend(bounds.iter().flat_map(|(lo, _)| lo.iter().map(|v| -v)));
+        let mut cones = vec![NonnegativeConeT(rows)];
+        for &(c, r) in balls.unwrap_or(&[]) {
+            b.push(r);
+            b.extend(c.iter().map(|v| -v));
+            cones.push(SecondOrderConeT(4));
+        }
         let settings = DefaultSettings { verbose: false, ..DefaultSettings::default() };
-        let mut solver = DefaultSolver::new(&P, &q, &A, &b, &[NonnegativeConeT(rows)], settings).ok()?;
+        let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, settings).ok()?;
         solver.solve();
         if !matches!(solver.solution.status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
             return None;

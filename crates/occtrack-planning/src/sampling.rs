@@ -114,6 +114,7 @@ impl Planner for SamplingPlanner {
     fn plan(&mut self, request: &PlanRequest<'_>) -> Plan {
         let start = Instant::now();
         let mut best_cost = f64::INFINITY;
+        self.cost.set_actuator(request.actuator);
         self.cost.prepare(request.belief);
         for _ in 0..self.samples {
             self.draw();

@@ -348,6 +348,7 @@ impl Planner for SqpPlanner {
         let start = Instant::now();
         let evals0 = self.cost.evaluations();
         let deadline = deadline_after(start, self.settings.time_limit_ms);
+        self.cost.set_actuator(request.actuator);
         self.cost.prepare(request.belief);
         let searching = self.aim(request.belief);
         let anchoring = self.anchor(request.belief).is_some();

@@ -436,3 +436,105 @@ fn a_neighbour_above_does_not_push_a_low_quadrotor_sideways() {
         assert!(off_line > 0.05 && high.z > 0.0, "the upper one dodges and climbs: {high:?}");
     }
 }
+
+/// Robots that lag (MODEL.md §2.1): the first-order response with τ = 0.3 s, a_max = 2 m/s² and
+/// one step of latency, the stress set's.
+fn lagging_scenario() -> Scenario {
+    let mut s = Scenario::default();
+    s.quadrotor.dynamics = occtrack_core::settings::QuadrotorDynamics::FirstOrder;
+    s.quadrotor.tau_s = 0.3;
+    s.quadrotor.a_max = 2.0;
+    s.quadrotor.latency_steps = 1;
+    s
+}
+
+/// Flies `quads` with the lagging actuator of `truth` for `steps` steps from `velocity` (the
+/// queue holding `nominal` too), every step sending `nominal` through `filter` (which may
+/// believe another actuator model) on an exact estimate; returns the smallest overlap distance
+/// and lowest altitude met, and the statuses.
+fn fly_lagging(
+    truth: &Scenario,
+    filter: &mut SafetyFilter,
+    quads: &[Vector3<f64>],
+    velocity: &[Vector3<f64>],
+    nominal: &[Vector3<f64>],
+    steps: usize,
+) -> (f64, f64, Vec<SafetyStatus>) {
+    use occtrack_core::model::Actuation;
+    let act = Actuation::from_scenario(truth);
+    let shape = SeparationShape::from_scenario(truth);
+    let mut state = act.at_rest(quads.len());
+    state.velocity = velocity.to_vec();
+    for q in state.queue.iter_mut() {
+        q.clone_from(&nominal.to_vec());
+    }
+    let mut p = quads.to_vec();
+    let (mut closest, mut lowest) = (min_distance(&shape, &p), p.iter().map(|q| q.z).fold(f64::INFINITY, f64::min));
+    let mut statuses = Vec::new();
+    for _ in 0..steps {
+        let b = belief(truth, &p, 0.002, &[0.0]);
+        let mut u = nominal.to_vec();
+        let report = filter.filter_actuated(&b, &state, &mut u);
+        assert!(u.iter().all(|c| c.iter().all(|v| v.is_finite() && v.abs() <= truth.quadrotor.u_max)));
+        statuses.push(report.status);
+        let w = act.step(&mut state, &u);
+        for (q, w) in p.iter_mut().zip(&w) {
+            *q += w * truth.world.dt;
+        }
+        closest = closest.min(min_distance(&shape, &p));
+        lowest = lowest.min(p.iter().map(|q| q.z).fold(f64::INFINITY, f64::min));
+    }
+    (closest, lowest, statuses)
+}
+
+#[test]
+fn lagging_robots_flying_head_on_brake_in_time() {
+    // Two quadrotors 2 m apart at one altitude, already flying at 0.9 m/s towards each other
+    // and commanded on at full speed. The layer that knows the lag brakes in time (its bodies
+    // never overlap); the paper's layer, which believes a command is flown at once, lets them
+    // meet (the guard: braking distance and latency are what the lagging layer adds).
+    let s = lagging_scenario();
+    let quads = [Vector3::new(-1.0, 0.0, 2.0), Vector3::new(1.0, 0.0, 2.0)];
+    let velocity = [Vector3::new(0.9, 0.0, 0.0), Vector3::new(-0.9, 0.0, 0.0)];
+    let nominal = [Vector3::new(1.0, 0.0, 0.0), Vector3::new(-1.0, 0.0, 0.0)];
+    let mut aware = SafetyFilter::new(&s, 2);
+    let (closest, _, statuses) = fly_lagging(&s, &mut aware, &quads, &velocity, &nominal, 60);
+    assert!(closest > s.safety.clearance * 0.5, "the bodies came within {closest} m of overlapping");
+    assert!(statuses.contains(&SafetyStatus::Filtered), "the layer acted: {statuses:?}");
+    assert!(!statuses.contains(&SafetyStatus::SolverFailed), "{statuses:?}");
+    let mut paper = SafetyFilter::new(&Scenario::default(), 2);
+    let (closest_paper, _, _) = fly_lagging(&s, &mut paper, &quads, &velocity, &nominal, 60);
+    assert!(closest_paper < 0.0, "the paper's layer kept them {closest_paper} m apart: no guard");
+}
+
+#[test]
+fn a_lagging_robot_diving_at_the_floor_stops_above_it() {
+    // One quadrotor 0.7 m above the floor, diving at 1 m/s and commanded on down at full
+    // speed: it stops above the floor by the clearance; the paper's layer lets it through.
+    let s = lagging_scenario();
+    let quads = [Vector3::new(0.0, 0.0, s.workspace.floor + 0.7)];
+    let velocity = [Vector3::new(0.0, 0.0, -1.0)];
+    let nominal = [Vector3::new(0.0, 0.0, -1.0)];
+    let (_, lowest, statuses) = fly_lagging(&s, &mut SafetyFilter::new(&s, 1), &quads, &velocity, &nominal, 40);
+    assert!(lowest >= s.workspace.floor + 0.5 * s.safety.clearance, "down to {lowest} m (floor {})", s.workspace.floor);
+    assert!(!statuses.contains(&SafetyStatus::Relaxed), "{statuses:?}");
+    let (_, lowest_paper, _) =
+        fly_lagging(&s, &mut SafetyFilter::new(&Scenario::default(), 1), &quads, &velocity, &nominal, 40);
+    assert!(lowest_paper < s.workspace.floor, "the paper's layer stopped at {lowest_paper} m: no guard");
+}
+
+#[test]
+fn safe_commands_of_lagging_robots_pass_unchanged() {
+    // Far from each other and from every bound, gentle commands are returned bit for bit.
+    let s = lagging_scenario();
+    let quads = [Vector3::new(-1.0, 0.0, 1.5), Vector3::new(1.0, 0.5, 2.5)];
+    let b = belief(&s, &quads, 0.01, &[0.0]);
+    let act = occtrack_core::model::Actuation::from_scenario(&s);
+    let mut state = act.at_rest(2);
+    state.velocity = vec![Vector3::new(0.1, 0.0, 0.0), Vector3::new(0.0, -0.1, 0.05)];
+    let planned = vec![Vector3::new(0.2, -0.1, 0.0), Vector3::new(-0.1, 0.1, 0.1)];
+    let mut u = planned.clone();
+    let report = SafetyFilter::new(&s, 2).filter_actuated(&b, &state, &mut u);
+    assert_eq!(report.status, SafetyStatus::Unchanged);
+    assert_eq!(u, planned);
+}

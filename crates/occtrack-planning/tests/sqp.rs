@@ -847,3 +847,113 @@ fn robust_cost_with_several_targets_has_exact_gradients() {
     assert!(covered >= 8, "coverage active in only {covered} cases");
     assert!(worst_cases >= 4, "the smooth maximum must differ from the sum ({worst_cases} cases)");
 }
+
+#[test]
+fn robust_cost_of_lagging_robots_has_exact_gradients() {
+    // The first-order velocity response with a one-step latency (MODEL.md §2.1): the cost sees
+    // the velocities the commands make the quadrotors fly, from a random actuator state
+    // (velocities and the queued command), and its gradient (the actuator's chain rule after the
+    // adjoint) against central differences, as above. Commands up to the box, so that the
+    // acceleration bound clips some of the steps.
+    use occtrack_core::model::Actuation;
+    use occtrack_core::settings::QuadrotorDynamics;
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let (mut compared, mut skipped, mut clipped) = (0, 0, 0);
+    for case in 0..30 {
+        let n = 1 + case % 3;
+        let mut s = Scenario::default();
+        s.quadrotor.dynamics = QuadrotorDynamics::FirstOrder;
+        s.quadrotor.latency_steps = case % 2;
+        s.planner.horizon = 2;
+        let act = Actuation::from_scenario(&s);
+        let belief = random_belief(&mut rng, &s, n);
+        let mut state = act.at_rest(n);
+        let mut r3 = |x: f64| Vector3::new(rng.random_range(-x..x), rng.random_range(-x..x), rng.random_range(-x..x));
+        state.velocity = (0..n).map(|_| r3(0.8)).collect();
+        for q in state.queue.iter_mut() {
+            *q = (0..n).map(|_| r3(1.0)).collect();
+        }
+        let mut planner = SqpPlanner::robust(&s, n);
+        let cost = planner.cost_mut();
+        cost.set_prune_delta(0.0);
+        cost.set_actuator(Some(&state));
+        cost.prepare(&belief);
+        let z: Vec<f64> = (0..cost.dim()).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (c, k) = check_gradient(cost, &belief, &z, 1e-5, &format!("case {case} (n {n})"));
+        compared += c;
+        skipped += k;
+        // Some first steps clipped by a_max (the commands are far from the velocities).
+        let first: Vec<Vector3<f64>> = (0..n).map(|i| Vector3::new(z[3 * i], z[3 * i + 1], z[3 * i + 2])).collect();
+        clipped += (0..n)
+            .filter(|&i| state.queue.is_empty() && ((first[i] - state.velocity[i]) * act.alpha).norm() > act.reach)
+            .count();
+    }
+    assert!(compared >= 9 * skipped, "compared {compared}, skipped {skipped}");
+    assert!(clipped >= 5, "the acceleration bound clipped only {clipped} first steps");
+}
+
+#[test]
+fn lagging_robots_cost_ignores_commands_past_the_horizon() {
+    // With a latency of one step and horizon 2 (block_steps 1), the plan's second command acts
+    // past the horizon: J does not depend on it at all (the effort is the flown velocities').
+    // Guard: the same change moves J in the paper's model.
+    use occtrack_core::settings::QuadrotorDynamics;
+    let mut s = Scenario::default();
+    s.robust.block_steps = 1;
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let belief = random_belief(&mut rng, &s, 2);
+    let z: Vec<f64> = (0..12).map(|_| rng.random_range(-0.5..0.5)).collect();
+    let mut later = z.clone();
+    later[6] += 0.3; // quadrotor 0's command of step 1, x
+    let mut paper = SqpPlanner::robust(&s, 2);
+    let cost = paper.cost_mut();
+    cost.prepare(&belief);
+    let moved = cost.evaluate(&belief, &later).unwrap() - cost.evaluate(&belief, &z).unwrap();
+    assert!(moved.abs() > 1e-6, "the paper's model sees the second command");
+    s.quadrotor.dynamics = QuadrotorDynamics::FirstOrder;
+    s.quadrotor.latency_steps = 1;
+    let mut lagging = SqpPlanner::robust(&s, 2);
+    let cost = lagging.cost_mut();
+    cost.prepare(&belief);
+    assert_eq!(cost.evaluate(&belief, &later).unwrap(), cost.evaluate(&belief, &z).unwrap());
+}
+
+#[test]
+fn the_curvature_of_lagging_robots_is_the_reach_hessian() {
+    // Robots that lag (MODEL.md §2.1), with and without latency: away from the acceleration
+    // bound the first-order response is linear in the commands, so the reach and anchor terms'
+    // Gauss–Newton columns mapped by the actuator's chain rule are their exact Hessian (second
+    // central differences), as in the paper's model. Commands within ±0.3 m/s of a team at rest:
+    // α·‖c − v‖ ≤ 0.15 m/s < a_max·Δt = 0.2 m/s, never clipped. Guard: the paper's model's
+    // columns are not this Hessian.
+    let mut scenario = Scenario::default();
+    scenario.planner.beta = 0.0;
+    scenario.quadrotor.dynamics = occtrack_core::settings::QuadrotorDynamics::FirstOrder;
+    let mut rng = ChaCha8Rng::seed_from_u64(53);
+    let mut largest: f64 = 0.0;
+    for case in 0..6 {
+        let mut s = scenario.clone();
+        s.quadrotor.latency_steps = case % 2;
+        let n = 1 + case % 3;
+        let belief = random_team(&mut rng, &s, n);
+        let mut planner = SqpPlanner::robust(&s, n);
+        let cost = planner.cost_mut();
+        cost.prepare(&belief);
+        if case % 3 == 0 {
+            cost.set_anchor(Some((case % n, random_anchor(&mut rng, &s))));
+        }
+        let z: Vec<f64> = (0..cost.dim()).map(|_| rng.random_range(-0.3..0.3)).collect();
+        largest = largest.max(assert_known_curvature_is_the_reach_hessian(cost, &belief, &z, &format!("case {case}")));
+        // The paper's columns on the same belief and commands differ (by the factor α at least).
+        if case == 0 {
+            let mut paper = SqpPlanner::robust(&Scenario { quadrotor: Scenario::default().quadrotor, ..s.clone() }, n);
+            let pc = paper.cost_mut();
+            pc.prepare(&belief);
+            pc.evaluate(&belief, &z).unwrap();
+            cost.evaluate(&belief, &z).unwrap();
+            let (kp, kl) = (known_matrix(pc), known_matrix(cost));
+            assert!((&kp - &kl).amax() > 1e-3 * kl.amax().max(1e-9), "the lagging columns are the paper's");
+        }
+    }
+    assert!(largest > 1e-3, "the reach term was never active");
+}

@@ -183,6 +183,8 @@ pub fn write_steps_csv(path: &Path, episode: &Episode, timing: bool) -> Result<(
     // Unlabelled detections: the tracks found lost at each step (MODEL.md §5.1), after
     // `target_lost`.
     let unlabelled = episode.records.first().is_some_and(|r| r.detections.is_some());
+    // Robots that lag (MODEL.md §2.1): the velocities flown, where they are not the commands.
+    let lagging = episode.records.iter().any(|r| r.flown != r.controls);
     let mut header: Vec<String> = ["step", "time_s"].iter().map(|s| s.to_string()).collect();
     header.extend(position_columns);
     header.extend(
@@ -223,6 +225,11 @@ pub fn write_steps_csv(path: &Path, episode: &Episode, timing: bool) -> Result<(
         }
         for a in ["x", "y", "z"] {
             header.push(format!("q{i}_u_{a}_mps"));
+        }
+        if lagging {
+            for a in ["x", "y", "z"] {
+                header.push(format!("q{i}_flown_{a}_mps"));
+            }
         }
     }
     w.record(&header)?;
@@ -271,6 +278,9 @@ pub fn write_steps_csv(path: &Path, episode: &Episode, timing: bool) -> Result<(
         for i in 0..n {
             for p in [&r.quadrotors[i], &r.quadrotor_estimates[i], &r.controls[i]] {
                 row.extend(p.iter().map(|v| exact(*v)));
+            }
+            if lagging {
+                row.extend(r.flown[i].iter().map(|v| exact(*v)));
             }
         }
         w.record(&row)?;

@@ -194,6 +194,8 @@ pub fn replay(
     let image = scenario.sensor.model != SensorKind::Position;
 
     let mut safety = SafetyFilter::new(scenario, n);
+    let actuation = occtrack_core::model::Actuation::from_scenario(scenario);
+    let mut actuator = actuation.at_rest(n);
     if let Some(p) = planner.as_deref_mut() {
         p.reset();
     }
@@ -215,13 +217,16 @@ pub fn replay(
         let controls: Vec<Vector3<f64>> = bag.commands.iter().map(|c| c[k].1).collect();
         let planned = match planner.as_deref_mut() {
             Some(p) => {
-                let mut u = p.plan(&PlanRequest::new(&belief, k)).first().to_vec();
-                safety.filter(&belief, &mut u);
+                let request = PlanRequest { actuator: Some(&actuator), ..PlanRequest::new(&belief, k) };
+                let mut u = p.plan(&request).first().to_vec();
+                safety.filter_actuated(&belief, &actuator, &mut u);
                 u
             }
             None => Vec::new(),
         };
-        ekf.predict(&mut belief, &controls).map_err(|source| ReplayError::Filter { step: k, source })?;
+        // The velocities the commands made the quadrotors fly (MODEL.md §2.1).
+        let flown = if actuation.is_immediate() { controls.clone() } else { actuation.step(&mut actuator, &controls) };
+        ekf.predict(&mut belief, &flown).map_err(|source| ReplayError::Filter { step: k, source })?;
         ms.clear();
         while next < order.len() && bag.measurements[order[next]].stamp <= end {
             let meas = &bag.measurements[order[next]];

@@ -480,3 +480,41 @@ fn an_unlabelled_runs_bag_holds_the_detections_the_filter_fused() {
     assert_eq!(sees, fused, "{} logged, {dropped} taken for clutter", logs.len());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_lagging_teams_bag_replays_through_its_actuators() {
+    // Robots that lag (MODEL.md §2.1): the bag's cmd_vel are the commands sent; the replay flies
+    // them through the scenario's actuator model, as the run's filter did, to the run's
+    // estimates (1e-9), and its planner, fed the same actuator state, commands what was sent.
+    // Guard: replayed as the paper's robots (each command flown at once) the estimates differ.
+    let mut scenario = Scenario::default();
+    scenario.quadrotor.dynamics = occtrack_core::settings::QuadrotorDynamics::FirstOrder;
+    scenario.quadrotor.latency_steps = 1;
+    scenario.simulation.steps = 60;
+    let scenario = scenario.validated().unwrap();
+    let ep = episode(&scenario, true);
+    let dir = temp_dir("lagging");
+    write_episode_bag(&ep, &scenario, &dir, "lagging").unwrap();
+    let contents = occtrack_ros::read_bag(&dir).unwrap();
+    let n = scenario.team.count;
+    let mut planner =
+        occtrack_planning::build_planner(PlannerKind::Robust, &scenario, n, scenario.simulation.seed).unwrap();
+    let r = occtrack_ros::replay(&scenario, &contents, Some(planner.as_mut())).unwrap();
+    let gap = replay_gap(&ep, &r);
+    assert!(gap <= 1e-9, "replay off by {gap:e}");
+    let commanded =
+        r.steps.iter().flat_map(|s| s.planned.iter().zip(&s.controls).map(|(p, u)| (p - u).amax())).fold(0.0, f64::max);
+    assert!(commanded <= 1e-6, "the replayed planner commands differ from the sent ones by {commanded:e}");
+    let mut paper = scenario.clone();
+    paper.quadrotor.dynamics = occtrack_core::settings::QuadrotorDynamics::Velocity;
+    paper.quadrotor.latency_steps = 0;
+    let wrong = occtrack_ros::replay(&paper, &contents, None).unwrap();
+    let off = wrong
+        .steps
+        .iter()
+        .zip(&ep.records)
+        .flat_map(|(s, rec)| s.quadrotor_estimates.iter().zip(&rec.quadrotor_estimates).map(|(a, b)| (a - b).amax()))
+        .fold(0.0, f64::max);
+    assert!(off > 1e-3, "the paper's robots replay the same estimates ({off:e}): the check is vacuous");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -29,7 +29,7 @@ use occtrack_core::Scenario;
 use occtrack_core::error::EstimationError;
 use occtrack_core::estimation::{Belief, JointEkf, PosteriorCrb};
 use occtrack_core::geometry::SeparationShape;
-use occtrack_core::model::{Entity, JointModel, Pair};
+use occtrack_core::model::{Actuation, Entity, JointModel, Pair};
 use occtrack_planning::{PlanRequest, Planner, SafetyFilter, TruthPreview};
 
 pub use occtrack_core::rng::{rng_for, streams};
@@ -244,6 +244,8 @@ pub fn run_episode(
     let initial_belief = belief.clone();
     let mut variances = Vec::new();
     let mut safety = SafetyFilter::new(sc, n);
+    let actuation = Actuation::from_scenario(sc);
+    let mut actuator = actuation.at_rest(n);
     let shape = SeparationShape::from_scenario(sc);
     let mut lost = vec![LostTarget::from_scenario(sc); m];
     let mut crb = spec.pcrb.then(|| PosteriorCrb::new(JointModel::new(sc, n), &belief.cov));
@@ -259,12 +261,18 @@ pub fn run_episode(
             return Err(SimError::Interrupted { step });
         }
         let truth_now = TruthPreview { quadrotors: &truth.quadrotors, target_path: &spec.path.positions[step..] };
-        let plan = planner.plan(&PlanRequest { truth: Some(truth_now), ..PlanRequest::new(&belief, step) });
+        let plan = planner.plan(&PlanRequest {
+            truth: Some(truth_now),
+            actuator: Some(&actuator),
+            ..PlanRequest::new(&belief, step)
+        });
         let mut u = plan.first().to_vec();
-        let guard = safety.filter(&belief, &mut u);
-        truth.step(&u);
+        let guard = safety.filter_actuated(&belief, &actuator, &mut u);
+        // The velocities flown (MODEL.md §2.1): the commands themselves in the paper's model.
+        let flown = if actuation.is_immediate() { u.clone() } else { actuation.step(&mut actuator, &u) };
+        truth.step(&flown);
         let target = truth.target();
-        ekf.predict(&mut belief, &u).map_err(|source| SimError::Filter { step, source })?;
+        ekf.predict(&mut belief, &flown).map_err(|source| SimError::Filter { step, source })?;
 
         // Sensing on the true state.
         let true_state = truth.state(layout, &belief.mean);
@@ -365,6 +373,7 @@ pub fn run_episode(
             quadrotors: truth.quadrotors.clone(),
             quadrotor_estimates: (0..n).map(|i| layout.quad_position(&belief.mean, i)).collect(),
             controls: u,
+            flown,
             safety: guard.status,
             safety_correction: guard.correction,
             plan_status: plan.report.status,

@@ -92,8 +92,12 @@ pub struct StepRecord {
     pub quadrotors: Vec<Vector3<f64>>,
     /// Estimated quadrotor positions.
     pub quadrotor_estimates: Vec<Vector3<f64>>,
-    /// Executed controls (after the safety layer).
+    /// Executed controls (after the safety layer): the commands sent at this step.
     pub controls: Vec<Vector3<f64>>,
+    /// The velocities the quadrotors flew during the step (MODEL.md §2.1): the commands
+    /// themselves in the paper's model; with robots that lag, the response to the command sent
+    /// `latency_steps` earlier. The filter predicts with these.
+    pub flown: Vec<Vector3<f64>>,
     /// What the safety layer did.
     pub safety: SafetyStatus,
     /// Largest change the safety layer made to a control component, m/s.
@@ -305,6 +309,11 @@ impl StepRecord {
                 if !v.iter().all(|x| x.is_finite()) {
                     return Some(format!("quadrotor {i} {what}"));
                 }
+            }
+        }
+        for (i, w) in self.flown.iter().enumerate() {
+            if !w.iter().all(|x| x.is_finite()) {
+                return Some(format!("quadrotor {i} flown velocity"));
             }
         }
         None

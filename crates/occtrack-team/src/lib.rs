@@ -21,7 +21,7 @@ pub mod zenoh_link;
 pub use agent::{AgentReport, AgentStats, Key, QuadrotorAgent, TeamStepRecord, WorldAgent};
 pub use estimator::{EstimatorStats, ReplayEstimator};
 pub use message::{Body, DecodeError, Sender, WIRE_VERSION, decode, encode};
-pub use team::{TeamEpisode, TeamSpec, TeamSummary, finish_world, run_in_process};
+pub use team::{TeamEpisode, TeamSpec, TeamSummary, check_scenario, finish_world, run_in_process};
 
 use occtrack_core::error::EstimationError;
 

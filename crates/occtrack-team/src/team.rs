@@ -248,14 +248,10 @@ pub fn run_interleaved(spec: &TeamSpec<'_>, order_seed: u64) -> Result<TeamEpiso
     Ok(finish(spec.scenario, world, quads, initial, (messages, 0, 0)))
 }
 
-/// The world and the quadrotor agents of `spec`, and their common initial belief.
-pub(crate) fn build_agents(spec: &TeamSpec<'_>) -> Result<(WorldAgent, Vec<QuadrotorAgent>, Belief), TeamError> {
-    let sc = spec.scenario;
-    let n = spec.initial_quadrotors.len();
-    let steps = sc.simulation.steps;
-    if n == 0 {
-        return Err(TeamError::Setup("a team needs at least one quadrotor".into()));
-    }
+/// Whether a decentralized team can fly `sc`: one target, labelled measurements, and the
+/// paper's quadrotor dynamics without latency (what its agents model); an error names the
+/// setting otherwise.
+pub fn check_scenario(sc: &Scenario) -> Result<(), TeamError> {
     if sc.target_count() > 1 {
         return Err(TeamError::Setup(format!(
             "a decentralized team tracks one target and the scenario has {} ([[targets]]); run it centralized",
@@ -269,6 +265,26 @@ pub(crate) fn build_agents(spec: &TeamSpec<'_>) -> Result<(WorldAgent, Vec<Quadr
                 .into(),
         ));
     }
+    if !occtrack_core::model::Actuation::from_scenario(sc).is_immediate() {
+        return Err(TeamError::Setup(format!(
+            "a decentralized team flies the velocity model without latency and the scenario has \
+             quadrotor.dynamics = \"{}\", quadrotor.latency_steps = {} (MODEL.md §2.1); run it centralized",
+            sc.quadrotor.dynamics.name(),
+            sc.quadrotor.latency_steps
+        )));
+    }
+    Ok(())
+}
+
+/// The world and the quadrotor agents of `spec`, and their common initial belief.
+pub(crate) fn build_agents(spec: &TeamSpec<'_>) -> Result<(WorldAgent, Vec<QuadrotorAgent>, Belief), TeamError> {
+    let sc = spec.scenario;
+    let n = spec.initial_quadrotors.len();
+    let steps = sc.simulation.steps;
+    if n == 0 {
+        return Err(TeamError::Setup("a team needs at least one quadrotor".into()));
+    }
+    check_scenario(sc)?;
     if spec.path.positions.len() < steps + 1 {
         return Err(TeamError::Setup(format!(
             "the target path has {} positions, the episode needs {}",

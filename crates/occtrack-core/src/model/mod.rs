@@ -1,11 +1,13 @@
 //! The joint model: state layout, dynamics and measurements (MODEL.md §2–3, paper III-B).
 
+pub mod actuation;
 pub mod dynamics;
 pub mod measurement;
 pub mod motion;
 pub mod sensor;
 pub mod state;
 
+pub use actuation::{Actuation, ActuatorState};
 pub use dynamics::Dynamics;
 pub use measurement::{MeasurementModel, NoiseModel, SparseJacobian};
 pub use motion::{DiscreteMotion, TargetMotion};

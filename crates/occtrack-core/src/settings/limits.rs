@@ -5,6 +5,9 @@
 pub const MAX_BODY_EXTENT: f64 = 100.0;
 /// Largest number of vertices of the body polygon.
 pub const MAX_BODY_VERTICES: usize = 1000;
+/// Largest `quadrotor.latency_steps` (ten seconds at the default 10 Hz; the queue of pending
+/// commands is held per quadrotor).
+pub const MAX_LATENCY_STEPS: usize = 100;
 /// Largest team a scenario may ask for (memory grows with n², time with n³).
 pub const MAX_QUADROTORS: usize = 200;
 /// Largest number of targets (`[[targets]]`; the state grows by 4–6 entries per target).

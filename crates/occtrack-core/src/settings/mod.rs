@@ -40,7 +40,7 @@ pub use planner::{
 };
 pub use simulation::{CommunicationSettings, KillSettings, MAX_WINDOW, SimulationSettings};
 pub use target::{MotionKind, TargetSettings, TrajectoryKind, TrajectorySettings};
-pub use team::{QuadrotorSettings, TeamSettings};
+pub use team::{QuadrotorDynamics, QuadrotorSettings, TeamSettings};
 pub use world::{
     AboveCamera, Association, FixedCameraSettings, SensorKind, SensorSettings, VisibilitySettings, WorkspaceSettings,
     WorldSettings,
@@ -819,5 +819,28 @@ mod tests {
         let err = Scenario::from_file(&path).unwrap_err();
         assert!(matches!(&err, SettingsError::Read { path: p, .. } if *p == path.display().to_string()), "{err:?}");
         assert!(err.to_string().starts_with("cannot read scenario"), "{err}");
+    }
+
+    #[test]
+    fn bad_actuator_settings_are_errors_that_name_the_field() {
+        for (text, field) in [
+            ("[quadrotor]\ntau_s = 0.0\n", "quadrotor.tau_s"),
+            ("[quadrotor]\na_max = -1.0\n", "quadrotor.a_max"),
+            ("[quadrotor]\na_max = 1e9\n", "quadrotor.a_max"),
+            ("[quadrotor]\nlatency_steps = 101\n", "quadrotor.latency_steps"),
+            // Not less than the planner's horizon (2): no command would act within it.
+            ("[quadrotor]\nlatency_steps = 2\n", "quadrotor.latency_steps"),
+        ] {
+            let err = Scenario::from_toml_str(text, None).unwrap_err();
+            assert!(matches!(&err, SettingsError::Invalid { field: f, .. } if f == field), "{text}: {err}");
+        }
+        let e = Scenario::from_toml_str("[quadrotor]\ndynamics = \"second-order\"\n", None).unwrap_err().to_string();
+        assert!(e.contains("first-order") && e.contains("velocity"), "{e}");
+        let ok = Scenario::from_toml_str(
+            "[quadrotor]\ndynamics = \"first-order\"\ntau_s = 0.3\na_max = 2.0\nlatency_steps = 1\n",
+            None,
+        )
+        .unwrap();
+        assert_eq!(ok.quadrotor.dynamics, QuadrotorDynamics::FirstOrder);
     }
 }

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::validate::{check, nonnegative, positive};
-use super::{MAX_BODY_EXTENT, MAX_BODY_VERTICES, MAX_COORDINATE, MAX_QUADROTORS};
+use super::{MAX_BODY_EXTENT, MAX_BODY_VERTICES, MAX_COORDINATE, MAX_LATENCY_STEPS, MAX_QUADROTORS};
 use crate::error::SettingsError;
 
 use super::exact;
@@ -24,12 +24,57 @@ pub struct QuadrotorSettings {
     pub u_max: f64,
     /// Motion noise standard deviation σ_v, m/s (truth and filter: q ~ N(0, (σ_v Δt)² I₃)).
     pub sigma_v: f64,
+    /// How the velocity follows the command (MODEL.md §2.1): `velocity` (the paper's: at once)
+    /// or `first-order` (with time constant `tau_s` and acceleration bound `a_max`, as a
+    /// Crazyflie's velocity controller).
+    pub dynamics: QuadrotorDynamics,
+    /// Time constant τ of the first-order response, s (`dynamics = "first-order"`).
+    pub tau_s: f64,
+    /// Bound on the acceleration of the first-order response, m/s² (`dynamics =
+    /// "first-order"`).
+    pub a_max: f64,
+    /// Steps between a command being sent and executed (either dynamics): the command chosen
+    /// at step k moves the quadrotor during step k + `latency_steps`.
+    pub latency_steps: usize,
+}
+
+/// `quadrotor.dynamics`: how a quadrotor's velocity follows its command (MODEL.md §2.1).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum QuadrotorDynamics {
+    /// The velocity is the command, at once (the paper's).
+    #[default]
+    Velocity,
+    /// The velocity approaches the command with time constant `tau_s`, its change bounded by
+    /// `a_max`.
+    FirstOrder,
+}
+
+impl QuadrotorDynamics {
+    /// The word of the settings file.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Velocity => "velocity",
+            Self::FirstOrder => "first-order",
+        }
+    }
 }
 
 impl Default for QuadrotorSettings {
     fn default() -> Self {
         let h = 0.15;
-        Self { body: vec![[-h, -h], [h, -h], [h, h], [-h, h]], body_height: 0.05, u_max: 1.0, sigma_v: 0.1 }
+        Self {
+            body: vec![[-h, -h], [h, -h], [h, h], [-h, h]],
+            body_height: 0.05,
+            u_max: 1.0,
+            sigma_v: 0.1,
+            dynamics: QuadrotorDynamics::Velocity,
+            tau_s: 0.3,
+            a_max: 2.0,
+            latency_steps: 0,
+        }
     }
 }
 
@@ -153,6 +198,15 @@ impl QuadrotorSettings {
         nonnegative("quadrotor.body_height", q.body_height)?;
         positive("quadrotor.u_max", q.u_max)?;
         nonnegative("quadrotor.sigma_v", q.sigma_v)?;
+        positive("quadrotor.tau_s", q.tau_s)?;
+        positive("quadrotor.a_max", q.a_max)?;
+        if q.latency_steps > MAX_LATENCY_STEPS {
+            return Err(SettingsError::invalid(
+                "quadrotor.latency_steps",
+                q.latency_steps,
+                format!("must be at most {MAX_LATENCY_STEPS}"),
+            ));
+        }
         Ok(())
     }
 }

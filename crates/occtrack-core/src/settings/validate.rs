@@ -211,6 +211,8 @@ impl Scenario {
             at_most(f, v, MAX_SPEED, "m/s")?;
         }
         at_most("world.dt", self.world.dt, MAX_DT, "s")?;
+        at_most("quadrotor.tau_s", self.quadrotor.tau_s, 1e3, "s")?;
+        at_most("quadrotor.a_max", self.quadrotor.a_max, 1e4, "m/s²")?;
         at_most("simulation.lost_unseen_s", self.simulation.lost_unseen_s, MAX_DT * MAX_STEPS as f64, "s")?;
         at_most("trajectory.spiral_turns", self.trajectory.spiral_turns, 1e6, "turns")?;
         at_most("visibility.slope", self.visibility.slope, MAX_SLOPE, "per metre")?;
@@ -237,6 +239,18 @@ impl Scenario {
     fn validate_derived(&self) -> Result<(), SettingsError> {
         let s = &self.sensor;
         let dt = self.world.dt;
+        // A command acts `latency_steps` after it is sent: the planner's horizon must reach past
+        // it, or nothing the planner chooses moves a quadrotor within the horizon.
+        if self.quadrotor.latency_steps >= self.planner.horizon {
+            return Err(SettingsError::invalid(
+                "quadrotor.latency_steps",
+                self.quadrotor.latency_steps,
+                format!(
+                    "must be less than planner.horizon = {} (a command acts that many steps after it is sent)",
+                    self.planner.horizon
+                ),
+            ));
+        }
         // One step of motion must fit inside the workspace, or the discrete-time model cannot
         // keep a quadrotor in it whatever the control.
         let w = &self.workspace;
