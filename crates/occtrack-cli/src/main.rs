@@ -6,6 +6,7 @@ mod output;
 mod plan;
 mod progress;
 mod replay;
+mod ros2;
 mod run;
 mod study;
 mod sweep;
@@ -78,6 +79,11 @@ enum Command {
     /// sensing, fixed cameras, clock; it writes the outputs) or quadrotor I. n + 1 processes
     /// with the same scenario form one team. Needs the zenoh feature.
     Agent(team::AgentArgs),
+    /// The tracker as a live ROS 2 node on rmw_zenoh's wire conventions (docs/MODEL.md §18.2):
+    /// it follows /clock, fuses /occtrack/{observer}/sees/{observed} and each robot's
+    /// /{ns}{i}/velocity, publishes /{ns}{i}/cmd_vel (geometry_msgs/msg/Twist) and its
+    /// estimates; with --sim, the simulator on the other side. Needs the ros2 feature.
+    Ros2(ros2::Ros2Args),
     /// The communication study: decentralized against centralized tracking over message drop
     /// × delay × team size (figure eight, R seeds); writes communication.md, .csv and .png.
     /// At the defaults, 240 decentralized and 240 centralized episodes: 8 min 6 s on 2 idle
@@ -172,6 +178,7 @@ fn execute(cli: Cli) -> Result<()> {
         }
         Command::Plan(args) => plan::plan(args)?,
         Command::Agent(args) => team::agent(args)?,
+        Command::Ros2(args) => ros2::ros2(args)?,
         Command::Comm(args) => team::comm(args)?,
         Command::Sweep(args) => sweep::sweep(args)?,
         Command::Defaults => output::print_stdout(&Scenario::default().to_commented_toml())?,

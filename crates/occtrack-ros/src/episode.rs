@@ -71,7 +71,7 @@ pub enum EpisodeBagError {
 }
 
 /// The name of a body in topics and frames.
-fn entity_name(e: Entity, targets: usize) -> String {
+pub(crate) fn entity_name(e: Entity, targets: usize) -> String {
     match e {
         Entity::Quadrotor(i) => format!("quadrotor{i}"),
         Entity::Target(_) if targets == 1 => "target".to_owned(),
@@ -80,23 +80,23 @@ fn entity_name(e: Entity, targets: usize) -> String {
 }
 
 /// The name of an observer in topics and frames.
-fn observer_name(o: Observer) -> String {
+pub(crate) fn observer_name(o: Observer) -> String {
     match o {
         Observer::Camera(c) => format!("camera{c}"),
         Observer::Quadrotor(i) => format!("quadrotor{i}"),
     }
 }
 
-fn header(stamp_ns: u64, frame: &str) -> Header {
+pub(crate) fn header(stamp_ns: u64, frame: &str) -> Header {
     Header { stamp: Time::from_nanoseconds(stamp_ns), frame_id: frame.to_owned() }
 }
 
-fn pose(p: &Vector3<f64>) -> Pose {
+pub(crate) fn pose(p: &Vector3<f64>) -> Pose {
     Pose { position: Point { x: p.x, y: p.y, z: p.z }, orientation: Quaternion::default() }
 }
 
 /// A 6 × 6 pose covariance (row-major) with `position` in its upper-left 3 × 3 block.
-fn covariance(position: &Matrix3<f64>) -> [f64; 36] {
+pub(crate) fn covariance(position: &Matrix3<f64>) -> [f64; 36] {
     let mut c = [0.0; 36];
     for r in 0..3 {
         for k in 0..3 {
@@ -106,7 +106,7 @@ fn covariance(position: &Matrix3<f64>) -> [f64; 36] {
     c
 }
 
-fn ground_covariance(cov: &Matrix2<f64>) -> [f64; 36] {
+pub(crate) fn ground_covariance(cov: &Matrix2<f64>) -> [f64; 36] {
     let mut m = Matrix3::zeros();
     m.fixed_view_mut::<2, 2>(0, 0).copy_from(cov);
     covariance(&m)

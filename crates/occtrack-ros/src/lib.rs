@@ -9,9 +9,12 @@
 
 pub mod bag;
 pub mod episode;
+#[cfg(feature = "ros2")]
+pub mod live;
 pub mod messages;
 pub mod reader;
 pub mod replay;
+pub mod rmw;
 
 pub use bag::{BagError, BagSummary, BagWriter};
 pub use episode::{EpisodeBagError, markers, write_episode_bag};

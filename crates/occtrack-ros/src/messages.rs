@@ -444,6 +444,39 @@ impl RosMessage for TwistStamped {
     const HASH: &'static str = "RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64";
 }
 
+impl RosMessage for Twist {
+    const TYPE: &'static str = "geometry_msgs/msg/Twist";
+    const SCHEMA: &'static str = concat!(
+        "geometry_msgs/Vector3 linear\n",
+        "geometry_msgs/Vector3 angular\n",
+        separator!(),
+        "MSG: geometry_msgs/Vector3\n",
+        "float64 x\n",
+        "float64 y\n",
+        "float64 z\n"
+    );
+    const HASH: &'static str = "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a";
+}
+
+/// `rosgraph_msgs/msg/Clock`: the simulation time a `/clock` publisher gives every node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Clock {
+    /// The current time.
+    pub clock: Time,
+}
+
+impl RosMessage for Clock {
+    const TYPE: &'static str = "rosgraph_msgs/msg/Clock";
+    const SCHEMA: &'static str = concat!(
+        "builtin_interfaces/Time clock\n",
+        separator!(),
+        "MSG: builtin_interfaces/Time\n",
+        "int32 sec\n",
+        "uint32 nanosec\n"
+    );
+    const HASH: &'static str = "RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564";
+}
+
 impl RosMessage for PointStamped {
     const TYPE: &'static str = "geometry_msgs/msg/PointStamped";
     const SCHEMA: &'static str =
