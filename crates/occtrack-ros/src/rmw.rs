@@ -5,7 +5,8 @@
 //! puts them on a Zenoh session.
 //!
 //! Written here, not taken from a crate: the crates that speak rmw_zenoh were evaluated
-//! (`hiroz` 0.2: 166 crates more and zenoh with its default transports and `ring`;
+//! (`hiroz` 0.2.1: zenoh with its default features, every transport and `ring`, 219 → 385
+//! crates in the lock file;
 //! `ros2-client`: DDS, and its Zenoh side publishes an all-zero type hash; `roslibrust`'s
 //! zenoh backend: a bridge for ROS 1), and the conventions are a few string formats and a
 //! 33-byte attachment on the Zenoh 1.10 session occtrack already builds for its decentralized

@@ -183,6 +183,22 @@ impl Node {
         self.session.close().wait().map_err(|e| zenoh_error("cannot close the Zenoh session", &e))
     }
 
+    /// Whether any liveliness token of the graph matches `pattern` (a key expression with
+    /// wildcards), as the graph shows it now.
+    ///
+    /// # Errors
+    /// [`Ros2Error::Zenoh`] when the query fails.
+    pub fn graph_has(&self, pattern: &str) -> Result<bool, Ros2Error> {
+        let replies = self
+            .session
+            .liveliness()
+            .get(pattern)
+            .timeout(std::time::Duration::from_millis(500))
+            .wait()
+            .map_err(|e| zenoh_error(format!("cannot query the graph for {pattern}"), &e))?;
+        Ok(replies.recv().is_ok_and(|r| r.result().is_ok()))
+    }
+
     /// The node's place in the graph.
     pub fn name(&self) -> &NodeName {
         &self.name

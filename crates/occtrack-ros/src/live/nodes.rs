@@ -588,6 +588,15 @@ pub fn run_simulator(
         steps.push(record);
     }
     drop((subs, clock, velocity, sees, truths));
+    if ros.router {
+        // The other nodes reach each other through this session: stay until every subscriber
+        // of /clock (the tracker) has left, so that its last messages get through.
+        let pattern = format!("@ros2_lv/{}/*/*/*/MS/*/*/*/%clock/**", ros.domain);
+        let since = Instant::now();
+        while since.elapsed() < options.timeout && node.graph_has(&pattern)? {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
     node.close()?;
     Ok(SimulatorRun { steps, missed_ticks })
 }
