@@ -179,6 +179,10 @@ pub fn run(args: RunArgs) -> Result<()> {
     let path = TargetPath::for_scenario(&scenario)?;
     let out = StagedDir::begin(&args.out.out, args.out.force)?;
     let bag_dir = match &args.bag {
+        Some(_) if scenario.asynchronous() => bail!(
+            "--bag: the scenario gives some camera its own rate_hz or latency_s (docs/MODEL.md §3.2), and a bag's \
+             replay fuses measurements on the tick; fly it without --bag"
+        ),
         Some(b) if crate::output::overlapping(b, &args.out.out) => {
             bail!(
                 "--bag {} and --out {} overlap; give the bag a folder of its own",

@@ -612,3 +612,49 @@ fn lagging_robots_fly_their_flown_velocities_and_the_filter_predicts_with_them()
     let late = ["run", "--set", "quadrotor.latency_steps=2", "--steps", "5", "--out", out];
     assert_clean_failure(&occtrack(&late), "planner.horizon");
 }
+
+#[test]
+fn cameras_on_their_own_clocks_from_the_command_line() {
+    // A config file sets the fixed camera's clock (a [[cameras]] field), --set the on-board
+    // cameras' (MODEL.md §3.2): measurements.csv says when each was captured and arrived.
+    let dir = temp_dir("clocks");
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("clocks.toml");
+    std::fs::write(&config, "[[cameras]]\nposition = [0.0, 0.0, 4.0]\nrate_hz = 7.0\nlatency_s = 0.25\n").unwrap();
+    let out = dir.join("run");
+    let c = config.to_str().unwrap();
+    let o = out.to_str().unwrap();
+    let args = ["run", "--config", c, "--set", "sensor.rate_hz=30", "--set", "sensor.latency_s=0.05"];
+    ok(&occtrack(&[&args[..], &["--steps", "60", "--no-timing", "--out", o]].concat()));
+    let text = std::fs::read_to_string(out.join("measurements.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).unwrap_or_else(|| panic!("no column {n}"));
+    let (step, observer, captured, arrived) =
+        (col("step"), col("observer"), col("capture_time_s"), col("arrival_time_s"));
+    let mut by_camera = 0;
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        let (k, t, a): (usize, f64, f64) =
+            (f[step].parse().unwrap(), f[captured].parse().unwrap(), f[arrived].parse().unwrap());
+        let latency = if f[observer].starts_with("camera") { 0.25 } else { 0.05 };
+        by_camera += usize::from(f[observer].starts_with("camera"));
+        assert!((a - t - latency).abs() < 1e-12, "{line}");
+        assert!(a > k as f64 * 0.1 - 1e-9 && a <= (k + 1) as f64 * 0.1 + 1e-9, "{line}: arrived outside its step");
+    }
+    assert!(by_camera > 10, "{by_camera} fixes of the 7 Hz camera in 6 s");
+    // The outputs a bag would need on the tick are refused, naming the settings.
+    let bag = dir.join("bag");
+    let o2 = dir.join("run2");
+    assert_clean_failure(
+        &occtrack(
+            &[&args[..], &["--steps", "5", "--out", o2.to_str().unwrap(), "--bag", bag.to_str().unwrap()]].concat(),
+        ),
+        "rate_hz",
+    );
+    assert_clean_failure(
+        &occtrack(&[&args[..], &["--steps", "5", "--decentralized", "--out", o2.to_str().unwrap()]].concat()),
+        "rate_hz",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

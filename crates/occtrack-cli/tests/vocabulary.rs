@@ -141,6 +141,9 @@ fn every_column_and_key_of_a_runs_files_is_in_the_tables_with_its_unit() {
     // Robots that lag (their flown velocities, MODEL.md §2.1).
     let lag = ["--set", "quadrotor.dynamics=first-order", "--set", "quadrotor.latency_steps=1"];
     run(&[&["run", "--steps", "5", "--no-timing"][..], &lag[..]].concat(), "lagging");
+    // On-board cameras on their own clock (their capture and arrival times, MODEL.md §3.2).
+    let clocked = ["--set", "sensor.rate_hz=30", "--set", "sensor.latency_s=0.05"];
+    run(&[&["run", "--steps", "5", "--no-timing"][..], &clocked[..]].concat(), "clocked");
     // Replays (§18.1): of a one-target bag with a planner beside, and of a two-target bag.
     let bag = |name: &str| dir.join(name).to_string_lossy().into_owned();
     run(&["run", "--steps", "5", "--no-timing", "--bag", &bag("bag1")], "bagged1");
@@ -151,7 +154,7 @@ fn every_column_and_key_of_a_runs_files_is_in_the_tables_with_its_unit() {
     // and the lagging one together (some names are only in one of them), each name in the table.
     let both = |file: &str, read: &dyn Fn(&Path) -> Vec<String>| -> Vec<String> {
         let mut names = read(&dir.join("run").join(file));
-        for other in ["targets", "pixel", "pixel-depth", "lagging"] {
+        for other in ["targets", "pixel", "pixel-depth", "lagging", "clocked"] {
             for c in read(&dir.join(other).join(file)) {
                 if !names.contains(&c) {
                     names.push(c);

@@ -188,10 +188,7 @@ impl StressCase {
             StressCase::Mismatch => s.target.sigma_a = 0.1,
             StressCase::FastTarget => s.trajectory.speed = 0.6,
             StressCase::TwoCameras => {
-                s.cameras = vec![
-                    FixedCameraSettings { position: [-1.0, 0.0, 4.0] },
-                    FixedCameraSettings { position: [1.0, 0.0, 4.0] },
-                ];
+                s.cameras = vec![FixedCameraSettings::at([-1.0, 0.0, 4.0]), FixedCameraSettings::at([1.0, 0.0, 4.0])];
             }
             StressCase::NarrowFov => {
                 s.sensor.fov_x_deg = 30.0;

@@ -101,6 +101,9 @@ pub fn write_animation(
 /// detections (docs/MODEL.md §5.1) there is one row per detection, fused or not: `observed` is
 /// the target the filter associated it with (`none`: taken for clutter), and two more columns
 /// say where it came from (`source`: `target:j` or `clutter`) and the association's weight.
+/// With cameras on their own clocks (docs/MODEL.md §3.2) every row also has `capture_time_s`
+/// and `arrival_time_s`, and the rows of a step are the measurements that reached the filter
+/// in it, in the order they arrived.
 pub fn write_measurements_csv(path: &Path, episode: &Episode, sensor: SensorKind) -> Result<(), ReportError> {
     let mut w = CsvFile::create(path.to_path_buf())?;
     let unlabelled = episode.records.iter().any(|r| r.detections.is_some());
@@ -111,11 +114,15 @@ pub fn write_measurements_csv(path: &Path, episode: &Episode, sensor: SensorKind
             (&["u_px", "v_px", "depth_m"], Some("image"), ["noise_variance_m2", "filter_variance_m2"])
         }
     };
+    let clocked = episode.records.iter().any(|r| r.measurement_log.iter().any(|m| m.clock.is_some()));
     let mut header = vec!["step", "observer", "observed"];
     header.extend(vector);
     header.extend(["z_frame", variance[0], variance[1], "predicted_availability"]);
     if unlabelled {
         header.extend(["source", "association_weight", "update"]);
+    }
+    if clocked {
+        header.extend(["capture_time_s", "arrival_time_s"]);
     }
     w.record(header)?;
     let targets = episode.records.first().map_or(1, |r| r.targets.len().max(1));
@@ -153,6 +160,12 @@ pub fn write_measurements_csv(path: &Path, episode: &Episode, sensor: SensorKind
                     ]),
                     None => row.extend([name(m.pair.observed), exact(1.0), "joint".to_owned()]),
                 }
+            }
+            if clocked {
+                // Captured at the step's end and fused at once on the paper's clock.
+                let end = r.time;
+                let (captured, arrived) = m.clock.unwrap_or((end, end));
+                row.extend([exact(captured), exact(arrived)]);
             }
             w.record(row)?;
         }

@@ -27,13 +27,14 @@
 
 use occtrack_core::Scenario;
 use occtrack_core::error::EstimationError;
-use occtrack_core::estimation::{Belief, JointEkf, PosteriorCrb};
+use occtrack_core::estimation::{Belief, JointEkf, Measurement, PosteriorCrb, Timed, Timeline};
 use occtrack_core::geometry::SeparationShape;
-use occtrack_core::model::{Actuation, Entity, JointModel, Pair};
+use occtrack_core::model::{Actuation, Entity, JointModel, Pair, StateLayout};
 use occtrack_planning::{PlanRequest, Planner, SafetyFilter, TruthPreview};
 
 pub use occtrack_core::rng::{rng_for, streams};
 
+use crate::clocks::{CameraClocks, between};
 use crate::metrics::{
     BodyMetrics, DetectionCounts, EpisodeSummary, LostTarget, MeasurementLog, StepRecord, TargetStep,
 };
@@ -248,7 +249,8 @@ pub fn run_episode(
     let mut actuator = actuation.at_rest(n);
     let shape = SeparationShape::from_scenario(sc);
     let mut lost = vec![LostTarget::from_scenario(sc); m];
-    let mut crb = spec.pcrb.then(|| PosteriorCrb::new(JointModel::new(sc, n), &belief.cov));
+    // The bound advances by whole steps: not with cameras on their own clocks.
+    let mut crb = (spec.pcrb && !sc.asynchronous()).then(|| PosteriorCrb::new(JointModel::new(sc, n), &belief.cov));
     planner.reset();
     safety.reset();
     let mut records = Vec::with_capacity(spec.steps);
@@ -256,6 +258,10 @@ pub fn run_episode(
     let mut detections = Vec::new();
     let mut fates = Vec::new();
     let mut unlabelled = UnlabelledFusion::new(sc, layout);
+    // Cameras on their own clocks (MODEL.md §3.2); `None` on the paper's clock.
+    let mut clocks = sc.asynchronous().then(|| CameraClocks::new(sc));
+    let mut timeline = clocks.as_ref().map(|c| Timeline::new(dt, c.window(dt)));
+    let mut pending: Vec<Pending> = Vec::new();
     for step in 0..spec.steps {
         if spec.cancel.is_some_and(|c| c.load(std::sync::atomic::Ordering::Relaxed)) {
             return Err(SimError::Interrupted { step });
@@ -270,42 +276,65 @@ pub fn run_episode(
         let guard = safety.filter_actuated(&belief, &actuator, &mut u);
         // The velocities flown (MODEL.md §2.1): the commands themselves in the paper's model.
         let flown = if actuation.is_immediate() { u.clone() } else { actuation.step(&mut actuator, &u) };
+        let before = clocks.is_some().then(|| (truth.quadrotors.clone(), (0..m).map(|j| truth.target_at(j)).collect()));
         truth.step(&flown);
         let target = truth.target();
-        ekf.predict(&mut belief, &flown).map_err(|source| SimError::Filter { step, source })?;
-
-        // Sensing on the true state.
-        let true_state = truth.state(layout, &belief.mean);
-        sensing.sense(&true_state, &truth.quadrotors, &mut ms, &mut detections);
-        if let Some(crb) = crb.as_mut() {
-            crb.predict();
-            for m in &ms {
-                crb.update(&true_state, m.pair).map_err(|source| SimError::Filter { step, source })?;
+        let mut measurement_log = Vec::new();
+        if let (Some(clocks), Some(timeline), Some(before)) = (clocks.as_mut(), timeline.as_mut(), before) {
+            // Cameras on their own clocks (MODEL.md §3.2): capture in time order, deliver what
+            // has arrived by the step's end, fuse it at its capture times.
+            let true_state = truth.state(layout, &belief.mean);
+            capture_step(clocks, &mut sensing, &truth, &before, &true_state, layout, step, dt, &mut pending);
+            let arrived = deliver(&mut pending, (step + 1) as f64 * dt);
+            if spec.log_measurements {
+                for p in &arrived {
+                    let pair = p.timed.measurement.pair;
+                    measurement_log.push(MeasurementLog {
+                        pair,
+                        z: p.timed.measurement.z,
+                        noise_variance: p.noise_variance,
+                        filter_variance: 0.0,
+                        predicted_availability: sensing.predicted_availability(&belief.mean, pair),
+                        detection: None,
+                        clock: Some((p.timed.time, p.arrival)),
+                    });
+                }
             }
-            // A detection's information at its true source (the bound knows the labels).
-            for d in &detections {
-                if let Some(j) = d.source {
-                    let pair = Pair { observer: d.observer, observed: Entity::Target(j) };
-                    crb.update(&true_state, pair).map_err(|source| SimError::Filter { step, source })?;
+            let timed: Vec<Timed> = arrived.iter().map(|p| p.timed).collect();
+            let variances = timeline
+                .step(&mut ekf, &mut belief, step, &flown, &timed)
+                .map_err(|source| SimError::Filter { step, source })?;
+            for (l, r) in measurement_log.iter_mut().zip(&variances) {
+                l.filter_variance = *r;
+            }
+            // Those fused (a variance of 0: older than the window, dropped).
+            ms.clear();
+            ms.extend(timed.iter().zip(&variances).filter(|(_, r)| **r > 0.0).map(|(t, _)| t.measurement));
+            detections.clear();
+        } else {
+            ekf.predict(&mut belief, &flown).map_err(|source| SimError::Filter { step, source })?;
+            // Sensing on the true state.
+            let true_state = truth.state(layout, &belief.mean);
+            sensing.sense(&true_state, &truth.quadrotors, &mut ms, &mut detections);
+            measurement_log = synchronous_log(spec, &mut sensing, &ms, &true_state, &belief);
+            if let Some(crb) = crb.as_mut() {
+                crb.predict();
+                for m in &ms {
+                    crb.update(&true_state, m.pair).map_err(|source| SimError::Filter { step, source })?;
+                }
+                // A detection's information at its true source (the bound knows the labels).
+                for d in &detections {
+                    if let Some(j) = d.source {
+                        let pair = Pair { observer: d.observer, observed: Entity::Target(j) };
+                        crb.update(&true_state, pair).map_err(|source| SimError::Filter { step, source })?;
+                    }
                 }
             }
         }
-        let mut measurement_log = Vec::new();
-        if spec.log_measurements {
-            // The planner's availability model at the predicted means (before the update).
-            for m in &ms {
-                measurement_log.push(MeasurementLog {
-                    pair: m.pair,
-                    z: m.z,
-                    noise_variance: sensing.noise_variance(&true_state, m.pair),
-                    filter_variance: 0.0,
-                    predicted_availability: sensing.predicted_availability(&belief.mean, m.pair),
-                    detection: None,
-                });
-            }
-        }
         fates.clear();
-        let track_resets = if detections.is_empty() && sc.sensor.labelled {
+        let track_resets = if clocks.is_some() {
+            0
+        } else if detections.is_empty() && sc.sensor.labelled {
             if spec.log_measurements {
                 ekf.update_all_logged(&mut belief, &ms, &mut variances)
                     .map_err(|source| SimError::Filter { step, source })?;
@@ -410,4 +439,95 @@ pub fn run_episode(
     }
     let summary = EpisodeSummary::from_records_with(&records, dt, spec.timing, sc.simulation.lost_error);
     Ok(Episode { initial_quadrotors: spec.initial_quadrotors.clone(), initial_belief, records, summary })
+}
+
+/// The measurement log of a step on the paper's clock: each measurement with the variance it
+/// was drawn with and the planner's availability model at the predicted means (before the
+/// update); the filter's variances are filled in by the update. Empty without logging.
+fn synchronous_log(
+    spec: &EpisodeSpec<'_>,
+    sensing: &mut Sensing,
+    ms: &[Measurement],
+    true_state: &nalgebra::DVector<f64>,
+    belief: &Belief,
+) -> Vec<MeasurementLog> {
+    if !spec.log_measurements {
+        return Vec::new();
+    }
+    ms.iter()
+        .map(|m| MeasurementLog {
+            pair: m.pair,
+            z: m.z,
+            noise_variance: sensing.noise_variance(true_state, m.pair),
+            filter_variance: 0.0,
+            predicted_availability: sensing.predicted_availability(&belief.mean, m.pair),
+            detection: None,
+            clock: None,
+        })
+        .collect()
+}
+
+/// A measurement on its way to the filter (MODEL.md §3.2).
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    timed: Timed,
+    /// When it reaches the filter, s.
+    arrival: f64,
+    noise_variance: f64,
+}
+
+/// The captures of step `k`: at each instant, the capturing cameras measure the truth there
+/// (between the ticks, on the straight line from `before` to the truth now), and each
+/// measurement is queued with its arrival time.
+#[allow(clippy::too_many_arguments)]
+fn capture_step(
+    clocks: &mut CameraClocks,
+    sensing: &mut Sensing,
+    truth: &Truth,
+    before: &(Vec<Vector3<f64>>, Vec<nalgebra::Vector2<f64>>),
+    true_state: &nalgebra::DVector<f64>,
+    layout: &StateLayout,
+    k: usize,
+    dt: f64,
+    pending: &mut Vec<Pending>,
+) {
+    let (start, end) = (k as f64 * dt, (k + 1) as f64 * dt);
+    let mut ms = Vec::new();
+    let mut detections = Vec::new();
+    for capture in clocks.captures(k, dt) {
+        let (quads, state) = if capture.time == end {
+            (truth.quadrotors.clone(), true_state.clone())
+        } else {
+            let s = (capture.time - start) / dt;
+            let quads: Vec<Vector3<f64>> =
+                before.0.iter().zip(&truth.quadrotors).map(|(a, b)| between(a, b, s)).collect();
+            let mut x = true_state.clone();
+            for (i, p) in quads.iter().enumerate() {
+                x.fixed_rows_mut::<3>(layout.quadrotor(i)).copy_from(p);
+            }
+            for (j, a) in before.1.iter().enumerate() {
+                let b = truth.target_at(j);
+                x.fixed_rows_mut::<2>(layout.target(j)).copy_from(&(a + (b - a) * s));
+            }
+            (quads, x)
+        };
+        sensing.sense_by(&state, &quads, &|o| capture.includes(o), &mut ms, &mut detections);
+        for m in &ms {
+            pending.push(Pending {
+                timed: Timed { time: capture.time, measurement: *m },
+                arrival: capture.time + clocks.latency(m.pair.observer),
+                noise_variance: sensing.noise_variance(&state, m.pair),
+            });
+        }
+    }
+}
+
+/// The measurements of `pending` that have arrived by `now` (within 1 ns), in the order they
+/// arrived (captures of one instant in their order); the others stay.
+fn deliver(pending: &mut Vec<Pending>, now: f64) -> Vec<Pending> {
+    let limit = now + occtrack_core::estimation::timeline::SAME_INSTANT_S;
+    let mut arrived: Vec<Pending> = pending.iter().filter(|p| p.arrival <= limit).copied().collect();
+    pending.retain(|p| p.arrival > limit);
+    arrived.sort_by(|a, b| a.arrival.total_cmp(&b.arrival));
+    arrived
 }

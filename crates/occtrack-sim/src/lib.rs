@@ -1,9 +1,10 @@
 //! # occtrack-sim
 //!
 //! The closed-loop simulator: true target trajectories ([`trajectory`]), the world's truth
-//! ([`truth`]) and sensing ([`sensing`]), what an episode records ([`metrics`]), and episodes
+//! ([`truth`]) and sensing ([`sensing`]), the cameras' clocks ([`clocks`]), what an episode records ([`metrics`]), and episodes
 //! in which a planner, the truth, the sensing and the joint EKF run together ([`episode`]).
 
+pub mod clocks;
 pub mod episode;
 pub mod metrics;
 pub mod sensing;

@@ -28,12 +28,17 @@ pub struct MeasurementLog {
     pub filter_variance: f64,
     /// The planner's model of this measurement's availability: the smooth δ of MODEL.md §4
     /// (slope `visibility.slope`, occlusions on) at the filter's predicted means of this step,
-    /// before the update.
+    /// before the update (with cameras on their own clocks, MODEL.md §3.2: at the belief of the
+    /// step's start, which the planner planned on).
     pub predicted_availability: f64,
     /// For an unlabelled detection (`sensor.labelled = false`): where it came from and what
     /// the filter made of it (`pair.observed` is then the associated target, or the source
     /// when none was); `None` for a labelled measurement.
     pub detection: Option<DetectionLog>,
+    /// With cameras on their own clocks (MODEL.md §3.2): when it was captured and when it
+    /// reached the filter, seconds; `None` on the paper's clock (captured at the step's end and
+    /// fused at once).
+    pub clock: Option<(f64, f64)>,
 }
 
 /// The truth and the association of one unlabelled detection (MODEL.md §5.1).

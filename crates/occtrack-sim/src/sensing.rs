@@ -107,10 +107,26 @@ impl Sensing {
         measurements: &mut Vec<Measurement>,
         detections: &mut Vec<Detection>,
     ) {
+        self.sense_by(truth, quads, &|_| true, measurements, detections);
+    }
+
+    /// [`Self::sense`] with only the observers for which `capturing` holds (the cameras that
+    /// capture at this instant, MODEL.md §3.2), in the same order.
+    pub fn sense_by(
+        &mut self,
+        truth: &DVector<f64>,
+        quads: &[Vector3<f64>],
+        capturing: &dyn Fn(Observer) -> bool,
+        measurements: &mut Vec<Measurement>,
+        detections: &mut Vec<Detection>,
+    ) {
         measurements.clear();
         detections.clear();
         for i in 0..self.pairs.len() {
             let pair = self.pairs[i];
+            if !capturing(pair.observer) {
+                continue;
+            }
             let q = self.query(truth, quads, pair);
             if self.vis.signed_distance(&q, OcclusionMode::Occluding, f64::INFINITY).visible() {
                 let variance = self.noise_variance(truth, pair);

@@ -107,6 +107,7 @@ impl UnlabelledFusion {
                                 weight: fate.weight,
                                 targets_only: fate.targets_only,
                             }),
+                            clock: None,
                         });
                     }
                 }

@@ -273,6 +273,13 @@ pub fn check_scenario(sc: &Scenario) -> Result<(), TeamError> {
             sc.quadrotor.latency_steps
         )));
     }
+    if sc.asynchronous() {
+        return Err(TeamError::Setup(
+            "a decentralized team's cameras capture on the tick and the scenario gives some camera its own rate_hz \
+             or latency_s (MODEL.md §3.2); run it centralized"
+                .into(),
+        ));
+    }
     Ok(())
 }
 

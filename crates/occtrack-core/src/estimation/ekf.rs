@@ -212,6 +212,36 @@ impl JointEkf {
 
     /// Prediction with the executed controls (one per quadrotor).
     pub fn predict(&self, belief: &mut Belief, controls: &[Vector3<f64>]) -> Result<(), EstimationError> {
+        self.predict_with(&self.model.dynamics, belief, controls)
+    }
+
+    /// Prediction over `tau` seconds with the controls held (MODEL.md §3.2,
+    /// [`crate::model::Dynamics::over`]); within 1 ns of Δt it is [`Self::predict`].
+    ///
+    /// # Errors
+    /// [`EstimationError::NotFinite`] for a τ that is not a positive finite number, and the
+    /// errors of [`Self::predict`].
+    pub fn predict_over(
+        &self,
+        belief: &mut Belief,
+        controls: &[Vector3<f64>],
+        tau: f64,
+    ) -> Result<(), EstimationError> {
+        if (tau - self.model.dynamics.dt).abs() <= 1e-9 {
+            return self.predict(belief, controls);
+        }
+        if !(tau.is_finite() && tau > 0.0) {
+            return Err(EstimationError::NotFinite { what: format!("prediction interval {tau} s") });
+        }
+        self.predict_with(&self.model.dynamics.over(tau), belief, controls)
+    }
+
+    fn predict_with(
+        &self,
+        dynamics: &crate::model::Dynamics,
+        belief: &mut Belief,
+        controls: &[Vector3<f64>],
+    ) -> Result<(), EstimationError> {
         let n = self.model.layout.quadrotors();
         if controls.len() != n {
             return Err(EstimationError::Dimension {
@@ -223,8 +253,8 @@ impl JointEkf {
         if let Some(i) = controls.iter().position(|u| !u.iter().all(|v| v.is_finite())) {
             return Err(EstimationError::NotFinite { what: format!("control of quadrotor {i}") });
         }
-        self.model.dynamics.predict_mean_in_place(&mut belief.mean, controls);
-        self.model.dynamics.predict_covariance_in_place(&mut belief.cov);
+        dynamics.predict_mean_in_place(&mut belief.mean, controls);
+        dynamics.predict_covariance_in_place(&mut belief.cov);
         symmetrize(&mut belief.cov);
         self.constrain(belief);
         Ok(())

@@ -6,6 +6,7 @@ pub mod ekf;
 pub mod pcrb;
 pub mod propagation;
 pub mod reference;
+pub mod timeline;
 
 pub use association::{Associator, DetectionFate, TrackQuality};
 pub use ekf::{Belief, JointEkf, Measurement, target_trace};
@@ -14,3 +15,4 @@ pub use propagation::{
     AdjointForm, BeliefPropagator, INFORMATION_FORM_UPDATES_PER_DIM, PropagationOptions, PropagationStats, UpdateForm,
 };
 pub use reference::reference_target_trace;
+pub use timeline::{Timed, Timeline, TimelineStats};

@@ -118,6 +118,18 @@ impl Dynamics {
         Self::new(n_quadrotors, dt, sigma_v, &[TargetMotion::ConstantVelocity { sigma_a }])
     }
 
+    /// The model over an interval of `tau` seconds instead of Δt (a capture between two ticks,
+    /// MODEL.md §3.2): each target block discretised over τ, the quadrotors' velocity applied for
+    /// τ, and their position noise a random walk, (σ_v Δt)²·τ/Δt per axis, so that the noise of
+    /// intervals that add up to Δt adds up to one step's. `over(Δt)` is this model.
+    pub fn over(&self, tau: f64) -> Self {
+        if tau == self.dt {
+            return self.clone();
+        }
+        let motions: Vec<TargetMotion> = self.blocks.iter().map(|b| b.model).collect();
+        Self::new(self.layout.quadrotors(), tau, self.sigma_v * (self.dt / tau).sqrt(), &motions)
+    }
+
     /// The state layout.
     pub fn layout(&self) -> &StateLayout {
         &self.layout

@@ -10,8 +10,10 @@ use std::fmt::Write as _;
 use super::Scenario;
 
 /// Example values of the optional settings that are unset by default (shown commented out).
-const UNSET_EXAMPLES: [(&str, &str); 4] = [
+const UNSET_EXAMPLES: [(&str, &str); 6] = [
     ("workspace.ceiling", "4.0"),
+    ("sensor.rate_hz", "30.0"),
+    ("cameras.rate_hz", "30.0"),
     ("trajectory.csv", "\"target.csv\""),
     ("team.positions", "[[0.0, 0.3, 1.0], [-0.26, -0.15, 2.0], [0.26, -0.15, 3.0]]"),
     ("communication.kill", "[{ quadrotor = 1, step = 100, restart = 150 }]"),
@@ -185,8 +187,8 @@ mod tests {
         let uncommented = text.replace("# ceiling = 4.0   (unset)", "ceiling = 4.0");
         assert_eq!(Scenario::from_toml_str(&uncommented, None).unwrap().workspace.ceiling, Some(4.0));
         let with_positions = text.replace(
-            &format!("# positions = {}   (unset)", UNSET_EXAMPLES[2].1),
-            &format!("positions = {}", UNSET_EXAMPLES[2].1),
+            &format!("# positions = {}   (unset)", UNSET_EXAMPLES[4].1),
+            &format!("positions = {}", UNSET_EXAMPLES[4].1),
         );
         assert_eq!(Scenario::from_toml_str(&with_positions, None).unwrap().team.positions.unwrap().len(), 3);
     }

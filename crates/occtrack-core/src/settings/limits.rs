@@ -8,6 +8,12 @@ pub const MAX_BODY_VERTICES: usize = 1000;
 /// Largest `quadrotor.latency_steps` (ten seconds at the default 10 Hz; the queue of pending
 /// commands is held per quadrotor).
 pub const MAX_LATENCY_STEPS: usize = 100;
+/// Largest camera rate, frames per second (`rate_hz`; every capture is a prediction and an
+/// update of the filter).
+pub const MAX_CAMERA_RATE_HZ: f64 = 1000.0;
+/// Largest camera latency, seconds (`latency_s`; the filter keeps that much of its past to
+/// replay).
+pub const MAX_CAMERA_LATENCY_S: f64 = 10.0;
 /// Largest team a scenario may ask for (memory grows with n², time with n³).
 pub const MAX_QUADROTORS: usize = 200;
 /// Largest number of targets (`[[targets]]`; the state grows by 4–6 entries per target).

@@ -178,6 +178,13 @@ impl Scenario {
         self
     }
 
+    /// Whether some camera keeps a clock of its own (MODEL.md §3.2): a `rate_hz` set or a
+    /// `latency_s` above 0, on a fixed camera or on `[sensor]` (the on-board ones).
+    pub fn asynchronous(&self) -> bool {
+        let own = |rate: Option<f64>, latency: f64| rate.is_some() || latency > 0.0;
+        own(self.sensor.rate_hz, self.sensor.latency_s) || self.cameras.iter().any(|c| own(c.rate_hz, c.latency_s))
+    }
+
     /// The ceiling of the workspace: `workspace.ceiling`, or the highest fixed camera.
     pub fn ceiling(&self) -> f64 {
         self.workspace
@@ -214,7 +221,7 @@ impl Scenario {
                 }
             }
         }
-        keys.extend(["workspace.ceiling", "trajectory.csv"].map(str::to_owned));
+        keys.extend(["workspace.ceiling", "sensor.rate_hz", "trajectory.csv"].map(str::to_owned));
         keys
     }
 
@@ -485,7 +492,9 @@ mod tests {
         assert!(keys.len() > 60 && keys.contains(&"sensor.fov_x_deg".to_owned()), "{keys:?}");
         // Every listed key can be set (with its own default value): the list is not a guess.
         let defaults: toml::Table = toml::from_str(&Scenario::default().to_toml_string()).unwrap();
-        for k in keys.iter().filter(|k| !matches!(k.as_str(), "workspace.ceiling" | "trajectory.csv")) {
+        for k in
+            keys.iter().filter(|k| !matches!(k.as_str(), "workspace.ceiling" | "sensor.rate_hz" | "trajectory.csv"))
+        {
             let (sec, field) = k.split_once('.').unwrap();
             let v = defaults[sec][field].to_string();
             Scenario::default().with_setting(k, v.trim_matches('"')).unwrap_or_else(|e| panic!("{k}: {e}"));

@@ -2,6 +2,25 @@
 
 use super::*;
 
+/// A camera clock's `rate_hz` and `latency_s` under `section` (MODEL.md §3.2).
+fn check_clock(section: &str, rate: Option<f64>, latency: f64) -> Result<(), SettingsError> {
+    use super::limits::{MAX_CAMERA_LATENCY_S, MAX_CAMERA_RATE_HZ};
+    if let Some(r) = rate {
+        check(
+            &format!("{section}.rate_hz"),
+            r,
+            r > 0.0 && r <= MAX_CAMERA_RATE_HZ,
+            &format!("must be a number of frames per second in (0, {MAX_CAMERA_RATE_HZ}]"),
+        )?;
+    }
+    check(
+        &format!("{section}.latency_s"),
+        latency,
+        (0.0..=MAX_CAMERA_LATENCY_S).contains(&latency),
+        &format!("must be a number of seconds in [0, {MAX_CAMERA_LATENCY_S}]"),
+    )
+}
+
 impl Scenario {
     /// Checks every value; the error names the first offending field.
     pub fn validate(&self) -> Result<(), SettingsError> {
@@ -12,6 +31,16 @@ impl Scenario {
             for (a, v) in c.position.iter().enumerate() {
                 check(&format!("cameras[{i}].position[{a}]"), *v, true, "must be finite")?;
             }
+            check_clock(&format!("cameras[{i}]"), c.rate_hz, c.latency_s)?;
+        }
+        check_clock("sensor", self.sensor.rate_hz, self.sensor.latency_s)?;
+        if self.asynchronous() && !self.sensor.labelled {
+            return Err(SettingsError::invalid(
+                "sensor.labelled",
+                "false",
+                "cameras with their own rate_hz or latency_s fuse labelled measurements only (MODEL.md §3.2): set \
+                 sensor.labelled = true, or leave rate_hz unset and latency_s = 0",
+            ));
         }
         self.sensor.validate()?;
         self.quadrotor.validate()?;

@@ -30,11 +30,25 @@ pub struct FixedCameraSettings {
     /// Position of the camera centre in the world frame, metres (default: 4 m above the origin).
     #[serde(deserialize_with = "exact::array")]
     pub position: [f64; 3],
+    /// Frames per second (MODEL.md §3.2): the camera captures at t = j / rate_hz, j = 1, 2, …
+    /// (default, when absent: at the end of every step, the paper's clock).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rate_hz: Option<f64>,
+    /// Seconds from a capture to its measurement reaching the filter (MODEL.md §3.2); a late
+    /// measurement is fused at its capture time by replaying the filter.
+    pub latency_s: f64,
+}
+
+impl FixedCameraSettings {
+    /// A camera at `position` on the paper's clock (every step, no latency).
+    pub fn at(position: [f64; 3]) -> Self {
+        Self { position, ..Self::default() }
+    }
 }
 
 impl Default for FixedCameraSettings {
     fn default() -> Self {
-        Self { position: [0.0, 0.0, 4.0] }
+        Self { position: [0.0, 0.0, 4.0], rate_hz: None, latency_s: 0.0 }
     }
 }
 
@@ -97,6 +111,13 @@ pub struct SensorSettings {
     pub image_px: [f64; 2],
     /// Standard deviation of an image coordinate, pixels (pixel models only).
     pub pixel_sigma: f64,
+    /// Frames per second of the quadrotors' on-board cameras, which capture together at
+    /// t = j / rate_hz, j = 1, 2, … (MODEL.md §3.2; default, when absent: at the end of every
+    /// step, the paper's clock).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rate_hz: Option<f64>,
+    /// Seconds from an on-board capture to its measurement reaching the filter (MODEL.md §3.2).
+    pub latency_s: f64,
 }
 
 /// What a camera measures (`sensor.model`, MODEL.md §3.1).
@@ -153,6 +174,8 @@ impl Default for SensorSettings {
             focal_px: 686.0,
             image_px: [640.0, 480.0],
             pixel_sigma: 1.0,
+            rate_hz: None,
+            latency_s: 0.0,
         }
     }
 }

@@ -117,6 +117,13 @@ pub fn check_live(scenario: &Scenario, planner: Option<PlannerKind>) -> Result<(
                 .into(),
         ));
     }
+    if scenario.asynchronous() {
+        return Err(Ros2Error::Unsupported(
+            "some camera has its own rate_hz or latency_s (MODEL.md §3.2): the live nodes step the sensors on the \
+             tick; leave rate_hz unset and latency_s = 0"
+                .into(),
+        ));
+    }
     if planner == Some(PlannerKind::Clairvoyant) {
         return Err(Ros2Error::Unsupported(
             "the clairvoyant planner reads the true future, which a live tracker does not have; choose another \
