@@ -120,12 +120,13 @@ def main() -> None:
         per_key[key].append((seq, att[17:]))
     for t in ("rosgraph_msgs/msg/Clock", "geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped",
               "geometry_msgs/msg/PointStamped", "geometry_msgs/msg/PoseStamped",
-              "geometry_msgs/msg/PoseWithCovarianceStamped"):
+              "geometry_msgs/msg/PoseWithCovarianceStamped", "visualization_msgs/msg/MarkerArray"):
         if by_type[t] == 0:
             fail(f"no {t} message seen")
 
     for key, seen in per_key.items():
-        per_step = ("::TwistStamped_/", "::PoseStamped_/", "::PoseWithCovarianceStamped_/", "::Twist_/")
+        per_step = ("::TwistStamped_/", "::PoseStamped_/", "::PoseWithCovarianceStamped_/", "::Twist_/",
+                    "::MarkerArray_/")
         if any(t in key for t in per_step) and len(seen) != args.steps:
             fail(f"key {key}: {len(seen)} messages, one per step expected ({args.steps})")
 

@@ -284,6 +284,40 @@ fn frustum_lines(frustum: &Frustum, p: &Vector3<f64>) -> Vec<Point> {
 /// estimate's 2σ ellipse, a flat cylinder); a frustum's far plane is cut at the ground. Needs the quadrotors' covariances (an episode
 /// flown with `keep_replay`).
 pub fn markers(r: &occtrack_sim::StepRecord, scenario: &Scenario, stamp: u64) -> MarkerArray {
+    let targets: Vec<_> = targets_of(r).into_iter().map(|(t, e, c)| (Some(t), e, c)).collect();
+    scene_markers(
+        &Scene {
+            bodies: &r.quadrotors,
+            estimates: &r.quadrotor_estimates,
+            covariances: &r.quadrotor_covariances,
+            targets: &targets,
+        },
+        scenario,
+        stamp,
+    )
+}
+
+/// A target in a [`Scene`]: its true position (when known), its estimate and the estimate's
+/// position covariance.
+pub type SceneTarget = (Option<nalgebra::Vector2<f64>>, nalgebra::Vector2<f64>, Matrix2<f64>);
+
+/// What one step's 3D scene shows ([`scene_markers`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Scene<'a> {
+    /// Where each quadrotor's body and camera are drawn (the truth in a bag; the live tracker
+    /// draws them at the truth when the simulator publishes it, else at its estimates).
+    pub bodies: &'a [Vector3<f64>],
+    /// Each quadrotor's estimated position.
+    pub estimates: &'a [Vector3<f64>],
+    /// Each quadrotor's position covariance.
+    pub covariances: &'a [Matrix3<f64>],
+    /// Each target's true position (when known), estimate and position covariance.
+    pub targets: &'a [SceneTarget],
+}
+
+/// The markers of [`markers`] for any [`Scene`]: a target without its truth has no `targets`
+/// sphere.
+pub fn scene_markers(scene: &Scene<'_>, scenario: &Scenario, stamp: u64) -> MarkerArray {
     let base = |ns: &str, id: usize, kind: i32, color: ColorRgba| Marker {
         header: header(stamp, "world"),
         ns: ns.to_owned(),
@@ -306,11 +340,11 @@ pub fn markers(r: &occtrack_sim::StepRecord, scenario: &Scenario, stamp: u64) ->
         ..base(ns, id, Marker::LINE_LIST, CAMERA)
     };
     let mut markers = Vec::new();
-    for (i, p) in r.quadrotors.iter().enumerate() {
+    for (i, p) in scene.bodies.iter().enumerate() {
         markers.push(Marker { pose: pose(p), scale: size, ..base("bodies", i, Marker::CUBE, GREY) });
         markers.push(frustum_marker("quadrotor_cameras", i, p));
     }
-    for (i, (p, cov)) in r.quadrotor_estimates.iter().zip(&r.quadrotor_covariances).enumerate() {
+    for (i, (p, cov)) in scene.estimates.iter().zip(scene.covariances).enumerate() {
         let (orientation, scale) = ellipsoid(cov);
         let pose = Pose { position: Point { x: p.x, y: p.y, z: p.z }, orientation };
         markers.push(Marker { pose, scale, ..base("estimates", i, Marker::SPHERE, BLUE) });
@@ -318,13 +352,15 @@ pub fn markers(r: &occtrack_sim::StepRecord, scenario: &Scenario, stamp: u64) ->
     for (c, camera) in scenario.cameras.iter().enumerate() {
         markers.push(frustum_marker("cameras", c, &Vector3::from(camera.position)));
     }
-    for (j, (truth, estimate, cov)) in targets_of(r).iter().enumerate() {
-        let ball = RosVector3 { x: 0.08, y: 0.08, z: 0.08 };
-        markers.push(Marker {
-            pose: pose(&Vector3::new(truth.x, truth.y, 0.0)),
-            scale: ball,
-            ..base("targets", j, Marker::SPHERE, RED)
-        });
+    for (j, (truth, estimate, cov)) in scene.targets.iter().enumerate() {
+        if let Some(truth) = truth {
+            let ball = RosVector3 { x: 0.08, y: 0.08, z: 0.08 };
+            markers.push(Marker {
+                pose: pose(&Vector3::new(truth.x, truth.y, 0.0)),
+                scale: ball,
+                ..base("targets", j, Marker::SPHERE, RED)
+            });
+        }
         let (orientation, scale) = ellipse(cov);
         let pose = Pose { position: Point { x: estimate.x, y: estimate.y, z: 0.0 }, orientation };
         markers.push(Marker { pose, scale, ..base("target_estimates", j, Marker::CYLINDER, ORANGE) });
@@ -359,6 +395,27 @@ mod tests {
         let back = drawn(&q, [s.x, s.y, 0.0]);
         assert!((back.fixed_view::<2, 2>(0, 0) - c2).amax() < 1e-12, "{back}");
         assert_eq!(s.z, 0.01);
+    }
+
+    /// A scene without the targets' truth (the live tracker's, against real robots) has every
+    /// marker but the target spheres; its bodies are where the scene says.
+    #[test]
+    fn a_scene_without_the_truth_draws_the_estimates() {
+        let sc = Scenario::default();
+        let estimates = sc.team.initial_positions();
+        let covariances = vec![Matrix3::identity() * 0.01; estimates.len()];
+        let targets = [(None, nalgebra::Vector2::new(0.2, -0.1), Matrix2::identity() * 0.02)];
+        let scene = Scene { bodies: &estimates, estimates: &estimates, covariances: &covariances, targets: &targets };
+        let drawn = scene_markers(&scene, &sc, 7);
+        let count = |ns: &str| drawn.markers.iter().filter(|m| m.ns == ns).count();
+        assert_eq!(count("targets"), 0);
+        assert_eq!((count("bodies"), count("estimates"), count("target_estimates")), (3, 3, 1));
+        let body = drawn.markers.iter().find(|m| m.ns == "bodies" && m.id == 2).unwrap();
+        let at = body.pose.position;
+        assert_eq!(Vector3::new(at.x, at.y, at.z), estimates[2]);
+        let with_truth = [(Some(nalgebra::Vector2::new(0.25, -0.1)), targets[0].1, targets[0].2)];
+        let drawn = scene_markers(&Scene { targets: &with_truth, ..scene }, &sc, 7);
+        assert_eq!(drawn.markers.iter().filter(|m| m.ns == "targets").count(), 1);
     }
 
     #[test]

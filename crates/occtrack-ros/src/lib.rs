@@ -17,6 +17,6 @@ pub mod replay;
 pub mod rmw;
 
 pub use bag::{BagError, BagSummary, BagWriter};
-pub use episode::{EpisodeBagError, markers, write_episode_bag};
+pub use episode::{EpisodeBagError, Scene, markers, scene_markers, write_episode_bag};
 pub use reader::{BagContents, BagReadError, read_bag};
 pub use replay::{Replay, ReplayError, ReplayStep, replay};

@@ -108,6 +108,17 @@ pub struct Replay {
     pub unused_measurements: usize,
 }
 
+/// The filter `occtrack run` starts with (MODEL.md §8–9): the belief at the team's layout, each
+/// target at its trajectory's start with its initial velocity, and the joint EKF of the
+/// scenario's team.
+pub(crate) fn initial_filter(scenario: &Scenario) -> Result<(Belief, JointEkf), occtrack_sim::TrajectoryError> {
+    let paths = TargetPath::all_for_scenario(scenario)?;
+    let initial = scenario.team.initial_positions();
+    let starts: Vec<_> = paths.iter().map(|p| (p.positions[0], p.initial_velocity())).collect();
+    let belief = Belief::initial_targets(scenario, &initial, &starts);
+    Ok((belief, JointEkf::new(JointModel::new(scenario, scenario.team.count))))
+}
+
 /// The value of `list` (ordered by stamp) stamped `stamp` to the nanosecond (±1 ns: a tool
 /// may round k·Δt the other way): a bag's truth at a step's end.
 fn at(list: Option<&Vec<Stamped>>, stamp: u64) -> Option<Vector3<f64>> {
@@ -184,13 +195,8 @@ pub fn replay(
         }
     }
 
-    let paths = TargetPath::all_for_scenario(scenario).map_err(|e| ReplayError::Trajectory(e.to_string()))?;
-    let initial = scenario.team.initial_positions();
-    let starts: Vec<_> = paths.iter().map(|p| (p.positions[0], p.initial_velocity())).collect();
-    let mut belief = Belief::initial_targets(scenario, &initial, &starts);
-    let model = JointModel::new(scenario, n);
-    let layout = model.layout.clone();
-    let mut ekf = JointEkf::new(model);
+    let (mut belief, mut ekf) = initial_filter(scenario).map_err(|e| ReplayError::Trajectory(e.to_string()))?;
+    let layout = ekf.model().layout.clone();
     let image = scenario.sensor.model != SensorKind::Position;
 
     let mut safety = SafetyFilter::new(scenario, n);

@@ -11,6 +11,7 @@
 //! | `/occtrack/{observer}/sees/{observed}` | `geometry_msgs/msg/PointStamped` | simulator | t_{k+1}, capture |
 //! | `/occtrack/quadrotor{i}/truth`, `/occtrack/target/truth` | `geometry_msgs/msg/PoseStamped` | simulator | t_{k+1} |
 //! | `/occtrack/quadrotor{i}/estimate`, `/occtrack/target/estimate` | `geometry_msgs/msg/PoseWithCovarianceStamped` | tracker | t_{k+1} |
+//! | `/occtrack/markers` | `visualization_msgs/msg/MarkerArray` | tracker | t_{k+1}: the scene of a bag's (§18), the bodies at the truth where the simulator publishes it, else at the estimates |
 //!
 //! `ns` is `cf` by default (Crazyswarm2's robots `/cf0`, `/cf1`, …). A measurement's frame is
 //! that of `occtrack run --bag` (§18) but for a fixed camera's position fix, which the
@@ -37,21 +38,21 @@ use std::collections::HashMap;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use nalgebra::{DVector, Vector3};
+use nalgebra::{DVector, Matrix3, Vector3};
 use occtrack_core::Scenario;
-use occtrack_core::estimation::{Belief, JointEkf, Measurement};
+use occtrack_core::estimation::Measurement;
 use occtrack_core::model::{Actuation, Entity, JointModel, Observer, Pair, all_pairs};
 use occtrack_core::settings::SensorKind;
 use occtrack_planning::{PlanRequest, PlannerKind, SafetyFilter};
 use occtrack_sim::{Sensing, TargetPath, Truth};
 
 use super::{Node, Publisher, Ros2Error, Ros2Options};
-use crate::episode::{covariance, entity_name, ground_covariance, header, observer_name, pose};
+use crate::episode::{Scene, covariance, entity_name, ground_covariance, header, observer_name, pose, scene_markers};
 use crate::messages::{
-    Clock, Point, PointStamped, PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, Time, Twist, TwistStamped,
-    Vector3 as RosVector3,
+    Clock, MarkerArray, Point, PointStamped, PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, Time, Twist,
+    TwistStamped, Vector3 as RosVector3,
 };
-use crate::replay::{Replay, ReplayStep};
+use crate::replay::{Replay, ReplayStep, initial_filter};
 
 /// What both live nodes are told.
 #[derive(Debug, Clone)]
@@ -228,15 +229,11 @@ pub fn run_tracker(
         (0..n).map(|i| node.publisher(&command_topic(&options.namespace, i))).collect::<Result<_, _>>()?;
     let mut estimates: Vec<Publisher<PoseWithCovarianceStamped>> =
         bodies.iter().map(|&e| node.publisher(&body_topic(e, m, "estimate"))).collect::<Result<_, _>>()?;
+    let mut scene: Publisher<MarkerArray> = node.publisher("/occtrack/markers")?;
 
     // The initial belief and the planner as `occtrack run` builds them.
-    let paths = TargetPath::all_for_scenario(sc).map_err(occtrack_sim::SimError::from)?;
-    let initial = sc.team.initial_positions();
-    let starts: Vec<_> = paths.iter().map(|p| (p.positions[0], p.initial_velocity())).collect();
-    let mut belief = Belief::initial_targets(sc, &initial, &starts);
-    let model = JointModel::new(sc, n);
-    let layout = model.layout.clone();
-    let mut ekf = JointEkf::new(model);
+    let (mut belief, mut ekf) = initial_filter(sc).map_err(occtrack_sim::SimError::from)?;
+    let layout = ekf.model().layout.clone();
     let mut planner =
         occtrack_planning::build_planner(kind, sc, n, sc.simulation.seed).map_err(occtrack_sim::SimError::from)?;
     let mut safety = SafetyFilter::new(sc, n);
@@ -364,6 +361,33 @@ pub fn run_tracker(
                 };
                 slot.publish(&PoseWithCovarianceStamped { header: header(clock, "world"), pose: message })?;
             }
+            // The scene: the bodies at the truth where the simulator published it (else at the
+            // estimates), the estimates' 2σ ellipsoids, the targets.
+            let estimated: Vec<Vector3<f64>> = (0..n).map(|i| layout.quad_position(&belief.mean, i)).collect();
+            let covariances: Vec<Matrix3<f64>> = (0..n)
+                .map(|i| {
+                    let o = layout.quadrotor(i);
+                    belief.cov.fixed_view::<3, 3>(o, o).into_owned()
+                })
+                .collect();
+            let true_bodies: Option<Vec<Vector3<f64>>> =
+                (0..n).map(|i| truth.get(&(Entity::Quadrotor(i), clock)).copied()).collect();
+            let targets: Vec<_> = (0..m)
+                .map(|j| {
+                    (
+                        truth.get(&(Entity::Target(j), clock)).map(|v| v.xy()),
+                        layout.target_position(&belief.mean, j),
+                        belief.target_position_cov(&layout, j),
+                    )
+                })
+                .collect();
+            let drawn = Scene {
+                bodies: true_bodies.as_deref().unwrap_or(&estimated),
+                estimates: &estimated,
+                covariances: &covariances,
+                targets: &targets,
+            };
+            scene.publish(&scene_markers(&drawn, sc, clock))?;
             let record = ReplayStep {
                 step: k,
                 time_s: (k + 1) as f64 * dt, // as `time_s` in a run's steps.csv
@@ -398,7 +422,7 @@ pub fn run_tracker(
             planned += 1;
         }
     }
-    drop((subs, commands, estimates));
+    drop((subs, commands, estimates, scene));
     node.close()?;
     Ok(TrackerRun { replay: Replay { steps, unused_measurements: unused }, flown: flown_log, plan_times_s: plan_times })
 }
