@@ -251,7 +251,7 @@ pub fn read_bag(dir: &Path) -> Result<BagContents, BagReadError> {
             continue;
         };
         if matches!(known, Known::Ignored) {
-            continue;
+            continue; // occtrack's own outputs, read by nobody: not type-checked either
         }
         let found = message.channel.schema.as_ref().map_or("", |s| s.name.as_str());
         if found != expected {
@@ -271,7 +271,7 @@ pub fn read_bag(dir: &Path) -> Result<BagContents, BagReadError> {
                 let p = m.pose.position;
                 (m.header.stamp, Vector3::new(p.x, p.y, p.z))
             }
-            Known::Ignored => unreachable!("skipped above"),
+            Known::Ignored => continue,
             Known::Sees(_) => {
                 let m: PointStamped = decoded(topic, index, data)?;
                 (m.header.stamp, Vector3::new(m.point.x, m.point.y, m.point.z))

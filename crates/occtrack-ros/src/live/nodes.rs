@@ -92,6 +92,16 @@ fn body_topic(e: Entity, targets: usize, what: &str) -> String {
     format!("/occtrack/{}/{what}", entity_name(e, targets))
 }
 
+/// How many Zenoh sessions `node` reaches, for an error message: none means that no router
+/// (or peer) is at the endpoints.
+fn reach(node: &Node, ros: &Ros2Options) -> String {
+    match node.connections() {
+        0 if ros.router => format!("no other node has connected to this router at {:?}", ros.listen),
+        0 => format!("no Zenoh router reached at {:?}", ros.connect),
+        k => format!("connected to {k} Zenoh session{}", if k == 1 { "" } else { "s" }),
+    }
+}
+
 /// The scenario's stamp of t_k in nanoseconds (k·Δt rounded, as in a bag).
 fn stamp(k: usize, dt: f64) -> u64 {
     (k as f64 * dt * 1e9).round() as u64
@@ -259,11 +269,15 @@ pub fn run_tracker(
         let event = rx.recv_timeout(options.timeout.saturating_sub(waiting_since.elapsed())).map_err(|_| {
             Ros2Error::Silent {
                 step: planned.saturating_sub(1),
-                what: if planned == 0 {
-                    "the first /clock (is `occtrack ros2 --sim` or the robots' clock running?)".into()
-                } else {
-                    format!("/clock = {:.3} s", stamp(planned, dt) as f64 * 1e-9)
-                },
+                what: format!(
+                    "{} ({})",
+                    if planned == 0 {
+                        "the first /clock (is `occtrack ros2 --sim` or the robots' clock running?)".to_owned()
+                    } else {
+                        format!("/clock = {:.3} s", stamp(planned, dt) as f64 * 1e-9)
+                    },
+                    reach(&node, ros)
+                ),
                 waited_s: waiting_since.elapsed().as_secs_f64(),
             }
         })?;
@@ -519,8 +533,9 @@ pub fn run_simulator(
                 return Err(Ros2Error::Silent {
                     step: 0,
                     what: format!(
-                        "the first commands on {} … (is `occtrack ros2` running?)",
-                        command_topic(&options.namespace, 0)
+                        "the first commands on {} … (is `occtrack ros2` running? {})",
+                        command_topic(&options.namespace, 0),
+                        reach(&node, ros)
                     ),
                     waited_s: started.elapsed().as_secs_f64(),
                 });
