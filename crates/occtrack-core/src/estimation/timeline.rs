@@ -13,8 +13,8 @@
 //! it, and the filter is re-run from that step's starting belief through the current step with
 //! the velocities and measurements it had: the belief is then exactly the one a filter that had
 //! every measurement on time would have (out-of-sequence handling by replay, as the
-//! decentralized agents do, MODEL.md §15.2). The timeline keeps the last `window` steps; an
-//! older measurement is counted as too late and not fused.
+//! decentralized agents do, MODEL.md §15.2). The timeline keeps the `window` steps before the
+//! current one; an older measurement is counted as too late and not fused.
 //!
 //! With every capture on a tick and no latency the timeline does what the episode's filter
 //! does: predict over Δt, then fuse the step's measurements in order, bit for bit.
@@ -73,7 +73,8 @@ pub struct Timeline {
 }
 
 impl Timeline {
-    /// A timeline of steps of `dt` seconds keeping the last `window` (at least 1).
+    /// A timeline of steps of `dt` seconds keeping the `window` steps (at least 1) before the
+    /// current one.
     pub fn new(dt: f64, window: usize) -> Self {
         Self {
             dt,
@@ -121,18 +122,19 @@ impl Timeline {
                 got: k,
             });
         }
+        // Checked before anything changes, so that a refused call leaves the timeline as it was.
+        if let Some(m) = arrived.iter().find(|m| self.step_of(m.time) > k as isize) {
+            return Err(EstimationError::Dimension {
+                what: format!("step of a measurement captured at {} s (after the step's end)", m.time),
+                expected: k,
+                got: self.step_of(m.time).max(0) as usize,
+            });
+        }
         self.steps.push_back(Step { start: belief.clone(), flown: flown.to_vec(), captures: Vec::new() });
         let mut earliest = k;
         let mut variances = vec![0.0; arrived.len()];
         for (index, m) in arrived.iter().enumerate() {
             let j = self.step_of(m.time);
-            if j > k as isize {
-                return Err(EstimationError::Dimension {
-                    what: format!("step of a measurement captured at {} s (after the step's end)", m.time),
-                    expected: k,
-                    got: j.max(0) as usize,
-                });
-            }
             if j < self.first as isize {
                 self.stats.too_late += 1;
                 continue;

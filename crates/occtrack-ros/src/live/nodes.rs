@@ -30,9 +30,12 @@
 //! `ros2_loop_is_the_run`). The simulator repeats `/clock` = 0 until the tracker's first commands
 //! arrive, so the two may start in either order.
 //!
-//! **Real time** (`--rate HZ` on the simulator): `/clock` = t_k is published at the wall time
-//! t₀ + k/HZ; the commands of step k must arrive before the next tick. A robot whose command is
-//! late keeps flying its previous one and the tick counts as missed ([`SimulatorRun::missed_ticks`]).
+//! **Real time** (`--real-time` on the simulator, [`LiveOptions::rate_hz`]): `/clock` = t_k is
+//! published at the wall time t₀ + k·Δt; each robot flies the newest command that came before the
+//! next tick, and a robot without one keeps flying its previous command (the tick counts as
+//! missed, [`SimulatorRun::missed_ticks`]). The tracker's own model of the actuator follows the
+//! commands it sent, so after a missed tick of a lagging robot it is off until the queue has
+//! drained (the prediction itself uses the velocities the robots report).
 
 use std::collections::HashMap;
 use std::sync::mpsc;
@@ -320,7 +323,9 @@ pub fn run_tracker(
             let issued = stamp(k, dt);
             let flown: Vec<Vector3<f64>> = (0..n)
                 .map(|i| {
-                    velocities[i].remove(&issued).ok_or_else(|| Ros2Error::Protocol {
+                    // The velocity stamped t_k (±1 ns: a stack may round k·Δt the other way).
+                    let key = velocities[i].keys().copied().find(|s| s.abs_diff(issued) <= 1);
+                    key.and_then(|s| velocities[i].remove(&s)).ok_or_else(|| Ros2Error::Protocol {
                         step: k,
                         what: format!(
                             "no {} stamped {:.9} s before /clock = {:.9} s",
@@ -334,7 +339,9 @@ pub fn run_tracker(
             ekf.predict(&mut belief, &flown).map_err(|source| Ros2Error::Filter { step: k, source })?;
             ms.clear();
             for (pair, s, frame, p) in measurements.drain(..) {
-                if s.abs_diff(clock) > 1 {
+                // Captured in (t_k, t_{k+1}], fused at the step's end; within 1 ns of t_k a stamp
+                // belongs to the step before (a stack may round k·Δt either way).
+                if s <= issued + 1 || s > clock + 1 {
                     unused += 1;
                     continue;
                 }
@@ -553,34 +560,39 @@ pub fn run_simulator(
     let mut ms = Vec::new();
     let mut detections = Vec::new();
     for k in 0..options.steps {
-        // Gather step k's commands: all of them (lock-step), or what came by the next tick.
+        // Gather step k's commands: all of them (lock-step), or in real time the newest of each
+        // robot that came by the next tick (a late one is superseded by a fresher one).
         let deadline = period.map(|p| t0 + p.mul_f64((k + 1) as f64));
         let waited = Instant::now();
-        while pending.iter().any(Option::is_none) {
-            let wait = match deadline {
-                Some(d) => d.saturating_duration_since(Instant::now()),
-                None => options.timeout.saturating_sub(waited.elapsed()),
-            };
-            match rx.recv_timeout(wait) {
-                Ok(c) => {
-                    let (i, v) = c?;
-                    if pending[i].is_none() {
+        if let Some(d) = deadline {
+            while let Some(wait) = d.checked_duration_since(Instant::now()) {
+                match rx.recv_timeout(wait) {
+                    Ok(c) => {
+                        let (i, v) = c?;
                         pending[i] = Some(v);
                     }
-                }
-                Err(_) if deadline.is_some() => break,
-                Err(_) => {
-                    let missing: Vec<usize> = (0..n).filter(|&i| pending[i].is_none()).collect();
-                    return Err(Ros2Error::Silent {
-                        step: k,
-                        what: format!("the commands of robots {missing:?} on /{}{{i}}/cmd_vel", options.namespace),
-                        waited_s: waited.elapsed().as_secs_f64(),
-                    });
+                    Err(_) => break,
                 }
             }
-        }
-        if let Some(d) = deadline {
-            std::thread::sleep(d.saturating_duration_since(Instant::now()));
+        } else {
+            while pending.iter().any(Option::is_none) {
+                match rx.recv_timeout(options.timeout.saturating_sub(waited.elapsed())) {
+                    Ok(c) => {
+                        let (i, v) = c?;
+                        if pending[i].is_none() {
+                            pending[i] = Some(v);
+                        }
+                    }
+                    Err(_) => {
+                        let missing: Vec<usize> = (0..n).filter(|&i| pending[i].is_none()).collect();
+                        return Err(Ros2Error::Silent {
+                            step: k,
+                            what: format!("the commands of robots {missing:?} on /{}{{i}}/cmd_vel", options.namespace),
+                            waited_s: waited.elapsed().as_secs_f64(),
+                        });
+                    }
+                }
+            }
         }
         let missed = pending.iter().any(Option::is_none);
         missed_ticks += usize::from(missed);
