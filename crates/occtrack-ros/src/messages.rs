@@ -327,6 +327,22 @@ macro_rules! point_schema {
     };
 }
 
+/// `geometry_msgs/Twist`'s definition and the one of the type it uses (its own schema, and the
+/// tail of `TwistStamped`'s).
+macro_rules! twist_schema {
+    () => {
+        concat!(
+            "geometry_msgs/Vector3 linear\n",
+            "geometry_msgs/Vector3 angular\n",
+            separator!(),
+            "MSG: geometry_msgs/Vector3\n",
+            "float64 x\n",
+            "float64 y\n",
+            "float64 z\n"
+        )
+    };
+}
+
 impl RosMessage for MarkerArray {
     const TYPE: &'static str = "visualization_msgs/msg/MarkerArray";
     const SCHEMA: &'static str = concat!(
@@ -433,28 +449,14 @@ impl RosMessage for TwistStamped {
         header_schema!(),
         separator!(),
         "MSG: geometry_msgs/Twist\n",
-        "geometry_msgs/Vector3 linear\n",
-        "geometry_msgs/Vector3 angular\n",
-        separator!(),
-        "MSG: geometry_msgs/Vector3\n",
-        "float64 x\n",
-        "float64 y\n",
-        "float64 z\n"
+        twist_schema!()
     );
     const HASH: &'static str = "RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64";
 }
 
 impl RosMessage for Twist {
     const TYPE: &'static str = "geometry_msgs/msg/Twist";
-    const SCHEMA: &'static str = concat!(
-        "geometry_msgs/Vector3 linear\n",
-        "geometry_msgs/Vector3 angular\n",
-        separator!(),
-        "MSG: geometry_msgs/Vector3\n",
-        "float64 x\n",
-        "float64 y\n",
-        "float64 z\n"
-    );
+    const SCHEMA: &'static str = twist_schema!();
     const HASH: &'static str = "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a";
 }
 
