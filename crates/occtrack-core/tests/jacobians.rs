@@ -723,3 +723,125 @@ fn pixel_models_propagate_the_dense_information_update() {
     }
     assert!(checked >= 12, "checked {checked}");
 }
+
+/// `cov` with its entries between axes removed (MODEL.md §13.7): x, y and z of every
+/// quadrotor, and a target block's local index mod 2, name an entry's axis.
+fn decoupled(cov: &DMatrix<f64>, layout: &occtrack_core::model::StateLayout) -> DMatrix<f64> {
+    let axis = |r: usize| {
+        (0..layout.targets()).rev().find(|&j| layout.target(j) <= r).map_or(r % 3, |j| (r - layout.target(j)) % 2)
+    };
+    DMatrix::from_fn(cov.nrows(), cov.ncols(), |r, c| if axis(r) == axis(c) { cov[(r, c)] } else { 0.0 })
+}
+
+#[test]
+fn axis_split_equals_the_joint_pass() {
+    // With position fixes and a start covariance without entries between axes, the pass runs
+    // split by axis (MODEL.md §13.7): its traces, team traces, miss
+    // probabilities and position gradients (with every weight of the robust cost) equal the
+    // joint pass's (sequential updates, dense adjoint) to round-off, on 1 to 8 quadrotors with
+    // one to three targets (constant velocity and Singer) and per-pair slopes. A coupled start
+    // covariance, and pixel cameras, run the joint pass.
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(71);
+    let mut updates = 0;
+    for case in 0..40 {
+        let seed: Vec<f64> = (0..400).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (n, h) = (1 + case % 8, 1 + case % 3);
+        let motions =
+            if case % 4 == 0 { vec![TargetMotion::ConstantVelocity { sigma_a: 1.0 }] } else { target_set(case) };
+        let (scenario, model, mut belief, controls) = random_multi_target_problem(&seed, n, h, &motions);
+        belief.cov = decoupled(&belief.cov, &model.layout);
+        let m = motions.len();
+        let weights: Vec<f64> = (0..(h + 1) * m).map(|e| 1e6 * (1.0 + e as f64)).collect();
+        let quad: Vec<f64> = (0..=h).map(|_| 3e5).collect();
+        let miss: Vec<f64> = (0..(h + 1) * m).map(|e| if e < m { 0.0 } else { 50.0 }).collect();
+        let slopes: Vec<f64> = (0..1000).map(|_| rng.random_range(3.0..20.0)).collect();
+        let run = |axis_split: bool, belief: &Belief| {
+            let options = PropagationOptions {
+                axis_split,
+                update_form: if axis_split { UpdateForm::Auto } else { UpdateForm::Sequential },
+                adjoint: if axis_split { AdjointForm::Auto } else { AdjointForm::Dense },
+                prune_delta: 0.0,
+                ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding)
+            };
+            let mut prop = BeliefPropagator::new(model.clone(), Visibility::from_scenario(&scenario), options);
+            let pairs = prop.pairs().len();
+            prop.set_pair_slopes(Some(&slopes[..pairs]));
+            let traces = prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap().to_vec();
+            let q = prop.quad_traces().to_vec();
+            let p = prop.miss_probabilities().to_vec();
+            let g = prop.backward(&weights, &quad, &miss).to_vec();
+            (traces, q, p, g, prop.split_by_axis(), prop.stats().updates)
+        };
+        let (ts, qs, ps, gs, joint, st) = run(false, &belief);
+        let (t, q, p, g, split, _) = run(true, &belief);
+        assert!(!joint && split, "case {case}: `axis_split` decides");
+        updates += st;
+        let tscale = ts.iter().chain(&qs).fold(0.0f64, |a, v| a.max(v.abs()));
+        for (a, b) in t.iter().zip(&ts).chain(q.iter().zip(&qs)) {
+            assert!((a - b).abs() <= 1e-10 * tscale, "case {case}: trace {a} vs {b}");
+        }
+        assert!(p.iter().zip(&ps).all(|(a, b)| (a - b).abs() <= 1e-12), "case {case}: miss");
+        let gscale = gs.iter().fold(0.0f64, |a, v| a.max(v.amax()));
+        assert!(gscale > 0.0 || st == 0, "case {case}: a zero gradient with updates");
+        for (k, (a, b)) in g.iter().zip(&gs).enumerate() {
+            assert!((a - b).amax() <= 1e-8 * gscale.max(1e-12), "case {case}, entry {k}: split {a} vs joint {b}");
+        }
+        // One entry between two axes: the joint pass.
+        let mut coupled = belief.clone();
+        coupled.cov[(0, 1)] = 1e-9;
+        coupled.cov[(1, 0)] = 1e-9;
+        assert!(!run(true, &coupled).4, "case {case}: a coupled start split");
+    }
+    assert!(updates > 500, "the problems must apply updates ({updates})");
+    // Pixel cameras couple the axes: never split.
+    let (scenario, belief, controls) = pixel_problem(&[0.3, -0.2, 0.5, 0.1], 3, 2, SensorKind::Pixel);
+    let mut prop = BeliefPropagator::new(
+        JointModel::new(&scenario, 3),
+        Visibility::from_scenario(&scenario),
+        PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding),
+    );
+    let cov = decoupled(&belief.cov, &prop.model().layout);
+    prop.forward(&belief.mean, &cov, &controls, false).unwrap();
+    assert!(!prop.split_by_axis(), "a pixel model split");
+}
+
+#[test]
+fn axis_split_adjoint_matches_finite_differences() {
+    // The split pass's own gradient against central differences (as `belief_propagation_adjoint`),
+    // on decoupled beliefs of 1 to 4 quadrotors, with the team-localization weight and per-pair
+    // slopes in every other case and the Singer model in every fifth.
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(72);
+    let (mut compared, mut skipped) = (0usize, 0usize);
+    for case in 0..30 {
+        let seed: Vec<f64> = (0..200).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (n, h) = (1 + case % 4, 1 + case % 3);
+        let motion = if case % 5 == 3 { MotionKind::Singer } else { MotionKind::ConstantVelocity };
+        let (scenario, mut belief, controls) = random_problem_with(&seed, n, h, motion);
+        let model = JointModel::new(&scenario, n);
+        belief.cov = decoupled(&belief.cov, &model.layout);
+        let options = PropagationOptions {
+            prune_delta: 0.0,
+            ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding)
+        };
+        let mut prop = BeliefPropagator::new(model, Visibility::from_scenario(&scenario), options);
+        let weights: Vec<f64> = (0..=h).map(|k| 1e6 * (1.0 + k as f64)).collect();
+        let quad_weights: Vec<f64> =
+            if case % 2 == 1 { (0..=h).map(|k| 3e5 * (2.0 + k as f64)).collect() } else { Vec::new() };
+        if case % 2 == 1 {
+            let slopes: Vec<f64> = (0..prop.pairs().len()).map(|_| rng.random_range(3.0..20.0)).collect();
+            prop.set_pair_slopes(Some(&slopes));
+        }
+        prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap();
+        assert!(prop.split_by_axis(), "case {case}: the decoupled belief must split");
+        let grad_p = prop.backward(&weights, &quad_weights, &[]).to_vec();
+        let c0 = cost(&mut prop, &belief, &controls, &weights, &quad_weights);
+        let mut j = |u: &[Vector3<f64>]| cost(&mut prop, &belief, u, &weights, &quad_weights);
+        let (c, k) =
+            compare_control_gradient(&mut j, &controls, &grad_p, n, scenario.world.dt, c0, &format!("case {case}"));
+        compared += c;
+        skipped += k;
+    }
+    assert!(compared >= 9 * skipped && compared > 300, "compared {compared}, skipped {skipped}");
+}

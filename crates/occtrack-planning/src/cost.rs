@@ -658,6 +658,17 @@ impl HorizonCost {
         self.prop.options.prune_delta = prune_delta;
     }
 
+    /// Splits the belief propagation's covariance by axis where it can (MODEL.md §13.7; on by
+    /// default) or keeps it joint: the same cost and gradient to round-off (for comparisons).
+    pub fn set_axis_split(&mut self, on: bool) {
+        self.prop.options.axis_split = on;
+    }
+
+    /// Whether the last evaluation propagated the covariance split by axis.
+    pub fn split_by_axis(&self) -> bool {
+        self.prop.split_by_axis()
+    }
+
     /// Every (observer, observed) pair, in the order a pair mask refers to.
     pub fn pairs(&self) -> &[Pair] {
         self.prop.pairs()

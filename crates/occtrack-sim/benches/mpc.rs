@@ -123,6 +123,22 @@ fn cost_and_gradient_h2(bencher: divan::Bencher, n: usize) {
     bencher.bench_local(|| divan::black_box(p.cost_mut().evaluate_with_gradient(belief, &z, &mut g)));
 }
 
+/// One evaluation of the robust cost and its gradient (h = 2 blocks of 3 steps: 6 steps of
+/// look-ahead) at the warm start, with the covariance split by axis (`SPLIT`, the default,
+/// MODEL.md §13.7) and joint.
+#[divan::bench(args = [3, 5, 10, 20, 50], consts = [true, false], sample_count = 40)]
+fn robust_cost_and_gradient_h2<const SPLIT: bool>(bencher: divan::Bencher, n: usize) {
+    let (belief, planner) = state(n, true);
+    let mut p = planner.clone();
+    p.cost_mut().set_axis_split(SPLIT);
+    let z = p.warm_start();
+    let mut g = vec![0.0; z.len()];
+    p.cost_mut().prepare(belief);
+    p.cost_mut().evaluate(belief, &z).unwrap();
+    assert_eq!(p.cost_mut().split_by_axis(), SPLIT, "the benchmark belief must allow the split");
+    bencher.bench_local(|| divan::black_box(p.cost_mut().evaluate_with_gradient(belief, &z, &mut g)));
+}
+
 /// [`cost_and_gradient_h2`] with bearing-only pinhole cameras: what the 3 × 3 information
 /// block and its derivative cost over the position model's scalar weight.
 #[divan::bench(args = [3, 10], sample_count = 40)]

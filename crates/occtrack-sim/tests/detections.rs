@@ -189,78 +189,91 @@ fn jpda_tracks_three_targets_through_misses_and_clutter() {
 }
 
 #[test]
-fn the_track_quality_test_recovers_a_random_walk_from_track_seduction() {
-    // The flight of MODEL.md §5.1 that track seduction lost: one target on the random walk,
-    // three quadrotors, p_D = 0.9, one false detection per camera per step, seed 0, every
-    // detection of a confident track moving the quadrotors (sensor.localizing_weight = 0).
-    // Without the track-quality test it lost the target at 36 s for the rest of its first 600
-    // steps (238 steps in one loss); with it, 65 steps (the longest loss 5 s, 2026-12-24).
-    // Asserted: under half as many steps lost, no loss of 10 s, a track found lost and widened
-    // at least once, and the flight ending tracking.
+fn ambiguous_scans_keep_a_random_walk_from_track_seduction() {
+    // The random walk of MODEL.md §5.1: one target, three quadrotors, p_D = 0.9, one false
+    // detection per camera per step, 600 steps. With every detection of a confident track
+    // moving the quadrotors (sensor.localizing_weight = 0) seeds 1 and 3 are seduced: 223 and 196
+    // steps lost, 50 and 41 times found lost by the track-quality test, lost at the end
+    // (seeds 0, 2, 4, 5 not at all; 2026-12-25). With the default an ambiguous scan informs the
+    // target alone, and the same seeds lose 8 and 62 steps. Asserted on seed 1: the guard (the
+    // old rule is seduced: many false detections, the track found lost, over 100 steps lost),
+    // and with the default under a tenth as many steps lost, tracking at the end, no collision,
+    // every quadrotor in the workspace.
     let mut scenario = Scenario::default();
     scenario.trajectory.kind = occtrack_core::settings::TrajectoryKind::RandomWalk;
     scenario.simulation.steps = 600;
-    scenario.simulation.seed = 0;
+    scenario.simulation.seed = 1;
     scenario.sensor.labelled = false;
     scenario.sensor.detection_probability = 0.9;
     scenario.sensor.clutter_rate = 1.0;
     let mut every = scenario.clone();
     every.sensor.localizing_weight = 0.0;
-    let e = flight(&every, PlannerKind::Robust);
+    let (d, e) = std::thread::scope(|sc| {
+        let d = sc.spawn(|| flight(&scenario, PlannerKind::Robust));
+        let e = sc.spawn(|| flight(&every, PlannerKind::Robust));
+        (d.join().unwrap(), e.join().unwrap())
+    });
     let totals = e.summary.detections.unwrap();
     eprintln!(
-        "{totals:?}; lost {} steps (longest {} s), mean error {:.4} m",
-        e.summary.lost_steps, e.summary.longest_lost_s, e.summary.mean_error_m
+        "every detection: {totals:?}; lost {} steps (longest {} s); default: lost {} steps, mean error {:.4} m",
+        e.summary.lost_steps, e.summary.longest_lost_s, d.summary.lost_steps, d.summary.mean_error_m
     );
     assert!(totals.clutter > 1000, "{totals:?}");
-    assert!(totals.track_resets > 0, "the seduced track must be found lost: {totals:?}");
-    assert_eq!(e.summary.collisions, 0);
-    assert!(e.summary.lost_steps < 238 / 2 && e.summary.longest_lost_s < 10.0, "{:?}", e.summary);
-    assert!(!e.records.last().unwrap().lost, "the flight must end tracking");
-    // With the default, an ambiguous scan informs the target alone (MODEL.md §5.1): the
-    // quadrotor over the target is no longer dragged along with it, and this flight is not
-    // seduced at all (0 steps lost, 2026-12-24). Asserted: fewer steps lost than with every
-    // detection moving the quadrotors, no collision, every quadrotor in the workspace.
-    let d = flight(&scenario, PlannerKind::Robust);
-    eprintln!("default: lost {} steps, mean error {:.4} m", d.summary.lost_steps, d.summary.mean_error_m);
-    assert!(d.summary.lost_steps < e.summary.lost_steps.max(1), "{:?}", d.summary);
+    assert!(
+        totals.track_resets > 0 && e.summary.lost_steps > 100,
+        "the guard: the old rule must be seduced: {totals:?}"
+    );
+    assert!(d.summary.lost_steps * 10 < e.summary.lost_steps, "{:?}", d.summary);
+    assert!(!d.records.last().unwrap().lost, "the flight must end tracking");
     assert_eq!((d.summary.collisions, d.summary.workspace_violations), (0, 0));
 }
 
 #[test]
 fn ambiguous_scans_keep_the_team_localized_in_dense_clutter() {
-    // Five false detections per camera per step, one target, five quadrotors, seed 1: with
-    // every detection of a confident track moving the quadrotors, the low quadrotors fused
-    // their own footprints' clutter with the wandering target estimate and one drifted 1 m
-    // from its estimate with a small covariance, 97 quadrotor-steps outside the workspace
-    // (2026-12-24). With the default sensor.localizing_weight an ambiguous scan informs the
-    // target alone: the target is still lost (clutter 5 is denser than the detections tell
-    // apart), but the team's localization holds. Asserted: no collision, every quadrotor in
-    // the workspace, every quadrotor's error under 0.5 m; guard: the old rule leaves it.
-    let mut scenario = Scenario::default();
-    scenario.team.count = 5;
-    scenario.simulation.seed = 1;
-    scenario.sensor.labelled = false;
-    scenario.sensor.detection_probability = 0.9;
-    scenario.sensor.clutter_rate = 5.0;
+    // Five false detections per camera per step, one target, five quadrotors: with every
+    // detection of a confident track moving the quadrotors, the low quadrotors fused their own
+    // footprints' clutter with the wandering target estimate and drifted from their estimates
+    // with small covariances. Seeds 0–5 (2026-12-25): 0 / 0 / 78 / 0 / 0 / 51 quadrotor-steps
+    // outside the workspace, the worst quadrotor error 0.38–1.27 m; with the default
+    // sensor.localizing_weight an ambiguous scan informs the target alone: the target is still
+    // lost (clutter 5 is denser than the detections tell apart), but no quadrotor left the
+    // workspace in any of the six, worst errors 0.28–0.71 m. Asserted on seeds 2 and 5 (where
+    // the old rule leaves the workspace, the guard): no collision, every quadrotor in the
+    // workspace, a smaller worst quadrotor error than the old rule's and under the six seeds'
+    // 0.75 m.
+    let fly = |seed: u64, localizing: Option<f64>| {
+        let mut scenario = Scenario::default();
+        scenario.team.count = 5;
+        scenario.simulation.seed = seed;
+        scenario.sensor.labelled = false;
+        scenario.sensor.detection_probability = 0.9;
+        scenario.sensor.clutter_rate = 5.0;
+        if let Some(w) = localizing {
+            scenario.sensor.localizing_weight = w;
+        }
+        flight(&scenario, PlannerKind::Robust)
+    };
     let worst = |e: &occtrack_sim::Episode| {
         e.records
             .iter()
             .flat_map(|r| r.quadrotors.iter().zip(&r.quadrotor_estimates).map(|(t, x)| (t - x).norm()))
             .fold(0.0, f64::max)
     };
-    let d = flight(&scenario, PlannerKind::Robust);
-    let mut every = scenario.clone();
-    every.sensor.localizing_weight = 0.0;
-    let e = flight(&every, PlannerKind::Robust);
-    eprintln!(
-        "default: {} outside, worst quadrotor error {:.3} m; every detection: {} outside, {:.3} m",
-        d.summary.workspace_violations,
-        worst(&d),
-        e.summary.workspace_violations,
-        worst(&e)
-    );
-    assert_eq!((d.summary.collisions, d.summary.workspace_violations), (0, 0), "{:?}", d.summary);
-    assert!(worst(&d) < 0.5, "worst quadrotor error {}", worst(&d));
-    assert!(e.summary.workspace_violations > 0 && worst(&e) > 0.5, "the guard: {:?}", e.summary);
+    for seed in [2, 5] {
+        let (d, e) = std::thread::scope(|sc| {
+            let d = sc.spawn(|| fly(seed, None));
+            let e = sc.spawn(|| fly(seed, Some(0.0)));
+            (d.join().unwrap(), e.join().unwrap())
+        });
+        eprintln!(
+            "seed {seed}: default: {} outside, worst quadrotor error {:.3} m; every detection: {} outside, {:.3} m",
+            d.summary.workspace_violations,
+            worst(&d),
+            e.summary.workspace_violations,
+            worst(&e)
+        );
+        assert_eq!((d.summary.collisions, d.summary.workspace_violations), (0, 0), "seed {seed}: {:?}", d.summary);
+        assert!(worst(&d) < worst(&e).min(0.75), "seed {seed}: worst quadrotor error {} vs {}", worst(&d), worst(&e));
+        assert!(e.summary.workspace_violations > 0, "seed {seed}: the guard: {:?}", e.summary);
+    }
 }

@@ -64,7 +64,9 @@ impl BeliefPropagator {
             AdjointForm::LowRank => true,
             AdjointForm::Auto => dim >= LOW_RANK_MIN_DIM && rank * LOW_RANK_DIM_PER_COLUMN <= dim,
         };
-        if low_rank {
+        if self.axes.as_ref().is_some_and(|a| a.active) {
+            self.backward_axes(weights, quad_weights);
+        } else if low_rank {
             self.backward_low_rank(weights, quad_weights, rank);
         } else {
             self.backward_dense(weights, quad_weights);
@@ -83,6 +85,35 @@ impl BeliefPropagator {
             TargetBlock::Position => 2,
         };
         (layout.target(j), block)
+    }
+
+    /// The adjoint pass of a forward pass split by axis (MODEL.md §13.7): Λ dense per axis.
+    fn backward_axes(&mut self, weights: &[f64], quad_weights: &[f64]) {
+        let (m, h) = (self.model.layout.targets(), self.rollout.means.len() - 1);
+        let mut axes = self.axes.take().expect("a split pass has its axis blocks");
+        axes.clear_adjoint();
+        let mut r = self.tape.records.len();
+        for k in (1..=h).rev() {
+            for j in 0..m {
+                let (t, block) = self.target_rows(j);
+                for a in 0..block {
+                    axes.seed(t + a, weights[k * m + j]);
+                }
+            }
+            if let Some(&wq) = quad_weights.get(k) {
+                axes.seed_quadrotors(wq);
+            }
+            let records = self.tape.step_records(r, k);
+            r = records.start;
+            for ri in records.rev() {
+                let rec = self.tape.records[ri];
+                let hj = self.model.measurement.jacobian(rec.pair);
+                let dj_dw = axes.adjoint_update(&hj, rec.w, ri);
+                self.accumulate(k, &rec, dj_dw);
+            }
+            axes.adjoint_predict();
+        }
+        self.axes = Some(axes);
     }
 
     /// The adjoint pass with Λ dense ([`AdjointForm::Dense`]).

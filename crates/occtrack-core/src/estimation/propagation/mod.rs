@@ -55,6 +55,7 @@ use crate::model::{Entity, JointModel, Observer, Pair, all_pairs};
 use crate::settings::{AboveCamera, Scenario, TargetBlock};
 
 mod adjoint;
+mod axes;
 mod queries;
 mod screening;
 mod tape;
@@ -89,6 +90,11 @@ pub struct PropagationOptions {
     /// (`sensor.detection_probability`): a target pair's availability is p_D·δ (its
     /// information weight (p_D·δ)²/r, its factor of the miss probability 1 − p_D·δ).
     pub detection_probability: f64,
+    /// Split the covariance by axis (MODEL.md §13.7) when the model and the start covariance
+    /// allow it and the axis blocks are small enough ([`AXIS_SPLIT_MAX_BLOCK`]); the update
+    /// and adjoint forms then do not apply. The same Σ_k, traces and gradients either way, to
+    /// round-off.
+    pub axis_split: bool,
 }
 
 /// How the measurements of one horizon step update Σ. Both give the same Σ' (the updates of
@@ -139,6 +145,15 @@ pub const LOW_RANK_DIM_PER_COLUMN: usize = 4;
 /// quadrotors and one camera have 81); below, it costs more than it saves.
 pub const SCREENING_MIN_PAIRS: usize = 64;
 
+/// With `axis_split` a pass runs with the covariance split by axis (MODEL.md §13.7) when the
+/// model allows it and its largest axis block has at most this many entries (n + 2 for n
+/// quadrotors and one constant-velocity target). Measured (`robust_cost_and_gradient_h2`, one
+/// run, 2026-12-25): the split evaluates the robust cost 1.46 / 1.69 / 1.09 times as fast at
+/// n = 3 / 5 / 10 (blocks of 5, 7, 12), 0.88 times at n = 20 (22) and 0.40 times at n = 50,
+/// where the joint pass's information form and low-rank adjoint win over one rank-1 update
+/// per measurement and axis.
+pub const AXIS_SPLIT_MAX_BLOCK: usize = 16;
+
 /// [`UpdateForm::Auto`] uses the information form from this many measurements per state
 /// dimension on. Chosen from the operation counts (sequential ≈ 10·M·dim², information
 /// ≈ 11·dim³ at the higher rate of blocked kernels), not tuned; `examples/team_scaling.rs`
@@ -166,6 +181,7 @@ impl PropagationOptions {
             adjoint: AdjointForm::Auto,
             threads: s.planner.threads,
             detection_probability: s.sensor.detection_probability,
+            axis_split: true,
         }
     }
 }
@@ -200,6 +216,8 @@ pub struct BeliefPropagator {
     rollout: Rollout,
     tape: tape::Tape,
     adjoint: adjoint::AdjointWork,
+    /// The covariance split by axis, when the model allows it ([`axes`], MODEL.md §13.7).
+    axes: Option<axes::AxisSplit>,
     /// G = Σ Hᵀ and P (K = w G S⁻¹ in an update, Λ M in the adjoint): dim × 3 workspaces.
     g: DMatrix<f64>,
     p: DMatrix<f64>,
@@ -275,6 +293,7 @@ impl BeliefPropagator {
     pub fn new(model: JointModel, visibility: Visibility, options: PropagationOptions) -> Self {
         let dim = model.layout.dim();
         let pairs = all_pairs(model.measurement.cameras().len(), model.layout.quadrotors(), model.layout.targets());
+        let axes = axes::AxisSplit::new(&model);
         Self {
             model,
             visibility,
@@ -284,6 +303,7 @@ impl BeliefPropagator {
             rollout: Rollout::new(dim),
             tape: tape::Tape::new(dim),
             adjoint: adjoint::AdjointWork::new(dim),
+            axes,
             g: DMatrix::zeros(dim, 3),
             p: DMatrix::zeros(dim, 3),
         }
@@ -386,6 +406,7 @@ impl BeliefPropagator {
         }
         self.rollout.means[0].copy_from(mean0);
         self.rollout.cov.copy_from(cov0);
+        let split = self.load_split(cov0);
         self.rollout.traces.clear();
         self.push_traces();
         self.rollout.quad_traces.clear();
@@ -415,7 +436,10 @@ impl BeliefPropagator {
         let considered = self.selection.active.as_ref().map_or(self.selection.pairs.len(), Vec::len);
         self.run_queries(h, considered, prune_logit, record);
         for k in 0..h {
-            self.model.dynamics.predict_covariance_in_place(&mut self.rollout.cov);
+            match self.axes.as_mut().filter(|_| split) {
+                Some(axes) => axes.predict(),
+                None => self.model.dynamics.predict_covariance_in_place(&mut self.rollout.cov),
+            }
             let miss = self.rollout.miss.len();
             self.rollout.miss.resize(miss + m, 1.0);
             for item in k * considered..(k + 1) * considered {
@@ -456,7 +480,9 @@ impl BeliefPropagator {
                         && self.queries.pending.len() as f64 >= INFORMATION_FORM_UPDATES_PER_DIM * dim as f64
                 }
             };
-            if information {
+            if split {
+                self.axis_updates(k, record)?;
+            } else if information {
                 self.information_update(k)?;
             } else {
                 self.sequential_updates(k, record)?;
@@ -464,14 +490,71 @@ impl BeliefPropagator {
             self.queries.pending.clear();
             // The rank-3 updates are symmetric up to round-off; restore exact symmetry once per
             // step.
-            symmetrize(&mut self.rollout.cov);
-            self.push_traces();
-            self.rollout.quad_traces.push(quad_trace(&self.rollout.cov, n));
+            match self.axes.as_mut().filter(|_| split) {
+                Some(axes) => {
+                    axes.symmetrize();
+                    let quad = axes.quad_trace();
+                    self.push_traces_split();
+                    self.rollout.quad_traces.push(quad);
+                }
+                None => {
+                    symmetrize(&mut self.rollout.cov);
+                    self.push_traces();
+                    self.rollout.quad_traces.push(quad_trace(&self.rollout.cov, n));
+                }
+            }
         }
-        if !self.rollout.cov.iter().all(|v| v.is_finite()) {
+        let finite = match self.axes.as_ref().filter(|_| split) {
+            Some(axes) => axes.finite(),
+            None => self.rollout.cov.iter().all(|v| v.is_finite()),
+        };
+        if !finite {
             return Err(EstimationError::NotFinite { what: "the planner's predicted covariance".into() });
         }
         Ok(&self.rollout.traces)
+    }
+
+    /// Whether this pass runs with the covariance split by axis (MODEL.md §13.7), loading the
+    /// axis blocks from `cov0` if so: with `options.axis_split`, a model that allows it, axis
+    /// blocks of at most [`AXIS_SPLIT_MAX_BLOCK`] entries and a `cov0` with no entry between
+    /// axes.
+    fn load_split(&mut self, cov0: &DMatrix<f64>) -> bool {
+        let split = match self.axes.as_mut() {
+            Some(axes) if self.options.axis_split && axes.block_size() <= AXIS_SPLIT_MAX_BLOCK => axes.load(cov0),
+            _ => false,
+        };
+        if let Some(axes) = self.axes.as_mut() {
+            axes.active = split;
+        }
+        split
+    }
+
+    /// The pending measurements of horizon step `k + 1` on the axis blocks.
+    fn axis_updates(&mut self, k: usize, record: bool) -> Result<(), EstimationError> {
+        let axes = self.axes.as_mut().expect("a split pass has its axis blocks");
+        for p in &self.queries.pending {
+            let hj = self.model.measurement.jacobian(p.pair);
+            if !axes.update(&hj, p.w, p.record, record) {
+                return Err(EstimationError::NotFinite {
+                    what: format!("the planner's update {} at horizon step {}", p.pair, k + 1),
+                });
+            }
+        }
+        self.tape.step_info.push(None);
+        Ok(())
+    }
+
+    /// [`Self::push_traces`] from the axis blocks.
+    fn push_traces_split(&mut self) {
+        let layout = &self.model.layout;
+        let axes = self.axes.as_ref().expect("a split pass has its axis blocks");
+        for j in 0..layout.targets() {
+            let k = match self.options.target_block {
+                TargetBlock::Full => layout.target_dim(j),
+                TargetBlock::Position => 2,
+            };
+            self.rollout.traces.push(axes.diagonal_sum(layout.target(j), k));
+        }
     }
 
     /// Appends every target's tr(C Σ_j) of the running covariance to the traces.
@@ -485,6 +568,11 @@ impl BeliefPropagator {
     /// Means of the last forward pass, k = 0…h.
     pub fn means(&self) -> &[DVector<f64>] {
         &self.rollout.means
+    }
+
+    /// Whether the last forward pass ran with the covariance split by axis (MODEL.md §13.7).
+    pub fn split_by_axis(&self) -> bool {
+        self.axes.as_ref().is_some_and(|a| a.active)
     }
 
     /// Counters of the last forward pass.
