@@ -74,7 +74,12 @@ fn visibility_all_pairs_n3(bencher: divan::Bencher) {
 fn backward(bencher: divan::Bencher, n: usize, adjoint: AdjointForm) {
     let (s, quads) = team(n);
     let belief = Belief::initial(&s, &quads, Vector2::new(0.05, 0.0), Vector2::new(0.3, 0.0));
-    let options = PropagationOptions { adjoint, ..PropagationOptions::from_scenario(&s, OcclusionMode::Occluding) };
+    // The joint pass: the two adjoint forms are what this compares (MODEL.md §13.6).
+    let options = PropagationOptions {
+        adjoint,
+        axis_split: false,
+        ..PropagationOptions::from_scenario(&s, OcclusionMode::Occluding)
+    };
     let mut prop = BeliefPropagator::new(JointModel::new(&s, n), Visibility::from_scenario(&s), options);
     let u: Vec<Vector3<f64>> = (0..2 * n).map(|i| Vector3::new(0.1, 0.05 * (i % 3) as f64, 0.0)).collect();
     prop.forward(&belief.mean, &belief.cov, &u, true).unwrap();

@@ -125,8 +125,9 @@ fn cost_and_gradient_h2(bencher: divan::Bencher, n: usize) {
 
 /// One evaluation of the robust cost and its gradient (h = 2 blocks of 3 steps: 6 steps of
 /// look-ahead) at the warm start, with the covariance split by axis (`SPLIT`, the default,
-/// MODEL.md §13.7) and joint.
-#[divan::bench(args = [3, 5, 10, 20, 50], consts = [true, false], sample_count = 40)]
+/// MODEL.md §13.7) and joint, for the team sizes whose axis blocks the split takes
+/// (`AXIS_SPLIT_MAX_BLOCK`; to time it on larger teams, raise that constant).
+#[divan::bench(args = [3, 5, 10], consts = [true, false], sample_count = 40)]
 fn robust_cost_and_gradient_h2<const SPLIT: bool>(bencher: divan::Bencher, n: usize) {
     let (belief, planner) = state(n, true);
     let mut p = planner.clone();

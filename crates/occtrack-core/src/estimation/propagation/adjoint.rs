@@ -78,7 +78,7 @@ impl BeliefPropagator {
     }
 
     /// The offset of target `j`'s block and the number of its entries the trace covers.
-    fn target_rows(&self, j: usize) -> (usize, usize) {
+    pub(super) fn target_rows(&self, j: usize) -> (usize, usize) {
         let layout = &self.model.layout;
         let block = match self.options.target_block {
             TargetBlock::Full => layout.target_dim(j),

@@ -49,7 +49,7 @@ pub(super) struct AxisSplit {
     /// Quadrotors (the first n entries of every axis block).
     n: usize,
     /// Σ_a, the running covariance of each axis.
-    pub(super) cov: [DMatrix<f64>; 3],
+    cov: [DMatrix<f64>; 3],
     /// Λ_a, the adjoint of each axis.
     lambda: [DMatrix<f64>; 3],
     /// g = Σ_a h_aᵀ of one update, then P = Λ_a m_a in the adjoint.

@@ -204,7 +204,8 @@ pub struct PropagationStats {
 /// Its parts, one job each: which pairs are queried and with which slopes
 /// ([`screening::PairSelection`]), the signed-distance queries of a pass
 /// ([`queries::QueryPool`]), what the pass produces per step ([`Rollout`]), what the adjoint
-/// reads back ([`tape::Tape`]) and the adjoint's own workspace ([`adjoint::AdjointWork`]).
+/// reads back ([`tape::Tape`]), the adjoint's own workspace ([`adjoint::AdjointWork`]) and, when
+/// the model allows it, the covariance split by axis with its own tape ([`axes::AxisSplit`]).
 #[derive(Debug, Clone)]
 pub struct BeliefPropagator {
     model: JointModel,
@@ -230,7 +231,8 @@ struct Rollout {
     means: Vec<DVector<f64>>,
     /// Quadrotor positions of steps 1…h, n per step.
     bodies: Vec<Vector3<f64>>,
-    /// The running covariance: Σ_h after the pass.
+    /// The running covariance: Σ_h after a joint pass (a pass split by axis keeps Σ_h in its
+    /// axis blocks and leaves the start here).
     cov: DMatrix<f64>,
     /// tr(C_j Σ_k) at entry k·m + j (m targets).
     traces: Vec<f64>,
@@ -546,14 +548,10 @@ impl BeliefPropagator {
 
     /// [`Self::push_traces`] from the axis blocks.
     fn push_traces_split(&mut self) {
-        let layout = &self.model.layout;
         let axes = self.axes.as_ref().expect("a split pass has its axis blocks");
-        for j in 0..layout.targets() {
-            let k = match self.options.target_block {
-                TargetBlock::Full => layout.target_dim(j),
-                TargetBlock::Position => 2,
-            };
-            self.rollout.traces.push(axes.diagonal_sum(layout.target(j), k));
+        for j in 0..self.model.layout.targets() {
+            let (t, block) = self.target_rows(j);
+            self.rollout.traces.push(axes.diagonal_sum(t, block));
         }
     }
 
