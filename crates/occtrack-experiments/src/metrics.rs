@@ -54,7 +54,7 @@ pub enum Metric {
 }
 
 /// The metrics of every sweep run, in the column order of the sweep's tables.
-pub const SWEEP_METRICS: [Metric; 12] = [
+pub const SWEEP_METRICS: [Metric; 13] = [
     Metric::MeanError,
     Metric::MaxError,
     Metric::Rmse,
@@ -66,6 +66,7 @@ pub const SWEEP_METRICS: [Metric; 12] = [
     Metric::MinClearance,
     Metric::WorkspaceViolations,
     Metric::SafetyInterventions,
+    Metric::DriftRatio,
     Metric::PlanTimeP50,
 ];
 

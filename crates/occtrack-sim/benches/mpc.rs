@@ -182,6 +182,66 @@ fn robust_step_h2_five_quadrotors_targets(bencher: divan::Bencher, m: usize) {
     });
 }
 
+/// Beliefs and planners (as they were at that step) captured every 4 steps from step 20 to 56 of
+/// a closed-loop robust episode (figure eight, seed 0) of `n` quadrotors and `m` targets.
+fn beliefs_along_an_episode(n: usize, m: usize) -> &'static [(Belief, SqpPlanner)] {
+    type Cache = Vec<((usize, usize), &'static [(Belief, SqpPlanner)])>;
+    static CACHE: Mutex<Cache> = Mutex::new(Vec::new());
+    let mut cache = CACHE.lock().unwrap();
+    if let Some((_, s)) = cache.iter().find(|(k, _)| *k == (n, m)) {
+        return s;
+    }
+    /// Records the belief and the planner at every step of `at`.
+    struct Many {
+        inner: SqpPlanner,
+        at: Vec<usize>,
+        captured: Vec<(Belief, SqpPlanner)>,
+    }
+    impl Planner for Many {
+        fn name(&self) -> &'static str {
+            "capture"
+        }
+        fn plan(&mut self, r: &PlanRequest<'_>) -> Plan {
+            if self.at.contains(&r.step) {
+                self.captured.push((r.belief.clone(), self.inner.clone()));
+            }
+            self.inner.plan(r)
+        }
+    }
+    let mut scenario = Scenario::default().with_target_count(m);
+    scenario.team.count = n;
+    let at: Vec<usize> = (20..=56).step_by(4).collect();
+    scenario.simulation.steps = at[at.len() - 1] + 1;
+    scenario.simulation.seed = 0;
+    let paths = TargetPath::all_for_scenario(&scenario).unwrap();
+    let spec = EpisodeSpec { other_paths: &paths[1..], ..EpisodeSpec::from_scenario(&scenario, &paths[0]) };
+    let mut cap = Many { inner: SqpPlanner::robust(&scenario, n), at, captured: Vec::new() };
+    run_episode(&spec, &mut cap, |_| {}).unwrap();
+    let built: &'static [(Belief, SqpPlanner)] = Box::leak(cap.captured.into_boxed_slice());
+    cache.push(((n, m), built));
+    built
+}
+
+/// Ten robust steps (h = 2), one from each belief of [`beliefs_along_an_episode`] of five
+/// quadrotors and `m` targets: the time per step is the sample's time over 10 (divan's
+/// throughput column counts the steps). One belief alone measures how many SQP iterations that
+/// belief happens to take, which moves with any change of round-off; ten spread over the
+/// episode measure the planner (issue: m = 3 at most 5 ms a step).
+#[divan::bench(args = [1, 3], sample_count = 20)]
+fn robust_steps_h2_five_quadrotors_along_an_episode(bencher: divan::Bencher, m: usize) {
+    let states = beliefs_along_an_episode(5, m);
+    bencher
+        .counter(divan::counter::ItemsCount::new(states.len()))
+        .with_inputs(|| states.iter().map(|(_, p)| p.clone()).collect::<Vec<_>>())
+        .bench_local_values(|planners| {
+            let mut cost = 0.0;
+            for (mut p, (belief, _)) in planners.into_iter().zip(states) {
+                cost += p.plan(&PlanRequest::new(belief, 0)).report.cost;
+            }
+            divan::black_box(cost)
+        });
+}
+
 /// The robust step for large teams.
 #[divan::bench(args = [50, 100], sample_count = 5, sample_size = 1)]
 fn robust_step_h2_large(bencher: divan::Bencher, n: usize) {
