@@ -20,11 +20,12 @@ fn main() {
     divan::main();
 }
 
-/// Records the belief handed to the planner at the last step of the warm-up.
+/// Records the belief handed to the planner, and the planner as it was then, at every step of
+/// `at`.
 struct Capture {
     inner: SqpPlanner,
-    at: usize,
-    captured: Option<(Belief, SqpPlanner)>,
+    at: Vec<usize>,
+    captured: Vec<(Belief, SqpPlanner)>,
 }
 
 impl Planner for Capture {
@@ -32,11 +33,26 @@ impl Planner for Capture {
         "capture"
     }
     fn plan(&mut self, r: &PlanRequest<'_>) -> Plan {
-        if r.step == self.at {
-            self.captured = Some((r.belief.clone(), self.inner.clone()));
+        if self.at.contains(&r.step) {
+            self.captured.push((r.belief.clone(), self.inner.clone()));
         }
         self.inner.plan(r)
     }
+}
+
+/// Flies `scenario` (seed 0, up to the last step of `at`, ascending) with the paper's planner
+/// (`robust = false`) or robust, and returns the belief and planner at each step of `at`.
+fn capture(mut scenario: Scenario, robust: bool, at: Vec<usize>) -> Vec<(Belief, SqpPlanner)> {
+    let n = scenario.team.count;
+    scenario.simulation.steps = at[at.len() - 1] + 1;
+    scenario.simulation.seed = 0;
+    let paths = TargetPath::all_for_scenario(&scenario).unwrap();
+    let spec = EpisodeSpec { other_paths: &paths[1..], ..EpisodeSpec::from_scenario(&scenario, &paths[0]) };
+    let inner =
+        if robust { SqpPlanner::robust(&scenario, n) } else { SqpPlanner::new(&scenario, n, OcclusionMode::Occluding) };
+    let mut cap = Capture { inner, at, captured: Vec::new() };
+    run_episode(&spec, &mut cap, |_| {}).unwrap();
+    cap.captured
 }
 
 /// The belief and planner after the warm-up, for the paper's planner (`robust = false`) or
@@ -54,26 +70,25 @@ fn state_with_targets(n: usize, m: usize, robust: bool) -> &'static (Belief, Sqp
 
 /// [`state_with_targets`] with cameras that measure as `sensor` does (MODEL.md §3.1).
 fn state_with_sensor(n: usize, m: usize, robust: bool, sensor: SensorKind) -> &'static (Belief, SqpPlanner) {
-    type Cache = Vec<((usize, usize, bool, SensorKind), &'static (Belief, SqpPlanner))>;
+    let warmup = if n >= 50 { 10 } else { 40 };
+    &captured(n, m, robust, sensor, vec![warmup])[0]
+}
+
+/// [`capture`] of `n` quadrotors, `m` targets and `sensor`, built on first use and kept.
+fn captured(n: usize, m: usize, robust: bool, sensor: SensorKind, at: Vec<usize>) -> &'static [(Belief, SqpPlanner)] {
+    type Key = (usize, usize, bool, SensorKind, Vec<usize>);
+    type Cache = Vec<(Key, &'static [(Belief, SqpPlanner)])>;
     static CACHE: Mutex<Cache> = Mutex::new(Vec::new());
     let mut cache = CACHE.lock().unwrap();
-    if let Some((_, s)) = cache.iter().find(|(k, _)| *k == (n, m, robust, sensor)) {
+    let key = (n, m, robust, sensor, at);
+    if let Some((_, s)) = cache.iter().find(|(k, _)| *k == key) {
         return s;
     }
     let mut scenario = Scenario::default().with_target_count(m);
     scenario.team.count = n;
     scenario.sensor.set_model(sensor);
-    let warmup = if n >= 50 { 10 } else { 40 };
-    scenario.simulation.steps = warmup + 1;
-    scenario.simulation.seed = 0;
-    let paths = TargetPath::all_for_scenario(&scenario).unwrap();
-    let spec = EpisodeSpec { other_paths: &paths[1..], ..EpisodeSpec::from_scenario(&scenario, &paths[0]) };
-    let inner =
-        if robust { SqpPlanner::robust(&scenario, n) } else { SqpPlanner::new(&scenario, n, OcclusionMode::Occluding) };
-    let mut cap = Capture { inner, at: warmup, captured: None };
-    run_episode(&spec, &mut cap, |_| {}).unwrap();
-    let built: &'static (Belief, SqpPlanner) = Box::leak(Box::new(cap.captured.unwrap()));
-    cache.push(((n, m, robust, sensor), built));
+    let built: &'static [(Belief, SqpPlanner)] = Box::leak(capture(scenario, robust, key.4.clone()).into_boxed_slice());
+    cache.push((key, built));
     built
 }
 
@@ -171,8 +186,8 @@ fn robust_step_h2(bencher: divan::Bencher, n: usize) {
     });
 }
 
-/// One robust step (h = 2) of five quadrotors tracking one or three targets (issue: m = 3 at
-/// most 5 ms, m = 1 as fast as one target alone).
+/// One robust step (h = 2) of five quadrotors tracking one or three targets (the aim: at most
+/// 5 ms with three, one as fast as a single-target team).
 #[divan::bench(args = [1, 3], sample_count = 60)]
 fn robust_step_h2_five_quadrotors_targets(bencher: divan::Bencher, m: usize) {
     let (belief, planner) = state_with_targets(5, m, true);
@@ -185,48 +200,14 @@ fn robust_step_h2_five_quadrotors_targets(bencher: divan::Bencher, m: usize) {
 /// Beliefs and planners (as they were at that step) captured every 4 steps from step 20 to 56 of
 /// a closed-loop robust episode (figure eight, seed 0) of `n` quadrotors and `m` targets.
 fn beliefs_along_an_episode(n: usize, m: usize) -> &'static [(Belief, SqpPlanner)] {
-    type Cache = Vec<((usize, usize), &'static [(Belief, SqpPlanner)])>;
-    static CACHE: Mutex<Cache> = Mutex::new(Vec::new());
-    let mut cache = CACHE.lock().unwrap();
-    if let Some((_, s)) = cache.iter().find(|(k, _)| *k == (n, m)) {
-        return s;
-    }
-    /// Records the belief and the planner at every step of `at`.
-    struct Many {
-        inner: SqpPlanner,
-        at: Vec<usize>,
-        captured: Vec<(Belief, SqpPlanner)>,
-    }
-    impl Planner for Many {
-        fn name(&self) -> &'static str {
-            "capture"
-        }
-        fn plan(&mut self, r: &PlanRequest<'_>) -> Plan {
-            if self.at.contains(&r.step) {
-                self.captured.push((r.belief.clone(), self.inner.clone()));
-            }
-            self.inner.plan(r)
-        }
-    }
-    let mut scenario = Scenario::default().with_target_count(m);
-    scenario.team.count = n;
-    let at: Vec<usize> = (20..=56).step_by(4).collect();
-    scenario.simulation.steps = at[at.len() - 1] + 1;
-    scenario.simulation.seed = 0;
-    let paths = TargetPath::all_for_scenario(&scenario).unwrap();
-    let spec = EpisodeSpec { other_paths: &paths[1..], ..EpisodeSpec::from_scenario(&scenario, &paths[0]) };
-    let mut cap = Many { inner: SqpPlanner::robust(&scenario, n), at, captured: Vec::new() };
-    run_episode(&spec, &mut cap, |_| {}).unwrap();
-    let built: &'static [(Belief, SqpPlanner)] = Box::leak(cap.captured.into_boxed_slice());
-    cache.push(((n, m), built));
-    built
+    captured(n, m, true, SensorKind::Position, (20..=56).step_by(4).collect())
 }
 
 /// Ten robust steps (h = 2), one from each belief of [`beliefs_along_an_episode`] of five
 /// quadrotors and `m` targets: the time per step is the sample's time over 10 (divan's
 /// throughput column counts the steps). One belief alone measures how many SQP iterations that
 /// belief happens to take, which moves with any change of round-off; ten spread over the
-/// episode measure the planner (issue: m = 3 at most 5 ms a step).
+/// episode measure the planner (the aim for three targets: at most 5 ms a step).
 #[divan::bench(args = [1, 3], sample_count = 20)]
 fn robust_steps_h2_five_quadrotors_along_an_episode(bencher: divan::Bencher, m: usize) {
     let states = beliefs_along_an_episode(5, m);
