@@ -52,6 +52,10 @@ use occtrack_core::settings::{TargetObjective, TraceScaling};
 
 use crate::DecisionLayout;
 
+/// The pair freezing (MODEL.md §13.8) runs only when the screening keeps at least this many
+/// pairs: below, the queries it saves cost less than the ranking.
+pub const FREEZE_MIN_PAIRS: usize = 1000;
+
 /// Weights of the cost terms.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CostWeights {
@@ -206,6 +210,11 @@ pub struct HorizonCost {
     u_max: f64,
     screening: bool,
     screened: usize,
+    /// ε of the pair freezing (MODEL.md §13.8; 0: off), whether the next evaluation with a
+    /// gradient freezes, and the pairs it left live.
+    freeze_tolerance: f64,
+    freeze_pending: bool,
+    live: usize,
     /// How the quadrotors' velocities follow the commands (MODEL.md §2.1), the team's actuator
     /// state at the start of the plan ([`HorizonCost::set_actuator`]), and the velocities the
     /// commands make them fly with their gradients (unused with immediate actuation).
@@ -583,6 +592,9 @@ impl HorizonCost {
             u_max: scenario.quadrotor.u_max,
             screening: scenario.planner.screening,
             screened: pairs,
+            freeze_tolerance: scenario.planner.freeze_tolerance,
+            freeze_pending: false,
+            live: pairs,
             actuation: Actuation::from_scenario(scenario),
             actuator: Actuation::from_scenario(scenario).at_rest(n),
             flown: Vec::with_capacity(n * steps),
@@ -650,6 +662,8 @@ impl HorizonCost {
 
     /// Changes the sigmoid slope (slope continuation).
     pub fn set_slope(&mut self, slope: f64) {
+        // Frozen outcomes hold δ at the old slope.
+        self.prop.thaw();
         self.prop.options.slope = slope;
     }
 
@@ -691,12 +705,27 @@ impl HorizonCost {
         } else {
             self.prop.pairs().len()
         };
+        self.prop.thaw();
+        self.live = self.screened;
+        self.freeze_pending = self.freeze_tolerance > 0.0 && self.screened >= FREEZE_MIN_PAIRS;
     }
 
     /// Replaces the target's predicted positions at steps 1, 2, … by `path` (see
     /// [`BeliefPropagator::set_target_path`]; screening must be off).
     pub fn set_target_path(&mut self, path: Option<&[nalgebra::Vector2<f64>]>) {
         self.prop.set_target_path(path);
+    }
+
+    /// Sets the pair freezing's ε (`planner.freeze_tolerance`, MODEL.md §13.8; 0: off) from the
+    /// next [`Self::prepare`] on.
+    pub fn set_freeze_tolerance(&mut self, tolerance: f64) {
+        self.freeze_tolerance = tolerance;
+    }
+
+    /// Pairs the plan's evaluations query: those the screening kept, fewer once the pair
+    /// freezing of MODEL.md §13.8 has run.
+    pub fn live_pairs(&self) -> usize {
+        self.live
     }
 
     /// Pairs kept by the last [`Self::prepare`]'s screening (all pairs without screening).
@@ -1157,6 +1186,9 @@ impl HorizonCost {
         let gp = self.prop.backward(trace_weights, &self.quad_weights, &self.miss_weights);
         self.position_grad.clear();
         self.position_grad.extend_from_slice(gp);
+        if std::mem::take(&mut self.freeze_pending) {
+            self.live = self.prop.freeze(self.freeze_tolerance);
+        }
         for k in 0..=steps {
             let positions = &self.positions[k * n..(k + 1) * n];
             let grad = Some((&mut self.position_grad[k * n..(k + 1) * n], w.beta));

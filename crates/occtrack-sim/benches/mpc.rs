@@ -101,11 +101,12 @@ fn mpc_step_h2(bencher: divan::Bencher, n: usize) {
     });
 }
 
-/// The same step for large teams (few samples: a step takes 0.2–1.5 s).
-#[divan::bench(args = [50, 100], sample_count = 5, sample_size = 1)]
-fn mpc_step_h2_large(bencher: divan::Bencher, n: usize) {
+/// The same step for large teams (few samples: a step takes 0.2–1.5 s), exact (`FROZEN` =
+/// false, the default) and with the pair freezing of MODEL.md §13.8 at ε = 10⁻⁴.
+#[divan::bench(args = [50, 100], consts = [false, true], sample_count = 5, sample_size = 1)]
+fn mpc_step_h2_large<const FROZEN: bool>(bencher: divan::Bencher, n: usize) {
     let (belief, planner) = state(n, false);
-    bencher.with_inputs(|| planner.clone()).bench_local_values(|mut p| {
+    bencher.with_inputs(|| frozen(planner, FROZEN)).bench_local_values(|mut p| {
         let plan = p.plan(&PlanRequest::new(belief, 0));
         divan::black_box(plan.report.cost)
     });
@@ -223,11 +224,20 @@ fn robust_steps_h2_five_quadrotors_along_an_episode(bencher: divan::Bencher, m: 
         });
 }
 
-/// The robust step for large teams.
-#[divan::bench(args = [50, 100], sample_count = 5, sample_size = 1)]
-fn robust_step_h2_large(bencher: divan::Bencher, n: usize) {
+/// A clone of `planner`, with the pair freezing of MODEL.md §13.8 at ε = 10⁻⁴ if `on`.
+fn frozen(planner: &SqpPlanner, on: bool) -> SqpPlanner {
+    let mut p = planner.clone();
+    if on {
+        p.cost_mut().set_freeze_tolerance(1e-4);
+    }
+    p
+}
+
+/// The robust step for large teams, exact and with the pair freezing.
+#[divan::bench(args = [50, 100], consts = [false, true], sample_count = 5, sample_size = 1)]
+fn robust_step_h2_large<const FROZEN: bool>(bencher: divan::Bencher, n: usize) {
     let (belief, planner) = state(n, true);
-    bencher.with_inputs(|| planner.clone()).bench_local_values(|mut p| {
+    bencher.with_inputs(|| frozen(planner, FROZEN)).bench_local_values(|mut p| {
         let plan = p.plan(&PlanRequest::new(belief, 0));
         divan::black_box(plan.report.cost)
     });

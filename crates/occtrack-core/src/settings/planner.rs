@@ -105,6 +105,12 @@ pub struct PlannerSettings {
     /// the pruning distance for any controls in the box are not evaluated. Exact: the plan
     /// is the same with it off, only slower for large teams.
     pub screening: bool,
+    /// Pair freezing ε (docs/MODEL.md §13.8; 0: off): once per plan, after the first
+    /// evaluation, pairs that carry less than this share of the gradient (beside the target
+    /// pairs, which always stay) are held at that evaluation's availability instead of being
+    /// evaluated again. An approximation, for teams whose screening keeps at least 1,000 pairs
+    /// (about 32 quadrotors); in [0, 1).
+    pub freeze_tolerance: f64,
     /// Threads computing the planner's signed distances (docs/MODEL.md §13.5; 0: one per
     /// core). The plan is the same for any value; only large teams use more than one.
     pub threads: usize,
@@ -137,6 +143,7 @@ impl Default for PlannerSettings {
             continuation_factor: 3.0,
             continuation_tolerance: 0.1,
             screening: true,
+            freeze_tolerance: 0.0,
             threads: 0,
         }
     }
@@ -338,6 +345,12 @@ impl PlannerSettings {
         nonnegative("planner.gamma", p.gamma)?;
         nonnegative("planner.d_max", p.d_max)?;
         check("planner.prune_delta", p.prune_delta, (0.0..0.5).contains(&p.prune_delta), "must lie in [0, 0.5)")?;
+        check(
+            "planner.freeze_tolerance",
+            p.freeze_tolerance,
+            (0.0..1.0).contains(&p.freeze_tolerance),
+            "must lie in [0, 1)",
+        )?;
         if p.max_iterations == 0 {
             return Err(SettingsError::invalid("planner.max_iterations", 0, "must be at least 1"));
         }

@@ -56,6 +56,7 @@ use crate::settings::{AboveCamera, Scenario, TargetBlock};
 
 mod adjoint;
 mod axes;
+mod freezing;
 mod queries;
 mod screening;
 mod tape;
@@ -219,6 +220,8 @@ pub struct BeliefPropagator {
     adjoint: adjoint::AdjointWork,
     /// The covariance split by axis, when the model allows it ([`axes`], MODEL.md §13.7).
     axes: Option<axes::AxisSplit>,
+    /// Pairs held at their outcome of one pass ([`freezing`], MODEL.md §13.8); `None`: none.
+    frozen: Option<freezing::Frozen>,
     /// G = Σ Hᵀ and P (K = w G S⁻¹ in an update, Λ M in the adjoint): dim × 3 workspaces.
     g: DMatrix<f64>,
     p: DMatrix<f64>,
@@ -306,6 +309,7 @@ impl BeliefPropagator {
             tape: tape::Tape::new(dim),
             adjoint: adjoint::AdjointWork::new(dim),
             axes,
+            frozen: None,
             g: DMatrix::zeros(dim, 3),
             p: DMatrix::zeros(dim, 3),
         }
@@ -334,6 +338,7 @@ impl BeliefPropagator {
             slopes.is_none_or(|m| !m.is_empty() && m.len() % self.selection.pairs.len().max(1) == 0),
             "slopes for every pair (at every step)"
         );
+        self.frozen = None;
         match (slopes, &mut self.selection.pair_slopes) {
             (Some(m), Some(own)) => own.copy_from_slice(m),
             (Some(m), own) => *own = Some(m.to_vec()),
@@ -362,6 +367,7 @@ impl BeliefPropagator {
     /// is true, e.g. a level-based sensing topology; `None` considers every pair.
     pub fn set_pair_mask(&mut self, mask: Option<&[bool]>) {
         assert!(mask.is_none_or(|m| m.len() == self.selection.pairs.len()), "one mask entry per pair");
+        self.frozen = None;
         match (mask, &mut self.selection.mask) {
             (Some(m), Some(own)) => own.copy_from_slice(m),
             (Some(m), own) => *own = Some(m.to_vec()),

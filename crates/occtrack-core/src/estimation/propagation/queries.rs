@@ -8,6 +8,8 @@ use super::*;
 pub(super) struct Record {
     pub(super) step: usize,
     pub(super) pair: Pair,
+    /// The pair's index in [`super::BeliefPropagator::pairs`].
+    pub(super) index: usize,
     pub(super) w: f64,
     pub(super) dw_dd: f64,
     pub(super) dw_dsd: f64,
@@ -56,6 +58,8 @@ pub(super) struct QueryPool {
     pub(super) workers: Vec<Visibility>,
     /// The measurements of the current step, waiting for its update.
     pub(super) pending: Vec<Pending>,
+    /// The live queries' outcomes of a pass with frozen pairs, before they are scattered.
+    pub(super) scratch: Vec<Outcome>,
 }
 
 /// Everything one signed-distance query of a forward pass reads, shared by the threads.
@@ -132,6 +136,7 @@ impl QueryContext<'_> {
         let mut rec = Record {
             step: k + 1,
             pair,
+            index: pi,
             w,
             dw_dd: 0.0,
             dw_dsd: 0.0,
@@ -176,8 +181,13 @@ impl BeliefPropagator {
     /// `options.threads` threads when there are at least [`PARALLEL_MIN_QUERIES`].
     pub(super) fn run_queries(&mut self, h: usize, considered: usize, prune_logit: f64, record: bool) {
         let items = h * considered;
-        self.queries.outcomes.clear();
-        self.queries.outcomes.resize(items, Outcome::Masked);
+        // Frozen pairs (MODEL.md §13.8) keep their outcomes in the buffer: only the live ones
+        // are queried again.
+        let frozen = self.frozen.as_ref().filter(|f| f.fits(h, considered) && self.queries.outcomes.len() == items);
+        if frozen.is_none() {
+            self.queries.outcomes.clear();
+            self.queries.outcomes.resize(items, Outcome::Masked);
+        }
         let ctx = QueryContext {
             layout: &self.model.layout,
             cameras: self.model.measurement.cameras(),
@@ -200,6 +210,40 @@ impl BeliefPropagator {
             0 => rayon::current_num_threads(),
             t => t,
         };
+        let threads = if let Some(f) = frozen {
+            let live = f.live_items();
+            if live.len() < PARALLEL_MIN_QUERIES { 1 } else { threads }
+        } else {
+            threads
+        };
+        if let Some(f) = frozen {
+            let live = f.live_items();
+            if threads <= 1 {
+                for &item in live {
+                    self.queries.outcomes[item] = ctx.run(&mut self.visibility, item);
+                }
+                return;
+            }
+            use rayon::prelude::*;
+            while self.queries.workers.len() < threads {
+                self.queries.workers.push(self.visibility.clone());
+            }
+            let scratch = &mut self.queries.scratch;
+            scratch.clear();
+            scratch.resize(live.len(), Outcome::Masked);
+            let chunk = live.len().div_ceil(threads);
+            scratch.par_chunks_mut(chunk).zip(self.queries.workers.par_iter_mut()).enumerate().for_each(
+                |(c, (out, vis))| {
+                    for (j, o) in out.iter_mut().enumerate() {
+                        *o = ctx.run(vis, live[c * chunk + j]);
+                    }
+                },
+            );
+            for (&item, o) in live.iter().zip(scratch.iter()) {
+                self.queries.outcomes[item] = *o;
+            }
+            return;
+        }
         if threads <= 1 {
             for (item, o) in self.queries.outcomes.iter_mut().enumerate() {
                 *o = ctx.run(&mut self.visibility, item);

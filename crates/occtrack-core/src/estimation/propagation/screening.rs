@@ -36,6 +36,7 @@ impl BeliefPropagator {
     /// set first. Returns the number of pairs kept. Cost O(n log n + candidates · steps).
     pub fn screen(&mut self, mean0: &DVector<f64>, steps: usize, u_max: f64) -> usize {
         use crate::geometry::screening::{QuadrotorIndex, candidate_radius, signed_distance_lower_bound};
+        self.frozen = None;
         let layout = &self.model.layout;
         let (n, m) = (layout.quadrotors(), layout.targets());
         let cams = self.model.measurement.cameras().to_vec();
@@ -132,6 +133,7 @@ impl BeliefPropagator {
 
     /// Considers every pair again (undoes [`Self::screen`]).
     pub fn clear_screening(&mut self) {
+        self.frozen = None;
         self.selection.active = None;
     }
 }
