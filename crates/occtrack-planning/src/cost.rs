@@ -669,6 +669,8 @@ impl HorizonCost {
 
     /// Changes the pruning threshold on δ (0 disables pruning).
     pub fn set_prune_delta(&mut self, prune_delta: f64) {
+        // Frozen outcomes were pruned at the old threshold.
+        self.prop.thaw();
         self.prop.options.prune_delta = prune_delta;
     }
 

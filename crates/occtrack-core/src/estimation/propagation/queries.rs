@@ -205,16 +205,11 @@ impl BeliefPropagator {
             record,
         };
         // (Asking rayon for its pool size starts the pool: only for large problems.)
+        let queried = frozen.map_or(items, |f| f.live_items().len());
         let threads = match self.options.threads {
-            _ if items < PARALLEL_MIN_QUERIES => 1,
+            _ if queried < PARALLEL_MIN_QUERIES => 1,
             0 => rayon::current_num_threads(),
             t => t,
-        };
-        let threads = if let Some(f) = frozen {
-            let live = f.live_items();
-            if live.len() < PARALLEL_MIN_QUERIES { 1 } else { threads }
-        } else {
-            threads
         };
         if let Some(f) = frozen {
             let live = f.live_items();
