@@ -13,6 +13,9 @@ use plotters::prelude::*;
 
 use crate::{FigureError, ReportError};
 
+/// Teams up to this size get a legend line per quadrotor in a run's top view.
+const LEGEND_QUADROTORS: usize = 10;
+
 /// The font family name used by every figure.
 pub const FONT: &str = "sans-serif";
 
@@ -296,13 +299,20 @@ where
     }
     for i in 0..n {
         let col = quad_color(i);
-        top.draw_series(LineSeries::new(
-            ep.records.iter().map(|r| (r.quadrotors[i].x, r.quadrotors[i].y)),
-            col.mix(0.7),
-        ))
-        .map_err(plot_err)?
-        .label(format!("quadrotor {i}"))
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col));
+        let s = top
+            .draw_series(LineSeries::new(
+                ep.records.iter().map(|r| (r.quadrotors[i].x, r.quadrotors[i].y)),
+                col.mix(0.7),
+            ))
+            .map_err(plot_err)?;
+        // A legend line per quadrotor for small teams; one for the team beyond (a hundred
+        // lines would run off the panel over the others).
+        if n <= LEGEND_QUADROTORS {
+            s.label(format!("quadrotor {i}")).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col));
+        } else if i == 0 {
+            s.label(format!("quadrotors 0–{} (colours repeat)", n - 1))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col));
+        }
         let p0 = ep.initial_quadrotors[i];
         top.draw_series(std::iter::once(Circle::new((p0.x, p0.y), 5, col.filled()))).map_err(plot_err)?;
     }
