@@ -109,7 +109,7 @@ pub struct PlannerSettings {
     /// evaluation, pairs that carry less than this share of the gradient (beside the target
     /// pairs, which always stay) are held at that evaluation's availability instead of being
     /// evaluated again. An approximation, for teams whose screening keeps at least 1,000 pairs
-    /// (about 32 quadrotors); in [0, 1).
+    /// (from about 32 quadrotors with `robust`, about 50 with `hausman2016`); in [0, 1).
     pub freeze_tolerance: f64,
     /// Threads computing the planner's signed distances (docs/MODEL.md §13.5; 0: one per
     /// core). The plan is the same for any value; only large teams use more than one.
