@@ -710,6 +710,7 @@ impl HorizonCost {
         self.prop.thaw();
         self.live = self.screened;
         self.freeze_pending = self.freeze_tolerance > 0.0 && self.screened >= FREEZE_MIN_PAIRS;
+        self.prop.rank_pairs(self.freeze_pending);
     }
 
     /// Replaces the target's predicted positions at steps 1, 2, … by `path` (see
@@ -1190,6 +1191,7 @@ impl HorizonCost {
         self.position_grad.extend_from_slice(gp);
         if std::mem::take(&mut self.freeze_pending) {
             self.live = self.prop.freeze(self.freeze_tolerance);
+            self.prop.rank_pairs(false);
         }
         for k in 0..=steps {
             let positions = &self.positions[k * n..(k + 1) * n];

@@ -20,8 +20,9 @@ pub(super) struct AdjointWork {
     /// ∂J/∂p_i(k), entry k · n + i.
     pub(super) position_grad: Vec<Vector3<f64>>,
     /// Per pair of [`BeliefPropagator::pairs`], the size of its share of the last backward
-    /// pass's gradient ([`super::freezing`]).
+    /// pass's gradient, filled only while `ranking` ([`super::freezing`]).
     pub(super) sensitivity: Vec<f64>,
+    pub(super) ranking: bool,
 }
 
 impl AdjointWork {
@@ -35,6 +36,7 @@ impl AdjointWork {
             low_t: DMatrix::zeros(3, 0),
             position_grad: Vec::new(),
             sensitivity: Vec::new(),
+            ranking: false,
         }
     }
 }
@@ -57,7 +59,9 @@ impl BeliefPropagator {
         self.adjoint.position_grad.clear();
         self.adjoint.position_grad.resize((h + 1) * n, Vector3::zeros());
         self.adjoint.sensitivity.clear();
-        self.adjoint.sensitivity.resize(self.selection.pairs.len(), 0.0);
+        if self.adjoint.ranking {
+            self.adjoint.sensitivity.resize(self.selection.pairs.len(), 0.0);
+        }
         let weighted = |w: &[f64], k: usize| w.get(k).is_some_and(|&v| v != 0.0);
         let rank: usize = (1..=h)
             .map(|k| {
@@ -429,13 +433,15 @@ impl BeliefPropagator {
     fn accumulate(&mut self, k: usize, rec: &Record, dj_dw: f64) {
         // The size of this measurement's share of the gradient: |∂J/∂w| times the size of w's
         // gradient with respect to the positions it moves with (the freezing's ranking).
-        self.adjoint.sensitivity[rec.index] += dj_dw.abs()
-            * ((rec.dw_dsd.abs()
-                * (rec.sd_grad.camera.norm()
-                    + rec.sd_grad.observed.norm()
-                    + rec.sd_grad.occluders.iter().map(|o| o.1.norm()).sum::<f64>()))
-                + 2.0 * rec.dw_dd.abs() * rec.dd_dobs.norm()
-                + rec.dw_drel.norm());
+        if self.adjoint.ranking {
+            self.adjoint.sensitivity[rec.index] += dj_dw.abs()
+                * ((rec.dw_dsd.abs()
+                    * (rec.sd_grad.camera.norm()
+                        + rec.sd_grad.observed.norm()
+                        + rec.sd_grad.occluders.iter().map(|o| o.1.norm()).sum::<f64>()))
+                    + 2.0 * rec.dw_dd.abs() * rec.dd_dobs.norm()
+                    + rec.dw_drel.norm());
+        }
         if rec.dw_drel != Vector3::zeros() {
             self.accumulate_rel(k, rec, rec.dw_drel * dj_dw);
         }

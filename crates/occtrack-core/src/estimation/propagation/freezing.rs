@@ -53,8 +53,8 @@ impl BeliefPropagator {
     /// Freezes every pair but the target pairs and those that carry 1 − `tolerance` of the
     /// last backward pass's gradient (module docs), at their outcomes of the last forward
     /// pass, which must be the recorded pass that backward pass went through. Returns the
-    /// number of live (still queried) pairs. A `tolerance` ≤ 0, a pixel sensor or no recorded
-    /// pass freezes nothing.
+    /// number of live (still queried) pairs. A `tolerance` ≤ 0, a pixel sensor, or no recorded
+    /// pass ranked by [`Self::rank_pairs`] freezes nothing.
     pub fn freeze(&mut self, tolerance: f64) -> usize {
         let considered = self.selection.active.as_ref().map_or(self.selection.pairs.len(), Vec::len);
         self.frozen = None;
@@ -121,8 +121,9 @@ impl BeliefPropagator {
         self.frozen = None;
     }
 
-    /// Whether some pairs are frozen ([`Self::freeze`]).
-    pub fn is_frozen(&self) -> bool {
-        self.frozen.is_some()
+    /// Whether the backward passes rank the pairs for [`Self::freeze`] (off by default: the
+    /// ranking is needed once per plan, not on every evaluation).
+    pub fn rank_pairs(&mut self, on: bool) {
+        self.adjoint.ranking = on;
     }
 }
