@@ -40,6 +40,36 @@ fn ekf_step(bencher: divan::Bencher, n: usize) {
     });
 }
 
+/// One EKF step of a large team with about as many measurements as a closed-loop step of the
+/// layered team has (~3n: the fixed camera sees every quadrotor and the target, every quadrotor
+/// the target, every quadrotor the next one; a run at n = 100 fuses ~320), where the joint
+/// covariance's N × N updates dominate (MODEL.md §13.9).
+#[divan::bench(args = [50, 100], sample_count = 20)]
+fn ekf_step_large(bencher: divan::Bencher, n: usize) {
+    use occtrack_core::model::{Entity, Observer, Pair};
+    let (s, quads) = team(n);
+    let model = JointModel::new(&s, n);
+    let belief = Belief::initial(&s, &quads, Vector2::new(0.05, 0.0), Vector2::new(0.3, 0.0));
+    let mut pairs: Vec<Pair> =
+        (0..n).map(|i| Pair { observer: Observer::Camera(0), observed: Entity::Quadrotor(i) }).collect();
+    pairs.push(Pair { observer: Observer::Camera(0), observed: Entity::Target(0) });
+    pairs.extend((0..n).map(|i| Pair { observer: Observer::Quadrotor(i), observed: Entity::Target(0) }));
+    pairs.extend((1..n).map(|i| Pair { observer: Observer::Quadrotor(i), observed: Entity::Quadrotor(i - 1) }));
+    let ms: Vec<Measurement> = pairs
+        .iter()
+        .map(|&pair| Measurement {
+            pair,
+            z: model.measurement.predict(&belief.mean, pair) + Vector3::new(0.01, 0.0, -0.01),
+        })
+        .collect();
+    let u = vec![Vector3::new(0.1, 0.0, 0.0); n];
+    let mut ekf = JointEkf::new(model);
+    bencher.with_inputs(|| belief.clone()).bench_local_refs(|b| {
+        ekf.predict(b, &u).unwrap();
+        ekf.update_all(b, &ms).unwrap();
+    });
+}
+
 #[divan::bench]
 fn visibility_all_pairs_n3(bencher: divan::Bencher) {
     let (s, quads) = team(3);

@@ -188,7 +188,6 @@ pub struct JointEkf {
     model: JointModel,
     g: DMatrix<f64>,
     k: DMatrix<f64>,
-    x: DMatrix<f64>,
     xh: DMatrix<f64>,
 }
 
@@ -196,13 +195,7 @@ impl JointEkf {
     /// A filter for `model`.
     pub fn new(model: JointModel) -> Self {
         let dim = model.layout.dim();
-        Self {
-            model,
-            g: DMatrix::zeros(dim, 3),
-            k: DMatrix::zeros(dim, 3),
-            x: DMatrix::zeros(dim, dim),
-            xh: DMatrix::zeros(dim, 3),
-        }
+        Self { model, g: DMatrix::zeros(dim, 3), k: DMatrix::zeros(dim, 3), xh: DMatrix::zeros(dim, 3) }
     }
 
     /// The model.
@@ -366,23 +359,66 @@ impl JointEkf {
     }
 
     /// Σ' = X − (X Hᵀ) Kᵀ + K R Kᵀ, X = Σ − K Gᵀ, H = J_π H_pos (J_π = I when `None`),
-    /// R = diag(`noise`).
+    /// R = diag(`noise`), then symmetrised.
+    ///
+    /// In one pass over Σ: X Hᵀ needs only the (at most six) columns of X that H selects,
+    /// which are formed first; then each entry of Σ' follows from the same entry of Σ and rows
+    /// of K, G and X Hᵀ. The operations and their order per entry are those of the rank-one
+    /// updates X ← Σ, X −= k_a g_aᵀ (a = 0, 1, 2), Σ' ← X, Σ' −= (XHᵀ)_a k_aᵀ, Σ' += r_a k_a k_aᵀ
+    /// in nalgebra's `ger` ((α·y_j)·x_i added to the entry), so Σ' is the same to the bit (a
+    /// test checks it against those updates); the eleven passes over an N × N matrix become
+    /// one, which is what a joint state of a hundred quadrotors (N ≈ 300, ~300 updates a step)
+    /// spends its filter time on (MODEL.md §13.9).
     fn joseph_with(&mut self, belief: &mut Belief, pair: Pair, jpi: Option<&Matrix3<f64>>, noise: [f64; 3]) {
         let h = self.model.measurement.jacobian(pair);
         let dim = belief.cov.nrows();
-        self.x.copy_from(&belief.cov);
-        for a in 0..3 {
-            self.x.ger(-1.0, &self.k.column(a), &self.g.column(a), 1.0);
+        let (k, g, cov) = (&self.k, &self.g, &belief.cov);
+        // Entry (i, c) of X = Σ − K Gᵀ.
+        let x = |i: usize, c: usize| {
+            let mut v = cov[(i, c)];
+            for a in 0..3 {
+                v += -g[(c, a)] * k[(i, a)];
+            }
+            v
+        };
+        for r in 0..3 {
+            for i in 0..dim {
+                let mut v = if r < h.observed_dim { x(i, h.observed + r) } else { 0.0 };
+                if let Some(o) = h.observer {
+                    v -= x(i, o + r);
+                }
+                self.xh[(i, r)] = v;
+            }
         }
-        h.cov_times_transpose(&self.x, &mut self.xh.view_mut((0, 0), (dim, 3)));
         if let Some(j) = jpi {
             let projected = &self.xh * j.transpose();
             self.xh.copy_from(&projected);
         }
-        belief.cov.copy_from(&self.x);
-        for (a, r) in noise.into_iter().enumerate() {
-            belief.cov.ger(-1.0, &self.xh.column(a), &self.k.column(a), 1.0);
-            belief.cov.ger(r, &self.k.column(a), &self.k.column(a), 1.0);
+        let (k, g, xh) = (&self.k, &self.g, &self.xh);
+        let (k0, k1, k2) = (&k.as_slice()[..dim], &k.as_slice()[dim..2 * dim], &k.as_slice()[2 * dim..3 * dim]);
+        let (x0, x1, x2) = (&xh.as_slice()[..dim], &xh.as_slice()[dim..2 * dim], &xh.as_slice()[2 * dim..3 * dim]);
+        let cov = belief.cov.as_mut_slice();
+        for j in 0..dim {
+            let ng = [-g[(j, 0)], -g[(j, 1)], -g[(j, 2)]];
+            let nk = [-k0[j], -k1[j], -k2[j]];
+            let rk = [noise[0] * k0[j], noise[1] * k1[j], noise[2] * k2[j]];
+            let column = &mut cov[j * dim..(j + 1) * dim];
+            // Entry by entry in the order of the rank-one updates (no reassociation, so the
+            // loop vectorises across i and keeps the bits).
+            for (i, e) in column.iter_mut().enumerate() {
+                let (a0, a1, a2) = (k0[i], k1[i], k2[i]);
+                let mut v = *e;
+                v += ng[0] * a0;
+                v += ng[1] * a1;
+                v += ng[2] * a2;
+                v += nk[0] * x0[i];
+                v += rk[0] * a0;
+                v += nk[1] * x1[i];
+                v += rk[1] * a1;
+                v += nk[2] * x2[i];
+                v += rk[2] * a2;
+                *e = v;
+            }
         }
         symmetrize(&mut belief.cov);
     }
@@ -597,5 +633,85 @@ pub fn symmetrize(m: &mut DMatrix<f64>) {
             m[(i, j)] = v;
             m[(j, i)] = v;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::all_pairs;
+
+    /// The Joseph update as the rank-one updates that [`JointEkf::joseph_with`] fuses, on a
+    /// full N × N matrix X (the filter's arithmetic before 2026-12-25).
+    fn joseph_by_rank_one_updates(
+        ekf: &JointEkf,
+        belief: &mut Belief,
+        pair: Pair,
+        jpi: Option<&Matrix3<f64>>,
+        noise: [f64; 3],
+    ) {
+        let h = ekf.model.measurement.jacobian(pair);
+        let dim = belief.cov.nrows();
+        let mut x = belief.cov.clone();
+        for a in 0..3 {
+            x.ger(-1.0, &ekf.k.column(a), &ekf.g.column(a), 1.0);
+        }
+        let mut xh = DMatrix::zeros(dim, 3);
+        h.cov_times_transpose(&x, &mut xh.view_mut((0, 0), (dim, 3)));
+        if let Some(j) = jpi {
+            let projected = &xh * j.transpose();
+            xh.copy_from(&projected);
+        }
+        belief.cov.copy_from(&x);
+        for (a, r) in noise.into_iter().enumerate() {
+            belief.cov.ger(-1.0, &xh.column(a), &ekf.k.column(a), 1.0);
+            belief.cov.ger(r, &ekf.k.column(a), &ekf.k.column(a), 1.0);
+        }
+        symmetrize(&mut belief.cov);
+    }
+
+    fn bits(m: &DMatrix<f64>) -> Vec<u64> {
+        m.iter().map(|v| v.to_bits()).collect()
+    }
+
+    /// The fused update gives the same bits as the rank-one updates, for every pair (camera and
+    /// quadrotor observers; quadrotor and target observed) of position and pixel-depth
+    /// cameras, on a dense covariance.
+    #[test]
+    fn fused_joseph_update_equals_the_rank_one_updates_to_the_bit() {
+        let mut checked = 0;
+        for text in ["", "[sensor]\nmodel = \"pixel-depth\"\n"] {
+            let scenario = Scenario::from_toml_str(text, None).unwrap();
+            let n = 4;
+            let model = JointModel::new(&scenario, n);
+            let pixel = !model.measurement.sensor.is_position();
+            let quads: Vec<Vector3<f64>> =
+                (0..n).map(|i| Vector3::new(0.3 * i as f64 - 0.4, 0.1 * i as f64, 0.8 + 0.6 * i as f64)).collect();
+            let mut belief = Belief::initial(&scenario, &quads, Vector2::new(0.05, -0.1), Vector2::new(0.2, 0.0));
+            let dim = belief.cov.nrows();
+            let l = DMatrix::from_fn(dim, dim, |i, j| 0.003 * ((i * 7 + j * 3) % 11) as f64 - 0.01);
+            belief.cov += &l * l.transpose();
+            let mut ekf = JointEkf::new(model.clone());
+            for pair in all_pairs(1, n, 1) {
+                let (jpi, noise) = if pixel {
+                    let (jpi, noise, _) = ekf.linearize(&belief, pair);
+                    ekf.camera_gain(&belief, pair, &jpi, &noise).unwrap();
+                    (Some(jpi), [noise[(0, 0)], noise[(1, 1)], noise[(2, 2)]])
+                } else {
+                    let r = model.measurement.noise.variance(model.measurement.distance(&belief.mean, pair));
+                    ekf.gain(&belief, pair, r).unwrap();
+                    (None, [r; 3])
+                };
+                let mut reference = belief.clone();
+                joseph_by_rank_one_updates(&ekf, &mut reference, pair, jpi.as_ref(), noise);
+                let before = belief.cov.clone();
+                ekf.joseph_with(&mut belief, pair, jpi.as_ref(), noise);
+                assert_eq!(bits(&belief.cov), bits(&reference.cov), "{pair}, pixel {pixel}");
+                // Not vacuous: the update changed the covariance.
+                assert!((&belief.cov - &before).amax() > 1e-9, "{pair}: no change");
+                checked += 1;
+            }
+        }
+        assert!(checked >= 2 * 20, "{checked} updates checked");
     }
 }
