@@ -807,6 +807,62 @@ fn axis_split_equals_the_joint_pass() {
 }
 
 #[test]
+fn information_form_inverses_by_axis_equal_the_joint_ones() {
+    // Teams too large for the split pass take the information form's two inverses per step
+    // axis by axis when the start covariance has no entry between axes (MODEL.md §13.7): the
+    // traces, team traces and position gradients (low-rank and dense adjoints) equal those of
+    // the joint inverses to round-off, on 15 to 30 quadrotors with one or two targets (constant
+    // velocity and Singer). A coupled start inverts jointly.
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(73);
+    let mut updates = 0;
+    for case in 0..8 {
+        let seed: Vec<f64> = (0..997).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (n, h) = ([15, 18, 22, 30][case % 4], 1 + case % 2);
+        let motions =
+            if case % 2 == 0 { vec![TargetMotion::ConstantVelocity { sigma_a: 1.0 }] } else { target_set(case) };
+        let (scenario, model, mut belief, controls) = random_multi_target_problem(&seed, n, h, &motions);
+        belief.cov = decoupled(&belief.cov, &model.layout);
+        let m = motions.len();
+        let weights: Vec<f64> = (0..(h + 1) * m).map(|e| 1e6 * (1.0 + e as f64)).collect();
+        let quad: Vec<f64> = if case % 3 == 0 { Vec::new() } else { (0..=h).map(|_| 3e5).collect() };
+        let adjoint = if case % 4 < 2 { AdjointForm::LowRank } else { AdjointForm::Dense };
+        let run = |axis_split: bool, belief: &Belief| {
+            let options = PropagationOptions {
+                axis_split,
+                update_form: UpdateForm::Information,
+                adjoint,
+                prune_delta: 0.0,
+                ..PropagationOptions::from_scenario(&scenario, OcclusionMode::Occluding)
+            };
+            let mut prop = BeliefPropagator::new(model.clone(), Visibility::from_scenario(&scenario), options);
+            let traces = prop.forward(&belief.mean, &belief.cov, &controls, true).unwrap().to_vec();
+            let q = prop.quad_traces().to_vec();
+            let g = prop.backward(&weights, &quad, &[]).to_vec();
+            (traces, q, g, prop.split_by_axis(), prop.inverses_by_axis(), prop.stats().updates)
+        };
+        let (ts, qs, gs, _, joint, st) = run(false, &belief);
+        let (t, q, g, split, by_axis, _) = run(true, &belief);
+        assert!(!split && by_axis && !joint, "case {case}: a team of {n} inverts by axis, not split");
+        updates += st;
+        let tscale = ts.iter().chain(&qs).fold(0.0f64, |a, v| a.max(v.abs()));
+        for (a, b) in t.iter().zip(&ts).chain(q.iter().zip(&qs)) {
+            assert!((a - b).abs() <= 1e-10 * tscale, "case {case}: trace {a} vs {b}");
+        }
+        let gscale = gs.iter().fold(0.0f64, |a, v| a.max(v.amax()));
+        assert!(gscale > 0.0, "case {case}: a zero gradient");
+        for (k, (a, b)) in g.iter().zip(&gs).enumerate() {
+            assert!((a - b).amax() <= 1e-8 * gscale, "case {case}, entry {k}: by axis {a} vs joint {b}");
+        }
+        let mut coupled = belief.clone();
+        coupled.cov[(0, 1)] = 1e-9;
+        coupled.cov[(1, 0)] = 1e-9;
+        assert!(!run(true, &coupled).4, "case {case}: a coupled start inverted by axis");
+    }
+    assert!(updates > 1000, "the problems must apply updates ({updates})");
+}
+
+#[test]
 fn axis_split_adjoint_matches_finite_differences() {
     // The split pass's own gradient against central differences (as `belief_propagation_adjoint`),
     // on decoupled beliefs of 1 to 4 quadrotors, with the team-localization weight and per-pair

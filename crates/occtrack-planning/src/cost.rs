@@ -674,8 +674,9 @@ impl HorizonCost {
         self.prop.options.prune_delta = prune_delta;
     }
 
-    /// Splits the belief propagation's covariance by axis where it can (MODEL.md §13.7; on by
-    /// default) or keeps it joint: the same cost and gradient to round-off (for comparisons).
+    /// Splits the belief propagation's covariance by axis where it can, and for teams too large
+    /// for that takes the information form's inverses axis by axis (MODEL.md §13.7; on by
+    /// default), or keeps it joint: the same cost and gradient to round-off (for comparisons).
     pub fn set_axis_split(&mut self, on: bool) {
         self.prop.options.axis_split = on;
     }
@@ -683,6 +684,11 @@ impl HorizonCost {
     /// Whether the last evaluation propagated the covariance split by axis.
     pub fn split_by_axis(&self) -> bool {
         self.prop.split_by_axis()
+    }
+
+    /// Whether the last evaluation, not split, took its information-form inverses axis by axis.
+    pub fn inverses_by_axis(&self) -> bool {
+        self.prop.inverses_by_axis()
     }
 
     /// Every (observer, observed) pair, in the order a pair mask refers to.

@@ -156,6 +156,21 @@ fn robust_cost_and_gradient_h2<const SPLIT: bool>(bencher: divan::Bencher, n: us
     bencher.bench_local(|| divan::black_box(p.cost_mut().evaluate_with_gradient(belief, &z, &mut g)));
 }
 
+/// [`cost_and_gradient_h2`] for teams too large for the split pass, with the information
+/// form's inverses axis by axis (`BY_AXIS`, the default, MODEL.md §13.7) and joint.
+#[divan::bench(args = [20, 50, 100], consts = [true, false], sample_count = 20)]
+fn cost_and_gradient_h2_inverses<const BY_AXIS: bool>(bencher: divan::Bencher, n: usize) {
+    let (belief, planner) = state(n, true);
+    let mut p = planner.clone();
+    p.cost_mut().set_axis_split(BY_AXIS);
+    let z = p.warm_start();
+    let mut g = vec![0.0; z.len()];
+    p.cost_mut().prepare(belief);
+    p.cost_mut().evaluate(belief, &z).unwrap();
+    assert_eq!(p.cost_mut().inverses_by_axis(), BY_AXIS, "the benchmark belief must allow inverses by axis");
+    bencher.bench_local(|| divan::black_box(p.cost_mut().evaluate_with_gradient(belief, &z, &mut g)));
+}
+
 /// [`cost_and_gradient_h2`] with bearing-only pinhole cameras: what the 3 × 3 information
 /// block and its derivative cost over the position model's scalar weight.
 #[divan::bench(args = [3, 10], sample_count = 40)]

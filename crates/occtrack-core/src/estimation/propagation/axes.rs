@@ -61,6 +61,10 @@ pub(super) struct AxisSplit {
     m_at: Vec<usize>,
     /// Whether the last forward pass ran split (the adjoint then reads this tape).
     pub(super) active: bool,
+    /// Whether the last forward pass, not split, started from a covariance with no entry
+    /// between axes: its information-form inverses then go axis by axis
+    /// ([`Self::spd_inverse_by_axis`]).
+    pub(super) inverse_by_axis: bool,
 }
 
 /// The row of one measurement for axis `a`: up to two (index in the axis block, sign) entries.
@@ -130,6 +134,7 @@ impl AxisSplit {
             m: Vec::new(),
             m_at: Vec::new(),
             active: false,
+            inverse_by_axis: false,
         })
     }
 
@@ -141,13 +146,8 @@ impl AxisSplit {
     /// Loads the axis blocks from the joint `cov`; false (nothing loaded) when `cov` has a
     /// nonzero entry between two axes.
     pub(super) fn load(&mut self, cov: &DMatrix<f64>) -> bool {
-        let dim = cov.nrows();
-        for c in 0..dim {
-            let col = cov.column(c);
-            let ac = self.place[c].0;
-            if (0..dim).any(|r| self.place[r].0 != ac && col[r] != 0.0) {
-                return false;
-            }
+        if !self.block_diagonal(cov) {
+            return false;
         }
         for a in 0..3 {
             let (rows, block) = (&self.rows[a], &mut self.cov[a]);
@@ -160,6 +160,43 @@ impl AxisSplit {
         self.m.clear();
         self.m_at.clear();
         true
+    }
+
+    /// Whether the joint `cov` has no nonzero entry between two axes.
+    pub(super) fn block_diagonal(&self, cov: &DMatrix<f64>) -> bool {
+        let dim = cov.nrows();
+        (0..dim).all(|c| {
+            let (col, ac) = (cov.column(c), self.place[c].0);
+            (0..dim).all(|r| self.place[r].0 == ac || col[r] == 0.0)
+        })
+    }
+
+    /// The inverse of the joint symmetric positive definite `a`, which has no entry between
+    /// two axes, into `out`: one Cholesky inverse per axis block (the inverse of a block
+    /// diagonal matrix is the block diagonal of the blocks' inverses), about a ninth of the
+    /// flops of the joint one. The information form's two inverses per horizon step use it for
+    /// teams too large for the split pass (MODEL.md §13.7). The axis blocks' workspaces (idle
+    /// outside a split pass) hold the blocks. `None` if a block is not positive definite.
+    pub(super) fn spd_inverse_by_axis(&mut self, a: &DMatrix<f64>, out: &mut DMatrix<f64>) -> Option<()> {
+        out.fill(0.0);
+        for axis in 0..3 {
+            let (rows, block, inverse) = (&self.rows[axis], &mut self.cov[axis], &mut self.lambda[axis]);
+            if rows.is_empty() {
+                continue;
+            }
+            for (c, &jc) in rows.iter().enumerate() {
+                for (r, &jr) in rows.iter().enumerate() {
+                    block[(r, c)] = a[(jr, jc)];
+                }
+            }
+            spd_inverse(block, inverse)?;
+            for (c, &jc) in rows.iter().enumerate() {
+                for (r, &jr) in rows.iter().enumerate() {
+                    out[(jr, jc)] = inverse[(r, c)];
+                }
+            }
+        }
+        Some(())
     }
 
     /// Σ_a ← F_a Σ_a F_aᵀ + Q_a for every axis.

@@ -533,8 +533,22 @@ impl BeliefPropagator {
         };
         if let Some(axes) = self.axes.as_mut() {
             axes.active = split;
+            // Predictions and updates with position fixes keep the entries between axes exact
+            // zeros (MODEL.md §13.7), so a start without them lets every inverse of the pass
+            // go axis by axis.
+            axes.inverse_by_axis = !split && self.options.axis_split && axes.block_diagonal(cov0);
         }
         split
+    }
+
+    /// The inverse of the symmetric positive definite `a` into `out`: axis by axis when the
+    /// pass allows it ([`axes::AxisSplit::spd_inverse_by_axis`]), else joint. `None` if `a` is
+    /// not positive definite.
+    fn pass_inverse(axes: &mut Option<axes::AxisSplit>, a: &DMatrix<f64>, out: &mut DMatrix<f64>) -> Option<()> {
+        match axes.as_mut().filter(|x| x.inverse_by_axis) {
+            Some(x) => x.spd_inverse_by_axis(a, out),
+            None => spd_inverse(a, out),
+        }
     }
 
     /// The pending measurements of horizon step `k + 1` on the axis blocks.
@@ -577,6 +591,12 @@ impl BeliefPropagator {
     /// Whether the last forward pass ran with the covariance split by axis (MODEL.md §13.7).
     pub fn split_by_axis(&self) -> bool {
         self.axes.as_ref().is_some_and(|a| a.active)
+    }
+
+    /// Whether the last forward pass, not split, took its information-form inverses axis by
+    /// axis (a start covariance with no entry between axes, MODEL.md §13.7).
+    pub fn inverses_by_axis(&self) -> bool {
+        self.axes.as_ref().is_some_and(|a| a.inverse_by_axis)
     }
 
     /// Counters of the last forward pass.

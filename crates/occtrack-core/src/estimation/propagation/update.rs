@@ -112,7 +112,8 @@ impl BeliefPropagator {
         match &mut self.tape.first_prior {
             Some((cov, inv)) if k == 0 && *cov == self.rollout.cov => prior_inv.copy_from(inv),
             cache => {
-                spd_inverse(&self.rollout.cov, &mut prior_inv).ok_or_else(|| not_pd("prediction"))?;
+                Self::pass_inverse(&mut self.axes, &self.rollout.cov, &mut prior_inv)
+                    .ok_or_else(|| not_pd("prediction"))?;
                 if k == 0 {
                     *cache = Some((self.rollout.cov.clone(), prior_inv.clone()));
                 }
@@ -145,7 +146,7 @@ impl BeliefPropagator {
                 }
             }
         }
-        spd_inverse(&post, &mut self.rollout.cov).ok_or_else(|| not_pd("update"))?;
+        Self::pass_inverse(&mut self.axes, &post, &mut self.rollout.cov).ok_or_else(|| not_pd("update"))?;
         symmetrize(&mut self.rollout.cov);
         post.copy_from(&self.rollout.cov);
         self.tape.info[slot] = (prior_inv, post);
