@@ -245,8 +245,12 @@ where
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
         chart.draw_series(series.iter().map(|&p| Circle::new(p, 4, col.filled()))).map_err(plot_err)?;
         if let Some((p, c)) = fitted_exponent(rows, m) {
+            // Over the sizes it was fitted to: drawn from n = 3 for a study of large teams, the
+            // line ran below the time axis, where the chart clamps its start.
+            let fitted = series.iter().map(|q| q.0).filter(|&n| n >= 3.0);
+            let (lo, hi) = fitted.fold((f64::INFINITY, 0.0f64), |a, n| (a.0.min(n), a.1.max(n)));
             let fit: Vec<(f64, f64)> =
-                [3.0, xmax].iter().map(|&n| (n, c * n.powf(p))).filter(|(_, t)| t.is_finite()).collect();
+                [lo, hi].iter().map(|&n| (n, c * n.powf(p))).filter(|(_, t)| t.is_finite()).collect();
             chart.draw_series(LineSeries::new(fit, col.mix(0.5).stroke_width(1))).map_err(plot_err)?;
         }
     }
