@@ -21,10 +21,15 @@ fn team(n: usize) -> (Scenario, Vec<Vector3<f64>>) {
 
 #[divan::bench(args = [3, 10, 20])]
 fn ekf_step(bencher: divan::Bencher, n: usize) {
+    ekf_step_with(bencher, n, all_pairs(1, n, 1));
+}
+
+/// One predict and the updates of `pairs` (each measured 1 cm off its prediction) from the
+/// initial belief of a team of `n`.
+fn ekf_step_with(bencher: divan::Bencher, n: usize, pairs: Vec<occtrack_core::model::Pair>) {
     let (s, quads) = team(n);
     let model = JointModel::new(&s, n);
     let belief = Belief::initial(&s, &quads, Vector2::new(0.05, 0.0), Vector2::new(0.3, 0.0));
-    let pairs = all_pairs(1, n, 1);
     let ms: Vec<Measurement> = pairs
         .iter()
         .map(|&pair| Measurement {
@@ -47,27 +52,12 @@ fn ekf_step(bencher: divan::Bencher, n: usize) {
 #[divan::bench(args = [50, 100], sample_count = 20)]
 fn ekf_step_large(bencher: divan::Bencher, n: usize) {
     use occtrack_core::model::{Entity, Observer, Pair};
-    let (s, quads) = team(n);
-    let model = JointModel::new(&s, n);
-    let belief = Belief::initial(&s, &quads, Vector2::new(0.05, 0.0), Vector2::new(0.3, 0.0));
     let mut pairs: Vec<Pair> =
         (0..n).map(|i| Pair { observer: Observer::Camera(0), observed: Entity::Quadrotor(i) }).collect();
     pairs.push(Pair { observer: Observer::Camera(0), observed: Entity::Target(0) });
     pairs.extend((0..n).map(|i| Pair { observer: Observer::Quadrotor(i), observed: Entity::Target(0) }));
     pairs.extend((1..n).map(|i| Pair { observer: Observer::Quadrotor(i), observed: Entity::Quadrotor(i - 1) }));
-    let ms: Vec<Measurement> = pairs
-        .iter()
-        .map(|&pair| Measurement {
-            pair,
-            z: model.measurement.predict(&belief.mean, pair) + Vector3::new(0.01, 0.0, -0.01),
-        })
-        .collect();
-    let u = vec![Vector3::new(0.1, 0.0, 0.0); n];
-    let mut ekf = JointEkf::new(model);
-    bencher.with_inputs(|| belief.clone()).bench_local_refs(|b| {
-        ekf.predict(b, &u).unwrap();
-        ekf.update_all(b, &ms).unwrap();
-    });
+    ekf_step_with(bencher, n, pairs);
 }
 
 #[divan::bench]
