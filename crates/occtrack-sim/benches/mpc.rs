@@ -156,7 +156,7 @@ fn robust_cost_and_gradient_h2<const SPLIT: bool>(bencher: divan::Bencher, n: us
     bencher.bench_local(|| divan::black_box(p.cost_mut().evaluate_with_gradient(belief, &z, &mut g)));
 }
 
-/// [`cost_and_gradient_h2`] for teams too large for the split pass, with the information
+/// [`robust_cost_and_gradient_h2`] for teams too large for the split pass, with the information
 /// form's inverses axis by axis (`BY_AXIS`, the default, MODEL.md §13.7) and joint.
 #[divan::bench(args = [20, 50, 100], consts = [true, false], sample_count = 20)]
 fn cost_and_gradient_h2_inverses<const BY_AXIS: bool>(bencher: divan::Bencher, n: usize) {

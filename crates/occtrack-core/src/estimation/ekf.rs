@@ -381,15 +381,7 @@ impl JointEkf {
             }
             v
         };
-        for r in 0..3 {
-            for i in 0..dim {
-                let mut v = if r < h.observed_dim { x(i, h.observed + r) } else { 0.0 };
-                if let Some(o) = h.observer {
-                    v -= x(i, o + r);
-                }
-                self.xh[(i, r)] = v;
-            }
-        }
+        h.times_transpose(dim, x, &mut self.xh.view_mut((0, 0), (dim, 3)));
         if let Some(j) = jpi {
             let projected = &self.xh * j.transpose();
             self.xh.copy_from(&projected);

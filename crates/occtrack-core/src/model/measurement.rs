@@ -90,15 +90,27 @@ impl SparseJacobian {
     /// G = Σ Hᵀ (dim × 3) written into `out` without allocating: column r of G is column
     /// `observed + r` of Σ (if r < `observed_dim`) minus column `observer + r`.
     pub fn cov_times_transpose(&self, cov: &DMatrix<f64>, out: &mut nalgebra::DMatrixViewMut<'_, f64>) {
+        self.times_transpose(cov.nrows(), |i, c| cov[(i, c)], out);
+    }
+
+    /// A Hᵀ (`rows` × 3) into `out` for the matrix A whose entry (i, c) is `entry(i, c)`, read
+    /// only in the columns H selects: column r is A's column `observed + r` (if r <
+    /// `observed_dim`, else 0) minus column `observer + r`, in that order (so for A = Σ it is
+    /// [`Self::cov_times_transpose`] to the bit; the filter's Joseph update passes the entries
+    /// of X = Σ − K Gᵀ without forming X).
+    pub fn times_transpose(
+        &self,
+        rows: usize,
+        entry: impl Fn(usize, usize) -> f64,
+        out: &mut nalgebra::DMatrixViewMut<'_, f64>,
+    ) {
         for r in 0..3 {
-            let mut col = out.column_mut(r);
-            if r < self.observed_dim {
-                col.copy_from(&cov.column(self.observed + r));
-            } else {
-                col.fill(0.0);
-            }
-            if let Some(o) = self.observer {
-                col -= cov.column(o + r);
+            for i in 0..rows {
+                let mut v = if r < self.observed_dim { entry(i, self.observed + r) } else { 0.0 };
+                if let Some(o) = self.observer {
+                    v -= entry(i, o + r);
+                }
+                out[(i, r)] = v;
             }
         }
     }
